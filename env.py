@@ -1,0 +1,780 @@
+"""The land-air amphibious world of Jiang et al., "Global Path Planning for Land-Air
+Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026), in numpy.
+
+Read in the paper's order: the world and the robot (§2, Table 1), the map geometry
+(occupancy, exact ray casting), the map generator (§5.1), the Markov decision process
+(§4.1, one function per reward term of Eq. 10-17), the energy-optimal planner (the lower
+bound no learned policy can beat), and the command line:
+
+    python env.py --bench            # env steps per second and planner time
+    python env.py --plot 3 map3.png  # a picture of map 3 with its optimal path
+"""
+import argparse
+import math
+import time
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+# --------------------------------------------------------------------------------------
+# §2 and Table 1: the world and the robot. Every constant here is a default of EnvConfig.
+# --------------------------------------------------------------------------------------
+MAP_SIZE = (50.0, 50.0, 20.0)   # x, y, z extent in metres (Table 1)
+START = (5.0, 5.0, 0.0)          # SPEC §1 decision: same start and goal on all three maps
+GOAL = (45.0, 45.0, 0.0)
+OBS_DIM, ACT_DIM = 21, 3         # §4.1.1 state, §4.1.2 action
+TINY = 1e-30                     # stands in for a zero direction component in ray casting
+EPS = 1e-10                      # obstacles grow by this much for ray casting (see Map)
+
+# The 11 LiDAR directions of §4.1.1 as (azimuth, elevation) in degrees in the heading
+# frame: front, left, right, front-left, front-right, front-up, front-down,
+# front-upper-left, front-upper-right, front-lower-left, front-lower-right.
+LIDAR_ANGLES = np.radians([(0, 0), (90, 0), (-90, 0), (45, 0), (-45, 0), (0, 45), (0, -45),
+                           (45, 45), (-45, 45), (45, -45), (-45, -45)])
+LIDAR_COS_EL, LIDAR_SIN_EL = np.cos(LIDAR_ANGLES[:, 1]), np.sin(LIDAR_ANGLES[:, 1])
+
+
+@dataclass
+class EnvConfig:
+    """Every constant of the environment, with the paper's value as default."""
+    v_ground: float = 1.0        # §2.1 ground speed, m/s
+    v_air: float = 2.0           # §2.1 flight speed, m/s
+    c_ground: float = 46.4       # Eq. 1 ground energy, J/m
+    c_air: float = 270.3         # Eq. 1 flight energy, J/m
+    flight_z: float = 0.2        # §5.3 flight mode above this height, m
+    freeze_s: float = 2.0        # §2.1 tracks fold in 2 s: a mode change freezes the robot
+    dt: float = 1.0              # time step, s (SPEC §2 decision)
+    lidar_range: float = 10.0    # §4.1.1 LiDAR range, m (SPEC §3 decision)
+    goal_radius: float = 1.0     # success within this distance of the goal, m
+    max_steps: int = 800         # Table 2 maximum steps per episode (truncation)
+    eta: float = 1.0             # Eq. 10 distance reward coefficient
+    lam_alt: float = 5.0         # Eq. 11 altitude penalty coefficient (lambda)
+    delta: float = 0.2           # Eq. 11 altitude threshold, m
+    mu: float = 100.0            # Eq. 12 collision penalty
+    k_time: float = 0.1          # Eq. 13 time penalty per step
+    xi: float = 0.1              # Eq. 14 smoothness coefficient
+    beta: float = 50.0           # Eq. 15 obstacle traversal coefficient
+    sigma_over: float = 0.5      # Eq. 15 width of the traversal bell, m^2
+    r_goal: float = 800.0        # Eq. 16 terminal reward
+    traversal: str = "potential"  # Eq. 15 as "potential" (cannot be farmed) or "literal"
+    wall_ahead: float = 5.0      # L_obstacle = 1 within this distance before an uncrossed wall
+    wall_clearance: float = 0.5  # h_obs = wall height + this clearance, m
+    gamma: float = 0.995         # discount of the potential-based shaping (match the trainer)
+    start_jitter: float = 0.0    # start drawn on the ground within this radius, m
+    goal_jitter: float = 0.0     # goal drawn on the ground within this radius, m
+    explore_starts: float = 0.0  # share of episodes starting in front of a cross-map wall
+    explore_range: float = 10.0  # ... at most this far in front of it, m
+
+
+def clip_actions(a):
+    """§4.1.2: clip each component to [-1, 1], then scale into the unit ball."""
+    a = np.clip(a, -1.0, 1.0)
+    norm = np.sqrt((a * a).sum(-1, keepdims=True))
+    return a / np.maximum(norm, 1.0)
+
+
+def segment_energy(p0, p1, c_ground=46.4, c_air=270.3, flight_z=0.2):
+    """Eq. 1 for segments p0 -> p1 (arrays (..., 3)): flight cost if either end flies."""
+    length = np.linalg.norm(np.asarray(p1, float) - p0, axis=-1)
+    flying = (np.asarray(p0)[..., 2] > flight_z) | (np.asarray(p1)[..., 2] > flight_z)
+    return length * np.where(flying, c_air, c_ground), length, flying
+
+
+# --------------------------------------------------------------------------------------
+# Map geometry: obstacles as arrays, occupancy and exact ray casting, vectorised over
+# any number of points or rays. Boxes are axis-aligned, cylinders vertical.
+# --------------------------------------------------------------------------------------
+def _slab(rel_lo, rel_hi, inv):
+    """Entry and exit distances of a ray through the slab lo <= x <= hi along one axis."""
+    t1, t2 = rel_lo * inv, rel_hi * inv
+    return np.minimum(t1, t2), np.maximum(t1, t2)
+
+
+def _box_hits(o, inv, b):
+    """Slab method for boxes b = (xmin, ymin, zmin, xmax, ymax, zmax), each an array
+    (..., K); o and inv = 1/direction are (x, y, z) arrays (..., 1). Returns the entry
+    distance (..., K): inf for a miss, 0 for a ray starting inside."""
+    nx, fx = _slab(b[0] - o[0], b[3] - o[0], inv[0])
+    ny, fy = _slab(b[1] - o[1], b[4] - o[1], inv[1])
+    nz, fz = _slab(b[2] - o[2], b[5] - o[2], inv[2])
+    t_near = np.maximum(np.maximum(nx, ny), nz)
+    t_far = np.minimum(np.minimum(fx, fy), fz)
+    return np.where((t_near <= t_far) & (t_far >= 0), np.maximum(t_near, 0.0), np.inf)
+
+
+def _cylinder_hits(o, d, inv, c):
+    """Vertical cylinders c = (cx, cy, r, zmin, zmax), each (..., K): the quadratic in x, y
+    for the side, a slab in z for the caps. o, d, inv as in _box_hits."""
+    ox, oy = o[0] - c[0], o[1] - c[1]                          # origin relative to the axis
+    a = d[0] * d[0] + d[1] * d[1]
+    b = ox * d[0] + oy * d[1]
+    cc = ox * ox + oy * oy - c[2] * c[2]
+    disc = b * b - a * cc
+    vertical = a < 1e-12
+    sq = np.sqrt(np.maximum(disc, 0.0))
+    inv_a = 1.0 / np.where(vertical, 1.0, a)
+    t_in = np.where(vertical, -np.inf, (-b - sq) * inv_a)
+    t_out = np.where(vertical, np.inf, (-b + sq) * inv_a)
+    side = np.where(vertical, cc <= 0, disc >= 0)
+    nz, fz = _slab(c[3] - o[2], c[4] - o[2], inv[2])
+    t_near, t_far = np.maximum(t_in, nz), np.minimum(t_out, fz)
+    return np.where(side & (t_near <= t_far) & (t_far >= 0), np.maximum(t_near, 0.0), np.inf)
+
+
+class Map:
+    """A 50 x 50 x 20 m world: boxes (nb, 6: xmin, ymin, zmin, xmax, ymax, zmax), vertical
+    cylinders (nc, 5: cx, cy, r, zmin, zmax), and `walls`, the indices of the boxes that
+    are cross-map walls (each spans the map and cuts every ground route)."""
+
+    def __init__(self, boxes=(), cylinders=(), walls=(), start=START, goal=GOAL,
+                 size=MAP_SIZE, name="custom"):
+        self.boxes = np.asarray(boxes, float).reshape(-1, 6)
+        self.cylinders = np.asarray(cylinders, float).reshape(-1, 5)
+        self.walls = np.asarray(walls, int).reshape(-1)
+        self.start, self.goal = np.asarray(start, float), np.asarray(goal, float)
+        self.size, self.name = np.asarray(size, float), name
+        if np.any(self.boxes[:, 3:] < self.boxes[:, :3]) or np.any(self.cylinders[:, 2] <= 0):
+            raise ValueError("Map: a box has max < min or a cylinder a radius <= 0")
+        if np.any((self.walls < 0) | (self.walls >= len(self.boxes))):
+            raise ValueError("Map: a wall index does not name a box")
+        # Cross-map walls: the thin horizontal axis and the side the goal lies on.
+        w = self.boxes[self.walls]
+        self.wall_axis = np.argmin(w[:, 3:5] - w[:, 0:2], axis=1)
+        rows = np.arange(len(w))
+        lo, hi = w[rows, self.wall_axis], w[rows, self.wall_axis + 3]
+        self.wall_sign = np.where(self.goal[self.wall_axis] > hi, 1.0, -1.0)
+        self.wall_near = np.where(self.wall_sign > 0, lo, hi)   # face toward the start
+        self.wall_far = np.where(self.wall_sign > 0, hi, lo)    # face toward the goal
+        self.wall_height = w[:, 5]
+        self._lists = {}
+
+    def occupied(self, points):
+        """True where a point (..., 3) is inside an obstacle (closed sets), outside the map
+        in x or y, or above the ceiling. The floor z = 0 is not an obstacle."""
+        p = np.asarray(points, float)
+        flat = p.reshape(-1, 3)
+        out = np.empty(len(flat), bool)
+        for i in range(0, len(flat), 65536):
+            q = flat[i:i + 65536]
+            occ = ((q[:, 0] < 0) | (q[:, 0] > self.size[0]) | (q[:, 1] < 0)
+                   | (q[:, 1] > self.size[1]) | (q[:, 2] > self.size[2]))
+            if len(self.boxes):
+                b = self.boxes
+                occ |= ((q[:, None, :] >= b[:, :3]) & (q[:, None, :] <= b[:, 3:])).all(-1).any(1)
+            if len(self.cylinders):
+                c = self.cylinders
+                r2 = (q[:, None, 0] - c[:, 0]) ** 2 + (q[:, None, 1] - c[:, 1]) ** 2
+                occ |= ((r2 <= c[:, 2] ** 2) & (q[:, None, 2] >= c[:, 3])
+                        & (q[:, None, 2] <= c[:, 4])).any(1)
+            out[i:i + 65536] = occ
+        return out.reshape(p.shape[:-1])
+
+    # Culling: a ray of length <= r can only reach obstacles within r of its origin, so
+    # each 2.5 m cell of the floor keeps the list of those, for r = 2 m (a step's
+    # segment) and r = 10 m (the LiDAR); rays test only their cell's list.
+    CULL_REACHES, CULL_CELL = (2.0, 10.0), 2.5
+
+    def _build_lists(self, params, fp_lo, fp_hi, reach):
+        """Per cell: the obstacles whose footprint lies within reach of the cell, front-
+        packed into rows of an index table; an empty row names a far-away dummy."""
+        n = int(math.ceil(self.size[0] / self.CULL_CELL))
+        lo = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), -1).reshape(-1, 2) * self.CULL_CELL
+        hi = lo + self.CULL_CELL
+        gap = np.maximum(0, np.maximum(fp_lo[None] - hi[:, None], lo[:, None] - fp_hi[None]))
+        near = np.hypot(gap[..., 0], gap[..., 1]) <= reach                   # (cells, obstacles)
+        count = np.maximum(near.sum(1), 1)
+        table = np.full((len(near), count.max()), len(params))               # the dummy's index
+        for i, row in enumerate(near):
+            found = np.flatnonzero(row)
+            table[i, :len(found)] = found
+        dummy = np.array([1e6] * params.shape[1])                             # far beyond any ray
+        pad = np.vstack([params, dummy]).T.copy()
+        # Grow every slab by EPS: a ray lying exactly in a face plane (a zero direction
+        # component) then touches the closed box, whichever face it lies on.
+        lo_rows, hi_rows = ([0, 1, 2], [3, 4, 5]) if len(pad) == 6 else ([3], [4])
+        pad[lo_rows] -= EPS
+        pad[hi_rows] += EPS
+        return pad, table, count
+
+    def _pairs(self, cell, kind, max_range):
+        """(ray origin, obstacle) pairs to test for M origins in these cells (M,): the
+        obstacles' parameters (6 or 5, P), each pair's origin (P,), and where each
+        origin's run of pairs starts (M,), for np.minimum.reduceat."""
+        reach = next((r for r in self.CULL_REACHES if max_range <= r), np.inf)
+        if (kind, reach) not in self._lists:
+            p = self.boxes if kind == "box" else self.cylinders
+            lo, hi = (p[:, :2], p[:, 3:5]) if kind == "box" else (p[:, :2] - p[:, 2:3], p[:, :2] + p[:, 2:3])
+            self._lists[kind, reach] = self._build_lists(p, lo, hi, reach)
+        pad, table, count = self._lists[kind, reach]
+        k = count[cell]
+        ids = table[cell][np.arange(table.shape[1]) < k[:, None]]           # grouped by origin
+        starts = np.zeros(len(k), int)
+        np.cumsum(k[:-1], out=starts[1:])
+        return pad[:, ids], np.repeat(np.arange(len(k)), k), starts
+
+    def raycast(self, origins, directions, max_range):
+        """Distance along each ray to the first obstacle, side boundary or ceiling, at most
+        max_range. A ray that reaches the floor first ends free and reads max_range; a ray
+        starting inside an obstacle or outside the map reads 0. origins (..., 3) and
+        directions (..., 3) broadcast against each other (origins (N, 1, 3) with
+        directions (N, 11, 3) casts 11 rays from each of N points); max_range is a number
+        or an array that broadcasts to the rays."""
+        o, d = np.asarray(origins, float), np.asarray(directions, float)
+        shape = np.broadcast_shapes(o.shape, d.shape)[:-1]
+        # Rays sharing an origin (a length-1 axis of origins) are kept together: (M, R).
+        # From here on every array is coordinate-first: o (3, M, 1), d (3, M, R).
+        group = o.ndim >= 2 and o.shape[-2] == 1 and len(shape) >= 1
+        R = shape[-1] if group else 1
+        o = np.broadcast_to(o, shape[:-1] + (1, 3) if group else shape + (3,)).reshape(-1, 3).T[..., None]
+        d = np.moveaxis(np.broadcast_to(d, shape + (3,)).reshape(-1, R, 3), -1, 0)
+        d = d / np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
+        inv = 1.0 / np.where(d == 0.0, TINY, d)
+        X, Y, Z = self.size
+        # Side boundaries and ceiling; an origin outside the map reads 0.
+        t_hit = np.minimum(np.maximum((-EPS - o[0]) * inv[0], (X + EPS - o[0]) * inv[0]),
+                           np.maximum((-EPS - o[1]) * inv[1], (Y + EPS - o[1]) * inv[1]))
+        t_hit = np.minimum(t_hit, np.where(inv[2] > 0, (Z + EPS - o[2]) * inv[2], np.inf))
+        outside = (o[0] < 0) | (o[0] > X) | (o[1] < 0) | (o[1] > Y) | (o[2] > Z)
+        t_hit = np.where(outside, 0.0, t_hit)                                   # (M, R)
+        t_floor = np.where(d[2] < 0, -o[2] * inv[2], np.inf)
+        reach = float(max_range) if np.ndim(max_range) == 0 else float(np.max(max_range))
+        n = int(math.ceil(X / self.CULL_CELL))
+        ij = (o[:2, :, 0] * (1 / self.CULL_CELL)).astype(np.intp)
+        ij = np.minimum(np.maximum(ij, 0), n - 1)
+        cell = ij[0] * n + ij[1]
+        for kind, params in (("box", self.boxes), ("cylinder", self.cylinders)):
+            if len(params) == 0:
+                continue
+            p, owner, starts = self._pairs(cell, kind, reach)
+            po, pinv = o[:, owner], np.take(inv, owner, axis=1)                 # (3, P, 1), (3, P, R)
+            if kind == "box":
+                t = _box_hits(po, pinv, p[..., None])
+            else:
+                t = _cylinder_hits(po, np.take(d, owner, axis=1), pinv, p[..., None])
+            t_hit = np.minimum(t_hit, np.minimum.reduceat(t, starts, axis=0))
+        t = np.where(t_floor < t_hit, np.inf, t_hit).reshape(shape)
+        return np.where(np.isinf(t), max_range, np.minimum(t, max_range))
+
+    def footprint_density(self, resolution=0.1):
+        """Share of the floor area under obstacles (Table 1's density), on a raster."""
+        return self._footprint(resolution).mean()
+
+    def _footprint(self, resolution):
+        xs = np.arange(resolution / 2, self.size[0], resolution)
+        ys = np.arange(resolution / 2, self.size[1], resolution)
+        fp = np.zeros((len(xs), len(ys)), bool)
+        for b in self.boxes:
+            fp[np.ix_((xs >= b[0]) & (xs <= b[3]), (ys >= b[1]) & (ys <= b[4]))] = True
+        for c in self.cylinders:
+            fp |= (xs[:, None] - c[0]) ** 2 + (ys[None, :] - c[1]) ** 2 <= c[2] ** 2
+        return fp
+
+
+# --------------------------------------------------------------------------------------
+# §5.1 and Table 1: the map generator. Seeded, so Env 1-3 are the same on every machine;
+# another seed gives an unseen map of the same class.
+# --------------------------------------------------------------------------------------
+PAPER_MAPS = {   # density (footprint share), cluster count, cross-map wall heights
+    1: dict(density=0.03, clusters=4, wall_heights=(1.0,), seed=1001),
+    2: dict(density=0.04, clusters=5, wall_heights=(1.0, 1.5), seed=1002),
+    3: dict(density=0.05, clusters=6, wall_heights=(1.5, 2.0), seed=1003),
+}
+WALL_THICKNESS = 0.5
+CLEAR_ZONE = 3.0   # no obstacle within this distance of start and goal (SPEC §1)
+
+
+def _random_obstacle(rng, centre):
+    """One obstacle of Table 1 near a cluster centre: a cylinder, a cuboid, a wall
+    segment, or an irregular L, T or U shape made of boxes."""
+    x, y = centre + rng.normal(0.0, 3.5, 2)
+    kind = rng.choice(["cylinder", "cuboid", "wall", "irregular"], p=[0.35, 0.35, 0.15, 0.15])
+    if kind == "cylinder":
+        return [], [[x, y, rng.uniform(0.5, 2.0), 0.0, rng.uniform(1.0, 5.0)]]
+    if kind == "cuboid":
+        (a, b, h) = rng.uniform(1.0, 3.0, 3)
+        return [[x - a / 2, y - b / 2, 0, x + a / 2, y + b / 2, h]], []
+    if kind == "wall":
+        length, h = rng.uniform(3.0, 8.0), rng.uniform(1.0, 3.0)
+        if rng.random() < 0.5:
+            return [[x - length / 2, y - 0.25, 0, x + length / 2, y + 0.25, h]], []
+        return [[x - 0.25, y - length / 2, 0, x + 0.25, y + length / 2, h]], []
+    arm, t, h = rng.uniform(2.0, 5.0), rng.uniform(0.5, 1.0), rng.uniform(1.0, 4.0)
+    bar = [x, y, 0, x + arm, y + t, h]                      # the base of L, T and U
+    shape = rng.choice(["L", "T", "U"])
+    if shape == "L":
+        return [bar, [x, y, 0, x + t, y + arm, h]], []
+    if shape == "T":
+        m = x + arm / 2 - t / 2
+        return [bar, [m, y, 0, m + t, y + arm, h]], []
+    return [bar, [x, y, 0, x + t, y + arm, h], [x + arm - t, y, 0, x + arm, y + arm, h]], []
+
+
+def make_map(env_id, seed=None, wall_heights=None):
+    """Env 1, 2 or 3 (§5.1, Fig. 11). seed=None gives the fixed paper map; another seed an
+    unseen map of the same class. wall_heights overrides the cross-map wall heights."""
+    if env_id not in PAPER_MAPS:
+        raise ValueError(f"make_map: unknown env id {env_id!r} (choose 1, 2 or 3)")
+    spec = PAPER_MAPS[env_id]
+    heights = spec["wall_heights"] if wall_heights is None else tuple(wall_heights)
+    if len(heights) != len(spec["wall_heights"]):
+        raise ValueError(f"make_map: env {env_id} has {len(spec['wall_heights'])} cross-map walls")
+    rng = np.random.default_rng(spec["seed"] if seed is None else seed + 7919 * env_id)
+    X, Y = MAP_SIZE[:2]
+    # Cross-map walls: thin in x, spanning the whole map in y, so every route from start
+    # to goal crosses each of them (two walls are parallel: two separate hops).
+    bands = [(20.0, 28.0)] if len(heights) == 1 else [(15.0, 21.0), (29.0, 35.0)]
+    boxes = []
+    for (lo, hi), h in zip(bands, heights):
+        x = rng.uniform(lo, hi)
+        boxes.append([x, 0, 0, x + WALL_THICKNESS, Y, h])
+    walls = list(range(len(boxes)))
+    cylinders = []
+    m = Map(boxes, cylinders, walls, name=f"env{env_id}")
+    fp = m._footprint(0.1)
+    centres = rng.uniform(8.0, 42.0, (spec["clusters"], 2))
+    points = np.array([START[:2], GOAL[:2]])
+    while fp.mean() < spec["density"]:
+        b, c = _random_obstacle(rng, centres[rng.integers(len(centres))])
+        part = Map(b, c)
+        lo = np.vstack([part.boxes[:, :2], part.cylinders[:, :2] - part.cylinders[:, 2:3]])
+        hi = np.vstack([part.boxes[:, 3:5], part.cylinders[:, :2] + part.cylinders[:, 2:3]])
+        gap = np.maximum(0, np.maximum(lo[None] - points[:, None], points[:, None] - hi[None]))
+        wall_lo, wall_hi = m.boxes[walls, :2] - 1.0, m.boxes[walls, 3:5] + 1.0
+        touches_wall = ((lo[:, None] <= wall_hi[None]) & (hi[:, None] >= wall_lo[None])).all(-1).any()
+        if (lo.min() < 0.5 or hi.max() > X - 0.5 or touches_wall
+                or np.hypot(gap[..., 0], gap[..., 1]).min() < CLEAR_ZONE):
+            continue
+        boxes += b
+        cylinders += c
+        fp |= part._footprint(0.1)
+    return Map(boxes, cylinders, walls, name=f"env{env_id}" + ("" if seed is None else f"-seed{seed}"))
+
+
+# --------------------------------------------------------------------------------------
+# §4.1: the Markov decision process. One small function per reward term (Eq. 10-17).
+# --------------------------------------------------------------------------------------
+def r_distance(D_prev, D, eta):
+    return eta * (D_prev - D)                                 # Eq. 10
+
+
+def r_altitude(z, lam_alt, delta):
+    return -lam_alt * np.maximum(0.0, z - delta)             # Eq. 11
+
+
+def r_collision(collided, mu):
+    return -mu * collided                                     # Eq. 12
+
+
+def r_time(n, k_time):
+    return np.full(n, -k_time)                                # Eq. 13
+
+
+def r_smooth(a, a_prev, xi):
+    return -xi * ((a - a_prev) ** 2).sum(-1)                  # Eq. 14
+
+
+def traversal_bell(m, pos, cfg):
+    """Per cross-map wall (N, W): crossed yet, and L_obstacle * exp(-(z - h_obs)^2 / sigma)
+    of Eq. 15 (L_obstacle = 1 while the uncrossed wall lies within wall_ahead metres)."""
+    along = pos[:, m.wall_axis]                                # (N, W)
+    crossed = (along - m.wall_far) * m.wall_sign > 0
+    ahead = (m.wall_near - along) * m.wall_sign <= cfg.wall_ahead
+    h_obs = m.wall_height + cfg.wall_clearance
+    bell = (~crossed & ahead) * np.exp(-(pos[:, 2:3] - h_obs) ** 2 / cfg.sigma_over)
+    return crossed, bell
+
+
+def traversal_potential(m, pos, cfg):
+    """SPEC §3 decision: Phi(s) = beta * sum over walls of (1 if crossed, else the bell)."""
+    crossed, bell = traversal_bell(m, pos, cfg)
+    return cfg.beta * (crossed + bell).sum(-1)
+
+
+def r_traversal(m, pos, phi_prev, cfg):
+    """Eq. 15. "literal": beta * L_obstacle * bell every step (can be farmed by hovering);
+    "potential": gamma * Phi(s') - Phi(s) (Ng et al. 1999), worth beta once per wall.
+    Returns the reward and Phi(s')."""
+    phi = traversal_potential(m, pos, cfg)
+    if cfg.traversal == "literal":
+        return cfg.beta * traversal_bell(m, pos, cfg)[1].sum(-1), phi
+    return cfg.gamma * phi - phi_prev, phi
+
+
+def r_terminal(success, r_goal):
+    return r_goal * success                                   # Eq. 16
+
+
+TOTALS = ("steps", "return", "path_length", "flight_length", "ground_length", "energy_J",
+          "mode_switches", "smoothness")
+
+
+class AmphibiousEnv:
+    """num_envs robots on one map, stepped together, in the conventions of Gymnasium's
+    vector environments with same-step autoreset: an env whose episode ends this step is
+    reset in the same call; its last observation is info["final_obs"], its episode's
+    totals info["final"]. Every array is shaped (num_envs, ...).
+
+    info["episode"]  running totals of the episode in progress (TOTALS)
+    info["final"]    for envs with info["done"]: the finished episode's TOTALS, success,
+                     collision, truncated, and its final position
+    info["position"] positions after the step (a reset env's new start)
+    """
+    obs_dim, act_dim = OBS_DIM, ACT_DIM
+
+    def __init__(self, env_id=3, num_envs=16, seed=0, **overrides):
+        known = {f.name for f in fields(EnvConfig)}
+        unknown = set(overrides) - known
+        if unknown:
+            raise ValueError(f"AmphibiousEnv: unknown option(s) {sorted(unknown)}")
+        if int(num_envs) < 1:
+            raise ValueError(f"AmphibiousEnv: num_envs must be at least 1, got {num_envs}")
+        self.cfg = EnvConfig(**overrides)
+        if self.cfg.traversal not in ("potential", "literal"):
+            raise ValueError(f"AmphibiousEnv: traversal must be 'potential' or 'literal', got {self.cfg.traversal!r}")
+        self.map = env_id if isinstance(env_id, Map) else make_map(env_id)
+        self.num_envs, self.max_steps = int(num_envs), self.cfg.max_steps
+        self.obs_scale = np.concatenate([                     # SPEC §3: fixed scaling
+            self.map.size, [self.cfg.v_air] * 3, self.map.size,
+            [np.linalg.norm(self.map.size)], [self.cfg.lidar_range] * 11])
+        self._seed = seed
+        self.reset(seed)
+
+    # -- episode starts ----------------------------------------------------------------
+    def _free_ground_points(self, centre, radius, n):
+        """n free ground points drawn uniformly in a disc (radius 0 gives the centre)."""
+        pts = np.repeat(np.asarray(centre, float)[None], n, 0)
+        todo = np.arange(n) if radius > 0 else []
+        for _ in range(100):
+            if len(todo) == 0:
+                return pts
+            r, ang = radius * np.sqrt(self.rng.random(len(todo))), self.rng.uniform(0, 2 * np.pi, len(todo))
+            cand = np.asarray(centre, float) + np.stack([r * np.cos(ang), r * np.sin(ang), 0 * r], -1)
+            ok = ~self.map.occupied(cand)
+            pts[todo[ok]] = cand[ok]
+            todo = todo[~ok]
+        raise RuntimeError("AmphibiousEnv: no free start point found near %s" % (centre,))
+
+    def _wall_front_points(self, n):
+        """Exploring starts: free ground points up to explore_range in front of a randomly
+        chosen cross-map wall, at least 1 m from any obstacle."""
+        m, pts = self.map, np.empty((n, 3))
+        todo = np.arange(n)
+        ring = 1.0 * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 0]])
+        for _ in range(200):
+            if len(todo) == 0:
+                return pts
+            w = self.rng.integers(len(m.walls), size=len(todo))
+            cand = np.column_stack([self.rng.uniform(1, m.size[0] - 1, len(todo)),
+                                    self.rng.uniform(1, m.size[1] - 1, len(todo)), np.zeros(len(todo))])
+            gap = self.rng.uniform(1.0, self.cfg.explore_range, len(todo))
+            cand[np.arange(len(todo)), m.wall_axis[w]] = m.wall_near[w] - m.wall_sign[w] * gap
+            ok = ~self.map.occupied(cand[:, None] + ring).any(1)
+            pts[todo[ok]] = cand[ok]
+            todo = todo[~ok]
+        raise RuntimeError("AmphibiousEnv: no free exploring start found")
+
+    def _reset_envs(self, idx):
+        n = len(idx)
+        start = self._free_ground_points(self.map.start, self.cfg.start_jitter, n)
+        if self.cfg.explore_starts > 0 and len(self.map.walls):
+            explore = self.rng.random(n) < self.cfg.explore_starts
+            if explore.any():
+                start[explore] = self._wall_front_points(int(explore.sum()))
+        self.goal[idx] = self._free_ground_points(self.map.goal, self.cfg.goal_jitter, n)
+        self.pos[idx], self.vel[idx], self.prev_a[idx] = start, 0.0, 0.0
+        to_goal = self.goal[idx] - start
+        self.heading[idx] = np.arctan2(to_goal[:, 1], to_goal[:, 0])
+        self.freeze[idx] = 0
+        self.D[idx] = np.linalg.norm(to_goal, axis=1)
+        self.phi[idx] = traversal_potential(self.map, start, self.cfg)
+        self.sq_change[idx] = 0.0
+        for key in TOTALS:
+            self.totals[key][idx] = 0.0
+
+    def reset(self, seed=None):
+        """Start every env's episode. A seed re-seeds the env's one random generator."""
+        if seed is not None:
+            self._seed = seed
+        self.rng = np.random.default_rng(self._seed if seed is None else seed)
+        n = self.num_envs
+        self.pos, self.vel, self.prev_a, self.goal = (np.zeros((n, 3)) for _ in range(4))
+        self.heading, self.D, self.phi, self.sq_change = (np.zeros(n) for _ in range(4))
+        self.freeze = np.zeros(n, int)
+        self.totals = {key: np.zeros(n) for key in TOTALS}
+        self._reset_envs(np.arange(n))
+        return self._observe(), self._info(np.zeros(n, bool))
+
+    # -- sensing (§4.1.1) --------------------------------------------------------------
+    def lidar(self, pos, heading):
+        """The 11 ray distances from each position, in the heading frame."""
+        ang = heading[:, None] + LIDAR_ANGLES[:, 0]
+        dirs = np.empty(ang.shape + (3,))
+        dirs[..., 0] = LIDAR_COS_EL * np.cos(ang)
+        dirs[..., 1] = LIDAR_COS_EL * np.sin(ang)
+        dirs[..., 2] = LIDAR_SIN_EL
+        return self.map.raycast(pos[:, None, :], dirs, self.cfg.lidar_range)
+
+    def _observe(self, pos=None, vel=None, goal=None, heading=None):
+        """The 21 scaled numbers of §4.1.1 for the given states (default: the current)."""
+        if pos is None:
+            pos, vel, goal, heading = self.pos, self.vel, self.goal, self.heading
+        delta = goal - pos                                     # Eq. 8
+        D = np.sqrt((delta * delta).sum(1, keepdims=True))     # Eq. 9
+        raw = np.hstack([pos, vel, delta, D, self.lidar(pos, heading)])
+        return (raw / self.obs_scale).astype(np.float32)
+
+    # -- dynamics and reward (§2, §4.1.3) ----------------------------------------------
+    def step(self, actions):
+        c, m, n = self.cfg, self.map, self.num_envs
+        a = np.asarray(actions, dtype=float)
+        if a.shape != (n, ACT_DIM):
+            raise ValueError(f"AmphibiousEnv.step: actions must have shape ({n}, 3), got {a.shape}")
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a).all(1))
+            raise ValueError(f"AmphibiousEnv.step: actions contain NaN or infinite values (envs {bad[:8].tolist()})")
+        a = clip_actions(a)
+        p0 = self.pos
+        flying0 = p0[:, 2] > c.flight_z
+        moving = self.freeze == 0                              # §2.1: frozen while folding
+        speed = np.where(flying0, c.v_air, c.v_ground) * moving
+        p1 = p0 + a * speed[:, None] * c.dt                    # v = a * v_max(mode)
+        p1[:, 2] = np.maximum(p1[:, 2], 0.0)                   # the floor clamps z >= 0
+        seg = p1 - p0
+        length = np.linalg.norm(seg, axis=1)
+        # Swept collision check: the first hit on the segment travelled this step.
+        go = length > 1e-12
+        dirs = np.where(go[:, None], seg, [1.0, 0.0, 0.0])
+        hit = m.raycast(p0, dirs, np.where(go, length, 0.0))
+        collided = go & (hit < length - 1e-9)
+        if collided.any():
+            p1[collided] = p0[collided] + dirs[collided] / length[collided, None] * hit[collided, None]
+            length = np.where(collided, hit, length)
+        energy, _, flight_seg = segment_energy(p0, p1, c.c_ground, c.c_air, c.flight_z)  # Eq. 1
+        flying1 = p1[:, 2] > c.flight_z
+        switched = flying1 != flying0
+        self.freeze = np.where(switched, int(round(c.freeze_s / c.dt)), np.maximum(self.freeze - 1, 0))
+        horiz = np.hypot(seg[:, 0], seg[:, 1]) > 1e-9
+        self.heading = np.where(horiz, np.arctan2(seg[:, 1], seg[:, 0]), self.heading)
+        self.pos, self.vel = p1, (p1 - p0) / c.dt
+        D = np.linalg.norm(self.goal - p1, axis=1)
+        success = ~collided & (D <= c.goal_radius)
+        r_over, self.phi = r_traversal(m, p1, self.phi, c)
+        smooth = r_smooth(a, self.prev_a, c.xi)
+        reward = (r_distance(self.D, D, c.eta) + r_altitude(p1[:, 2], c.lam_alt, c.delta)
+                  + r_collision(collided, c.mu) + r_time(n, c.k_time)
+                  + smooth + r_over + r_terminal(success, c.r_goal))  # Eq. 17
+        self.sq_change += ((a - self.prev_a) ** 2).sum(1)
+        self.D, self.prev_a = D, a
+        t = self.totals
+        t["steps"] += 1
+        t["return"] += reward
+        t["path_length"] += length
+        t["flight_length"] += np.where(flight_seg, length, 0.0)
+        t["ground_length"] += np.where(flight_seg, 0.0, length)
+        t["energy_J"] += energy
+        t["mode_switches"] += switched
+        t["smoothness"] = self.sq_change / t["steps"]        # mean ||a_t - a_{t-1}||^2
+        terminated = success | collided
+        truncated = ~terminated & (t["steps"] >= c.max_steps)
+        done = terminated | truncated
+        final = dict({k: v.copy() for k, v in t.items()}, success=success, collision=collided,
+                     truncated=truncated, position=p1.copy())
+        idx = np.flatnonzero(done)
+        if len(idx):      # same-step autoreset: one LiDAR cast for the new and the final states
+            last = [v[idx] for v in (self.pos, self.vel, self.goal, self.heading)]
+            self._reset_envs(idx)
+            both = self._observe(*(np.concatenate([v, w]) for v, w in
+                                   zip((self.pos, self.vel, self.goal, self.heading), last)))
+            obs, final_obs = both[:n], both[:n].copy()
+            final_obs[idx] = both[n:]
+        else:
+            obs = self._observe()
+            final_obs = obs.copy()
+        info = self._info(done)
+        info.update(final=final, final_obs=final_obs)
+        return obs, reward, terminated, truncated, info
+
+    def _info(self, done):
+        return {"done": done, "episode": {k: v.copy() for k, v in self.totals.items()},
+                "position": self.pos.copy()}
+
+
+# --------------------------------------------------------------------------------------
+# SPEC §6: the energy-optimal planner, the lower bound for every learned policy.
+# Shortest paths under the Eq. 1 cost on a voxel lattice with 26 neighbours.
+# --------------------------------------------------------------------------------------
+OFFSETS = [o for o in np.ndindex(3, 3, 3) if o != (1, 1, 1)]
+OFFSETS = [tuple(int(v) - 1 for v in o) for o in OFFSETS if tuple(int(v) - 1 for v in o) > (0, 0, 0)]
+
+
+def _shift(o, shape):
+    """Slices (src, dst) so that dst node = src node + o on a lattice of this shape."""
+    src = tuple(slice(max(0, -k), n - max(0, k)) for k, n in zip(o, shape))
+    dst = tuple(slice(max(0, k), n - max(0, -k)) for k, n in zip(o, shape))
+    return src, dst
+
+
+def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=False, cfg=None):
+    """The lowest-energy collision-free path from start to goal on a lattice of this
+    resolution: 26 neighbours, each edge costing its length times C_air if either end
+    is above flight_z, else C_ground (Eq. 1). Only levels up to just above the tallest
+    obstacle are kept (flying higher only adds length). Distances are Dijkstra's,
+    computed by vectorised Bellman-Ford relaxation until nothing changes.
+    Returns dict(path (k, 3) or None, energy_J, length, flight_length, ground_length)."""
+    cfg = cfg or EnvConfig()
+    res = float(resolution)
+    if not res > 0:
+        raise ValueError(f"plan_energy_optimal: resolution must be > 0, got {resolution}")
+    tops = np.concatenate([m.boxes[:, 5], m.cylinders[:, 4], [0.0]])
+    nx, ny = (int(round(s / res)) + 1 for s in m.size[:2])
+    nz = 1 if ground_only else min(int(m.size[2] / res) + 1, int(tops.max() / res) + 2)
+    shape = (nx, ny, nz)
+    grid = np.stack(np.meshgrid(*(np.arange(k) * res for k in shape), indexing="ij"), -1)
+    free = ~m.occupied(grid)
+    margin = 1.01 * res * math.sqrt(3)                         # the longest edge
+    grown = Map(m.boxes + np.repeat([-margin, margin], 3),
+                m.cylinders + np.array([0, 0, margin, -margin, margin]), size=m.size)
+    near = grown.occupied(grid)                                 # edges here need a ray test
+    edges = []
+    for o in OFFSETS:
+        if ground_only and o[2] != 0:
+            continue
+        src, dst = _shift(o, shape)
+        ok = free[src] & free[dst]
+        test = ok & (near[src] | near[dst])
+        length = res * math.sqrt(sum(k * k for k in o))
+        if test.any():
+            p = grid[src][test]
+            blocked = np.zeros(len(p), bool)
+            for i in range(0, len(p), 8192):
+                q = p[i:i + 8192]
+                blocked[i:i + 8192] = m.raycast(q, np.broadcast_to(o, q.shape), length) < length - 1e-9
+            ok[test] = ~blocked
+        flying = (grid[src][..., 2] > cfg.flight_z) | (grid[dst][..., 2] > cfg.flight_z)
+        cost = np.where(ok, length * np.where(flying, cfg.c_air, cfg.c_ground), np.inf)
+        edges.append((o, src, dst, cost))
+
+    def node(p):
+        ijk = tuple(int(round(v / res)) for v in p)
+        if not all(0 <= i < n for i, n in zip(ijk, shape)) or not free[ijk]:
+            raise ValueError(f"plan_energy_optimal: {tuple(p)} is not a free lattice point")
+        return ijk
+
+    s, g = node(m.start if start is None else start), node(m.goal if goal is None else goal)
+    dist = np.full(shape, np.inf)
+    dist[s] = 0.0
+    while True:
+        before = dist.copy()
+        for o, src, dst, cost in edges:
+            np.minimum(dist[dst], dist[src] + cost, out=dist[dst])
+            np.minimum(dist[src], dist[dst] + cost, out=dist[src])
+        if np.array_equal(before, dist):
+            break
+    if not np.isfinite(dist[g]):
+        return dict(path=None, energy_J=np.inf, length=np.inf, flight_length=np.inf, ground_length=np.inf)
+    path = [g]
+    while path[-1] != s:                      # walk back along edges that are tight
+        v, best = path[-1], None
+        for o, src, dst, cost in edges:
+            for sign in (1, -1):
+                u = tuple(a - sign * k for a, k in zip(v, o))
+                if not all(0 <= i < n for i, n in zip(u, shape)):
+                    continue
+                lo = u if sign == 1 else v     # cost is stored at the edge's lower end
+                c = cost[tuple(i - sl.start for i, sl in zip(lo, src))]
+                if best is None or dist[u] + c < best[0]:
+                    best = (dist[u] + c, u)
+        path.append(best[1])
+    pts = np.array(path[::-1], float) * res
+    energy, seg_len, flying = segment_energy(pts[:-1], pts[1:], cfg.c_ground, cfg.c_air, cfg.flight_z)
+    return dict(path=pts, energy_J=float(energy.sum()), length=float(seg_len.sum()),
+                flight_length=float(seg_len[flying].sum()), ground_length=float(seg_len[~flying].sum()))
+
+
+# --------------------------------------------------------------------------------------
+# Pictures (Fig. 11, and the paths of Fig. 14-16) and the command line.
+# --------------------------------------------------------------------------------------
+def draw_map(ax, m):
+    """Draw a map on a matplotlib 3D axis: obstacles, cross-map walls, start and goal."""
+    b = m.boxes
+    is_wall = np.isin(np.arange(len(b)), m.walls)
+    for sel, colour in ((~is_wall, "#9aa5b1"), (is_wall, "#c0504d")):
+        if sel.any():
+            ax.bar3d(b[sel, 0], b[sel, 1], b[sel, 2], *(b[sel, 3:] - b[sel, :3]).T,
+                     color=colour, alpha=0.55, shade=True, edgecolor="none")
+    ang = np.linspace(0, 2 * np.pi, 24)
+    for cx, cy, r, z0, z1 in m.cylinders:
+        ax.plot_surface(cx + r * np.cos(ang)[None].repeat(2, 0), cy + r * np.sin(ang)[None].repeat(2, 0),
+                        np.array([[z0], [z1]]).repeat(24, 1), color="#7f8c9a", alpha=0.6, linewidth=0)
+    ax.scatter(*m.start, color="red", s=40, label="start")
+    ax.scatter(*m.goal, color="red", marker="*", s=160, label="goal")
+    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, m.size[2]),
+           xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
+    ax.set_box_aspect(m.size / m.size[0])
+
+
+def draw_path(ax, path, label, ground="#2e8b57", flight="#1f5fbf", flight_z=0.2, **kw):
+    """Draw a path (k, 3) with ground and flight segments in different colours."""
+    path = np.asarray(path, float)
+    fly = (path[:-1, 2] > flight_z) | (path[1:, 2] > flight_z)
+    for i in range(len(fly)):
+        ax.plot(*path[i:i + 2].T, color=flight if fly[i] else ground, **kw,
+                label=label if i == 0 else None)
+
+
+def _bench():
+    print("env steps per second, random actions, Env 3 (one core):")
+    for n in (1, 16, 256):
+        env = AmphibiousEnv(3, num_envs=n, seed=0)
+        rng = np.random.default_rng(0)
+        acts = rng.uniform(-1, 1, (64, n, 3))
+        steps, t0 = 0, time.perf_counter()
+        while time.perf_counter() - t0 < 3.0:
+            env.step(acts[steps % 64])
+            steps += 1
+        rate = steps * n / (time.perf_counter() - t0)
+        print(f"  {n:4d} envs: {rate:10,.0f} env-steps/s")
+    for env_id in (1, 2, 3):
+        m = make_map(env_id)
+        t0 = time.perf_counter()
+        plan = plan_energy_optimal(m, 0.5)
+        print(f"planner, Env {env_id} at 0.5 m: {time.perf_counter() - t0:.2f} s, "
+              f"{plan['energy_J'] / 1000:.2f} kJ, path {plan['length']:.1f} m "
+              f"(flight {plan['flight_length']:.1f} m)")
+
+
+def _plot(env_id, filename, map_seed=None):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    m = make_map(env_id, map_seed)
+    plan = plan_energy_optimal(m, 0.5)
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    draw_map(ax, m)
+    draw_path(ax, plan["path"], "optimal planner", linewidth=2)
+    ax.set_title(f"Env {env_id}: optimal {plan['energy_J'] / 1000:.2f} kJ, "
+                 f"{plan['length']:.1f} m ({plan['flight_length']:.1f} m flown)")
+    ax.legend(loc="upper left")
+    fig.savefig(filename, dpi=120, bbox_inches="tight")
+    print(f"wrote {filename}")
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description="The land-air amphibious environment: benchmark or picture.")
+    p.add_argument("--bench", action="store_true", help="measure env steps/s (1, 16, 256 envs) and planner time")
+    p.add_argument("--plot", nargs=2, metavar=("N", "FILE"), help="draw map N (1, 2 or 3) and its optimal path to FILE")
+    p.add_argument("--map-seed", type=int, default=None, help="with --plot: an unseen map of that class")
+    args = p.parse_args(argv)
+    if args.plot:
+        if args.plot[0] not in ("1", "2", "3"):
+            p.error(f"--plot: unknown env id {args.plot[0]!r} (choose 1, 2 or 3)")
+        _plot(int(args.plot[0]), args.plot[1], args.map_seed)
+    elif args.bench:
+        _bench()
+    else:
+        p.print_help()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,394 @@
+"""Tests of the kit, each an executable example with numbers: `python -m pytest -q`.
+
+Part 1 checks env.py (geometry, physics, energy, reward, maps, planner); part 2 checks
+ippo.py (GAE, the clipped loss, OU noise, the GRU replay, attention, DDPG, learning).
+"""
+import math
+
+import numpy as np
+import pytest
+
+import env
+from env import AmphibiousEnv, Map, make_map, plan_energy_optimal
+
+# --------------------------------------------------------------------------------------
+# Part 1: env.py
+# --------------------------------------------------------------------------------------
+BOX = [10, 10, 0, 12, 12, 3]                  # a 2 x 2 x 3 m box
+CYL = [20, 20, 1.0, 0, 2]                      # a cylinder of radius 1 m, 2 m tall
+TINY_MAP = Map(boxes=[BOX], cylinders=[CYL])
+
+
+def cast(origin, direction, max_range=50.0, m=TINY_MAP):
+    return float(m.raycast(np.array([origin], float), np.array([direction], float), max_range)[0])
+
+
+@pytest.mark.parametrize("origin, direction, expected", [
+    ((5, 11, 1), (1, 0, 0), 5.0),                          # box face
+    ((11, 15, 1), (0, -1, 0), 3.0),                        # box face from the other side
+    ((15, 20, 1), (1, 0, 0), 4.0),                         # cylinder side, head on
+    ((17, 17, 1), (1, 1, 0), 3 * math.sqrt(2) - 1.0),      # cylinder side, diagonal
+    ((20, 20, 5), (0, 0, -1), 3.0),                        # cylinder top (cap)
+    ((18, 20, 4), (1, 0, -1), 2 * math.sqrt(2)),           # cylinder cap, oblique
+    ((45, 30, 1), (1, 0, 0), 5.0),                         # side boundary x = 50
+    ((30, 3, 1), (0, -1, 0), 3.0),                         # side boundary y = 0
+    ((30, 30, 15), (0, 0, 1), 5.0),                        # ceiling
+    ((30, 30, 1), (0, 0, -1), 50.0),                       # the floor reads free (max range)
+    ((30, 30, 1), (1, 0, -1), 50.0),                       # ... also at a slant
+    ((10, 5, 1), (0, 1, 0), 5.0),                          # axis-parallel, in the face plane
+    ((9.99, 5, 1), (0, 1, 0), 45.0),                       # ... just outside it: boundary
+    ((11, 11, 1), (1, 0, 0), 0.0),                         # starting inside a box
+    ((20.5, 20, 1), (0, 0, 1), 0.0),                       # starting inside a cylinder
+    ((5, 11, 1), (-1, 0, 0), 5.0),                         # away from the box: boundary
+])
+def test_raycast_against_hand_computed_distances(origin, direction, expected):
+    assert cast(origin, direction) == pytest.approx(expected, abs=1e-9)
+
+
+def test_raycast_caps_at_max_range_and_floor_beyond_obstacle():
+    assert cast((5, 11, 1), (1, 0, 0), max_range=4.0) == 4.0
+    # A downward slant that meets the floor (at 1.41 m) before the box (5 m away) is free.
+    assert cast((5, 11, 1), (1, 0, -1), max_range=10.0) == 10.0
+
+
+def test_raycast_agrees_with_ray_marching_on_env3():
+    """Exact intersections against a brute-force march in 1 mm steps on a paper map."""
+    m = make_map(3)
+    rng = np.random.default_rng(1)
+    n = 300
+    o = np.column_stack([rng.uniform(0, 50, n), rng.uniform(0, 50, n), rng.choice([0.0, 0.7, 1.6, 3.0], n)])
+    d = rng.normal(size=(n, 3))
+    d[::7, 2] = 0.0                                                    # horizontal rays
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    ts = np.linspace(0, 10, 10001)
+    pts = o[:, None] + ts[None, :, None] * d[:, None]
+    occ, below = m.occupied(pts), pts[..., 2] < 0
+    march = np.array([10.0 if below[i].any() and (not occ[i].any() or below[i].argmax() < occ[i].argmax())
+                      else (ts[occ[i].argmax()] if occ[i].any() else 10.0) for i in range(n)])
+    got = m.raycast(o, d, 10.0)
+    assert (got < 10).sum() > 50                                       # many rays hit something
+    np.testing.assert_allclose(got, march, atol=1.01e-3)
+
+
+def test_lidar_grouped_rays_equal_flat_rays():
+    e = AmphibiousEnv(3, num_envs=2, seed=0)
+    rng = np.random.default_rng(2)
+    pos = np.column_stack([rng.uniform(0, 50, 64), rng.uniform(0, 50, 64), rng.uniform(0, 3, 64)])
+    heading = rng.uniform(-np.pi, np.pi, 64)
+    grouped = e.lidar(pos, heading)
+    ang = heading[:, None] + env.LIDAR_ANGLES[:, 0]
+    el = env.LIDAR_ANGLES[:, 1]
+    dirs = np.stack([np.cos(el) * np.cos(ang), np.cos(el) * np.sin(ang), np.sin(el) + 0 * ang], -1)
+    flat = e.map.raycast(np.repeat(pos, 11, 0), dirs.reshape(-1, 3), 10.0).reshape(64, 11)
+    np.testing.assert_array_equal(grouped, flat)
+
+
+def test_lidar_is_in_the_heading_frame():
+    """A box 3 m ahead reads 3 on the front ray; after turning to +y it is on the right."""
+    m = Map(boxes=[[13, 9, 0, 14, 11, 5]], start=(10, 10, 0), goal=(40, 10, 0))
+    e = AmphibiousEnv(m, num_envs=1)
+    obs, _ = e.reset()
+    lidar = obs[0, 10:] * 10.0
+    assert lidar[0] == pytest.approx(3.0, abs=1e-6)                   # front
+    assert lidar[1] == pytest.approx(10.0) and lidar[2] == pytest.approx(10.0)
+    obs, *_ = e.step(np.array([[0.0, 1.0, 0.0]]))                     # drive 1 m toward +y
+    lidar = obs[0, 10:] * 10.0
+    assert lidar[2] == pytest.approx(3.0, abs=1e-6)                   # the box is now right
+    assert lidar[0] == pytest.approx(10.0)
+
+
+def test_map_occupancy_is_closed_and_bounded():
+    pts = [(11, 11, 1), (12, 12, 3), (12.01, 11, 1), (20, 20.999, 2), (25, 25, 0), (-0.1, 5, 1), (5, 5, 20.1)]
+    assert TINY_MAP.occupied(np.array(pts)).tolist() == [True, True, False, True, False, True, True]
+
+
+# -- the robot: speeds, collisions, energy, freeze --------------------------------------
+OPEN = Map(start=(5, 25, 0), goal=(45, 25, 0))
+
+
+def drive(e, action, steps):
+    out = []
+    for _ in range(steps):
+        out.append(e.step(np.tile(action, (e.num_envs, 1))))
+    return out
+
+
+def test_ground_and_flight_energy_for_10_m():
+    e = AmphibiousEnv(OPEN, num_envs=1)
+    *_, (obs, r, term, trunc, info) = drive(e, [1.0, 0, 0], 10)      # 10 m at 1 m/s
+    assert info["episode"]["ground_length"][0] == pytest.approx(10.0)
+    assert info["episode"]["energy_J"][0] == pytest.approx(464.0)
+    air = AmphibiousEnv(Map(start=(5, 25, 3), goal=(45, 25, 0)), num_envs=1)
+    *_, (obs, r, term, trunc, info) = drive(air, [1.0, 0, 0], 5)     # 10 m at 2 m/s
+    assert info["position"][0].tolist() == pytest.approx([15, 25, 3])
+    assert info["episode"]["flight_length"][0] == pytest.approx(10.0)
+    assert info["episode"]["energy_J"][0] == pytest.approx(2703.0)
+
+
+def test_two_metre_flight_step_into_a_thin_wall_collides():
+    wall = Map(boxes=[[10, 0, 0, 10.5, 50, 5]], walls=[0], start=(9.0, 25, 3), goal=(40, 25, 0))
+    e = AmphibiousEnv(wall, num_envs=1)
+    obs, r, term, trunc, info = e.step(np.array([[1.0, 0, 0]]))      # 9.0 -> 11.0 crosses the wall
+    assert term[0] and info["final"]["collision"][0] and not info["final"]["success"][0]
+    assert info["final"]["position"][0].tolist() == pytest.approx([10.0, 25, 3])  # stopped at the face
+    assert info["final"]["path_length"][0] == pytest.approx(1.0)
+    assert r[0] < -100 + 5                                            # the collision penalty
+    assert info["position"][0].tolist() == pytest.approx([9.0, 25, 3])  # autoreset to the start
+
+
+def test_leaving_the_map_is_a_collision():
+    e = AmphibiousEnv(Map(start=(0.5, 25, 0), goal=(45, 25, 0)), num_envs=1)
+    _, r, term, _, info = e.step(np.array([[-1.0, 0, 0]]))
+    assert term[0] and info["final"]["collision"][0]
+
+
+def test_mode_change_freezes_the_robot_for_two_seconds():
+    e = AmphibiousEnv(OPEN, num_envs=1)
+    _, _, _, _, info = e.step(np.array([[0, 0, 1.0]]))               # take off: z 0 -> 1 m
+    assert info["position"][0, 2] == pytest.approx(1.0)
+    assert info["episode"]["mode_switches"][0] == 1
+    for _ in range(2):                                                # 2 s of folding tracks
+        _, _, _, _, info = e.step(np.array([[1.0, 0, 0]]))
+        assert info["position"][0].tolist() == pytest.approx([5, 25, 1.0])
+    _, _, _, _, info = e.step(np.array([[1.0, 0, 0]]))               # now it flies at 2 m/s
+    assert info["position"][0].tolist() == pytest.approx([7, 25, 1.0])
+    free = AmphibiousEnv(OPEN, num_envs=1, freeze_s=0.0)
+    free.step(np.array([[0, 0, 1.0]]))
+    _, _, _, _, info = free.step(np.array([[1.0, 0, 0]]))
+    assert info["position"][0].tolist() == pytest.approx([7, 25, 1.0])
+
+
+def test_actions_are_clipped_into_the_unit_ball_and_nan_is_refused():
+    e = AmphibiousEnv(OPEN, num_envs=2)
+    _, _, _, _, info = e.step(np.array([[5.0, 0, 0], [1.0, 1.0, 0]]))
+    step = info["position"] - np.array([[5, 25, 0], [5, 25, 0]])
+    assert step[0].tolist() == pytest.approx([1, 0, 0])              # clipped to 1
+    assert np.linalg.norm(step[1]) == pytest.approx(1.0)             # (1, 1) scaled to norm 1
+    for bad in (np.nan, np.inf):
+        with pytest.raises(ValueError, match="NaN or infinite"):
+            e.step(np.array([[bad, 0, 0], [0, 0, 0]]))
+    with pytest.raises(ValueError, match="shape"):
+        e.step(np.zeros((3, 3)))
+
+
+# -- the reward, term by term ------------------------------------------------------------
+def test_each_reward_term_against_a_hand_computation():
+    assert env.r_distance(10.0, 9.0, 1.0) == 1.0                     # Eq. 10
+    assert env.r_altitude(np.array([0.1, 2.2]), 5.0, 0.2).tolist() == [0.0, -10.0]  # Eq. 11
+    assert env.r_collision(np.array([True, False]), 100.0).tolist() == [-100.0, 0.0]  # Eq. 12
+    assert env.r_time(2, 0.1).tolist() == [-0.1, -0.1]               # Eq. 13
+    assert env.r_smooth(np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]), 0.1)[0] == pytest.approx(-0.2)
+    assert env.r_terminal(np.array([True]), 800.0)[0] == 800.0        # Eq. 16
+    # Eq. 15 bell at h_obs = 1.5 + 0.5 m: exp(-(z - 2)^2 / 0.5).
+    m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
+    cfg = env.EnvConfig()
+    pos = np.array([[16.0, 25, 2.0], [16.0, 25, 3.0], [14.0, 25, 2.0], [21.0, 25, 0.0]])
+    crossed, bell = env.traversal_bell(m, pos, cfg)
+    assert crossed[:, 0].tolist() == [False, False, False, True]
+    np.testing.assert_allclose(bell[:, 0], [1.0, math.exp(-2.0), 0.0, 0.0])  # 6 m away: L = 0
+    np.testing.assert_allclose(env.traversal_potential(m, pos, cfg), [50, 50 * math.exp(-2), 0, 50])
+
+
+def test_a_step_reward_is_the_sum_of_the_terms():
+    """A flight step toward the goal, action change from (0,0,0): Eq. 17 by hand."""
+    e = AmphibiousEnv(Map(start=(5, 25, 3), goal=(45, 25, 0)), num_envs=1)
+    _, r, *_ = e.step(np.array([[0.6, 0.0, 0.8]]))                   # moves (1.2, 0, 1.6)
+    d0, d1 = math.hypot(40, 3), math.hypot(38.8, 4.6)
+    expected = (d0 - d1) - 5.0 * (4.6 - 0.2) - 0.1 - 0.1 * (0.36 + 0.64)
+    assert r[0] == pytest.approx(expected)
+    _, r, term, _, info = AmphibiousEnv(Map(start=(44.5, 25, 0), goal=(45, 25, 0)), 1).step(np.array([[1.0, 0, 0]]))
+    assert term[0] and info["final"]["success"][0]                    # 0.5 m from the goal
+    assert r[0] == pytest.approx(0.5 - 0.5 - 0.1 - 0.1 + 800)        # D 0.5 -> 0.5 (overshoot)
+
+
+# -- the obstacle-traversal term: the potential cannot be farmed, the literal one can -----
+WALL = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
+
+
+def scripted_return(traversal, policy, steps=800):
+    """One episode of a scripted policy a(pos, t) on the wall map; returns (return, success)."""
+    e = AmphibiousEnv(WALL, num_envs=1, traversal=traversal)
+    pos = e.pos.copy()
+    for t in range(steps):
+        _, _, _, _, info = e.step(policy(pos[0], t)[None])
+        if info["done"][0]:
+            return info["final"]["return"][0], bool(info["final"]["success"][0])
+        pos = info["position"]
+    raise AssertionError("episode did not end")
+
+
+def climb_to(p, z):   # vertical action that reaches height z without overshooting
+    speed = 2.0 if p[2] > 0.2 else 1.0
+    return np.clip((z - p[2]) / speed, -1.0, 1.0)
+
+
+def hop(p, t):        # drive, climb to h_obs = 2 m in front of the wall, fly over, land, drive
+    if p[0] < 18.0:
+        return np.array([1.0, 0, 0])
+    if p[0] < 21.5:
+        return np.array([0, 0, climb_to(p, 2.0)]) if p[2] < 2.0 else np.array([1.0, 0, 0])
+    return np.array([0, 0, climb_to(p, 0.0)]) if p[2] > 0 else np.array([1.0, 0, 0])
+
+
+def hover(p, t):      # drive up to the wall, climb to h_obs = 2 m and stay there
+    if p[0] < 18.0:
+        return np.array([1.0, 0, 0])
+    return np.array([0, 0, climb_to(p, 2.0)])
+
+
+def shuttle(p, t):    # toward the wall at h_obs, away from it at 3 m, for the whole episode
+    if p[0] < 16.0 and p[2] < 1.9:
+        return np.array([1.0, 0, 0]) if p[2] < 0.1 or p[0] < 15 else np.array([0, 0, climb_to(p, 2.0)])
+    if p[0] < 15.0 and p[2] < 1.9:
+        return np.array([0, 0, climb_to(p, 2.0)])
+    phase = t % 4     # 2 m toward the wall, up 1 m, 2 m back, down 1 m
+    return [np.array([1.0, 0, 0]), np.array([0, 0, 0.5]), np.array([-1.0, 0, 0]), np.array([0, 0, -0.5])][phase]
+
+
+def test_potential_traversal_term_cannot_be_farmed_and_literal_can():
+    """Measured: potential hop +838, hover -7,282, shuttle -3,367; literal hop +915,
+    hover +32,085, shuttle +8,800 (hovering at h_obs earns 35 x the hop)."""
+    hop_pot, ok = scripted_return("potential", hop)
+    assert ok and hop_pot > 800                                       # reaches the goal
+    hover_pot, _ = scripted_return("potential", hover)
+    shuttle_pot, _ = scripted_return("potential", shuttle)
+    assert hover_pot < -7000 and shuttle_pot < -3000                  # loitering costs
+    hop_lit, ok = scripted_return("literal", hop)
+    hover_lit, _ = scripted_return("literal", hover)
+    shuttle_lit, _ = scripted_return("literal", shuttle)
+    assert ok and hover_lit > 30 * hop_lit and shuttle_lit > 9 * hop_lit  # the literal term is farmed
+
+
+# -- episodes: autoreset, truncation, metrics, seeding, exploring starts -----------------
+def test_autoreset_keeps_the_final_observation_and_totals():
+    e = AmphibiousEnv(OPEN, num_envs=2, max_steps=3)
+    obs0, _ = e.reset()
+    for t in range(3):
+        obs, r, term, trunc, info = e.step(np.array([[1.0, 0, 0], [0.0, 1.0, 0]]))
+    assert trunc.tolist() == [True, True] and not term.any()          # truncated, not terminal
+    assert info["final"]["steps"].tolist() == [3, 3]
+    assert info["final_obs"][0, 0] * 50 == pytest.approx(8.0, abs=1e-5)  # x after 3 m
+    np.testing.assert_array_equal(obs, obs0)                          # the new episode's start
+    assert info["episode"]["steps"].tolist() == [0, 0]
+
+
+def test_episode_totals_add_up_the_steps():
+    e = AmphibiousEnv(3, num_envs=4, seed=3)
+    rng = np.random.default_rng(0)
+    ret, finished = np.zeros(4), 0
+    for _ in range(40):
+        _, r, _, _, info = e.step(rng.uniform(-0.3, 1, (4, 3)))
+        ret += r
+        done = info["done"]
+        np.testing.assert_allclose(info["final"]["return"][done], ret[done])
+        finished += done.sum()
+        ret[done] = 0.0
+        np.testing.assert_allclose(info["episode"]["return"], ret)
+    assert finished > 0
+    ep = info["final"]
+    np.testing.assert_allclose(ep["path_length"], ep["flight_length"] + ep["ground_length"])
+    np.testing.assert_allclose(ep["energy_J"], 46.4 * ep["ground_length"] + 270.3 * ep["flight_length"])
+
+
+def test_same_seed_gives_the_same_episode():
+    def run(seed):
+        e = AmphibiousEnv(2, num_envs=8, seed=seed, start_jitter=1.5, goal_jitter=1.5, explore_starts=0.5)
+        rng = np.random.default_rng(seed)
+        out = [e.reset()[0]]
+        for _ in range(100):
+            obs, r, term, trunc, info = e.step(rng.uniform(-1, 1, (8, 3)))
+            out += [obs, r, term]
+        return out
+    a, b, c = run(5), run(5), run(6)
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c))
+
+
+def test_jittered_and_exploring_starts_are_free_and_where_they_should_be():
+    m = make_map(3)
+    e = AmphibiousEnv(m, num_envs=200, seed=1, start_jitter=1.5, goal_jitter=1.5)
+    assert np.linalg.norm(e.pos - m.start, axis=1).max() <= 1.5 and (e.pos[:, 2] == 0).all()
+    assert np.linalg.norm(e.goal - m.goal, axis=1).max() <= 1.5
+    assert np.linalg.norm(e.pos - m.start, axis=1).std() > 0.2
+    x = AmphibiousEnv(m, num_envs=200, seed=1, explore_starts=1.0)
+    assert not m.occupied(x.pos).any() and (x.pos[:, 2] == 0).all()
+    gap = (m.wall_near[None] - x.pos[:, m.wall_axis]) * m.wall_sign      # metres before each wall
+    front = ((gap >= 1.0) & (gap <= 10.0)).any(1)
+    assert front.all()
+    assert set(np.argmax((gap >= 1.0) & (gap <= 10.0), 1)) == {0, 1}   # both walls used
+
+
+def test_bad_arguments_raise_clear_errors():
+    with pytest.raises(ValueError, match="unknown env id 4"):
+        make_map(4)
+    with pytest.raises(ValueError, match="unknown option"):
+        AmphibiousEnv(1, num_envs=1, etaa=2.0)
+    with pytest.raises(ValueError, match="num_envs"):
+        AmphibiousEnv(1, num_envs=0)
+
+
+# -- the paper maps ------------------------------------------------------------------------
+@pytest.mark.parametrize("env_id, density", [(1, 0.03), (2, 0.04), (3, 0.05)])
+def test_paper_maps_density_clear_zones_and_reachable_goal(env_id, density):
+    m = make_map(env_id)
+    assert density <= m.footprint_density() <= density + 0.01
+    assert len(m.walls) == (1 if env_id == 1 else 2)
+    assert np.ptp(m.wall_height) > 0 or env_id == 1                   # two walls, two heights
+    for centre in (m.start, m.goal):                                   # 3 m clear zones
+        ring = centre + np.stack([3 * np.cos(a := np.linspace(0, 2 * np.pi, 64)), 3 * np.sin(a), 0 * a], -1)
+        disc = centre + np.random.default_rng(0).uniform(-3, 3, (2000, 3)) * [1, 1, 0]
+        disc = disc[np.linalg.norm(disc - centre, axis=1) <= 3]
+        for z in (0.0, 1.0, 4.9):
+            assert not m.occupied(np.vstack([ring, disc]) + [0, 0, z]).any()
+    plan = plan_energy_optimal(m, 0.5)
+    assert plan["path"] is not None and plan["flight_length"] > 0
+    assert plan_energy_optimal(m, 0.5, ground_only=True)["path"] is None
+    others = np.setdiff1d(np.arange(len(m.boxes)), m.walls)
+    for w in m.walls:                                                  # each wall alone cuts
+        alone = Map(m.boxes[np.r_[others, w]], m.cylinders, [len(others)])
+        assert plan_energy_optimal(alone, 0.5, ground_only=True)["path"] is None
+    assert plan_energy_optimal(Map(m.boxes[others], m.cylinders), 0.5, ground_only=True)["path"] is not None
+
+
+def test_unseen_maps_differ_and_keep_the_class():
+    a, b = make_map(3, seed=11), make_map(3, seed=12)
+    assert not np.array_equal(a.boxes, b.boxes)
+    assert 0.05 <= a.footprint_density() <= 0.06 and len(a.walls) == 2
+    np.testing.assert_array_equal(make_map(3).boxes, make_map(3).boxes)
+
+
+# -- the energy-optimal planner --------------------------------------------------------------
+def test_planner_on_an_open_map_drives_the_diagonal():
+    plan = plan_energy_optimal(Map(), 0.5)
+    assert plan["length"] == pytest.approx(40 * math.sqrt(2))
+    assert plan["energy_J"] == pytest.approx(46.4 * 40 * math.sqrt(2)) and plan["flight_length"] == 0
+
+
+def test_planner_hops_a_wall_at_the_cost_the_model_gives():
+    """Over a 1.5 m wall on a 0.5 m lattice, by hand: drive to x = 19.5, climb 1.5 m,
+    one diagonal step to (20, 2), 0.5 m over the top, one diagonal step down to
+    (21, 1.5), descend 1.5 m, drive on: 38.5 m driven, 3 + 0.5 + 2 x 0.707 m flown."""
+    plan = plan_energy_optimal(WALL, 0.5)
+    flight, ground = 3.5 + math.sqrt(2) / 2 * 2, 38.5
+    assert plan["flight_length"] == pytest.approx(flight)
+    assert plan["ground_length"] == pytest.approx(ground)
+    assert plan["energy_J"] == pytest.approx(46.4 * ground + 270.3 * flight)   # 3114.7 J
+    e, length, _ = env.segment_energy(plan["path"][:-1], plan["path"][1:])
+    assert plan["energy_J"] == pytest.approx(e.sum()) and plan["length"] == pytest.approx(length.sum())
+
+
+@pytest.mark.parametrize("env_id", [1, 3])
+def test_planner_path_is_collision_free_and_costed_by_the_model(env_id):
+    m = make_map(env_id)
+    plan = plan_energy_optimal(m, 0.5)
+    p = plan["path"]
+    seg = p[1:] - p[:-1]
+    length = np.linalg.norm(seg, axis=1)
+    free = m.raycast(p[:-1], seg, length)
+    np.testing.assert_allclose(free, length)                            # no segment hits anything
+    assert not m.occupied(p).any()
+    energy = sum(length[i] * (270.3 if max(p[i, 2], p[i + 1, 2]) > 0.2 else 46.4) for i in range(len(seg)))
+    assert plan["energy_J"] == pytest.approx(energy)
+    # A bound by hand: no path is shorter than the straight line, and every path climbs
+    # above the tallest wall and comes down again, so flies at least twice its height.
+    assert plan["energy_J"] >= 46.4 * 40 * math.sqrt(2) + (270.3 - 46.4) * 2 * m.wall_height.max()
