@@ -436,7 +436,6 @@ class AmphibiousEnv:
         self.obs_scale = np.concatenate([                     # SPEC §3: fixed scaling
             self.map.size, [self.cfg.v_air] * 3, self.map.size,
             [np.linalg.norm(self.map.size)], [self.cfg.lidar_range] * 11])
-        self._seed = seed
         self.reset(seed)
 
     # -- episode starts ----------------------------------------------------------------
@@ -492,10 +491,10 @@ class AmphibiousEnv:
             self.totals[key][idx] = 0.0
 
     def reset(self, seed=None):
-        """Start every env's episode. A seed re-seeds the env's one random generator."""
-        if seed is not None:
-            self._seed = seed
-        self.rng = np.random.default_rng(self._seed if seed is None else seed)
+        """Start every env's episode. A seed re-seeds the env's one random generator;
+        without one the generator carries on (as in Gymnasium)."""
+        if seed is not None or not hasattr(self, "rng"):
+            self.rng = np.random.default_rng(seed)
         n = self.num_envs
         self.pos, self.vel, self.prev_a, self.goal = (np.zeros((n, 3)) for _ in range(4))
         self.heading, self.D, self.phi, self.sq_change = (np.zeros(n) for _ in range(4))

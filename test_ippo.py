@@ -302,6 +302,10 @@ def test_same_seed_gives_the_same_episode():
     a, b, c = run(5), run(5), run(6)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
     assert not all(np.array_equal(x, y) for x, y in zip(a, c))
+    e = AmphibiousEnv(1, num_envs=4, seed=0, start_jitter=1.5)
+    first, again = e.reset(seed=9)[0], e.reset(seed=9)[0]
+    np.testing.assert_array_equal(first, again)                       # a seed restarts the generator
+    assert not np.array_equal(e.reset()[0], again)                    # no seed: it carries on
 
 
 def test_jittered_and_exploring_starts_are_free_and_where_they_should_be():
