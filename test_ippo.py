@@ -3,13 +3,22 @@
 Part 1 checks env.py (geometry, physics, energy, reward, maps, planner); part 2 checks
 ippo.py (GAE, the clipped loss, OU noise, the GRU replay, attention, DDPG, learning).
 """
+import json
 import math
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 import env
+import ippo
 from env import AmphibiousEnv, Map, make_map, plan_energy_optimal
+
+HERE = Path(__file__).resolve().parent
 
 # --------------------------------------------------------------------------------------
 # Part 1: env.py
@@ -396,3 +405,190 @@ def test_planner_path_is_collision_free_and_costed_by_the_model(env_id):
     # A bound by hand: no path is shorter than the straight line, and every path climbs
     # above the tallest wall and comes down again, so flies at least twice its height.
     assert plan["energy_J"] >= 46.4 * 40 * math.sqrt(2) + (270.3 - 46.4) * 2 * m.wall_height.max()
+
+
+# --------------------------------------------------------------------------------------
+# Part 2: ippo.py
+# --------------------------------------------------------------------------------------
+PY = sys.executable
+
+
+def tiny_env_fn(cfg, m, **kw):
+    """An env factory on map m; evaluation envs get the SPEC §5 jitter."""
+    def env_fn(n, seed, evaluation):
+        j = cfg.eval_jitter if evaluation else 0.0
+        return AmphibiousEnv(env_id=m, num_envs=n, seed=seed, gamma=cfg.gamma, start_jitter=j, goal_jitter=j,
+                             max_steps=cfg.max_steps, **kw)
+    return env_fn
+
+
+# -- GAE (Eq. 5's advantage) and the loss of Eq. 4-7 ----------------------------------
+def test_gae_matches_hand_unrolled_sum_with_termination_and_truncation():
+    g, lam = 0.9, 0.8
+    r = np.array([[1.0, 0.5], [2.0, -1.0], [3.0, 0.0], [4.0, 2.0]])
+    v = np.array([[0.5, 0.1], [1.5, 0.2], [2.5, 0.3], [3.5, 0.4]])
+    term = np.zeros((4, 2), bool)
+    trunc = np.zeros((4, 2), bool)
+    term[1, 0] = True            # env 0 terminates at t=1: nothing after it
+    trunc[2, 0] = True           # env 0 is truncated at t=2: bootstrap V(final_obs) = 7
+    trunc[1, 1] = True           # env 1 is truncated at t=1: V(final_obs) = -2
+    final = np.zeros((4, 2))
+    final[2, 0], final[1, 1] = 7.0, -2.0
+    last = np.array([10.0, 20.0])
+    adv, ret = ippo.gae(r, v, term, trunc, final, last, g, lam)
+    # env 0, unrolled by hand
+    d3 = 4.0 + g * 10.0 - 3.5
+    d2 = 3.0 + g * 7.0 - 2.5
+    d1 = 2.0 + 0.0 - 1.5
+    d0 = 1.0 + g * 1.5 - 0.5
+    want0 = [d0 + g * lam * d1, d1, d2, d3]
+    # env 1
+    e3 = 2.0 + g * 20.0 - 0.4
+    e2 = 0.0 + g * 0.4 - 0.3
+    e1 = -1.0 + g * (-2.0) - 0.2
+    e0 = 0.5 + g * 0.2 - 0.1
+    want1 = [e0 + g * lam * e1, e1, e2 + g * lam * e3, e3]
+    assert np.allclose(adv[:, 0], want0) and np.allclose(adv[:, 1], want1)
+    assert np.allclose(ret, adv + v)
+
+
+def test_clipped_loss_on_hand_made_batch():
+    ratio = torch.tensor([1.5, 0.5, 1.0, 1.1])
+    old = torch.zeros(4)
+    adv = torch.tensor([1.0, 1.0, -1.0, -2.0])
+    value, target = torch.tensor([0.0, 1.0, 2.0, 3.0]), torch.ones(4)
+    loss, parts = ippo.ppo_loss(ratio.log(), old, adv, value, target, torch.ones(4), 0.2, 0.5, 0.01)
+    # min(r A, clip(r) A): 1.2, 0.5, -1.0, -2.2 -> mean -0.375; MSE 1.5; entropy 1
+    assert parts["l_clip"] == pytest.approx(-0.375, abs=1e-6)
+    assert parts["l_value"] == pytest.approx(1.5, abs=1e-6)
+    assert loss.item() == pytest.approx(0.375 + 0.5 * 1.5 - 0.01, abs=1e-6)
+
+
+# -- OU process (Eq. 26) ----------------------------------------------------------------
+def test_ou_step_and_unit_stationary_variance_and_autocorrelation():
+    assert ippo.ou_step(1.0, 0.5, theta=0.15, sigma=0.2, dt=1.0) == pytest.approx(1.0 - 0.15 + 0.2 * 0.5)
+    cfg = ippo.Config(ou_theta=0.15, ou_sigma=0.7, ou_dt=1.0)
+    noise = ippo.OUNoise((2000, 1), cfg, np.random.default_rng(0))
+    xs = np.stack([noise()[:, 0] for _ in range(1000)])          # (time, processes)
+    assert xs.var() == pytest.approx(1.0, abs=0.02)
+    lag1 = (xs[1:] * xs[:-1]).mean() / (xs ** 2).mean()
+    assert lag1 == pytest.approx(1 - 0.15 * 1.0, abs=0.01)
+    noise.reset(np.ones(2000, bool))                              # restart from the stationary law
+    assert noise.x.std() / noise.std == pytest.approx(1.0, abs=0.05)
+
+
+# -- GRU policy: replayed log-probs equal the ones recorded while acting --------------------
+def test_gru_replay_logp_equals_acting_logp_with_episode_starts_inside_chunks():
+    cfg = ippo.Config(gru=True, ou=True, progress=False, num_envs=4, rollout=32, chunk=16, max_steps=7,
+                      minibatch=32, episodes=10 ** 6)
+    torch.manual_seed(0)
+    envs = tiny_env_fn(cfg, Map(start=(5, 5, 0), goal=(30, 5, 0)))(cfg.num_envs, 0, False)
+    agent = ippo.PPOAgent(cfg, envs, np.random.default_rng(0), torch.device("cpu"))
+    with torch.no_grad():   # a policy whose mean depends strongly on the hidden state
+        agent.actor.mean_head[2].weight.mul_(300.0)
+    buf = agent.advantages(agent.rollout(ippo.RunLog(cfg)))
+    assert 0 < buf["start"][1:].sum() and (buf["start"].reshape(2, 16, 4)[:, 1:].sum() > 0)  # starts inside chunks
+    n, worst, worst_no_reset = 0, 0.0, 0.0
+    for mb in agent.minibatches(buf):
+        with torch.no_grad():
+            logp, _, _ = agent.evaluate_actions(mb)
+            worst = max(worst, (logp - mb["logp"].reshape(-1)).abs().max().item())
+            mean, std = agent.actor.forward_sequence(mb["obs"], mb["h0"], torch.zeros_like(mb["start"]))
+            wrong = ippo.gaussian_logp(mb["act"], mean, std).reshape(-1)
+            worst_no_reset = max(worst_no_reset, (wrong - mb["logp"].reshape(-1)).abs().max().item())
+        n += logp.numel()
+    assert n == 32 * 4
+    assert worst < 1e-5
+    assert worst_no_reset > 1e-2   # the check is sharp: forgetting the resets is caught
+
+
+# -- attention value network (Eq. 27-30) and DDPG's soft update --------------------------
+def test_attention_value_batch_equals_one_sample_at_a_time():
+    torch.manual_seed(0)
+    critic = ippo.Critic(21, ippo.Config(attn=True))
+    x = torch.rand(64, 21) * 2 - 1
+    with torch.no_grad():
+        batch = critic(x)
+        single = torch.stack([critic(x[i:i + 1])[0] for i in range(64)])
+    assert batch.shape == (64,) and batch.std() > 1e-4
+    assert torch.allclose(batch, single, atol=1e-6)
+
+
+def test_soft_update_on_known_tensors():
+    src, tgt = torch.nn.Linear(2, 2), torch.nn.Linear(2, 2)
+    with torch.no_grad():
+        for p in src.parameters():
+            p.fill_(1.0)
+        for p in tgt.parameters():
+            p.fill_(0.0)
+    ippo.soft_update(tgt, src, 0.1)
+    assert torch.allclose(tgt.weight, torch.full((2, 2), 0.1))
+    ippo.soft_update(tgt, src, 0.1)
+    assert torch.allclose(tgt.bias, torch.full((2,), 0.19))
+
+
+# -- whole runs ------------------------------------------------------------------------------
+@pytest.mark.parametrize("variant", ["IPPO", "DDPG"])
+def test_two_runs_with_one_seed_give_identical_curves(variant):
+    steps = 2100 if variant == "IPPO" else 1200   # IPPO: one update, then acting with the updated policy
+    cfg = ippo.Config(env=1, seed=3, steps=steps, eval_episodes=3, progress=False, learning_starts=400,
+                      **ippo.VARIANTS[variant])
+    a, b = ippo.train(cfg), ippo.train(cfg)
+    assert len(a["curve"]) > 5
+    assert a["curve"] == b["curve"]
+    assert a["eval"] == b["eval"]
+    c = ippo.train(ippo.replace(cfg, seed=4))
+    assert c["curve"] != a["curve"]
+
+
+def test_ppo_learns_tiny_open_map():
+    """No obstacles, goal 10 m away on the ground: PPO reaches it in >= 80 % of the
+    jittered evaluation episodes after 80k env steps (about 20 s)."""
+    cfg = ippo.Config(seed=0, steps=80_000, lr=1e-3, progress=False)
+    r = ippo.train(cfg, env_fn=tiny_env_fn(cfg, Map(start=(5, 5, 0), goal=(15, 5, 0))))
+    assert r["meta"]["stop_reason"] == "steps" and r["meta"]["env_steps"] >= 80_000
+    assert r["eval"]["summary"]["success_rate"] >= 0.8
+    assert r["eval"]["summary"]["mean_flight_length"] < 1.0
+
+
+def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
+    out = tmp_path / "run"
+    cfg = ippo.Config(env=1, variant="", gru=True, steps=2048, eval_episodes=3, progress=False)
+    r = ippo.train(cfg, out=out)
+    assert sorted(os.listdir(tmp_path)) == ["run"]   # no partial directory left behind
+    assert {"config.json", "meta.json", "curve.csv", "model.pt", "eval.json"} <= set(os.listdir(out))
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["env_steps"] == 2048 and meta["stop_reason"] == "steps" and meta["episodes"] == len(r["curve"])
+    rows = (out / "curve.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + len(r["curve"]) and rows[0].startswith("episode,env_steps,return,success")
+    ev = json.loads((out / "eval.json").read_text())
+    assert len(ev["episodes"]) == 3 and len(ev["episodes"][0]["path"]) == ev["episodes"][0]["steps"] + 1
+    p = subprocess.run([PY, str(HERE / "ippo.py"), "eval", "--run", str(out)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    lines = p.stdout.strip().splitlines()
+    assert "identical to the stored eval.json" in lines[0]
+    assert "PPO_GRU env 1 seed 0: success" in lines[-1] and " %" in lines[-1]
+    with pytest.raises(SystemExit, match="already exists"):
+        ippo.train(cfg, out=out)
+
+
+@pytest.mark.parametrize("args", [
+    ["train", "--variant", "FOO", "--out", "X"],
+    ["train", "--env", "4", "--out", "X"],
+    ["train", "--episodes", "0", "--out", "X"],
+    ["train", "--variant", "IPPO", "--no-ou", "--out", "X"],
+    ["eval", "--run", "MISSING"],
+    ["eval", "--run", "CORRUPT"],
+])
+def test_bad_arguments_give_one_line_error_and_nonzero_exit(args, tmp_path):
+    corrupt = tmp_path / "corrupt"
+    corrupt.mkdir()
+    for name in ("config.json", "meta.json", "model.pt"):
+        (corrupt / name).write_text("not what it should be")
+    args = [str(corrupt) if a == "CORRUPT" else str(tmp_path / "missing") if a == "MISSING"
+            else str(tmp_path / "x") if a == "X" else a for a in args]
+    p = subprocess.run([PY, str(HERE / "ippo.py")] + args, capture_output=True, text=True)
+    assert p.returncode != 0
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and "error" in err[0] and "Traceback" not in p.stderr
+    assert not (tmp_path / "x").exists()

@@ -1,0 +1,1039 @@
+"""ippo.py: the trainer of Jiang, Liu, Wang, Wang, "Global Path Planning for Land-Air
+Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026, 11(1), 25).
+
+One PPO implementation with the paper's three improvements as flags (--gru: the Fig. 7
+policy, §4.2; --ou: Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value
+network, §4.4), and DDPG, the §5.3 baseline, as a second short training function.
+Read top to bottom: the configuration (Table 2) and the variants (Table 3); the networks;
+the OU process; PPO (rollout, GAE, the update of Eq. 4-7); DDPG; evaluation and the run
+record; the command line.
+
+    python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
+    python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
+    python ippo.py eval --run runs/ippo-env3-s0 [--map-seed 7] [--episodes 25]
+    python ippo.py bench                      # training env-steps per second, Env 3
+
+The environment interface. The trainer needs only this, so any object that has it can
+replace env.py's AmphibiousEnv (pass a factory to train(); see make_env):
+    env.num_envs, env.obs_dim, env.act_dim              ints
+    obs, info = env.reset(seed=None)                    obs float32 (N, obs_dim), scaled to about [-1, 1]
+    obs, reward, terminated, truncated, info = env.step(actions)    actions (N, act_dim) in [-1, 1]
+    info["done"]         (N,) bool, terminated | truncated; done envs are reset in the same call
+    info["final_obs"]    (N, obs_dim) the last observation of a finished episode (bootstraps truncation)
+    info["final"][key]   (N,) totals of the finished episodes: return, steps, path_length,
+                         flight_length, ground_length, energy_J, mode_switches, smoothness,
+                         success, collision, truncated; and "position" (N, 3)
+    info["position"]     (N, 3) positions after reset and after each step (the evaluation's paths)
+"""
+import argparse
+import copy
+import csv
+import json
+import math
+import os
+import platform
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+from tqdm import tqdm
+
+HERE = Path(__file__).resolve().parent
+
+
+# --------------------------------------------------------------------------------------
+# Table 2 (§5.1) and Table 3 (§5.2): every hyper-parameter, and the ablation variants.
+# paper= names where the paper gives the value; None marks our own choice.
+# --------------------------------------------------------------------------------------
+def hp(default, help, paper=None, choices=None):
+    """A hyper-parameter: its default, a one-line help (shown by --help), its source in
+    the paper (None: not from the paper, our choice) and, optionally, its allowed values."""
+    return field(default=default, metadata=dict(help=help, paper=paper, choices=choices, table2=True))
+
+
+def run_arg(default, help, choices=None):
+    """A choice of run (what to train, where, on which machine), not a Table 2 row."""
+    return field(default=default, metadata=dict(help=help, paper=None, choices=choices, table2=False))
+
+
+@dataclass
+class Config:
+    """Every hyper-parameter (the generated Table 2) and every choice of run; each field
+    is a flag of `ippo.py train` (underscores become dashes)."""
+    # -- what to train ----------------------------------------------------------------
+    algo: str = run_arg("ppo", "algorithm: ppo (PPO with the flags below) or ddpg (the §5.3 baseline)",
+                        choices=("ppo", "ddpg"))
+    gru: bool = run_arg(False, "policy with a GRU (Fig. 7, §4.2), trained as recurrent PPO")
+    ou: bool = run_arg(False, "Ornstein-Uhlenbeck exploration noise (§4.3, Eq. 25-26); DDPG always uses it")
+    attn: bool = run_arg(False, "value network with multi-head self-attention (Fig. 10, §4.4)")
+    variant: str = run_arg("", "Table 3 shorthand that sets algo, gru, ou and attn (recorded for every run)",
+                           choices=("", "PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO", "DDPG", "custom"))
+    env: int = run_arg(3, "environment: map 1, 2 or 3 of Fig. 11", choices=(1, 2, 3))
+    seed: int = run_arg(0, "one seed for torch, numpy, the env, the OU noise and replay sampling")
+    # -- budget: whichever of episodes, steps and seconds ends first ------------------
+    episodes: int = hp(4100, "training episodes (Table 2 'training rounds')", paper="Table 2")
+    steps: int = run_arg(50_000_000, "env-step cap (a large cap: the paper budgets episodes only)")
+    seconds: float = run_arg(0.0, "wall-clock cap in seconds, 0 = none (bench uses it)")
+    # -- environment (env.py's defaults are the paper's) -------------------------------
+    max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2")
+    explore_starts: float = run_arg(0.0, "share of training episodes starting on the ground before a cross-map wall")
+    traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
+                        choices=("potential", "literal"))
+    env_kwargs: str = run_arg("", "further env overrides as JSON, e.g. '{\"freeze_s\": 0}'")
+    # -- PPO (§3, Eq. 4-7) ---------------------------------------------------------------
+    gamma: float = hp(0.995, "discount factor (also the env's shaping discount)", paper="Table 2")
+    gae_lambda: float = hp(0.95, "GAE factor lambda", paper="Table 2")
+    lr: float = hp(2.5e-4, "Adam learning rate (PPO; DDPG actor and critic)", paper="Table 2")
+    clip_eps: float = hp(0.2, "clipping range epsilon of Eq. 5", paper="Table 2")
+    minibatch: int = hp(256, "minibatch size in transitions (PPO and DDPG)", paper="Table 2 'batch size'")
+    num_envs: int = hp(16, "parallel environments")
+    rollout: int = hp(128, "rollout steps per env between PPO updates (16 x 128 = 2048 transitions)")
+    epochs: int = hp(4, "PPO epochs over each rollout")
+    vf_coef: float = hp(0.5, "c1 of Eq. 7, weight of the value loss")
+    ent_coef: float = hp(0.001, "c2 of Eq. 7, weight of the entropy bonus")
+    max_grad_norm: float = hp(0.5, "global gradient-norm clip")
+    norm_adv: bool = hp(True, "normalise advantages per minibatch")
+    anneal_lr: bool = hp(False, "anneal the learning rate linearly to 0 over the step cap (default: constant)")
+    reward_scale: float = hp(0.01, "fixed factor on rewards for critics and advantages (no running statistics)")
+    # -- networks (Fig. 7 and Fig. 10) -------------------------------------------------
+    hidden: int = hp(128, "width of the feature layer and of the GRU (MLP critics: 2 layers)", paper="Fig. 7")
+    head: int = hp(64, "width of the mean and std heads", paper="Fig. 7")
+    std_head: bool = hp(True, "state-dependent std head (Fig. 7), else a state-independent log std", paper="Fig. 7")
+    log_std_init: float = hp(-0.5, "initial log std of the Gaussian policy")
+    chunk: int = hp(16, "GRU: sequence length replayed in the update (divides rollout)")
+    attn_heads: int = hp(2, "attention heads h of Eq. 27-30")
+    attn_dim: int = hp(32, "token embedding width D (each head uses D / h)")
+    attn_tokens: str = hp("groups", "tokens: groups (position, velocity, goal, 11 rays: 14) or scalars (21)",
+                          choices=("groups", "scalars"))
+    # -- OU process (§4.3, Eq. 25-26) --------------------------------------------------
+    ou_theta: float = hp(0.15, "OU mean-reversion rate theta (lag-1 autocorrelation 1 - theta dt)")
+    ou_sigma: float = hp(0.2, "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)")
+    ou_dt: float = hp(1.0, "OU time step (one env step)")
+    # -- DDPG (§5.3) -------------------------------------------------------------------
+    ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as the PPO networks)")
+    buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions")
+    tau: float = hp(0.005, "DDPG: soft target update rate")
+    learning_starts: int = hp(10_000, "DDPG: env steps of uniform random actions before learning")
+    updates_per_step: int = hp(4, "DDPG: gradient steps per vector step (num_envs transitions)")
+    # -- evaluation (SPEC §5) and the machine --------------------------------------------
+    eval_episodes: int = hp(25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3")
+    eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed")
+    eval_jitter: float = hp(1.5, "evaluation start and goal jitter on the ground, m")
+    threads: int = run_arg(1, "torch threads (1: parallel runs do not oversubscribe cores)")
+    device: str = run_arg("cpu", "torch device", choices=("cpu", "cuda"))
+    progress: bool = run_arg(True, "show a tqdm bar")
+
+
+def table2_rows():
+    """(name, default, source in the paper or None, help) of every hyper-parameter: the
+    generated Table 2 with its "from the paper?" column (the env's reward coefficients
+    are in env.py's EnvConfig)."""
+    return [(f.name, f.default, f.metadata["paper"], f.metadata["help"])
+            for f in fields(Config) if f.metadata["table2"]]
+
+
+VARIANTS = {  # Table 3 (and the §5.3 baseline)
+    "PPO": dict(algo="ppo", gru=False, ou=False, attn=False),
+    "PPO_ATTEN": dict(algo="ppo", gru=False, ou=False, attn=True),
+    "PPO_OU": dict(algo="ppo", gru=False, ou=True, attn=False),
+    "PPO_GRU": dict(algo="ppo", gru=True, ou=False, attn=False),
+    "IPPO": dict(algo="ppo", gru=True, ou=True, attn=True),
+    "DDPG": dict(algo="ddpg", gru=False, ou=True, attn=False),
+}
+
+
+def variant_name(cfg):
+    """The Table 3 name of a configuration's flags, or "custom"."""
+    flags = dict(algo=cfg.algo, gru=cfg.gru, ou=cfg.ou or cfg.algo == "ddpg", attn=cfg.attn)
+    return next((k for k, v in VARIANTS.items() if v == flags), "custom")
+
+
+def fail(msg):
+    """Stop with a one-line error (the command line's way to report bad input)."""
+    raise SystemExit(f"ippo.py: error: {msg}")
+
+
+def check_config(cfg):
+    """Reject settings that cannot work, with a one-line message."""
+    for f in fields(Config):
+        ch = f.metadata["choices"]
+        if ch and getattr(cfg, f.name) not in ch:
+            fail(f"{f.name} must be one of {list(ch)}, got {getattr(cfg, f.name)!r}")
+    for name in ("episodes", "steps", "num_envs", "rollout", "epochs", "minibatch", "chunk",
+                 "eval_episodes", "threads", "hidden", "head", "attn_heads", "buffer_size"):
+        if getattr(cfg, name) < 1:
+            fail(f"{name} must be at least 1, got {getattr(cfg, name)}")
+    if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
+        fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
+    if cfg.gru and cfg.rollout % cfg.chunk:
+        fail(f"rollout ({cfg.rollout}) must be a multiple of chunk ({cfg.chunk}) with --gru")
+    if cfg.attn_dim % cfg.attn_heads:
+        fail(f"attn_dim ({cfg.attn_dim}) must be a multiple of attn_heads ({cfg.attn_heads})")
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        fail("--device cuda: no CUDA device here")
+    try:
+        kw = json.loads(cfg.env_kwargs or "{}")
+        assert isinstance(kw, dict)
+    except (ValueError, AssertionError):
+        fail(f"env_kwargs must be a JSON object, got {cfg.env_kwargs!r}")
+
+
+def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
+    """The default env factory: env.py's AmphibiousEnv on map cfg.env (or an unseen map of
+    the same generator). Training envs get the exploring starts, evaluation envs the
+    start and goal jitter of SPEC §5. Any factory with this signature can replace it."""
+    from env import AmphibiousEnv, make_map
+    kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps)
+    kw.update(json.loads(cfg.env_kwargs or "{}"))
+    if evaluation:
+        kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter)
+    else:
+        kw.update(explore_starts=cfg.explore_starts)
+    try:
+        where = cfg.env if map_seed is None else make_map(cfg.env, seed=map_seed)
+        return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, **kw)
+    except (ValueError, RuntimeError) as e:   # e.g. an unknown env option in env_kwargs
+        fail(str(e))
+
+
+# --------------------------------------------------------------------------------------
+# §3 and §4.2, §4.4: the networks. Actor: the Fig. 7 policy (or its feed-forward twin);
+# critic: an MLP, or the Fig. 10 value network with multi-head self-attention.
+# --------------------------------------------------------------------------------------
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
+
+
+def layer_init(layer, std=math.sqrt(2), bias=0.0):
+    """Orthogonal weights and constant bias (the PPO implementation detail; not from the paper)."""
+    nn.init.orthogonal_(layer.weight, std)
+    if layer.bias is not None:
+        nn.init.constant_(layer.bias, bias)
+    return layer
+
+
+class GRUCell(nn.Module):
+    """The GRU of Fig. 6, written as Eq. 21-24 (the original GRU, with the reset gate
+    applied to h before the candidate's weights; torch.nn.GRUCell applies it after).
+    [h, x] @ W is split into x @ W_x + h @ W_h so that the x parts of a whole sequence
+    are computed in one matrix product (x_part) before the time loop."""
+
+    def __init__(self, n_in, n_h):
+        super().__init__()
+        self.x_part = layer_init(nn.Linear(n_in, 3 * n_h), 1.0)          # W_r, W_z, W_h~ on x_t; b_r, b_z, b_h
+        self.h_rz = layer_init(nn.Linear(n_h, 2 * n_h, bias=False), 1.0)  # W_r, W_z on h_{t-1}
+        self.h_cand = layer_init(nn.Linear(n_h, n_h, bias=False), 1.0)    # W_h~ on r_t * h_{t-1}
+
+    def forward(self, xw, h):
+        """One step from xw = x_part(x_t) and h = h_{t-1}; returns h_t."""
+        xr, xz, xh = xw.chunk(3, -1)
+        hr, hz = self.h_rz(h).chunk(2, -1)
+        r = torch.sigmoid(xr + hr)                        # Eq. 21
+        z = torch.sigmoid(xz + hz)                        # Eq. 22
+        h_cand = torch.tanh(xh + self.h_cand(r * h))      # Eq. 23
+        return z * h_cand + (1 - z) * h                   # Eq. 24
+
+
+class Actor(nn.Module):
+    """The Gaussian policy. With gru (Fig. 7): FC 128 + ReLU -> GRU 128 -> two heads of
+    64 (FC 64 + ReLU + FC act_dim) for the mean and the log std. Without gru: the same
+    with the GRU replaced by FC 128 + ReLU, so the ablation changes only the memory.
+    std = exp(clamped log std); with std_head=False a state-independent parameter."""
+
+    def __init__(self, obs_dim, act_dim, cfg):
+        super().__init__()
+        H, F = cfg.hidden, cfg.head
+        self.gru, self.std_from_head, self.hidden = cfg.gru, cfg.std_head, H
+        self.features = nn.Sequential(layer_init(nn.Linear(obs_dim, H)), nn.ReLU())
+        if self.gru:
+            self.cell = GRUCell(H, H)
+        else:
+            self.mid = nn.Sequential(layer_init(nn.Linear(H, H)), nn.ReLU())
+        self.mean_head = nn.Sequential(layer_init(nn.Linear(H, F)), nn.ReLU(),
+                                       layer_init(nn.Linear(F, act_dim), 0.01))
+        if self.std_from_head:
+            self.std_head = nn.Sequential(layer_init(nn.Linear(H, F)), nn.ReLU(),
+                                          layer_init(nn.Linear(F, act_dim), 0.01, cfg.log_std_init))
+        else:
+            self.log_std = nn.Parameter(torch.full((act_dim,), cfg.log_std_init))
+
+    def heads(self, y):
+        mean = self.mean_head(y)
+        log_std = self.std_head(y) if self.std_from_head else self.log_std.expand_as(mean)
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+
+    def forward(self, obs, h=None):
+        """One time step: obs (B, obs_dim), h (B, hidden) -> mean, std (B, act_dim), new h."""
+        y = self.features(obs)
+        if self.gru:
+            h = self.cell(self.cell.x_part(y), h)
+            y = h
+        else:
+            y = self.mid(y)
+        return (*self.heads(y), h)
+
+    def forward_sequence(self, obs, h0, starts):
+        """Replay stored sequences (time-major): obs (L, B, obs_dim), h0 (B, hidden) the
+        hidden state stored at each sequence's first step, starts (L, B) 1.0 where an
+        episode begins (the hidden state is zeroed there, as while acting)."""
+        xw = self.cell.x_part(self.features(obs))         # all steps at once
+        keep = (1.0 - starts).unsqueeze(-1)
+        h, out = h0, []
+        for t in range(obs.shape[0]):
+            h = self.cell(xw[t], h * keep[t])
+            out.append(h)
+        return self.heads(torch.stack(out))
+
+
+def token_groups(obs_dim, kind):
+    """Which observation entries form each attention token. "groups" for env.py's 21-number
+    state: position (x, y, z), velocity, goal (dx, dy, dz, D), then each LiDAR ray alone:
+    14 tokens. "scalars" (and any other obs_dim): one token per number."""
+    if kind == "groups" and obs_dim == 21:
+        return [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + i] for i in range(11)]
+    return [[i] for i in range(obs_dim)]
+
+
+class Critic(nn.Module):
+    """V(s). MLP: FC hidden + ReLU, FC hidden + ReLU, FC 1. With attn (Fig. 10): each
+    token's features through its own linear map + ReLU (the MLP embedding), multi-head
+    self-attention written out as Eq. 27-30 with a residual connection (not in the
+    paper), then FC head + ReLU on the concatenated tokens and FC 1. Nothing mixes samples, so a batch gives the
+    same values as one sample at a time."""
+
+    def __init__(self, obs_dim, cfg, act_dim=0, width=None):
+        super().__init__()
+        H = width or cfg.hidden
+        self.attn = cfg.attn and act_dim == 0
+        if not self.attn:   # act_dim > 0: DDPG's Q(s, a) on the concatenation [s, a]
+            self.net = nn.Sequential(layer_init(nn.Linear(obs_dim + act_dim, H)), nn.ReLU(),
+                                     layer_init(nn.Linear(H, H)), nn.ReLU(), layer_init(nn.Linear(H, 1), 1.0))
+            return
+        groups = token_groups(obs_dim, cfg.attn_tokens)
+        self.n_tok, D = len(groups), cfg.attn_dim
+        self.h, self.dk = cfg.attn_heads, D // cfg.attn_heads
+        mask = torch.zeros(obs_dim, self.n_tok * D)       # token i sees only its own features
+        for i, g in enumerate(groups):
+            mask[g, i * D:(i + 1) * D] = 1.0
+        self.register_buffer("mask", mask)
+        self.embed = nn.Linear(obs_dim, self.n_tok * D)   # all tokens' own linear maps side by side
+        nn.init.zeros_(self.embed.bias)
+        with torch.no_grad():
+            self.embed.weight.zero_()
+            for i, g in enumerate(groups):   # each token's block: orthogonal, gain sqrt(2)
+                self.embed.weight[i * D:(i + 1) * D, g] = nn.init.orthogonal_(torch.empty(D, len(g)), math.sqrt(2))
+        self.w_qkv = nn.Linear(D, 3 * D, bias=False)    # W_i^Q, W_i^K, W_i^V of all heads side by side
+        self.w_o = nn.Linear(D, D, bias=False)
+        F = cfg.head
+        self.out = nn.Sequential(layer_init(nn.Linear(self.n_tok * D, F)), nn.ReLU(), layer_init(nn.Linear(F, 1), 1.0))
+
+    def self_attention(self, X):
+        """Multi-head self-attention over tokens X (B, N, D)."""
+        B, N, _ = X.shape
+        Q, K, V = (self.w_qkv(X).view(B, N, 3, self.h, self.dk).permute(2, 0, 3, 1, 4))   # Eq. 27, each (B, h, N, dk)
+        A = torch.softmax(Q @ K.transpose(-2, -1) / math.sqrt(self.dk), -1)               # Eq. 28
+        heads = A @ V                                                                     # Eq. 29
+        return self.w_o(heads.transpose(1, 2).reshape(B, N, self.h * self.dk))            # Eq. 30
+
+    def forward(self, obs, act=None):
+        if not self.attn:
+            x = obs if act is None else torch.cat([obs, act], -1)
+            return self.net(x).squeeze(-1)
+        W = self.embed.weight * self.mask.T                # block structure: one linear map per token
+        X = torch.relu(nn.functional.linear(obs, W, self.embed.bias)).view(-1, self.n_tok, W.shape[0] // self.n_tok)
+        X = X + self.self_attention(X)
+        return self.out(X.flatten(1)).squeeze(-1)
+
+
+# --------------------------------------------------------------------------------------
+# §4.3: Ornstein-Uhlenbeck exploration (Eq. 25-26), one process per env and action
+# dimension, reset at episode starts from the stationary law.
+# --------------------------------------------------------------------------------------
+def ou_step(x, eps, theta, sigma, dt, mu=0.0):
+    """One step of the discretised OU process, eps ~ N(0, 1)."""
+    return x + theta * (mu - x) * dt + sigma * math.sqrt(dt) * eps   # Eq. 26
+
+
+def ou_stationary_std(theta, sigma, dt):
+    """Eq. 26 is an AR(1) process with coefficient 1 - theta dt; its stationary std is
+    sigma sqrt(dt / (1 - (1 - theta dt)^2))."""
+    return sigma * math.sqrt(dt / (1.0 - (1.0 - theta * dt) ** 2))
+
+
+class OUNoise:
+    """OU noise of shape (num_envs, act_dim). unit=True divides by the stationary std
+    (PPO's draw n_t, SPEC §4); unit=False gives the raw process (DDPG's additive noise)."""
+
+    def __init__(self, shape, cfg, rng, unit=True):
+        assert 0 < cfg.ou_theta * cfg.ou_dt < 2, "the OU process needs 0 < theta dt < 2"
+        self.cfg, self.rng, self.shape = cfg, rng, shape
+        self.std = ou_stationary_std(cfg.ou_theta, cfg.ou_sigma, cfg.ou_dt)
+        self.scale = 1.0 / self.std if unit else 1.0
+        self.x = rng.standard_normal(shape) * self.std     # x_0 from the stationary law
+
+    def __call__(self):
+        """The current noise; then advance every process by one step."""
+        n = self.x * self.scale
+        c = self.cfg
+        self.x = ou_step(self.x, self.rng.standard_normal(self.shape), c.ou_theta, c.ou_sigma, c.ou_dt)
+        return n
+
+    def reset(self, done):
+        """Restart the processes of envs whose episode ended."""
+        k = int(done.sum())
+        if k:
+            self.x[done] = self.rng.standard_normal((k, self.shape[1])) * self.std
+
+
+# --------------------------------------------------------------------------------------
+# §3: PPO (Eq. 4-7) with generalised advantage estimation. One implementation for all
+# five variants; the flags only change the actor, the critic and the noise.
+# --------------------------------------------------------------------------------------
+def gaussian_logp(a, mean, std):
+    """log N(a; mean, std), summed over action dimensions."""
+    return (-0.5 * ((a - mean) / std) ** 2 - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def gaussian_entropy(std):
+    """Entropy S of the diagonal Gaussian (Eq. 7)."""
+    return (std.log() + 0.5 + 0.5 * math.log(2 * math.pi)).sum(-1)
+
+
+def gae(rewards, values, terminated, truncated, final_values, last_value, gamma, lam):
+    """Generalised advantage estimation (the A_t of Eq. 5) over a rollout shaped (T, N).
+    values[t] = V(s_t); last_value = V(s_T) after the rollout. After a terminated step
+    the future is worth 0; after a truncated one (time limit, not terminal) it is worth
+    final_values[t] = V(final observation). Either way the advantage sum stops there,
+    because the next row belongs to a new episode. Returns (advantages, value targets)."""
+    T = len(rewards)
+    adv = np.zeros_like(rewards)
+    running = np.zeros_like(last_value)
+    for t in reversed(range(T)):
+        next_value = values[t + 1] if t + 1 < T else last_value
+        next_value = np.where(truncated[t], final_values[t], next_value)
+        next_value = np.where(terminated[t], 0.0, next_value)
+        delta = rewards[t] + gamma * next_value - values[t]
+        running = delta + gamma * lam * (1.0 - (terminated[t] | truncated[t])) * running
+        adv[t] = running
+    return adv, adv + values   # V_target of Eq. 6
+
+
+def ppo_loss(logp, old_logp, adv, value, v_target, entropy, clip_eps, c1, c2):
+    """The loss of Eq. 7 to minimise, with its parts."""
+    ratio = (logp - old_logp).exp()                                            # Eq. 4
+    l_clip = torch.min(ratio * adv, ratio.clamp(1 - clip_eps, 1 + clip_eps) * adv).mean()  # Eq. 5
+    l_value = ((value - v_target) ** 2).mean()                                 # Eq. 6
+    s = entropy.mean()
+    loss = -l_clip + c1 * l_value - c2 * s                                     # Eq. 7
+    return loss, dict(l_clip=l_clip.item(), l_value=l_value.item(), entropy=s.item(),
+                      approx_kl=((ratio - 1) - ratio.log()).mean().item(),
+                      clip_frac=((ratio - 1).abs() > clip_eps).float().mean().item())
+
+
+class PPOAgent:
+    """Actor, critic, optimiser and the state carried from one rollout to the next
+    (the last observation, the GRU hidden state, the episode-start flags, the OU noise)."""
+
+    def __init__(self, cfg, envs, rng, device):
+        self.cfg, self.envs, self.rng, self.device = cfg, envs, rng, device
+        N, A = envs.num_envs, envs.act_dim
+        self.actor = Actor(envs.obs_dim, A, cfg).to(device)
+        self.critic = Critic(envs.obs_dim, cfg).to(device)
+        self.params = list(self.actor.parameters()) + list(self.critic.parameters())
+        self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5, fused=cfg.device == "cpu")
+        self.noise = OUNoise((N, A), cfg, rng) if cfg.ou else None
+        self.obs, _ = envs.reset(seed=cfg.seed)
+        self.h = torch.zeros(N, cfg.hidden, device=device)
+        self.start = np.ones(N, np.float32)   # 1.0: this step begins an episode
+
+    def draw(self):
+        """n_t: the OU sample scaled to unit variance (SPEC §4), else i.i.d. N(0, 1)."""
+        if self.noise is not None:
+            return self.noise()
+        return self.rng.standard_normal((self.envs.num_envs, self.envs.act_dim))
+
+    @torch.no_grad()
+    def rollout(self, log):
+        """Act cfg.rollout steps in every env; returns the rollout as (T, N, ...) tensors,
+        or None if the budget ended during it. The critic is not needed while acting, so
+        V(s_t), V(final_obs) of truncated steps and V(s_T) are computed after the loop,
+        in one batch (the same numbers, much faster)."""
+        cfg, envs, dev = self.cfg, self.envs, self.device
+        T, N, A, D = cfg.rollout, envs.num_envs, envs.act_dim, envs.obs_dim
+        buf = dict(obs=np.zeros((T, N, D), np.float32), act=np.zeros((T, N, A), np.float32),
+                   logp=np.zeros((T, N), np.float32), hidden=np.zeros((T, N, cfg.hidden), np.float32),
+                   start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32),
+                   reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
+        for t in range(T):
+            if cfg.gru:   # zero the hidden state where an episode begins
+                self.h = self.h * torch.as_tensor(1.0 - self.start, device=dev).unsqueeze(-1)
+                buf["hidden"][t] = self.h.cpu().numpy()
+            buf["obs"][t], buf["start"][t] = self.obs, self.start
+            mean, std, self.h = self.actor(torch.as_tensor(self.obs, device=dev), self.h)
+            mean, std, n = mean.cpu().numpy(), std.cpu().numpy(), self.draw()
+            a = mean + std * n                                       # a = mean + std * n_t
+            buf["act"][t] = a
+            buf["logp"][t] = (-0.5 * n ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)).sum(-1)  # log N(a; mean, std)
+            self.obs, reward, term, trunc, info = envs.step(a)
+            buf["reward"][t] = reward * cfg.reward_scale
+            buf["terminated"][t], buf["truncated"][t] = term, trunc
+            buf["final_obs"][t, trunc] = info["final_obs"][trunc]    # to bootstrap the time limit
+            done = info["done"]
+            if self.noise is not None:
+                self.noise.reset(done)
+            self.start = done.astype(np.float32)
+            if log.step(info, N):
+                return None
+        V = lambda x: self.critic(torch.as_tensor(x, device=dev)).cpu().numpy()
+        buf["value"] = V(buf["obs"].reshape(T * N, D)).reshape(T, N)
+        buf["final_value"] = np.zeros((T, N), np.float32)
+        if buf["truncated"].any():
+            buf["final_value"][buf["truncated"]] = V(buf["final_obs"][buf["truncated"]])
+        buf["last_value"] = V(self.obs)
+        return buf
+
+    def advantages(self, buf):
+        """GAE on the rollout; returns the tensors the update needs."""
+        cfg, dev = self.cfg, self.device
+        adv, v_target = gae(buf["reward"], buf["value"], buf["terminated"], buf["truncated"],
+                            buf["final_value"], buf["last_value"], cfg.gamma, cfg.gae_lambda)
+        out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "hidden", "start")}
+        out["adv"] = torch.as_tensor(adv, dtype=torch.float32, device=dev)
+        out["v_target"] = torch.as_tensor(v_target, dtype=torch.float32, device=dev)
+        return out
+
+    def minibatches(self, buf):
+        """One epoch of minibatches. Feed-forward: shuffled single transitions. GRU: the
+        rollout of each env cut into chunks of cfg.chunk steps, shuffled as whole chunks
+        (time-major (L, chunks, ...)), each with the hidden state stored at its first step."""
+        cfg = self.cfg
+        keys = ("obs", "act", "logp", "adv", "v_target", "start")
+        T, N = buf["logp"].shape
+        if not cfg.gru:
+            flat = {k: buf[k].reshape(T * N, *buf[k].shape[2:]) for k in keys}
+            order = torch.as_tensor(self.rng.permutation(T * N), device=self.device)
+            for i in range(0, T * N, cfg.minibatch):
+                yield {k: v[order[i:i + cfg.minibatch]] for k, v in flat.items()}
+            return
+        L = cfg.chunk
+        C = T // L * N                                       # chunk c = (k, n): steps kL..kL+L-1 of env n
+        seq = {k: buf[k].reshape(T // L, L, N, *buf[k].shape[2:]).transpose(0, 1).reshape(L, C, *buf[k].shape[2:])
+               for k in keys}
+        h0 = buf["hidden"][::L].reshape(C, -1)
+        order = torch.as_tensor(self.rng.permutation(C), device=self.device)
+        per = max(1, cfg.minibatch // L)
+        for i in range(0, C, per):
+            idx = order[i:i + per]
+            mb = {k: v[:, idx] for k, v in seq.items()}
+            mb["h0"] = h0[idx]
+            yield mb
+
+    def evaluate_actions(self, mb):
+        """New log-probs, entropies and values of a minibatch, flattened to (B,)."""
+        if self.cfg.gru:
+            mean, std = self.actor.forward_sequence(mb["obs"], mb["h0"], mb["start"])
+        else:
+            mean, std, _ = self.actor(mb["obs"])
+        logp = gaussian_logp(mb["act"], mean, std).reshape(-1)
+        return logp, gaussian_entropy(std).reshape(-1), self.critic(mb["obs"].reshape(-1, mb["obs"].shape[-1]))
+
+    def update(self, buf):
+        """cfg.epochs passes of minibatch Adam steps on the loss of Eq. 7."""
+        cfg, stats = self.cfg, {}
+        for _ in range(cfg.epochs):
+            for mb in self.minibatches(buf):
+                logp, entropy, value = self.evaluate_actions(mb)
+                adv = mb["adv"].reshape(-1)
+                if cfg.norm_adv and len(adv) > 1:
+                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                loss, stats = ppo_loss(logp, mb["logp"].reshape(-1), adv, value, mb["v_target"].reshape(-1),
+                                       entropy, cfg.clip_eps, cfg.vf_coef, cfg.ent_coef)
+                self.opt.zero_grad()
+                loss.backward()
+                nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
+                self.opt.step()
+        return stats
+
+
+def train_ppo(cfg, envs, log, rng, device):
+    """Algorithm 1 of the paper: alternate rollouts and PPO updates until the budget
+    ends. Returns the networks' state dicts."""
+    agent = PPOAgent(cfg, envs, rng, device)
+    while True:
+        if cfg.anneal_lr:
+            frac = max(0.0, 1.0 - log.env_steps / cfg.steps)
+            for g in agent.opt.param_groups:
+                g["lr"] = frac * cfg.lr
+        buf = agent.rollout(log)
+        if buf is None:
+            return dict(actor=agent.actor.state_dict(), critic=agent.critic.state_dict())
+        log.update_stats = agent.update(agent.advantages(buf))
+
+
+# --------------------------------------------------------------------------------------
+# §5.3: DDPG, the off-policy baseline (Lillicrap et al. 2016): deterministic actor, Q
+# critic, replay buffer, target networks with soft updates, OU exploration noise.
+# --------------------------------------------------------------------------------------
+class DDPGActor(nn.Module):
+    """mu(s) = tanh(FC(FC(s) + ReLU, FC + ReLU))."""
+
+    def __init__(self, obs_dim, act_dim, width):
+        super().__init__()
+        self.net = nn.Sequential(layer_init(nn.Linear(obs_dim, width)), nn.ReLU(), layer_init(nn.Linear(width, width)),
+                                 nn.ReLU(), layer_init(nn.Linear(width, act_dim), 0.01), nn.Tanh())
+
+    def forward(self, obs, h=None):
+        return self.net(obs)
+
+
+def soft_update(target, source, tau):
+    """theta_target <- tau * theta + (1 - tau) * theta_target, parameter by parameter."""
+    with torch.no_grad():   # one fused call for all parameters: tp + tau * (p - tp)
+        torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+
+
+class ReplayBuffer:
+    """A numpy ring of transitions (s, a, r, s', terminated). s' is the final observation
+    when an episode ended, and only termination (not truncation) cuts the bootstrap."""
+
+    def __init__(self, size, obs_dim, act_dim):
+        self.size, self.n, self.i = size, 0, 0
+        self.obs = np.zeros((size, obs_dim), np.float32)
+        self.next_obs = np.zeros((size, obs_dim), np.float32)
+        self.act = np.zeros((size, act_dim), np.float32)
+        self.rew = np.zeros(size, np.float32)
+        self.term = np.zeros(size, np.float32)
+
+    def add(self, obs, act, rew, next_obs, term):
+        k = len(obs)
+        idx = (self.i + np.arange(k)) % self.size
+        self.obs[idx], self.act[idx], self.rew[idx], self.next_obs[idx], self.term[idx] = obs, act, rew, next_obs, term
+        self.i, self.n = (self.i + k) % self.size, min(self.n + k, self.size)
+
+    def sample(self, rng, batch, device):
+        idx = rng.integers(self.n, size=batch)
+        t = lambda x: torch.as_tensor(x[idx], device=device)
+        return t(self.obs), t(self.act), t(self.rew), t(self.next_obs), t(self.term)
+
+
+def train_ddpg(cfg, envs, log, rng, device):
+    """Act with mu(s) + OU noise, store every transition, and after learning_starts env
+    steps take updates_per_step gradient steps per vector step. Returns the state dicts."""
+    N, A = envs.num_envs, envs.act_dim
+    actor = DDPGActor(envs.obs_dim, A, cfg.ddpg_hidden).to(device)
+    critic = Critic(envs.obs_dim, cfg, act_dim=A, width=cfg.ddpg_hidden).to(device)
+    actor_t, critic_t = copy.deepcopy(actor), copy.deepcopy(critic)
+    opt_a = torch.optim.Adam(actor.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
+    opt_c = torch.optim.Adam(critic.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
+    buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps + N), envs.obs_dim, A)
+    noise = OUNoise((N, A), cfg, rng, unit=False)
+    obs, _ = envs.reset(seed=cfg.seed)
+    while True:
+        if log.env_steps < cfg.learning_starts:
+            a = rng.uniform(-1.0, 1.0, (N, A))
+            noise()   # keep the noise stream aligned whatever learning_starts is
+        else:
+            with torch.no_grad():
+                mu = actor(torch.as_tensor(obs, device=device)).cpu().numpy()
+            a = np.clip(mu + noise(), -1.0, 1.0)
+        next_obs, reward, term, trunc, info = envs.step(a)
+        buffer.add(obs, a, reward * cfg.reward_scale, info["final_obs"], term)
+        noise.reset(info["done"])
+        obs = next_obs
+        if log.step(info, N):
+            return dict(actor=actor.state_dict(), critic=critic.state_dict())
+        if log.env_steps < cfg.learning_starts:
+            continue
+        for _ in range(cfg.updates_per_step):
+            s, a_b, r, s2, d = buffer.sample(rng, cfg.minibatch, device)
+            with torch.no_grad():
+                y = r + cfg.gamma * (1.0 - d) * critic_t(s2, actor_t(s2))   # Bellman target
+            c_loss = ((critic(s, a_b) - y) ** 2).mean()
+            opt_c.zero_grad()
+            c_loss.backward()
+            opt_c.step()
+            a_loss = -critic(s, actor(s)).mean()
+            opt_a.zero_grad()
+            a_loss.backward()
+            opt_a.step()
+            soft_update(actor_t, actor, cfg.tau)
+            soft_update(critic_t, critic, cfg.tau)
+        log.update_stats = dict(q_loss=c_loss.item(), actor_loss=a_loss.item())
+
+
+# --------------------------------------------------------------------------------------
+# §5 (SPEC §5): the training curve, the evaluation (25 deterministic episodes with
+# seeded start and goal jitter) and the run record.
+# --------------------------------------------------------------------------------------
+CURVE = ["episode", "env_steps", "return", "success", "collision", "steps", "path_length",
+         "flight_length", "ground_length", "energy_J", "mode_switches", "smoothness"]
+METRICS = ["return", "success", "collision", "truncated", "steps", "path_length", "flight_length",
+           "ground_length", "energy_J", "mode_switches", "smoothness"]
+
+
+class RunLog:
+    """Counts env steps and finished episodes, writes curve.csv row by row, keeps the
+    tqdm bar, and says when the budget (episodes, steps or seconds) has ended."""
+
+    def __init__(self, cfg, curve_path=None):
+        self.cfg, self.env_steps, self.rows, self.stop_reason = cfg, 0, [], None
+        self.t0 = self.last_post = time.time()
+        self.update_stats = {}
+        self.file = open(curve_path, "w", newline="") if curve_path else None
+        if self.file:
+            self.writer = csv.writer(self.file)
+            self.writer.writerow(CURVE)
+        self.bar = tqdm(total=cfg.episodes, unit="ep", disable=not cfg.progress, dynamic_ncols=True,
+                        desc=f"{variant_name(cfg)} env {cfg.env} seed {cfg.seed}")
+
+    def step(self, info, n):
+        """Record one vector step of n env steps; True when the budget has ended."""
+        self.env_steps += n
+        done = np.flatnonzero(info["done"])
+        fin = info.get("final", {})
+        for i in done:
+            if len(self.rows) >= self.cfg.episodes:
+                break
+            row = [len(self.rows) + 1, self.env_steps] + [fin[k][i].item() for k in CURVE[2:]]
+            row = [int(v) if isinstance(v, bool) else v for v in row]
+            self.rows.append(row)
+            if self.file:
+                self.writer.writerow(row)
+        if len(done):
+            self.bar.update(min(len(done), self.cfg.episodes - self.bar.n))
+        now = time.time()
+        if now - self.last_post > 1.0 and self.rows:
+            if self.file:
+                self.file.flush()
+            recent = self.rows[-100:]
+            self.bar.set_postfix(success=f"{np.mean([r[3] for r in recent]):.2f}",
+                                 ret=f"{np.mean([r[2] for r in recent]):.0f}",
+                                 sps=f"{self.env_steps / (now - self.t0):.0f}")
+            self.last_post = now
+        if len(self.rows) >= self.cfg.episodes:
+            self.stop_reason = "episodes"
+        elif self.env_steps >= self.cfg.steps:
+            self.stop_reason = "steps"
+        elif self.cfg.seconds and now - self.t0 >= self.cfg.seconds:
+            self.stop_reason = "seconds"
+        return self.stop_reason is not None
+
+    def close(self):
+        self.bar.close()
+        if self.file:
+            self.file.close()
+
+
+def act_deterministic(actor, obs, h):
+    """The evaluation action: the Gaussian's mean (PPO) or mu(s) (DDPG)."""
+    if isinstance(actor, Actor):
+        mean, _, h = actor(obs, h)
+        return mean, h
+    return actor(obs), h
+
+
+@torch.no_grad()
+def evaluate(actor, env, seed, device):
+    """Run one deterministic episode in each of env.num_envs envs (reset with seed, so the
+    jittered starts and goals are the same for every policy). Returns the per-episode
+    metrics and paths, and their summary."""
+    obs, info = env.reset(seed=seed)
+    N = env.num_envs
+    paths = [[p] for p in np.asarray(info["position"]).tolist()] if "position" in info else [[] for _ in range(N)]
+    episodes, active = [None] * N, np.ones(N, bool)
+    h = torch.zeros(N, getattr(actor, "hidden", 1), device=device)
+    while active.any():
+        a, h = act_deterministic(actor, torch.as_tensor(obs, device=device), h)
+        obs, _, _, _, info = env.step(a.cpu().numpy())
+        done = info["done"]
+        pos = np.where(done[:, None], info["final"]["position"], info["position"]) if done.any() else info["position"]
+        for i in np.flatnonzero(active):
+            paths[i].append(pos[i].tolist())
+            if done[i]:
+                m = {k: info["final"][k][i].item() for k in METRICS}
+                episodes[i] = dict(m, path=[[round(v, 3) for v in p] for p in paths[i]])
+                active[i] = False
+    return dict(seed=seed, episodes=episodes, summary=summarise(episodes))
+
+
+def summarise(episodes):
+    """Success rate, means over all episodes, and path metrics over the successful ones."""
+    mean = lambda k, eps: float(np.mean([e[k] for e in eps])) if eps else None
+    s = dict(n=len(episodes), success_rate=mean("success", episodes), collision_rate=mean("collision", episodes))
+    for k in ("return", "steps", "path_length", "flight_length", "ground_length", "energy_J", "smoothness",
+              "mode_switches"):
+        s["mean_" + k] = mean(k, episodes)
+    wins = [e for e in episodes if e["success"]]
+    for k in ("path_length", "flight_length", "ground_length", "energy_J"):
+        s["success_mean_" + k] = mean(k, wins)
+    return s
+
+
+def summary_line(cfg, ev, map_seed=None):
+    s = ev["summary"]
+    where = f"env {cfg['env']}" + (f" (map seed {map_seed})" if map_seed is not None else "")
+    return (f"{cfg['variant']} {where} seed {cfg['seed']}: success {100 * s['success_rate']:.1f} % | "
+            f"return {s['mean_return']:.1f} | energy {s['mean_energy_J'] / 1000:.2f} kJ | "
+            f"path {s['mean_path_length']:.1f} m (flight {s['mean_flight_length']:.1f} m)")
+
+
+def build_actor(model, obs_dim, act_dim, cfg):
+    """The actor of a saved model (model.pt), ready to evaluate."""
+    actor = DDPGActor(obs_dim, act_dim, cfg.ddpg_hidden) if cfg.algo == "ddpg" else Actor(obs_dim, act_dim, cfg)
+    actor.load_state_dict(model["actor"])
+    return actor.eval()
+
+
+def versions():
+    import matplotlib
+    import tqdm as tqdm_module
+    return dict(python=platform.python_version(), numpy=np.__version__, torch=torch.__version__,
+                matplotlib=matplotlib.__version__, tqdm=tqdm_module.__version__)
+
+
+def git_commit():
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=HERE, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=HERE,
+                               capture_output=True, text=True, timeout=10).stdout.strip()
+        return (out.stdout.strip() + ("+dirty" if dirty else "")) if out.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def source_hashes():
+    """sha256 of the code a run depends on (exact reproduction needs the same env.py)."""
+    import hashlib
+    files = {"ippo.py": Path(__file__), "env.py": Path(sys.modules["env"].__file__) if "env" in sys.modules else None}
+    return {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items() if p and p.is_file()}
+
+
+def write_json(path, obj):
+    with open(path, "w") as f:
+        json.dump(obj, f, indent=1)
+
+
+def seed_everything(cfg):
+    """One seed for every random source: torch, numpy (noise, minibatches, replay
+    sampling and random actions come from the returned generator), the env (seeded by
+    its factory). torch runs on cfg.threads threads."""
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    return np.random.default_rng(cfg.seed)
+
+
+def train(cfg, out=None, env_fn=None, evaluation=True):
+    """Train one run, evaluate it, and with out write its run record. env_fn(num_envs,
+    seed, evaluation) builds the envs (default: make_env on cfg). The record is written
+    into a hidden temporary directory beside out and renamed to out at the very end, so
+    a run cut off midway leaves nothing that looks finished. Returns a dict with the
+    curve rows, the evaluation (None with evaluation=False, for bench) and the meta data."""
+    cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")   # DDPG explores with OU noise
+    if cfg.variant not in ("", "custom") and cfg.variant != variant_name(cfg):
+        fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[name], ...))")
+    cfg = replace(cfg, variant=variant_name(cfg))
+    check_config(cfg)
+    final = Path(out) if out else None
+    if final is not None and final.exists() and (not final.is_dir() or any(final.iterdir())):
+        fail(f"{final} already exists; choose another --out or remove it")
+    env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
+    # seeding, device, envs
+    rng = seed_everything(cfg)
+    device = torch.device(cfg.device)
+    envs = env_fn(cfg.num_envs, cfg.seed, False)
+    if final is not None:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
+    log = RunLog(cfg, tmp / "curve.csv" if final else None)
+    t0 = time.time()
+    try:
+        nets = (train_ddpg if cfg.algo == "ddpg" else train_ppo)(cfg, envs, log, rng, device)
+    finally:
+        log.close()
+    wall = time.time() - t0
+    model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
+    # evaluation (SPEC §5): a fresh env with the fixed evaluation seed
+    actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
+    ev = evaluate(actor, env_fn(cfg.eval_episodes, cfg.eval_seed, True), cfg.eval_seed, device) if evaluation else None
+    meta = dict(versions(), git_commit=git_commit(), source_sha256=source_hashes(),
+                hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
+                started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
+                env_steps=log.env_steps, episodes=len(log.rows), steps_per_second=log.env_steps / max(wall, 1e-9),
+                budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
+                stop_reason=log.stop_reason, threads=cfg.threads, device=cfg.device,
+                last_update=log.update_stats)
+    if final is not None:
+        torch.save(model, tmp / "model.pt")
+        write_json(tmp / "config.json", asdict(cfg))
+        write_json(tmp / "eval.json", ev)
+        write_json(tmp / "meta.json", meta)   # written last of all: a finished record has it
+        if final.exists():
+            final.rmdir()
+        os.chmod(tmp, 0o755)
+        os.rename(tmp, final)
+    return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
+
+
+def load_run(run):
+    """Config, model dict and stored eval.json (or None) of a finished run directory;
+    one-line errors for a missing or corrupt one."""
+    run = Path(run)
+    if not run.is_dir():
+        fail(f"no run directory {run}")
+    for name in ("config.json", "model.pt", "meta.json"):
+        if not (run / name).is_file():
+            fail(f"{run} is not a finished run ({name} missing)")
+    try:
+        model = torch.load(run / "model.pt", map_location="cpu", weights_only=True)
+        assert {"actor", "obs_dim", "act_dim", "config"} <= set(model), "model.pt lacks its networks or config"
+        names = {f.name for f in fields(Config)}
+        cfg = Config(**{k: v for k, v in model["config"].items() if k in names})   # model.pt is self-contained
+        stored = json.loads((run / "eval.json").read_text()) if (run / "eval.json").is_file() else None
+    except Exception as e:  # any unreadable file: report it in one line
+        fail(f"{run} is corrupt ({type(e).__name__}: {str(e)[:80]})")
+    return cfg, model, stored
+
+
+def eval_run(run, map_seed=None, episodes=None, save=None):
+    """Re-evaluate a saved run: on its paper map (map_seed None) or an unseen map of the
+    same generator. With the defaults it reproduces the stored eval.json exactly."""
+    cfg, model, stored = load_run(run)
+    if episodes is not None:
+        cfg = replace(cfg, eval_episodes=episodes)
+    torch.set_num_threads(cfg.threads)
+    try:
+        actor = build_actor(model, model["obs_dim"], model["act_dim"], cfg)
+    except Exception as e:
+        fail(f"{run}: model.pt does not fit its config ({type(e).__name__})")
+    env = make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True, map_seed=map_seed)
+    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"))
+    if map_seed is not None:
+        ev["map_seed"] = map_seed
+    if save:
+        write_json(save, ev)
+    if stored is not None and map_seed is None and episodes in (None, len(stored["episodes"])):
+        new = json.loads(json.dumps(ev))
+        if new == stored:
+            print(f"{run}: identical to the stored eval.json")
+        else:   # e.g. env.py or torch changed since the run (meta.json has the commit and versions)
+            gap = max((abs(new["summary"][k] - v) for k, v in stored["summary"].items()
+                       if isinstance(v, (int, float)) and new["summary"].get(k) is not None), default=0.0)
+            print(f"{run}: DIFFERS from the stored eval.json (largest summary difference {gap:.3g})")
+    print(summary_line(asdict(cfg), ev, map_seed))
+    return ev
+
+
+# --------------------------------------------------------------------------------------
+# §5.2-5.3 experiments (the job grid, Figures 11-17, Tables 1-5, statistics): not built
+# yet. The `jobs` and `report` subcommands go here and read run records only.
+# --------------------------------------------------------------------------------------
+
+
+def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **overrides):
+    """End-to-end training env-steps per second (rollouts and updates together) of each
+    variant, seconds of training each, no evaluation. DDPG starts learning after 2,048
+    env steps here (instead of learning_starts) so that its updates are timed too."""
+    from env import AmphibiousEnv
+    torch.optim.Adam([nn.Parameter(torch.zeros(1))])   # pay torch's one-off optimiser import before timing
+    env = AmphibiousEnv(env_id=env_id, num_envs=16, seed=0)
+    rng, n, t = np.random.default_rng(0), 0, time.time()
+    while time.time() - t < 1.0:
+        env.step(rng.uniform(-1, 1, (16, 3)))
+        n += 16
+    print(f"Env {env_id}, 16 envs, {threads} torch thread(s); "
+          f"env alone (random actions): {n / (time.time() - t):,.0f} steps/s")
+    print(f"{'variant':<10} {'env steps':>10} {'seconds':>8} {'steps/s':>9}")
+    for name in variants:
+        cfg = Config(env=env_id, episodes=10 ** 9, seconds=seconds, progress=False, threads=threads,
+                     learning_starts=2048, **dict(VARIANTS[name], **overrides))
+        m = train(cfg, evaluation=False)["meta"]
+        print(f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} {m['steps_per_second']:>9,.0f}", flush=True)
+
+
+# --------------------------------------------------------------------------------------
+# The command line: every Config field is a flag of `train`, with its help line.
+# --------------------------------------------------------------------------------------
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (no usage block)."""
+
+    def error(self, message):
+        raise SystemExit(f"{self.prog}: error: {message} (see --help)")
+
+
+def positive_int(s):
+    try:
+        v = int(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {s!r}")
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
+
+
+POSITIVE = {"episodes", "steps", "num_envs", "rollout", "epochs", "minibatch", "chunk", "eval_episodes", "threads",
+            "hidden", "head", "attn_heads", "attn_dim", "buffer_size"}
+
+
+def add_config_flags(p):
+    """One flag per Config field; default None, so the flags given explicitly are known."""
+    for f in fields(Config):
+        flag = "--" + f.name.replace("_", "-")
+        source = f.metadata["paper"]
+        origin = ("; paper: " + source if source else "; not from the paper") if f.metadata["table2"] else ""
+        help = f"{f.metadata['help']} [default {f.default!r}{origin}]"
+        if f.type in (bool, "bool"):
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help)
+        else:
+            kind = {"int": int, "float": float, "str": str}.get(f.type, f.type) if isinstance(f.type, str) else f.type
+            kind = positive_int if f.name in POSITIVE else kind
+            ch = [c for c in (f.metadata["choices"] or ()) if c not in ("", "custom")] or None
+            p.add_argument(flag, type=kind, default=None, choices=ch, help=help,
+                           metavar=None if ch else f.name.upper())
+
+
+def config_from_args(args):
+    given = {f.name: getattr(args, f.name) for f in fields(Config) if getattr(args, f.name) is not None}
+    if given.get("variant"):
+        for k, v in VARIANTS[given["variant"]].items():
+            if k in given and given[k] != v and not (k == "ou" and given.get("algo") == "ddpg"):
+                fail(f"--variant {given['variant']} sets {k}={v}, which conflicts with the {k} flag given")
+            given[k] = v
+    if given.get("algo") == "ddpg":
+        given["ou"] = True   # DDPG explores with OU noise (the original DDPG choice)
+    return Config(**given)
+
+
+def main(argv=None):
+    p = Parser(prog="ippo.py", description=__doc__.split("\n\n")[0],
+               formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", required=True, parser_class=Parser)
+    t = sub.add_parser("train", help="train one run and write its run record")
+    add_config_flags(t)
+    t.add_argument("--out", required=True, help="run directory to create (must not exist yet)")
+    e = sub.add_parser("eval", help="re-evaluate a saved run; prints one summary line")
+    e.add_argument("--run", required=True, help="run directory written by train")
+    e.add_argument("--map-seed", type=int, default=None, help="evaluate on the unseen map make_map(env, seed=K)")
+    e.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes (default: the run's, 25)")
+    e.add_argument("--save", default=None, help="also write this evaluation to a JSON file")
+    b = sub.add_parser("bench", help="training env-steps per second of every variant on Env 3")
+    b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
+    b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    b.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="variants to time")
+    args = p.parse_args(argv)
+    if args.cmd == "train":
+        r = train(config_from_args(args), out=args.out)
+        print(summary_line(asdict(r["cfg"]), r["eval"]))
+    elif args.cmd == "eval":
+        eval_run(args.run, args.map_seed, args.episodes, args.save)
+    else:
+        bench(args.seconds, args.variants, threads=args.threads)
+
+
+if __name__ == "__main__":
+    main()
