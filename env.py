@@ -62,8 +62,10 @@ class EnvConfig:
     gamma: float = 0.995         # discount of the potential-based shaping (match the trainer)
     start_jitter: float = 0.0    # start drawn on the ground within this radius, m
     goal_jitter: float = 0.0     # goal drawn on the ground within this radius, m
-    explore_starts: float = 0.0  # share of episodes starting in front of a cross-map wall
-    explore_range: float = 10.0  # ... at most this far in front of it, m
+    explore_starts: float = 0.0  # share of episodes with an exploring start (training only):
+    explore_range: float = 10.0  # ... on the ground at most this far in front of a wall, m,
+    explore_anywhere: float = 0.0  # ... or, for this share of them, anywhere on the map;
+    explore_air: float = 0.0     # share of the wall-front ones in the air, 0.25-1.5 m above the wall
 
 
 def clip_actions(a):
@@ -453,21 +455,28 @@ class AmphibiousEnv:
             todo = todo[~ok]
         raise RuntimeError("AmphibiousEnv: no free start point found near %s" % (centre,))
 
-    def _wall_front_points(self, n):
-        """Exploring starts: free ground points up to explore_range in front of a randomly
-        chosen cross-map wall, at least 1 m from any obstacle."""
+    def _exploring_points(self, n):
+        """Exploring starts: free points, at least 1 m from any obstacle and 3 m from the
+        goal, up to explore_range in front of a randomly chosen cross-map wall (on the
+        ground, or a share explore_air of them in the air above the wall's height), or
+        (a share explore_anywhere of them) anywhere on the map, on the ground."""
         m, pts = self.map, np.empty((n, 3))
         todo = np.arange(n)
         ring = 1.0 * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 0]])
         for _ in range(200):
             if len(todo) == 0:
                 return pts
-            w = self.rng.integers(len(m.walls), size=len(todo))
-            cand = np.column_stack([self.rng.uniform(1, m.size[0] - 1, len(todo)),
-                                    self.rng.uniform(1, m.size[1] - 1, len(todo)), np.zeros(len(todo))])
-            gap = self.rng.uniform(1.0, self.cfg.explore_range, len(todo))
-            cand[np.arange(len(todo)), m.wall_axis[w]] = m.wall_near[w] - m.wall_sign[w] * gap
-            ok = ~self.map.occupied(cand[:, None] + ring).any(1)
+            k = len(todo)
+            cand = np.column_stack([self.rng.uniform(1, m.size[0] - 1, k), self.rng.uniform(1, m.size[1] - 1, k), np.zeros(k)])
+            front = (self.rng.random(k) >= self.cfg.explore_anywhere) & (len(m.walls) > 0)
+            w = self.rng.integers(max(1, len(m.walls)), size=k)
+            gap = self.rng.uniform(1.0, self.cfg.explore_range, k)
+            if len(m.walls):
+                rows = np.flatnonzero(front)
+                cand[rows, m.wall_axis[w[rows]]] = m.wall_near[w[rows]] - m.wall_sign[w[rows]] * gap[rows]
+                air = rows[self.rng.random(len(rows)) < self.cfg.explore_air]
+                cand[air, 2] = m.wall_height[w[air]] + self.rng.uniform(0.25, 1.5, len(air))
+            ok = ~self.map.occupied(cand[:, None] + ring).any(1) & (np.linalg.norm(cand - m.goal, axis=1) > 3.0)
             pts[todo[ok]] = cand[ok]
             todo = todo[~ok]
         raise RuntimeError("AmphibiousEnv: no free exploring start found")
@@ -475,10 +484,10 @@ class AmphibiousEnv:
     def _reset_envs(self, idx):
         n = len(idx)
         start = self._free_ground_points(self.map.start, self.cfg.start_jitter, n)
-        if self.cfg.explore_starts > 0 and len(self.map.walls):
+        if self.cfg.explore_starts > 0:
             explore = self.rng.random(n) < self.cfg.explore_starts
             if explore.any():
-                start[explore] = self._wall_front_points(int(explore.sum()))
+                start[explore] = self._exploring_points(int(explore.sum()))
         self.goal[idx] = self._free_ground_points(self.map.goal, self.cfg.goal_jitter, n)
         self.pos[idx], self.vel[idx], self.prev_a[idx] = start, 0.0, 0.0
         to_goal = self.goal[idx] - start

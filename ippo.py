@@ -126,6 +126,7 @@ class Config:
     eval_episodes: int = hp(25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3")
     eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed")
     eval_jitter: float = hp(1.5, "evaluation start and goal jitter on the ground, m")
+    eval_every: int = run_arg(0, "also evaluate every this many env steps during training (evals.csv), 0 = never")
     threads: int = run_arg(1, "torch threads (1: parallel runs do not oversubscribe cores)")
     device: str = run_arg("cpu", "torch device", choices=("cpu", "cuda"))
     progress: bool = run_arg(True, "show a tqdm bar")
@@ -192,8 +193,8 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     from env import AmphibiousEnv, make_map
     kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps)
     kw.update(json.loads(cfg.env_kwargs or "{}"))
-    if evaluation:
-        kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter)
+    if evaluation:   # the fixed start of SPEC §5, whatever env_kwargs says
+        kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
     else:
         kw.update(explore_starts=cfg.explore_starts)
     try:
@@ -570,6 +571,7 @@ def train_ppo(cfg, envs, log, rng, device):
             frac = max(0.0, 1.0 - log.env_steps / cfg.steps)
             for g in agent.opt.param_groups:
                 g["lr"] = frac * cfg.lr
+        log.checkpoint(agent.actor)
         buf = agent.rollout(log)
         if buf is None:
             return dict(actor=agent.actor.state_dict(), critic=agent.critic.state_dict())
@@ -635,6 +637,7 @@ def train_ddpg(cfg, envs, log, rng, device):
     noise = OUNoise((N, A), cfg, rng, unit=False)
     obs, _ = envs.reset(seed=cfg.seed)
     while True:
+        log.checkpoint(actor)
         if log.env_steps < cfg.learning_starts:
             a = rng.uniform(-1.0, 1.0, (N, A))
             noise()   # keep the noise stream aligned whatever learning_starts is
@@ -672,7 +675,9 @@ def train_ddpg(cfg, envs, log, rng, device):
 # seeded start and goal jitter) and the run record.
 # --------------------------------------------------------------------------------------
 CURVE = ["episode", "env_steps", "return", "success", "collision", "steps", "path_length",
-         "flight_length", "ground_length", "energy_J", "mode_switches", "smoothness"]
+         "flight_length", "ground_length", "energy_J", "mode_switches", "smoothness", "end_x", "end_y", "end_z"]
+EVALS = ["env_steps", "episodes", "success_rate", "collision_rate", "mean_return", "mean_energy_J",
+         "mean_flight_length"]
 METRICS = ["return", "success", "collision", "truncated", "steps", "path_length", "flight_length",
            "ground_length", "energy_J", "mode_switches", "smoothness"]
 
@@ -681,8 +686,9 @@ class RunLog:
     """Counts env steps and finished episodes, writes curve.csv row by row, keeps the
     tqdm bar, and says when the budget (episodes, steps or seconds) has ended."""
 
-    def __init__(self, cfg, curve_path=None):
+    def __init__(self, cfg, curve_path=None, evaluator=None):
         self.cfg, self.env_steps, self.rows, self.stop_reason = cfg, 0, [], None
+        self.evaluator, self.evals, self.next_eval = evaluator, [], 0
         self.t0 = self.last_post = time.time()
         self.update_stats = {}
         self.file = open(curve_path, "w", newline="") if curve_path else None
@@ -700,7 +706,8 @@ class RunLog:
         for i in done:
             if len(self.rows) >= self.cfg.episodes:
                 break
-            row = [len(self.rows) + 1, self.env_steps] + [fin[k][i].item() for k in CURVE[2:]]
+            row = ([len(self.rows) + 1, self.env_steps] + [fin[k][i].item() for k in CURVE[2:-3]]
+                   + [round(float(v), 3) for v in fin["position"][i]])
             row = [int(v) if isinstance(v, bool) else v for v in row]
             self.rows.append(row)
             if self.file:
@@ -723,6 +730,15 @@ class RunLog:
         elif self.cfg.seconds and now - self.t0 >= self.cfg.seconds:
             self.stop_reason = "seconds"
         return self.stop_reason is not None
+
+    def checkpoint(self, actor):
+        """Between updates: the deterministic evaluation every cfg.eval_every env steps
+        (success from the fixed start against env steps, the learning study's curve)."""
+        if self.evaluator is None or not self.cfg.eval_every or self.env_steps < self.next_eval:
+            return
+        self.next_eval = self.env_steps + self.cfg.eval_every
+        s = self.evaluator(actor)["summary"]
+        self.evals.append([self.env_steps, len(self.rows)] + [s[k] for k in EVALS[2:]])
 
     def close(self):
         self.bar.close()
@@ -850,7 +866,9 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
     if final is not None:
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
-    log = RunLog(cfg, tmp / "curve.csv" if final else None)
+    eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
+    evaluator = lambda actor: evaluate(actor, eval_env, cfg.eval_seed, device)
+    log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None)
     t0 = time.time()
     try:
         nets = (train_ddpg if cfg.algo == "ddpg" else train_ppo)(cfg, envs, log, rng, device)
@@ -860,7 +878,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
     model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
     # evaluation (SPEC §5): a fresh env with the fixed evaluation seed
     actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
-    ev = evaluate(actor, env_fn(cfg.eval_episodes, cfg.eval_seed, True), cfg.eval_seed, device) if evaluation else None
+    ev = evaluator(actor) if evaluation else None
     meta = dict(versions(), git_commit=git_commit(), source_sha256=source_hashes(),
                 hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
                 started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
@@ -872,6 +890,10 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
         torch.save(model, tmp / "model.pt")
         write_json(tmp / "config.json", asdict(cfg))
         write_json(tmp / "eval.json", ev)
+        if log.evals:
+            with open(tmp / "evals.csv", "w", newline="") as f:
+                csv.writer(f).writerows([EVALS] + log.evals + [[log.env_steps, len(log.rows)]
+                                                                + [ev["summary"][k] for k in EVALS[2:]]])
         write_json(tmp / "meta.json", meta)   # written last of all: a finished record has it
         if final.exists():
             final.rmdir()

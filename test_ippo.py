@@ -553,10 +553,13 @@ def test_ppo_learns_tiny_open_map():
 
 def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     out = tmp_path / "run"
-    cfg = ippo.Config(env=1, variant="", gru=True, steps=2048, eval_episodes=3, progress=False)
+    cfg = ippo.Config(env=1, variant="", gru=True, steps=2048, rollout=64, eval_episodes=3, eval_every=1024,
+                      progress=False)
     r = ippo.train(cfg, out=out)
     assert sorted(os.listdir(tmp_path)) == ["run"]   # no partial directory left behind
-    assert {"config.json", "meta.json", "curve.csv", "model.pt", "eval.json"} <= set(os.listdir(out))
+    assert {"config.json", "meta.json", "curve.csv", "model.pt", "eval.json", "evals.csv"} <= set(os.listdir(out))
+    evals = (out / "evals.csv").read_text().strip().splitlines()          # at 0, 1024 and the end
+    assert [int(x.split(",")[0]) for x in evals[1:]] == [0, 1024, 2048]
     meta = json.loads((out / "meta.json").read_text())
     assert meta["env_steps"] == 2048 and meta["stop_reason"] == "steps" and meta["episodes"] == len(r["curve"])
     rows = (out / "curve.csv").read_text().strip().splitlines()
