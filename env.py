@@ -59,6 +59,7 @@ class EnvConfig:
     traversal: str = "potential"  # Eq. 15 as "potential" (cannot be farmed) or "literal"
     wall_ahead: float = 5.0      # L_obstacle = 1 within this distance before an uncrossed wall
     wall_clearance: float = 0.5  # h_obs = wall height + this clearance, m
+    alt_near_wall: float = 1.0   # factor on Eq. 11 while L_obstacle = 1 (0: suspended there)
     gamma: float = 0.995         # discount of the potential-based shaping (match the trainer)
     start_jitter: float = 0.0    # start drawn on the ground within this radius, m
     goal_jitter: float = 0.0     # goal drawn on the ground within this radius, m
@@ -376,30 +377,32 @@ def r_smooth(a, a_prev, xi):
 
 
 def traversal_bell(m, pos, cfg):
-    """Per cross-map wall (N, W): crossed yet, and L_obstacle * exp(-(z - h_obs)^2 / sigma)
-    of Eq. 15 (L_obstacle = 1 while the uncrossed wall lies within wall_ahead metres)."""
+    """Per cross-map wall (N, W): crossed yet, L_obstacle * exp(-(z - h_obs)^2 / sigma) of
+    Eq. 15, and L_obstacle (1 while the uncrossed wall lies within wall_ahead metres)."""
     along = pos[:, m.wall_axis]                                # (N, W)
     crossed = (along - m.wall_far) * m.wall_sign > 0
     ahead = (m.wall_near - along) * m.wall_sign <= cfg.wall_ahead
     h_obs = m.wall_height + cfg.wall_clearance
-    bell = (~crossed & ahead) * np.exp(-(pos[:, 2:3] - h_obs) ** 2 / cfg.sigma_over)
-    return crossed, bell
+    near = ~crossed & ahead                                    # L_obstacle
+    bell = near * np.exp(-(pos[:, 2:3] - h_obs) ** 2 / cfg.sigma_over)
+    return crossed, bell, near
 
 
 def traversal_potential(m, pos, cfg):
     """SPEC §3 decision: Phi(s) = beta * sum over walls of (1 if crossed, else the bell)."""
-    crossed, bell = traversal_bell(m, pos, cfg)
+    crossed, bell, _ = traversal_bell(m, pos, cfg)
     return cfg.beta * (crossed + bell).sum(-1)
 
 
 def r_traversal(m, pos, phi_prev, cfg):
     """Eq. 15. "literal": beta * L_obstacle * bell every step (can be farmed by hovering);
     "potential": gamma * Phi(s') - Phi(s) (Ng et al. 1999), worth beta once per wall.
-    Returns the reward and Phi(s')."""
-    phi = traversal_potential(m, pos, cfg)
+    Returns the reward, Phi(s') and whether L_obstacle = 1 for some wall."""
+    crossed, bell, near = traversal_bell(m, pos, cfg)
+    phi = cfg.beta * (crossed + bell).sum(-1)
     if cfg.traversal == "literal":
-        return cfg.beta * traversal_bell(m, pos, cfg)[1].sum(-1), phi
-    return cfg.gamma * phi - phi_prev, phi
+        return cfg.beta * bell.sum(-1), phi, near.any(-1)
+    return cfg.gamma * phi - phi_prev, phi, near.any(-1)
 
 
 def r_terminal(success, r_goal):
@@ -566,9 +569,10 @@ class AmphibiousEnv:
         self.pos, self.vel = p1, (p1 - p0) / c.dt
         D = np.linalg.norm(self.goal - p1, axis=1)
         success = ~collided & (D <= c.goal_radius)
-        r_over, self.phi = r_traversal(m, p1, self.phi, c)
+        r_over, self.phi, near_wall = r_traversal(m, p1, self.phi, c)
         smooth = r_smooth(a, self.prev_a, c.xi)
-        reward = (r_distance(self.D, D, c.eta) + r_altitude(p1[:, 2], c.lam_alt, c.delta)
+        alt = r_altitude(p1[:, 2], c.lam_alt, c.delta) * np.where(near_wall, c.alt_near_wall, 1.0)
+        reward = (r_distance(self.D, D, c.eta) + alt
                   + r_collision(collided, c.mu) + r_time(n, c.k_time)
                   + smooth + r_over + r_terminal(success, c.r_goal))  # Eq. 17
         self.sq_change += ((a - self.prev_a) ** 2).sum(1)

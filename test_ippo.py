@@ -192,7 +192,8 @@ def test_each_reward_term_against_a_hand_computation():
     m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
     cfg = env.EnvConfig()
     pos = np.array([[16.0, 25, 2.0], [16.0, 25, 3.0], [14.0, 25, 2.0], [21.0, 25, 0.0]])
-    crossed, bell = env.traversal_bell(m, pos, cfg)
+    crossed, bell, near = env.traversal_bell(m, pos, cfg)
+    assert near[:, 0].tolist() == [True, True, False, False]
     assert crossed[:, 0].tolist() == [False, False, False, True]
     np.testing.assert_allclose(bell[:, 0], [1.0, math.exp(-2.0), 0.0, 0.0])  # 6 m away: L = 0
     np.testing.assert_allclose(env.traversal_potential(m, pos, cfg), [50, 50 * math.exp(-2), 0, 50])
@@ -214,9 +215,9 @@ def test_a_step_reward_is_the_sum_of_the_terms():
 WALL = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
 
 
-def scripted_return(traversal, policy, steps=800):
+def scripted_return(traversal, policy, steps=800, **overrides):
     """One episode of a scripted policy a(pos, t) on the wall map; returns (return, success)."""
-    e = AmphibiousEnv(WALL, num_envs=1, traversal=traversal)
+    e = AmphibiousEnv(WALL, num_envs=1, traversal=traversal, **overrides)
     pos = e.pos.copy()
     for t in range(steps):
         _, _, _, _, info = e.step(policy(pos[0], t)[None])
@@ -252,6 +253,17 @@ def shuttle(p, t):    # toward the wall at h_obs, away from it at 3 m, for the w
         return np.array([0, 0, climb_to(p, 2.0)])
     phase = t % 4     # 2 m toward the wall, up 1 m, 2 m back, down 1 m
     return [np.array([1.0, 0, 0]), np.array([0, 0, 0.5]), np.array([-1.0, 0, 0]), np.array([0, 0, -0.5])][phase]
+
+
+def test_suspending_the_altitude_penalty_near_walls_still_cannot_be_farmed():
+    """With Eq. 11 suspended while L_obstacle = 1 (alt_near_wall = 0), measured: hop +868,
+    hover -214, shuttle -227 with the potential term; the hop earns 30 more than with
+    the penalty, the 6 steps near the wall in the air."""
+    kw = dict(alt_near_wall=0.0)
+    hop_free, ok = scripted_return("potential", hop, **kw)
+    assert ok and hop_free == pytest.approx(scripted_return("potential", hop)[0] + 30.0, abs=1.0)
+    assert scripted_return("potential", hover, **kw)[0] < -200
+    assert scripted_return("potential", shuttle, **kw)[0] < -200
 
 
 def test_potential_traversal_term_cannot_be_farmed_and_literal_can():
