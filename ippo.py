@@ -83,7 +83,10 @@ class Config:
     seconds: float = run_arg(0.0, "wall-clock cap in seconds, 0 = none (bench uses it)")
     # -- environment (env.py's defaults are the paper's) -------------------------------
     max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2")
-    explore_starts: float = run_arg(0.0, "share of training episodes starting on the ground before a cross-map wall")
+    explore_starts: float = run_arg(0.0, "share of training episodes with an exploring start (evaluation: never)")
+    explore_anywhere: float = run_arg(0.0, "share of the exploring starts anywhere on the map (else before a wall)")
+    explore_air: float = run_arg(0.0, "share of the wall-front exploring starts in the air, above the wall")
+    alt_near_wall: float = run_arg(1.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1")
     traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
                         choices=("potential", "literal"))
     env_kwargs: str = run_arg("", "further env overrides as JSON, e.g. '{\"freeze_s\": 0}'")
@@ -191,12 +194,12 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     the same generator). Training envs get the exploring starts, evaluation envs the
     start and goal jitter of SPEC §5. Any factory with this signature can replace it."""
     from env import AmphibiousEnv, make_map
-    kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps)
+    kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps, alt_near_wall=cfg.alt_near_wall)
+    if not evaluation:
+        kw.update(explore_starts=cfg.explore_starts, explore_anywhere=cfg.explore_anywhere, explore_air=cfg.explore_air)
     kw.update(json.loads(cfg.env_kwargs or "{}"))
-    if evaluation:   # the fixed start of SPEC §5, whatever env_kwargs says
+    if evaluation:   # SPEC §5: the fixed start with jitter, whatever env_kwargs says
         kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
-    else:
-        kw.update(explore_starts=cfg.explore_starts)
     try:
         where = cfg.env if map_seed is None else make_map(cfg.env, seed=map_seed)
         return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, **kw)
