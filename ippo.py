@@ -955,9 +955,78 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
 
 
 # --------------------------------------------------------------------------------------
-# §5.2-5.3 experiments (the job grid, Figures 11-17, Tables 1-5, statistics): not built
-# yet. The `jobs` and `report` subcommands go here and read run records only.
+# §5.2-5.3 experiments: figures read from run records only. The learning study's plots
+# are here; the job grid, Figures 11-17 and Tables 1-5 join them with reproduce.sh.
 # --------------------------------------------------------------------------------------
+def read_table(path):
+    """A CSV written by train as a dict of float arrays, one per column."""
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    return {k: np.array([float(r[i]) if r[i] not in ("", "None") else np.nan for r in rows[1:]])
+            for i, k in enumerate(rows[0])}
+
+
+def group_runs(run_dirs):
+    """Finished runs grouped by name with the seed suffix removed: {"ppo-e1-full": [dirs]}."""
+    groups = {}
+    for d in sorted(Path(p) for p in run_dirs):
+        if (d / "meta.json").is_file():
+            groups.setdefault(d.name.rsplit("-s", 1)[0], []).append(d)
+    return groups
+
+
+def plot_learning(groups, path, title=""):
+    """Success from the fixed start (evals.csv) against env steps: the seed mean of each
+    group with a band from the worst to the best seed, and the number of seeds."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    for label, dirs in groups.items():
+        curves = [read_table(d / "evals.csv") for d in dirs if (d / "evals.csv").is_file()]
+        if not curves:
+            continue
+        grid = np.linspace(0, min(c["env_steps"][-1] for c in curves), 60)
+        ys = np.array([np.interp(grid, c["env_steps"], c["success_rate"]) for c in curves])
+        line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seeds)")
+        ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
+    ax.set(xlabel="env steps (millions)", ylabel="success from the fixed start (25 episodes)", ylim=(-0.03, 1.03),
+           title=title)
+    ax.axhline(0.9, color="grey", lw=0.8, ls=":")
+    ax.legend(fontsize=8, loc="upper left")
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
+
+
+def plot_end_points(groups, path, last=0.25):
+    """Where training episodes end (the last share of each run's episodes), on a top view
+    of the map: success, collision or time-out, one panel per group."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from env import make_map
+    fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 4.2), squeeze=False)
+    for ax, (label, dirs) in zip(axes[0], groups.items()):
+        m = make_map(json.loads((dirs[0] / "config.json").read_text())["env"])
+        for b in m.boxes:
+            ax.add_patch(plt.Rectangle(b[:2], *(b[3:5] - b[:2]), color="#c0504d" if b[5] > 0 and
+                                       any((b == m.boxes[w]).all() for w in m.walls) else "#9aa5b1"))
+        for c in m.cylinders:
+            ax.add_patch(plt.Circle(c[:2], c[2], color="#9aa5b1"))
+        for d in dirs:
+            c = read_table(d / "curve.csv")
+            k = int(len(c["episode"]) * (1 - last))
+            end, succ, coll = np.stack([c["end_x"], c["end_y"]], 1)[k:], c["success"][k:] > 0, c["collision"][k:] > 0
+            for sel, colour, name in ((succ, "tab:green", "success"), (coll, "tab:red", "collision"),
+                                      (~succ & ~coll, "tab:blue", "time-out")):
+                ax.scatter(*end[sel].T, s=4, color=colour, alpha=0.4, label=name if d == dirs[0] else None)
+        ax.plot(*m.start[:2], "ro")
+        ax.plot(*m.goal[:2], "r*", ms=12)
+        ax.set(xlim=(0, 50), ylim=(0, 50), aspect="equal")
+        ax.set_title(f"{label}\nend points, last {100 * last:.0f} % of training episodes", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right", markerscale=3)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
 
 
 def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **overrides):
@@ -1046,6 +1115,11 @@ def main(argv=None):
     e.add_argument("--map-seed", type=int, default=None, help="evaluate on the unseen map make_map(env, seed=K)")
     e.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes (default: the run's, 25)")
     e.add_argument("--save", default=None, help="also write this evaluation to a JSON file")
+    st = sub.add_parser("study-plot", help="learning-study figures from run directories named LABEL-sSEED")
+    st.add_argument("--runs", nargs="+", required=True, help="run directories (grouped by name without -sSEED)")
+    st.add_argument("--out", required=True, help="figure file (PNG or PDF): success from the fixed start")
+    st.add_argument("--ends", default=None, help="also draw where training episodes end to this file")
+    st.add_argument("--title", default="", help="figure title")
     b = sub.add_parser("bench", help="training env-steps per second of every variant on Env 3")
     b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
     b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
@@ -1056,6 +1130,14 @@ def main(argv=None):
         print(summary_line(asdict(r["cfg"]), r["eval"]))
     elif args.cmd == "eval":
         eval_run(args.run, args.map_seed, args.episodes, args.save)
+    elif args.cmd == "study-plot":
+        groups = group_runs(args.runs)
+        if not groups:
+            fail("no finished run among --runs")
+        plot_learning(groups, args.out, args.title)
+        if args.ends:
+            plot_end_points(groups, args.ends)
+        print(f"wrote {args.out}" + (f" and {args.ends}" if args.ends else ""))
     else:
         bench(args.seconds, args.variants, threads=args.threads)
 
