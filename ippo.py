@@ -76,6 +76,7 @@ class Config:
     variant: str = run_arg("", "Table 3 shorthand that sets algo, gru, ou and attn (recorded for every run)",
                            choices=("", "PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO", "DDPG", "custom"))
     env: int = run_arg(3, "environment: map 1, 2 or 3 of Fig. 11", choices=(1, 2, 3))
+    wall_heights: str = run_arg("", "cross-map wall heights in m, comma-separated (default: the map's own)")
     seed: int = run_arg(0, "one seed for torch, numpy, the env, the OU noise and replay sampling")
     # -- budget: whichever of episodes, steps and seconds ends first ------------------
     episodes: int = hp(4100, "training episodes (Table 2 'training rounds')", paper="Table 2")
@@ -201,9 +202,10 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     if evaluation:   # SPEC §5: the fixed start with jitter, whatever env_kwargs says
         kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
     try:
-        where = cfg.env if map_seed is None else make_map(cfg.env, seed=map_seed)
+        heights = [float(h) for h in cfg.wall_heights.split(",")] if cfg.wall_heights else None
+        where = make_map(cfg.env, seed=map_seed, wall_heights=heights)
         return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, **kw)
-    except (ValueError, RuntimeError) as e:   # e.g. an unknown env option in env_kwargs
+    except (ValueError, RuntimeError) as e:   # e.g. an unknown env option in env_kwargs, or bad heights
         fail(str(e))
 
 
