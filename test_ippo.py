@@ -341,6 +341,14 @@ def test_jittered_and_exploring_starts_are_free_and_where_they_should_be():
     front = ((gap >= 1.0) & (gap <= 10.0)).any(1)
     assert front.all()
     assert set(np.argmax((gap >= 1.0) & (gap <= 10.0), 1)) == {0, 1}   # both walls used
+    air = AmphibiousEnv(m, num_envs=200, seed=2, explore_starts=1.0, explore_air=1.0)
+    wall = np.argmax((((m.wall_near[None] - air.pos[:, m.wall_axis]) * m.wall_sign) >= 1.0)
+                     & (((m.wall_near[None] - air.pos[:, m.wall_axis]) * m.wall_sign) <= 10.0), 1)
+    above = air.pos[:, 2] - m.wall_height[wall]
+    assert above.min() >= 0.25 and above.max() <= 1.5 and not m.occupied(air.pos).any()
+    anywhere = AmphibiousEnv(m, num_envs=400, seed=3, explore_starts=1.0, explore_anywhere=1.0)
+    assert anywhere.pos[:, 0].min() < 10 and anywhere.pos[:, 0].max() > 40     # the whole map
+    assert (anywhere.pos[:, 2] == 0).all() and not m.occupied(anywhere.pos).any()
 
 
 def test_bad_arguments_raise_clear_errors():
