@@ -84,10 +84,12 @@ class Config:
     seconds: float = run_arg(0.0, "wall-clock cap in seconds, 0 = none (bench uses it)")
     # -- environment (env.py's defaults are the paper's) -------------------------------
     max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2")
-    explore_starts: float = run_arg(0.0, "share of training episodes with an exploring start (evaluation: never)")
+    # The learning study's levers (README, "Deviations from the paper"); the paper's
+    # setting is --explore-starts 0 --alt-near-wall 1.
+    explore_starts: float = run_arg(0.5, "share of training episodes with an exploring start (evaluation: never)")
     explore_anywhere: float = run_arg(0.0, "share of the exploring starts anywhere on the map (else before a wall)")
-    explore_air: float = run_arg(0.0, "share of the wall-front exploring starts in the air, above the wall")
-    alt_near_wall: float = run_arg(1.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1")
+    explore_air: float = run_arg(0.5, "share of the wall-front exploring starts in the air, above the wall")
+    alt_near_wall: float = run_arg(0.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1 (paper: 1)")
     traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
                         choices=("potential", "literal"))
     env_kwargs: str = run_arg("", "further env overrides as JSON, e.g. '{\"freeze_s\": 0}'")
