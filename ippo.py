@@ -713,7 +713,7 @@ class RunLog:
         for i in done:
             if len(self.rows) >= self.cfg.episodes:
                 break
-            row = ([len(self.rows) + 1, self.env_steps] + [fin[k][i].item() for k in CURVE[2:-3]]
+            row = ([len(self.rows) + 1, self.env_steps] + [round(fin[k][i].item(), 4) for k in CURVE[2:-3]]
                    + [round(float(v), 3) for v in fin["position"][i]])
             row = [int(v) if isinstance(v, bool) else v for v in row]
             self.rows.append(row)
@@ -979,6 +979,18 @@ def group_runs(run_dirs):
     return groups
 
 
+def study_table(groups):
+    """A Markdown table of the groups: seeds, env steps, and the final evaluation's success
+    from the fixed start (the seed mean and each seed's)."""
+    lines = ["| configuration | seeds | env steps | success from the fixed start | per seed |", "|---|---|---|---|---|"]
+    for label, dirs in groups.items():
+        succ = [json.loads((d / "eval.json").read_text())["summary"]["success_rate"] for d in dirs]
+        steps = [json.loads((d / "meta.json").read_text())["env_steps"] for d in dirs]
+        lines.append(f"| {label} | {len(dirs)} | {max(steps):,} | {100 * np.mean(succ):.0f} % | "
+                     + ", ".join(f"{100 * v:.0f}" for v in succ) + " |")
+    return "\n".join(lines)
+
+
 def plot_learning(groups, path, title=""):
     """Success from the fixed start (evals.csv) against env steps: the seed mean of each
     group with a band from the worst to the best seed, and the number of seeds."""
@@ -1141,7 +1153,7 @@ def main(argv=None):
         plot_learning(groups, args.out, args.title)
         if args.ends:
             plot_end_points(groups, args.ends)
-        print(f"wrote {args.out}" + (f" and {args.ends}" if args.ends else ""))
+        print(study_table(groups))
     else:
         bench(args.seconds, args.variants, threads=args.threads)
 
