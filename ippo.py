@@ -122,6 +122,9 @@ class Config:
     ou_theta: float = hp(0.15, "OU mean-reversion rate theta (lag-1 autocorrelation 1 - theta dt)")
     ou_sigma: float = hp(0.2, "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)")
     ou_dt: float = hp(1.0, "OU time step (one env step)")
+    ou_likelihood: str = hp("marginal", "PPO likelihood under OU noise: marginal N(mean, std) (SPEC §4) or "
+                            "conditional on the previous noise (exact for the correlated draw)",
+                            choices=("marginal", "conditional"))
     # -- DDPG (§5.3) -------------------------------------------------------------------
     ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as the PPO networks)")
     buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions")
@@ -403,6 +406,17 @@ class OUNoise:
 # §3: PPO (Eq. 4-7) with generalised advantage estimation. One implementation for all
 # five variants; the flags only change the actor, the critic and the noise.
 # --------------------------------------------------------------------------------------
+def ou_conditional(mean, std, n_prev, start, rho):
+    """The exact law of a_t = mean + std n_t when n_t is the unit OU process: given the
+    previous draw, n_t ~ N(rho n_{t-1}, 1 - rho^2) with rho = 1 - theta dt, so a_t ~
+    N(mean + std rho n_{t-1}, std sqrt(1 - rho^2)); at an episode start n_t is fresh,
+    N(0, 1). With memory (the GRU) a policy can infer its own past noise, and the
+    marginal N(mean, std) then misstates the likelihood of what it did."""
+    fresh = start.unsqueeze(-1) if torch.is_tensor(start) else start[..., None]
+    return (mean + (1 - fresh) * std * rho * n_prev,
+            std * (fresh + (1 - fresh) * math.sqrt(1 - rho * rho)))
+
+
 def gaussian_logp(a, mean, std):
     """log N(a; mean, std), summed over action dimensions."""
     return (-0.5 * ((a - mean) / std) ** 2 - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
@@ -459,6 +473,9 @@ class PPOAgent:
         self.obs, _ = envs.reset(seed=cfg.seed)
         self.h = torch.zeros(N, cfg.hidden, device=device)
         self.start = np.ones(N, np.float32)   # 1.0: this step begins an episode
+        self.n_prev = np.zeros((N, A))        # the previous step's noise draw n_{t-1}
+        self.conditional = cfg.ou and cfg.ou_likelihood == "conditional"
+        self.rho = 1.0 - cfg.ou_theta * cfg.ou_dt
 
     def draw(self):
         """n_t: the OU sample scaled to unit variance (SPEC §4), else i.i.d. N(0, 1)."""
@@ -477,6 +494,7 @@ class PPOAgent:
         buf = dict(obs=np.zeros((T, N, D), np.float32), act=np.zeros((T, N, A), np.float32),
                    logp=np.zeros((T, N), np.float32), hidden=np.zeros((T, N, cfg.hidden), np.float32),
                    start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32),
+                   n_prev=np.zeros((T, N, A), np.float32),
                    reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
         for t in range(T):
             if cfg.gru:   # zero the hidden state where an episode begins
@@ -486,8 +504,11 @@ class PPOAgent:
             mean, std, self.h = self.actor(torch.as_tensor(self.obs, device=dev), self.h)
             mean, std, n = mean.cpu().numpy(), std.cpu().numpy(), self.draw()
             a = mean + std * n                                       # a = mean + std * n_t
-            buf["act"][t] = a
-            buf["logp"][t] = (-0.5 * n ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)).sum(-1)  # log N(a; mean, std)
+            buf["act"][t], buf["n_prev"][t] = a, self.n_prev
+            if self.conditional:
+                mean, std = ou_conditional(mean, std, self.n_prev, self.start, self.rho)
+            buf["logp"][t] = (-0.5 * ((a - mean) / std) ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)).sum(-1)
+            self.n_prev = n
             self.obs, reward, term, trunc, info = envs.step(a)
             buf["reward"][t] = reward * cfg.reward_scale
             buf["terminated"][t], buf["truncated"][t] = term, trunc
@@ -496,6 +517,7 @@ class PPOAgent:
             if self.noise is not None:
                 self.noise.reset(done)
             self.start = done.astype(np.float32)
+            self.n_prev[done] = 0.0
             if log.step(info, N):
                 return None
         V = lambda x: self.critic(torch.as_tensor(x, device=dev)).cpu().numpy()
@@ -511,7 +533,7 @@ class PPOAgent:
         cfg, dev = self.cfg, self.device
         adv, v_target = gae(buf["reward"], buf["value"], buf["terminated"], buf["truncated"],
                             buf["final_value"], buf["last_value"], cfg.gamma, cfg.gae_lambda)
-        out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "hidden", "start")}
+        out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "hidden", "start", "n_prev")}
         out["adv"] = torch.as_tensor(adv, dtype=torch.float32, device=dev)
         out["v_target"] = torch.as_tensor(v_target, dtype=torch.float32, device=dev)
         return out
@@ -521,7 +543,7 @@ class PPOAgent:
         rollout of each env cut into chunks of cfg.chunk steps, shuffled as whole chunks
         (time-major (L, chunks, ...)), each with the hidden state stored at its first step."""
         cfg = self.cfg
-        keys = ("obs", "act", "logp", "adv", "v_target", "start")
+        keys = ("obs", "act", "logp", "adv", "v_target", "start", "n_prev")
         T, N = buf["logp"].shape
         if not cfg.gru:
             flat = {k: buf[k].reshape(T * N, *buf[k].shape[2:]) for k in keys}
@@ -548,6 +570,8 @@ class PPOAgent:
             mean, std = self.actor.forward_sequence(mb["obs"], mb["h0"], mb["start"])
         else:
             mean, std, _ = self.actor(mb["obs"])
+        if self.conditional:
+            mean, std = ou_conditional(mean, std, mb["n_prev"], mb["start"], self.rho)
         logp = gaussian_logp(mb["act"], mean, std).reshape(-1)
         return logp, gaussian_entropy(std).reshape(-1), self.critic(mb["obs"].reshape(-1, mb["obs"].shape[-1]))
 

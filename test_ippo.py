@@ -498,9 +498,10 @@ def test_ou_step_and_unit_stationary_variance_and_autocorrelation():
 
 
 # -- GRU policy: replayed log-probs equal the ones recorded while acting --------------------
-def test_gru_replay_logp_equals_acting_logp_with_episode_starts_inside_chunks():
+@pytest.mark.parametrize("likelihood", ["marginal", "conditional"])
+def test_gru_replay_logp_equals_acting_logp_with_episode_starts_inside_chunks(likelihood):
     cfg = ippo.Config(gru=True, ou=True, progress=False, num_envs=4, rollout=32, chunk=16, max_steps=7,
-                      minibatch=32, episodes=10 ** 6)
+                      minibatch=32, episodes=10 ** 6, ou_likelihood=likelihood)
     torch.manual_seed(0)
     envs = tiny_env_fn(cfg, Map(start=(5, 5, 0), goal=(30, 5, 0)))(cfg.num_envs, 0, False)
     agent = ippo.PPOAgent(cfg, envs, np.random.default_rng(0), torch.device("cpu"))
@@ -520,6 +521,23 @@ def test_gru_replay_logp_equals_acting_logp_with_episode_starts_inside_chunks():
     assert n == 32 * 4
     assert worst < 1e-5
     assert worst_no_reset > 1e-2   # the check is sharp: forgetting the resets is caught
+
+
+def test_conditional_ou_likelihood_is_the_law_of_the_correlated_draw():
+    """With n_t = rho n_{t-1} + sqrt(1 - rho^2) eps, a = mean + std n_t has, given n_{t-1},
+    the density N(mean + std rho n_{t-1}, std sqrt(1 - rho^2)); at an episode start N(mean, std)."""
+    rho, mean, std = 0.85, torch.tensor([[0.2, -0.1, 0.0]]), torch.tensor([[0.5, 0.4, 0.3]])
+    n_prev = torch.tensor([[1.0, -2.0, 0.5]])
+    m, s = ippo.ou_conditional(mean, std, n_prev, torch.tensor([0.0]), rho)
+    np.testing.assert_allclose(m.numpy(), [[0.2 + 0.5 * 0.85, -0.1 - 0.4 * 1.7, 0.3 * 0.425]], rtol=1e-6)
+    np.testing.assert_allclose(s.numpy(), std.numpy() * math.sqrt(1 - rho ** 2), rtol=1e-6)
+    m0, s0 = ippo.ou_conditional(mean, std, n_prev, torch.tensor([1.0]), rho)
+    assert torch.equal(m0, mean) and torch.equal(s0, std)
+    # The kit's OU draws: n_t - rho n_{t-1} has mean 0 and spread sqrt(1 - rho^2).
+    noise = ippo.OUNoise((1000, 3), ippo.Config(ou_theta=0.15), np.random.default_rng(0))
+    n = np.stack([noise() for _ in range(200)])
+    resid = n[1:] - rho * n[:-1]
+    assert abs(resid.mean()) < 0.01 and resid.std() == pytest.approx(math.sqrt(1 - rho ** 2), rel=0.01)
 
 
 # -- attention value network (Eq. 27-30) and DDPG's soft update --------------------------
