@@ -122,9 +122,9 @@ class Config:
     ou_theta: float = hp(0.15, "OU mean-reversion rate theta (lag-1 autocorrelation 1 - theta dt)")
     ou_sigma: float = hp(0.2, "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)")
     ou_dt: float = hp(1.0, "OU time step (one env step)")
-    ou_likelihood: str = hp("marginal", "PPO likelihood under OU noise: marginal N(mean, std) (SPEC §4) or "
-                            "conditional on the previous noise (exact for the correlated draw)",
-                            choices=("marginal", "conditional"))
+    ou_likelihood: str = hp("conditional", "PPO likelihood under OU noise: conditional on the previous draw "
+                            "(exact; the learning study's choice) or the marginal N(mean, std) of SPEC §4",
+                            choices=("conditional", "marginal"))
     # -- DDPG (§5.3) -------------------------------------------------------------------
     ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as the PPO networks)")
     buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions")
