@@ -1006,12 +1006,21 @@ def group_runs(run_dirs):
 def study_table(groups):
     """A Markdown table of the groups: seeds, env steps, and the final evaluation's success
     from the fixed start (the seed mean and each seed's)."""
-    lines = ["| configuration | seeds | env steps | success from the fixed start | per seed |", "|---|---|---|---|---|"]
+    lines = ["| configuration | seeds | env steps | success from the fixed start | per seed | "
+             "first at >= 90 % (env steps, minutes) |", "|---|---|---|---|---|---|"]
     for label, dirs in groups.items():
         succ = [json.loads((d / "eval.json").read_text())["summary"]["success_rate"] for d in dirs]
-        steps = [json.loads((d / "meta.json").read_text())["env_steps"] for d in dirs]
-        lines.append(f"| {label} | {len(dirs)} | {max(steps):,} | {100 * np.mean(succ):.0f} % | "
-                     + ", ".join(f"{100 * v:.0f}" for v in succ) + " |")
+        metas = [json.loads((d / "meta.json").read_text()) for d in dirs]
+        first = []
+        for d, m in zip(dirs, metas):
+            if (d / "evals.csv").is_file():
+                e = read_table(d / "evals.csv")
+                hit = np.flatnonzero(e["success_rate"] >= 0.9)
+                if len(hit):
+                    k = e["env_steps"][hit[0]]
+                    first.append(f"{k / 1e6:.2f} M, {m['wall_time_s'] * k / m['env_steps'] / 60:.1f} min")
+        lines.append(f"| {label} | {len(dirs)} | {max(m['env_steps'] for m in metas):,} | {100 * np.mean(succ):.0f} % | "
+                     + ", ".join(f"{100 * v:.0f}" for v in succ) + " | " + ("; ".join(first) or "never") + " |")
     return "\n".join(lines)
 
 
