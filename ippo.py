@@ -1064,6 +1064,8 @@ def plot_end_points(groups, path, last=0.25):
             ax.add_patch(plt.Circle(c[:2], c[2], color="#9aa5b1"))
         for d in dirs:
             c = read_table(d / "curve.csv")
+            if "end_x" not in c:   # a run recorded before curve.csv had end points
+                continue
             k = int(len(c["episode"]) * (1 - last))
             end, succ, coll = np.stack([c["end_x"], c["end_y"]], 1)[k:], c["success"][k:] > 0, c["collision"][k:] > 0
             for sel, colour, name in ((succ, "tab:green", "success"), (coll, "tab:red", "collision"),
