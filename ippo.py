@@ -410,8 +410,9 @@ def ou_conditional(mean, std, n_prev, start, rho):
     """The exact law of a_t = mean + std n_t when n_t is the unit OU process: given the
     previous draw, n_t ~ N(rho n_{t-1}, 1 - rho^2) with rho = 1 - theta dt, so a_t ~
     N(mean + std rho n_{t-1}, std sqrt(1 - rho^2)); at an episode start n_t is fresh,
-    N(0, 1). With memory (the GRU) a policy can infer its own past noise, and the
-    marginal N(mean, std) then misstates the likelihood of what it did."""
+    N(0, 1). A policy can infer its past noise (the observed velocity is the previous
+    action; the GRU remembers more), and the marginal N(mean, std) then misstates the
+    likelihood of what it did."""
     fresh = start.unsqueeze(-1) if torch.is_tensor(start) else start[..., None]
     return (mean + (1 - fresh) * std * rho * n_prev,
             std * (fresh + (1 - fresh) * math.sqrt(1 - rho * rho)))
