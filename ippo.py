@@ -1038,7 +1038,7 @@ def plot_learning(groups, path, title=""):
             continue
         grid = np.linspace(0, min(c["env_steps"][-1] for c in curves), 60)
         ys = np.array([np.interp(grid, c["env_steps"], c["success_rate"]) for c in curves])
-        line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seeds)")
+        line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
         ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
     ax.set(xlabel="env steps (millions)", ylabel="success from the fixed start (25 episodes)", ylim=(-0.03, 1.03),
            title=title)
