@@ -615,8 +615,8 @@ class AmphibiousEnv:
 # SPEC §6: the energy-optimal planner, the lower bound for every learned policy.
 # Shortest paths under the Eq. 1 cost on a voxel lattice with 26 neighbours.
 # --------------------------------------------------------------------------------------
-OFFSETS = [o for o in np.ndindex(3, 3, 3) if o != (1, 1, 1)]
-OFFSETS = [tuple(int(v) - 1 for v in o) for o in OFFSETS if tuple(int(v) - 1 for v in o) > (0, 0, 0)]
+# Half of the 26 neighbour offsets; each edge is relaxed in both directions.
+OFFSETS = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)]
 
 
 def _shift(o, shape):

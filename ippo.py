@@ -1058,9 +1058,8 @@ def plot_end_points(groups, path, last=0.25):
     fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 4.2), squeeze=False)
     for ax, (label, dirs) in zip(axes[0], groups.items()):
         m = make_map(json.loads((dirs[0] / "config.json").read_text())["env"])
-        for b in m.boxes:
-            ax.add_patch(plt.Rectangle(b[:2], *(b[3:5] - b[:2]), color="#c0504d" if b[5] > 0 and
-                                       any((b == m.boxes[w]).all() for w in m.walls) else "#9aa5b1"))
+        for i, b in enumerate(m.boxes):
+            ax.add_patch(plt.Rectangle(b[:2], *(b[3:5] - b[:2]), color="#c0504d" if i in m.walls else "#9aa5b1"))
         for c in m.cylinders:
             ax.add_patch(plt.Circle(c[:2], c[2], color="#9aa5b1"))
         for d in dirs:
