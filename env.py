@@ -7,7 +7,8 @@ Read in the paper's order: the world and the robot (§2, Table 1), the map geome
 bound no learned policy can beat), and the command line:
 
     python env.py --bench            # env steps per second and planner time
-    python env.py --plot 3 map3.png  # a picture of map 3 with its optimal path
+
+(The pictures of maps and paths are drawn by ippo.py, with the paper's figures.)
 """
 import argparse
 import math
@@ -704,36 +705,8 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
 
 
 # --------------------------------------------------------------------------------------
-# Pictures (Fig. 11, and the paths of Fig. 14-16) and the command line.
+# The command line: the benchmark.
 # --------------------------------------------------------------------------------------
-def draw_map(ax, m):
-    """Draw a map on a matplotlib 3D axis: obstacles, cross-map walls, start and goal."""
-    b = m.boxes
-    is_wall = np.isin(np.arange(len(b)), m.walls)
-    for sel, colour in ((~is_wall, "#9aa5b1"), (is_wall, "#c0504d")):
-        if sel.any():
-            ax.bar3d(b[sel, 0], b[sel, 1], b[sel, 2], *(b[sel, 3:] - b[sel, :3]).T,
-                     color=colour, alpha=0.55, shade=True, edgecolor="none")
-    ang = np.linspace(0, 2 * np.pi, 24)
-    for cx, cy, r, z0, z1 in m.cylinders:
-        ax.plot_surface(cx + r * np.cos(ang)[None].repeat(2, 0), cy + r * np.sin(ang)[None].repeat(2, 0),
-                        np.array([[z0], [z1]]).repeat(24, 1), color="#7f8c9a", alpha=0.6, linewidth=0)
-    ax.scatter(*m.start, color="red", s=40, label="start")
-    ax.scatter(*m.goal, color="red", marker="*", s=160, label="goal")
-    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, m.size[2]),
-           xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
-    ax.set_box_aspect(m.size / m.size[0])
-
-
-def draw_path(ax, path, label, ground="#2e8b57", flight="#1f5fbf", flight_z=0.2, **kw):
-    """Draw a path (k, 3) with ground and flight segments in different colours."""
-    path = np.asarray(path, float)
-    fly = (path[:-1, 2] > flight_z) | (path[1:, 2] > flight_z)
-    for i in range(len(fly)):
-        ax.plot(*path[i:i + 2].T, color=flight if fly[i] else ground, **kw,
-                label=label if i == 0 else None)
-
-
 def _bench():
     print("env steps per second, random actions, Env 3 (one core):")
     for n in (1, 16, 256):
@@ -755,34 +728,12 @@ def _bench():
               f"(flight {plan['flight_length']:.1f} m)")
 
 
-def _plot(env_id, filename, map_seed=None):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    m = make_map(env_id, map_seed)
-    plan = plan_energy_optimal(m, 0.5)
-    fig = plt.figure(figsize=(7, 6))
-    ax = fig.add_subplot(projection="3d")
-    draw_map(ax, m)
-    draw_path(ax, plan["path"], "optimal planner", linewidth=2)
-    ax.set_title(f"Env {env_id}: optimal {plan['energy_J'] / 1000:.2f} kJ, "
-                 f"{plan['length']:.1f} m ({plan['flight_length']:.1f} m flown)")
-    ax.legend(loc="upper left")
-    fig.savefig(filename, dpi=120, bbox_inches="tight")
-    print(f"wrote {filename}")
-
-
 def main(argv=None):
-    p = argparse.ArgumentParser(description="The land-air amphibious environment: benchmark or picture.")
+    p = argparse.ArgumentParser(description="The land-air amphibious environment: its benchmark "
+                                "(pictures: python ippo.py map N FILE).")
     p.add_argument("--bench", action="store_true", help="measure env steps/s (1, 16, 256 envs) and planner time")
-    p.add_argument("--plot", nargs=2, metavar=("N", "FILE"), help="draw map N (1, 2 or 3) and its optimal path to FILE")
-    p.add_argument("--map-seed", type=int, default=None, help="with --plot: an unseen map of that class")
     args = p.parse_args(argv)
-    if args.plot:
-        if args.plot[0] not in ("1", "2", "3"):
-            p.error(f"--plot: unknown env id {args.plot[0]!r} (choose 1, 2 or 3)")
-        _plot(int(args.plot[0]), args.plot[1], args.map_seed)
-    elif args.bench:
+    if args.bench:
         _bench()
     else:
         p.print_help()

@@ -28,10 +28,12 @@ replace env.py's AmphibiousEnv (pass a factory to train(); see make_env):
 import argparse
 import copy
 import csv
+import itertools
 import json
 import math
 import os
 import platform
+import shlex
 import socket
 import subprocess
 import sys
@@ -136,6 +138,7 @@ class Config:
     eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed")
     eval_jitter: float = hp(1.5, "evaluation start and goal jitter on the ground, m")
     eval_every: int = run_arg(0, "also evaluate every this many env steps during training (evals.csv), 0 = never")
+    unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K of the generator (unseen.json)")
     threads: int = run_arg(1, "torch threads (1: parallel runs do not oversubscribe cores)")
     device: str = run_arg("cpu", "torch device", choices=("cpu", "cuda"))
     progress: bool = run_arg(True, "show a tqdm bar")
@@ -180,6 +183,8 @@ def check_config(cfg):
                  "eval_episodes", "threads", "hidden", "head", "attn_heads", "buffer_size"):
         if getattr(cfg, name) < 1:
             fail(f"{name} must be at least 1, got {getattr(cfg, name)}")
+    if cfg.unseen_maps < 0 or cfg.eval_every < 0:
+        fail(f"unseen_maps and eval_every must not be negative, got {cfg.unseen_maps}, {cfg.eval_every}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
         fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
     if cfg.gru and cfg.rollout % cfg.chunk:
@@ -890,6 +895,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
     final = Path(out) if out else None
     if final is not None and final.exists() and (not final.is_dir() or any(final.iterdir())):
         fail(f"{final} already exists; choose another --out or remove it")
+    unseen = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
     # seeding, device, envs
     rng = seed_everything(cfg)
@@ -911,6 +917,8 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
     # evaluation (SPEC §5): a fresh env with the fixed evaluation seed
     actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
     ev = evaluator(actor) if evaluation else None
+    unseen = [dict(map_seed=k, summary=evaluate(actor, make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
+                                                cfg.eval_seed, device)["summary"]) for k in unseen]
     meta = dict(versions(), git_commit=git_commit(), source_sha256=source_hashes(),
                 hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
                 started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
@@ -922,6 +930,8 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
         torch.save(model, tmp / "model.pt")
         write_json(tmp / "config.json", asdict(cfg))
         write_json(tmp / "eval.json", ev)
+        if unseen:
+            write_json(tmp / "unseen.json", unseen)
         if log.evals:
             with open(tmp / "evals.csv", "w", newline="") as f:
                 csv.writer(f).writerows([EVALS] + log.evals + [[log.env_steps, len(log.rows)]
@@ -1026,35 +1036,24 @@ def study_table(groups):
 
 
 def plot_learning(groups, path, title=""):
-    """Success from the fixed start (evals.csv) against env steps: the seed mean of each
-    group with a band from the worst to the best seed, and the number of seeds."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    """Success from the fixed start (evals.csv) against env steps, one line per group."""
+    fig, ax = pyplot().subplots(figsize=(7.5, 4.5))
     for label, dirs in groups.items():
-        curves = [read_table(d / "evals.csv") for d in dirs if (d / "evals.csv").is_file()]
-        if not curves:
-            continue
-        grid = np.linspace(0, min(c["env_steps"][-1] for c in curves), 60)
-        ys = np.array([np.interp(grid, c["env_steps"], c["success_rate"]) for c in curves])
-        line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
-        ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
+        band(ax, [(c["env_steps"], c["success_rate"]) for c in
+                  (read_table(d / "evals.csv") for d in dirs if (d / "evals.csv").is_file())], label)
     ax.set(xlabel="env steps (millions)", ylabel="success from the fixed start (25 episodes)", ylim=(-0.03, 1.03),
            title=title)
     ax.axhline(0.9, color="grey", lw=0.8, ls=":")
     ax.legend(fontsize=8, loc="upper left")
     fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    pyplot().close(fig)
 
 
 def plot_end_points(groups, path, last=0.25):
     """Where training episodes end (the last share of each run's episodes), on a top view
     of the map: success, collision or time-out, one panel per group."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from env import make_map
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 4.2), squeeze=False)
     for ax, (label, dirs) in zip(axes[0], groups.items()):
         m = make_map(json.loads((dirs[0] / "config.json").read_text())["env"])
@@ -1099,6 +1098,403 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
                      learning_starts=2048, **dict(VARIANTS[name], **overrides))
         m = train(cfg, evaluation=False)["meta"]
         print(f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} {m['steps_per_second']:>9,.0f}", flush=True)
+
+
+# --------------------------------------------------------------------------------------
+# The job grid of reproduce.sh (SPEC §5): the ablation (the five Table 3 variants on
+# Env 3) and the comparison (IPPO, PPO and DDPG on Env 1-3; IPPO and PPO on Env 3 are
+# the ablation's runs), every seed, one budget in env steps for every algorithm.
+# --------------------------------------------------------------------------------------
+PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds
+    "paper": dict(seeds=5, steps=400_000, eval_every=50_000, unseen_maps=3),
+    "quick": dict(seeds=1, steps=60_000, eval_every=20_000, unseen_maps=2),
+    "smoke": dict(seeds=1, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
+                  max_steps=50, eval_episodes=5),
+}
+ABLATION = ["PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO"]
+COMPARISON = ["DDPG", "PPO", "IPPO"]
+# Training env-steps per second with two runs side by side on the 2-core machine (the
+# study's run records); only for the time estimate. Slowest first: the order of a seed's runs.
+SPEED = {"DDPG": 650, "IPPO": 1500, "PPO_GRU": 1900, "PPO_ATTEN": 2300, "PPO_OU": 3800, "PPO": 3800}
+
+
+def grid(profile, seeds=None):
+    """[(run name, Config overrides)] of a profile: seed by seed, so that a grid cut off
+    midway holds whole seeds, and within a seed the slowest runs first."""
+    p = dict(PROFILES[profile])
+    n = seeds or p.pop("seeds")
+    p.pop("seeds", None)
+    pairs = [(v, 3) for v in ABLATION] + [("DDPG", 3)] + [(v, e) for e in (1, 2) for v in COMPARISON]
+    pairs.sort(key=lambda ve: list(SPEED).index(ve[0]))
+    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(n) for v, e in pairs]
+
+
+def job_lines(profile, seeds, runs, jobs=2, everything=False):
+    """One `ippo.py train` command per run not finished yet under runs (all with
+    everything=True), and a one-line plan with a time estimate on stderr."""
+    lines, todo_s = [], 0.0
+    todo = [(name, kw) for name, kw in grid(profile, seeds) if everything or not (Path(runs) / name / "meta.json").is_file()]
+    for name, kw in todo:
+        argv = [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
+        argv += [x for k, v in kw.items() for x in ("--" + k.replace("_", "-"), str(v))] + ["--out", str(Path(runs) / name)]
+        lines.append(shlex.join(argv))
+        todo_s += kw["steps"] / SPEED[kw["variant"]] * 1.1 + 5   # evaluations and start-up
+    total = len(grid(profile, seeds))
+    print(f"grid {profile}: {total} runs, {total - len(todo)} finished, {len(todo)} to do; "
+          f"estimated {todo_s / max(1, min(jobs, len(todo))) / 60:.0f} min with {jobs} parallel jobs", file=sys.stderr)
+    return lines
+
+
+# --------------------------------------------------------------------------------------
+# The report (SPEC §5-6): Figures 11-17 and Tables 1-5 from whatever runs exist, each
+# table with the paper's values beside ours, and what the paper lacks (bootstrap
+# intervals across seeds, permutation tests, smoothness, unseen maps).
+# --------------------------------------------------------------------------------------
+PAPER = {   # SPEC §5, the paper's Tables 4 and 5: path, flight, ground (m), energy (kJ), reward, success (%)
+    (1, "DDPG"): (74.049, 69.748, 4.301, 19.052, 122.4, 82.6), (1, "PPO"): (76.041, 72.536, 3.505, 19.769, 120.6, 84.0),
+    (1, "IPPO"): (79.164, 24.702, 54.462, 9.204, 162.2, 93.0), (2, "DDPG"): (83.927, 80.974, 2.953, 22.024, 112.6, 70.5),
+    (2, "PPO"): (72.087, 69.675, 2.412, 18.945, 117.5, 73.3), (2, "IPPO"): (81.280, 39.705, 41.575, 12.661, 154.1, 89.0),
+    (3, "DDPG"): (71.816, 68.985, 2.831, 18.778, 103.6, 66.0), (3, "PPO"): (73.086, 62.639, 10.447, 17.416, 113.2, 70.8),
+    (3, "IPPO"): (75.181, 28.550, 46.631, 9.881, 152.3, 85.7)}
+PAPER_ABLATION = {"PPO": (110, 70), "PPO_OU": (120, 72), "PPO_GRU": (130, 75), "PPO_ATTEN": (130, 80),
+                  "IPPO": (150, 85)}   # read off Fig. 12 and 13 (SPEC §5): final reward, success %
+FIGURES = ["fig11_maps", "fig12_ablation_reward", "fig13_ablation_success", "fig14_paths_env1",
+           "fig15_paths_env2", "fig16_paths_env3", "fig17_reward_success"]
+TABLES = ["table1_environment", "table2_hyperparameters", "table3_ablation_variants", "table4_paths_energy",
+          "table5_reward_success", "ablation_env3", "smoothness", "unseen_maps", "runs"]
+
+
+def load_grid(runs):
+    """Every finished run directly under runs (meta.json, written last, marks one)."""
+    recs = []
+    for d in sorted(p.parent for p in Path(runs).glob("*/meta.json") if not p.parent.name.startswith(".")):
+        rd = lambda n: json.loads((d / n).read_text()) if (d / n).is_file() else None
+        cfg, ev = rd("config.json"), rd("eval.json")
+        recs.append(dict(dir=d, env=cfg["env"], variant=cfg["variant"], seed=cfg["seed"], cfg=cfg, meta=rd("meta.json"),
+                         eval=ev, s=ev["summary"], unseen=rd("unseen.json") or []))
+    return recs
+
+
+def bootstrap_ci(x, n=10_000, seed=0):
+    """95 % percentile bootstrap interval of the mean of x (x: one value per seed)."""
+    x = np.asarray(x, float)
+    if len(x) < 2:
+        return (np.nan, np.nan)
+    means = x[np.random.default_rng(seed).integers(0, len(x), (n, len(x)))].mean(1)
+    return tuple(float(v) for v in np.percentile(means, [2.5, 97.5]))
+
+
+def permutation_p(a, b, n=20_000, seed=0):
+    """Two-sided permutation test of equal means of a and b (per-seed values): exact over
+    every split of the pooled values when there are at most n splits, else n random ones."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if not len(a) or not len(b):
+        return np.nan
+    pool, k = np.concatenate([a, b]), len(a)
+    if math.comb(len(pool), k) <= n:
+        picks = np.array(list(itertools.combinations(range(len(pool)), k)))
+    else:
+        picks = np.argsort(np.random.default_rng(seed).random((n, len(pool))), 1)[:, :k]
+    mask = np.zeros((len(picks), len(pool)), bool)
+    mask[np.arange(len(picks))[:, None], picks] = True
+    diff = (mask @ pool) / k - (~mask @ pool) / (len(pool) - k)
+    return float(np.mean(np.abs(diff) >= abs(a.mean() - b.mean()) - 1e-12))
+
+
+def stat(values, scale=1.0):
+    """(mean, CI low, CI high) of per-seed values, None values left out; None if empty."""
+    x = np.array([v for v in values if v is not None], float) * scale
+    return (float(x.mean()),) + bootstrap_ci(x) if len(x) else None
+
+
+def write_table(out, name, header, rows, digits=1):
+    """name.md and name.csv; a (mean, low, high) cell is "mean [low, high]" in Markdown
+    and three columns in CSV. Returns the Markdown."""
+    fmt = lambda v: "–" if v is None or (isinstance(v, float) and np.isnan(v)) else (
+        f"{v:,.{digits}f}" if isinstance(v, float) else str(v))
+    md_cell = lambda v: (fmt(v[0]) + ("" if np.isnan(v[1]) else f" [{fmt(v[1])}, {fmt(v[2])}]")
+                         if isinstance(v, tuple) else fmt(v))
+    md = "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+                   + ["| " + " | ".join(md_cell(v) for v in r) + " |" for r in rows]) + "\n"
+    ci = [any(isinstance(r[i], tuple) for r in rows) for i in range(len(header))]
+    flat = lambda r: [x for v, c in zip(r, ci) for x in ((list(v) if v else [None] * 3) if c else [v])]
+    csv_head = [x for h, c in zip(header, ci) for x in ([h, h + " CI low", h + " CI high"] if c else [h])]
+    atomic_write(out / f"{name}.md", lambda p: p.write_text(md))
+    atomic_write(out / f"{name}.csv", lambda p: csv.writer(open(p, "w", newline="")).writerows([csv_head] + [flat(r) for r in rows]))
+    return md
+
+
+def atomic_write(path, write):
+    """write(tmp) then rename tmp to path: a reader never sees a half-written file."""
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def save_figure(fig, out, name):
+    for ext in ("png", "pdf"):
+        atomic_write(out / f"{name}.{ext}", lambda p: fig.savefig(p, dpi=110, bbox_inches="tight"))
+    pyplot().close(fig)
+
+
+def draw_map(ax, m):
+    """A map on a matplotlib 3D axis: obstacles, cross-map walls (red), start and goal."""
+    b = m.boxes
+    is_wall = np.isin(np.arange(len(b)), m.walls)
+    for sel, colour in ((~is_wall, "#9aa5b1"), (is_wall, "#c0504d")):
+        if sel.any():
+            ax.bar3d(b[sel, 0], b[sel, 1], b[sel, 2], *(b[sel, 3:] - b[sel, :3]).T, color=colour, alpha=0.5,
+                     shade=True, edgecolor="none")
+    ang = np.linspace(0, 2 * np.pi, 24)
+    for cx, cy, r, z0, z1 in m.cylinders:
+        ax.plot_surface(cx + r * np.cos(ang)[None].repeat(2, 0), cy + r * np.sin(ang)[None].repeat(2, 0),
+                        np.array([[z0], [z1]]).repeat(24, 1), color="#7f8c9a", alpha=0.6, linewidth=0)
+    ax.scatter(*m.start, color="red", s=40)
+    ax.scatter(*m.goal, color="red", marker="*", s=160)
+    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, 10), xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
+    ax.set_box_aspect((1, 1, 0.3))
+
+
+def draw_path(ax, path, ground="#2e8b57", flight="#1f5fbf", flight_z=0.2):
+    """A path (k, 3) with its ground segments green and its flight segments blue."""
+    p = np.asarray(path, float)
+    fly = (p[:-1, 2] > flight_z) | (p[1:, 2] > flight_z)
+    for sel, colour, label in ((~fly, ground, "ground"), (fly, flight, "flight")):
+        segs = [p[i:i + 2] for i in np.flatnonzero(sel)]
+        if segs:
+            from mpl_toolkits.mplot3d.art3d import Line3DCollection
+            ax.add_collection3d(Line3DCollection(segs, colors=colour, linewidths=2, label=label))
+
+
+def draw_map_file(env_id, path, map_seed=None):
+    """One map in 3D with its energy-optimal path (reproduce.sh's maps, or an unseen one)."""
+    from env import make_map, plan_energy_optimal
+    m = make_map(env_id, map_seed)
+    plan = plan_energy_optimal(m, 0.5)
+    fig = pyplot().figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    draw_map(ax, m)
+    draw_path(ax, plan["path"])
+    ax.set_title(f"{m.name}: optimal {plan['energy_J'] / 1000:.2f} kJ, {plan['length']:.1f} m "
+                 f"({plan['flight_length']:.1f} m flown)")
+    ax.legend(loc="upper left")
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    print(f"wrote {path}")
+
+
+def band(ax, curves, label, n=80):
+    """Seed mean of curves [(env steps, y)] on a shared grid, with a band from the worst
+    to the best seed."""
+    curves = [(x, y) for x, y in curves if len(x) > 1]
+    if not curves:
+        return
+    grid = np.linspace(max(x[0] for x, _ in curves), min(x[-1] for x, _ in curves), n)
+    ys = np.array([np.interp(grid, x, y) for x, y in curves])
+    line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
+    ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
+
+
+def report(runs, out, profile=None, seeds=None):
+    """Write every figure and table, and out/README.md with the manifest, from the
+    finished runs under runs. Missing runs leave empty cells, never an error."""
+    from env import EnvConfig, PAPER_MAPS, make_map, plan_energy_optimal
+    plt, out, t_start = pyplot(), Path(out), time.time()
+    out.mkdir(parents=True, exist_ok=True)
+    recs = load_grid(runs)
+    by = {}
+    for r in recs:
+        by.setdefault((r["env"], r["variant"]), []).append(r)
+    per_seed = lambda env, v, key, fn=None: [fn(r) if fn else r["s"][key] for r in by.get((env, v), [])]
+    maps = {e: make_map(e) for e in (1, 2, 3)}
+    plans = {e: plan_energy_optimal(m, 0.5) for e, m in maps.items()}
+    md = {}
+    # Table 1: the environment, from env.py's constants and the generated maps
+    c = EnvConfig()
+    rows = [("map size (m)", " × ".join(f"{v:g}" for v in maps[1].size)), ("start, goal", f"{maps[1].start.tolist()}, {maps[1].goal.tolist()}"),
+            ("ground: speed, energy", f"{c.v_ground} m/s, {c.c_ground} J/m"), ("flight: speed, energy", f"{c.v_air} m/s, {c.c_air} J/m"),
+            ("flight mode above", f"{c.flight_z} m"), ("mode change freezes for", f"{c.freeze_s} s"),
+            ("time step; episode limit", f"{c.dt} s; {c.max_steps} steps"), ("LiDAR", f"11 rays, {c.lidar_range} m")]
+    for e, m in maps.items():
+        rows.append((f"Env {e}: obstacles (cylinders, boxes)", f"{len(m.cylinders)}, {len(m.boxes) - len(m.walls)} "
+                     f"(footprint {100 * m._footprint(0.1).mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)"))
+        rows.append((f"Env {e}: cross-map walls", ", ".join(f"{h:g} m" for h in m.boxes[m.walls, 5])))
+    md["table1_environment"] = write_table(out, "table1_environment", ["quantity", "value"], rows)
+    md["table2_hyperparameters"] = write_table(out, "table2_hyperparameters", ["name", "default", "from the paper?", "meaning"],
+                                               [(n, repr(d), p or "no", h) for n, d, p, h in table2_rows()])
+    md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm", "GRU", "OU", "ATTN"],
+                                                 [(v, f["algo"].upper()) + tuple("✓" if f[k] else "✗" for k in ("gru", "ou", "attn"))
+                                                  for v, f in VARIANTS.items()])
+    # Table 4: paths and energy of the successful evaluation episodes, beside the paper's and the optimum
+    rows = []
+    for e in (1, 2, 3):
+        opt = plans[e]["energy_J"] / 1000
+        for v in COMPARISON:
+            en = per_seed(e, v, "success_mean_energy_J")
+            paper = PAPER[(e, v)]
+            rows.append((e, v, len(en), sum(x is not None for x in en))
+                        + tuple(stat(per_seed(e, v, "success_mean_" + k)) for k in ("path_length", "flight_length", "ground_length"))
+                        + (stat(en, 1e-3), stat(en, 1e-3 / opt)) + paper[:4])
+        p = plans[e]
+        rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"], opt, 1.0,
+                     None, None, None, None))
+    md["table4_paths_energy"] = write_table(out, "table4_paths_energy", [
+        "env", "algorithm", "seeds", "seeds with a success", "path m", "flight m", "ground m", "energy kJ", "energy / optimal",
+        "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
+    # Table 5 and the ablation: reward and success, with the permutation test against IPPO
+    def reward_rows(env, variants, paper):
+        rows, ippo = [], per_seed(env, "IPPO", "success_rate")
+        for v in variants:
+            succ = per_seed(env, v, "success_rate")
+            p = permutation_p(ippo, succ) if v != "IPPO" else None
+            rows.append((env, v, len(succ), stat(per_seed(env, v, "mean_return")), stat(succ, 100), p) + paper(v))
+        return rows
+    md["table5_reward_success"] = write_table(out, "table5_reward_success", [
+        "env", "algorithm", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper avg reward", "paper success %"],
+        [r for e in (1, 2, 3) for r in reward_rows(e, COMPARISON, lambda v, e=e: PAPER[(e, v)][4:])], 2)
+    md["ablation_env3"] = write_table(out, "ablation_env3", [
+        "env", "variant", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper final reward ≈",
+        "paper success % ≈"], reward_rows(3, ABLATION, lambda v: PAPER_ABLATION[v]), 2)
+    md["smoothness"] = write_table(out, "smoothness", [
+        "env", "algorithm", "seeds", "smoothness: mean |a_t - a_t-1|²", "mode switches per episode"],
+        [(e, v, len(rs), stat(per_seed(e, v, "mean_smoothness")), stat(per_seed(e, v, "mean_mode_switches")))
+         for (e, v), rs in sorted(by.items())], 3)
+    unseen = lambda r, k: np.mean([u["summary"][k] for u in r["unseen"]]) if r["unseen"] else None
+    md["unseen_maps"] = write_table(out, "unseen_maps", [
+        "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)",
+        "energy kJ (unseen maps)"],
+        [(e, v, len(rs), len(rs[0]["unseen"]), stat(per_seed(e, v, "success_rate"), 100),
+          stat(per_seed(e, v, None, lambda r: unseen(r, "success_rate")), 100),
+          stat(per_seed(e, v, None, lambda r: unseen(r, "mean_energy_J")), 1e-3)) for (e, v), rs in sorted(by.items())])
+    md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward",
+                                           "energy kJ"],
+                             [(r["dir"].name, r["meta"]["env_steps"], r["meta"]["episodes"], r["meta"]["wall_time_s"],
+                               100 * r["s"]["success_rate"], r["s"]["mean_return"], r["s"]["mean_energy_J"] / 1000)
+                              for r in recs])
+    # Figure 11: the maps
+    fig = plt.figure(figsize=(15, 5))
+    for e, m in maps.items():
+        ax = fig.add_subplot(1, 3, e, projection="3d")
+        draw_map(ax, m)
+        ax.set_title(f"Env {e}")
+    save_figure(fig, out, "fig11_maps")
+    # Figures 12 and 13: the ablation's learning curves on Env 3
+    fig12, ax12 = plt.subplots(figsize=(7, 4.5))
+    fig13, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(13, 4.5))
+    for v in ABLATION:
+        curves = [read_table(r["dir"] / "curve.csv") for r in by.get((3, v), []) if (r["dir"] / "curve.csv").is_file()]
+        win = lambda c: max(1, min(100, len(c["return"])))
+        band(ax12, [(c["env_steps"][win(c) - 1:], np.convolve(c["return"], np.ones(win(c)) / win(c), "valid")) for c in curves], v)
+        block = lambda c, k: c[k][:len(c[k]) // 100 * 100].reshape(-1, 100)
+        band(ax_a, [(block(c, "env_steps")[:, -1], block(c, "success").mean(1)) for c in curves], v)
+        evals = [read_table(r["dir"] / "evals.csv") for r in by.get((3, v), []) if (r["dir"] / "evals.csv").is_file()]
+        band(ax_b, [(c["env_steps"], c["success_rate"]) for c in evals], v)
+    ax12.set(xlabel="env steps (millions)", ylabel="return per training episode (mean of 100)", title="Fig. 12: ablation on Env 3")
+    ax_a.set(xlabel="env steps (millions)", ylabel="success per 100 training episodes", ylim=(-0.03, 1.03),
+             title="Fig. 13 (the paper's measure; half the episodes start before a wall)")
+    ax_b.set(xlabel="env steps (millions)", ylabel="success from the fixed start (deterministic)", ylim=(-0.03, 1.03),
+             title="Fig. 13 (the evaluation of SPEC §5)")
+    for ax in (ax12, ax_a, ax_b):
+        if ax.lines:
+            ax.legend(fontsize=8)
+    save_figure(fig12, out, "fig12_ablation_reward")
+    save_figure(fig13, out, "fig13_ablation_success")
+    # Figures 14-16: the paths of IPPO, PPO and DDPG (lowest seed, first successful episode) and the optimum
+    for e, name in zip((1, 2, 3), FIGURES[3:6]):
+        fig = plt.figure(figsize=(20, 5.5))
+        for i, v in enumerate(COMPARISON[::-1] + ["optimal planner"]):
+            ax = fig.add_subplot(1, 4, i + 1, projection="3d")
+            draw_map(ax, maps[e])
+            if v == "optimal planner":
+                ep = dict(path=plans[e]["path"], success=1, energy_J=plans[e]["energy_J"], flight_length=plans[e]["flight_length"])
+                where = "from the fixed start"
+            elif by.get((e, v)):
+                r = min(by[(e, v)], key=lambda r: r["seed"])
+                ep = next((x for x in r["eval"]["episodes"] if x["success"]), r["eval"]["episodes"][0])
+                where = f"seed {r['seed']}"
+            else:
+                ax.set_title(f"{v}: no run yet")
+                continue
+            draw_path(ax, ep["path"])
+            ax.set_title(f"{v} ({where}): {'reached the goal' if ep['success'] else 'failed'}\n"
+                         f"{ep['energy_J'] / 1000:.2f} kJ, {ep['flight_length']:.1f} m flown", fontsize=9)
+            ax.legend(fontsize=7, loc="upper left")
+        save_figure(fig, out, name)
+    # Figure 17: Table 5 as bars, ours with the bootstrap interval, the paper's hatched
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+    for ax, key, scale, k, label in ((axes[0], "mean_return", 1, 4, "avg reward"), (axes[1], "success_rate", 100, 5, "success %")):
+        for j, v in enumerate(COMPARISON):
+            st = [stat(per_seed(e, v, key), scale) or (np.nan,) * 3 for e in (1, 2, 3)]
+            x = np.arange(3) + (j - 1) * 0.27
+            m, lo, hi = np.array(st).T
+            err = np.nan_to_num(np.abs(np.array([m - lo, hi - m])))
+            bar = ax.bar(x - 0.065, m, 0.13, yerr=err, label=f"{v} (kit)", capsize=2)
+            ax.bar(x + 0.065, [PAPER[(e, v)][k] for e in (1, 2, 3)], 0.13, color=bar[0].get_facecolor(), alpha=0.45,
+                   hatch="//", label=f"{v} (paper)")
+        ax.set(xticks=range(3), xticklabels=["Env 1", "Env 2", "Env 3"], ylabel=label, title=f"Fig. 17: {label}")
+        ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
+    save_figure(fig, out, "fig17_reward_success")
+    write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t_start)
+    print(f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)")
+
+
+def write_report_readme(out, recs, md, profile, seeds, runs, report_s):
+    """out/README.md: the manifest of the runs, then every figure and table."""
+    metas = [r["meta"] for r in recs]
+    expected = [name for name, _ in grid(profile, seeds)] if profile in PROFILES else []
+    missing = [n for n in expected if not any(r["dir"].name == n for r in recs)]
+    ends = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) + m["wall_time_s"] for m in metas]
+    span = (max(ends) - min(e - m["wall_time_s"] for e, m in zip(ends, metas))) / 3600 if metas else 0
+    budget = sorted({(r["cfg"]["steps"], r["cfg"]["episodes"]) for r in recs})
+    v = metas[0] if metas else versions()
+    manifest = [("profile", profile or "–"), ("runs folder", str(runs)),
+                ("finished runs", f"{len(recs)} of {len(expected) or len(recs)}"),
+                ("seeds", ", ".join(str(s) for s in sorted({r["seed"] for r in recs})) or "–"),
+                ("budget per run", "; ".join(f"{s:,} env steps (or {e:,} episodes)" for s, e in budget) or "–"),
+                ("commits of the runs", ", ".join(sorted({str(m["git_commit"]) for m in metas})) or "–"),
+                ("commit of the report", str(git_commit())),
+                ("versions", ", ".join(f"{k} {v[k]}" for k in ("python", "numpy", "torch", "matplotlib", "tqdm"))),
+                ("machine", f"{metas[0]['hostname'] if metas else socket.gethostname()}, {os.cpu_count()} cores, "
+                            f"{metas[0]['platform'] if metas else platform.platform()}"),
+                ("training time", f"{sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, {span:.2f} h from the "
+                                  f"first start to the last end; the report took {report_s:.0f} s")]
+    text = ["# Results: the paper's figures and tables, regenerated by the kit", "",
+            "Written by `python ippo.py report` (the last step of `bash reproduce.sh`) from the run records "
+            "alone; every number below comes from those runs. Cells are the mean over seeds with the 95 % "
+            "bootstrap interval across seeds in brackets (no interval with one seed); `p` is a two-sided "
+            "permutation test of the per-seed success rates against IPPO's. The paper's values stand beside ours, "
+            "never tuned to. The kit's rewards are on another scale from the paper's (the goal alone pays 800).", "",
+            "## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
+    if missing:
+        text += [f"Not finished yet ({len(missing)}): " + ", ".join(missing) +
+                 ". `bash reproduce.sh` resumes the grid (finished runs are kept).", ""]
+    sections = [("Figure 11: the three maps", "fig11_maps"), ("Table 1: the environment", "table1_environment"),
+                ("Table 2: hyper-parameters", "table2_hyperparameters"), ("Table 3: the ablation's variants", "table3_ablation_variants"),
+                ("Figure 12: ablation on Env 3, return per training episode", "fig12_ablation_reward"),
+                ("Figure 13: ablation on Env 3, success", "fig13_ablation_success"),
+                ("The ablation on Env 3 (deterministic evaluation, 25 episodes per policy)", "ablation_env3"),
+                ("Figure 14: paths on Env 1 (green: ground, blue: flight)", "fig14_paths_env1"),
+                ("Figure 15: paths on Env 2", "fig15_paths_env2"), ("Figure 16: paths on Env 3", "fig16_paths_env3"),
+                ("Table 4: path and energy of the successful episodes, and the energy-optimal planner", "table4_paths_energy"),
+                ("Table 5: average reward and success", "table5_reward_success"),
+                ("Figure 17: Table 5 as bars (hatched: the paper)", "fig17_reward_success"),
+                ("Beyond the paper: smoothness and mode switches per episode", "smoothness"),
+                ("Beyond the paper: unseen maps of the same generator", "unseen_maps"),
+                ("Every run", "runs")]
+    for title, name in sections:
+        text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") else md[name] +
+                 f"\n({name}.csv holds the same numbers.)", ""]
+    for folder, what in (("study", "the learning study (README, \"The learning study\")"),
+                         ("policies", "the committed seed-0 IPPO policies of the learning study")):
+        if (out / folder).is_dir():
+            text += [f"`{folder}/`: {what}.", ""]
+    atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
 
 
 # --------------------------------------------------------------------------------------
@@ -1171,6 +1567,19 @@ def main(argv=None):
     st.add_argument("--out", required=True, help="figure file (PNG or PDF): success from the fixed start")
     st.add_argument("--ends", default=None, help="also draw where training episodes end to this file")
     st.add_argument("--title", default="", help="figure title")
+    j = sub.add_parser("jobs", help="print one train command per run of a profile's grid not finished yet")
+    r = sub.add_parser("report", help="Figures 11-17, Tables 1-5 and README.md from the finished runs")
+    for q in (j, r):
+        q.add_argument("--profile", choices=list(PROFILES), default="paper", help="grid profile [default paper]")
+        q.add_argument("--seeds", type=positive_int, default=None, help="seeds 0..K-1 [default: the profile's]")
+        q.add_argument("--runs", default=None, help="run folder [default runs/PROFILE]")
+    j.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, help="parallel jobs (for the estimate)")
+    j.add_argument("--all", action="store_true", help="also the finished runs (e.g. for a cluster's job array)")
+    r.add_argument("--out", default=None, help="report folder [default results, or results/PROFILE]")
+    mp = sub.add_parser("map", help="draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE")
+    mp.add_argument("n", type=int, choices=(1, 2, 3), help="map")
+    mp.add_argument("file", help="figure file (PNG or PDF)")
+    mp.add_argument("--map-seed", type=int, default=None, help="an unseen map of that class")
     b = sub.add_parser("bench", help="training env-steps per second of every variant on Env 3")
     b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
     b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
@@ -1189,6 +1598,15 @@ def main(argv=None):
         if args.ends:
             plot_end_points(groups, args.ends)
         print(study_table(groups))
+    elif args.cmd in ("jobs", "report"):
+        runs = args.runs or f"runs/{args.profile}"
+        if args.cmd == "jobs":
+            print("\n".join(job_lines(args.profile, args.seeds, runs, args.jobs, args.all)))
+        else:
+            report(runs, args.out or ("results" if args.profile == "paper" else f"results/{args.profile}"),
+                   args.profile, args.seeds)
+    elif args.cmd == "map":
+        draw_map_file(args.n, args.file, args.map_seed)
     else:
         bench(args.seconds, args.variants, threads=args.threads)
 

@@ -1,19 +1,61 @@
 #!/usr/bin/env bash
-# The kit's main job. For now it does what exists: set up the environment, then draw the
-# three paper maps with their energy-optimal paths into results/. Training, evaluation
-# and the paper's figures and tables join it as the trainer lands.
+# bash reproduce.sh [--profile paper|quick|smoke] [--seeds K] [--jobs N] [--runs DIR] [--out DIR]
+#
+# The kit's main job: set up a virtual environment (unless one is active, or PYTHON
+# names an interpreter), print the plan and its time estimate, train every run of the
+# profile's grid not finished yet (N at a time), then write the report: Figures 11-17,
+# Tables 1-5 and README.md in results/ (results/PROFILE for quick and smoke).
+#   paper  the paper's grid with the learning study's budget, 5 seeds (default)
+#   quick  the same grid, smaller budget, 1 seed (about 20 minutes on 2 cores)
+#   smoke  everything end to end in a minute or two (the tests run it)
+# Resumable: a finished run (its meta.json exists) is skipped; a run killed midway left
+# only a hidden .NAME.partial-* folder, which is removed and redone from the start.
 set -euo pipefail
 cd "$(dirname "$0")"
-if [ -z "${VIRTUAL_ENV:-}" ]; then
+PROFILE=paper SEEDS="" JOBS=$(nproc 2>/dev/null || echo 2) RUNS="" OUT=""
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --profile|--seeds|--jobs|--runs|--out)
+            [ $# -ge 2 ] || { echo "reproduce.sh: $1 needs a value" >&2; exit 2; }
+            case "$1" in --profile) PROFILE=$2;; --seeds) SEEDS=$2;; --jobs) JOBS=$2;; --runs) RUNS=$2;; --out) OUT=$2;; esac
+            shift 2;;
+        -h|--help) sed -n 2,13p "$0"; exit 0;;
+        *) echo "reproduce.sh: unknown option $1 (see --help)" >&2; exit 2;;
+    esac
+done
+case "$PROFILE" in paper|quick|smoke) ;; *) echo "reproduce.sh: unknown profile '$PROFILE' (paper, quick or smoke)" >&2; exit 2;; esac
+RUNS=${RUNS:-runs/$PROFILE}
+[ -n "$OUT" ] || { [ "$PROFILE" = paper ] && OUT=results || OUT=results/$PROFILE; }
+if [ -n "${PYTHON:-}" ]; then
+    PY=$PYTHON
+elif [ -n "${VIRTUAL_ENV:-}" ]; then
+    PY=python
+else
     [ -x .venv/bin/python ] || python3 -m venv .venv
     .venv/bin/pip install -q -r requirements.txt
     PY=.venv/bin/python
-else
-    PY=python
 fi
-mkdir -p results
-echo "reproduce.sh: drawing the three maps with their optimal paths (about 10 s)"
-for n in 1 2 3; do
-    "$PY" env.py --plot "$n" "results/map$n.png"
-done
-echo "reproduce.sh: training and the paper's figures and tables are not in the kit yet"
+mkdir -p "$RUNS"
+exec 9> "$RUNS/.lock"
+flock -n 9 || { echo "reproduce.sh: another reproduce.sh is working on $RUNS" >&2; exit 1; }
+rm -rf "$RUNS"/.*.partial-*
+SEED_FLAG=${SEEDS:+--seeds $SEEDS}
+"$PY" ippo.py jobs --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --jobs "$JOBS" > "$RUNS/.todo"
+TOTAL=$(wc -l < "$RUNS/.todo")
+run_one() {   # one train command; its output goes to RUN.log beside the run folder
+    local out=${1##* }
+    if bash -c "$1" > "$out.log" 2>&1; then
+        echo "[$(ls -d "$RUNS"/*/meta.json 2>/dev/null | wc -l) finished] $(tail -n 1 "$out.log")"
+    else
+        echo "FAILED: $out (the end of $out.log follows)"; tail -n 3 "$out.log"; return 1
+    fi
+}
+export -f run_one
+export RUNS
+STATUS=0
+if [ "$TOTAL" -gt 0 ]; then
+    echo "reproduce.sh: $TOTAL runs, $JOBS at a time; each prints its evaluation when it ends (logs: $RUNS/*.log)"
+    xargs -P "$JOBS" -d '\n' -n 1 bash -c 'run_one "$1"' _ < "$RUNS/.todo" || STATUS=1
+fi
+"$PY" ippo.py report --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --out "$OUT"
+exit $STATUS

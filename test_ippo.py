@@ -3,9 +3,11 @@
 Part 1 checks env.py (geometry, physics, energy, reward, maps, planner); part 2 checks
 ippo.py (GAE, the clipped loss, OU noise, the GRU replay, attention, DDPG, learning).
 """
+import csv
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -633,3 +635,72 @@ def test_bad_arguments_give_one_line_error_and_nonzero_exit(args, tmp_path):
     err = p.stderr.strip().splitlines()
     assert len(err) == 1 and "error" in err[0] and "Traceback" not in p.stderr
     assert not (tmp_path / "x").exists()
+
+
+# --------------------------------------------------------------------------------------
+# Part 3: the grid, the statistics and the report (reproduce.sh)
+# --------------------------------------------------------------------------------------
+def test_bootstrap_interval_and_permutation_test_by_hand():
+    lo, hi = ippo.bootstrap_ci([0.0, 1.0])
+    assert lo == 0.0 and hi == 1.0                   # resampling two seeds: means 0, 0.5 or 1
+    assert np.isnan(ippo.bootstrap_ci([0.7])[0])     # one seed: no interval
+    lo, hi = ippo.bootstrap_ci([0.8, 0.9, 1.0, 0.7, 0.6])
+    assert 0.6 < lo < 0.8 < hi < 1.0
+    # a = (1, 1, 1), b = (0, 0, 0): of the C(6, 3) = 20 splits only the two extreme ones
+    # have |mean difference| >= 1, so the exact two-sided p is 2 / 20
+    assert ippo.permutation_p([1, 1, 1], [0, 0, 0]) == pytest.approx(0.1)
+    assert ippo.permutation_p([0.5, 0.6], [0.5, 0.6]) == 1.0
+    # C(16, 8) = 12,870 splits <= 20,000: still exact, and far apart samples give p = 2 / 12,870
+    assert ippo.permutation_p(np.arange(8.0), np.arange(8.0) + 100) == pytest.approx(2 / 12870)
+
+
+def test_grid_holds_the_paper_protocol_seed_by_seed():
+    jobs = ippo.grid("paper")
+    names = [n for n, _ in jobs]
+    assert len(jobs) == 5 * 12 and len(set(names)) == len(names)
+    env3 = {kw["variant"] for _, kw in jobs if kw["env"] == 3}
+    assert env3 == set(ippo.ABLATION) | {"DDPG"}
+    assert {kw["variant"] for _, kw in jobs if kw["env"] == 1} == set(ippo.COMPARISON)
+    assert [kw["seed"] for _, kw in jobs] == sorted(kw["seed"] for _, kw in jobs)   # whole seeds first
+    assert len({kw["steps"] for _, kw in jobs}) == 1                               # one budget for all
+    assert len(ippo.grid("quick", seeds=3)) == 36
+
+
+def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_path):
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(runs), "--out", str(out),
+           "--jobs", "2"]
+    envvars = dict(os.environ, PYTHON=sys.executable)
+    r = subprocess.run(cmd, env=envvars, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
+    assert "12 to do" in r.stderr
+    for name in ippo.FIGURES:
+        for ext in ("png", "pdf"):
+            assert (out / f"{name}.{ext}").stat().st_size > 5000, name
+    tables = {}
+    for name in ippo.TABLES:
+        assert (out / f"{name}.md").is_file()
+        with open(out / f"{name}.csv") as f:
+            tables[name] = list(csv.DictReader(f))
+    assert len(tables["table3_ablation_variants"]) == 6
+    t4 = tables["table4_paths_energy"]
+    assert len(t4) == 12 and sum(r["algorithm"] == "optimal planner" for r in t4) == 3
+    opt = [float(r["energy kJ"]) for r in t4 if r["algorithm"] == "optimal planner"]
+    assert opt == pytest.approx([3.54, 4.74, 5.32], abs=0.01)      # the planner's energies (env.py --bench)
+    assert [r["algorithm"] for r in tables["table5_reward_success"]] == ippo.COMPARISON * 3
+    assert [r["variant"] for r in tables["ablation_env3"]] == ippo.ABLATION
+    assert len(tables["runs"]) == 12 and len(tables["unseen_maps"]) == 12
+    assert all(r["paper success %"] for r in tables["table5_reward_success"])
+    readme = (out / "README.md").read_text()
+    assert "12 of 12" in readme and all(f"({name}.png)" in readme for name in ippo.FIGURES)
+    # a second run trains only the run killed midway (its hidden partial folder is all that
+    # is left of it), from the start; nothing else is trained again
+    shutil.rmtree(runs / "PPO-e1-s0")
+    (runs / ".PPO-e1-s0.partial-abc").mkdir()
+    (runs / ".PPO-e1-s0.partial-abc" / "curve.csv").write_text("episode\n1\n")
+    stamps = {p: p.stat().st_mtime_ns for p in runs.glob("*/meta.json")}
+    r = subprocess.run(cmd, env=envvars, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0 and "11 finished, 1 to do" in r.stderr, r.stderr[-1500:]
+    assert {p: p.stat().st_mtime_ns for p in runs.glob("*/meta.json")} == {
+        **stamps, runs / "PPO-e1-s0" / "meta.json": (runs / "PPO-e1-s0" / "meta.json").stat().st_mtime_ns}
+    assert not list(runs.glob(".*partial*"))
