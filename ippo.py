@@ -1146,9 +1146,9 @@ def job_lines(profile, seeds, runs, jobs=2, everything=False):
 
 
 # --------------------------------------------------------------------------------------
-# The report (SPEC §5-6): Figures 11-17 and Tables 1-5 from whatever runs exist, each
-# table with the paper's values beside ours, and what the paper lacks (bootstrap
-# intervals across seeds, permutation tests, smoothness, unseen maps).
+# The report (SPEC §5-6): Figures 11-17 and Tables 1-5 from whatever runs exist, the
+# paper's values beside ours, and what the paper lacks (bootstrap intervals across
+# seeds, permutation tests, smoothness, unseen maps).
 # --------------------------------------------------------------------------------------
 PAPER = {   # SPEC §5, the paper's Tables 4 and 5: path, flight, ground (m), energy (kJ), reward, success (%)
     (1, "DDPG"): (74.049, 69.748, 4.301, 19.052, 122.4, 82.6), (1, "PPO"): (76.041, 72.536, 3.505, 19.769, 120.6, 84.0),
@@ -1158,10 +1158,22 @@ PAPER = {   # SPEC §5, the paper's Tables 4 and 5: path, flight, ground (m), en
     (3, "IPPO"): (75.181, 28.550, 46.631, 9.881, 152.3, 85.7)}
 PAPER_ABLATION = {"PPO": (110, 70), "PPO_OU": (120, 72), "PPO_GRU": (130, 75), "PPO_ATTEN": (130, 80),
                   "IPPO": (150, 85)}   # read off Fig. 12 and 13 (SPEC §5): final reward, success %
-FIGURES = ["fig11_maps", "fig12_ablation_reward", "fig13_ablation_success", "fig14_paths_env1",
-           "fig15_paths_env2", "fig16_paths_env3", "fig17_reward_success"]
-TABLES = ["table1_environment", "table2_hyperparameters", "table3_ablation_variants", "table4_paths_energy",
-          "table5_reward_success", "ablation_env3", "smoothness", "unseen_maps", "runs"]
+REPORT = [   # (file, section title) in the order of the report's README.md
+    ("fig11_maps", "Figure 11: the three maps"), ("table1_environment", "Table 1: the environment"),
+    ("table2_hyperparameters", "Table 2: hyper-parameters (the defaults; the grid's budget is in the manifest)"),
+    ("table3_ablation_variants", "Table 3: the ablation's variants"),
+    ("fig12_ablation_reward", "Figure 12: ablation on Env 3, return per training episode"),
+    ("fig13_ablation_success", "Figure 13: ablation on Env 3, success"),
+    ("ablation_env3", "The ablation on Env 3: the deterministic evaluation (25 episodes per policy)"),
+    ("fig14_paths_env1", "Figure 14: paths on Env 1 (green: ground, blue: flight)"),
+    ("fig15_paths_env2", "Figure 15: paths on Env 2"), ("fig16_paths_env3", "Figure 16: paths on Env 3"),
+    ("table4_paths_energy", "Table 4: path and energy of the successful episodes, and the energy-optimal planner"),
+    ("table5_reward_success", "Table 5: average reward and success"),
+    ("fig17_reward_success", "Figure 17: Table 5 as bars (hatched: the paper)"),
+    ("smoothness", "Beyond the paper: smoothness and mode switches per episode"),
+    ("unseen_maps", "Beyond the paper: unseen maps of the same generator"), ("runs", "Every run")]
+FIGURES = [n for n, _ in REPORT if n.startswith("fig")]
+TABLES = [n for n, _ in REPORT if not n.startswith("fig")]
 
 
 def load_grid(runs):
@@ -1207,28 +1219,31 @@ def stat(values, scale=1.0):
     return (float(x.mean()),) + bootstrap_ci(x) if len(x) else None
 
 
-def write_table(out, name, header, rows, digits=1):
-    """name.md and name.csv; a (mean, low, high) cell is "mean [low, high]" in Markdown
-    and three columns in CSV. Returns the Markdown."""
-    fmt = lambda v: "–" if v is None or (isinstance(v, float) and np.isnan(v)) else (
-        f"{v:,.{digits}f}" if isinstance(v, float) else str(v))
-    md_cell = lambda v: (fmt(v[0]) + ("" if np.isnan(v[1]) else f" [{fmt(v[1])}, {fmt(v[2])}]")
-                         if isinstance(v, tuple) else fmt(v))
-    md = "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-                   + ["| " + " | ".join(md_cell(v) for v in r) + " |" for r in rows]) + "\n"
-    ci = [any(isinstance(r[i], tuple) for r in rows) for i in range(len(header))]
-    flat = lambda r: [x for v, c in zip(r, ci) for x in ((list(v) if v else [None] * 3) if c else [v])]
-    csv_head = [x for h, c in zip(header, ci) for x in ([h, h + " CI low", h + " CI high"] if c else [h])]
-    atomic_write(out / f"{name}.md", lambda p: p.write_text(md))
-    atomic_write(out / f"{name}.csv", lambda p: csv.writer(open(p, "w", newline="")).writerows([csv_head] + [flat(r) for r in rows]))
-    return md
-
-
 def atomic_write(path, write):
-    """write(tmp) then rename tmp to path: a reader never sees a half-written file."""
+    """write(tmp), then rename tmp to path: nobody reads a half-written file."""
     tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
     write(tmp)
     os.replace(tmp, path)
+
+
+def write_table(out, name, header, rows, digits=1):
+    """name.md and name.csv; a (mean, low, high) cell is "mean [low, high]" in Markdown
+    and three columns in CSV. Returns the Markdown."""
+    fmt = lambda v: ("–" if v is None or (isinstance(v, float) and np.isnan(v))
+                     else f"{v:,.{digits}f}" if isinstance(v, float) else str(v))
+    cell = lambda v: fmt(v[0]) + ("" if np.isnan(v[1]) else f" [{fmt(v[1])}, {fmt(v[2])}]") if isinstance(v, tuple) else fmt(v)
+    md = "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+                   + ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]) + "\n"
+    ci = [any(isinstance(r[i], tuple) for r in rows) for i in range(len(header))]
+    table = [[x for h, c in zip(header, ci) for x in ([h, h + " CI low", h + " CI high"] if c else [h])]]
+    table += [[x for v, c in zip(r, ci) for x in ((list(v) if v else [None] * 3) if c else [v])] for r in rows]
+
+    def write_csv(p):
+        with open(p, "w", newline="") as f:
+            csv.writer(f).writerows(table)
+    atomic_write(out / f"{name}.md", lambda p: p.write_text(md))
+    atomic_write(out / f"{name}.csv", write_csv)
+    return md
 
 
 def pyplot():
@@ -1246,13 +1261,11 @@ def save_figure(fig, out, name):
 
 def draw_map(ax, m):
     """A map on a matplotlib 3D axis: obstacles, cross-map walls (red), start and goal."""
-    b = m.boxes
+    b, ang = m.boxes, np.linspace(0, 2 * np.pi, 24)
     is_wall = np.isin(np.arange(len(b)), m.walls)
     for sel, colour in ((~is_wall, "#9aa5b1"), (is_wall, "#c0504d")):
         if sel.any():
-            ax.bar3d(b[sel, 0], b[sel, 1], b[sel, 2], *(b[sel, 3:] - b[sel, :3]).T, color=colour, alpha=0.5,
-                     shade=True, edgecolor="none")
-    ang = np.linspace(0, 2 * np.pi, 24)
+            ax.bar3d(*b[sel, :3].T, *(b[sel, 3:] - b[sel, :3]).T, color=colour, alpha=0.5, edgecolor="none")
     for cx, cy, r, z0, z1 in m.cylinders:
         ax.plot_surface(cx + r * np.cos(ang)[None].repeat(2, 0), cy + r * np.sin(ang)[None].repeat(2, 0),
                         np.array([[z0], [z1]]).repeat(24, 1), color="#7f8c9a", alpha=0.6, linewidth=0)
@@ -1262,19 +1275,20 @@ def draw_map(ax, m):
     ax.set_box_aspect((1, 1, 0.3))
 
 
-def draw_path(ax, path, ground="#2e8b57", flight="#1f5fbf", flight_z=0.2):
-    """A path (k, 3) with its ground segments green and its flight segments blue."""
+def draw_path(ax, path, flight_z=0.2):
+    """A path (k, 3): its ground segments green, its flight segments blue."""
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
     p = np.asarray(path, float)
     fly = (p[:-1, 2] > flight_z) | (p[1:, 2] > flight_z)
-    for sel, colour, label in ((~fly, ground, "ground"), (fly, flight, "flight")):
-        segs = [p[i:i + 2] for i in np.flatnonzero(sel)]
-        if segs:
-            from mpl_toolkits.mplot3d.art3d import Line3DCollection
-            ax.add_collection3d(Line3DCollection(segs, colors=colour, linewidths=2, label=label))
+    for sel, colour, label in ((~fly, "#2e8b57", "ground"), (fly, "#1f5fbf", "flight")):
+        if sel.any():
+            ax.add_collection3d(Line3DCollection([p[i:i + 2] for i in np.flatnonzero(sel)], colors=colour,
+                                                 linewidths=2, label=label))
+    ax.legend(fontsize=7, loc="upper left")
 
 
 def draw_map_file(env_id, path, map_seed=None):
-    """One map in 3D with its energy-optimal path (reproduce.sh's maps, or an unseen one)."""
+    """One map in 3D with its energy-optimal path (a paper map, or an unseen one)."""
     from env import make_map, plan_energy_optimal
     m = make_map(env_id, map_seed)
     plan = plan_energy_optimal(m, 0.5)
@@ -1284,216 +1298,177 @@ def draw_map_file(env_id, path, map_seed=None):
     draw_path(ax, plan["path"])
     ax.set_title(f"{m.name}: optimal {plan['energy_J'] / 1000:.2f} kJ, {plan['length']:.1f} m "
                  f"({plan['flight_length']:.1f} m flown)")
-    ax.legend(loc="upper left")
     fig.savefig(path, dpi=120, bbox_inches="tight")
     print(f"wrote {path}")
 
 
 def band(ax, curves, label, n=80):
-    """Seed mean of curves [(env steps, y)] on a shared grid, with a band from the worst
+    """Seed mean of curves [(env steps, y)] on a shared grid, and a band from the worst
     to the best seed."""
     curves = [(x, y) for x, y in curves if len(x) > 1]
-    if not curves:
-        return
-    grid = np.linspace(max(x[0] for x, _ in curves), min(x[-1] for x, _ in curves), n)
-    ys = np.array([np.interp(grid, x, y) for x, y in curves])
-    line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
-    ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
+    if curves:
+        grid = np.linspace(max(x[0] for x, _ in curves), min(x[-1] for x, _ in curves), n)
+        ys = np.array([np.interp(grid, x, y) for x, y in curves])
+        line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
+        ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
 
 
 def report(runs, out, profile=None, seeds=None):
-    """Write every figure and table, and out/README.md with the manifest, from the
-    finished runs under runs. Missing runs leave empty cells, never an error."""
+    """Every figure and table, and out/README.md with the manifest, from the finished
+    runs under runs. A missing run leaves empty cells, never an error."""
     from env import EnvConfig, PAPER_MAPS, make_map, plan_energy_optimal
-    plt, out, t_start = pyplot(), Path(out), time.time()
+    plt, out, t0 = pyplot(), Path(out), time.time()
     out.mkdir(parents=True, exist_ok=True)
-    recs = load_grid(runs)
-    by = {}
+    recs, by, md = load_grid(runs), {}, {}
     for r in recs:
         by.setdefault((r["env"], r["variant"]), []).append(r)
-    per_seed = lambda env, v, key, fn=None: [fn(r) if fn else r["s"][key] for r in by.get((env, v), [])]
+    seeds_of = lambda e, v, f: [f(r) for r in by.get((e, v), [])]
+    of = lambda e, v, key, scale=1.0: stat(seeds_of(e, v, lambda r: r["s"][key]), scale)
     maps = {e: make_map(e) for e in (1, 2, 3)}
     plans = {e: plan_energy_optimal(m, 0.5) for e, m in maps.items()}
-    md = {}
-    # Table 1: the environment, from env.py's constants and the generated maps
+    # Tables 1-3: the environment (env.py's constants and the maps), Table 2, Table 3
     c = EnvConfig()
-    rows = [("map size (m)", " × ".join(f"{v:g}" for v in maps[1].size)), ("start, goal", f"{maps[1].start.tolist()}, {maps[1].goal.tolist()}"),
+    rows = [("map size (m)", " × ".join(f"{v:g}" for v in maps[1].size)),
+            ("start, goal", f"{maps[1].start.tolist()}, {maps[1].goal.tolist()}"),
             ("ground: speed, energy", f"{c.v_ground} m/s, {c.c_ground} J/m"), ("flight: speed, energy", f"{c.v_air} m/s, {c.c_air} J/m"),
-            ("flight mode above", f"{c.flight_z} m"), ("mode change freezes for", f"{c.freeze_s} s"),
-            ("time step; episode limit", f"{c.dt} s; {c.max_steps} steps"), ("LiDAR", f"11 rays, {c.lidar_range} m")]
+            ("flight mode above; a mode change freezes for", f"{c.flight_z} m; {c.freeze_s} s"),
+            ("time step; episode limit; LiDAR", f"{c.dt} s; {c.max_steps} steps; 11 rays of {c.lidar_range} m")]
     for e, m in maps.items():
-        rows.append((f"Env {e}: obstacles (cylinders, boxes)", f"{len(m.cylinders)}, {len(m.boxes) - len(m.walls)} "
-                     f"(footprint {100 * m._footprint(0.1).mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)"))
-        rows.append((f"Env {e}: cross-map walls", ", ".join(f"{h:g} m" for h in m.boxes[m.walls, 5])))
+        rows += [(f"Env {e}: obstacles (cylinders, boxes)", f"{len(m.cylinders)}, {len(m.boxes) - len(m.walls)} (footprint "
+                  f"{100 * m._footprint(0.1).mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)"),
+                 (f"Env {e}: cross-map walls", ", ".join(f"{h:g} m" for h in m.boxes[m.walls, 5]))]
     md["table1_environment"] = write_table(out, "table1_environment", ["quantity", "value"], rows)
     md["table2_hyperparameters"] = write_table(out, "table2_hyperparameters", ["name", "default", "from the paper?", "meaning"],
                                                [(n, repr(d), p or "no", h) for n, d, p, h in table2_rows()])
-    md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm", "GRU", "OU", "ATTN"],
-                                                 [(v, f["algo"].upper()) + tuple("✓" if f[k] else "✗" for k in ("gru", "ou", "attn"))
-                                                  for v, f in VARIANTS.items()])
-    # Table 4: paths and energy of the successful evaluation episodes, beside the paper's and the optimum
+    md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm", "GRU", "OU", "ATTN"], [
+        (v, f["algo"].upper()) + tuple("✓" if f[k] else "✗" for k in ("gru", "ou", "attn")) for v, f in VARIANTS.items()])
+    # Table 4: paths and energy of the successful evaluation episodes; the optimum; the paper's
     rows = []
     for e in (1, 2, 3):
-        opt = plans[e]["energy_J"] / 1000
-        for v in COMPARISON:
-            en = per_seed(e, v, "success_mean_energy_J")
-            paper = PAPER[(e, v)]
-            rows.append((e, v, len(en), sum(x is not None for x in en))
-                        + tuple(stat(per_seed(e, v, "success_mean_" + k)) for k in ("path_length", "flight_length", "ground_length"))
-                        + (stat(en, 1e-3), stat(en, 1e-3 / opt)) + paper[:4])
         p = plans[e]
-        rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"], opt, 1.0,
-                     None, None, None, None))
+        for v in COMPARISON:
+            n_win = seeds_of(e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
+            rows.append((e, v, len(n_win), sum(n_win)) + tuple(of(e, v, "success_mean_" + k) for k in (
+                "path_length", "flight_length", "ground_length")) + (of(e, v, "success_mean_energy_J", 1e-3),
+                of(e, v, "success_mean_energy_J", 1 / p["energy_J"])) + PAPER[(e, v)][:4])
+        rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"],
+                     p["energy_J"] / 1000, 1.0, None, None, None, None))
     md["table4_paths_energy"] = write_table(out, "table4_paths_energy", [
-        "env", "algorithm", "seeds", "seeds with a success", "path m", "flight m", "ground m", "energy kJ", "energy / optimal",
-        "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
-    # Table 5 and the ablation: reward and success, with the permutation test against IPPO
-    def reward_rows(env, variants, paper):
-        rows, ippo = [], per_seed(env, "IPPO", "success_rate")
-        for v in variants:
-            succ = per_seed(env, v, "success_rate")
-            p = permutation_p(ippo, succ) if v != "IPPO" else None
-            rows.append((env, v, len(succ), stat(per_seed(env, v, "mean_return")), stat(succ, 100), p) + paper(v))
-        return rows
+        "env", "algorithm", "seeds", "seeds with a success", "path m", "flight m", "ground m", "energy kJ",
+        "energy / optimal", "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
+    # Table 5 and the ablation: reward and success, and the permutation test against IPPO
+    def reward_rows(e, variants, paper):
+        ippo = seeds_of(e, "IPPO", lambda r: r["s"]["success_rate"])
+        return [(e, v, len(by.get((e, v), [])), of(e, v, "mean_return"), of(e, v, "success_rate", 100),
+                 None if v == "IPPO" else permutation_p(ippo, seeds_of(e, v, lambda r: r["s"]["success_rate"])))
+                + paper(v) for v in variants]
     md["table5_reward_success"] = write_table(out, "table5_reward_success", [
-        "env", "algorithm", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper avg reward", "paper success %"],
-        [r for e in (1, 2, 3) for r in reward_rows(e, COMPARISON, lambda v, e=e: PAPER[(e, v)][4:])], 2)
+        "env", "algorithm", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper avg reward",
+        "paper success %"], [r for e in (1, 2, 3) for r in reward_rows(e, COMPARISON, lambda v, e=e: PAPER[(e, v)][4:])], 2)
     md["ablation_env3"] = write_table(out, "ablation_env3", [
         "env", "variant", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper final reward ≈",
         "paper success % ≈"], reward_rows(3, ABLATION, lambda v: PAPER_ABLATION[v]), 2)
+    # beyond the paper: smoothness, unseen maps, every run
+    groups = sorted(by)
     md["smoothness"] = write_table(out, "smoothness", [
         "env", "algorithm", "seeds", "smoothness: mean |a_t - a_t-1|²", "mode switches per episode"],
-        [(e, v, len(rs), stat(per_seed(e, v, "mean_smoothness")), stat(per_seed(e, v, "mean_mode_switches")))
-         for (e, v), rs in sorted(by.items())], 3)
-    unseen = lambda r, k: np.mean([u["summary"][k] for u in r["unseen"]]) if r["unseen"] else None
+        [(e, v, len(by[(e, v)]), of(e, v, "mean_smoothness"), of(e, v, "mean_mode_switches")) for e, v in groups], 3)
+    unseen = lambda key, scale: lambda r: np.mean([u["summary"][key] or 0 for u in r["unseen"]]) * scale if r["unseen"] else None
     md["unseen_maps"] = write_table(out, "unseen_maps", [
-        "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)",
-        "energy kJ (unseen maps)"],
-        [(e, v, len(rs), len(rs[0]["unseen"]), stat(per_seed(e, v, "success_rate"), 100),
-          stat(per_seed(e, v, None, lambda r: unseen(r, "success_rate")), 100),
-          stat(per_seed(e, v, None, lambda r: unseen(r, "mean_energy_J")), 1e-3)) for (e, v), rs in sorted(by.items())])
-    md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward",
-                                           "energy kJ"],
-                             [(r["dir"].name, r["meta"]["env_steps"], r["meta"]["episodes"], r["meta"]["wall_time_s"],
-                               100 * r["s"]["success_rate"], r["s"]["mean_return"], r["s"]["mean_energy_J"] / 1000)
-                              for r in recs])
+        "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)", "energy kJ (unseen maps)"],
+        [(e, v, len(by[(e, v)]), len(by[(e, v)][0]["unseen"]), of(e, v, "success_rate", 100),
+          stat(seeds_of(e, v, unseen("success_rate", 100))), stat(seeds_of(e, v, unseen("mean_energy_J", 1e-3))))
+         for e, v in groups])
+    md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward", "energy kJ"], [
+        (r["dir"].name, r["meta"]["env_steps"], r["meta"]["episodes"], r["meta"]["wall_time_s"], 100 * r["s"]["success_rate"],
+         r["s"]["mean_return"], r["s"]["mean_energy_J"] / 1000) for r in recs])
     # Figure 11: the maps
     fig = plt.figure(figsize=(15, 5))
     for e, m in maps.items():
-        ax = fig.add_subplot(1, 3, e, projection="3d")
-        draw_map(ax, m)
-        ax.set_title(f"Env {e}")
+        draw_map(fig.add_subplot(1, 3, e, projection="3d", title=f"Env {e}"), m)
     save_figure(fig, out, "fig11_maps")
-    # Figures 12 and 13: the ablation's learning curves on Env 3
+    # Figures 12 and 13: the ablation's learning curves on Env 3, against env steps
     fig12, ax12 = plt.subplots(figsize=(7, 4.5))
     fig13, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(13, 4.5))
     for v in ABLATION:
         curves = [read_table(r["dir"] / "curve.csv") for r in by.get((3, v), []) if (r["dir"] / "curve.csv").is_file()]
-        win = lambda c: max(1, min(100, len(c["return"])))
-        band(ax12, [(c["env_steps"][win(c) - 1:], np.convolve(c["return"], np.ones(win(c)) / win(c), "valid")) for c in curves], v)
-        block = lambda c, k: c[k][:len(c[k]) // 100 * 100].reshape(-1, 100)
+        w = [max(1, min(100, len(c["return"]))) for c in curves]
+        band(ax12, [(c["env_steps"][k - 1:], np.convolve(c["return"], np.ones(k) / k, "valid")) for c, k in zip(curves, w)], v)
+        block = lambda c, key: c[key][:len(c[key]) // 100 * 100].reshape(-1, 100)
         band(ax_a, [(block(c, "env_steps")[:, -1], block(c, "success").mean(1)) for c in curves], v)
-        evals = [read_table(r["dir"] / "evals.csv") for r in by.get((3, v), []) if (r["dir"] / "evals.csv").is_file()]
-        band(ax_b, [(c["env_steps"], c["success_rate"]) for c in evals], v)
+        band(ax_b, [(c["env_steps"], c["success_rate"]) for c in (read_table(r["dir"] / "evals.csv") for r in by.get((3, v), [])
+                                                                   if (r["dir"] / "evals.csv").is_file())], v)
     ax12.set(xlabel="env steps (millions)", ylabel="return per training episode (mean of 100)", title="Fig. 12: ablation on Env 3")
-    ax_a.set(xlabel="env steps (millions)", ylabel="success per 100 training episodes", ylim=(-0.03, 1.03),
-             title="Fig. 13 (the paper's measure; half the episodes start before a wall)")
-    ax_b.set(xlabel="env steps (millions)", ylabel="success from the fixed start (deterministic)", ylim=(-0.03, 1.03),
-             title="Fig. 13 (the evaluation of SPEC §5)")
+    ax_a.set(title="Fig. 13, the paper's measure (training episodes; half start before a wall)", ylabel="success per 100 episodes")
+    ax_b.set(title="Fig. 13, the evaluation of SPEC §5 (from the fixed start)", ylabel="success, 25 deterministic episodes")
     for ax in (ax12, ax_a, ax_b):
-        if ax.lines:
-            ax.legend(fontsize=8)
+        ax.set(xlabel="env steps (millions)") if ax is not ax12 else None
+        _ = ax.legend(fontsize=8) if ax.lines else None
     save_figure(fig12, out, "fig12_ablation_reward")
     save_figure(fig13, out, "fig13_ablation_success")
-    # Figures 14-16: the paths of IPPO, PPO and DDPG (lowest seed, first successful episode) and the optimum
+    # Figures 14-16: paths of IPPO, PPO, DDPG (lowest seed, its first successful episode), and the optimum
     for e, name in zip((1, 2, 3), FIGURES[3:6]):
         fig = plt.figure(figsize=(20, 5.5))
-        for i, v in enumerate(COMPARISON[::-1] + ["optimal planner"]):
-            ax = fig.add_subplot(1, 4, i + 1, projection="3d")
+        for i, v in enumerate(["IPPO", "PPO", "DDPG", "optimal planner"]):
+            ax = fig.add_subplot(1, 4, i + 1, projection="3d", title=f"{v}: no run yet")
             draw_map(ax, maps[e])
             if v == "optimal planner":
-                ep = dict(path=plans[e]["path"], success=1, energy_J=plans[e]["energy_J"], flight_length=plans[e]["flight_length"])
-                where = "from the fixed start"
+                ep, where = dict(plans[e], success=1), "from the fixed start"
             elif by.get((e, v)):
                 r = min(by[(e, v)], key=lambda r: r["seed"])
-                ep = next((x for x in r["eval"]["episodes"] if x["success"]), r["eval"]["episodes"][0])
-                where = f"seed {r['seed']}"
+                ep, where = next((x for x in r["eval"]["episodes"] if x["success"]), r["eval"]["episodes"][0]), f"seed {r['seed']}"
             else:
-                ax.set_title(f"{v}: no run yet")
                 continue
             draw_path(ax, ep["path"])
             ax.set_title(f"{v} ({where}): {'reached the goal' if ep['success'] else 'failed'}\n"
                          f"{ep['energy_J'] / 1000:.2f} kJ, {ep['flight_length']:.1f} m flown", fontsize=9)
-            ax.legend(fontsize=7, loc="upper left")
         save_figure(fig, out, name)
     # Figure 17: Table 5 as bars, ours with the bootstrap interval, the paper's hatched
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
     for ax, key, scale, k, label in ((axes[0], "mean_return", 1, 4, "avg reward"), (axes[1], "success_rate", 100, 5, "success %")):
         for j, v in enumerate(COMPARISON):
-            st = [stat(per_seed(e, v, key), scale) or (np.nan,) * 3 for e in (1, 2, 3)]
+            m, lo, hi = np.array([of(e, v, key, scale) or (np.nan,) * 3 for e in (1, 2, 3)]).T
             x = np.arange(3) + (j - 1) * 0.27
-            m, lo, hi = np.array(st).T
-            err = np.nan_to_num(np.abs(np.array([m - lo, hi - m])))
-            bar = ax.bar(x - 0.065, m, 0.13, yerr=err, label=f"{v} (kit)", capsize=2)
+            bar = ax.bar(x - 0.065, m, 0.13, yerr=np.nan_to_num(np.abs([m - lo, hi - m])), label=f"{v} (kit)", capsize=2)
             ax.bar(x + 0.065, [PAPER[(e, v)][k] for e in (1, 2, 3)], 0.13, color=bar[0].get_facecolor(), alpha=0.45,
                    hatch="//", label=f"{v} (paper)")
         ax.set(xticks=range(3), xticklabels=["Env 1", "Env 2", "Env 3"], ylabel=label, title=f"Fig. 17: {label}")
         ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     save_figure(fig, out, "fig17_reward_success")
-    write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t_start)
+    write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t0)
     print(f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)")
 
 
 def write_report_readme(out, recs, md, profile, seeds, runs, report_s):
-    """out/README.md: the manifest of the runs, then every figure and table."""
+    """out/README.md: the manifest of the runs (and the runs still missing), then every
+    figure and table."""
     metas = [r["meta"] for r in recs]
     expected = [name for name, _ in grid(profile, seeds)] if profile in PROFILES else []
-    missing = [n for n in expected if not any(r["dir"].name == n for r in recs)]
-    ends = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) + m["wall_time_s"] for m in metas]
-    span = (max(ends) - min(e - m["wall_time_s"] for e, m in zip(ends, metas))) / 3600 if metas else 0
-    budget = sorted({(r["cfg"]["steps"], r["cfg"]["episodes"]) for r in recs})
-    v = metas[0] if metas else versions()
-    manifest = [("profile", profile or "–"), ("runs folder", str(runs)),
-                ("finished runs", f"{len(recs)} of {len(expected) or len(recs)}"),
-                ("seeds", ", ".join(str(s) for s in sorted({r["seed"] for r in recs})) or "–"),
-                ("budget per run", "; ".join(f"{s:,} env steps (or {e:,} episodes)" for s, e in budget) or "–"),
-                ("commits of the runs", ", ".join(sorted({str(m["git_commit"]) for m in metas})) or "–"),
-                ("commit of the report", str(git_commit())),
-                ("versions", ", ".join(f"{k} {v[k]}" for k in ("python", "numpy", "torch", "matplotlib", "tqdm"))),
-                ("machine", f"{metas[0]['hostname'] if metas else socket.gethostname()}, {os.cpu_count()} cores, "
-                            f"{metas[0]['platform'] if metas else platform.platform()}"),
-                ("training time", f"{sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, {span:.2f} h from the "
-                                  f"first start to the last end; the report took {report_s:.0f} s")]
+    missing = sorted(set(expected) - {r["dir"].name for r in recs})
+    starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
+    span = max(s + m["wall_time_s"] for s, m in zip(starts, metas)) - min(starts) if metas else 0
+    m0 = metas[0] if metas else dict(versions(), hostname=socket.gethostname(), platform=platform.platform())
+    manifest = [
+        ("profile; runs folder", f"{profile}; {runs}"), ("finished runs", f"{len(recs)} of {len(expected) or len(recs)}"),
+        ("seeds", ", ".join(str(s) for s in sorted({r["seed"] for r in recs})) or "–"),
+        ("budget per run", "; ".join(f"{s:,} env steps" for s in sorted({r["cfg"]["steps"] for r in recs})) or "–"),
+        ("commits of the runs; of the report", ", ".join(sorted({str(m["git_commit"]) for m in metas})) + f"; {git_commit()}"),
+        ("versions", ", ".join(f"{k} {m0[k]}" for k in ("python", "numpy", "torch", "matplotlib", "tqdm"))),
+        ("machine", f"{m0['hostname']}, {os.cpu_count()} cores, {m0['platform']}"),
+        ("wall time", f"training {sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, {span / 3600:.2f} h from the "
+                      f"first start to the last end; this report {report_s:.0f} s")]
     text = ["# Results: the paper's figures and tables, regenerated by the kit", "",
-            "Written by `python ippo.py report` (the last step of `bash reproduce.sh`) from the run records "
-            "alone; every number below comes from those runs. Cells are the mean over seeds with the 95 % "
-            "bootstrap interval across seeds in brackets (no interval with one seed); `p` is a two-sided "
-            "permutation test of the per-seed success rates against IPPO's. The paper's values stand beside ours, "
-            "never tuned to. The kit's rewards are on another scale from the paper's (the goal alone pays 800).", "",
+            "Written by `python ippo.py report` (the last step of `bash reproduce.sh`) from the run records alone. "
+            "A cell is the mean over seeds with the 95 % bootstrap interval across seeds in brackets (none with one "
+            "seed); `p` is a two-sided permutation test of the per-seed success rates against IPPO's. The paper's "
+            "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800).", "",
             "## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
     if missing:
-        text += [f"Not finished yet ({len(missing)}): " + ", ".join(missing) +
-                 ". `bash reproduce.sh` resumes the grid (finished runs are kept).", ""]
-    sections = [("Figure 11: the three maps", "fig11_maps"), ("Table 1: the environment", "table1_environment"),
-                ("Table 2: hyper-parameters", "table2_hyperparameters"), ("Table 3: the ablation's variants", "table3_ablation_variants"),
-                ("Figure 12: ablation on Env 3, return per training episode", "fig12_ablation_reward"),
-                ("Figure 13: ablation on Env 3, success", "fig13_ablation_success"),
-                ("The ablation on Env 3 (deterministic evaluation, 25 episodes per policy)", "ablation_env3"),
-                ("Figure 14: paths on Env 1 (green: ground, blue: flight)", "fig14_paths_env1"),
-                ("Figure 15: paths on Env 2", "fig15_paths_env2"), ("Figure 16: paths on Env 3", "fig16_paths_env3"),
-                ("Table 4: path and energy of the successful episodes, and the energy-optimal planner", "table4_paths_energy"),
-                ("Table 5: average reward and success", "table5_reward_success"),
-                ("Figure 17: Table 5 as bars (hatched: the paper)", "fig17_reward_success"),
-                ("Beyond the paper: smoothness and mode switches per episode", "smoothness"),
-                ("Beyond the paper: unseen maps of the same generator", "unseen_maps"),
-                ("Every run", "runs")]
-    for title, name in sections:
-        text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") else md[name] +
-                 f"\n({name}.csv holds the same numbers.)", ""]
-    for folder, what in (("study", "the learning study (README, \"The learning study\")"),
-                         ("policies", "the committed seed-0 IPPO policies of the learning study")):
-        if (out / folder).is_dir():
-            text += [f"`{folder}/`: {what}.", ""]
+        text += [f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.", ""]
+    for name, title in REPORT:
+        text += [f"## {title}", "", f"![{name}]({name}.png)" if name in FIGURES else md[name] + f"\n(`{name}.csv`)", ""]
+    text += [f"Also here: `{d}/` ({what})." for d, what in (("study", "the learning study of the top README"), (
+        "policies", "the learning study's committed IPPO policies")) if (out / d).is_dir()]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
 
 
@@ -1601,7 +1576,8 @@ def main(argv=None):
     elif args.cmd in ("jobs", "report"):
         runs = args.runs or f"runs/{args.profile}"
         if args.cmd == "jobs":
-            print("\n".join(job_lines(args.profile, args.seeds, runs, args.jobs, args.all)))
+            for line in job_lines(args.profile, args.seeds, runs, args.jobs, args.all):
+                print(line)
         else:
             report(runs, args.out or ("results" if args.profile == "paper" else f"results/{args.profile}"),
                    args.profile, args.seeds)
