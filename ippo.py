@@ -121,7 +121,8 @@ class Config:
     attn_tokens: str = hp("groups", "tokens: groups (position, velocity, goal, 11 rays: 14) or scalars (21)",
                           choices=("groups", "scalars"))
     # -- OU process (§4.3, Eq. 25-26) --------------------------------------------------
-    ou_theta: float = hp(0.15, "OU mean-reversion rate theta (lag-1 autocorrelation 1 - theta dt)")
+    ou_theta: float = hp(0.5, "PPO: OU mean-reversion rate theta (lag-1 autocorrelation 1 - theta dt; the "
+                         "learning study's choice: 0.15 fails on Env 3)")
     ou_sigma: float = hp(0.2, "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)")
     ou_dt: float = hp(1.0, "OU time step (one env step)")
     ou_likelihood: str = hp("conditional", "PPO likelihood under OU noise: conditional on the previous draw "
@@ -131,6 +132,7 @@ class Config:
     ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as the PPO networks)")
     buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions")
     tau: float = hp(0.005, "DDPG: soft target update rate")
+    ddpg_ou_theta: float = hp(0.15, "DDPG: theta of its additive OU noise (the original DDPG value)")
     learning_starts: int = hp(10_000, "DDPG: env steps of uniform random actions before learning")
     updates_per_step: int = hp(4, "DDPG: gradient steps per vector step (num_envs transitions)")
     # -- evaluation (SPEC §5) and the machine --------------------------------------------
@@ -183,6 +185,8 @@ def check_config(cfg):
                  "eval_episodes", "threads", "hidden", "head", "attn_heads", "buffer_size"):
         if getattr(cfg, name) < 1:
             fail(f"{name} must be at least 1, got {getattr(cfg, name)}")
+    if not (0 < cfg.ou_theta * cfg.ou_dt < 2 and 0 < cfg.ddpg_ou_theta * cfg.ou_dt < 2):
+        fail(f"the OU process needs 0 < theta dt < 2, got theta {cfg.ou_theta}, {cfg.ddpg_ou_theta} and dt {cfg.ou_dt}")
     if cfg.unseen_maps < 0 or cfg.eval_every < 0:
         fail(f"unseen_maps and eval_every must not be negative, got {cfg.unseen_maps}, {cfg.eval_every}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
@@ -387,7 +391,6 @@ class OUNoise:
     (PPO's draw n_t, SPEC §4); unit=False gives the raw process (DDPG's additive noise)."""
 
     def __init__(self, shape, cfg, rng, unit=True):
-        assert 0 < cfg.ou_theta * cfg.ou_dt < 2, "the OU process needs 0 < theta dt < 2"
         self.cfg, self.rng, self.shape = cfg, rng, shape
         self.std = ou_stationary_std(cfg.ou_theta, cfg.ou_sigma, cfg.ou_dt)
         self.scale = 1.0 / self.std if unit else 1.0
@@ -671,7 +674,7 @@ def train_ddpg(cfg, envs, log, rng, device):
     opt_a = torch.optim.Adam(actor.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
     opt_c = torch.optim.Adam(critic.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
     buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps + N), envs.obs_dim, A)
-    noise = OUNoise((N, A), cfg, rng, unit=False)
+    noise = OUNoise((N, A), replace(cfg, ou_theta=cfg.ddpg_ou_theta), rng, unit=False)
     obs, _ = envs.reset(seed=cfg.seed)
     while True:
         log.checkpoint(actor)
@@ -1107,7 +1110,7 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
 # --------------------------------------------------------------------------------------
 PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds
     "paper": dict(seeds=5, steps=400_000, eval_every=50_000, unseen_maps=3),
-    "quick": dict(seeds=1, steps=60_000, eval_every=20_000, unseen_maps=2),
+    "quick": dict(seeds=1, steps=200_000, eval_every=50_000, unseen_maps=2),
     "smoke": dict(seeds=1, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
                   max_steps=50, eval_episodes=5),
 }

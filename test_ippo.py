@@ -620,6 +620,10 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     ["train", "--env", "4", "--out", "X"],
     ["train", "--episodes", "0", "--out", "X"],
     ["train", "--variant", "IPPO", "--no-ou", "--out", "X"],
+    ["train", "--ou-theta", "0", "--out", "X"],
+    ["train", "--unseen-maps", "-1", "--out", "X"],
+    ["jobs", "--profile", "huge"],
+    ["report", "--seeds", "0"],
     ["eval", "--run", "MISSING"],
     ["eval", "--run", "CORRUPT"],
 ])
