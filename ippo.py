@@ -91,6 +91,7 @@ class Config:
     explore_starts: float = run_arg(0.5, "share of training episodes with an exploring start (evaluation: never)")
     explore_anywhere: float = run_arg(0.0, "share of the exploring starts anywhere on the map (else before a wall)")
     explore_air: float = run_arg(0.5, "share of the wall-front exploring starts in the air, above the wall")
+    train_jitter: float = run_arg(1.5, "training start and goal jitter on the ground, m (the evaluation's; 0: fixed)")
     alt_near_wall: float = run_arg(0.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1 (paper: 1)")
     traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
                         choices=("potential", "literal"))
@@ -187,8 +188,9 @@ def check_config(cfg):
             fail(f"{name} must be at least 1, got {getattr(cfg, name)}")
     if not (0 < cfg.ou_theta * cfg.ou_dt < 2 and 0 < cfg.ddpg_ou_theta * cfg.ou_dt < 2):
         fail(f"the OU process needs 0 < theta dt < 2, got theta {cfg.ou_theta}, {cfg.ddpg_ou_theta} and dt {cfg.ou_dt}")
-    if cfg.unseen_maps < 0 or cfg.eval_every < 0:
-        fail(f"unseen_maps and eval_every must not be negative, got {cfg.unseen_maps}, {cfg.eval_every}")
+    if min(cfg.unseen_maps, cfg.eval_every, cfg.train_jitter) < 0:
+        fail(f"unseen_maps, eval_every and train_jitter must not be negative, got "
+             f"{cfg.unseen_maps}, {cfg.eval_every}, {cfg.train_jitter}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
         fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
     if cfg.gru and cfg.rollout % cfg.chunk:
@@ -211,7 +213,8 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     from env import AmphibiousEnv, make_map
     kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps, alt_near_wall=cfg.alt_near_wall)
     if not evaluation:
-        kw.update(explore_starts=cfg.explore_starts, explore_anywhere=cfg.explore_anywhere, explore_air=cfg.explore_air)
+        kw.update(explore_starts=cfg.explore_starts, explore_anywhere=cfg.explore_anywhere, explore_air=cfg.explore_air,
+                  start_jitter=cfg.train_jitter, goal_jitter=cfg.train_jitter)
     kw.update(json.loads(cfg.env_kwargs or "{}"))
     if evaluation:   # SPEC §5: the fixed start with jitter, whatever env_kwargs says
         kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
@@ -1109,7 +1112,7 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
 # the ablation's runs), every seed, one budget in env steps for every algorithm.
 # --------------------------------------------------------------------------------------
 PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds
-    "paper": dict(seeds=5, steps=400_000, eval_every=50_000, unseen_maps=3),
+    "paper": dict(seeds=5, steps=500_000, eval_every=50_000, unseen_maps=3),
     "quick": dict(seeds=1, steps=200_000, eval_every=50_000, unseen_maps=2),
     "smoke": dict(seeds=1, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
                   max_steps=50, eval_episodes=5),
