@@ -903,6 +903,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
         fail(f"{final} already exists; choose another --out or remove it")
     unseen = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
+    provenance = dict(git_commit=git_commit(), source_sha256=source_hashes())   # of the code that runs
     # seeding, device, envs
     rng = seed_everything(cfg)
     device = torch.device(cfg.device)
@@ -925,7 +926,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
     ev = evaluator(actor) if evaluation else None
     unseen = [dict(map_seed=k, summary=evaluate(actor, make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
                                                 cfg.eval_seed, device)["summary"]) for k in unseen]
-    meta = dict(versions(), git_commit=git_commit(), source_sha256=source_hashes(),
+    meta = dict(versions(), **provenance,
                 hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
                 started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
                 env_steps=log.env_steps, episodes=len(log.rows), steps_per_second=log.env_steps / max(wall, 1e-9),
