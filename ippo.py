@@ -1243,7 +1243,8 @@ def write_table(out, name, header, rows, digits=1):
                    + ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]) + "\n"
     ci = [any(isinstance(r[i], tuple) for r in rows) for i in range(len(header))]
     table = [[x for h, c in zip(header, ci) for x in ([h, h + " CI low", h + " CI high"] if c else [h])]]
-    table += [[x for v, c in zip(r, ci) for x in ((list(v) if v else [None] * 3) if c else [v])] for r in rows]
+    spread = lambda v: list(v) if isinstance(v, tuple) else [v, None, None]   # a plain value: no interval
+    table += [[x for v, c in zip(r, ci) for x in (spread(v) if c else [v])] for r in rows]
 
     def write_csv(p):
         with open(p, "w", newline="") as f:

@@ -658,6 +658,17 @@ def test_bootstrap_interval_and_permutation_test_by_hand():
     assert ippo.permutation_p(np.arange(8.0), np.arange(8.0) + 100) == pytest.approx(2 / 12870)
 
 
+def test_table_cells_with_and_without_intervals(tmp_path):
+    rows = [("PPO", (0.5, 0.25, 0.75), 3), ("optimal", 1.0, None), ("DDPG", None, 2)]
+    md = ippo.write_table(tmp_path, "t", ["algorithm", "energy", "seeds"], rows, digits=2)
+    assert "| PPO | 0.50 [0.25, 0.75] | 3 |" in md and "| optimal | 1.00 | – |" in md and "| DDPG | – | 2 |" in md
+    with open(tmp_path / "t.csv") as f:
+        table = list(csv.reader(f))
+    assert table[0] == ["algorithm", "energy", "energy CI low", "energy CI high", "seeds"]
+    assert table[1] == ["PPO", "0.5", "0.25", "0.75", "3"] and table[2] == ["optimal", "1.0", "", "", ""]
+    assert table[3] == ["DDPG", "", "", "", "2"]
+
+
 def test_grid_holds_the_paper_protocol_seed_by_seed():
     jobs = ippo.grid("paper")
     names = [n for n, _ in jobs]
