@@ -1379,7 +1379,7 @@ def report(runs, out, profile=None, seeds=None):
     # beyond the paper: smoothness, unseen maps, every run
     groups = sorted(by)
     md["smoothness"] = write_table(out, "smoothness", [
-        "env", "algorithm", "seeds", "smoothness: mean |a_t - a_t-1|²", "mode switches per episode"],
+        "env", "algorithm", "seeds", "smoothness: mean ‖a_t − a_t−1‖²", "mode switches per episode"],
         [(e, v, len(by[(e, v)]), of(e, v, "mean_smoothness"), of(e, v, "mean_mode_switches")) for e, v in groups], 3)
     unseen = lambda key, scale: lambda r: np.mean([u["summary"][key] or 0 for u in r["unseen"]]) * scale if r["unseen"] else None
     md["unseen_maps"] = write_table(out, "unseen_maps", [
