@@ -1475,8 +1475,10 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s):
         text += [f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.", ""]
     for name, title in REPORT:
         text += [f"## {title}", "", f"![{name}]({name}.png)" if name in FIGURES else md[name] + f"\n(`{name}.csv`)", ""]
-    text += [f"Also here: `{d}/` ({what})." for d, what in (("study", "the learning study of the top README"), (
-        "policies", "the learning study's committed IPPO policies")) if (out / d).is_dir()]
+    text += [f"- `{d}/`: {what}" for d, what in (
+        ("runs", "the run records behind every number here (config, meta, evaluation without paths, evals.csv, unseen maps)"),
+        ("policies", "IPPO's seed-0 runs with their models: `python ippo.py eval --run results/policies/IPPO-env1`"),
+        ("study", "the learning study of the top README")) if (out / d).is_dir()]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
 
 
