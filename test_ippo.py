@@ -615,6 +615,18 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
         ippo.train(cfg, out=out)
 
 
+def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, monkeypatch):
+    commits = iter(["commit-at-start", "commit-at-end"])   # e.g. a commit landing while a long run trains
+    monkeypatch.setattr(ippo, "git_commit", lambda: next(commits))
+    cfg = ippo.Config(env=1, steps=512, rollout=32, eval_episodes=2, unseen_maps=2, progress=False)
+    ippo.train(cfg, out=tmp_path / "run")
+    assert json.loads((tmp_path / "run" / "meta.json").read_text())["git_commit"] == "commit-at-start"
+    unseen = json.loads((tmp_path / "run" / "unseen.json").read_text())
+    assert [u["map_seed"] for u in unseen] == [1, 2] and all(u["summary"]["n"] == 2 for u in unseen)
+    again = ippo.eval_run(tmp_path / "run", map_seed=2)   # the same evaluation, from the saved model
+    assert again["summary"] == pytest.approx(unseen[1]["summary"])
+
+
 @pytest.mark.parametrize("args", [
     ["train", "--variant", "FOO", "--out", "X"],
     ["train", "--env", "4", "--out", "X"],
@@ -719,3 +731,4 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert {p: p.stat().st_mtime_ns for p in runs.glob("*/meta.json")} == {
         **stamps, runs / "PPO-e1-s0" / "meta.json": (runs / "PPO-e1-s0" / "meta.json").stat().st_mtime_ns}
     assert not list(runs.glob(".*partial*"))
+    assert ippo.job_lines("smoke", None, runs) == []          # nothing left: no command, not even an empty line
