@@ -1121,8 +1121,8 @@ PROFILES = {   # Config overrides of each profile; "seeds" is the default number
 ABLATION = ["PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO"]
 COMPARISON = ["DDPG", "PPO", "IPPO"]
 # Training env-steps per second with two runs side by side on the 2-core machine (the
-# study's run records); only for the time estimate. Slowest first: the order of a seed's runs.
-SPEED = {"DDPG": 650, "IPPO": 1500, "PPO_GRU": 1900, "PPO_ATTEN": 2300, "PPO_OU": 3800, "PPO": 3800}
+# paper grid's seed 0); only for the time estimate. Slowest first: the order of a seed's runs.
+SPEED = {"DDPG": 560, "IPPO": 1400, "PPO_GRU": 2100, "PPO_ATTEN": 2300, "PPO_OU": 3500, "PPO": 3700}
 
 
 def grid(profile, seeds=None):
