@@ -901,7 +901,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
     final = Path(out) if out else None
     if final is not None and final.exists() and (not final.is_dir() or any(final.iterdir())):
         fail(f"{final} already exists; choose another --out or remove it")
-    unseen = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
+    unseen_seeds = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
     provenance = dict(git_commit=git_commit(), source_sha256=source_hashes())   # of the code that runs
     # seeding, device, envs
@@ -925,7 +925,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
     actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
     ev = evaluator(actor) if evaluation else None
     unseen = [dict(map_seed=k, summary=evaluate(actor, make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
-                                                cfg.eval_seed, device)["summary"]) for k in unseen]
+                                                cfg.eval_seed, device)["summary"]) for k in unseen_seeds]
     meta = dict(versions(), **provenance,
                 hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
                 started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
@@ -1129,8 +1129,8 @@ def grid(profile, seeds=None):
     """[(run name, Config overrides)] of a profile: seed by seed, so that a grid cut off
     midway holds whole seeds, and within a seed the slowest runs first."""
     p = dict(PROFILES[profile])
-    n = seeds or p.pop("seeds")
-    p.pop("seeds", None)
+    n = seeds or p["seeds"]
+    del p["seeds"]
     pairs = [(v, 3) for v in ABLATION] + [("DDPG", 3)] + [(v, e) for e in (1, 2) for v in COMPARISON]
     pairs.sort(key=lambda ve: list(SPEED).index(ve[0]))
     return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(n) for v, e in pairs]
@@ -1139,14 +1139,14 @@ def grid(profile, seeds=None):
 def job_lines(profile, seeds, runs, jobs=2, everything=False):
     """One `ippo.py train` command per run not finished yet under runs (all with
     everything=True), and a one-line plan with a time estimate on stderr."""
-    lines, todo_s = [], 0.0
-    todo = [(name, kw) for name, kw in grid(profile, seeds) if everything or not (Path(runs) / name / "meta.json").is_file()]
+    lines, todo_s, jobs_all = [], 0.0, grid(profile, seeds)
+    todo = [(name, kw) for name, kw in jobs_all if everything or not (Path(runs) / name / "meta.json").is_file()]
     for name, kw in todo:
         argv = [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
         argv += [x for k, v in kw.items() for x in ("--" + k.replace("_", "-"), str(v))] + ["--out", str(Path(runs) / name)]
         lines.append(shlex.join(argv))
         todo_s += kw["steps"] / SPEED[kw["variant"]] * 1.1 + 5   # evaluations and start-up
-    total = len(grid(profile, seeds))
+    total = len(jobs_all)
     print(f"grid {profile}: {total} runs, {total - len(todo)} finished, {len(todo)} to do; "
           f"estimated {todo_s / max(1, min(jobs, len(todo))) / 60:.0f} min with {jobs} parallel jobs", file=sys.stderr)
     return lines
@@ -1398,20 +1398,22 @@ def report(runs, out, profile=None, seeds=None):
     # Figures 12 and 13: the ablation's learning curves on Env 3, against env steps
     fig12, ax12 = plt.subplots(figsize=(7, 4.5))
     fig13, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(13, 4.5))
+    block = lambda c, key: c[key][:len(c[key]) // 100 * 100].reshape(-1, 100)   # blocks of 100 episodes
     for v in ABLATION:
         curves = [read_table(r["dir"] / "curve.csv") for r in by.get((3, v), []) if (r["dir"] / "curve.csv").is_file()]
         w = [max(1, min(100, len(c["return"]))) for c in curves]
         band(ax12, [(c["env_steps"][k - 1:], np.convolve(c["return"], np.ones(k) / k, "valid")) for c, k in zip(curves, w)], v)
-        block = lambda c, key: c[key][:len(c[key]) // 100 * 100].reshape(-1, 100)
         band(ax_a, [(block(c, "env_steps")[:, -1], block(c, "success").mean(1)) for c in curves], v)
         band(ax_b, [(c["env_steps"], c["success_rate"]) for c in (read_table(r["dir"] / "evals.csv") for r in by.get((3, v), [])
                                                                    if (r["dir"] / "evals.csv").is_file())], v)
     ax12.set(xlabel="env steps (millions)", ylabel="return per training episode (mean of 100)", title="Fig. 12: ablation on Env 3")
-    ax_a.set(title="Fig. 13, the paper's measure (training episodes; half start before a wall)", ylabel="success per 100 episodes")
-    ax_b.set(title="Fig. 13, the evaluation of SPEC §5 (from the fixed start)", ylabel="success, 25 deterministic episodes")
+    ax_a.set(title="Fig. 13, the paper's measure (training episodes; half start before a wall)",
+             ylabel="success per 100 episodes", xlabel="env steps (millions)")
+    ax_b.set(title="Fig. 13, the evaluation of SPEC §5 (from the fixed start)",
+             ylabel="success, 25 deterministic episodes", xlabel="env steps (millions)")
     for ax in (ax12, ax_a, ax_b):
-        ax.set(xlabel="env steps (millions)") if ax is not ax12 else None
-        _ = ax.legend(fontsize=8) if ax.lines else None
+        if ax.lines:
+            ax.legend(fontsize=8)
     save_figure(fig12, out, "fig12_ablation_reward")
     save_figure(fig13, out, "fig13_ablation_success")
     # Figures 14-16: paths of IPPO, PPO, DDPG (lowest seed, its first successful episode), and the optimum
