@@ -516,6 +516,15 @@ class AmphibiousEnv:
         self._reset_envs(np.arange(n))
         return self._observe(), self._info(np.zeros(n, bool))
 
+    def set_map(self, m):
+        """Swap in a map of the same size, e.g. the same map with other wall heights (the
+        wall-height curriculum of ippo.py). Episodes in progress carry on; their traversal
+        potential is re-read on the new walls, so the swap itself pays no reward."""
+        if not isinstance(m, Map) or not np.array_equal(m.size, self.map.size) or len(m.walls) != len(self.map.walls):
+            raise ValueError("AmphibiousEnv.set_map: needs a Map of the same size and number of cross-map walls")
+        self.map = m
+        self.phi = traversal_potential(m, self.pos, self.cfg)
+
     # -- sensing (§4.1.1) --------------------------------------------------------------
     def lidar(self, pos, heading):
         """The 11 ray distances from each position, in the heading frame."""

@@ -92,6 +92,9 @@ class Config:
     explore_anywhere: float = run_arg(0.0, "share of the exploring starts anywhere on the map (else before a wall)")
     explore_air: float = run_arg(0.5, "share of the wall-front exploring starts in the air, above the wall")
     train_jitter: float = run_arg(1.5, "training start and goal jitter on the ground, m (the evaluation's; 0: fixed)")
+    wall_curriculum: int = run_arg(0, "training walls rise from --curriculum-start to the map's heights over this "
+                                   "many env steps (0: off; evaluation always has the full walls)")
+    curriculum_start: float = run_arg(1.0, "the curriculum's first wall height, m (lower walls keep their own)")
     alt_near_wall: float = run_arg(0.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1 (paper: 1)")
     traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
                         choices=("potential", "literal"))
@@ -188,9 +191,11 @@ def check_config(cfg):
             fail(f"{name} must be at least 1, got {getattr(cfg, name)}")
     if not (0 < cfg.ou_theta * cfg.ou_dt < 2 and 0 < cfg.ddpg_ou_theta * cfg.ou_dt < 2):
         fail(f"the OU process needs 0 < theta dt < 2, got theta {cfg.ou_theta}, {cfg.ddpg_ou_theta} and dt {cfg.ou_dt}")
-    if min(cfg.unseen_maps, cfg.eval_every, cfg.train_jitter) < 0:
-        fail(f"unseen_maps, eval_every and train_jitter must not be negative, got "
-             f"{cfg.unseen_maps}, {cfg.eval_every}, {cfg.train_jitter}")
+    if min(cfg.unseen_maps, cfg.eval_every, cfg.train_jitter, cfg.wall_curriculum) < 0:
+        fail(f"unseen_maps, eval_every, train_jitter and wall_curriculum must not be negative, got "
+             f"{cfg.unseen_maps}, {cfg.eval_every}, {cfg.train_jitter}, {cfg.wall_curriculum}")
+    if not cfg.curriculum_start > 0:
+        fail(f"curriculum_start must be a positive height in m, got {cfg.curriculum_start}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
         fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
     if cfg.gru and cfg.rollout % cfg.chunk:
@@ -219,11 +224,47 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     if evaluation:   # SPEC §5: the fixed start with jitter, whatever env_kwargs says
         kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
     try:
-        heights = [float(h) for h in cfg.wall_heights.split(",")] if cfg.wall_heights else None
-        where = make_map(cfg.env, seed=map_seed, wall_heights=heights)
+        where = make_map(cfg.env, seed=map_seed, wall_heights=wall_heights(cfg))
         return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, **kw)
     except (ValueError, RuntimeError) as e:   # e.g. an unknown env option in env_kwargs, or bad heights
         fail(str(e))
+
+
+def wall_heights(cfg):
+    """The cross-map wall heights of --wall-heights as floats, or None for the map's own."""
+    return [float(h) for h in cfg.wall_heights.split(",")] if cfg.wall_heights else None
+
+
+class WallCurriculum:
+    """Training walls that grow to the map's heights (the learning study's section 7):
+    each cross-map wall starts at min(curriculum_start, its height) and rises linearly,
+    in 0.1 m stages, to its full height after cfg.wall_curriculum env steps. Called
+    between updates with the env steps so far; evaluation envs always have full walls."""
+
+    def __init__(self, cfg, envs):
+        self.cfg, self.envs, self.stage = cfg, envs, None
+        if cfg.wall_curriculum:
+            from env import PAPER_MAPS
+            if not hasattr(envs, "set_map"):
+                fail("--wall-curriculum needs envs with set_map(map), as env.py's AmphibiousEnv has")
+            self.full = np.array(wall_heights(cfg) or PAPER_MAPS[cfg.env]["wall_heights"], float)
+            self.low = np.minimum(cfg.curriculum_start, self.full)
+
+    def heights(self, env_steps):
+        frac = min(1.0, env_steps / self.cfg.wall_curriculum)
+        if frac >= 1.0:
+            return tuple(self.full)
+        staged = np.floor(10 * (self.low + frac * (self.full - self.low)) + 1e-9) / 10
+        return tuple(np.maximum(self.low, staged))
+
+    def __call__(self, env_steps):
+        if not self.cfg.wall_curriculum:
+            return
+        h = self.heights(env_steps)
+        if h != self.stage:
+            from env import make_map
+            self.stage = h
+            self.envs.set_map(make_map(self.cfg.env, wall_heights=h))
 
 
 # --------------------------------------------------------------------------------------
@@ -608,13 +649,14 @@ class PPOAgent:
 def train_ppo(cfg, envs, log, rng, device):
     """Algorithm 1 of the paper: alternate rollouts and PPO updates until the budget
     ends. Returns the networks' state dicts."""
-    agent = PPOAgent(cfg, envs, rng, device)
+    agent, walls = PPOAgent(cfg, envs, rng, device), WallCurriculum(cfg, envs)
     while True:
         if cfg.anneal_lr:
             frac = max(0.0, 1.0 - log.env_steps / cfg.steps)
             for g in agent.opt.param_groups:
                 g["lr"] = frac * cfg.lr
         log.checkpoint(agent.actor)
+        walls(log.env_steps)
         buf = agent.rollout(log)
         if buf is None:
             return dict(actor=agent.actor.state_dict(), critic=agent.critic.state_dict())
@@ -679,8 +721,10 @@ def train_ddpg(cfg, envs, log, rng, device):
     buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps + N), envs.obs_dim, A)
     noise = OUNoise((N, A), replace(cfg, ou_theta=cfg.ddpg_ou_theta), rng, unit=False)
     obs, _ = envs.reset(seed=cfg.seed)
+    walls = WallCurriculum(cfg, envs)
     while True:
         log.checkpoint(actor)
+        walls(log.env_steps)
         if log.env_steps < cfg.learning_starts:
             a = rng.uniform(-1.0, 1.0, (N, A))
             noise()   # keep the noise stream aligned whatever learning_starts is

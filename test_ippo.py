@@ -627,6 +627,47 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
     assert again["summary"] == pytest.approx(unseen[1]["summary"])
 
 
+def test_wall_curriculum_raises_the_training_walls_in_stages_and_evaluates_on_full_walls():
+    cfg = ippo.Config(env=3, wall_curriculum=1000, curriculum_start=1.0)   # Env 3: walls 1.5 and 2.0 m
+    walls = ippo.WallCurriculum(cfg, AmphibiousEnv(env_id=3, num_envs=2, seed=0))
+    assert walls.heights(0) == (1.0, 1.0)
+    assert walls.heights(500) == (1.2, 1.5)            # 1.25 and 1.5, staged down to 0.1 m
+    assert walls.heights(999) == (1.4, 1.9)
+    assert walls.heights(1000) == walls.heights(10 ** 6) == (1.5, 2.0)
+    low = ippo.WallCurriculum(ippo.replace(cfg, env=1, curriculum_start=1.5), walls.envs)   # a 1.0 m wall stays
+    assert low.heights(0) == low.heights(1000) == (1.0,)
+    with pytest.raises(SystemExit, match="set_map"):   # an env factory whose envs cannot swap maps
+        ippo.WallCurriculum(cfg, object())
+    seen = []                                          # the heights of the training walls at every update
+
+    class Recording(AmphibiousEnv):
+        def set_map(self, m):
+            super().set_map(m)
+            seen.append(tuple(m.wall_height))
+
+    def env_fn(n, seed, evaluation):
+        return (ippo.make_env(cfg, n, seed, True) if evaluation
+                else Recording(env_id=make_map(3), num_envs=n, seed=seed, explore_starts=0.5, explore_air=0.5))
+
+    cfg = ippo.replace(cfg, steps=4096, rollout=32, eval_episodes=2, progress=False)   # 8 updates, 512 steps each
+    r = ippo.train(cfg, env_fn=env_fn)
+    assert seen == [(1.0, 1.0), (1.2, 1.5), (1.5, 2.0)]   # at 0 and 512 env steps, then full from 1,024 on
+    assert r["meta"]["env_steps"] == 4096
+
+
+def test_swapping_the_map_rereads_the_traversal_potential():
+    e = AmphibiousEnv(env_id=1, num_envs=3, seed=0)
+    e.pos[:] = [[16.0, 25.0, 1.4]] * 3                    # before Env 1's wall, 1.4 m up
+    low = make_map(1, wall_heights=(0.9,))
+    e.set_map(low)
+    assert e.map.wall_height.tolist() == [0.9]
+    np.testing.assert_array_equal(low.boxes[1:], make_map(1).boxes[1:])   # only the wall changed
+    np.testing.assert_array_equal(low.cylinders, make_map(1).cylinders)
+    np.testing.assert_allclose(e.phi, env.traversal_potential(low, e.pos, e.cfg))
+    with pytest.raises(ValueError, match="same size and number of cross-map walls"):
+        e.set_map(make_map(2))
+
+
 @pytest.mark.parametrize("args", [
     ["train", "--variant", "FOO", "--out", "X"],
     ["train", "--env", "4", "--out", "X"],
@@ -634,6 +675,7 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
     ["train", "--variant", "IPPO", "--no-ou", "--out", "X"],
     ["train", "--ou-theta", "0", "--out", "X"],
     ["train", "--unseen-maps", "-1", "--out", "X"],
+    ["train", "--wall-curriculum", "-5", "--out", "X"],
     ["jobs", "--profile", "huge"],
     ["report", "--seeds", "0"],
     ["eval", "--run", "MISSING"],
