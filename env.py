@@ -46,6 +46,7 @@ class EnvConfig:
     freeze_s: float = 2.0        # §2.1 tracks fold in 2 s: a mode change freezes the robot
     dt: float = 1.0              # time step, s (SPEC §2 decision)
     lidar_range: float = 10.0    # §4.1.1 LiDAR range, m (SPEC §3 decision)
+    goal_scale: float = 0.0      # observed goal offset and distance in units of this, m (0: the map size)
     goal_radius: float = 1.0     # success within this distance of the goal, m
     max_steps: int = 800         # Table 2 maximum steps per episode (truncation)
     eta: float = 1.0             # Eq. 10 distance reward coefficient
@@ -439,9 +440,12 @@ class AmphibiousEnv:
             raise ValueError(f"AmphibiousEnv: traversal must be 'potential' or 'literal', got {self.cfg.traversal!r}")
         self.map = env_id if isinstance(env_id, Map) else make_map(env_id)
         self.num_envs, self.max_steps = int(num_envs), self.cfg.max_steps
+        g = self.cfg.goal_scale
+        if g < 0:
+            raise ValueError(f"AmphibiousEnv: goal_scale must be positive (or 0 for the map size), got {g}")
         self.obs_scale = np.concatenate([                     # SPEC §3: fixed scaling
-            self.map.size, [self.cfg.v_air] * 3, self.map.size,
-            [np.linalg.norm(self.map.size)], [self.cfg.lidar_range] * 11])
+            self.map.size, [self.cfg.v_air] * 3, [g] * 3 if g else self.map.size,
+            [g or np.linalg.norm(self.map.size)], [self.cfg.lidar_range] * 11])
         self.reset(seed)
 
     # -- episode starts ----------------------------------------------------------------

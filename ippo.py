@@ -95,6 +95,7 @@ class Config:
     wall_curriculum: int = run_arg(0, "training walls rise from --curriculum-start to the map's heights over this "
                                    "many env steps (0: off; evaluation always has the full walls)")
     curriculum_start: float = run_arg(1.0, "the curriculum's first wall height, m (lower walls keep their own)")
+    goal_scale: float = run_arg(0.0, "observed goal offset and distance in units of this many m (0: the map size, SPEC §3)")
     alt_near_wall: float = run_arg(0.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1 (paper: 1)")
     traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
                         choices=("potential", "literal"))
@@ -216,7 +217,8 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     the same generator). Training envs get the exploring starts, evaluation envs the
     start and goal jitter of SPEC §5. Any factory with this signature can replace it."""
     from env import AmphibiousEnv, make_map
-    kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps, alt_near_wall=cfg.alt_near_wall)
+    kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps, alt_near_wall=cfg.alt_near_wall,
+              goal_scale=cfg.goal_scale)
     if not evaluation:
         kw.update(explore_starts=cfg.explore_starts, explore_anywhere=cfg.explore_anywhere, explore_air=cfg.explore_air,
                   start_jitter=cfg.train_jitter, goal_jitter=cfg.train_jitter)
@@ -1632,8 +1634,11 @@ def main(argv=None):
     elif args.cmd in ("jobs", "report"):
         runs = args.runs or f"runs/{args.profile}"
         if args.cmd == "jobs":
-            for line in job_lines(args.profile, args.seeds, runs, args.jobs, args.all):
-                print(line)
+            try:
+                for line in job_lines(args.profile, args.seeds, runs, args.jobs, args.all):
+                    print(line, flush=True)
+            except BrokenPipeError:   # the reader stopped early (`ippo.py jobs | head`): not an error
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         else:
             report(runs, args.out or ("results" if args.profile == "paper" else f"results/{args.profile}"),
                    args.profile, args.seeds)
