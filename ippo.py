@@ -48,6 +48,7 @@ import torch.nn as nn
 from tqdm import tqdm
 
 HERE = Path(__file__).resolve().parent
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0   # the clamp of the policy's log std (--log-std-min raises the floor)
 
 
 # --------------------------------------------------------------------------------------
@@ -120,6 +121,7 @@ class Config:
     head: int = hp(64, "width of the mean and std heads", paper="Fig. 7")
     std_head: bool = hp(True, "state-dependent std head (Fig. 7), else a state-independent log std", paper="Fig. 7")
     log_std_init: float = hp(-0.5, "initial log std of the Gaussian policy")
+    log_std_min: float = hp(LOG_STD_MIN, "lower clamp of the policy's log std (a floor on its exploration)")
     chunk: int = hp(16, "GRU: sequence length replayed in the update (divides rollout)")
     attn_heads: int = hp(2, "attention heads h of Eq. 27-30")
     attn_dim: int = hp(32, "token embedding width D (each head uses D / h)")
@@ -195,6 +197,8 @@ def check_config(cfg):
     if min(cfg.unseen_maps, cfg.eval_every, cfg.train_jitter, cfg.wall_curriculum) < 0:
         fail(f"unseen_maps, eval_every, train_jitter and wall_curriculum must not be negative, got "
              f"{cfg.unseen_maps}, {cfg.eval_every}, {cfg.train_jitter}, {cfg.wall_curriculum}")
+    if not cfg.log_std_min < LOG_STD_MAX:
+        fail(f"log_std_min must be below the log std's upper clamp {LOG_STD_MAX}, got {cfg.log_std_min}")
     if not cfg.curriculum_start > 0:
         fail(f"curriculum_start must be a positive height in m, got {cfg.curriculum_start}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
@@ -273,8 +277,6 @@ class WallCurriculum:
 # §3 and §4.2, §4.4: the networks. Actor: the Fig. 7 policy (or its feed-forward twin);
 # critic: an MLP, or the Fig. 10 value network with multi-head self-attention.
 # --------------------------------------------------------------------------------------
-LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0
-
 
 def layer_init(layer, std=math.sqrt(2), bias=0.0):
     """Orthogonal weights and constant bias (the PPO implementation detail; not from the paper)."""
@@ -315,7 +317,7 @@ class Actor(nn.Module):
     def __init__(self, obs_dim, act_dim, cfg):
         super().__init__()
         H, F = cfg.hidden, cfg.head
-        self.gru, self.std_from_head, self.hidden = cfg.gru, cfg.std_head, H
+        self.gru, self.std_from_head, self.hidden, self.log_std_min = cfg.gru, cfg.std_head, H, cfg.log_std_min
         self.features = nn.Sequential(layer_init(nn.Linear(obs_dim, H)), nn.ReLU())
         if self.gru:
             self.cell = GRUCell(H, H)
@@ -332,7 +334,7 @@ class Actor(nn.Module):
     def heads(self, y):
         mean = self.mean_head(y)
         log_std = self.std_head(y) if self.std_from_head else self.log_std.expand_as(mean)
-        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
+        return mean, log_std.clamp(self.log_std_min, LOG_STD_MAX).exp()
 
     def forward(self, obs, h=None):
         """One time step: obs (B, obs_dim), h (B, hidden) -> mean, std (B, act_dim), new h."""
