@@ -543,6 +543,17 @@ def test_conditional_ou_likelihood_is_the_law_of_the_correlated_draw():
 
 
 # -- attention value network (Eq. 27-30) and DDPG's soft update --------------------------
+def test_log_std_floor_bounds_the_policy_std():
+    cfg = ippo.Config(log_std_min=-1.0)
+    actor = ippo.Actor(21, 3, cfg)
+    with torch.no_grad():
+        actor.std_head[-1].bias.fill_(-4.0)             # the head asks for std e^-4 = 0.018
+    _, std, _ = actor(torch.zeros(5, 21))
+    assert torch.allclose(std, torch.full((5, 3), math.exp(-1.0)), atol=1e-3)   # the floor, e^-1 = 0.37
+    _, std, _ = ippo.Actor(21, 3, ippo.Config())(torch.zeros(1, 21))
+    assert std.min().item() == pytest.approx(math.exp(-0.5), abs=0.05)   # the default floor leaves 0.61 alone
+
+
 def test_attention_value_batch_equals_one_sample_at_a_time():
     torch.manual_seed(0)
     critic = ippo.Critic(21, ippo.Config(attn=True))
