@@ -153,6 +153,15 @@ class Map:
         self.wall_height = w[:, 5]
         self._lists = {}
 
+    def with_wall_heights(self, heights):
+        """The same map with its cross-map walls cut or raised to heights (m), in order."""
+        heights = np.asarray(heights, float).reshape(-1)
+        if len(heights) != len(self.walls) or np.any(heights <= 0):
+            raise ValueError(f"Map: {len(self.walls)} positive wall heights needed, got {heights.tolist()}")
+        boxes = self.boxes.copy()
+        boxes[self.walls, 5] = heights
+        return Map(boxes, self.cylinders, self.walls, self.start, self.goal, self.size, self.name)
+
     def occupied(self, points):
         """True where a point (..., 3) is inside an obstacle (closed sets), outside the map
         in x or y, or above the ceiling. The floor z = 0 is not an obstacle."""
@@ -523,7 +532,9 @@ class AmphibiousEnv:
     def set_map(self, m):
         """Swap in a map of the same size, e.g. the same map with other wall heights (the
         wall-height curriculum of ippo.py). Episodes in progress carry on; their traversal
-        potential is re-read on the new walls, so the swap itself pays no reward."""
+        potential is re-read on the new walls, so the swap itself pays no reward. A robot
+        flying just above a wall that rises around it crashes on its next step, and the
+        observation already handed out keeps the old LiDAR reading for that step."""
         if not isinstance(m, Map) or not np.array_equal(m.size, self.map.size) or len(m.walls) != len(self.map.walls):
             raise ValueError("AmphibiousEnv.set_map: needs a Map of the same size and number of cross-map walls")
         self.map = m

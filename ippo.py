@@ -199,6 +199,9 @@ def check_config(cfg):
              f"{cfg.unseen_maps}, {cfg.eval_every}, {cfg.train_jitter}, {cfg.wall_curriculum}")
     if not cfg.log_std_min < LOG_STD_MAX:
         fail(f"log_std_min must be below the log std's upper clamp {LOG_STD_MAX}, got {cfg.log_std_min}")
+    if cfg.wall_curriculum > cfg.steps:
+        fail(f"wall_curriculum ({cfg.wall_curriculum}) must end within the budget of steps ({cfg.steps}): "
+             "else training ends on lower walls than the evaluation's")
     if not cfg.curriculum_start > 0:
         fail(f"curriculum_start must be a positive height in m, got {cfg.curriculum_start}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
@@ -250,10 +253,10 @@ class WallCurriculum:
     def __init__(self, cfg, envs):
         self.cfg, self.envs, self.stage = cfg, envs, None
         if cfg.wall_curriculum:
-            from env import PAPER_MAPS
-            if not hasattr(envs, "set_map"):
-                fail("--wall-curriculum needs envs with set_map(map), as env.py's AmphibiousEnv has")
-            self.full = np.array(wall_heights(cfg) or PAPER_MAPS[cfg.env]["wall_heights"], float)
+            if not (hasattr(envs, "set_map") and hasattr(envs, "map")):
+                fail("--wall-curriculum needs envs with a map and set_map(map), as env.py's AmphibiousEnv has")
+            self.map = envs.map                                # the full walls, whatever map envs train on
+            self.full = self.map.wall_height.copy()
             self.low = np.minimum(cfg.curriculum_start, self.full)
 
     def heights(self, env_steps):
@@ -268,9 +271,8 @@ class WallCurriculum:
             return
         h = self.heights(env_steps)
         if h != self.stage:
-            from env import make_map
             self.stage = h
-            self.envs.set_map(make_map(self.cfg.env, wall_heights=h))
+            self.envs.set_map(self.map.with_wall_heights(h))
 
 
 # --------------------------------------------------------------------------------------
@@ -1237,9 +1239,19 @@ def load_grid(runs):
     for d in sorted(p.parent for p in Path(runs).glob("*/meta.json") if not p.parent.name.startswith(".")):
         rd = lambda n: json.loads((d / n).read_text()) if (d / n).is_file() else None
         cfg, ev = rd("config.json"), rd("eval.json")
+        evals = read_table(d / "evals.csv") if (d / "evals.csv").is_file() else None
         recs.append(dict(dir=d, env=cfg["env"], variant=cfg["variant"], seed=cfg["seed"], cfg=cfg, meta=rd("meta.json"),
-                         eval=ev, s=ev["summary"], unseen=rd("unseen.json") or []))
+                         eval=ev, s=ev["summary"], unseen=rd("unseen.json") or [], evals=evals))
     return recs
+
+
+def best_evaluation(evals):
+    """The best success % of a run's evaluations during training (evals.csv as read by
+    read_table) and the env steps of its first occurrence; (None, None) without any."""
+    if not evals or not len(evals["success_rate"]):
+        return (None, None)
+    i = int(np.nanargmax(evals["success_rate"]))
+    return (100 * float(evals["success_rate"][i]), int(evals["env_steps"][i]))
 
 
 def bootstrap_ci(x, n=10_000, seed=0):
@@ -1435,9 +1447,10 @@ def report(runs, out, profile=None, seeds=None):
         [(e, v, len(by[(e, v)]), len(by[(e, v)][0]["unseen"]), of(e, v, "success_rate", 100),
           stat(seeds_of(e, v, unseen("success_rate", 100))), stat(seeds_of(e, v, unseen("mean_energy_J", 1e-3))))
          for e, v in groups])
-    md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward", "energy kJ"], [
+    md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward",
+                                           "energy kJ", "best success % during training", "at env steps"], [
         (r["dir"].name, r["meta"]["env_steps"], r["meta"]["episodes"], r["meta"]["wall_time_s"], 100 * r["s"]["success_rate"],
-         r["s"]["mean_return"], r["s"]["mean_energy_J"] / 1000) for r in recs])
+         r["s"]["mean_return"], r["s"]["mean_energy_J"] / 1000) + best_evaluation(r["evals"]) for r in recs])
     # Figure 11: the maps
     fig = plt.figure(figsize=(15, 5))
     for e, m in maps.items():

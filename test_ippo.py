@@ -645,38 +645,62 @@ def test_wall_curriculum_raises_the_training_walls_in_stages_and_evaluates_on_fu
     assert walls.heights(500) == (1.2, 1.5)            # 1.25 and 1.5, staged down to 0.1 m
     assert walls.heights(999) == (1.4, 1.9)
     assert walls.heights(1000) == walls.heights(10 ** 6) == (1.5, 2.0)
-    low = ippo.WallCurriculum(ippo.replace(cfg, env=1, curriculum_start=1.5), walls.envs)   # a 1.0 m wall stays
-    assert low.heights(0) == low.heights(1000) == (1.0,)
+    low = ippo.WallCurriculum(ippo.replace(cfg, curriculum_start=1.5), AmphibiousEnv(env_id=1, num_envs=1))
+    assert low.heights(0) == low.heights(1000) == (1.0,)   # Env 1's 1.0 m wall is below the start: it stays
     with pytest.raises(SystemExit, match="set_map"):   # an env factory whose envs cannot swap maps
         ippo.WallCurriculum(cfg, object())
-    seen = []                                          # the heights of the training walls at every update
+    swaps = {False: [], True: []}                      # wall heights at every swap, training and evaluation
 
     class Recording(AmphibiousEnv):
         def set_map(self, m):
             super().set_map(m)
-            seen.append(tuple(m.wall_height))
+            swaps[self.evaluation].append(tuple(m.wall_height))
 
     def env_fn(n, seed, evaluation):
-        return (ippo.make_env(cfg, n, seed, True) if evaluation
-                else Recording(env_id=make_map(3), num_envs=n, seed=seed, explore_starts=0.5, explore_air=0.5))
+        e = Recording(env_id=make_map(3), num_envs=n, seed=seed, **({} if evaluation else dict(explore_starts=0.5)))
+        e.evaluation = evaluation
+        return e
 
     cfg = ippo.replace(cfg, steps=4096, rollout=32, eval_episodes=2, progress=False)   # 8 updates, 512 steps each
     r = ippo.train(cfg, env_fn=env_fn)
-    assert seen == [(1.0, 1.0), (1.2, 1.5), (1.5, 2.0)]   # at 0 and 512 env steps, then full from 1,024 on
-    assert r["meta"]["env_steps"] == 4096
+    assert swaps[False] == [(1.0, 1.0), (1.2, 1.5), (1.5, 2.0)]   # at 0 and 512 env steps, then full from 1,024 on
+    assert swaps[True] == [] and r["meta"]["env_steps"] == 4096   # the evaluation's walls were never touched
+    with pytest.raises(SystemExit, match="within the budget"):
+        ippo.check_config(ippo.replace(cfg, wall_curriculum=5000))
 
 
 def test_swapping_the_map_rereads_the_traversal_potential():
     e = AmphibiousEnv(env_id=1, num_envs=3, seed=0)
-    e.pos[:] = [[16.0, 25.0, 1.4]] * 3                    # before Env 1's wall, 1.4 m up
-    low = make_map(1, wall_heights=(0.9,))
+    e.pos[:] = [[22.0, 25.0, 1.5]] * 3                    # 2.9 m before Env 1's 1.0 m wall, at h_obs = 1.5 m
+    e.phi[:] = env.traversal_potential(e.map, e.pos, e.cfg)
+    assert e.phi == pytest.approx([50.0] * 3)             # beta at the top of the bell
+    low = e.map.with_wall_heights([0.5])
     e.set_map(low)
-    assert e.map.wall_height.tolist() == [0.9]
+    assert e.map.wall_height.tolist() == [0.5]
+    assert e.phi == pytest.approx([50 * math.exp(-0.5 ** 2 / 0.5)] * 3)   # 30.3: h_obs is now 1.0 m
     np.testing.assert_array_equal(low.boxes[1:], make_map(1).boxes[1:])   # only the wall changed
     np.testing.assert_array_equal(low.cylinders, make_map(1).cylinders)
-    np.testing.assert_allclose(e.phi, env.traversal_potential(low, e.pos, e.cfg))
+    np.testing.assert_array_equal(make_map(1, wall_heights=(0.5,)).boxes, low.boxes)
     with pytest.raises(ValueError, match="same size and number of cross-map walls"):
         e.set_map(make_map(2))
+    with pytest.raises(ValueError, match="positive wall heights"):
+        e.map.with_wall_heights([1.0, 2.0])
+
+
+def test_goal_scale_changes_only_the_goal_offset_and_distance_scaling():
+    base, scaled = AmphibiousEnv(env_id=3, num_envs=1, seed=0), AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_scale=10)
+    o, g = base._observe()[0], scaled._observe()[0]
+    np.testing.assert_allclose(g[6:10], [4.0, 4.0, 0.0, 40 * math.sqrt(2) / 10], rtol=1e-6)   # (40, 40, 0) m from (5, 5) to (45, 45)
+    np.testing.assert_allclose(o[6:10], [0.8, 0.8, 0.0, 40 * math.sqrt(2) / np.linalg.norm([50, 50, 20])], rtol=1e-6)
+    np.testing.assert_array_equal(np.delete(g, range(6, 10)), np.delete(o, range(6, 10)))   # the rest as before
+    with pytest.raises(ValueError, match="goal_scale"):
+        AmphibiousEnv(env_id=3, goal_scale=-1)
+
+
+def test_best_evaluation_during_training():
+    evals = {"env_steps": np.array([0.0, 50_000, 100_000, 150_000]), "success_rate": np.array([0.0, 0.96, 0.96, 0.12])}
+    assert ippo.best_evaluation(evals) == (96.0, 50_000)   # the first time it was best
+    assert ippo.best_evaluation(None) == (None, None)
 
 
 @pytest.mark.parametrize("args", [
@@ -687,6 +711,9 @@ def test_swapping_the_map_rereads_the_traversal_potential():
     ["train", "--ou-theta", "0", "--out", "X"],
     ["train", "--unseen-maps", "-1", "--out", "X"],
     ["train", "--wall-curriculum", "-5", "--out", "X"],
+    ["train", "--curriculum-start", "0", "--out", "X"],
+    ["train", "--log-std-min", "1", "--out", "X"],
+    ["train", "--goal-scale", "-1", "--out", "X"],
     ["jobs", "--profile", "huge"],
     ["report", "--seeds", "0"],
     ["eval", "--run", "MISSING"],
