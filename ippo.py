@@ -1189,14 +1189,14 @@ def grid(profile, seeds=None):
 def job_lines(profile, seeds, runs, jobs=2, everything=False):
     """One `ippo.py train` command per run not finished yet under runs (all with
     everything=True), and a one-line plan with a time estimate on stderr."""
-    lines, todo_s, jobs_all = [], 0.0, grid(profile, seeds)
-    todo = [(name, kw) for name, kw in jobs_all if everything or not (Path(runs) / name / "meta.json").is_file()]
+    lines, todo_s, planned = [], 0.0, grid(profile, seeds)
+    todo = [(name, kw) for name, kw in planned if everything or not (Path(runs) / name / "meta.json").is_file()]
     for name, kw in todo:
         argv = [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
         argv += [x for k, v in kw.items() for x in ("--" + k.replace("_", "-"), str(v))] + ["--out", str(Path(runs) / name)]
         lines.append(shlex.join(argv))
         todo_s += kw["steps"] / SPEED[kw["variant"]] * 1.1 + 5   # evaluations and start-up
-    total = len(jobs_all)
+    total = len(planned)
     print(f"grid {profile}: {total} runs, {total - len(todo)} finished, {len(todo)} to do; "
           f"estimated {todo_s / max(1, min(jobs, len(todo))) / 60:.0f} min with {jobs} parallel jobs", file=sys.stderr)
     return lines
@@ -1465,8 +1465,7 @@ def report(runs, out, profile=None, seeds=None):
         w = [max(1, min(100, len(c["return"]))) for c in curves]
         band(ax12, [(c["env_steps"][k - 1:], np.convolve(c["return"], np.ones(k) / k, "valid")) for c, k in zip(curves, w)], v)
         band(ax_a, [(block(c, "env_steps")[:, -1], block(c, "success").mean(1)) for c in curves], v)
-        band(ax_b, [(c["env_steps"], c["success_rate"]) for c in (read_table(r["dir"] / "evals.csv") for r in by.get((3, v), [])
-                                                                   if (r["dir"] / "evals.csv").is_file())], v)
+        band(ax_b, [(r["evals"]["env_steps"], r["evals"]["success_rate"]) for r in by.get((3, v), []) if r["evals"]], v)
     ax12.set(xlabel="env steps (millions)", ylabel="return per training episode (mean of 100)", title="Fig. 12: ablation on Env 3")
     ax_a.set(title="Fig. 13, the paper's measure (training episodes; half start before a wall)",
              ylabel="success per 100 episodes", xlabel="env steps (millions)")
