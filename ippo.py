@@ -754,10 +754,12 @@ def train_ddpg(cfg, envs, log, rng, device):
             opt_c.zero_grad()
             c_loss.backward()
             opt_c.step()
+            critic.requires_grad_(False)   # the actor's step needs dQ/da, not the critic's weight gradients
             a_loss = -critic(s, actor(s)).mean()
             opt_a.zero_grad()
             a_loss.backward()
             opt_a.step()
+            critic.requires_grad_(True)
             soft_update(actor_t, actor, cfg.tau)
             soft_update(critic_t, critic, cfg.tau)
         log.update_stats = dict(q_loss=c_loss.item(), actor_loss=a_loss.item())
