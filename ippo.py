@@ -1188,11 +1188,31 @@ def grid(profile, seeds=None):
     return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(n) for v, e in pairs]
 
 
+MACHINE = {"progress", "threads", "device"}   # Config fields that do not change what a run learns
+
+
+def stale_settings(run, kw):
+    """The settings in which a finished run's config.json differs from what the grid
+    would train now (the defaults with kw), e.g. after a default changed: [(field, then,
+    now)]. A field the run does not record did not exist yet and had its default's effect."""
+    want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
+    have = json.loads((Path(run) / "config.json").read_text())
+    return [(k, have[k], v) for k, v in want.items() if k not in MACHINE and k in have and have[k] != v]
+
+
 def job_lines(profile, seeds, runs, jobs=2, everything=False):
     """One `ippo.py train` command per run not finished yet under runs (all with
-    everything=True), and a one-line plan with a time estimate on stderr."""
+    everything=True), and a one-line plan with a time estimate on stderr. A finished run
+    trained with other settings stops it: counting it would mix two settings in one grid."""
     lines, todo_s, planned = [], 0.0, grid(profile, seeds)
-    todo = [(name, kw) for name, kw in planned if everything or not (Path(runs) / name / "meta.json").is_file()]
+    done = [(name, kw) for name, kw in planned if (Path(runs) / name / "meta.json").is_file()]
+    stale = [(name, d) for name, kw in done if (d := stale_settings(Path(runs) / name, kw))]
+    if stale:
+        name, diff = stale[0]
+        fail(f"{len(stale)} finished run(s) under {runs} were trained with other settings than the {profile} "
+             f"profile's now ({name}: " + ", ".join(f"{k} {a!r}, now {b!r}" for k, a, b in diff[:3]) +
+             f"): move them away or pass another --runs folder")
+    todo = [(name, kw) for name, kw in planned if everything or (name, kw) not in done]
     for name, kw in todo:
         argv = [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
         argv += [x for k, v in kw.items() for x in ("--" + k.replace("_", "-"), str(v))] + ["--out", str(Path(runs) / name)]

@@ -773,6 +773,21 @@ def test_grid_holds_the_paper_protocol_seed_by_seed():
     assert len(ippo.grid("quick", seeds=3)) == 36
 
 
+def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsys):
+    name, kw = ippo.grid("smoke")[0]
+    run = tmp_path / name
+    run.mkdir()
+    cfg = ippo.asdict(ippo.replace(ippo.Config(), **ippo.VARIANTS[kw["variant"]], **kw))
+    (run / "meta.json").write_text("{}")
+    del cfg["goal_scale"]   # a run older than an option counts as trained with its default
+    (run / "config.json").write_text(json.dumps(dict(cfg, progress=True, threads=2)))
+    assert len(ippo.job_lines("smoke", None, tmp_path)) == 11          # the matching run counts as finished
+    assert "1 finished, 11 to do" in capsys.readouterr().err
+    (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-1.0)))   # e.g. a default changed since
+    with pytest.raises(SystemExit, match=f"1 finished run.*{name}: log_std_init -1.0, now -0.5"):
+        ippo.job_lines("smoke", None, tmp_path)
+
+
 def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_path):
     runs, out = tmp_path / "runs", tmp_path / "out"
     cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(runs), "--out", str(out),
