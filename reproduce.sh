@@ -10,6 +10,8 @@
 #   smoke  everything end to end in a minute or two (the tests run it)
 # Resumable: a finished run (its meta.json exists) is skipped; a run killed midway left
 # only a hidden .NAME.partial-* folder, which is removed and redone from the start.
+# A finished run trained with other settings (say, before a default changed) stops it
+# with the run's name: move such runs away, or pass another --runs folder.
 set -euo pipefail
 cd "$(dirname "$0")"
 PROFILE=paper SEEDS="" JOBS=$(nproc 2>/dev/null || echo 2) RUNS="" OUT=""
