@@ -1196,7 +1196,10 @@ def stale_settings(run, kw):
     would train now (the defaults with kw), e.g. after a default changed: [(field, then,
     now)]. A field the run does not record did not exist yet and had its default's effect."""
     want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
-    have = json.loads((Path(run) / "config.json").read_text())
+    try:
+        have = json.loads((Path(run) / "config.json").read_text())
+    except (OSError, ValueError) as e:
+        fail(f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again")
     return [(k, have[k], v) for k, v in want.items() if k not in MACHINE and k in have and have[k] != v]
 
 

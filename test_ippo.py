@@ -786,6 +786,9 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-1.0)))   # e.g. a default changed since
     with pytest.raises(SystemExit, match=f"1 finished run.*{name}: log_std_init -1.0, now -0.5"):
         ippo.job_lines("smoke", None, tmp_path)
+    (run / "config.json").write_text('{"lr": 0.1')                      # cut off mid-write by hand
+    with pytest.raises(SystemExit, match="no readable config.json"):
+        ippo.job_lines("smoke", None, tmp_path)
 
 
 def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_path):
