@@ -1194,13 +1194,18 @@ MACHINE = {"progress", "threads", "device"}   # Config fields that do not change
 def stale_settings(run, kw):
     """The settings in which a finished run's config.json differs from what the grid
     would train now (the defaults with kw), e.g. after a default changed: [(field, then,
-    now)]. A field the run does not record did not exist yet and had its default's effect."""
-    want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
+    now)]. A field the run does not record did not exist yet: it counts as today's
+    default, so env.py's constants and a new field's default are not compared."""
+    base = Config()
+    want = asdict(replace(base, **VARIANTS[kw["variant"]], **kw))
     try:
         have = json.loads((Path(run) / "config.json").read_text())
-    except (OSError, ValueError) as e:
-        fail(f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again")
-    return [(k, have[k], v) for k, v in want.items() if k not in MACHINE and k in have and have[k] != v]
+        assert isinstance(have, dict)
+    except (OSError, ValueError, AssertionError) as e:
+        fail(f"{run} has a meta.json but no readable config.json ({e or 'not a JSON object'}): "
+             "move the run away and run again")
+    return [(k, have.get(k, getattr(base, k)), v) for k, v in want.items()
+            if k not in MACHINE and have.get(k, getattr(base, k)) != v]
 
 
 def job_lines(profile, seeds, runs, jobs=2, everything=False):
@@ -1214,7 +1219,7 @@ def job_lines(profile, seeds, runs, jobs=2, everything=False):
         name, diff = stale[0]
         fail(f"{len(stale)} finished run(s) under {runs} were trained with other settings than the {profile} "
              f"profile's now ({name}: " + ", ".join(f"{k} {a!r}, now {b!r}" for k, a, b in diff[:3]) +
-             f"): move them away or pass another --runs folder")
+             (f" and {len(diff) - 3} more" if len(diff) > 3 else "") + "): move them away or pass another --runs folder")
     todo = [(name, kw) for name, kw in planned if everything or (name, kw) not in done]
     for name, kw in todo:
         argv = [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]

@@ -786,9 +786,14 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-1.0)))   # e.g. a default changed since
     with pytest.raises(SystemExit, match=f"1 finished run.*{name}: log_std_init -1.0, now -0.5"):
         ippo.job_lines("smoke", None, tmp_path)
-    (run / "config.json").write_text('{"lr": 0.1')                      # cut off mid-write by hand
-    with pytest.raises(SystemExit, match="no readable config.json"):
+    del cfg["max_steps"]   # an old run without a field the grid sets: today's default (800), not the grid's 50
+    (run / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(SystemExit, match=f"{name}: max_steps 800, now 50"):
         ippo.job_lines("smoke", None, tmp_path)
+    for broken in ('{"lr": 0.1', "null"):                              # cut off mid-write; not an object
+        (run / "config.json").write_text(broken)
+        with pytest.raises(SystemExit, match="no readable config.json"):
+            ippo.job_lines("smoke", None, tmp_path)
 
 
 def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_path):
