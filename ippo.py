@@ -1196,16 +1196,15 @@ def stale_settings(run, kw):
     would train now (the defaults with kw), e.g. after a default changed: [(field, then,
     now)]. A field the run does not record did not exist yet: it counts as today's
     default, so env.py's constants and a new field's default are not compared."""
-    base = Config()
-    want = asdict(replace(base, **VARIANTS[kw["variant"]], **kw))
+    base = asdict(Config())
+    want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
     try:
         have = json.loads((Path(run) / "config.json").read_text())
-        assert isinstance(have, dict)
+        assert isinstance(have, dict), "not a JSON object"
     except (OSError, ValueError, AssertionError) as e:
-        fail(f"{run} has a meta.json but no readable config.json ({e or 'not a JSON object'}): "
-             "move the run away and run again")
-    return [(k, have.get(k, getattr(base, k)), v) for k, v in want.items()
-            if k not in MACHINE and have.get(k, getattr(base, k)) != v]
+        fail(f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again")
+    then = {**base, **have}
+    return [(k, then[k], v) for k, v in want.items() if k not in MACHINE and then[k] != v]
 
 
 def job_lines(profile, seeds, runs, jobs=2, everything=False):
@@ -1213,14 +1212,14 @@ def job_lines(profile, seeds, runs, jobs=2, everything=False):
     everything=True), and a one-line plan with a time estimate on stderr. A finished run
     trained with other settings stops it: counting it would mix two settings in one grid."""
     lines, todo_s, planned = [], 0.0, grid(profile, seeds)
-    done = [(name, kw) for name, kw in planned if (Path(runs) / name / "meta.json").is_file()]
-    stale = [(name, d) for name, kw in done if (d := stale_settings(Path(runs) / name, kw))]
+    done = {name for name, _ in planned if (Path(runs) / name / "meta.json").is_file()}
+    stale = [(name, d) for name, kw in planned if name in done and (d := stale_settings(Path(runs) / name, kw))]
     if stale:
         name, diff = stale[0]
         fail(f"{len(stale)} finished run(s) under {runs} were trained with other settings than the {profile} "
              f"profile's now ({name}: " + ", ".join(f"{k} {a!r}, now {b!r}" for k, a, b in diff[:3]) +
              (f" and {len(diff) - 3} more" if len(diff) > 3 else "") + "): move them away or pass another --runs folder")
-    todo = [(name, kw) for name, kw in planned if everything or (name, kw) not in done]
+    todo = [(name, kw) for name, kw in planned if everything or name not in done]
     for name, kw in todo:
         argv = [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
         argv += [x for k, v in kw.items() for x in ("--" + k.replace("_", "-"), str(v))] + ["--out", str(Path(runs) / name)]
