@@ -88,7 +88,7 @@ class Config:
     # -- environment (env.py's defaults are the paper's) -------------------------------
     max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2")
     # The learning study's levers (README, "Deviations from the paper"); the paper's
-    # setting is --explore-starts 0 --alt-near-wall 1.
+    # setting is --explore-starts 0 --alt-near-wall 1 --sigma-over 0.5.
     explore_starts: float = run_arg(0.5, "share of training episodes with an exploring start (evaluation: never)")
     explore_anywhere: float = run_arg(0.0, "share of the exploring starts anywhere on the map (else before a wall)")
     explore_air: float = run_arg(0.5, "share of the wall-front exploring starts in the air, above the wall")
@@ -100,6 +100,8 @@ class Config:
     alt_near_wall: float = run_arg(0.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1 (paper: 1)")
     traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
                         choices=("potential", "literal"))
+    sigma_over: float = run_arg(2.0, "Eq. 15 width sigma of the traversal bell, m^2 (paper: 0.5; the learning "
+                                "study's section 9: a wider bell pays for the first metres of a climb)")
     env_kwargs: str = run_arg("", "further env overrides as JSON, e.g. '{\"freeze_s\": 0}'")
     # -- PPO (§3, Eq. 4-7) ---------------------------------------------------------------
     gamma: float = hp(0.995, "discount factor (also the env's shaping discount)", paper="Table 2")
@@ -120,7 +122,8 @@ class Config:
     hidden: int = hp(128, "width of the feature layer and of the GRU (MLP critics: 2 layers)", paper="Fig. 7")
     head: int = hp(64, "width of the mean and std heads", paper="Fig. 7")
     std_head: bool = hp(True, "state-dependent std head (Fig. 7), else a state-independent log std", paper="Fig. 7")
-    log_std_init: float = hp(-0.5, "initial log std of the Gaussian policy")
+    log_std_init: float = hp(-1.0, "initial log std of the Gaussian policy (std 0.37; the learning study's "
+                             "section 9: -0.5 often fails on Env 3)")
     log_std_min: float = hp(LOG_STD_MIN, "lower clamp of the policy's log std (a floor on its exploration)")
     chunk: int = hp(16, "GRU: sequence length replayed in the update (divides rollout)")
     attn_heads: int = hp(2, "attention heads h of Eq. 27-30")
@@ -141,7 +144,8 @@ class Config:
     tau: float = hp(0.005, "DDPG: soft target update rate")
     ddpg_ou_theta: float = hp(0.15, "DDPG: theta of its additive OU noise (the original DDPG value)")
     learning_starts: int = hp(10_000, "DDPG: env steps of uniform random actions before learning")
-    updates_per_step: int = hp(4, "DDPG: gradient steps per vector step (num_envs transitions)")
+    updates_per_step: int = hp(2, "DDPG: gradient steps per vector step (num_envs transitions; the learning "
+                               "study's section 8: 4 learns no better and takes 45 % longer)")
     # -- evaluation (SPEC §5) and the machine --------------------------------------------
     eval_episodes: int = hp(25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3")
     eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed")
@@ -202,6 +206,8 @@ def check_config(cfg):
     if cfg.wall_curriculum > cfg.steps:
         fail(f"wall_curriculum ({cfg.wall_curriculum}) must end within the budget of steps ({cfg.steps}): "
              "else training ends on lower walls than the evaluation's")
+    if not cfg.sigma_over > 0:
+        fail(f"sigma_over must be a positive width in m^2, got {cfg.sigma_over}")
     if not cfg.curriculum_start > 0:
         fail(f"curriculum_start must be a positive height in m, got {cfg.curriculum_start}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
@@ -225,7 +231,7 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     start and goal jitter of SPEC §5. Any factory with this signature can replace it."""
     from env import AmphibiousEnv, make_map
     kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps, alt_near_wall=cfg.alt_near_wall,
-              goal_scale=cfg.goal_scale)
+              goal_scale=cfg.goal_scale, sigma_over=cfg.sigma_over)
     if not evaluation:
         kw.update(explore_starts=cfg.explore_starts, explore_anywhere=cfg.explore_anywhere, explore_air=cfg.explore_air,
                   start_jitter=cfg.train_jitter, goal_jitter=cfg.train_jitter)
@@ -1174,7 +1180,7 @@ ABLATION = ["PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO"]
 COMPARISON = ["DDPG", "PPO", "IPPO"]
 # Training env-steps per second with two runs side by side on the 2-core machine (the
 # paper grid's seed 0); only for the time estimate. Slowest first: the order of a seed's runs.
-SPEED = {"DDPG": 560, "IPPO": 1400, "PPO_GRU": 2100, "PPO_ATTEN": 2300, "PPO_OU": 3500, "PPO": 3700}
+SPEED = {"DDPG": 800, "IPPO": 1400, "PPO_GRU": 2100, "PPO_ATTEN": 2300, "PPO_OU": 3500, "PPO": 3700}
 
 
 def grid(profile, seeds=None):

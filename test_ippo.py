@@ -551,7 +551,7 @@ def test_log_std_floor_bounds_the_policy_std():
     _, std, _ = actor(torch.zeros(5, 21))
     assert torch.allclose(std, torch.full((5, 3), math.exp(-1.0)), atol=1e-3)   # the floor, e^-1 = 0.37
     _, std, _ = ippo.Actor(21, 3, ippo.Config())(torch.zeros(1, 21))
-    assert std.min().item() == pytest.approx(math.exp(-0.5), abs=0.05)   # the default floor leaves 0.61 alone
+    assert std.min().item() == pytest.approx(math.exp(-1.0), abs=0.05)   # the default floor leaves 0.37 alone
 
 
 def test_attention_value_batch_equals_one_sample_at_a_time():
@@ -697,6 +697,21 @@ def test_goal_scale_changes_only_the_goal_offset_and_distance_scaling():
         AmphibiousEnv(env_id=3, goal_scale=-1)
 
 
+def test_the_trainer_widens_the_traversal_bell_and_the_paper_width_is_one_flag_away():
+    """Section 9 of the learning study: the trainer's envs use sigma = 2 m^2 in Eq. 15 (env.py
+    keeps the paper's 0.5). 1 m below h_obs = 2 m the bell is exp(-1 / 2) = 0.61, not exp(-2) = 0.14;
+    the evaluation env gets the same width as the training env."""
+    pos = np.array([[16.0, 25, 1.0]])   # 4 m before a 1.5 m wall: L_obstacle = 1
+    m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
+    for cfg, sigma in ((ippo.Config(), 2.0), (ippo.Config(sigma_over=0.5), 0.5),
+                       (ippo.Config(env_kwargs='{"sigma_over": 1.0}'), 1.0)):
+        for evaluation in (False, True):
+            e = ippo.make_env(cfg, 1, 0, evaluation=evaluation)
+            assert e.cfg.sigma_over == sigma
+        assert env.traversal_bell(m, pos, e.cfg)[1][0, 0] == pytest.approx(math.exp(-1 / sigma))
+    assert env.EnvConfig().sigma_over == 0.5 and ippo.Config().log_std_init == -1.0
+
+
 def test_best_evaluation_during_training():
     evals = {"env_steps": np.array([0.0, 50_000, 100_000, 150_000]), "success_rate": np.array([0.0, 0.96, 0.96, 0.12])}
     assert ippo.best_evaluation(evals) == (96.0, 50_000)   # the first time it was best
@@ -712,6 +727,7 @@ def test_best_evaluation_during_training():
     ["train", "--unseen-maps", "-1", "--out", "X"],
     ["train", "--wall-curriculum", "-5", "--out", "X"],
     ["train", "--curriculum-start", "0", "--out", "X"],
+    ["train", "--sigma-over", "0", "--out", "X"],
     ["train", "--log-std-min", "1", "--out", "X"],
     ["train", "--goal-scale", "-1", "--out", "X"],
     ["jobs", "--profile", "huge"],
@@ -783,8 +799,8 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     (run / "config.json").write_text(json.dumps(dict(cfg, progress=True, threads=2)))
     assert len(ippo.job_lines("smoke", None, tmp_path)) == 11          # the matching run counts as finished
     assert "1 finished, 11 to do" in capsys.readouterr().err
-    (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-1.0)))   # e.g. a default changed since
-    with pytest.raises(SystemExit, match=f"1 finished run.*{name}: log_std_init -1.0, now -0.5"):
+    (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-0.5)))   # e.g. a default changed since
+    with pytest.raises(SystemExit, match=f"1 finished run.*{name}: log_std_init -0.5, now -1.0"):
         ippo.job_lines("smoke", None, tmp_path)
     del cfg["max_steps"]   # an old run without a field the grid sets: today's default (800), not the grid's 50
     (run / "config.json").write_text(json.dumps(cfg))
