@@ -34,6 +34,7 @@ import math
 import os
 import platform
 import shlex
+import shutil
 import socket
 import subprocess
 import sys
@@ -1356,6 +1357,55 @@ def pyplot():
     return plt
 
 
+def drawn_episode(ev):
+    """The evaluation episode that Figures 14-16 draw: the first success, else the first."""
+    return next((x for x in ev["episodes"] if x["success"]), ev["episodes"][0])
+
+
+CURVE_COLUMNS = ["episode", "env_steps", "return", "success"]   # what Figures 12 and 13 read
+
+
+def save_records(recs, out, policies=False):
+    """out/runs: every run's record without its model, as much of it as the report reads,
+    so that `ippo.py report --runs out/runs` rebuilds the same report and reproduce.sh
+    counts these runs as finished: config, meta, evals.csv, unseen.json, eval.json with
+    the path of the drawn episode only, and for the Env 3 ablation curve.csv in
+    CURVE_COLUMNS. With policies, also out/policies/IPPO-envE: the seed-0 IPPO runs whole,
+    model included (where runs hold the model). Each folder is written under a hidden name, then swapped in."""
+    def swap_in(tmp, dest):
+        old = dest.with_name(f".{dest.name}.old")
+        shutil.rmtree(old, ignore_errors=True)
+        if dest.exists():
+            dest.rename(old)
+        tmp.rename(dest)
+        shutil.rmtree(old, ignore_errors=True)
+    dest = out / "runs"
+    if not any(r["dir"].parent.resolve() == dest.resolve() for r in recs):   # else: rebuilt from these records
+        tmp = Path(tempfile.mkdtemp(prefix=".runs.partial-", dir=out))
+        for r in recs:
+            d = tmp / r["dir"].name
+            d.mkdir()
+            for name in ("config.json", "evals.csv", "unseen.json", "meta.json"):
+                if (r["dir"] / name).is_file():
+                    shutil.copy2(r["dir"] / name, d / name)
+            keep = drawn_episode(r["eval"])
+            eps = [x if x is keep else {k: v for k, v in x.items() if k != "path"} for x in r["eval"]["episodes"]]
+            write_json(d / "eval.json", dict(r["eval"], episodes=eps))
+            if r["env"] == 3 and r["variant"] in ABLATION and (r["dir"] / "curve.csv").is_file():
+                with open(r["dir"] / "curve.csv") as f, open(d / "curve.csv", "w", newline="") as g:
+                    w = csv.DictWriter(g, CURVE_COLUMNS, extrasaction="ignore")
+                    w.writeheader()
+                    w.writerows(csv.DictReader(f))
+        swap_in(tmp, dest)
+    for r in recs if policies else []:
+        if r["variant"] == "IPPO" and r["seed"] == 0 and (r["dir"] / "model.pt").is_file():
+            tmp = Path(tempfile.mkdtemp(prefix=".policy.partial-", dir=out))
+            shutil.copytree(r["dir"], tmp / "run")
+            (out / "policies").mkdir(exist_ok=True)
+            swap_in(tmp / "run", out / "policies" / f"IPPO-env{r['env']}")
+            tmp.rmdir()
+
+
 def save_figure(fig, out, name):
     for ext in ("png", "pdf"):
         atomic_write(out / f"{name}.{ext}", lambda p: fig.savefig(p, dpi=110, bbox_inches="tight"))
@@ -1521,7 +1571,7 @@ def report(runs, out, profile=None, seeds=None):
                 ep, where = dict(plans[e], success=1), "from the fixed start"
             elif by.get((e, v)):
                 r = min(by[(e, v)], key=lambda r: r["seed"])
-                ep, where = next((x for x in r["eval"]["episodes"] if x["success"]), r["eval"]["episodes"][0]), f"seed {r['seed']}"
+                ep, where = drawn_episode(r["eval"]), f"seed {r['seed']}"
             else:
                 continue
             draw_path(ax, ep["path"])
@@ -1540,6 +1590,7 @@ def report(runs, out, profile=None, seeds=None):
         ax.set(xticks=range(3), xticklabels=["Env 1", "Env 2", "Env 3"], ylabel=label, title=f"Fig. 17: {label}")
         ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     save_figure(fig, out, "fig17_reward_success")
+    save_records(recs, out, policies=profile == "paper")
     write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t0)
     print(f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)")
 
@@ -1573,7 +1624,9 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s):
     for name, title in REPORT:
         text += [f"## {title}", "", f"![{name}]({name}.png)" if name in FIGURES else md[name] + f"\n(`{name}.csv`)", ""]
     text += [f"- `{d}/`: {what}" for d, what in (
-        ("runs", "the run records behind every number here (config, meta, evaluation without paths, evals.csv, unseen maps)"),
+        ("runs", "the run records behind every number here, without the models (config, meta, evaluation with the "
+                 "drawn path only, evals.csv, unseen maps; the Env 3 ablation's curve.csv): `python ippo.py report --runs "
+                 f"{out}/runs --out DIR` rebuilds this report from them"),
         ("policies", "IPPO's seed-0 runs with their models: `python ippo.py eval --run results/policies/IPPO-env1`"),
         ("study", "the learning study of the top README")) if (out / d).is_dir()]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))

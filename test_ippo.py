@@ -839,6 +839,20 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert all(r["paper success %"] for r in tables["table5_reward_success"])
     readme = (out / "README.md").read_text()
     assert "12 of 12" in readme and all(f"({name}.png)" in readme for name in ippo.FIGURES)
+    # out/runs: the records without the models, from which the same report can be rebuilt
+    recs = sorted((out / "runs").iterdir())
+    assert len(recs) == 12 and not list((out / "runs").glob("*/model.pt"))
+    for d in recs:
+        eps = json.loads((d / "eval.json").read_text())["episodes"]
+        assert len(eps) == 5 and sum("path" in e for e in eps) == 1      # the drawn episode's path only
+    curves = sorted(d.name for d in recs if (d / "curve.csv").is_file())
+    assert curves == sorted(f"{v}-e3-s0" for v in ippo.ABLATION)
+    with open(out / "runs" / "IPPO-e3-s0" / "curve.csv") as f, open(runs / "IPPO-e3-s0" / "curve.csv") as g:
+        kept, full = list(csv.DictReader(f)), list(csv.DictReader(g))
+    assert list(kept[0]) == ippo.CURVE_COLUMNS and kept == [{k: r[k] for k in ippo.CURVE_COLUMNS} for r in full]
+    ippo.report(out / "runs", tmp_path / "again", profile="smoke")
+    for name in ippo.TABLES:
+        assert (tmp_path / "again" / f"{name}.csv").read_text() == (out / f"{name}.csv").read_text(), name
     # a second run trains only the run killed midway (its hidden partial folder is all that
     # is left of it), from the start; nothing else is trained again
     shutil.rmtree(runs / "PPO-e1-s0")
