@@ -4,6 +4,7 @@ Part 1 checks env.py (geometry, physics, energy, reward, maps, planner); part 2 
 ippo.py (GAE, the clipped loss, OU noise, the GRU replay, attention, DDPG, learning).
 """
 import csv
+import hashlib
 import json
 import math
 import os
@@ -839,6 +840,10 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert all(r["paper success %"] for r in tables["table5_reward_success"])
     readme = (out / "README.md").read_text()
     assert "12 of 12" in readme and all(f"({name}.png)" in readme for name in ippo.FIGURES)
+    # a run started from the command line records the hashes of both source files and the CPU kernels
+    meta = json.loads((runs / "IPPO-e3-s0" / "meta.json").read_text())
+    assert meta["source_sha256"] == {n: hashlib.sha256((HERE / n).read_bytes()).hexdigest() for n in ("ippo.py", "env.py")}
+    assert meta["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     # out/runs: the records without the models, from which the same report can be rebuilt
     recs = sorted((out / "runs").iterdir())
     assert len(recs) == 12 and not list((out / "runs").glob("*/model.pt"))
