@@ -1105,6 +1105,45 @@ def study_table(groups):
     return "\n".join(lines)
 
 
+def goal_misses(groups, path, near=2.0):
+    """Every failed evaluation episode of the groups' runs, as CSV rows in path: how near
+    it came to its jittered goal and to the map's nominal goal, and how it ended (the
+    learning study's section 10). Needs the runs' full eval.json, with every path. Returns
+    a Markdown summary per group: failures, those within `near` m of the goal, and theirs."""
+    rows, lines = [], ["| configuration | failed episodes | within 2 m of the goal (near misses) | their closest "
+                       "approach to the goal, m | to the nominal goal, median m |", "|---|---|---|---|---|"]
+    names = {f.name for f in fields(Config)}
+    for label, dirs in groups.items():
+        misses = []
+        for d in dirs:
+            cfg = Config(**{k: v for k, v in json.loads((d / "config.json").read_text()).items() if k in names})
+            ev = json.loads((d / "eval.json").read_text())
+            env = make_env(cfg, len(ev["episodes"]), cfg.eval_seed, evaluation=True)
+            env.reset(seed=ev["seed"])   # the evaluation's jittered goals, as evaluate drew them
+            for i, x in enumerate(ev["episodes"]):
+                if x["success"]:
+                    continue
+                if "path" not in x:
+                    fail(f"{d}/eval.json has no paths (a record of results/runs?): use the run's own folder")
+                p = np.array(x["path"])
+                row = dict(run=d.name, episode=i, collision=int(x["collision"]), steps=int(x["steps"]),
+                           to_goal_m=round(float(np.linalg.norm(p - env.goal[i], axis=1).min()), 2),
+                           to_nominal_m=round(float(np.linalg.norm(p - env.map.goal, axis=1).min()), 2),
+                           end_x=p[-1][0], end_y=p[-1][1], end_z=p[-1][2])
+                rows.append(row)
+                misses.append(row)
+        hit = [r for r in misses if r["to_goal_m"] < near]
+        lines.append(f"| {label} | {len(misses)} | {len(hit)} | " + (
+            f"{min(r['to_goal_m'] for r in hit):.2f}-{max(r['to_goal_m'] for r in hit):.2f} | "
+            f"{np.median([r['to_nominal_m'] for r in hit]):.2f} |" if hit else "– | – |"))
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, ["run", "episode", "collision", "steps", "to_goal_m", "to_nominal_m", "end_x", "end_y",
+                               "end_z"])
+        w.writeheader()
+        w.writerows(rows)
+    return "\n".join(lines)
+
+
 def plot_learning(groups, path, title=""):
     """Success from the fixed start (evals.csv) against env steps, one line per group."""
     fig, ax = pyplot().subplots(figsize=(7.5, 4.5))
@@ -1184,8 +1223,8 @@ PROFILES = {   # Config overrides of each profile; "seeds" is the default number
 ABLATION = ["PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO"]
 COMPARISON = ["DDPG", "PPO", "IPPO"]
 # Training env-steps per second with two runs side by side on the 2-core machine (the
-# paper grid's seed 0); only for the time estimate. Slowest first: the order of a seed's runs.
-SPEED = {"DDPG": 800, "IPPO": 1400, "PPO_GRU": 2100, "PPO_ATTEN": 2300, "PPO_OU": 3500, "PPO": 3700}
+# paper grid's median, AVX512); only for the time estimate. Slowest first: the order of a seed's runs.
+SPEED = {"DDPG": 2100, "IPPO": 2750, "PPO_ATTEN": 3050, "PPO_GRU": 3250, "PPO_OU": 6150, "PPO": 6350}
 
 
 def grid(profile, seeds=None):
@@ -1707,6 +1746,8 @@ def main(argv=None):
     st.add_argument("--out", required=True, help="figure file (PNG or PDF): success from the fixed start")
     st.add_argument("--ends", default=None, help="also draw where training episodes end to this file")
     st.add_argument("--title", default="", help="figure title")
+    st.add_argument("--misses", default=None, help="also write every failed evaluation episode to this CSV: how near "
+                    "it came to its goal and to the nominal goal (needs the runs' full eval.json)")
     j = sub.add_parser("jobs", help="print one train command per run of a profile's grid not finished yet")
     r = sub.add_parser("report", help="Figures 11-17, Tables 1-5 and README.md from the finished runs")
     for q in (j, r):
@@ -1738,6 +1779,8 @@ def main(argv=None):
         if args.ends:
             plot_end_points(groups, args.ends)
         print(study_table(groups))
+        if args.misses:
+            print(goal_misses(groups, args.misses))
     elif args.cmd in ("jobs", "report"):
         runs = args.runs or f"runs/{args.profile}"
         if args.cmd == "jobs":

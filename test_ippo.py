@@ -713,6 +713,31 @@ def test_the_trainer_widens_the_traversal_bell_and_the_paper_width_is_one_flag_a
     assert env.EnvConfig().sigma_over == 0.5 and ippo.Config().log_std_init == -1.0
 
 
+def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tmp_path):
+    """Section 10 of the learning study: a failed episode that passes 1.2 m beside its jittered
+    goal is a near miss; its distance to the nominal goal (45, 45, 0) is measured as well."""
+    cfg = ippo.Config(env=1, eval_episodes=2)
+    e = ippo.make_env(cfg, 2, cfg.eval_seed, evaluation=True)
+    e.reset(seed=cfg.eval_seed)
+    g = e.goal[1]
+    path = [(g + [0, 1.2, 0]).tolist(), (g + [0, 3.0, 0]).tolist()]
+    run = tmp_path / "ippo-e1-s0"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps(ippo.asdict(cfg)))
+    (run / "eval.json").write_text(json.dumps(dict(seed=cfg.eval_seed, episodes=[
+        dict(success=1, collision=0, steps=60, path=[e.goal[0].tolist()]),
+        dict(success=0, collision=1, steps=70, path=path)])))
+    md = ippo.goal_misses({"ippo-e1": [run]}, tmp_path / "m.csv")
+    with open(tmp_path / "m.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 1 and rows[0]["episode"] == "1" and rows[0]["collision"] == "1"
+    assert float(rows[0]["to_goal_m"]) == 1.2
+    nominal = min(np.linalg.norm(np.array(path) - [45, 45, 0], axis=1))
+    assert float(rows[0]["to_nominal_m"]) == pytest.approx(nominal, abs=0.005)
+    assert "| ippo-e1 | 1 | 1 | 1.20-1.20 |" in md
+    assert 0 < np.linalg.norm(g[:2] - [45, 45]) <= 1.5   # the goal is jittered, as in the evaluation
+
+
 def test_best_evaluation_during_training():
     evals = {"env_steps": np.array([0.0, 50_000, 100_000, 150_000]), "success_rate": np.array([0.0, 0.96, 0.96, 0.12])}
     assert ippo.best_evaluation(evals) == (96.0, 50_000)   # the first time it was best
