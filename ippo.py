@@ -1450,8 +1450,9 @@ def save_records(recs, out, policies=False):
 
 
 def save_figure(fig, out, name):
-    for ext in ("png", "pdf"):
-        atomic_write(out / f"{name}.{ext}", lambda p: fig.savefig(p, dpi=110, bbox_inches="tight"))
+    """PNG and PDF, without a creation date, so that the same runs give the same files."""
+    for ext, meta in (("png", {"Software": None}), ("pdf", {"CreationDate": None, "Producer": None})):
+        atomic_write(out / f"{name}.{ext}", lambda p: fig.savefig(p, dpi=110, bbox_inches="tight", metadata=meta))
     pyplot().close(fig)
 
 
@@ -1513,7 +1514,7 @@ def report(runs, out, profile=None, seeds=None):
     """Every figure and table, and out/README.md with the manifest, from the finished
     runs under runs. A missing run leaves empty cells, never an error."""
     from env import EnvConfig, PAPER_MAPS, make_map, plan_energy_optimal
-    plt, out, t0 = pyplot(), Path(out), time.time()
+    plt, out, t0, commit = pyplot(), Path(out), time.time(), git_commit()   # the commit before writing
     out.mkdir(parents=True, exist_ok=True)
     recs, by, md = load_grid(runs), {}, {}
     for r in recs:
@@ -1634,11 +1635,11 @@ def report(runs, out, profile=None, seeds=None):
         ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     save_figure(fig, out, "fig17_reward_success")
     save_records(recs, out, policies=profile == "paper")
-    write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t0)
+    write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t0, commit)
     print(f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)")
 
 
-def write_report_readme(out, recs, md, profile, seeds, runs, report_s):
+def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
     """out/README.md: the manifest of the runs (and the runs still missing), then every
     figure and table."""
     metas = [r["meta"] for r in recs]
@@ -1651,7 +1652,7 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s):
         ("profile; runs folder", f"{profile}; {runs}"), ("finished runs", f"{len(recs)} of {len(expected) or len(recs)}"),
         ("seeds", ", ".join(str(s) for s in sorted({r["seed"] for r in recs})) or "–"),
         ("budget per run", "; ".join(f"{s:,} env steps" for s in sorted({r["cfg"]["steps"] for r in recs})) or "–"),
-        ("commits of the runs; of the report", ", ".join(sorted({str(m["git_commit"]) for m in metas})) + f"; {git_commit()}"),
+        ("commits of the runs; of the report", ", ".join(sorted({str(m["git_commit"]) for m in metas})) + f"; {commit}"),
         ("versions", ", ".join(f"{k} {m0[k]}" for k in ("python", "numpy", "torch", "matplotlib", "tqdm"))),
         ("machine", f"{m0['hostname']}, {os.cpu_count()} cores, {m0['platform']}, CPU kernels "
                     f"{', '.join(sorted({str(m.get('cpu_capability', 'not recorded')) for m in metas}) or ['–'])}"),

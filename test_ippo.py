@@ -884,7 +884,9 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     for name in ippo.TABLES:
         assert (tmp_path / "again" / f"{name}.csv").read_text() == (out / f"{name}.csv").read_text(), name
     # a second run trains only the run killed midway (its hidden partial folder is all that
-    # is left of it), from the start; nothing else is trained again
+    # is left of it), from the start; nothing else is trained again, and the retrained run
+    # (the same seed) gives byte-identical figures: no creation dates in PNG and PDF
+    figures = {p.name: p.read_bytes() for p in out.glob("fig*")}
     shutil.rmtree(runs / "PPO-e1-s0")
     (runs / ".PPO-e1-s0.partial-abc").mkdir()
     (runs / ".PPO-e1-s0.partial-abc" / "curve.csv").write_text("episode\n1\n")
@@ -894,4 +896,5 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert {p: p.stat().st_mtime_ns for p in runs.glob("*/meta.json")} == {
         **stamps, runs / "PPO-e1-s0" / "meta.json": (runs / "PPO-e1-s0" / "meta.json").stat().st_mtime_ns}
     assert not list(runs.glob(".*partial*"))
+    assert {p.name: p.read_bytes() for p in out.glob("fig*")} == figures
     assert ippo.job_lines("smoke", None, runs) == []          # nothing left: no command, not even an empty line
