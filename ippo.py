@@ -98,6 +98,8 @@ class Config:
                                    "many env steps (0: off; evaluation always has the full walls)")
     curriculum_start: float = run_arg(1.0, "the curriculum's first wall height, m (lower walls keep their own)")
     goal_scale: float = run_arg(0.0, "observed goal offset and distance in units of this many m (0: the map size, SPEC §3)")
+    goal_local: float = run_arg(0.0, "also observe the goal offset clipped to +-M m, in units of M (3 more inputs; "
+                                "0: off, the paper's 21-number state)")
     alt_near_wall: float = run_arg(0.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1 (paper: 1)")
     traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
                         choices=("potential", "literal"))
@@ -232,7 +234,8 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     start and goal jitter of SPEC §5. Any factory with this signature can replace it."""
     from env import AmphibiousEnv, make_map
     kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps, alt_near_wall=cfg.alt_near_wall,
-              goal_scale=cfg.goal_scale, sigma_over=cfg.sigma_over)
+              goal_scale=cfg.goal_scale, sigma_over=cfg.sigma_over,
+              goal_local=cfg.goal_local)
     if not evaluation:
         kw.update(explore_starts=cfg.explore_starts, explore_anywhere=cfg.explore_anywhere, explore_air=cfg.explore_air,
                   start_jitter=cfg.train_jitter, goal_jitter=cfg.train_jitter)
@@ -371,9 +374,10 @@ class Actor(nn.Module):
 def token_groups(obs_dim, kind):
     """Which observation entries form each attention token. "groups" for env.py's 21-number
     state: position (x, y, z), velocity, goal (dx, dy, dz, D), then each LiDAR ray alone:
-    14 tokens. "scalars" (and any other obs_dim): one token per number."""
-    if kind == "groups" and obs_dim == 21:
-        return [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + i] for i in range(11)]
+    14 tokens (with --goal-local a 15th, its 3 numbers). "scalars" (and any other obs_dim):
+    one token per number."""
+    if kind == "groups" and obs_dim in (21, 24):
+        return [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + i] for i in range(11)] + [[21, 22, 23]] * (obs_dim == 24)
     return [[i] for i in range(obs_dim)]
 
 

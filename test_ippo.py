@@ -698,6 +698,23 @@ def test_goal_scale_changes_only_the_goal_offset_and_distance_scaling():
         AmphibiousEnv(env_id=3, goal_scale=-1)
 
 
+def test_goal_local_appends_the_clipped_goal_offset_and_keeps_the_paper_state():
+    """Study section 10: --goal-local 5 adds (dx, dy, dz) / 5 m, clipped to [-1, 1], after the
+    21 numbers of the paper's state, which stay as they were; attention gets a 15th token."""
+    base, local = AmphibiousEnv(env_id=3, num_envs=1, seed=0), AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5)
+    assert (base.obs_dim, local.obs_dim) == (21, 24)
+    local.pos[0] = local.goal[0] + [-2.0, 8.0, 1.5]           # the goal 2 m ahead in x, 8 m back in y, 1.5 m below
+    o = local._observe()[0]
+    np.testing.assert_allclose(o[21:], [0.4, -1.0, -0.3], rtol=1e-6)
+    base.pos[0] = local.pos[0]
+    np.testing.assert_array_equal(o[:21], base._observe()[0])
+    groups = ippo.token_groups(24, "groups")
+    assert len(groups) == 15 and groups[-1] == [21, 22, 23] and len(ippo.token_groups(21, "groups")) == 14
+    assert ippo.make_env(ippo.Config(goal_local=5.0), 2, 0).obs_dim == 24
+    with pytest.raises(ValueError, match="goal_local"):
+        AmphibiousEnv(env_id=3, goal_local=-1)
+
+
 def test_the_trainer_widens_the_traversal_bell_and_the_paper_width_is_one_flag_away():
     """Section 9 of the learning study: the trainer's envs use sigma = 2 m^2 in Eq. 15 (env.py
     keeps the paper's 0.5). 1 m below h_obs = 2 m the bell is exp(-1 / 2) = 0.61, not exp(-2) = 0.14;
@@ -754,6 +771,7 @@ def test_best_evaluation_during_training():
     ["train", "--wall-curriculum", "-5", "--out", "X"],
     ["train", "--curriculum-start", "0", "--out", "X"],
     ["train", "--sigma-over", "0", "--out", "X"],
+    ["train", "--goal-local", "-1", "--out", "X"],
     ["train", "--log-std-min", "1", "--out", "X"],
     ["train", "--goal-scale", "-1", "--out", "X"],
     ["jobs", "--profile", "huge"],
