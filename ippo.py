@@ -1243,13 +1243,16 @@ def grid(profile, seeds=None):
 
 
 MACHINE = {"progress", "threads", "device"}   # Config fields that do not change what a run learns
+# What a run trained before a field existed had in effect, where that is not today's default
+# (env.py's sigma was 0.5 before --sigma-over; --goal-local was off before it existed).
+UNRECORDED = {"sigma_over": 0.5, "goal_local": 0.0}
 
 
 def stale_settings(run, kw):
     """The settings in which a finished run's config.json differs from what the grid
     would train now (the defaults with kw), e.g. after a default changed: [(field, then,
-    now)]. A field the run does not record did not exist yet: it counts as today's
-    default, so env.py's constants and a new field's default are not compared."""
+    now)]. A field the run does not record did not exist yet: it counts as what was in
+    effect then (UNRECORDED), else as today's default; env.py's constants are not compared."""
     base = asdict(Config())
     want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
     try:
@@ -1257,7 +1260,7 @@ def stale_settings(run, kw):
         assert isinstance(have, dict), "not a JSON object"
     except (OSError, ValueError, AssertionError) as e:
         fail(f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again")
-    then = {**base, **have}
+    then = {**base, **UNRECORDED, **have}
     return [(k, then[k], v) for k, v in want.items() if k not in MACHINE and then[k] != v]
 
 

@@ -846,6 +846,9 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-0.5)))   # e.g. a default changed since
     with pytest.raises(SystemExit, match=f"1 finished run.*{name}: log_std_init -0.5, now -1.0"):
         ippo.job_lines("smoke", None, tmp_path)
+    (run / "config.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "sigma_over"}))
+    with pytest.raises(SystemExit, match=f"{name}: sigma_over 0.5, now 2.0"):   # older than --sigma-over: env.py's 0.5
+        ippo.job_lines("smoke", None, tmp_path)
     del cfg["max_steps"]   # an old run without a field the grid sets: today's default (800), not the grid's 50
     (run / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(SystemExit, match=f"{name}: max_steps 800, now 50"):
