@@ -555,7 +555,8 @@ class AmphibiousEnv:
         return self.map.raycast(pos[:, None, :], dirs, self.cfg.lidar_range)
 
     def _observe(self, pos=None, vel=None, goal=None, heading=None):
-        """The 21 scaled numbers of §4.1.1 for the given states (default: the current)."""
+        """The 21 scaled numbers of §4.1.1 for the given states (default: the current), and
+        with goal_local the 3 clipped goal-offset numbers after them."""
         if pos is None:
             pos, vel, goal, heading = self.pos, self.vel, self.goal, self.heading
         delta = goal - pos                                     # Eq. 8

@@ -1018,6 +1018,14 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
     return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
 
 
+def recorded_config(d):
+    """The Config a run was trained with, from its recorded dict (config.json, or the one in
+    model.pt): a field it does not record counts as what was in effect then (UNRECORDED),
+    else as today's default."""
+    names = {f.name for f in fields(Config)}
+    return Config(**{k: v for k, v in {**UNRECORDED, **d}.items() if k in names})
+
+
 def load_run(run):
     """Config, model dict and stored eval.json (or None) of a finished run directory;
     one-line errors for a missing or corrupt one."""
@@ -1030,8 +1038,7 @@ def load_run(run):
     try:
         model = torch.load(run / "model.pt", map_location="cpu", weights_only=True)
         assert {"actor", "obs_dim", "act_dim", "config"} <= set(model), "model.pt lacks its networks or config"
-        names = {f.name for f in fields(Config)}
-        cfg = Config(**{k: v for k, v in model["config"].items() if k in names})   # model.pt is self-contained
+        cfg = recorded_config(model["config"])   # model.pt is self-contained
         stored = json.loads((run / "eval.json").read_text()) if (run / "eval.json").is_file() else None
     except Exception as e:  # any unreadable file: report it in one line
         fail(f"{run} is corrupt ({type(e).__name__}: {str(e)[:80]})")
@@ -1114,13 +1121,12 @@ def goal_misses(groups, path, near=2.0):
     it came to its jittered goal and to the map's nominal goal, and how it ended (the
     learning study's section 10). Needs the runs' full eval.json, with every path. Returns
     a Markdown summary per group: failures, those within `near` m of the goal, and theirs."""
-    rows, lines = [], ["| configuration | failed episodes | within 2 m of the goal (near misses) | their closest "
+    rows, lines = [], [f"| configuration | failed episodes | within {near:g} m of the goal (near misses) | their closest "
                        "approach to the goal, m | to the nominal goal, median m |", "|---|---|---|---|---|"]
-    names = {f.name for f in fields(Config)}
     for label, dirs in groups.items():
         misses = []
         for d in dirs:
-            cfg = Config(**{k: v for k, v in json.loads((d / "config.json").read_text()).items() if k in names})
+            cfg = recorded_config(json.loads((d / "config.json").read_text()))
             ev = json.loads((d / "eval.json").read_text())
             env = make_env(cfg, len(ev["episodes"]), cfg.eval_seed, evaluation=True)
             env.reset(seed=ev["seed"])   # the evaluation's jittered goals, as evaluate drew them
@@ -1253,14 +1259,13 @@ def stale_settings(run, kw):
     would train now (the defaults with kw), e.g. after a default changed: [(field, then,
     now)]. A field the run does not record did not exist yet: it counts as what was in
     effect then (UNRECORDED), else as today's default; env.py's constants are not compared."""
-    base = asdict(Config())
     want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
     try:
         have = json.loads((Path(run) / "config.json").read_text())
         assert isinstance(have, dict), "not a JSON object"
     except (OSError, ValueError, AssertionError) as e:
         fail(f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again")
-    then = {**base, **UNRECORDED, **have}
+    then = asdict(recorded_config(have))
     return [(k, then[k], v) for k, v in want.items() if k not in MACHINE and then[k] != v]
 
 
@@ -1424,13 +1429,15 @@ def save_records(recs, out, policies=False):
     model included (where runs hold the model). Each folder is written under a hidden name, then swapped in."""
     def swap_in(tmp, dest):
         old = dest.with_name(f".{dest.name}.old")
+        if old.exists() and not dest.exists():   # an earlier swap cut off between its renames
+            old.rename(dest)
         shutil.rmtree(old, ignore_errors=True)
         if dest.exists():
             dest.rename(old)
         tmp.rename(dest)
         shutil.rmtree(old, ignore_errors=True)
     dest = out / "runs"
-    if not any(r["dir"].parent.resolve() == dest.resolve() for r in recs):   # else: rebuilt from these records
+    if recs and not any(r["dir"].parent.resolve() == dest.resolve() for r in recs):   # no runs: keep the old records
         tmp = Path(tempfile.mkdtemp(prefix=".runs.partial-", dir=out))
         for r in recs:
             d = tmp / r["dir"].name

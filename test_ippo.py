@@ -853,6 +853,7 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     (run / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(SystemExit, match=f"{name}: max_steps 800, now 50"):
         ippo.job_lines("smoke", None, tmp_path)
+    assert ippo.recorded_config({"lr": 0.1}).sigma_over == 0.5            # eval and goal_misses read runs alike
     for broken in ('{"lr": 0.1', "null"):                              # cut off mid-write; not an object
         (run / "config.json").write_text(broken)
         with pytest.raises(SystemExit, match="no readable config.json"):
@@ -902,6 +903,8 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
         kept, full = list(csv.DictReader(f)), list(csv.DictReader(g))
     assert list(kept[0]) == ippo.CURVE_COLUMNS and kept == [{k: r[k] for k in ippo.CURVE_COLUMNS} for r in full]
     ippo.report(out / "runs", tmp_path / "again", profile="smoke")
+    ippo.save_records([], out)                                       # a report of no runs keeps the records
+    assert len(list((out / "runs").iterdir())) == 12
     for name in ippo.TABLES:
         assert (tmp_path / "again" / f"{name}.csv").read_text() == (out / f"{name}.csv").read_text(), name
     # a second run trains only the run killed midway (its hidden partial folder is all that
