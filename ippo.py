@@ -377,7 +377,8 @@ def token_groups(obs_dim, kind):
     14 tokens (with --goal-local a 15th, its 3 numbers). "scalars" (and any other obs_dim):
     one token per number."""
     if kind == "groups" and obs_dim in (21, 24):
-        return [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + i] for i in range(11)] + [[21, 22, 23]] * (obs_dim == 24)
+        groups = [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + i] for i in range(11)]
+        return groups + [[21, 22, 23]] if obs_dim == 24 else groups
     return [[i] for i in range(obs_dim)]
 
 
@@ -937,7 +938,7 @@ def source_hashes():
     import hashlib
     env_file = Path(sys.modules["env"].__file__) if "env" in sys.modules else HERE / "env.py"   # make_env's env.py
     files = {"ippo.py": Path(__file__), "env.py": env_file}
-    return {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items() if p and p.is_file()}
+    return {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items() if p.is_file()}
 
 
 def write_json(path, obj):
@@ -1016,6 +1017,11 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
         os.chmod(tmp, 0o755)
         os.rename(tmp, final)
     return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
+
+
+# What a run trained before a field existed had in effect, where that is not today's default
+# (env.py's sigma was 0.5 before --sigma-over; --goal-local was off before it existed).
+UNRECORDED = {"sigma_over": 0.5, "goal_local": 0.0}
 
 
 def recorded_config(d):
@@ -1124,7 +1130,7 @@ def goal_misses(groups, path, near=2.0):
     rows, lines = [], [f"| configuration | failed episodes | within {near:g} m of the goal (near misses) | their closest "
                        "approach to the goal, m | to the nominal goal, median m |", "|---|---|---|---|---|"]
     for label, dirs in groups.items():
-        misses = []
+        misses = []   # this group's rows
         for d in dirs:
             cfg = recorded_config(json.loads((d / "config.json").read_text()))
             ev = json.loads((d / "eval.json").read_text())
@@ -1140,8 +1146,8 @@ def goal_misses(groups, path, near=2.0):
                            to_goal_m=round(float(np.linalg.norm(p - env.goal[i], axis=1).min()), 2),
                            to_nominal_m=round(float(np.linalg.norm(p - env.map.goal, axis=1).min()), 2),
                            end_x=p[-1][0], end_y=p[-1][1], end_z=p[-1][2])
-                rows.append(row)
                 misses.append(row)
+        rows += misses
         hit = [r for r in misses if r["to_goal_m"] < near]
         lines.append(f"| {label} | {len(misses)} | {len(hit)} | " + (
             f"{min(r['to_goal_m'] for r in hit):.2f}-{max(r['to_goal_m'] for r in hit):.2f} | "
@@ -1249,9 +1255,6 @@ def grid(profile, seeds=None):
 
 
 MACHINE = {"progress", "threads", "device"}   # Config fields that do not change what a run learns
-# What a run trained before a field existed had in effect, where that is not today's default
-# (env.py's sigma was 0.5 before --sigma-over; --goal-local was off before it existed).
-UNRECORDED = {"sigma_over": 0.5, "goal_local": 0.0}
 
 
 def stale_settings(run, kw):
