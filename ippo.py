@@ -98,8 +98,8 @@ class Config:
                                    "many env steps (0: off; evaluation always has the full walls)")
     curriculum_start: float = run_arg(1.0, "the curriculum's first wall height, m (lower walls keep their own)")
     goal_scale: float = run_arg(0.0, "observed goal offset and distance in units of this many m (0: the map size, SPEC §3)")
-    goal_local: float = run_arg(0.0, "also observe the goal offset clipped to +-M m, in units of M (3 more inputs; "
-                                "0: off, the paper's 21-number state)")
+    goal_local: float = run_arg(5.0, "also observe the goal offset clipped to +-M m, in units of M (3 more inputs; "
+                                "0: off, the paper's 21-number state; learning study section 10)")
     alt_near_wall: float = run_arg(0.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1 (paper: 1)")
     traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
                         choices=("potential", "literal"))

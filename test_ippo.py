@@ -699,7 +699,7 @@ def test_goal_scale_changes_only_the_goal_offset_and_distance_scaling():
 
 
 def test_goal_local_appends_the_clipped_goal_offset_and_keeps_the_paper_state():
-    """Study section 10: --goal-local 5 adds (dx, dy, dz) / 5 m, clipped to [-1, 1], after the
+    """Study section 10: goal_local 5 (the trainer's default) adds (dx, dy, dz) / 5 m, clipped to [-1, 1], after the
     21 numbers of the paper's state, which stay as they were; attention gets a 15th token."""
     base, local = AmphibiousEnv(env_id=3, num_envs=1, seed=0), AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5)
     assert (base.obs_dim, local.obs_dim) == (21, 24)
@@ -710,7 +710,8 @@ def test_goal_local_appends_the_clipped_goal_offset_and_keeps_the_paper_state():
     np.testing.assert_array_equal(o[:21], base._observe()[0])
     groups = ippo.token_groups(24, "groups")
     assert len(groups) == 15 and groups[-1] == [21, 22, 23] and len(ippo.token_groups(21, "groups")) == 14
-    assert ippo.make_env(ippo.Config(goal_local=5.0), 2, 0).obs_dim == 24
+    # the trainer observes it by default (env.py keeps the paper's 21); 0 switches it off
+    assert ippo.make_env(ippo.Config(), 2, 0).obs_dim == 24 and ippo.make_env(ippo.Config(goal_local=0), 2, 0).obs_dim == 21
     with pytest.raises(ValueError, match="goal_local"):
         AmphibiousEnv(env_id=3, goal_local=-1)
 
