@@ -1126,9 +1126,12 @@ def goal_misses(groups, path, near=2.0):
     """Every failed evaluation episode of the groups' runs, as CSV rows in path: how near
     it came to its jittered goal and to the map's nominal goal, and how it ended (the
     learning study's section 10). Needs the runs' full eval.json, with every path. Returns
-    a Markdown summary per group: failures, those within `near` m of the goal, and theirs."""
+    a Markdown summary per group: failures, those within `near` m of the goal and theirs,
+    and those that never got past the first cross-map wall (loitering or crashing before it)."""
+    from env import traversal_bell
     rows, lines = [], [f"| configuration | failed episodes | within {near:g} m of the goal (near misses) | their closest "
-                       "approach to the goal, m | to the nominal goal, median m |", "|---|---|---|---|---|"]
+                       "approach to the goal, m | to the nominal goal, median m | never past the first wall |",
+                       "|---|---|---|---|---|---|"]
     for label, dirs in groups.items():
         misses = []   # this group's rows
         for d in dirs:
@@ -1145,16 +1148,18 @@ def goal_misses(groups, path, near=2.0):
                 row = dict(run=d.name, episode=i, collision=int(x["collision"]), steps=int(x["steps"]),
                            to_goal_m=round(float(np.linalg.norm(p - env.goal[i], axis=1).min()), 2),
                            to_nominal_m=round(float(np.linalg.norm(p - env.map.goal, axis=1).min()), 2),
+                           walls_crossed=int(traversal_bell(env.map, p, env.cfg)[0].any(0).sum()),
                            end_x=p[-1][0], end_y=p[-1][1], end_z=p[-1][2])
                 misses.append(row)
         rows += misses
         hit = [r for r in misses if r["to_goal_m"] < near]
         lines.append(f"| {label} | {len(misses)} | {len(hit)} | " + (
             f"{min(r['to_goal_m'] for r in hit):.2f}-{max(r['to_goal_m'] for r in hit):.2f} | "
-            f"{np.median([r['to_nominal_m'] for r in hit]):.2f} |" if hit else "– | – |"))
+            f"{np.median([r['to_nominal_m'] for r in hit]):.2f} |" if hit else "– | – |") +
+            f" {sum(r['walls_crossed'] == 0 for r in misses)} |")
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, ["run", "episode", "collision", "steps", "to_goal_m", "to_nominal_m", "end_x", "end_y",
-                               "end_z"])
+        w = csv.DictWriter(f, ["run", "episode", "collision", "steps", "to_goal_m", "to_nominal_m", "walls_crossed",
+                               "end_x", "end_y", "end_z"])
         w.writeheader()
         w.writerows(rows)
     return "\n".join(lines)

@@ -733,9 +733,10 @@ def test_the_trainer_widens_the_traversal_bell_and_the_paper_width_is_one_flag_a
 
 def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tmp_path):
     """Section 10 of the learning study: a failed episode that passes 1.2 m beside its jittered
-    goal is a near miss; its distance to the nominal goal (45, 45, 0) is measured as well."""
-    cfg = ippo.Config(env=1, eval_episodes=2)
-    e = ippo.make_env(cfg, 2, cfg.eval_seed, evaluation=True)
+    goal is a near miss; its distance to the nominal goal (45, 45, 0) is measured as well. One
+    that waits at the start never got past Env 1's wall (x = 24.9 m)."""
+    cfg = ippo.Config(env=1, eval_episodes=3)
+    e = ippo.make_env(cfg, 3, cfg.eval_seed, evaluation=True)
     e.reset(seed=cfg.eval_seed)
     g = e.goal[1]
     path = [(g + [0, 1.2, 0]).tolist(), (g + [0, 3.0, 0]).tolist()]
@@ -744,15 +745,17 @@ def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tm
     (run / "config.json").write_text(json.dumps(ippo.asdict(cfg)))
     (run / "eval.json").write_text(json.dumps(dict(seed=cfg.eval_seed, episodes=[
         dict(success=1, collision=0, steps=60, path=[e.goal[0].tolist()]),
-        dict(success=0, collision=1, steps=70, path=path)])))
+        dict(success=0, collision=1, steps=70, path=path),
+        dict(success=0, collision=0, steps=800, path=[[5.0, 5.0, 0.0], [20.0, 30.0, 0.0]])])))
     md = ippo.goal_misses({"ippo-e1": [run]}, tmp_path / "m.csv")
     with open(tmp_path / "m.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 1 and rows[0]["episode"] == "1" and rows[0]["collision"] == "1"
+    assert len(rows) == 2 and rows[0]["episode"] == "1" and rows[0]["collision"] == "1"
+    assert (rows[0]["walls_crossed"], rows[1]["walls_crossed"]) == ("1", "0")
     assert float(rows[0]["to_goal_m"]) == 1.2
     nominal = min(np.linalg.norm(np.array(path) - [45, 45, 0], axis=1))
     assert float(rows[0]["to_nominal_m"]) == pytest.approx(nominal, abs=0.005)
-    assert "| ippo-e1 | 1 | 1 | 1.20-1.20 |" in md
+    assert "| ippo-e1 | 2 | 1 | 1.20-1.20 |" in md and md.endswith(" | 1 |")
     assert 0 < np.linalg.norm(g[:2] - [45, 45]) <= 1.5   # the goal is jittered, as in the evaluation
 
 
