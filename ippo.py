@@ -1101,15 +1101,24 @@ def group_runs(run_dirs):
     return groups
 
 
+def early_successes(run, steps=200_000):
+    """How many training episodes of the run (curve.csv) reached the goal within its first
+    `steps` env steps (the learning study's section 11: at first the goal is found rarely, and
+    the runs that loiter found it at most a few times)."""
+    c = read_table(Path(run) / "curve.csv")
+    return int(c["success"][c["env_steps"] <= steps].sum())
+
+
 def study_table(groups):
-    """A Markdown table of the groups: seeds, env steps, and the final evaluation's success
-    from the fixed start (the seed mean and each seed's)."""
+    """A Markdown table of the groups: seeds, env steps, the final evaluation's success
+    from the fixed start (the seed mean and each seed's), when it first reached 90 %,
+    and how many training episodes reached the goal in the first 0.2 M env steps."""
     lines = ["| configuration | seeds | env steps | success from the fixed start | per seed | "
-             "first at >= 90 % (env steps, minutes) |", "|---|---|---|---|---|---|"]
+             "first at >= 90 % (env steps, minutes) | training successes in the first 0.2 M env steps |", "|---|---|---|---|---|---|---|"]
     for label, dirs in groups.items():
         succ = [json.loads((d / "eval.json").read_text())["summary"]["success_rate"] for d in dirs]
         metas = [json.loads((d / "meta.json").read_text()) for d in dirs]
-        first = []
+        first, early = [], []
         for d, m in zip(dirs, metas):
             if (d / "evals.csv").is_file():
                 e = read_table(d / "evals.csv")
@@ -1117,8 +1126,11 @@ def study_table(groups):
                 if len(hit):
                     k = e["env_steps"][hit[0]]
                     first.append(f"{k / 1e6:.2f} M, {m['wall_time_s'] * k / m['env_steps'] / 60:.1f} min")
+            if (d / "curve.csv").is_file():
+                early.append(str(early_successes(d)))
         lines.append(f"| {label} | {len(dirs)} | {max(m['env_steps'] for m in metas):,} | {100 * np.mean(succ):.0f} % | "
-                     + ", ".join(f"{100 * v:.0f}" for v in succ) + " | " + ("; ".join(first) or "never") + " |")
+                     + ", ".join(f"{100 * v:.0f}" for v in succ) + " | " + ("; ".join(first) or "never") + " | "
+                     + (", ".join(early) or "–") + " |")
     return "\n".join(lines)
 
 
