@@ -1257,7 +1257,7 @@ ABLATION = ["PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO"]
 COMPARISON = ["DDPG", "PPO", "IPPO"]
 # Training env-steps per second with two runs side by side on the 2-core machine (the
 # paper grid's median, AVX512); only for the time estimate. Slowest first: the order of a seed's runs.
-SPEED = {"DDPG": 2100, "IPPO": 2750, "PPO_ATTEN": 3050, "PPO_GRU": 3250, "PPO_OU": 6150, "PPO": 6350}
+SPEED = {"DDPG": 2350, "IPPO": 2650, "PPO_ATTEN": 4100, "PPO_GRU": 4700, "PPO_OU": 8600, "PPO": 9300}
 
 
 def grid(profile, seeds=None):

@@ -6,7 +6,7 @@
 # profile's grid not finished yet (N at a time), then write the report: Figures 11-17,
 # Tables 1-5 and README.md in results/ (results/PROFILE for quick and smoke).
 #   paper  the paper's grid with the learning study's budget, 5 seeds (default)
-#   quick  the same grid, smaller budget, 1 seed (about 20 minutes on 2 cores)
+#   quick  the same grid, smaller budget, 1 seed (6-20 minutes on 2 cores)
 #   smoke  everything end to end in a minute or two (the tests run it)
 # Resumable: a finished run (its meta.json exists) is skipped; a run killed midway left
 # only a hidden .NAME.partial-* folder, which is removed and redone from the start.
