@@ -1063,6 +1063,9 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
     except Exception as e:
         fail(f"{run}: model.pt does not fit its config ({type(e).__name__})")
     env = make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True, map_seed=map_seed)
+    if env.obs_dim != model["obs_dim"]:   # e.g. a config edited by hand: goal_local changes the state
+        fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (goal_local {cfg.goal_local:g}) "
+             f"gives {env.obs_dim}: model.pt and its config disagree")
     ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"))
     if map_seed is not None:
         ev["map_seed"] = map_seed
@@ -1113,8 +1116,8 @@ def study_table(groups):
     """A Markdown table of the groups: seeds, env steps, the final evaluation's success
     from the fixed start (the seed mean and each seed's), when it first reached 90 %,
     and how many training episodes reached the goal in the first 0.2 M env steps."""
-    lines = ["| configuration | seeds | env steps | success from the fixed start | per seed | "
-             "first at >= 90 % (env steps, minutes) | training successes in the first 0.2 M env steps |", "|---|---|---|---|---|---|---|"]
+    lines = ["| configuration | seeds | env steps | success from the fixed start | per seed | first at >= 90 % "
+             "(env steps, minutes) | training successes in the first 0.2 M env steps |", "|---|---|---|---|---|---|---|"]
     for label, dirs in groups.items():
         succ = [json.loads((d / "eval.json").read_text())["summary"]["success_rate"] for d in dirs]
         metas = [json.loads((d / "meta.json").read_text()) for d in dirs]
@@ -1157,10 +1160,11 @@ def goal_misses(groups, path, near=2.0):
                 if "path" not in x:
                     fail(f"{d}/eval.json has no paths (a record of results/runs?): use the run's own folder")
                 p = np.array(x["path"])
+                crossed, _, _ = traversal_bell(env.map, p, env.cfg)   # (steps + 1, walls): past each wall yet
                 row = dict(run=d.name, episode=i, collision=int(x["collision"]), steps=int(x["steps"]),
                            to_goal_m=round(float(np.linalg.norm(p - env.goal[i], axis=1).min()), 2),
                            to_nominal_m=round(float(np.linalg.norm(p - env.map.goal, axis=1).min()), 2),
-                           walls_crossed=int(traversal_bell(env.map, p, env.cfg)[0].any(0).sum()),
+                           walls_crossed=int(crossed.any(0).sum()),
                            end_x=p[-1][0], end_y=p[-1][1], end_z=p[-1][2])
                 misses.append(row)
         rows += misses

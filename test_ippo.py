@@ -625,6 +625,10 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     assert "PPO_GRU env 1 seed 0: success" in lines[-1] and " %" in lines[-1]
     with pytest.raises(SystemExit, match="already exists"):
         ippo.train(cfg, out=out)
+    model = torch.load(out / "model.pt", weights_only=True)   # a config that no longer matches the policy's inputs
+    torch.save(dict(model, config=dict(model["config"], goal_local=0.0)), out / "model.pt")
+    with pytest.raises(SystemExit, match="takes 24 inputs but its config .goal_local 0. gives 21"):
+        ippo.eval_run(out)
 
 
 def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, monkeypatch):
@@ -733,29 +737,31 @@ def test_the_trainer_widens_the_traversal_bell_and_the_paper_width_is_one_flag_a
 
 def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tmp_path):
     """Section 10 of the learning study: a failed episode that passes 1.2 m beside its jittered
-    goal is a near miss; its distance to the nominal goal (45, 45, 0) is measured as well. One
-    that waits at the start never got past Env 1's wall (x = 24.9 m)."""
-    cfg = ippo.Config(env=1, eval_episodes=3)
-    e = ippo.make_env(cfg, 3, cfg.eval_seed, evaluation=True)
+    goal is a near miss; its distance to the nominal goal (45, 45, 0) is measured as well. It
+    got past both of Env 3's walls (x = 16.1 and 30.5 m), one that hops the first and crashes
+    into the second got past one, and one that waits at the start none."""
+    cfg = ippo.Config(env=3, eval_episodes=4)
+    e = ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True)
     e.reset(seed=cfg.eval_seed)
     g = e.goal[1]
-    path = [(g + [0, 1.2, 0]).tolist(), (g + [0, 3.0, 0]).tolist()]
-    run = tmp_path / "ippo-e1-s0"
+    near = [[5.0, 5.0, 0.0], [20.0, 20.0, 3.0], (g + [0, 1.2, 0]).tolist(), (g + [0, 3.0, 0]).tolist()]
+    run = tmp_path / "ippo-e3-s0"
     run.mkdir()
     (run / "config.json").write_text(json.dumps(ippo.asdict(cfg)))
     (run / "eval.json").write_text(json.dumps(dict(seed=cfg.eval_seed, episodes=[
         dict(success=1, collision=0, steps=60, path=[e.goal[0].tolist()]),
-        dict(success=0, collision=1, steps=70, path=path),
-        dict(success=0, collision=0, steps=800, path=[[5.0, 5.0, 0.0], [20.0, 30.0, 0.0]])])))
-    md = ippo.goal_misses({"ippo-e1": [run]}, tmp_path / "m.csv")
+        dict(success=0, collision=1, steps=70, path=near),
+        dict(success=0, collision=1, steps=20, path=[[5.0, 5.0, 0.0], [20.0, 20.0, 2.0], [30.5, 25.0, 1.0]]),
+        dict(success=0, collision=0, steps=800, path=[[5.0, 5.0, 0.0], [10.0, 30.0, 0.0]])])))
+    md = ippo.goal_misses({"ippo-e3": [run]}, tmp_path / "m.csv")
     with open(tmp_path / "m.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 2 and rows[0]["episode"] == "1" and rows[0]["collision"] == "1"
-    assert (rows[0]["walls_crossed"], rows[1]["walls_crossed"]) == ("1", "0")
+    assert [r["episode"] for r in rows] == ["1", "2", "3"] and rows[0]["collision"] == "1"
+    assert [r["walls_crossed"] for r in rows] == ["2", "1", "0"]
     assert float(rows[0]["to_goal_m"]) == 1.2
-    nominal = min(np.linalg.norm(np.array(path) - [45, 45, 0], axis=1))
+    nominal = min(np.linalg.norm(np.array(near) - [45, 45, 0], axis=1))
     assert float(rows[0]["to_nominal_m"]) == pytest.approx(nominal, abs=0.005)
-    assert "| ippo-e1 | 2 | 1 | 1.20-1.20 |" in md and md.endswith(" | 1 |")
+    assert "| ippo-e3 | 3 | 1 | 1.20-1.20 |" in md and md.endswith(" | 1 |")
     assert 0 < np.linalg.norm(g[:2] - [45, 45]) <= 1.5   # the goal is jittered, as in the evaluation
 
 
@@ -869,11 +875,15 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     (run / "config.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "sigma_over"}))
     with pytest.raises(SystemExit, match=f"{name}: sigma_over 0.5, now 2.0"):   # older than --sigma-over: env.py's 0.5
         ippo.job_lines("smoke", None, tmp_path)
+    (run / "config.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "goal_local"}))
+    with pytest.raises(SystemExit, match=f"{name}: goal_local 0.0, now 5.0"):   # older than --goal-local: off
+        ippo.job_lines("smoke", None, tmp_path)
     del cfg["max_steps"]   # an old run without a field the grid sets: today's default (800), not the grid's 50
     (run / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(SystemExit, match=f"{name}: max_steps 800, now 50"):
         ippo.job_lines("smoke", None, tmp_path)
-    assert ippo.recorded_config({"lr": 0.1}).sigma_over == 0.5            # eval and goal_misses read runs alike
+    old = ippo.recorded_config({"lr": 0.1})                              # eval and goal_misses read runs alike
+    assert (old.sigma_over, old.goal_local) == (0.5, 0.0)
     for broken in ('{"lr": 0.1', "null"):                              # cut off mid-write; not an object
         (run / "config.json").write_text(broken)
         with pytest.raises(SystemExit, match="no readable config.json"):
