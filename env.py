@@ -48,6 +48,7 @@ class EnvConfig:
     lidar_range: float = 10.0    # §4.1.1 LiDAR range, m (SPEC §3 decision)
     goal_scale: float = 0.0      # observed goal offset and distance in units of this, m (0: the map size)
     goal_local: float = 0.0      # if > 0, 3 more inputs: the goal offset clipped to +-this, in its units, m
+    goal_local_z: bool = True    # ... with its z part (False: x and y only, 2 inputs)
     goal_radius: float = 1.0     # success within this distance of the goal, m
     max_steps: int = 800         # Table 2 maximum steps per episode (truncation)
     eta: float = 1.0             # Eq. 10 distance reward coefficient
@@ -458,7 +459,7 @@ class AmphibiousEnv:
             [g or np.linalg.norm(self.map.size)], [self.cfg.lidar_range] * 11])
         if not self.cfg.goal_local >= 0:
             raise ValueError(f"AmphibiousEnv: goal_local must be a distance >= 0 m (0: off), got {self.cfg.goal_local}")
-        self.obs_dim = OBS_DIM + (3 if self.cfg.goal_local else 0)
+        self.obs_dim = OBS_DIM + ((3 if self.cfg.goal_local_z else 2) if self.cfg.goal_local else 0)
         self.reset(seed)
 
     # -- episode starts ----------------------------------------------------------------
@@ -556,14 +557,15 @@ class AmphibiousEnv:
 
     def _observe(self, pos=None, vel=None, goal=None, heading=None):
         """The 21 scaled numbers of §4.1.1 for the given states (default: the current), and
-        with goal_local the 3 clipped goal-offset numbers after them."""
+        with goal_local the 3 (or x and y only: 2) clipped goal-offset numbers after them."""
         if pos is None:
             pos, vel, goal, heading = self.pos, self.vel, self.goal, self.heading
         delta = goal - pos                                     # Eq. 8
         D = np.sqrt((delta * delta).sum(1, keepdims=True))     # Eq. 9
         obs = np.hstack([pos, vel, delta, D, self.lidar(pos, heading)]) / self.obs_scale
         if self.cfg.goal_local:   # not the paper's: the last metres to the goal, resolved (study section 10)
-            obs = np.hstack([obs, np.clip(delta / self.cfg.goal_local, -1.0, 1.0)])
+            local = np.clip(delta / self.cfg.goal_local, -1.0, 1.0)
+            obs = np.hstack([obs, local if self.cfg.goal_local_z else local[:, :2]])
         return obs.astype(np.float32)
 
     # -- dynamics and reward (§2, §4.1.3) ----------------------------------------------

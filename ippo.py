@@ -374,11 +374,13 @@ class Actor(nn.Module):
 def token_groups(obs_dim, kind):
     """Which observation entries form each attention token. "groups" for env.py's 21-number
     state: position (x, y, z), velocity, goal (dx, dy, dz, D), then each LiDAR ray alone:
-    14 tokens (with --goal-local a 15th, its 3 numbers). "scalars" (and any other obs_dim):
-    one token per number."""
-    if kind == "groups" and obs_dim in (21, 24):
+    14 tokens (with --goal-local a 15th, its 3 numbers, or 2 without z). "scalars" (and any
+    other obs_dim): one token per number."""
+    if kind == "groups" and obs_dim in (21, 23, 24):
         groups = [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + i] for i in range(11)]
-        return groups + [[21, 22, 23]] if obs_dim == 24 else groups
+        if obs_dim > 21:
+            groups.append(list(range(21, obs_dim)))   # the clipped goal offset
+        return groups
     return [[i] for i in range(obs_dim)]
 
 

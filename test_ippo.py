@@ -712,6 +712,10 @@ def test_goal_local_appends_the_clipped_goal_offset_and_keeps_the_paper_state():
     np.testing.assert_allclose(o[21:], [0.4, -1.0, -0.3], rtol=1e-6)
     base.pos[0] = local.pos[0]
     np.testing.assert_array_equal(o[:21], base._observe()[0])
+    xy = AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5, goal_local_z=False)   # x and y only
+    xy.pos[0] = local.pos[0]
+    assert xy.obs_dim == 23 and ippo.token_groups(23, "groups")[-1] == [21, 22]
+    np.testing.assert_array_equal(xy._observe()[0], o[:23])
     groups = ippo.token_groups(24, "groups")
     assert len(groups) == 15 and groups[-1] == [21, 22, 23] and len(ippo.token_groups(21, "groups")) == 14
     # the trainer observes it by default (env.py keeps the paper's 21); 0 switches it off
