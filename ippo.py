@@ -234,8 +234,7 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     start and goal jitter of SPEC §5. Any factory with this signature can replace it."""
     from env import AmphibiousEnv, make_map
     kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps, alt_near_wall=cfg.alt_near_wall,
-              goal_scale=cfg.goal_scale, sigma_over=cfg.sigma_over,
-              goal_local=cfg.goal_local)
+              goal_scale=cfg.goal_scale, sigma_over=cfg.sigma_over, goal_local=cfg.goal_local)
     if not evaluation:
         kw.update(explore_starts=cfg.explore_starts, explore_anywhere=cfg.explore_anywhere, explore_air=cfg.explore_air,
                   start_jitter=cfg.train_jitter, goal_jitter=cfg.train_jitter)
@@ -1171,15 +1170,18 @@ def goal_misses(groups, path, near=2.0):
                 misses.append(row)
         rows += misses
         hit = [r for r in misses if r["to_goal_m"] < near]
-        lines.append(f"| {label} | {len(misses)} | {len(hit)} | " + (
-            f"{min(r['to_goal_m'] for r in hit):.2f}-{max(r['to_goal_m'] for r in hit):.2f} | "
-            f"{np.median([r['to_nominal_m'] for r in hit]):.2f} |" if hit else "– | – |") +
-            f" {sum(r['walls_crossed'] == 0 for r in misses)} |")
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, ["run", "episode", "collision", "steps", "to_goal_m", "to_nominal_m", "walls_crossed",
-                               "end_x", "end_y", "end_z"])
-        w.writeheader()
-        w.writerows(rows)
+        closest = (f"{min(r['to_goal_m'] for r in hit):.2f}-{max(r['to_goal_m'] for r in hit):.2f} | "
+                   f"{np.median([r['to_nominal_m'] for r in hit]):.2f}") if hit else "– | –"
+        never = sum(r["walls_crossed"] == 0 for r in misses)
+        lines.append(f"| {label} | {len(misses)} | {len(hit)} | {closest} | {never} |")
+
+    def write_csv(tmp):
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, ["run", "episode", "collision", "steps", "to_goal_m", "to_nominal_m", "walls_crossed",
+                                   "end_x", "end_y", "end_z"])
+            w.writeheader()
+            w.writerows(rows)
+    atomic_write(Path(path), write_csv)
     return "\n".join(lines)
 
 
