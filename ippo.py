@@ -98,8 +98,9 @@ class Config:
                                    "many env steps (0: off; evaluation always has the full walls)")
     curriculum_start: float = run_arg(1.0, "the curriculum's first wall height, m (lower walls keep their own)")
     goal_scale: float = run_arg(0.0, "observed goal offset and distance in units of this many m (0: the map size, SPEC §3)")
-    goal_local: float = run_arg(5.0, "also observe the goal offset clipped to +-M m, in units of M (3 more inputs; "
+    goal_local: float = run_arg(5.0, "also observe the goal offset clipped to +-M m, in units of M (2 more inputs; "
                                 "0: off, the paper's 21-number state; learning study section 10)")
+    goal_local_z: bool = run_arg(False, "... with its z part, 3 inputs (study section 11: fewer runs loiter without)")
     alt_near_wall: float = run_arg(0.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1 (paper: 1)")
     traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
                         choices=("potential", "literal"))
@@ -234,7 +235,8 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     start and goal jitter of SPEC §5. Any factory with this signature can replace it."""
     from env import AmphibiousEnv, make_map
     kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps, alt_near_wall=cfg.alt_near_wall,
-              goal_scale=cfg.goal_scale, sigma_over=cfg.sigma_over, goal_local=cfg.goal_local)
+              goal_scale=cfg.goal_scale, sigma_over=cfg.sigma_over, goal_local=cfg.goal_local,
+              goal_local_z=cfg.goal_local_z)
     if not evaluation:
         kw.update(explore_starts=cfg.explore_starts, explore_anywhere=cfg.explore_anywhere, explore_air=cfg.explore_air,
                   start_jitter=cfg.train_jitter, goal_jitter=cfg.train_jitter)
@@ -1021,8 +1023,9 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
 
 
 # What a run trained before a field existed had in effect, where that is not today's default
-# (env.py's sigma was 0.5 before --sigma-over; --goal-local was off before it existed).
-UNRECORDED = {"sigma_over": 0.5, "goal_local": 0.0}
+# (env.py's sigma was 0.5 before --sigma-over; --goal-local was off before it existed and
+# observed the z part before --goal-local-z; env_kwargs, if it sets goal_local_z, still wins).
+UNRECORDED = {"sigma_over": 0.5, "goal_local": 0.0, "goal_local_z": True}
 
 
 def recorded_config(d):

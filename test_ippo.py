@@ -627,7 +627,7 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
         ippo.train(cfg, out=out)
     model = torch.load(out / "model.pt", weights_only=True)   # a config that no longer matches the policy's inputs
     torch.save(dict(model, config=dict(model["config"], goal_local=0.0)), out / "model.pt")
-    with pytest.raises(SystemExit, match="takes 24 inputs but its config .goal_local 0. gives 21"):
+    with pytest.raises(SystemExit, match="takes 23 inputs but its config .goal_local 0. gives 21"):
         ippo.eval_run(out)
 
 
@@ -703,8 +703,9 @@ def test_goal_scale_changes_only_the_goal_offset_and_distance_scaling():
 
 
 def test_goal_local_appends_the_clipped_goal_offset_and_keeps_the_paper_state():
-    """Study section 10: goal_local 5 (the trainer's default) adds (dx, dy, dz) / 5 m, clipped to [-1, 1], after the
-    21 numbers of the paper's state, which stay as they were; attention gets a 15th token."""
+    """Study section 10: goal_local 5 adds (dx, dy, dz) / 5 m, clipped to [-1, 1], after the 21 numbers of the
+    paper's state, which stay as they were; attention gets a 15th token. Section 11: the trainer's default observes
+    x and y only."""
     base, local = AmphibiousEnv(env_id=3, num_envs=1, seed=0), AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5)
     assert (base.obs_dim, local.obs_dim) == (21, 24)
     local.pos[0] = local.goal[0] + [-2.0, 8.0, 1.5]           # the goal 2 m ahead in x, 8 m back in y, 1.5 m below
@@ -718,8 +719,12 @@ def test_goal_local_appends_the_clipped_goal_offset_and_keeps_the_paper_state():
     np.testing.assert_array_equal(xy._observe()[0], o[:23])
     groups = ippo.token_groups(24, "groups")
     assert len(groups) == 15 and groups[-1] == [21, 22, 23] and len(ippo.token_groups(21, "groups")) == 14
-    # the trainer observes it by default (env.py keeps the paper's 21); 0 switches it off
-    assert ippo.make_env(ippo.Config(), 2, 0).obs_dim == 24 and ippo.make_env(ippo.Config(goal_local=0), 2, 0).obs_dim == 21
+    # the trainer observes x and y by default (env.py keeps the paper's 21); 0 switches it off
+    dims = [ippo.make_env(ippo.Config(**kw), 2, 0).obs_dim for kw in ({}, dict(goal_local_z=True), dict(goal_local=0))]
+    assert dims == [23, 24, 21]
+    # a study run of section 11 set it through env_kwargs, before the flag existed: it still gets x and y only
+    study = ippo.recorded_config({"goal_local": 5.0, "env_kwargs": '{"goal_local_z": false}'})
+    assert study.goal_local_z and ippo.make_env(study, 2, 0).obs_dim == 23
     with pytest.raises(ValueError, match="goal_local"):
         AmphibiousEnv(env_id=3, goal_local=-1)
 
@@ -882,12 +887,15 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     (run / "config.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "goal_local"}))
     with pytest.raises(SystemExit, match=f"{name}: goal_local 0.0, now 5.0"):   # older than --goal-local: off
         ippo.job_lines("smoke", None, tmp_path)
+    (run / "config.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "goal_local_z"}))
+    with pytest.raises(SystemExit, match=f"{name}: goal_local_z True, now False"):   # older: with the z part
+        ippo.job_lines("smoke", None, tmp_path)
     del cfg["max_steps"]   # an old run without a field the grid sets: today's default (800), not the grid's 50
     (run / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(SystemExit, match=f"{name}: max_steps 800, now 50"):
         ippo.job_lines("smoke", None, tmp_path)
     old = ippo.recorded_config({"lr": 0.1})                              # eval and goal_misses read runs alike
-    assert (old.sigma_over, old.goal_local) == (0.5, 0.0)
+    assert (old.sigma_over, old.goal_local, old.goal_local_z) == (0.5, 0.0, True)
     for broken in ('{"lr": 0.1', "null"):                              # cut off mid-write; not an object
         (run / "config.json").write_text(broken)
         with pytest.raises(SystemExit, match="no readable config.json"):
