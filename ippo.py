@@ -1116,16 +1116,27 @@ def early_successes(run, steps=200_000):
     return int(c["success"][c["env_steps"] <= steps].sum())
 
 
+def early_length(run, lo=50_000, hi=100_000):
+    """The mean length in steps of the run's training episodes that ended between lo and hi
+    env steps (section 12: the runs that loiter stop crashing early by standing still, and
+    their episodes grow long before 0.1 M steps); NaN without such episodes."""
+    c = read_table(Path(run) / "curve.csv")
+    window = (c["env_steps"] > lo) & (c["env_steps"] <= hi)
+    return float(c["steps"][window].mean()) if "steps" in c and window.any() else float("nan")
+
+
 def study_table(groups):
     """A Markdown table of the groups: seeds, env steps, the final evaluation's success
     from the fixed start (the seed mean and each seed's), when it first reached 90 %,
-    and how many training episodes reached the goal in the first 0.2 M env steps."""
+    how many training episodes reached the goal in the first 0.2 M env steps, and how long
+    the training episodes ending between 0.05 and 0.1 M env steps were on average."""
     lines = ["| configuration | seeds | env steps | success from the fixed start | per seed | first at >= 90 % "
-             "(env steps, minutes) | training successes in the first 0.2 M env steps |", "|---|---|---|---|---|---|---|"]
+             "(env steps, minutes) | training successes in the first 0.2 M env steps | mean training episode length "
+             "at 0.05-0.1 M env steps |", "|---|---|---|---|---|---|---|---|"]
     for label, dirs in groups.items():
         succ = [json.loads((d / "eval.json").read_text())["summary"]["success_rate"] for d in dirs]
         metas = [json.loads((d / "meta.json").read_text()) for d in dirs]
-        first, early = [], []
+        first, early, length = [], [], []
         for d, m in zip(dirs, metas):
             if (d / "evals.csv").is_file():
                 e = read_table(d / "evals.csv")
@@ -1135,9 +1146,10 @@ def study_table(groups):
                     first.append(f"{k / 1e6:.2f} M, {m['wall_time_s'] * k / m['env_steps'] / 60:.1f} min")
             if (d / "curve.csv").is_file():
                 early.append(str(early_successes(d)))
+                length.append(f"{early_length(d):.0f}")
         lines.append(f"| {label} | {len(dirs)} | {max(m['env_steps'] for m in metas):,} | {100 * np.mean(succ):.0f} % | "
                      + ", ".join(f"{100 * v:.0f}" for v in succ) + " | " + ("; ".join(first) or "never") + " | "
-                     + (", ".join(early) or "–") + " |")
+                     + (", ".join(early) or "–") + " | " + (", ".join(length) or "–") + " |")
     return "\n".join(lines)
 
 

@@ -774,20 +774,24 @@ def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tm
     assert 0 < np.linalg.norm(g[:2] - [45, 45]) <= 1.5   # the goal is jittered, as in the evaluation
 
 
-def test_study_table_reports_success_first_90_and_early_training_successes(tmp_path):
+def test_study_table_reports_success_first_90_and_early_training(tmp_path):
     """The study's table: a seed's final success, its first evaluation at >= 90 % with its share of
-    the wall time, and its training episodes that reached the goal in the first 0.2 M env steps."""
+    the wall time, its training episodes that reached the goal in the first 0.2 M env steps, and the mean length of
+    those that ended between 0.05 and 0.1 M env steps."""
     for seed, final, wins in ((0, 1.0, [0, 1, 1, 0, 1]), (1, 0.0, [0, 0, 0, 0, 0])):
         d = tmp_path / f"ippo-e3-s{seed}"
         d.mkdir()
         (d / "eval.json").write_text(json.dumps({"summary": {"success_rate": final}}))
         (d / "meta.json").write_text(json.dumps({"env_steps": 400_000, "wall_time_s": 240.0}))
         (d / "evals.csv").write_text("env_steps,success_rate\n0,0.0\n100000,0.92\n400000,%s\n" % final)
-        (d / "curve.csv").write_text("episode,env_steps,success\n" + "".join(
-            f"{i},{s},{w}\n" for i, (s, w) in enumerate(zip([50_000, 150_000, 200_000, 250_000, 300_000], wins))))
+        ends, lengths = [50_000, 60_000, 100_000, 150_000, 200_000], [40, 90 + 60 * seed, 30 + 60 * seed, 80, 20]
+        (d / "curve.csv").write_text("episode,env_steps,success,steps\n" + "".join(
+            f"{i},{s},{w},{n}\n" for i, (s, w, n) in enumerate(zip(ends, wins, lengths))))
     md = ippo.study_table(ippo.group_runs(tmp_path.iterdir()))
-    assert "| ippo-e3 | 2 | 400,000 | 50 % | 100, 0 | 0.10 M, 1.0 min; 0.10 M, 1.0 min | 2, 0 |" in md
-    assert ippo.early_successes(tmp_path / "ippo-e3-s0", steps=400_000) == 3
+    # the first episode ended at 50k, outside (50k, 100k]: seed 0 (90 + 30) / 2 = 60 steps, seed 1 (150 + 90) / 2 = 120
+    assert "| ippo-e3 | 2 | 400,000 | 50 % | 100, 0 | 0.10 M, 1.0 min; 0.10 M, 1.0 min | 3, 0 | 60, 120 |" in md
+    assert ippo.early_successes(tmp_path / "ippo-e3-s0", steps=100_000) == 2
+    assert ippo.early_length(tmp_path / "ippo-e3-s0", lo=0, hi=50_000) == 40 and np.isnan(ippo.early_length(d, lo=3e5))
 
 
 def test_best_evaluation_during_training():
