@@ -100,7 +100,8 @@ class Config:
     goal_scale: float = run_arg(0.0, "observed goal offset and distance in units of this many m (0: the map size, SPEC §3)")
     goal_local: float = run_arg(5.0, "also observe the goal offset clipped to +-M m, in units of M (2 more inputs; "
                                 "0: off, the paper's 21-number state; learning study section 10)")
-    goal_local_z: bool = run_arg(False, "... with its z part, 3 inputs (study section 11: fewer runs loiter without)")
+    goal_local_z: bool = run_arg(False, "observe the --goal-local offset's z part too (3 inputs, not 2; learning "
+                                 "study sections 11-12: more runs never cross the first wall with it)")
     alt_near_wall: float = run_arg(0.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1 (paper: 1)")
     traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
                         choices=("potential", "literal"))
@@ -1280,7 +1281,7 @@ ABLATION = ["PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO"]
 COMPARISON = ["DDPG", "PPO", "IPPO"]
 # Training env-steps per second with two runs side by side on the 2-core machine (the
 # paper grid's median, AVX512); only for the time estimate. Slowest first: the order of a seed's runs.
-SPEED = {"DDPG": 2350, "IPPO": 2650, "PPO_ATTEN": 4100, "PPO_GRU": 4700, "PPO_OU": 8600, "PPO": 9300}
+SPEED = {"DDPG": 2500, "IPPO": 3000, "PPO_ATTEN": 4400, "PPO_GRU": 4950, "PPO_OU": 9400, "PPO": 9700}
 
 
 def grid(profile, seeds=None):
@@ -1764,7 +1765,7 @@ def add_config_flags(p):
         flag = "--" + f.name.replace("_", "-")
         source = f.metadata["paper"]
         origin = ("; paper: " + source if source else "; not from the paper") if f.metadata["table2"] else ""
-        help = f"{f.metadata['help']} [default {f.default!r}{origin}]"
+        help = f"{f.metadata['help']} [default {f.default!r}{origin}]".replace("%", "%%")   # argparse formats %
         if f.type in (bool, "bool"):
             p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help)
         else:

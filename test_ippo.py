@@ -832,6 +832,17 @@ def test_bad_arguments_give_one_line_error_and_nonzero_exit(args, tmp_path):
     assert not (tmp_path / "x").exists()
 
 
+def test_train_help_lists_every_flag_with_its_default():
+    """`train --help` is how a reader finds a flag: every Config field appears with its default (a help line
+    with a literal % sign used to crash argparse's formatting)."""
+    p = subprocess.run([PY, str(HERE / "ippo.py"), "train", "--help"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr[-300:]
+    text = " ".join(p.stdout.split())
+    flags = ["--" + f.name.replace("_", "-") for f in ippo.fields(ippo.Config)]
+    assert [f for f in flags if f + " " not in text and f + "," not in text] == []
+    assert "takes 45 % longer" in text and "--goal-local-z, --no-goal-local-z" in text
+
+
 # --------------------------------------------------------------------------------------
 # Part 3: the grid, the statistics and the report (reproduce.sh)
 # --------------------------------------------------------------------------------------
