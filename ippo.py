@@ -215,6 +215,8 @@ def check_config(cfg):
         fail(f"sigma_over must be a positive width in m^2, got {cfg.sigma_over}")
     if not cfg.curriculum_start > 0:
         fail(f"curriculum_start must be a positive height in m, got {cfg.curriculum_start}")
+    if cfg.goal_local_z and not cfg.goal_local:
+        fail("--goal-local-z observes the z part of the --goal-local offset: it needs --goal-local > 0")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
         fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
     if cfg.gru and cfg.rollout % cfg.chunk:
@@ -1024,8 +1026,8 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
 
 
 # What a run trained before a field existed had in effect, where that is not today's default
-# (env.py's sigma was 0.5 before --sigma-over; --goal-local was off before it existed and
-# observed the z part before --goal-local-z; env_kwargs, if it sets goal_local_z, still wins).
+# (env.py's sigma was 0.5 before --sigma-over; goal_local was 0 before --goal-local existed;
+# its offset had the z part before --goal-local-z, unless the run's env_kwargs said otherwise).
 UNRECORDED = {"sigma_over": 0.5, "goal_local": 0.0, "goal_local_z": True}
 
 
@@ -1034,7 +1036,12 @@ def recorded_config(d):
     model.pt): a field it does not record counts as what was in effect then (UNRECORDED),
     else as today's default."""
     names = {f.name for f in fields(Config)}
-    return Config(**{k: v for k, v in {**UNRECORDED, **d}.items() if k in names})
+    then = dict(UNRECORDED)
+    try:   # a study run of section 11 set goal_local_z through env_kwargs, before the flag existed
+        then.update({k: v for k, v in json.loads(d.get("env_kwargs") or "{}").items() if k == "goal_local_z"})
+    except (ValueError, AttributeError):
+        pass   # not a JSON object: train refuses it, and eval's env says so in one line
+    return Config(**{k: v for k, v in {**then, **d}.items() if k in names})
 
 
 def load_run(run):
@@ -1068,9 +1075,10 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
     except Exception as e:
         fail(f"{run}: model.pt does not fit its config ({type(e).__name__})")
     env = make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True, map_seed=map_seed)
-    if env.obs_dim != model["obs_dim"]:   # e.g. a config edited by hand: goal_local changes the state
-        fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (goal_local {cfg.goal_local:g}) "
-             f"gives {env.obs_dim}: model.pt and its config disagree")
+    if env.obs_dim != model["obs_dim"]:   # e.g. a config edited by hand: goal_local and goal_local_z change the state
+        fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (goal_local {cfg.goal_local:g}, "
+             f"goal_local_z {cfg.goal_local_z}" + (f", env_kwargs {cfg.env_kwargs}" if cfg.env_kwargs else "")
+             + f") gives {env.obs_dim}: model.pt and its config disagree")
     ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"))
     if map_seed is not None:
         ev["map_seed"] = map_seed
@@ -1120,7 +1128,8 @@ def early_successes(run, steps=200_000):
 def early_length(run, lo=50_000, hi=100_000):
     """The mean length in steps of the run's training episodes that ended between lo and hi
     env steps (section 12: the runs that loiter stop crashing early by standing still, and
-    their episodes grow long before 0.1 M steps); NaN without such episodes."""
+    their episodes grow long before 0.1 M steps); NaN without such episodes, or for a
+    curve.csv without its steps column (results/runs keeps only the first four)."""
     c = read_table(Path(run) / "curve.csv")
     window = (c["env_steps"] > lo) & (c["env_steps"] <= hi)
     return float(c["steps"][window].mean()) if "steps" in c and window.any() else float("nan")
@@ -1147,7 +1156,8 @@ def study_table(groups):
                     first.append(f"{k / 1e6:.2f} M, {m['wall_time_s'] * k / m['env_steps'] / 60:.1f} min")
             if (d / "curve.csv").is_file():
                 early.append(str(early_successes(d)))
-                length.append(f"{early_length(d):.0f}")
+                n = early_length(d)
+                length.append("–" if np.isnan(n) else f"{n:.0f}")
         lines.append(f"| {label} | {len(dirs)} | {max(m['env_steps'] for m in metas):,} | {100 * np.mean(succ):.0f} % | "
                      + ", ".join(f"{100 * v:.0f}" for v in succ) + " | " + ("; ".join(first) or "never") + " | "
                      + (", ".join(early) or "–") + " | " + (", ".join(length) or "–") + " |")
@@ -1279,8 +1289,8 @@ PROFILES = {   # Config overrides of each profile; "seeds" is the default number
 }
 ABLATION = ["PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO"]
 COMPARISON = ["DDPG", "PPO", "IPPO"]
-# Training env-steps per second with two runs side by side on the 2-core machine (the
-# paper grid's median, AVX512); only for the time estimate. Slowest first: the order of a seed's runs.
+# Env steps per second of a whole run (training and its evaluations, meta.json's wall time) with
+# two runs side by side on the 2-core machine (the paper grid's median, AVX512); only for the time estimate. Slowest first: the order of a seed's runs.
 SPEED = {"DDPG": 2500, "IPPO": 3000, "PPO_ATTEN": 4400, "PPO_GRU": 4950, "PPO_OU": 9400, "PPO": 9700}
 
 
@@ -1330,7 +1340,7 @@ def job_lines(profile, seeds, runs, jobs=2, everything=False):
         argv = [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
         argv += [x for k, v in kw.items() for x in ("--" + k.replace("_", "-"), str(v))] + ["--out", str(Path(runs) / name)]
         lines.append(shlex.join(argv))
-        todo_s += kw["steps"] / SPEED[kw["variant"]] * 1.1 + 5   # evaluations and start-up
+        todo_s += kw["steps"] / SPEED[kw["variant"]] + 5   # SPEED includes the evaluations; 5 s start-up
     total = len(planned)
     print(f"grid {profile}: {total} runs, {total - len(todo)} finished, {len(todo)} to do; "
           f"estimated {todo_s / max(1, min(jobs, len(todo))) / 60:.0f} min with {jobs} parallel jobs", file=sys.stderr)

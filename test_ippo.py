@@ -8,6 +8,7 @@ import hashlib
 import json
 import math
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -627,8 +628,25 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
         ippo.train(cfg, out=out)
     model = torch.load(out / "model.pt", weights_only=True)   # a config that no longer matches the policy's inputs
     torch.save(dict(model, config=dict(model["config"], goal_local=0.0)), out / "model.pt")
-    with pytest.raises(SystemExit, match="takes 23 inputs but its config .goal_local 0. gives 21"):
+    with pytest.raises(SystemExit, match="takes 23 inputs but its config .goal_local 0, goal_local_z False. gives 21"):
         ippo.eval_run(out)
+    # a record without the goal_local_z field counts as older than the flag: with the z part, 24 inputs
+    torch.save(dict(model, config={k: v for k, v in model["config"].items() if k != "goal_local_z"}), out / "model.pt")
+    with pytest.raises(SystemExit, match="takes 23 inputs but its config .goal_local 5, goal_local_z True. gives 24"):
+        ippo.eval_run(out)
+
+
+def test_a_record_older_than_goal_local_z_evaluates_as_trained(tmp_path, capsys):
+    """A run trained with the goal offset's z part before the flag existed records no goal_local_z: eval counts
+    it as True (UNRECORDED) and reproduces its stored evaluation with the 24-input state."""
+    cfg = ippo.Config(env=1, goal_local_z=True, steps=512, rollout=32, eval_episodes=2, progress=False)
+    ippo.train(cfg, out=tmp_path / "run")
+    model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    assert model["obs_dim"] == 24
+    torch.save(dict(model, config={k: v for k, v in model["config"].items() if k != "goal_local_z"}),
+               tmp_path / "run" / "model.pt")
+    ippo.eval_run(tmp_path / "run")
+    assert "identical to the stored eval.json" in capsys.readouterr().out
 
 
 def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, monkeypatch):
@@ -724,7 +742,9 @@ def test_goal_local_appends_the_clipped_goal_offset_and_keeps_the_paper_state():
     assert dims == [23, 24, 21]
     # a study run of section 11 set it through env_kwargs, before the flag existed: it still gets x and y only
     study = ippo.recorded_config({"goal_local": 5.0, "env_kwargs": '{"goal_local_z": false}'})
-    assert study.goal_local_z and ippo.make_env(study, 2, 0).obs_dim == 23
+    assert study.goal_local_z is False and ippo.make_env(study, 2, 0).obs_dim == 23
+    older = ippo.recorded_config({"goal_local": 5.0})   # section 10's runs: the z part
+    assert older.goal_local_z is True and ippo.make_env(older, 2, 0).obs_dim == 24
     with pytest.raises(ValueError, match="goal_local"):
         AmphibiousEnv(env_id=3, goal_local=-1)
 
@@ -791,7 +811,11 @@ def test_study_table_reports_success_first_90_and_early_training(tmp_path):
     # the first episode ended at 50k, outside (50k, 100k]: seed 0 (90 + 30) / 2 = 60 steps, seed 1 (150 + 90) / 2 = 120
     assert "| ippo-e3 | 2 | 400,000 | 50 % | 100, 0 | 0.10 M, 1.0 min; 0.10 M, 1.0 min | 3, 0 | 60, 120 |" in md
     assert ippo.early_successes(tmp_path / "ippo-e3-s0", steps=100_000) == 2
-    assert ippo.early_length(tmp_path / "ippo-e3-s0", lo=0, hi=50_000) == 40 and np.isnan(ippo.early_length(d, lo=3e5))
+    assert ippo.early_length(tmp_path / "ippo-e3-s0", lo=0, hi=50_000) == 40
+    assert np.isnan(ippo.early_length(tmp_path / "ippo-e3-s1", lo=300_000, hi=400_000))   # no episode ended there
+    (tmp_path / "ippo-e3-s1" / "curve.csv").write_text("episode,env_steps,return,success\n1,60000,-5.0,0\n")
+    md = ippo.study_table(ippo.group_runs(tmp_path.iterdir()))   # results/runs keeps no steps column
+    assert "| 3, 0 | 60, – |" in md
 
 
 def test_best_evaluation_during_training():
@@ -811,6 +835,7 @@ def test_best_evaluation_during_training():
     ["train", "--curriculum-start", "0", "--out", "X"],
     ["train", "--sigma-over", "0", "--out", "X"],
     ["train", "--goal-local", "-1", "--out", "X"],
+    ["train", "--goal-local", "0", "--goal-local-z", "--out", "X"],
     ["train", "--log-std-min", "1", "--out", "X"],
     ["train", "--goal-scale", "-1", "--out", "X"],
     ["jobs", "--profile", "huge"],
@@ -837,10 +862,12 @@ def test_train_help_lists_every_flag_with_its_default():
     with a literal % sign used to crash argparse's formatting)."""
     p = subprocess.run([PY, str(HERE / "ippo.py"), "train", "--help"], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr[-300:]
-    text = " ".join(p.stdout.split())
-    flags = ["--" + f.name.replace("_", "-") for f in ippo.fields(ippo.Config)]
-    assert [f for f in flags if f + " " not in text and f + "," not in text] == []
-    assert "takes 45 % longer" in text and "--goal-local-z, --no-goal-local-z" in text
+    options = p.stdout.split("options:", 1)[1]   # after the usage block: an entry per flag, "  --flag ..." lines
+    entries = {e.split()[0].rstrip(","): " ".join(e.split()) for e in re.split(r"\n(?=  -)", options) if e.strip()}
+    missing = [f.name for f in ippo.fields(ippo.Config)
+               if f"[default {f.default!r}" not in entries.get("--" + f.name.replace("_", "-"), "")]
+    assert missing == [] and len(entries) >= len(ippo.fields(ippo.Config))
+    assert any(" % " in e for e in entries.values())   # the help line with a % sign is shown as written
 
 
 # --------------------------------------------------------------------------------------
