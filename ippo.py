@@ -1129,7 +1129,7 @@ def early_length(run, lo=50_000, hi=100_000):
     """The mean length in steps of the run's training episodes that ended between lo and hi
     env steps (section 12: the runs that loiter stop crashing early by standing still, and
     their episodes grow long before 0.1 M steps); NaN without such episodes, or for a
-    curve.csv without its steps column (results/runs keeps only the first four)."""
+    curve.csv without its steps column (results/study/grid_v2 and grid_v3 keep only the first four)."""
     c = read_table(Path(run) / "curve.csv")
     window = (c["env_steps"] > lo) & (c["env_steps"] <= hi)
     return float(c["steps"][window].mean()) if "steps" in c and window.any() else float("nan")
@@ -1471,7 +1471,7 @@ def drawn_episode(ev):
     return next((x for x in ev["episodes"] if x["success"]), ev["episodes"][0])
 
 
-CURVE_COLUMNS = ["episode", "env_steps", "return", "success"]   # what Figures 12 and 13 read
+CURVE_COLUMNS = ["episode", "env_steps", "return", "success", "steps"]   # Figures 12 and 13; study_table
 
 
 def save_records(recs, out, policies=False):
