@@ -564,8 +564,7 @@ class AmphibiousEnv:
         D = np.sqrt((delta * delta).sum(1, keepdims=True))     # Eq. 9
         obs = np.hstack([pos, vel, delta, D, self.lidar(pos, heading)]) / self.obs_scale
         if self.cfg.goal_local:   # not the paper's: the last metres to the goal, resolved (study section 10)
-            local = np.clip(delta / self.cfg.goal_local, -1.0, 1.0)
-            obs = np.hstack([obs, local if self.cfg.goal_local_z else local[:, :2]])
+            obs = np.hstack([obs, np.clip(delta[:, :self.obs_dim - OBS_DIM] / self.cfg.goal_local, -1.0, 1.0)])
         return obs.astype(np.float32)
 
     # -- dynamics and reward (§2, §4.1.3) ----------------------------------------------

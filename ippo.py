@@ -1027,21 +1027,21 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
 
 # What a run trained before a field existed had in effect, where that is not today's default
 # (env.py's sigma was 0.5 before --sigma-over; goal_local was 0 before --goal-local existed;
-# its offset had the z part before --goal-local-z, unless the run's env_kwargs said otherwise).
+# its offset had the z part before --goal-local-z).
 UNRECORDED = {"sigma_over": 0.5, "goal_local": 0.0, "goal_local_z": True}
 
 
 def recorded_config(d):
     """The Config a run was trained with, from its recorded dict (config.json, or the one in
-    model.pt): a field it does not record counts as what was in effect then (UNRECORDED),
-    else as today's default."""
+    model.pt): a field it does not record counts as what was in effect then: its env_kwargs'
+    value if they set it (an env override from before the flag, e.g. section 11's goal_local_z),
+    else UNRECORDED's, else today's default."""
     names = {f.name for f in fields(Config)}
-    then = dict(UNRECORDED)
-    try:   # a study run of section 11 set goal_local_z through env_kwargs, before the flag existed
-        then.update({k: v for k, v in json.loads(d.get("env_kwargs") or "{}").items() if k == "goal_local_z"})
-    except (ValueError, AttributeError):
-        pass   # not a JSON object: train refuses it, and eval's env says so in one line
-    return Config(**{k: v for k, v in {**then, **d}.items() if k in names})
+    try:
+        overrides = dict(json.loads(d.get("env_kwargs") or "{}"))
+    except (ValueError, TypeError):   # not a JSON object: train refuses it, and eval's env says so in one line
+        overrides = {}
+    return Config(**{k: v for k, v in {**UNRECORDED, **overrides, **d}.items() if k in names})
 
 
 def load_run(run):
@@ -1289,8 +1289,9 @@ PROFILES = {   # Config overrides of each profile; "seeds" is the default number
 }
 ABLATION = ["PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO"]
 COMPARISON = ["DDPG", "PPO", "IPPO"]
-# Env steps per second of a whole run (training and its evaluations, meta.json's wall time) with
-# two runs side by side on the 2-core machine (the paper grid's median, AVX512); only for the time estimate. Slowest first: the order of a seed's runs.
+# Env steps per second of a whole run (training and its evaluations, meta.json's wall time), two
+# runs side by side on the 2-core machine (the paper grid's median, AVX512); only for the time
+# estimate. Slowest first: the order of a seed's runs.
 SPEED = {"DDPG": 2500, "IPPO": 3000, "PPO_ATTEN": 4400, "PPO_GRU": 4950, "PPO_OU": 9400, "PPO": 9700}
 
 
