@@ -1092,8 +1092,27 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
             gap = max((abs(new["summary"][k] - v) for k, v in stored["summary"].items()
                        if isinstance(v, (int, float)) and new["summary"].get(k) is not None), default=0.0)
             print(f"{run}: DIFFERS from the stored eval.json (largest summary difference {gap:.3g})")
+    if "critic" in model:
+        v = start_value(cfg, model, actor, env)
+        print(f"critic's value of the {len(v)} start states: mean {v.mean():,.0f} (discounted by gamma {cfg.gamma:g}; "
+              f"the episodes' mean return, undiscounted: {ev['summary']['mean_return']:,.0f})")
     print(summary_line(asdict(cfg), ev, map_seed))
     return ev
+
+
+@torch.no_grad()
+def start_value(cfg, model, actor, env):
+    """The trained critic's value of the evaluation's start states, in reward units (the
+    reward_scale undone): V(s0) for PPO, Q(s0, mu(s0)) for DDPG. Set beside the return the
+    policy earns from there, it shows whether the critic knows what its policy is worth
+    (README, learning study section 8: DDPG's does not)."""
+    ddpg = cfg.algo == "ddpg"
+    critic = Critic(model["obs_dim"], cfg, act_dim=model["act_dim"] if ddpg else 0,
+                    width=cfg.ddpg_hidden if ddpg else None)
+    critic.load_state_dict(model["critic"])
+    obs, _ = env.reset(seed=cfg.eval_seed)   # the evaluation's own start states
+    s = torch.as_tensor(obs)
+    return (critic(s, actor(s)) if ddpg else critic(s)).numpy() / cfg.reward_scale
 
 
 # --------------------------------------------------------------------------------------

@@ -636,6 +636,29 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
         ippo.eval_run(out)
 
 
+@pytest.mark.parametrize("variant", ["PPO", "DDPG"])
+def test_start_value_is_the_critics_output_in_reward_units(tmp_path, variant, capsys):
+    """A critic whose last layer outputs 0.5 whatever its input: start_value gives 0.5 / reward_scale = 50 for
+    each of the evaluation's start states (V(s0) for PPO, Q(s0, mu(s0)) for DDPG), and eval prints it before the
+    summary line."""
+    cfg = ippo.Config(**ippo.VARIANTS[variant], env=1, steps=512, rollout=32, learning_starts=256, eval_episodes=3,
+                      progress=False)
+    ippo.train(cfg, out=tmp_path / "run")
+    model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    last = max(k for k in model["critic"] if k.endswith(".bias"))   # the output layer's bias
+    model["critic"][last.replace(".bias", ".weight")].zero_()
+    model["critic"][last].fill_(0.5)
+    torch.save(model, tmp_path / "run" / "model.pt")
+    cfg, model, _ = ippo.load_run(tmp_path / "run")
+    actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
+    env = ippo.make_env(cfg, 3, cfg.eval_seed, evaluation=True)
+    assert ippo.start_value(cfg, model, actor, env) == pytest.approx([50.0] * 3)
+    ippo.eval_run(tmp_path / "run")
+    out = capsys.readouterr().out.strip().splitlines()
+    assert out[-2].startswith("critic's value of the 3 start states: mean 50 ")
+    assert f"{variant} env 1 seed 0: success" in out[-1]
+
+
 def test_a_record_older_than_goal_local_z_evaluates_as_trained(tmp_path, capsys):
     """A run trained with the goal offset's z part before the flag existed records no goal_local_z: eval counts
     it as True (UNRECORDED) and reproduces its stored evaluation with the 24-input state."""
