@@ -147,6 +147,8 @@ class Config:
     ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as the PPO networks)")
     buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions")
     tau: float = hp(0.005, "DDPG: soft target update rate")
+    twin_q: bool = run_arg(False, "DDPG: a second critic, and the smaller target value of the two in the Bellman "
+                           "target (TD3's clipped double Q, not the paper's DDPG; learning study section 14)")
     ddpg_ou_theta: float = hp(0.15, "DDPG: theta of its additive OU noise (the original DDPG value)")
     learning_starts: int = hp(10_000, "DDPG: env steps of uniform random actions before learning")
     updates_per_step: int = hp(2, "DDPG: gradient steps per vector step (num_envs transitions; the learning "
@@ -217,6 +219,8 @@ def check_config(cfg):
         fail(f"curriculum_start must be a positive height in m, got {cfg.curriculum_start}")
     if cfg.goal_local_z and not cfg.goal_local:
         fail("--goal-local-z observes the z part of the --goal-local offset: it needs --goal-local > 0")
+    if cfg.twin_q and cfg.algo != "ddpg":
+        fail("--twin-q is a DDPG flag (PPO's critic is a value function V(s))")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
         fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
     if cfg.gru and cfg.rollout % cfg.chunk:
@@ -733,15 +737,24 @@ class ReplayBuffer:
         return t(self.obs), t(self.act), t(self.rew), t(self.next_obs), t(self.term)
 
 
+@torch.no_grad()
+def bellman_target(r, term, s2, actor_t, critics_t, gamma):
+    """y = r + gamma (1 - terminated) Q'(s', mu'(s')) with the target networks; with two
+    target critics (twin_q) the smaller of their values, against overestimation."""
+    a2 = actor_t(s2)
+    return r + gamma * (1.0 - term) * torch.stack([q(s2, a2) for q in critics_t]).min(0).values
+
+
 def train_ddpg(cfg, envs, log, rng, device):
     """Act with mu(s) + OU noise, store every transition, and after learning_starts env
     steps take updates_per_step gradient steps per vector step. Returns the state dicts."""
     N, A = envs.num_envs, envs.act_dim
     actor = DDPGActor(envs.obs_dim, A, cfg.ddpg_hidden).to(device)
     critic = Critic(envs.obs_dim, cfg, act_dim=A, width=cfg.ddpg_hidden).to(device)
-    actor_t, critic_t = copy.deepcopy(actor), copy.deepcopy(critic)
+    critics = [critic] + ([Critic(envs.obs_dim, cfg, act_dim=A, width=cfg.ddpg_hidden).to(device)] if cfg.twin_q else [])
+    actor_t, critics_t = copy.deepcopy(actor), copy.deepcopy(critics)
     opt_a = torch.optim.Adam(actor.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
-    opt_c = torch.optim.Adam(critic.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
+    opt_c = torch.optim.Adam([w for q in critics for w in q.parameters()], lr=cfg.lr, fused=cfg.device == "cpu")
     buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps + N), envs.obs_dim, A)
     noise = OUNoise((N, A), replace(cfg, ou_theta=cfg.ddpg_ou_theta), rng, unit=False)
     obs, _ = envs.reset(seed=cfg.seed)
@@ -766,9 +779,8 @@ def train_ddpg(cfg, envs, log, rng, device):
             continue
         for _ in range(cfg.updates_per_step):
             s, a_b, r, s2, d = buffer.sample(rng, cfg.minibatch, device)
-            with torch.no_grad():
-                y = r + cfg.gamma * (1.0 - d) * critic_t(s2, actor_t(s2))   # Bellman target
-            c_loss = ((critic(s, a_b) - y) ** 2).mean()
+            y = bellman_target(r, d, s2, actor_t, critics_t, cfg.gamma)
+            c_loss = sum(((q(s, a_b) - y) ** 2).mean() for q in critics)
             opt_c.zero_grad()
             c_loss.backward()
             opt_c.step()
@@ -779,7 +791,8 @@ def train_ddpg(cfg, envs, log, rng, device):
             opt_a.step()
             critic.requires_grad_(True)
             soft_update(actor_t, actor, cfg.tau)
-            soft_update(critic_t, critic, cfg.tau)
+            for q_t, q in zip(critics_t, critics):
+                soft_update(q_t, q, cfg.tau)
         log.update_stats = dict(q_loss=c_loss.item(), actor_loss=a_loss.item())
 
 

@@ -580,6 +580,24 @@ def test_soft_update_on_known_tensors():
     assert torch.allclose(tgt.bias, torch.full((2,), 0.19))
 
 
+
+def test_bellman_target_cuts_at_termination_and_takes_the_smaller_twin():
+    """Two constant target critics, 3.0 and 5.0: y = r + gamma Q' with the smaller one (twin_q), r alone where
+    the episode terminated; with one critic its own value."""
+    def constant(c):
+        q = ippo.Critic(4, ippo.Config(), act_dim=2, width=8)
+        with torch.no_grad():
+            q.net[-1].weight.zero_()
+            q.net[-1].bias.fill_(c)
+        return q
+    mu = ippo.DDPGActor(4, 2, 8)
+    r, term, s2 = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0]), torch.zeros(2, 4)
+    y = ippo.bellman_target(r, term, s2, mu, [constant(5.0), constant(3.0)], 0.9)
+    assert y.tolist() == pytest.approx([1.0 + 0.9 * 3.0, 1.0])
+    assert ippo.bellman_target(r, term, s2, mu, [constant(5.0)], 0.9).tolist() == pytest.approx([5.5, 1.0])
+    with pytest.raises(SystemExit, match="--twin-q is a DDPG flag"):
+        ippo.check_config(ippo.Config(twin_q=True))
+
 # -- whole runs ------------------------------------------------------------------------------
 @pytest.mark.parametrize("variant", ["IPPO", "DDPG"])
 def test_two_runs_with_one_seed_give_identical_curves(variant):
