@@ -90,7 +90,8 @@ class Config:
     max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2")
     # The learning study's levers (README, "Deviations from the paper"); the paper's
     # setting is --explore-starts 0 --alt-near-wall 1 --sigma-over 0.5.
-    explore_starts: float = run_arg(0.5, "share of training episodes with an exploring start (evaluation: never)")
+    explore_starts: float = run_arg(0.75, "share of training episodes with an exploring start (evaluation: never; "
+                                    "learning study section 13: 0.75, not 0.5)")
     explore_anywhere: float = run_arg(0.0, "share of the exploring starts anywhere on the map (else before a wall)")
     explore_air: float = run_arg(0.5, "share of the wall-front exploring starts in the air, above the wall")
     train_jitter: float = run_arg(1.5, "training start and goal jitter on the ground, m (the evaluation's; 0: fixed)")
