@@ -746,13 +746,36 @@ def bellman_target(r, term, s2, actor_t, critics_t, gamma):
     return r + gamma * (1.0 - term) * torch.stack([q(s2, a2) for q in critics_t]).min(0).values
 
 
+def ddpg_update(batch, actor, critics, actor_t, critics_t, opt_a, opt_c, cfg):
+    """One gradient step on a replay batch (s, a, r, s', terminated): the critics (with
+    twin_q both, on the one target) towards the Bellman target, then the actor up the
+    first critic's dQ/da, then each target network a soft step towards its own network.
+    Returns the critic loss (the mean over the critics) and the actor loss."""
+    s, a, r, s2, d = batch
+    y = bellman_target(r, d, s2, actor_t, critics_t, cfg.gamma)
+    c_loss = sum(((q(s, a) - y) ** 2).mean() for q in critics)
+    opt_c.zero_grad()
+    c_loss.backward()
+    opt_c.step()
+    critics[0].requires_grad_(False)   # the actor's step needs dQ/da, not the critic's weight gradients
+    a_loss = -critics[0](s, actor(s)).mean()
+    opt_a.zero_grad()
+    a_loss.backward()
+    opt_a.step()
+    critics[0].requires_grad_(True)
+    for target, net in zip([actor_t] + critics_t, [actor] + critics):
+        soft_update(target, net, cfg.tau)
+    return dict(q_loss=c_loss.item() / len(critics), actor_loss=a_loss.item())
+
+
 def train_ddpg(cfg, envs, log, rng, device):
     """Act with mu(s) + OU noise, store every transition, and after learning_starts env
-    steps take updates_per_step gradient steps per vector step. Returns the state dicts."""
+    steps take updates_per_step gradient steps per vector step. With twin_q a second
+    critic (saved as critic2). Returns the state dicts."""
     N, A = envs.num_envs, envs.act_dim
     actor = DDPGActor(envs.obs_dim, A, cfg.ddpg_hidden).to(device)
-    critic = Critic(envs.obs_dim, cfg, act_dim=A, width=cfg.ddpg_hidden).to(device)
-    critics = [critic] + ([Critic(envs.obs_dim, cfg, act_dim=A, width=cfg.ddpg_hidden).to(device)] if cfg.twin_q else [])
+    make_q = lambda: Critic(envs.obs_dim, cfg, act_dim=A, width=cfg.ddpg_hidden).to(device)
+    critics = [make_q() for _ in range(1 + cfg.twin_q)]
     actor_t, critics_t = copy.deepcopy(actor), copy.deepcopy(critics)
     opt_a = torch.optim.Adam(actor.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
     opt_c = torch.optim.Adam([w for q in critics for w in q.parameters()], lr=cfg.lr, fused=cfg.device == "cpu")
@@ -775,26 +798,13 @@ def train_ddpg(cfg, envs, log, rng, device):
         noise.reset(info["done"])
         obs = next_obs
         if log.step(info, N):
-            return dict(actor=actor.state_dict(), critic=critic.state_dict())
+            nets = dict(actor=actor.state_dict(), critic=critics[0].state_dict())
+            return dict(nets, critic2=critics[1].state_dict()) if cfg.twin_q else nets
         if log.env_steps < cfg.learning_starts:
             continue
         for _ in range(cfg.updates_per_step):
-            s, a_b, r, s2, d = buffer.sample(rng, cfg.minibatch, device)
-            y = bellman_target(r, d, s2, actor_t, critics_t, cfg.gamma)
-            c_loss = sum(((q(s, a_b) - y) ** 2).mean() for q in critics)
-            opt_c.zero_grad()
-            c_loss.backward()
-            opt_c.step()
-            critic.requires_grad_(False)   # the actor's step needs dQ/da, not the critic's weight gradients
-            a_loss = -critic(s, actor(s)).mean()
-            opt_a.zero_grad()
-            a_loss.backward()
-            opt_a.step()
-            critic.requires_grad_(True)
-            soft_update(actor_t, actor, cfg.tau)
-            for q_t, q in zip(critics_t, critics):
-                soft_update(q_t, q, cfg.tau)
-        log.update_stats = dict(q_loss=c_loss.item(), actor_loss=a_loss.item())
+            log.update_stats = ddpg_update(buffer.sample(rng, cfg.minibatch, device), actor, critics, actor_t,
+                                           critics_t, opt_a, opt_c, cfg)
 
 
 # --------------------------------------------------------------------------------------
@@ -882,18 +892,22 @@ def act_deterministic(actor, obs, h):
 
 
 @torch.no_grad()
-def evaluate(actor, env, seed, device):
+def evaluate(actor, env, seed, device, gamma=None):
     """Run one deterministic episode in each of env.num_envs envs (reset with seed, so the
     jittered starts and goals are the same for every policy). Returns the per-episode
-    metrics and paths, and their summary."""
+    metrics and paths, and their summary; with gamma also each episode's discounted
+    return ("discounted_returns", which eval.json does not keep)."""
     obs, info = env.reset(seed=seed)
     N = env.num_envs
     paths = [[p] for p in np.asarray(info["position"]).tolist()] if "position" in info else [[] for _ in range(N)]
     episodes, active = [None] * N, np.ones(N, bool)
     h = torch.zeros(N, getattr(actor, "hidden", 1), device=device)
+    discounted, t = np.zeros(N), 0
     while active.any():
         a, h = act_deterministic(actor, torch.as_tensor(obs, device=device), h)
-        obs, _, _, _, info = env.step(a.cpu().numpy())
+        obs, reward, _, _, info = env.step(a.cpu().numpy())
+        discounted += np.where(active, (gamma or 0.0) ** t * reward, 0.0)
+        t += 1
         done = info["done"]
         pos = np.where(done[:, None], info["final"]["position"], info["position"]) if done.any() else info["position"]
         for i in np.flatnonzero(active):
@@ -902,7 +916,8 @@ def evaluate(actor, env, seed, device):
                 m = {k: info["final"][k][i].item() for k in METRICS}
                 episodes[i] = dict(m, path=[[round(v, 3) for v in p] for p in paths[i]])
                 active[i] = False
-    return dict(seed=seed, episodes=episodes, summary=summarise(episodes))
+    ev = dict(seed=seed, episodes=episodes, summary=summarise(episodes))
+    return dict(ev, discounted_returns=discounted.tolist()) if gamma is not None else ev
 
 
 def summarise(episodes):
@@ -918,10 +933,16 @@ def summarise(episodes):
     return s
 
 
+def run_label(cfg):
+    """The variant of a run's config dict, marked when DDPG ran with --twin-q (not the
+    paper's DDPG: the report keeps it out of DDPG's cells)."""
+    return cfg["variant"] + ("+twin-q" if cfg.get("twin_q") else "")
+
+
 def summary_line(cfg, ev, map_seed=None):
     s = ev["summary"]
     where = f"env {cfg['env']}" + (f" (map seed {map_seed})" if map_seed is not None else "")
-    return (f"{cfg['variant']} {where} seed {cfg['seed']}: success {100 * s['success_rate']:.1f} % | "
+    return (f"{run_label(cfg)} {where} seed {cfg['seed']}: success {100 * s['success_rate']:.1f} % | "
             f"return {s['mean_return']:.1f} | energy {s['mean_energy_J'] / 1000:.2f} kJ | "
             f"path {s['mean_path_length']:.1f} m (flight {s['mean_flight_length']:.1f} m)")
 
@@ -1077,6 +1098,26 @@ def load_run(run):
     return cfg, model, stored
 
 
+@torch.no_grad()
+def start_value(cfg, model, actor, env):
+    """The trained critic's value of the evaluation's start states, in reward units (the
+    reward_scale undone), discounted by gamma: V(s0) for PPO (the value of its stochastic
+    training policy), Q(s0, mu(s0)) for DDPG (with twin_q the smaller of its two critics').
+    Set beside the discounted return the policy earns from there, it shows whether the
+    critic knows what its policy is worth (README, learning study section 14: DDPG's does not)."""
+    ddpg = cfg.algo == "ddpg"
+    obs, _ = env.reset(seed=cfg.eval_seed)   # the evaluation's own start states
+    s = torch.as_tensor(obs)
+    values = []
+    for key in ("critic", "critic2"):
+        if key in model:
+            critic = Critic(model["obs_dim"], cfg, act_dim=model["act_dim"] if ddpg else 0,
+                            width=cfg.ddpg_hidden if ddpg else None)
+            critic.load_state_dict(model[key])
+            values.append(critic(s, actor(s)) if ddpg else critic(s))
+    return torch.stack(values).min(0).values.numpy() / cfg.reward_scale
+
+
 def eval_run(run, map_seed=None, episodes=None, save=None):
     """Re-evaluate a saved run: on its paper map (map_seed None) or an unseen map of the
     same generator. With the defaults it reproduces the stored eval.json exactly."""
@@ -1093,7 +1134,8 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
         fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (goal_local {cfg.goal_local:g}, "
              f"goal_local_z {cfg.goal_local_z}" + (f", env_kwargs {cfg.env_kwargs}" if cfg.env_kwargs else "")
              + f") gives {env.obs_dim}: model.pt and its config disagree")
-    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"))
+    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), gamma=cfg.gamma)
+    discounted = np.array(ev.pop("discounted_returns"))   # printed below, not a field of eval.json
     if map_seed is not None:
         ev["map_seed"] = map_seed
     if save:
@@ -1106,27 +1148,15 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
             gap = max((abs(new["summary"][k] - v) for k, v in stored["summary"].items()
                        if isinstance(v, (int, float)) and new["summary"].get(k) is not None), default=0.0)
             print(f"{run}: DIFFERS from the stored eval.json (largest summary difference {gap:.3g})")
-    if "critic" in model:
-        v = start_value(cfg, model, actor, env)
-        print(f"critic's value of the {len(v)} start states: mean {v.mean():,.0f} (discounted by gamma {cfg.gamma:g}; "
-              f"the episodes' mean return, undiscounted: {ev['summary']['mean_return']:,.0f})")
+    try:
+        v = start_value(cfg, model, actor, env).mean()
+        print(f"critic's value of the {len(discounted)} start states: mean {v:,.0f}; the policy's return from them, "
+              f"discounted by gamma {cfg.gamma:g}: mean {discounted.mean():,.0f} (undiscounted "
+              f"{ev['summary']['mean_return']:,.0f})")
+    except Exception as e:   # e.g. a record without its critic, or a critic that does not fit its config
+        print(f"critic's value of the start states: not available ({type(e).__name__}: {str(e)[:60]})")
     print(summary_line(asdict(cfg), ev, map_seed))
     return ev
-
-
-@torch.no_grad()
-def start_value(cfg, model, actor, env):
-    """The trained critic's value of the evaluation's start states, in reward units (the
-    reward_scale undone): V(s0) for PPO, Q(s0, mu(s0)) for DDPG. Set beside the return the
-    policy earns from there, it shows whether the critic knows what its policy is worth
-    (README, learning study section 8: DDPG's does not)."""
-    ddpg = cfg.algo == "ddpg"
-    critic = Critic(model["obs_dim"], cfg, act_dim=model["act_dim"] if ddpg else 0,
-                    width=cfg.ddpg_hidden if ddpg else None)
-    critic.load_state_dict(model["critic"])
-    obs, _ = env.reset(seed=cfg.eval_seed)   # the evaluation's own start states
-    s = torch.as_tensor(obs)
-    return (critic(s, actor(s)) if ddpg else critic(s)).numpy() / cfg.reward_scale
 
 
 # --------------------------------------------------------------------------------------
@@ -1419,7 +1449,7 @@ def load_grid(runs):
         rd = lambda n: json.loads((d / n).read_text()) if (d / n).is_file() else None
         cfg, ev = rd("config.json"), rd("eval.json")
         evals = read_table(d / "evals.csv") if (d / "evals.csv").is_file() else None
-        recs.append(dict(dir=d, env=cfg["env"], variant=cfg["variant"], seed=cfg["seed"], cfg=cfg, meta=rd("meta.json"),
+        recs.append(dict(dir=d, env=cfg["env"], variant=run_label(cfg), seed=cfg["seed"], cfg=cfg, meta=rd("meta.json"),
                          eval=ev, s=ev["summary"], unseen=rd("unseen.json") or [], evals=evals))
     return recs
 
@@ -1839,7 +1869,7 @@ def main(argv=None):
     t = sub.add_parser("train", help="train one run and write its run record")
     add_config_flags(t)
     t.add_argument("--out", required=True, help="run directory to create (must not exist yet)")
-    e = sub.add_parser("eval", help="re-evaluate a saved run; prints one summary line")
+    e = sub.add_parser("eval", help="re-evaluate a saved run; prints the critic's value of the start states, then the summary line")
     e.add_argument("--run", required=True, help="run directory written by train")
     e.add_argument("--map-seed", type=int, default=None, help="evaluate on the unseen map make_map(env, seed=K)")
     e.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes (default: the run's, 25)")

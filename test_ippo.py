@@ -3,6 +3,7 @@
 Part 1 checks env.py (geometry, physics, energy, reward, maps, planner); part 2 checks
 ippo.py (GAE, the clipped loss, OU noise, the GRU replay, attention, DDPG, learning).
 """
+import copy
 import csv
 import hashlib
 import json
@@ -580,6 +581,34 @@ def test_soft_update_on_known_tensors():
     assert torch.allclose(tgt.bias, torch.full((2,), 0.19))
 
 
+def test_ddpg_update_trains_both_critics_on_the_targets_and_the_actor_on_the_first():
+    """One ddpg_update with twin critics: the critic loss is measured against the Bellman target of the target
+    networks (constant 3 and 5 here, so y = r + gamma 3), the actor's loss is the first critic's value of its
+    actions, both critics change, and with tau = 1 every target network becomes its own network."""
+    torch.manual_seed(0)
+    cfg = ippo.Config(algo="ddpg", twin_q=True, tau=1.0, gamma=0.9)
+    actor, critics = ippo.DDPGActor(4, 2, 8), [ippo.Critic(4, cfg, act_dim=2, width=8) for _ in range(2)]
+    actor_t, critics_t = ippo.DDPGActor(4, 2, 8), [ippo.Critic(4, cfg, act_dim=2, width=8) for _ in range(2)]
+    for q, c in zip(critics_t, (5.0, 3.0)):
+        with torch.no_grad():
+            q.net[-1].weight.zero_()
+            q.net[-1].bias.fill_(c)
+    batch = (torch.rand(16, 4), torch.rand(16, 2) * 2 - 1, torch.rand(16), torch.rand(16, 4), torch.zeros(16))
+    s, a, r = batch[:3]
+    with torch.no_grad():
+        want_q = sum(((q(s, a) - (r + 0.9 * 3.0)) ** 2).mean() for q in critics).item() / 2
+    before = [copy.deepcopy(m) for m in [actor] + critics]
+    opt_a = torch.optim.Adam(actor.parameters(), lr=1e-2)
+    opt_c = torch.optim.Adam([w for q in critics for w in q.parameters()], lr=1e-2)
+    stats = ippo.ddpg_update(batch, actor, critics, actor_t, critics_t, opt_a, opt_c, cfg)
+    assert stats["q_loss"] == pytest.approx(want_q, rel=1e-5)
+    with torch.no_grad():   # the actor's loss: the first critic (after its step) on the actor's actions before its step
+        assert stats["actor_loss"] == pytest.approx(-critics[0](s, before[0](s)).mean().item(), rel=1e-5)
+    for net, old in zip([actor] + critics, before):
+        assert not torch.equal(net.net[0].weight, old.net[0].weight)
+    for target, net in zip([actor_t] + critics_t, [actor] + critics):
+        assert all(torch.allclose(t, n) for t, n in zip(target.parameters(), net.parameters()))
+
 
 def test_bellman_target_cuts_at_termination_and_takes_the_smaller_twin():
     """Two constant target critics, 3.0 and 5.0: y = r + gamma Q' with the smaller one (twin_q), r alone where
@@ -595,8 +624,7 @@ def test_bellman_target_cuts_at_termination_and_takes_the_smaller_twin():
     y = ippo.bellman_target(r, term, s2, mu, [constant(5.0), constant(3.0)], 0.9)
     assert y.tolist() == pytest.approx([1.0 + 0.9 * 3.0, 1.0])
     assert ippo.bellman_target(r, term, s2, mu, [constant(5.0)], 0.9).tolist() == pytest.approx([5.5, 1.0])
-    with pytest.raises(SystemExit, match="--twin-q is a DDPG flag"):
-        ippo.check_config(ippo.Config(twin_q=True))
+
 
 # -- whole runs ------------------------------------------------------------------------------
 @pytest.mark.parametrize("variant", ["IPPO", "DDPG"])
@@ -654,27 +682,51 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
         ippo.eval_run(out)
 
 
-@pytest.mark.parametrize("variant", ["PPO", "DDPG"])
-def test_start_value_is_the_critics_output_in_reward_units(tmp_path, variant, capsys):
-    """A critic whose last layer outputs 0.5 whatever its input: start_value gives 0.5 / reward_scale = 50 for
-    each of the evaluation's start states (V(s0) for PPO, Q(s0, mu(s0)) for DDPG), and eval prints it before the
-    summary line."""
+@pytest.mark.parametrize("variant, twin", [("PPO", False), ("DDPG", False), ("DDPG", True)])
+def test_start_value_is_the_critic_at_the_evaluation_starts_in_reward_units(tmp_path, variant, twin, capsys):
+    """start_value is the saved critic applied to the evaluation's start states (and, for DDPG, the actor's
+    action there), divided by reward_scale; with twin_q the smaller of the two critics. eval prints it with the
+    discounted return before the summary line, and a record without its critic still evaluates."""
     cfg = ippo.Config(**ippo.VARIANTS[variant], env=1, steps=512, rollout=32, learning_starts=256, eval_episodes=3,
-                      progress=False)
+                      twin_q=twin, progress=False)
     ippo.train(cfg, out=tmp_path / "run")
-    model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
-    last = max(k for k in model["critic"] if k.endswith(".bias"))   # the output layer's bias
-    model["critic"][last.replace(".bias", ".weight")].zero_()
-    model["critic"][last].fill_(0.5)
-    torch.save(model, tmp_path / "run" / "model.pt")
     cfg, model, _ = ippo.load_run(tmp_path / "run")
+    assert ("critic2" in model) == twin
     actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
     env = ippo.make_env(cfg, 3, cfg.eval_seed, evaluation=True)
-    assert ippo.start_value(cfg, model, actor, env) == pytest.approx([50.0] * 3)
+    obs = torch.as_tensor(ippo.make_env(cfg, 3, cfg.eval_seed, evaluation=True).reset(seed=cfg.eval_seed)[0])
+    values = []
+    for key in ["critic", "critic2"][:1 + twin]:
+        q = ippo.Critic(model["obs_dim"], cfg, act_dim=model["act_dim"] if variant == "DDPG" else 0,
+                        width=cfg.ddpg_hidden if variant == "DDPG" else None)
+        q.load_state_dict(model[key])
+        with torch.no_grad():
+            values.append((q(obs, actor(obs)) if variant == "DDPG" else q(obs)).numpy() / cfg.reward_scale)
+    assert ippo.start_value(cfg, model, actor, env) == pytest.approx(np.min(values, 0), rel=1e-5)
+    if twin:   # a second critic far below the first: the smaller value is its
+        out_layer = f"net.{len(q.net) - 1}"
+        model["critic2"][out_layer + ".weight"].zero_()
+        model["critic2"][out_layer + ".bias"].fill_(-10.0)
+        assert ippo.start_value(cfg, model, actor, env) == pytest.approx([-1000.0] * 3)
     ippo.eval_run(tmp_path / "run")
     out = capsys.readouterr().out.strip().splitlines()
-    assert out[-2].startswith("critic's value of the 3 start states: mean 50 ")
-    assert f"{variant} env 1 seed 0: success" in out[-1]
+    assert out[-2].startswith("critic's value of the 3 start states: mean ") and "discounted by gamma 0.995" in out[-2]
+    assert out[-1].startswith(("DDPG+twin-q" if twin else variant) + " env 1 seed 0: success")
+    torch.save({k: v for k, v in model.items() if not k.startswith("critic")}, tmp_path / "run" / "model.pt")
+    ippo.eval_run(tmp_path / "run")
+    out = capsys.readouterr().out.strip().splitlines()
+    assert out[-2].startswith("critic's value of the start states: not available") and " success " in out[-1]
+
+
+def test_evaluate_discounted_returns_sum_the_rewards_with_gamma():
+    """gamma = 1 gives each episode's undiscounted return; a smaller gamma a different sum; no gamma, no field."""
+    cfg = ippo.Config(env=1)
+    actor = ippo.Actor(23, 3, cfg)
+    run = lambda g: ippo.evaluate(actor, ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True), 7, "cpu", gamma=g)
+    ev = run(1.0)
+    assert ev["discounted_returns"] == pytest.approx([e["return"] for e in ev["episodes"]], rel=1e-6)
+    assert run(0.9)["discounted_returns"] != pytest.approx(ev["discounted_returns"], rel=1e-3)
+    assert "discounted_returns" not in run(None)
 
 
 def test_a_record_older_than_goal_local_z_evaluates_as_trained(tmp_path, capsys):
@@ -879,6 +931,7 @@ def test_best_evaluation_during_training():
     ["train", "--goal-local", "0", "--goal-local-z", "--out", "X"],
     ["train", "--log-std-min", "1", "--out", "X"],
     ["train", "--goal-scale", "-1", "--out", "X"],
+    ["train", "--variant", "PPO", "--twin-q", "--out", "X"],
     ["jobs", "--profile", "huge"],
     ["report", "--seeds", "0"],
     ["eval", "--run", "MISSING"],
