@@ -1149,11 +1149,13 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
                        if isinstance(v, (int, float)) and new["summary"].get(k) is not None), default=0.0)
             print(f"{run}: DIFFERS from the stored eval.json (largest summary difference {gap:.3g})")
     try:
+        assert "critic" in model, "model.pt has no critic"
         v = start_value(cfg, model, actor, env).mean()
-        print(f"critic's value of the {len(discounted)} start states: mean {v:,.0f}; the policy's return from them, "
-              f"discounted by gamma {cfg.gamma:g}: mean {discounted.mean():,.0f} (undiscounted "
+        which = " (its first critic only: model.pt has no critic2)" if cfg.twin_q and "critic2" not in model else ""
+        print(f"critic's value of the {len(discounted)} start states{which}: mean {v:,.0f}; the policy's return from "
+              f"them, discounted by gamma {cfg.gamma:g}: mean {discounted.mean():,.0f} (undiscounted "
               f"{ev['summary']['mean_return']:,.0f})")
-    except Exception as e:   # e.g. a record without its critic, or a critic that does not fit its config
+    except Exception as e:   # a record without its critic, or a critic that does not fit its config
         print(f"critic's value of the start states: not available ({type(e).__name__}: {str(e)[:60]})")
     print(summary_line(asdict(cfg), ev, map_seed))
     return ev

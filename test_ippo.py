@@ -710,23 +710,39 @@ def test_start_value_is_the_critic_at_the_evaluation_starts_in_reward_units(tmp_
         assert ippo.start_value(cfg, model, actor, env) == pytest.approx([-1000.0] * 3)
     ippo.eval_run(tmp_path / "run")
     out = capsys.readouterr().out.strip().splitlines()
-    assert out[-2].startswith("critic's value of the 3 start states: mean ") and "discounted by gamma 0.995" in out[-2]
+    disc = np.mean(ippo.evaluate(actor, env, cfg.eval_seed, "cpu", gamma=cfg.gamma)["discounted_returns"])
+    assert out[-2].startswith("critic's value of the 3 start states: mean ")
+    assert f"discounted by gamma 0.995: mean {disc:,.0f} (undiscounted" in out[-2]
     assert out[-1].startswith(("DDPG+twin-q" if twin else variant) + " env 1 seed 0: success")
     torch.save({k: v for k, v in model.items() if not k.startswith("critic")}, tmp_path / "run" / "model.pt")
     ippo.eval_run(tmp_path / "run")
     out = capsys.readouterr().out.strip().splitlines()
-    assert out[-2].startswith("critic's value of the start states: not available") and " success " in out[-1]
+    assert out[-2] == "critic's value of the start states: not available (AssertionError: model.pt has no critic)"
+    assert " success " in out[-1]
 
 
-def test_evaluate_discounted_returns_sum_the_rewards_with_gamma():
-    """gamma = 1 gives each episode's undiscounted return; a smaller gamma a different sum; no gamma, no field."""
-    cfg = ippo.Config(env=1)
-    actor = ippo.Actor(23, 3, cfg)
-    run = lambda g: ippo.evaluate(actor, ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True), 7, "cpu", gamma=g)
-    ev = run(1.0)
-    assert ev["discounted_returns"] == pytest.approx([e["return"] for e in ev["episodes"]], rel=1e-6)
-    assert run(0.9)["discounted_returns"] != pytest.approx(ev["discounted_returns"], rel=1e-3)
-    assert "discounted_returns" not in run(None)
+def test_evaluate_discounted_returns_sum_each_episodes_own_rewards():
+    """The committed Env 1 policy, whose 4 evaluation episodes end at different steps: each discounted return is
+    the sum of gamma^t r_t over that episode's own steps (t from 0, its last reward included, nothing after it);
+    gamma = 1 gives the undiscounted return; without gamma there is no such field."""
+    cfg, model, _ = ippo.load_run(HERE / "results" / "policies" / "IPPO-env1")
+    actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
+    env = ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True)
+    rewards, step = [], env.step
+    def recording_step(a):
+        out = step(a)
+        rewards.append(out[1].copy())
+        return out
+    env.step = recording_step
+    ev = ippo.evaluate(actor, env, cfg.eval_seed, "cpu", gamma=0.9)
+    steps = [int(e["steps"]) for e in ev["episodes"]]
+    assert len(set(steps)) > 1   # episodes of different lengths
+    want = [sum(0.9 ** t * rewards[t][i] for t in range(n)) for i, n in enumerate(steps)]
+    assert ev["discounted_returns"] == pytest.approx(want, rel=1e-6)
+    ev1 = ippo.evaluate(actor, ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True), cfg.eval_seed, "cpu", gamma=1.0)
+    assert ev1["discounted_returns"] == pytest.approx([e["return"] for e in ev1["episodes"]], rel=1e-6)
+    assert "discounted_returns" not in ippo.evaluate(actor, ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True),
+                                                      cfg.eval_seed, "cpu")
 
 
 def test_a_record_older_than_goal_local_z_evaluates_as_trained(tmp_path, capsys):
