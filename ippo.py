@@ -906,7 +906,8 @@ def evaluate(actor, env, seed, device, gamma=None):
     while active.any():
         a, h = act_deterministic(actor, torch.as_tensor(obs, device=device), h)
         obs, reward, _, _, info = env.step(a.cpu().numpy())
-        discounted += np.where(active, (gamma or 0.0) ** t * reward, 0.0)
+        if gamma is not None:   # the reward of the step that ends an episode counts, none after it
+            discounted += np.where(active, gamma ** t * reward, 0.0)
         t += 1
         done = info["done"]
         pos = np.where(done[:, None], info["final"]["position"], info["position"]) if done.any() else info["position"]

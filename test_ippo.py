@@ -581,6 +581,15 @@ def test_soft_update_on_known_tensors():
     assert torch.allclose(tgt.bias, torch.full((2,), 0.19))
 
 
+def constant_q(c):
+    """A DDPG critic Q(s, a) on 4 state and 2 action inputs whose output layer gives c whatever the input."""
+    q = ippo.Critic(4, ippo.Config(), act_dim=2, width=8)
+    with torch.no_grad():
+        q.net[-1].weight.zero_()
+        q.net[-1].bias.fill_(c)
+    return q
+
+
 def test_ddpg_update_trains_both_critics_on_the_targets_and_the_actor_on_the_first():
     """One ddpg_update with twin critics: the critic loss is measured against the Bellman target of the target
     networks (constant 3 and 5 here, so y = r + gamma 3), the actor's loss is the first critic's value of its
@@ -588,11 +597,7 @@ def test_ddpg_update_trains_both_critics_on_the_targets_and_the_actor_on_the_fir
     torch.manual_seed(0)
     cfg = ippo.Config(algo="ddpg", twin_q=True, tau=1.0, gamma=0.9)
     actor, critics = ippo.DDPGActor(4, 2, 8), [ippo.Critic(4, cfg, act_dim=2, width=8) for _ in range(2)]
-    actor_t, critics_t = ippo.DDPGActor(4, 2, 8), [ippo.Critic(4, cfg, act_dim=2, width=8) for _ in range(2)]
-    for q, c in zip(critics_t, (5.0, 3.0)):
-        with torch.no_grad():
-            q.net[-1].weight.zero_()
-            q.net[-1].bias.fill_(c)
+    actor_t, critics_t = ippo.DDPGActor(4, 2, 8), [constant_q(5.0), constant_q(3.0)]
     batch = (torch.rand(16, 4), torch.rand(16, 2) * 2 - 1, torch.rand(16), torch.rand(16, 4), torch.zeros(16))
     s, a, r = batch[:3]
     with torch.no_grad():
@@ -613,17 +618,11 @@ def test_ddpg_update_trains_both_critics_on_the_targets_and_the_actor_on_the_fir
 def test_bellman_target_cuts_at_termination_and_takes_the_smaller_twin():
     """Two constant target critics, 3.0 and 5.0: y = r + gamma Q' with the smaller one (twin_q), r alone where
     the episode terminated; with one critic its own value."""
-    def constant(c):
-        q = ippo.Critic(4, ippo.Config(), act_dim=2, width=8)
-        with torch.no_grad():
-            q.net[-1].weight.zero_()
-            q.net[-1].bias.fill_(c)
-        return q
     mu = ippo.DDPGActor(4, 2, 8)
     r, term, s2 = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0]), torch.zeros(2, 4)
-    y = ippo.bellman_target(r, term, s2, mu, [constant(5.0), constant(3.0)], 0.9)
+    y = ippo.bellman_target(r, term, s2, mu, [constant_q(5.0), constant_q(3.0)], 0.9)
     assert y.tolist() == pytest.approx([1.0 + 0.9 * 3.0, 1.0])
-    assert ippo.bellman_target(r, term, s2, mu, [constant(5.0)], 0.9).tolist() == pytest.approx([5.5, 1.0])
+    assert ippo.bellman_target(r, term, s2, mu, [constant_q(5.0)], 0.9).tolist() == pytest.approx([5.5, 1.0])
 
 
 # -- whole runs ------------------------------------------------------------------------------
