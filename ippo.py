@@ -122,7 +122,8 @@ class Config:
     ent_coef: float = hp(0.001, "c2 of Eq. 7, weight of the entropy bonus")
     max_grad_norm: float = hp(0.5, "global gradient-norm clip")
     norm_adv: bool = hp(True, "normalise advantages per minibatch")
-    anneal_lr: bool = hp(False, "anneal the learning rate linearly to 0 over the step cap (default: constant)")
+    anneal_lr: bool = hp(False, "anneal the learning rate linearly to 0 over the budget, whichever of episodes, "
+                         "steps and seconds ends first (default: constant)")
     reward_scale: float = hp(0.01, "fixed factor on rewards for critics and advantages (no running statistics)")
     # -- networks (Fig. 7 and Fig. 10) -------------------------------------------------
     hidden: int = hp(128, "width of the feature layer and of the GRU (MLP critics: 2 layers)", paper="Fig. 7")
@@ -141,9 +142,11 @@ class Config:
                          "learning study's choice: 0.15 fails on Env 3)")
     ou_sigma: float = hp(0.2, "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)")
     ou_dt: float = hp(1.0, "OU time step (one env step)")
-    ou_likelihood: str = hp("conditional", "PPO likelihood under OU noise: conditional on the previous draw "
-                            "(exact; the learning study's choice) or the marginal N(mean, std) of SPEC §4",
-                            choices=("conditional", "marginal"))
+    ou_likelihood: str = hp("recomputed", "PPO likelihood under OU noise: the law of a_t given the previous "
+                            "step, with n_{t-1} recomputed from a_{t-1} by the networks being updated (the exact "
+                            "gradient); stored: n_{t-1} as drawn while acting (biased; runs before it existed); "
+                            "marginal: N(mean, std), as if the draws were independent (biased)",
+                            choices=("recomputed", "stored", "marginal"))
     # -- DDPG (§5.3) -------------------------------------------------------------------
     ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as the PPO networks)")
     buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions")
@@ -488,12 +491,13 @@ class OUNoise:
 # five variants; the flags only change the actor, the critic and the noise.
 # --------------------------------------------------------------------------------------
 def ou_conditional(mean, std, n_prev, start, rho):
-    """The exact law of a_t = mean + std n_t when n_t is the unit OU process: given the
-    previous draw, n_t ~ N(rho n_{t-1}, 1 - rho^2) with rho = 1 - theta dt, so a_t ~
-    N(mean + std rho n_{t-1}, std sqrt(1 - rho^2)); at an episode start n_t is fresh,
-    N(0, 1). A policy can infer its past noise (the observed velocity is the previous
-    action; the GRU remembers more), and the marginal N(mean, std) then misstates the
-    likelihood of what it did."""
+    """The law of a_t = mean + std n_t when n_t is the unit OU process: given the previous
+    draw, n_t ~ N(rho n_{t-1}, 1 - rho^2) with rho = 1 - theta dt, so a_t ~ N(mean + std rho
+    n_{t-1}, std sqrt(1 - rho^2)); at an episode start n_t is fresh, N(0, 1).
+    In the update n_{t-1} must be a function of the parameters too: n_{t-1} = (a_{t-1} -
+    mean(s_{t-1})) / std(s_{t-1}) with the networks being updated (PPOAgent.evaluate_actions,
+    likelihood "recomputed"). Holding the draw stored at acting time fixed ("stored") drops
+    that dependence and biases the policy gradient, as the marginal N(mean, std) does."""
     fresh = start.unsqueeze(-1) if torch.is_tensor(start) else start[..., None]
     return (mean + (1 - fresh) * std * rho * n_prev,
             std * (fresh + (1 - fresh) * math.sqrt(1 - rho * rho)))
@@ -544,7 +548,7 @@ class PPOAgent:
     """Actor, critic, optimiser and the state carried from one rollout to the next
     (the last observation, the GRU hidden state, the episode-start flags, the OU noise)."""
 
-    def __init__(self, cfg, envs, rng, device):
+    def __init__(self, cfg, envs, rng, device, env_seed=None):
         self.cfg, self.envs, self.rng, self.device = cfg, envs, rng, device
         N, A = envs.num_envs, envs.act_dim
         self.actor = Actor(envs.obs_dim, A, cfg).to(device)
@@ -552,11 +556,14 @@ class PPOAgent:
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5, fused=cfg.device == "cpu")
         self.noise = OUNoise((N, A), cfg, rng) if cfg.ou else None
-        self.obs, _ = envs.reset(seed=cfg.seed)
+        self.obs, _ = envs.reset(seed=env_seed)
         self.h = torch.zeros(N, cfg.hidden, device=device)
         self.start = np.ones(N, np.float32)   # 1.0: this step begins an episode
         self.n_prev = np.zeros((N, A))        # the previous step's noise draw n_{t-1}
-        self.conditional = cfg.ou and cfg.ou_likelihood == "conditional"
+        # the previous step's observation, action and GRU input state (the recomputed n_{t-1})
+        self.prev = dict(obs=np.zeros_like(self.obs), act=np.zeros((N, A), np.float32),
+                         hidden=np.zeros((N, cfg.hidden), np.float32))
+        self.likelihood = cfg.ou_likelihood if cfg.ou else "iid"   # i.i.d. noise: N(mean, std) is exact
         self.rho = 1.0 - cfg.ou_theta * cfg.ou_dt
 
     def draw(self):
@@ -576,18 +583,23 @@ class PPOAgent:
         buf = dict(obs=np.zeros((T, N, D), np.float32), act=np.zeros((T, N, A), np.float32),
                    logp=np.zeros((T, N), np.float32), hidden=np.zeros((T, N, cfg.hidden), np.float32),
                    start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32),
-                   n_prev=np.zeros((T, N, A), np.float32),
+                   n_prev=np.zeros((T, N, A), np.float32), prev_obs=np.zeros((T, N, D), np.float32),
+                   prev_act=np.zeros((T, N, A), np.float32), prev_hidden=np.zeros((T, N, cfg.hidden), np.float32),
                    reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
         for t in range(T):
             if cfg.gru:   # zero the hidden state where an episode begins
                 self.h = self.h * torch.as_tensor(1.0 - self.start, device=dev).unsqueeze(-1)
                 buf["hidden"][t] = self.h.cpu().numpy()
             buf["obs"][t], buf["start"][t] = self.obs, self.start
+            for k, v in self.prev.items():
+                buf["prev_" + k][t] = v
+            self.prev = dict(obs=self.obs, act=None, hidden=buf["hidden"][t].copy())
             mean, std, self.h = self.actor(torch.as_tensor(self.obs, device=dev), self.h)
             mean, std, n = mean.cpu().numpy(), std.cpu().numpy(), self.draw()
             a = mean + std * n                                       # a = mean + std * n_t
             buf["act"][t], buf["n_prev"][t] = a, self.n_prev
-            if self.conditional:
+            self.prev["act"] = buf["act"][t].copy()
+            if self.likelihood in ("recomputed", "stored"):
                 mean, std = ou_conditional(mean, std, self.n_prev, self.start, self.rho)
             buf["logp"][t] = (-0.5 * ((a - mean) / std) ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)).sum(-1)
             self.n_prev = n
@@ -615,7 +627,8 @@ class PPOAgent:
         cfg, dev = self.cfg, self.device
         adv, v_target = gae(buf["reward"], buf["value"], buf["terminated"], buf["truncated"],
                             buf["final_value"], buf["last_value"], cfg.gamma, cfg.gae_lambda)
-        out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "hidden", "start", "n_prev")}
+        out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "hidden", "start", "n_prev",
+                                                                "prev_obs", "prev_act", "prev_hidden")}
         out["adv"] = torch.as_tensor(adv, dtype=torch.float32, device=dev)
         out["v_target"] = torch.as_tensor(v_target, dtype=torch.float32, device=dev)
         return out
@@ -623,9 +636,10 @@ class PPOAgent:
     def minibatches(self, buf):
         """One epoch of minibatches. Feed-forward: shuffled single transitions. GRU: the
         rollout of each env cut into chunks of cfg.chunk steps, shuffled as whole chunks
-        (time-major (L, chunks, ...)), each with the hidden state stored at its first step."""
+        (time-major (L, chunks, ...)), each with the hidden state stored at its first step
+        (h0) and at the step before it (h_prev, for the recomputed OU likelihood)."""
         cfg = self.cfg
-        keys = ("obs", "act", "logp", "adv", "v_target", "start", "n_prev")
+        keys = ("obs", "act", "logp", "adv", "v_target", "start", "n_prev", "prev_obs", "prev_act")
         T, N = buf["logp"].shape
         if not cfg.gru:
             flat = {k: buf[k].reshape(T * N, *buf[k].shape[2:]) for k in keys}
@@ -637,23 +651,35 @@ class PPOAgent:
         C = T // L * N                                       # chunk c = (k, n): steps kL..kL+L-1 of env n
         seq = {k: buf[k].reshape(T // L, L, N, *buf[k].shape[2:]).transpose(0, 1).reshape(L, C, *buf[k].shape[2:])
                for k in keys}
-        h0 = buf["hidden"][::L].reshape(C, -1)
+        h0, h_prev = buf["hidden"][::L].reshape(C, -1), buf["prev_hidden"][::L].reshape(C, -1)
         order = torch.as_tensor(self.rng.permutation(C), device=self.device)
         per = max(1, cfg.minibatch // L)
         for i in range(0, C, per):
             idx = order[i:i + per]
             mb = {k: v[:, idx] for k, v in seq.items()}
-            mb["h0"] = h0[idx]
+            mb["h0"], mb["h_prev"] = h0[idx], h_prev[idx]
             yield mb
 
     def evaluate_actions(self, mb):
-        """New log-probs, entropies and values of a minibatch, flattened to (B,)."""
-        if self.cfg.gru:
+        """New log-probs, entropies and values of a minibatch, flattened to (B,). With the
+        recomputed OU likelihood the policy also runs on each step's previous state (for
+        the GRU: one step before each chunk, from its stored hidden state, then the chunk),
+        so that n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) carries the gradient."""
+        recompute = self.likelihood == "recomputed"
+        if self.cfg.gru and recompute:   # s_{k-1}, s_k, ..., s_{k+L-1}: means and stds of L + 1 steps
+            mean, std = self.actor.forward_sequence(torch.cat([mb["prev_obs"][:1], mb["obs"]]), mb["h_prev"],
+                                                    torch.cat([torch.zeros_like(mb["start"][:1]), mb["start"]]))
+            prev_mean, prev_std, mean, std = mean[:-1], std[:-1], mean[1:], std[1:]
+        elif self.cfg.gru:
             mean, std = self.actor.forward_sequence(mb["obs"], mb["h0"], mb["start"])
+        elif recompute:                  # s_t and s_{t-1} in one batch
+            mean, std, _ = self.actor(torch.cat([mb["obs"], mb["prev_obs"]]))
+            (mean, prev_mean), (std, prev_std) = mean.chunk(2), std.chunk(2)
         else:
             mean, std, _ = self.actor(mb["obs"])
-        if self.conditional:
-            mean, std = ou_conditional(mean, std, mb["n_prev"], mb["start"], self.rho)
+        if self.likelihood in ("recomputed", "stored"):
+            n_prev = (mb["prev_act"] - prev_mean) / prev_std if recompute else mb["n_prev"]
+            mean, std = ou_conditional(mean, std, n_prev, mb["start"], self.rho)
         logp = gaussian_logp(mb["act"], mean, std).reshape(-1)
         return logp, gaussian_entropy(std).reshape(-1), self.critic(mb["obs"].reshape(-1, mb["obs"].shape[-1]))
 
@@ -675,13 +701,13 @@ class PPOAgent:
         return stats
 
 
-def train_ppo(cfg, envs, log, rng, device):
+def train_ppo(cfg, envs, log, rng, device, env_seed=None):
     """Algorithm 1 of the paper: alternate rollouts and PPO updates until the budget
     ends. Returns the networks' state dicts."""
-    agent, walls = PPOAgent(cfg, envs, rng, device), WallCurriculum(cfg, envs)
+    agent, walls = PPOAgent(cfg, envs, rng, device, env_seed), WallCurriculum(cfg, envs)
     while True:
-        if cfg.anneal_lr:
-            frac = max(0.0, 1.0 - log.env_steps / cfg.steps)
+        if cfg.anneal_lr:   # to 0 at the end of whichever budget ends first
+            frac = max(0.0, 1.0 - log.budget_used())
             for g in agent.opt.param_groups:
                 g["lr"] = frac * cfg.lr
         log.checkpoint(agent.actor)
@@ -768,7 +794,7 @@ def ddpg_update(batch, actor, critics, actor_t, critics_t, opt_a, opt_c, cfg):
     return dict(q_loss=c_loss.item() / len(critics), actor_loss=a_loss.item())
 
 
-def train_ddpg(cfg, envs, log, rng, device):
+def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
     """Act with mu(s) + OU noise, store every transition, and after learning_starts env
     steps take updates_per_step gradient steps per vector step. With twin_q a second
     critic (saved as critic2). Returns the state dicts."""
@@ -781,7 +807,7 @@ def train_ddpg(cfg, envs, log, rng, device):
     opt_c = torch.optim.Adam([w for q in critics for w in q.parameters()], lr=cfg.lr, fused=cfg.device == "cpu")
     buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps + N), envs.obs_dim, A)
     noise = OUNoise((N, A), replace(cfg, ou_theta=cfg.ddpg_ou_theta), rng, unit=False)
-    obs, _ = envs.reset(seed=cfg.seed)
+    obs, _ = envs.reset(seed=env_seed)
     walls = WallCurriculum(cfg, envs)
     while True:
         log.checkpoint(actor)
@@ -832,7 +858,10 @@ class RunLog:
         if self.file:
             self.writer = csv.writer(self.file)
             self.writer.writerow(CURVE)
-        self.bar = tqdm(total=cfg.episodes, unit="ep", disable=not cfg.progress, dynamic_ncols=True,
+        # the bar counts episodes, or env steps where the step budget can end the run first
+        self.by_steps = cfg.steps < cfg.episodes * cfg.max_steps
+        self.bar = tqdm(total=cfg.steps if self.by_steps else cfg.episodes, unit="step" if self.by_steps else "ep",
+                        disable=not cfg.progress, dynamic_ncols=True, unit_scale=self.by_steps,
                         desc=f"{variant_name(cfg)} env {cfg.env} seed {cfg.seed}")
 
     def step(self, info, n):
@@ -849,7 +878,9 @@ class RunLog:
             self.rows.append(row)
             if self.file:
                 self.writer.writerow(row)
-        if len(done):
+        if self.by_steps:
+            self.bar.update(min(n, self.cfg.steps - self.bar.n))
+        elif len(done):
             self.bar.update(min(len(done), self.cfg.episodes - self.bar.n))
         now = time.time()
         if now - self.last_post > 1.0 and self.rows:
@@ -867,6 +898,14 @@ class RunLog:
         elif self.cfg.seconds and now - self.t0 >= self.cfg.seconds:
             self.stop_reason = "seconds"
         return self.stop_reason is not None
+
+    def budget_used(self):
+        """The share of the budget used so far: of whichever of episodes, env steps and
+        seconds is nearest its end."""
+        used = [len(self.rows) / self.cfg.episodes, self.env_steps / self.cfg.steps]
+        if self.cfg.seconds:
+            used.append((time.time() - self.t0) / self.cfg.seconds)
+        return min(1.0, max(used))
 
     def checkpoint(self, actor):
         """Between updates: the deterministic evaluation every cfg.eval_every env steps
@@ -989,20 +1028,25 @@ def write_json(path, obj):
 
 
 def seed_everything(cfg):
-    """One seed for every random source: torch, numpy (noise, minibatches, replay
-    sampling and random actions come from the returned generator), the env (seeded by
-    its factory). torch runs on cfg.threads threads."""
+    """One seed for every random source, each with a stream of its own (numpy's
+    SeedSequence spawns them, so the env's start jitter and the trainer's noise share
+    no bits): torch's generator (network initialisation), the env (the returned env
+    seed, for its factory and its reset) and the trainer's numpy generator (action and
+    OU noise, minibatch order, replay sampling, DDPG's random actions). torch runs on
+    cfg.threads threads. Returns (the trainer's generator, the env seed)."""
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
-    return np.random.default_rng(cfg.seed)
+    env_stream, trainer_stream = np.random.SeedSequence(cfg.seed).spawn(2)
+    return np.random.default_rng(trainer_stream), int(env_stream.generate_state(1)[0])
 
 
-def train(cfg, out=None, env_fn=None, evaluation=True):
+def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     """Train one run, evaluate it, and with out write its run record. env_fn(num_envs,
     seed, evaluation) builds the envs (default: make_env on cfg). The record is written
     into a hidden temporary directory beside out and renamed to out at the very end, so
     a run cut off midway leaves nothing that looks finished. Returns a dict with the
-    curve rows, the evaluation (None with evaluation=False, for bench) and the meta data."""
+    curve rows, the evaluation (None with evaluation=False, for bench) and the meta data.
+    announce: say on stderr which budget will end the run, once the envs are built."""
     cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")   # DDPG explores with OU noise
     if cfg.variant not in ("", "custom") and cfg.variant != variant_name(cfg):
         fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[name], ...))")
@@ -1015,18 +1059,20 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
     provenance = dict(git_commit=git_commit(), source_sha256=source_hashes())   # of the code that runs
     # seeding, device, envs
-    rng = seed_everything(cfg)
+    rng, env_seed = seed_everything(cfg)
     device = torch.device(cfg.device)
-    envs = env_fn(cfg.num_envs, cfg.seed, False)
+    envs = env_fn(cfg.num_envs, env_seed, False)
     if final is not None:
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
     eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
     evaluator = lambda actor: evaluate(actor, eval_env, cfg.eval_seed, device)
     log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None)
+    if announce:
+        print(f"ippo.py train: {budget_text(cfg)}", file=sys.stderr, flush=True)
     t0 = time.time()
     try:
-        nets = (train_ddpg if cfg.algo == "ddpg" else train_ppo)(cfg, envs, log, rng, device)
+        nets = (train_ddpg if cfg.algo == "ddpg" else train_ppo)(cfg, envs, log, rng, device, env_seed)
     finally:
         log.close()
     wall = time.time() - t0
@@ -1065,6 +1111,9 @@ def train(cfg, out=None, env_fn=None, evaluation=True):
 # (env.py's sigma was 0.5 before --sigma-over; goal_local was 0 before --goal-local existed;
 # its offset had the z part before --goal-local-z).
 UNRECORDED = {"sigma_over": 0.5, "goal_local": 0.0, "goal_local_z": True}
+# Values that a record names by an older name: before the recomputed OU likelihood existed,
+# "conditional" was the likelihood with n_{t-1} as stored while acting.
+RENAMED = {("ou_likelihood", "conditional"): "stored"}
 
 
 def recorded_config(d):
@@ -1077,7 +1126,8 @@ def recorded_config(d):
         overrides = dict(json.loads(d.get("env_kwargs") or "{}"))
     except (ValueError, TypeError):   # not a JSON object: train refuses it, and eval's env says so in one line
         overrides = {}
-    return Config(**{k: v for k, v in {**UNRECORDED, **overrides, **d}.items() if k in names})
+    merged = {k: RENAMED.get((k, v), v) for k, v in {**UNRECORDED, **overrides, **d}.items() if k in names}
+    return Config(**merged)
 
 
 def load_run(run):
@@ -1862,7 +1912,20 @@ def config_from_args(args):
             given[k] = v
     if given.get("algo") == "ddpg":
         given["ou"] = True   # DDPG explores with OU noise (the original DDPG choice)
+    if ("steps" in given or "seconds" in given) and "episodes" not in given:
+        given["episodes"] = NO_EPISODE_BUDGET   # asked for steps or seconds: they end the run, not 4,100 episodes
     return Config(**given)
+
+
+NO_EPISODE_BUDGET = 10 ** 9
+
+
+def budget_text(cfg):
+    """The budgets that can end a run, in words."""
+    parts = ([f"{cfg.episodes:,} episodes"] if cfg.episodes < NO_EPISODE_BUDGET else []) + [f"{cfg.steps:,} env steps"]
+    parts += [f"{cfg.seconds:g} s"] if cfg.seconds else []
+    return "budget: " + (parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " or " + parts[-1]
+                         + ", whichever ends first")
 
 
 def main(argv=None):
@@ -1903,7 +1966,7 @@ def main(argv=None):
     b.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="variants to time")
     args = p.parse_args(argv)
     if args.cmd == "train":
-        r = train(config_from_args(args), out=args.out)
+        r = train(config_from_args(args), out=args.out, announce=True)
         print(summary_line(asdict(r["cfg"]), r["eval"]))
     elif args.cmd == "eval":
         eval_run(args.run, args.map_seed, args.episodes, args.save)
