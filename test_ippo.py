@@ -24,6 +24,9 @@ import ippo
 from env import AmphibiousEnv, Map, make_map, plan_energy_optimal
 
 HERE = Path(__file__).resolve().parent
+# The end-to-end runs (real training, a minute and a half for the smoke profile); `FAST=1 python -m pytest -q`
+# leaves them out: the fast suite, which .ci/mutants.py runs against each of its one-line bugs.
+end_to_end = pytest.mark.skipif(os.environ.get("FAST") == "1", reason="an end-to-end run (FAST=1 skips it)")
 
 # --------------------------------------------------------------------------------------
 # Part 1: env.py
@@ -298,6 +301,60 @@ def test_autoreset_keeps_the_final_observation_and_totals():
     assert info["episode"]["steps"].tolist() == [0, 0]
 
 
+def test_first_step_after_an_autoreset_pays_what_a_fresh_episode_pays():
+    """An episode truncated just after the hop (potential 50, last action a climb or a drive) restarts before the
+    wall: its first step then earns exactly what the first step of a fresh env earns, with the traversal
+    potential and the previous action (the smoothness term's a_{t-1} = 0) of the new episode, not the old one's."""
+    probe = AmphibiousEnv(WALL, num_envs=1)
+    for k in range(200):
+        _, _, _, _, info = probe.step(hop(probe.pos[0], k)[None])
+        if info["position"][0, 0] > 20.6:
+            break
+    e = AmphibiousEnv(WALL, num_envs=1, max_steps=k + 2)
+    for t in range(k + 2):
+        last = hop(e.pos[0], t)
+        _, _, _, trunc, info = e.step(last[None])
+    assert trunc[0] and info["final"]["position"][0, 0] > 20.5           # ended past the wall
+    assert env.traversal_potential(WALL, info["final"]["position"], e.cfg)[0] == pytest.approx(50.0)
+    a = np.array([[0.0, 0.6, 0.0]])                                       # unlike the last action
+    assert not np.allclose(a[0], last)
+    _, r_after, *_ = e.step(a)
+    _, r_fresh, *_ = AmphibiousEnv(WALL, num_envs=1, max_steps=k + 2).step(a)
+    assert r_after[0] == pytest.approx(r_fresh[0], abs=1e-9)
+    assert r_fresh[0] == pytest.approx(-0.1 - 0.1 * 0.36 + (40.0 - math.hypot(40.0, 0.6)), abs=1e-9)  # Eq. 13, 14, 10
+
+
+def test_the_traversal_term_keeps_the_crossing_at_termination():
+    """Phi is not zeroed at a terminal state: with gamma = 1 the traversal terms of an episode add up to
+    Phi(s_T) - Phi(s_0), so a crash just after the hop keeps the wall's beta = 50 (the return with beta = 50
+    minus the one with beta = 0 on the same flight), and a crash into the wall at 1.2 m keeps the bell's
+    50 exp(-(1.2 - 2)^2 / sigma) (sigma = 0.5 m^2, env.py's default)."""
+    m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5], [23, 0, 0, 24, 50, 3]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
+
+    def crash_after(p, t):   # hop at h_obs = 2 m and fly on into the box at x = 23
+        if p[0] < 18.0:
+            return np.array([1.0, 0, 0])
+        return np.array([0, 0, climb_to(p, 2.0)]) if p[2] < 2.0 and p[0] < 21 else np.array([1.0, 0, 0])
+
+    def crash_into(p, t):    # climb to 1.2 m in front of the 1.5 m wall, then fly into it
+        if p[0] < 18.0:
+            return np.array([1.0, 0, 0])
+        return np.array([0, 0, climb_to(p, 1.2)]) if p[2] < 1.2 else np.array([1.0, 0, 0])
+
+    def episode(policy, beta):
+        e = AmphibiousEnv(m, num_envs=1, gamma=1.0, beta=beta)
+        for t in range(300):
+            _, _, _, _, info = e.step(policy(e.pos[0], t)[None])
+            if info["done"][0]:
+                return info["final"]
+        raise AssertionError("episode did not end")
+
+    for policy, end_x, phi_end in ((crash_after, 23.0, 50.0), (crash_into, 20.0, 50.0 * math.exp(-0.64 / 0.5))):
+        with_term, without = episode(policy, 50.0), episode(policy, 0.0)
+        assert with_term["collision"][0] and with_term["position"][0, 0] == pytest.approx(end_x, abs=0.01)
+        assert with_term["return"][0] - without["return"][0] == pytest.approx(phi_end, abs=0.01)
+
+
 def test_episode_totals_add_up_the_steps():
     e = AmphibiousEnv(3, num_envs=4, seed=3)
     rng = np.random.default_rng(0)
@@ -447,6 +504,104 @@ def tiny_env_fn(cfg, m, **kw):
     return env_fn
 
 
+class StubEnv:
+    """The trainer's env interface with observations that encode (env, episode, step): obs = (i / num_envs,
+    episode of env i, step in it, 1), independent of the actions. Env i's episodes last lengths[i % len] steps; even episodes
+    end terminated, odd ones truncated (the time limit). The reward is the first action component (reward=
+    "action") or 100 i + 10 episode + step (reward="code")."""
+    obs_dim, act_dim = 4, 3
+
+    def __init__(self, num_envs, lengths=(8,), reward="action", truncate_odd=True):
+        self.num_envs, self.reward, self.truncate_odd = num_envs, reward, truncate_odd
+        self.lengths = np.resize(np.asarray(lengths), num_envs)
+
+    def observe(self):
+        i = np.arange(self.num_envs) / self.num_envs
+        return np.column_stack([i, self.episode, self.t, np.ones(self.num_envs)]).astype(np.float32)
+
+    def reset(self, seed=None):
+        self.t, self.episode, self.ret = np.zeros(self.num_envs, int), np.zeros(self.num_envs, int), np.zeros(self.num_envs)
+        return self.observe(), {}
+
+    def step(self, actions):
+        a = np.asarray(actions, float)
+        r = a[:, 0] if self.reward == "action" else 100.0 * np.arange(self.num_envs) + 10.0 * self.episode + self.t
+        self.t += 1
+        self.ret += r
+        end = self.t >= self.lengths
+        truncated = end & (self.episode % 2 == 1) & self.truncate_odd
+        terminated = end & ~truncated
+        final_obs = self.observe()
+        zeros = np.zeros(self.num_envs)
+        final = dict({k: zeros for k in ippo.METRICS}, position=np.zeros((self.num_envs, 3)),
+                     **{"return": self.ret.copy(), "steps": self.t.astype(float), "success": terminated})
+        self.t[end], self.ret[end] = 0, 0.0
+        self.episode[end] += 1
+        return self.observe(), r, terminated, truncated, dict(done=end, final_obs=final_obs, final=final)
+
+
+class CodeValue(torch.nn.Module):
+    """A critic with a known value: V(s) = 0.5 step + 0.1 episode - 0.6 (env / 3) of the stub's observation."""
+
+    def forward(self, obs):
+        return 0.5 * obs[..., 2] + 0.1 * obs[..., 1] - 0.6 * obs[..., 0]
+
+
+def stub_agent(cfg, envs, seed=0):
+    torch.manual_seed(seed)
+    return ippo.PPOAgent(cfg, envs, np.random.default_rng(seed), torch.device("cpu"), env_seed=seed)
+
+
+def test_rollout_feeds_gae_the_episodes_as_they_happened():
+    """Three stub envs with episodes of 4, 5 and 6 steps, terminated and truncated in turn, two rollouts of 11 steps
+    (episodes cross the rollout's end): the stored observations, episode starts, final observations of truncated
+    steps, rewards and the previous step's observation and action are those of the episodes, and GAE's
+    advantages equal a reference computed episode by episode from the encoded (env, episode, step)."""
+    cfg = ippo.Config(num_envs=3, rollout=11, gamma=0.9, gae_lambda=0.8, reward_scale=0.01, progress=False)
+    envs = StubEnv(3, lengths=(4, 5, 6), reward="code")
+    agent = stub_agent(cfg, envs)
+    agent.critic = CodeValue()
+    V = lambda env_i, ep, step: 0.5 * step + 0.1 * ep - 0.2 * env_i
+    for k in range(2):
+        buf = agent.rollout(ippo.RunLog(cfg))
+        out = agent.advantages(buf)
+        for i, L in enumerate((4, 5, 6)):
+            for t in range(11):
+                n = 11 * k + t                                  # the env's step count since reset
+                ep, step = n // L, n % L
+                code = lambda ep, step: pytest.approx([i / 3, ep, step])
+                assert buf["obs"][t, i, :3].tolist() == code(ep, step)
+                assert buf["start"][t, i] == (step == 0)
+                assert buf["reward"][t, i] == pytest.approx(0.01 * (100 * i + 10 * ep + step))
+                assert buf["terminated"][t, i] == (step == L - 1 and ep % 2 == 0)
+                assert buf["truncated"][t, i] == (step == L - 1 and ep % 2 == 1)
+                if buf["truncated"][t, i]:
+                    assert buf["final_obs"][t, i, :3].tolist() == code(ep, L)
+                if n > 0:                                       # the step before, across the rollouts' seam too
+                    assert buf["prev_obs"][t, i, :3].tolist() == code((n - 1) // L, (n - 1) % L)
+                    prev_act = buf["act"][t - 1, i] if t else last_act[i]
+                    np.testing.assert_array_equal(buf["prev_act"][t, i], prev_act)
+                # the reference: the TD errors of this episode's remaining steps within the rollout (an episode
+                # that runs on past the rollout's end bootstraps with V of its next state)
+                adv, weight = 0.0, 1.0
+                for u in range(t, 11):
+                    m = 11 * k + u
+                    e2, s2 = m // L, m % L
+                    if e2 != ep:
+                        break
+                    if s2 == L - 1:                             # the episode's last step
+                        nxt = 0.0 if ep % 2 == 0 else V(i, ep, L)
+                    else:
+                        nxt = V(i, ep, s2 + 1)
+                    delta = 0.01 * (100 * i + 10 * ep + s2) + 0.9 * nxt - V(i, ep, s2)
+                    adv += weight * delta
+                    weight *= 0.9 * 0.8
+                    if s2 == L - 1:
+                        break
+                assert out["adv"][t, i].item() == pytest.approx(adv, abs=1e-5), (k, i, t)
+        last_act = buf["act"][-1].copy()
+
+
 # -- GAE (Eq. 5's advantage) and the loss of Eq. 4-7 ----------------------------------
 def test_gae_matches_hand_unrolled_sum_with_termination_and_truncation():
     g, lam = 0.9, 0.8
@@ -528,6 +683,64 @@ def test_gru_replay_logp_equals_acting_logp_with_episode_starts_inside_chunks(li
     assert worst_no_reset > 1e-2   # the check is sharp: forgetting the resets is caught
 
 
+def test_rollout_ou_draws_restart_at_episode_starts_and_the_logp_conditions_on_the_previous_draw():
+    """The draws n_t = (a_t - mean(s_t)) / std(s_t) of a PPO rollout with OU noise (theta 0.3, rho 0.7) on stub
+    episodes of 5-9 steps: unit variance, lag-1 correlation rho within an episode and 0 across an episode start
+    (the noise restarts), and each recorded log-prob is the law of a_t given the previous draw n_{t-1}."""
+    cfg = ippo.Config(ou=True, ou_theta=0.3, num_envs=256, rollout=64, progress=False)
+    envs = StubEnv(256, lengths=(5, 6, 7, 9))
+    agent = stub_agent(cfg, envs)
+    buf = agent.rollout(ippo.RunLog(cfg))
+    with torch.no_grad():
+        mean, std, _ = agent.actor(torch.as_tensor(buf["obs"]))
+        n = ((torch.as_tensor(buf["act"]) - mean) / std).numpy()
+        m, sd = ippo.ou_conditional(mean[1:], std[1:], torch.as_tensor(n[:-1]), torch.as_tensor(buf["start"][1:]), 0.7)
+        logp = ippo.gaussian_logp(torch.as_tensor(buf["act"][1:]), m, sd).numpy()
+    np.testing.assert_allclose(buf["logp"][1:], logp, atol=1e-4)
+    start = buf["start"][1:] > 0
+    corr = lambda sel: np.corrcoef(n[1:][sel].ravel(), n[:-1][sel].ravel())[0, 1]
+    assert n.var() == pytest.approx(1.0, abs=0.03)
+    assert corr(~start) == pytest.approx(0.7, abs=0.02)
+    assert abs(corr(start)) < 0.05
+    np.testing.assert_allclose(buf["n_prev"][1:][~start], n[:-1][~start], atol=1e-4)
+
+
+def ou_surrogate_gradient(likelihood, gru, T=8, N=4096, rounds=1):
+    """The toy where the answer is known: stub episodes of T steps whose states ignore the actions, reward
+    r_t = a_t[0], OU noise with rho = 0.5, a critic that says 0, gamma = lambda = 1 (advantages are the rewards
+    to go). J = E sum_t a_t[0] = sum_t mean_t[0], so dJ/db = T exactly for the bias b of the mean head's first
+    output. Returns T x d(surrogate of Eq. 5)/db at ratio 1, the policy-gradient estimate, over N x rounds
+    episodes (the GRU replays chunks of T / 2 steps, so every second chunk starts mid-episode)."""
+    cfg = ippo.Config(ou=True, gru=gru, ou_theta=0.5, num_envs=N, rollout=T, chunk=T // 2, minibatch=T * N,
+                      gamma=1.0, gae_lambda=1.0, reward_scale=1.0, norm_adv=False, ou_likelihood=likelihood,
+                      episodes=10 ** 9, progress=False)
+    agent = stub_agent(cfg, StubEnv(N, lengths=(T,), truncate_odd=False))
+    with torch.no_grad():
+        agent.critic.net[-1].weight.zero_()
+        agent.critic.net[-1].bias.zero_()
+    b, estimates = agent.actor.mean_head[2].bias, []
+    for _ in range(rounds):
+        mb = next(agent.minibatches(agent.advantages(agent.rollout(ippo.RunLog(cfg)))))
+        logp, entropy, value = agent.evaluate_actions(mb)
+        loss, _ = ippo.ppo_loss(logp, mb["logp"].reshape(-1), mb["adv"].reshape(-1), value,
+                                mb["v_target"].reshape(-1), entropy, 0.2, 0.0, 0.0)
+        estimates.append(T * torch.autograd.grad(-loss, b)[0][0].item())
+    return float(np.mean(estimates))
+
+
+@pytest.mark.parametrize("gru", [False, True])
+def test_ou_policy_gradient_is_unbiased_with_the_recomputed_draw(gru):
+    """The policy gradient on the toy of ou_surrogate_gradient is T = 8 with n_{t-1} recomputed by the networks
+    (the default), and sum_t sum_{k < T - t} rho^k = 14.01 with the draw stored at acting time: that form scores
+    each step's innovation alone and overcounts the noise's correlation with the rewards to come. One estimate
+    from 4,096 episodes spreads by 0.08 (12 seeds of the feed-forward policy: 7.78-8.05, mean 7.93); the
+    tolerance is 0.4."""
+    rho, T = 0.5, 8
+    biased = sum(rho ** k for t in range(T) for k in range(T - t))
+    assert ou_surrogate_gradient("recomputed", gru) == pytest.approx(T, abs=0.4)
+    assert ou_surrogate_gradient("stored", gru) == pytest.approx(biased, abs=0.4)
+
+
 def test_conditional_ou_likelihood_is_the_law_of_the_correlated_draw():
     """With n_t = rho n_{t-1} + sqrt(1 - rho^2) eps, a = mean + std n_t has, given n_{t-1},
     the density N(mean + std rho n_{t-1}, std sqrt(1 - rho^2)); at an episode start N(mean, std)."""
@@ -566,6 +779,31 @@ def test_attention_value_batch_equals_one_sample_at_a_time():
         single = torch.stack([critic(x[i:i + 1])[0] for i in range(64)])
     assert batch.shape == (64,) and batch.std() > 1e-4
     assert torch.allclose(batch, single, atol=1e-6)
+
+
+def test_attention_is_multi_head_attention_with_a_residual_on_per_token_embeddings():
+    """Eq. 27-30 against torch.nn.MultiheadAttention with the critic's weights copied in (softmax over the keys,
+    1/sqrt(d_k) scale, heads side by side), and the whole value network against its hand composition: each
+    token's own embedding (a change of one ray moves only that ray's token), X + attention(X), the output MLP."""
+    torch.manual_seed(0)
+    cfg = ippo.Config(attn=True)
+    critic = ippo.Critic(21, cfg)
+    mha = torch.nn.MultiheadAttention(cfg.attn_dim, cfg.attn_heads, bias=False, batch_first=True)
+    with torch.no_grad():
+        mha.in_proj_weight.copy_(critic.w_qkv.weight)
+        mha.out_proj.weight.copy_(critic.w_o.weight)
+        X = torch.randn(5, critic.n_tok, cfg.attn_dim)
+        assert torch.allclose(critic.self_attention(X), mha(X, X, X, need_weights=False)[0], atol=1e-5)
+        obs = torch.rand(5, 21) * 2 - 1
+        tokens = lambda o: torch.relu(torch.nn.functional.linear(o, critic.embed.weight * critic.mask.T,
+                                                                 critic.embed.bias)).view(5, critic.n_tok, -1)
+        T0 = tokens(obs)
+        moved = obs.clone()
+        moved[:, 12] += 0.5                                   # the third LiDAR ray: token 3 + 2
+        changed = (tokens(moved) - T0).abs().amax((0, 2)) > 0
+        assert changed.tolist() == [i == 5 for i in range(critic.n_tok)]
+        want = critic.out((T0 + mha(T0, T0, T0, need_weights=False)[0]).flatten(1)).squeeze(-1)
+        assert torch.allclose(critic(obs), want, atol=1e-5)
 
 
 def test_soft_update_on_known_tensors():
@@ -615,6 +853,46 @@ def test_ddpg_update_trains_both_critics_on_the_targets_and_the_actor_on_the_fir
         assert all(torch.allclose(t, n) for t, n in zip(target.parameters(), net.parameters()))
 
 
+def test_ddpg_stores_each_episodes_own_next_state_bootstraps_truncation_and_restarts_its_noise(monkeypatch):
+    """DDPG on stub episodes of 5-7 steps (odd ones truncated) with its updates switched off, so mu stays the
+    initial actor: every stored s' is the next state of the same episode (the final one at an episode's end, not
+    the reset's), only termination is stored as terminal, the reward is scaled, and the OU noise a - mu(s) has
+    lag-1 correlation 1 - theta = 0.85 within an episode and none across an episode start."""
+    made = []
+
+    class Recording(ippo.ReplayBuffer):
+        def __init__(self, *args):
+            super().__init__(*args)
+            made.append(self)
+    monkeypatch.setattr(ippo, "ReplayBuffer", Recording)
+    monkeypatch.setattr(ippo, "ddpg_update", lambda *args: {})
+    N = 64
+    cfg = ippo.Config(**ippo.VARIANTS["DDPG"], num_envs=N, steps=N * 120, learning_starts=0, progress=False)
+    r = ippo.train(cfg, env_fn=lambda n, seed, evaluation: StubEnv(n, lengths=(5, 6, 7)), evaluation=False)
+    buf = made[0]
+    k = buf.n // N
+    obs, nxt, act = (x[:k * N].reshape(k, N, -1) for x in (buf.obs, buf.next_obs, buf.act))
+    term, rew = buf.term[:k * N].reshape(k, N), buf.rew[:k * N].reshape(k, N)
+    L = np.resize([5, 6, 7], N)
+    step, ep = obs[..., 2], obs[..., 1]
+    np.testing.assert_array_equal(step, np.arange(k)[:, None] % L)
+    np.testing.assert_array_equal(nxt[..., 2], step + 1)                 # s' of the same episode ...
+    np.testing.assert_array_equal(nxt[..., 1], ep)                       # ... also at its last step
+    last = step == L - 1
+    np.testing.assert_array_equal(term, last & (ep % 2 == 0))            # truncation is not terminal
+    np.testing.assert_allclose(rew, 0.01 * act[..., 0], rtol=1e-6)
+    actor = ippo.DDPGActor(4, 3, cfg.ddpg_hidden)
+    actor.load_state_dict(r["model"]["actor"])
+    with torch.no_grad():
+        x = act - actor(torch.as_tensor(obs)).numpy()
+    ok = (np.abs(act) < 0.999).all(-1)                                    # not clipped to [-1, 1]
+    pair = ok[1:] & ok[:-1]
+    corr = lambda sel: np.corrcoef(x[1:][sel].ravel(), x[:-1][sel].ravel())[0, 1]
+    start = step[1:] == 0
+    assert corr(pair & ~start) == pytest.approx(0.85, abs=0.03)
+    assert abs(corr(pair & start)) < 0.08
+
+
 def test_bellman_target_cuts_at_termination_and_takes_the_smaller_twin():
     """Two constant target critics, 3.0 and 5.0: y = r + gamma Q' with the smaller one (twin_q), r alone where
     the episode terminated; with one critic its own value."""
@@ -627,6 +905,7 @@ def test_bellman_target_cuts_at_termination_and_takes_the_smaller_twin():
 
 # -- whole runs ------------------------------------------------------------------------------
 @pytest.mark.parametrize("variant", ["IPPO", "DDPG"])
+@end_to_end
 def test_two_runs_with_one_seed_give_identical_curves(variant):
     steps = 2100 if variant == "IPPO" else 1200   # IPPO: one update, then acting with the updated policy
     cfg = ippo.Config(env=1, seed=3, steps=steps, eval_episodes=3, progress=False, learning_starts=400,
@@ -639,6 +918,19 @@ def test_two_runs_with_one_seed_give_identical_curves(variant):
     assert c["curve"] != a["curve"]
 
 
+def test_one_seed_gives_the_env_and_the_trainer_streams_of_their_own():
+    """seed_everything spawns two streams from one seed: the same seed gives the same pair, and the env's stream
+    is neither the trainer's nor numpy's default_rng(seed), so start jitter and action noise share no bits."""
+    rng, env_seed = ippo.seed_everything(ippo.Config(seed=3))
+    again, env_seed2 = ippo.seed_everything(ippo.Config(seed=3))
+    assert env_seed == env_seed2 and np.array_equal(rng.random(8), again.random(8))
+    env_draws = np.random.default_rng(env_seed).random(8)
+    assert not np.allclose(env_draws, ippo.seed_everything(ippo.Config(seed=3))[0].random(8))
+    assert not np.allclose(env_draws, np.random.default_rng(3).random(8))
+    assert ippo.seed_everything(ippo.Config(seed=4))[1] != env_seed
+
+
+@end_to_end
 def test_ppo_learns_tiny_open_map():
     """No obstacles, goal 10 m away on the ground: PPO reaches it in >= 80 % of the
     jittered evaluation episodes after 80k env steps (about 20 s)."""
@@ -649,6 +941,7 @@ def test_ppo_learns_tiny_open_map():
     assert r["eval"]["summary"]["mean_flight_length"] < 1.0
 
 
+@end_to_end
 def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     out = tmp_path / "run"
     cfg = ippo.Config(env=1, variant="", gru=True, steps=2048, rollout=64, eval_episodes=3, eval_every=1024,
@@ -757,6 +1050,7 @@ def test_a_record_older_than_goal_local_z_evaluates_as_trained(tmp_path, capsys)
     assert "identical to the stored eval.json" in capsys.readouterr().out
 
 
+@end_to_end
 def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, monkeypatch):
     commits = iter(["commit-at-start", "commit-at-end"])   # e.g. a commit landing while a long run trains
     monkeypatch.setattr(ippo, "git_commit", lambda: next(commits))
@@ -1053,6 +1347,7 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
             ippo.job_lines("smoke", None, tmp_path)
 
 
+@end_to_end
 def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_path):
     runs, out = tmp_path / "runs", tmp_path / "out"
     cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(runs), "--out", str(out),

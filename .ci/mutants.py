@@ -1,0 +1,156 @@
+"""The test suite against plausible one-line bugs: `python .ci/mutants.py [-k WORD] [--jobs N]`.
+
+Each mutant below is one edit of env.py or ippo.py (an exact line fragment and its
+replacement) that RL code is known to get wrong. For each, a copy of the kit gets the edit
+and the fast suite (`FAST=1 python -m pytest -x -q`) runs on it: a mutant is caught when
+some test fails. The README's test section lists what this prints. Exit status 1 if any
+mutant survives, or if a fragment no longer occurs exactly once (the code moved on: mend
+the table)."""
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent.parent
+
+MUTANTS = [   # (kind of bug, file, fragment, replacement)
+    # -- the reward (Eq. 10-17) and the episode bookkeeping of env.py
+    ("Eq. 10 distance term with the wrong sign", "env.py", "eta * (D_prev - D)", "eta * (D - D_prev)"),
+    ("Eq. 11 altitude penalty without its threshold", "env.py", "np.maximum(0.0, z - delta)", "np.maximum(0.0, z)"),
+    ("Eq. 12 collision rewarded", "env.py", "return -mu * collided", "return mu * collided"),
+    ("Eq. 13 time penalty dropped", "env.py", "np.full(n, -k_time)", "np.full(n, 0.0)"),
+    ("Eq. 14 smoothness on the action, not its change", "env.py", "((a - a_prev) ** 2).sum(-1)", "(a ** 2).sum(-1)"),
+    ("Eq. 15 bell width multiplied, not divided", "env.py", "** 2 / cfg.sigma_over)", "** 2 * cfg.sigma_over)"),
+    ("Eq. 15 potential shaping without gamma", "env.py", "return cfg.gamma * phi - phi_prev", "return phi - phi_prev"),
+    ("Eq. 15 a wall counted as crossed at its near face", "env.py", "crossed = (along - m.wall_far) * m.wall_sign > 0",
+     "crossed = (along - m.wall_near) * m.wall_sign > 0"),
+    ("Eq. 16 goal reward dropped", "env.py", "return r_goal * success", "return 0.0 * success"),
+    ("Eq. 17 one term left out of the sum", "env.py", "+ smooth + r_over + r_terminal(success, c.r_goal))",
+     "+ r_over + r_terminal(success, c.r_goal))"),
+    ("traversal potential not reset at an episode start", "env.py",
+     "self.phi[idx] = traversal_potential(self.map, start, self.cfg)", "pass"),
+    ("previous action not reset at an episode start", "env.py",
+     "self.pos[idx], self.vel[idx], self.prev_a[idx] = start, 0.0, 0.0", "self.pos[idx], self.vel[idx] = start, 0.0"),
+    ("previous action never updated", "env.py", "self.D, self.prev_a = D, a", "self.D = D"),
+    ("distance to the goal never updated", "env.py", "self.D, self.prev_a = D, a", "self.prev_a = a"),
+    ("Eq. 1 energy: flight only if both ends fly", "env.py",
+     "flying = (np.asarray(p0)[..., 2] > flight_z) | (np.asarray(p1)[..., 2] > flight_z)",
+     "flying = (np.asarray(p0)[..., 2] > flight_z) & (np.asarray(p1)[..., 2] > flight_z)"),
+    ("ground and flight speed swapped", "env.py", "np.where(flying0, c.v_air, c.v_ground)", "np.where(flying0, c.v_ground, c.v_air)"),
+    ("no freeze after a mode change", "env.py", "np.where(switched, int(round(c.freeze_s / c.dt)),", "np.where(switched, 0,"),
+    ("time limit one step late", "env.py", 't["steps"] >= c.max_steps', 't["steps"] > c.max_steps'),
+    ("final observation replaced by the reset's", "env.py", "final_obs[idx] = both[n:]", "final_obs[idx] = both[:n][idx]"),
+    ("actions not scaled into the unit ball", "env.py", "return a / np.maximum(norm, 1.0)", "return a"),
+    ("a collision that still reaches the goal", "env.py", "success = ~collided & (D <= c.goal_radius)", "success = D <= c.goal_radius"),
+    # -- networks (Fig. 7, Eq. 21-24, Fig. 10, Eq. 27-30)
+    ("GRU reset gate not applied", "ippo.py", "h_cand = torch.tanh(xh + self.h_cand(r * h))", "h_cand = torch.tanh(xh + self.h_cand(h))"),
+    ("GRU replay does not zero the hidden state at episode starts", "ippo.py", "h = self.cell(xw[t], h * keep[t])",
+     "h = self.cell(xw[t], h)"),
+    ("attention softmax over the queries", "ippo.py", "/ math.sqrt(self.dk), -1)", "/ math.sqrt(self.dk), -2)"),
+    ("attention without the 1/sqrt(d_k) scale", "ippo.py", "Q @ K.transpose(-2, -1) / math.sqrt(self.dk)", "Q @ K.transpose(-2, -1)"),
+    ("attention without its residual connection", "ippo.py", "X = X + self.self_attention(X)", "X = self.self_attention(X)"),
+    ("attention tokens see every feature", "ippo.py", "W = self.embed.weight * self.mask.T", "W = self.embed.weight"),
+    ("log std not clamped", "ippo.py", "return mean, log_std.clamp(self.log_std_min, LOG_STD_MAX).exp()", "return mean, log_std.exp()"),
+    # -- OU noise (Eq. 25-26) and its likelihood
+    ("OU step pushes away from the mean", "ippo.py", "x + theta * (mu - x) * dt", "x + theta * (x - mu) * dt"),
+    ("OU stationary std off", "ippo.py", "sigma * math.sqrt(dt / (1.0 - (1.0 - theta * dt) ** 2))", "sigma * math.sqrt(dt)"),
+    ("PPO's OU noise not reset at episode ends", "ippo.py", "                self.noise.reset(done)\n", "                pass\n"),
+    ("rollout conditions on the current draw", "ippo.py", "ou_conditional(mean, std, self.n_prev, self.start, self.rho)",
+     "ou_conditional(mean, std, n, self.start, self.rho)"),
+    ("update uses the stored draw (the biased gradient)", "ippo.py",
+     "n_prev = (mb[\"prev_act\"] - prev_mean) / prev_std if recompute else mb[\"n_prev\"]",
+     "n_prev = (mb[\"prev_act\"] - prev_mean.detach()) / prev_std.detach() if recompute else mb[\"n_prev\"]"),
+    ("GRU replay of the previous step from the chunk's own state", "ippo.py",
+     "torch.cat([mb[\"prev_obs\"][:1], mb[\"obs\"]]), mb[\"h_prev\"],", "torch.cat([mb[\"prev_obs\"][:1], mb[\"obs\"]]), mb[\"h0\"],"),
+    ("conditional law without the fresh draw at episode starts", "ippo.py",
+     "return (mean + (1 - fresh) * std * rho * n_prev,", "return (mean + std * rho * n_prev,"),
+    ("previous action not carried to the next step", "ippo.py", "self.prev[\"act\"] = buf[\"act\"][t].copy()",
+     "self.prev[\"act\"] = buf[\"act\"][0].copy()"),
+    # -- PPO: rollout, GAE (Eq. 5-6), the loss (Eq. 4-7)
+    ("GRU state not zeroed at episode starts while acting", "ippo.py",
+     "self.h = self.h * torch.as_tensor(1.0 - self.start, device=dev).unsqueeze(-1)", "pass"),
+    ("episode starts flagged only after termination", "ippo.py", "self.start = done.astype(np.float32)",
+     "self.start = term.astype(np.float32)"),
+    ("truncation bootstrapped from the reset's observation", "ippo.py",
+     "buf[\"final_obs\"][t, trunc] = info[\"final_obs\"][trunc]", "buf[\"final_obs\"][t, trunc] = self.obs[trunc]"),
+    ("GAE treats truncation as termination", "ippo.py", "next_value = np.where(truncated[t], final_values[t], next_value)",
+     "next_value = np.where(truncated[t], 0.0, next_value)"),
+    ("GAE runs on across episode ends", "ippo.py", "running = delta + gamma * lam * (1.0 - (terminated[t] | truncated[t])) * running",
+     "running = delta + gamma * lam * (1.0 - terminated[t]) * running"),
+    ("GAE without lambda", "ippo.py", "running = delta + gamma * lam *", "running = delta + gamma *"),
+    ("value target without the values", "ippo.py", "return adv, adv + values", "return adv, adv"),
+    ("clipped objective takes the max", "ippo.py", "l_clip = torch.min(ratio * adv,", "l_clip = torch.max(ratio * adv,"),
+    ("ratio inverted", "ippo.py", "ratio = (logp - old_logp).exp()", "ratio = (old_logp - logp).exp()"),
+    ("entropy bonus with the wrong sign", "ippo.py", "loss = -l_clip + c1 * l_value - c2 * s", "loss = -l_clip + c1 * l_value + c2 * s"),
+    ("Gaussian log-prob without the log std", "ippo.py", "(-0.5 * ((a - mean) / std) ** 2 - std.log() - 0.5",
+     "(-0.5 * ((a - mean) / std) ** 2 - 0.5"),
+    ("GRU chunks start from the wrong stored state", "ippo.py",
+     "h0, h_prev = buf[\"hidden\"][::L].reshape(C, -1), buf[\"prev_hidden\"][::L].reshape(C, -1)",
+     "h0, h_prev = buf[\"prev_hidden\"][::L].reshape(C, -1), buf[\"prev_hidden\"][::L].reshape(C, -1)"),
+    ("learning-rate anneal over the step cap only", "ippo.py", "frac = max(0.0, 1.0 - log.budget_used())",
+     "frac = max(0.0, 1.0 - log.env_steps / cfg.steps)"),
+    # -- DDPG
+    ("DDPG stores the reset observation as s'", "ippo.py", "buffer.add(obs, a, reward * cfg.reward_scale, info[\"final_obs\"], term)",
+     "buffer.add(obs, a, reward * cfg.reward_scale, next_obs, term)"),
+    ("DDPG cuts the bootstrap at truncation", "ippo.py", "buffer.add(obs, a, reward * cfg.reward_scale, info[\"final_obs\"], term)",
+     "buffer.add(obs, a, reward * cfg.reward_scale, info[\"final_obs\"], term | trunc)"),
+    ("DDPG's noise never reset", "ippo.py", "        noise.reset(info[\"done\"])\n", "        pass\n"),
+    ("Bellman target bootstraps through termination", "ippo.py", "return r + gamma * (1.0 - term) *", "return r + gamma *"),
+    ("twin critics: the larger target", "ippo.py", "for q in critics_t]).min(0).values", "for q in critics_t]).max(0).values"),
+    ("actor trained on the stored action", "ippo.py", "a_loss = -critics[0](s, actor(s)).mean()", "a_loss = -critics[0](s, a).mean()"),
+    ("soft update towards the target", "ippo.py", "list(target.parameters()), list(source.parameters()), tau)",
+     "list(target.parameters()), list(source.parameters()), 1 - tau)"),
+    # -- seeding and evaluation
+    ("env and trainer on one stream", "ippo.py", "return np.random.default_rng(trainer_stream), int(env_stream.generate_state(1)[0])",
+     "return np.random.default_rng(cfg.seed), cfg.seed"),
+    ("evaluation acts on a sample, not the mean", "ippo.py", "        mean, _, h = actor(obs, h)\n        return mean, h",
+     "        mean, std, h = actor(obs, h)\n        return mean + std * torch.randn_like(std), h"),
+]
+
+
+def run(mutant, timeout, tree=HERE):
+    """Apply one mutant to a copy of the kit in tree and run the fast suite on it: (caught, seconds, failing test)."""
+    kind, name, old, new = mutant
+    with tempfile.TemporaryDirectory(prefix="mutant-") as tmp:
+        for f in ("env.py", "ippo.py", "test_ippo.py"):
+            shutil.copy2(Path(tree) / f, Path(tmp) / f)
+        text = (Path(tmp) / name).read_text()
+        if text.count(old) != 1:
+            return None, 0.0, f"fragment occurs {text.count(old)} times in {name}"
+        (Path(tmp) / name).write_text(text.replace(old, new))
+        t0 = time.time()
+        try:
+            p = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "test_ippo.py"],
+                               cwd=tmp, capture_output=True, text=True, timeout=timeout,
+                               env=dict(os.environ, FAST="1"))
+        except subprocess.TimeoutExpired:
+            return True, timeout, "timed out (counted as caught)"
+        failed = next((line.split()[1] for line in p.stdout.splitlines() if line.startswith("FAILED")), "")
+        return p.returncode != 0, time.time() - t0, failed.split("::")[-1]
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("-k", default="", help="only the mutants whose kind contains this word")
+    p.add_argument("--jobs", type=int, default=1, help="mutants tested side by side")
+    p.add_argument("--timeout", type=float, default=600.0, help="seconds per mutant")
+    p.add_argument("--tree", default=HERE, help="the folder with env.py, ippo.py and test_ippo.py [default: the kit's]")
+    args = p.parse_args()
+    todo = [m for m in MUTANTS if args.k.lower() in m[0].lower()]
+    bad = 0
+    with ThreadPoolExecutor(args.jobs) as pool:
+        for m, (caught, secs, test) in zip(todo, pool.map(lambda m: run(m, args.timeout, args.tree), todo)):
+            verdict = "caught" if caught else "MOVED" if caught is None else "SURVIVED"
+            bad += not caught
+            print(f"{verdict:8} {secs:5.0f} s  {m[1]:8} {m[0]}" + (f"  ({test})" if test else ""), flush=True)
+    print(f"{len(todo) - bad} of {len(todo)} mutants caught")
+    sys.exit(1 if bad else 0)
+
+
+if __name__ == "__main__":
+    main()
