@@ -334,6 +334,10 @@ def make_map(env_id, seed=None, wall_heights=None):
     heights = spec["wall_heights"] if wall_heights is None else tuple(wall_heights)
     if len(heights) != len(spec["wall_heights"]):
         raise ValueError(f"make_map: env {env_id} has {len(spec['wall_heights'])} cross-map walls")
+    if not all(0 < h < MAP_SIZE[2] for h in heights):
+        raise ValueError(f"make_map: each cross-map wall height must lie in (0, {MAP_SIZE[2]:g}) m, got {list(heights)}")
+    if seed is not None and not (isinstance(seed, (int, np.integer)) and seed >= 0):
+        raise ValueError(f"make_map: the map seed must be an integer >= 0, got {seed!r}")
     rng = np.random.default_rng(spec["seed"] if seed is None else seed + 7919 * env_id)
     X, Y = MAP_SIZE[:2]
     # Cross-map walls: thin in x, spanning the whole map in y, so every route from start
@@ -410,6 +414,11 @@ def traversal_potential(m, pos, cfg):
 def r_traversal(m, pos, phi_prev, cfg):
     """Eq. 15. "literal": beta * L_obstacle * bell every step (can be farmed by hovering);
     "potential": gamma * Phi(s') - Phi(s) (Ng et al. 1999), worth beta once per wall.
+    Phi is not zeroed at a terminal state, so an episode's terms add up (discounted) to
+    gamma^T Phi(s_T) - Phi(s_0): it keeps beta for each wall crossed, and the bell's value
+    at its last state, however it ends (the goal, a crash or the time limit). That is not
+    Ng et al.'s policy invariance (which needs Phi = 0 at terminal states): a crash just
+    after a crossing keeps the crossing's beta.
     Returns the reward, Phi(s') and whether L_obstacle = 1 for some wall."""
     crossed, bell, near = traversal_bell(m, pos, cfg)
     phi = cfg.beta * (crossed + bell).sum(-1)

@@ -168,6 +168,30 @@ class Config:
     progress: bool = run_arg(True, "show a tqdm bar")
 
 
+# The range of every numeric field, checked by check_config and stated by --help: ">= 1" a
+# bound, "(0, 1]" an interval (round brackets leave the end out). Floats must be finite.
+VALID = dict(
+    seed=">= 0", episodes=">= 1", steps=">= 1", seconds=">= 0", max_steps=">= 1", explore_starts="[0, 1]",
+    explore_anywhere="[0, 1]", explore_air="[0, 1]", train_jitter=">= 0", wall_curriculum=">= 0",
+    curriculum_start="> 0", goal_scale=">= 0", goal_local=">= 0", alt_near_wall=">= 0", sigma_over="> 0",
+    gamma="(0, 1]", gae_lambda="[0, 1]", lr="> 0", clip_eps="(0, 1)", minibatch=">= 1", num_envs=">= 1",
+    rollout=">= 1", epochs=">= 1", vf_coef=">= 0", ent_coef=">= 0", max_grad_norm="> 0", reward_scale="> 0",
+    hidden=">= 1", head=">= 1", log_std_init=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]",
+    log_std_min=f"< {LOG_STD_MAX:g}", chunk=">= 1", attn_heads=">= 1", attn_dim=">= 1", ou_theta="> 0",
+    ou_sigma="> 0", ou_dt="> 0", ddpg_hidden=">= 1", buffer_size=">= 1", tau="(0, 1]", ddpg_ou_theta="> 0",
+    learning_starts=">= 0", updates_per_step=">= 1", eval_episodes=">= 1", eval_seed=">= 0", eval_jitter=">= 0",
+    eval_every=">= 0", unseen_maps=">= 0", threads=">= 1")
+
+
+def in_range(v, rule):
+    """Whether the number v satisfies a VALID rule (NaN satisfies none)."""
+    if rule[0] in "([":
+        lo, hi = (float(x) for x in rule[1:-1].split(","))
+        return (lo < v if rule[0] == "(" else lo <= v) and (v < hi if rule[-1] == ")" else v <= hi)
+    op, bound = rule.split()
+    return {">": v > float(bound), ">=": v >= float(bound), "<": v < float(bound)}[op]
+
+
 def table2_rows():
     """(name, default, source in the paper or None, help) of every hyper-parameter: the
     generated Table 2 with its "from the paper?" column (the env's reward coefficients
@@ -197,30 +221,44 @@ def fail(msg):
     raise SystemExit(f"ippo.py: error: {msg}")
 
 
+def flag(name):
+    return "--" + name.replace("_", "-")
+
+
 def check_config(cfg):
-    """Reject settings that cannot work, with a one-line message."""
+    """Reject settings that cannot work, with a one-line message that names the flag: each
+    field's type, its choices or its VALID range, then the rules that tie fields together."""
     for f in fields(Config):
-        ch = f.metadata["choices"]
-        if ch and getattr(cfg, f.name) not in ch:
-            fail(f"{f.name} must be one of {list(ch)}, got {getattr(cfg, f.name)!r}")
-    for name in ("episodes", "steps", "num_envs", "rollout", "epochs", "minibatch", "chunk",
-                 "eval_episodes", "threads", "hidden", "head", "attn_heads", "buffer_size"):
-        if getattr(cfg, name) < 1:
-            fail(f"{name} must be at least 1, got {getattr(cfg, name)}")
-    if not (0 < cfg.ou_theta * cfg.ou_dt < 2 and 0 < cfg.ddpg_ou_theta * cfg.ou_dt < 2):
-        fail(f"the OU process needs 0 < theta dt < 2, got theta {cfg.ou_theta}, {cfg.ddpg_ou_theta} and dt {cfg.ou_dt}")
-    if min(cfg.unseen_maps, cfg.eval_every, cfg.train_jitter, cfg.wall_curriculum) < 0:
-        fail(f"unseen_maps, eval_every, train_jitter and wall_curriculum must not be negative, got "
-             f"{cfg.unseen_maps}, {cfg.eval_every}, {cfg.train_jitter}, {cfg.wall_curriculum}")
-    if not cfg.log_std_min < LOG_STD_MAX:
-        fail(f"log_std_min must be below the log std's upper clamp {LOG_STD_MAX}, got {cfg.log_std_min}")
+        v, ch = getattr(cfg, f.name), f.metadata["choices"]
+        if ch and v not in ch:
+            fail(f"{flag(f.name)} must be one of {[c for c in ch if c not in ('', 'custom')]}, got {v!r}")
+        if type(f.default) in (bool, str) or ch:
+            if type(v) is not type(f.default):
+                fail(f"{flag(f.name)} must be a {type(f.default).__name__}, got {v!r}")
+            continue
+        number = (int,) if type(f.default) is int else (int, float)
+        if isinstance(v, bool) or not isinstance(v, number) or (isinstance(v, float) and not math.isfinite(v)):
+            fail(f"{flag(f.name)} must be a finite {type(f.default).__name__}, got {v!r}")
+        if not in_range(v, VALID[f.name]):
+            rule = VALID[f.name]
+            fail(f"{flag(f.name)} must be {'in ' * (rule[0] in '([')}{rule}, got {v!r}")
+    if not (cfg.ou_theta * cfg.ou_dt < 2 and cfg.ddpg_ou_theta * cfg.ou_dt < 2):
+        fail(f"the OU process needs theta dt < 2 (--ou-theta, --ddpg-ou-theta, --ou-dt), got theta {cfg.ou_theta}, "
+             f"{cfg.ddpg_ou_theta} and dt {cfg.ou_dt}")
+    if not cfg.log_std_min <= cfg.log_std_init:
+        fail(f"--log-std-init ({cfg.log_std_init}) must not be below --log-std-min ({cfg.log_std_min})")
     if cfg.wall_curriculum > cfg.steps:
-        fail(f"wall_curriculum ({cfg.wall_curriculum}) must end within the budget of steps ({cfg.steps}): "
+        fail(f"--wall-curriculum ({cfg.wall_curriculum}) must end within the budget of --steps ({cfg.steps}): "
              "else training ends on lower walls than the evaluation's")
-    if not cfg.sigma_over > 0:
-        fail(f"sigma_over must be a positive width in m^2, got {cfg.sigma_over}")
-    if not cfg.curriculum_start > 0:
-        fail(f"curriculum_start must be a positive height in m, got {cfg.curriculum_start}")
+    try:
+        heights = wall_heights(cfg)
+    except ValueError:
+        fail(f"--wall-heights must be heights in m separated by commas, e.g. 1.5,2, got {cfg.wall_heights!r}")
+    from env import PAPER_MAPS
+    n_walls = len(PAPER_MAPS[cfg.env]["wall_heights"])
+    if heights is not None and (len(heights) != n_walls or not all(0 < h < 20 and math.isfinite(h) for h in heights)):
+        fail(f"--wall-heights must give env {cfg.env}'s {n_walls} cross-map wall(s) a height in (0, 20) m each, "
+             f"got {cfg.wall_heights!r}")
     if cfg.goal_local_z and not cfg.goal_local:
         fail("--goal-local-z observes the z part of the --goal-local offset: it needs --goal-local > 0")
     if cfg.twin_q and cfg.algo != "ddpg":
@@ -228,16 +266,16 @@ def check_config(cfg):
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
         fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
     if cfg.gru and cfg.rollout % cfg.chunk:
-        fail(f"rollout ({cfg.rollout}) must be a multiple of chunk ({cfg.chunk}) with --gru")
+        fail(f"--rollout ({cfg.rollout}) must be a multiple of --chunk ({cfg.chunk}) with --gru")
     if cfg.attn_dim % cfg.attn_heads:
-        fail(f"attn_dim ({cfg.attn_dim}) must be a multiple of attn_heads ({cfg.attn_heads})")
+        fail(f"--attn-dim ({cfg.attn_dim}) must be a multiple of --attn-heads ({cfg.attn_heads})")
     if cfg.device == "cuda" and not torch.cuda.is_available():
         fail("--device cuda: no CUDA device here")
     try:
         kw = json.loads(cfg.env_kwargs or "{}")
         assert isinstance(kw, dict)
     except (ValueError, AssertionError):
-        fail(f"env_kwargs must be a JSON object, got {cfg.env_kwargs!r}")
+        fail(f"--env-kwargs must be a JSON object, got {cfg.env_kwargs!r}")
 
 
 def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
@@ -1062,10 +1100,10 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     rng, env_seed = seed_everything(cfg)
     device = torch.device(cfg.device)
     envs = env_fn(cfg.num_envs, env_seed, False)
-    if final is not None:
+    eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
+    if final is not None:   # only now, so that a failed start leaves nothing behind
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
-    eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
     evaluator = lambda actor: evaluate(actor, eval_env, cfg.eval_seed, device)
     log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None)
     if announce:
@@ -1149,6 +1187,33 @@ def load_run(run):
     return cfg, model, stored
 
 
+def run_kernels(run):
+    """The CPU kernels (torch's vector extension) a run was recorded with, or None."""
+    try:
+        return json.loads((Path(run) / "meta.json").read_text()).get("cpu_capability")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def compare_evaluations(new, stored, recorded_kernels, rtol=1e-5):
+    """How a re-evaluation compares with the stored eval.json: identical; or, on a machine
+    with other CPU kernels (whose floating-point sums differ in the last bits), equal within
+    rtol of every summary value; or different (the code or a library changed since)."""
+    here = torch.backends.cpu.get_cpu_capability()
+    if new == stored:
+        return "identical to the stored eval.json"
+    gaps = [abs(new["summary"][k] - v) / max(1.0, abs(v)) for k, v in stored["summary"].items()
+            if isinstance(v, (int, float)) and isinstance(new["summary"].get(k), (int, float))]
+    same_outcomes = [e["success"] for e in new["episodes"]] == [e["success"] for e in stored["episodes"]]
+    gap = max(gaps, default=0.0)
+    kernels = f"recorded with {recorded_kernels or 'unrecorded'} kernels, this machine has {here}"
+    if recorded_kernels != here and same_outcomes and gap <= rtol:
+        return f"matches the stored eval.json within floating-point tolerance (largest relative summary difference {gap:.2g}; {kernels})"
+    return (f"DIFFERS from the stored eval.json (largest relative summary difference {gap:.3g}; {kernels}"
+            + (": the code or a library changed since the run, meta.json has its commit and versions)"
+               if recorded_kernels == here else ")"))
+
+
 @torch.no_grad()
 def start_value(cfg, model, actor, env):
     """The trained critic's value of the evaluation's start states, in reward units (the
@@ -1169,9 +1234,33 @@ def start_value(cfg, model, actor, env):
     return torch.stack(values).min(0).values.numpy() / cfg.reward_scale
 
 
+def check_output_file(path, what, suffixes=None):
+    """Fail at once, before any work, if path cannot be written: a missing folder, a folder
+    in its place, or (with suffixes) a file type that cannot be written."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        fail(f"{what}: no folder {path.parent} to write {path.name} into")
+    if path.is_dir():
+        fail(f"{what}: {path} is a folder, not a file")
+    if suffixes and path.suffix.lower().lstrip(".") not in suffixes:
+        fail(f"{what}: cannot write a {path.suffix or 'suffix-less'} file ({path.name}): use one of "
+             + ", ".join("." + x for x in suffixes))
+
+
+def check_map_seed(map_seed, what):
+    if map_seed is not None and map_seed < 0:
+        fail(f"{what} --map-seed must be >= 0 (an unseen map), got {map_seed}")
+
+
+FIGURE_TYPES = ("png", "pdf", "svg")
+
+
 def eval_run(run, map_seed=None, episodes=None, save=None):
     """Re-evaluate a saved run: on its paper map (map_seed None) or an unseen map of the
     same generator. With the defaults it reproduces the stored eval.json exactly."""
+    check_map_seed(map_seed, "eval")
+    if save:
+        check_output_file(save, "eval --save")
     cfg, model, stored = load_run(run)
     if episodes is not None:
         cfg = replace(cfg, eval_episodes=episodes)
@@ -1192,13 +1281,7 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
     if save:
         write_json(save, ev)
     if stored is not None and map_seed is None and episodes in (None, len(stored["episodes"])):
-        new = json.loads(json.dumps(ev))
-        if new == stored:
-            print(f"{run}: identical to the stored eval.json")
-        else:   # e.g. env.py or torch changed since the run (meta.json has the commit and versions)
-            gap = max((abs(new["summary"][k] - v) for k, v in stored["summary"].items()
-                       if isinstance(v, (int, float)) and new["summary"].get(k) is not None), default=0.0)
-            print(f"{run}: DIFFERS from the stored eval.json (largest summary difference {gap:.3g})")
+        print(f"{run}: {compare_evaluations(json.loads(json.dumps(ev)), stored, run_kernels(run))}")
     try:
         assert "critic" in model, "model.pt has no critic"
         v = start_value(cfg, model, actor, env).mean()
@@ -1409,6 +1492,32 @@ COMPARISON = ["DDPG", "PPO", "IPPO"]
 # runs side by side on the 2-core machine (the paper grid's median, AVX512); only for the time
 # estimate. Slowest first: the order of a seed's runs.
 SPEED = {"DDPG": 2500, "IPPO": 3000, "PPO_ATTEN": 4400, "PPO_GRU": 4950, "PPO_OU": 9400, "PPO": 9700}
+BENCH_REFERENCE = {"PPO": 11157, "IPPO": 3247}   # `ippo.py bench` env-steps/s on SPEED's machine, the other core idle
+
+
+def machine_speed(runs, seconds=1.5):
+    """Env-steps/s of each variant's whole run on this machine, two runs side by side: the
+    median of the runs under runs finished on this host, else SPEED scaled by a short bench
+    here (PPO for the feed-forward variants and DDPG, IPPO for those with a GRU or attention)."""
+    measured = {}
+    for m in (json.loads(p.read_text()) for p in Path(runs).glob("*/meta.json")):
+        if m.get("hostname") == socket.gethostname() and m.get("env_steps", 0) > 10_000:
+            variant = m.get("command", "").split("--variant ")[-1].split()[0] if "--variant " in m.get("command", "") else None
+            if variant in SPEED:
+                measured.setdefault(variant, []).append(m["steps_per_second"])
+    if set(measured) >= set(SPEED):
+        return {v: float(np.median(x)) for v, x in measured.items()}
+    torch.optim.Adam([nn.Parameter(torch.zeros(1))])   # pay torch's one-off optimiser import before timing
+    factor = {}
+    for name, ref in BENCH_REFERENCE.items():
+        cfg = Config(env=3, episodes=NO_EPISODE_BUDGET, seconds=seconds, progress=False, **VARIANTS[name])
+        factor[name] = train(cfg, evaluation=False)["meta"]["steps_per_second"] / ref
+    return {v: float(np.median(measured[v])) if v in measured else
+            SPEED[v] * factor["IPPO" if v in ("IPPO", "PPO_GRU", "PPO_ATTEN") else "PPO"] for v in SPEED}
+
+
+def run_seconds(kw, speed):
+    return kw["steps"] / speed[kw["variant"]] + 5   # the speeds include the evaluations; 5 s start-up
 
 
 def grid(profile, seeds=None):
@@ -1440,10 +1549,11 @@ def stale_settings(run, kw):
     return [(k, then[k], v) for k, v in want.items() if k not in MACHINE and then[k] != v]
 
 
-def job_lines(profile, seeds, runs, jobs=2, everything=False):
+def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
     """One `ippo.py train` command per run not finished yet under runs (all with
-    everything=True), and a one-line plan with a time estimate on stderr. A finished run
-    trained with other settings stops it: counting it would mix two settings in one grid."""
+    everything=True), and a one-line plan with a time estimate on stderr, from this
+    machine's speed (machine_speed; with measure=False, SPEED's). A finished run trained
+    with other settings stops it: counting it would mix two settings in one grid."""
     lines, todo_s, planned = [], 0.0, grid(profile, seeds)
     done = {name for name, _ in planned if (Path(runs) / name / "meta.json").is_file()}
     stale = [(name, d) for name, kw in planned if name in done and (d := stale_settings(Path(runs) / name, kw))]
@@ -1453,15 +1563,66 @@ def job_lines(profile, seeds, runs, jobs=2, everything=False):
              f"profile's now ({name}: " + ", ".join(f"{k} {a!r}, now {b!r}" for k, a, b in diff[:3]) +
              (f" and {len(diff) - 3} more" if len(diff) > 3 else "") + "): move them away or pass another --runs folder")
     todo = [(name, kw) for name, kw in planned if everything or name not in done]
+    slow = sum(run_seconds(kw, SPEED) for _, kw in todo) > 120   # worth a few seconds of measuring
+    speed = machine_speed(runs) if measure and slow else SPEED
     for name, kw in todo:
         argv = [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
         argv += [x for k, v in kw.items() for x in ("--" + k.replace("_", "-"), str(v))] + ["--out", str(Path(runs) / name)]
         lines.append(shlex.join(argv))
-        todo_s += kw["steps"] / SPEED[kw["variant"]] + 5   # SPEED includes the evaluations; 5 s start-up
+        todo_s += run_seconds(kw, speed)
     total = len(planned)
     print(f"grid {profile}: {total} runs, {total - len(todo)} finished, {len(todo)} to do; "
-          f"estimated {todo_s / max(1, min(jobs, len(todo))) / 60:.0f} min with {jobs} parallel jobs", file=sys.stderr)
+          f"estimated {todo_s / max(1, min(jobs, len(todo))) / 60:.0f} min with {jobs} parallel jobs"
+          + (" (this machine's speed)" if speed is not SPEED else ""), file=sys.stderr)
     return lines
+
+
+def env_steps_so_far(run):
+    """Env steps of a run in training: the last row of the curve.csv in its hidden partial folder."""
+    for curve in Path(run).parent.glob(f".{Path(run).name}.partial-*/curve.csv"):
+        with open(curve, "rb") as f:
+            f.seek(max(0, curve.stat().st_size - 4096))
+            rows = f.read().decode(errors="replace").strip().splitlines()
+        try:
+            return int(rows[-1].split(",")[1])
+        except (IndexError, ValueError):   # no episode finished yet, or only the header
+            return 0
+    return 0
+
+
+def todo_runs(todo):
+    """The runs of a file of job_lines' commands: [(run folder, dict(variant, steps))]."""
+    runs = []
+    for line in Path(todo).read_text().splitlines():
+        argv = shlex.split(line)
+        arg = lambda name: argv[argv.index(name) + 1]
+        runs.append((Path(arg("--out")), dict(variant=arg("--variant"), steps=int(arg("--steps")))))
+    return runs
+
+
+def grid_status(runs, elapsed):
+    """One line on runs [(folder, kw)] in training for elapsed seconds: runs finished and
+    training, env steps, time elapsed and to go (the share of the work done so far, each
+    run weighted by its SPEED-estimated time, taken as the rate of what is left)."""
+    done = total = steps = finished = training = 0
+    for out, kw in runs:
+        k = kw["steps"] if (out / "meta.json").is_file() else min(kw["steps"], env_steps_so_far(out))
+        finished, training = finished + (k == kw["steps"]), training + (0 < k < kw["steps"])
+        cost = run_seconds(kw, SPEED)
+        done, total, steps = done + cost * k / kw["steps"], total + cost, steps + k
+    to_go = f"about {elapsed * (total - done) / done / 60:.0f} min to go" if done else "estimating"
+    return (f"grid: {finished} of {len(runs)} runs finished, {training} training; {steps / 1e6:.2f} of "
+            f"{sum(kw['steps'] for _, kw in runs) / 1e6:.2f} M env steps; {elapsed / 60:.1f} min elapsed, {to_go}")
+
+
+def watch(todo, every=60.0):
+    """Every `every` seconds a grid_status line, until every run of the todo file has finished."""
+    runs, t0 = todo_runs(todo), time.time()
+    while runs:
+        time.sleep(every)
+        print(grid_status(runs, time.time() - t0), flush=True)
+        if all((out / "meta.json").is_file() for out, _ in runs):
+            return
 
 
 # --------------------------------------------------------------------------------------
@@ -1499,9 +1660,18 @@ def load_grid(runs):
     """Every finished run directly under runs (meta.json, written last, marks one)."""
     recs = []
     for d in sorted(p.parent for p in Path(runs).glob("*/meta.json") if not p.parent.name.startswith(".")):
-        rd = lambda n: json.loads((d / n).read_text()) if (d / n).is_file() else None
+        def rd(name):
+            try:
+                return json.loads((d / name).read_text()) if (d / name).is_file() else None
+            except ValueError as e:
+                fail(f"{d}/{name} is corrupt ({e}): move the run away, or train it again")
         cfg, ev = rd("config.json"), rd("eval.json")
-        evals = read_table(d / "evals.csv") if (d / "evals.csv").is_file() else None
+        if not isinstance(cfg, dict) or not isinstance(ev, dict) or "summary" not in ev:
+            fail(f"{d} has a meta.json but no readable config.json and eval.json: move the run away, or train it again")
+        try:
+            evals = read_table(d / "evals.csv") if (d / "evals.csv").is_file() else None
+        except (ValueError, IndexError) as e:
+            fail(f"{d}/evals.csv is corrupt ({e}): move the run away, or train it again")
         recs.append(dict(dir=d, env=cfg["env"], variant=run_label(cfg), seed=cfg["seed"], cfg=cfg, meta=rd("meta.json"),
                          eval=ev, s=ev["summary"], unseen=rd("unseen.json") or [], evals=evals))
     return recs
@@ -1653,8 +1823,10 @@ def draw_map(ax, m):
                         np.array([[z0], [z1]]).repeat(24, 1), color="#7f8c9a", alpha=0.6, linewidth=0)
     ax.scatter(*m.start, color="red", s=40)
     ax.scatter(*m.goal, color="red", marker="*", s=160)
-    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, 10), xlabel="x (m)", ylabel="y (m)", zlabel="z (m)")
-    ax.set_box_aspect((1, 1, 0.3))
+    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, 10), xlabel="x (m)", ylabel="y (m)")
+    ax.set_zlabel("z (m)", labelpad=-2)
+    ax.set_zticks([0, 5, 10])
+    ax.set_box_aspect((1, 1, 0.3), zoom=0.82)   # room for the z label inside the panel
 
 
 def draw_path(ax, path, flight_z=0.2):
@@ -1672,6 +1844,8 @@ def draw_path(ax, path, flight_z=0.2):
 def draw_map_file(env_id, path, map_seed=None):
     """One map in 3D with its energy-optimal path (a paper map, or an unseen one)."""
     from env import make_map, plan_energy_optimal
+    check_map_seed(map_seed, "map")
+    check_output_file(path, "map", FIGURE_TYPES)
     m = make_map(env_id, map_seed)
     plan = plan_energy_optimal(m, 0.5)
     fig = pyplot().figure(figsize=(7, 6))
@@ -1695,13 +1869,35 @@ def band(ax, curves, label, n=80):
         ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
 
 
-def report(runs, out, profile=None, seeds=None):
+def check_report_out(out, runs=None, n_runs=None, force=False):
+    """Fail before any work if out cannot hold a report: a file in its place, or no
+    writable folder to make it in. With n_runs (the finished runs the report would read):
+    fail on none, and on fewer than the report already in out has, unless force."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        fail(f"--out {out} is a file, not a folder for the report")
+    base = next(a for a in [out, *out.parents] if a.exists())
+    if not base.is_dir() or not os.access(base, os.W_OK):
+        fail(f"--out {out}: cannot make a folder in {base}")
+    if n_runs is None:
+        return
+    if n_runs == 0:
+        fail(f"no finished run under {runs} (a typo in --runs?): nothing to report")
+    have = sum(1 for _ in (out / "runs").glob("*/meta.json"))
+    if n_runs < have and not force:
+        fail(f"{out} holds a report of {have} runs and this one would have {n_runs} (from {runs}): pass --force to "
+             "replace it, or choose another --out")
+
+
+def report(runs, out, profile=None, seeds=None, force=False):
     """Every figure and table, and out/README.md with the manifest, from the finished
-    runs under runs. A missing run leaves empty cells, never an error."""
+    runs under runs. A missing run leaves empty cells; no runs at all, or fewer than the
+    report already in out was made from (unless force), is an error."""
     from env import EnvConfig, PAPER_MAPS, make_map, plan_energy_optimal
     plt, out, t0, commit = pyplot(), Path(out), time.time(), git_commit()   # the commit before writing
-    out.mkdir(parents=True, exist_ok=True)
     recs, by, md = load_grid(runs), {}, {}
+    check_report_out(out, runs, len(recs), force)
+    out.mkdir(parents=True, exist_ok=True)
     for r in recs:
         by.setdefault((r["env"], r["variant"]), []).append(r)
     seeds_of = lambda e, v, f: [f(r) for r in by.get((e, v), [])]
@@ -1780,14 +1976,18 @@ def report(runs, out, profile=None, seeds=None):
         band(ax12, [(c["env_steps"][k - 1:], np.convolve(c["return"], np.ones(k) / k, "valid")) for c, k in zip(curves, w)], v)
         band(ax_a, [(block(c, "env_steps")[:, -1], block(c, "success").mean(1)) for c in curves], v)
         band(ax_b, [(r["evals"]["env_steps"], r["evals"]["success_rate"]) for r in by.get((3, v), []) if r["evals"]], v)
+    n_eval = sorted({r["cfg"]["eval_episodes"] for r in recs}) or [Config.eval_episodes]
     ax12.set(xlabel="env steps (millions)", ylabel="return per training episode (mean of 100)", title="Fig. 12: ablation on Env 3")
-    ax_a.set(title="Fig. 13, the paper's measure (training episodes; half start before a wall)",
+    ax_a.set(title="Fig. 13, the paper's measure (training episodes, some with an exploring start)",
              ylabel="success per 100 episodes", xlabel="env steps (millions)")
-    ax_b.set(title="Fig. 13, the evaluation of SPEC §5 (from the fixed start)",
-             ylabel="success, 25 deterministic episodes", xlabel="env steps (millions)")
-    for ax in (ax12, ax_a, ax_b):
+    ax_b.set(title="Fig. 13, the evaluation from the fixed start", xlabel="env steps (millions)",
+             ylabel=f"success, {' or '.join(map(str, n_eval))} deterministic episodes")
+    for ax, needs in ((ax12, "101 training episodes"), (ax_a, "200 training episodes"), (ax_b, "two evaluations")):
         if ax.lines:
             ax.legend(fontsize=8)
+        else:   # e.g. the smoke profile's runs are too short
+            ax.text(0.5, 0.5, f"no curve: no Env 3 ablation run\nwith {needs} yet", ha="center", va="center",
+                    transform=ax.transAxes, color="grey")
     save_figure(fig12, out, "fig12_ablation_reward")
     save_figure(fig13, out, "fig13_ablation_success")
     # Figures 14-16: paths of IPPO, PPO, DDPG (lowest seed, its first successful episode), and the optimum
@@ -1851,6 +2051,15 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
             "## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
     if missing:
         text += [f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.", ""]
+    likelihoods = {}   # PPO runs with OU noise trained with another likelihood than today's default
+    for r in recs:
+        lik = recorded_config(r["cfg"]).ou_likelihood
+        if r["cfg"]["algo"] == "ppo" and r["cfg"]["ou"] and lik != Config.ou_likelihood:
+            likelihoods.setdefault(lik, []).append(r["dir"].name)
+    for lik, names in likelihoods.items():
+        text += [f"**{len(names)} runs with OU noise were trained with the `{lik}` OU likelihood**, not today's "
+                 f"default `{Config.ou_likelihood}`; their policy gradient was biased (the top README's learning study "
+                 f"measures the difference): {', '.join(sorted(names))}.", ""]
     for name, title in REPORT:
         text += [f"## {title}", "", f"![{name}]({name}.png)" if name in FIGURES else md[name] + f"\n(`{name}.csv`)", ""]
     text += [f"- `{d}/`: {what}" for d, what in (
@@ -1882,24 +2091,19 @@ def positive_int(s):
     return v
 
 
-POSITIVE = {"episodes", "steps", "num_envs", "rollout", "epochs", "minibatch", "chunk", "eval_episodes", "threads",
-            "hidden", "head", "attn_heads", "attn_dim", "buffer_size"}
-
-
 def add_config_flags(p):
     """One flag per Config field; default None, so the flags given explicitly are known."""
     for f in fields(Config):
-        flag = "--" + f.name.replace("_", "-")
         source = f.metadata["paper"]
         origin = ("; paper: " + source if source else "; not from the paper") if f.metadata["table2"] else ""
-        help = f"{f.metadata['help']} [default {f.default!r}{origin}]".replace("%", "%%")   # argparse formats %
+        valid = f"; {VALID[f.name]}" if f.name in VALID else ""
+        help = f"{f.metadata['help']} [default {f.default!r}{valid}{origin}]".replace("%", "%%")   # argparse formats %
         if f.type in (bool, "bool"):
-            p.add_argument(flag, action=argparse.BooleanOptionalAction, default=None, help=help)
+            p.add_argument(flag(f.name), action=argparse.BooleanOptionalAction, default=None, help=help)
         else:
             kind = {"int": int, "float": float, "str": str}.get(f.type, f.type) if isinstance(f.type, str) else f.type
-            kind = positive_int if f.name in POSITIVE else kind
             ch = [c for c in (f.metadata["choices"] or ()) if c not in ("", "custom")] or None
-            p.add_argument(flag, type=kind, default=None, choices=ch, help=help,
+            p.add_argument(flag(f.name), type=kind, default=None, choices=ch, help=help,
                            metavar=None if ch else f.name.upper())
 
 
@@ -1928,43 +2132,75 @@ def budget_text(cfg):
                          + ", whichever ends first")
 
 
-def main(argv=None):
+def build_parser():
     p = Parser(prog="ippo.py", description=__doc__.split("\n\n")[0],
                formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = p.add_subparsers(dest="cmd", required=True, parser_class=Parser)
-    t = sub.add_parser("train", help="train one run and write its run record")
+    sub = p.add_subparsers(dest="cmd", metavar="COMMAND", parser_class=Parser)
+    t = sub.add_parser("train", help="train one run and write its run record", description="Train one run (PPO with "
+                       "the --gru, --ou and --attn flags, or DDPG) and write its run record to --out. Every "
+                       "hyper-parameter is a flag; the help of each says its default, its range and its source.")
     add_config_flags(t)
     t.add_argument("--out", required=True, help="run directory to create (must not exist yet)")
-    e = sub.add_parser("eval", help="re-evaluate a saved run; prints the critic's value of the start states, then the summary line")
+    e = sub.add_parser("eval", help="re-evaluate a saved run; prints the critic's value of the start states, then the summary line",
+                       description="Re-evaluate a run record (25 deterministic episodes from the jittered fixed start; "
+                       "--map-seed K: on the unseen map K of the same class), say whether it matches the stored "
+                       "eval.json, print the critic's value of the start states and, last, the summary line.")
     e.add_argument("--run", required=True, help="run directory written by train")
     e.add_argument("--map-seed", type=int, default=None, help="evaluate on the unseen map make_map(env, seed=K)")
     e.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes (default: the run's, 25)")
     e.add_argument("--save", default=None, help="also write this evaluation to a JSON file")
-    st = sub.add_parser("study-plot", help="learning-study figures from run directories named LABEL-sSEED")
+    st = sub.add_parser("study-plot", help="learning-study figures from run directories named LABEL-sSEED",
+                        description="The learning study's figure (success from the fixed start against env steps) and "
+                        "table of run directories grouped by their name without -sSEED.")
     st.add_argument("--runs", nargs="+", required=True, help="run directories (grouped by name without -sSEED)")
     st.add_argument("--out", required=True, help="figure file (PNG or PDF): success from the fixed start")
     st.add_argument("--ends", default=None, help="also draw where training episodes end to this file")
     st.add_argument("--title", default="", help="figure title")
     st.add_argument("--misses", default=None, help="also write every failed evaluation episode to this CSV: how near "
                     "it came to its goal and to the nominal goal (needs the runs' full eval.json)")
-    j = sub.add_parser("jobs", help="print one train command per run of a profile's grid not finished yet")
-    r = sub.add_parser("report", help="Figures 11-17, Tables 1-5 and README.md from the finished runs")
+    j = sub.add_parser("jobs", help="print one train command per run of a profile's grid not finished yet",
+                       description="Print one `ippo.py train` command per run of the profile's grid not finished yet "
+                       "under --runs, and on stderr the plan with a time estimate from this machine's speed.")
+    r = sub.add_parser("report", help="Figures 11-17, Tables 1-5 and README.md from the finished runs",
+                       description="Write Figures 11-17, Tables 1-5 and README.md (with the manifest of the runs) to "
+                       "--out from the finished runs under --runs; the run records go to OUT/runs.")
     for q in (j, r):
         q.add_argument("--profile", choices=list(PROFILES), default="paper", help="grid profile [default paper]")
         q.add_argument("--seeds", type=positive_int, default=None, help="seeds 0..K-1 [default: the profile's]")
         q.add_argument("--runs", default=None, help="run folder [default runs/PROFILE]")
     j.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, help="parallel jobs (for the estimate)")
     j.add_argument("--all", action="store_true", help="also the finished runs (e.g. for a cluster's job array)")
-    r.add_argument("--out", default=None, help="report folder [default results, or results/PROFILE]")
-    mp = sub.add_parser("map", help="draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE")
+    j.add_argument("--out", default=None, help="the report folder to come: checked now, before any training")
+    j.add_argument("--no-measure", action="store_true", help="estimate from the reference speeds, without a bench here")
+    w = sub.add_parser("watch", help="while a grid trains, a line on its progress every minute (reproduce.sh runs it)",
+                       description="Until every run of TODO (the commands of `ippo.py jobs`) has finished, print one "
+                       "line every --every seconds: runs finished and training, env steps, time elapsed and to go.")
+    w.add_argument("--todo", required=True, help="the file of `ippo.py jobs` commands")
+    w.add_argument("--every", type=float, default=60.0, help="seconds between lines [default 60]")
+    r.add_argument("--out", default=None, help="report folder [default RUNS/report; results (paper) and results/quick "
+                   "are the committed reports]")
+    r.add_argument("--force", action="store_true", help="replace a report in --out made from more runs")
+    mp = sub.add_parser("map", help="draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE",
+                        description="Draw map N (1, 2 or 3; --map-seed K: an unseen map of that class) in 3D with its "
+                        "energy-optimal path to FILE (.png, .pdf or .svg).")
     mp.add_argument("n", type=int, choices=(1, 2, 3), help="map")
     mp.add_argument("file", help="figure file (PNG or PDF)")
     mp.add_argument("--map-seed", type=int, default=None, help="an unseen map of that class")
-    b = sub.add_parser("bench", help="training env-steps per second of every variant on Env 3")
+    b = sub.add_parser("bench", help="training env-steps per second of every variant on Env 3",
+                       description="Train each variant for --seconds on Env 3 (16 envs, no evaluation) and print its "
+                       "env-steps per second, rollouts and updates together.")
     b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
     b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     b.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="variants to time")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv=None):
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.cmd is None:
+        names = [a for a in parser._subparsers._group_actions[0].choices]
+        fail(f"choose a command: {', '.join(names)} (`python ippo.py COMMAND --help` says more)")
     if args.cmd == "train":
         r = train(config_from_args(args), out=args.out, announce=True)
         print(summary_line(asdict(r["cfg"]), r["eval"]))
@@ -1983,16 +2219,19 @@ def main(argv=None):
     elif args.cmd in ("jobs", "report"):
         runs = args.runs or f"runs/{args.profile}"
         if args.cmd == "jobs":
+            if args.out:
+                check_report_out(args.out)
             try:
-                for line in job_lines(args.profile, args.seeds, runs, args.jobs, args.all):
+                for line in job_lines(args.profile, args.seeds, runs, args.jobs, args.all, not args.no_measure):
                     print(line, flush=True)
             except BrokenPipeError:   # the reader stopped early (`ippo.py jobs | head`): not an error
                 os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         else:
-            report(runs, args.out or ("results" if args.profile == "paper" else f"results/{args.profile}"),
-                   args.profile, args.seeds)
+            report(runs, args.out or Path(runs) / "report", args.profile, args.seeds, args.force)
     elif args.cmd == "map":
         draw_map_file(args.n, args.file, args.map_seed)
+    elif args.cmd == "watch":
+        watch(args.todo, args.every)
     else:
         bench(args.seconds, args.variants, threads=args.threads)
 

@@ -1,33 +1,41 @@
 #!/usr/bin/env bash
-# bash reproduce.sh [--profile paper|quick|smoke] [--seeds K] [--jobs N] [--runs DIR] [--out DIR]
+# bash reproduce.sh [--profile paper|quick|smoke] [--seeds K] [--jobs N] [--runs DIR] [--out DIR] [--force]
 #
 # The kit's main job: set up a virtual environment (unless one is active, or PYTHON
-# names an interpreter), print the plan and its time estimate, train every run of the
-# profile's grid not finished yet (N at a time), then write the report: Figures 11-17,
-# Tables 1-5 and README.md in results/ (results/PROFILE for quick and smoke).
+# names an interpreter), print the plan and its time estimate (from a few seconds of
+# training on this machine), train every run of the profile's grid not finished yet
+# (N at a time, a line on the whole grid's progress every minute), then write the
+# report: Figures 11-17, Tables 1-5 and README.md.
 #   paper  the paper's grid with the learning study's budget, 5 seeds (default)
-#   quick  the same grid, smaller budget, 1 seed (6-20 minutes on 2 cores)
+#   quick  the same grid, smaller budget, 1 seed (7-30 minutes on 2 cores)
 #   smoke  everything end to end in a minute or two (the tests run it)
+# Runs go to --runs (default runs/PROFILE), the report to --out (default RUNS/report);
+# both are ignored by git. The committed reports are results/ (paper) and results/quick:
+# pass --out results (or results/quick) to replace them, and --force if the new report
+# would hold fewer runs than the one there.
 # Resumable: a finished run (its meta.json exists) is skipped; a run killed midway left
 # only a hidden .NAME.partial-* folder, which is removed and redone from the start.
 # A finished run trained with other settings (say, before a default changed) stops it
 # with the run's name: move such runs away, or pass another --runs folder.
 set -euo pipefail
 cd "$(dirname "$0")"
-PROFILE=paper SEEDS="" JOBS=$(nproc 2>/dev/null || echo 2) RUNS="" OUT=""
+PROFILE=paper SEEDS="" JOBS=$(nproc 2>/dev/null || echo 2) RUNS="" OUT="" FORCE=""
 while [ $# -gt 0 ]; do
     case "$1" in
         --profile|--seeds|--jobs|--runs|--out)
             [ $# -ge 2 ] || { echo "reproduce.sh: $1 needs a value" >&2; exit 2; }
             case "$1" in --profile) PROFILE=$2;; --seeds) SEEDS=$2;; --jobs) JOBS=$2;; --runs) RUNS=$2;; --out) OUT=$2;; esac
             shift 2;;
-        -h|--help) sed -n 2,13p "$0"; exit 0;;
+        --force) FORCE=--force; shift;;
+        -h|--help) sed -n '2,/^set -euo/p' "$0" | sed '$d' | sed 's/^# \{0,1\}//'; exit 0;;
         *) echo "reproduce.sh: unknown option $1 (see --help)" >&2; exit 2;;
     esac
 done
 case "$PROFILE" in paper|quick|smoke) ;; *) echo "reproduce.sh: unknown profile '$PROFILE' (paper, quick or smoke)" >&2; exit 2;; esac
+case "$JOBS" in ''|*[!0-9]*|0) echo "reproduce.sh: --jobs must be a whole number >= 1, got '$JOBS'" >&2; exit 2;; esac
 RUNS=${RUNS:-runs/$PROFILE}
-[ -n "$OUT" ] || { [ "$PROFILE" = paper ] && OUT=results || OUT=results/$PROFILE; }
+OUT=${OUT:-$RUNS/report}
+[ ! -e "$RUNS" ] || [ -d "$RUNS" ] || { echo "reproduce.sh: --runs $RUNS is a file, not a folder" >&2; exit 2; }
 if [ -n "${PYTHON:-}" ]; then
     PY=$PYTHON
 elif [ -n "${VIRTUAL_ENV:-}" ]; then
@@ -42,22 +50,28 @@ exec 9> "$RUNS/.lock"
 flock -n 9 || { echo "reproduce.sh: another reproduce.sh is working on $RUNS" >&2; exit 1; }
 rm -rf "$RUNS"/.*.partial-*
 SEED_FLAG=${SEEDS:+--seeds $SEEDS}
-"$PY" ippo.py jobs --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --jobs "$JOBS" > "$RUNS/.todo"
+# the plan (and every path and setting checked) before the first run starts
+"$PY" ippo.py jobs --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --jobs "$JOBS" --out "$OUT" > "$RUNS/.todo"
 TOTAL=$(wc -l < "$RUNS/.todo")
+echo 0 > "$RUNS/.finished"
 run_one() {   # one train command; its output goes to RUN.log beside the run folder
-    local out=${1##* }
+    local out=${1##* } n
     if bash -c "$1" > "$out.log" 2>&1; then
-        echo "[$(ls -d "$RUNS"/*/meta.json 2>/dev/null | wc -l) finished] $(tail -n 1 "$out.log")"
+        n=$(flock "$RUNS/.finished" bash -c 'n=$(( $(cat "$1") + 1 )); echo $n > "$1"; echo $n' _ "$RUNS/.finished")
+        echo "[$n of $TOTAL finished] $(tail -n 1 "$out.log")"
     else
         echo "FAILED: $out (the end of $out.log follows)"; tail -n 3 "$out.log"; return 1
     fi
 }
 export -f run_one
-export RUNS
+export RUNS TOTAL
 STATUS=0
 if [ "$TOTAL" -gt 0 ]; then
     echo "reproduce.sh: $TOTAL runs, $JOBS at a time; each prints its evaluation when it ends (logs: $RUNS/*.log)"
+    "$PY" ippo.py watch --todo "$RUNS/.todo" &
+    WATCH=$!
     xargs -P "$JOBS" -d '\n' -n 1 bash -c 'run_one "$1"' _ < "$RUNS/.todo" || STATUS=1
+    kill "$WATCH" 2>/dev/null || true
 fi
-"$PY" ippo.py report --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --out "$OUT"
+"$PY" ippo.py report --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --out "$OUT" $FORCE
 exit $STATUS

@@ -1,7 +1,11 @@
-"""Tests of the kit, each an executable example with numbers: `python -m pytest -q`.
+"""Tests of the kit, each an executable example with numbers: `python -m pytest -q`
+(`FAST=1` leaves out the end-to-end runs; `python .ci/mutants.py` checks that the fast
+suite fails on each of a table of one-line bugs).
 
-Part 1 checks env.py (geometry, physics, energy, reward, maps, planner); part 2 checks
-ippo.py (GAE, the clipped loss, OU noise, the GRU replay, attention, DDPG, learning).
+Part 1 checks env.py (geometry, physics, energy, reward, autoreset, maps, planner); part 2
+ippo.py (a stub env through the real rollout into GAE and DDPG's buffer, the OU draws and
+the OU policy gradient, the clipped loss, the GRU replay, attention, DDPG, seeding, whole
+runs); part 3 the grid, the statistics and the report.
 """
 import copy
 import csv
@@ -420,6 +424,10 @@ def test_bad_arguments_raise_clear_errors():
         AmphibiousEnv(1, num_envs=1, etaa=2.0)
     with pytest.raises(ValueError, match="num_envs"):
         AmphibiousEnv(1, num_envs=0)
+    with pytest.raises(ValueError, match=r"each cross-map wall height must lie in \(0, 20\) m, got \[-1\]"):
+        make_map(1, wall_heights=(-1,))
+    with pytest.raises(ValueError, match="the map seed must be an integer >= 0, got -9000"):
+        make_map(1, seed=-9000)
 
 
 # -- the paper maps ------------------------------------------------------------------------
@@ -504,6 +512,7 @@ def tiny_env_fn(cfg, m, **kw):
     return env_fn
 
 
+# -- a stub env through the real rollout: what GAE, the OU likelihood and DDPG's buffer see --
 class StubEnv:
     """The trainer's env interface with observations that encode (env, episode, step): obs = (i / num_envs,
     episode of env i, step in it, 1), independent of the actions. Env i's episodes last lengths[i % len] steps; even episodes
@@ -658,8 +667,11 @@ def test_ou_step_and_unit_stationary_variance_and_autocorrelation():
 
 
 # -- GRU policy: replayed log-probs equal the ones recorded while acting --------------------
-@pytest.mark.parametrize("likelihood", ["marginal", "conditional"])
+@pytest.mark.parametrize("likelihood", ["marginal", "stored", "recomputed"])
 def test_gru_replay_logp_equals_acting_logp_with_episode_starts_inside_chunks(likelihood):
+    """The second of two rollouts (its first chunk continues episodes of the first) replayed chunk by chunk gives
+    the log-probs recorded while acting, under each OU likelihood; with the recomputed one the replay also runs
+    the step before each chunk from its stored hidden state."""
     cfg = ippo.Config(gru=True, ou=True, progress=False, num_envs=4, rollout=32, chunk=16, max_steps=7,
                       minibatch=32, episodes=10 ** 6, ou_likelihood=likelihood)
     torch.manual_seed(0)
@@ -667,7 +679,9 @@ def test_gru_replay_logp_equals_acting_logp_with_episode_starts_inside_chunks(li
     agent = ippo.PPOAgent(cfg, envs, np.random.default_rng(0), torch.device("cpu"))
     with torch.no_grad():   # a policy whose mean depends strongly on the hidden state
         agent.actor.mean_head[2].weight.mul_(300.0)
+    agent.rollout(ippo.RunLog(cfg))
     buf = agent.advantages(agent.rollout(ippo.RunLog(cfg)))
+    assert buf["start"][0].min() == 0                     # an episode runs on across the rollouts' seam
     assert 0 < buf["start"][1:].sum() and (buf["start"].reshape(2, 16, 4)[:, 1:].sum() > 0)  # starts inside chunks
     n, worst, worst_no_reset = 0, 0.0, 0.0
     for mb in agent.minibatches(buf):
@@ -918,6 +932,34 @@ def test_two_runs_with_one_seed_give_identical_curves(variant):
     assert c["curve"] != a["curve"]
 
 
+def test_asking_for_steps_gets_them_and_train_names_the_budget_that_ends_the_run():
+    """`train --steps 500000` alone is not cut at the default 4,100 episodes; with --episodes too, whichever
+    ends first, and the text says so."""
+    parse = lambda *a: ippo.config_from_args(ippo.build_parser().parse_args(["train", "--out", "x", *a]))
+    steps_only = parse("--steps", "500000")
+    assert steps_only.episodes == ippo.NO_EPISODE_BUDGET and ippo.budget_text(steps_only) == "budget: 500,000 env steps"
+    both = parse("--steps", "500000", "--episodes", "60")
+    assert both.episodes == 60
+    assert ippo.budget_text(both) == "budget: 60 episodes or 500,000 env steps, whichever ends first"
+    assert parse().episodes == 4100
+
+
+def test_the_learning_rate_anneals_to_zero_over_whichever_budget_ends_first(monkeypatch):
+    """With --anneal-lr and 64 stub episodes of 128 steps (16 envs: 16 episodes per rollout, four rollouts, the
+    last of which ends the run), the updates see 1, 3/4 and 1/2 of the rate: the episode budget ends first, not
+    the 50 M step cap (over which the rate would stay at 99.99 %)."""
+    seen = []
+    real = ippo.PPOAgent.update
+    monkeypatch.setattr(ippo.PPOAgent, "update", lambda self, buf: seen.append(self.opt.param_groups[0]["lr"]) or
+                        real(self, buf))
+    cfg = ippo.Config(anneal_lr=True, episodes=64, lr=1e-3, progress=False)
+    ippo.train(cfg, env_fn=lambda n, seed, evaluation: StubEnv(n, lengths=(128,)), evaluation=False)
+    assert seen == pytest.approx([1e-3, 0.75e-3, 0.5e-3])
+    log = ippo.RunLog(ippo.replace(cfg, episodes=10, steps=1000))
+    log.env_steps, log.rows = 300, [None] * 2
+    assert log.budget_used() == pytest.approx(0.3)
+
+
 def test_one_seed_gives_the_env_and_the_trainer_streams_of_their_own():
     """seed_everything spawns two streams from one seed: the same seed gives the same pair, and the env's stream
     is neither the trainer's nor numpy's default_rng(seed), so start jitter and action noise share no bits."""
@@ -1048,6 +1090,19 @@ def test_a_record_older_than_goal_local_z_evaluates_as_trained(tmp_path, capsys)
                tmp_path / "run" / "model.pt")
     ippo.eval_run(tmp_path / "run")
     assert "identical to the stored eval.json" in capsys.readouterr().out
+
+
+def test_a_record_that_says_conditional_ou_likelihood_was_trained_with_the_stored_draw(tmp_path):
+    """Records from before the recomputed likelihood call the stored-draw form "conditional": they read back as
+    "stored", so the grid counts such a run as trained with other settings than today's default."""
+    assert ippo.recorded_config(dict(ou=True, ou_likelihood="conditional")).ou_likelihood == "stored"
+    assert ippo.recorded_config(dict(ou=True, ou_likelihood="marginal")).ou_likelihood == "marginal"
+    run = tmp_path / "IPPO-e3-s0"
+    run.mkdir()
+    _, kw = next(job for job in ippo.grid("paper") if job[0] == run.name)
+    trained = ippo.replace(ippo.Config(), **ippo.VARIANTS["IPPO"], **kw)
+    (run / "config.json").write_text(json.dumps(dict(ippo.asdict(trained), ou_likelihood="conditional")))
+    assert ippo.stale_settings(run, kw) == [("ou_likelihood", "stored", "recomputed")]
 
 
 @end_to_end
@@ -1226,37 +1281,94 @@ def test_best_evaluation_during_training():
     assert ippo.best_evaluation(None) == (None, None)
 
 
-@pytest.mark.parametrize("args", [
-    ["train", "--variant", "FOO", "--out", "X"],
-    ["train", "--env", "4", "--out", "X"],
-    ["train", "--episodes", "0", "--out", "X"],
-    ["train", "--variant", "IPPO", "--no-ou", "--out", "X"],
-    ["train", "--ou-theta", "0", "--out", "X"],
-    ["train", "--unseen-maps", "-1", "--out", "X"],
-    ["train", "--wall-curriculum", "-5", "--out", "X"],
-    ["train", "--curriculum-start", "0", "--out", "X"],
-    ["train", "--sigma-over", "0", "--out", "X"],
-    ["train", "--goal-local", "-1", "--out", "X"],
-    ["train", "--goal-local", "0", "--goal-local-z", "--out", "X"],
-    ["train", "--log-std-min", "1", "--out", "X"],
-    ["train", "--goal-scale", "-1", "--out", "X"],
-    ["train", "--variant", "PPO", "--twin-q", "--out", "X"],
-    ["jobs", "--profile", "huge"],
-    ["report", "--seeds", "0"],
-    ["eval", "--run", "MISSING"],
-    ["eval", "--run", "CORRUPT"],
-])
-def test_bad_arguments_give_one_line_error_and_nonzero_exit(args, tmp_path):
+BAD_INPUTS = [   # (command, what the one-line error must say); X is a run folder that must not appear
+    (["train", "--variant", "FOO", "--out", "X"], "argument --variant: invalid choice"),
+    (["train", "--env", "4", "--out", "X"], "argument --env: invalid choice"),
+    (["train", "--episodes", "0", "--out", "X"], "--episodes must be >= 1, got 0"),
+    (["train", "--variant", "IPPO", "--no-ou", "--out", "X"], "--variant IPPO sets ou=True"),
+    (["train", "--gamma", "1.5", "--out", "X"], "--gamma must be in (0, 1], got 1.5"),
+    (["train", "--explore-starts", "5", "--out", "X"], "--explore-starts must be in [0, 1], got 5.0"),
+    (["train", "--max-steps", "0", "--out", "X"], "--max-steps must be >= 1, got 0"),
+    (["train", "--reward-scale", "0", "--out", "X"], "--reward-scale must be > 0, got 0.0"),
+    (["train", "--seed", "-1", "--out", "X"], "--seed must be >= 0, got -1"),
+    (["train", "--eval-seed", "-1", "--out", "X"], "--eval-seed must be >= 0, got -1"),
+    (["train", "--lr", "-0.1", "--out", "X"], "--lr must be > 0, got -0.1"),
+    (["train", "--lr", "nan", "--out", "X"], "--lr must be a finite float, got nan"),
+    (["train", "--ou-theta", "0", "--out", "X"], "--ou-theta must be > 0, got 0.0"),
+    (["train", "--ou-theta", "2.5", "--out", "X"], "theta dt < 2"),
+    (["train", "--unseen-maps", "-1", "--out", "X"], "--unseen-maps must be >= 0, got -1"),
+    (["train", "--wall-curriculum", "-5", "--out", "X"], "--wall-curriculum must be >= 0, got -5"),
+    (["train", "--curriculum-start", "0", "--out", "X"], "--curriculum-start must be > 0"),
+    (["train", "--sigma-over", "0", "--out", "X"], "--sigma-over must be > 0"),
+    (["train", "--goal-local", "-1", "--out", "X"], "--goal-local must be >= 0"),
+    (["train", "--goal-local", "0", "--goal-local-z", "--out", "X"], "it needs --goal-local > 0"),
+    (["train", "--log-std-min", "1", "--out", "X"], "--log-std-min must be < 1, got 1.0"),
+    (["train", "--goal-scale", "-1", "--out", "X"], "--goal-scale must be >= 0"),
+    (["train", "--variant", "PPO", "--twin-q", "--out", "X"], "--twin-q is a DDPG flag"),
+    (["train", "--wall-heights", "abc", "--out", "X"], "--wall-heights must be heights in m separated by commas"),
+    (["train", "--env", "1", "--wall-heights", "1,2", "--out", "X"], "--wall-heights must give env 1's 1 cross-map wall"),
+    (["train", "--env-kwargs", "[1]", "--out", "X"], "--env-kwargs must be a JSON object"),
+    (["train", "--env-kwargs", '{"etaa": 1}', "--out", "X"], "unknown option(s) ['etaa']"),
+    (["train", "--out", "FILE"], "already exists"),
+    (["jobs", "--profile", "huge"], "argument --profile: invalid choice"),
+    (["jobs", "--profile", "smoke", "--runs", "X", "--out", "FILE"], "is a file, not a folder for the report"),
+    (["report", "--seeds", "0"], "argument --seeds: must be at least 1"),
+    (["report", "--profile", "smoke", "--runs", "EMPTY", "--out", "X"], "no finished run under"),
+    (["report", "--profile", "smoke", "--runs", "TRUNCATED", "--out", "X"], "run-s0/eval.json is corrupt"),
+    (["report", "--profile", "smoke", "--runs", "RUNS", "--out", "FULLER"], "holds a report of 2 runs and this one would have 1"),
+    (["eval", "--run", "MISSING"], "no run directory"),
+    (["eval", "--run", "CORRUPT"], "is corrupt"),
+    (["eval", "--run", "MISSING", "--save", "NODIR/e.json"], "eval --save: no folder"),
+    (["eval", "--run", "MISSING", "--map-seed", "-9000"], "eval --map-seed must be >= 0"),
+    (["map", "1", "NODIR/m.png"], "map: no folder"),
+    (["map", "1", "M.xyz"], "map: cannot write a .xyz file"),
+    (["map", "1", "M.png", "--map-seed", "-9000"], "map --map-seed must be >= 0"),
+    ([], "choose a command: train, eval"),
+]
+
+
+def bad_input_folder(tmp_path):
+    """The files the BAD_INPUTS refer to: a corrupt run, a runs folder with a truncated eval.json, one finished
+    run (a copy of a committed record) and a report made from two runs."""
     corrupt = tmp_path / "corrupt"
     corrupt.mkdir()
     for name in ("config.json", "meta.json", "model.pt"):
         (corrupt / name).write_text("not what it should be")
-    args = [str(corrupt) if a == "CORRUPT" else str(tmp_path / "missing") if a == "MISSING"
-            else str(tmp_path / "x") if a == "X" else a for a in args]
-    p = subprocess.run([PY, str(HERE / "ippo.py")] + args, capture_output=True, text=True)
-    assert p.returncode != 0
-    err = p.stderr.strip().splitlines()
-    assert len(err) == 1 and "error" in err[0] and "Traceback" not in p.stderr
+    record = HERE / "results" / "runs" / "PPO-e1-s0"
+    shutil.copytree(record, tmp_path / "truncated" / "run-s0")
+    (tmp_path / "truncated" / "run-s0" / "eval.json").write_text('{"seed": 2026, "episo')
+    shutil.copytree(record, tmp_path / "runs" / "PPO-e1-s0")
+    for name in ("PPO-e1-s0", "PPO-e2-s0"):
+        shutil.copytree(record, tmp_path / "fuller" / "runs" / name)
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "file").write_text("a file")
+    return {"CORRUPT": corrupt, "MISSING": tmp_path / "missing", "X": tmp_path / "x", "FILE": tmp_path / "file",
+            "EMPTY": tmp_path / "empty", "TRUNCATED": tmp_path / "truncated", "RUNS": tmp_path / "runs",
+            "FULLER": tmp_path / "fuller", "NODIR/e.json": tmp_path / "nodir" / "e.json",
+            "NODIR/m.png": tmp_path / "nodir" / "m.png", "M.xyz": tmp_path / "m.xyz", "M.png": tmp_path / "m.png"}
+
+
+def tree(path):
+    return sorted((str(p.relative_to(path)), p.stat().st_size) for p in path.rglob("*"))
+
+
+@pytest.mark.parametrize("args, message", BAD_INPUTS)
+def test_bad_input_gives_one_line_error_that_names_the_problem_and_writes_nothing(args, message, tmp_path, capsys):
+    files = bad_input_folder(tmp_path)
+    before = tree(tmp_path)
+    with pytest.raises(SystemExit) as stop:
+        ippo.main([str(files.get(a, a)) for a in args])
+    err = str(stop.value)
+    assert err.startswith("ippo.py") and "error:" in err and "\n" not in err and message in err, err
+    assert tree(tmp_path) == before                      # nothing written, nothing left behind
+    assert capsys.readouterr().out == ""
+
+
+@pytest.mark.parametrize("args", [["train", "--lr", "nan", "--out", "X"], ["eval", "--run", "CORRUPT"]])
+def test_the_command_line_prints_bad_input_as_one_line_without_a_traceback(args, tmp_path):
+    files = bad_input_folder(tmp_path)
+    p = subprocess.run([PY, str(HERE / "ippo.py")] + [str(files.get(a, a)) for a in args], capture_output=True, text=True)
+    assert p.returncode != 0 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
     assert not (tmp_path / "x").exists()
 
 
@@ -1271,6 +1383,22 @@ def test_train_help_lists_every_flag_with_its_default():
                if f"[default {f.default!r}" not in entries.get("--" + f.name.replace("_", "-"), "")]
     assert missing == [] and len(entries) >= len(ippo.fields(ippo.Config))
     assert any(" % " in e for e in entries.values())   # the help line with a % sign is shown as written
+    # every number has its range, checked by check_config and stated in its help
+    numbers = [f.name for f in ippo.fields(ippo.Config) if type(f.default) in (int, float) and not f.metadata["choices"]]
+    assert sorted(numbers) == sorted(ippo.VALID)
+    assert all(f"[default {getattr(ippo.Config, n)!r}; {ippo.VALID[n]}" in entries["--" + n.replace("_", "-")]
+               for n in numbers)
+    assert "[default 0.995; (0, 1]" in entries["--gamma"]
+
+
+def test_range_rules_by_hand():
+    assert [ippo.in_range(v, "(0, 1]") for v in (0, 0.5, 1, 1.5, float("nan"))] == [False, True, True, False, False]
+    assert [ippo.in_range(v, "[0, 1)") for v in (0, 1)] == [True, False]
+    assert [ippo.in_range(v, ">= 1") for v in (0, 1)] == [False, True]
+    assert [ippo.in_range(v, "> 0") for v in (0, 1e-9)] == [False, True]
+    assert [ippo.in_range(v, "< 1") for v in (1, 0.99)] == [False, True]
+    with pytest.raises(SystemExit, match="--steps must be a finite int, got 100000.0"):
+        ippo.check_config(ippo.Config(steps=1e5))
 
 
 # --------------------------------------------------------------------------------------
@@ -1347,6 +1475,68 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
             ippo.job_lines("smoke", None, tmp_path)
 
 
+def test_grid_status_counts_finished_and_training_runs_and_the_time_to_go(tmp_path):
+    """Two runs of a todo file, a PPO run finished and an IPPO run 100k of 200k env steps into training (its
+    curve.csv in the hidden partial folder): the status line counts them, adds up the env steps, and with 10 min
+    elapsed says how long the rest takes at that rate, each run weighted by its SPEED-estimated time."""
+    ppo, ippo_run = tmp_path / "PPO-e1-s0", tmp_path / "IPPO-e1-s0"
+    ppo.mkdir()
+    (ppo / "meta.json").write_text("{}")
+    (tmp_path / ".IPPO-e1-s0.partial-x").mkdir()
+    (tmp_path / ".IPPO-e1-s0.partial-x" / "curve.csv").write_text(",".join(ippo.CURVE) + "\n1,90000,0\n2,100000,0\n")
+    todo = tmp_path / ".todo"
+    todo.write_text("\n".join(f"python ippo.py train --variant {v} --steps 200000 --out {d}"
+                               for v, d in (("PPO", ppo), ("IPPO", ippo_run))) + "\n")
+    runs = ippo.todo_runs(todo)
+    assert runs == [(ppo, dict(variant="PPO", steps=200_000)), (ippo_run, dict(variant="IPPO", steps=200_000))]
+    cost = {v: 200_000 / ippo.SPEED[v] + 5 for v in ("PPO", "IPPO")}
+    done = cost["PPO"] + cost["IPPO"] / 2
+    to_go = 10 * (cost["PPO"] + cost["IPPO"] - done) / done
+    assert ippo.grid_status(runs, 600.0) == (f"grid: 1 of 2 runs finished, 1 training; 0.30 of 0.40 M env steps; "
+                                             f"10.0 min elapsed, about {to_go:.0f} min to go")
+    assert ippo.env_steps_so_far(tmp_path / "PPO-e2-s0") == 0            # not started: nothing yet
+
+
+def test_machine_speed_is_the_median_of_the_runs_finished_here(tmp_path):
+    import socket
+    for i, (v, sps) in enumerate((v, sps) for v in ippo.SPEED for sps in (1000.0, 3000.0, 2000.0)):
+        d = tmp_path / f"{v}-s{i}"
+        d.mkdir()
+        (d / "meta.json").write_text(json.dumps(dict(hostname=socket.gethostname(), env_steps=500_000,
+                                                     steps_per_second=sps, command=f"train --variant {v} --out x")))
+    assert ippo.machine_speed(tmp_path) == {v: 2000.0 for v in ippo.SPEED}
+
+
+def test_a_reevaluation_matches_exactly_within_tolerance_on_other_kernels_or_differs():
+    here = torch.backends.cpu.get_cpu_capability()
+    other = "AVX2" if here != "AVX2" else "AVX512"
+    stored = dict(summary=dict(success_rate=1.0, mean_energy_J=8000.0), episodes=[dict(success=1)])
+    near = dict(summary=dict(success_rate=1.0, mean_energy_J=8000.0 + 8e-3), episodes=[dict(success=1)])
+    assert ippo.compare_evaluations(stored, stored, here) == "identical to the stored eval.json"
+    msg = ippo.compare_evaluations(near, stored, other)
+    assert msg.startswith("matches the stored eval.json within floating-point tolerance") and f"recorded with {other} " \
+        f"kernels, this machine has {here}" in msg
+    assert ippo.compare_evaluations(near, stored, here).startswith("DIFFERS")          # same kernels: exact
+    flipped = dict(near, episodes=[dict(success=0)])
+    assert ippo.compare_evaluations(flipped, stored, other).startswith("DIFFERS")       # an outcome changed
+
+
+def test_reproduce_checks_its_paths_and_settings_before_any_run(tmp_path):
+    """A report folder that is a file, a --jobs that is no number, a runs folder that is a file: one line on
+    stderr, before anything trains."""
+    (tmp_path / "file").write_text("x")
+    env = dict(os.environ, PYTHON=sys.executable)
+    for args, message in ((["--out", str(tmp_path / "file")], "is a file, not a folder for the report"),
+                          (["--jobs", "two"], "--jobs must be a whole number"),
+                          (["--runs", str(tmp_path / "file")], "is a file, not a folder")):
+        cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(tmp_path / "runs")] + args
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+        assert p.returncode != 0 and message in p.stderr and "Traceback" not in p.stderr, p.stderr[-500:]
+        assert not list((tmp_path / "runs").glob("*-s0"))                 # nothing trained
+    p = subprocess.run(["bash", str(HERE / "reproduce.sh"), "--help"], capture_output=True, text=True)
+    assert p.stdout.rstrip().endswith("or pass another --runs folder.") and "--out results" in p.stdout
+
+
 @end_to_end
 def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_path):
     runs, out = tmp_path / "runs", tmp_path / "out"
@@ -1356,6 +1546,8 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     r = subprocess.run(cmd, env=envvars, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
     assert "12 to do" in r.stderr
+    counts = re.findall(r"^\[(\d+) of 12 finished\]", r.stdout, re.M)
+    assert sorted(map(int, counts)) == list(range(1, 13))              # each count once, even when runs end together
     for name in ippo.FIGURES:
         for ext in ("png", "pdf"):
             assert (out / f"{name}.{ext}").stat().st_size > 5000, name
@@ -1403,10 +1595,11 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     (runs / ".PPO-e1-s0.partial-abc").mkdir()
     (runs / ".PPO-e1-s0.partial-abc" / "curve.csv").write_text("episode\n1\n")
     stamps = {p: p.stat().st_mtime_ns for p in runs.glob("*/meta.json")}
-    r = subprocess.run(cmd, env=envvars, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(cmd[:cmd.index("--out")] + cmd[cmd.index("--out") + 2:], env=envvars, capture_output=True,
+                       text=True, timeout=300)                       # this time the report goes to RUNS/report
     assert r.returncode == 0 and "11 finished, 1 to do" in r.stderr, r.stderr[-1500:]
     assert {p: p.stat().st_mtime_ns for p in runs.glob("*/meta.json")} == {
         **stamps, runs / "PPO-e1-s0" / "meta.json": (runs / "PPO-e1-s0" / "meta.json").stat().st_mtime_ns}
     assert not list(runs.glob(".*partial*"))
-    assert {p.name: p.read_bytes() for p in out.glob("fig*")} == figures
+    assert {p.name: p.read_bytes() for p in (runs / "report").glob("fig*")} == figures
     assert ippo.job_lines("smoke", None, runs) == []          # nothing left: no command, not even an empty line
