@@ -621,6 +621,7 @@ class PPOAgent:
         buf = dict(obs=np.zeros((T, N, D), np.float32), act=np.zeros((T, N, A), np.float32),
                    logp=np.zeros((T, N), np.float32), hidden=np.zeros((T, N, cfg.hidden), np.float32),
                    start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32),
+                   first=np.eye(T, 1, dtype=np.float32).repeat(N, 1),   # 1.0: the rollout's first step
                    n_prev=np.zeros((T, N, A), np.float32), prev_obs=np.zeros((T, N, D), np.float32),
                    prev_act=np.zeros((T, N, A), np.float32), prev_hidden=np.zeros((T, N, cfg.hidden), np.float32),
                    reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
@@ -665,8 +666,8 @@ class PPOAgent:
         cfg, dev = self.cfg, self.device
         adv, v_target = gae(buf["reward"], buf["value"], buf["terminated"], buf["truncated"],
                             buf["final_value"], buf["last_value"], cfg.gamma, cfg.gae_lambda)
-        out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "hidden", "start", "n_prev",
-                                                                "prev_obs", "prev_act", "prev_hidden")}
+        out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "hidden", "start", "first",
+                                                                "n_prev", "prev_obs", "prev_act", "prev_hidden")}
         out["adv"] = torch.as_tensor(adv, dtype=torch.float32, device=dev)
         out["v_target"] = torch.as_tensor(v_target, dtype=torch.float32, device=dev)
         return out
@@ -677,7 +678,7 @@ class PPOAgent:
         (time-major (L, chunks, ...)), each with the hidden state stored at its first step
         (h0) and at the step before it (h_prev, for the recomputed OU likelihood)."""
         cfg = self.cfg
-        keys = ("obs", "act", "logp", "adv", "v_target", "start", "n_prev", "prev_obs", "prev_act")
+        keys = ("obs", "act", "logp", "adv", "v_target", "start", "first", "n_prev", "prev_obs", "prev_act")
         T, N = buf["logp"].shape
         if not cfg.gru:
             flat = {k: buf[k].reshape(T * N, *buf[k].shape[2:]) for k in keys}
@@ -701,22 +702,24 @@ class PPOAgent:
     def evaluate_actions(self, mb):
         """New log-probs, entropies and values of a minibatch, flattened to (B,). With the
         recomputed OU likelihood the policy also runs on each step's previous state (for
-        the GRU: one step before each chunk, from its stored hidden state, then the chunk),
+        the GRU: the step before each chunk from its stored input state, then the chunk),
         so that n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) carries the gradient."""
         recompute = self.likelihood == "recomputed"
-        if self.cfg.gru and recompute:   # s_{k-1}, s_k, ..., s_{k+L-1}: means and stds of L + 1 steps
-            mean, std = self.actor.forward_sequence(torch.cat([mb["prev_obs"][:1], mb["obs"]]), mb["h_prev"],
-                                                    torch.cat([torch.zeros_like(mb["start"][:1]), mb["start"]]))
-            prev_mean, prev_std, mean, std = mean[:-1], std[:-1], mean[1:], std[1:]
-        elif self.cfg.gru:
+        if self.cfg.gru:                 # chunks replayed from their stored hidden state h0
             mean, std = self.actor.forward_sequence(mb["obs"], mb["h0"], mb["start"])
+            if recompute:                # the step before each chunk from its stored input state, then the chunk's
+                m0, s0, _ = self.actor(mb["prev_obs"][0], mb["h_prev"])
+                prev_mean, prev_std = torch.cat([m0[None], mean[:-1]]), torch.cat([s0[None], std[:-1]])
         elif recompute:                  # s_t and s_{t-1} in one batch
             mean, std, _ = self.actor(torch.cat([mb["obs"], mb["prev_obs"]]))
             (mean, prev_mean), (std, prev_std) = mean.chunk(2), std.chunk(2)
         else:
             mean, std, _ = self.actor(mb["obs"])
         if self.likelihood in ("recomputed", "stored"):
-            n_prev = (mb["prev_act"] - prev_mean) / prev_std if recompute else mb["n_prev"]
+            n_prev = mb["n_prev"]
+            if recompute:   # at a rollout's first step the previous step is the previous rollout's, taken with
+                # older parameters: its draw is data, as the stored hidden state is
+                n_prev = torch.where(mb["first"].unsqueeze(-1) > 0, n_prev, (mb["prev_act"] - prev_mean) / prev_std)
             mean, std = ou_conditional(mean, std, n_prev, mb["start"], self.rho)
         logp = gaussian_logp(mb["act"], mean, std).reshape(-1)
         return logp, gaussian_entropy(std).reshape(-1), self.critic(mb["obs"].reshape(-1, mb["obs"].shape[-1]))
@@ -1546,7 +1549,8 @@ def stale_settings(run, kw):
     except (OSError, ValueError, AssertionError) as e:
         fail(f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again")
     then = asdict(recorded_config(have))
-    return [(k, then[k], v) for k, v in want.items() if k not in MACHINE and then[k] != v]
+    moot = set() if want["algo"] == "ppo" and want["ou"] else {"ou_likelihood"}   # no PPO with OU noise: no such law
+    return [(k, then[k], v) for k, v in want.items() if k not in MACHINE | moot and then[k] != v]
 
 
 def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
@@ -2058,8 +2062,8 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
             likelihoods.setdefault(lik, []).append(r["dir"].name)
     for lik, names in likelihoods.items():
         text += [f"**{len(names)} runs with OU noise were trained with the `{lik}` OU likelihood**, not today's "
-                 f"default `{Config.ou_likelihood}`; their policy gradient was biased (the top README's learning study "
-                 f"measures the difference): {', '.join(sorted(names))}.", ""]
+                 f"default `{Config.ou_likelihood}`; their policy gradient was biased (the learning study's section 15, "
+                 f"`results/study/README.md`, measures the difference): {', '.join(sorted(names))}.", ""]
     for name, title in REPORT:
         text += [f"## {title}", "", f"![{name}]({name}.png)" if name in FIGURES else md[name] + f"\n(`{name}.csv`)", ""]
     text += [f"- `{d}/`: {what}" for d, what in (
@@ -2067,7 +2071,7 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
                  "drawn path only, evals.csv, unseen maps; the Env 3 ablation's curve.csv): `python ippo.py report --runs "
                  f"{out}/runs --out DIR` rebuilds this report from them"),
         ("policies", "IPPO's seed-0 runs with their models: `python ippo.py eval --run results/policies/IPPO-env1`"),
-        ("study", "the learning study of the top README")) if (out / d).is_dir()]
+        ("study", "the learning study, its report (`study/README.md`) and records")) if (out / d).is_dir()]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
 
 

@@ -203,12 +203,12 @@ def test_each_reward_term_against_a_hand_computation():
     # Eq. 15 bell at h_obs = 1.5 + 0.5 m: exp(-(z - 2)^2 / 0.5).
     m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
     cfg = env.EnvConfig()
-    pos = np.array([[16.0, 25, 2.0], [16.0, 25, 3.0], [14.0, 25, 2.0], [21.0, 25, 0.0]])
+    pos = np.array([[16.0, 25, 2.0], [16.0, 25, 3.0], [14.0, 25, 2.0], [21.0, 25, 0.0], [20.2, 25, 2.5]])
     crossed, bell, near = env.traversal_bell(m, pos, cfg)
-    assert near[:, 0].tolist() == [True, True, False, False]
-    assert crossed[:, 0].tolist() == [False, False, False, True]
-    np.testing.assert_allclose(bell[:, 0], [1.0, math.exp(-2.0), 0.0, 0.0])  # 6 m away: L = 0
-    np.testing.assert_allclose(env.traversal_potential(m, pos, cfg), [50, 50 * math.exp(-2), 0, 50])
+    assert near[:, 0].tolist() == [True, True, False, False, True]
+    assert crossed[:, 0].tolist() == [False, False, False, True, False]   # above the wall is not past its far face
+    np.testing.assert_allclose(bell[:, 0], [1.0, math.exp(-2.0), 0.0, 0.0, math.exp(-0.5)])  # 6 m away: L = 0
+    np.testing.assert_allclose(env.traversal_potential(m, pos, cfg), [50, 50 * math.exp(-2), 0, 50, 50 * math.exp(-0.5)])
 
 
 def test_a_step_reward_is_the_sum_of_the_terms():
@@ -517,7 +517,7 @@ class StubEnv:
     """The trainer's env interface with observations that encode (env, episode, step): obs = (i / num_envs,
     episode of env i, step in it, 1), independent of the actions. Env i's episodes last lengths[i % len] steps; even episodes
     end terminated, odd ones truncated (the time limit). The reward is the first action component (reward=
-    "action") or 100 i + 10 episode + step (reward="code")."""
+    "action"), its square ("square") or 100 i + 10 episode + step ("code")."""
     obs_dim, act_dim = 4, 3
 
     def __init__(self, num_envs, lengths=(8,), reward="action", truncate_odd=True):
@@ -534,7 +534,8 @@ class StubEnv:
 
     def step(self, actions):
         a = np.asarray(actions, float)
-        r = a[:, 0] if self.reward == "action" else 100.0 * np.arange(self.num_envs) + 10.0 * self.episode + self.t
+        r = (a[:, 0] if self.reward == "action" else a[:, 0] ** 2 if self.reward == "square"
+             else 100.0 * np.arange(self.num_envs) + 10.0 * self.episode + self.t)
         self.t += 1
         self.ret += r
         end = self.t >= self.lengths
@@ -668,20 +669,30 @@ def test_ou_step_and_unit_stationary_variance_and_autocorrelation():
 
 # -- GRU policy: replayed log-probs equal the ones recorded while acting --------------------
 @pytest.mark.parametrize("likelihood", ["marginal", "stored", "recomputed"])
-def test_gru_replay_logp_equals_acting_logp_with_episode_starts_inside_chunks(likelihood):
-    """The second of two rollouts (its first chunk continues episodes of the first) replayed chunk by chunk gives
-    the log-probs recorded while acting, under each OU likelihood; with the recomputed one the replay also runs
-    the step before each chunk from its stored hidden state."""
-    cfg = ippo.Config(gru=True, ou=True, progress=False, num_envs=4, rollout=32, chunk=16, max_steps=7,
-                      minibatch=32, episodes=10 ** 6, ou_likelihood=likelihood)
+@pytest.mark.parametrize("gru", [True, False])
+def test_replayed_logp_equals_acting_logp_after_an_update_with_episode_starts_inside_chunks(likelihood, gru):
+    """Rollout, update, rollout: the second rollout (its first steps continue episodes of the first, acted on with
+    the parameters before the update) replayed at the start of its update gives the log-probs recorded while
+    acting, ratio 1, under each OU likelihood: the GRU's chunks start from their stored hidden state, and the
+    recomputed likelihood takes the previous rollout's last draw as stored."""
+    cfg = ippo.Config(gru=gru, ou=True, progress=False, num_envs=4, rollout=32, chunk=16, max_steps=7,
+                      minibatch=32, episodes=10 ** 6, ou_likelihood=likelihood, lr=1e-2)
     torch.manual_seed(0)
     envs = tiny_env_fn(cfg, Map(start=(5, 5, 0), goal=(30, 5, 0)))(cfg.num_envs, 0, False)
     agent = ippo.PPOAgent(cfg, envs, np.random.default_rng(0), torch.device("cpu"))
     with torch.no_grad():   # a policy whose mean depends strongly on the hidden state
         agent.actor.mean_head[2].weight.mul_(300.0)
-    agent.rollout(ippo.RunLog(cfg))
+    before = copy.deepcopy(agent.actor.state_dict())
+    agent.update(agent.advantages(agent.rollout(ippo.RunLog(cfg))))
+    assert not torch.equal(before["mean_head.2.bias"], agent.actor.state_dict()["mean_head.2.bias"])
     buf = agent.advantages(agent.rollout(ippo.RunLog(cfg)))
     assert buf["start"][0].min() == 0                     # an episode runs on across the rollouts' seam
+    if not gru:
+        with torch.no_grad():
+            worst = max((agent.evaluate_actions(mb)[0] - mb["logp"].reshape(-1)).abs().max().item()
+                        for mb in agent.minibatches(buf))
+        assert worst < 5e-5                               # float32 rounding of log-probs of a few hundred
+        return
     assert 0 < buf["start"][1:].sum() and (buf["start"].reshape(2, 16, 4)[:, 1:].sum() > 0)  # starts inside chunks
     n, worst, worst_no_reset = 0, 0.0, 0.0
     for mb in agent.minibatches(buf):
@@ -719,40 +730,67 @@ def test_rollout_ou_draws_restart_at_episode_starts_and_the_logp_conditions_on_t
     np.testing.assert_allclose(buf["n_prev"][1:][~start], n[:-1][~start], atol=1e-4)
 
 
-def ou_surrogate_gradient(likelihood, gru, T=8, N=4096, rounds=1):
-    """The toy where the answer is known: stub episodes of T steps whose states ignore the actions, reward
-    r_t = a_t[0], OU noise with rho = 0.5, a critic that says 0, gamma = lambda = 1 (advantages are the rewards
-    to go). J = E sum_t a_t[0] = sum_t mean_t[0], so dJ/db = T exactly for the bias b of the mean head's first
-    output. Returns T x d(surrogate of Eq. 5)/db at ratio 1, the policy-gradient estimate, over N x rounds
-    episodes (the GRU replays chunks of T / 2 steps, so every second chunk starts mid-episode)."""
-    cfg = ippo.Config(ou=True, gru=gru, ou_theta=0.5, num_envs=N, rollout=T, chunk=T // 2, minibatch=T * N,
-                      gamma=1.0, gae_lambda=1.0, reward_scale=1.0, norm_adv=False, ou_likelihood=likelihood,
-                      episodes=10 ** 9, progress=False)
-    agent = stub_agent(cfg, StubEnv(N, lengths=(T,), truncate_odd=False))
+def ou_surrogate_gradient(likelihood, gru, T=8, N=8192, of="mean", rollout=None):
+    """A toy where the answer is known: stub episodes of T steps whose states ignore the actions, OU noise with
+    rho = 0.5, a critic that says 0, gamma = lambda = 1 (advantages are the rewards to go within the rollout).
+    Returns the policy-gradient estimate, T x d(surrogate of Eq. 5)/d(parameter) at ratio 1 over N episodes,
+    and the exact value:
+    - of="mean": reward a_t[0], the parameter the bias b of the mean head's first output: J = sum_t mean_t[0],
+      dJ/db = T exactly;
+    - of="std": reward a_t[0]^2, the bias c of the std head's first output: J = sum_t (mean_t^2 + std_t^2),
+      dJ/dc = 2 sum_t std_t^2, std_t of the stub's states.
+    rollout=T/2 splits each episode between two rollouts and returns the second's estimate, where the step
+    before the rollout belongs to the first (exact: the second half's share). The GRU replays chunks of 2 steps,
+    so chunks start mid-episode too."""
+    L = rollout or T
+    cfg = ippo.Config(ou=True, gru=gru, ou_theta=0.5, num_envs=N, rollout=L, chunk=2, minibatch=L * N, gamma=1.0,
+                      gae_lambda=1.0, reward_scale=1.0, norm_adv=False, ou_likelihood=likelihood, episodes=10 ** 9,
+                      progress=False)
+    agent = stub_agent(cfg, StubEnv(N, lengths=(T,), truncate_odd=False, reward="action" if of == "mean" else "square"))
     with torch.no_grad():
         agent.critic.net[-1].weight.zero_()
         agent.critic.net[-1].bias.zero_()
-    b, estimates = agent.actor.mean_head[2].bias, []
-    for _ in range(rounds):
-        mb = next(agent.minibatches(agent.advantages(agent.rollout(ippo.RunLog(cfg)))))
-        logp, entropy, value = agent.evaluate_actions(mb)
-        loss, _ = ippo.ppo_loss(logp, mb["logp"].reshape(-1), mb["adv"].reshape(-1), value,
-                                mb["v_target"].reshape(-1), entropy, 0.2, 0.0, 0.0)
-        estimates.append(T * torch.autograd.grad(-loss, b)[0][0].item())
-    return float(np.mean(estimates))
+    head = agent.actor.mean_head if of == "mean" else agent.actor.std_head
+    for _ in range(T // L):
+        buf = agent.advantages(agent.rollout(ippo.RunLog(cfg)))
+    mb = next(agent.minibatches(buf))
+    logp, entropy, value = agent.evaluate_actions(mb)
+    loss, _ = ippo.ppo_loss(logp, mb["logp"].reshape(-1), mb["adv"].reshape(-1), value,
+                            mb["v_target"].reshape(-1), entropy, 0.2, 0.0, 0.0)
+    estimate = L * torch.autograd.grad(-loss, head[2].bias)[0][0].item()
+    if of == "mean":
+        return estimate, float(L)
+    with torch.no_grad():   # the std of each state of the rollout, as the policy acted
+        if gru:
+            _, std = agent.actor.forward_sequence(buf["obs"], buf["hidden"][0], buf["start"])
+        else:
+            _, std, _ = agent.actor(buf["obs"])
+    return estimate, 2 * (std[..., 0] ** 2).sum(0).mean().item()
 
 
 @pytest.mark.parametrize("gru", [False, True])
 def test_ou_policy_gradient_is_unbiased_with_the_recomputed_draw(gru):
-    """The policy gradient on the toy of ou_surrogate_gradient is T = 8 with n_{t-1} recomputed by the networks
-    (the default), and sum_t sum_{k < T - t} rho^k = 14.01 with the draw stored at acting time: that form scores
-    each step's innovation alone and overcounts the noise's correlation with the rewards to come. One estimate
-    from 4,096 episodes spreads by 0.08 (12 seeds of the feed-forward policy: 7.78-8.05, mean 7.93); the
-    tolerance is 0.4."""
+    """The policy gradient on the toys of ou_surrogate_gradient. Through the mean: T = 8 with n_{t-1} recomputed by
+    the networks (the default); sum_t sum_{k < T - t} rho^k = 14.01 with the draw stored at acting time (and with
+    the marginal law), which scores each step's innovation alone and overcounts the noise's correlation with the
+    rewards to come. With each episode split between two rollouts, the second rollout's estimate is its half, 4:
+    its first step conditions on the previous rollout's stored draw. Through the std: 2 sum_t std_t^2 (about
+    2.2) recomputed, about 2.8 stored. One estimate from 8,192 episodes spreads by about 0.09 (mean; 0.16 for the
+    stored form) and 0.07 (std); the tolerances are 0.4, 0.6 and 0.25. A review measured the two mistakes these
+    catch: n_{t-1} recomputed at a rollout's first step gives 3.06 for the second half, the std's share of
+    n_{t-1} held fixed 2.73 for 2.17."""
     rho, T = 0.5, 8
-    biased = sum(rho ** k for t in range(T) for k in range(T - t))
-    assert ou_surrogate_gradient("recomputed", gru) == pytest.approx(T, abs=0.4)
-    assert ou_surrogate_gradient("stored", gru) == pytest.approx(biased, abs=0.4)
+    estimate, exact = ou_surrogate_gradient("recomputed", gru)
+    assert estimate == pytest.approx(exact, abs=0.4)
+    estimate, exact = ou_surrogate_gradient("recomputed", gru, rollout=T // 2)
+    assert exact == 4 and estimate == pytest.approx(exact, abs=0.4)
+    estimate, exact = ou_surrogate_gradient("recomputed", gru, of="std")
+    assert estimate == pytest.approx(exact, abs=0.25)
+    if not gru:   # the test is sharp: the stored draw's gradients are off by far more than the tolerance
+        estimate, _ = ou_surrogate_gradient("stored", gru)
+        assert estimate == pytest.approx(sum(rho ** k for t in range(T) for k in range(T - t)), abs=0.6)
+        estimate, exact = ou_surrogate_gradient("stored", gru, of="std")
+        assert estimate - exact > 0.35
 
 
 def test_conditional_ou_likelihood_is_the_law_of_the_correlated_draw():
