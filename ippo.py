@@ -1609,9 +1609,10 @@ def grid_status(runs, elapsed):
     training, env steps, time elapsed and to go (the share of the work done so far, each
     run weighted by its SPEED-estimated time, taken as the rate of what is left)."""
     done = total = steps = finished = training = 0
-    for out, kw in runs:
-        k = kw["steps"] if (out / "meta.json").is_file() else min(kw["steps"], env_steps_so_far(out))
-        finished, training = finished + (k == kw["steps"]), training + (0 < k < kw["steps"])
+    for out, kw in runs:   # finished: its record is written (the last env step is followed by the evaluation)
+        end = (out / "meta.json").is_file()
+        k = kw["steps"] if end else min(kw["steps"], env_steps_so_far(out))
+        finished, training = finished + end, training + (not end and k > 0)
         cost = run_seconds(kw, SPEED)
         done, total, steps = done + cost * k / kw["steps"], total + cost, steps + k
     to_go = f"about {elapsed * (total - done) / done / 60:.0f} min to go" if done else "estimating"

@@ -668,6 +668,21 @@ def test_ou_step_and_unit_stationary_variance_and_autocorrelation():
 
 
 # -- GRU policy: replayed log-probs equal the ones recorded while acting --------------------
+def test_gru_cell_is_eq_21_to_24_with_the_reset_gate_before_the_candidates_weights():
+    """r = sigmoid(W_r [h, x] + b_r), z = sigmoid(W_z [h, x] + b_z), h~ = tanh(W_h [r * h, x] + b_h),
+    h' = z * h~ + (1 - z) * h, written out with the cell's own weights."""
+    torch.manual_seed(0)
+    cell = ippo.GRUCell(3, 4)
+    x, h = torch.randn(5, 3), torch.randn(5, 4)
+    Wx, bx, Wh, Wc = cell.x_part.weight, cell.x_part.bias, cell.h_rz.weight, cell.h_cand.weight
+    with torch.no_grad():
+        r = torch.sigmoid(x @ Wx[:4].T + bx[:4] + h @ Wh[:4].T)                # Eq. 21
+        z = torch.sigmoid(x @ Wx[4:8].T + bx[4:8] + h @ Wh[4:].T)              # Eq. 22
+        cand = torch.tanh(x @ Wx[8:].T + bx[8:] + (r * h) @ Wc.T)              # Eq. 23
+        want = z * cand + (1 - z) * h                                          # Eq. 24
+        assert torch.allclose(cell(cell.x_part(x), h), want, atol=1e-6)
+
+
 @pytest.mark.parametrize("likelihood", ["marginal", "stored", "recomputed"])
 @pytest.mark.parametrize("gru", [True, False])
 def test_replayed_logp_equals_acting_logp_after_an_update_with_episode_starts_inside_chunks(likelihood, gru):

@@ -141,10 +141,11 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("-k", default="", help="only the mutants whose kind contains this word")
     p.add_argument("--jobs", type=int, default=1, help="mutants tested side by side")
+    p.add_argument("--start", type=int, default=1, help="begin with the table's mutant N (to resume a pass)")
     p.add_argument("--timeout", type=float, default=600.0, help="seconds per mutant")
     p.add_argument("--tree", default=HERE, help="the folder with env.py, ippo.py and test_ippo.py [default: the kit's]")
     args = p.parse_args()
-    todo = [m for m in MUTANTS if args.k.lower() in m[0].lower()]
+    todo = [m for m in MUTANTS[args.start - 1:] if args.k.lower() in m[0].lower()]
     bad = 0
     with ThreadPoolExecutor(args.jobs) as pool:
         for m, (caught, secs, test) in zip(todo, pool.map(lambda m: run(m, args.timeout, args.tree), todo)):
