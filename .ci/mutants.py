@@ -144,15 +144,19 @@ def main():
     p.add_argument("--start", type=int, default=1, help="begin with the table's mutant N (to resume a pass)")
     p.add_argument("--timeout", type=float, default=600.0, help="seconds per mutant")
     p.add_argument("--tree", default=HERE, help="the folder with env.py, ippo.py and test_ippo.py [default: the kit's]")
+    p.add_argument("--md", default=None, help="also write the verdicts as a Markdown table to this file")
     args = p.parse_args()
     todo = [m for m in MUTANTS[args.start - 1:] if args.k.lower() in m[0].lower()]
-    bad = 0
+    bad, rows = 0, ["| one-line bug | in | the first test that fails |", "|---|---|---|"]
     with ThreadPoolExecutor(args.jobs) as pool:
         for m, (caught, secs, test) in zip(todo, pool.map(lambda m: run(m, args.timeout, args.tree), todo)):
             verdict = "caught" if caught else "MOVED" if caught is None else "SURVIVED"
             bad += not caught
             print(f"{verdict:8} {secs:5.0f} s  {m[1]:8} {m[0]}" + (f"  ({test})" if test else ""), flush=True)
+            rows.append(f"| {m[0]} | `{m[1]}` | " + (f"`{test}` |" if caught and test else f"**{verdict}** |"))
     print(f"{len(todo) - bad} of {len(todo)} mutants caught")
+    if args.md:
+        Path(args.md).write_text("\n".join(rows) + f"\n\n{len(todo) - bad} of {len(todo)} mutants caught.\n")
     sys.exit(1 if bad else 0)
 
 
