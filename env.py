@@ -21,7 +21,7 @@ import numpy as np
 # §2 and Table 1: the world and the robot. Every constant here is a default of EnvConfig.
 # --------------------------------------------------------------------------------------
 MAP_SIZE = (50.0, 50.0, 20.0)   # x, y, z extent in metres (Table 1)
-START = (5.0, 5.0, 0.0)          # SPEC §1 decision: same start and goal on all three maps
+START = (5.0, 5.0, 0.0)          # the paper's figures differ: the kit uses one start and goal on all maps
 GOAL = (45.0, 45.0, 0.0)
 OBS_DIM, ACT_DIM = 21, 3         # §4.1.1 state, §4.1.2 action
 TINY = 1e-30                     # stands in for a zero direction component in ray casting
@@ -44,8 +44,8 @@ class EnvConfig:
     c_air: float = 270.3         # Eq. 1 flight energy, J/m
     flight_z: float = 0.2        # §5.3 flight mode above this height, m
     freeze_s: float = 2.0        # §2.1 tracks fold in 2 s: a mode change freezes the robot
-    dt: float = 1.0              # time step, s (SPEC §2 decision)
-    lidar_range: float = 10.0    # §4.1.1 LiDAR range, m (SPEC §3 decision)
+    dt: float = 1.0              # time step, s (not in the paper: the kit's choice)
+    lidar_range: float = 10.0    # §4.1.1 LiDAR range, m (not in the paper: the kit's choice)
     goal_scale: float = 0.0      # observed goal offset and distance in units of this, m (0: the map size)
     goal_local: float = 0.0      # if > 0, 3 more inputs: the goal offset clipped to +-this, in its units, m
     goal_local_z: bool = True    # ... with its z part (False: x and y only, 2 inputs)
@@ -296,7 +296,7 @@ PAPER_MAPS = {   # density (footprint share), cluster count, cross-map wall heig
     3: dict(density=0.05, clusters=6, wall_heights=(1.5, 2.0), seed=1003),
 }
 WALL_THICKNESS = 0.5
-CLEAR_ZONE = 3.0   # no obstacle within this distance of start and goal (SPEC §1)
+CLEAR_ZONE = 3.0   # no obstacle within this distance of start and goal (the kit's choice)
 
 
 def _random_obstacle(rng, centre):
@@ -406,7 +406,7 @@ def traversal_bell(m, pos, cfg):
 
 
 def traversal_potential(m, pos, cfg):
-    """SPEC §3 decision: Phi(s) = beta * sum over walls of (1 if crossed, else the bell)."""
+    """The kit's potential for Eq. 15: Phi(s) = beta * sum over walls of (1 if crossed, else the bell)."""
     crossed, bell, _ = traversal_bell(m, pos, cfg)
     return cfg.beta * (crossed + bell).sum(-1)
 
@@ -463,7 +463,7 @@ class AmphibiousEnv:
         g = self.cfg.goal_scale
         if g < 0:
             raise ValueError(f"AmphibiousEnv: goal_scale must be positive (or 0 for the map size), got {g}")
-        self.obs_scale = np.concatenate([                     # SPEC §3: fixed scaling
+        self.obs_scale = np.concatenate([                     # fixed scaling, no running statistics
             self.map.size, [self.cfg.v_air] * 3, [g] * 3 if g else self.map.size,
             [g or np.linalg.norm(self.map.size)], [self.cfg.lidar_range] * 11])
         if not self.cfg.goal_local >= 0:
@@ -654,7 +654,7 @@ class AmphibiousEnv:
 
 
 # --------------------------------------------------------------------------------------
-# SPEC §6: the energy-optimal planner, the lower bound for every learned policy.
+# The energy-optimal planner (beyond the paper), the lower bound for every learned policy.
 # Shortest paths under the Eq. 1 cost on a voxel lattice with 26 neighbours.
 # --------------------------------------------------------------------------------------
 # Half of the 26 neighbour offsets; each edge is relaxed in both directions.

@@ -98,7 +98,7 @@ class Config:
     wall_curriculum: int = run_arg(0, "training walls rise from --curriculum-start to the map's heights over this "
                                    "many env steps (0: off; evaluation always has the full walls)")
     curriculum_start: float = run_arg(1.0, "the curriculum's first wall height, m (lower walls keep their own)")
-    goal_scale: float = run_arg(0.0, "observed goal offset and distance in units of this many m (0: the map size, SPEC §3)")
+    goal_scale: float = run_arg(0.0, "observed goal offset and distance in units of this many m (0: the map size, the fixed scaling)")
     goal_local: float = run_arg(5.0, "also observe the goal offset clipped to +-M m, in units of M (2 more inputs; "
                                 "0: off, the paper's 21-number state; learning study section 10)")
     goal_local_z: bool = run_arg(False, "observe the --goal-local offset's z part too (3 inputs, not 2; learning "
@@ -157,7 +157,7 @@ class Config:
     learning_starts: int = hp(10_000, "DDPG: env steps of uniform random actions before learning")
     updates_per_step: int = hp(2, "DDPG: gradient steps per vector step (num_envs transitions; the learning "
                                "study's section 8: 4 learns no better and takes 45 % longer)")
-    # -- evaluation (SPEC §5) and the machine --------------------------------------------
+    # -- evaluation (25 deterministic episodes from the fixed start) and the machine ----
     eval_episodes: int = hp(25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3")
     eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed")
     eval_jitter: float = hp(1.5, "evaluation start and goal jitter on the ground, m")
@@ -281,7 +281,7 @@ def check_config(cfg):
 def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
     """The default env factory: env.py's AmphibiousEnv on map cfg.env (or an unseen map of
     the same generator). Training envs get the exploring starts, evaluation envs the
-    start and goal jitter of SPEC §5. Any factory with this signature can replace it."""
+    evaluation's start and goal jitter. Any factory with this signature can replace it."""
     from env import AmphibiousEnv, make_map
     kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps, alt_near_wall=cfg.alt_near_wall,
               goal_scale=cfg.goal_scale, sigma_over=cfg.sigma_over, goal_local=cfg.goal_local,
@@ -290,7 +290,7 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
         kw.update(explore_starts=cfg.explore_starts, explore_anywhere=cfg.explore_anywhere, explore_air=cfg.explore_air,
                   start_jitter=cfg.train_jitter, goal_jitter=cfg.train_jitter)
     kw.update(json.loads(cfg.env_kwargs or "{}"))
-    if evaluation:   # SPEC §5: the fixed start with jitter, whatever env_kwargs says
+    if evaluation:   # the evaluation's protocol: the fixed start with jitter, whatever env_kwargs says
         kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
     try:
         where = make_map(cfg.env, seed=map_seed, wall_heights=wall_heights(cfg))
@@ -502,7 +502,8 @@ def ou_stationary_std(theta, sigma, dt):
 
 class OUNoise:
     """OU noise of shape (num_envs, act_dim). unit=True divides by the stationary std
-    (PPO's draw n_t, SPEC §4); unit=False gives the raw process (DDPG's additive noise)."""
+    (PPO's draw n_t, which replaces the N(0, 1) draw of a = mean + std n); unit=False gives
+    the raw process (DDPG's additive noise)."""
 
     def __init__(self, shape, cfg, rng, unit=True):
         self.cfg, self.rng, self.shape = cfg, rng, shape
@@ -605,7 +606,7 @@ class PPOAgent:
         self.rho = 1.0 - cfg.ou_theta * cfg.ou_dt
 
     def draw(self):
-        """n_t: the OU sample scaled to unit variance (SPEC §4), else i.i.d. N(0, 1)."""
+        """n_t: the OU sample scaled to unit variance, else i.i.d. N(0, 1)."""
         if self.noise is not None:
             return self.noise()
         return self.rng.standard_normal((self.envs.num_envs, self.envs.act_dim))
@@ -875,7 +876,7 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
 
 
 # --------------------------------------------------------------------------------------
-# §5 (SPEC §5): the training curve, the evaluation (25 deterministic episodes with
+# §5: the training curve, the evaluation (25 deterministic episodes with
 # seeded start and goal jitter) and the run record.
 # --------------------------------------------------------------------------------------
 CURVE = ["episode", "env_steps", "return", "success", "collision", "steps", "path_length",
@@ -1118,7 +1119,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
         log.close()
     wall = time.time() - t0
     model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
-    # evaluation (SPEC §5): a fresh env with the fixed evaluation seed
+    # evaluation: a fresh env with the fixed evaluation seed
     actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
     ev = evaluator(actor) if evaluation else None
     unseen = [dict(map_seed=k, summary=evaluate(actor, make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
@@ -1479,7 +1480,7 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
 
 
 # --------------------------------------------------------------------------------------
-# The job grid of reproduce.sh (SPEC §5): the ablation (the five Table 3 variants on
+# The job grid of reproduce.sh (the paper's §5.2-5.3): the ablation (the five Table 3 variants on
 # Env 3) and the comparison (IPPO, PPO and DDPG on Env 1-3; IPPO and PPO on Env 3 are
 # the ablation's runs), every seed, one budget in env steps for every algorithm.
 # --------------------------------------------------------------------------------------
@@ -1631,18 +1632,18 @@ def watch(todo, every=60.0):
 
 
 # --------------------------------------------------------------------------------------
-# The report (SPEC §5-6): Figures 11-17 and Tables 1-5 from whatever runs exist, the
+# The report: Figures 11-17 and Tables 1-5 from whatever runs exist, the
 # paper's values beside ours, and what the paper lacks (bootstrap intervals across
 # seeds, permutation tests, smoothness, unseen maps).
 # --------------------------------------------------------------------------------------
-PAPER = {   # SPEC §5, the paper's Tables 4 and 5: path, flight, ground (m), energy (kJ), reward, success (%)
+PAPER = {   # the paper's Tables 4 and 5: path, flight, ground (m), energy (kJ), reward, success (%)
     (1, "DDPG"): (74.049, 69.748, 4.301, 19.052, 122.4, 82.6), (1, "PPO"): (76.041, 72.536, 3.505, 19.769, 120.6, 84.0),
     (1, "IPPO"): (79.164, 24.702, 54.462, 9.204, 162.2, 93.0), (2, "DDPG"): (83.927, 80.974, 2.953, 22.024, 112.6, 70.5),
     (2, "PPO"): (72.087, 69.675, 2.412, 18.945, 117.5, 73.3), (2, "IPPO"): (81.280, 39.705, 41.575, 12.661, 154.1, 89.0),
     (3, "DDPG"): (71.816, 68.985, 2.831, 18.778, 103.6, 66.0), (3, "PPO"): (73.086, 62.639, 10.447, 17.416, 113.2, 70.8),
     (3, "IPPO"): (75.181, 28.550, 46.631, 9.881, 152.3, 85.7)}
 PAPER_ABLATION = {"PPO": (110, 70), "PPO_OU": (120, 72), "PPO_GRU": (130, 75), "PPO_ATTEN": (130, 80),
-                  "IPPO": (150, 85)}   # read off Fig. 12 and 13 (SPEC §5): final reward, success %
+                  "IPPO": (150, 85)}   # read off the paper's Fig. 12 and 13: final reward, success %
 REPORT = [   # (file, section title) in the order of the report's README.md
     ("fig11_maps", "Figure 11: the three maps"), ("table1_environment", "Table 1: the environment"),
     ("table2_hyperparameters", "Table 2: hyper-parameters (the defaults; the grid's budget is in the manifest)"),

@@ -504,7 +504,7 @@ PY = sys.executable
 
 
 def tiny_env_fn(cfg, m, **kw):
-    """An env factory on map m; evaluation envs get the SPEC §5 jitter."""
+    """An env factory on map m; evaluation envs get the evaluation's start and goal jitter."""
     def env_fn(n, seed, evaluation):
         j = cfg.eval_jitter if evaluation else 0.0
         return AmphibiousEnv(env_id=m, num_envs=n, seed=seed, gamma=cfg.gamma, start_jitter=j, goal_jitter=j,
