@@ -28,6 +28,8 @@ import ippo
 from env import AmphibiousEnv, Map, make_map, plan_energy_optimal
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE / "results" / "study"))
+import study  # noqa: E402  (the learning study's tools, results/study/study.py)
 # The end-to-end runs (real training, a minute and a half for the smoke profile); `FAST=1 python -m pytest -q`
 # leaves them out: the fast suite, which .ci/mutants.py runs against each of its one-line bugs.
 end_to_end = pytest.mark.skipif(os.environ.get("FAST") == "1", reason="an end-to-end run (FAST=1 skips it)")
@@ -1292,7 +1294,7 @@ def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tm
         dict(success=0, collision=1, steps=70, path=near),
         dict(success=0, collision=1, steps=20, path=[[5.0, 5.0, 0.0], [20.0, 20.0, 2.0], [30.5, 25.0, 1.0]]),
         dict(success=0, collision=0, steps=800, path=[[5.0, 5.0, 0.0], [10.0, 30.0, 0.0]])])))
-    md = ippo.goal_misses({"ippo-e3": [run]}, tmp_path / "m.csv")
+    md = study.goal_misses({"ippo-e3": [run]}, tmp_path / "m.csv")
     with open(tmp_path / "m.csv") as f:
         rows = list(csv.DictReader(f))
     assert [r["episode"] for r in rows] == ["1", "2", "3"] and rows[0]["collision"] == "1"
@@ -1317,14 +1319,14 @@ def test_study_table_reports_success_first_90_and_early_training(tmp_path):
         ends, lengths = [50_000, 60_000, 100_000, 150_000, 200_000], [40, 90 + 60 * seed, 30 + 60 * seed, 80, 20]
         (d / "curve.csv").write_text("episode,env_steps,success,steps\n" + "".join(
             f"{i},{s},{w},{n}\n" for i, (s, w, n) in enumerate(zip(ends, wins, lengths))))
-    md = ippo.study_table(ippo.group_runs(tmp_path.iterdir()))
+    md = study.study_table(study.group_runs(tmp_path.iterdir()))
     # the first episode ended at 50k, outside (50k, 100k]: seed 0 (90 + 30) / 2 = 60 steps, seed 1 (150 + 90) / 2 = 120
     assert "| ippo-e3 | 2 | 400,000 | 50 % | 100, 0 | 0.10 M, 1.0 min; 0.10 M, 1.0 min | 3, 0 | 60, 120 |" in md
-    assert ippo.early_successes(tmp_path / "ippo-e3-s0", steps=100_000) == 2
-    assert ippo.early_length(tmp_path / "ippo-e3-s0", lo=0, hi=50_000) == 40
-    assert np.isnan(ippo.early_length(tmp_path / "ippo-e3-s1", lo=300_000, hi=400_000))   # no episode ended there
+    assert study.early_successes(tmp_path / "ippo-e3-s0", steps=100_000) == 2
+    assert study.early_length(tmp_path / "ippo-e3-s0", lo=0, hi=50_000) == 40
+    assert np.isnan(study.early_length(tmp_path / "ippo-e3-s1", lo=300_000, hi=400_000))   # no episode ended there
     (tmp_path / "ippo-e3-s1" / "curve.csv").write_text("episode,env_steps,return,success\n1,60000,-5.0,0\n")
-    md = ippo.study_table(ippo.group_runs(tmp_path.iterdir()))   # results/runs keeps no steps column
+    md = study.study_table(study.group_runs(tmp_path.iterdir()))   # results/runs keeps no steps column
     assert "| 3, 0 | 60, – |" in md
 
 
