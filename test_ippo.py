@@ -159,6 +159,17 @@ def test_two_metre_flight_step_into_a_thin_wall_collides():
     assert info["position"][0].tolist() == pytest.approx([9.0, 25, 3])  # autoreset to the start
 
 
+def test_a_collision_within_the_goal_radius_is_a_crash_not_a_success():
+    """A thin wall 0.5 m before the goal: the step that hits it ends 0.5 m from the goal, inside the 1 m radius,
+    and is a collision (-100, terminated) without the goal's 800."""
+    m = Map(boxes=[[44.5, 24, 0, 44.8, 26, 3]], start=(43.7, 25, 0), goal=(45, 25, 0))
+    e = AmphibiousEnv(m, num_envs=1)
+    _, r, term, _, info = e.step(np.array([[1.0, 0, 0]]))
+    assert term[0] and info["final"]["collision"][0] and not info["final"]["success"][0]
+    assert info["final"]["position"][0, 0] == pytest.approx(44.5)
+    assert r[0] == pytest.approx((1.3 - 0.5) - 100 - 0.1 - 0.1 * 1.0, abs=1e-6)   # Eq. 10, 12, 13, 14
+
+
 def test_leaving_the_map_is_a_collision():
     e = AmphibiousEnv(Map(start=(0.5, 25, 0), goal=(45, 25, 0)), num_envs=1)
     _, r, term, _, info = e.step(np.array([[-1.0, 0, 0]]))
@@ -864,8 +875,10 @@ def test_attention_is_multi_head_attention_with_a_residual_on_per_token_embeddin
         X = torch.randn(5, critic.n_tok, cfg.attn_dim)
         assert torch.allclose(critic.self_attention(X), mha(X, X, X, need_weights=False)[0], atol=1e-5)
         obs = torch.rand(5, 21) * 2 - 1
-        tokens = lambda o: torch.relu(torch.nn.functional.linear(o, critic.embed.weight * critic.mask.T,
-                                                                 critic.embed.bias)).view(5, critic.n_tok, -1)
+        own = critic.embed.weight * critic.mask.T             # each token's block of weights
+        critic.embed.weight.normal_()                         # weights outside the blocks must not count
+        critic.embed.weight.copy_(own + critic.embed.weight * (1 - critic.mask.T))
+        tokens = lambda o: torch.relu(torch.nn.functional.linear(o, own, critic.embed.bias)).view(5, critic.n_tok, -1)
         T0 = tokens(obs)
         moved = obs.clone()
         moved[:, 12] += 0.5                                   # the third LiDAR ray: token 3 + 2

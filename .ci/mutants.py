@@ -116,16 +116,25 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
 ]
 
 
+def copy_kit(tree, tmp):
+    """The kit's code, scripts and tests from tree into tmp, and its committed records (results/,
+    which some tests read) linked from the kit itself."""
+    for f in ("env.py", "ippo.py", "test_ippo.py", "reproduce.sh", "requirements.txt"):
+        shutil.copy2(Path(tree) / f, Path(tmp) / f)
+    (Path(tmp) / "results").symlink_to(HERE / "results")
+
+
 def run(mutant, timeout, tree=HERE):
-    """Apply one mutant to a copy of the kit in tree and run the fast suite on it: (caught, seconds, failing test)."""
-    kind, name, old, new = mutant
+    """Apply one mutant (None: none) to a copy of the kit in tree and run the fast suite on it:
+    (caught, seconds, failing test)."""
+    kind, name, old, new = mutant or (None, "ippo.py", "", "")
     with tempfile.TemporaryDirectory(prefix="mutant-") as tmp:
-        for f in ("env.py", "ippo.py", "test_ippo.py"):
-            shutil.copy2(Path(tree) / f, Path(tmp) / f)
+        copy_kit(tree, tmp)
         text = (Path(tmp) / name).read_text()
-        if text.count(old) != 1:
+        if mutant and text.count(old) != 1:
             return None, 0.0, f"fragment occurs {text.count(old)} times in {name}"
-        (Path(tmp) / name).write_text(text.replace(old, new))
+        if mutant:
+            (Path(tmp) / name).write_text(text.replace(old, new))
         t0 = time.time()
         try:
             p = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "test_ippo.py"],
@@ -147,6 +156,10 @@ def main():
     p.add_argument("--md", default=None, help="also write the verdicts as a Markdown table to this file")
     args = p.parse_args()
     todo = [m for m in MUTANTS[args.start - 1:] if args.k.lower() in m[0].lower()]
+    failed, secs, test = run(None, args.timeout, args.tree)   # without a mutant every test must pass
+    if failed:
+        sys.exit(f"mutants.py: the fast suite fails on the kit without a mutant ({test or 'see pytest'}): mend that first")
+    print(f"baseline {secs:5.0f} s  the fast suite passes on the kit as it is", flush=True)
     bad, rows = 0, ["| one-line bug | in | the first test that fails |", "|---|---|---|"]
     with ThreadPoolExecutor(args.jobs) as pool:
         for m, (caught, secs, test) in zip(todo, pool.map(lambda m: run(m, args.timeout, args.tree), todo)):
