@@ -254,10 +254,10 @@ def check_config(cfg):
         heights = wall_heights(cfg)
     except ValueError:
         fail(f"--wall-heights must be heights in m separated by commas, e.g. 1.5,2, got {cfg.wall_heights!r}")
-    from env import PAPER_MAPS
-    n_walls = len(PAPER_MAPS[cfg.env]["wall_heights"])
-    if heights is not None and (len(heights) != n_walls or not all(0 < h < 20 and math.isfinite(h) for h in heights)):
-        fail(f"--wall-heights must give env {cfg.env}'s {n_walls} cross-map wall(s) a height in (0, 20) m each, "
+    from env import MAP_SIZE, PAPER_MAPS
+    n_walls, ceiling = len(PAPER_MAPS[cfg.env]["wall_heights"]), MAP_SIZE[2]
+    if heights is not None and (len(heights) != n_walls or not all(0 < h < ceiling for h in heights)):
+        fail(f"--wall-heights must give env {cfg.env}'s {n_walls} cross-map wall(s) a height in (0, {ceiling:g}) m each, "
              f"got {cfg.wall_heights!r}")
     if cfg.goal_local_z and not cfg.goal_local:
         fail("--goal-local-z observes the z part of the --goal-local offset: it needs --goal-local > 0")
@@ -622,23 +622,17 @@ class PPOAgent:
         buf = dict(obs=np.zeros((T, N, D), np.float32), act=np.zeros((T, N, A), np.float32),
                    logp=np.zeros((T, N), np.float32), hidden=np.zeros((T, N, cfg.hidden), np.float32),
                    start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32),
-                   first=np.eye(T, 1, dtype=np.float32).repeat(N, 1),   # 1.0: the rollout's first step
-                   n_prev=np.zeros((T, N, A), np.float32), prev_obs=np.zeros((T, N, D), np.float32),
-                   prev_act=np.zeros((T, N, A), np.float32), prev_hidden=np.zeros((T, N, cfg.hidden), np.float32),
+                   n_prev=np.zeros((T, N, A), np.float32),
                    reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
         for t in range(T):
             if cfg.gru:   # zero the hidden state where an episode begins
                 self.h = self.h * torch.as_tensor(1.0 - self.start, device=dev).unsqueeze(-1)
                 buf["hidden"][t] = self.h.cpu().numpy()
             buf["obs"][t], buf["start"][t] = self.obs, self.start
-            for k, v in self.prev.items():
-                buf["prev_" + k][t] = v
-            self.prev = dict(obs=self.obs, act=None, hidden=buf["hidden"][t].copy())
             mean, std, self.h = self.actor(torch.as_tensor(self.obs, device=dev), self.h)
             mean, std, n = mean.cpu().numpy(), std.cpu().numpy(), self.draw()
             a = mean + std * n                                       # a = mean + std * n_t
             buf["act"][t], buf["n_prev"][t] = a, self.n_prev
-            self.prev["act"] = buf["act"][t].copy()
             if self.likelihood in ("recomputed", "stored"):
                 mean, std = ou_conditional(mean, std, self.n_prev, self.start, self.rho)
             buf["logp"][t] = (-0.5 * ((a - mean) / std) ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)).sum(-1)
@@ -654,6 +648,11 @@ class PPOAgent:
             self.n_prev[done] = 0.0
             if log.step(info, N):
                 return None
+        for k in ("obs", "act", "hidden"):   # each step's previous one: the rows shifted, the last rollout's in front
+            buf["prev_" + k] = np.concatenate([self.prev[k][None], buf[k][:-1]])
+        self.prev = {k: buf[k][-1].copy() for k in ("obs", "act", "hidden")}
+        buf["first"] = np.zeros((T, N), np.float32)
+        buf["first"][0] = 1.0                # the rollout's first step
         V = lambda x: self.critic(torch.as_tensor(x, device=dev)).cpu().numpy()
         buf["value"] = V(buf["obs"].reshape(T * N, D)).reshape(T, N)
         buf["final_value"] = np.zeros((T, N), np.float32)
@@ -1311,12 +1310,20 @@ def read_table(path):
             for i, k in enumerate(rows[0])}
 
 
+def timed_run(name, seconds, env_id=3, threads=1, **overrides):
+    """seconds of training of variant name, no evaluation; its meta data (steps_per_second).
+    DDPG starts learning after 2,048 env steps here (instead of learning_starts) so that
+    its updates are timed too."""
+    torch.optim.Adam([nn.Parameter(torch.zeros(1))])   # pay torch's one-off optimiser import before timing
+    cfg = Config(env=env_id, episodes=NO_EPISODE_BUDGET, seconds=seconds, progress=False, threads=threads,
+                 learning_starts=2048, **dict(VARIANTS[name], **overrides))
+    return train(cfg, evaluation=False)["meta"]
+
+
 def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **overrides):
     """End-to-end training env-steps per second (rollouts and updates together) of each
-    variant, seconds of training each, no evaluation. DDPG starts learning after 2,048
-    env steps here (instead of learning_starts) so that its updates are timed too."""
+    variant, seconds of training each (timed_run)."""
     from env import AmphibiousEnv
-    torch.optim.Adam([nn.Parameter(torch.zeros(1))])   # pay torch's one-off optimiser import before timing
     env = AmphibiousEnv(env_id=env_id, num_envs=16, seed=0)
     rng, n, t = np.random.default_rng(0), 0, time.time()
     while time.time() - t < 1.0:
@@ -1326,9 +1333,7 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
           f"env alone (random actions): {n / (time.time() - t):,.0f} steps/s")
     print(f"{'variant':<10} {'env steps':>10} {'seconds':>8} {'steps/s':>9}")
     for name in variants:
-        cfg = Config(env=env_id, episodes=10 ** 9, seconds=seconds, progress=False, threads=threads,
-                     learning_starts=2048, **dict(VARIANTS[name], **overrides))
-        m = train(cfg, evaluation=False)["meta"]
+        m = timed_run(name, seconds, env_id, threads, **overrides)
         print(f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} {m['steps_per_second']:>9,.0f}", flush=True)
 
 
@@ -1364,11 +1369,7 @@ def machine_speed(runs, seconds=1.5):
                 measured.setdefault(variant, []).append(m["steps_per_second"])
     if set(measured) >= set(SPEED):
         return {v: float(np.median(x)) for v, x in measured.items()}
-    torch.optim.Adam([nn.Parameter(torch.zeros(1))])   # pay torch's one-off optimiser import before timing
-    factor = {}
-    for name, ref in BENCH_REFERENCE.items():
-        cfg = Config(env=3, episodes=NO_EPISODE_BUDGET, seconds=seconds, progress=False, **VARIANTS[name])
-        factor[name] = train(cfg, evaluation=False)["meta"]["steps_per_second"] / ref
+    factor = {name: timed_run(name, seconds)["steps_per_second"] / ref for name, ref in BENCH_REFERENCE.items()}
     return {v: float(np.median(measured[v])) if v in measured else
             SPEED[v] * factor["IPPO" if v in ("IPPO", "PPO_GRU", "PPO_ATTEN") else "PPO"] for v in SPEED}
 

@@ -72,8 +72,8 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      "self.actor(mb[\"prev_obs\"][0], mb[\"h0\"])"),
     ("conditional law without the fresh draw at episode starts", "ippo.py",
      "return (mean + (1 - fresh) * std * rho * n_prev,", "return (mean + std * rho * n_prev,"),
-    ("previous action not carried to the next step", "ippo.py", "self.prev[\"act\"] = buf[\"act\"][t].copy()",
-     "self.prev[\"act\"] = buf[\"act\"][0].copy()"),
+    ("previous step not carried to the next rollout", "ippo.py", "self.prev = {k: buf[k][-1].copy()",
+     "self.prev = {k: buf[k][0].copy()"),
     # -- PPO: rollout, GAE (Eq. 5-6), the loss (Eq. 4-7)
     ("GRU state not zeroed at episode starts while acting", "ippo.py",
      "self.h = self.h * torch.as_tensor(1.0 - self.start, device=dev).unsqueeze(-1)", "pass"),
