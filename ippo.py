@@ -5,13 +5,13 @@ One PPO implementation with the paper's three improvements as flags (--gru: the 
 policy, §4.2; --ou: Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value
 network, §4.4), and DDPG, the §5.3 baseline, as a second short training function.
 Read top to bottom: the configuration (Table 2) and the variants (Table 3); the networks;
-the OU process; PPO (rollout, GAE, the update of Eq. 4-7); DDPG; evaluation and the run
-record; the command line.
+the OU process; PPO (rollout, GAE, the update of Eq. 4-7); DDPG; then, under one banner,
+the env factory, the training log, the evaluation, the run record and the command line.
+The grid of runs, the paper's figures and tables and the bench are experiments.py's.
 
     python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
     python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
     python ippo.py eval --run runs/ippo-env3-s0 [--map-seed 7] [--episodes 25]
-    python ippo.py bench                      # training env-steps per second, Env 3
 
 The environment interface. The trainer needs only this, so any object that has it can
 replace env.py's AmphibiousEnv (pass a factory to train(); see make_env):
@@ -20,21 +20,18 @@ replace env.py's AmphibiousEnv (pass a factory to train(); see make_env):
     obs, reward, terminated, truncated, info = env.step(actions)    actions (N, act_dim) in [-1, 1]
     info["done"]         (N,) bool, terminated | truncated; done envs are reset in the same call
     info["final_obs"]    (N, obs_dim) the last observation of a finished episode (bootstraps truncation)
-    info["final"][key]   (N,) totals of the finished episodes: return, steps, path_length,
-                         flight_length, ground_length, energy_J, mode_switches, smoothness,
-                         success, collision, truncated; and "position" (N, 3)
+    info["final"][key]   (N,) totals of the finished episodes (read where info["done"] only):
+                         return, steps, path_length, flight_length, ground_length, energy_J,
+                         mode_switches, smoothness, success, collision, truncated; "position" (N, 3)
     info["position"]     (N, 3) positions after reset and after each step (the evaluation's paths)
 """
 import argparse
 import copy
 import csv
-import itertools
 import json
 import math
 import os
 import platform
-import shlex
-import shutil
 import socket
 import subprocess
 import sys
@@ -49,7 +46,7 @@ import torch.nn as nn
 from tqdm import tqdm
 
 HERE = Path(__file__).resolve().parent
-LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0   # the clamp of the policy's log std (--log-std-min raises the floor)
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0   # the clamp of the policy's log std
 
 
 # --------------------------------------------------------------------------------------
@@ -67,6 +64,40 @@ def run_arg(default, help, choices=None):
     return field(default=default, metadata=dict(help=help, paper=None, choices=choices, table2=False))
 
 
+@dataclass(frozen=True)
+class Variant:
+    """A row of Table 3 (or the §5.3 baseline): its flags; the maps the grid trains it on (Env 3
+    is the ablation's map, Env 1-3 the comparison's); its env-steps/s in a whole grid run, two
+    runs side by side on the 2-core machine (AVX512), for the grid's time estimate (by
+    default the slowest variant's); and the
+    paper's values where the paper has it: Fig. 12-13 (final reward, success %, read off the
+    figures) and Tables 4-5 per map (path, flight, ground m, energy kJ, reward, success %)."""
+    flags: dict
+    maps: tuple = (3,)
+    speed: float = 2500.0
+    paper_curve: tuple = None
+    paper_table: dict = None
+
+
+ppo_flags = lambda gru=False, ou=False, attn=False: dict(algo="ppo", gru=gru, ou=ou, attn=attn)
+VARIANTS = {   # a new variant is one more entry; the grid, Table 3 and the report read them from here
+    "PPO": Variant(ppo_flags(), (1, 2, 3), 9700, (110, 70), {
+        1: (76.041, 72.536, 3.505, 19.769, 120.6, 84.0), 2: (72.087, 69.675, 2.412, 18.945, 117.5, 73.3),
+        3: (73.086, 62.639, 10.447, 17.416, 113.2, 70.8)}),
+    "PPO_ATTEN": Variant(ppo_flags(attn=True), (3,), 4400, (130, 80)),
+    "PPO_OU": Variant(ppo_flags(ou=True), (3,), 9400, (120, 72)),
+    "PPO_GRU": Variant(ppo_flags(gru=True), (3,), 4950, (130, 75)),
+    "IPPO": Variant(ppo_flags(True, True, True), (1, 2, 3), 3000, (150, 85), {
+        1: (79.164, 24.702, 54.462, 9.204, 162.2, 93.0), 2: (81.280, 39.705, 41.575, 12.661, 154.1, 89.0),
+        3: (75.181, 28.550, 46.631, 9.881, 152.3, 85.7)}),
+    "DDPG": Variant(dict(algo="ddpg", gru=False, ou=True, attn=False), (1, 2, 3), 2500, None, {
+        1: (74.049, 69.748, 4.301, 19.052, 122.4, 82.6), 2: (83.927, 80.974, 2.953, 22.024, 112.6, 70.5),
+        3: (71.816, 68.985, 2.831, 18.778, 103.6, 66.0)}),
+}
+ABLATION = [v for v, x in VARIANTS.items() if x.flags["algo"] == "ppo" and 3 in x.maps]   # Table 3, on Env 3
+COMPARISON = sorted((v for v, x in VARIANTS.items() if 1 in x.maps), key=lambda v: v != "DDPG")   # Table 5's order
+
+
 @dataclass
 class Config:
     """Every hyper-parameter (the generated Table 2) and every choice of run; each field
@@ -78,7 +109,7 @@ class Config:
     ou: bool = run_arg(False, "Ornstein-Uhlenbeck exploration noise (§4.3, Eq. 25-26); DDPG always uses it")
     attn: bool = run_arg(False, "value network with multi-head self-attention (Fig. 10, §4.4)")
     variant: str = run_arg("", "Table 3 shorthand that sets algo, gru, ou and attn (recorded for every run)",
-                           choices=("", "PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO", "DDPG", "custom"))
+                           choices=("", *VARIANTS, "custom"))
     env: int = run_arg(3, "environment: map 1, 2 or 3 of Fig. 11", choices=(1, 2, 3))
     wall_heights: str = run_arg("", "cross-map wall heights in m, comma-separated (default: the map's own)")
     seed: int = run_arg(0, "one seed for torch, numpy, the env, the OU noise and replay sampling")
@@ -86,29 +117,12 @@ class Config:
     episodes: int = hp(4100, "training episodes (Table 2 'training rounds')", paper="Table 2")
     steps: int = run_arg(50_000_000, "env-step cap (a large cap: the paper budgets episodes only)")
     seconds: float = run_arg(0.0, "wall-clock cap in seconds, 0 = none (bench uses it)")
-    # -- environment (env.py's defaults are the paper's) -------------------------------
+    # -- environment: env.py's task settings (README, "Deviations from the paper") ---------
+    task: str = run_arg("learnable", "env.py's task: learnable (the kit's measured deviations: exploring starts, "
+                        "a wider traversal bell, the goal-local offset, ...) or paper (every setting as in the paper)",
+                        choices=("learnable", "paper"))
     max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2")
-    # The learning study's levers (README, "Deviations from the paper"); the paper's
-    # setting is --explore-starts 0 --alt-near-wall 1 --sigma-over 0.5.
-    explore_starts: float = run_arg(0.75, "share of training episodes with an exploring start (evaluation: never; "
-                                    "learning study section 13: 0.75, not 0.5)")
-    explore_anywhere: float = run_arg(0.0, "share of the exploring starts anywhere on the map (else before a wall)")
-    explore_air: float = run_arg(0.5, "share of the wall-front exploring starts in the air, above the wall")
-    train_jitter: float = run_arg(1.5, "training start and goal jitter on the ground, m (the evaluation's; 0: fixed)")
-    wall_curriculum: int = run_arg(0, "training walls rise from --curriculum-start to the map's heights over this "
-                                   "many env steps (0: off; evaluation always has the full walls)")
-    curriculum_start: float = run_arg(1.0, "the curriculum's first wall height, m (lower walls keep their own)")
-    goal_scale: float = run_arg(0.0, "observed goal offset and distance in units of this many m (0: the map size, the fixed scaling)")
-    goal_local: float = run_arg(5.0, "also observe the goal offset clipped to +-M m, in units of M (2 more inputs; "
-                                "0: off, the paper's 21-number state; learning study section 10)")
-    goal_local_z: bool = run_arg(False, "observe the --goal-local offset's z part too (3 inputs, not 2; learning "
-                                 "study sections 11-12: more runs never cross the first wall with it)")
-    alt_near_wall: float = run_arg(0.0, "factor on the altitude penalty (Eq. 11) while L_obstacle = 1 (paper: 1)")
-    traversal: str = run_arg("potential", "Eq. 15 term: potential-based (default) or the paper's literal one",
-                        choices=("potential", "literal"))
-    sigma_over: float = run_arg(2.0, "Eq. 15 width sigma of the traversal bell, m^2 (paper: 0.5; the learning "
-                                "study's section 9: a wider bell pays for the first metres of a climb)")
-    env_kwargs: str = run_arg("", "further env overrides as JSON, e.g. '{\"freeze_s\": 0}'")
+    env_kwargs: str = run_arg("", "env settings over the task's, as JSON, e.g. '{\"sigma_over\": 0.5}' (env.py's EnvConfig)")
     # -- PPO (§3, Eq. 4-7) ---------------------------------------------------------------
     gamma: float = hp(0.995, "discount factor (also the env's shaping discount)", paper="Table 2")
     gae_lambda: float = hp(0.95, "GAE factor lambda", paper="Table 2")
@@ -131,7 +145,6 @@ class Config:
     std_head: bool = hp(True, "state-dependent std head (Fig. 7), else a state-independent log std", paper="Fig. 7")
     log_std_init: float = hp(-1.0, "initial log std of the Gaussian policy (std 0.37; the learning study's "
                              "section 9: -0.5 often fails on Env 3)")
-    log_std_min: float = hp(LOG_STD_MIN, "lower clamp of the policy's log std (a floor on its exploration)")
     chunk: int = hp(16, "GRU: sequence length replayed in the update (divides rollout)")
     attn_heads: int = hp(2, "attention heads h of Eq. 27-30")
     attn_dim: int = hp(32, "token embedding width D (each head uses D / h)")
@@ -151,8 +164,6 @@ class Config:
     ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as the PPO networks)")
     buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions")
     tau: float = hp(0.005, "DDPG: soft target update rate")
-    twin_q: bool = run_arg(False, "DDPG: a second critic, and the smaller target value of the two in the Bellman "
-                           "target (TD3's clipped double Q, not the paper's DDPG; learning study section 14)")
     ddpg_ou_theta: float = hp(0.15, "DDPG: theta of its additive OU noise (the original DDPG value)")
     learning_starts: int = hp(10_000, "DDPG: env steps of uniform random actions before learning")
     updates_per_step: int = hp(2, "DDPG: gradient steps per vector step (num_envs transitions; the learning "
@@ -171,16 +182,13 @@ class Config:
 # The range of every numeric field, checked by check_config and stated by --help: ">= 1" a
 # bound, "(0, 1]" an interval (round brackets leave the end out). Floats must be finite.
 VALID = dict(
-    seed=">= 0", episodes=">= 1", steps=">= 1", seconds=">= 0", max_steps=">= 1", explore_starts="[0, 1]",
-    explore_anywhere="[0, 1]", explore_air="[0, 1]", train_jitter=">= 0", wall_curriculum=">= 0",
-    curriculum_start="> 0", goal_scale=">= 0", goal_local=">= 0", alt_near_wall=">= 0", sigma_over="> 0",
-    gamma="(0, 1]", gae_lambda="[0, 1]", lr="> 0", clip_eps="(0, 1)", minibatch=">= 1", num_envs=">= 1",
-    rollout=">= 1", epochs=">= 1", vf_coef=">= 0", ent_coef=">= 0", max_grad_norm="> 0", reward_scale="> 0",
-    hidden=">= 1", head=">= 1", log_std_init=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]",
-    log_std_min=f"< {LOG_STD_MAX:g}", chunk=">= 1", attn_heads=">= 1", attn_dim=">= 1", ou_theta="> 0",
-    ou_sigma="> 0", ou_dt="> 0", ddpg_hidden=">= 1", buffer_size=">= 1", tau="(0, 1]", ddpg_ou_theta="> 0",
-    learning_starts=">= 0", updates_per_step=">= 1", eval_episodes=">= 1", eval_seed=">= 0", eval_jitter=">= 0",
-    eval_every=">= 0", unseen_maps=">= 0", threads=">= 1")
+    seed=">= 0", episodes=">= 1", steps=">= 1", seconds=">= 0", max_steps=">= 1", gamma="(0, 1]",
+    gae_lambda="[0, 1]", lr="> 0", clip_eps="(0, 1)", minibatch=">= 1", num_envs=">= 1", rollout=">= 1",
+    epochs=">= 1", vf_coef=">= 0", ent_coef=">= 0", max_grad_norm="> 0", reward_scale="> 0", hidden=">= 1",
+    head=">= 1", log_std_init=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]", chunk=">= 1", attn_heads=">= 1",
+    attn_dim=">= 1", ou_theta="> 0", ou_sigma="> 0", ou_dt="> 0", ddpg_hidden=">= 1", buffer_size=">= 1",
+    tau="(0, 1]", ddpg_ou_theta="> 0", learning_starts=">= 0", updates_per_step=">= 1", eval_episodes=">= 1",
+    eval_seed=">= 0", eval_jitter=">= 0", eval_every=">= 0", unseen_maps=">= 0", threads=">= 1")
 
 
 def in_range(v, rule):
@@ -200,25 +208,18 @@ def table2_rows():
             for f in fields(Config) if f.metadata["table2"]]
 
 
-VARIANTS = {  # Table 3 (and the §5.3 baseline)
-    "PPO": dict(algo="ppo", gru=False, ou=False, attn=False),
-    "PPO_ATTEN": dict(algo="ppo", gru=False, ou=False, attn=True),
-    "PPO_OU": dict(algo="ppo", gru=False, ou=True, attn=False),
-    "PPO_GRU": dict(algo="ppo", gru=True, ou=False, attn=False),
-    "IPPO": dict(algo="ppo", gru=True, ou=True, attn=True),
-    "DDPG": dict(algo="ddpg", gru=False, ou=True, attn=False),
-}
-
-
 def variant_name(cfg):
     """The Table 3 name of a configuration's flags, or "custom"."""
     flags = dict(algo=cfg.algo, gru=cfg.gru, ou=cfg.ou or cfg.algo == "ddpg", attn=cfg.attn)
-    return next((k for k, v in VARIANTS.items() if v == flags), "custom")
+    return next((k for k, v in VARIANTS.items() if v.flags == flags), "custom")
+
+
+PROG = "ippo.py"   # the script that reports bad input (experiments.py's main sets its own name)
 
 
 def fail(msg):
-    """Stop with a one-line error (the command line's way to report bad input)."""
-    raise SystemExit(f"ippo.py: error: {msg}")
+    """Stop with a one-line error that names the script (the command line's way to report bad input)."""
+    raise SystemExit(f"{PROG}: error: {msg}")
 
 
 def flag(name):
@@ -245,11 +246,6 @@ def check_config(cfg):
     if not (cfg.ou_theta * cfg.ou_dt < 2 and cfg.ddpg_ou_theta * cfg.ou_dt < 2):
         fail(f"the OU process needs theta dt < 2 (--ou-theta, --ddpg-ou-theta, --ou-dt), got theta {cfg.ou_theta}, "
              f"{cfg.ddpg_ou_theta} and dt {cfg.ou_dt}")
-    if not cfg.log_std_min <= cfg.log_std_init:
-        fail(f"--log-std-init ({cfg.log_std_init}) must not be below --log-std-min ({cfg.log_std_min})")
-    if cfg.wall_curriculum > cfg.steps:
-        fail(f"--wall-curriculum ({cfg.wall_curriculum}) must end within the budget of --steps ({cfg.steps}): "
-             "else training ends on lower walls than the evaluation's")
     try:
         heights = wall_heights(cfg)
     except ValueError:
@@ -259,10 +255,6 @@ def check_config(cfg):
     if heights is not None and (len(heights) != n_walls or not all(0 < h < ceiling for h in heights)):
         fail(f"--wall-heights must give env {cfg.env}'s {n_walls} cross-map wall(s) a height in (0, {ceiling:g}) m each, "
              f"got {cfg.wall_heights!r}")
-    if cfg.goal_local_z and not cfg.goal_local:
-        fail("--goal-local-z observes the z part of the --goal-local offset: it needs --goal-local > 0")
-    if cfg.twin_q and cfg.algo != "ddpg":
-        fail("--twin-q is a DDPG flag (PPO's critic is a value function V(s))")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
         fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
     if cfg.gru and cfg.rollout % cfg.chunk:
@@ -278,63 +270,6 @@ def check_config(cfg):
         fail(f"--env-kwargs must be a JSON object, got {cfg.env_kwargs!r}")
 
 
-def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
-    """The default env factory: env.py's AmphibiousEnv on map cfg.env (or an unseen map of
-    the same generator). Training envs get the exploring starts, evaluation envs the
-    evaluation's start and goal jitter. Any factory with this signature can replace it."""
-    from env import AmphibiousEnv, make_map
-    kw = dict(gamma=cfg.gamma, traversal=cfg.traversal, max_steps=cfg.max_steps, alt_near_wall=cfg.alt_near_wall,
-              goal_scale=cfg.goal_scale, sigma_over=cfg.sigma_over, goal_local=cfg.goal_local,
-              goal_local_z=cfg.goal_local_z)
-    if not evaluation:
-        kw.update(explore_starts=cfg.explore_starts, explore_anywhere=cfg.explore_anywhere, explore_air=cfg.explore_air,
-                  start_jitter=cfg.train_jitter, goal_jitter=cfg.train_jitter)
-    kw.update(json.loads(cfg.env_kwargs or "{}"))
-    if evaluation:   # the evaluation's protocol: the fixed start with jitter, whatever env_kwargs says
-        kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
-    try:
-        where = make_map(cfg.env, seed=map_seed, wall_heights=wall_heights(cfg))
-        return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, **kw)
-    except (ValueError, RuntimeError) as e:   # e.g. an unknown env option in env_kwargs, or bad heights
-        fail(str(e))
-
-
-def wall_heights(cfg):
-    """The cross-map wall heights of --wall-heights as floats, or None for the map's own."""
-    return [float(h) for h in cfg.wall_heights.split(",")] if cfg.wall_heights else None
-
-
-class WallCurriculum:
-    """Training walls that grow to the map's heights (the learning study's section 7):
-    each cross-map wall starts at min(curriculum_start, its height) and rises linearly,
-    in 0.1 m stages, to its full height after cfg.wall_curriculum env steps. Called
-    between updates with the env steps so far; evaluation envs always have full walls."""
-
-    def __init__(self, cfg, envs):
-        self.cfg, self.envs, self.stage = cfg, envs, None
-        if cfg.wall_curriculum:
-            if not (hasattr(envs, "set_map") and hasattr(envs, "map")):
-                fail("--wall-curriculum needs envs with a map and set_map(map), as env.py's AmphibiousEnv has")
-            self.map = envs.map                                # the full walls, whatever map envs train on
-            self.full = self.map.wall_height.copy()
-            self.low = np.minimum(cfg.curriculum_start, self.full)
-
-    def heights(self, env_steps):
-        frac = min(1.0, env_steps / self.cfg.wall_curriculum)
-        if frac >= 1.0:
-            return tuple(self.full)
-        staged = np.floor(10 * (self.low + frac * (self.full - self.low)) + 1e-9) / 10
-        return tuple(np.maximum(self.low, staged))
-
-    def __call__(self, env_steps):
-        if not self.cfg.wall_curriculum:
-            return
-        h = self.heights(env_steps)
-        if h != self.stage:
-            self.stage = h
-            self.envs.set_map(self.map.with_wall_heights(h))
-
-
 # --------------------------------------------------------------------------------------
 # §3 and §4.2, §4.4: the networks. Actor: the Fig. 7 policy (or its feed-forward twin);
 # critic: an MLP, or the Fig. 10 value network with multi-head self-attention.
@@ -348,41 +283,52 @@ def layer_init(layer, std=math.sqrt(2), bias=0.0):
     return layer
 
 
+def mlp(n_in, width, n_out, out_gain):
+    """FC width + ReLU, FC width + ReLU, FC n_out: the MLP critic, and DDPG's actor and critic."""
+    return nn.Sequential(layer_init(nn.Linear(n_in, width)), nn.ReLU(), layer_init(nn.Linear(width, width)), nn.ReLU(),
+                         layer_init(nn.Linear(width, n_out), out_gain))
+
+
 class GRUCell(nn.Module):
     """The GRU of Fig. 6, written as Eq. 21-24 (the original GRU, with the reset gate
     applied to h before the candidate's weights; torch.nn.GRUCell applies it after).
     [h, x] @ W is split into x @ W_x + h @ W_h so that the x parts of a whole sequence
-    are computed in one matrix product (x_part) before the time loop."""
+    are computed in one matrix product (x_part) before the time loop. The state is h itself."""
 
     def __init__(self, n_in, n_h):
         super().__init__()
+        self.state_size = n_h
         self.x_part = layer_init(nn.Linear(n_in, 3 * n_h), 1.0)          # W_r, W_z, W_h~ on x_t; b_r, b_z, b_h
         self.h_rz = layer_init(nn.Linear(n_h, 2 * n_h, bias=False), 1.0)  # W_r, W_z on h_{t-1}
         self.h_cand = layer_init(nn.Linear(n_h, n_h, bias=False), 1.0)    # W_h~ on r_t * h_{t-1}
 
     def forward(self, xw, h):
-        """One step from xw = x_part(x_t) and h = h_{t-1}; returns h_t."""
+        """One step from xw = x_part(x_t) and the state h_{t-1}; returns the output and the state, h_t both."""
         xr, xz, xh = xw.chunk(3, -1)
         hr, hz = self.h_rz(h).chunk(2, -1)
         r = torch.sigmoid(xr + hr)                        # Eq. 21
         z = torch.sigmoid(xz + hz)                        # Eq. 22
         h_cand = torch.tanh(xh + self.h_cand(r * h))      # Eq. 23
-        return z * h_cand + (1 - z) * h                   # Eq. 24
+        h = z * h_cand + (1 - z) * h                      # Eq. 24
+        return h, h
 
 
 class Actor(nn.Module):
     """The Gaussian policy. With gru (Fig. 7): FC 128 + ReLU -> GRU 128 -> two heads of
     64 (FC 64 + ReLU + FC act_dim) for the mean and the log std. Without gru: the same
     with the GRU replaced by FC 128 + ReLU, so the ablation changes only the memory.
-    std = exp(clamped log std); with std_head=False a state-independent parameter."""
+    std = exp(clamped log std); with std_head=False a state-independent parameter.
+    The recurrent state is one (B, state_size) tensor, shaped here: the rollout stores it
+    and the update replays from it without knowing what it holds."""
 
     def __init__(self, obs_dim, act_dim, cfg):
         super().__init__()
         H, F = cfg.hidden, cfg.head
-        self.gru, self.std_from_head, self.hidden, self.log_std_min = cfg.gru, cfg.std_head, H, cfg.log_std_min
+        self.gru, self.std_from_head, self.state_size = cfg.gru, cfg.std_head, 0   # feed-forward: no state
         self.features = nn.Sequential(layer_init(nn.Linear(obs_dim, H)), nn.ReLU())
         if self.gru:
             self.cell = GRUCell(H, H)
+            self.state_size = self.cell.state_size
         else:
             self.mid = nn.Sequential(layer_init(nn.Linear(H, H)), nn.ReLU())
         self.mean_head = nn.Sequential(layer_init(nn.Linear(H, F)), nn.ReLU(),
@@ -393,31 +339,36 @@ class Actor(nn.Module):
         else:
             self.log_std = nn.Parameter(torch.full((act_dim,), cfg.log_std_init))
 
+    @staticmethod
+    def reset_state(state, start):
+        """The recurrent state with the rows where an episode begins (start 1.0) zeroed: the
+        one rule that acting (PPOAgent.rollout) and replay (forward_sequence) share."""
+        return state * (1.0 - start).unsqueeze(-1)
+
     def heads(self, y):
         mean = self.mean_head(y)
         log_std = self.std_head(y) if self.std_from_head else self.log_std.expand_as(mean)
-        return mean, log_std.clamp(self.log_std_min, LOG_STD_MAX).exp()
+        return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()
 
-    def forward(self, obs, h=None):
-        """One time step: obs (B, obs_dim), h (B, hidden) -> mean, std (B, act_dim), new h."""
+    def forward(self, obs, state=None):
+        """One time step: obs (B, obs_dim), state (B, state_size), already reset where an
+        episode begins -> mean, std (B, act_dim), the new state."""
         y = self.features(obs)
         if self.gru:
-            h = self.cell(self.cell.x_part(y), h)
-            y = h
+            y, state = self.cell(self.cell.x_part(y), state)
         else:
             y = self.mid(y)
-        return (*self.heads(y), h)
+        return (*self.heads(y), state)
 
-    def forward_sequence(self, obs, h0, starts):
-        """Replay stored sequences (time-major): obs (L, B, obs_dim), h0 (B, hidden) the
-        hidden state stored at each sequence's first step, starts (L, B) 1.0 where an
-        episode begins (the hidden state is zeroed there, as while acting)."""
+    def forward_sequence(self, obs, state0, starts):
+        """Replay stored sequences (time-major): obs (L, B, obs_dim), state0 (B, state_size)
+        the state stored at each sequence's first step, starts (L, B) 1.0 where an episode
+        begins. Returns mean, std (L, B, act_dim)."""
         xw = self.cell.x_part(self.features(obs))         # all steps at once
-        keep = (1.0 - starts).unsqueeze(-1)
-        h, out = h0, []
+        state, out = state0, []
         for t in range(obs.shape[0]):
-            h = self.cell(xw[t], h * keep[t])
-            out.append(h)
+            y, state = self.cell(xw[t], self.reset_state(state, starts[t]))
+            out.append(y)
         return self.heads(torch.stack(out))
 
 
@@ -438,16 +389,14 @@ class Critic(nn.Module):
     """V(s). MLP: FC hidden + ReLU, FC hidden + ReLU, FC 1. With attn (Fig. 10): each
     token's features through its own linear map + ReLU (the MLP embedding), multi-head
     self-attention written out as Eq. 27-30 with a residual connection (not in the
-    paper), then FC head + ReLU on the concatenated tokens and FC 1. Nothing mixes samples, so a batch gives the
-    same values as one sample at a time."""
+    paper), then FC head + ReLU on the concatenated tokens and FC 1. Nothing mixes
+    samples, so a batch gives the same values as one sample at a time."""
 
-    def __init__(self, obs_dim, cfg, act_dim=0, width=None):
+    def __init__(self, obs_dim, cfg):
         super().__init__()
-        H = width or cfg.hidden
-        self.attn = cfg.attn and act_dim == 0
-        if not self.attn:   # act_dim > 0: DDPG's Q(s, a) on the concatenation [s, a]
-            self.net = nn.Sequential(layer_init(nn.Linear(obs_dim + act_dim, H)), nn.ReLU(),
-                                     layer_init(nn.Linear(H, H)), nn.ReLU(), layer_init(nn.Linear(H, 1), 1.0))
+        H, self.attn = cfg.hidden, cfg.attn
+        if not self.attn:
+            self.net = mlp(obs_dim, H, 1, 1.0)
             return
         groups = token_groups(obs_dim, cfg.attn_tokens)
         self.n_tok, D = len(groups), cfg.attn_dim
@@ -475,10 +424,9 @@ class Critic(nn.Module):
         heads = A @ V                                                                     # Eq. 29
         return self.w_o(heads.transpose(1, 2).reshape(B, N, self.h * self.dk))            # Eq. 30
 
-    def forward(self, obs, act=None):
+    def forward(self, obs):
         if not self.attn:
-            x = obs if act is None else torch.cat([obs, act], -1)
-            return self.net(x).squeeze(-1)
+            return self.net(obs).squeeze(-1)
         W = self.embed.weight * self.mask.T                # block structure: one linear map per token
         X = torch.relu(nn.functional.linear(obs, W, self.embed.bias)).view(-1, self.n_tok, W.shape[0] // self.n_tok)
         X = X + self.self_attention(X)
@@ -543,8 +491,9 @@ def ou_conditional(mean, std, n_prev, start, rho):
 
 
 def gaussian_logp(a, mean, std):
-    """log N(a; mean, std), summed over action dimensions."""
-    return (-0.5 * ((a - mean) / std) ** 2 - std.log() - 0.5 * math.log(2 * math.pi)).sum(-1)
+    """log N(a; mean, std), summed over action dimensions (torch tensors, or numpy arrays while acting)."""
+    log = torch.log if torch.is_tensor(std) else np.log
+    return (-0.5 * ((a - mean) / std) ** 2 - log(std) - 0.5 * math.log(2 * math.pi)).sum(-1)
 
 
 def gaussian_entropy(std):
@@ -585,7 +534,7 @@ def ppo_loss(logp, old_logp, adv, value, v_target, entropy, clip_eps, c1, c2):
 
 class PPOAgent:
     """Actor, critic, optimiser and the state carried from one rollout to the next
-    (the last observation, the GRU hidden state, the episode-start flags, the OU noise)."""
+    (the last observation, the recurrent state, the episode-start flags, the OU noise)."""
 
     def __init__(self, cfg, envs, rng, device, env_seed=None):
         self.cfg, self.envs, self.rng, self.device = cfg, envs, rng, device
@@ -596,12 +545,12 @@ class PPOAgent:
         self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5, fused=cfg.device == "cpu")
         self.noise = OUNoise((N, A), cfg, rng) if cfg.ou else None
         self.obs, _ = envs.reset(seed=env_seed)
-        self.h = torch.zeros(N, cfg.hidden, device=device)
+        self.state = torch.zeros(N, self.actor.state_size, device=device)   # the recurrent state (none without a GRU)
         self.start = np.ones(N, np.float32)   # 1.0: this step begins an episode
         self.n_prev = np.zeros((N, A))        # the previous step's noise draw n_{t-1}
-        # the previous step's observation, action and GRU input state (the recomputed n_{t-1})
+        # the previous step's observation, action and recurrent input state (the recomputed n_{t-1})
         self.prev = dict(obs=np.zeros_like(self.obs), act=np.zeros((N, A), np.float32),
-                         hidden=np.zeros((N, cfg.hidden), np.float32))
+                         state=np.zeros((N, self.actor.state_size), np.float32))
         self.likelihood = cfg.ou_likelihood if cfg.ou else "iid"   # i.i.d. noise: N(mean, std) is exact
         self.rho = 1.0 - cfg.ou_theta * cfg.ou_dt
 
@@ -620,23 +569,21 @@ class PPOAgent:
         cfg, envs, dev = self.cfg, self.envs, self.device
         T, N, A, D = cfg.rollout, envs.num_envs, envs.act_dim, envs.obs_dim
         buf = dict(obs=np.zeros((T, N, D), np.float32), act=np.zeros((T, N, A), np.float32),
-                   logp=np.zeros((T, N), np.float32), hidden=np.zeros((T, N, cfg.hidden), np.float32),
+                   logp=np.zeros((T, N), np.float32), state=np.zeros((T, N, self.actor.state_size), np.float32),
                    start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32),
                    n_prev=np.zeros((T, N, A), np.float32),
                    reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
         for t in range(T):
-            if cfg.gru:   # zero the hidden state where an episode begins
-                self.h = self.h * torch.as_tensor(1.0 - self.start, device=dev).unsqueeze(-1)
-                buf["hidden"][t] = self.h.cpu().numpy()
-            buf["obs"][t], buf["start"][t] = self.obs, self.start
-            mean, std, self.h = self.actor(torch.as_tensor(self.obs, device=dev), self.h)
-            mean, std, n = mean.cpu().numpy(), std.cpu().numpy(), self.draw()
-            a = mean + std * n                                       # a = mean + std * n_t
+            self.state = self.actor.reset_state(self.state, torch.as_tensor(self.start, device=dev))
+            buf["state"][t], buf["obs"][t], buf["start"][t] = self.state.cpu().numpy(), self.obs, self.start
+            mean, std, self.state = self.actor(torch.as_tensor(self.obs, device=dev), self.state)
+            mean, std, noise = mean.cpu().numpy(), std.cpu().numpy(), self.draw()
+            a = mean + std * noise                                   # the action noise: n_t, OU or N(0, 1)
             buf["act"][t], buf["n_prev"][t] = a, self.n_prev
             if self.likelihood in ("recomputed", "stored"):
                 mean, std = ou_conditional(mean, std, self.n_prev, self.start, self.rho)
-            buf["logp"][t] = (-0.5 * ((a - mean) / std) ** 2 - np.log(std) - 0.5 * math.log(2 * math.pi)).sum(-1)
-            self.n_prev = n
+            buf["logp"][t] = gaussian_logp(a, mean, std)
+            self.n_prev = noise
             self.obs, reward, term, trunc, info = envs.step(a)
             buf["reward"][t] = reward * cfg.reward_scale
             buf["terminated"][t], buf["truncated"][t] = term, trunc
@@ -648,9 +595,9 @@ class PPOAgent:
             self.n_prev[done] = 0.0
             if log.step(info, N):
                 return None
-        for k in ("obs", "act", "hidden"):   # each step's previous one: the rows shifted, the last rollout's in front
+        for k in ("obs", "act", "state"):   # each step's previous one: the rows shifted, the last rollout's in front
             buf["prev_" + k] = np.concatenate([self.prev[k][None], buf[k][:-1]])
-        self.prev = {k: buf[k][-1].copy() for k in ("obs", "act", "hidden")}
+        self.prev = {k: buf[k][-1].copy() for k in ("obs", "act", "state")}
         buf["first"] = np.zeros((T, N), np.float32)
         buf["first"][0] = 1.0                # the rollout's first step
         V = lambda x: self.critic(torch.as_tensor(x, device=dev)).cpu().numpy()
@@ -666,8 +613,8 @@ class PPOAgent:
         cfg, dev = self.cfg, self.device
         adv, v_target = gae(buf["reward"], buf["value"], buf["terminated"], buf["truncated"],
                             buf["final_value"], buf["last_value"], cfg.gamma, cfg.gae_lambda)
-        out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "hidden", "start", "first",
-                                                                "n_prev", "prev_obs", "prev_act", "prev_hidden")}
+        out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "state", "start", "first",
+                                                                "n_prev", "prev_obs", "prev_act", "prev_state")}
         out["adv"] = torch.as_tensor(adv, dtype=torch.float32, device=dev)
         out["v_target"] = torch.as_tensor(v_target, dtype=torch.float32, device=dev)
         return out
@@ -675,8 +622,8 @@ class PPOAgent:
     def minibatches(self, buf):
         """One epoch of minibatches. Feed-forward: shuffled single transitions. GRU: the
         rollout of each env cut into chunks of cfg.chunk steps, shuffled as whole chunks
-        (time-major (L, chunks, ...)), each with the hidden state stored at its first step
-        (h0) and at the step before it (h_prev, for the recomputed OU likelihood)."""
+        (time-major (L, chunks, ...)), each with the recurrent state stored at its first step
+        (state0) and at the step before it (state_prev, for the recomputed OU likelihood)."""
         cfg = self.cfg
         keys = ("obs", "act", "logp", "adv", "v_target", "start", "first", "n_prev", "prev_obs", "prev_act")
         T, N = buf["logp"].shape
@@ -690,13 +637,13 @@ class PPOAgent:
         C = T // L * N                                       # chunk c = (k, n): steps kL..kL+L-1 of env n
         seq = {k: buf[k].reshape(T // L, L, N, *buf[k].shape[2:]).transpose(0, 1).reshape(L, C, *buf[k].shape[2:])
                for k in keys}
-        h0, h_prev = buf["hidden"][::L].reshape(C, -1), buf["prev_hidden"][::L].reshape(C, -1)
+        state0, state_prev = buf["state"][::L].reshape(C, -1), buf["prev_state"][::L].reshape(C, -1)
         order = torch.as_tensor(self.rng.permutation(C), device=self.device)
         per = max(1, cfg.minibatch // L)
         for i in range(0, C, per):
             idx = order[i:i + per]
             mb = {k: v[:, idx] for k, v in seq.items()}
-            mb["h0"], mb["h_prev"] = h0[idx], h_prev[idx]
+            mb["state0"], mb["state_prev"] = state0[idx], state_prev[idx]
             yield mb
 
     def evaluate_actions(self, mb):
@@ -705,10 +652,10 @@ class PPOAgent:
         the GRU: the step before each chunk from its stored input state, then the chunk),
         so that n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) carries the gradient."""
         recompute = self.likelihood == "recomputed"
-        if self.cfg.gru:                 # chunks replayed from their stored hidden state h0
-            mean, std = self.actor.forward_sequence(mb["obs"], mb["h0"], mb["start"])
+        if self.cfg.gru:                 # chunks replayed from their stored recurrent state
+            mean, std = self.actor.forward_sequence(mb["obs"], mb["state0"], mb["start"])
             if recompute:                # the step before each chunk from its stored input state, then the chunk's
-                m0, s0, _ = self.actor(mb["prev_obs"][0], mb["h_prev"])
+                m0, s0, _ = self.actor(mb["prev_obs"][0], mb["state_prev"])
                 prev_mean, prev_std = torch.cat([m0[None], mean[:-1]]), torch.cat([s0[None], std[:-1]])
         elif recompute:                  # s_t and s_{t-1} in one batch
             mean, std, _ = self.actor(torch.cat([mb["obs"], mb["prev_obs"]]))
@@ -718,7 +665,7 @@ class PPOAgent:
         if self.likelihood in ("recomputed", "stored"):
             n_prev = mb["n_prev"]
             if recompute:   # at a rollout's first step the previous step is the previous rollout's, taken with
-                # older parameters: its draw is data, as the stored hidden state is
+                # older parameters: its draw is data, as the stored recurrent state is
                 n_prev = torch.where(mb["first"].unsqueeze(-1) > 0, n_prev, (mb["prev_act"] - prev_mean) / prev_std)
             mean, std = ou_conditional(mean, std, n_prev, mb["start"], self.rho)
         logp = gaussian_logp(mb["act"], mean, std).reshape(-1)
@@ -745,14 +692,13 @@ class PPOAgent:
 def train_ppo(cfg, envs, log, rng, device, env_seed=None):
     """Algorithm 1 of the paper: alternate rollouts and PPO updates until the budget
     ends. Returns the networks' state dicts."""
-    agent, walls = PPOAgent(cfg, envs, rng, device, env_seed), WallCurriculum(cfg, envs)
+    agent = PPOAgent(cfg, envs, rng, device, env_seed)
     while True:
         if cfg.anneal_lr:   # to 0 at the end of whichever budget ends first
             frac = max(0.0, 1.0 - log.budget_used())
             for g in agent.opt.param_groups:
                 g["lr"] = frac * cfg.lr
         log.checkpoint(agent.actor)
-        walls(log.env_steps)
         buf = agent.rollout(log)
         if buf is None:
             return dict(actor=agent.actor.state_dict(), critic=agent.critic.state_dict())
@@ -764,15 +710,26 @@ def train_ppo(cfg, envs, log, rng, device, env_seed=None):
 # critic, replay buffer, target networks with soft updates, OU exploration noise.
 # --------------------------------------------------------------------------------------
 class DDPGActor(nn.Module):
-    """mu(s) = tanh(FC(FC(s) + ReLU, FC + ReLU))."""
+    """mu(s) = tanh(FC(FC(s) + ReLU, FC + ReLU)), deterministic."""
 
     def __init__(self, obs_dim, act_dim, width):
         super().__init__()
-        self.net = nn.Sequential(layer_init(nn.Linear(obs_dim, width)), nn.ReLU(), layer_init(nn.Linear(width, width)),
-                                 nn.ReLU(), layer_init(nn.Linear(width, act_dim), 0.01), nn.Tanh())
+        self.net = nn.Sequential(*mlp(obs_dim, width, act_dim, 0.01), nn.Tanh())
+        self.state_size = 0
 
-    def forward(self, obs, h=None):
+    def forward(self, obs):
         return self.net(obs)
+
+
+class QCritic(nn.Module):
+    """Q(s, a): the MLP on the concatenation [s, a]."""
+
+    def __init__(self, obs_dim, act_dim, width):
+        super().__init__()
+        self.net = mlp(obs_dim + act_dim, width, 1, 1.0)
+
+    def forward(self, obs, act):
+        return self.net(torch.cat([obs, act], -1)).squeeze(-1)
 
 
 def soft_update(target, source, tau):
@@ -806,151 +763,150 @@ class ReplayBuffer:
 
 
 @torch.no_grad()
-def bellman_target(r, term, s2, actor_t, critics_t, gamma):
-    """y = r + gamma (1 - terminated) Q'(s', mu'(s')) with the target networks; with two
-    target critics (twin_q) the smaller of their values, against overestimation."""
-    a2 = actor_t(s2)
-    return r + gamma * (1.0 - term) * torch.stack([q(s2, a2) for q in critics_t]).min(0).values
+def bellman_target(r, term, s2, actor_t, critic_t, gamma):
+    """y = r + gamma (1 - terminated) Q'(s', mu'(s')) with the target networks."""
+    return r + gamma * (1.0 - term) * critic_t(s2, actor_t(s2))
 
 
-def ddpg_update(batch, actor, critics, actor_t, critics_t, opt_a, opt_c, cfg):
-    """One gradient step on a replay batch (s, a, r, s', terminated): the critics (with
-    twin_q both, on the one target) towards the Bellman target, then the actor up the
-    first critic's dQ/da, then each target network a soft step towards its own network.
-    Returns the critic loss (the mean over the critics) and the actor loss."""
+def ddpg_update(batch, actor, critic, actor_t, critic_t, opt_a, opt_c, cfg):
+    """One gradient step on a replay batch (s, a, r, s', terminated): the critic towards
+    the Bellman target, then the actor up dQ/da, then each target network a soft step
+    towards its own network. Returns the critic's and the actor's loss."""
     s, a, r, s2, d = batch
-    y = bellman_target(r, d, s2, actor_t, critics_t, cfg.gamma)
-    c_loss = sum(((q(s, a) - y) ** 2).mean() for q in critics)
+    y = bellman_target(r, d, s2, actor_t, critic_t, cfg.gamma)
+    c_loss = ((critic(s, a) - y) ** 2).mean()
     opt_c.zero_grad()
     c_loss.backward()
     opt_c.step()
-    critics[0].requires_grad_(False)   # the actor's step needs dQ/da, not the critic's weight gradients
-    a_loss = -critics[0](s, actor(s)).mean()
+    critic.requires_grad_(False)   # the actor's step needs dQ/da, not the critic's weight gradients
+    a_loss = -critic(s, actor(s)).mean()
     opt_a.zero_grad()
     a_loss.backward()
     opt_a.step()
-    critics[0].requires_grad_(True)
-    for target, net in zip([actor_t] + critics_t, [actor] + critics):
-        soft_update(target, net, cfg.tau)
-    return dict(q_loss=c_loss.item() / len(critics), actor_loss=a_loss.item())
+    critic.requires_grad_(True)
+    soft_update(actor_t, actor, cfg.tau)
+    soft_update(critic_t, critic, cfg.tau)
+    return dict(q_loss=c_loss.item(), actor_loss=a_loss.item())
 
 
 def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
     """Act with mu(s) + OU noise, store every transition, and after learning_starts env
-    steps take updates_per_step gradient steps per vector step. With twin_q a second
-    critic (saved as critic2). Returns the state dicts."""
+    steps take updates_per_step gradient steps per vector step. Returns the state dicts."""
     N, A = envs.num_envs, envs.act_dim
     actor = DDPGActor(envs.obs_dim, A, cfg.ddpg_hidden).to(device)
-    make_q = lambda: Critic(envs.obs_dim, cfg, act_dim=A, width=cfg.ddpg_hidden).to(device)
-    critics = [make_q() for _ in range(1 + cfg.twin_q)]
-    actor_t, critics_t = copy.deepcopy(actor), copy.deepcopy(critics)
+    critic = QCritic(envs.obs_dim, A, cfg.ddpg_hidden).to(device)
+    actor_t, critic_t = copy.deepcopy(actor), copy.deepcopy(critic)
     opt_a = torch.optim.Adam(actor.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
-    opt_c = torch.optim.Adam([w for q in critics for w in q.parameters()], lr=cfg.lr, fused=cfg.device == "cpu")
+    opt_c = torch.optim.Adam(critic.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
     buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps + N), envs.obs_dim, A)
     noise = OUNoise((N, A), replace(cfg, ou_theta=cfg.ddpg_ou_theta), rng, unit=False)
     obs, _ = envs.reset(seed=env_seed)
-    walls = WallCurriculum(cfg, envs)
     while True:
         log.checkpoint(actor)
-        walls(log.env_steps)
         if log.env_steps < cfg.learning_starts:
             a = rng.uniform(-1.0, 1.0, (N, A))
             noise()   # keep the noise stream aligned whatever learning_starts is
         else:
             with torch.no_grad():
                 mu = actor(torch.as_tensor(obs, device=device)).cpu().numpy()
-            a = np.clip(mu + noise(), -1.0, 1.0)
+            a = np.clip(mu + noise(), -1.0, 1.0)       # the action noise: mu(s) + x_t of the OU process
         next_obs, reward, term, trunc, info = envs.step(a)
         buffer.add(obs, a, reward * cfg.reward_scale, info["final_obs"], term)
         noise.reset(info["done"])
         obs = next_obs
         if log.step(info, N):
-            nets = dict(actor=actor.state_dict(), critic=critics[0].state_dict())
-            return dict(nets, critic2=critics[1].state_dict()) if cfg.twin_q else nets
+            return dict(actor=actor.state_dict(), critic=critic.state_dict())
         if log.env_steps < cfg.learning_starts:
             continue
         for _ in range(cfg.updates_per_step):
-            log.update_stats = ddpg_update(buffer.sample(rng, cfg.minibatch, device), actor, critics, actor_t,
-                                           critics_t, opt_a, opt_c, cfg)
+            log.update_stats = ddpg_update(buffer.sample(rng, cfg.minibatch, device), actor, critic, actor_t,
+                                           critic_t, opt_a, opt_c, cfg)
 
 
-# --------------------------------------------------------------------------------------
-# §5: the training curve, the evaluation (25 deterministic episodes with
-# seeded start and goal jitter) and the run record.
-# --------------------------------------------------------------------------------------
+# ======================================================================================
+# Running and recording. Everything below serves the algorithm above: it builds the envs,
+# counts the budget, evaluates, writes the run record and reads it back. The grid of runs
+# and the report (the paper's figures and tables) are experiments.py's.
+# ======================================================================================
+def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
+    """The default env factory: env.py's AmphibiousEnv with task cfg.task on map cfg.env (or
+    an unseen map of the same generator), cfg.env_kwargs over the task's settings. Evaluation
+    envs follow the evaluation's protocol whatever env_kwargs say: no exploring starts, the
+    fixed start and goal with eval_jitter. Any factory with this signature can replace it."""
+    from env import AmphibiousEnv, make_map
+    kw = dict(gamma=cfg.gamma, max_steps=cfg.max_steps, **json.loads(cfg.env_kwargs or "{}"))
+    if evaluation:
+        kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
+    try:
+        where = make_map(cfg.env, seed=map_seed, wall_heights=wall_heights(cfg))
+        return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, task=cfg.task, **kw)
+    except (ValueError, RuntimeError) as e:   # e.g. an unknown env option in env_kwargs, or bad heights
+        fail(str(e))
+
+
+def wall_heights(cfg):
+    """The cross-map wall heights of --wall-heights as floats, or None for the map's own."""
+    return [float(h) for h in cfg.wall_heights.split(",")] if cfg.wall_heights else None
+
+
 CURVE = ["episode", "env_steps", "return", "success", "collision", "steps", "path_length",
          "flight_length", "ground_length", "energy_J", "mode_switches", "smoothness", "end_x", "end_y", "end_z"]
 EVALS = ["env_steps", "episodes", "success_rate", "collision_rate", "mean_return", "mean_energy_J",
          "mean_flight_length"]
 METRICS = ["return", "success", "collision", "truncated", "steps", "path_length", "flight_length",
            "ground_length", "energy_J", "mode_switches", "smoothness"]
+NO_EPISODE_BUDGET = 10 ** 9   # --steps or --seconds without --episodes: they end the run
 
 
 class RunLog:
-    """Counts env steps and finished episodes, writes curve.csv row by row, keeps the
-    tqdm bar, and says when the budget (episodes, steps or seconds) has ended."""
+    """Counts env steps and finished episodes, writes curve.csv row by row, keeps the tqdm
+    bar, evaluates every cfg.eval_every env steps, and says when the budget has ended."""
 
     def __init__(self, cfg, curve_path=None, evaluator=None):
         self.cfg, self.env_steps, self.rows, self.stop_reason = cfg, 0, [], None
-        self.evaluator, self.evals, self.next_eval = evaluator, [], 0
+        self.evaluator, self.evals, self.next_eval, self.update_stats = evaluator, [], 0, {}
         self.t0 = self.last_post = time.time()
-        self.update_stats = {}
         self.file = open(curve_path, "w", newline="") if curve_path else None
         if self.file:
             self.writer = csv.writer(self.file)
             self.writer.writerow(CURVE)
-        # the bar counts episodes, or env steps where the step budget can end the run first
-        self.by_steps = cfg.steps < cfg.episodes * cfg.max_steps
+        self.by_steps = cfg.steps < cfg.episodes * cfg.max_steps   # the bar counts the budget that can end first
         self.bar = tqdm(total=cfg.steps if self.by_steps else cfg.episodes, unit="step" if self.by_steps else "ep",
                         disable=not cfg.progress, dynamic_ncols=True, unit_scale=self.by_steps,
                         desc=f"{variant_name(cfg)} env {cfg.env} seed {cfg.seed}")
 
     def step(self, info, n):
         """Record one vector step of n env steps; True when the budget has ended."""
+        cfg, fin = self.cfg, info.get("final", {})
         self.env_steps += n
         done = np.flatnonzero(info["done"])
-        fin = info.get("final", {})
-        for i in done:
-            if len(self.rows) >= self.cfg.episodes:
-                break
+        for i in done[:max(0, cfg.episodes - len(self.rows))]:
             row = ([len(self.rows) + 1, self.env_steps] + [round(fin[k][i].item(), 4) for k in CURVE[2:-3]]
                    + [round(float(v), 3) for v in fin["position"][i]])
-            row = [int(v) if isinstance(v, bool) else v for v in row]
-            self.rows.append(row)
+            self.rows.append([int(v) if isinstance(v, bool) else v for v in row])
             if self.file:
-                self.writer.writerow(row)
-        if self.by_steps:
-            self.bar.update(min(n, self.cfg.steps - self.bar.n))
-        elif len(done):
-            self.bar.update(min(len(done), self.cfg.episodes - self.bar.n))
+                self.writer.writerow(self.rows[-1])
+        self.bar.update(min(n, cfg.steps - self.bar.n) if self.by_steps else min(len(done), cfg.episodes - self.bar.n))
         now = time.time()
         if now - self.last_post > 1.0 and self.rows:
             if self.file:
                 self.file.flush()
-            recent = self.rows[-100:]
-            self.bar.set_postfix(success=f"{np.mean([r[3] for r in recent]):.2f}",
-                                 ret=f"{np.mean([r[2] for r in recent]):.0f}",
+            recent = np.array([r[2:4] for r in self.rows[-100:]])   # return, success
+            self.bar.set_postfix(success=f"{recent[:, 1].mean():.2f}", ret=f"{recent[:, 0].mean():.0f}",
                                  sps=f"{self.env_steps / (now - self.t0):.0f}")
             self.last_post = now
-        if len(self.rows) >= self.cfg.episodes:
-            self.stop_reason = "episodes"
-        elif self.env_steps >= self.cfg.steps:
-            self.stop_reason = "steps"
-        elif self.cfg.seconds and now - self.t0 >= self.cfg.seconds:
-            self.stop_reason = "seconds"
+        ended = dict(episodes=len(self.rows) >= cfg.episodes, steps=self.env_steps >= cfg.steps,
+                     seconds=bool(cfg.seconds) and now - self.t0 >= cfg.seconds)
+        self.stop_reason = next((k for k, v in ended.items() if v), None)
         return self.stop_reason is not None
 
     def budget_used(self):
-        """The share of the budget used so far: of whichever of episodes, env steps and
-        seconds is nearest its end."""
+        """The share used of whichever budget (episodes, env steps, seconds) is nearest its end."""
         used = [len(self.rows) / self.cfg.episodes, self.env_steps / self.cfg.steps]
-        if self.cfg.seconds:
-            used.append((time.time() - self.t0) / self.cfg.seconds)
-        return min(1.0, max(used))
+        return min(1.0, max(used + ([(time.time() - self.t0) / self.cfg.seconds] if self.cfg.seconds else [])))
 
     def checkpoint(self, actor):
-        """Between updates: the deterministic evaluation every cfg.eval_every env steps
-        (success from the fixed start against env steps, the learning study's curve)."""
+        """Between updates: the deterministic evaluation every cfg.eval_every env steps (evals.csv)."""
         if self.evaluator is None or not self.cfg.eval_every or self.env_steps < self.next_eval:
             return
         self.next_eval = self.env_steps + self.cfg.eval_every
@@ -963,32 +919,27 @@ class RunLog:
             self.file.close()
 
 
-def act_deterministic(actor, obs, h):
+def act_deterministic(actor, obs, state):
     """The evaluation action: the Gaussian's mean (PPO) or mu(s) (DDPG)."""
     if isinstance(actor, Actor):
-        mean, _, h = actor(obs, h)
-        return mean, h
-    return actor(obs), h
+        mean, _, state = actor(obs, state)
+        return mean, state
+    return actor(obs), state
 
 
 @torch.no_grad()
-def evaluate(actor, env, seed, device, gamma=None):
-    """Run one deterministic episode in each of env.num_envs envs (reset with seed, so the
-    jittered starts and goals are the same for every policy). Returns the per-episode
-    metrics and paths, and their summary; with gamma also each episode's discounted
-    return ("discounted_returns", which eval.json does not keep)."""
+def evaluate(actor, env, seed, device):
+    """One deterministic episode in each of env.num_envs envs (reset with seed, so the
+    jittered starts and goals are the same for every policy): each episode's metrics and
+    path, and their summary."""
     obs, info = env.reset(seed=seed)
     N = env.num_envs
     paths = [[p] for p in np.asarray(info["position"]).tolist()] if "position" in info else [[] for _ in range(N)]
     episodes, active = [None] * N, np.ones(N, bool)
-    h = torch.zeros(N, getattr(actor, "hidden", 1), device=device)
-    discounted, t = np.zeros(N), 0
+    state = torch.zeros(N, actor.state_size, device=device)   # one episode per env: never reset
     while active.any():
-        a, h = act_deterministic(actor, torch.as_tensor(obs, device=device), h)
-        obs, reward, _, _, info = env.step(a.cpu().numpy())
-        if gamma is not None:   # the reward of the step that ends an episode counts, none after it
-            discounted += np.where(active, gamma ** t * reward, 0.0)
-        t += 1
+        a, state = act_deterministic(actor, torch.as_tensor(obs, device=device), state)
+        obs, _, _, _, info = env.step(a.cpu().numpy())
         done = info["done"]
         pos = np.where(done[:, None], info["final"]["position"], info["position"]) if done.any() else info["position"]
         for i in np.flatnonzero(active):
@@ -997,8 +948,7 @@ def evaluate(actor, env, seed, device, gamma=None):
                 m = {k: info["final"][k][i].item() for k in METRICS}
                 episodes[i] = dict(m, path=[[round(v, 3) for v in p] for p in paths[i]])
                 active[i] = False
-    ev = dict(seed=seed, episodes=episodes, summary=summarise(episodes))
-    return dict(ev, discounted_returns=discounted.tolist()) if gamma is not None else ev
+    return dict(seed=seed, episodes=episodes, summary=summarise(episodes))
 
 
 def summarise(episodes):
@@ -1014,16 +964,9 @@ def summarise(episodes):
     return s
 
 
-def run_label(cfg):
-    """The variant of a run's config dict, marked when DDPG ran with --twin-q (not the
-    paper's DDPG: the report keeps it out of DDPG's cells)."""
-    return cfg["variant"] + ("+twin-q" if cfg.get("twin_q") else "")
-
-
 def summary_line(cfg, ev, map_seed=None):
-    s = ev["summary"]
-    where = f"env {cfg['env']}" + (f" (map seed {map_seed})" if map_seed is not None else "")
-    return (f"{run_label(cfg)} {where} seed {cfg['seed']}: success {100 * s['success_rate']:.1f} % | "
+    s, where = ev["summary"], f"env {cfg['env']}" + (f" (map seed {map_seed})" if map_seed is not None else "")
+    return (f"{cfg['variant']} {where} seed {cfg['seed']}: success {100 * s['success_rate']:.1f} % | "
             f"return {s['mean_return']:.1f} | energy {s['mean_energy_J'] / 1000:.2f} kJ | "
             f"path {s['mean_path_length']:.1f} m (flight {s['mean_flight_length']:.1f} m)")
 
@@ -1047,9 +990,8 @@ def versions():
 
 def git_commit():
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=HERE, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=HERE,
-                               capture_output=True, text=True, timeout=10).stdout.strip()
+        git = lambda *a: subprocess.run(["git", *a], cwd=HERE, capture_output=True, text=True, timeout=10)
+        out, dirty = git("rev-parse", "HEAD"), git("status", "--porcelain", "--untracked-files=no").stdout.strip()
         return (out.stdout.strip() + ("+dirty" if dirty else "")) if out.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
         return None
@@ -1090,7 +1032,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     announce: say on stderr which budget will end the run, once the envs are built."""
     cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")   # DDPG explores with OU noise
     if cfg.variant not in ("", "custom") and cfg.variant != variant_name(cfg):
-        fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[name], ...))")
+        fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[name].flags, ...))")
     cfg = replace(cfg, variant=variant_name(cfg))
     check_config(cfg)
     final = Path(out) if out else None
@@ -1099,7 +1041,6 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     unseen_seeds = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
     provenance = dict(git_commit=git_commit(), source_sha256=source_hashes())   # of the code that runs
-    # seeding, device, envs
     rng, env_seed = seed_everything(cfg)
     device = torch.device(cfg.device)
     envs = env_fn(cfg.num_envs, env_seed, False)
@@ -1118,7 +1059,6 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
         log.close()
     wall = time.time() - t0
     model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
-    # evaluation: a fresh env with the fixed evaluation seed
     actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
     ev = evaluator(actor) if evaluation else None
     unseen = [dict(map_seed=k, summary=evaluate(actor, make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
@@ -1128,8 +1068,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
                 started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
                 env_steps=log.env_steps, episodes=len(log.rows), steps_per_second=log.env_steps / max(wall, 1e-9),
                 budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
-                stop_reason=log.stop_reason, threads=cfg.threads, device=cfg.device,
-                last_update=log.update_stats)
+                stop_reason=log.stop_reason, threads=cfg.threads, device=cfg.device, last_update=log.update_stats)
     if final is not None:
         torch.save(model, tmp / "model.pt")
         write_json(tmp / "config.json", asdict(cfg))
@@ -1148,32 +1087,33 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
 
 
-# What a run trained before a field existed had in effect, where that is not today's default
-# (env.py's sigma was 0.5 before --sigma-over; goal_local was 0 before --goal-local existed;
-# its offset had the z part before --goal-local-z).
-UNRECORDED = {"sigma_over": 0.5, "goal_local": 0.0, "goal_local_z": True}
-# Values that a record names by an older name: before the recomputed OU likelihood existed,
-# "conditional" was the likelihood with n_{t-1} as stored while acting.
+# Flags that older records name and this kit no longer has, with the value it trains with now:
+# the env settings that are now env.py's "learnable" task, and the levers the learning study
+# left off (results/study/README.md). A record with another value needs the code of commit
+# FORMER_COMMIT, which has them all. RENAMED: values that records name by an older name.
+FORMER = dict(explore_starts=0.75, explore_air=0.5, train_jitter=1.5, goal_local=5.0, alt_near_wall=0.0,
+              traversal="potential", sigma_over=2.0, wall_curriculum=0, goal_scale=0.0, explore_anywhere=0.0,
+              goal_local_z=False, log_std_min=LOG_STD_MIN, twin_q=False)
+FORMER_COMMIT = "6746455"
 RENAMED = {("ou_likelihood", "conditional"): "stored"}
+
+
+def former_settings(d):
+    """[(field, recorded value, value now)] where a recorded config dict sets a former flag
+    otherwise than this kit trains."""
+    return [(k, d[k], v) for k, v in FORMER.items() if k in d and "task" not in d and d[k] != v]
 
 
 def recorded_config(d):
     """The Config a run was trained with, from its recorded dict (config.json, or the one in
-    model.pt): a field it does not record counts as what was in effect then: its env_kwargs'
-    value if they set it (an env override from before the flag, e.g. section 11's goal_local_z),
-    else UNRECORDED's, else today's default."""
+    model.pt); a field it does not record counts as today's default."""
     names = {f.name for f in fields(Config)}
-    try:
-        overrides = dict(json.loads(d.get("env_kwargs") or "{}"))
-    except (ValueError, TypeError):   # not a JSON object: train refuses it, and eval's env says so in one line
-        overrides = {}
-    merged = {k: RENAMED.get((k, v), v) for k, v in {**UNRECORDED, **overrides, **d}.items() if k in names}
-    return Config(**merged)
+    return Config(**{k: RENAMED.get((k, v), v) for k, v in d.items() if k in names})
 
 
 def load_run(run):
     """Config, model dict and stored eval.json (or None) of a finished run directory;
-    one-line errors for a missing or corrupt one."""
+    one-line errors for a missing, corrupt or former one."""
     run = Path(run)
     if not run.is_dir():
         fail(f"no run directory {run}")
@@ -1183,10 +1123,13 @@ def load_run(run):
     try:
         model = torch.load(run / "model.pt", map_location="cpu", weights_only=True)
         assert {"actor", "obs_dim", "act_dim", "config"} <= set(model), "model.pt lacks its networks or config"
-        cfg = recorded_config(model["config"])   # model.pt is self-contained
+        cfg, former = recorded_config(model["config"]), former_settings(model["config"])   # model.pt is self-contained
         stored = json.loads((run / "eval.json").read_text()) if (run / "eval.json").is_file() else None
     except Exception as e:  # any unreadable file: report it in one line
         fail(f"{run} is corrupt ({type(e).__name__}: {str(e)[:80]})")
+    if former:
+        fail(f"{run} was trained with " + ", ".join(f"{k} {v!r}" for k, v, _ in former) + ", settings this kit no "
+             f"longer has: evaluate it with the code of commit {FORMER_COMMIT}")
     return cfg, model, stored
 
 
@@ -1205,10 +1148,9 @@ def compare_evaluations(new, stored, recorded_kernels, rtol=1e-5):
     here = torch.backends.cpu.get_cpu_capability()
     if new == stored:
         return "identical to the stored eval.json"
-    gaps = [abs(new["summary"][k] - v) / max(1.0, abs(v)) for k, v in stored["summary"].items()
-            if isinstance(v, (int, float)) and isinstance(new["summary"].get(k), (int, float))]
+    gap = max((abs(new["summary"][k] - v) / max(1.0, abs(v)) for k, v in stored["summary"].items()
+               if isinstance(v, (int, float)) and isinstance(new["summary"].get(k), (int, float))), default=0.0)
     same_outcomes = [e["success"] for e in new["episodes"]] == [e["success"] for e in stored["episodes"]]
-    gap = max(gaps, default=0.0)
     kernels = f"recorded with {recorded_kernels or 'unrecorded'} kernels, this machine has {here}"
     if recorded_kernels != here and same_outcomes and gap <= rtol:
         return f"matches the stored eval.json within floating-point tolerance (largest relative summary difference {gap:.2g}; {kernels})"
@@ -1217,24 +1159,7 @@ def compare_evaluations(new, stored, recorded_kernels, rtol=1e-5):
                if recorded_kernels == here else ")"))
 
 
-@torch.no_grad()
-def start_value(cfg, model, actor, env):
-    """The trained critic's value of the evaluation's start states, in reward units (the
-    reward_scale undone), discounted by gamma: V(s0) for PPO (the value of its stochastic
-    training policy), Q(s0, mu(s0)) for DDPG (with twin_q the smaller of its two critics').
-    Set beside the discounted return the policy earns from there, it shows whether the
-    critic knows what its policy is worth (README, learning study section 14: DDPG's does not)."""
-    ddpg = cfg.algo == "ddpg"
-    obs, _ = env.reset(seed=cfg.eval_seed)   # the evaluation's own start states
-    s = torch.as_tensor(obs)
-    values = []
-    for key in ("critic", "critic2"):
-        if key in model:
-            critic = Critic(model["obs_dim"], cfg, act_dim=model["act_dim"] if ddpg else 0,
-                            width=cfg.ddpg_hidden if ddpg else None)
-            critic.load_state_dict(model[key])
-            values.append(critic(s, actor(s)) if ddpg else critic(s))
-    return torch.stack(values).min(0).values.numpy() / cfg.reward_scale
+FIGURE_TYPES = ("png", "pdf", "svg")
 
 
 def check_output_file(path, what, suffixes=None):
@@ -1255,9 +1180,6 @@ def check_map_seed(map_seed, what):
         fail(f"{what} --map-seed must be >= 0 (an unseen map), got {map_seed}")
 
 
-FIGURE_TYPES = ("png", "pdf", "svg")
-
-
 def eval_run(run, map_seed=None, episodes=None, save=None):
     """Re-evaluate a saved run: on its paper map (map_seed None) or an unseen map of the
     same generator. With the defaults it reproduces the stored eval.json exactly."""
@@ -1273,667 +1195,22 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
     except Exception as e:
         fail(f"{run}: model.pt does not fit its config ({type(e).__name__})")
     env = make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True, map_seed=map_seed)
-    if env.obs_dim != model["obs_dim"]:   # e.g. a config edited by hand: goal_local and goal_local_z change the state
-        fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (goal_local {cfg.goal_local:g}, "
-             f"goal_local_z {cfg.goal_local_z}" + (f", env_kwargs {cfg.env_kwargs}" if cfg.env_kwargs else "")
-             + f") gives {env.obs_dim}: model.pt and its config disagree")
-    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), gamma=cfg.gamma)
-    discounted = np.array(ev.pop("discounted_returns"))   # printed below, not a field of eval.json
+    if env.obs_dim != model["obs_dim"]:   # e.g. a config edited by hand: the task and env_kwargs shape the state
+        fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (task {cfg.task}"
+             + (f", env_kwargs {cfg.env_kwargs}" if cfg.env_kwargs else "") + f") gives {env.obs_dim}: model.pt "
+             "and its config disagree")
+    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"))
     if map_seed is not None:
         ev["map_seed"] = map_seed
     if save:
         write_json(save, ev)
     if stored is not None and map_seed is None and episodes in (None, len(stored["episodes"])):
         print(f"{run}: {compare_evaluations(json.loads(json.dumps(ev)), stored, run_kernels(run))}")
-    try:
-        assert "critic" in model, "model.pt has no critic"
-        v = start_value(cfg, model, actor, env).mean()
-        which = " (its first critic only: model.pt has no critic2)" if cfg.twin_q and "critic2" not in model else ""
-        print(f"critic's value of the {len(discounted)} start states{which}: mean {v:,.0f}; the policy's return from "
-              f"them, discounted by gamma {cfg.gamma:g}: mean {discounted.mean():,.0f} (undiscounted "
-              f"{ev['summary']['mean_return']:,.0f})")
-    except Exception as e:   # a record without its critic, or a critic that does not fit its config
-        print(f"critic's value of the start states: not available ({type(e).__name__}: {str(e)[:60]})")
     print(summary_line(asdict(cfg), ev, map_seed))
     return ev
 
 
-# --------------------------------------------------------------------------------------
-# §5.2-5.3 experiments: figures and tables read from run records only (the learning
-# study's own tools are in results/study/study.py): the job grid, Figures 11-17, Tables 1-5.
-# --------------------------------------------------------------------------------------
-def read_table(path):
-    """A CSV written by train as a dict of float arrays, one per column."""
-    with open(path) as f:
-        rows = list(csv.reader(f))
-    return {k: np.array([float(r[i]) if r[i] not in ("", "None") else np.nan for r in rows[1:]])
-            for i, k in enumerate(rows[0])}
-
-
-def timed_run(name, seconds, env_id=3, threads=1, **overrides):
-    """seconds of training of variant name, no evaluation; its meta data (steps_per_second).
-    DDPG starts learning after 2,048 env steps here (instead of learning_starts) so that
-    its updates are timed too."""
-    torch.optim.Adam([nn.Parameter(torch.zeros(1))])   # pay torch's one-off optimiser import before timing
-    cfg = Config(env=env_id, episodes=NO_EPISODE_BUDGET, seconds=seconds, progress=False, threads=threads,
-                 learning_starts=2048, **dict(VARIANTS[name], **overrides))
-    return train(cfg, evaluation=False)["meta"]
-
-
-def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **overrides):
-    """End-to-end training env-steps per second (rollouts and updates together) of each
-    variant, seconds of training each (timed_run)."""
-    from env import AmphibiousEnv
-    env = AmphibiousEnv(env_id=env_id, num_envs=16, seed=0)
-    rng, n, t = np.random.default_rng(0), 0, time.time()
-    while time.time() - t < 1.0:
-        env.step(rng.uniform(-1, 1, (16, 3)))
-        n += 16
-    print(f"Env {env_id}, 16 envs, {threads} torch thread(s); "
-          f"env alone (random actions): {n / (time.time() - t):,.0f} steps/s")
-    print(f"{'variant':<10} {'env steps':>10} {'seconds':>8} {'steps/s':>9}")
-    for name in variants:
-        m = timed_run(name, seconds, env_id, threads, **overrides)
-        print(f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} {m['steps_per_second']:>9,.0f}", flush=True)
-
-
-# --------------------------------------------------------------------------------------
-# The job grid of reproduce.sh (the paper's §5.2-5.3): the ablation (the five Table 3 variants on
-# Env 3) and the comparison (IPPO, PPO and DDPG on Env 1-3; IPPO and PPO on Env 3 are
-# the ablation's runs), every seed, one budget in env steps for every algorithm.
-# --------------------------------------------------------------------------------------
-PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds
-    "paper": dict(seeds=5, steps=500_000, eval_every=50_000, unseen_maps=3),
-    "quick": dict(seeds=1, steps=200_000, eval_every=50_000, unseen_maps=2),
-    "smoke": dict(seeds=1, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
-                  max_steps=50, eval_episodes=5),
-}
-ABLATION = ["PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "IPPO"]
-COMPARISON = ["DDPG", "PPO", "IPPO"]
-# Env steps per second of a whole run (training and its evaluations, meta.json's wall time), two
-# runs side by side on the 2-core machine (the paper grid's median, AVX512); only for the time
-# estimate. Slowest first: the order of a seed's runs.
-SPEED = {"DDPG": 2500, "IPPO": 3000, "PPO_ATTEN": 4400, "PPO_GRU": 4950, "PPO_OU": 9400, "PPO": 9700}
-BENCH_REFERENCE = {"PPO": 11157, "IPPO": 3247}   # `ippo.py bench` env-steps/s on SPEED's machine, the other core idle
-
-
-def machine_speed(runs, seconds=1.5):
-    """Env-steps/s of each variant's whole run on this machine, two runs side by side: the
-    median of the runs under runs finished on this host, else SPEED scaled by a short bench
-    here (PPO for the feed-forward variants and DDPG, IPPO for those with a GRU or attention)."""
-    measured = {}
-    for m in (json.loads(p.read_text()) for p in Path(runs).glob("*/meta.json")):
-        if m.get("hostname") == socket.gethostname() and m.get("env_steps", 0) > 10_000:
-            variant = m.get("command", "").split("--variant ")[-1].split()[0] if "--variant " in m.get("command", "") else None
-            if variant in SPEED:
-                measured.setdefault(variant, []).append(m["steps_per_second"])
-    if set(measured) >= set(SPEED):
-        return {v: float(np.median(x)) for v, x in measured.items()}
-    factor = {name: timed_run(name, seconds)["steps_per_second"] / ref for name, ref in BENCH_REFERENCE.items()}
-    return {v: float(np.median(measured[v])) if v in measured else
-            SPEED[v] * factor["IPPO" if v in ("IPPO", "PPO_GRU", "PPO_ATTEN") else "PPO"] for v in SPEED}
-
-
-def run_seconds(kw, speed):
-    return kw["steps"] / speed[kw["variant"]] + 5   # the speeds include the evaluations; 5 s start-up
-
-
-def grid(profile, seeds=None):
-    """[(run name, Config overrides)] of a profile: seed by seed, so that a grid cut off
-    midway holds whole seeds, and within a seed the slowest runs first."""
-    p = dict(PROFILES[profile])
-    n = seeds or p["seeds"]
-    del p["seeds"]
-    pairs = [(v, 3) for v in ABLATION] + [("DDPG", 3)] + [(v, e) for e in (1, 2) for v in COMPARISON]
-    pairs.sort(key=lambda ve: list(SPEED).index(ve[0]))
-    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(n) for v, e in pairs]
-
-
-MACHINE = {"progress", "threads", "device"}   # Config fields that do not change what a run learns
-
-
-def stale_settings(run, kw):
-    """The settings in which a finished run's config.json differs from what the grid
-    would train now (the defaults with kw), e.g. after a default changed: [(field, then,
-    now)]. A field the run does not record did not exist yet: it counts as what was in
-    effect then (UNRECORDED), else as today's default; env.py's constants are not compared."""
-    want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
-    try:
-        have = json.loads((Path(run) / "config.json").read_text())
-        assert isinstance(have, dict), "not a JSON object"
-    except (OSError, ValueError, AssertionError) as e:
-        fail(f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again")
-    then = asdict(recorded_config(have))
-    moot = set() if want["algo"] == "ppo" and want["ou"] else {"ou_likelihood"}   # no PPO with OU noise: no such law
-    return [(k, then[k], v) for k, v in want.items() if k not in MACHINE | moot and then[k] != v]
-
-
-def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
-    """One `ippo.py train` command per run not finished yet under runs (all with
-    everything=True), and a one-line plan with a time estimate on stderr, from this
-    machine's speed (machine_speed; with measure=False, SPEED's). A finished run trained
-    with other settings stops it: counting it would mix two settings in one grid."""
-    lines, todo_s, planned = [], 0.0, grid(profile, seeds)
-    done = {name for name, _ in planned if (Path(runs) / name / "meta.json").is_file()}
-    stale = [(name, d) for name, kw in planned if name in done and (d := stale_settings(Path(runs) / name, kw))]
-    if stale:
-        name, diff = stale[0]
-        fail(f"{len(stale)} finished run(s) under {runs} were trained with other settings than the {profile} "
-             f"profile's now ({name}: " + ", ".join(f"{k} {a!r}, now {b!r}" for k, a, b in diff[:3]) +
-             (f" and {len(diff) - 3} more" if len(diff) > 3 else "") + "): move them away or pass another --runs folder")
-    todo = [(name, kw) for name, kw in planned if everything or name not in done]
-    slow = sum(run_seconds(kw, SPEED) for _, kw in todo) > 120   # worth a few seconds of measuring
-    speed = machine_speed(runs) if measure and slow else SPEED
-    for name, kw in todo:
-        argv = [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
-        argv += [x for k, v in kw.items() for x in ("--" + k.replace("_", "-"), str(v))] + ["--out", str(Path(runs) / name)]
-        lines.append(shlex.join(argv))
-        todo_s += run_seconds(kw, speed)
-    total = len(planned)
-    print(f"grid {profile}: {total} runs, {total - len(todo)} finished, {len(todo)} to do; "
-          f"estimated {todo_s / max(1, min(jobs, len(todo))) / 60:.0f} min with {jobs} parallel jobs"
-          + (" (this machine's speed)" if speed is not SPEED else ""), file=sys.stderr)
-    return lines
-
-
-def env_steps_so_far(run):
-    """Env steps of a run in training: the last row of the curve.csv in its hidden partial folder."""
-    for curve in Path(run).parent.glob(f".{Path(run).name}.partial-*/curve.csv"):
-        with open(curve, "rb") as f:
-            f.seek(max(0, curve.stat().st_size - 4096))
-            rows = f.read().decode(errors="replace").strip().splitlines()
-        try:
-            return int(rows[-1].split(",")[1])
-        except (IndexError, ValueError):   # no episode finished yet, or only the header
-            return 0
-    return 0
-
-
-def todo_runs(todo):
-    """The runs of a file of job_lines' commands: [(run folder, dict(variant, steps))]."""
-    runs = []
-    for line in Path(todo).read_text().splitlines():
-        argv = shlex.split(line)
-        arg = lambda name: argv[argv.index(name) + 1]
-        runs.append((Path(arg("--out")), dict(variant=arg("--variant"), steps=int(arg("--steps")))))
-    return runs
-
-
-def grid_status(runs, elapsed):
-    """One line on runs [(folder, kw)] in training for elapsed seconds: runs finished and
-    training, env steps, time elapsed and to go (the share of the work done so far, each
-    run weighted by its SPEED-estimated time, taken as the rate of what is left)."""
-    done = total = steps = finished = training = 0
-    for out, kw in runs:   # finished: its record is written (the last env step is followed by the evaluation)
-        end = (out / "meta.json").is_file()
-        k = kw["steps"] if end else min(kw["steps"], env_steps_so_far(out))
-        finished, training = finished + end, training + (not end and k > 0)
-        cost = run_seconds(kw, SPEED)
-        done, total, steps = done + cost * k / kw["steps"], total + cost, steps + k
-    to_go = f"about {elapsed * (total - done) / done / 60:.0f} min to go" if done else "estimating"
-    return (f"grid: {finished} of {len(runs)} runs finished, {training} training; {steps / 1e6:.2f} of "
-            f"{sum(kw['steps'] for _, kw in runs) / 1e6:.2f} M env steps; {elapsed / 60:.1f} min elapsed, {to_go}")
-
-
-def watch(todo, every=60.0):
-    """Every `every` seconds a grid_status line, until every run of the todo file has finished."""
-    runs, t0 = todo_runs(todo), time.time()
-    while runs:
-        time.sleep(every)
-        print(grid_status(runs, time.time() - t0), flush=True)
-        if all((out / "meta.json").is_file() for out, _ in runs):
-            return
-
-
-# --------------------------------------------------------------------------------------
-# The report: Figures 11-17 and Tables 1-5 from whatever runs exist, the
-# paper's values beside ours, and what the paper lacks (bootstrap intervals across
-# seeds, permutation tests, smoothness, unseen maps).
-# --------------------------------------------------------------------------------------
-PAPER = {   # the paper's Tables 4 and 5: path, flight, ground (m), energy (kJ), reward, success (%)
-    (1, "DDPG"): (74.049, 69.748, 4.301, 19.052, 122.4, 82.6), (1, "PPO"): (76.041, 72.536, 3.505, 19.769, 120.6, 84.0),
-    (1, "IPPO"): (79.164, 24.702, 54.462, 9.204, 162.2, 93.0), (2, "DDPG"): (83.927, 80.974, 2.953, 22.024, 112.6, 70.5),
-    (2, "PPO"): (72.087, 69.675, 2.412, 18.945, 117.5, 73.3), (2, "IPPO"): (81.280, 39.705, 41.575, 12.661, 154.1, 89.0),
-    (3, "DDPG"): (71.816, 68.985, 2.831, 18.778, 103.6, 66.0), (3, "PPO"): (73.086, 62.639, 10.447, 17.416, 113.2, 70.8),
-    (3, "IPPO"): (75.181, 28.550, 46.631, 9.881, 152.3, 85.7)}
-PAPER_ABLATION = {"PPO": (110, 70), "PPO_OU": (120, 72), "PPO_GRU": (130, 75), "PPO_ATTEN": (130, 80),
-                  "IPPO": (150, 85)}   # read off the paper's Fig. 12 and 13: final reward, success %
-REPORT = [   # (file, section title) in the order of the report's README.md
-    ("fig11_maps", "Figure 11: the three maps"), ("table1_environment", "Table 1: the environment"),
-    ("table2_hyperparameters", "Table 2: hyper-parameters (the defaults; the grid's budget is in the manifest)"),
-    ("table3_ablation_variants", "Table 3: the ablation's variants"),
-    ("fig12_ablation_reward", "Figure 12: ablation on Env 3, return per training episode"),
-    ("fig13_ablation_success", "Figure 13: ablation on Env 3, success"),
-    ("ablation_env3", "The ablation on Env 3: the deterministic evaluation (25 episodes per policy)"),
-    ("fig14_paths_env1", "Figure 14: paths on Env 1 (green: ground, blue: flight)"),
-    ("fig15_paths_env2", "Figure 15: paths on Env 2"), ("fig16_paths_env3", "Figure 16: paths on Env 3"),
-    ("table4_paths_energy", "Table 4: path and energy of the successful episodes, and the energy-optimal planner"),
-    ("table5_reward_success", "Table 5: average reward and success"),
-    ("fig17_reward_success", "Figure 17: Table 5 as bars (hatched: the paper)"),
-    ("smoothness", "Beyond the paper: smoothness and mode switches per episode"),
-    ("unseen_maps", "Beyond the paper: unseen maps of the same generator"), ("runs", "Every run")]
-FIGURES = [n for n, _ in REPORT if n.startswith("fig")]
-TABLES = [n for n, _ in REPORT if not n.startswith("fig")]
-
-
-def load_grid(runs):
-    """Every finished run directly under runs (meta.json, written last, marks one)."""
-    recs = []
-    for d in sorted(p.parent for p in Path(runs).glob("*/meta.json") if not p.parent.name.startswith(".")):
-        def rd(name):
-            try:
-                return json.loads((d / name).read_text()) if (d / name).is_file() else None
-            except ValueError as e:
-                fail(f"{d}/{name} is corrupt ({e}): move the run away, or train it again")
-        cfg, ev = rd("config.json"), rd("eval.json")
-        if not isinstance(cfg, dict) or not isinstance(ev, dict) or "summary" not in ev:
-            fail(f"{d} has a meta.json but no readable config.json and eval.json: move the run away, or train it again")
-        try:
-            evals = read_table(d / "evals.csv") if (d / "evals.csv").is_file() else None
-        except (ValueError, IndexError) as e:
-            fail(f"{d}/evals.csv is corrupt ({e}): move the run away, or train it again")
-        recs.append(dict(dir=d, env=cfg["env"], variant=run_label(cfg), seed=cfg["seed"], cfg=cfg, meta=rd("meta.json"),
-                         eval=ev, s=ev["summary"], unseen=rd("unseen.json") or [], evals=evals))
-    return recs
-
-
-def best_evaluation(evals):
-    """The best success % of a run's evaluations during training (evals.csv as read by
-    read_table) and the env steps of its first occurrence; (None, None) without any."""
-    if not evals or not len(evals["success_rate"]):
-        return (None, None)
-    i = int(np.nanargmax(evals["success_rate"]))
-    return (100 * float(evals["success_rate"][i]), int(evals["env_steps"][i]))
-
-
-def bootstrap_ci(x, n=10_000, seed=0):
-    """95 % percentile bootstrap interval of the mean of x (x: one value per seed)."""
-    x = np.asarray(x, float)
-    if len(x) < 2:
-        return (np.nan, np.nan)
-    means = x[np.random.default_rng(seed).integers(0, len(x), (n, len(x)))].mean(1)
-    return tuple(float(v) for v in np.percentile(means, [2.5, 97.5]))
-
-
-def permutation_p(a, b, n=20_000, seed=0):
-    """Two-sided permutation test of equal means of a and b (per-seed values): exact over
-    every split of the pooled values when there are at most n splits, else n random ones."""
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    if not len(a) or not len(b):
-        return np.nan
-    pool, k = np.concatenate([a, b]), len(a)
-    if math.comb(len(pool), k) <= n:
-        picks = np.array(list(itertools.combinations(range(len(pool)), k)))
-    else:
-        picks = np.argsort(np.random.default_rng(seed).random((n, len(pool))), 1)[:, :k]
-    mask = np.zeros((len(picks), len(pool)), bool)
-    mask[np.arange(len(picks))[:, None], picks] = True
-    diff = (mask @ pool) / k - (~mask @ pool) / (len(pool) - k)
-    return float(np.mean(np.abs(diff) >= abs(a.mean() - b.mean()) - 1e-12))
-
-
-def stat(values, scale=1.0):
-    """(mean, CI low, CI high) of per-seed values, None values left out; None if empty."""
-    x = np.array([v for v in values if v is not None], float) * scale
-    return (float(x.mean()),) + bootstrap_ci(x) if len(x) else None
-
-
-def atomic_write(path, write):
-    """write(tmp), then rename tmp to path: nobody reads a half-written file."""
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    write(tmp)
-    os.replace(tmp, path)
-
-
-def write_table(out, name, header, rows, digits=1):
-    """name.md and name.csv; a (mean, low, high) cell is "mean [low, high]" in Markdown
-    and three columns in CSV. Returns the Markdown."""
-    fmt = lambda v: ("–" if v is None or (isinstance(v, float) and np.isnan(v))
-                     else f"{v:,.{digits}f}" if isinstance(v, float) else str(v))
-    cell = lambda v: fmt(v[0]) + ("" if np.isnan(v[1]) else f" [{fmt(v[1])}, {fmt(v[2])}]") if isinstance(v, tuple) else fmt(v)
-    md = "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-                   + ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]) + "\n"
-    ci = [any(isinstance(r[i], tuple) for r in rows) for i in range(len(header))]
-    table = [[x for h, c in zip(header, ci) for x in ([h, h + " CI low", h + " CI high"] if c else [h])]]
-    spread = lambda v: list(v) if isinstance(v, tuple) else [v, None, None]   # a plain value: no interval
-    table += [[x for v, c in zip(r, ci) for x in (spread(v) if c else [v])] for r in rows]
-
-    def write_csv(p):
-        with open(p, "w", newline="") as f:
-            csv.writer(f).writerows(table)
-    atomic_write(out / f"{name}.md", lambda p: p.write_text(md))
-    atomic_write(out / f"{name}.csv", write_csv)
-    return md
-
-
-def pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
-
-
-def drawn_episode(ev):
-    """The evaluation episode that Figures 14-16 draw: the first success, else the first."""
-    return next((x for x in ev["episodes"] if x["success"]), ev["episodes"][0])
-
-
-CURVE_COLUMNS = ["episode", "env_steps", "return", "success", "steps"]   # Figures 12 and 13; the study's table
-
-
-def save_records(recs, out, policies=False):
-    """out/runs: every run's record without its model, as much of it as the report reads,
-    so that `ippo.py report --runs out/runs` rebuilds the same report and reproduce.sh
-    counts these runs as finished: config, meta, evals.csv, unseen.json, eval.json with
-    the path of the drawn episode only, and for the Env 3 ablation curve.csv in
-    CURVE_COLUMNS. With policies, also out/policies/IPPO-envE: the seed-0 IPPO runs whole,
-    model included (where runs hold the model). Each folder is written under a hidden name, then swapped in."""
-    def swap_in(tmp, dest):
-        old = dest.with_name(f".{dest.name}.old")
-        if old.exists() and not dest.exists():   # an earlier swap cut off between its renames
-            old.rename(dest)
-        shutil.rmtree(old, ignore_errors=True)
-        if dest.exists():
-            dest.rename(old)
-        tmp.rename(dest)
-        shutil.rmtree(old, ignore_errors=True)
-    dest = out / "runs"
-    if recs and not any(r["dir"].parent.resolve() == dest.resolve() for r in recs):   # no runs: keep the old records
-        tmp = Path(tempfile.mkdtemp(prefix=".runs.partial-", dir=out))
-        for r in recs:
-            d = tmp / r["dir"].name
-            d.mkdir()
-            for name in ("config.json", "evals.csv", "unseen.json", "meta.json"):
-                if (r["dir"] / name).is_file():
-                    shutil.copy2(r["dir"] / name, d / name)
-            keep = drawn_episode(r["eval"])
-            eps = [x if x is keep else {k: v for k, v in x.items() if k != "path"} for x in r["eval"]["episodes"]]
-            write_json(d / "eval.json", dict(r["eval"], episodes=eps))
-            if r["env"] == 3 and r["variant"] in ABLATION and (r["dir"] / "curve.csv").is_file():
-                with open(r["dir"] / "curve.csv") as f, open(d / "curve.csv", "w", newline="") as g:
-                    w = csv.DictWriter(g, CURVE_COLUMNS, extrasaction="ignore")
-                    w.writeheader()
-                    w.writerows(csv.DictReader(f))
-        swap_in(tmp, dest)
-    for r in recs if policies else []:
-        if r["variant"] == "IPPO" and r["seed"] == 0 and (r["dir"] / "model.pt").is_file():
-            tmp = Path(tempfile.mkdtemp(prefix=".policy.partial-", dir=out))
-            shutil.copytree(r["dir"], tmp / "run")
-            (out / "policies").mkdir(exist_ok=True)
-            swap_in(tmp / "run", out / "policies" / f"IPPO-env{r['env']}")
-            tmp.rmdir()
-
-
-def save_figure(fig, out, name):
-    """PNG and PDF, without a creation date, so that the same runs give the same files."""
-    for ext, meta in (("png", {"Software": None}), ("pdf", {"CreationDate": None, "Producer": None})):
-        atomic_write(out / f"{name}.{ext}", lambda p: fig.savefig(p, dpi=110, bbox_inches="tight", metadata=meta))
-    pyplot().close(fig)
-
-
-def draw_map(ax, m):
-    """A map on a matplotlib 3D axis: obstacles, cross-map walls (red), start and goal."""
-    b, ang = m.boxes, np.linspace(0, 2 * np.pi, 24)
-    is_wall = np.isin(np.arange(len(b)), m.walls)
-    for sel, colour in ((~is_wall, "#9aa5b1"), (is_wall, "#c0504d")):
-        if sel.any():
-            ax.bar3d(*b[sel, :3].T, *(b[sel, 3:] - b[sel, :3]).T, color=colour, alpha=0.5, edgecolor="none")
-    for cx, cy, r, z0, z1 in m.cylinders:
-        ax.plot_surface(cx + r * np.cos(ang)[None].repeat(2, 0), cy + r * np.sin(ang)[None].repeat(2, 0),
-                        np.array([[z0], [z1]]).repeat(24, 1), color="#7f8c9a", alpha=0.6, linewidth=0)
-    ax.scatter(*m.start, color="red", s=40)
-    ax.scatter(*m.goal, color="red", marker="*", s=160)
-    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, 10), xlabel="x (m)", ylabel="y (m)")
-    ax.set_zlabel("z (m)", labelpad=-2)
-    ax.set_zticks([0, 5, 10])
-    ax.set_box_aspect((1, 1, 0.3), zoom=0.82)   # room for the z label inside the panel
-
-
-def draw_path(ax, path, flight_z=0.2):
-    """A path (k, 3): its ground segments green, its flight segments blue."""
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection
-    p = np.asarray(path, float)
-    fly = (p[:-1, 2] > flight_z) | (p[1:, 2] > flight_z)
-    for sel, colour, label in ((~fly, "#2e8b57", "ground"), (fly, "#1f5fbf", "flight")):
-        if sel.any():
-            ax.add_collection3d(Line3DCollection([p[i:i + 2] for i in np.flatnonzero(sel)], colors=colour,
-                                                 linewidths=2, label=label))
-    ax.legend(fontsize=7, loc="upper left")
-
-
-def draw_map_file(env_id, path, map_seed=None):
-    """One map in 3D with its energy-optimal path (a paper map, or an unseen one)."""
-    from env import make_map, plan_energy_optimal
-    check_map_seed(map_seed, "map")
-    check_output_file(path, "map", FIGURE_TYPES)
-    m = make_map(env_id, map_seed)
-    plan = plan_energy_optimal(m, 0.5)
-    fig = pyplot().figure(figsize=(7, 6))
-    ax = fig.add_subplot(projection="3d")
-    draw_map(ax, m)
-    draw_path(ax, plan["path"])
-    ax.set_title(f"{m.name}: optimal {plan['energy_J'] / 1000:.2f} kJ, {plan['length']:.1f} m "
-                 f"({plan['flight_length']:.1f} m flown)")
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    print(f"wrote {path}")
-
-
-def band(ax, curves, label, n=80):
-    """Seed mean of curves [(env steps, y)] on a shared grid, and a band from the worst
-    to the best seed."""
-    curves = [(x, y) for x, y in curves if len(x) > 1]
-    if curves:
-        grid = np.linspace(max(x[0] for x, _ in curves), min(x[-1] for x, _ in curves), n)
-        ys = np.array([np.interp(grid, x, y) for x, y in curves])
-        line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
-        ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
-
-
-def check_report_out(out, runs=None, n_runs=None, force=False):
-    """Fail before any work if out cannot hold a report: a file in its place, or no
-    writable folder to make it in. With n_runs (the finished runs the report would read):
-    fail on none, and on fewer than the report already in out has, unless force."""
-    out = Path(out)
-    if out.exists() and not out.is_dir():
-        fail(f"--out {out} is a file, not a folder for the report")
-    base = next(a for a in [out, *out.parents] if a.exists())
-    if not base.is_dir() or not os.access(base, os.W_OK):
-        fail(f"--out {out}: cannot make a folder in {base}")
-    if n_runs is None:
-        return
-    if n_runs == 0:
-        fail(f"no finished run under {runs} (a typo in --runs?): nothing to report")
-    have = sum(1 for _ in (out / "runs").glob("*/meta.json"))
-    if n_runs < have and not force:
-        fail(f"{out} holds a report of {have} runs and this one would have {n_runs} (from {runs}): pass --force to "
-             "replace it, or choose another --out")
-
-
-def report(runs, out, profile=None, seeds=None, force=False):
-    """Every figure and table, and out/README.md with the manifest, from the finished
-    runs under runs. A missing run leaves empty cells; no runs at all, or fewer than the
-    report already in out was made from (unless force), is an error."""
-    from env import EnvConfig, PAPER_MAPS, make_map, plan_energy_optimal
-    plt, out, t0, commit = pyplot(), Path(out), time.time(), git_commit()   # the commit before writing
-    recs, by, md = load_grid(runs), {}, {}
-    check_report_out(out, runs, len(recs), force)
-    out.mkdir(parents=True, exist_ok=True)
-    for r in recs:
-        by.setdefault((r["env"], r["variant"]), []).append(r)
-    seeds_of = lambda e, v, f: [f(r) for r in by.get((e, v), [])]
-    of = lambda e, v, key, scale=1.0: stat(seeds_of(e, v, lambda r: r["s"][key]), scale)
-    maps = {e: make_map(e) for e in (1, 2, 3)}
-    plans = {e: plan_energy_optimal(m, 0.5) for e, m in maps.items()}
-    # Tables 1-3: the environment (env.py's constants and the maps), Table 2, Table 3
-    c = EnvConfig()
-    rows = [("map size (m)", " × ".join(f"{v:g}" for v in maps[1].size)),
-            ("start, goal", f"{maps[1].start.tolist()}, {maps[1].goal.tolist()}"),
-            ("ground: speed, energy", f"{c.v_ground} m/s, {c.c_ground} J/m"), ("flight: speed, energy", f"{c.v_air} m/s, {c.c_air} J/m"),
-            ("flight mode above; a mode change freezes for", f"{c.flight_z} m; {c.freeze_s} s"),
-            ("time step; episode limit; LiDAR", f"{c.dt} s; {c.max_steps} steps; 11 rays of {c.lidar_range} m")]
-    for e, m in maps.items():
-        rows += [(f"Env {e}: obstacles (cylinders, boxes)", f"{len(m.cylinders)}, {len(m.boxes) - len(m.walls)} (footprint "
-                  f"{100 * m._footprint(0.1).mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)"),
-                 (f"Env {e}: cross-map walls", ", ".join(f"{h:g} m" for h in m.boxes[m.walls, 5]))]
-    md["table1_environment"] = write_table(out, "table1_environment", ["quantity", "value"], rows)
-    md["table2_hyperparameters"] = write_table(out, "table2_hyperparameters", ["name", "default", "from the paper?", "meaning"],
-                                               [(n, repr(d), p or "no", h) for n, d, p, h in table2_rows()])
-    md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm", "GRU", "OU", "ATTN"], [
-        (v, f["algo"].upper()) + tuple("✓" if f[k] else "✗" for k in ("gru", "ou", "attn")) for v, f in VARIANTS.items()])
-    # Table 4: paths and energy of the successful evaluation episodes; the optimum; the paper's
-    rows = []
-    for e in (1, 2, 3):
-        p = plans[e]
-        for v in COMPARISON:
-            n_win = seeds_of(e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
-            rows.append((e, v, len(n_win), sum(n_win)) + tuple(of(e, v, "success_mean_" + k) for k in (
-                "path_length", "flight_length", "ground_length")) + (of(e, v, "success_mean_energy_J", 1e-3),
-                of(e, v, "success_mean_energy_J", 1 / p["energy_J"])) + PAPER[(e, v)][:4])
-        rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"],
-                     p["energy_J"] / 1000, 1.0, None, None, None, None))
-    md["table4_paths_energy"] = write_table(out, "table4_paths_energy", [
-        "env", "algorithm", "seeds", "seeds with a success", "path m", "flight m", "ground m", "energy kJ",
-        "energy / optimal", "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
-    # Table 5 and the ablation: reward and success, and the permutation test against IPPO
-    def reward_rows(e, variants, paper):
-        ippo = seeds_of(e, "IPPO", lambda r: r["s"]["success_rate"])
-        return [(e, v, len(by.get((e, v), [])), of(e, v, "mean_return"), of(e, v, "success_rate", 100),
-                 None if v == "IPPO" else permutation_p(ippo, seeds_of(e, v, lambda r: r["s"]["success_rate"])))
-                + paper(v) for v in variants]
-    md["table5_reward_success"] = write_table(out, "table5_reward_success", [
-        "env", "algorithm", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper avg reward",
-        "paper success %"], [r for e in (1, 2, 3) for r in reward_rows(e, COMPARISON, lambda v, e=e: PAPER[(e, v)][4:])], 2)
-    md["ablation_env3"] = write_table(out, "ablation_env3", [
-        "env", "variant", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper final reward ≈",
-        "paper success % ≈"], reward_rows(3, ABLATION, lambda v: PAPER_ABLATION[v]), 2)
-    # beyond the paper: smoothness, unseen maps, every run
-    groups = sorted(by)
-    md["smoothness"] = write_table(out, "smoothness", [
-        "env", "algorithm", "seeds", "smoothness: mean ‖a_t − a_t−1‖²", "mode switches per episode"],
-        [(e, v, len(by[(e, v)]), of(e, v, "mean_smoothness"), of(e, v, "mean_mode_switches")) for e, v in groups], 3)
-    unseen = lambda key, scale: lambda r: np.mean([u["summary"][key] or 0 for u in r["unseen"]]) * scale if r["unseen"] else None
-    md["unseen_maps"] = write_table(out, "unseen_maps", [
-        "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)", "energy kJ (unseen maps)"],
-        [(e, v, len(by[(e, v)]), len(by[(e, v)][0]["unseen"]), of(e, v, "success_rate", 100),
-          stat(seeds_of(e, v, unseen("success_rate", 100))), stat(seeds_of(e, v, unseen("mean_energy_J", 1e-3))))
-         for e, v in groups])
-    md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward",
-                                           "energy kJ", "best success % during training", "at env steps"], [
-        (r["dir"].name, r["meta"]["env_steps"], r["meta"]["episodes"], r["meta"]["wall_time_s"], 100 * r["s"]["success_rate"],
-         r["s"]["mean_return"], r["s"]["mean_energy_J"] / 1000) + best_evaluation(r["evals"]) for r in recs])
-    # Figure 11: the maps
-    fig = plt.figure(figsize=(15, 5))
-    for e, m in maps.items():
-        draw_map(fig.add_subplot(1, 3, e, projection="3d", title=f"Env {e}"), m)
-    save_figure(fig, out, "fig11_maps")
-    # Figures 12 and 13: the ablation's learning curves on Env 3, against env steps
-    fig12, ax12 = plt.subplots(figsize=(7, 4.5))
-    fig13, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(13, 4.5))
-    block = lambda c, key: c[key][:len(c[key]) // 100 * 100].reshape(-1, 100)   # blocks of 100 episodes
-    for v in ABLATION:
-        curves = [read_table(r["dir"] / "curve.csv") for r in by.get((3, v), []) if (r["dir"] / "curve.csv").is_file()]
-        w = [max(1, min(100, len(c["return"]))) for c in curves]
-        band(ax12, [(c["env_steps"][k - 1:], np.convolve(c["return"], np.ones(k) / k, "valid")) for c, k in zip(curves, w)], v)
-        band(ax_a, [(block(c, "env_steps")[:, -1], block(c, "success").mean(1)) for c in curves], v)
-        band(ax_b, [(r["evals"]["env_steps"], r["evals"]["success_rate"]) for r in by.get((3, v), []) if r["evals"]], v)
-    n_eval = sorted({r["cfg"]["eval_episodes"] for r in recs}) or [Config.eval_episodes]
-    ax12.set(xlabel="env steps (millions)", ylabel="return per training episode (mean of 100)", title="Fig. 12: ablation on Env 3")
-    ax_a.set(title="Fig. 13, the paper's measure (training episodes, some with an exploring start)",
-             ylabel="success per 100 episodes", xlabel="env steps (millions)")
-    ax_b.set(title="Fig. 13, the evaluation from the fixed start", xlabel="env steps (millions)",
-             ylabel=f"success, {' or '.join(map(str, n_eval))} deterministic episodes")
-    for ax, needs in ((ax12, "101 training episodes"), (ax_a, "200 training episodes"), (ax_b, "two evaluations")):
-        if ax.lines:
-            ax.legend(fontsize=8)
-        else:   # e.g. the smoke profile's runs are too short
-            ax.text(0.5, 0.5, f"no curve: no Env 3 ablation run\nwith {needs} yet", ha="center", va="center",
-                    transform=ax.transAxes, color="grey")
-    save_figure(fig12, out, "fig12_ablation_reward")
-    save_figure(fig13, out, "fig13_ablation_success")
-    # Figures 14-16: paths of IPPO, PPO, DDPG (lowest seed, its first successful episode), and the optimum
-    for e, name in zip((1, 2, 3), FIGURES[3:6]):
-        fig = plt.figure(figsize=(20, 5.5))
-        for i, v in enumerate(["IPPO", "PPO", "DDPG", "optimal planner"]):
-            ax = fig.add_subplot(1, 4, i + 1, projection="3d", title=f"{v}: no run yet")
-            draw_map(ax, maps[e])
-            if v == "optimal planner":
-                ep, where = dict(plans[e], success=1), "from the fixed start"
-            elif by.get((e, v)):
-                r = min(by[(e, v)], key=lambda r: r["seed"])
-                ep, where = drawn_episode(r["eval"]), f"seed {r['seed']}"
-            else:
-                continue
-            draw_path(ax, ep["path"])
-            ax.set_title(f"{v} ({where}): {'reached the goal' if ep['success'] else 'failed'}\n"
-                         f"{ep['energy_J'] / 1000:.2f} kJ, {ep['flight_length']:.1f} m flown", fontsize=9)
-        save_figure(fig, out, name)
-    # Figure 17: Table 5 as bars, ours with the bootstrap interval, the paper's hatched
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
-    for ax, key, scale, k, label in ((axes[0], "mean_return", 1, 4, "avg reward"), (axes[1], "success_rate", 100, 5, "success %")):
-        for j, v in enumerate(COMPARISON):
-            m, lo, hi = np.array([of(e, v, key, scale) or (np.nan,) * 3 for e in (1, 2, 3)]).T
-            x = np.arange(3) + (j - 1) * 0.27
-            bar = ax.bar(x - 0.065, m, 0.13, yerr=np.nan_to_num(np.abs([m - lo, hi - m])), label=f"{v} (kit)", capsize=2)
-            ax.bar(x + 0.065, [PAPER[(e, v)][k] for e in (1, 2, 3)], 0.13, color=bar[0].get_facecolor(), alpha=0.45,
-                   hatch="//", label=f"{v} (paper)")
-        ax.set(xticks=range(3), xticklabels=["Env 1", "Env 2", "Env 3"], ylabel=label, title=f"Fig. 17: {label}")
-        ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
-    save_figure(fig, out, "fig17_reward_success")
-    save_records(recs, out, policies=profile == "paper")
-    write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t0, commit)
-    print(f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)")
-
-
-def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
-    """out/README.md: the manifest of the runs (and the runs still missing), then every
-    figure and table."""
-    metas = [r["meta"] for r in recs]
-    expected = [name for name, _ in grid(profile, seeds)] if profile in PROFILES else []
-    missing = sorted(set(expected) - {r["dir"].name for r in recs})
-    starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
-    span = max(s + m["wall_time_s"] for s, m in zip(starts, metas)) - min(starts) if metas else 0
-    m0 = metas[0] if metas else dict(versions(), hostname=socket.gethostname(), platform=platform.platform())
-    manifest = [
-        ("profile; runs folder", f"{profile}; {runs}"), ("finished runs", f"{len(recs)} of {len(expected) or len(recs)}"),
-        ("seeds", ", ".join(str(s) for s in sorted({r["seed"] for r in recs})) or "–"),
-        ("budget per run", "; ".join(f"{s:,} env steps" for s in sorted({r["cfg"]["steps"] for r in recs})) or "–"),
-        ("commits of the runs; of the report", ", ".join(sorted({str(m["git_commit"]) for m in metas})) + f"; {commit}"),
-        ("versions", ", ".join(f"{k} {m0[k]}" for k in ("python", "numpy", "torch", "matplotlib", "tqdm"))),
-        ("machine", f"{m0['hostname']}, {os.cpu_count()} cores, {m0['platform']}, CPU kernels "
-                    f"{', '.join(sorted({str(m.get('cpu_capability', 'not recorded')) for m in metas}) or ['–'])}"),
-        ("wall time", f"training {sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, {span / 3600:.2f} h from the "
-                      f"first start to the last end; this report {report_s:.0f} s")]
-    text = ["# Results: the paper's figures and tables, regenerated by the kit", "",
-            "Written by `python ippo.py report` (the last step of `bash reproduce.sh`) from the run records alone. "
-            "A cell is the mean over seeds with the 95 % bootstrap interval across seeds in brackets (none with one "
-            "seed); `p` is a two-sided permutation test of the per-seed success rates against IPPO's. The paper's "
-            "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800).", "",
-            "## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
-    if missing:
-        text += [f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.", ""]
-    likelihoods = {}   # PPO runs with OU noise trained with another likelihood than today's default
-    for r in recs:
-        lik = recorded_config(r["cfg"]).ou_likelihood
-        if r["cfg"]["algo"] == "ppo" and r["cfg"]["ou"] and lik != Config.ou_likelihood:
-            likelihoods.setdefault(lik, []).append(r["dir"].name)
-    for lik, names in likelihoods.items():
-        text += [f"**{len(names)} runs with OU noise were trained with the `{lik}` OU likelihood**, not today's "
-                 f"default `{Config.ou_likelihood}`; their policy gradient was biased (the learning study's section 15, "
-                 f"`results/study/README.md`, measures the difference): {', '.join(sorted(names))}.", ""]
-    for name, title in REPORT:
-        text += [f"## {title}", "", f"![{name}]({name}.png)" if name in FIGURES else md[name] + f"\n(`{name}.csv`)", ""]
-    text += [f"- `{d}/`: {what}" for d, what in (
-        ("runs", "the run records behind every number here, without the models (config, meta, evaluation with the "
-                 "drawn path only, evals.csv, unseen maps; the Env 3 ablation's curve.csv): `python ippo.py report --runs "
-                 f"{out}/runs --out DIR` rebuilds this report from them"),
-        ("policies", "IPPO's seed-0 runs with their models: `python ippo.py eval --run results/policies/IPPO-env1`"),
-        ("study", "the learning study, its report (`study/README.md`) and records")) if (out / d).is_dir()]
-    atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
-
-
-# --------------------------------------------------------------------------------------
-# The command line: every Config field is a flag of `train`, with its help line.
-# --------------------------------------------------------------------------------------
+# -- the command line: every Config field is a flag of `train`, with its help line -------
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage block)."""
 
@@ -1970,7 +1247,7 @@ def add_config_flags(p):
 def config_from_args(args):
     given = {f.name: getattr(args, f.name) for f in fields(Config) if getattr(args, f.name) is not None}
     if given.get("variant"):
-        for k, v in VARIANTS[given["variant"]].items():
+        for k, v in VARIANTS[given["variant"]].flags.items():
             if k in given and given[k] != v and not (k == "ou" and given.get("algo") == "ddpg"):
                 fail(f"--variant {given['variant']} sets {k}={v}, which conflicts with the {k} flag given")
             given[k] = v
@@ -1979,9 +1256,6 @@ def config_from_args(args):
     if ("steps" in given or "seconds" in given) and "episodes" not in given:
         given["episodes"] = NO_EPISODE_BUDGET   # asked for steps or seconds: they end the run, not 4,100 episodes
     return Config(**given)
-
-
-NO_EPISODE_BUDGET = 10 ** 9
 
 
 def budget_text(cfg):
@@ -1993,56 +1267,21 @@ def budget_text(cfg):
 
 
 def build_parser():
-    p = Parser(prog="ippo.py", description=__doc__.split("\n\n")[0],
-               formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(prog="ippo.py", description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", metavar="COMMAND", parser_class=Parser)
-    t = sub.add_parser("train", help="train one run and write its run record", description="Train one run (PPO with "
-                       "the --gru, --ou and --attn flags, or DDPG) and write its run record to --out. Every "
-                       "hyper-parameter is a flag; the help of each says its default, its range and its source.")
+    command = lambda name, help, description: sub.add_parser(name, help=help, description=description)
+    t = command("train", "train one run and write its run record", "Train one run (PPO with the --gru, --ou and "
+                "--attn flags, or DDPG) and write its run record to --out. Every hyper-parameter is a flag; the help "
+                "of each says its default, its range and its source.")
     add_config_flags(t)
     t.add_argument("--out", required=True, help="run directory to create (must not exist yet)")
-    e = sub.add_parser("eval", help="re-evaluate a saved run; prints the critic's value of the start states, then the summary line",
-                       description="Re-evaluate a run record (25 deterministic episodes from the jittered fixed start; "
-                       "--map-seed K: on the unseen map K of the same class), say whether it matches the stored "
-                       "eval.json, print the critic's value of the start states and, last, the summary line.")
+    e = command("eval", "re-evaluate a saved run and print its summary line", "Re-evaluate a run record (25 "
+                "deterministic episodes from the jittered fixed start; --map-seed K: on the unseen map K of the same "
+                "class), say whether it matches the stored eval.json and print the summary line.")
     e.add_argument("--run", required=True, help="run directory written by train")
     e.add_argument("--map-seed", type=int, default=None, help="evaluate on the unseen map make_map(env, seed=K)")
     e.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes (default: the run's, 25)")
     e.add_argument("--save", default=None, help="also write this evaluation to a JSON file")
-    j = sub.add_parser("jobs", help="print one train command per run of a profile's grid not finished yet",
-                       description="Print one `ippo.py train` command per run of the profile's grid not finished yet "
-                       "under --runs, and on stderr the plan with a time estimate from this machine's speed.")
-    r = sub.add_parser("report", help="Figures 11-17, Tables 1-5 and README.md from the finished runs",
-                       description="Write Figures 11-17, Tables 1-5 and README.md (with the manifest of the runs) to "
-                       "--out from the finished runs under --runs; the run records go to OUT/runs.")
-    for q in (j, r):
-        q.add_argument("--profile", choices=list(PROFILES), default="paper", help="grid profile [default paper]")
-        q.add_argument("--seeds", type=positive_int, default=None, help="seeds 0..K-1 [default: the profile's]")
-        q.add_argument("--runs", default=None, help="run folder [default runs/PROFILE]")
-    j.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, help="parallel jobs (for the estimate)")
-    j.add_argument("--all", action="store_true", help="also the finished runs (e.g. for a cluster's job array)")
-    j.add_argument("--out", default=None, help="the report folder to come: checked now, before any training")
-    j.add_argument("--no-measure", action="store_true", help="estimate from the reference speeds, without a bench here")
-    w = sub.add_parser("watch", help="while a grid trains, a line on its progress every minute (reproduce.sh runs it)",
-                       description="Until every run of TODO (the commands of `ippo.py jobs`) has finished, print one "
-                       "line every --every seconds: runs finished and training, env steps, time elapsed and to go.")
-    w.add_argument("--todo", required=True, help="the file of `ippo.py jobs` commands")
-    w.add_argument("--every", type=float, default=60.0, help="seconds between lines [default 60]")
-    r.add_argument("--out", default=None, help="report folder [default RUNS/report; results (paper) and results/quick "
-                   "are the committed reports]")
-    r.add_argument("--force", action="store_true", help="replace a report in --out made from more runs")
-    mp = sub.add_parser("map", help="draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE",
-                        description="Draw map N (1, 2 or 3; --map-seed K: an unseen map of that class) in 3D with its "
-                        "energy-optimal path to FILE (.png, .pdf or .svg).")
-    mp.add_argument("n", type=int, choices=(1, 2, 3), help="map")
-    mp.add_argument("file", help="figure file (PNG or PDF)")
-    mp.add_argument("--map-seed", type=int, default=None, help="an unseen map of that class")
-    b = sub.add_parser("bench", help="training env-steps per second of every variant on Env 3",
-                       description="Train each variant for --seconds on Env 3 (16 envs, no evaluation) and print its "
-                       "env-steps per second, rollouts and updates together.")
-    b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
-    b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
-    b.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="variants to time")
     return p
 
 
@@ -2050,31 +1289,13 @@ def main(argv=None):
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.cmd is None:
-        names = [a for a in parser._subparsers._group_actions[0].choices]
-        fail(f"choose a command: {', '.join(names)} (`python ippo.py COMMAND --help` says more)")
-    if args.cmd == "train":
+        fail(f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python ippo.py COMMAND "
+             "--help` says more; the grid, the report and the bench are experiments.py's)")
+    elif args.cmd == "train":
         r = train(config_from_args(args), out=args.out, announce=True)
         print(summary_line(asdict(r["cfg"]), r["eval"]))
-    elif args.cmd == "eval":
-        eval_run(args.run, args.map_seed, args.episodes, args.save)
-    elif args.cmd in ("jobs", "report"):
-        runs = args.runs or f"runs/{args.profile}"
-        if args.cmd == "jobs":
-            if args.out:
-                check_report_out(args.out)
-            try:
-                for line in job_lines(args.profile, args.seeds, runs, args.jobs, args.all, not args.no_measure):
-                    print(line, flush=True)
-            except BrokenPipeError:   # the reader stopped early (`ippo.py jobs | head`): not an error
-                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        else:
-            report(runs, args.out or Path(runs) / "report", args.profile, args.seeds, args.force)
-    elif args.cmd == "map":
-        draw_map_file(args.n, args.file, args.map_seed)
-    elif args.cmd == "watch":
-        watch(args.todo, args.every)
     else:
-        bench(args.seconds, args.variants, threads=args.threads)
+        eval_run(args.run, args.map_seed, args.episodes, args.save)
 
 
 if __name__ == "__main__":

@@ -51,7 +51,7 @@ flock -n 9 || { echo "reproduce.sh: another reproduce.sh is working on $RUNS" >&
 rm -rf "$RUNS"/.*.partial-*
 SEED_FLAG=${SEEDS:+--seeds $SEEDS}
 # the plan (and every path and setting checked) before the first run starts
-"$PY" ippo.py jobs --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --jobs "$JOBS" --out "$OUT" > "$RUNS/.todo"
+"$PY" experiments.py jobs --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --jobs "$JOBS" --out "$OUT" > "$RUNS/.todo"
 TOTAL=$(wc -l < "$RUNS/.todo")
 echo 0 > "$RUNS/.finished"
 run_one() {   # one train command; its output goes to RUN.log beside the run folder
@@ -68,10 +68,10 @@ export RUNS TOTAL
 STATUS=0
 if [ "$TOTAL" -gt 0 ]; then
     echo "reproduce.sh: $TOTAL runs, $JOBS at a time; each prints its evaluation when it ends (logs: $RUNS/*.log)"
-    "$PY" ippo.py watch --todo "$RUNS/.todo" &
+    "$PY" experiments.py watch --todo "$RUNS/.todo" &
     WATCH=$!
     xargs -P "$JOBS" -d '\n' -n 1 bash -c 'run_one "$1"' _ < "$RUNS/.todo" || STATUS=1
     kill "$WATCH" 2>/dev/null || true
 fi
-"$PY" ippo.py report --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --out "$OUT" $FORCE
+"$PY" experiments.py report --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --out "$OUT" $FORCE
 exit $STATUS

@@ -24,6 +24,7 @@ import pytest
 import torch
 
 import env
+import experiments
 import ippo
 from env import AmphibiousEnv, Map, make_map, plan_energy_optimal
 
@@ -693,7 +694,8 @@ def test_gru_cell_is_eq_21_to_24_with_the_reset_gate_before_the_candidates_weigh
         z = torch.sigmoid(x @ Wx[4:8].T + bx[4:8] + h @ Wh[4:].T)              # Eq. 22
         cand = torch.tanh(x @ Wx[8:].T + bx[8:] + (r * h) @ Wc.T)              # Eq. 23
         want = z * cand + (1 - z) * h                                          # Eq. 24
-        assert torch.allclose(cell(cell.x_part(x), h), want, atol=1e-6)
+        out, state = cell(cell.x_part(x), h)
+        assert torch.allclose(out, want, atol=1e-6) and torch.equal(out, state)   # the GRU's state is its output
 
 
 @pytest.mark.parametrize("likelihood", ["marginal", "stored", "recomputed"])
@@ -727,7 +729,7 @@ def test_replayed_logp_equals_acting_logp_after_an_update_with_episode_starts_in
         with torch.no_grad():
             logp, _, _ = agent.evaluate_actions(mb)
             worst = max(worst, (logp - mb["logp"].reshape(-1)).abs().max().item())
-            mean, std = agent.actor.forward_sequence(mb["obs"], mb["h0"], torch.zeros_like(mb["start"]))
+            mean, std = agent.actor.forward_sequence(mb["obs"], mb["state0"], torch.zeros_like(mb["start"]))
             wrong = ippo.gaussian_logp(mb["act"], mean, std).reshape(-1)
             worst_no_reset = max(worst_no_reset, (wrong - mb["logp"].reshape(-1)).abs().max().item())
         n += logp.numel()
@@ -790,7 +792,7 @@ def ou_surrogate_gradient(likelihood, gru, T=8, N=8192, of="mean", rollout=None)
         return estimate, float(L)
     with torch.no_grad():   # the std of each state of the rollout, as the policy acted
         if gru:
-            _, std = agent.actor.forward_sequence(buf["obs"], buf["hidden"][0], buf["start"])
+            _, std = agent.actor.forward_sequence(buf["obs"], buf["state"][0], buf["start"])
         else:
             _, std, _ = agent.actor(buf["obs"])
     return estimate, 2 * (std[..., 0] ** 2).sum(0).mean().item()
@@ -839,17 +841,6 @@ def test_conditional_ou_likelihood_is_the_law_of_the_correlated_draw():
 
 
 # -- attention value network (Eq. 27-30) and DDPG's soft update --------------------------
-def test_log_std_floor_bounds_the_policy_std():
-    cfg = ippo.Config(log_std_min=-1.0)
-    actor = ippo.Actor(21, 3, cfg)
-    with torch.no_grad():
-        actor.std_head[-1].bias.fill_(-4.0)             # the head asks for std e^-4 = 0.018
-    _, std, _ = actor(torch.zeros(5, 21))
-    assert torch.allclose(std, torch.full((5, 3), math.exp(-1.0)), atol=1e-3)   # the floor, e^-1 = 0.37
-    _, std, _ = ippo.Actor(21, 3, ippo.Config())(torch.zeros(1, 21))
-    assert std.min().item() == pytest.approx(math.exp(-1.0), abs=0.05)   # the default floor leaves 0.37 alone
-
-
 def test_attention_value_batch_equals_one_sample_at_a_time():
     torch.manual_seed(0)
     critic = ippo.Critic(21, ippo.Config(attn=True))
@@ -903,35 +894,35 @@ def test_soft_update_on_known_tensors():
 
 def constant_q(c):
     """A DDPG critic Q(s, a) on 4 state and 2 action inputs whose output layer gives c whatever the input."""
-    q = ippo.Critic(4, ippo.Config(), act_dim=2, width=8)
+    q = ippo.QCritic(4, 2, 8)
     with torch.no_grad():
         q.net[-1].weight.zero_()
         q.net[-1].bias.fill_(c)
     return q
 
 
-def test_ddpg_update_trains_both_critics_on_the_targets_and_the_actor_on_the_first():
-    """One ddpg_update with twin critics: the critic loss is measured against the Bellman target of the target
-    networks (constant 3 and 5 here, so y = r + gamma 3), the actor's loss is the first critic's value of its
-    actions, both critics change, and with tau = 1 every target network becomes its own network."""
+def test_ddpg_update_trains_the_critic_on_the_target_and_the_actor_on_the_critic():
+    """One ddpg_update: the critic loss is measured against the Bellman target of the target networks
+    (a constant 3 here, so y = r + gamma 3), the actor's loss is the critic's value of its actions, both
+    networks change, and with tau = 1 each target network becomes its own network."""
     torch.manual_seed(0)
-    cfg = ippo.Config(algo="ddpg", twin_q=True, tau=1.0, gamma=0.9)
-    actor, critics = ippo.DDPGActor(4, 2, 8), [ippo.Critic(4, cfg, act_dim=2, width=8) for _ in range(2)]
-    actor_t, critics_t = ippo.DDPGActor(4, 2, 8), [constant_q(5.0), constant_q(3.0)]
+    cfg = ippo.Config(algo="ddpg", tau=1.0, gamma=0.9)
+    actor, critic = ippo.DDPGActor(4, 2, 8), ippo.QCritic(4, 2, 8)
+    actor_t, critic_t = ippo.DDPGActor(4, 2, 8), constant_q(3.0)
     batch = (torch.rand(16, 4), torch.rand(16, 2) * 2 - 1, torch.rand(16), torch.rand(16, 4), torch.zeros(16))
     s, a, r = batch[:3]
     with torch.no_grad():
-        want_q = sum(((q(s, a) - (r + 0.9 * 3.0)) ** 2).mean() for q in critics).item() / 2
-    before = [copy.deepcopy(m) for m in [actor] + critics]
+        want_q = ((critic(s, a) - (r + 0.9 * 3.0)) ** 2).mean().item()
+    before = [copy.deepcopy(m) for m in (actor, critic)]
     opt_a = torch.optim.Adam(actor.parameters(), lr=1e-2)
-    opt_c = torch.optim.Adam([w for q in critics for w in q.parameters()], lr=1e-2)
-    stats = ippo.ddpg_update(batch, actor, critics, actor_t, critics_t, opt_a, opt_c, cfg)
+    opt_c = torch.optim.Adam(critic.parameters(), lr=1e-2)
+    stats = ippo.ddpg_update(batch, actor, critic, actor_t, critic_t, opt_a, opt_c, cfg)
     assert stats["q_loss"] == pytest.approx(want_q, rel=1e-5)
-    with torch.no_grad():   # the actor's loss: the first critic (after its step) on the actor's actions before its step
-        assert stats["actor_loss"] == pytest.approx(-critics[0](s, before[0](s)).mean().item(), rel=1e-5)
-    for net, old in zip([actor] + critics, before):
+    with torch.no_grad():   # the actor's loss: the critic (after its step) on the actor's actions before its step
+        assert stats["actor_loss"] == pytest.approx(-critic(s, before[0](s)).mean().item(), rel=1e-5)
+    for net, old in zip((actor, critic), before):
         assert not torch.equal(net.net[0].weight, old.net[0].weight)
-    for target, net in zip([actor_t] + critics_t, [actor] + critics):
+    for target, net in ((actor_t, actor), (critic_t, critic)):
         assert all(torch.allclose(t, n) for t, n in zip(target.parameters(), net.parameters()))
 
 
@@ -949,7 +940,7 @@ def test_ddpg_stores_each_episodes_own_next_state_bootstraps_truncation_and_rest
     monkeypatch.setattr(ippo, "ReplayBuffer", Recording)
     monkeypatch.setattr(ippo, "ddpg_update", lambda *args: {})
     N = 64
-    cfg = ippo.Config(**ippo.VARIANTS["DDPG"], num_envs=N, steps=N * 120, learning_starts=0, progress=False)
+    cfg = ippo.Config(**ippo.VARIANTS["DDPG"].flags, num_envs=N, steps=N * 120, learning_starts=0, progress=False)
     r = ippo.train(cfg, env_fn=lambda n, seed, evaluation: StubEnv(n, lengths=(5, 6, 7)), evaluation=False)
     buf = made[0]
     k = buf.n // N
@@ -975,14 +966,11 @@ def test_ddpg_stores_each_episodes_own_next_state_bootstraps_truncation_and_rest
     assert abs(corr(pair & start)) < 0.08
 
 
-def test_bellman_target_cuts_at_termination_and_takes_the_smaller_twin():
-    """Two constant target critics, 3.0 and 5.0: y = r + gamma Q' with the smaller one (twin_q), r alone where
-    the episode terminated; with one critic its own value."""
+def test_bellman_target_cuts_at_termination():
+    """A constant target critic, 5.0: y = r + gamma Q', r alone where the episode terminated."""
     mu = ippo.DDPGActor(4, 2, 8)
     r, term, s2 = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0]), torch.zeros(2, 4)
-    y = ippo.bellman_target(r, term, s2, mu, [constant_q(5.0), constant_q(3.0)], 0.9)
-    assert y.tolist() == pytest.approx([1.0 + 0.9 * 3.0, 1.0])
-    assert ippo.bellman_target(r, term, s2, mu, [constant_q(5.0)], 0.9).tolist() == pytest.approx([5.5, 1.0])
+    assert ippo.bellman_target(r, term, s2, mu, constant_q(5.0), 0.9).tolist() == pytest.approx([5.5, 1.0])
 
 
 # -- whole runs ------------------------------------------------------------------------------
@@ -991,7 +979,7 @@ def test_bellman_target_cuts_at_termination_and_takes_the_smaller_twin():
 def test_two_runs_with_one_seed_give_identical_curves(variant):
     steps = 2100 if variant == "IPPO" else 1200   # IPPO: one update, then acting with the updated policy
     cfg = ippo.Config(env=1, seed=3, steps=steps, eval_episodes=3, progress=False, learning_starts=400,
-                      **ippo.VARIANTS[variant])
+                      **ippo.VARIANTS[variant].flags)
     a, b = ippo.train(cfg), ippo.train(cfg)
     assert len(a["curve"]) > 5
     assert a["curve"] == b["curve"]
@@ -1075,89 +1063,15 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     with pytest.raises(SystemExit, match="already exists"):
         ippo.train(cfg, out=out)
     model = torch.load(out / "model.pt", weights_only=True)   # a config that no longer matches the policy's inputs
-    torch.save(dict(model, config=dict(model["config"], goal_local=0.0)), out / "model.pt")
-    with pytest.raises(SystemExit, match="takes 23 inputs but its config .goal_local 0, goal_local_z False. gives 21"):
+    torch.save(dict(model, config=dict(model["config"], env_kwargs='{"goal_local": 0}')), out / "model.pt")
+    with pytest.raises(SystemExit, match='takes 23 inputs but its config .task learnable, env_kwargs {"goal_local": 0}. gives 21'):
         ippo.eval_run(out)
-    # a record without the goal_local_z field counts as older than the flag: with the z part, 24 inputs
-    torch.save(dict(model, config={k: v for k, v in model["config"].items() if k != "goal_local_z"}), out / "model.pt")
-    with pytest.raises(SystemExit, match="takes 23 inputs but its config .goal_local 5, goal_local_z True. gives 24"):
+    # a record of a former flag, set otherwise than the kit trains now: it needs the commit that has the flag
+    old = {k: v for k, v in model["config"].items() if k != "task"}
+    torch.save(dict(model, config=dict(old, explore_starts=0.5, goal_local_z=False)), out / "model.pt")
+    with pytest.raises(SystemExit, match=f"trained with explore_starts 0.5, settings this kit no longer has: .* "
+                                         f"commit {ippo.FORMER_COMMIT}"):
         ippo.eval_run(out)
-
-
-@pytest.mark.parametrize("variant, twin", [("PPO", False), ("DDPG", False), ("DDPG", True)])
-def test_start_value_is_the_critic_at_the_evaluation_starts_in_reward_units(tmp_path, variant, twin, capsys):
-    """start_value is the saved critic applied to the evaluation's start states (and, for DDPG, the actor's
-    action there), divided by reward_scale; with twin_q the smaller of the two critics. eval prints it with the
-    discounted return before the summary line, and a record without its critic still evaluates."""
-    cfg = ippo.Config(**ippo.VARIANTS[variant], env=1, steps=512, rollout=32, learning_starts=256, eval_episodes=3,
-                      twin_q=twin, progress=False)
-    ippo.train(cfg, out=tmp_path / "run")
-    cfg, model, _ = ippo.load_run(tmp_path / "run")
-    assert ("critic2" in model) == twin
-    actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
-    env = ippo.make_env(cfg, 3, cfg.eval_seed, evaluation=True)
-    obs = torch.as_tensor(ippo.make_env(cfg, 3, cfg.eval_seed, evaluation=True).reset(seed=cfg.eval_seed)[0])
-    values = []
-    for key in ["critic", "critic2"][:1 + twin]:
-        q = ippo.Critic(model["obs_dim"], cfg, act_dim=model["act_dim"] if variant == "DDPG" else 0,
-                        width=cfg.ddpg_hidden if variant == "DDPG" else None)
-        q.load_state_dict(model[key])
-        with torch.no_grad():
-            values.append((q(obs, actor(obs)) if variant == "DDPG" else q(obs)).numpy() / cfg.reward_scale)
-    assert ippo.start_value(cfg, model, actor, env) == pytest.approx(np.min(values, 0), rel=1e-5)
-    if twin:   # a second critic far below the first: the smaller value is its
-        out_layer = f"net.{len(q.net) - 1}"
-        model["critic2"][out_layer + ".weight"].zero_()
-        model["critic2"][out_layer + ".bias"].fill_(-10.0)
-        assert ippo.start_value(cfg, model, actor, env) == pytest.approx([-1000.0] * 3)
-    ippo.eval_run(tmp_path / "run")
-    out = capsys.readouterr().out.strip().splitlines()
-    disc = np.mean(ippo.evaluate(actor, env, cfg.eval_seed, "cpu", gamma=cfg.gamma)["discounted_returns"])
-    assert out[-2].startswith("critic's value of the 3 start states: mean ")
-    assert f"discounted by gamma 0.995: mean {disc:,.0f} (undiscounted" in out[-2]
-    assert out[-1].startswith(("DDPG+twin-q" if twin else variant) + " env 1 seed 0: success")
-    torch.save({k: v for k, v in model.items() if not k.startswith("critic")}, tmp_path / "run" / "model.pt")
-    ippo.eval_run(tmp_path / "run")
-    out = capsys.readouterr().out.strip().splitlines()
-    assert out[-2] == "critic's value of the start states: not available (AssertionError: model.pt has no critic)"
-    assert " success " in out[-1]
-
-
-def test_evaluate_discounted_returns_sum_each_episodes_own_rewards():
-    """The committed Env 1 policy, whose 4 evaluation episodes end at different steps: each discounted return is
-    the sum of gamma^t r_t over that episode's own steps (t from 0, its last reward included, nothing after it);
-    gamma = 1 gives the undiscounted return; without gamma there is no such field."""
-    cfg, model, _ = ippo.load_run(HERE / "results" / "policies" / "IPPO-env1")
-    actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
-    env = ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True)
-    rewards, step = [], env.step
-    def recording_step(a):
-        out = step(a)
-        rewards.append(out[1].copy())
-        return out
-    env.step = recording_step
-    ev = ippo.evaluate(actor, env, cfg.eval_seed, "cpu", gamma=0.9)
-    steps = [int(e["steps"]) for e in ev["episodes"]]
-    assert len(set(steps)) > 1   # episodes of different lengths
-    want = [sum(0.9 ** t * rewards[t][i] for t in range(n)) for i, n in enumerate(steps)]
-    assert ev["discounted_returns"] == pytest.approx(want, rel=1e-6)
-    ev1 = ippo.evaluate(actor, ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True), cfg.eval_seed, "cpu", gamma=1.0)
-    assert ev1["discounted_returns"] == pytest.approx([e["return"] for e in ev1["episodes"]], rel=1e-6)
-    assert "discounted_returns" not in ippo.evaluate(actor, ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True),
-                                                      cfg.eval_seed, "cpu")
-
-
-def test_a_record_older_than_goal_local_z_evaluates_as_trained(tmp_path, capsys):
-    """A run trained with the goal offset's z part before the flag existed records no goal_local_z: eval counts
-    it as True (UNRECORDED) and reproduces its stored evaluation with the 24-input state."""
-    cfg = ippo.Config(env=1, goal_local_z=True, steps=512, rollout=32, eval_episodes=2, progress=False)
-    ippo.train(cfg, out=tmp_path / "run")
-    model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
-    assert model["obs_dim"] == 24
-    torch.save(dict(model, config={k: v for k, v in model["config"].items() if k != "goal_local_z"}),
-               tmp_path / "run" / "model.pt")
-    ippo.eval_run(tmp_path / "run")
-    assert "identical to the stored eval.json" in capsys.readouterr().out
 
 
 def test_a_record_that_says_conditional_ou_likelihood_was_trained_with_the_stored_draw(tmp_path):
@@ -1167,10 +1081,16 @@ def test_a_record_that_says_conditional_ou_likelihood_was_trained_with_the_store
     assert ippo.recorded_config(dict(ou=True, ou_likelihood="marginal")).ou_likelihood == "marginal"
     run = tmp_path / "IPPO-e3-s0"
     run.mkdir()
-    _, kw = next(job for job in ippo.grid("paper") if job[0] == run.name)
-    trained = ippo.replace(ippo.Config(), **ippo.VARIANTS["IPPO"], **kw)
+    _, kw = next(job for job in experiments.grid("paper") if job[0] == run.name)
+    trained = ippo.replace(ippo.Config(), **ippo.VARIANTS["IPPO"].flags, **kw)
     (run / "config.json").write_text(json.dumps(dict(ippo.asdict(trained), ou_likelihood="conditional")))
-    assert ippo.stale_settings(run, kw) == [("ou_likelihood", "stored", "recomputed")]
+    assert experiments.stale_settings(run, kw) == [("ou_likelihood", "stored", "recomputed")]
+    # an older record without the task, with the former flags: as the kit trains now, or not
+    old = {k: v for k, v in ippo.asdict(trained).items() if k != "task"}
+    (run / "config.json").write_text(json.dumps(dict(old, sigma_over=2.0, goal_local_z=False)))
+    assert experiments.stale_settings(run, kw) == []
+    (run / "config.json").write_text(json.dumps(dict(old, sigma_over=0.5, twin_q=False)))
+    assert experiments.stale_settings(run, kw) == [("sigma_over", 0.5, 2.0)]
 
 
 @end_to_end
@@ -1184,37 +1104,6 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
     assert [u["map_seed"] for u in unseen] == [1, 2] and all(u["summary"]["n"] == 2 for u in unseen)
     again = ippo.eval_run(tmp_path / "run", map_seed=2)   # the same evaluation, from the saved model
     assert again["summary"] == pytest.approx(unseen[1]["summary"])
-
-
-def test_wall_curriculum_raises_the_training_walls_in_stages_and_evaluates_on_full_walls():
-    cfg = ippo.Config(env=3, wall_curriculum=1000, curriculum_start=1.0)   # Env 3: walls 1.5 and 2.0 m
-    walls = ippo.WallCurriculum(cfg, AmphibiousEnv(env_id=3, num_envs=2, seed=0))
-    assert walls.heights(0) == (1.0, 1.0)
-    assert walls.heights(500) == (1.2, 1.5)            # 1.25 and 1.5, staged down to 0.1 m
-    assert walls.heights(999) == (1.4, 1.9)
-    assert walls.heights(1000) == walls.heights(10 ** 6) == (1.5, 2.0)
-    low = ippo.WallCurriculum(ippo.replace(cfg, curriculum_start=1.5), AmphibiousEnv(env_id=1, num_envs=1))
-    assert low.heights(0) == low.heights(1000) == (1.0,)   # Env 1's 1.0 m wall is below the start: it stays
-    with pytest.raises(SystemExit, match="set_map"):   # an env factory whose envs cannot swap maps
-        ippo.WallCurriculum(cfg, object())
-    swaps = {False: [], True: []}                      # wall heights at every swap, training and evaluation
-
-    class Recording(AmphibiousEnv):
-        def set_map(self, m):
-            super().set_map(m)
-            swaps[self.evaluation].append(tuple(m.wall_height))
-
-    def env_fn(n, seed, evaluation):
-        e = Recording(env_id=make_map(3), num_envs=n, seed=seed, **({} if evaluation else dict(explore_starts=0.5)))
-        e.evaluation = evaluation
-        return e
-
-    cfg = ippo.replace(cfg, steps=4096, rollout=32, eval_episodes=2, progress=False)   # 8 updates, 512 steps each
-    r = ippo.train(cfg, env_fn=env_fn)
-    assert swaps[False] == [(1.0, 1.0), (1.2, 1.5), (1.5, 2.0)]   # at 0 and 512 env steps, then full from 1,024 on
-    assert swaps[True] == [] and r["meta"]["env_steps"] == 4096   # the evaluation's walls were never touched
-    with pytest.raises(SystemExit, match="within the budget"):
-        ippo.check_config(ippo.replace(cfg, wall_curriculum=5000))
 
 
 def test_swapping_the_map_rereads_the_traversal_potential():
@@ -1345,8 +1234,8 @@ def test_study_table_reports_success_first_90_and_early_training(tmp_path):
 
 def test_best_evaluation_during_training():
     evals = {"env_steps": np.array([0.0, 50_000, 100_000, 150_000]), "success_rate": np.array([0.0, 0.96, 0.96, 0.12])}
-    assert ippo.best_evaluation(evals) == (96.0, 50_000)   # the first time it was best
-    assert ippo.best_evaluation(None) == (None, None)
+    assert experiments.best_evaluation(evals) == (96.0, 50_000)   # the first time it was best
+    assert experiments.best_evaluation(None) == (None, None)
 
 
 BAD_INPUTS = [   # (command, what the one-line error must say); X is a run folder that must not appear
@@ -1355,7 +1244,6 @@ BAD_INPUTS = [   # (command, what the one-line error must say); X is a run folde
     (["train", "--episodes", "0", "--out", "X"], "--episodes must be >= 1, got 0"),
     (["train", "--variant", "IPPO", "--no-ou", "--out", "X"], "--variant IPPO sets ou=True"),
     (["train", "--gamma", "1.5", "--out", "X"], "--gamma must be in (0, 1], got 1.5"),
-    (["train", "--explore-starts", "5", "--out", "X"], "--explore-starts must be in [0, 1], got 5.0"),
     (["train", "--max-steps", "0", "--out", "X"], "--max-steps must be >= 1, got 0"),
     (["train", "--reward-scale", "0", "--out", "X"], "--reward-scale must be > 0, got 0.0"),
     (["train", "--seed", "-1", "--out", "X"], "--seed must be >= 0, got -1"),
@@ -1365,16 +1253,11 @@ BAD_INPUTS = [   # (command, what the one-line error must say); X is a run folde
     (["train", "--ou-theta", "0", "--out", "X"], "--ou-theta must be > 0, got 0.0"),
     (["train", "--ou-theta", "2.5", "--out", "X"], "theta dt < 2"),
     (["train", "--unseen-maps", "-1", "--out", "X"], "--unseen-maps must be >= 0, got -1"),
-    (["train", "--wall-curriculum", "-5", "--out", "X"], "--wall-curriculum must be >= 0, got -5"),
-    (["train", "--curriculum-start", "0", "--out", "X"], "--curriculum-start must be > 0"),
-    (["train", "--sigma-over", "0", "--out", "X"], "--sigma-over must be > 0"),
-    (["train", "--goal-local", "-1", "--out", "X"], "--goal-local must be >= 0"),
-    (["train", "--goal-local", "0", "--goal-local-z", "--out", "X"], "it needs --goal-local > 0"),
-    (["train", "--log-std-min", "1", "--out", "X"], "--log-std-min must be < 1, got 1.0"),
-    (["train", "--goal-scale", "-1", "--out", "X"], "--goal-scale must be >= 0"),
-    (["train", "--variant", "PPO", "--twin-q", "--out", "X"], "--twin-q is a DDPG flag"),
     (["train", "--wall-heights", "abc", "--out", "X"], "--wall-heights must be heights in m separated by commas"),
     (["train", "--env", "1", "--wall-heights", "1,2", "--out", "X"], "--wall-heights must give env 1's 1 cross-map wall"),
+    (["train", "--task", "easy", "--out", "X"], "argument --task: invalid choice"),
+    (["train", "--env-kwargs", '{"explore_starts": 5}', "--out", "X"], "explore_starts must be"),
+    (["train", "--env-kwargs", '{"sigma_over": 0}', "--out", "X"], "sigma_over must be"),
     (["train", "--env-kwargs", "[1]", "--out", "X"], "--env-kwargs must be a JSON object"),
     (["train", "--env-kwargs", '{"etaa": 1}', "--out", "X"], "unknown option(s) ['etaa']"),
     (["train", "--out", "FILE"], "already exists"),
@@ -1425,9 +1308,10 @@ def test_bad_input_gives_one_line_error_that_names_the_problem_and_writes_nothin
     files = bad_input_folder(tmp_path)
     before = tree(tmp_path)
     with pytest.raises(SystemExit) as stop:
-        ippo.main([str(files.get(a, a)) for a in args])
+        script = experiments if args and args[0] in ("jobs", "report", "watch", "map", "bench") else ippo
+        script.main([str(files.get(a, a)) for a in args])
     err = str(stop.value)
-    assert err.startswith("ippo.py") and "error:" in err and "\n" not in err and message in err, err
+    assert err.startswith(script.__name__ + ".py: error:") and "error:" in err and "\n" not in err and message in err, err
     assert tree(tmp_path) == before                      # nothing written, nothing left behind
     assert capsys.readouterr().out == ""
 
@@ -1473,22 +1357,22 @@ def test_range_rules_by_hand():
 # Part 3: the grid, the statistics and the report (reproduce.sh)
 # --------------------------------------------------------------------------------------
 def test_bootstrap_interval_and_permutation_test_by_hand():
-    lo, hi = ippo.bootstrap_ci([0.0, 1.0])
+    lo, hi = experiments.bootstrap_ci([0.0, 1.0])
     assert lo == 0.0 and hi == 1.0                   # resampling two seeds: means 0, 0.5 or 1
-    assert np.isnan(ippo.bootstrap_ci([0.7])[0])     # one seed: no interval
-    lo, hi = ippo.bootstrap_ci([0.8, 0.9, 1.0, 0.7, 0.6])
+    assert np.isnan(experiments.bootstrap_ci([0.7])[0])     # one seed: no interval
+    lo, hi = experiments.bootstrap_ci([0.8, 0.9, 1.0, 0.7, 0.6])
     assert 0.6 < lo < 0.8 < hi < 1.0
     # a = (1, 1, 1), b = (0, 0, 0): of the C(6, 3) = 20 splits only the two extreme ones
     # have |mean difference| >= 1, so the exact two-sided p is 2 / 20
-    assert ippo.permutation_p([1, 1, 1], [0, 0, 0]) == pytest.approx(0.1)
-    assert ippo.permutation_p([0.5, 0.6], [0.5, 0.6]) == 1.0
+    assert experiments.permutation_p([1, 1, 1], [0, 0, 0]) == pytest.approx(0.1)
+    assert experiments.permutation_p([0.5, 0.6], [0.5, 0.6]) == 1.0
     # C(16, 8) = 12,870 splits <= 20,000: still exact, and far apart samples give p = 2 / 12,870
-    assert ippo.permutation_p(np.arange(8.0), np.arange(8.0) + 100) == pytest.approx(2 / 12870)
+    assert experiments.permutation_p(np.arange(8.0), np.arange(8.0) + 100) == pytest.approx(2 / 12870)
 
 
 def test_table_cells_with_and_without_intervals(tmp_path):
     rows = [("PPO", (0.5, 0.25, 0.75), 3), ("optimal", 1.0, None), ("DDPG", None, 2)]
-    md = ippo.write_table(tmp_path, "t", ["algorithm", "energy", "seeds"], rows, digits=2)
+    md = experiments.write_table(tmp_path, "t", ["algorithm", "energy", "seeds"], rows, digits=2)
     assert "| PPO | 0.50 [0.25, 0.75] | 3 |" in md and "| optimal | 1.00 | – |" in md and "| DDPG | – | 2 |" in md
     with open(tmp_path / "t.csv") as f:
         table = list(csv.reader(f))
@@ -1498,7 +1382,7 @@ def test_table_cells_with_and_without_intervals(tmp_path):
 
 
 def test_grid_holds_the_paper_protocol_seed_by_seed():
-    jobs = ippo.grid("paper")
+    jobs = experiments.grid("paper")
     names = [n for n, _ in jobs]
     assert len(jobs) == 5 * 12 and len(set(names)) == len(names)
     env3 = {kw["variant"] for _, kw in jobs if kw["env"] == 3}
@@ -1506,41 +1390,33 @@ def test_grid_holds_the_paper_protocol_seed_by_seed():
     assert {kw["variant"] for _, kw in jobs if kw["env"] == 1} == set(ippo.COMPARISON)
     assert [kw["seed"] for _, kw in jobs] == sorted(kw["seed"] for _, kw in jobs)   # whole seeds first
     assert len({kw["steps"] for _, kw in jobs}) == 1                               # one budget for all
-    assert len(ippo.grid("quick", seeds=3)) == 36
+    assert len(experiments.grid("quick", seeds=3)) == 36
 
 
 def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsys):
-    name, kw = ippo.grid("smoke")[0]
+    name, kw = experiments.grid("smoke")[0]
     run = tmp_path / name
     run.mkdir()
-    cfg = ippo.asdict(ippo.replace(ippo.Config(), **ippo.VARIANTS[kw["variant"]], **kw))
+    cfg = ippo.asdict(ippo.replace(ippo.Config(), **ippo.VARIANTS[kw["variant"]].flags, **kw))
     (run / "meta.json").write_text("{}")
-    del cfg["goal_scale"]   # a run older than an option counts as trained with its default
+    del cfg["ent_coef"]   # a run without a field counts as trained with today's default
     (run / "config.json").write_text(json.dumps(dict(cfg, progress=True, threads=2)))
-    assert len(ippo.job_lines("smoke", None, tmp_path)) == 11          # the matching run counts as finished
+    assert len(experiments.job_lines("smoke", None, tmp_path)) == 11          # the matching run counts as finished
     assert "1 finished, 11 to do" in capsys.readouterr().err
     (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-0.5)))   # e.g. a default changed since
     with pytest.raises(SystemExit, match=f"1 finished run.*{name}: log_std_init -0.5, now -1.0"):
-        ippo.job_lines("smoke", None, tmp_path)
-    (run / "config.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "sigma_over"}))
-    with pytest.raises(SystemExit, match=f"{name}: sigma_over 0.5, now 2.0"):   # older than --sigma-over: env.py's 0.5
-        ippo.job_lines("smoke", None, tmp_path)
-    (run / "config.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "goal_local"}))
-    with pytest.raises(SystemExit, match=f"{name}: goal_local 0.0, now 5.0"):   # older than --goal-local: off
-        ippo.job_lines("smoke", None, tmp_path)
-    (run / "config.json").write_text(json.dumps({k: v for k, v in cfg.items() if k != "goal_local_z"}))
-    with pytest.raises(SystemExit, match=f"{name}: goal_local_z True, now False"):   # older: with the z part
-        ippo.job_lines("smoke", None, tmp_path)
+        experiments.job_lines("smoke", None, tmp_path)
+    (run / "config.json").write_text(json.dumps(dict(cfg, task="paper")))
+    with pytest.raises(SystemExit, match=f"{name}: task 'paper', now 'learnable'"):
+        experiments.job_lines("smoke", None, tmp_path)
     del cfg["max_steps"]   # an old run without a field the grid sets: today's default (800), not the grid's 50
     (run / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(SystemExit, match=f"{name}: max_steps 800, now 50"):
-        ippo.job_lines("smoke", None, tmp_path)
-    old = ippo.recorded_config({"lr": 0.1})                              # eval and goal_misses read runs alike
-    assert (old.sigma_over, old.goal_local, old.goal_local_z) == (0.5, 0.0, True)
+        experiments.job_lines("smoke", None, tmp_path)
     for broken in ('{"lr": 0.1', "null"):                              # cut off mid-write; not an object
         (run / "config.json").write_text(broken)
         with pytest.raises(SystemExit, match="no readable config.json"):
-            ippo.job_lines("smoke", None, tmp_path)
+            experiments.job_lines("smoke", None, tmp_path)
 
 
 def test_grid_status_counts_finished_and_training_runs_and_the_time_to_go(tmp_path):
@@ -1555,24 +1431,24 @@ def test_grid_status_counts_finished_and_training_runs_and_the_time_to_go(tmp_pa
     todo = tmp_path / ".todo"
     todo.write_text("\n".join(f"python ippo.py train --variant {v} --steps 200000 --out {d}"
                                for v, d in (("PPO", ppo), ("IPPO", ippo_run))) + "\n")
-    runs = ippo.todo_runs(todo)
+    runs = experiments.todo_runs(todo)
     assert runs == [(ppo, dict(variant="PPO", steps=200_000)), (ippo_run, dict(variant="IPPO", steps=200_000))]
-    cost = {v: 200_000 / ippo.SPEED[v] + 5 for v in ("PPO", "IPPO")}
+    cost = {v: 200_000 / experiments.SPEED[v] + 5 for v in ("PPO", "IPPO")}
     done = cost["PPO"] + cost["IPPO"] / 2
     to_go = 10 * (cost["PPO"] + cost["IPPO"] - done) / done
-    assert ippo.grid_status(runs, 600.0) == (f"grid: 1 of 2 runs finished, 1 training; 0.30 of 0.40 M env steps; "
+    assert experiments.grid_status(runs, 600.0) == (f"grid: 1 of 2 runs finished, 1 training; 0.30 of 0.40 M env steps; "
                                              f"10.0 min elapsed, about {to_go:.0f} min to go")
-    assert ippo.env_steps_so_far(tmp_path / "PPO-e2-s0") == 0            # not started: nothing yet
+    assert experiments.env_steps_so_far(tmp_path / "PPO-e2-s0") == 0            # not started: nothing yet
 
 
 def test_machine_speed_is_the_median_of_the_runs_finished_here(tmp_path):
     import socket
-    for i, (v, sps) in enumerate((v, sps) for v in ippo.SPEED for sps in (1000.0, 3000.0, 2000.0)):
+    for i, (v, sps) in enumerate((v, sps) for v in experiments.SPEED for sps in (1000.0, 3000.0, 2000.0)):
         d = tmp_path / f"{v}-s{i}"
         d.mkdir()
         (d / "meta.json").write_text(json.dumps(dict(hostname=socket.gethostname(), env_steps=500_000,
                                                      steps_per_second=sps, command=f"train --variant {v} --out x")))
-    assert ippo.machine_speed(tmp_path) == {v: 2000.0 for v in ippo.SPEED}
+    assert experiments.machine_speed(tmp_path) == {v: 2000.0 for v in experiments.SPEED}
 
 
 def test_a_reevaluation_matches_exactly_within_tolerance_on_other_kernels_or_differs():
@@ -1616,11 +1492,11 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert "12 to do" in r.stderr
     counts = re.findall(r"^\[(\d+) of 12 finished\]", r.stdout, re.M)
     assert sorted(map(int, counts)) == list(range(1, 13))              # each count once, even when runs end together
-    for name in ippo.FIGURES:
+    for name in experiments.FIGURES:
         for ext in ("png", "pdf"):
             assert (out / f"{name}.{ext}").stat().st_size > 5000, name
     tables = {}
-    for name in ippo.TABLES:
+    for name in experiments.TABLES:
         assert (out / f"{name}.md").is_file()
         with open(out / f"{name}.csv") as f:
             tables[name] = list(csv.DictReader(f))
@@ -1634,7 +1510,7 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert len(tables["runs"]) == 12 and len(tables["unseen_maps"]) == 12
     assert all(r["paper success %"] for r in tables["table5_reward_success"])
     readme = (out / "README.md").read_text()
-    assert "12 of 12" in readme and all(f"({name}.png)" in readme for name in ippo.FIGURES)
+    assert "12 of 12" in readme and all(f"({name}.png)" in readme for name in experiments.FIGURES)
     # a run started from the command line records the hashes of both source files and the CPU kernels
     meta = json.loads((runs / "IPPO-e3-s0" / "meta.json").read_text())
     assert meta["source_sha256"] == {n: hashlib.sha256((HERE / n).read_bytes()).hexdigest() for n in ("ippo.py", "env.py")}
@@ -1649,11 +1525,11 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert curves == sorted(f"{v}-e3-s0" for v in ippo.ABLATION)
     with open(out / "runs" / "IPPO-e3-s0" / "curve.csv") as f, open(runs / "IPPO-e3-s0" / "curve.csv") as g:
         kept, full = list(csv.DictReader(f)), list(csv.DictReader(g))
-    assert list(kept[0]) == ippo.CURVE_COLUMNS and kept == [{k: r[k] for k in ippo.CURVE_COLUMNS} for r in full]
-    ippo.report(out / "runs", tmp_path / "again", profile="smoke")
-    ippo.save_records([], out)                                       # a report of no runs keeps the records
+    assert list(kept[0]) == experiments.CURVE_COLUMNS and kept == [{k: r[k] for k in experiments.CURVE_COLUMNS} for r in full]
+    experiments.report(out / "runs", tmp_path / "again", profile="smoke")
+    experiments.save_records([], out)                                       # a report of no runs keeps the records
     assert len(list((out / "runs").iterdir())) == 12
-    for name in ippo.TABLES:
+    for name in experiments.TABLES:
         assert (tmp_path / "again" / f"{name}.csv").read_text() == (out / f"{name}.csv").read_text(), name
     # a second run trains only the run killed midway (its hidden partial folder is all that
     # is left of it), from the start; nothing else is trained again, and the retrained run
@@ -1670,4 +1546,4 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
         **stamps, runs / "PPO-e1-s0" / "meta.json": (runs / "PPO-e1-s0" / "meta.json").stat().st_mtime_ns}
     assert not list(runs.glob(".*partial*"))
     assert {p.name: p.read_bytes() for p in (runs / "report").glob("fig*")} == figures
-    assert ippo.job_lines("smoke", None, runs) == []          # nothing left: no command, not even an empty line
+    assert experiments.job_lines("smoke", None, runs) == []          # nothing left: no command, not even an empty line

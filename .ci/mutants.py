@@ -49,13 +49,13 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     ("a collision that still reaches the goal", "env.py", "success = ~collided & (D <= c.goal_radius)", "success = D <= c.goal_radius"),
     # -- networks (Fig. 7, Eq. 21-24, Fig. 10, Eq. 27-30)
     ("GRU reset gate not applied", "ippo.py", "h_cand = torch.tanh(xh + self.h_cand(r * h))", "h_cand = torch.tanh(xh + self.h_cand(h))"),
-    ("GRU replay does not zero the hidden state at episode starts", "ippo.py", "h = self.cell(xw[t], h * keep[t])",
-     "h = self.cell(xw[t], h)"),
+    ("GRU replay does not zero the hidden state at episode starts", "ippo.py", "y, state = self.cell(xw[t], self.reset_state(state, starts[t]))",
+     "y, state = self.cell(xw[t], state)"),
     ("attention softmax over the queries", "ippo.py", "/ math.sqrt(self.dk), -1)", "/ math.sqrt(self.dk), -2)"),
     ("attention without the 1/sqrt(d_k) scale", "ippo.py", "Q @ K.transpose(-2, -1) / math.sqrt(self.dk)", "Q @ K.transpose(-2, -1)"),
     ("attention without its residual connection", "ippo.py", "X = X + self.self_attention(X)", "X = self.self_attention(X)"),
     ("attention tokens see every feature", "ippo.py", "W = self.embed.weight * self.mask.T", "W = self.embed.weight"),
-    ("log std not clamped", "ippo.py", "return mean, log_std.clamp(self.log_std_min, LOG_STD_MAX).exp()", "return mean, log_std.exp()"),
+    ("log std not clamped", "ippo.py", "return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp()", "return mean, log_std.exp()"),
     # -- OU noise (Eq. 25-26) and its likelihood
     ("OU step pushes away from the mean", "ippo.py", "x + theta * (mu - x) * dt", "x + theta * (x - mu) * dt"),
     ("OU stationary std off", "ippo.py", "sigma * math.sqrt(dt / (1.0 - (1.0 - theta * dt) ** 2))", "sigma * math.sqrt(dt)"),
@@ -68,15 +68,15 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      "(mb[\"prev_act\"] - prev_mean) / prev_std.detach())"),
     ("previous draw recomputed at a rollout's first step", "ippo.py", "torch.where(mb[\"first\"].unsqueeze(-1) > 0,",
      "torch.where(mb[\"first\"].unsqueeze(-1) < 0,"),
-    ("GRU's previous step from the chunk's own state", "ippo.py", "self.actor(mb[\"prev_obs\"][0], mb[\"h_prev\"])",
-     "self.actor(mb[\"prev_obs\"][0], mb[\"h0\"])"),
+    ("GRU's previous step from the chunk's own state", "ippo.py", "self.actor(mb[\"prev_obs\"][0], mb[\"state_prev\"])",
+     "self.actor(mb[\"prev_obs\"][0], mb[\"state0\"])"),
     ("conditional law without the fresh draw at episode starts", "ippo.py",
      "return (mean + (1 - fresh) * std * rho * n_prev,", "return (mean + std * rho * n_prev,"),
     ("previous step not carried to the next rollout", "ippo.py", "self.prev = {k: buf[k][-1].copy()",
      "self.prev = {k: buf[k][0].copy()"),
     # -- PPO: rollout, GAE (Eq. 5-6), the loss (Eq. 4-7)
     ("GRU state not zeroed at episode starts while acting", "ippo.py",
-     "self.h = self.h * torch.as_tensor(1.0 - self.start, device=dev).unsqueeze(-1)", "pass"),
+     "self.state = self.actor.reset_state(self.state, torch.as_tensor(self.start, device=dev))", "pass"),
     ("episode starts flagged only after termination", "ippo.py", "self.start = done.astype(np.float32)",
      "self.start = term.astype(np.float32)"),
     ("truncation bootstrapped from the reset's observation", "ippo.py",
@@ -90,11 +90,11 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     ("clipped objective takes the max", "ippo.py", "l_clip = torch.min(ratio * adv,", "l_clip = torch.max(ratio * adv,"),
     ("ratio inverted", "ippo.py", "ratio = (logp - old_logp).exp()", "ratio = (old_logp - logp).exp()"),
     ("entropy bonus with the wrong sign", "ippo.py", "loss = -l_clip + c1 * l_value - c2 * s", "loss = -l_clip + c1 * l_value + c2 * s"),
-    ("Gaussian log-prob without the log std", "ippo.py", "(-0.5 * ((a - mean) / std) ** 2 - std.log() - 0.5",
+    ("Gaussian log-prob without the log std", "ippo.py", "(-0.5 * ((a - mean) / std) ** 2 - log(std) - 0.5",
      "(-0.5 * ((a - mean) / std) ** 2 - 0.5"),
     ("GRU chunks start from the wrong stored state", "ippo.py",
-     "h0, h_prev = buf[\"hidden\"][::L].reshape(C, -1), buf[\"prev_hidden\"][::L].reshape(C, -1)",
-     "h0, h_prev = buf[\"prev_hidden\"][::L].reshape(C, -1), buf[\"prev_hidden\"][::L].reshape(C, -1)"),
+     "state0, state_prev = buf[\"state\"][::L].reshape(C, -1), buf[\"prev_state\"][::L].reshape(C, -1)",
+     "state0, state_prev = buf[\"prev_state\"][::L].reshape(C, -1), buf[\"prev_state\"][::L].reshape(C, -1)"),
     ("learning-rate anneal over the step cap only", "ippo.py", "frac = max(0.0, 1.0 - log.budget_used())",
      "frac = max(0.0, 1.0 - log.env_steps / cfg.steps)"),
     # -- DDPG
@@ -104,22 +104,22 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      "buffer.add(obs, a, reward * cfg.reward_scale, info[\"final_obs\"], term | trunc)"),
     ("DDPG's noise never reset", "ippo.py", "        noise.reset(info[\"done\"])\n", "        pass\n"),
     ("Bellman target bootstraps through termination", "ippo.py", "return r + gamma * (1.0 - term) *", "return r + gamma *"),
-    ("twin critics: the larger target", "ippo.py", "for q in critics_t]).min(0).values", "for q in critics_t]).max(0).values"),
-    ("actor trained on the stored action", "ippo.py", "a_loss = -critics[0](s, actor(s)).mean()", "a_loss = -critics[0](s, a).mean()"),
+    ("DDPG's target critic never updated", "ippo.py", "    soft_update(critic_t, critic, cfg.tau)\n", "    pass\n"),
+    ("actor trained on the stored action", "ippo.py", "a_loss = -critic(s, actor(s)).mean()", "a_loss = -critic(s, a).mean()"),
     ("soft update towards the target", "ippo.py", "list(target.parameters()), list(source.parameters()), tau)",
      "list(target.parameters()), list(source.parameters()), 1 - tau)"),
     # -- seeding and evaluation
     ("env and trainer on one stream", "ippo.py", "return np.random.default_rng(trainer_stream), int(env_stream.generate_state(1)[0])",
      "return np.random.default_rng(cfg.seed), cfg.seed"),
-    ("evaluation acts on a sample, not the mean", "ippo.py", "        mean, _, h = actor(obs, h)\n        return mean, h",
-     "        mean, std, h = actor(obs, h)\n        return mean + std * torch.randn_like(std), h"),
+    ("evaluation acts on a sample, not the mean", "ippo.py", "        mean, _, state = actor(obs, state)\n        return mean, state",
+     "        mean, std, state = actor(obs, state)\n        return mean + std * torch.randn_like(std), state"),
 ]
 
 
 def copy_kit(tree, tmp):
     """The kit's code, scripts and tests from tree into tmp, and its committed records (results/,
     which some tests read) linked from the kit itself."""
-    for f in ("env.py", "ippo.py", "test_ippo.py", "reproduce.sh", "requirements.txt"):
+    for f in ("env.py", "ippo.py", "experiments.py", "test_ippo.py", "reproduce.sh", "requirements.txt"):
         shutil.copy2(Path(tree) / f, Path(tmp) / f)
     (Path(tmp) / "results").symlink_to(HERE / "results")
 

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))   # the kit's folder
-from ippo import atomic_write, band, fail, make_env, pyplot, read_table, recorded_config   # noqa: E402
+from experiments import atomic_write, band, pyplot, read_table  # noqa: E402
+from ippo import fail, make_env, recorded_config  # noqa: E402
 
 
 def group_runs(run_dirs):

@@ -1,0 +1,724 @@
+"""experiments.py: the paper's experiments (§5.2-5.3), run by reproduce.sh: the grid of runs
+that ippo.py trains, and the report, Figures 11-17 and Tables 1-5 read from the run records
+alone, the paper's values beside ours, with what the paper lacks (intervals over seeds,
+permutation tests, smoothness, unseen maps, the energy-optimal planner).
+
+    python experiments.py jobs --profile paper --runs runs/paper   # one `ippo.py train` line per run to do
+    python experiments.py watch --todo FILE                        # the grid's progress every minute
+    python experiments.py report --profile paper --runs runs/paper --out DIR
+    python experiments.py map 3 map3.png [--map-seed 7]            # a map and its energy-optimal path
+    python experiments.py bench                                    # training env-steps/s of every variant
+
+The trainer, its configuration and the variants are ippo.py's; this file only reads them.
+"""
+import argparse
+import csv
+import itertools
+import json
+import math
+import os
+import platform
+import shlex
+import shutil
+import socket
+import sys
+import tempfile
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+import torch
+import torch.nn as nn
+
+import ippo
+from ippo import (ABLATION, COMPARISON, FIGURE_TYPES, HERE, NO_EPISODE_BUDGET, VARIANTS, Config, Parser,
+                  check_map_seed, check_output_file, fail, flag, former_settings, git_commit, positive_int,
+                  recorded_config, table2_rows, train, versions, write_json)
+
+
+def timed_run(name, seconds, env_id=3, threads=1, **overrides):
+    """seconds of training of variant name, no evaluation; its meta data (steps_per_second).
+    DDPG starts learning after 2,048 env steps here (instead of learning_starts) so that
+    its updates are timed too."""
+    torch.optim.Adam([nn.Parameter(torch.zeros(1))])   # pay torch's one-off optimiser import before timing
+    cfg = Config(env=env_id, episodes=NO_EPISODE_BUDGET, seconds=seconds, progress=False, threads=threads,
+                 learning_starts=2048, **dict(VARIANTS[name].flags, **overrides))
+    return train(cfg, evaluation=False)["meta"]
+
+
+def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **overrides):
+    """End-to-end training env-steps per second (rollouts and updates together) of each
+    variant, seconds of training each (timed_run), after the env alone."""
+    from env import AmphibiousEnv
+    env, rng, n, t = AmphibiousEnv(env_id=env_id, num_envs=16, seed=0), np.random.default_rng(0), 0, time.time()
+    while time.time() - t < 1.0:
+        env.step(rng.uniform(-1, 1, (16, 3)))
+        n += 16
+    print(f"Env {env_id}, 16 envs, {threads} torch thread(s); env alone (random actions): "
+          f"{n / (time.time() - t):,.0f} steps/s\n{'variant':<10} {'env steps':>10} {'seconds':>8} {'steps/s':>9}")
+    for name in variants:
+        m = timed_run(name, seconds, env_id, threads, **overrides)
+        print(f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} {m['steps_per_second']:>9,.0f}", flush=True)
+
+
+# -- the grid of reproduce.sh (§5.2-5.3): each variant on its maps (VARIANTS), every seed,
+# -- one budget in env steps for every algorithm ------------------------------------------
+PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds
+    "paper": dict(seeds=5, steps=500_000, eval_every=50_000, unseen_maps=3),
+    "quick": dict(seeds=1, steps=200_000, eval_every=50_000, unseen_maps=2),
+    "smoke": dict(seeds=1, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
+                  max_steps=50, eval_episodes=5),
+}
+SPEED = {v: x.speed for v, x in VARIANTS.items()}   # env-steps/s of whole runs, for the estimate
+BENCH_REFERENCE = {"PPO": 11157, "IPPO": 3247}   # `experiments.py bench` env-steps/s on SPEED's machine, the other core idle
+MACHINE = {"progress", "threads", "device"}   # Config fields that do not change what a run learns
+
+
+def machine_speed(runs, seconds=1.5):
+    """Env-steps/s of each variant's whole run on this machine, two runs side by side: the
+    median of the runs under runs finished on this host, else SPEED scaled by a short bench
+    here (PPO for the feed-forward variants and DDPG, IPPO for those with a GRU or attention)."""
+    measured = {}
+    for m in (json.loads(p.read_text()) for p in Path(runs).glob("*/meta.json")):
+        variant = m.get("command", "").split("--variant ")[-1].split()[0] if "--variant " in m.get("command", "") else None
+        if m.get("hostname") == socket.gethostname() and m.get("env_steps", 0) > 10_000 and variant in SPEED:
+            measured.setdefault(variant, []).append(m["steps_per_second"])
+    if set(measured) >= set(SPEED):
+        return {v: float(np.median(x)) for v, x in measured.items()}
+    factor = {name: timed_run(name, seconds)["steps_per_second"] / ref for name, ref in BENCH_REFERENCE.items()}
+    like = lambda v: "IPPO" if VARIANTS[v].flags["gru"] or VARIANTS[v].flags["attn"] else "PPO"
+    return {v: float(np.median(measured[v])) if v in measured else SPEED[v] * factor[like(v)] for v in SPEED}
+
+
+def run_seconds(kw, speed):
+    return kw["steps"] / speed[kw["variant"]] + 5   # the speeds include the evaluations; 5 s start-up
+
+
+def grid(profile, seeds=None):
+    """[(run name, Config overrides)] of a profile: seed by seed, so that a grid cut off
+    midway holds whole seeds, and within a seed the slowest runs first."""
+    p = dict(PROFILES[profile])
+    n = p.pop("seeds") if seeds is None else seeds
+    pairs = sorted(((v, e) for v, x in VARIANTS.items() for e in sorted(x.maps, key=lambda e: e != 3)),
+                   key=lambda ve: SPEED[ve[0]])
+    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(n) for v, e in pairs]
+
+
+def stale_settings(run, kw):
+    """The settings in which a finished run's config.json differs from what the grid would
+    train now (the defaults with kw), e.g. after a default changed: [(field, then, now)],
+    its fields (one it does not record counts as today's default) and its former flags
+    (FORMER); env.py's constants are not compared."""
+    want = asdict(replace(Config(), **VARIANTS[kw["variant"]].flags, **kw))
+    try:
+        have = json.loads((Path(run) / "config.json").read_text())
+        assert isinstance(have, dict), "not a JSON object"
+    except (OSError, ValueError, AssertionError) as e:
+        fail(f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again")
+    then = asdict(recorded_config(have))
+    moot = set() if want["algo"] == "ppo" and want["ou"] else {"ou_likelihood"}   # no PPO with OU noise: no such law
+    return [(k, then[k], v) for k, v in want.items() if k not in MACHINE | moot and then[k] != v] + former_settings(have)
+
+
+def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
+    """One `ippo.py train` command per run not finished yet under runs (all with
+    everything=True), and a one-line plan with a time estimate on stderr, from this
+    machine's speed (machine_speed; with measure=False, SPEED's). A finished run trained
+    with other settings stops it: counting it would mix two settings in one grid."""
+    planned = grid(profile, seeds)
+    done = {name for name, _ in planned if (Path(runs) / name / "meta.json").is_file()}
+    stale = [(name, d) for name, kw in planned if name in done and (d := stale_settings(Path(runs) / name, kw))]
+    if stale:
+        name, diff = stale[0]
+        fail(f"{len(stale)} finished run(s) under {runs} were trained with other settings than the {profile} "
+             f"profile's now ({name}: " + ", ".join(f"{k} {a!r}, now {b!r}" for k, a, b in diff[:3]) +
+             (f" and {len(diff) - 3} more" if len(diff) > 3 else "") + "): move them away or pass another --runs folder")
+    todo = [(name, kw) for name, kw in planned if everything or name not in done]
+    slow = sum(run_seconds(kw, SPEED) for _, kw in todo) > 120   # worth a few seconds of measuring
+    speed = machine_speed(runs) if measure and slow else SPEED
+    lines = [shlex.join([sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
+                        + [x for k, v in kw.items() for x in (flag(k), str(v))] + ["--out", str(Path(runs) / name)])
+             for name, kw in todo]
+    minutes = sum(run_seconds(kw, speed) for _, kw in todo) / max(1, min(jobs, len(todo))) / 60
+    print(f"grid {profile}: {len(planned)} runs, {len(planned) - len(todo)} finished, {len(todo)} to do; estimated "
+          f"{minutes:.0f} min with {jobs} parallel jobs" + (" (this machine's speed)" if speed is not SPEED else ""),
+          file=sys.stderr)
+    return lines
+
+
+def env_steps_so_far(run):
+    """Env steps of a run in training: the last row of the curve.csv in its hidden partial folder."""
+    for curve in Path(run).parent.glob(f".{Path(run).name}.partial-*/curve.csv"):
+        with open(curve, "rb") as f:
+            f.seek(max(0, curve.stat().st_size - 4096))
+            rows = f.read().decode(errors="replace").strip().splitlines()
+        try:
+            return int(rows[-1].split(",")[1])
+        except (IndexError, ValueError):   # no episode finished yet, or only the header
+            return 0
+    return 0
+
+
+def todo_runs(todo):
+    """The runs of a file of job_lines' commands: [(run folder, dict(variant, steps))]."""
+    runs = []
+    for argv in map(shlex.split, Path(todo).read_text().splitlines()):
+        arg = lambda name: argv[argv.index(name) + 1]
+        runs.append((Path(arg("--out")), dict(variant=arg("--variant"), steps=int(arg("--steps")))))
+    return runs
+
+
+def grid_status(runs, elapsed):
+    """One line on runs [(folder, kw)] in training for elapsed seconds: runs finished and
+    training, env steps, time elapsed and to go (the share of the work done so far, each
+    run weighted by its SPEED-estimated time, taken as the rate of what is left)."""
+    done = total = steps = finished = training = 0
+    for out, kw in runs:   # finished: its record is written (the last env step is followed by the evaluation)
+        end = (out / "meta.json").is_file()
+        k = kw["steps"] if end else min(kw["steps"], env_steps_so_far(out))
+        finished, training = finished + end, training + (not end and k > 0)
+        cost = run_seconds(kw, SPEED)
+        done, total, steps = done + cost * k / kw["steps"], total + cost, steps + k
+    to_go = f"about {elapsed * (total - done) / done / 60:.0f} min to go" if done else "estimating"
+    return (f"grid: {finished} of {len(runs)} runs finished, {training} training; {steps / 1e6:.2f} of "
+            f"{sum(kw['steps'] for _, kw in runs) / 1e6:.2f} M env steps; {elapsed / 60:.1f} min elapsed, {to_go}")
+
+
+def watch(todo, every=60.0):
+    """Every `every` seconds a grid_status line, until every run of the todo file has finished."""
+    runs, t0 = todo_runs(todo), time.time()
+    while runs:
+        time.sleep(every)
+        print(grid_status(runs, time.time() - t0), flush=True)
+        if all((out / "meta.json").is_file() for out, _ in runs):
+            return
+
+
+# -- the report: Figures 11-17 and Tables 1-5 from whatever runs exist, the paper's values
+# -- beside ours, and what the paper lacks (intervals over seeds, permutation tests,
+# -- smoothness, unseen maps) -------------------------------------------------------------
+REPORT = [   # (file, section title) in the order of the report's README.md
+    ("fig11_maps", "Figure 11: the three maps"), ("table1_environment", "Table 1: the environment"),
+    ("table2_hyperparameters", "Table 2: hyper-parameters (the defaults; the grid's budget is in the manifest)"),
+    ("table3_ablation_variants", "Table 3: the ablation's variants"),
+    ("fig12_ablation_reward", "Figure 12: ablation on Env 3, return per training episode"),
+    ("fig13_ablation_success", "Figure 13: ablation on Env 3, success"),
+    ("ablation_env3", "The ablation on Env 3: the deterministic evaluation (25 episodes per policy)"),
+    ("fig14_paths_env1", "Figure 14: paths on Env 1 (green: ground, blue: flight)"),
+    ("fig15_paths_env2", "Figure 15: paths on Env 2"), ("fig16_paths_env3", "Figure 16: paths on Env 3"),
+    ("table4_paths_energy", "Table 4: path and energy of the successful episodes, and the energy-optimal planner"),
+    ("table5_reward_success", "Table 5: average reward and success"),
+    ("fig17_reward_success", "Figure 17: Table 5 as bars (hatched: the paper)"),
+    ("smoothness", "Beyond the paper: smoothness and mode switches per episode"),
+    ("unseen_maps", "Beyond the paper: unseen maps of the same generator"), ("runs", "Every run")]
+FIGURES = [n for n, _ in REPORT if n.startswith("fig")]
+TABLES = [n for n, _ in REPORT if not n.startswith("fig")]
+CURVE_COLUMNS = ["episode", "env_steps", "return", "success", "steps"]   # the curve.csv columns the report keeps
+
+
+def paper_row(e, v):
+    """The paper's Table 4-5 row of variant v on Env e, or empty cells where the paper has none."""
+    x = VARIANTS.get(v)
+    return (x and x.paper_table or {}).get(e, (None,) * 6)
+
+
+def read_table(path):
+    """A CSV written by train as a dict of float arrays, one per column."""
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    return {k: np.array([float(r[i]) if r[i] not in ("", "None") else np.nan for r in rows[1:]])
+            for i, k in enumerate(rows[0])}
+
+
+def load_grid(runs):
+    """Every finished run directly under runs (meta.json, written last, marks one)."""
+    recs = []
+    for d in sorted(p.parent for p in Path(runs).glob("*/meta.json") if not p.parent.name.startswith(".")):
+        def rd(name):
+            try:
+                return json.loads((d / name).read_text()) if (d / name).is_file() else None
+            except ValueError as e:
+                fail(f"{d}/{name} is corrupt ({e}): move the run away, or train it again")
+        cfg, ev = rd("config.json"), rd("eval.json")
+        if not isinstance(cfg, dict) or not isinstance(ev, dict) or "summary" not in ev:
+            fail(f"{d} has a meta.json but no readable config.json and eval.json: move the run away, or train it again")
+        try:
+            evals = read_table(d / "evals.csv") if (d / "evals.csv").is_file() else None
+        except (ValueError, IndexError) as e:
+            fail(f"{d}/evals.csv is corrupt ({e}): move the run away, or train it again")
+        recs.append(dict(dir=d, env=cfg["env"], variant=cfg["variant"], seed=cfg["seed"], cfg=cfg, meta=rd("meta.json"),
+                         eval=ev, s=ev["summary"], unseen=rd("unseen.json") or [], evals=evals))
+    return recs
+
+
+def best_evaluation(evals):
+    """The best success % of a run's evaluations during training (evals.csv as read by
+    read_table) and the env steps of its first occurrence; (None, None) without any."""
+    if not evals or not len(evals["success_rate"]):
+        return (None, None)
+    i = int(np.nanargmax(evals["success_rate"]))
+    return (100 * float(evals["success_rate"][i]), int(evals["env_steps"][i]))
+
+
+def bootstrap_ci(x, n=10_000, seed=0):
+    """95 % percentile bootstrap interval of the mean of x (x: one value per seed)."""
+    x = np.asarray(x, float)
+    if len(x) < 2:
+        return (np.nan, np.nan)
+    means = x[np.random.default_rng(seed).integers(0, len(x), (n, len(x)))].mean(1)
+    return tuple(float(v) for v in np.percentile(means, [2.5, 97.5]))
+
+
+def permutation_p(a, b, n=20_000, seed=0):
+    """Two-sided permutation test of equal means of a and b (per-seed values): exact over
+    every split of the pooled values when there are at most n splits, else n random ones."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if not len(a) or not len(b):
+        return np.nan
+    pool, k = np.concatenate([a, b]), len(a)
+    if math.comb(len(pool), k) <= n:
+        picks = np.array(list(itertools.combinations(range(len(pool)), k)))
+    else:
+        picks = np.argsort(np.random.default_rng(seed).random((n, len(pool))), 1)[:, :k]
+    mask = np.zeros((len(picks), len(pool)), bool)
+    mask[np.arange(len(picks))[:, None], picks] = True
+    diff = (mask @ pool) / k - (~mask @ pool) / (len(pool) - k)
+    return float(np.mean(np.abs(diff) >= abs(a.mean() - b.mean()) - 1e-12))
+
+
+def stat(values, scale=1.0):
+    """(mean, CI low, CI high) of per-seed values, None values left out; None if empty."""
+    x = np.array([v for v in values if v is not None], float) * scale
+    return (float(x.mean()),) + bootstrap_ci(x) if len(x) else None
+
+
+def atomic_write(path, write):
+    """write(tmp), then rename tmp to path: nobody reads a half-written file."""
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def write_csv(path, rows):
+    def write(tmp):
+        with open(tmp, "w", newline="") as f:
+            csv.writer(f).writerows(rows)
+    atomic_write(path, write)
+
+
+def write_table(out, name, header, rows, digits=1):
+    """name.md and name.csv; a (mean, low, high) cell is "mean [low, high]" in Markdown
+    and three columns in CSV. Returns the Markdown."""
+    fmt = lambda v: ("–" if v is None or (isinstance(v, float) and np.isnan(v))
+                     else f"{v:,.{digits}f}" if isinstance(v, float) else str(v))
+    cell = lambda v: fmt(v[0]) + ("" if np.isnan(v[1]) else f" [{fmt(v[1])}, {fmt(v[2])}]") if isinstance(v, tuple) else fmt(v)
+    md = "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+                   + ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]) + "\n"
+    ci = [any(isinstance(r[i], tuple) for r in rows) for i in range(len(header))]
+    spread = lambda v: list(v) if isinstance(v, tuple) else [v, None, None]   # a plain value: no interval
+    write_csv(out / f"{name}.csv", [[x for h, c in zip(header, ci) for x in ([h, h + " CI low", h + " CI high"] if c else [h])]]
+              + [[x for v, c in zip(r, ci) for x in (spread(v) if c else [v])] for r in rows])
+    atomic_write(out / f"{name}.md", lambda p: p.write_text(md))
+    return md
+
+
+def swap_in(tmp, dest):
+    """Replace folder dest by folder tmp, so that dest is whole at every moment but one rename."""
+    old = dest.with_name(f".{dest.name}.old")
+    if old.exists() and not dest.exists():   # an earlier swap cut off between its renames
+        old.rename(dest)
+    shutil.rmtree(old, ignore_errors=True)
+    if dest.exists():
+        dest.rename(old)
+    tmp.rename(dest)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def save_records(recs, out, policies=False):
+    """out/runs: every run's record without its model, as much of it as the report reads,
+    so that `experiments.py report --runs out/runs` rebuilds the same report and reproduce.sh
+    counts these runs as finished: config, meta, evals.csv, unseen.json, eval.json with
+    the path of the drawn episode only, and for the Env 3 ablation curve.csv in
+    CURVE_COLUMNS. With policies, also out/policies/IPPO-envE: the seed-0 IPPO runs whole,
+    model included. Each folder is written under a hidden name, then swapped in."""
+    dest = out / "runs"
+    if recs and not any(r["dir"].parent.resolve() == dest.resolve() for r in recs):   # no runs: keep the old records
+        tmp = Path(tempfile.mkdtemp(prefix=".runs.partial-", dir=out))
+        for r in recs:
+            d = tmp / r["dir"].name
+            d.mkdir()
+            for name in ("config.json", "evals.csv", "unseen.json", "meta.json"):
+                if (r["dir"] / name).is_file():
+                    shutil.copy2(r["dir"] / name, d / name)
+            keep = drawn_episode(r["eval"])
+            eps = [x if x is keep else {k: v for k, v in x.items() if k != "path"} for x in r["eval"]["episodes"]]
+            write_json(d / "eval.json", dict(r["eval"], episodes=eps))
+            if r["env"] == 3 and r["variant"] in ABLATION and (r["dir"] / "curve.csv").is_file():
+                with open(r["dir"] / "curve.csv") as f, open(d / "curve.csv", "w", newline="") as g:
+                    w = csv.DictWriter(g, CURVE_COLUMNS, extrasaction="ignore")
+                    w.writeheader()
+                    w.writerows(csv.DictReader(f))
+        swap_in(tmp, dest)
+    for r in recs if policies else []:
+        if r["variant"] == "IPPO" and r["seed"] == 0 and (r["dir"] / "model.pt").is_file():
+            tmp = Path(tempfile.mkdtemp(prefix=".policy.partial-", dir=out))
+            shutil.copytree(r["dir"], tmp / "run")
+            (out / "policies").mkdir(exist_ok=True)
+            swap_in(tmp / "run", out / "policies" / f"IPPO-env{r['env']}")
+            tmp.rmdir()
+
+
+def pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def save_figure(fig, out, name):
+    """PNG and PDF, without a creation date, so that the same runs give the same files."""
+    for ext, meta in (("png", {"Software": None}), ("pdf", {"CreationDate": None, "Producer": None})):
+        atomic_write(out / f"{name}.{ext}", lambda p: fig.savefig(p, dpi=110, bbox_inches="tight", metadata=meta))
+    pyplot().close(fig)
+
+
+def drawn_episode(ev):
+    """The evaluation episode that Figures 14-16 draw: the first success, else the first."""
+    return next((x for x in ev["episodes"] if x["success"]), ev["episodes"][0])
+
+
+def draw_map(ax, m):
+    """A map on a matplotlib 3D axis: obstacles, cross-map walls (red), start and goal."""
+    b, ang = m.boxes, np.linspace(0, 2 * np.pi, 24)
+    is_wall = np.isin(np.arange(len(b)), m.walls)
+    for sel, colour in ((~is_wall, "#9aa5b1"), (is_wall, "#c0504d")):
+        if sel.any():
+            ax.bar3d(*b[sel, :3].T, *(b[sel, 3:] - b[sel, :3]).T, color=colour, alpha=0.5, edgecolor="none")
+    for cx, cy, r, z0, z1 in m.cylinders:
+        ax.plot_surface(cx + r * np.cos(ang)[None].repeat(2, 0), cy + r * np.sin(ang)[None].repeat(2, 0),
+                        np.array([[z0], [z1]]).repeat(24, 1), color="#7f8c9a", alpha=0.6, linewidth=0)
+    ax.scatter(*m.start, color="red", s=40)
+    ax.scatter(*m.goal, color="red", marker="*", s=160)
+    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, 10), xlabel="x (m)", ylabel="y (m)", zticks=[0, 5, 10])
+    ax.set_zlabel("z (m)", labelpad=-2)
+    ax.set_box_aspect((1, 1, 0.3), zoom=0.82)   # room for the z label inside the panel
+
+
+def draw_path(ax, path, flight_z=0.2):
+    """A path (k, 3): its ground segments green, its flight segments blue."""
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+    p = np.asarray(path, float)
+    fly = (p[:-1, 2] > flight_z) | (p[1:, 2] > flight_z)
+    for sel, colour, label in ((~fly, "#2e8b57", "ground"), (fly, "#1f5fbf", "flight")):
+        if sel.any():
+            ax.add_collection3d(Line3DCollection([p[i:i + 2] for i in np.flatnonzero(sel)], colors=colour,
+                                                 linewidths=2, label=label))
+    ax.legend(fontsize=7, loc="upper left")
+
+
+def draw_map_file(env_id, path, map_seed=None):
+    """One map in 3D with its energy-optimal path (a paper map, or an unseen one)."""
+    from env import make_map, plan_energy_optimal
+    check_map_seed(map_seed, "map")
+    check_output_file(path, "map", FIGURE_TYPES)
+    m = make_map(env_id, map_seed)
+    plan = plan_energy_optimal(m, 0.5)
+    ax = (fig := pyplot().figure(figsize=(7, 6))).add_subplot(projection="3d")
+    draw_map(ax, m)
+    draw_path(ax, plan["path"])
+    ax.set_title(f"{m.name}: optimal {plan['energy_J'] / 1000:.2f} kJ, {plan['length']:.1f} m "
+                 f"({plan['flight_length']:.1f} m flown)")
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    print(f"wrote {path}")
+
+
+def band(ax, curves, label, n=80):
+    """Seed mean of curves [(env steps, y)] on a shared grid, and a band from the worst
+    to the best seed."""
+    curves = [(x, y) for x, y in curves if len(x) > 1]
+    if curves:
+        grid = np.linspace(max(x[0] for x, _ in curves), min(x[-1] for x, _ in curves), n)
+        ys = np.array([np.interp(grid, x, y) for x, y in curves])
+        line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
+        ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
+
+
+def check_report_out(out, runs=None, n_runs=None, force=False):
+    """Fail before any work if out cannot hold a report: a file in its place, or no
+    writable folder to make it in. With n_runs (the finished runs the report would read):
+    fail on none, and on fewer than the report already in out has, unless force."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        fail(f"--out {out} is a file, not a folder for the report")
+    base = next(a for a in [out, *out.parents] if a.exists())
+    if not base.is_dir() or not os.access(base, os.W_OK):
+        fail(f"--out {out}: cannot make a folder in {base}")
+    have = sum(1 for _ in (out / "runs").glob("*/meta.json"))
+    if n_runs == 0:
+        fail(f"no finished run under {runs} (a typo in --runs?): nothing to report")
+    if n_runs is not None and n_runs < have and not force:
+        fail(f"{out} holds a report of {have} runs and this one would have {n_runs} (from {runs}): pass --force to "
+             "replace it, or choose another --out")
+
+
+def report_tables(recs, by, out, maps, plans):
+    """Tables 1-5 and the tables beyond the paper: {name: Markdown}."""
+    from env import EnvConfig, PAPER_MAPS
+    seeds_of = lambda e, v, f: [f(r) for r in by.get((e, v), [])]
+    of = lambda e, v, key, scale=1.0: stat(seeds_of(e, v, lambda r: r["s"][key]), scale)
+    md, c, m1 = {}, EnvConfig(), maps[1]
+    rows = [("map size (m)", " × ".join(f"{v:g}" for v in m1.size)), ("start, goal", f"{m1.start.tolist()}, {m1.goal.tolist()}"),
+            ("ground: speed, energy", f"{c.v_ground} m/s, {c.c_ground} J/m"), ("flight: speed, energy", f"{c.v_air} m/s, {c.c_air} J/m"),
+            ("flight mode above; a mode change freezes for", f"{c.flight_z} m; {c.freeze_s} s"),
+            ("time step; episode limit; LiDAR", f"{c.dt} s; {c.max_steps} steps; 11 rays of {c.lidar_range} m")]
+    for e, m in maps.items():
+        rows += [(f"Env {e}: obstacles (cylinders, boxes)", f"{len(m.cylinders)}, {len(m.boxes) - len(m.walls)} (footprint "
+                  f"{100 * m._footprint(0.1).mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)"),
+                 (f"Env {e}: cross-map walls", ", ".join(f"{h:g} m" for h in m.boxes[m.walls, 5]))]
+    md["table1_environment"] = write_table(out, "table1_environment", ["quantity", "value"], rows)
+    md["table2_hyperparameters"] = write_table(out, "table2_hyperparameters", ["name", "default", "from the paper?", "meaning"],
+                                               [(n, repr(d), p or "no", h) for n, d, p, h in table2_rows()])
+    md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm", "GRU", "OU", "ATTN"], [
+        (v, x.flags["algo"].upper()) + tuple("✓" if x.flags[k] else "✗" for k in ("gru", "ou", "attn"))
+        for v, x in VARIANTS.items()])
+    rows = []   # Table 4: paths and energy of the successful evaluation episodes; the optimum; the paper's
+    for e, p in plans.items():
+        for v in COMPARISON:
+            n_win = seeds_of(e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
+            rows.append((e, v, len(n_win), sum(n_win)) + tuple(of(e, v, "success_mean_" + k) for k in (
+                "path_length", "flight_length", "ground_length")) + (of(e, v, "success_mean_energy_J", 1e-3),
+                of(e, v, "success_mean_energy_J", 1 / p["energy_J"])) + paper_row(e, v)[:4])
+        rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"],
+                     p["energy_J"] / 1000, 1.0, None, None, None, None))
+    md["table4_paths_energy"] = write_table(out, "table4_paths_energy", [
+        "env", "algorithm", "seeds", "seeds with a success", "path m", "flight m", "ground m", "energy kJ",
+        "energy / optimal", "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
+
+    def reward_rows(e, variants, paper):   # Table 5 and the ablation: reward, success, the test against IPPO
+        ippo = seeds_of(e, "IPPO", lambda r: r["s"]["success_rate"])
+        return [(e, v, len(by.get((e, v), [])), of(e, v, "mean_return"), of(e, v, "success_rate", 100),
+                 None if v == "IPPO" else permutation_p(ippo, seeds_of(e, v, lambda r: r["s"]["success_rate"])))
+                + tuple(paper(v)) for v in variants]
+    md["table5_reward_success"] = write_table(out, "table5_reward_success", [
+        "env", "algorithm", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper avg reward",
+        "paper success %"], [r for e in (1, 2, 3) for r in reward_rows(e, COMPARISON, lambda v, e=e: paper_row(e, v)[4:])], 2)
+    md["ablation_env3"] = write_table(out, "ablation_env3", [
+        "env", "variant", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper final reward ≈",
+        "paper success % ≈"], reward_rows(3, ABLATION, lambda v: VARIANTS[v].paper_curve or (None, None)), 2)
+    groups = sorted(by)   # beyond the paper: smoothness, unseen maps, every run
+    md["smoothness"] = write_table(out, "smoothness", [
+        "env", "algorithm", "seeds", "smoothness: mean ‖a_t − a_t−1‖²", "mode switches per episode"],
+        [(e, v, len(by[(e, v)]), of(e, v, "mean_smoothness"), of(e, v, "mean_mode_switches")) for e, v in groups], 3)
+    unseen = lambda key, scale: lambda r: np.mean([u["summary"][key] or 0 for u in r["unseen"]]) * scale if r["unseen"] else None
+    md["unseen_maps"] = write_table(out, "unseen_maps", [
+        "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)", "energy kJ (unseen maps)"],
+        [(e, v, len(by[(e, v)]), len(by[(e, v)][0]["unseen"]), of(e, v, "success_rate", 100),
+          stat(seeds_of(e, v, unseen("success_rate", 100))), stat(seeds_of(e, v, unseen("mean_energy_J", 1e-3))))
+         for e, v in groups])
+    md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward",
+                                           "energy kJ", "best success % during training", "at env steps"], [
+        (r["dir"].name, r["meta"]["env_steps"], r["meta"]["episodes"], r["meta"]["wall_time_s"], 100 * r["s"]["success_rate"],
+         r["s"]["mean_return"], r["s"]["mean_energy_J"] / 1000) + best_evaluation(r["evals"]) for r in recs])
+    return md
+
+
+def report_figures(recs, by, out, maps, plans):
+    """Figures 11-17."""
+    plt = pyplot()
+    fig = plt.figure(figsize=(15, 5))   # Figure 11: the maps
+    for e, m in maps.items():
+        draw_map(fig.add_subplot(1, 3, e, projection="3d", title=f"Env {e}"), m)
+    save_figure(fig, out, "fig11_maps")
+    fig12, ax12 = plt.subplots(figsize=(7, 4.5))   # Figures 12 and 13: the ablation's learning curves on Env 3
+    fig13, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(13, 4.5))
+    block = lambda c, key: c[key][:len(c[key]) // 100 * 100].reshape(-1, 100)   # blocks of 100 episodes
+    for v in ABLATION:
+        curves = [read_table(r["dir"] / "curve.csv") for r in by.get((3, v), []) if (r["dir"] / "curve.csv").is_file()]
+        w = [max(1, min(100, len(c["return"]))) for c in curves]
+        band(ax12, [(c["env_steps"][k - 1:], np.convolve(c["return"], np.ones(k) / k, "valid")) for c, k in zip(curves, w)], v)
+        band(ax_a, [(block(c, "env_steps")[:, -1], block(c, "success").mean(1)) for c in curves], v)
+        band(ax_b, [(r["evals"]["env_steps"], r["evals"]["success_rate"]) for r in by.get((3, v), []) if r["evals"]], v)
+    n_eval = sorted({r["cfg"]["eval_episodes"] for r in recs}) or [Config.eval_episodes]
+    ax12.set(xlabel="env steps (millions)", ylabel="return per training episode (mean of 100)", title="Fig. 12: ablation on Env 3")
+    ax_a.set(title="Fig. 13, the paper's measure (training episodes, some with an exploring start)",
+             ylabel="success per 100 episodes", xlabel="env steps (millions)")
+    ax_b.set(title="Fig. 13, the evaluation from the fixed start", xlabel="env steps (millions)",
+             ylabel=f"success, {' or '.join(map(str, n_eval))} deterministic episodes")
+    for ax, needs in ((ax12, "101 training episodes"), (ax_a, "200 training episodes"), (ax_b, "two evaluations")):
+        if ax.lines:
+            ax.legend(fontsize=8)
+        else:   # e.g. the smoke profile's runs are too short
+            ax.text(0.5, 0.5, f"no curve: no Env 3 ablation run\nwith {needs} yet", ha="center", va="center",
+                    transform=ax.transAxes, color="grey")
+    save_figure(fig12, out, "fig12_ablation_reward")
+    save_figure(fig13, out, "fig13_ablation_success")
+    for e, name in zip((1, 2, 3), FIGURES[3:6]):   # Figures 14-16: paths (lowest seed, first success), the optimum
+        fig = plt.figure(figsize=(20, 5.5))
+        for i, v in enumerate(COMPARISON[::-1] + ["optimal planner"]):
+            ax = fig.add_subplot(1, 4, i + 1, projection="3d", title=f"{v}: no run yet")
+            draw_map(ax, maps[e])
+            if v == "optimal planner":
+                ep, where = dict(plans[e], success=1), "from the fixed start"
+            elif by.get((e, v)):
+                r = min(by[(e, v)], key=lambda r: r["seed"])
+                ep, where = drawn_episode(r["eval"]), f"seed {r['seed']}"
+            else:
+                continue
+            draw_path(ax, ep["path"])
+            ax.set_title(f"{v} ({where}): {'reached the goal' if ep['success'] else 'failed'}\n"
+                         f"{ep['energy_J'] / 1000:.2f} kJ, {ep['flight_length']:.1f} m flown", fontsize=9)
+        save_figure(fig, out, name)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))   # Figure 17: Table 5 as bars; the paper's hatched
+    for ax, key, scale, k, label in ((axes[0], "mean_return", 1, 4, "avg reward"), (axes[1], "success_rate", 100, 5, "success %")):
+        for j, v in enumerate(COMPARISON):
+            m, lo, hi = np.array([stat([r["s"][key] for r in by.get((e, v), [])], scale) or (np.nan,) * 3
+                                  for e in (1, 2, 3)]).T
+            x = np.arange(3) + (j - 1) * 0.27
+            bar = ax.bar(x - 0.065, m, 0.13, yerr=np.nan_to_num(np.abs([m - lo, hi - m])), label=f"{v} (kit)", capsize=2)
+            ax.bar(x + 0.065, [paper_row(e, v)[k] or np.nan for e in (1, 2, 3)], 0.13, color=bar[0].get_facecolor(),
+                   alpha=0.45, hatch="//", label=f"{v} (paper)")
+        ax.set(xticks=range(3), xticklabels=["Env 1", "Env 2", "Env 3"], ylabel=label, title=f"Fig. 17: {label}")
+        ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
+    save_figure(fig, out, "fig17_reward_success")
+
+
+def report(runs, out, profile=None, seeds=None, force=False):
+    """Every figure and table, and out/README.md with the manifest, from the finished
+    runs under runs. A missing run leaves empty cells; no runs at all, or fewer than the
+    report already in out was made from (unless force), is an error."""
+    from env import make_map, plan_energy_optimal
+    out, t0, commit = Path(out), time.time(), git_commit()   # the commit before writing
+    recs, by = load_grid(runs), {}
+    check_report_out(out, runs, len(recs), force)
+    out.mkdir(parents=True, exist_ok=True)
+    for r in recs:
+        by.setdefault((r["env"], r["variant"]), []).append(r)
+    maps = {e: make_map(e) for e in (1, 2, 3)}
+    plans = {e: plan_energy_optimal(m, 0.5) for e, m in maps.items()}
+    md = report_tables(recs, by, out, maps, plans)
+    report_figures(recs, by, out, maps, plans)
+    save_records(recs, out, policies=profile == "paper")
+    write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t0, commit)
+    print(f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)")
+
+
+def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
+    """out/README.md: the manifest of the runs (and the runs still missing), then every
+    figure and table."""
+    metas = [r["meta"] for r in recs]
+    expected = [name for name, _ in grid(profile, seeds)] if profile in PROFILES else []
+    missing = sorted(set(expected) - {r["dir"].name for r in recs})
+    starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
+    span = max(s + m["wall_time_s"] for s, m in zip(starts, metas)) - min(starts) if metas else 0
+    m0 = metas[0] if metas else dict(versions(), hostname=socket.gethostname(), platform=platform.platform())
+    manifest = [
+        ("profile; runs folder", f"{profile}; {runs}"), ("finished runs", f"{len(recs)} of {len(expected) or len(recs)}"),
+        ("seeds", ", ".join(str(s) for s in sorted({r["seed"] for r in recs})) or "–"),
+        ("budget per run", "; ".join(f"{s:,} env steps" for s in sorted({r["cfg"]["steps"] for r in recs})) or "–"),
+        ("commits of the runs; of the report", ", ".join(sorted({str(m["git_commit"]) for m in metas})) + f"; {commit}"),
+        ("versions", ", ".join(f"{k} {m0[k]}" for k in ("python", "numpy", "torch", "matplotlib", "tqdm"))),
+        ("machine", f"{m0['hostname']}, {os.cpu_count()} cores, {m0['platform']}, CPU kernels "
+                    f"{', '.join(sorted({str(m.get('cpu_capability', 'not recorded')) for m in metas}) or ['–'])}"),
+        ("wall time", f"training {sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, {span / 3600:.2f} h from the "
+                      f"first start to the last end; this report {report_s:.0f} s")]
+    text = ["# Results: the paper's figures and tables, regenerated by the kit", "",
+            "Written by `python experiments.py report` (the last step of `bash reproduce.sh`) from the run records alone. "
+            "A cell is the mean over seeds with the 95 % bootstrap interval across seeds in brackets (none with one "
+            "seed); `p` is a two-sided permutation test of the per-seed success rates against IPPO's. The paper's "
+            "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800).", "",
+            "## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
+    if missing:
+        text += [f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.", ""]
+    likelihoods = {}   # PPO runs with OU noise trained with another likelihood than today's default
+    for r in recs:
+        lik = recorded_config(r["cfg"]).ou_likelihood
+        if r["cfg"]["algo"] == "ppo" and r["cfg"]["ou"] and lik != Config.ou_likelihood:
+            likelihoods.setdefault(lik, []).append(r["dir"].name)
+    for lik, names in likelihoods.items():
+        text += [f"**{len(names)} runs with OU noise were trained with the `{lik}` OU likelihood**, not today's "
+                 f"default `{Config.ou_likelihood}`; their policy gradient was biased (the learning study's section 15, "
+                 f"`results/study/README.md`, measures the difference): {', '.join(sorted(names))}.", ""]
+    for name, title in REPORT:
+        text += [f"## {title}", "", f"![{name}]({name}.png)" if name in FIGURES else md[name] + f"\n(`{name}.csv`)", ""]
+    text += [f"- `{d}/`: {what}" for d, what in (
+        ("runs", "the run records behind every number here, without the models (config, meta, evaluation with the "
+                 "drawn path only, evals.csv, unseen maps; the Env 3 ablation's curve.csv): `python experiments.py report --runs "
+                 f"{out}/runs --out DIR` rebuilds this report from them"),
+        ("policies", "IPPO's seed-0 runs with their models: `python ippo.py eval --run results/policies/IPPO-env1`"),
+        ("study", "the learning study, its report (`study/README.md`) and records")) if (out / d).is_dir()]
+    atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
+
+
+# -- the command line ---------------------------------------------------------------------
+def build_parser():
+    p = Parser(prog="experiments.py", description=__doc__.split("\n\n")[0],
+               formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="cmd", metavar="COMMAND", parser_class=Parser)
+    command = lambda name, help, description: sub.add_parser(name, help=help, description=description)
+    j = command("jobs", "print one train command per run of a profile's grid not finished yet", "Print one `ippo.py "
+                "train` command per run of the profile's grid not finished yet under --runs, and on stderr the plan "
+                "with a time estimate from this machine's speed.")
+    r = command("report", "Figures 11-17, Tables 1-5 and README.md from the finished runs", "Write Figures 11-17, "
+                "Tables 1-5 and README.md (with the manifest of the runs) to --out from the finished runs under "
+                "--runs; the run records go to OUT/runs.")
+    for q in (j, r):
+        q.add_argument("--profile", choices=list(PROFILES), default="paper", help="grid profile [default paper]")
+        q.add_argument("--seeds", type=positive_int, default=None, help="seeds 0..K-1 [default: the profile's]")
+        q.add_argument("--runs", default=None, help="run folder [default runs/PROFILE]")
+    j.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, help="parallel jobs (for the estimate)")
+    j.add_argument("--all", action="store_true", help="also the finished runs (e.g. for a cluster's job array)")
+    j.add_argument("--out", default=None, help="the report folder to come: checked now, before any training")
+    j.add_argument("--no-measure", action="store_true", help="estimate from the reference speeds, without a bench here")
+    r.add_argument("--out", default=None, help="report folder [default RUNS/report; results (paper) and results/quick "
+                   "are the committed reports]")
+    r.add_argument("--force", action="store_true", help="replace a report in --out made from more runs")
+    w = command("watch", "while a grid trains, a line on its progress every minute (reproduce.sh runs it)", "Until "
+                "every run of TODO (the commands of `experiments.py jobs`) has finished, print one line every --every "
+                "seconds: runs finished and training, env steps, time elapsed and to go.")
+    w.add_argument("--todo", required=True, help="the file of `experiments.py jobs` commands")
+    w.add_argument("--every", type=float, default=60.0, help="seconds between lines [default 60]")
+    b = command("bench", "training env-steps per second of every variant on Env 3", "Train each variant for "
+                "--seconds on Env 3 (16 envs, no evaluation) and print its env-steps per second, rollouts and "
+                "updates together.")
+    b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
+    b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
+    b.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="variants to time")
+    mp = command("map", "draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE", "Draw map N (1, 2 or 3; "
+                 "--map-seed K: an unseen map of that class) in 3D with its energy-optimal path to FILE (.png, .pdf "
+                 "or .svg).")
+    mp.add_argument("n", type=int, choices=(1, 2, 3), help="map")
+    mp.add_argument("file", help="figure file (PNG or PDF)")
+    mp.add_argument("--map-seed", type=int, default=None, help="an unseen map of that class")
+    return p
+
+
+def main(argv=None):
+    ippo.PROG = "experiments.py"
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    runs = getattr(args, "runs", None) or f"runs/{getattr(args, 'profile', '')}"
+    if args.cmd is None:
+        fail(f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python experiments.py "
+             "COMMAND --help` says more)")
+    elif args.cmd == "jobs":
+        if args.out:
+            check_report_out(args.out)
+        try:
+            for line in job_lines(args.profile, args.seeds, runs, args.jobs, args.all, not args.no_measure):
+                print(line, flush=True)
+        except BrokenPipeError:   # the reader stopped early (`experiments.py jobs | head`): not an error
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    elif args.cmd == "report":
+        report(runs, args.out or Path(runs) / "report", args.profile, args.seeds, args.force)
+    elif args.cmd == "map":
+        draw_map_file(args.n, args.file, args.map_seed)
+    elif args.cmd == "bench":
+        bench(args.seconds, args.variants, threads=args.threads)
+    else:
+        watch(args.todo, args.every)
+
+
+if __name__ == "__main__":
+    main()
