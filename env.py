@@ -3,11 +3,14 @@ Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026), in numpy.
 
 Read in the paper's order: the world and the robot (§2, Table 1), the map geometry
 (occupancy, exact ray casting), the map generator (§5.1), the Markov decision process
-(§4.1, one function per reward term of Eq. 10-17), the energy-optimal planner (the lower
-bound no learned policy can beat), and the command line:
+(§4.1, the reward of Eq. 10-17 in one function), a Gymnasium adapter, the energy-optimal
+planner (the lower bound no learned policy can beat), and the command line:
 
     python env.py --bench            # env steps per second and planner time
 
+The default task, "paper", is the paper's world with every constant at the paper's value
+(EnvConfig's defaults). The task "learnable" (TASKS), the trainer's default, holds the
+kit's measured deviations, with which PPO learns the maps within the kit's budget.
 (The pictures of maps and paths are drawn by ippo.py, with the paper's figures.)
 """
 import argparse
@@ -37,7 +40,7 @@ LIDAR_COS_EL, LIDAR_SIN_EL = np.cos(LIDAR_ANGLES[:, 1]), np.sin(LIDAR_ANGLES[:, 
 
 @dataclass
 class EnvConfig:
-    """Every constant of the environment, with the paper's value as default."""
+    """Every constant of the environment, with the paper's value as default (task "paper")."""
     v_ground: float = 1.0        # §2.1 ground speed, m/s
     v_air: float = 2.0           # §2.1 flight speed, m/s
     c_ground: float = 46.4       # Eq. 1 ground energy, J/m
@@ -46,9 +49,7 @@ class EnvConfig:
     freeze_s: float = 2.0        # §2.1 tracks fold in 2 s: a mode change freezes the robot
     dt: float = 1.0              # time step, s (not in the paper: the kit's choice)
     lidar_range: float = 10.0    # §4.1.1 LiDAR range, m (not in the paper: the kit's choice)
-    goal_scale: float = 0.0      # observed goal offset and distance in units of this, m (0: the map size)
-    goal_local: float = 0.0      # if > 0, 3 more inputs: the goal offset clipped to +-this, in its units, m
-    goal_local_z: bool = True    # ... with its z part (False: x and y only, 2 inputs)
+    goal_local: float = 0.0      # if > 0, 2 more inputs: the goal's x, y offset clipped to +-this, in its units, m
     goal_radius: float = 1.0     # success within this distance of the goal, m
     max_steps: int = 800         # Table 2 maximum steps per episode (truncation)
     eta: float = 1.0             # Eq. 10 distance reward coefficient
@@ -60,7 +61,7 @@ class EnvConfig:
     beta: float = 50.0           # Eq. 15 obstacle traversal coefficient
     sigma_over: float = 0.5      # Eq. 15 width of the traversal bell, m^2
     r_goal: float = 800.0        # Eq. 16 terminal reward
-    traversal: str = "potential"  # Eq. 15 as "potential" (cannot be farmed) or "literal"
+    traversal: str = "literal"   # Eq. 15 as written ("literal") or potential-based ("potential", see reward)
     wall_ahead: float = 5.0      # L_obstacle = 1 within this distance before an uncrossed wall
     wall_clearance: float = 0.5  # h_obs = wall height + this clearance, m
     alt_near_wall: float = 1.0   # factor on Eq. 11 while L_obstacle = 1 (0: suspended there)
@@ -69,8 +70,26 @@ class EnvConfig:
     goal_jitter: float = 0.0     # goal drawn on the ground within this radius, m
     explore_starts: float = 0.0  # share of episodes with an exploring start (training only):
     explore_range: float = 10.0  # ... on the ground at most this far in front of a wall, m,
-    explore_anywhere: float = 0.0  # ... or, for this share of them, anywhere on the map;
-    explore_air: float = 0.0     # share of the wall-front ones in the air, 0.25-1.5 m above the wall
+    explore_air: float = 0.0     # ... or, for this share of them, in the air 0.25-1.5 m above the wall
+
+
+# The named tasks: EnvConfig overrides. "paper" is EnvConfig as it stands; "learnable" is
+# the paper's world with the kit's measured deviations, with which PPO learns the maps.
+TASKS = {"paper": {}, "learnable": dict(
+    traversal="potential",                   # Eq. 15 potential-based: hovering at h_obs earns nothing
+    sigma_over=2.0,                          # a wider Eq. 15 bell: the first metres of a climb pay
+    alt_near_wall=0.0,                       # no Eq. 11 altitude penalty while a wall is ahead
+    goal_local=5.0,                          # the goal's x, y offset clipped to +-5 m in the state
+    explore_starts=0.75, explore_air=0.5,    # exploring starts in front of the walls
+    start_jitter=1.5, goal_jitter=1.5)}      # start and goal drawn within 1.5 m
+
+# What an option must be, checked when an env is made: name -> (test, the rule in words).
+RULES = {"num_envs": (lambda v: v >= 1, "at least 1"), "max_steps": (lambda v: v >= 1, "at least 1"),
+         "traversal": (lambda v: v in ("literal", "potential"), "'literal' or 'potential'"),
+         "dt": (lambda v: v > 0, "> 0 s"), "sigma_over": (lambda v: v > 0, "> 0 m^2"),
+         "gamma": (lambda v: 0 < v <= 1, "in (0, 1]"), "goal_local": (lambda v: v >= 0, "a distance >= 0 m (0: off)"),
+         **dict.fromkeys(("start_jitter", "goal_jitter"), (lambda v: v >= 0, "a radius >= 0 m")),
+         **dict.fromkeys(("explore_starts", "explore_air"), (lambda v: 0 <= v <= 1, "a share in [0, 1]"))}
 
 
 def clip_actions(a):
@@ -155,34 +174,18 @@ class Map:
         self.wall_height = w[:, 5]
         self._lists = {}
 
-    def with_wall_heights(self, heights):
-        """The same map with its cross-map walls cut or raised to heights (m), in order."""
-        heights = np.asarray(heights, float).reshape(-1)
-        if len(heights) != len(self.walls) or np.any(heights <= 0):
-            raise ValueError(f"Map: {len(self.walls)} positive wall heights needed, got {heights.tolist()}")
-        boxes = self.boxes.copy()
-        boxes[self.walls, 5] = heights
-        return Map(boxes, self.cylinders, self.walls, self.start, self.goal, self.size, self.name)
-
     def occupied(self, points):
         """True where a point (..., 3) is inside an obstacle (closed sets), outside the map
         in x or y, or above the ceiling. The floor z = 0 is not an obstacle."""
         p = np.asarray(points, float)
-        flat = p.reshape(-1, 3)
+        flat, (X, Y, Z), b, c = p.reshape(-1, 3), self.size, self.boxes, self.cylinders
         out = np.empty(len(flat), bool)
-        for i in range(0, len(flat), 65536):
+        for i in range(0, len(flat), 65536):   # in chunks, to bound the (points, obstacles) arrays
             q = flat[i:i + 65536]
-            occ = ((q[:, 0] < 0) | (q[:, 0] > self.size[0]) | (q[:, 1] < 0)
-                   | (q[:, 1] > self.size[1]) | (q[:, 2] > self.size[2]))
-            if len(self.boxes):
-                b = self.boxes
-                occ |= ((q[:, None, :] >= b[:, :3]) & (q[:, None, :] <= b[:, 3:])).all(-1).any(1)
-            if len(self.cylinders):
-                c = self.cylinders
-                r2 = (q[:, None, 0] - c[:, 0]) ** 2 + (q[:, None, 1] - c[:, 1]) ** 2
-                occ |= ((r2 <= c[:, 2] ** 2) & (q[:, None, 2] >= c[:, 3])
-                        & (q[:, None, 2] <= c[:, 4])).any(1)
-            out[i:i + 65536] = occ
+            occ = (q[:, 0] < 0) | (q[:, 0] > X) | (q[:, 1] < 0) | (q[:, 1] > Y) | (q[:, 2] > Z)
+            occ |= ((q[:, None, :] >= b[:, :3]) & (q[:, None, :] <= b[:, 3:])).all(-1).any(1)
+            r2 = (q[:, None, 0] - c[:, 0]) ** 2 + (q[:, None, 1] - c[:, 1]) ** 2
+            out[i:i + 65536] = occ | ((r2 <= c[:, 2] ** 2) & (q[:, None, 2] >= c[:, 3]) & (q[:, None, 2] <= c[:, 4])).any(1)
         return out.reshape(p.shape[:-1])
 
     # Culling: a ray of length <= r can only reach obstacles within r of its origin, so
@@ -190,43 +193,28 @@ class Map:
     # segment) and r = 10 m (the LiDAR); rays test only their cell's list.
     CULL_REACHES, CULL_CELL = (2.0, 10.0), 2.5
 
-    def _build_lists(self, params, fp_lo, fp_hi, reach):
-        """Per cell: the obstacles whose footprint lies within reach of the cell, front-
-        packed into rows of an index table; an empty row names a far-away dummy."""
-        n = int(math.ceil(self.size[0] / self.CULL_CELL))
-        lo = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), -1).reshape(-1, 2) * self.CULL_CELL
-        hi = lo + self.CULL_CELL
-        gap = np.maximum(0, np.maximum(fp_lo[None] - hi[:, None], lo[:, None] - fp_hi[None]))
-        near = np.hypot(gap[..., 0], gap[..., 1]) <= reach                   # (cells, obstacles)
-        count = np.maximum(near.sum(1), 1)
-        table = np.full((len(near), count.max()), len(params))               # the dummy's index
-        for i, row in enumerate(near):
-            found = np.flatnonzero(row)
-            table[i, :len(found)] = found
-        dummy = np.array([1e6] * params.shape[1])                             # far beyond any ray
-        pad = np.vstack([params, dummy]).T.copy()
-        # Grow every slab by EPS: a ray lying exactly in a face plane (a zero direction
-        # component) then touches the closed box, whichever face it lies on.
-        lo_rows, hi_rows = ([0, 1, 2], [3, 4, 5]) if len(pad) == 6 else ([3], [4])
-        pad[lo_rows] -= EPS
-        pad[hi_rows] += EPS
-        return pad, table, count
-
     def _pairs(self, cell, kind, max_range):
         """(ray origin, obstacle) pairs to test for M origins in these cells (M,): the
-        obstacles' parameters (6 or 5, P), each pair's origin (P,), and where each
-        origin's run of pairs starts (M,), for np.minimum.reduceat."""
+        obstacles' parameters grown by EPS (6 or 5, P), each pair's origin (P,), and where
+        each origin's run of pairs starts (M,), for np.minimum.reduceat."""
         reach = next((r for r in self.CULL_REACHES if max_range <= r), np.inf)
-        if (kind, reach) not in self._lists:
+        if (kind, reach) not in self._lists:   # per cell, the obstacles whose footprint lies within reach
             p = self.boxes if kind == "box" else self.cylinders
-            lo, hi = (p[:, :2], p[:, 3:5]) if kind == "box" else (p[:, :2] - p[:, 2:3], p[:, :2] + p[:, 2:3])
-            self._lists[kind, reach] = self._build_lists(p, lo, hi, reach)
-        pad, table, count = self._lists[kind, reach]
-        k = count[cell]
-        ids = table[cell][np.arange(table.shape[1]) < k[:, None]]           # grouped by origin
-        starts = np.zeros(len(k), int)
-        np.cumsum(k[:-1], out=starts[1:])
-        return pad[:, ids], np.repeat(np.arange(len(k)), k), starts
+            fp_lo, fp_hi = (p[:, :2], p[:, 3:5]) if kind == "box" else (p[:, :2] - p[:, 2:3], p[:, :2] + p[:, 2:3])
+            n = int(math.ceil(self.size[0] / self.CULL_CELL))
+            lo = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), -1).reshape(-1, 2) * self.CULL_CELL
+            gap = np.maximum(0, np.maximum(fp_lo[None] - (lo + self.CULL_CELL)[:, None], lo[:, None] - fp_hi[None]))
+            near = np.hypot(gap[..., 0], gap[..., 1]) <= reach
+            near = np.column_stack([near, ~near.any(1)])   # ... or a far-away dummy: no run of pairs is empty
+            pad = np.vstack([p, np.full(p.shape[1], 1e6)]).T.copy()
+            # Grow every slab by EPS: a ray lying exactly in a face plane (a zero direction
+            # component) then touches the closed box, whichever face it lies on.
+            pad[[0, 1, 2] if kind == "box" else [3]] -= EPS
+            pad[[3, 4, 5] if kind == "box" else [4]] += EPS
+            self._lists[kind, reach] = pad, near
+        pad, near = self._lists[kind, reach]
+        owner, ids = np.nonzero(near[cell])                                 # grouped by origin
+        return pad[:, ids], owner, np.searchsorted(owner, np.arange(len(cell)))
 
     def raycast(self, origins, directions, max_range):
         """Distance along each ray to the first obstacle, side boundary or ceiling, at most
@@ -255,18 +243,15 @@ class Map:
         t_floor = np.where(d[2] < 0, -o[2] * inv[2], np.inf)
         reach = float(max_range) if np.ndim(max_range) == 0 else float(np.max(max_range))
         n = int(math.ceil(X / self.CULL_CELL))
-        ij = (o[:2, :, 0] * (1 / self.CULL_CELL)).astype(np.intp)
-        ij = np.minimum(np.maximum(ij, 0), n - 1)
+        ij = np.minimum(np.maximum((o[:2, :, 0] * (1 / self.CULL_CELL)).astype(np.intp), 0), n - 1)
         cell = ij[0] * n + ij[1]
         for kind, params in (("box", self.boxes), ("cylinder", self.cylinders)):
             if len(params) == 0:
                 continue
             p, owner, starts = self._pairs(cell, kind, reach)
             po, pinv = o[:, owner], np.take(inv, owner, axis=1)                 # (3, P, 1), (3, P, R)
-            if kind == "box":
-                t = _box_hits(po, pinv, p[..., None])
-            else:
-                t = _cylinder_hits(po, np.take(d, owner, axis=1), pinv, p[..., None])
+            t = (_box_hits(po, pinv, p[..., None]) if kind == "box"
+                 else _cylinder_hits(po, np.take(d, owner, axis=1), pinv, p[..., None]))
             t_hit = np.minimum(t_hit, np.minimum.reduceat(t, starts, axis=0))
         t = np.where(t_floor < t_hit, np.inf, t_hit).reshape(shape)
         return np.where(np.isinf(t), max_range, np.minimum(t, max_range))
@@ -347,8 +332,7 @@ def make_map(env_id, seed=None, wall_heights=None):
     for (lo, hi), h in zip(bands, heights):
         x = rng.uniform(lo, hi)
         boxes.append([x, 0, 0, x + WALL_THICKNESS, Y, h])
-    walls = list(range(len(boxes)))
-    cylinders = []
+    walls, cylinders = list(range(len(boxes))), []
     m = Map(boxes, cylinders, walls, name=f"env{env_id}")
     fp = m._footprint(0.1)
     centres = rng.uniform(8.0, 42.0, (spec["clusters"], 2))
@@ -364,35 +348,14 @@ def make_map(env_id, seed=None, wall_heights=None):
         if (lo.min() < 0.5 or hi.max() > X - 0.5 or touches_wall
                 or np.hypot(gap[..., 0], gap[..., 1]).min() < CLEAR_ZONE):
             continue
-        boxes += b
-        cylinders += c
+        boxes, cylinders = boxes + b, cylinders + c
         fp |= part._footprint(0.1)
     return Map(boxes, cylinders, walls, name=f"env{env_id}" + ("" if seed is None else f"-seed{seed}"))
 
 
 # --------------------------------------------------------------------------------------
-# §4.1: the Markov decision process. One small function per reward term (Eq. 10-17).
+# §4.1: the Markov decision process. The whole reward (Eq. 10-17) is one function.
 # --------------------------------------------------------------------------------------
-def r_distance(D_prev, D, eta):
-    return eta * (D_prev - D)                                 # Eq. 10
-
-
-def r_altitude(z, lam_alt, delta):
-    return -lam_alt * np.maximum(0.0, z - delta)             # Eq. 11
-
-
-def r_collision(collided, mu):
-    return -mu * collided                                     # Eq. 12
-
-
-def r_time(n, k_time):
-    return np.full(n, -k_time)                                # Eq. 13
-
-
-def r_smooth(a, a_prev, xi):
-    return -xi * ((a - a_prev) ** 2).sum(-1)                  # Eq. 14
-
-
 def traversal_bell(m, pos, cfg):
     """Per cross-map wall (N, W): crossed yet, L_obstacle * exp(-(z - h_obs)^2 / sigma) of
     Eq. 15, and L_obstacle (1 while the uncrossed wall lies within wall_ahead metres)."""
@@ -411,64 +374,73 @@ def traversal_potential(m, pos, cfg):
     return cfg.beta * (crossed + bell).sum(-1)
 
 
-def r_traversal(m, pos, phi_prev, cfg):
-    """Eq. 15. "literal": beta * L_obstacle * bell every step (can be farmed by hovering);
-    "potential": gamma * Phi(s') - Phi(s) (Ng et al. 1999), worth beta once per wall.
-    Phi is not zeroed at a terminal state, so an episode's terms add up (discounted) to
-    gamma^T Phi(s_T) - Phi(s_0): it keeps beta for each wall crossed, and the bell's value
-    at its last state, however it ends (the goal, a crash or the time limit). That is not
-    Ng et al.'s policy invariance (which needs Phi = 0 at terminal states): a crash just
-    after a crossing keeps the crossing's beta.
-    Returns the reward, Phi(s') and whether L_obstacle = 1 for some wall."""
+def reward(cfg, m, pos, D_prev, D, collided, success, a, a_prev, phi_prev):
+    """The reward (Eq. 17) of N robots now at pos (N, 3), D_prev and D from the goal before
+    and after the step, a and a_prev this and the last step's clipped actions; also Phi(s')
+    and the terms by name. Eq. 15 "literal" pays beta * L_obstacle * bell every step, as the
+    paper writes it (hovering at h_obs farms it); "potential" pays gamma Phi(s') - Phi(s)
+    (Ng et al. 1999), beta once per wall. Phi is not zeroed at a terminal state, so a crash
+    just after a crossing keeps beta (not Ng et al.'s invariance, which needs Phi = 0 there)."""
     crossed, bell, near = traversal_bell(m, pos, cfg)
-    phi = cfg.beta * (crossed + bell).sum(-1)
+    phi = cfg.beta * (crossed + bell).sum(-1)                                       # Phi(s')
+    r_distance = cfg.eta * (D_prev - D)                                             # Eq. 10
+    r_altitude = (-cfg.lam_alt * np.maximum(0.0, pos[:, 2] - cfg.delta)             # Eq. 11
+                  * np.where(near.any(-1), cfg.alt_near_wall, 1.0))
+    r_collision = -cfg.mu * collided                                                # Eq. 12
+    r_time = np.full(len(D), -cfg.k_time)                                           # Eq. 13
+    r_smooth = -cfg.xi * ((a - a_prev) ** 2).sum(-1)                                # Eq. 14
     if cfg.traversal == "literal":
-        return cfg.beta * bell.sum(-1), phi, near.any(-1)
-    return cfg.gamma * phi - phi_prev, phi, near.any(-1)
+        r_traversal = cfg.beta * bell.sum(-1)                                       # Eq. 15
+    else:
+        r_traversal = cfg.gamma * phi - phi_prev                                    # Eq. 15, potential
+    r_terminal = cfg.r_goal * success                                               # Eq. 16
+    total = r_distance + r_altitude + r_collision + r_time + r_smooth + r_traversal + r_terminal  # Eq. 17
+    return total, phi, dict(distance=r_distance, altitude=r_altitude, collision=r_collision, time=r_time,
+                            smooth=r_smooth, traversal=r_traversal, terminal=r_terminal)
 
 
-def r_terminal(success, r_goal):
-    return r_goal * success                                   # Eq. 16
-
-
-TOTALS = ("steps", "return", "path_length", "flight_length", "ground_length", "energy_J",
-          "mode_switches", "smoothness")
+TOTALS = ("steps", "return", "path_length", "flight_length", "ground_length", "energy_J", "mode_switches", "smoothness")
 
 
 class AmphibiousEnv:
     """num_envs robots on one map, stepped together, in the conventions of Gymnasium's
-    vector environments with same-step autoreset: an env whose episode ends this step is
-    reset in the same call; its last observation is info["final_obs"], its episode's
-    totals info["final"]. Every array is shaped (num_envs, ...).
+    vector environments with same-step autoreset: an env whose episode ends in a step is
+    reset in the same call. task is "paper" (the default) or "learnable" (TASKS); overrides
+    (EnvConfig's fields) win over it. Arrays are shaped (num_envs, ...); obs_low, obs_high
+    and act_low, act_high bound an observation and an action.
 
-    info["episode"]  running totals of the episode in progress (TOTALS)
-    info["final"]    for envs with info["done"]: the finished episode's TOTALS, success,
-                     collision, truncated, and its final position
-    info["position"] positions after the step (a reset env's new start)
+    info["done"]      terminated | truncated
+    info["totals"]    the running totals (TOTALS) of the episode in progress (0 in a reset env)
+    info["final"]     the finished episode's TOTALS, success, collision, truncated and final
+                      position, meaningful where info["done"] (NaN elsewhere, the flags False)
+    info["final_obs"] the observation after the step before any reset: where info["done"],
+                      the finished episode's last one (it bootstraps truncation)
+    info["position"]  positions after the step (a reset env's new start)
     """
     obs_dim, act_dim = OBS_DIM, ACT_DIM
 
-    def __init__(self, env_id=3, num_envs=16, seed=0, **overrides):
-        known = {f.name for f in fields(EnvConfig)}
-        unknown = set(overrides) - known
+    def __init__(self, env_id=3, num_envs=16, seed=0, task="paper", **overrides):
+        if task not in TASKS:
+            raise ValueError(f"AmphibiousEnv: unknown task {task!r} (choose {' or '.join(map(repr, TASKS))})")
+        options = dict(TASKS[task], **overrides)
+        unknown = set(options) - {f.name for f in fields(EnvConfig)}
         if unknown:
             raise ValueError(f"AmphibiousEnv: unknown option(s) {sorted(unknown)}")
-        if int(num_envs) < 1:
-            raise ValueError(f"AmphibiousEnv: num_envs must be at least 1, got {num_envs}")
-        self.cfg = EnvConfig(**overrides)
-        if self.cfg.traversal not in ("potential", "literal"):
-            raise ValueError(f"AmphibiousEnv: traversal must be 'potential' or 'literal', got {self.cfg.traversal!r}")
-        self.map = env_id if isinstance(env_id, Map) else make_map(env_id)
-        self.num_envs, self.max_steps = int(num_envs), self.cfg.max_steps
-        g = self.cfg.goal_scale
-        if g < 0:
-            raise ValueError(f"AmphibiousEnv: goal_scale must be positive (or 0 for the map size), got {g}")
-        self.obs_scale = np.concatenate([                     # fixed scaling, no running statistics
-            self.map.size, [self.cfg.v_air] * 3, [g] * 3 if g else self.map.size,
-            [g or np.linalg.norm(self.map.size)], [self.cfg.lidar_range] * 11])
-        if not self.cfg.goal_local >= 0:
-            raise ValueError(f"AmphibiousEnv: goal_local must be a distance >= 0 m (0: off), got {self.cfg.goal_local}")
-        self.obs_dim = OBS_DIM + ((3 if self.cfg.goal_local_z else 2) if self.cfg.goal_local else 0)
+        c = self.cfg = EnvConfig(**options)
+        for name, (test, rule) in RULES.items():
+            value = num_envs if name == "num_envs" else getattr(c, name)
+            if not test(value):
+                raise ValueError(f"AmphibiousEnv: {name} must be {rule}, got {value!r}")
+        self.task, self.map = task, env_id if isinstance(env_id, Map) else make_map(env_id)
+        self.num_envs, self.max_steps, self.obs_dim = int(num_envs), c.max_steps, OBS_DIM + (2 if c.goal_local else 0)
+        size, diagonal = self.map.size, np.linalg.norm(self.map.size)   # fixed scaling, no running statistics:
+        self.obs_scale = np.concatenate([size, [c.v_air] * 3, size, [diagonal], [c.lidar_range] * 11])
+        # ... into these ranges (a crash into the map's side may stop a hair, EPS, outside it).
+        hair, v, local = 1e-6, max(c.v_air, c.v_ground), np.ones(self.obs_dim - OBS_DIM)
+        low = np.concatenate([[-hair] * 3, [-v] * 3, -size - hair, [0.0] * 12]) / self.obs_scale
+        high = np.concatenate([size + hair, [v] * 3, size + hair, [diagonal + hair], [c.lidar_range] * 11]) / self.obs_scale
+        self.obs_low, self.obs_high = np.append(low, -local).astype(np.float32), np.append(high, local).astype(np.float32)
+        self.act_low, self.act_high = -np.ones(ACT_DIM, np.float32), np.ones(ACT_DIM, np.float32)
         self.reset(seed)
 
     # -- episode starts ----------------------------------------------------------------
@@ -488,25 +460,23 @@ class AmphibiousEnv:
 
     def _exploring_points(self, n):
         """Exploring starts: free points, at least 1 m from any obstacle and 3 m from the
-        goal, up to explore_range in front of a randomly chosen cross-map wall (on the
-        ground, or a share explore_air of them in the air above the wall's height), or
-        (a share explore_anywhere of them) anywhere on the map, on the ground."""
-        m, pts = self.map, np.empty((n, 3))
-        todo = np.arange(n)
+        goal, up to explore_range in front of a randomly chosen cross-map wall, on the
+        ground or (a share explore_air of them) 0.25-1.5 m above the wall's height; on a
+        map without walls, anywhere on the ground."""
+        m, pts, todo = self.map, np.empty((n, 3)), np.arange(n)
         ring = 1.0 * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 0]])
         for _ in range(200):
             if len(todo) == 0:
                 return pts
             k = len(todo)
             cand = np.column_stack([self.rng.uniform(1, m.size[0] - 1, k), self.rng.uniform(1, m.size[1] - 1, k), np.zeros(k)])
-            front = (self.rng.random(k) >= self.cfg.explore_anywhere) & (len(m.walls) > 0)
+            self.rng.random(k)   # decides nothing: keeps the random stream the recorded runs (results/) were trained with
             w = self.rng.integers(max(1, len(m.walls)), size=k)
             gap = self.rng.uniform(1.0, self.cfg.explore_range, k)
             if len(m.walls):
-                rows = np.flatnonzero(front)
-                cand[rows, m.wall_axis[w[rows]]] = m.wall_near[w[rows]] - m.wall_sign[w[rows]] * gap[rows]
-                air = rows[self.rng.random(len(rows)) < self.cfg.explore_air]
-                cand[air, 2] = m.wall_height[w[air]] + self.rng.uniform(0.25, 1.5, len(air))
+                cand[np.arange(k), m.wall_axis[w]] = m.wall_near[w] - m.wall_sign[w] * gap
+                air = self.rng.random(k) < self.cfg.explore_air
+                cand[air, 2] = m.wall_height[w[air]] + self.rng.uniform(0.25, 1.5, air.sum())
             ok = ~self.map.occupied(cand[:, None] + ring).any(1) & (np.linalg.norm(cand - m.goal, axis=1) > 3.0)
             pts[todo[ok]] = cand[ok]
             todo = todo[~ok]
@@ -523,10 +493,9 @@ class AmphibiousEnv:
         self.pos[idx], self.vel[idx], self.prev_a[idx] = start, 0.0, 0.0
         to_goal = self.goal[idx] - start
         self.heading[idx] = np.arctan2(to_goal[:, 1], to_goal[:, 0])
-        self.freeze[idx] = 0
+        self.freeze[idx], self.sq_change[idx] = 0, 0.0
         self.D[idx] = np.linalg.norm(to_goal, axis=1)
         self.phi[idx] = traversal_potential(self.map, start, self.cfg)
-        self.sq_change[idx] = 0.0
         for key in TOTALS:
             self.totals[key][idx] = 0.0
 
@@ -538,42 +507,27 @@ class AmphibiousEnv:
         n = self.num_envs
         self.pos, self.vel, self.prev_a, self.goal = (np.zeros((n, 3)) for _ in range(4))
         self.heading, self.D, self.phi, self.sq_change = (np.zeros(n) for _ in range(4))
-        self.freeze = np.zeros(n, int)
-        self.totals = {key: np.zeros(n) for key in TOTALS}
+        self.freeze, self.totals = np.zeros(n, int), {key: np.zeros(n) for key in TOTALS}
         self._reset_envs(np.arange(n))
         return self._observe(), self._info(np.zeros(n, bool))
-
-    def set_map(self, m):
-        """Swap in a map of the same size, e.g. the same map with other wall heights (the
-        wall-height curriculum of ippo.py). Episodes in progress carry on; their traversal
-        potential is re-read on the new walls, so the swap itself pays no reward. A robot
-        flying just above a wall that rises around it crashes on its next step, and the
-        observation already handed out keeps the old LiDAR reading for that step."""
-        if not isinstance(m, Map) or not np.array_equal(m.size, self.map.size) or len(m.walls) != len(self.map.walls):
-            raise ValueError("AmphibiousEnv.set_map: needs a Map of the same size and number of cross-map walls")
-        self.map = m
-        self.phi = traversal_potential(m, self.pos, self.cfg)
 
     # -- sensing (§4.1.1) --------------------------------------------------------------
     def lidar(self, pos, heading):
         """The 11 ray distances from each position, in the heading frame."""
         ang = heading[:, None] + LIDAR_ANGLES[:, 0]
-        dirs = np.empty(ang.shape + (3,))
-        dirs[..., 0] = LIDAR_COS_EL * np.cos(ang)
-        dirs[..., 1] = LIDAR_COS_EL * np.sin(ang)
-        dirs[..., 2] = LIDAR_SIN_EL
+        dirs = np.stack([LIDAR_COS_EL * np.cos(ang), LIDAR_COS_EL * np.sin(ang), np.broadcast_to(LIDAR_SIN_EL, ang.shape)], -1)
         return self.map.raycast(pos[:, None, :], dirs, self.cfg.lidar_range)
 
     def _observe(self, pos=None, vel=None, goal=None, heading=None):
         """The 21 scaled numbers of §4.1.1 for the given states (default: the current), and
-        with goal_local the 3 (or x and y only: 2) clipped goal-offset numbers after them."""
+        with goal_local the 2 clipped numbers of the goal's x, y offset after them."""
         if pos is None:
             pos, vel, goal, heading = self.pos, self.vel, self.goal, self.heading
         delta = goal - pos                                     # Eq. 8
         D = np.sqrt((delta * delta).sum(1, keepdims=True))     # Eq. 9
         obs = np.hstack([pos, vel, delta, D, self.lidar(pos, heading)]) / self.obs_scale
-        if self.cfg.goal_local:   # not the paper's: the last metres to the goal, resolved (study section 10)
-            obs = np.hstack([obs, np.clip(delta[:, :self.obs_dim - OBS_DIM] / self.cfg.goal_local, -1.0, 1.0)])
+        if self.cfg.goal_local:   # not the paper's: the last metres to the goal, resolved
+            obs = np.hstack([obs, np.clip(delta[:, :2] / self.cfg.goal_local, -1.0, 1.0)])
         return obs.astype(np.float32)
 
     # -- dynamics and reward (§2, §4.1.3) ----------------------------------------------
@@ -588,12 +542,10 @@ class AmphibiousEnv:
         a = clip_actions(a)
         p0 = self.pos
         flying0 = p0[:, 2] > c.flight_z
-        moving = self.freeze == 0                              # §2.1: frozen while folding
-        speed = np.where(flying0, c.v_air, c.v_ground) * moving
+        speed = np.where(flying0, c.v_air, c.v_ground) * (self.freeze == 0)   # §2.1: frozen while folding
         p1 = p0 + a * speed[:, None] * c.dt                    # v = a * v_max(mode)
         p1[:, 2] = np.maximum(p1[:, 2], 0.0)                   # the floor clamps z >= 0
-        seg = p1 - p0
-        length = np.linalg.norm(seg, axis=1)
+        seg, length = p1 - p0, np.linalg.norm(p1 - p0, axis=1)
         # Swept collision check: the first hit on the segment travelled this step.
         go = length > 1e-12
         dirs = np.where(go[:, None], seg, [1.0, 0.0, 0.0])
@@ -603,54 +555,90 @@ class AmphibiousEnv:
             p1[collided] = p0[collided] + dirs[collided] / length[collided, None] * hit[collided, None]
             length = np.where(collided, hit, length)
         energy, _, flight_seg = segment_energy(p0, p1, c.c_ground, c.c_air, c.flight_z)  # Eq. 1
-        flying1 = p1[:, 2] > c.flight_z
-        switched = flying1 != flying0
+        switched = (p1[:, 2] > c.flight_z) != flying0
         self.freeze = np.where(switched, int(round(c.freeze_s / c.dt)), np.maximum(self.freeze - 1, 0))
-        horiz = np.hypot(seg[:, 0], seg[:, 1]) > 1e-9
+        horiz = np.hypot(seg[:, 0], seg[:, 1]) > 1e-9           # a vertical step keeps the heading
         self.heading = np.where(horiz, np.arctan2(seg[:, 1], seg[:, 0]), self.heading)
         self.pos, self.vel = p1, (p1 - p0) / c.dt
         D = np.linalg.norm(self.goal - p1, axis=1)
         success = ~collided & (D <= c.goal_radius)
-        r_over, self.phi, near_wall = r_traversal(m, p1, self.phi, c)
-        smooth = r_smooth(a, self.prev_a, c.xi)
-        alt = r_altitude(p1[:, 2], c.lam_alt, c.delta) * np.where(near_wall, c.alt_near_wall, 1.0)
-        reward = (r_distance(self.D, D, c.eta) + alt
-                  + r_collision(collided, c.mu) + r_time(n, c.k_time)
-                  + smooth + r_over + r_terminal(success, c.r_goal))  # Eq. 17
+        r, self.phi, _ = reward(c, m, p1, self.D, D, collided, success, a, self.prev_a, self.phi)
         self.sq_change += ((a - self.prev_a) ** 2).sum(1)
         self.D, self.prev_a = D, a
-        t = self.totals
-        t["steps"] += 1
-        t["return"] += reward
-        t["path_length"] += length
-        t["flight_length"] += np.where(flight_seg, length, 0.0)
-        t["ground_length"] += np.where(flight_seg, 0.0, length)
-        t["energy_J"] += energy
-        t["mode_switches"] += switched
+        t, flown = self.totals, np.where(flight_seg, length, 0.0)
+        for key, add in zip(TOTALS, (1, r, length, flown, np.where(flight_seg, 0.0, length), energy, switched)):
+            t[key] += add
         t["smoothness"] = self.sq_change / t["steps"]        # mean ||a_t - a_{t-1}||^2
         terminated = success | collided
         truncated = ~terminated & (t["steps"] >= c.max_steps)
         done = terminated | truncated
-        final = dict({k: v.copy() for k, v in t.items()}, success=success, collision=collided,
-                     truncated=truncated, position=p1.copy())
+        final = {k: np.where(done, v, np.nan) for k, v in t.items()}            # NaN: still running
+        final.update(success=success, collision=collided, truncated=truncated, position=np.where(done[:, None], p1, np.nan))
         idx = np.flatnonzero(done)
         if len(idx):      # same-step autoreset: one LiDAR cast for the new and the final states
             last = [v[idx] for v in (self.pos, self.vel, self.goal, self.heading)]
             self._reset_envs(idx)
-            both = self._observe(*(np.concatenate([v, w]) for v, w in
-                                   zip((self.pos, self.vel, self.goal, self.heading), last)))
+            both = self._observe(*(np.concatenate([v, w]) for v, w in zip((self.pos, self.vel, self.goal, self.heading), last)))
             obs, final_obs = both[:n], both[:n].copy()
             final_obs[idx] = both[n:]
         else:
             obs = self._observe()
             final_obs = obs.copy()
-        info = self._info(done)
-        info.update(final=final, final_obs=final_obs)
-        return obs, reward, terminated, truncated, info
+        return obs, r, terminated, truncated, dict(self._info(done), final=final, final_obs=final_obs)
 
     def _info(self, done):
-        return {"done": done, "episode": {k: v.copy() for k, v in self.totals.items()},
-                "position": self.pos.copy()}
+        return {"done": done, "totals": {k: v.copy() for k, v in self.totals.items()}, "position": self.pos.copy()}
+
+
+# --------------------------------------------------------------------------------------
+# Gymnasium (beyond the paper): AmphibiousEnv as a Gymnasium (1.1 or later) vector env, for
+# other learners. Only the adapter imports gymnasium: the rest of env.py runs without it.
+# --------------------------------------------------------------------------------------
+def gymnasium_vector_env(env_id=3, num_envs=16, seed=0, task="learnable", **overrides):
+    """AmphibiousEnv(env_id, num_envs, seed, task, **overrides) as a gymnasium.vector.VectorEnv
+    with Box spaces and same-step autoreset: a step returns a finished env's new first
+    observation, and infos as SyncVectorEnv's in that mode, each key with its "_key" mask:
+    "position" (N, 3); where an episode ended, "final_obs" (an object array, None elsewhere),
+    "final_info" (info["final"], 0 elsewhere) and "episode" = {"r", "l", "t"} (return, length,
+    seconds; also in final_info) as gymnasium.wrappers.vector.RecordEpisodeStatistics writes
+    it. That wrapper is not needed (it refuses the key; before Gymnasium 1.4 it miscounts
+    same-step autoreset)."""
+    import gymnasium as gym
+
+    class AmphibiousVectorEnv(gym.vector.VectorEnv):
+        metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+
+        def __init__(self):
+            self.env = e = AmphibiousEnv(env_id, num_envs, seed, task, **overrides)
+            self.num_envs, self.started = e.num_envs, np.full(e.num_envs, time.perf_counter())
+            self.single_observation_space = gym.spaces.Box(e.obs_low, e.obs_high, dtype=np.float32)
+            self.single_action_space = gym.spaces.Box(e.act_low, e.act_high, dtype=np.float32)
+            self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, e.num_envs)
+            self.action_space = gym.vector.utils.batch_space(self.single_action_space, e.num_envs)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            obs, info = self.env.reset(seed)
+            self.started[:] = time.perf_counter()
+            return obs, {"position": info["position"], "_position": np.ones(self.num_envs, bool)}
+
+        def step(self, actions):
+            obs, r, terminated, truncated, info = self.env.step(actions)
+            done, fin, now = info["done"], info["final"], time.perf_counter()
+            infos = {"position": info["position"], "_position": np.ones(self.num_envs, bool)}
+            if done.any():
+                episode = {"r": np.where(done, fin["return"], 0.0), "l": np.where(done, fin["steps"], 0).astype(int),
+                           "t": np.where(done, np.round(now - self.started, 6), 0.0)}
+                self.started[done] = now
+                final_obs = np.full(self.num_envs, None, dtype=object)
+                for i in np.flatnonzero(done):
+                    final_obs[i] = info["final_obs"][i]
+                final_info = dict({k: np.nan_to_num(v) for k, v in fin.items()}, **{"_" + k: done for k in fin})
+                infos.update(final_obs=final_obs, _final_obs=done, final_info=dict(final_info, episode=episode, _episode=done),
+                             _final_info=done, episode=episode, _episode=done)
+            return obs, r, terminated, truncated, infos
+
+    return AmphibiousVectorEnv()
 
 
 # --------------------------------------------------------------------------------------
@@ -751,33 +739,24 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
 def _bench():
     print("env steps per second, random actions, Env 3 (one core):")
     for n in (1, 16, 256):
-        env = AmphibiousEnv(3, num_envs=n, seed=0)
-        rng = np.random.default_rng(0)
-        acts = rng.uniform(-1, 1, (64, n, 3))
+        env, acts = AmphibiousEnv(3, num_envs=n, seed=0), np.random.default_rng(0).uniform(-1, 1, (64, n, 3))
         steps, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < 3.0:
             env.step(acts[steps % 64])
             steps += 1
-        rate = steps * n / (time.perf_counter() - t0)
-        print(f"  {n:4d} envs: {rate:10,.0f} env-steps/s")
+        print(f"  {n:4d} envs: {steps * n / (time.perf_counter() - t0):10,.0f} env-steps/s")
     for env_id in (1, 2, 3):
-        m = make_map(env_id)
         t0 = time.perf_counter()
-        plan = plan_energy_optimal(m, 0.5)
-        print(f"planner, Env {env_id} at 0.5 m: {time.perf_counter() - t0:.2f} s, "
-              f"{plan['energy_J'] / 1000:.2f} kJ, path {plan['length']:.1f} m "
-              f"(flight {plan['flight_length']:.1f} m)")
+        plan = plan_energy_optimal(make_map(env_id), 0.5)
+        print(f"planner, Env {env_id} at 0.5 m: {time.perf_counter() - t0:.2f} s, {plan['energy_J'] / 1000:.2f} kJ, "
+              f"path {plan['length']:.1f} m (flight {plan['flight_length']:.1f} m)")
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description="The land-air amphibious environment: its benchmark "
                                 "(pictures: python ippo.py map N FILE).")
     p.add_argument("--bench", action="store_true", help="measure env steps/s (1, 16, 256 envs) and planner time")
-    args = p.parse_args(argv)
-    if args.bench:
-        _bench()
-    else:
-        p.print_help()
+    _bench() if p.parse_args(argv).bench else p.print_help()
 
 
 if __name__ == "__main__":

@@ -2,13 +2,15 @@
 (`FAST=1` leaves out the end-to-end runs; `python .ci/mutants.py` checks that the fast
 suite fails on each of a table of one-line bugs).
 
-Part 1 checks env.py (geometry, physics, energy, reward, autoreset, maps, planner); part 2
+Part 1 checks env.py (geometry, physics, energy, reward, autoreset, tasks, the Gymnasium
+adapter, maps, planner); part 2
 ippo.py (a stub env through the real rollout into GAE and DDPG's buffer, the OU draws and
 the OU policy gradient, the clipped loss, the GRU replay, attention, DDPG, seeding, whole
 runs); part 3 the grid, the statistics and the report.
 """
 import copy
 import csv
+import dataclasses
 import hashlib
 import json
 import math
@@ -139,13 +141,13 @@ def drive(e, action, steps):
 def test_ground_and_flight_energy_for_10_m():
     e = AmphibiousEnv(OPEN, num_envs=1)
     *_, (obs, r, term, trunc, info) = drive(e, [1.0, 0, 0], 10)      # 10 m at 1 m/s
-    assert info["episode"]["ground_length"][0] == pytest.approx(10.0)
-    assert info["episode"]["energy_J"][0] == pytest.approx(464.0)
+    assert info["totals"]["ground_length"][0] == pytest.approx(10.0)
+    assert info["totals"]["energy_J"][0] == pytest.approx(464.0)
     air = AmphibiousEnv(Map(start=(5, 25, 3), goal=(45, 25, 0)), num_envs=1)
     *_, (obs, r, term, trunc, info) = drive(air, [1.0, 0, 0], 5)     # 10 m at 2 m/s
     assert info["position"][0].tolist() == pytest.approx([15, 25, 3])
-    assert info["episode"]["flight_length"][0] == pytest.approx(10.0)
-    assert info["episode"]["energy_J"][0] == pytest.approx(2703.0)
+    assert info["totals"]["flight_length"][0] == pytest.approx(10.0)
+    assert info["totals"]["energy_J"][0] == pytest.approx(2703.0)
 
 
 def test_two_metre_flight_step_into_a_thin_wall_collides():
@@ -180,7 +182,7 @@ def test_mode_change_freezes_the_robot_for_two_seconds():
     e = AmphibiousEnv(OPEN, num_envs=1)
     _, _, _, _, info = e.step(np.array([[0, 0, 1.0]]))               # take off: z 0 -> 1 m
     assert info["position"][0, 2] == pytest.approx(1.0)
-    assert info["episode"]["mode_switches"][0] == 1
+    assert info["totals"]["mode_switches"][0] == 1
     for _ in range(2):                                                # 2 s of folding tracks
         _, _, _, _, info = e.step(np.array([[1.0, 0, 0]]))
         assert info["position"][0].tolist() == pytest.approx([5, 25, 1.0])
@@ -207,15 +209,29 @@ def test_actions_are_clipped_into_the_unit_ball_and_nan_is_refused():
 
 # -- the reward, term by term ------------------------------------------------------------
 def test_each_reward_term_against_a_hand_computation():
-    assert env.r_distance(10.0, 9.0, 1.0) == 1.0                     # Eq. 10
-    assert env.r_altitude(np.array([0.1, 2.2]), 5.0, 0.2).tolist() == [0.0, -10.0]  # Eq. 11
-    assert env.r_collision(np.array([True, False]), 100.0).tolist() == [-100.0, 0.0]  # Eq. 12
-    assert env.r_time(2, 0.1).tolist() == [-0.1, -0.1]               # Eq. 13
-    assert env.r_smooth(np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]), 0.1)[0] == pytest.approx(-0.2)
-    assert env.r_terminal(np.array([True]), 800.0)[0] == 800.0        # Eq. 16
-    # Eq. 15 bell at h_obs = 1.5 + 0.5 m: exp(-(z - 2)^2 / 0.5).
+    """env.reward for two robots on a map with a 1.5 m wall at x = 20 (h_obs = 2 m): one at (10, 25, 0.1), 10 m
+    before the wall, that got 1 m closer to the goal and crashed; one at (16, 25, 2.2), 4 m before it (L_obstacle
+    = 1), at the goal, having turned from +y to +x."""
     m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
     cfg = env.EnvConfig()
+    pos, a, a_prev = np.array([[10.0, 25, 0.1], [16.0, 25, 2.2]]), np.array([[0, 1.0, 0], [1.0, 0, 0]]), np.array([[0, 1.0, 0], [0, 1.0, 0]])
+    args = (m, pos, np.array([10.0, 3.0]), np.array([9.0, 0.5]), np.array([True, False]), np.array([False, True]), a, a_prev)
+    bell = math.exp(-0.2 ** 2 / 0.5)                                  # at 2.2 m, 0.2 m above h_obs
+    total, phi, terms = env.reward(cfg, *args, np.array([0.0, 50.0]))
+    assert terms["distance"].tolist() == [1.0, 2.5]                   # Eq. 10
+    assert terms["altitude"] == pytest.approx([0.0, -10.0])           # Eq. 11: 5 x (2.2 - 0.2)
+    assert terms["collision"].tolist() == [-100.0, 0.0]               # Eq. 12
+    assert terms["time"].tolist() == [-0.1, -0.1]                     # Eq. 13
+    assert terms["smooth"] == pytest.approx([0.0, -0.2])              # Eq. 14: 0.1 x |(1, -1, 0)|^2
+    assert terms["traversal"] == pytest.approx([0.0, 50 * bell])      # Eq. 15 as written (the paper task)
+    assert terms["terminal"].tolist() == [0.0, 800.0]                 # Eq. 16
+    assert total.tolist() == [sum(terms[k][i] for k in terms) for i in range(2)]   # Eq. 17, the sum in that order
+    assert phi == pytest.approx([0.0, 50 * bell])
+    potential = env.EnvConfig(traversal="potential", alt_near_wall=0.0)
+    _, _, terms = env.reward(potential, *args, np.array([0.0, 50.0]))
+    assert terms["traversal"] == pytest.approx([0.0, 0.995 * 50 * bell - 50])   # gamma Phi(s') - Phi(s)
+    assert terms["altitude"].tolist() == [0.0, 0.0]                   # suspended while L_obstacle = 1
+    # Eq. 15 bell at h_obs = 1.5 + 0.5 m: exp(-(z - 2)^2 / 0.5).
     pos = np.array([[16.0, 25, 2.0], [16.0, 25, 3.0], [14.0, 25, 2.0], [21.0, 25, 0.0], [20.2, 25, 2.5]])
     crossed, bell, near = env.traversal_bell(m, pos, cfg)
     assert near[:, 0].tolist() == [True, True, False, False, True]
@@ -315,19 +331,19 @@ def test_autoreset_keeps_the_final_observation_and_totals():
     assert info["final"]["steps"].tolist() == [3, 3]
     assert info["final_obs"][0, 0] * 50 == pytest.approx(8.0, abs=1e-5)  # x after 3 m
     np.testing.assert_array_equal(obs, obs0)                          # the new episode's start
-    assert info["episode"]["steps"].tolist() == [0, 0]
+    assert info["totals"]["steps"].tolist() == [0, 0]
 
 
 def test_first_step_after_an_autoreset_pays_what_a_fresh_episode_pays():
     """An episode truncated just after the hop (potential 50, last action a climb or a drive) restarts before the
     wall: its first step then earns exactly what the first step of a fresh env earns, with the traversal
     potential and the previous action (the smoothness term's a_{t-1} = 0) of the new episode, not the old one's."""
-    probe = AmphibiousEnv(WALL, num_envs=1)
+    probe = AmphibiousEnv(WALL, num_envs=1, traversal="potential")
     for k in range(200):
         _, _, _, _, info = probe.step(hop(probe.pos[0], k)[None])
         if info["position"][0, 0] > 20.6:
             break
-    e = AmphibiousEnv(WALL, num_envs=1, max_steps=k + 2)
+    e = AmphibiousEnv(WALL, num_envs=1, max_steps=k + 2, traversal="potential")
     for t in range(k + 2):
         last = hop(e.pos[0], t)
         _, _, _, trunc, info = e.step(last[None])
@@ -336,7 +352,7 @@ def test_first_step_after_an_autoreset_pays_what_a_fresh_episode_pays():
     a = np.array([[0.0, 0.6, 0.0]])                                       # unlike the last action
     assert not np.allclose(a[0], last)
     _, r_after, *_ = e.step(a)
-    _, r_fresh, *_ = AmphibiousEnv(WALL, num_envs=1, max_steps=k + 2).step(a)
+    _, r_fresh, *_ = AmphibiousEnv(WALL, num_envs=1, max_steps=k + 2, traversal="potential").step(a)
     assert r_after[0] == pytest.approx(r_fresh[0], abs=1e-9)
     assert r_fresh[0] == pytest.approx(-0.1 - 0.1 * 0.36 + (40.0 - math.hypot(40.0, 0.6)), abs=1e-9)  # Eq. 13, 14, 10
 
@@ -345,7 +361,7 @@ def test_the_traversal_term_keeps_the_crossing_at_termination():
     """Phi is not zeroed at a terminal state: with gamma = 1 the traversal terms of an episode add up to
     Phi(s_T) - Phi(s_0), so a crash just after the hop keeps the wall's beta = 50 (the return with beta = 50
     minus the one with beta = 0 on the same flight), and a crash into the wall at 1.2 m keeps the bell's
-    50 exp(-(1.2 - 2)^2 / sigma) (sigma = 0.5 m^2, env.py's default)."""
+    50 exp(-(1.2 - 2)^2 / sigma) (sigma = 0.5 m^2, the paper's)."""
     m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5], [23, 0, 0, 24, 50, 3]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
 
     def crash_after(p, t):   # hop at h_obs = 2 m and fly on into the box at x = 23
@@ -359,7 +375,7 @@ def test_the_traversal_term_keeps_the_crossing_at_termination():
         return np.array([0, 0, climb_to(p, 1.2)]) if p[2] < 1.2 else np.array([1.0, 0, 0])
 
     def episode(policy, beta):
-        e = AmphibiousEnv(m, num_envs=1, gamma=1.0, beta=beta)
+        e = AmphibiousEnv(m, num_envs=1, gamma=1.0, beta=beta, traversal="potential")
         for t in range(300):
             _, _, _, _, info = e.step(policy(e.pos[0], t)[None])
             if info["done"][0]:
@@ -375,17 +391,19 @@ def test_the_traversal_term_keeps_the_crossing_at_termination():
 def test_episode_totals_add_up_the_steps():
     e = AmphibiousEnv(3, num_envs=4, seed=3)
     rng = np.random.default_rng(0)
-    ret, finished = np.zeros(4), 0
+    ret, finished = np.zeros(4), []
     for _ in range(40):
         _, r, _, _, info = e.step(rng.uniform(-0.3, 1, (4, 3)))
         ret += r
         done = info["done"]
         np.testing.assert_allclose(info["final"]["return"][done], ret[done])
-        finished += done.sum()
+        assert np.isnan(info["final"]["return"][~done]).all() and np.isnan(info["final"]["position"][~done]).all()
+        assert not (info["final"]["success"] | info["final"]["collision"] | info["final"]["truncated"])[~done].any()
+        finished += [{k: v[i] for k, v in info["final"].items()} for i in np.flatnonzero(done)]
         ret[done] = 0.0
-        np.testing.assert_allclose(info["episode"]["return"], ret)
-    assert finished > 0
-    ep = info["final"]
+        np.testing.assert_allclose(info["totals"]["return"], ret)
+    assert finished
+    ep = {k: np.array([f[k] for f in finished]) for k in finished[0]}
     np.testing.assert_allclose(ep["path_length"], ep["flight_length"] + ep["ground_length"])
     np.testing.assert_allclose(ep["energy_J"], 46.4 * ep["ground_length"] + 270.3 * ep["flight_length"])
 
@@ -425,9 +443,8 @@ def test_jittered_and_exploring_starts_are_free_and_where_they_should_be():
                      & (((m.wall_near[None] - air.pos[:, m.wall_axis]) * m.wall_sign) <= 10.0), 1)
     above = air.pos[:, 2] - m.wall_height[wall]
     assert above.min() >= 0.25 and above.max() <= 1.5 and not m.occupied(air.pos).any()
-    anywhere = AmphibiousEnv(m, num_envs=400, seed=3, explore_starts=1.0, explore_anywhere=1.0)
-    assert anywhere.pos[:, 0].min() < 10 and anywhere.pos[:, 0].max() > 40     # the whole map
-    assert (anywhere.pos[:, 2] == 0).all() and not m.occupied(anywhere.pos).any()
+    anywhere = AmphibiousEnv(OPEN, num_envs=400, seed=3, explore_starts=1.0)   # a map without walls: anywhere
+    assert anywhere.pos[:, 0].min() < 10 and anywhere.pos[:, 0].max() > 40 and (anywhere.pos[:, 2] == 0).all()
 
 
 def test_bad_arguments_raise_clear_errors():
@@ -435,12 +452,125 @@ def test_bad_arguments_raise_clear_errors():
         make_map(4)
     with pytest.raises(ValueError, match="unknown option"):
         AmphibiousEnv(1, num_envs=1, etaa=2.0)
-    with pytest.raises(ValueError, match="num_envs"):
+    with pytest.raises(ValueError, match="num_envs must be at least 1, got 0"):
         AmphibiousEnv(1, num_envs=0)
+    for option, message in ((dict(traversal="both"), "traversal must be 'literal' or 'potential', got 'both'"),
+                            (dict(goal_local=-1), "goal_local must be a distance >= 0 m"),
+                            (dict(explore_starts=1.5), r"explore_starts must be a share in \[0, 1\], got 1.5"),
+                            (dict(task="learnable", start_jitter=-1), "start_jitter must be a radius >= 0 m")):
+        with pytest.raises(ValueError, match=message):
+            AmphibiousEnv(1, num_envs=1, **option)
     with pytest.raises(ValueError, match=r"each cross-map wall height must lie in \(0, 20\) m, got \[-1\]"):
         make_map(1, wall_heights=(-1,))
     with pytest.raises(ValueError, match="the map seed must be an integer >= 0, got -9000"):
         make_map(1, seed=-9000)
+
+
+# -- tasks, the observation's range and the Gymnasium adapter -------------------------------
+LEARNABLE = dict(traversal="potential", sigma_over=2.0, alt_near_wall=0.0, goal_local=5.0, explore_starts=0.75,
+                 explore_air=0.5, start_jitter=1.5, goal_jitter=1.5)
+
+
+def test_the_paper_task_is_envconfigs_defaults_and_the_learnable_task_holds_the_kits_deviations():
+    assert AmphibiousEnv(3, num_envs=1).cfg == env.EnvConfig() and env.EnvConfig().traversal == "literal"
+    e = AmphibiousEnv(3, num_envs=1, task="learnable")
+    assert {k: getattr(e.cfg, k) for k in LEARNABLE} == LEARNABLE and e.obs_dim == 23
+    assert all(getattr(e.cfg, f.name) == f.default for f in dataclasses.fields(env.EnvConfig) if f.name not in LEARNABLE)
+    o = AmphibiousEnv(3, num_envs=1, task="learnable", sigma_over=0.5, goal_local=0.0)   # overrides win
+    assert (o.cfg.sigma_over, o.cfg.goal_local, o.obs_dim, o.cfg.traversal) == (0.5, 0.0, 21, "potential")
+    with pytest.raises(ValueError, match=r"unknown task 'learn' \(choose 'paper' or 'learnable'\)"):
+        AmphibiousEnv(3, task="learn")
+
+
+def test_goal_local_appends_the_clipped_x_y_goal_offset_and_keeps_the_paper_state():
+    """goal_local 5 (the learnable task's) adds (dx, dy) / 5 m, clipped to [-1, 1], after the 21 numbers of the
+    paper's state, which stay as they were."""
+    base, local = AmphibiousEnv(env_id=3, num_envs=1, seed=0), AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5)
+    assert (base.obs_dim, local.obs_dim) == (21, 23)
+    local.pos[0] = local.goal[0] + [-2.0, 8.0, 1.5]           # the goal 2 m ahead in x, 8 m back in y, 1.5 m below
+    o = local._observe()[0]
+    np.testing.assert_allclose(o[21:], [0.4, -1.0], rtol=1e-6)
+    base.pos[0] = local.pos[0]
+    np.testing.assert_array_equal(o[:21], base._observe()[0])
+
+
+def test_the_observation_bounds_hold_at_the_map_edges():
+    """pos / (50, 50, 20) in [0, 1], vel / 2 m/s and the goal offset / map size in [-1, 1], D / diagonal and LiDAR /
+    10 m in [0, 1], the goal-local pair in [-1, 1]; a crash into the map's side stops a hair outside it (x = -1e-10)."""
+    e = AmphibiousEnv(Map(start=(0.5, 25, 0), goal=(45, 25, 0)), num_envs=1, task="learnable", explore_starts=0.0, start_jitter=0.0)
+    assert e.obs_low.shape == e.obs_high.shape == (23,) and e.obs_low.dtype == np.float32
+    np.testing.assert_allclose(e.obs_high[:10], [1, 1, 1, 1, 1, 1, 1, 1, 1, 1], atol=1e-7)
+    np.testing.assert_allclose(e.obs_low[:10], [0, 0, 0, -1, -1, -1, -1, -1, -1, 0], atol=1e-7)
+    np.testing.assert_allclose([e.obs_low[10:21], e.obs_high[10:21]], [np.zeros(11), np.ones(11)], atol=1e-7)
+    assert e.obs_low[21:].tolist() == [-1, -1] and e.obs_high[21:].tolist() == [1, 1]
+    assert e.act_low.tolist() == [-1, -1, -1] and e.act_high.tolist() == [1, 1, 1]
+    _, _, term, _, info = e.step(np.array([[-1.0, 0, 0]]))
+    last = info["final_obs"][0]
+    assert term[0] and last[0] < 0 and (e.obs_low <= last).all() and (last <= e.obs_high).all()
+
+
+def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_autoreset():
+    """The loop of CleanRL's PPO on the adapter (the learnable task, 4 envs, a 30-step limit so that both episode
+    ends occur), against the same AmphibiousEnv stepped alongside with the same actions."""
+    import gymnasium as gym
+    envs = env.gymnasium_vector_env(1, num_envs=4, seed=0, max_steps=30)
+    twin = AmphibiousEnv(1, num_envs=4, seed=0, task="learnable", max_steps=30)
+    assert isinstance(envs, gym.vector.VectorEnv) and envs.num_envs == 4
+    assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    assert isinstance(envs.single_observation_space, gym.spaces.Box) and envs.single_observation_space.shape == (23,)
+    assert envs.observation_space.shape == (4, 23) and envs.action_space.shape == (4, 3)
+    assert (envs.single_action_space.low.tolist(), envs.single_action_space.high.tolist()) == ([-1] * 3, [1] * 3)
+    next_obs, infos = envs.reset(seed=3)
+    obs, _ = twin.reset(seed=3)
+    np.testing.assert_array_equal(next_obs, obs)
+    assert infos["_position"].all() and infos["position"].shape == (4, 3)
+    envs.action_space.seed(3)
+    ret, length, ends = np.zeros(4), np.zeros(4, int), {"terminated": 0, "truncated": 0}
+    for step in range(300):
+        assert envs.observation_space.contains(next_obs)
+        action = envs.action_space.sample()
+        next_obs, reward, terminations, truncations, infos = envs.step(action)
+        obs, r, term, trunc, info = twin.step(action)
+        np.testing.assert_array_equal(next_obs, obs)                  # a finished env's next obs: its reset's
+        np.testing.assert_array_equal(reward, r)
+        assert terminations.tolist() == term.tolist() and truncations.tolist() == trunc.tolist()
+        ret, length = ret + reward, length + 1
+        done = terminations | truncations
+        ends["terminated"] += terminations.sum()
+        ends["truncated"] += truncations.sum()
+        if not done.any():
+            assert not {"final_obs", "final_info", "episode"} & set(infos)
+            continue
+        for key in ("_final_obs", "_final_info", "_episode"):          # True exactly for the finished envs
+            assert infos[key].tolist() == done.tolist()
+        for i in range(4):
+            if done[i]:
+                np.testing.assert_array_equal(infos["final_obs"][i], info["final_obs"][i])
+                assert envs.single_observation_space.contains(infos["final_obs"][i])
+                assert not np.array_equal(infos["final_obs"][i], next_obs[i])
+            else:
+                assert infos["final_obs"][i] is None
+        episode = infos["episode"]
+        assert episode["r"][done].tolist() == ret[done].tolist() and (episode["r"][~done] == 0).all()
+        assert episode["l"][done].tolist() == length[done].tolist() and episode["l"].dtype.kind == "i"
+        assert (episode["t"][done] >= 0).all() and (episode["t"][~done] == 0).all()
+        fin = infos["final_info"]                                      # CleanRL's read of the same numbers
+        assert fin["_episode"].tolist() == done.tolist() and fin["episode"]["r"].tolist() == episode["r"].tolist()
+        assert fin["success"].tolist() == info["final"]["success"].tolist() and fin["_success"].tolist() == done.tolist()
+        np.testing.assert_array_equal(fin["steps"][done], info["final"]["steps"][done])
+        ret[done], length[done] = 0.0, 0
+    assert ends["terminated"] > 4 and ends["truncated"] > 4
+    envs.close()
+
+
+def test_env_py_runs_without_gymnasium():
+    code = ("import sys; sys.modules['gymnasium'] = None\n"
+            "import numpy as np, env\n"
+            "e = env.AmphibiousEnv(1, num_envs=2, seed=0, task='learnable')\n"
+            "obs, r, *_ = e.step(np.zeros((2, 3)))\n"
+            "try:\n    env.gymnasium_vector_env(1)\nexcept ImportError:\n    print('no gymnasium', obs.shape, r.shape)\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "no gymnasium (2, 23) (2,)"
 
 
 # -- the paper maps ------------------------------------------------------------------------
@@ -1186,80 +1316,10 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
     assert again["summary"] == pytest.approx(unseen[1]["summary"])
 
 
-def test_wall_curriculum_raises_the_training_walls_in_stages_and_evaluates_on_full_walls():
-    cfg = ippo.Config(env=3, wall_curriculum=1000, curriculum_start=1.0)   # Env 3: walls 1.5 and 2.0 m
-    walls = ippo.WallCurriculum(cfg, AmphibiousEnv(env_id=3, num_envs=2, seed=0))
-    assert walls.heights(0) == (1.0, 1.0)
-    assert walls.heights(500) == (1.2, 1.5)            # 1.25 and 1.5, staged down to 0.1 m
-    assert walls.heights(999) == (1.4, 1.9)
-    assert walls.heights(1000) == walls.heights(10 ** 6) == (1.5, 2.0)
-    low = ippo.WallCurriculum(ippo.replace(cfg, curriculum_start=1.5), AmphibiousEnv(env_id=1, num_envs=1))
-    assert low.heights(0) == low.heights(1000) == (1.0,)   # Env 1's 1.0 m wall is below the start: it stays
-    with pytest.raises(SystemExit, match="set_map"):   # an env factory whose envs cannot swap maps
-        ippo.WallCurriculum(cfg, object())
-    swaps = {False: [], True: []}                      # wall heights at every swap, training and evaluation
-
-    class Recording(AmphibiousEnv):
-        def set_map(self, m):
-            super().set_map(m)
-            swaps[self.evaluation].append(tuple(m.wall_height))
-
-    def env_fn(n, seed, evaluation):
-        e = Recording(env_id=make_map(3), num_envs=n, seed=seed, **({} if evaluation else dict(explore_starts=0.5)))
-        e.evaluation = evaluation
-        return e
-
-    cfg = ippo.replace(cfg, steps=4096, rollout=32, eval_episodes=2, progress=False)   # 8 updates, 512 steps each
-    r = ippo.train(cfg, env_fn=env_fn)
-    assert swaps[False] == [(1.0, 1.0), (1.2, 1.5), (1.5, 2.0)]   # at 0 and 512 env steps, then full from 1,024 on
-    assert swaps[True] == [] and r["meta"]["env_steps"] == 4096   # the evaluation's walls were never touched
-    with pytest.raises(SystemExit, match="within the budget"):
-        ippo.check_config(ippo.replace(cfg, wall_curriculum=5000))
-
-
-def test_swapping_the_map_rereads_the_traversal_potential():
-    e = AmphibiousEnv(env_id=1, num_envs=3, seed=0)
-    e.pos[:] = [[22.0, 25.0, 1.5]] * 3                    # 2.9 m before Env 1's 1.0 m wall, at h_obs = 1.5 m
-    e.phi[:] = env.traversal_potential(e.map, e.pos, e.cfg)
-    assert e.phi == pytest.approx([50.0] * 3)             # beta at the top of the bell
-    low = e.map.with_wall_heights([0.5])
-    e.set_map(low)
-    assert e.map.wall_height.tolist() == [0.5]
-    assert e.phi == pytest.approx([50 * math.exp(-0.5 ** 2 / 0.5)] * 3)   # 30.3: h_obs is now 1.0 m
-    np.testing.assert_array_equal(low.boxes[1:], make_map(1).boxes[1:])   # only the wall changed
-    np.testing.assert_array_equal(low.cylinders, make_map(1).cylinders)
-    np.testing.assert_array_equal(make_map(1, wall_heights=(0.5,)).boxes, low.boxes)
-    with pytest.raises(ValueError, match="same size and number of cross-map walls"):
-        e.set_map(make_map(2))
-    with pytest.raises(ValueError, match="positive wall heights"):
-        e.map.with_wall_heights([1.0, 2.0])
-
-
-def test_goal_scale_changes_only_the_goal_offset_and_distance_scaling():
-    base, scaled = AmphibiousEnv(env_id=3, num_envs=1, seed=0), AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_scale=10)
-    o, g = base._observe()[0], scaled._observe()[0]
-    np.testing.assert_allclose(g[6:10], [4.0, 4.0, 0.0, 40 * math.sqrt(2) / 10], rtol=1e-6)   # (40, 40, 0) m from (5, 5) to (45, 45)
-    np.testing.assert_allclose(o[6:10], [0.8, 0.8, 0.0, 40 * math.sqrt(2) / np.linalg.norm([50, 50, 20])], rtol=1e-6)
-    np.testing.assert_array_equal(np.delete(g, range(6, 10)), np.delete(o, range(6, 10)))   # the rest as before
-    with pytest.raises(ValueError, match="goal_scale"):
-        AmphibiousEnv(env_id=3, goal_scale=-1)
-
-
 def test_goal_local_appends_the_clipped_goal_offset_and_keeps_the_paper_state():
-    """Study section 10: goal_local 5 adds (dx, dy, dz) / 5 m, clipped to [-1, 1], after the 21 numbers of the
-    paper's state, which stay as they were; attention gets a 15th token. Section 11: the trainer's default observes
-    x and y only."""
-    base, local = AmphibiousEnv(env_id=3, num_envs=1, seed=0), AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5)
-    assert (base.obs_dim, local.obs_dim) == (21, 24)
-    local.pos[0] = local.goal[0] + [-2.0, 8.0, 1.5]           # the goal 2 m ahead in x, 8 m back in y, 1.5 m below
-    o = local._observe()[0]
-    np.testing.assert_allclose(o[21:], [0.4, -1.0, -0.3], rtol=1e-6)
-    base.pos[0] = local.pos[0]
-    np.testing.assert_array_equal(o[:21], base._observe()[0])
-    xy = AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5, goal_local_z=False)   # x and y only
-    xy.pos[0] = local.pos[0]
-    assert xy.obs_dim == 23 and ippo.token_groups(23, "groups")[-1] == [21, 22]
-    np.testing.assert_array_equal(xy._observe()[0], o[:23])
+    """Study section 10: the goal offset clipped to +-5 m after the 21 numbers of the paper's state (part 1 checks
+    env.py's side); attention gets a 15th token. Section 11: the trainer's default observes x and y only."""
+    assert ippo.token_groups(23, "groups")[-1] == [21, 22]
     groups = ippo.token_groups(24, "groups")
     assert len(groups) == 15 and groups[-1] == [21, 22, 23] and len(ippo.token_groups(21, "groups")) == 14
     # the trainer observes x and y by default (env.py keeps the paper's 21); 0 switches it off
@@ -1270,8 +1330,6 @@ def test_goal_local_appends_the_clipped_goal_offset_and_keeps_the_paper_state():
     assert study.goal_local_z is False and ippo.make_env(study, 2, 0).obs_dim == 23
     older = ippo.recorded_config({"goal_local": 5.0})   # section 10's runs: the z part
     assert older.goal_local_z is True and ippo.make_env(older, 2, 0).obs_dim == 24
-    with pytest.raises(ValueError, match="goal_local"):
-        AmphibiousEnv(env_id=3, goal_local=-1)
 
 
 def test_the_trainer_widens_the_traversal_bell_and_the_paper_width_is_one_flag_away():
