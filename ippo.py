@@ -375,9 +375,9 @@ class Actor(nn.Module):
 def token_groups(obs_dim, kind):
     """Which observation entries form each attention token. "groups" for env.py's 21-number
     state: position (x, y, z), velocity, goal (dx, dy, dz, D), then each LiDAR ray alone:
-    14 tokens (with --goal-local a 15th, its 3 numbers, or 2 without z). "scalars" (and any
-    other obs_dim): one token per number."""
-    if kind == "groups" and obs_dim in (21, 23, 24):
+    14 tokens; with the learnable task's goal-local offset a 15th, its 2 numbers. "scalars"
+    (and any other obs_dim): one token per number."""
+    if kind == "groups" and obs_dim in (21, 23):
         groups = [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + i] for i in range(11)]
         if obs_dim > 21:
             groups.append(list(range(21, obs_dim)))   # the clipped goal offset
@@ -1286,6 +1286,8 @@ def build_parser():
 
 
 def main(argv=None):
+    global PROG
+    PROG = "ippo.py"
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.cmd is None:
