@@ -3,15 +3,12 @@ Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026), in numpy.
 
 Read in the paper's order: the world and the robot (§2, Table 1), the map geometry
 (occupancy, exact ray casting), the map generator (§5.1), the Markov decision process
-(§4.1, the reward of Eq. 10-17 in one function), a Gymnasium adapter, the energy-optimal
-planner (the lower bound no learned policy can beat), and the command line:
-
-    python env.py --bench            # env steps per second and planner time
-
-The default task, "paper", is the paper's world with every constant at the paper's value
-(EnvConfig's defaults). The task "learnable" (TASKS), the trainer's default, holds the
-kit's measured deviations, with which PPO learns the maps within the kit's budget.
-(The pictures of maps and paths are drawn by ippo.py, with the paper's figures.)
+(§4.1, the reward of Eq. 10-17 in one function), the energy-optimal planner (the lower
+bound no learned policy can beat), and `python env.py --bench` (steps/s, planner time).
+The default task, "paper", is the paper's world, every constant at the paper's value;
+"learnable" (TASKS), the trainer's default, holds the kit's measured deviations, with
+which PPO learns the maps within the kit's budget. Pictures: experiments.py; Gymnasium's
+vector-env API: gymnasium_env.py.
 """
 import argparse
 import math
@@ -73,8 +70,7 @@ class EnvConfig:
     explore_air: float = 0.0     # ... or, for this share of them, in the air 0.25-1.5 m above the wall
 
 
-# The named tasks: EnvConfig overrides. "paper" is EnvConfig as it stands; "learnable" is
-# the paper's world with the kit's measured deviations, with which PPO learns the maps.
+# The named tasks, as EnvConfig overrides: "paper" is EnvConfig as it stands; "learnable" the kit's deviations.
 TASKS = {"paper": {}, "learnable": dict(
     traversal="potential",                   # Eq. 15 potential-based: hovering at h_obs earns nothing
     sigma_over=2.0,                          # a wider Eq. 15 bell: the first metres of a climb pay
@@ -218,11 +214,10 @@ class Map:
 
     def raycast(self, origins, directions, max_range):
         """Distance along each ray to the first obstacle, side boundary or ceiling, at most
-        max_range. A ray that reaches the floor first ends free and reads max_range; a ray
-        starting inside an obstacle or outside the map reads 0. origins (..., 3) and
-        directions (..., 3) broadcast against each other (origins (N, 1, 3) with
-        directions (N, 11, 3) casts 11 rays from each of N points); max_range is a number
-        or an array that broadcasts to the rays."""
+        max_range (a number, or an array broadcasting to the rays); a ray reaching the floor
+        first reads max_range, one starting inside an obstacle or outside the map 0. origins
+        and directions (..., 3) broadcast: origins (N, 1, 3), directions (N, 11, 3) cast 11
+        rays from each of N points."""
         o, d = np.asarray(origins, float), np.asarray(directions, float)
         shape = np.broadcast_shapes(o.shape, d.shape)[:-1]
         # Rays sharing an origin (a length-1 axis of origins) are kept together: (M, R).
@@ -256,11 +251,8 @@ class Map:
         t = np.where(t_floor < t_hit, np.inf, t_hit).reshape(shape)
         return np.where(np.isinf(t), max_range, np.minimum(t, max_range))
 
-    def footprint_density(self, resolution=0.1):
-        """Share of the floor area under obstacles (Table 1's density), on a raster."""
-        return self._footprint(resolution).mean()
-
-    def _footprint(self, resolution):
+    def footprint(self, resolution=0.1):
+        """The floor's raster cells under an obstacle (their mean: Table 1's density)."""
         xs = np.arange(resolution / 2, self.size[0], resolution)
         ys = np.arange(resolution / 2, self.size[1], resolution)
         fp = np.zeros((len(xs), len(ys)), bool)
@@ -334,7 +326,7 @@ def make_map(env_id, seed=None, wall_heights=None):
         boxes.append([x, 0, 0, x + WALL_THICKNESS, Y, h])
     walls, cylinders = list(range(len(boxes))), []
     m = Map(boxes, cylinders, walls, name=f"env{env_id}")
-    fp = m._footprint(0.1)
+    fp = m.footprint()
     centres = rng.uniform(8.0, 42.0, (spec["clusters"], 2))
     points = np.array([START[:2], GOAL[:2]])
     while fp.mean() < spec["density"]:
@@ -349,7 +341,7 @@ def make_map(env_id, seed=None, wall_heights=None):
                 or np.hypot(gap[..., 0], gap[..., 1]).min() < CLEAR_ZONE):
             continue
         boxes, cylinders = boxes + b, cylinders + c
-        fp |= part._footprint(0.1)
+        fp |= part.footprint()
     return Map(boxes, cylinders, walls, name=f"env{env_id}" + ("" if seed is None else f"-seed{seed}"))
 
 
@@ -378,9 +370,9 @@ def reward(cfg, m, pos, D_prev, D, collided, success, a, a_prev, phi_prev):
     """The reward (Eq. 17) of N robots now at pos (N, 3), D_prev and D from the goal before
     and after the step, a and a_prev this and the last step's clipped actions; also Phi(s')
     and the terms by name. Eq. 15 "literal" pays beta * L_obstacle * bell every step, as the
-    paper writes it (hovering at h_obs farms it); "potential" pays gamma Phi(s') - Phi(s)
-    (Ng et al. 1999), beta once per wall. Phi is not zeroed at a terminal state, so a crash
-    just after a crossing keeps beta (not Ng et al.'s invariance, which needs Phi = 0 there)."""
+    paper writes it (hovering at h_obs farms it); "potential" gamma Phi(s') - Phi(s) (Ng et
+    al. 1999), beta once per wall. Phi is not zeroed at a terminal state: a crash just after
+    a crossing keeps beta (Ng et al.'s invariance would need Phi = 0 there)."""
     crossed, bell, near = traversal_bell(m, pos, cfg)
     phi = cfg.beta * (crossed + bell).sum(-1)                                       # Phi(s')
     r_distance = cfg.eta * (D_prev - D)                                             # Eq. 10
@@ -500,8 +492,7 @@ class AmphibiousEnv:
             self.totals[key][idx] = 0.0
 
     def reset(self, seed=None):
-        """Start every env's episode. A seed re-seeds the env's one random generator;
-        without one the generator carries on (as in Gymnasium)."""
+        """Start every env's episode; a seed re-seeds the env's generator, else it carries on."""
         if seed is not None or not hasattr(self, "rng"):
             self.rng = np.random.default_rng(seed)
         n = self.num_envs
@@ -591,59 +582,8 @@ class AmphibiousEnv:
 
 
 # --------------------------------------------------------------------------------------
-# Gymnasium (beyond the paper): AmphibiousEnv as a Gymnasium (1.1 or later) vector env, for
-# other learners. Only the adapter imports gymnasium: the rest of env.py runs without it.
-# --------------------------------------------------------------------------------------
-def gymnasium_vector_env(env_id=3, num_envs=16, seed=0, task="learnable", **overrides):
-    """AmphibiousEnv(env_id, num_envs, seed, task, **overrides) as a gymnasium.vector.VectorEnv
-    with Box spaces and same-step autoreset: a step returns a finished env's new first
-    observation, and infos as SyncVectorEnv's in that mode, each key with its "_key" mask:
-    "position" (N, 3); where an episode ended, "final_obs" (an object array, None elsewhere),
-    "final_info" (info["final"], 0 elsewhere) and "episode" = {"r", "l", "t"} (return, length,
-    seconds; also in final_info) as gymnasium.wrappers.vector.RecordEpisodeStatistics writes
-    it. That wrapper is not needed (it refuses the key; before Gymnasium 1.4 it miscounts
-    same-step autoreset)."""
-    import gymnasium as gym
-
-    class AmphibiousVectorEnv(gym.vector.VectorEnv):
-        metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
-
-        def __init__(self):
-            self.env = e = AmphibiousEnv(env_id, num_envs, seed, task, **overrides)
-            self.num_envs, self.started = e.num_envs, np.full(e.num_envs, time.perf_counter())
-            self.single_observation_space = gym.spaces.Box(e.obs_low, e.obs_high, dtype=np.float32)
-            self.single_action_space = gym.spaces.Box(e.act_low, e.act_high, dtype=np.float32)
-            self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, e.num_envs)
-            self.action_space = gym.vector.utils.batch_space(self.single_action_space, e.num_envs)
-
-        def reset(self, *, seed=None, options=None):
-            super().reset(seed=seed)
-            obs, info = self.env.reset(seed)
-            self.started[:] = time.perf_counter()
-            return obs, {"position": info["position"], "_position": np.ones(self.num_envs, bool)}
-
-        def step(self, actions):
-            obs, r, terminated, truncated, info = self.env.step(actions)
-            done, fin, now = info["done"], info["final"], time.perf_counter()
-            infos = {"position": info["position"], "_position": np.ones(self.num_envs, bool)}
-            if done.any():
-                episode = {"r": np.where(done, fin["return"], 0.0), "l": np.where(done, fin["steps"], 0).astype(int),
-                           "t": np.where(done, np.round(now - self.started, 6), 0.0)}
-                self.started[done] = now
-                final_obs = np.full(self.num_envs, None, dtype=object)
-                for i in np.flatnonzero(done):
-                    final_obs[i] = info["final_obs"][i]
-                final_info = dict({k: np.nan_to_num(v) for k, v in fin.items()}, **{"_" + k: done for k in fin})
-                infos.update(final_obs=final_obs, _final_obs=done, final_info=dict(final_info, episode=episode, _episode=done),
-                             _final_info=done, episode=episode, _episode=done)
-            return obs, r, terminated, truncated, infos
-
-    return AmphibiousVectorEnv()
-
-
-# --------------------------------------------------------------------------------------
-# The energy-optimal planner (beyond the paper), the lower bound for every learned policy.
-# Shortest paths under the Eq. 1 cost on a voxel lattice with 26 neighbours.
+# The energy-optimal planner (beyond the paper), the lower bound for every learned policy:
+# shortest paths under the Eq. 1 cost on a voxel lattice with 26 neighbours.
 # --------------------------------------------------------------------------------------
 # Half of the 26 neighbour offsets; each edge is relaxed in both directions.
 OFFSETS = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)]
@@ -658,10 +598,9 @@ def _shift(o, shape):
 
 def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=False, cfg=None):
     """The lowest-energy collision-free path from start to goal on a lattice of this
-    resolution: 26 neighbours, each edge costing its length times C_air if either end
-    is above flight_z, else C_ground (Eq. 1). Only levels up to just above the tallest
-    obstacle are kept (flying higher only adds length). Distances are Dijkstra's,
-    computed by vectorised Bellman-Ford relaxation until nothing changes.
+    resolution: 26 neighbours, each edge costing its length times C_air if either end flies,
+    else C_ground (Eq. 1); levels up to just above the tallest obstacle (higher only adds
+    length); Dijkstra's distances by vectorised Bellman-Ford relaxation until nothing changes.
     Returns dict(path (k, 3) or None, energy_J, length, flight_length, ground_length)."""
     cfg = cfg or EnvConfig()
     res = float(resolution)
@@ -733,9 +672,7 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
                 flight_length=float(seg_len[flying].sum()), ground_length=float(seg_len[~flying].sum()))
 
 
-# --------------------------------------------------------------------------------------
-# The command line: the benchmark.
-# --------------------------------------------------------------------------------------
+# -- the command line: the benchmark -----------------------------------------------------
 def _bench():
     print("env steps per second, random actions, Env 3 (one core):")
     for n in (1, 16, 256):
@@ -754,7 +691,7 @@ def _bench():
 
 def main(argv=None):
     p = argparse.ArgumentParser(description="The land-air amphibious environment: its benchmark "
-                                "(pictures: python ippo.py map N FILE).")
+                                "(pictures: python experiments.py map N FILE).")
     p.add_argument("--bench", action="store_true", help="measure env steps/s (1, 16, 256 envs) and planner time")
     _bench() if p.parse_args(argv).bench else p.print_help()
 

@@ -475,7 +475,7 @@ def report_tables(recs, by, out, maps, plans):
             ("time step; episode limit; LiDAR", f"{c.dt} s; {c.max_steps} steps; 11 rays of {c.lidar_range} m")]
     for e, m in maps.items():
         rows += [(f"Env {e}: obstacles (cylinders, boxes)", f"{len(m.cylinders)}, {len(m.boxes) - len(m.walls)} (footprint "
-                  f"{100 * m._footprint(0.1).mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)"),
+                  f"{100 * m.footprint().mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)"),
                  (f"Env {e}: cross-map walls", ", ".join(f"{h:g} m" for h in m.boxes[m.walls, 5]))]
     md["table1_environment"] = write_table(out, "table1_environment", ["quantity", "value"], rows)
     md["table2_hyperparameters"] = write_table(out, "table2_hyperparameters", ["name", "default", "from the paper?", "meaning"],

@@ -54,8 +54,7 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0   # the clamp of the policy's log std
 # paper= names where the paper gives the value; None marks our own choice.
 # --------------------------------------------------------------------------------------
 def hp(default, help, paper=None, choices=None):
-    """A hyper-parameter: its default, a one-line help (shown by --help), its source in
-    the paper (None: not from the paper, our choice) and, optionally, its allowed values."""
+    """A hyper-parameter: default, help line (--help), source in the paper (None: ours), choices."""
     return field(default=default, metadata=dict(help=help, paper=paper, choices=choices, table2=True))
 
 
@@ -155,11 +154,9 @@ class Config:
                          "learning study's choice: 0.15 fails on Env 3)")
     ou_sigma: float = hp(0.2, "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)")
     ou_dt: float = hp(1.0, "OU time step (one env step)")
-    ou_likelihood: str = hp("recomputed", "PPO likelihood under OU noise: the law of a_t given the previous "
-                            "step, with n_{t-1} recomputed from a_{t-1} by the networks being updated (the exact "
-                            "gradient); stored: n_{t-1} as drawn while acting (biased; runs before it existed); "
-                            "marginal: N(mean, std), as if the draws were independent (biased)",
-                            choices=("recomputed", "stored", "marginal"))
+    ou_likelihood: str = hp("recomputed", "PPO's law of a_t under OU noise, given the previous step's draw: "
+                            "recomputed by the networks being updated (exact); stored as drawn while acting (biased); "
+                            "marginal: N(mean, std) (biased)", choices=("recomputed", "stored", "marginal"))
     # -- DDPG (§5.3) -------------------------------------------------------------------
     ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as the PPO networks)")
     buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions")
@@ -202,8 +199,7 @@ def in_range(v, rule):
 
 def table2_rows():
     """(name, default, source in the paper or None, help) of every hyper-parameter: the
-    generated Table 2 with its "from the paper?" column (the env's reward coefficients
-    are in env.py's EnvConfig)."""
+    generated Table 2 (the env's constants are env.py's EnvConfig)."""
     return [(f.name, f.default, f.metadata["paper"], f.metadata["help"])
             for f in fields(Config) if f.metadata["table2"]]
 
@@ -1087,10 +1083,9 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
 
 
-# Flags that older records name and this kit no longer has, with the value it trains with now:
-# the env settings that are now env.py's "learnable" task, and the levers the learning study
-# left off (results/study/README.md). A record with another value needs the code of commit
-# FORMER_COMMIT, which has them all. RENAMED: values that records name by an older name.
+# Flags that older records name and this kit no longer has, with the value it trains with now
+# (the env settings of env.py's "learnable" task; the levers the learning study left off): a
+# record with another value needs the code of FORMER_COMMIT. RENAMED: values' older names.
 FORMER = dict(explore_starts=0.75, explore_air=0.5, train_jitter=1.5, goal_local=5.0, alt_near_wall=0.0,
               traversal="potential", sigma_over=2.0, wall_curriculum=0, goal_scale=0.0, explore_anywhere=0.0,
               goal_local_z=False, log_std_min=LOG_STD_MIN, twin_q=False)

@@ -514,7 +514,8 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
     """The loop of CleanRL's PPO on the adapter (the learnable task, 4 envs, a 30-step limit so that both episode
     ends occur), against the same AmphibiousEnv stepped alongside with the same actions."""
     import gymnasium as gym
-    envs = env.gymnasium_vector_env(1, num_envs=4, seed=0, max_steps=30)
+    from gymnasium_env import AmphibiousVectorEnv
+    envs = AmphibiousVectorEnv(1, num_envs=4, seed=0, max_steps=30)
     twin = AmphibiousEnv(1, num_envs=4, seed=0, task="learnable", max_steps=30)
     assert isinstance(envs, gym.vector.VectorEnv) and envs.num_envs == 4
     assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
@@ -569,7 +570,7 @@ def test_env_py_runs_without_gymnasium():
             "import numpy as np, env\n"
             "e = env.AmphibiousEnv(1, num_envs=2, seed=0, task='learnable')\n"
             "obs, r, *_ = e.step(np.zeros((2, 3)))\n"
-            "try:\n    env.gymnasium_vector_env(1)\nexcept ImportError:\n    print('no gymnasium', obs.shape, r.shape)\n")
+            "try:\n    import gymnasium_env\nexcept ImportError:\n    print('no gymnasium', obs.shape, r.shape)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True, check=True).stdout
     assert out.strip() == "no gymnasium (2, 23) (2,)"
 
@@ -578,7 +579,7 @@ def test_env_py_runs_without_gymnasium():
 @pytest.mark.parametrize("env_id, density", [(1, 0.03), (2, 0.04), (3, 0.05)])
 def test_paper_maps_density_clear_zones_and_reachable_goal(env_id, density):
     m = make_map(env_id)
-    assert density <= m.footprint_density() <= density + 0.01
+    assert density <= m.footprint().mean() <= density + 0.01
     assert len(m.walls) == (1 if env_id == 1 else 2)
     assert np.ptp(m.wall_height) > 0 or env_id == 1                   # two walls, two heights
     for centre in (m.start, m.goal):                                   # 3 m clear zones
@@ -600,7 +601,7 @@ def test_paper_maps_density_clear_zones_and_reachable_goal(env_id, density):
 def test_unseen_maps_differ_and_keep_the_class():
     a, b = make_map(3, seed=11), make_map(3, seed=12)
     assert not np.array_equal(a.boxes, b.boxes)
-    assert 0.05 <= a.footprint_density() <= 0.06 and len(a.walls) == 2
+    assert 0.05 <= a.footprint().mean() <= 0.06 and len(a.walls) == 2
     np.testing.assert_array_equal(make_map(3).boxes, make_map(3).boxes)
 
 
@@ -716,6 +717,7 @@ def test_rollout_feeds_gae_the_episodes_as_they_happened():
     agent = stub_agent(cfg, envs)
     agent.critic = CodeValue()
     V = lambda env_i, ep, step: 0.5 * step + 0.1 * ep - 0.2 * env_i
+    last_act = None   # the previous rollout's last actions
     for k in range(2):
         buf = agent.rollout(ippo.RunLog(cfg))
         out = agent.advantages(buf)
