@@ -119,7 +119,7 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
 def copy_kit(tree, tmp):
     """The kit's code, scripts and tests from tree into tmp, and its committed records (results/,
     which some tests read) linked from the kit itself."""
-    for f in ("env.py", "ippo.py", "experiments.py", "test_ippo.py", "reproduce.sh", "requirements.txt"):
+    for f in ("env.py", "ippo.py", "experiments.py", "gymnasium_env.py", "test_ippo.py", "reproduce.sh", "requirements.txt"):
         shutil.copy2(Path(tree) / f, Path(tmp) / f)
     (Path(tmp) / "results").symlink_to(HERE / "results")
 
