@@ -480,9 +480,10 @@ def report_tables(recs, by, out, maps, plans):
     md["table1_environment"] = write_table(out, "table1_environment", ["quantity", "value"], rows)
     md["table2_hyperparameters"] = write_table(out, "table2_hyperparameters", ["name", "default", "from the paper?", "meaning"],
                                                [(n, repr(d), p or "no", h) for n, d, p, h in table2_rows()])
-    md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm", "GRU", "OU", "ATTN"], [
-        (v, x.flags["algo"].upper()) + tuple("✓" if x.flags[k] else "✗" for k in ("gru", "ou", "attn"))
-        for v, x in VARIANTS.items()])
+    switches = [k for k in VARIANTS["PPO"].flags if k != "algo"]   # gru, ou, attn and any flag a variant adds
+    md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm"] + [
+        k.upper() for k in switches], [(v, x.flags["algo"].upper()) + tuple("✓" if x.flags[k] else "✗" for k in switches)
+                                       for v, x in VARIANTS.items()])
     rows = []   # Table 4: paths and energy of the successful evaluation episodes; the optimum; the paper's
     for e, p in plans.items():
         for v in COMPARISON:

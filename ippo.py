@@ -205,8 +205,8 @@ def table2_rows():
 
 
 def variant_name(cfg):
-    """The Table 3 name of a configuration's flags, or "custom"."""
-    flags = dict(algo=cfg.algo, gru=cfg.gru, ou=cfg.ou or cfg.algo == "ddpg", attn=cfg.attn)
+    """The Table 3 name of a configuration's flags (the fields VARIANTS set), or "custom"."""
+    flags = {k: getattr(cfg, k) for k in VARIANTS["PPO"].flags} | dict(ou=cfg.ou or cfg.algo == "ddpg")
     return next((k for k, v in VARIANTS.items() if v.flags == flags), "custom")
 
 

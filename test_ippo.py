@@ -646,6 +646,7 @@ def test_planner_path_is_collision_free_and_costed_by_the_model(env_id):
 # Part 2: ippo.py
 # --------------------------------------------------------------------------------------
 PY = sys.executable
+PER_SEED = sum(len(x.maps) for x in ippo.VARIANTS.values())   # the grid's runs per seed (12 for the paper's)
 
 
 def tiny_env_fn(cfg, m, **kw):
@@ -693,6 +694,26 @@ class StubEnv:
         self.t[end], self.ret[end] = 0, 0.0
         self.episode[end] += 1
         return self.observe(), r, terminated, truncated, dict(done=end, final_obs=final_obs, final=final)
+
+
+def test_evaluation_acts_on_the_policy_mean_and_reads_each_episode_once():
+    """evaluate on stub episodes of 3-5 steps (reward: the first action component), with a policy whose std is
+    large (e^0.5): each episode's return is the sum of the actor's means over that episode's own observations,
+    for the feed-forward and the GRU policy (its state carried from step to step, never reset)."""
+    for gru in (False, True):
+        torch.manual_seed(0)
+        actor = ippo.Actor(4, 3, ippo.Config(gru=gru, log_std_init=0.5))
+        envs, step = StubEnv(3, lengths=(3, 4, 5)), StubEnv.step
+        envs.step = lambda a: (lambda out: out[:4] + (dict(out[4], position=np.zeros((3, 3))),))(step(envs, a))
+        ev = ippo.evaluate(actor, envs, 0, "cpu")
+        obs, state, want = StubEnv(3, lengths=(3, 4, 5)).reset()[0], torch.zeros(3, actor.state_size), np.zeros(3)
+        with torch.no_grad():
+            for t in range(5):   # the stub's observations do not depend on the actions
+                mean, std, state = actor(torch.as_tensor(obs), state)
+                want += np.where(t < envs.lengths, mean[:, 0].numpy(), 0.0)
+                obs[:, 2] += 1
+        assert std.min() > 1.5 and [e["steps"] for e in ev["episodes"]] == [3, 4, 5]
+        assert [e["return"] for e in ev["episodes"]] == pytest.approx(want.tolist(), rel=1e-5)
 
 
 class CodeValue(torch.nn.Module):
@@ -1463,13 +1484,13 @@ def test_table_cells_with_and_without_intervals(tmp_path):
 def test_grid_holds_the_paper_protocol_seed_by_seed():
     jobs = experiments.grid("paper")
     names = [n for n, _ in jobs]
-    assert len(jobs) == 5 * 12 and len(set(names)) == len(names)
+    assert len(jobs) == 5 * PER_SEED and len(set(names)) == len(names)
     env3 = {kw["variant"] for _, kw in jobs if kw["env"] == 3}
     assert env3 == set(ippo.ABLATION) | {"DDPG"}
     assert {kw["variant"] for _, kw in jobs if kw["env"] == 1} == set(ippo.COMPARISON)
     assert [kw["seed"] for _, kw in jobs] == sorted(kw["seed"] for _, kw in jobs)   # whole seeds first
     assert len({kw["steps"] for _, kw in jobs}) == 1                               # one budget for all
-    assert len(experiments.grid("quick", seeds=3)) == 36
+    assert len(experiments.grid("quick", seeds=3)) == 3 * PER_SEED
 
 
 def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsys):
@@ -1480,8 +1501,8 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     (run / "meta.json").write_text("{}")
     del cfg["ent_coef"]   # a run without a field counts as trained with today's default
     (run / "config.json").write_text(json.dumps(dict(cfg, progress=True, threads=2)))
-    assert len(experiments.job_lines("smoke", None, tmp_path)) == 11          # the matching run counts as finished
-    assert "1 finished, 11 to do" in capsys.readouterr().err
+    assert len(experiments.job_lines("smoke", None, tmp_path)) == PER_SEED - 1          # the matching run counts as finished
+    assert f"1 finished, {PER_SEED - 1} to do" in capsys.readouterr().err
     (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-0.5)))   # e.g. a default changed since
     with pytest.raises(SystemExit, match=f"1 finished run.*{name}: log_std_init -0.5, now -1.0"):
         experiments.job_lines("smoke", None, tmp_path)
@@ -1568,8 +1589,8 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     envvars = dict(os.environ, PYTHON=sys.executable)
     r = subprocess.run(cmd, env=envvars, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
-    assert "12 to do" in r.stderr
-    counts = re.findall(r"^\[(\d+) of 12 finished\]", r.stdout, re.M)
+    assert f"{PER_SEED} to do" in r.stderr
+    counts = re.findall(rf"^\[(\d+) of {PER_SEED} finished\]", r.stdout, re.M)
     assert sorted(map(int, counts)) == list(range(1, 13))              # each count once, even when runs end together
     for name in experiments.FIGURES:
         for ext in ("png", "pdf"):
@@ -1586,17 +1607,17 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert opt == pytest.approx([3.54, 4.74, 5.32], abs=0.01)      # the planner's energies (env.py --bench)
     assert [r["algorithm"] for r in tables["table5_reward_success"]] == ippo.COMPARISON * 3
     assert [r["variant"] for r in tables["ablation_env3"]] == ippo.ABLATION
-    assert len(tables["runs"]) == 12 and len(tables["unseen_maps"]) == 12
+    assert len(tables["runs"]) == PER_SEED and len(tables["unseen_maps"]) == PER_SEED
     assert all(r["paper success %"] for r in tables["table5_reward_success"])
     readme = (out / "README.md").read_text()
-    assert "12 of 12" in readme and all(f"({name}.png)" in readme for name in experiments.FIGURES)
+    assert f"{PER_SEED} of {PER_SEED}" in readme and all(f"({name}.png)" in readme for name in experiments.FIGURES)
     # a run started from the command line records the hashes of both source files and the CPU kernels
     meta = json.loads((runs / "IPPO-e3-s0" / "meta.json").read_text())
     assert meta["source_sha256"] == {n: hashlib.sha256((HERE / n).read_bytes()).hexdigest() for n in ("ippo.py", "env.py")}
     assert meta["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     # out/runs: the records without the models, from which the same report can be rebuilt
     recs = sorted((out / "runs").iterdir())
-    assert len(recs) == 12 and not list((out / "runs").glob("*/model.pt"))
+    assert len(recs) == PER_SEED and not list((out / "runs").glob("*/model.pt"))
     for d in recs:
         eps = json.loads((d / "eval.json").read_text())["episodes"]
         assert len(eps) == 5 and sum("path" in e for e in eps) == 1      # the drawn episode's path only
@@ -1607,7 +1628,7 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert list(kept[0]) == experiments.CURVE_COLUMNS and kept == [{k: r[k] for k in experiments.CURVE_COLUMNS} for r in full]
     experiments.report(out / "runs", tmp_path / "again", profile="smoke")
     experiments.save_records([], out)                                       # a report of no runs keeps the records
-    assert len(list((out / "runs").iterdir())) == 12
+    assert len(list((out / "runs").iterdir())) == PER_SEED
     for name in experiments.TABLES:
         assert (tmp_path / "again" / f"{name}.csv").read_text() == (out / f"{name}.csv").read_text(), name
     # a second run trains only the run killed midway (its hidden partial folder is all that
