@@ -552,9 +552,7 @@ class PPOAgent:
 
     def draw(self):
         """n_t: the OU sample scaled to unit variance, else i.i.d. N(0, 1)."""
-        if self.noise is not None:
-            return self.noise()
-        return self.rng.standard_normal((self.envs.num_envs, self.envs.act_dim))
+        return self.noise() if self.noise is not None else self.rng.standard_normal((self.envs.num_envs, self.envs.act_dim))
 
     @torch.no_grad()
     def rollout(self, log):
@@ -570,8 +568,10 @@ class PPOAgent:
                    n_prev=np.zeros((T, N, A), np.float32),
                    reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
         for t in range(T):
-            self.state = self.actor.reset_state(self.state, torch.as_tensor(self.start, device=dev))
-            buf["state"][t], buf["obs"][t], buf["start"][t] = self.state.cpu().numpy(), self.obs, self.start
+            if self.actor.state_size:   # a recurrent policy: its state zeroed where an episode begins
+                self.state = self.actor.reset_state(self.state, torch.as_tensor(self.start, device=dev))
+                buf["state"][t] = self.state.cpu().numpy()
+            buf["obs"][t], buf["start"][t] = self.obs, self.start
             mean, std, self.state = self.actor(torch.as_tensor(self.obs, device=dev), self.state)
             mean, std, noise = mean.cpu().numpy(), std.cpu().numpy(), self.draw()
             a = mean + std * noise                                   # the action noise: n_t, OU or N(0, 1)
