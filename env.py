@@ -58,6 +58,7 @@ class EnvConfig:
     beta: float = 50.0           # Eq. 15 obstacle traversal coefficient
     sigma_over: float = 0.5      # Eq. 15 width of the traversal bell, m^2
     r_goal: float = 800.0        # Eq. 16 terminal reward
+    energy_cost: float = 0.0     # not the paper's: r -= energy_cost * the step's Eq. 1 energy in kJ (0: off)
     traversal: str = "literal"   # Eq. 15 as written ("literal") or potential-based ("potential", see reward)
     wall_ahead: float = 5.0      # L_obstacle = 1 within this distance before an uncrossed wall
     wall_clearance: float = 0.5  # h_obs = wall height + this clearance, m
@@ -84,6 +85,7 @@ RULES = {"num_envs": (lambda v: v >= 1, "at least 1"), "max_steps": (lambda v: v
          "traversal": (lambda v: v in ("literal", "potential"), "'literal' or 'potential'"),
          "dt": (lambda v: v > 0, "> 0 s"), "sigma_over": (lambda v: v > 0, "> 0 m^2"),
          "gamma": (lambda v: 0 < v <= 1, "in (0, 1]"), "goal_local": (lambda v: v >= 0, "a distance >= 0 m (0: off)"),
+         "energy_cost": (lambda v: v >= 0, ">= 0 per kJ (0: off)"),
          **dict.fromkeys(("start_jitter", "goal_jitter"), (lambda v: v >= 0, "a radius >= 0 m")),
          **dict.fromkeys(("explore_starts", "explore_air"), (lambda v: 0 <= v <= 1, "a share in [0, 1]"))}
 
@@ -366,10 +368,10 @@ def traversal_potential(m, pos, cfg):
     return cfg.beta * (crossed + bell).sum(-1)
 
 
-def reward(cfg, m, pos, D_prev, D, collided, success, a, a_prev, phi_prev):
+def reward(cfg, m, pos, D_prev, D, collided, success, a, a_prev, phi_prev, energy):
     """The reward (Eq. 17) of N robots now at pos (N, 3), D_prev and D from the goal before
-    and after the step, a and a_prev this and the last step's clipped actions; also Phi(s')
-    and the terms by name. Eq. 15 "literal" pays beta * L_obstacle * bell every step, as the
+    and after the step, a and a_prev this and the last step's clipped actions, energy the
+    step's Eq. 1 energy in J; also Phi(s') and the terms by name. Eq. 15 "literal" pays beta * L_obstacle * bell every step, as the
     paper writes it (hovering at h_obs farms it); "potential" gamma Phi(s') - Phi(s) (Ng et
     al. 1999), beta once per wall. Phi is not zeroed at a terminal state: a crash just after
     a crossing keeps beta (Ng et al.'s invariance would need Phi = 0 there)."""
@@ -386,9 +388,10 @@ def reward(cfg, m, pos, D_prev, D, collided, success, a, a_prev, phi_prev):
     else:
         r_traversal = cfg.gamma * phi - phi_prev                                    # Eq. 15, potential
     r_terminal = cfg.r_goal * success                                               # Eq. 16
-    total = r_distance + r_altitude + r_collision + r_time + r_smooth + r_traversal + r_terminal  # Eq. 17
+    r_energy = -cfg.energy_cost * energy / 1000.0                                   # not the paper's (0 there)
+    total = r_distance + r_altitude + r_collision + r_time + r_smooth + r_traversal + r_terminal + r_energy  # Eq. 17
     return total, phi, dict(distance=r_distance, altitude=r_altitude, collision=r_collision, time=r_time,
-                            smooth=r_smooth, traversal=r_traversal, terminal=r_terminal)
+                            smooth=r_smooth, traversal=r_traversal, terminal=r_terminal, energy=r_energy)
 
 
 TOTALS = ("steps", "return", "path_length", "flight_length", "ground_length", "energy_J", "mode_switches", "smoothness")
@@ -553,7 +556,7 @@ class AmphibiousEnv:
         self.pos, self.vel = p1, (p1 - p0) / c.dt
         D = np.linalg.norm(self.goal - p1, axis=1)
         success = ~collided & (D <= c.goal_radius)
-        r, self.phi, _ = reward(c, m, p1, self.D, D, collided, success, a, self.prev_a, self.phi)
+        r, self.phi, _ = reward(c, m, p1, self.D, D, collided, success, a, self.prev_a, self.phi, energy)
         self.sq_change += ((a - self.prev_a) ** 2).sum(1)
         self.D, self.prev_a = D, a
         t, flown = self.totals, np.where(flight_seg, length, 0.0)
@@ -596,16 +599,9 @@ def _shift(o, shape):
     return src, dst
 
 
-def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=False, cfg=None):
-    """The lowest-energy collision-free path from start to goal on a lattice of this
-    resolution: 26 neighbours, each edge costing its length times C_air if either end flies,
-    else C_ground (Eq. 1); levels up to just above the tallest obstacle (higher only adds
-    length); Dijkstra's distances by vectorised Bellman-Ford relaxation until nothing changes.
-    Returns dict(path (k, 3) or None, energy_J, length, flight_length, ground_length)."""
-    cfg = cfg or EnvConfig()
-    res = float(resolution)
-    if not res > 0:
-        raise ValueError(f"plan_energy_optimal: resolution must be > 0, got {resolution}")
+def _lattice(m, res, ground_only, cfg):
+    """The planner's lattice on map m: its points (nx, ny, nz, 3), which are free, and the
+    edges [(offset, src, dst, cost)]."""
     tops = np.concatenate([m.boxes[:, 5], m.cylinders[:, 4], [0.0]])
     nx, ny = (int(round(s / res)) + 1 for s in m.size[:2])
     nz = 1 if ground_only else min(int(m.size[2] / res) + 1, int(tops.max() / res) + 2)
@@ -632,8 +628,29 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
                 blocked[i:i + 8192] = m.raycast(q, np.broadcast_to(o, q.shape), length) < length - 1e-9
             ok[test] = ~blocked
         flying = (grid[src][..., 2] > cfg.flight_z) | (grid[dst][..., 2] > cfg.flight_z)
-        cost = np.where(ok, length * np.where(flying, cfg.c_air, cfg.c_ground), np.inf)
+        cost = np.where(ok, length * np.where(flying, cfg.c_air, cfg.c_ground), np.inf).astype(np.float32)
         edges.append((o, src, dst, cost))
+    return grid, free, edges
+
+
+def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=False, cfg=None):
+    """The lowest-energy collision-free path from start to goal (default: the map's; each
+    rounded to the nearest lattice point) on a lattice of this resolution: 26 neighbours,
+    each edge costing its length times C_air if either end flies, else C_ground (Eq. 1);
+    levels up to just above the tallest obstacle (higher only adds length); Dijkstra's
+    distances by vectorised Bellman-Ford relaxation until nothing changes. The lattice is
+    built once per map and kept on it (a map is not changed after it is made).
+    Returns dict(path (k, 3) or None, energy_J, length, flight_length, ground_length)."""
+    cfg = cfg or EnvConfig()
+    res = float(resolution)
+    if not res > 0:
+        raise ValueError(f"plan_energy_optimal: resolution must be > 0, got {resolution}")
+    key = (res, bool(ground_only), cfg.flight_z, cfg.c_ground, cfg.c_air)
+    cache = m.__dict__.setdefault("_lattices", {})
+    if key not in cache:
+        cache[key] = _lattice(m, res, ground_only, cfg)
+    grid, free, edges = cache[key]
+    shape = free.shape
 
     def node(p):
         ijk = tuple(int(round(v / res)) for v in p)
@@ -642,7 +659,7 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
         return ijk
 
     s, g = node(m.start if start is None else start), node(m.goal if goal is None else goal)
-    dist = np.full(shape, np.inf)
+    dist = np.full(shape, np.inf, np.float32)   # float32: the path is chosen here, its energy summed in float64 below
     dist[s] = 0.0
     while True:
         before = dist.copy()

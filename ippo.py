@@ -122,6 +122,8 @@ class Config:
                         choices=("learnable", "paper"))
     max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2")
     env_kwargs: str = run_arg("", "env settings over the task's, as JSON, e.g. '{\"sigma_over\": 0.5}' (env.py's EnvConfig)")
+    energy_ramp: float = run_arg(0.0, "the env's energy_cost rises linearly from 0 over this share of the budget (0: "
+                                 "at full cost from the start)")
     # -- PPO (§3, Eq. 4-7) ---------------------------------------------------------------
     gamma: float = hp(0.995, "discount factor (also the env's shaping discount)", paper="Table 2")
     gae_lambda: float = hp(0.95, "GAE factor lambda", paper="Table 2")
@@ -169,6 +171,8 @@ class Config:
     eval_episodes: int = hp(25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3")
     eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed")
     eval_jitter: float = hp(1.5, "evaluation start and goal jitter on the ground, m")
+    planner_resolution: float = run_arg(0.5, "lattice of the planner's optimum for each final evaluation episode's own "
+                                        "start and goal, m (energy_ratio in eval.json); 0 = not planned")
     eval_every: int = run_arg(0, "also evaluate every this many env steps during training (evals.csv), 0 = never")
     unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K of the generator (unseen.json)")
     threads: int = run_arg(1, "torch threads (1: parallel runs do not oversubscribe cores)")
@@ -185,7 +189,7 @@ VALID = dict(
     head=">= 1", log_std_init=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]", chunk=">= 1", attn_heads=">= 1",
     attn_dim=">= 1", ou_theta="> 0", ou_sigma="> 0", ou_dt="> 0", ddpg_hidden=">= 1", buffer_size=">= 1",
     tau="(0, 1]", ddpg_ou_theta="> 0", learning_starts=">= 0", updates_per_step=">= 1", eval_episodes=">= 1",
-    eval_seed=">= 0", eval_jitter=">= 0", eval_every=">= 0", unseen_maps=">= 0", threads=">= 1")
+    eval_seed=">= 0", eval_jitter=">= 0", planner_resolution=">= 0", energy_ramp="[0, 1]", eval_every=">= 0", unseen_maps=">= 0", threads=">= 1")
 
 
 def in_range(v, rule):
@@ -861,6 +865,7 @@ class RunLog:
     def __init__(self, cfg, curve_path=None, evaluator=None):
         self.cfg, self.env_steps, self.rows, self.stop_reason = cfg, 0, [], None
         self.evaluator, self.evals, self.next_eval, self.update_stats = evaluator, [], 0, {}
+        self.ramp = None   # (env config, full energy_cost) under --energy-ramp
         self.t0 = self.last_post = time.time()
         self.file = open(curve_path, "w", newline="") if curve_path else None
         if self.file:
@@ -902,7 +907,10 @@ class RunLog:
         return min(1.0, max(used + ([(time.time() - self.t0) / self.cfg.seconds] if self.cfg.seconds else [])))
 
     def checkpoint(self, actor):
-        """Between updates: the deterministic evaluation every cfg.eval_every env steps (evals.csv)."""
+        """Between updates: the energy cost's ramp, and the deterministic evaluation every
+        cfg.eval_every env steps (evals.csv)."""
+        if self.ramp:
+            self.ramp[0].energy_cost = self.ramp[1] * min(1.0, self.budget_used() / self.cfg.energy_ramp)
         if self.evaluator is None or not self.cfg.eval_every or self.env_steps < self.next_eval:
             return
         self.next_eval = self.env_steps + self.cfg.eval_every
@@ -924,12 +932,13 @@ def act_deterministic(actor, obs, state):
 
 
 @torch.no_grad()
-def evaluate(actor, env, seed, device):
+def evaluate(actor, env, seed, device, planner_resolution=0.0):
     """One deterministic episode in each of env.num_envs envs (reset with seed, so the
-    jittered starts and goals are the same for every policy): each episode's metrics and
-    path, and their summary."""
+    jittered starts and goals are the same for every policy): each episode's metrics, goal
+    and path, and their summary. With planner_resolution, also the planner's optimum from
+    the episode's own start to its goal (optimum_J) and the episode's energy_ratio to it."""
     obs, info = env.reset(seed=seed)
-    N = env.num_envs
+    N, goals = env.num_envs, np.round(np.asarray(env.goal, float), 3).tolist() if hasattr(env, "goal") else [None] * env.num_envs
     paths = [[p] for p in np.asarray(info["position"]).tolist()] if "position" in info else [[] for _ in range(N)]
     episodes, active = [None] * N, np.ones(N, bool)
     state = torch.zeros(N, actor.state_size, device=device)   # one episode per env: never reset
@@ -942,8 +951,13 @@ def evaluate(actor, env, seed, device):
             paths[i].append(pos[i].tolist())
             if done[i]:
                 m = {k: info["final"][k][i].item() for k in METRICS}
-                episodes[i] = dict(m, path=[[round(v, 3) for v in p] for p in paths[i]])
+                episodes[i] = dict(m, goal=goals[i], path=[[round(v, 3) for v in p] for p in paths[i]])
                 active[i] = False
+    if planner_resolution:
+        from env import plan_energy_optimal
+        for e in episodes:
+            e["optimum_J"] = plan_energy_optimal(env.map, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg)["energy_J"]
+            e["energy_ratio"] = e["energy_J"] / e["optimum_J"]
     return dict(seed=seed, episodes=episodes, summary=summarise(episodes))
 
 
@@ -955,7 +969,7 @@ def summarise(episodes):
               "mode_switches"):
         s["mean_" + k] = mean(k, episodes)
     wins = [e for e in episodes if e["success"]]
-    for k in ("path_length", "flight_length", "ground_length", "energy_J"):
+    for k in ("path_length", "flight_length", "ground_length", "energy_J") + (("energy_ratio",) if "energy_ratio" in episodes[0] else ()):
         s["success_mean_" + k] = mean(k, wins)
     return s
 
@@ -1046,6 +1060,8 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
     evaluator = lambda actor: evaluate(actor, eval_env, cfg.eval_seed, device)
     log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None)
+    if cfg.energy_ramp:
+        log.ramp = (envs.cfg, envs.cfg.energy_cost)
     if announce:
         print(f"ippo.py train: {budget_text(cfg)}", file=sys.stderr, flush=True)
     t0 = time.time()
@@ -1056,7 +1072,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     wall = time.time() - t0
     model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
     actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
-    ev = evaluator(actor) if evaluation else None
+    ev = evaluate(actor, eval_env, cfg.eval_seed, device, cfg.planner_resolution) if evaluation else None
     unseen = [dict(map_seed=k, summary=evaluate(actor, make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
                                                 cfg.eval_seed, device)["summary"]) for k in unseen_seeds]
     meta = dict(versions(), **provenance,
@@ -1140,7 +1156,9 @@ def compare_evaluations(new, stored, recorded_kernels, rtol=1e-5):
     """How a re-evaluation compares with the stored eval.json: identical; or, on a machine
     with other CPU kernels (whose floating-point sums differ in the last bits), equal within
     rtol of every summary value; or different (the code or a library changed since)."""
-    here = torch.backends.cpu.get_cpu_capability()
+    here = torch.backends.cpu.get_cpu_capability()   # the stored record's fields only (it may predate some):
+    new = dict(new, summary={k: v for k, v in new["summary"].items() if k in stored["summary"]},
+               episodes=[{k: v for k, v in e.items() if k in s} for e, s in zip(new["episodes"], stored["episodes"])])
     if new == stored:
         return "identical to the stored eval.json"
     gap = max((abs(new["summary"][k] - v) / max(1.0, abs(v)) for k, v in stored["summary"].items()
@@ -1194,7 +1212,7 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
         fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (task {cfg.task}"
              + (f", env_kwargs {cfg.env_kwargs}" if cfg.env_kwargs else "") + f") gives {env.obs_dim}: model.pt "
              "and its config disagree")
-    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"))
+    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution)
     if map_seed is not None:
         ev["map_seed"] = map_seed
     if save:

@@ -218,7 +218,8 @@ def test_each_reward_term_against_a_hand_computation():
     pos, a, a_prev = np.array([[10.0, 25, 0.1], [16.0, 25, 2.2]]), np.array([[0, 1.0, 0], [1.0, 0, 0]]), np.array([[0, 1.0, 0], [0, 1.0, 0]])
     args = (m, pos, np.array([10.0, 3.0]), np.array([9.0, 0.5]), np.array([True, False]), np.array([False, True]), a, a_prev)
     bell = math.exp(-0.2 ** 2 / 0.5)                                  # at 2.2 m, 0.2 m above h_obs
-    total, phi, terms = env.reward(cfg, *args, np.array([0.0, 50.0]))
+    energy = np.array([46.4, 540.6])                                  # J: 1 m driven, 2 m flown
+    total, phi, terms = env.reward(cfg, *args, np.array([0.0, 50.0]), energy)
     assert terms["distance"].tolist() == [1.0, 2.5]                   # Eq. 10
     assert terms["altitude"] == pytest.approx([0.0, -10.0])           # Eq. 11: 5 x (2.2 - 0.2)
     assert terms["collision"].tolist() == [-100.0, 0.0]               # Eq. 12
@@ -226,10 +227,12 @@ def test_each_reward_term_against_a_hand_computation():
     assert terms["smooth"] == pytest.approx([0.0, -0.2])              # Eq. 14: 0.1 x |(1, -1, 0)|^2
     assert terms["traversal"] == pytest.approx([0.0, 50 * bell])      # Eq. 15 as written (the paper task)
     assert terms["terminal"].tolist() == [0.0, 800.0]                 # Eq. 16
+    assert terms["energy"].tolist() == [0.0, 0.0]                     # the paper's reward has no energy term
     assert total.tolist() == [sum(terms[k][i] for k in terms) for i in range(2)]   # Eq. 17, the sum in that order
     assert phi == pytest.approx([0.0, 50 * bell])
-    potential = env.EnvConfig(traversal="potential", alt_near_wall=0.0)
-    _, _, terms = env.reward(potential, *args, np.array([0.0, 50.0]))
+    potential = env.EnvConfig(traversal="potential", alt_near_wall=0.0, energy_cost=10.0)
+    _, _, terms = env.reward(potential, *args, np.array([0.0, 50.0]), energy)
+    assert terms["energy"] == pytest.approx([-0.464, -5.406])         # 10 per kJ of Eq. 1 energy
     assert terms["traversal"] == pytest.approx([0.0, 0.995 * 50 * bell - 50])   # gamma Phi(s') - Phi(s)
     assert terms["altitude"].tolist() == [0.0, 0.0]                   # suspended while L_obstacle = 1
     # Eq. 15 bell at h_obs = 1.5 + 0.5 m: exp(-(z - 2)^2 / 0.5).
@@ -248,6 +251,9 @@ def test_a_step_reward_is_the_sum_of_the_terms():
     d0, d1 = math.hypot(40, 3), math.hypot(38.8, 4.6)
     expected = (d0 - d1) - 5.0 * (4.6 - 0.2) - 0.1 - 0.1 * (0.36 + 0.64)
     assert r[0] == pytest.approx(expected)
+    e = AmphibiousEnv(Map(start=(5, 25, 3), goal=(45, 25, 0)), num_envs=1, energy_cost=10.0)
+    _, r, *_ = e.step(np.array([[0.6, 0.0, 0.8]]))                   # 2 m flown: 540.6 J of Eq. 1
+    assert r[0] == pytest.approx(expected - 10 * 0.5406)
     _, r, term, _, info = AmphibiousEnv(Map(start=(44.5, 25, 0), goal=(45, 25, 0)), 1).step(np.array([[1.0, 0, 0]]))
     assert term[0] and info["final"]["success"][0]                    # 0.5 m from the goal
     assert r[0] == pytest.approx(0.5 - 0.5 - 0.1 - 0.1 + 800)        # D 0.5 -> 0.5 (overshoot)
