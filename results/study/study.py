@@ -73,6 +73,54 @@ def study_table(groups):
     return "\n".join(lines)
 
 
+_OPTIMA = {}   # (env, start, goal) -> the planner's energy, J
+
+
+def episode_ratios(run, resolution=0.5):
+    """Each final evaluation episode's energy over the planner's optimum from its own start
+    to its own goal, and whether it succeeded: (ratios, successes). A record made before
+    eval.json held them gets them here (the goals are the evaluation env's after its reset
+    with the evaluation seed, the same for every policy)."""
+    from env import plan_energy_optimal
+    episodes = json.loads((Path(run) / "eval.json").read_text())["episodes"]
+    if "energy_ratio" not in episodes[0]:
+        cfg = recorded_config(json.loads((Path(run) / "config.json").read_text()))
+        env = make_env(cfg, len(episodes), cfg.eval_seed, evaluation=True)
+        env.reset(seed=cfg.eval_seed)
+        for e, start, goal in zip(episodes, env.pos.tolist(), env.goal.tolist()):
+            key = (cfg.env, tuple(np.round(start, 3)), tuple(np.round(goal, 3)))
+            if key not in _OPTIMA:
+                _OPTIMA[key] = plan_energy_optimal(env.map, resolution, start, goal, cfg=env.cfg)["energy_J"]
+            e["energy_ratio"] = e["energy_J"] / _OPTIMA[key]
+    return np.array([e["energy_ratio"] for e in episodes]), np.array([bool(e["success"]) for e in episodes])
+
+
+def energy_table(groups, goal=1.5):
+    """A Markdown table of the groups against the first (the baseline): the final evaluation's
+    success, its successful episodes' energy over each one's own planner optimum and their
+    flight length (seed means, each seed's in brackets, permutation p against the baseline), and
+    the seeds that meet the goal (success >= 90 % and energy ratio <= goal)."""
+    from experiments import permutation_p
+    rows, base = [], None
+    for label, dirs in groups.items():
+        succ, ratio, flight = [], [], []
+        for d in dirs:
+            r, ok = episode_ratios(d)
+            s = json.loads((d / "eval.json").read_text())["summary"]
+            succ.append(100 * ok.mean())
+            ratio.append(r[ok].mean() if ok.any() else np.nan)
+            flight.append(s["success_mean_flight_length"] if ok.any() else np.nan)
+        arm = dict(succ=np.array(succ), ratio=np.array(ratio), flight=np.array(flight))
+        base = base or arm
+        p = lambda k: "–" if arm is base else f"{permutation_p(arm[k][~np.isnan(arm[k])], base[k][~np.isnan(base[k])]):.2f}"
+        show = lambda k, f: f"{np.nanmean(arm[k]):{f}} ({', '.join('–' if np.isnan(v) else f'{v:{f}}' for v in arm[k])})"
+        met = int(((arm["succ"] >= 90) & (arm["ratio"] <= goal)).sum())
+        rows.append(f"| {label} | {len(dirs)} | {show('succ', '.0f')} | {p('succ')} | {show('ratio', '.2f')} | {p('ratio')} "
+                    f"| {show('flight', '.1f')} | {p('flight')} | {met} of {len(dirs)} |")
+    return "\n".join([f"| configuration | seeds | success % | p | energy / own optimum (successes) | p | flight m "
+                      f"(successes) | p | seeds at >= 90 % and <= {goal} x |", "|---|---|---|---|---|---|---|---|---|"] + rows)
+
+
 def goal_misses(groups, path, near=2.0):
     """Every failed evaluation episode of the groups' runs, as CSV rows in path: how near
     it came to its jittered goal and to the map's nominal goal, and how it ended (the
@@ -171,6 +219,7 @@ def main(argv=None):
     p.add_argument("--out", required=True, help="figure file (PNG or PDF): success from the fixed start")
     p.add_argument("--ends", default=None, help="also draw where training episodes end to this file")
     p.add_argument("--title", default="", help="figure title")
+    p.add_argument("--energy", action="store_true", help="also print the energy table (the first group is the baseline)")
     p.add_argument("--misses", default=None, help="also write every failed evaluation episode to this CSV: how near "
                     "it came to its goal and to the nominal goal (needs the runs' full eval.json)")
     args = p.parse_args(argv)
@@ -181,6 +230,9 @@ def main(argv=None):
     if args.ends:
         plot_end_points(groups, args.ends)
     print(study_table(groups))
+    if args.energy:   # the group of the first --runs is the baseline
+        first = Path(args.runs[0]).name.rsplit("-s", 1)[0]
+        print(energy_table(dict(sorted(groups.items(), key=lambda kv: kv[0] != first))))
     if args.misses:
         print(goal_misses(groups, args.misses))
 
