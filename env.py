@@ -63,6 +63,7 @@ class EnvConfig:
     wall_ahead: float = 5.0      # L_obstacle = 1 within this distance before an uncrossed wall
     wall_clearance: float = 0.5  # h_obs = wall height + this clearance, m
     alt_near_wall: float = 1.0   # factor on Eq. 11 while L_obstacle = 1 (0: suspended there)
+    energy_near_wall: float = 1.0  # factor on the energy cost while L_obstacle = 1 (0: suspended there)
     gamma: float = 0.995         # discount of the potential-based shaping (match the trainer)
     start_jitter: float = 0.0    # start drawn on the ground within this radius, m
     goal_jitter: float = 0.0     # goal drawn on the ground within this radius, m
@@ -86,6 +87,7 @@ RULES = {"num_envs": (lambda v: v >= 1, "at least 1"), "max_steps": (lambda v: v
          "dt": (lambda v: v > 0, "> 0 s"), "sigma_over": (lambda v: v > 0, "> 0 m^2"),
          "gamma": (lambda v: 0 < v <= 1, "in (0, 1]"), "goal_local": (lambda v: v >= 0, "a distance >= 0 m (0: off)"),
          "energy_cost": (lambda v: v >= 0, ">= 0 per kJ (0: off)"),
+         "energy_near_wall": (lambda v: v >= 0, "a factor >= 0"),
          **dict.fromkeys(("start_jitter", "goal_jitter"), (lambda v: v >= 0, "a radius >= 0 m")),
          **dict.fromkeys(("explore_starts", "explore_air"), (lambda v: 0 <= v <= 1, "a share in [0, 1]"))}
 
@@ -388,7 +390,8 @@ def reward(cfg, m, pos, D_prev, D, collided, success, a, a_prev, phi_prev, energ
     else:
         r_traversal = cfg.gamma * phi - phi_prev                                    # Eq. 15, potential
     r_terminal = cfg.r_goal * success                                               # Eq. 16
-    r_energy = -cfg.energy_cost * energy / 1000.0                                   # not the paper's (0 there)
+    r_energy = (-cfg.energy_cost * energy / 1000.0                                  # not the paper's (0 there)
+                * np.where(near.any(-1), cfg.energy_near_wall, 1.0))
     total = r_distance + r_altitude + r_collision + r_time + r_smooth + r_traversal + r_terminal + r_energy  # Eq. 17
     return total, phi, dict(distance=r_distance, altitude=r_altitude, collision=r_collision, time=r_time,
                             smooth=r_smooth, traversal=r_traversal, terminal=r_terminal, energy=r_energy)

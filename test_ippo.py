@@ -233,6 +233,8 @@ def test_each_reward_term_against_a_hand_computation():
     potential = env.EnvConfig(traversal="potential", alt_near_wall=0.0, energy_cost=10.0)
     _, _, terms = env.reward(potential, *args, np.array([0.0, 50.0]), energy)
     assert terms["energy"] == pytest.approx([-0.464, -5.406])         # 10 per kJ of Eq. 1 energy
+    _, _, terms = env.reward(dataclasses.replace(potential, energy_near_wall=0.0), *args, np.array([0.0, 50.0]), energy)
+    assert terms["energy"] == pytest.approx([-0.464, 0.0])            # suspended while L_obstacle = 1
     assert terms["traversal"] == pytest.approx([0.0, 0.995 * 50 * bell - 50])   # gamma Phi(s') - Phi(s)
     assert terms["altitude"].tolist() == [0.0, 0.0]                   # suspended while L_obstacle = 1
     # Eq. 15 bell at h_obs = 1.5 + 0.5 m: exp(-(z - 2)^2 / 0.5).
