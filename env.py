@@ -5,10 +5,8 @@ Read in the paper's order: the world and the robot (§2, Table 1), the map geome
 (occupancy, exact ray casting), the map generator (§5.1), the Markov decision process
 (§4.1, the reward of Eq. 10-17 in one function), the energy-optimal planner (the lower
 bound no learned policy can beat), and `python env.py --bench` (steps/s, planner time).
-The default task, "paper", is the paper's world, every constant at the paper's value;
-"learnable" (TASKS), the trainer's default, holds the kit's measured deviations, with
-which PPO learns the maps within the kit's budget. Pictures: experiments.py; Gymnasium's
-vector-env API: gymnasium_env.py.
+The default task, "paper", is the paper's world; "learnable" (TASKS), the trainer's, holds
+the kit's measured deviations. Pictures: experiments.py; Gymnasium: gymnasium_env.py.
 """
 import argparse
 import math
@@ -121,8 +119,7 @@ def _box_hits(o, inv, b):
     nx, fx = _slab(b[0] - o[0], b[3] - o[0], inv[0])
     ny, fy = _slab(b[1] - o[1], b[4] - o[1], inv[1])
     nz, fz = _slab(b[2] - o[2], b[5] - o[2], inv[2])
-    t_near = np.maximum(np.maximum(nx, ny), nz)
-    t_far = np.minimum(np.minimum(fx, fy), fz)
+    t_near, t_far = np.maximum(np.maximum(nx, ny), nz), np.minimum(np.minimum(fx, fy), fz)
     return np.where((t_near <= t_far) & (t_far >= 0), np.maximum(t_near, 0.0), np.inf)
 
 
@@ -130,9 +127,7 @@ def _cylinder_hits(o, d, inv, c):
     """Vertical cylinders c = (cx, cy, r, zmin, zmax), each (..., K): the quadratic in x, y
     for the side, a slab in z for the caps. o, d, inv as in _box_hits."""
     ox, oy = o[0] - c[0], o[1] - c[1]                          # origin relative to the axis
-    a = d[0] * d[0] + d[1] * d[1]
-    b = ox * d[0] + oy * d[1]
-    cc = ox * ox + oy * oy - c[2] * c[2]
+    a, b, cc = d[0] * d[0] + d[1] * d[1], ox * d[0] + oy * d[1], ox * ox + oy * oy - c[2] * c[2]
     disc = b * b - a * cc
     vertical = a < 1e-12
     sq = np.sqrt(np.maximum(disc, 0.0))
@@ -255,8 +250,7 @@ class Map:
 
     def footprint(self, resolution=0.1):
         """The floor's raster cells under an obstacle (their mean: Table 1's density)."""
-        xs = np.arange(resolution / 2, self.size[0], resolution)
-        ys = np.arange(resolution / 2, self.size[1], resolution)
+        xs, ys = (np.arange(resolution / 2, n, resolution) for n in self.size[:2])
         fp = np.zeros((len(xs), len(ys)), bool)
         for b in self.boxes:
             fp[np.ix_((xs >= b[0]) & (xs <= b[3]), (ys >= b[1]) & (ys <= b[4]))] = True
@@ -465,7 +459,6 @@ class AmphibiousEnv:
                 return pts
             k = len(todo)
             cand = np.column_stack([self.rng.uniform(1, m.size[0] - 1, k), self.rng.uniform(1, m.size[1] - 1, k), np.zeros(k)])
-            self.rng.random(k)   # decides nothing: keeps the random stream the recorded runs (results/) were trained with
             w = self.rng.integers(max(1, len(m.walls)), size=k)
             gap = self.rng.uniform(1.0, self.cfg.explore_range, k)
             if len(m.walls):
@@ -600,8 +593,7 @@ def _shift(o, shape):
 
 
 def _lattice(m, res, ground_only, cfg):
-    """The planner's lattice on map m: its points (nx, ny, nz, 3), which are free, and the
-    edges [(offset, src, dst, cost)]."""
+    """The planner's lattice on map m: its points (nx, ny, nz, 3), which are free, the edges [(offset, src, dst, cost)]."""
     tops = np.concatenate([m.boxes[:, 5], m.cylinders[:, 4], [0.0]])
     nx, ny = (int(round(s / res)) + 1 for s in m.size[:2])
     nz = 1 if ground_only else min(int(m.size[2] / res) + 1, int(tops.max() / res) + 2)
@@ -620,13 +612,10 @@ def _lattice(m, res, ground_only, cfg):
         ok = free[src] & free[dst]
         test = ok & (near[src] | near[dst])
         length = res * math.sqrt(sum(k * k for k in o))
-        if test.any():
+        if test.any():   # in chunks of about 8192 rays
             p = grid[src][test]
-            blocked = np.zeros(len(p), bool)
-            for i in range(0, len(p), 8192):
-                q = p[i:i + 8192]
-                blocked[i:i + 8192] = m.raycast(q, np.broadcast_to(o, q.shape), length) < length - 1e-9
-            ok[test] = ~blocked
+            ok[test] = ~np.concatenate([m.raycast(q, np.broadcast_to(o, q.shape), length) < length - 1e-9
+                                        for q in np.array_split(p, -(-len(p) // 8192))])
         flying = (grid[src][..., 2] > cfg.flight_z) | (grid[dst][..., 2] > cfg.flight_z)
         cost = np.where(ok, length * np.where(flying, cfg.c_air, cfg.c_ground), np.inf).astype(np.float32)
         edges.append((o, src, dst, cost))
@@ -671,17 +660,14 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
     if not np.isfinite(dist[g]):
         return dict(path=None, energy_J=np.inf, length=np.inf, flight_length=np.inf, ground_length=np.inf)
     path = [g]
-    while path[-1] != s:                      # walk back along edges that are tight
-        v, best = path[-1], None
+    while path[-1] != s:                      # walk back to the neighbour u of least dist[u] + cost(u, v)
+        v, best = path[-1], (np.inf, None)
         for o, src, dst, cost in edges:
             for sign in (1, -1):
                 u = tuple(a - sign * k for a, k in zip(v, o))
-                if not all(0 <= i < n for i, n in zip(u, shape)):
-                    continue
                 lo = u if sign == 1 else v     # cost is stored at the edge's lower end
-                c = cost[tuple(i - sl.start for i, sl in zip(lo, src))]
-                if best is None or dist[u] + c < best[0]:
-                    best = (dist[u] + c, u)
+                if all(0 <= i < n for i, n in zip(u, shape)):
+                    best = min(best, (dist[u] + cost[tuple(i - sl.start for i, sl in zip(lo, src))], u), key=lambda t: t[0])
         path.append(best[1])
     pts = np.array(path[::-1], float) * res
     energy, seg_len, flying = segment_energy(pts[:-1], pts[1:], cfg.c_ground, cfg.c_air, cfg.flight_z)
@@ -707,8 +693,7 @@ def _bench():
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description="The land-air amphibious environment: its benchmark "
-                                "(pictures: python experiments.py map N FILE).")
+    p = argparse.ArgumentParser(description="The land-air amphibious environment: its benchmark (pictures: experiments.py map).")
     p.add_argument("--bench", action="store_true", help="measure env steps/s (1, 16, 256 envs) and planner time")
     _bench() if p.parse_args(argv).bench else p.print_help()
 

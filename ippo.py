@@ -66,11 +66,10 @@ def run_arg(default, help, choices=None):
 @dataclass(frozen=True)
 class Variant:
     """A row of Table 3 (or the §5.3 baseline): its flags; the maps the grid trains it on (Env 3
-    is the ablation's map, Env 1-3 the comparison's); its env-steps/s in a whole grid run, two
-    runs side by side on the 2-core machine (AVX512), for the grid's time estimate (by
-    default the slowest variant's); and the
-    paper's values where the paper has it: Fig. 12-13 (final reward, success %, read off the
-    figures) and Tables 4-5 per map (path, flight, ground m, energy kJ, reward, success %)."""
+    is the ablation's map, Env 1-3 the comparison's); its env-steps/s in a whole grid run, two side
+    by side on the 2-core machine (AVX512; the grid's time estimate); the paper's values where it
+    has them: Fig. 12-13 (final reward, success %, read off the figures) and Tables 4-5 per map
+    (path, flight, ground m, energy kJ, reward, success %)."""
     flags: dict
     maps: tuple = (3,)
     speed: float = 2500.0
@@ -461,8 +460,7 @@ class OUNoise:
 
     def __call__(self):
         """The current noise; then advance every process by one step."""
-        n = self.x * self.scale
-        c = self.cfg
+        n, c = self.x * self.scale, self.cfg
         self.x = ou_step(self.x, self.rng.standard_normal(self.shape), c.ou_theta, c.ou_sigma, c.ou_dt)
         return n
 
@@ -568,9 +566,8 @@ class PPOAgent:
         T, N, A, D = cfg.rollout, envs.num_envs, envs.act_dim, envs.obs_dim
         buf = dict(obs=np.zeros((T, N, D), np.float32), act=np.zeros((T, N, A), np.float32),
                    logp=np.zeros((T, N), np.float32), state=np.zeros((T, N, self.actor.state_size), np.float32),
-                   start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32),
-                   n_prev=np.zeros((T, N, A), np.float32),
-                   reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
+                   start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32), n_prev=np.zeros((T, N, A),
+                   np.float32), reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
         for t in range(T):
             if self.actor.state_size:   # a recurrent policy: its state zeroed where an episode begins
                 self.state = self.actor.reset_state(self.state, torch.as_tensor(self.start, device=dev))
@@ -598,8 +595,7 @@ class PPOAgent:
         for k in ("obs", "act", "state"):   # each step's previous one: the rows shifted, the last rollout's in front
             buf["prev_" + k] = np.concatenate([self.prev[k][None], buf[k][:-1]])
         self.prev = {k: buf[k][-1].copy() for k in ("obs", "act", "state")}
-        buf["first"] = np.zeros((T, N), np.float32)
-        buf["first"][0] = 1.0                # the rollout's first step
+        buf["first"] = np.repeat((np.arange(T) == 0).astype(np.float32)[:, None], N, 1)   # the rollout's first step
         V = lambda x: self.critic(torch.as_tensor(x, device=dev)).cpu().numpy()
         buf["value"] = V(buf["obs"].reshape(T * N, D)).reshape(T, N)
         buf["final_value"] = np.zeros((T, N), np.float32)
@@ -744,11 +740,8 @@ class ReplayBuffer:
 
     def __init__(self, size, obs_dim, act_dim):
         self.size, self.n, self.i = size, 0, 0
-        self.obs = np.zeros((size, obs_dim), np.float32)
-        self.next_obs = np.zeros((size, obs_dim), np.float32)
-        self.act = np.zeros((size, act_dim), np.float32)
-        self.rew = np.zeros(size, np.float32)
-        self.term = np.zeros(size, np.float32)
+        self.obs, self.next_obs = np.zeros((size, obs_dim), np.float32), np.zeros((size, obs_dim), np.float32)
+        self.act, self.rew, self.term = np.zeros((size, act_dim), np.float32), np.zeros(size, np.float32), np.zeros(size, np.float32)
 
     def add(self, obs, act, rew, next_obs, term):
         k = len(obs)
@@ -938,7 +931,8 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0):
     and path, and their summary. With planner_resolution, also the planner's optimum from
     the episode's own start to its goal (optimum_J) and the episode's energy_ratio to it."""
     obs, info = env.reset(seed=seed)
-    N, goals = env.num_envs, np.round(np.asarray(env.goal, float), 3).tolist() if hasattr(env, "goal") else [None] * env.num_envs
+    N = env.num_envs
+    goals = np.round(env.goal, 3).tolist() if hasattr(env, "goal") else [None] * N   # env.py's env has them
     paths = [[p] for p in np.asarray(info["position"]).tolist()] if "position" in info else [[] for _ in range(N)]
     episodes, active = [None] * N, np.ones(N, bool)
     state = torch.zeros(N, actor.state_size, device=device)   # one episode per env: never reset
@@ -1212,7 +1206,7 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
         fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (task {cfg.task}"
              + (f", env_kwargs {cfg.env_kwargs}" if cfg.env_kwargs else "") + f") gives {env.obs_dim}: model.pt "
              "and its config disagree")
-    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution)
+    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution if map_seed is None else 0.0)
     if map_seed is not None:
         ev["map_seed"] = map_seed
     if save:
