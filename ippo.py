@@ -121,8 +121,6 @@ class Config:
                         choices=("learnable", "paper"))
     max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2")
     env_kwargs: str = run_arg("", "env settings over the task's, as JSON, e.g. '{\"sigma_over\": 0.5}' (env.py's EnvConfig)")
-    energy_ramp: float = run_arg(0.0, "the env's energy_cost rises linearly from 0 over this share of the budget (0: "
-                                 "at full cost from the start)")
     # -- PPO (§3, Eq. 4-7) ---------------------------------------------------------------
     gamma: float = hp(0.995, "discount factor (also the env's shaping discount)", paper="Table 2")
     gae_lambda: float = hp(0.95, "GAE factor lambda", paper="Table 2")
@@ -170,8 +168,7 @@ class Config:
     eval_episodes: int = hp(25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3")
     eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed")
     eval_jitter: float = hp(1.5, "evaluation start and goal jitter on the ground, m")
-    planner_resolution: float = run_arg(0.5, "lattice of the planner's optimum for each final evaluation episode's own "
-                                        "start and goal, m (energy_ratio in eval.json); 0 = not planned")
+    planner_resolution: float = run_arg(0.5, "lattice of the planner's optimum per final evaluation episode, m; 0: none")
     eval_every: int = run_arg(0, "also evaluate every this many env steps during training (evals.csv), 0 = never")
     unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K of the generator (unseen.json)")
     threads: int = run_arg(1, "torch threads (1: parallel runs do not oversubscribe cores)")
@@ -188,7 +185,7 @@ VALID = dict(
     head=">= 1", log_std_init=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]", chunk=">= 1", attn_heads=">= 1",
     attn_dim=">= 1", ou_theta="> 0", ou_sigma="> 0", ou_dt="> 0", ddpg_hidden=">= 1", buffer_size=">= 1",
     tau="(0, 1]", ddpg_ou_theta="> 0", learning_starts=">= 0", updates_per_step=">= 1", eval_episodes=">= 1",
-    eval_seed=">= 0", eval_jitter=">= 0", planner_resolution=">= 0", energy_ramp="[0, 1]", eval_every=">= 0", unseen_maps=">= 0", threads=">= 1")
+    eval_seed=">= 0", eval_jitter=">= 0", planner_resolution=">= 0", eval_every=">= 0", unseen_maps=">= 0", threads=">= 1")
 
 
 def in_range(v, rule):
@@ -466,9 +463,8 @@ class OUNoise:
 
     def reset(self, done):
         """Restart the processes of envs whose episode ended."""
-        k = int(done.sum())
-        if k:
-            self.x[done] = self.rng.standard_normal((k, self.shape[1])) * self.std
+        if done.any():
+            self.x[done] = self.rng.standard_normal((int(done.sum()), self.shape[1])) * self.std
 
 
 # --------------------------------------------------------------------------------------
@@ -566,8 +562,9 @@ class PPOAgent:
         T, N, A, D = cfg.rollout, envs.num_envs, envs.act_dim, envs.obs_dim
         buf = dict(obs=np.zeros((T, N, D), np.float32), act=np.zeros((T, N, A), np.float32),
                    logp=np.zeros((T, N), np.float32), state=np.zeros((T, N, self.actor.state_size), np.float32),
-                   start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32), n_prev=np.zeros((T, N, A),
-                   np.float32), reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
+                   start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32),
+                   n_prev=np.zeros((T, N, A), np.float32),
+                   reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
         for t in range(T):
             if self.actor.state_size:   # a recurrent policy: its state zeroed where an episode begins
                 self.state = self.actor.reset_state(self.state, torch.as_tensor(self.start, device=dev))
@@ -740,8 +737,8 @@ class ReplayBuffer:
 
     def __init__(self, size, obs_dim, act_dim):
         self.size, self.n, self.i = size, 0, 0
-        self.obs, self.next_obs = np.zeros((size, obs_dim), np.float32), np.zeros((size, obs_dim), np.float32)
-        self.act, self.rew, self.term = np.zeros((size, act_dim), np.float32), np.zeros(size, np.float32), np.zeros(size, np.float32)
+        self.obs, self.next_obs, self.act = (np.zeros((size, d), np.float32) for d in (obs_dim, obs_dim, act_dim))
+        self.rew, self.term = np.zeros(size, np.float32), np.zeros(size, np.float32)
 
     def add(self, obs, act, rew, next_obs, term):
         k = len(obs)
@@ -858,7 +855,6 @@ class RunLog:
     def __init__(self, cfg, curve_path=None, evaluator=None):
         self.cfg, self.env_steps, self.rows, self.stop_reason = cfg, 0, [], None
         self.evaluator, self.evals, self.next_eval, self.update_stats = evaluator, [], 0, {}
-        self.ramp = None   # (env config, full energy_cost) under --energy-ramp
         self.t0 = self.last_post = time.time()
         self.file = open(curve_path, "w", newline="") if curve_path else None
         if self.file:
@@ -900,10 +896,7 @@ class RunLog:
         return min(1.0, max(used + ([(time.time() - self.t0) / self.cfg.seconds] if self.cfg.seconds else [])))
 
     def checkpoint(self, actor):
-        """Between updates: the energy cost's ramp, and the deterministic evaluation every
-        cfg.eval_every env steps (evals.csv)."""
-        if self.ramp:
-            self.ramp[0].energy_cost = self.ramp[1] * min(1.0, self.budget_used() / self.cfg.energy_ramp)
+        """Between updates: the deterministic evaluation every cfg.eval_every env steps (evals.csv)."""
         if self.evaluator is None or not self.cfg.eval_every or self.env_steps < self.next_eval:
             return
         self.next_eval = self.env_steps + self.cfg.eval_every
@@ -931,8 +924,7 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0):
     and path, and their summary. With planner_resolution, also the planner's optimum from
     the episode's own start to its goal (optimum_J) and the episode's energy_ratio to it."""
     obs, info = env.reset(seed=seed)
-    N = env.num_envs
-    goals = np.round(env.goal, 3).tolist() if hasattr(env, "goal") else [None] * N   # env.py's env has them
+    N, goals = env.num_envs, np.round(env.goal, 3).tolist() if hasattr(env, "goal") else [None] * env.num_envs
     paths = [[p] for p in np.asarray(info["position"]).tolist()] if "position" in info else [[] for _ in range(N)]
     episodes, active = [None] * N, np.ones(N, bool)
     state = torch.zeros(N, actor.state_size, device=device)   # one episode per env: never reset
@@ -950,8 +942,8 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0):
     if planner_resolution:
         from env import plan_energy_optimal
         for e in episodes:
-            e["optimum_J"] = plan_energy_optimal(env.map, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg)["energy_J"]
-            e["energy_ratio"] = e["energy_J"] / e["optimum_J"]
+            optimum = plan_energy_optimal(env.map, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg)["energy_J"]
+            e["optimum_J"], e["energy_ratio"] = optimum, e["energy_J"] / optimum
     return dict(seed=seed, episodes=episodes, summary=summarise(episodes))
 
 
@@ -962,8 +954,8 @@ def summarise(episodes):
     for k in ("return", "steps", "path_length", "flight_length", "ground_length", "energy_J", "smoothness",
               "mode_switches"):
         s["mean_" + k] = mean(k, episodes)
-    wins = [e for e in episodes if e["success"]]
-    for k in ("path_length", "flight_length", "ground_length", "energy_J") + (("energy_ratio",) if "energy_ratio" in episodes[0] else ()):
+    wins, ratio = [e for e in episodes if e["success"]], ("energy_ratio",) if "energy_ratio" in episodes[0] else ()
+    for k in ("path_length", "flight_length", "ground_length", "energy_J") + ratio:
         s["success_mean_" + k] = mean(k, wins)
     return s
 
@@ -1015,12 +1007,11 @@ def write_json(path, obj):
 
 
 def seed_everything(cfg):
-    """One seed for every random source, each with a stream of its own (numpy's
-    SeedSequence spawns them, so the env's start jitter and the trainer's noise share
-    no bits): torch's generator (network initialisation), the env (the returned env
-    seed, for its factory and its reset) and the trainer's numpy generator (action and
-    OU noise, minibatch order, replay sampling, DDPG's random actions). torch runs on
-    cfg.threads threads. Returns (the trainer's generator, the env seed)."""
+    """One seed for every random source, each with a stream of its own (numpy's SeedSequence
+    spawns them: the env's jitter and the trainer's noise share no bits): torch (network
+    initialisation), the env (the returned env seed, for its factory and reset) and the
+    trainer's numpy generator (action and OU noise, minibatches, replay sampling, DDPG's random
+    actions); torch on cfg.threads threads. Returns (the trainer's generator, the env seed)."""
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     env_stream, trainer_stream = np.random.SeedSequence(cfg.seed).spawn(2)
@@ -1054,8 +1045,6 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
     evaluator = lambda actor: evaluate(actor, eval_env, cfg.eval_seed, device)
     log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None)
-    if cfg.energy_ramp:
-        log.ramp = (envs.cfg, envs.cfg.energy_cost)
     if announce:
         print(f"ippo.py train: {budget_text(cfg)}", file=sys.stderr, flush=True)
     t0 = time.time()

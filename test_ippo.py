@@ -631,6 +631,32 @@ def test_planner_hops_a_wall_at_the_cost_the_model_gives():
     assert plan["energy_J"] == pytest.approx(e.sum()) and plan["length"] == pytest.approx(length.sum())
 
 
+class Heading(torch.nn.Module):
+    """A feed-forward policy that always drives north-east."""
+    state_size = 0
+
+    def forward(self, obs):
+        return torch.tensor([[0.7, 0.7, 0.0]]).expand(len(obs), 3)
+
+
+def test_each_evaluation_episode_is_measured_against_its_own_optimum():
+    """On the open map, 4 episodes with start and goal jittered by 1.5 m: each episode's optimum is the octile
+    ground distance between its start's and its goal's 0.5 m lattice points times 46.4 J/m, and its ratio the
+    episode's energy over that; the summary's ratio is the mean over the successful episodes (none here)."""
+    e = AmphibiousEnv(Map(), num_envs=4, seed=0, start_jitter=1.5, goal_jitter=1.5, max_steps=30)
+    ev = ippo.evaluate(Heading(), e, 7, "cpu", planner_resolution=0.5)
+    e.reset(seed=7)
+    optima = []
+    for ep, start, goal in zip(ev["episodes"], e.pos, e.goal):
+        d = np.abs(np.round(goal[:2] / 0.5) - np.round(start[:2] / 0.5))
+        optima.append(46.4 * 0.5 * (d.max() - d.min() + math.sqrt(2) * d.min()))
+        assert ep["path"][0] == pytest.approx(start.tolist(), abs=1e-3) and ep["goal"] == pytest.approx(goal.tolist(), abs=1e-3)
+        assert ep["energy_ratio"] == pytest.approx(ep["energy_J"] / ep["optimum_J"])
+    assert [ep["optimum_J"] for ep in ev["episodes"]] == pytest.approx(optima, rel=1e-6)
+    assert np.ptp(optima) > 10 and ev["summary"]["success_mean_energy_ratio"] is None
+    assert "optimum_J" not in ippo.evaluate(Heading(), e, 7, "cpu")["episodes"][0]    # planner_resolution 0: not planned
+
+
 @pytest.mark.parametrize("env_id", [1, 3])
 def test_planner_path_is_collision_free_and_costed_by_the_model(env_id):
     m = make_map(env_id)

@@ -30,8 +30,8 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     ("Eq. 15 a wall counted as crossed at its near face", "env.py", "crossed = (along - m.wall_far) * m.wall_sign > 0",
      "crossed = (along - m.wall_near) * m.wall_sign > 0"),
     ("Eq. 16 goal reward dropped", "env.py", "r_terminal = cfg.r_goal * success", "r_terminal = 0.0 * success"),
-    ("Eq. 17 one term left out of the sum", "env.py", "r_time + r_smooth + r_traversal + r_terminal  # Eq. 17",
-     "r_time + r_traversal + r_terminal  # Eq. 17"),
+    ("Eq. 17 one term left out of the sum", "env.py", "r_time + r_smooth + r_traversal + r_terminal + r_energy  # Eq. 17",
+     "r_time + r_traversal + r_terminal + r_energy  # Eq. 17"),
     ("traversal potential not reset at an episode start", "env.py",
      "self.phi[idx] = traversal_potential(self.map, start, self.cfg)", "pass"),
     ("previous action not reset at an episode start", "env.py",
@@ -113,6 +113,9 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      "return np.random.default_rng(cfg.seed), cfg.seed"),
     ("evaluation acts on a sample, not the mean", "ippo.py", "        mean, _, state = actor(obs, state)\n        return mean, state",
      "        mean, std, state = actor(obs, state)\n        return mean + std * torch.randn_like(std), state"),
+    ("energy ratio against the fixed start's optimum", "ippo.py", "planner_resolution, e[\"path\"][0], e[\"goal\"], cfg=env.cfg)",
+     "planner_resolution, cfg=env.cfg)"),
+    ("energy cost per J, not per kJ", "env.py", "-cfg.energy_cost * energy / 1000.0", "-cfg.energy_cost * energy"),
 ]
 
 
