@@ -65,12 +65,13 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
 
 # -- the grid of reproduce.sh (§5.2-5.3): each variant on its maps (VARIANTS), every seed,
 # -- one budget in env steps for every algorithm ------------------------------------------
-PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds
-    "paper": dict(seeds=5, steps=500_000, eval_every=50_000, unseen_maps=3),
-    "quick": dict(seeds=1, steps=200_000, eval_every=50_000, unseen_maps=2),
-    "smoke": dict(seeds=1, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
+PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
+    "paper": dict(seeds=5, first_seed=100, steps=500_000, eval_every=50_000, unseen_maps=3),
+    "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2),
+    "smoke": dict(seeds=1, first_seed=0, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
                   max_steps=50, eval_episodes=5),
 }
+DEVELOPMENT_SEEDS = range(10)   # the learning study's seeds, on which the kit's settings were chosen: not held out
 SPEED = {v: x.speed for v, x in VARIANTS.items()}   # env-steps/s of whole runs, for the estimate
 BENCH_REFERENCE = {"PPO": 11157, "IPPO": 3247}   # `experiments.py bench` env-steps/s on SPEED's machine, the other core idle
 MACHINE = {"progress", "threads", "device"}   # Config fields that do not change what a run learns
@@ -97,13 +98,16 @@ def run_seconds(kw, speed):
 
 
 def grid(profile, seeds=None):
-    """[(run name, Config overrides)] of a profile: seed by seed, so that a grid cut off
-    midway holds whole seeds, and within a seed the slowest runs first."""
+    """[(run name, Config overrides)] of a profile, seeds (default the profile's number)
+    from its first seed on (100 for the paper and quick grids: held out from the
+    development seeds): seed by seed, so that a grid cut off midway holds whole seeds, and
+    within a seed the slowest runs first."""
     p = dict(PROFILES[profile])
-    n = p.pop("seeds") if seeds is None else seeds
+    n, first = p.pop("seeds"), p.pop("first_seed")
+    n = n if seeds is None else seeds
     pairs = sorted(((v, e) for v, x in VARIANTS.items() for e in sorted(x.maps, key=lambda e: e != 3)),
                    key=lambda ve: SPEED[ve[0]])
-    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(n) for v, e in pairs]
+    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(first, first + n) for v, e in pairs]
 
 
 def stale_settings(run, kw):
@@ -605,6 +609,17 @@ def report(runs, out, profile=None, seeds=None, force=False):
     print(f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)")
 
 
+def seed_line(seeds):
+    """The manifest's seeds and whether they are held out: a seed outside DEVELOPMENT_SEEDS
+    had no part in choosing the kit's settings."""
+    span = lambda x: ", ".join(map(str, sorted(x)))
+    held, dev = [s for s in seeds if s not in DEVELOPMENT_SEEDS], [s for s in seeds if s in DEVELOPMENT_SEEDS]
+    d = f"{DEVELOPMENT_SEEDS.start}–{DEVELOPMENT_SEEDS.stop - 1}"
+    return "; ".join(([f"{span(held)}: held out (no setting of the kit was chosen on them)"] if held else []) +
+                     ([f"{span(dev)}: development seeds (the kit's settings were chosen on seeds {d}), not held out"]
+                      if dev else [])) or "–"
+
+
 def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
     """out/README.md: the manifest of the runs (and the runs still missing), then every
     figure and table."""
@@ -616,7 +631,7 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
     m0 = metas[0] if metas else dict(versions(), hostname=socket.gethostname(), platform=platform.platform())
     manifest = [
         ("profile; runs folder", f"{profile}; {runs}"), ("finished runs", f"{len(recs)} of {len(expected) or len(recs)}"),
-        ("seeds", ", ".join(str(s) for s in sorted({r["seed"] for r in recs})) or "–"),
+        ("seeds", seed_line({r["seed"] for r in recs})),
         ("budget per run", "; ".join(f"{s:,} env steps" for s in sorted({r["cfg"]["steps"] for r in recs})) or "–"),
         ("commits of the runs; of the report", ", ".join(sorted({str(m["git_commit"]) for m in metas})) + f"; {commit}"),
         ("versions", ", ".join(f"{k} {m0[k]}" for k in ("python", "numpy", "torch", "matplotlib", "tqdm"))),
@@ -666,7 +681,8 @@ def build_parser():
                 "--runs; the run records go to OUT/runs.")
     for q in (j, r):
         q.add_argument("--profile", choices=list(PROFILES), default="paper", help="grid profile [default paper]")
-        q.add_argument("--seeds", type=positive_int, default=None, help="seeds 0..K-1 [default: the profile's]")
+        q.add_argument("--seeds", type=positive_int, default=None, help="the number of seeds, from the profile's first "
+                       "(paper, quick: 100; smoke: 0) [default: the profile's]")
         q.add_argument("--runs", default=None, help="run folder [default runs/PROFILE]")
     j.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, help="parallel jobs (for the estimate)")
     j.add_argument("--all", action="store_true", help="also the finished runs (e.g. for a cluster's job array)")

@@ -9,6 +9,8 @@
 #   paper  the paper's grid with the learning study's budget, 5 seeds (default)
 #   quick  the same grid, smaller budget, 1 seed (7-30 minutes on 2 cores)
 #   smoke  everything end to end in a minute or two (the tests run it)
+# The paper and quick grids train held-out seeds from 100 on (the learning study chose
+# the settings on seeds 0-9), smoke seed 0; --seeds K trains K seeds from the first.
 # Runs go to --runs (default runs/PROFILE), the report to --out (default RUNS/report);
 # both are ignored by git. The committed reports are results/ (paper) and results/quick:
 # pass --out results (or results/quick) to replace them, and --force if the new report

@@ -1653,3 +1653,19 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert not list(runs.glob(".*partial*"))
     assert {p.name: p.read_bytes() for p in (runs / "report").glob("fig*")} == figures
     assert experiments.job_lines("smoke", None, runs) == []          # nothing left: no command, not even an empty line
+
+
+# --------------------------------------------------------------------------------------
+# Part 4: held-out seeds, energy against the bound, the claims ledger, learning speed
+# --------------------------------------------------------------------------------------
+def test_grid_trains_held_out_seeds_from_the_profiles_first_seed(tmp_path):
+    jobs = experiments.grid("paper")
+    assert sorted({kw["seed"] for _, kw in jobs}) == [100, 101, 102, 103, 104]
+    assert all(name == f"{kw['variant']}-e{kw['env']}-s{kw['seed']}" for name, kw in jobs)
+    assert all("first_seed" not in kw and "seeds" not in kw for _, kw in jobs)     # Config overrides only
+    assert {kw["seed"] for _, kw in experiments.grid("quick", seeds=2)} == {100, 101}
+    assert {kw["seed"] for _, kw in experiments.grid("smoke")} == {0}
+    lines = experiments.job_lines("quick", None, tmp_path, measure=False)
+    assert len(lines) == PER_SEED and all("--seed 100 " in x and x.endswith("-s100") for x in lines)
+    assert experiments.seed_line({101, 100}) == "100, 101: held out (no setting of the kit was chosen on them)"
+    assert experiments.seed_line({3, 100}).startswith("100: held out") and "; 3: development seeds" in experiments.seed_line({3, 100})
