@@ -467,6 +467,65 @@ def check_report_out(out, runs=None, n_runs=None, force=False):
              "replace it, or choose another --out")
 
 
+def unseen_success(r):
+    """A run's success % on its unseen maps (the mean over the maps), None without any."""
+    return 100 * float(np.mean([u["summary"]["success_rate"] for u in r["unseen"]])) if r["unseen"] else None
+
+
+def unseen_success_energy(r):
+    """A run's mean energy in J over the successful episodes on all its unseen maps (each
+    map's success_mean_energy_J weighted by its successes, as Table 4 on the paper map);
+    None without a success."""
+    wins = [(u["summary"]["success_rate"] * u["summary"]["n"], u["summary"]["success_mean_energy_J"]) for u in r["unseen"]
+            if u["summary"]["success_mean_energy_J"] is not None]
+    return sum(k * j for k, j in wins) / sum(k for k, _ in wins) if wins else None
+
+
+GOAL_SUCCESS, GOAL_RATIO = 0.9, 1.5   # issue 18's goal: success >= 90 % at <= 1.5 x the planner's energy
+
+
+def energy_ratio(r, plan):
+    """(energy over the planner's optimum of a run's successful final-evaluation episodes,
+    whether the optimum is each episode's own): the record's success_mean_energy_ratio
+    (each episode against the optimum from its own start to its own goal) where it records
+    one, else, for a record without it, the mean success energy over plan's optimum from the
+    fixed start; None for the ratio without a success."""
+    if "success_mean_energy_ratio" in r["s"]:
+        return (r["s"]["success_mean_energy_ratio"], True)
+    j = r["s"]["success_mean_energy_J"]
+    return (None if j is None else j / plan["energy_J"], False)
+
+
+def at_goal(r, plan):
+    """Whether a run meets the goal: success >= GOAL_SUCCESS and energy_ratio <= GOAL_RATIO."""
+    ratio = energy_ratio(r, plan)[0]
+    return r["s"]["success_rate"] >= GOAL_SUCCESS and ratio is not None and ratio <= GOAL_RATIO
+
+
+def table4_rows(by, plans):
+    """Table 4's rows: per map and algorithm of COMPARISON the successful final-evaluation
+    episodes' path, flight, ground length and energy, their energy over the planner's
+    optimum (energy_ratio: each episode's own where the records have it; the column after
+    says which), the seeds meeting the goal (at_goal) and the paper's values; then the
+    planner's row. by: {(env, variant): [run record]}, plans: {env: planner result}."""
+    seeds_of = lambda e, v, f: [f(r) for r in by.get((e, v), [])]
+    of = lambda e, v, key, scale=1.0: stat(seeds_of(e, v, lambda r: r["s"][key]), scale)
+    rows = []
+    for e, p in plans.items():
+        for v in COMPARISON:
+            n_win = seeds_of(e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
+            ratios = [x for x in seeds_of(e, v, lambda r: energy_ratio(r, p)) if x[0] is not None]
+            own = sum(o for _, o in ratios)
+            basis = ("–" if not ratios else "own start and goal" if own == len(ratios) else "fixed start (older records)"
+                     if not own else f"own for {own} of {len(ratios)} seeds, the fixed start for the rest")
+            rows.append((e, v, len(n_win), sum(n_win)) + tuple(of(e, v, "success_mean_" + k) for k in (
+                "path_length", "flight_length", "ground_length")) + (of(e, v, "success_mean_energy_J", 1e-3),
+                stat(x for x, _ in ratios), basis, sum(seeds_of(e, v, lambda r: at_goal(r, p)))) + paper_row(e, v)[:4])
+        rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"],
+                     p["energy_J"] / 1000, 1.0, "fixed start", "–", None, None, None, None))
+    return rows
+
+
 def report_tables(recs, by, out, maps, plans):
     """Tables 1-5 and the tables beyond the paper: {name: Markdown}."""
     from env import EnvConfig, PAPER_MAPS
@@ -488,18 +547,12 @@ def report_tables(recs, by, out, maps, plans):
     md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm"] + [
         k.upper() for k in switches], [(v, x.flags["algo"].upper()) + tuple("✓" if x.flags[k] else "✗" for k in switches)
                                        for v, x in VARIANTS.items()])
-    rows = []   # Table 4: paths and energy of the successful evaluation episodes; the optimum; the paper's
-    for e, p in plans.items():
-        for v in COMPARISON:
-            n_win = seeds_of(e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
-            rows.append((e, v, len(n_win), sum(n_win)) + tuple(of(e, v, "success_mean_" + k) for k in (
-                "path_length", "flight_length", "ground_length")) + (of(e, v, "success_mean_energy_J", 1e-3),
-                of(e, v, "success_mean_energy_J", 1 / p["energy_J"])) + paper_row(e, v)[:4])
-        rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"],
-                     p["energy_J"] / 1000, 1.0, None, None, None, None))
+    rows = table4_rows(by, plans)
     md["table4_paths_energy"] = write_table(out, "table4_paths_energy", [
         "env", "algorithm", "seeds", "seeds with a success", "path m", "flight m", "ground m", "energy kJ",
-        "energy / optimal", "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
+        "energy / own optimum (successes)", "the optimum's start and goal",
+        f"seeds at the goal (success ≥ {100 * GOAL_SUCCESS:g} %, energy ≤ {GOAL_RATIO:g} × optimum)",
+        "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
 
     def reward_rows(e, variants, paper):   # Table 5 and the ablation: reward, success, the test against IPPO
         ippo = seeds_of(e, "IPPO", lambda r: r["s"]["success_rate"])
@@ -516,12 +569,11 @@ def report_tables(recs, by, out, maps, plans):
     md["smoothness"] = write_table(out, "smoothness", [
         "env", "algorithm", "seeds", "smoothness: mean ‖a_t − a_t−1‖²", "mode switches per episode"],
         [(e, v, len(by[(e, v)]), of(e, v, "mean_smoothness"), of(e, v, "mean_mode_switches")) for e, v in groups], 3)
-    unseen = lambda key, scale: lambda r: np.mean([u["summary"][key] or 0 for u in r["unseen"]]) * scale if r["unseen"] else None
     md["unseen_maps"] = write_table(out, "unseen_maps", [
-        "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)", "energy kJ (unseen maps)"],
+        "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)",
+        "energy kJ of the successful episodes (unseen maps)"],
         [(e, v, len(by[(e, v)]), len(by[(e, v)][0]["unseen"]), of(e, v, "success_rate", 100),
-          stat(seeds_of(e, v, unseen("success_rate", 100))), stat(seeds_of(e, v, unseen("mean_energy_J", 1e-3))))
-         for e, v in groups])
+          stat(seeds_of(e, v, unseen_success)), stat(seeds_of(e, v, unseen_success_energy), 1e-3)) for e, v in groups])
     md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward",
                                            "energy kJ", "best success % during training", "at env steps"], [
         (r["dir"].name, r["meta"]["env_steps"], r["meta"]["episodes"], r["meta"]["wall_time_s"], 100 * r["s"]["success_rate"],

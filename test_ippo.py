@@ -1669,3 +1669,38 @@ def test_grid_trains_held_out_seeds_from_the_profiles_first_seed(tmp_path):
     assert len(lines) == PER_SEED and all("--seed 100 " in x and x.endswith("-s100") for x in lines)
     assert experiments.seed_line({101, 100}) == "100, 101: held out (no setting of the kit was chosen on them)"
     assert experiments.seed_line({3, 100}).startswith("100: held out") and "; 3: development seeds" in experiments.seed_line({3, 100})
+
+
+def summary(success_rate, energy_J, ratio="none recorded", **more):
+    """A final evaluation's summary as the report reads it; ratio: its success_mean_energy_ratio (an older
+    record without per-episode optima has no such key)."""
+    s = dict(success_rate=success_rate, success_mean_energy_J=energy_J, success_mean_path_length=60.0,
+             success_mean_flight_length=20.0, success_mean_ground_length=40.0, **more)
+    return s if ratio == "none recorded" else dict(s, success_mean_energy_ratio=ratio)
+
+
+def test_report_table4_energy_over_each_episodes_own_optimum_and_the_seeds_at_the_goal():
+    plan = dict(length=60.0, flight_length=3.0, ground_length=57.0, energy_J=4000.0)
+    new = [dict(s=summary(0.96, 6000.0, 1.4)), dict(s=summary(0.88, 5000.0, 1.2)), dict(s=summary(1.0, 9000.0, 1.6)),
+           dict(s=summary(0.0, None, None))]
+    old = [dict(s=summary(1.0, 6000.0)), dict(s=summary(1.0, 12000.0))]           # no per-episode optimum: 1.5, 3.0
+    assert experiments.energy_ratio(new[0], plan) == (1.4, True) and experiments.energy_ratio(old[0], plan) == (1.5, False)
+    assert [experiments.at_goal(r, plan) for r in new + old] == [True, False, False, False, True, False]
+    rows = experiments.table4_rows({(1, "IPPO"): new, (1, "PPO"): old, (1, "DDPG"): old[:1] + new[:1] + [dict(s=summary(0.0, None))]},
+                                   {1: plan})                              # an older record without a success: no ratio
+    ippo_row, ppo_row, ddpg_row = (next(r for r in rows if r[1] == v) for v in ("IPPO", "PPO", "DDPG"))
+    assert ippo_row[8][0] == pytest.approx((1.4 + 1.2 + 1.6) / 3) and ippo_row[9] == "own start and goal"
+    assert ippo_row[2:4] == (4, 3) and ippo_row[10] == 1                  # 4 seeds, 3 with a success, 1 at the goal
+    assert ppo_row[8][0] == pytest.approx(2.25) and ppo_row[9] == "fixed start (older records)" and ppo_row[10] == 1
+    assert ddpg_row[8][0] == pytest.approx(1.45) and ddpg_row[9] == "own for 1 of 2 seeds, the fixed start for the rest"
+    assert rows[-1][1] == "optimal planner" and rows[-1][7] == 4.0 and rows[-1][8] == 1.0
+
+
+def test_report_unseen_map_energy_averages_the_successful_episodes_only():
+    u = lambda sr, success_J, all_J: dict(summary=dict(n=25, success_rate=sr, success_mean_energy_J=success_J,
+                                                       mean_energy_J=all_J))
+    r = dict(unseen=[u(0.8, 10000.0, 30000.0), u(0.2, 20000.0, 50000.0), u(0.0, None, 90000.0)])
+    assert experiments.unseen_success_energy(r) == pytest.approx((20 * 10000 + 5 * 20000) / 25)   # 12,000 J
+    assert experiments.unseen_success(r) == pytest.approx(100 / 3)
+    assert experiments.unseen_success_energy(dict(unseen=[u(0.0, None, 9.0)])) is None
+    assert experiments.unseen_success(dict(unseen=[])) is None and experiments.unseen_success_energy(dict(unseen=[])) is None
