@@ -216,7 +216,10 @@ REPORT = [   # (file, section title) in the order of the report's README.md
     ("table5_reward_success", "Table 5: average reward and success"),
     ("fig17_reward_success", "Figure 17: Table 5 as bars (hatched: the paper)"),
     ("smoothness", "Beyond the paper: smoothness and mode switches per episode"),
-    ("unseen_maps", "Beyond the paper: unseen maps of the same generator"), ("runs", "Every run")]
+    ("unseen_maps", "Beyond the paper: unseen maps of the same generator"),
+    ("learning_speed", "Learning speed, from the evaluations during training (the paper's \"convergence speed\")"),
+    ("fig_learning_speed", "Learning speed: evaluation success during training"),
+    ("claims_ledger", "The claims ledger: each claim of the paper, tested on the runs"), ("runs", "Every run")]
 FIGURES = [n for n, _ in REPORT if n.startswith("fig")]
 TABLES = [n for n, _ in REPORT if not n.startswith("fig")]
 CURVE_COLUMNS = ["episode", "env_steps", "return", "success", "steps"]   # the curve.csv columns the report keeps
@@ -290,6 +293,35 @@ def permutation_p(a, b, n=20_000, seed=0):
     mask[np.arange(len(picks))[:, None], picks] = True
     diff = (mask @ pool) / k - (~mask @ pool) / (len(pool) - k)
     return float(np.mean(np.abs(diff) >= abs(a.mean() - b.mean()) - 1e-12))
+
+
+def bootstrap_diff_ci(a, b, n=10_000, seed=0):
+    """95 % percentile bootstrap interval of mean(a) - mean(b) (a, b: one value per seed
+    each, resampled independently); (nan, nan) with fewer than two seeds on a side."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if len(a) < 2 or len(b) < 2:
+        return (np.nan, np.nan)
+    rng = np.random.default_rng(seed)
+    d = a[rng.integers(0, len(a), (n, len(a)))].mean(1) - b[rng.integers(0, len(b), (n, len(b)))].mean(1)
+    return tuple(float(v) for v in np.percentile(d, [2.5, 97.5]))
+
+
+def holm(pvalues):
+    """Holm's step-down adjusted p-values, in the order given: the k-th smallest of the m
+    finite p-values times (m - k + 1), never below an adjusted smaller one, at most 1; a
+    NaN (no test) stays NaN and does not count in m."""
+    p = np.asarray(pvalues, float)
+    idx = np.flatnonzero(~np.isnan(p))
+    order = idx[np.argsort(p[idx], kind="stable")]
+    adjusted = np.full(len(p), np.nan)
+    adjusted[order] = np.minimum(1.0, np.maximum.accumulate(p[order] * (len(order) - np.arange(len(order)))))
+    return adjusted.tolist()
+
+
+def smallest_p(na, nb):
+    """The smallest p permutation_p can give for na against nb seeds (exact enumeration):
+    the most extreme split(s) of C(na + nb, na), two of them when the sides are equal."""
+    return (2 if na == nb else 1) / math.comb(na + nb, na) if na and nb else np.nan
 
 
 def stat(values, scale=1.0):
@@ -481,7 +513,176 @@ def unseen_success_energy(r):
     return sum(k * j for k, j in wins) / sum(k for k, _ in wins) if wins else None
 
 
-GOAL_SUCCESS, GOAL_RATIO = 0.9, 1.5   # issue 18's goal: success >= 90 % at <= 1.5 x the planner's energy
+LEARNT = 0.9   # learning speed: the first evaluation during training with at least this success
+
+
+def learning_speed(r, level=LEARNT):
+    """A run's learning speed from its evaluations during training (evals.csv): steps, the
+    env steps to the first evaluation with success >= level (the run's env steps, its
+    budget, when none gets there: reached False); seconds, the wall time to it (wall_time_s
+    x steps / env_steps); auc, the area under the evaluation success curve (trapezoid over
+    env steps, over the budget: 1.0 = 100 % from the start); fell_back, an evaluation below
+    level after the first that reached it. None without evaluations."""
+    ev = r["evals"]
+    if not ev or not len(ev["success_rate"]):
+        return None
+    x, y, budget = ev["env_steps"], ev["success_rate"], max(1, r["meta"]["env_steps"])
+    hit = np.flatnonzero(y >= level - 1e-9)
+    steps = float(x[hit[0]]) if len(hit) else float(budget)
+    return dict(steps=steps, reached=bool(len(hit)), seconds=r["meta"]["wall_time_s"] * steps / budget,
+                auc=float(np.trapezoid(y, x) / budget), fell_back=bool(len(hit) and (y[hit[0]:] < level - 1e-9).any()))
+
+
+def learning_speed_rows(by):
+    """The learning-speed table: per map and variant, the seed means (and intervals) of
+    learning_speed's env steps (millions) and wall time to the first evaluation >= LEARNT,
+    the seeds that never reach it (counted at their budget in the means), the area under
+    the evaluation success curve, and the seeds that fall back below LEARNT after reaching it."""
+    rows = []
+    for e, v in sorted(by):
+        ls = [x for x in map(learning_speed, by[(e, v)]) if x is not None]
+        rows.append((e, v, len(ls), stat([x["steps"] for x in ls], 1e-6), stat([x["seconds"] for x in ls]),
+                     sum(not x["reached"] for x in ls), stat([x["auc"] for x in ls]),
+                     f"{sum(x['fell_back'] for x in ls)} of {sum(x['reached'] for x in ls)}" if ls else "–"))
+    return rows
+
+
+CEILING, ALPHA = 97.0, 0.05   # the ledger: success % at which a test has no power; Holm's level
+
+
+def ledger_claims(full="IPPO", base="PPO"):
+    """The paper's claims as the ledger tests them, from VARIANTS, COMPARISON and ABLATION:
+    [(claim, [(where, env, first, second or the paper's value, metric)])], where naming
+    the row within its claim, metric = (label, per-run value or None, the direction the
+    paper claims for first - second: +1 higher, -1 lower; whether it is a success %)."""
+    maps = lambda *v: sorted(set.intersection(*(set(VARIANTS[x].maps) for x in v)))
+    success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True)
+    switches = [k for k in VARIANTS[base].flags if k != "algo"]
+    singles = [v for v in ABLATION if sum(bool(VARIANTS[v].flags[k]) for k in switches) == 1]
+    pair = lambda a, b, metric: [(f"Env {e}", e, a, b, metric) for e in maps(a, b)]
+    per_seed = lambda key, scale=1.0: lambda r: None if r["s"].get(key) is None else r["s"][key] * scale
+    speed = lambda r: None if (x := learning_speed(r)) is None else x["steps"] / 1e6
+    claims = [(f"{full} succeeds more often than {v} (Table 5)", pair(full, v, success))
+              for v in sorted(COMPARISON, key=lambda v: VARIANTS[v].flags["algo"] != "ppo") if v != full]
+    claims += [(f"the ablation: {full} succeeds more often than each variant with fewer improvements (Figs. 12–13)",
+                [(f"against {v}", 3, full, v, success) for v in ABLATION if v != full]),
+               (f"the ablation: each improvement alone makes {base} succeed more often (Figs. 12–13)",
+                [(f"{v} alone", 3, v, base, success) for v in singles if v != base]),
+               (f"{full} needs less energy than {base} (Table 4, successful episodes)",
+                pair(full, base, ("energy kJ", per_seed("success_mean_energy_J", 1e-3), -1, False))),
+               (f"{full} flies less than {base} (Table 4, successful episodes)",
+                pair(full, base, ("flight m", per_seed("success_mean_flight_length"), -1, False))),
+               (f"{full}'s actions are smoother than {base}'s (§4.2, §6)",
+                pair(full, base, ("mean ‖a_t − a_t−1‖²", per_seed("mean_smoothness"), -1, False))),
+               (f"{full} converges faster than {base} (Figs. 12–13)", pair(full, base, (
+                   f"M env steps to the first evaluation ≥ {100 * LEARNT:g} %", speed, -1, False))),
+               (f"{full} generalises better than {base} (the paper tests no unseen map)",
+                pair(full, base, ("success % on unseen maps", unseen_success, +1, True)))]
+    ddpg = [v for v in COMPARISON if VARIANTS[v].flags["algo"] == "ddpg"]
+    for v in ddpg:
+        paper = [(e, paper_row(e, v)[5]) for e in sorted(VARIANTS[v].maps) if paper_row(e, v)[5] is not None]
+        claims.append((f"{v} succeeds in {'/'.join(f'{x:.1f}' for _, x in paper)} % (Table 5)",
+                       [(f"Env {e}", e, v, x, success) for e, x in paper]))
+    return claims
+
+
+def ledger_rows(by):
+    """The claims ledger: one row per claim and map (ledger_claims), each with the seed
+    means, the effect (difference of the seed means, first - second, or first - the
+    paper's value) with its 95 % bootstrap interval, the permutation p, the Holm p over
+    every row with a test, and the verdict: reproduced (Holm p < ALPHA, the effect in the
+    paper's direction), not reproduced (Holm p < ALPHA against it; for the paper's own
+    value: the interval excludes it), else inconclusive; a row where both sides reach
+    CEILING % success, or every value is the same, is inconclusive for want of power.
+    A run without a value (e.g. no success for energy) is left out and counted in the note;
+    a run that never reaches LEARNT counts at its budget and is flagged there."""
+    rows = []
+    for claim, tests in ledger_claims():
+        for where, e, a, b, (label, value, sign, is_success) in tests:
+            absolute = not isinstance(b, str)
+            sides = [(a, by.get((e, a), []))] + ([] if absolute else [(b, by.get((e, b), []))])
+            vals = [[value(r) for r in runs] for _, runs in sides]
+            x = [np.array([v for v in vs if v is not None], float) for vs in vals]
+            note = [f"{name}: {vs.count(None)} of {len(vs)} seeds without a value, left out" for (name, _), vs in
+                    zip(sides, vals) if None in vs]
+            if "env steps" in label:
+                note += [f"{name}: {k} of {len(runs)} seeds never reach {100 * LEARNT:g} % (counted at the budget)"
+                         for name, runs in sides if (k := sum(not (s := learning_speed(r)) or not s["reached"] for r in runs))]
+            row = dict(claim=claim, where=where, comparison=f"{a} − {b if not absolute else f'the paper ({b:.1f})'}, Env {e}: "
+                       f"{label}", seeds=", ".join(str(len(v)) for v in x), means=[float(v.mean()) if len(v) else None for v in x],
+                       sign=sign, absolute=absolute, p=np.nan, note="; ".join(note))
+            if any(not len(v) for v in x):
+                row.update(effect=None, verdict="inconclusive (no runs)")
+            elif absolute:
+                lo, hi = bootstrap_ci(x[0])
+                row.update(effect=(row["means"][0] - b, lo - b, hi - b), verdict="inconclusive (one seed: no interval)"
+                           if np.isnan(lo) else "not reproduced" if not lo <= b <= hi else
+                           "inconclusive (the interval holds the paper's value)")
+                row["means"].append(float(b))
+            else:
+                row.update(effect=(row["means"][0] - row["means"][1],) + bootstrap_diff_ci(*x), p=permutation_p(*x))
+                pooled = np.concatenate(x)
+                if (is_success and min(row["means"]) >= CEILING) or pooled.min() == pooled.max():
+                    row["verdict"] = "inconclusive (ceiling: the test has no power)"
+            rows.append(row)
+    floor = ledger_floor(rows)[0]
+    for row, hp in zip(rows, holm([r["p"] for r in rows])):
+        row["holm_p"] = hp
+        if "verdict" not in row:
+            right = row["effect"][0] * row["sign"] > 0
+            row["verdict"] = ("reproduced" if right else "not reproduced") if hp < ALPHA else "inconclusive" + (
+                f" (too few seeds: no Holm p can fall below {floor:.2f})" if floor >= ALPHA else "")
+    return rows
+
+
+def ledger_floor(rows):
+    """What the ledger's test can show at all: (the smallest Holm p any row can reach, m
+    times the smallest p permutation_p can give for the rows' seeds; the fewest seeds per
+    side with which m rows could reach Holm p < ALPHA); (nan, None) without a test."""
+    sizes = [tuple(map(int, r["seeds"].split(", "))) for r in rows if not np.isnan(r["p"])]
+    if not sizes:
+        return (np.nan, None)
+    m = len(sizes)
+    return (m * min(smallest_p(*n) for n in sizes), next(n for n in itertools.count(2) if m * smallest_p(n, n) < ALPHA))
+
+
+def ledger_summary(rows):
+    """One line per claim of the ledger: [(claim, its verdicts by map, its effects with
+    their unit)]."""
+    out = []
+    for claim in dict.fromkeys(r["claim"] for r in rows):
+        mine = [r for r in rows if r["claim"] == claim]
+        verdicts = {}
+        for r in mine:
+            verdicts.setdefault(r["verdict"], []).append(r["where"])
+        f = lambda v: "–" if v is None or np.isnan(v) else f"{v:+.3g}"
+        out.append((claim, "; ".join(f"**{v}**" + ("" if len(ws) == len(mine) and len(mine) == 1 else
+                                                    f" ({', '.join(ws)})") for v, ws in verdicts.items()),
+                    mine[0]["comparison"].split(": ", 1)[1] + ": " + "; ".join(f"{r['where']}: {f(r['effect'][0])} [{f(r['effect'][1])}, {f(r['effect'][2])}]"
+                              + (f", Holm p {r['holm_p']:.2f}" if not np.isnan(r["holm_p"]) else "")
+                              if r["effect"] else f"{r['where']}: no runs" for r in mine)))
+    return out
+
+
+def ledger_power_note(rows):
+    """One sentence on what the ledger's tests can show with the rows' seeds (ledger_floor)."""
+    floor, need = ledger_floor(rows)
+    if need is None:
+        return "No row of the ledger has a test yet."
+    m, low = sum(not np.isnan(r["p"]) for r in rows), min(r["holm_p"] for r in rows if not np.isnan(r["p"]))
+    text = (f"The ledger corrects {m} tests (Holm); with the rows' seeds no Holm p can fall below {floor:.3f} "
+            f"(the smallest here: {low:.3f}).")
+    return text + (f" **No row can be reproduced or refuted by its test, whatever the runs say**: that takes at least "
+                   f"{need} seeds a side." if floor >= ALPHA else "")
+
+
+def ledger_summary_md(rows):
+    """The report README's opening: ledger_summary as a table, and ledger_power_note."""
+    return "\n".join(["| the paper's claim | verdict | effect [95 % interval], Holm p |", "|---|---|---|"]
+                      + [f"| {c} | {v} | {x} |" for c, v, x in ledger_summary(rows)]) + "\n\n" + ledger_power_note(rows) + "\n"
+
+
+GOAL_SUCCESS, GOAL_RATIO = 0.9, 1.5   # the energy goal: success >= 90 % at <= 1.5 x the planner's energy
 
 
 def energy_ratio(r, plan):
@@ -574,6 +775,19 @@ def report_tables(recs, by, out, maps, plans):
         "energy kJ of the successful episodes (unseen maps)"],
         [(e, v, len(by[(e, v)]), len(by[(e, v)][0]["unseen"]), of(e, v, "success_rate", 100),
           stat(seeds_of(e, v, unseen_success)), stat(seeds_of(e, v, unseen_success_energy), 1e-3)) for e, v in groups])
+    md["learning_speed"] = write_table(out, "learning_speed", [
+        "env", "variant", "seeds with evaluations", f"M env steps to the first evaluation ≥ {100 * LEARNT:g} % (never: "
+        "the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the evaluation "
+        "success curve (1 = 100 % from the start)", f"seeds falling back below {100 * LEARNT:g} % after reaching it"],
+        learning_speed_rows(by), 3)
+    ledger = ledger_rows(by)
+    md["claims_ledger"] = write_table(out, "claims_ledger", [
+        "claim", "comparison", "seeds", "mean (first)", "mean (second, or the paper's)", "effect [95 % interval]",
+        "p (permutation)", "Holm p", "verdict", "note"], [
+        (r["claim"], r["comparison"], r["seeds"], *(r["means"] + [None, None])[:2], r["effect"],
+         None if np.isnan(r["p"]) else r["p"], None if np.isnan(r["holm_p"]) else r["holm_p"], r["verdict"], r["note"] or "–")
+        for r in ledger], 3)
+    md["claims_summary"] = ledger_summary_md(ledger)
     md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward",
                                            "energy kJ", "best success % during training", "at env steps"], [
         (r["dir"].name, r["meta"]["env_steps"], r["meta"]["episodes"], r["meta"]["wall_time_s"], 100 * r["s"]["success_rate"],
@@ -639,6 +853,20 @@ def report_figures(recs, by, out, maps, plans):
         ax.set(xticks=range(3), xticklabels=["Env 1", "Env 2", "Env 3"], ylabel=label, title=f"Fig. 17: {label}")
         ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     save_figure(fig, out, "fig17_reward_success")
+    fig, axes = plt.subplots(1, 4, figsize=(22, 4.5), sharey=True)   # learning speed: evaluation success in training
+    panels = [(f"Env {e}: the comparison", e, COMPARISON) for e in (1, 2, 3)] + [("Env 3: the ablation", 3, ABLATION)]
+    for ax, (title, e, variants) in zip(axes, panels):
+        for v in variants:
+            band(ax, [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in by.get((e, v), []) if r["evals"]], v)
+        if ax.lines:
+            ax.legend(fontsize=8, loc="lower right")
+        else:
+            ax.text(0.5, 0.5, "no curve: no run with\ntwo evaluations yet", ha="center", va="center", transform=ax.transAxes,
+                    color="grey")
+        ax.axhline(100 * LEARNT, color="grey", ls=":", lw=1)
+        ax.set(title=f"{title} (dotted: {100 * LEARNT:g} %)", xlabel="env steps (millions)", ylim=(-3, 103))
+    axes[0].set_ylabel(f"success %, {' or '.join(map(str, n_eval))} deterministic episodes")
+    save_figure(fig, out, "fig_learning_speed")
 
 
 def report(runs, out, profile=None, seeds=None, force=False):
@@ -678,11 +906,15 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
     metas = [r["meta"] for r in recs]
     expected = [name for name, _ in grid(profile, seeds)] if profile in PROFILES else []
     missing = sorted(set(expected) - {r["dir"].name for r in recs})
+    other = sorted(r["dir"].name for r in recs if expected and r["dir"].name not in expected)
     starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
     span = max(s + m["wall_time_s"] for s, m in zip(starts, metas)) - min(starts) if metas else 0
     m0 = metas[0] if metas else dict(versions(), hostname=socket.gethostname(), platform=platform.platform())
     manifest = [
-        ("profile; runs folder", f"{profile}; {runs}"), ("finished runs", f"{len(recs)} of {len(expected) or len(recs)}"),
+        ("profile; runs folder", f"{profile}; {runs}"), ("finished runs", f"{len(recs) - len(other)} of "
+         f"{len(expected) or len(recs)}" + (f"; and {len(other)} runs outside the {profile} grid (other seeds or "
+                                            f"settings): {', '.join(other[:6])}" + (", …" if len(other) > 6 else "")
+                                            if other else "")),
         ("seeds", seed_line({r["seed"] for r in recs})),
         ("budget per run", "; ".join(f"{s:,} env steps" for s in sorted({r["cfg"]["steps"] for r in recs})) or "–"),
         ("commits of the runs; of the report", ", ".join(sorted({str(m["git_commit"]) for m in metas})) + f"; {commit}"),
@@ -696,7 +928,9 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
             "A cell is the mean over seeds with the 95 % bootstrap interval across seeds in brackets (none with one "
             "seed); `p` is a two-sided permutation test of the per-seed success rates against IPPO's. The paper's "
             "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800).", "",
-            "## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
+            "## The claims ledger", "", "Each claim of the paper against the runs below (effect: the difference of the "
+            "seed means; the ledger's own section has every row, with its seeds, means, p and notes):", "",
+            md["claims_summary"], "## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
     if missing:
         text += [f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.", ""]
     likelihoods = {}   # PPO runs with OU noise trained with another likelihood than today's default

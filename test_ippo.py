@@ -1704,3 +1704,92 @@ def test_report_unseen_map_energy_averages_the_successful_episodes_only():
     assert experiments.unseen_success(r) == pytest.approx(100 / 3)
     assert experiments.unseen_success_energy(dict(unseen=[u(0.0, None, 9.0)])) is None
     assert experiments.unseen_success(dict(unseen=[])) is None and experiments.unseen_success_energy(dict(unseen=[])) is None
+
+
+def test_holm_adjusts_p_values_step_down_by_hand():
+    # sorted: 0.005 x 4 = 0.02; 0.01 x 3 = 0.03; 0.03 x 2 = 0.06; 0.04 x 1 = 0.04, raised to the 0.06 before it
+    assert experiments.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert experiments.holm([0.5, 0.6]) == [1.0, 1.0]                      # 0.5 x 2 capped at 1; 0.6 raised to it
+    p = experiments.holm([float("nan"), 0.02, 0.03])                       # no test: not counted in m = 2
+    assert math.isnan(p[0]) and p[1:] == pytest.approx([0.04, 0.04])
+    assert experiments.smallest_p(5, 5) == pytest.approx(2 / 252) and experiments.smallest_p(5, 4) == pytest.approx(1 / 126)
+
+
+def test_ledger_bootstrap_interval_of_a_difference_by_hand():
+    # a's resampled mean is 0, 0.5 or 1 (1/4, 1/2, 1/4), b's always 10: the difference's 2.5 and 97.5 percentiles
+    assert experiments.bootstrap_diff_ci([0.0, 1.0], [10.0, 10.0, 10.0]) == (-10.0, -9.0)
+    # both sides resampled on their own: a difference of -1 or +1 has probability 1/16 each, above 2.5 %
+    assert experiments.bootstrap_diff_ci([0.0, 1.0], [0.0, 1.0]) == (-1.0, 1.0)
+    assert all(math.isnan(v) for v in experiments.bootstrap_diff_ci([1.0], [0.0, 1.0]))   # one seed: no interval
+
+
+def speed_record(success, first90=None, budget=500_000, wall=250.0, **s):
+    """A run record with evaluations every 100k env steps: 0 % until first90, 95 % from there on."""
+    x = np.arange(0, budget + 1, 100_000, dtype=float)
+    y = np.where(x >= (first90 if first90 is not None else np.inf), 0.95, 0.0)
+    return dict(s=dict(summary(success, s.pop("energy_J", None)), **s), evals=dict(env_steps=x, success_rate=y),
+                meta=dict(env_steps=budget, wall_time_s=wall), unseen=[])
+
+
+def test_learning_speed_first_evaluation_at_90_area_and_falling_back_by_hand():
+    r = dict(evals=dict(env_steps=np.array([0.0, 1e5, 2e5, 3e5, 4e5]), success_rate=np.array([0, 0.5, 0.9, 0.8, 1.0])),
+             meta=dict(env_steps=400_000, wall_time_s=200.0))
+    ls = experiments.learning_speed(r)
+    assert ls["steps"] == 200_000 and ls["reached"] and ls["seconds"] == pytest.approx(100.0) and ls["fell_back"]
+    # trapezoids of 100k steps: 0.25 + 0.70 + 0.85 + 0.90 = 2.70, times 100k, over the 400k budget
+    assert ls["auc"] == pytest.approx(0.675)
+    never = dict(evals=dict(env_steps=np.array([0.0, 1e5, 2e5]), success_rate=np.array([0, 0.5, 0.88])),
+                 meta=dict(env_steps=250_000, wall_time_s=80.0))    # the last evaluation before the budget's end
+    # never at 90 %: counted at the budget, 250k; (0.25 + 0.69) x 100k over 250k
+    assert experiments.learning_speed(never) == dict(steps=250_000, reached=False, seconds=80.0, auc=pytest.approx(0.376),
+                                                     fell_back=False)
+    assert experiments.learning_speed(dict(evals=None)) is None
+    (row,) = experiments.learning_speed_rows({(3, "PPO"): [r, never]})
+    assert row[:3] == (3, "PPO", 2) and row[3][0] == pytest.approx(0.225) and row[4][0] == pytest.approx(90.0)
+    assert row[5] == 1 and row[6][0] == pytest.approx((0.675 + 0.376) / 2) and row[7] == "1 of 1"
+
+
+def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
+    """IPPO against PPO on Env 1 with five tests (success at the ceiling, energy, flight, smoothness, speed), DDPG on
+    Env 2 and 3 alone (the paper's values 70.5 and 66.0 % only): three tests at the smallest exact p, 2/252, get the
+    Holm p 5 x 2/252 (the three smallest tie, each raised to the first)."""
+    ippo_runs = [speed_record(1.0 - 0.04 * (i == 4), 100_000, energy_J=e, success_mean_flight_length=30.0 + i,
+                              mean_smoothness=sm)
+                 for i, (e, sm) in enumerate(zip((5000, 5100, 5200, 5300, 5400), (0.1, 0.3, 0.2, 0.4, 0.5)))]
+    ppo_runs = [speed_record(1.0, f, energy_J=e, success_mean_flight_length=20.0 + i, mean_smoothness=sm) for i, (f, e, sm)
+                in enumerate(zip((200_000,) * 4 + (None,), (9000, 9100, 9200, 9300, 9400), (0.2, 0.4, 0.3, 0.5, 0.1)))]
+    by = {(1, "IPPO"): ippo_runs, (1, "PPO"): ppo_runs, (2, "DDPG"): [speed_record(0.0) for _ in range(3)],
+          (3, "DDPG"): [speed_record(x) for x in (0.60, 0.64, 0.68, 0.72)]}
+    rows = {r["comparison"]: r for r in experiments.ledger_rows(by)}
+    energy, flight = rows["IPPO − PPO, Env 1: energy kJ"], rows["IPPO − PPO, Env 1: flight m"]
+    speed = rows["IPPO − PPO, Env 1: M env steps to the first evaluation ≥ 90 %"]
+    assert energy["effect"][0] == pytest.approx(-4.0) and -4.4 <= energy["effect"][1] < energy["effect"][2] <= -3.6
+    assert energy["p"] == pytest.approx(2 / 252) and energy["holm_p"] == pytest.approx(5 * 2 / 252)
+    assert energy["verdict"] == "reproduced"                          # IPPO lower, as the paper says
+    assert flight["effect"][0] == pytest.approx(10.0) and flight["verdict"] == "not reproduced"   # IPPO flies more
+    assert speed["effect"][0] == pytest.approx(0.1 - 0.26) and speed["verdict"] == "reproduced"
+    assert speed["note"] == "PPO: 1 of 5 seeds never reach 90 % (counted at the budget)"
+    smooth = rows["IPPO − PPO, Env 1: mean ‖a_t − a_t−1‖²"]
+    assert smooth["p"] == 1.0 and smooth["verdict"] == "inconclusive"
+    success = rows["IPPO − PPO, Env 1: success %"]
+    assert success["verdict"] == "inconclusive (ceiling: the test has no power)" and success["holm_p"] == 1.0
+    assert rows["IPPO − PPO, Env 2: success %"]["verdict"] == "inconclusive (no runs)"
+    env2, env3 = rows["DDPG − the paper (70.5), Env 2: success %"], rows["DDPG − the paper (66.0), Env 3: success %"]
+    assert env2["effect"] == (-70.5, -70.5, -70.5) and env2["verdict"] == "not reproduced" and math.isnan(env2["p"])
+    assert env3["effect"][0] == pytest.approx(0.0) and env3["verdict"] == "inconclusive (the interval holds the paper's value)"
+    assert experiments.ledger_floor(list(rows.values())) == (pytest.approx(5 * 2 / 252), 5)   # 5 x 2/70 > 0.05
+    one_side_high = experiments.ledger_rows({(3, "IPPO"): [speed_record(1.0)] * 5,
+                                             (3, "PPO_GRU"): [speed_record(x) for x in (1.0, 1.0, 0.9, 0.8, 1.0)]})
+    assert [r["verdict"] for r in one_side_high if r["p"] == r["p"]] == ["inconclusive"]   # 100 against 94 %: no ceiling
+    summary = dict((c, (v, x)) for c, v, x in experiments.ledger_summary(list(rows.values())))
+    verdicts, numbers = summary["IPPO needs less energy than PPO (Table 4, successful episodes)"]
+    assert verdicts == "**reproduced** (Env 1); **inconclusive (no runs)** (Env 2, Env 3)"
+    assert numbers.startswith("energy kJ: Env 1: -4 [") and numbers.endswith("Holm p 0.04; Env 2: no runs; Env 3: no runs")
+
+
+def test_ledger_power_note_says_when_no_row_can_pass_holm():
+    rows = [dict(p=2 / 252, seeds="5, 5", holm_p=28 * 2 / 252)] * 28 + [dict(p=float("nan"), seeds="5", holm_p=float("nan"))]
+    note = experiments.ledger_power_note(rows)   # 28 x 2/252 = 0.222; 7 a side: 28 x 2/3432 = 0.016 < 0.05, 6: 0.061
+    assert "corrects 28 tests" in note and "cannot" not in note and "no Holm p can fall below 0.222" in note
+    assert note.endswith("that takes at least 7 seeds a side.")
+    assert "No row can be" not in experiments.ledger_power_note(rows[:5])        # 5 x 2/252 = 0.040 < 0.05
