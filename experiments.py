@@ -425,8 +425,9 @@ def drawn_episode(ev):
     return next((x for x in ev["episodes"] if x["success"]), ev["episodes"][0])
 
 
-def draw_map(ax, m):
-    """A map on a matplotlib 3D axis: obstacles, cross-map walls (red), start and goal."""
+def draw_map(ax, m, ztop=10.0, legend=False):
+    """A map on a matplotlib 3D axis: obstacles, cross-map walls (red), start and goal; z
+    from 0 to ztop m; with legend, a legend naming them."""
     b, ang = m.boxes, np.linspace(0, 2 * np.pi, 24)
     is_wall = np.isin(np.arange(len(b)), m.walls)
     for sel, colour in ((~is_wall, "#9aa5b1"), (is_wall, "#c0504d")):
@@ -437,9 +438,33 @@ def draw_map(ax, m):
                         np.array([[z0], [z1]]).repeat(24, 1), color="#7f8c9a", alpha=0.6, linewidth=0)
     ax.scatter(*m.start, color="red", s=40)
     ax.scatter(*m.goal, color="red", marker="*", s=160)
-    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, 10), xlabel="x (m)", ylabel="y (m)", zticks=[0, 5, 10])
+    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, ztop), xlabel="x (m)", ylabel="y (m)",
+           zticks=np.arange(0, ztop + 1e-9, 5 if ztop <= 25 else 10))
+    if legend:
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Patch
+        ax.legend(handles=[Patch(color="#c0504d", alpha=0.5, label="cross-map walls"), Patch(color="#9aa5b1", alpha=0.6,
+                  label="other obstacles"), Line2D([], [], color="red", marker="o", ls="", label="start"),
+                  Line2D([], [], color="red", marker="*", ms=12, ls="", label="goal")], fontsize=7, loc="upper left")
     ax.set_zlabel("z (m)", labelpad=-2)
     ax.set_box_aspect((1, 1, 0.3), zoom=0.82)   # room for the z label inside the panel
+
+
+def path_ztop(paths, least=10.0):
+    """The top of a z range in m, a multiple of 5, that holds every point of paths [(k, 3)]
+    and at least least m."""
+    top = max([least] + [float(np.max(np.asarray(p, float)[:, 2])) for p in paths if len(p)])
+    return float(5 * math.ceil(top / 5 - 1e-9))
+
+
+def explore_share(cfg):
+    """The share of a run's training episodes with an exploring start: the explore_starts its
+    config records (older records), else its task's (env.py's TASKS) under its env_kwargs."""
+    from env import TASKS, EnvConfig
+    if "explore_starts" in cfg:
+        return float(cfg["explore_starts"])
+    kw = dict(TASKS.get(cfg.get("task", Config.task), {}), **json.loads(cfg.get("env_kwargs") or "{}"))
+    return float(kw.get("explore_starts", EnvConfig.explore_starts))
 
 
 def draw_path(ax, path, flight_z=0.2):
@@ -462,7 +487,7 @@ def draw_map_file(env_id, path, map_seed=None):
     m = make_map(env_id, map_seed)
     plan = plan_energy_optimal(m, 0.5)
     ax = (fig := pyplot().figure(figsize=(7, 6))).add_subplot(projection="3d")
-    draw_map(ax, m)
+    draw_map(ax, m, path_ztop([plan["path"]]))
     draw_path(ax, plan["path"])
     ax.set_title(f"{m.name}: optimal {plan['energy_J'] / 1000:.2f} kJ, {plan['length']:.1f} m "
                  f"({plan['flight_length']:.1f} m flown)")
@@ -800,7 +825,8 @@ def report_figures(recs, by, out, maps, plans):
     plt = pyplot()
     fig = plt.figure(figsize=(15, 5))   # Figure 11: the maps
     for e, m in maps.items():
-        draw_map(fig.add_subplot(1, 3, e, projection="3d", title=f"Env {e}"), m)
+        draw_map(fig.add_subplot(1, 3, e, projection="3d", title=f"Env {e} (full height, 0–{m.size[2]:g} m)"), m,
+                 ztop=float(m.size[2]), legend=True)
     save_figure(fig, out, "fig11_maps")
     fig12, ax12 = plt.subplots(figsize=(7, 4.5))   # Figures 12 and 13: the ablation's learning curves on Env 3
     fig13, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(13, 4.5))
@@ -813,7 +839,10 @@ def report_figures(recs, by, out, maps, plans):
         band(ax_b, [(r["evals"]["env_steps"], r["evals"]["success_rate"]) for r in by.get((3, v), []) if r["evals"]], v)
     n_eval = sorted({r["cfg"]["eval_episodes"] for r in recs}) or [Config.eval_episodes]
     ax12.set(xlabel="env steps (millions)", ylabel="return per training episode (mean of 100)", title="Fig. 12: ablation on Env 3")
-    ax_a.set(title="Fig. 13, the paper's measure (training episodes, some with an exploring start)",
+    shares = sorted({explore_share(r["cfg"]) for v in ABLATION for r in by.get((3, v), [])})
+    starts = ("no exploring start" if shares == [0.0] else "share with an exploring start: " + " or ".join(
+        f"{100 * x:g} %" for x in shares) + (" (the runs differ)" if len(shares) > 1 else "")) if shares else "no run yet"
+    ax_a.set(title=f"Fig. 13, the paper's measure (training episodes; {starts})",
              ylabel="success per 100 episodes", xlabel="env steps (millions)")
     ax_b.set(title="Fig. 13, the evaluation from the fixed start", xlabel="env steps (millions)",
              ylabel=f"success, {' or '.join(map(str, n_eval))} deterministic episodes")
@@ -826,17 +855,18 @@ def report_figures(recs, by, out, maps, plans):
     save_figure(fig12, out, "fig12_ablation_reward")
     save_figure(fig13, out, "fig13_ablation_success")
     for e, name in zip((1, 2, 3), FIGURES[3:6]):   # Figures 14-16: paths (lowest seed, first success), the optimum
-        fig = plt.figure(figsize=(20, 5.5))
+        fig, drawn = plt.figure(figsize=(20, 5.5)), {"optimal planner": (dict(plans[e], success=1), "from the fixed start")}
+        for v in COMPARISON:
+            if by.get((e, v)):
+                r = min(by[(e, v)], key=lambda r: r["seed"])
+                drawn[v] = (drawn_episode(r["eval"]), f"seed {r['seed']}")
+        ztop = path_ztop([ep["path"] for ep, _ in drawn.values()])   # one z range for the figure: no path clipped
         for i, v in enumerate(COMPARISON[::-1] + ["optimal planner"]):
             ax = fig.add_subplot(1, 4, i + 1, projection="3d", title=f"{v}: no run yet")
-            draw_map(ax, maps[e])
-            if v == "optimal planner":
-                ep, where = dict(plans[e], success=1), "from the fixed start"
-            elif by.get((e, v)):
-                r = min(by[(e, v)], key=lambda r: r["seed"])
-                ep, where = drawn_episode(r["eval"]), f"seed {r['seed']}"
-            else:
+            draw_map(ax, maps[e], ztop)
+            if v not in drawn:
                 continue
+            ep, where = drawn[v]
             draw_path(ax, ep["path"])
             ax.set_title(f"{v} ({where}): {'reached the goal' if ep['success'] else 'failed'}\n"
                          f"{ep['energy_J'] / 1000:.2f} kJ, {ep['flight_length']:.1f} m flown", fontsize=9)
@@ -851,6 +881,9 @@ def report_figures(recs, by, out, maps, plans):
             ax.bar(x + 0.065, [paper_row(e, v)[k] or np.nan for e in (1, 2, 3)], 0.13, color=bar[0].get_facecolor(),
                    alpha=0.45, hatch="//", label=f"{v} (paper)")
         ax.set(xticks=range(3), xticklabels=["Env 1", "Env 2", "Env 3"], ylabel=label, title=f"Fig. 17: {label}")
+        if key == "mean_return":   # DDPG's large negative rewards would flatten every other bar on a linear axis
+            ax.set_yscale("symlog", linthresh=100)
+            ax.set_title("Fig. 17: avg reward (symlog axis: linear within ±100, logarithmic beyond)")
         ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     save_figure(fig, out, "fig17_reward_success")
     fig, axes = plt.subplots(1, 4, figsize=(22, 4.5), sharey=True)   # learning speed: evaluation success in training

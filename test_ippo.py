@@ -1793,3 +1793,14 @@ def test_ledger_power_note_says_when_no_row_can_pass_holm():
     assert "corrects 28 tests" in note and "cannot" not in note and "no Holm p can fall below 0.222" in note
     assert note.endswith("that takes at least 7 seeds a side.")
     assert "No row can be" not in experiments.ledger_power_note(rows[:5])        # 5 x 2/252 = 0.040 < 0.05
+
+
+def test_report_figures_read_the_exploring_share_from_the_runs_and_hold_every_path():
+    assert experiments.explore_share({"explore_starts": 0.5, "task": "learnable"}) == 0.5   # an older record says it
+    assert experiments.explore_share({"task": "learnable", "env_kwargs": ""}) == env.TASKS["learnable"]["explore_starts"]
+    assert experiments.explore_share({"task": "learnable", "env_kwargs": '{"explore_starts": 0.25}'}) == 0.25
+    assert experiments.explore_share({"task": "paper", "env_kwargs": ""}) == 0.0
+    path = lambda *z: [[1.0, 1.0, h] for h in z]
+    assert experiments.path_ztop([path(0, 3.2)]) == 10.0                   # at least the 10 m the paths mostly use
+    assert experiments.path_ztop([path(0, 3.2), path(0, 12.3, 0)]) == 15.0  # the highest point of any path, rounded up
+    assert experiments.path_ztop([path(20.0)]) == 20.0 and experiments.path_ztop([]) == 10.0
