@@ -372,13 +372,23 @@ def swap_in(tmp, dest):
     shutil.rmtree(old, ignore_errors=True)
 
 
+def first_runs(recs):
+    """{(env, variant): its run of the lowest seed} (the grid's first seed)."""
+    first = {}
+    for r in sorted(recs, key=lambda r: r["seed"]):
+        first.setdefault((r["env"], r["variant"]), r)
+    return first
+
+
 def save_records(recs, out, policies=False):
     """out/runs: every run's record without its model, as much of it as the report reads,
     so that `experiments.py report --runs out/runs` rebuilds the same report and reproduce.sh
     counts these runs as finished: config, meta, evals.csv, unseen.json, eval.json with
     the path of the drawn episode only, and for the Env 3 ablation curve.csv in
-    CURVE_COLUMNS. With policies, also out/policies/IPPO-envE: the seed-0 IPPO runs whole,
-    model included. Each folder is written under a hidden name, then swapped in."""
+    CURVE_COLUMNS. With policies, also out/policies/VARIANT-envE: for every variant on
+    each map, its run of the lowest seed (the grid's first) whole, model included, to be
+    re-evaluated with `ippo.py eval --run`. Each folder is written under a hidden name,
+    then swapped in."""
     dest = out / "runs"
     if recs and not any(r["dir"].parent.resolve() == dest.resolve() for r in recs):   # no runs: keep the old records
         tmp = Path(tempfile.mkdtemp(prefix=".runs.partial-", dir=out))
@@ -397,12 +407,12 @@ def save_records(recs, out, policies=False):
                     w.writeheader()
                     w.writerows(csv.DictReader(f))
         swap_in(tmp, dest)
-    for r in recs if policies else []:
-        if r["variant"] == "IPPO" and r["seed"] == 0 and (r["dir"] / "model.pt").is_file():
+    for r in first_runs(recs).values() if policies else []:
+        if (r["dir"] / "model.pt").is_file():
             tmp = Path(tempfile.mkdtemp(prefix=".policy.partial-", dir=out))
             shutil.copytree(r["dir"], tmp / "run")
             (out / "policies").mkdir(exist_ok=True)
-            swap_in(tmp / "run", out / "policies" / f"IPPO-env{r['env']}")
+            swap_in(tmp / "run", out / "policies" / f"{r['variant']}-env{r['env']}")
             tmp.rmdir()
 
 
@@ -933,6 +943,18 @@ def seed_line(seeds):
                       if dev else [])) or "–"
 
 
+def policies_line(out):
+    """The report README's line on out/policies: which runs, of which seeds, and how to
+    re-evaluate one."""
+    runs = sorted(d for d in (out / "policies").iterdir() if (d / "config.json").is_file()) if (out / "policies").is_dir() else []
+    if not runs:
+        return "no run with its model"
+    seeds = sorted({json.loads((d / "config.json").read_text())["seed"] for d in runs})
+    return (f"the runs of seed {' or '.join(map(str, seeds))} (the grid's first) with their models, of every variant on "
+            f"each map it trains ({', '.join(d.name for d in runs)}): `python ippo.py eval --run {out}/policies/"
+            f"{runs[0].name}` re-evaluates one")
+
+
 def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
     """out/README.md: the manifest of the runs (and the runs still missing), then every
     figure and table."""
@@ -981,7 +1003,7 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
         ("runs", "the run records behind every number here, without the models (config, meta, evaluation with the "
                  "drawn path only, evals.csv, unseen maps; the Env 3 ablation's curve.csv): `python experiments.py report --runs "
                  f"{out}/runs --out DIR` rebuilds this report from them"),
-        ("policies", "IPPO's seed-0 runs with their models: `python ippo.py eval --run results/policies/IPPO-env1`"),
+        ("policies", policies_line(out)),
         ("study", "the learning study, its report (`study/README.md`) and records")) if (out / d).is_dir()]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
 

@@ -1804,3 +1804,29 @@ def test_report_figures_read_the_exploring_share_from_the_runs_and_hold_every_pa
     assert experiments.path_ztop([path(0, 3.2)]) == 10.0                   # at least the 10 m the paths mostly use
     assert experiments.path_ztop([path(0, 3.2), path(0, 12.3, 0)]) == 15.0  # the highest point of any path, rounded up
     assert experiments.path_ztop([path(20.0)]) == 20.0 and experiments.path_ztop([]) == 10.0
+
+
+def test_report_keeps_the_first_seeds_policy_of_every_variant_on_each_map(tmp_path):
+    recs = []
+    for variant, env_id, seed, model in (("PPO", 1, 101, True), ("PPO", 1, 100, True), ("DDPG", 3, 100, True),
+                                         ("IPPO", 1, 100, False)):   # IPPO's run without its model: nothing to keep
+        d = tmp_path / "grid" / f"{variant}-e{env_id}-s{seed}"
+        d.mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps(dict(variant=variant, env=env_id, seed=seed)))
+        (d / "meta.json").write_text("{}")
+        if model:
+            (d / "model.pt").write_text(f"model of seed {seed}")
+        recs.append(dict(dir=d, env=env_id, variant=variant, seed=seed,
+                         eval=dict(summary={}, episodes=[dict(success=1, path=[[5.0, 5.0, 0.0]])])))
+    out = tmp_path / "report"
+    out.mkdir()
+    experiments.save_records(recs, out, policies=True)
+    assert sorted(p.name for p in (out / "policies").iterdir()) == ["DDPG-env3", "PPO-env1"]
+    assert (out / "policies" / "PPO-env1" / "model.pt").read_text() == "model of seed 100"      # the lowest seed
+    assert not list((out / "runs").glob("*/model.pt")) and len(list((out / "runs").iterdir())) == 4
+    line = experiments.policies_line(out)
+    assert line.startswith("the runs of seed 100 (the grid's first)") and "(DDPG-env3, PPO-env1)" in line
+    assert line.endswith(f"`python ippo.py eval --run {out}/policies/DDPG-env3` re-evaluates one")
+    experiments.save_records(recs[:1], out, policies=True)                # again: the folder is replaced whole
+    assert (out / "policies" / "PPO-env1" / "model.pt").read_text() == "model of seed 101"
+    assert experiments.policies_line(tmp_path) == "no run with its model"
