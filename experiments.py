@@ -65,12 +65,13 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
 
 # -- the grid of reproduce.sh (§5.2-5.3): each variant on its maps (VARIANTS), every seed,
 # -- one budget in env steps for every algorithm ------------------------------------------
-PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds
-    "paper": dict(seeds=5, steps=500_000, eval_every=50_000, unseen_maps=3),
-    "quick": dict(seeds=1, steps=200_000, eval_every=50_000, unseen_maps=2),
-    "smoke": dict(seeds=1, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
+PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
+    "paper": dict(seeds=5, first_seed=100, steps=500_000, eval_every=50_000, unseen_maps=3),
+    "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2),
+    "smoke": dict(seeds=1, first_seed=0, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
                   max_steps=50, eval_episodes=5),
 }
+DEVELOPMENT_SEEDS = range(10)   # the learning study's seeds, on which the kit's settings were chosen: not held out
 SPEED = {v: x.speed for v, x in VARIANTS.items()}   # env-steps/s of whole runs, for the estimate
 BENCH_REFERENCE = {"PPO": 11157, "IPPO": 3247}   # `experiments.py bench` env-steps/s on SPEED's machine, the other core idle
 MACHINE = {"progress", "threads", "device"}   # Config fields that do not change what a run learns
@@ -97,13 +98,16 @@ def run_seconds(kw, speed):
 
 
 def grid(profile, seeds=None):
-    """[(run name, Config overrides)] of a profile: seed by seed, so that a grid cut off
-    midway holds whole seeds, and within a seed the slowest runs first."""
+    """[(run name, Config overrides)] of a profile, seeds (default the profile's number)
+    from its first seed on (100 for the paper and quick grids: held out from the
+    development seeds): seed by seed, so that a grid cut off midway holds whole seeds, and
+    within a seed the slowest runs first."""
     p = dict(PROFILES[profile])
-    n = p.pop("seeds") if seeds is None else seeds
+    n, first = p.pop("seeds"), p.pop("first_seed")
+    n = n if seeds is None else seeds
     pairs = sorted(((v, e) for v, x in VARIANTS.items() for e in sorted(x.maps, key=lambda e: e != 3)),
                    key=lambda ve: SPEED[ve[0]])
-    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(n) for v, e in pairs]
+    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(first, first + n) for v, e in pairs]
 
 
 def stale_settings(run, kw):
@@ -212,7 +216,10 @@ REPORT = [   # (file, section title) in the order of the report's README.md
     ("table5_reward_success", "Table 5: average reward and success"),
     ("fig17_reward_success", "Figure 17: Table 5 as bars (hatched: the paper)"),
     ("smoothness", "Beyond the paper: smoothness and mode switches per episode"),
-    ("unseen_maps", "Beyond the paper: unseen maps of the same generator"), ("runs", "Every run")]
+    ("unseen_maps", "Beyond the paper: unseen maps of the same generator"),
+    ("learning_speed", "Learning speed, from the evaluations during training (the paper's \"convergence speed\")"),
+    ("fig_learning_speed", "Learning speed: evaluation success during training"),
+    ("claims_ledger", "The claims ledger: each claim of the paper, tested on the runs"), ("runs", "Every run")]
 FIGURES = [n for n, _ in REPORT if n.startswith("fig")]
 TABLES = [n for n, _ in REPORT if not n.startswith("fig")]
 CURVE_COLUMNS = ["episode", "env_steps", "return", "success", "steps"]   # the curve.csv columns the report keeps
@@ -288,6 +295,35 @@ def permutation_p(a, b, n=20_000, seed=0):
     return float(np.mean(np.abs(diff) >= abs(a.mean() - b.mean()) - 1e-12))
 
 
+def bootstrap_diff_ci(a, b, n=10_000, seed=0):
+    """95 % percentile bootstrap interval of mean(a) - mean(b) (a, b: one value per seed
+    each, resampled independently); (nan, nan) with fewer than two seeds on a side."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if len(a) < 2 or len(b) < 2:
+        return (np.nan, np.nan)
+    rng = np.random.default_rng(seed)
+    d = a[rng.integers(0, len(a), (n, len(a)))].mean(1) - b[rng.integers(0, len(b), (n, len(b)))].mean(1)
+    return tuple(float(v) for v in np.percentile(d, [2.5, 97.5]))
+
+
+def holm(pvalues):
+    """Holm's step-down adjusted p-values, in the order given: the k-th smallest of the m
+    finite p-values times (m - k + 1), never below an adjusted smaller one, at most 1; a
+    NaN (no test) stays NaN and does not count in m."""
+    p = np.asarray(pvalues, float)
+    idx = np.flatnonzero(~np.isnan(p))
+    order = idx[np.argsort(p[idx], kind="stable")]
+    adjusted = np.full(len(p), np.nan)
+    adjusted[order] = np.minimum(1.0, np.maximum.accumulate(p[order] * (len(order) - np.arange(len(order)))))
+    return adjusted.tolist()
+
+
+def smallest_p(na, nb):
+    """The smallest p permutation_p can give for na against nb seeds (exact enumeration):
+    the most extreme split(s) of C(na + nb, na), two of them when the sides are equal."""
+    return (2 if na == nb else 1) / math.comb(na + nb, na) if na and nb else np.nan
+
+
 def stat(values, scale=1.0):
     """(mean, CI low, CI high) of per-seed values, None values left out; None if empty."""
     x = np.array([v for v in values if v is not None], float) * scale
@@ -336,13 +372,23 @@ def swap_in(tmp, dest):
     shutil.rmtree(old, ignore_errors=True)
 
 
+def first_runs(recs):
+    """{(env, variant): its run of the lowest seed} (the grid's first seed)."""
+    first = {}
+    for r in sorted(recs, key=lambda r: r["seed"]):
+        first.setdefault((r["env"], r["variant"]), r)
+    return first
+
+
 def save_records(recs, out, policies=False):
     """out/runs: every run's record without its model, as much of it as the report reads,
     so that `experiments.py report --runs out/runs` rebuilds the same report and reproduce.sh
     counts these runs as finished: config, meta, evals.csv, unseen.json, eval.json with
     the path of the drawn episode only, and for the Env 3 ablation curve.csv in
-    CURVE_COLUMNS. With policies, also out/policies/IPPO-envE: the seed-0 IPPO runs whole,
-    model included. Each folder is written under a hidden name, then swapped in."""
+    CURVE_COLUMNS. With policies, also out/policies/VARIANT-envE: for every variant on
+    each map, its run of the lowest seed (the grid's first) whole, model included, to be
+    re-evaluated with `ippo.py eval --run`. Each folder is written under a hidden name,
+    then swapped in."""
     dest = out / "runs"
     if recs and not any(r["dir"].parent.resolve() == dest.resolve() for r in recs):   # no runs: keep the old records
         tmp = Path(tempfile.mkdtemp(prefix=".runs.partial-", dir=out))
@@ -361,12 +407,12 @@ def save_records(recs, out, policies=False):
                     w.writeheader()
                     w.writerows(csv.DictReader(f))
         swap_in(tmp, dest)
-    for r in recs if policies else []:
-        if r["variant"] == "IPPO" and r["seed"] == 0 and (r["dir"] / "model.pt").is_file():
+    for r in first_runs(recs).values() if policies else []:
+        if (r["dir"] / "model.pt").is_file():
             tmp = Path(tempfile.mkdtemp(prefix=".policy.partial-", dir=out))
             shutil.copytree(r["dir"], tmp / "run")
             (out / "policies").mkdir(exist_ok=True)
-            swap_in(tmp / "run", out / "policies" / f"IPPO-env{r['env']}")
+            swap_in(tmp / "run", out / "policies" / f"{r['variant']}-env{r['env']}")
             tmp.rmdir()
 
 
@@ -389,8 +435,9 @@ def drawn_episode(ev):
     return next((x for x in ev["episodes"] if x["success"]), ev["episodes"][0])
 
 
-def draw_map(ax, m):
-    """A map on a matplotlib 3D axis: obstacles, cross-map walls (red), start and goal."""
+def draw_map(ax, m, ztop=10.0, legend=False):
+    """A map on a matplotlib 3D axis: obstacles, cross-map walls (red), start and goal; z
+    from 0 to ztop m; with legend, a legend naming them."""
     b, ang = m.boxes, np.linspace(0, 2 * np.pi, 24)
     is_wall = np.isin(np.arange(len(b)), m.walls)
     for sel, colour in ((~is_wall, "#9aa5b1"), (is_wall, "#c0504d")):
@@ -401,9 +448,33 @@ def draw_map(ax, m):
                         np.array([[z0], [z1]]).repeat(24, 1), color="#7f8c9a", alpha=0.6, linewidth=0)
     ax.scatter(*m.start, color="red", s=40)
     ax.scatter(*m.goal, color="red", marker="*", s=160)
-    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, 10), xlabel="x (m)", ylabel="y (m)", zticks=[0, 5, 10])
+    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, ztop), xlabel="x (m)", ylabel="y (m)",
+           zticks=np.arange(0, ztop + 1e-9, 5 if ztop <= 25 else 10))
+    if legend:
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Patch
+        ax.legend(handles=[Patch(color="#c0504d", alpha=0.5, label="cross-map walls"), Patch(color="#9aa5b1", alpha=0.6,
+                  label="other obstacles"), Line2D([], [], color="red", marker="o", ls="", label="start"),
+                  Line2D([], [], color="red", marker="*", ms=12, ls="", label="goal")], fontsize=7, loc="upper left")
     ax.set_zlabel("z (m)", labelpad=-2)
     ax.set_box_aspect((1, 1, 0.3), zoom=0.82)   # room for the z label inside the panel
+
+
+def path_ztop(paths, least=10.0):
+    """The top of a z range in m, a multiple of 5, that holds every point of paths [(k, 3)]
+    and at least least m."""
+    top = max([least] + [float(np.max(np.asarray(p, float)[:, 2])) for p in paths if len(p)])
+    return float(5 * math.ceil(top / 5 - 1e-9))
+
+
+def explore_share(cfg):
+    """The share of a run's training episodes with an exploring start: the explore_starts its
+    config records (older records), else its task's (env.py's TASKS) under its env_kwargs."""
+    from env import TASKS, EnvConfig
+    if "explore_starts" in cfg:
+        return float(cfg["explore_starts"])
+    kw = dict(TASKS.get(cfg.get("task", Config.task), {}), **json.loads(cfg.get("env_kwargs") or "{}"))
+    return float(kw.get("explore_starts", EnvConfig.explore_starts))
 
 
 def draw_path(ax, path, flight_z=0.2):
@@ -426,7 +497,7 @@ def draw_map_file(env_id, path, map_seed=None):
     m = make_map(env_id, map_seed)
     plan = plan_energy_optimal(m, 0.5)
     ax = (fig := pyplot().figure(figsize=(7, 6))).add_subplot(projection="3d")
-    draw_map(ax, m)
+    draw_map(ax, m, path_ztop([plan["path"]]))
     draw_path(ax, plan["path"])
     ax.set_title(f"{m.name}: optimal {plan['energy_J'] / 1000:.2f} kJ, {plan['length']:.1f} m "
                  f"({plan['flight_length']:.1f} m flown)")
@@ -463,6 +534,234 @@ def check_report_out(out, runs=None, n_runs=None, force=False):
              "replace it, or choose another --out")
 
 
+def unseen_success(r):
+    """A run's success % on its unseen maps (the mean over the maps), None without any."""
+    return 100 * float(np.mean([u["summary"]["success_rate"] for u in r["unseen"]])) if r["unseen"] else None
+
+
+def unseen_success_energy(r):
+    """A run's mean energy in J over the successful episodes on all its unseen maps (each
+    map's success_mean_energy_J weighted by its successes, as Table 4 on the paper map);
+    None without a success."""
+    wins = [(u["summary"]["success_rate"] * u["summary"]["n"], u["summary"]["success_mean_energy_J"]) for u in r["unseen"]
+            if u["summary"]["success_mean_energy_J"] is not None]
+    return sum(k * j for k, j in wins) / sum(k for k, _ in wins) if wins else None
+
+
+LEARNT = 0.9   # learning speed: the first evaluation during training with at least this success
+
+
+def learning_speed(r, level=LEARNT):
+    """A run's learning speed from its evaluations during training (evals.csv): steps, the
+    env steps to the first evaluation with success >= level (the run's env steps, its
+    budget, when none gets there: reached False); seconds, the wall time to it (wall_time_s
+    x steps / env_steps); auc, the area under the evaluation success curve (trapezoid over
+    env steps, over the budget: 1.0 = 100 % from the start); fell_back, an evaluation below
+    level after the first that reached it. None without evaluations."""
+    ev = r["evals"]
+    if not ev or not len(ev["success_rate"]):
+        return None
+    x, y, budget = ev["env_steps"], ev["success_rate"], max(1, r["meta"]["env_steps"])
+    hit = np.flatnonzero(y >= level - 1e-9)
+    steps = float(x[hit[0]]) if len(hit) else float(budget)
+    return dict(steps=steps, reached=bool(len(hit)), seconds=r["meta"]["wall_time_s"] * steps / budget,
+                auc=float(np.trapezoid(y, x) / budget), fell_back=bool(len(hit) and (y[hit[0]:] < level - 1e-9).any()))
+
+
+def learning_speed_rows(by):
+    """The learning-speed table: per map and variant, the seed means (and intervals) of
+    learning_speed's env steps (millions) and wall time to the first evaluation >= LEARNT,
+    the seeds that never reach it (counted at their budget in the means), the area under
+    the evaluation success curve, and the seeds that fall back below LEARNT after reaching it."""
+    rows = []
+    for e, v in sorted(by):
+        ls = [x for x in map(learning_speed, by[(e, v)]) if x is not None]
+        rows.append((e, v, len(ls), stat([x["steps"] for x in ls], 1e-6), stat([x["seconds"] for x in ls]),
+                     sum(not x["reached"] for x in ls), stat([x["auc"] for x in ls]),
+                     f"{sum(x['fell_back'] for x in ls)} of {sum(x['reached'] for x in ls)}" if ls else "–"))
+    return rows
+
+
+CEILING, ALPHA = 97.0, 0.05   # the ledger: success % at which a test has no power; Holm's level
+
+
+def ledger_claims(full="IPPO", base="PPO"):
+    """The paper's claims as the ledger tests them, from VARIANTS, COMPARISON and ABLATION:
+    [(claim, [(where, env, first, second or the paper's value, metric)])], where naming
+    the row within its claim, metric = (label, per-run value or None, the direction the
+    paper claims for first - second: +1 higher, -1 lower; whether it is a success %)."""
+    maps = lambda *v: sorted(set.intersection(*(set(VARIANTS[x].maps) for x in v)))
+    success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True)
+    switches = [k for k in VARIANTS[base].flags if k != "algo"]
+    singles = [v for v in ABLATION if sum(bool(VARIANTS[v].flags[k]) for k in switches) == 1]
+    pair = lambda a, b, metric: [(f"Env {e}", e, a, b, metric) for e in maps(a, b)]
+    per_seed = lambda key, scale=1.0: lambda r: None if r["s"].get(key) is None else r["s"][key] * scale
+    speed = lambda r: None if (x := learning_speed(r)) is None else x["steps"] / 1e6
+    claims = [(f"{full} succeeds more often than {v} (Table 5)", pair(full, v, success))
+              for v in sorted(COMPARISON, key=lambda v: VARIANTS[v].flags["algo"] != "ppo") if v != full]
+    claims += [(f"the ablation: {full} succeeds more often than each variant with fewer improvements (Figs. 12–13)",
+                [(f"against {v}", 3, full, v, success) for v in ABLATION if v != full]),
+               (f"the ablation: each improvement alone makes {base} succeed more often (Figs. 12–13)",
+                [(f"{v} alone", 3, v, base, success) for v in singles if v != base]),
+               (f"{full} needs less energy than {base} (Table 4, successful episodes)",
+                pair(full, base, ("energy kJ", per_seed("success_mean_energy_J", 1e-3), -1, False))),
+               (f"{full} flies less than {base} (Table 4, successful episodes)",
+                pair(full, base, ("flight m", per_seed("success_mean_flight_length"), -1, False))),
+               (f"{full}'s actions are smoother than {base}'s (§4.2, §6)",
+                pair(full, base, ("mean ‖a_t − a_t−1‖²", per_seed("mean_smoothness"), -1, False))),
+               (f"{full} converges faster than {base} (Figs. 12–13)", pair(full, base, (
+                   f"M env steps to the first evaluation ≥ {100 * LEARNT:g} %", speed, -1, False))),
+               (f"{full} generalises better than {base} (the paper tests no unseen map)",
+                pair(full, base, ("success % on unseen maps", unseen_success, +1, True)))]
+    ddpg = [v for v in COMPARISON if VARIANTS[v].flags["algo"] == "ddpg"]
+    for v in ddpg:
+        paper = [(e, paper_row(e, v)[5]) for e in sorted(VARIANTS[v].maps) if paper_row(e, v)[5] is not None]
+        claims.append((f"{v} succeeds in {'/'.join(f'{x:.1f}' for _, x in paper)} % (Table 5)",
+                       [(f"Env {e}", e, v, x, success) for e, x in paper]))
+    return claims
+
+
+def ledger_rows(by):
+    """The claims ledger: one row per claim and map (ledger_claims), each with the seed
+    means, the effect (difference of the seed means, first - second, or first - the
+    paper's value) with its 95 % bootstrap interval, the permutation p, the Holm p over
+    every row with a test, and the verdict: reproduced (Holm p < ALPHA, the effect in the
+    paper's direction), not reproduced (Holm p < ALPHA against it; for the paper's own
+    value: the interval excludes it), else inconclusive; a row where both sides reach
+    CEILING % success, or every value is the same, is inconclusive for want of power.
+    A run without a value (e.g. no success for energy) is left out and counted in the note;
+    a run that never reaches LEARNT counts at its budget and is flagged there."""
+    rows = []
+    for claim, tests in ledger_claims():
+        for where, e, a, b, (label, value, sign, is_success) in tests:
+            absolute = not isinstance(b, str)
+            sides = [(a, by.get((e, a), []))] + ([] if absolute else [(b, by.get((e, b), []))])
+            vals = [[value(r) for r in runs] for _, runs in sides]
+            x = [np.array([v for v in vs if v is not None], float) for vs in vals]
+            note = [f"{name}: {vs.count(None)} of {len(vs)} seeds without a value, left out" for (name, _), vs in
+                    zip(sides, vals) if None in vs]
+            if "env steps" in label:
+                note += [f"{name}: {k} of {len(runs)} seeds never reach {100 * LEARNT:g} % (counted at the budget)"
+                         for name, runs in sides if (k := sum(not (s := learning_speed(r)) or not s["reached"] for r in runs))]
+            row = dict(claim=claim, where=where, comparison=f"{a} − {b if not absolute else f'the paper ({b:.1f})'}, Env {e}: "
+                       f"{label}", seeds=", ".join(str(len(v)) for v in x), means=[float(v.mean()) if len(v) else None for v in x],
+                       sign=sign, absolute=absolute, p=np.nan, note="; ".join(note))
+            if any(not len(v) for v in x):
+                row.update(effect=None, verdict="inconclusive (no runs)")
+            elif absolute:
+                lo, hi = bootstrap_ci(x[0])
+                row.update(effect=(row["means"][0] - b, lo - b, hi - b), verdict="inconclusive (one seed: no interval)"
+                           if np.isnan(lo) else "not reproduced" if not lo <= b <= hi else
+                           "inconclusive (the interval holds the paper's value)")
+                row["means"].append(float(b))
+            else:
+                row.update(effect=(row["means"][0] - row["means"][1],) + bootstrap_diff_ci(*x), p=permutation_p(*x))
+                pooled = np.concatenate(x)
+                if (is_success and min(row["means"]) >= CEILING) or pooled.min() == pooled.max():
+                    row["verdict"] = "inconclusive (ceiling: the test has no power)"
+            rows.append(row)
+    floor = ledger_floor(rows)[0]
+    for row, hp in zip(rows, holm([r["p"] for r in rows])):
+        row["holm_p"] = hp
+        if "verdict" not in row:
+            right = row["effect"][0] * row["sign"] > 0
+            row["verdict"] = ("reproduced" if right else "not reproduced") if hp < ALPHA else "inconclusive" + (
+                f" (too few seeds: no Holm p can fall below {floor:.2f})" if floor >= ALPHA else "")
+    return rows
+
+
+def ledger_floor(rows):
+    """What the ledger's test can show at all: (the smallest Holm p any row can reach, m
+    times the smallest p permutation_p can give for the rows' seeds; the fewest seeds per
+    side with which m rows could reach Holm p < ALPHA); (nan, None) without a test."""
+    sizes = [tuple(map(int, r["seeds"].split(", "))) for r in rows if not np.isnan(r["p"])]
+    if not sizes:
+        return (np.nan, None)
+    m = len(sizes)
+    return (m * min(smallest_p(*n) for n in sizes), next(n for n in itertools.count(2) if m * smallest_p(n, n) < ALPHA))
+
+
+def ledger_summary(rows):
+    """One line per claim of the ledger: [(claim, its verdicts by map, its effects with
+    their unit)]."""
+    out = []
+    for claim in dict.fromkeys(r["claim"] for r in rows):
+        mine = [r for r in rows if r["claim"] == claim]
+        verdicts = {}
+        for r in mine:
+            verdicts.setdefault(r["verdict"], []).append(r["where"])
+        f = lambda v: "–" if v is None or np.isnan(v) else f"{v:+.3g}"
+        out.append((claim, "; ".join(f"**{v}**" + ("" if len(ws) == len(mine) and len(mine) == 1 else
+                                                    f" ({', '.join(ws)})") for v, ws in verdicts.items()),
+                    mine[0]["comparison"].split(": ", 1)[1] + ": " + "; ".join(f"{r['where']}: {f(r['effect'][0])} [{f(r['effect'][1])}, {f(r['effect'][2])}]"
+                              + (f", Holm p {r['holm_p']:.2f}" if not np.isnan(r["holm_p"]) else "")
+                              if r["effect"] else f"{r['where']}: no runs" for r in mine)))
+    return out
+
+
+def ledger_power_note(rows):
+    """One sentence on what the ledger's tests can show with the rows' seeds (ledger_floor)."""
+    floor, need = ledger_floor(rows)
+    if need is None:
+        return "No row of the ledger has a test yet."
+    m, low = sum(not np.isnan(r["p"]) for r in rows), min(r["holm_p"] for r in rows if not np.isnan(r["p"]))
+    text = (f"The ledger corrects {m} tests (Holm); with the rows' seeds no Holm p can fall below {floor:.3f} "
+            f"(the smallest here: {low:.3f}).")
+    return text + (f" **No row can be reproduced or refuted by its test, whatever the runs say**: that takes at least "
+                   f"{need} seeds a side." if floor >= ALPHA else "")
+
+
+def ledger_summary_md(rows):
+    """The report README's opening: ledger_summary as a table, and ledger_power_note."""
+    return "\n".join(["| the paper's claim | verdict | effect [95 % interval], Holm p |", "|---|---|---|"]
+                      + [f"| {c} | {v} | {x} |" for c, v, x in ledger_summary(rows)]) + "\n\n" + ledger_power_note(rows) + "\n"
+
+
+GOAL_SUCCESS, GOAL_RATIO = 0.9, 1.5   # the energy goal: success >= 90 % at <= 1.5 x the planner's energy
+
+
+def energy_ratio(r, plan):
+    """(energy over the planner's optimum of a run's successful final-evaluation episodes,
+    whether the optimum is each episode's own): the record's success_mean_energy_ratio
+    (each episode against the optimum from its own start to its own goal) where it records
+    one, else, for a record without it, the mean success energy over plan's optimum from the
+    fixed start; None for the ratio without a success."""
+    if "success_mean_energy_ratio" in r["s"]:
+        return (r["s"]["success_mean_energy_ratio"], True)
+    j = r["s"]["success_mean_energy_J"]
+    return (None if j is None else j / plan["energy_J"], False)
+
+
+def at_goal(r, plan):
+    """Whether a run meets the goal: success >= GOAL_SUCCESS and energy_ratio <= GOAL_RATIO."""
+    ratio = energy_ratio(r, plan)[0]
+    return r["s"]["success_rate"] >= GOAL_SUCCESS and ratio is not None and ratio <= GOAL_RATIO
+
+
+def table4_rows(by, plans):
+    """Table 4's rows: per map and algorithm of COMPARISON the successful final-evaluation
+    episodes' path, flight, ground length and energy, their energy over the planner's
+    optimum (energy_ratio: each episode's own where the records have it; the column after
+    says which), the seeds meeting the goal (at_goal) and the paper's values; then the
+    planner's row. by: {(env, variant): [run record]}, plans: {env: planner result}."""
+    seeds_of = lambda e, v, f: [f(r) for r in by.get((e, v), [])]
+    of = lambda e, v, key, scale=1.0: stat(seeds_of(e, v, lambda r: r["s"][key]), scale)
+    rows = []
+    for e, p in plans.items():
+        for v in COMPARISON:
+            n_win = seeds_of(e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
+            ratios = [x for x in seeds_of(e, v, lambda r: energy_ratio(r, p)) if x[0] is not None]
+            own = sum(o for _, o in ratios)
+            basis = ("–" if not ratios else "own start and goal" if own == len(ratios) else "fixed start (older records)"
+                     if not own else f"own for {own} of {len(ratios)} seeds, the fixed start for the rest")
+            rows.append((e, v, len(n_win), sum(n_win)) + tuple(of(e, v, "success_mean_" + k) for k in (
+                "path_length", "flight_length", "ground_length")) + (of(e, v, "success_mean_energy_J", 1e-3),
+                stat(x for x, _ in ratios), basis, sum(seeds_of(e, v, lambda r: at_goal(r, p)))) + paper_row(e, v)[:4])
+        rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"],
+                     p["energy_J"] / 1000, 1.0, "fixed start", "–", None, None, None, None))
+    return rows
+
+
 def report_tables(recs, by, out, maps, plans):
     """Tables 1-5 and the tables beyond the paper: {name: Markdown}."""
     from env import EnvConfig, PAPER_MAPS
@@ -484,18 +783,12 @@ def report_tables(recs, by, out, maps, plans):
     md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm"] + [
         k.upper() for k in switches], [(v, x.flags["algo"].upper()) + tuple("✓" if x.flags[k] else "✗" for k in switches)
                                        for v, x in VARIANTS.items()])
-    rows = []   # Table 4: paths and energy of the successful evaluation episodes; the optimum; the paper's
-    for e, p in plans.items():
-        for v in COMPARISON:
-            n_win = seeds_of(e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
-            rows.append((e, v, len(n_win), sum(n_win)) + tuple(of(e, v, "success_mean_" + k) for k in (
-                "path_length", "flight_length", "ground_length")) + (of(e, v, "success_mean_energy_J", 1e-3),
-                of(e, v, "success_mean_energy_J", 1 / p["energy_J"])) + paper_row(e, v)[:4])
-        rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"],
-                     p["energy_J"] / 1000, 1.0, None, None, None, None))
+    rows = table4_rows(by, plans)
     md["table4_paths_energy"] = write_table(out, "table4_paths_energy", [
         "env", "algorithm", "seeds", "seeds with a success", "path m", "flight m", "ground m", "energy kJ",
-        "energy / optimal", "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
+        "energy / own optimum (successes)", "the optimum's start and goal",
+        f"seeds at the goal (success ≥ {100 * GOAL_SUCCESS:g} %, energy ≤ {GOAL_RATIO:g} × optimum)",
+        "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
 
     def reward_rows(e, variants, paper):   # Table 5 and the ablation: reward, success, the test against IPPO
         ippo = seeds_of(e, "IPPO", lambda r: r["s"]["success_rate"])
@@ -512,12 +805,24 @@ def report_tables(recs, by, out, maps, plans):
     md["smoothness"] = write_table(out, "smoothness", [
         "env", "algorithm", "seeds", "smoothness: mean ‖a_t − a_t−1‖²", "mode switches per episode"],
         [(e, v, len(by[(e, v)]), of(e, v, "mean_smoothness"), of(e, v, "mean_mode_switches")) for e, v in groups], 3)
-    unseen = lambda key, scale: lambda r: np.mean([u["summary"][key] or 0 for u in r["unseen"]]) * scale if r["unseen"] else None
     md["unseen_maps"] = write_table(out, "unseen_maps", [
-        "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)", "energy kJ (unseen maps)"],
+        "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)",
+        "energy kJ of the successful episodes (unseen maps)"],
         [(e, v, len(by[(e, v)]), len(by[(e, v)][0]["unseen"]), of(e, v, "success_rate", 100),
-          stat(seeds_of(e, v, unseen("success_rate", 100))), stat(seeds_of(e, v, unseen("mean_energy_J", 1e-3))))
-         for e, v in groups])
+          stat(seeds_of(e, v, unseen_success)), stat(seeds_of(e, v, unseen_success_energy), 1e-3)) for e, v in groups])
+    md["learning_speed"] = write_table(out, "learning_speed", [
+        "env", "variant", "seeds with evaluations", f"M env steps to the first evaluation ≥ {100 * LEARNT:g} % (never: "
+        "the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the evaluation "
+        "success curve (1 = 100 % from the start)", f"seeds falling back below {100 * LEARNT:g} % after reaching it"],
+        learning_speed_rows(by), 3)
+    ledger = ledger_rows(by)
+    md["claims_ledger"] = write_table(out, "claims_ledger", [
+        "claim", "comparison", "seeds", "mean (first)", "mean (second, or the paper's)", "effect [95 % interval]",
+        "p (permutation)", "Holm p", "verdict", "note"], [
+        (r["claim"], r["comparison"], r["seeds"], *(r["means"] + [None, None])[:2], r["effect"],
+         None if np.isnan(r["p"]) else r["p"], None if np.isnan(r["holm_p"]) else r["holm_p"], r["verdict"], r["note"] or "–")
+        for r in ledger], 3)
+    md["claims_summary"] = ledger_summary_md(ledger)
     md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward",
                                            "energy kJ", "best success % during training", "at env steps"], [
         (r["dir"].name, r["meta"]["env_steps"], r["meta"]["episodes"], r["meta"]["wall_time_s"], 100 * r["s"]["success_rate"],
@@ -530,7 +835,8 @@ def report_figures(recs, by, out, maps, plans):
     plt = pyplot()
     fig = plt.figure(figsize=(15, 5))   # Figure 11: the maps
     for e, m in maps.items():
-        draw_map(fig.add_subplot(1, 3, e, projection="3d", title=f"Env {e}"), m)
+        draw_map(fig.add_subplot(1, 3, e, projection="3d", title=f"Env {e} (full height, 0–{m.size[2]:g} m)"), m,
+                 ztop=float(m.size[2]), legend=True)
     save_figure(fig, out, "fig11_maps")
     fig12, ax12 = plt.subplots(figsize=(7, 4.5))   # Figures 12 and 13: the ablation's learning curves on Env 3
     fig13, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(13, 4.5))
@@ -543,7 +849,10 @@ def report_figures(recs, by, out, maps, plans):
         band(ax_b, [(r["evals"]["env_steps"], r["evals"]["success_rate"]) for r in by.get((3, v), []) if r["evals"]], v)
     n_eval = sorted({r["cfg"]["eval_episodes"] for r in recs}) or [Config.eval_episodes]
     ax12.set(xlabel="env steps (millions)", ylabel="return per training episode (mean of 100)", title="Fig. 12: ablation on Env 3")
-    ax_a.set(title="Fig. 13, the paper's measure (training episodes, some with an exploring start)",
+    shares = sorted({explore_share(r["cfg"]) for v in ABLATION for r in by.get((3, v), [])})
+    starts = ("no exploring start" if shares == [0.0] else "share with an exploring start: " + " or ".join(
+        f"{100 * x:g} %" for x in shares) + (" (the runs differ)" if len(shares) > 1 else "")) if shares else "no run yet"
+    ax_a.set(title=f"Fig. 13, the paper's measure (training episodes; {starts})",
              ylabel="success per 100 episodes", xlabel="env steps (millions)")
     ax_b.set(title="Fig. 13, the evaluation from the fixed start", xlabel="env steps (millions)",
              ylabel=f"success, {' or '.join(map(str, n_eval))} deterministic episodes")
@@ -556,17 +865,18 @@ def report_figures(recs, by, out, maps, plans):
     save_figure(fig12, out, "fig12_ablation_reward")
     save_figure(fig13, out, "fig13_ablation_success")
     for e, name in zip((1, 2, 3), FIGURES[3:6]):   # Figures 14-16: paths (lowest seed, first success), the optimum
-        fig = plt.figure(figsize=(20, 5.5))
+        fig, drawn = plt.figure(figsize=(20, 5.5)), {"optimal planner": (dict(plans[e], success=1), "from the fixed start")}
+        for v in COMPARISON:
+            if by.get((e, v)):
+                r = min(by[(e, v)], key=lambda r: r["seed"])
+                drawn[v] = (drawn_episode(r["eval"]), f"seed {r['seed']}")
+        ztop = path_ztop([ep["path"] for ep, _ in drawn.values()])   # one z range for the figure: no path clipped
         for i, v in enumerate(COMPARISON[::-1] + ["optimal planner"]):
             ax = fig.add_subplot(1, 4, i + 1, projection="3d", title=f"{v}: no run yet")
-            draw_map(ax, maps[e])
-            if v == "optimal planner":
-                ep, where = dict(plans[e], success=1), "from the fixed start"
-            elif by.get((e, v)):
-                r = min(by[(e, v)], key=lambda r: r["seed"])
-                ep, where = drawn_episode(r["eval"]), f"seed {r['seed']}"
-            else:
+            draw_map(ax, maps[e], ztop)
+            if v not in drawn:
                 continue
+            ep, where = drawn[v]
             draw_path(ax, ep["path"])
             ax.set_title(f"{v} ({where}): {'reached the goal' if ep['success'] else 'failed'}\n"
                          f"{ep['energy_J'] / 1000:.2f} kJ, {ep['flight_length']:.1f} m flown", fontsize=9)
@@ -581,8 +891,25 @@ def report_figures(recs, by, out, maps, plans):
             ax.bar(x + 0.065, [paper_row(e, v)[k] or np.nan for e in (1, 2, 3)], 0.13, color=bar[0].get_facecolor(),
                    alpha=0.45, hatch="//", label=f"{v} (paper)")
         ax.set(xticks=range(3), xticklabels=["Env 1", "Env 2", "Env 3"], ylabel=label, title=f"Fig. 17: {label}")
+        if key == "mean_return":   # DDPG's large negative rewards would flatten every other bar on a linear axis
+            ax.set_yscale("symlog", linthresh=100)
+            ax.set_title("Fig. 17: avg reward (symlog axis: linear within ±100, logarithmic beyond)")
         ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     save_figure(fig, out, "fig17_reward_success")
+    fig, axes = plt.subplots(1, 4, figsize=(22, 4.5), sharey=True)   # learning speed: evaluation success in training
+    panels = [(f"Env {e}: the comparison", e, COMPARISON) for e in (1, 2, 3)] + [("Env 3: the ablation", 3, ABLATION)]
+    for ax, (title, e, variants) in zip(axes, panels):
+        for v in variants:
+            band(ax, [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in by.get((e, v), []) if r["evals"]], v)
+        if ax.lines:
+            ax.legend(fontsize=8, loc="lower right")
+        else:
+            ax.text(0.5, 0.5, "no curve: no run with\ntwo evaluations yet", ha="center", va="center", transform=ax.transAxes,
+                    color="grey")
+        ax.axhline(100 * LEARNT, color="grey", ls=":", lw=1)
+        ax.set(title=f"{title} (dotted: {100 * LEARNT:g} %)", xlabel="env steps (millions)", ylim=(-3, 103))
+    axes[0].set_ylabel(f"success %, {' or '.join(map(str, n_eval))} deterministic episodes")
+    save_figure(fig, out, "fig_learning_speed")
 
 
 def report(runs, out, profile=None, seeds=None, force=False):
@@ -605,18 +932,45 @@ def report(runs, out, profile=None, seeds=None, force=False):
     print(f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)")
 
 
+def seed_line(seeds):
+    """The manifest's seeds and whether they are held out: a seed outside DEVELOPMENT_SEEDS
+    had no part in choosing the kit's settings."""
+    span = lambda x: ", ".join(map(str, sorted(x)))
+    held, dev = [s for s in seeds if s not in DEVELOPMENT_SEEDS], [s for s in seeds if s in DEVELOPMENT_SEEDS]
+    d = f"{DEVELOPMENT_SEEDS.start}–{DEVELOPMENT_SEEDS.stop - 1}"
+    return "; ".join(([f"{span(held)}: held out (no setting of the kit was chosen on them)"] if held else []) +
+                     ([f"{span(dev)}: development seeds (the kit's settings were chosen on seeds {d}), not held out"]
+                      if dev else [])) or "–"
+
+
+def policies_line(out):
+    """The report README's line on out/policies: which runs, of which seeds, and how to
+    re-evaluate one."""
+    runs = sorted(d for d in (out / "policies").iterdir() if (d / "config.json").is_file()) if (out / "policies").is_dir() else []
+    if not runs:
+        return "no run with its model"
+    seeds = sorted({json.loads((d / "config.json").read_text())["seed"] for d in runs})
+    return (f"the runs of seed {' or '.join(map(str, seeds))} (the grid's first) with their models, of every variant on "
+            f"each map it trains ({', '.join(d.name for d in runs)}): `python ippo.py eval --run {out}/policies/"
+            f"{runs[0].name}` re-evaluates one")
+
+
 def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
     """out/README.md: the manifest of the runs (and the runs still missing), then every
     figure and table."""
     metas = [r["meta"] for r in recs]
     expected = [name for name, _ in grid(profile, seeds)] if profile in PROFILES else []
     missing = sorted(set(expected) - {r["dir"].name for r in recs})
+    other = sorted(r["dir"].name for r in recs if expected and r["dir"].name not in expected)
     starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
     span = max(s + m["wall_time_s"] for s, m in zip(starts, metas)) - min(starts) if metas else 0
     m0 = metas[0] if metas else dict(versions(), hostname=socket.gethostname(), platform=platform.platform())
     manifest = [
-        ("profile; runs folder", f"{profile}; {runs}"), ("finished runs", f"{len(recs)} of {len(expected) or len(recs)}"),
-        ("seeds", ", ".join(str(s) for s in sorted({r["seed"] for r in recs})) or "–"),
+        ("profile; runs folder", f"{profile}; {runs}"), ("finished runs", f"{len(recs) - len(other)} of "
+         f"{len(expected) or len(recs)}" + (f"; and {len(other)} runs outside the {profile} grid (other seeds or "
+                                            f"settings): {', '.join(other[:6])}" + (", …" if len(other) > 6 else "")
+                                            if other else "")),
+        ("seeds", seed_line({r["seed"] for r in recs})),
         ("budget per run", "; ".join(f"{s:,} env steps" for s in sorted({r["cfg"]["steps"] for r in recs})) or "–"),
         ("commits of the runs; of the report", ", ".join(sorted({str(m["git_commit"]) for m in metas})) + f"; {commit}"),
         ("versions", ", ".join(f"{k} {m0[k]}" for k in ("python", "numpy", "torch", "matplotlib", "tqdm"))),
@@ -629,7 +983,9 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
             "A cell is the mean over seeds with the 95 % bootstrap interval across seeds in brackets (none with one "
             "seed); `p` is a two-sided permutation test of the per-seed success rates against IPPO's. The paper's "
             "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800).", "",
-            "## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
+            "## The claims ledger", "", "Each claim of the paper against the runs below (effect: the difference of the "
+            "seed means; the ledger's own section has every row, with its seeds, means, p and notes):", "",
+            md["claims_summary"], "## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
     if missing:
         text += [f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.", ""]
     likelihoods = {}   # PPO runs with OU noise trained with another likelihood than today's default
@@ -647,7 +1003,7 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
         ("runs", "the run records behind every number here, without the models (config, meta, evaluation with the "
                  "drawn path only, evals.csv, unseen maps; the Env 3 ablation's curve.csv): `python experiments.py report --runs "
                  f"{out}/runs --out DIR` rebuilds this report from them"),
-        ("policies", "IPPO's seed-0 runs with their models: `python ippo.py eval --run results/policies/IPPO-env1`"),
+        ("policies", policies_line(out)),
         ("study", "the learning study, its report (`study/README.md`) and records")) if (out / d).is_dir()]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
 
@@ -666,7 +1022,8 @@ def build_parser():
                 "--runs; the run records go to OUT/runs.")
     for q in (j, r):
         q.add_argument("--profile", choices=list(PROFILES), default="paper", help="grid profile [default paper]")
-        q.add_argument("--seeds", type=positive_int, default=None, help="seeds 0..K-1 [default: the profile's]")
+        q.add_argument("--seeds", type=positive_int, default=None, help="the number of seeds, from the profile's first "
+                       "(paper, quick: 100; smoke: 0) [default: the profile's]")
         q.add_argument("--runs", default=None, help="run folder [default runs/PROFILE]")
     j.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, help="parallel jobs (for the estimate)")
     j.add_argument("--all", action="store_true", help="also the finished runs (e.g. for a cluster's job array)")

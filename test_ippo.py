@@ -1681,3 +1681,180 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert not list(runs.glob(".*partial*"))
     assert {p.name: p.read_bytes() for p in (runs / "report").glob("fig*")} == figures
     assert experiments.job_lines("smoke", None, runs) == []          # nothing left: no command, not even an empty line
+
+
+# --------------------------------------------------------------------------------------
+# Part 4: held-out seeds, energy against the bound, the claims ledger, learning speed
+# --------------------------------------------------------------------------------------
+def test_grid_trains_held_out_seeds_from_the_profiles_first_seed(tmp_path):
+    jobs = experiments.grid("paper")
+    assert sorted({kw["seed"] for _, kw in jobs}) == [100, 101, 102, 103, 104]
+    assert all(name == f"{kw['variant']}-e{kw['env']}-s{kw['seed']}" for name, kw in jobs)
+    assert all("first_seed" not in kw and "seeds" not in kw for _, kw in jobs)     # Config overrides only
+    assert {kw["seed"] for _, kw in experiments.grid("quick", seeds=2)} == {100, 101}
+    assert {kw["seed"] for _, kw in experiments.grid("smoke")} == {0}
+    lines = experiments.job_lines("quick", None, tmp_path, measure=False)
+    assert len(lines) == PER_SEED and all("--seed 100 " in x and x.endswith("-s100") for x in lines)
+    assert experiments.seed_line({101, 100}) == "100, 101: held out (no setting of the kit was chosen on them)"
+    assert experiments.seed_line({3, 100}).startswith("100: held out") and "; 3: development seeds" in experiments.seed_line({3, 100})
+
+
+def summary(success_rate, energy_J, ratio="none recorded", **more):
+    """A final evaluation's summary as the report reads it; ratio: its success_mean_energy_ratio (an older
+    record without per-episode optima has no such key)."""
+    s = dict(success_rate=success_rate, success_mean_energy_J=energy_J, success_mean_path_length=60.0,
+             success_mean_flight_length=20.0, success_mean_ground_length=40.0, **more)
+    return s if ratio == "none recorded" else dict(s, success_mean_energy_ratio=ratio)
+
+
+def test_report_table4_energy_over_each_episodes_own_optimum_and_the_seeds_at_the_goal():
+    plan = dict(length=60.0, flight_length=3.0, ground_length=57.0, energy_J=4000.0)
+    new = [dict(s=summary(0.96, 6000.0, 1.4)), dict(s=summary(0.88, 5000.0, 1.2)), dict(s=summary(1.0, 9000.0, 1.6)),
+           dict(s=summary(0.0, None, None))]
+    old = [dict(s=summary(1.0, 6000.0)), dict(s=summary(1.0, 12000.0))]           # no per-episode optimum: 1.5, 3.0
+    assert experiments.energy_ratio(new[0], plan) == (1.4, True) and experiments.energy_ratio(old[0], plan) == (1.5, False)
+    assert [experiments.at_goal(r, plan) for r in new + old] == [True, False, False, False, True, False]
+    rows = experiments.table4_rows({(1, "IPPO"): new, (1, "PPO"): old, (1, "DDPG"): old[:1] + new[:1] + [dict(s=summary(0.0, None))]},
+                                   {1: plan})                              # an older record without a success: no ratio
+    ippo_row, ppo_row, ddpg_row = (next(r for r in rows if r[1] == v) for v in ("IPPO", "PPO", "DDPG"))
+    assert ippo_row[8][0] == pytest.approx((1.4 + 1.2 + 1.6) / 3) and ippo_row[9] == "own start and goal"
+    assert ippo_row[2:4] == (4, 3) and ippo_row[10] == 1                  # 4 seeds, 3 with a success, 1 at the goal
+    assert ppo_row[8][0] == pytest.approx(2.25) and ppo_row[9] == "fixed start (older records)" and ppo_row[10] == 1
+    assert ddpg_row[8][0] == pytest.approx(1.45) and ddpg_row[9] == "own for 1 of 2 seeds, the fixed start for the rest"
+    assert rows[-1][1] == "optimal planner" and rows[-1][7] == 4.0 and rows[-1][8] == 1.0
+
+
+def test_report_unseen_map_energy_averages_the_successful_episodes_only():
+    u = lambda sr, success_J, all_J: dict(summary=dict(n=25, success_rate=sr, success_mean_energy_J=success_J,
+                                                       mean_energy_J=all_J))
+    r = dict(unseen=[u(0.8, 10000.0, 30000.0), u(0.2, 20000.0, 50000.0), u(0.0, None, 90000.0)])
+    assert experiments.unseen_success_energy(r) == pytest.approx((20 * 10000 + 5 * 20000) / 25)   # 12,000 J
+    assert experiments.unseen_success(r) == pytest.approx(100 / 3)
+    assert experiments.unseen_success_energy(dict(unseen=[u(0.0, None, 9.0)])) is None
+    assert experiments.unseen_success(dict(unseen=[])) is None and experiments.unseen_success_energy(dict(unseen=[])) is None
+
+
+def test_holm_adjusts_p_values_step_down_by_hand():
+    # sorted: 0.005 x 4 = 0.02; 0.01 x 3 = 0.03; 0.03 x 2 = 0.06; 0.04 x 1 = 0.04, raised to the 0.06 before it
+    assert experiments.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert experiments.holm([0.5, 0.6]) == [1.0, 1.0]                      # 0.5 x 2 capped at 1; 0.6 raised to it
+    p = experiments.holm([float("nan"), 0.02, 0.03])                       # no test: not counted in m = 2
+    assert math.isnan(p[0]) and p[1:] == pytest.approx([0.04, 0.04])
+    assert experiments.smallest_p(5, 5) == pytest.approx(2 / 252) and experiments.smallest_p(5, 4) == pytest.approx(1 / 126)
+
+
+def test_ledger_bootstrap_interval_of_a_difference_by_hand():
+    # a's resampled mean is 0, 0.5 or 1 (1/4, 1/2, 1/4), b's always 10: the difference's 2.5 and 97.5 percentiles
+    assert experiments.bootstrap_diff_ci([0.0, 1.0], [10.0, 10.0, 10.0]) == (-10.0, -9.0)
+    # both sides resampled on their own: a difference of -1 or +1 has probability 1/16 each, above 2.5 %
+    assert experiments.bootstrap_diff_ci([0.0, 1.0], [0.0, 1.0]) == (-1.0, 1.0)
+    assert all(math.isnan(v) for v in experiments.bootstrap_diff_ci([1.0], [0.0, 1.0]))   # one seed: no interval
+
+
+def speed_record(success, first90=None, budget=500_000, wall=250.0, **s):
+    """A run record with evaluations every 100k env steps: 0 % until first90, 95 % from there on."""
+    x = np.arange(0, budget + 1, 100_000, dtype=float)
+    y = np.where(x >= (first90 if first90 is not None else np.inf), 0.95, 0.0)
+    return dict(s=dict(summary(success, s.pop("energy_J", None)), **s), evals=dict(env_steps=x, success_rate=y),
+                meta=dict(env_steps=budget, wall_time_s=wall), unseen=[])
+
+
+def test_learning_speed_first_evaluation_at_90_area_and_falling_back_by_hand():
+    r = dict(evals=dict(env_steps=np.array([0.0, 1e5, 2e5, 3e5, 4e5]), success_rate=np.array([0, 0.5, 0.9, 0.8, 1.0])),
+             meta=dict(env_steps=400_000, wall_time_s=200.0))
+    ls = experiments.learning_speed(r)
+    assert ls["steps"] == 200_000 and ls["reached"] and ls["seconds"] == pytest.approx(100.0) and ls["fell_back"]
+    # trapezoids of 100k steps: 0.25 + 0.70 + 0.85 + 0.90 = 2.70, times 100k, over the 400k budget
+    assert ls["auc"] == pytest.approx(0.675)
+    never = dict(evals=dict(env_steps=np.array([0.0, 1e5, 2e5]), success_rate=np.array([0, 0.5, 0.88])),
+                 meta=dict(env_steps=250_000, wall_time_s=80.0))    # the last evaluation before the budget's end
+    # never at 90 %: counted at the budget, 250k; (0.25 + 0.69) x 100k over 250k
+    assert experiments.learning_speed(never) == dict(steps=250_000, reached=False, seconds=80.0, auc=pytest.approx(0.376),
+                                                     fell_back=False)
+    assert experiments.learning_speed(dict(evals=None)) is None
+    (row,) = experiments.learning_speed_rows({(3, "PPO"): [r, never]})
+    assert row[:3] == (3, "PPO", 2) and row[3][0] == pytest.approx(0.225) and row[4][0] == pytest.approx(90.0)
+    assert row[5] == 1 and row[6][0] == pytest.approx((0.675 + 0.376) / 2) and row[7] == "1 of 1"
+
+
+def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
+    """IPPO against PPO on Env 1 with five tests (success at the ceiling, energy, flight, smoothness, speed), DDPG on
+    Env 2 and 3 alone (the paper's values 70.5 and 66.0 % only): three tests at the smallest exact p, 2/252, get the
+    Holm p 5 x 2/252 (the three smallest tie, each raised to the first)."""
+    ippo_runs = [speed_record(1.0 - 0.04 * (i == 4), 100_000, energy_J=e, success_mean_flight_length=30.0 + i,
+                              mean_smoothness=sm)
+                 for i, (e, sm) in enumerate(zip((5000, 5100, 5200, 5300, 5400), (0.1, 0.3, 0.2, 0.4, 0.5)))]
+    ppo_runs = [speed_record(1.0, f, energy_J=e, success_mean_flight_length=20.0 + i, mean_smoothness=sm) for i, (f, e, sm)
+                in enumerate(zip((200_000,) * 4 + (None,), (9000, 9100, 9200, 9300, 9400), (0.2, 0.4, 0.3, 0.5, 0.1)))]
+    by = {(1, "IPPO"): ippo_runs, (1, "PPO"): ppo_runs, (2, "DDPG"): [speed_record(0.0) for _ in range(3)],
+          (3, "DDPG"): [speed_record(x) for x in (0.60, 0.64, 0.68, 0.72)]}
+    rows = {r["comparison"]: r for r in experiments.ledger_rows(by)}
+    energy, flight = rows["IPPO − PPO, Env 1: energy kJ"], rows["IPPO − PPO, Env 1: flight m"]
+    speed = rows["IPPO − PPO, Env 1: M env steps to the first evaluation ≥ 90 %"]
+    assert energy["effect"][0] == pytest.approx(-4.0) and -4.4 <= energy["effect"][1] < energy["effect"][2] <= -3.6
+    assert energy["p"] == pytest.approx(2 / 252) and energy["holm_p"] == pytest.approx(5 * 2 / 252)
+    assert energy["verdict"] == "reproduced"                          # IPPO lower, as the paper says
+    assert flight["effect"][0] == pytest.approx(10.0) and flight["verdict"] == "not reproduced"   # IPPO flies more
+    assert speed["effect"][0] == pytest.approx(0.1 - 0.26) and speed["verdict"] == "reproduced"
+    assert speed["note"] == "PPO: 1 of 5 seeds never reach 90 % (counted at the budget)"
+    smooth = rows["IPPO − PPO, Env 1: mean ‖a_t − a_t−1‖²"]
+    assert smooth["p"] == 1.0 and smooth["verdict"] == "inconclusive"
+    success = rows["IPPO − PPO, Env 1: success %"]
+    assert success["verdict"] == "inconclusive (ceiling: the test has no power)" and success["holm_p"] == 1.0
+    assert rows["IPPO − PPO, Env 2: success %"]["verdict"] == "inconclusive (no runs)"
+    env2, env3 = rows["DDPG − the paper (70.5), Env 2: success %"], rows["DDPG − the paper (66.0), Env 3: success %"]
+    assert env2["effect"] == (-70.5, -70.5, -70.5) and env2["verdict"] == "not reproduced" and math.isnan(env2["p"])
+    assert env3["effect"][0] == pytest.approx(0.0) and env3["verdict"] == "inconclusive (the interval holds the paper's value)"
+    assert experiments.ledger_floor(list(rows.values())) == (pytest.approx(5 * 2 / 252), 5)   # 5 x 2/70 > 0.05
+    one_side_high = experiments.ledger_rows({(3, "IPPO"): [speed_record(1.0)] * 5,
+                                             (3, "PPO_GRU"): [speed_record(x) for x in (1.0, 1.0, 0.9, 0.8, 1.0)]})
+    assert [r["verdict"] for r in one_side_high if r["p"] == r["p"]] == ["inconclusive"]   # 100 against 94 %: no ceiling
+    summary = dict((c, (v, x)) for c, v, x in experiments.ledger_summary(list(rows.values())))
+    verdicts, numbers = summary["IPPO needs less energy than PPO (Table 4, successful episodes)"]
+    assert verdicts == "**reproduced** (Env 1); **inconclusive (no runs)** (Env 2, Env 3)"
+    assert numbers.startswith("energy kJ: Env 1: -4 [") and numbers.endswith("Holm p 0.04; Env 2: no runs; Env 3: no runs")
+
+
+def test_ledger_power_note_says_when_no_row_can_pass_holm():
+    rows = [dict(p=2 / 252, seeds="5, 5", holm_p=28 * 2 / 252)] * 28 + [dict(p=float("nan"), seeds="5", holm_p=float("nan"))]
+    note = experiments.ledger_power_note(rows)   # 28 x 2/252 = 0.222; 7 a side: 28 x 2/3432 = 0.016 < 0.05, 6: 0.061
+    assert "corrects 28 tests" in note and "cannot" not in note and "no Holm p can fall below 0.222" in note
+    assert note.endswith("that takes at least 7 seeds a side.")
+    assert "No row can be" not in experiments.ledger_power_note(rows[:5])        # 5 x 2/252 = 0.040 < 0.05
+
+
+def test_report_figures_read_the_exploring_share_from_the_runs_and_hold_every_path():
+    assert experiments.explore_share({"explore_starts": 0.5, "task": "learnable"}) == 0.5   # an older record says it
+    assert experiments.explore_share({"task": "learnable", "env_kwargs": ""}) == env.TASKS["learnable"]["explore_starts"]
+    assert experiments.explore_share({"task": "learnable", "env_kwargs": '{"explore_starts": 0.25}'}) == 0.25
+    assert experiments.explore_share({"task": "paper", "env_kwargs": ""}) == 0.0
+    path = lambda *z: [[1.0, 1.0, h] for h in z]
+    assert experiments.path_ztop([path(0, 3.2)]) == 10.0                   # at least the 10 m the paths mostly use
+    assert experiments.path_ztop([path(0, 3.2), path(0, 12.3, 0)]) == 15.0  # the highest point of any path, rounded up
+    assert experiments.path_ztop([path(20.0)]) == 20.0 and experiments.path_ztop([]) == 10.0
+
+
+def test_report_keeps_the_first_seeds_policy_of_every_variant_on_each_map(tmp_path):
+    recs = []
+    for variant, env_id, seed, model in (("PPO", 1, 101, True), ("PPO", 1, 100, True), ("DDPG", 3, 100, True),
+                                         ("IPPO", 1, 100, False)):   # IPPO's run without its model: nothing to keep
+        d = tmp_path / "grid" / f"{variant}-e{env_id}-s{seed}"
+        d.mkdir(parents=True)
+        (d / "config.json").write_text(json.dumps(dict(variant=variant, env=env_id, seed=seed)))
+        (d / "meta.json").write_text("{}")
+        if model:
+            (d / "model.pt").write_text(f"model of seed {seed}")
+        recs.append(dict(dir=d, env=env_id, variant=variant, seed=seed,
+                         eval=dict(summary={}, episodes=[dict(success=1, path=[[5.0, 5.0, 0.0]])])))
+    out = tmp_path / "report"
+    out.mkdir()
+    experiments.save_records(recs, out, policies=True)
+    assert sorted(p.name for p in (out / "policies").iterdir()) == ["DDPG-env3", "PPO-env1"]
+    assert (out / "policies" / "PPO-env1" / "model.pt").read_text() == "model of seed 100"      # the lowest seed
+    assert not list((out / "runs").glob("*/model.pt")) and len(list((out / "runs").iterdir())) == 4
+    line = experiments.policies_line(out)
+    assert line.startswith("the runs of seed 100 (the grid's first)") and "(DDPG-env3, PPO-env1)" in line
+    assert line.endswith(f"`python ippo.py eval --run {out}/policies/DDPG-env3` re-evaluates one")
+    experiments.save_records(recs[:1], out, policies=True)                # again: the folder is replaced whole
+    assert (out / "policies" / "PPO-env1" / "model.pt").read_text() == "model of seed 101"
+    assert experiments.policies_line(tmp_path) == "no run with its model"
