@@ -84,8 +84,7 @@ RULES = {"num_envs": (lambda v: v >= 1, "at least 1"), "max_steps": (lambda v: v
          "traversal": (lambda v: v in ("literal", "potential"), "'literal' or 'potential'"),
          "dt": (lambda v: v > 0, "> 0 s"), "sigma_over": (lambda v: v > 0, "> 0 m^2"),
          "gamma": (lambda v: 0 < v <= 1, "in (0, 1]"), "goal_local": (lambda v: v >= 0, "a distance >= 0 m (0: off)"),
-         "energy_cost": (lambda v: v >= 0, ">= 0 per kJ (0: off)"),
-         "energy_near_wall": (lambda v: v >= 0, "a factor >= 0"),
+         **dict.fromkeys(("energy_cost", "energy_near_wall"), (lambda v: v >= 0, ">= 0 (0: off)")),
          **dict.fromkeys(("start_jitter", "goal_jitter"), (lambda v: v >= 0, "a radius >= 0 m")),
          **dict.fromkeys(("explore_starts", "explore_air"), (lambda v: 0 <= v <= 1, "a share in [0, 1]"))}
 
@@ -161,8 +160,7 @@ class Map:
         # Cross-map walls: the thin horizontal axis and the side the goal lies on.
         w = self.boxes[self.walls]
         self.wall_axis = np.argmin(w[:, 3:5] - w[:, 0:2], axis=1)
-        rows = np.arange(len(w))
-        lo, hi = w[rows, self.wall_axis], w[rows, self.wall_axis + 3]
+        lo, hi = (w[np.arange(len(w)), self.wall_axis + k] for k in (0, 3))
         self.wall_sign = np.where(self.goal[self.wall_axis] > hi, 1.0, -1.0)
         self.wall_near = np.where(self.wall_sign > 0, lo, hi)   # face toward the start
         self.wall_far = np.where(self.wall_sign > 0, hi, lo)    # face toward the goal
@@ -367,15 +365,16 @@ def traversal_potential(m, pos, cfg):
 def reward(cfg, m, pos, D_prev, D, collided, success, a, a_prev, phi_prev, energy):
     """The reward (Eq. 17) of N robots now at pos (N, 3), D_prev and D from the goal before
     and after the step, a and a_prev this and the last step's clipped actions, energy the
-    step's Eq. 1 energy in J; also Phi(s') and the terms by name. Eq. 15 "literal" pays beta * L_obstacle * bell every step, as the
-    paper writes it (hovering at h_obs farms it); "potential" gamma Phi(s') - Phi(s) (Ng et
-    al. 1999), beta once per wall. Phi is not zeroed at a terminal state: a crash just after
-    a crossing keeps beta (Ng et al.'s invariance would need Phi = 0 there)."""
+    step's Eq. 1 energy in J; also Phi(s') and the terms by name. Eq. 15 "literal" pays
+    beta * L_obstacle * bell every step, as the paper writes it (hovering at h_obs farms
+    it); "potential" gamma Phi(s') - Phi(s) (Ng et al. 1999), beta once per wall. Phi is not
+    zeroed at a terminal state: a crash just after a crossing keeps beta (not Ng et al.'s
+    invariance, which needs Phi = 0 there)."""
     crossed, bell, near = traversal_bell(m, pos, cfg)
     phi = cfg.beta * (crossed + bell).sum(-1)                                       # Phi(s')
     r_distance = cfg.eta * (D_prev - D)                                             # Eq. 10
-    r_altitude = (-cfg.lam_alt * np.maximum(0.0, pos[:, 2] - cfg.delta)             # Eq. 11
-                  * np.where(near.any(-1), cfg.alt_near_wall, 1.0))
+    ahead = near.any(-1)                                                            # L_obstacle = 1
+    r_altitude = -cfg.lam_alt * np.maximum(0.0, pos[:, 2] - cfg.delta) * np.where(ahead, cfg.alt_near_wall, 1.0)  # Eq. 11
     r_collision = -cfg.mu * collided                                                # Eq. 12
     r_time = np.full(len(D), -cfg.k_time)                                           # Eq. 13
     r_smooth = -cfg.xi * ((a - a_prev) ** 2).sum(-1)                                # Eq. 14
@@ -384,8 +383,7 @@ def reward(cfg, m, pos, D_prev, D, collided, success, a, a_prev, phi_prev, energ
     else:
         r_traversal = cfg.gamma * phi - phi_prev                                    # Eq. 15, potential
     r_terminal = cfg.r_goal * success                                               # Eq. 16
-    r_energy = (-cfg.energy_cost * energy / 1000.0                                  # not the paper's (0 there)
-                * np.where(near.any(-1), cfg.energy_near_wall, 1.0))
+    r_energy = -cfg.energy_cost * energy / 1000.0 * np.where(ahead, cfg.energy_near_wall, 1.0)   # not the paper's
     total = r_distance + r_altitude + r_collision + r_time + r_smooth + r_traversal + r_terminal + r_energy  # Eq. 17
     return total, phi, dict(distance=r_distance, altitude=r_altitude, collision=r_collision, time=r_time,
                             smooth=r_smooth, traversal=r_traversal, terminal=r_terminal, energy=r_energy)

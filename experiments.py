@@ -66,7 +66,7 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
 # -- the grid of reproduce.sh (§5.2-5.3): each variant on its maps (VARIANTS), every seed,
 # -- one budget in env steps for every algorithm ------------------------------------------
 PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
-    "paper": dict(seeds=5, first_seed=100, steps=500_000, eval_every=50_000, unseen_maps=3),
+    "paper": dict(seeds=10, first_seed=100, steps=500_000, eval_every=25_000, unseen_maps=3),
     "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2),
     "smoke": dict(seeds=1, first_seed=0, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
                   max_steps=50, eval_episodes=5),
@@ -280,7 +280,8 @@ def bootstrap_ci(x, n=10_000, seed=0):
 
 def permutation_p(a, b, n=20_000, seed=0):
     """Two-sided permutation test of equal means of a and b (per-seed values): exact over
-    every split of the pooled values when there are at most n splits, else n random ones."""
+    every split of the pooled values when there are at most n splits, else n random ones and
+    the observed split (so p >= 1 / (n + 1), never 0)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     if not len(a) or not len(b):
         return np.nan
@@ -288,7 +289,7 @@ def permutation_p(a, b, n=20_000, seed=0):
     if math.comb(len(pool), k) <= n:
         picks = np.array(list(itertools.combinations(range(len(pool)), k)))
     else:
-        picks = np.argsort(np.random.default_rng(seed).random((n, len(pool))), 1)[:, :k]
+        picks = np.vstack([np.arange(k), np.argsort(np.random.default_rng(seed).random((n, len(pool))), 1)[:, :k]])
     mask = np.zeros((len(picks), len(pool)), bool)
     mask[np.arange(len(picks))[:, None], picks] = True
     diff = (mask @ pool) / k - (~mask @ pool) / (len(pool) - k)
@@ -318,10 +319,12 @@ def holm(pvalues):
     return adjusted.tolist()
 
 
-def smallest_p(na, nb):
-    """The smallest p permutation_p can give for na against nb seeds (exact enumeration):
-    the most extreme split(s) of C(na + nb, na), two of them when the sides are equal."""
-    return (2 if na == nb else 1) / math.comb(na + nb, na) if na and nb else np.nan
+def smallest_p(na, nb, n=20_000):
+    """The smallest p permutation_p can give for na against nb seeds: exact enumeration, the
+    most extreme split(s) of C(na + nb, na), two of them when the sides are equal; else 1 / (n + 1)."""
+    if not (na and nb):
+        return np.nan
+    return (2 if na == nb else 1) / math.comb(na + nb, na) if math.comb(na + nb, na) <= n else 1 / (n + 1)
 
 
 def stat(values, scale=1.0):

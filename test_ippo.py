@@ -1266,7 +1266,7 @@ def test_a_record_that_says_conditional_ou_likelihood_was_trained_with_the_store
     "stored", so the grid counts such a run as trained with other settings than today's default."""
     assert ippo.recorded_config(dict(ou=True, ou_likelihood="conditional")).ou_likelihood == "stored"
     assert ippo.recorded_config(dict(ou=True, ou_likelihood="marginal")).ou_likelihood == "marginal"
-    run = tmp_path / "IPPO-e3-s0"
+    run = tmp_path / f"IPPO-e3-s{experiments.PROFILES['paper']['first_seed']}"
     run.mkdir()
     _, kw = next(job for job in experiments.grid("paper") if job[0] == run.name)
     trained = ippo.replace(ippo.Config(), **ippo.VARIANTS["IPPO"].flags, **kw)
@@ -1502,6 +1502,8 @@ def test_bootstrap_interval_and_permutation_test_by_hand():
     assert experiments.permutation_p([0.5, 0.6], [0.5, 0.6]) == 1.0
     # C(16, 8) = 12,870 splits <= 20,000: still exact, and far apart samples give p = 2 / 12,870
     assert experiments.permutation_p(np.arange(8.0), np.arange(8.0) + 100) == pytest.approx(2 / 12870)
+    p = experiments.permutation_p(np.arange(10.0), np.arange(10.0) + 100)   # 184,756 splits: 20,000 random ones
+    assert 1 / 20_001 <= p <= 5 / 20_001 and experiments.smallest_p(10, 10) == pytest.approx(1 / 20_001)
 
 
 def test_table_cells_with_and_without_intervals(tmp_path):
@@ -1518,7 +1520,7 @@ def test_table_cells_with_and_without_intervals(tmp_path):
 def test_grid_holds_the_paper_protocol_seed_by_seed():
     jobs = experiments.grid("paper")
     names = [n for n, _ in jobs]
-    assert len(jobs) == 5 * PER_SEED and len(set(names)) == len(names)
+    assert len(jobs) == experiments.PROFILES["paper"]["seeds"] * PER_SEED and len(set(names)) == len(names)
     env3 = {kw["variant"] for _, kw in jobs if kw["env"] == 3}
     assert env3 == set(ippo.ABLATION) | {"DDPG"}
     assert {kw["variant"] for _, kw in jobs if kw["env"] == 1} == set(ippo.COMPARISON)
@@ -1688,7 +1690,7 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
 # --------------------------------------------------------------------------------------
 def test_grid_trains_held_out_seeds_from_the_profiles_first_seed(tmp_path):
     jobs = experiments.grid("paper")
-    assert sorted({kw["seed"] for _, kw in jobs}) == [100, 101, 102, 103, 104]
+    assert sorted({kw["seed"] for _, kw in jobs}) == list(range(100, 110))
     assert all(name == f"{kw['variant']}-e{kw['env']}-s{kw['seed']}" for name, kw in jobs)
     assert all("first_seed" not in kw and "seeds" not in kw for _, kw in jobs)     # Config overrides only
     assert {kw["seed"] for _, kw in experiments.grid("quick", seeds=2)} == {100, 101}
