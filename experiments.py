@@ -66,7 +66,7 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
 # -- the grid of reproduce.sh (§5.2-5.3): each variant on its maps (VARIANTS), every seed,
 # -- one budget in env steps for every algorithm ------------------------------------------
 PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
-    "paper": dict(seeds=10, first_seed=100, steps=500_000, eval_every=25_000, unseen_maps=3),
+    "paper": dict(seeds=8, first_seed=100, steps=500_000, eval_every=25_000, unseen_maps=3),
     "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2),
     "smoke": dict(seeds=1, first_seed=0, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
                   max_steps=50, eval_episodes=5),

@@ -6,7 +6,7 @@
 # training on this machine), train every run of the profile's grid not finished yet
 # (N at a time, a line on the whole grid's progress every minute), then write the
 # report: Figures 11-17, Tables 1-5 and README.md.
-#   paper  the paper's grid with the learning study's budget, 10 seeds (default)
+#   paper  the paper's grid with the learning study's budget, 8 seeds (default)
 #   quick  the same grid, smaller budget, 1 seed (7-30 minutes on 2 cores)
 #   smoke  everything end to end in a minute or two (the tests run it)
 # The paper and quick grids train held-out seeds from 100 on (the learning study chose

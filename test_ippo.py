@@ -1690,7 +1690,7 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
 # --------------------------------------------------------------------------------------
 def test_grid_trains_held_out_seeds_from_the_profiles_first_seed(tmp_path):
     jobs = experiments.grid("paper")
-    assert sorted({kw["seed"] for _, kw in jobs}) == list(range(100, 110))
+    assert sorted({kw["seed"] for _, kw in jobs}) == list(range(100, 108))
     assert all(name == f"{kw['variant']}-e{kw['env']}-s{kw['seed']}" for name, kw in jobs)
     assert all("first_seed" not in kw and "seeds" not in kw for _, kw in jobs)     # Config overrides only
     assert {kw["seed"] for _, kw in experiments.grid("quick", seeds=2)} == {100, 101}
