@@ -112,8 +112,9 @@ def energy_table(groups, goal=1.5):
             flight.append(s["success_mean_flight_length"] if ok.any() else np.nan)
         arm = dict(succ=np.array(succ), ratio=np.array(ratio), flight=np.array(flight))
         base = base or arm
-        p = lambda k: "–" if arm is base else f"{permutation_p(arm[k][~np.isnan(arm[k])], base[k][~np.isnan(base[k])]):.2f}"
-        show = lambda k, f: f"{np.nanmean(arm[k]):{f}} ({', '.join('–' if np.isnan(v) else f'{v:{f}}' for v in arm[k])})"
+        fmt = lambda x: "–" if np.isnan(x) else f"{x:.2f}" if x >= 0.01 else f"{x:.1g}"
+        p = lambda k: "–" if arm is base else fmt(permutation_p(arm[k][~np.isnan(arm[k])], base[k][~np.isnan(base[k])]))
+        show = lambda k, f: ("–" if np.isnan(arm[k]).all() else f"{np.nanmean(arm[k]):{f}}") + f" ({', '.join('–' if np.isnan(v) else f'{v:{f}}' for v in arm[k])})"
         met = int(((arm["succ"] >= 90) & (arm["ratio"] <= goal)).sum())
         rows.append(f"| {label} | {len(dirs)} | {show('succ', '.0f')} | {p('succ')} | {show('ratio', '.2f')} | {p('ratio')} "
                     f"| {show('flight', '.1f')} | {p('flight')} | {met} of {len(dirs)} |")
