@@ -366,10 +366,9 @@ def reward(cfg, m, pos, D_prev, D, collided, success, a, a_prev, phi_prev, energ
     """The reward (Eq. 17) of N robots now at pos (N, 3), D_prev and D from the goal before
     and after the step, a and a_prev this and the last step's clipped actions, energy the
     step's Eq. 1 energy in J; also Phi(s') and the terms by name. Eq. 15 "literal" pays
-    beta * L_obstacle * bell every step, as the paper writes it (hovering at h_obs farms
-    it); "potential" gamma Phi(s') - Phi(s) (Ng et al. 1999), beta once per wall. Phi is not
-    zeroed at a terminal state: a crash just after a crossing keeps beta (not Ng et al.'s
-    invariance, which needs Phi = 0 there)."""
+    beta * L_obstacle * bell every step, as the paper writes it (hovering at h_obs farms it);
+    "potential" gamma Phi(s') - Phi(s) (Ng et al. 1999), beta once per wall. Phi is not zeroed
+    at a terminal state: a crash just after a crossing keeps beta (Ng et al. need Phi = 0)."""
     crossed, bell, near = traversal_bell(m, pos, cfg)
     phi = cfg.beta * (crossed + bell).sum(-1)                                       # Phi(s')
     r_distance = cfg.eta * (D_prev - D)                                             # Eq. 10
@@ -449,10 +448,9 @@ class AmphibiousEnv:
         raise RuntimeError("AmphibiousEnv: no free start point found near %s" % (centre,))
 
     def _exploring_points(self, n):
-        """Exploring starts: free points, at least 1 m from any obstacle and 3 m from the
-        goal, up to explore_range in front of a randomly chosen cross-map wall, on the
-        ground or (a share explore_air of them) 0.25-1.5 m above the wall's height; on a
-        map without walls, anywhere on the ground."""
+        """Exploring starts: free points 1 m from any obstacle and 3 m from the goal, up to
+        explore_range in front of a random cross-map wall, on the ground or (a share
+        explore_air) 0.25-1.5 m above its height; without walls, anywhere on the ground."""
         m, pts, todo = self.map, np.empty((n, 3)), np.arange(n)
         ring = 1.0 * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 0]])
         for _ in range(200):
@@ -597,8 +595,7 @@ def _lattice(m, res, ground_only, cfg):
     """The planner's lattice on map m: its points (nx, ny, nz, 3), which are free, the edges [(offset, src, dst, cost)]."""
     tops = np.concatenate([m.boxes[:, 5], m.cylinders[:, 4], [0.0]])
     nx, ny = (int(round(s / res)) + 1 for s in m.size[:2])
-    nz = 1 if ground_only else min(int(m.size[2] / res) + 1, int(tops.max() / res) + 2)
-    shape = (nx, ny, nz)
+    shape = (nx, ny, 1 if ground_only else min(int(m.size[2] / res) + 1, int(tops.max() / res) + 2))
     grid = np.stack(np.meshgrid(*(np.arange(k) * res for k in shape), indexing="ij"), -1)
     free = ~m.occupied(grid)
     margin = 1.01 * res * math.sqrt(3)                         # the longest edge
