@@ -741,25 +741,33 @@ def at_goal(r, plan):
     return r["s"]["success_rate"] >= GOAL_SUCCESS and ratio is not None and ratio <= GOAL_RATIO
 
 
+def seeds_of(by, e, v, f):
+    """f of each run of variant v on Env e (by: {(env, variant): [run record]}), one value per seed."""
+    return [f(r) for r in by.get((e, v), [])]
+
+
+def seed_stat(by, e, v, key, scale=1.0):
+    """stat of the summary value key over the seeds of variant v on Env e."""
+    return stat(seeds_of(by, e, v, lambda r: r["s"][key]), scale)
+
+
 def table4_rows(by, plans):
     """Table 4's rows: per map and algorithm of COMPARISON the successful final-evaluation
     episodes' path, flight, ground length and energy, their energy over the planner's
     optimum (energy_ratio: each episode's own where the records have it; the column after
     says which), the seeds meeting the goal (at_goal) and the paper's values; then the
     planner's row. by: {(env, variant): [run record]}, plans: {env: planner result}."""
-    seeds_of = lambda e, v, f: [f(r) for r in by.get((e, v), [])]
-    of = lambda e, v, key, scale=1.0: stat(seeds_of(e, v, lambda r: r["s"][key]), scale)
     rows = []
     for e, p in plans.items():
         for v in COMPARISON:
-            n_win = seeds_of(e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
-            ratios = [x for x in seeds_of(e, v, lambda r: energy_ratio(r, p)) if x[0] is not None]
+            n_win = seeds_of(by, e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
+            ratios = [x for x in seeds_of(by, e, v, lambda r: energy_ratio(r, p)) if x[0] is not None]
             own = sum(o for _, o in ratios)
             basis = ("–" if not ratios else "own start and goal" if own == len(ratios) else "fixed start (older records)"
                      if not own else f"own for {own} of {len(ratios)} seeds, the fixed start for the rest")
-            rows.append((e, v, len(n_win), sum(n_win)) + tuple(of(e, v, "success_mean_" + k) for k in (
-                "path_length", "flight_length", "ground_length")) + (of(e, v, "success_mean_energy_J", 1e-3),
-                stat(x for x, _ in ratios), basis, sum(seeds_of(e, v, lambda r: at_goal(r, p)))) + paper_row(e, v)[:4])
+            rows.append((e, v, len(n_win), sum(n_win)) + tuple(seed_stat(by, e, v, "success_mean_" + k) for k in (
+                "path_length", "flight_length", "ground_length")) + (seed_stat(by, e, v, "success_mean_energy_J", 1e-3),
+                stat(x for x, _ in ratios), basis, sum(seeds_of(by, e, v, lambda r: at_goal(r, p)))) + paper_row(e, v)[:4])
         rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"],
                      p["energy_J"] / 1000, 1.0, "fixed start", "–", None, None, None, None))
     return rows
@@ -768,8 +776,6 @@ def table4_rows(by, plans):
 def report_tables(recs, by, out, maps, plans):
     """Tables 1-5 and the tables beyond the paper: {name: Markdown}."""
     from env import EnvConfig, PAPER_MAPS
-    seeds_of = lambda e, v, f: [f(r) for r in by.get((e, v), [])]
-    of = lambda e, v, key, scale=1.0: stat(seeds_of(e, v, lambda r: r["s"][key]), scale)
     md, c, m1 = {}, EnvConfig(), maps[1]
     rows = [("map size (m)", " × ".join(f"{v:g}" for v in m1.size)), ("start, goal", f"{m1.start.tolist()}, {m1.goal.tolist()}"),
             ("ground: speed, energy", f"{c.v_ground} m/s, {c.c_ground} J/m"), ("flight: speed, energy", f"{c.v_air} m/s, {c.c_air} J/m"),
@@ -794,9 +800,9 @@ def report_tables(recs, by, out, maps, plans):
         "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
 
     def reward_rows(e, variants, paper):   # Table 5 and the ablation: reward, success, the test against IPPO
-        ippo = seeds_of(e, "IPPO", lambda r: r["s"]["success_rate"])
-        return [(e, v, len(by.get((e, v), [])), of(e, v, "mean_return"), of(e, v, "success_rate", 100),
-                 None if v == "IPPO" else permutation_p(ippo, seeds_of(e, v, lambda r: r["s"]["success_rate"])))
+        ippo = seeds_of(by, e, "IPPO", lambda r: r["s"]["success_rate"])
+        return [(e, v, len(by.get((e, v), [])), seed_stat(by, e, v, "mean_return"), seed_stat(by, e, v, "success_rate", 100),
+                 None if v == "IPPO" else permutation_p(ippo, seeds_of(by, e, v, lambda r: r["s"]["success_rate"])))
                 + tuple(paper(v)) for v in variants]
     md["table5_reward_success"] = write_table(out, "table5_reward_success", [
         "env", "algorithm", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper avg reward",
@@ -807,12 +813,12 @@ def report_tables(recs, by, out, maps, plans):
     groups = sorted(by)   # beyond the paper: smoothness, unseen maps, every run
     md["smoothness"] = write_table(out, "smoothness", [
         "env", "algorithm", "seeds", "smoothness: mean ‖a_t − a_t−1‖²", "mode switches per episode"],
-        [(e, v, len(by[(e, v)]), of(e, v, "mean_smoothness"), of(e, v, "mean_mode_switches")) for e, v in groups], 3)
+        [(e, v, len(by[(e, v)]), seed_stat(by, e, v, "mean_smoothness"), seed_stat(by, e, v, "mean_mode_switches")) for e, v in groups], 3)
     md["unseen_maps"] = write_table(out, "unseen_maps", [
         "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)",
         "energy kJ of the successful episodes (unseen maps)"],
-        [(e, v, len(by[(e, v)]), len(by[(e, v)][0]["unseen"]), of(e, v, "success_rate", 100),
-          stat(seeds_of(e, v, unseen_success)), stat(seeds_of(e, v, unseen_success_energy), 1e-3)) for e, v in groups])
+        [(e, v, len(by[(e, v)]), len(by[(e, v)][0]["unseen"]), seed_stat(by, e, v, "success_rate", 100),
+          stat(seeds_of(by, e, v, unseen_success)), stat(seeds_of(by, e, v, unseen_success_energy), 1e-3)) for e, v in groups])
     md["learning_speed"] = write_table(out, "learning_speed", [
         "env", "variant", "seeds with evaluations", f"M env steps to the first evaluation ≥ {100 * LEARNT:g} % (never: "
         "the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the evaluation "

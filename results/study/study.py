@@ -95,12 +95,15 @@ def episode_ratios(run, resolution=0.5):
     return np.array([e["energy_ratio"] for e in episodes]), np.array([bool(e["success"]) for e in episodes])
 
 
-def energy_table(groups, goal=1.5):
+def energy_table(groups):
     """A Markdown table of the groups against the first (the baseline): the final evaluation's
     success, its successful episodes' energy over each one's own planner optimum and their
     flight length (seed means, each seed's in brackets, permutation p against the baseline), and
-    the seeds that meet the goal (success >= 90 % and energy ratio <= goal)."""
-    from experiments import permutation_p
+    the seeds that meet the report's energy goal (experiments.py's GOAL_SUCCESS, GOAL_RATIO)."""
+    from experiments import GOAL_RATIO, GOAL_SUCCESS, permutation_p
+    fmt = lambda x: "–" if np.isnan(x) else f"{x:.2f}" if x >= 0.01 else f"{x:.1g}"
+    cell = lambda x, f: (("–" if np.isnan(x).all() else f"{np.nanmean(x):{f}}")   # the mean, then each seed's
+                         + " (" + ", ".join("–" if np.isnan(v) else f"{v:{f}}" for v in x) + ")")
     rows, base = [], None
     for label, dirs in groups.items():
         succ, ratio, flight = [], [], []
@@ -112,14 +115,13 @@ def energy_table(groups, goal=1.5):
             flight.append(s["success_mean_flight_length"] if ok.any() else np.nan)
         arm = dict(succ=np.array(succ), ratio=np.array(ratio), flight=np.array(flight))
         base = base or arm
-        fmt = lambda x: "–" if np.isnan(x) else f"{x:.2f}" if x >= 0.01 else f"{x:.1g}"
         p = lambda k: "–" if arm is base else fmt(permutation_p(arm[k][~np.isnan(arm[k])], base[k][~np.isnan(base[k])]))
-        show = lambda k, f: ("–" if np.isnan(arm[k]).all() else f"{np.nanmean(arm[k]):{f}}") + f" ({', '.join('–' if np.isnan(v) else f'{v:{f}}' for v in arm[k])})"
-        met = int(((arm["succ"] >= 90) & (arm["ratio"] <= goal)).sum())
+        show = lambda k, f: cell(arm[k], f)
+        met = int(((arm["succ"] >= 100 * GOAL_SUCCESS) & (arm["ratio"] <= GOAL_RATIO)).sum())
         rows.append(f"| {label} | {len(dirs)} | {show('succ', '.0f')} | {p('succ')} | {show('ratio', '.2f')} | {p('ratio')} "
                     f"| {show('flight', '.1f')} | {p('flight')} | {met} of {len(dirs)} |")
     return "\n".join([f"| configuration | seeds | success % | p | energy / own optimum (successes) | p | flight m "
-                      f"(successes) | p | seeds at >= 90 % and <= {goal} x |", "|---|---|---|---|---|---|---|---|---|"] + rows)
+                      f"(successes) | p | seeds at >= {100 * GOAL_SUCCESS:g} % and <= {GOAL_RATIO:g} x |", "|---|---|---|---|---|---|---|---|---|"] + rows)
 
 
 def goal_misses(groups, path, near=2.0):
