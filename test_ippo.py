@@ -1419,7 +1419,7 @@ def bad_input_folder(tmp_path):
     corrupt.mkdir()
     for name in ("config.json", "meta.json", "model.pt"):
         (corrupt / name).write_text("not what it should be")
-    record = HERE / "results" / "runs" / "PPO-e1-s0"
+    record = HERE / "results" / "runs" / "PPO-e1-s100"
     shutil.copytree(record, tmp_path / "truncated" / "run-s0")
     (tmp_path / "truncated" / "run-s0" / "eval.json").write_text('{"seed": 2026, "episo')
     shutil.copytree(record, tmp_path / "runs" / "PPO-e1-s0")
