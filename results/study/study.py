@@ -116,10 +116,9 @@ def energy_table(groups):
         arm = dict(succ=np.array(succ), ratio=np.array(ratio), flight=np.array(flight))
         base = base or arm
         p = lambda k: "–" if arm is base else fmt(permutation_p(arm[k][~np.isnan(arm[k])], base[k][~np.isnan(base[k])]))
-        show = lambda k, f: cell(arm[k], f)
         met = int(((arm["succ"] >= 100 * GOAL_SUCCESS) & (arm["ratio"] <= GOAL_RATIO)).sum())
-        rows.append(f"| {label} | {len(dirs)} | {show('succ', '.0f')} | {p('succ')} | {show('ratio', '.2f')} | {p('ratio')} "
-                    f"| {show('flight', '.1f')} | {p('flight')} | {met} of {len(dirs)} |")
+        rows.append(f"| {label} | {len(dirs)} | {cell(arm['succ'], '.0f')} | {p('succ')} | {cell(arm['ratio'], '.2f')} "
+                    f"| {p('ratio')} | {cell(arm['flight'], '.1f')} | {p('flight')} | {met} of {len(dirs)} |")
     return "\n".join([f"| configuration | seeds | success % | p | energy / own optimum (successes) | p | flight m "
                       f"(successes) | p | seeds at >= {100 * GOAL_SUCCESS:g} % and <= {GOAL_RATIO:g} x |", "|---|---|---|---|---|---|---|---|---|"] + rows)
 
