@@ -12,6 +12,7 @@ import argparse
 import math
 import time
 from dataclasses import dataclass, fields
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -165,20 +166,23 @@ class Map:
         self.wall_near = np.where(self.wall_sign > 0, lo, hi)   # face toward the start
         self.wall_far = np.where(self.wall_sign > 0, hi, lo)    # face toward the goal
         self.wall_height = w[:, 5]
-        self._lists = {}
+        self.box_map, self.cylinder_map = np.zeros(len(self.boxes), int), np.zeros(len(self.cylinders), int)
+        self._lists, self._lattices = {}, {}
 
-    def occupied(self, points):
+    def occupied(self, points, which=0):
         """True where a point (..., 3) is inside an obstacle (closed sets), outside the map
-        in x or y, or above the ceiling. The floor z = 0 is not an obstacle."""
+        in x or y, or above the ceiling. The floor z = 0 is not an obstacle. which: in a
+        MapStack, each point's map (..., as points)."""
         p = np.asarray(points, float)
         flat, (X, Y, Z), b, c = p.reshape(-1, 3), self.size, self.boxes, self.cylinders
-        out = np.empty(len(flat), bool)
+        w, out = np.broadcast_to(which, p.shape[:-1]).reshape(-1, 1), np.empty(len(flat), bool)
         for i in range(0, len(flat), 65536):   # in chunks, to bound the (points, obstacles) arrays
-            q = flat[i:i + 65536]
+            q, k = flat[i:i + 65536], w[i:i + 65536]
             occ = (q[:, 0] < 0) | (q[:, 0] > X) | (q[:, 1] < 0) | (q[:, 1] > Y) | (q[:, 2] > Z)
-            occ |= ((q[:, None, :] >= b[:, :3]) & (q[:, None, :] <= b[:, 3:])).all(-1).any(1)
+            occ |= (((q[:, None, :] >= b[:, :3]) & (q[:, None, :] <= b[:, 3:])).all(-1) & (self.box_map == k)).any(1)
             r2 = (q[:, None, 0] - c[:, 0]) ** 2 + (q[:, None, 1] - c[:, 1]) ** 2
-            out[i:i + 65536] = occ | ((r2 <= c[:, 2] ** 2) & (q[:, None, 2] >= c[:, 3]) & (q[:, None, 2] <= c[:, 4])).any(1)
+            in_c = (r2 <= c[:, 2] ** 2) & (q[:, None, 2] >= c[:, 3]) & (q[:, None, 2] <= c[:, 4])
+            out[i:i + 65536] = occ | (in_c & (self.cylinder_map == k)).any(1)
         return out.reshape(p.shape[:-1])
 
     # Culling: a ray of length <= r can only reach obstacles within r of its origin, so
@@ -186,42 +190,52 @@ class Map:
     # segment) and r = 10 m (the LiDAR); rays test only their cell's list.
     CULL_REACHES, CULL_CELL = (2.0, 10.0), 2.5
 
-    def _pairs(self, cell, kind, max_range):
-        """(ray origin, obstacle) pairs to test for M origins in these cells (M,): the
-        obstacles' parameters grown by EPS (6 or 5, P), each pair's origin (P,), and where
-        each origin's run of pairs starts (M,), for np.minimum.reduceat."""
-        reach = next((r for r in self.CULL_REACHES if max_range <= r), np.inf)
-        if (kind, reach) not in self._lists:   # per cell, the obstacles whose footprint lies within reach
+    def _cells(self, kind, reach):
+        """Per floor cell, the obstacles of this kind whose footprint lies within reach of
+        it: their parameters grown by EPS (6 or 5, n + 1, the last a far-away dummy, so
+        that no cell's list is empty), and the lists one after another (ids, grouped by
+        cell; counts, per cell)."""
+        if (kind, reach) not in self._lists:
             p = self.boxes if kind == "box" else self.cylinders
             fp_lo, fp_hi = (p[:, :2], p[:, 3:5]) if kind == "box" else (p[:, :2] - p[:, 2:3], p[:, :2] + p[:, 2:3])
             n = int(math.ceil(self.size[0] / self.CULL_CELL))
             lo = np.stack(np.meshgrid(np.arange(n), np.arange(n), indexing="ij"), -1).reshape(-1, 2) * self.CULL_CELL
             gap = np.maximum(0, np.maximum(fp_lo[None] - (lo + self.CULL_CELL)[:, None], lo[:, None] - fp_hi[None]))
             near = np.hypot(gap[..., 0], gap[..., 1]) <= reach
-            near = np.column_stack([near, ~near.any(1)])   # ... or a far-away dummy: no run of pairs is empty
+            cell, ids = np.nonzero(np.column_stack([near, ~near.any(1)]))
             pad = np.vstack([p, np.full(p.shape[1], 1e6)]).T.copy()
             # Grow every slab by EPS: a ray lying exactly in a face plane (a zero direction
             # component) then touches the closed box, whichever face it lies on.
             pad[[0, 1, 2] if kind == "box" else [3]] -= EPS
             pad[[3, 4, 5] if kind == "box" else [4]] += EPS
-            self._lists[kind, reach] = pad, near
-        pad, near = self._lists[kind, reach]
-        owner, ids = np.nonzero(near[cell])                                 # grouped by origin
-        return pad[:, ids], owner, np.searchsorted(owner, np.arange(len(cell)))
+            counts = np.bincount(cell, minlength=n * n)
+            self._lists[kind, reach] = pad, ids, counts, np.cumsum(counts) - counts
+        return self._lists[kind, reach]
 
-    def raycast(self, origins, directions, max_range):
+    def _pairs(self, cell, kind, max_range):
+        """(ray origin, obstacle) pairs to test for M origins in these cells (M,): the
+        obstacles' parameters (6 or 5, P), each pair's origin (P,), and where each
+        origin's run of pairs starts (M,), for np.minimum.reduceat."""
+        reach = next((r for r in self.CULL_REACHES if max_range <= r), np.inf)
+        pad, ids, counts, first = self._cells(kind, reach)
+        k = counts[cell]
+        owner = np.repeat(np.arange(len(cell)), k)                          # grouped by origin
+        starts = np.cumsum(k) - k
+        return pad[:, ids[np.repeat(first[cell] - starts, k) + np.arange(len(owner))]], owner, starts
+
+    def raycast(self, origins, directions, max_range, which=0):
         """Distance along each ray to the first obstacle, side boundary or ceiling, at most
         max_range (a number, or an array broadcasting to the rays); a ray reaching the floor
         first reads max_range, one starting inside an obstacle or outside the map 0. origins
         and directions (..., 3) broadcast: origins (N, 1, 3), directions (N, 11, 3) cast 11
-        rays from each of N points."""
+        rays from each of N points. which: in a MapStack, each origin's map (..., as origins)."""
         o, d = np.asarray(origins, float), np.asarray(directions, float)
         shape = np.broadcast_shapes(o.shape, d.shape)[:-1]
         # Rays sharing an origin (a length-1 axis of origins) are kept together: (M, R).
         # From here on every array is coordinate-first: o (3, M, 1), d (3, M, R).
         group = o.ndim >= 2 and o.shape[-2] == 1 and len(shape) >= 1
-        R = shape[-1] if group else 1
-        o = np.broadcast_to(o, shape[:-1] + (1, 3) if group else shape + (3,)).reshape(-1, 3).T[..., None]
+        R, o_shape = (shape[-1], shape[:-1] + (1,)) if group else (1, shape)
+        o = np.broadcast_to(o, o_shape + (3,)).reshape(-1, 3).T[..., None]
         d = np.moveaxis(np.broadcast_to(d, shape + (3,)).reshape(-1, R, 3), -1, 0)
         d = d / np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
         inv = 1.0 / np.where(d == 0.0, TINY, d)
@@ -236,7 +250,7 @@ class Map:
         reach = float(max_range) if np.ndim(max_range) == 0 else float(np.max(max_range))
         n = int(math.ceil(X / self.CULL_CELL))
         ij = np.minimum(np.maximum((o[:2, :, 0] * (1 / self.CULL_CELL)).astype(np.intp), 0), n - 1)
-        cell = ij[0] * n + ij[1]
+        cell = ij[0] * n + ij[1] + np.broadcast_to(which, o_shape).reshape(-1) * (n * n)   # map k's cells after k maps'
         for kind, params in (("box", self.boxes), ("cylinder", self.cylinders)):
             if len(params) == 0:
                 continue
@@ -250,13 +264,61 @@ class Map:
 
     def footprint(self, resolution=0.1):
         """The floor's raster cells under an obstacle (their mean: Table 1's density)."""
-        xs, ys = (np.arange(resolution / 2, n, resolution) for n in self.size[:2])
-        fp = np.zeros((len(xs), len(ys)), bool)
-        for b in self.boxes:
-            fp[np.ix_((xs >= b[0]) & (xs <= b[3]), (ys >= b[1]) & (ys <= b[4]))] = True
-        for c in self.cylinders:
-            fp |= (xs[:, None] - c[0]) ** 2 + (ys[None, :] - c[1]) ** 2 <= c[2] ** 2
-        return fp
+        return footprint(self.boxes, self.cylinders, self.size, resolution)
+
+
+def fp_box(boxes=(), cylinders=()):
+    """Each obstacle's footprint's bounding box on the floor: lo, hi (n, 2), boxes first."""
+    b, c = np.reshape(np.asarray(boxes, float), (-1, 6)), np.reshape(np.asarray(cylinders, float), (-1, 5))
+    return np.vstack([b[:, :2], c[:, :2] - c[:, 2:3]]), np.vstack([b[:, 3:5], c[:, :2] + c[:, 2:3]])
+
+
+def footprint(boxes, cylinders, size=MAP_SIZE, resolution=0.1, out=None):
+    """The floor's raster cells under these boxes and cylinders (with out: marked in it)."""
+    xs, ys = (np.arange(resolution / 2, n, resolution) for n in size[:2])
+    fp = np.zeros((len(xs), len(ys)), bool) if out is None else out
+    cut = lambda v, lo, hi: slice(np.searchsorted(v, lo, "left"), np.searchsorted(v, hi, "right"))  # lo <= v <= hi
+    for b in boxes:
+        fp[cut(xs, b[0], b[3]), cut(ys, b[1], b[4])] = True
+    for c in cylinders:   # within its square only
+        i, j = cut(xs, c[0] - c[2], c[0] + c[2]), cut(ys, c[1] - c[2], c[1] + c[2])
+        fp[i, j] |= (xs[i, None] - c[0]) ** 2 + (ys[None, j] - c[1]) ** 2 <= c[2] ** 2
+    return fp
+
+
+class MapStack(Map):
+    """Several maps of one size and wall count as one geometry, for robots on different
+    maps: occupied and raycast take `which`, each point's or origin's map. The obstacles
+    are concatenated (box_map, cylinder_map: whose they are), map k's per-cell lists come
+    after the first k maps' (cell k * cells + c), start, goal and the walls' arrays are
+    stacked (K, ...), and at(which) gives each robot's walls (N, W) for the reward."""
+    WALLS = ("wall_axis", "wall_sign", "wall_near", "wall_far", "wall_height")
+
+    def __init__(self, maps):
+        self.maps = maps = list(maps)
+        if not maps or not all(isinstance(m, Map) for m in maps):
+            raise ValueError("MapStack: give one or more Map objects")
+        if any(np.any(m.size != maps[0].size) or len(m.walls) != len(maps[0].walls) for m in maps):
+            raise ValueError("MapStack: the maps must share their size and their number of cross-map walls")
+        nb, nc = [len(m.boxes) for m in maps], [len(m.cylinders) for m in maps]
+        self.boxes, self.cylinders = np.vstack([m.boxes for m in maps]), np.vstack([m.cylinders for m in maps])
+        self.box_map, self.cylinder_map = np.repeat(np.arange(len(maps)), nb), np.repeat(np.arange(len(maps)), nc)
+        self.walls = np.concatenate([m.walls + k for m, k in zip(maps, np.cumsum([0] + nb[:-1]))])
+        for key in ("start", "goal") + self.WALLS:
+            setattr(self, key, np.stack([getattr(m, key) for m in maps]))
+        self.size, self.name, self._lists, self._lattices = maps[0].size, "+".join(m.name for m in maps), {}, {}
+
+    def _cells(self, kind, reach):
+        if (kind, reach) not in self._lists:   # each map's lists, its obstacles' ids offset by the maps before it
+            parts = [m._cells(kind, reach) for m in self.maps]
+            offset = np.cumsum([0] + [p[0].shape[1] for p in parts[:-1]])
+            counts = np.concatenate([p[2] for p in parts])
+            self._lists[kind, reach] = (np.hstack([p[0] for p in parts]), np.concatenate([p[1] + k for p, k in zip(parts, offset)]),
+                                        counts, np.cumsum(counts) - counts)
+        return self._lists[kind, reach]
+
+    def at(self, which):
+        return SimpleNamespace(**{key: getattr(self, key)[which] for key in self.WALLS})
 
 
 # --------------------------------------------------------------------------------------
@@ -321,33 +383,53 @@ def make_map(env_id, seed=None, wall_heights=None):
         x = rng.uniform(lo, hi)
         boxes.append([x, 0, 0, x + WALL_THICKNESS, Y, h])
     walls, cylinders = list(range(len(boxes))), []
-    m = Map(boxes, cylinders, walls, name=f"env{env_id}")
-    fp = m.footprint()
+    fp, (wall_lo, wall_hi) = footprint(boxes, ()), fp_box(boxes)
+    wall_lo, wall_hi = wall_lo - 1.0, wall_hi + 1.0                  # keep 1 m off the walls
     centres = rng.uniform(8.0, 42.0, (spec["clusters"], 2))
     points = np.array([START[:2], GOAL[:2]])
-    while fp.mean() < spec["density"]:
+    while np.count_nonzero(fp) / fp.size < spec["density"]:   # the footprint's share
         b, c = _random_obstacle(rng, centres[rng.integers(len(centres))])
-        part = Map(b, c)
-        lo = np.vstack([part.boxes[:, :2], part.cylinders[:, :2] - part.cylinders[:, 2:3]])
-        hi = np.vstack([part.boxes[:, 3:5], part.cylinders[:, :2] + part.cylinders[:, 2:3]])
+        lo, hi = fp_box(b, c)
         gap = np.maximum(0, np.maximum(lo[None] - points[:, None], points[:, None] - hi[None]))
-        wall_lo, wall_hi = m.boxes[walls, :2] - 1.0, m.boxes[walls, 3:5] + 1.0
         touches_wall = ((lo[:, None] <= wall_hi[None]) & (hi[:, None] >= wall_lo[None])).all(-1).any()
         if (lo.min() < 0.5 or hi.max() > X - 0.5 or touches_wall
                 or np.hypot(gap[..., 0], gap[..., 1]).min() < CLEAR_ZONE):
             continue
         boxes, cylinders = boxes + b, cylinders + c
-        fp |= part.footprint()
+        footprint(b, c, out=fp)
     return Map(boxes, cylinders, walls, name=f"env{env_id}" + ("" if seed is None else f"-seed{seed}"))
+
+
+# Map seeds by use, disjoint (beyond the paper): maps to train on, validation maps to choose
+# settings on, test maps to report on. (The unseen maps of a fixed-map run are seeds 1, 2, ...)
+MAP_SEEDS = dict(train=(1_000_000, 2_000_000), validation=(10_000, 20_000), test=(20_000, 30_000))
+
+
+def map_pool(env_id, maps=None, num_envs=1):
+    """The maps of an env's episodes: maps None, the one map env_id (a Map, or Env 1-3's
+    paper map); K, the first K training maps of env_id's class; a sequence of Maps; "fresh",
+    a new training map of the class for every episode (here the paper map stands in for
+    each env's until the first reset draws them)."""
+    if maps is None:
+        return [env_id if isinstance(env_id, Map) else make_map(env_id)]
+    if isinstance(maps, (list, tuple)) and maps and all(isinstance(m, Map) for m in maps):
+        return list(maps)
+    if isinstance(env_id, Map) or not (maps == "fresh" or isinstance(maps, (int, np.integer)) and maps >= 1):
+        raise ValueError(f"AmphibiousEnv: maps must be None, a count K >= 1 or 'fresh' (with env_id 1, 2 or 3), "
+                         f"or a list of Maps; got {maps!r}")
+    if maps == "fresh":
+        return [make_map(env_id)] * num_envs
+    return [make_map(env_id, seed=MAP_SEEDS["train"][0] + k) for k in range(maps)]
 
 
 # --------------------------------------------------------------------------------------
 # §4.1: the Markov decision process. The whole reward (Eq. 10-17) is one function.
 # --------------------------------------------------------------------------------------
 def traversal_bell(m, pos, cfg):
-    """Per cross-map wall (N, W): crossed yet, L_obstacle * exp(-(z - h_obs)^2 / sigma) of
-    Eq. 15, and L_obstacle (1 while the uncrossed wall lies within wall_ahead metres)."""
-    along = pos[:, m.wall_axis]                                # (N, W)
+    """Per cross-map wall (N, W) of map m (or of each robot's map, MapStack.at): crossed yet,
+    L_obstacle * exp(-(z - h_obs)^2 / sigma) of Eq. 15, and L_obstacle (1 while the uncrossed
+    wall lies within wall_ahead metres)."""
+    along = np.take_along_axis(pos, np.broadcast_to(m.wall_axis, pos.shape[:1] + np.shape(m.wall_axis)[-1:]), 1)  # (N, W)
     crossed = (along - m.wall_far) * m.wall_sign > 0
     ahead = (m.wall_near - along) * m.wall_sign <= cfg.wall_ahead
     h_obs = m.wall_height + cfg.wall_clearance
@@ -408,7 +490,7 @@ class AmphibiousEnv:
     """
     obs_dim, act_dim = OBS_DIM, ACT_DIM
 
-    def __init__(self, env_id=3, num_envs=16, seed=0, task="paper", **overrides):
+    def __init__(self, env_id=3, num_envs=16, seed=0, task="paper", maps=None, **overrides):
         if task not in TASKS:
             raise ValueError(f"AmphibiousEnv: unknown task {task!r} (choose {' or '.join(map(repr, TASKS))})")
         options = dict(TASKS[task], **overrides)
@@ -420,9 +502,12 @@ class AmphibiousEnv:
             value = num_envs if name == "num_envs" else getattr(c, name)
             if not test(value):
                 raise ValueError(f"AmphibiousEnv: {name} must be {rule}, got {value!r}")
-        self.task, self.map = task, env_id if isinstance(env_id, Map) else make_map(env_id)
-        self.num_envs, self.max_steps, self.obs_dim = int(num_envs), c.max_steps, OBS_DIM + (2 if c.goal_local else 0)
-        size, diagonal = self.map.size, np.linalg.norm(self.map.size)   # fixed scaling, no running statistics:
+        self.task, self.num_envs, self.fresh = task, int(num_envs), maps == "fresh"
+        self.env_id, self.pool = env_id, map_pool(env_id, maps, self.num_envs)   # fresh: each env's own map
+        self.map = self.pool[0] if maps is None else None                # the one map, if there is one
+        self.stack, self.which = MapStack(self.pool), np.arange(self.num_envs) % len(self.pool)
+        self.max_steps, self.obs_dim = c.max_steps, OBS_DIM + (2 if c.goal_local else 0)
+        size, diagonal = self.stack.size, np.linalg.norm(self.stack.size)   # fixed scaling, no running statistics:
         self.obs_scale = np.concatenate([size, [c.v_air] * 3, size, [diagonal], [c.lidar_range] * 11])
         # ... into these ranges (a crash into the map's side may stop a hair, EPS, outside it).
         hair, v, local = 1e-6, max(c.v_air, c.v_ground), np.ones(self.obs_dim - OBS_DIM)
@@ -433,56 +518,69 @@ class AmphibiousEnv:
         self.reset(seed)
 
     # -- episode starts ----------------------------------------------------------------
-    def _free_ground_points(self, centre, radius, n):
-        """n free ground points drawn uniformly in a disc (radius 0 gives the centre)."""
-        pts = np.repeat(np.asarray(centre, float)[None], n, 0)
-        todo = np.arange(n) if radius > 0 else []
+    def _free_ground_points(self, centre, radius, which):
+        """Free ground points drawn uniformly in discs around centre (n, 3) on maps which (n,)
+        (radius 0 gives the centres)."""
+        pts = centre.copy()
+        todo = np.arange(len(pts)) if radius > 0 else []
         for _ in range(100):
             if len(todo) == 0:
                 return pts
             r, ang = radius * np.sqrt(self.rng.random(len(todo))), self.rng.uniform(0, 2 * np.pi, len(todo))
-            cand = np.asarray(centre, float) + np.stack([r * np.cos(ang), r * np.sin(ang), 0 * r], -1)
-            ok = ~self.map.occupied(cand)
+            cand = centre[todo] + np.stack([r * np.cos(ang), r * np.sin(ang), 0 * r], -1)
+            ok = ~self.stack.occupied(cand, which[todo])
             pts[todo[ok]] = cand[ok]
             todo = todo[~ok]
         raise RuntimeError("AmphibiousEnv: no free start point found near %s" % (centre,))
 
-    def _exploring_points(self, n):
-        """Exploring starts: free points 1 m from any obstacle and 3 m from the goal, up to
-        explore_range in front of a random cross-map wall, on the ground or (a share
-        explore_air) 0.25-1.5 m above its height; without walls, anywhere on the ground."""
-        m, pts, todo = self.map, np.empty((n, 3)), np.arange(n)
+    def _exploring_points(self, which):
+        """Exploring starts on maps which (n,): free points 1 m from any obstacle and 3 m from
+        the goal, up to explore_range in front of a random cross-map wall, on the ground or (a
+        share explore_air) 0.25-1.5 m above its height; without walls, anywhere on the ground."""
+        m, n = self.stack, len(which)
+        pts, todo, walls = np.empty((n, 3)), np.arange(n), m.wall_axis.shape[1]
         ring = 1.0 * np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 0]])
         for _ in range(200):
             if len(todo) == 0:
                 return pts
             k = len(todo)
             cand = np.column_stack([self.rng.uniform(1, m.size[0] - 1, k), self.rng.uniform(1, m.size[1] - 1, k), np.zeros(k)])
-            w = self.rng.integers(max(1, len(m.walls)), size=k)
+            w, on = self.rng.integers(max(1, walls), size=k), which[todo]
             gap = self.rng.uniform(1.0, self.cfg.explore_range, k)
-            if len(m.walls):
-                cand[np.arange(k), m.wall_axis[w]] = m.wall_near[w] - m.wall_sign[w] * gap
+            if walls:
+                cand[np.arange(k), m.wall_axis[on, w]] = m.wall_near[on, w] - m.wall_sign[on, w] * gap
                 air = self.rng.random(k) < self.cfg.explore_air
-                cand[air, 2] = m.wall_height[w[air]] + self.rng.uniform(0.25, 1.5, air.sum())
-            ok = ~self.map.occupied(cand[:, None] + ring).any(1) & (np.linalg.norm(cand - m.goal, axis=1) > 3.0)
+                cand[air, 2] = m.wall_height[on[air], w[air]] + self.rng.uniform(0.25, 1.5, air.sum())
+            ok = ~m.occupied(cand[:, None] + ring, on[:, None]).any(1) & (np.linalg.norm(cand - m.goal[on], axis=1) > 3.0)
             pts[todo[ok]] = cand[ok]
             todo = todo[~ok]
         raise RuntimeError("AmphibiousEnv: no free exploring start found")
 
-    def _reset_envs(self, idx):
-        n = len(idx)
-        start = self._free_ground_points(self.map.start, self.cfg.start_jitter, n)
+    def _reset_envs(self, idx, draw=True):
+        """New episodes in envs idx: each draws its map (if there are several: from the
+        pool, uniformly; fresh: a new training map of the class; draw=False keeps env i's
+        on pool[i mod K], as at the first reset), then its start and goal."""
+        n, m = len(idx), self.stack
+        if self.fresh:
+            for i in idx:
+                self.pool[i] = make_map(self.env_id, seed=int(self.rng.integers(*MAP_SEEDS["train"])))
+            self.stack = m = MapStack(self.pool)
+        elif draw and len(self.pool) > 1:
+            self.which[idx] = self.rng.integers(len(self.pool), size=n)
+        which = self.which[idx]
+        start = self._free_ground_points(m.start[which], self.cfg.start_jitter, which)
         if self.cfg.explore_starts > 0:
             explore = self.rng.random(n) < self.cfg.explore_starts
             if explore.any():
-                start[explore] = self._exploring_points(int(explore.sum()))
-        self.goal[idx] = self._free_ground_points(self.map.goal, self.cfg.goal_jitter, n)
+                start[explore] = self._exploring_points(which[explore])
+        self.goal[idx] = self._free_ground_points(m.goal[which], self.cfg.goal_jitter, which)
         self.pos[idx], self.vel[idx], self.prev_a[idx] = start, 0.0, 0.0
         to_goal = self.goal[idx] - start
         self.heading[idx] = np.arctan2(to_goal[:, 1], to_goal[:, 0])
         self.freeze[idx], self.sq_change[idx] = 0, 0.0
         self.D[idx] = np.linalg.norm(to_goal, axis=1)
-        self.phi[idx] = traversal_potential(self.map, start, self.cfg)
+        self.phi[idx] = traversal_potential(m.at(which), start, self.cfg)
+        self.walls = m.at(self.which)          # each env's walls, for the reward
         for key in TOTALS:
             self.totals[key][idx] = 0.0
 
@@ -494,31 +592,31 @@ class AmphibiousEnv:
         self.pos, self.vel, self.prev_a, self.goal = (np.zeros((n, 3)) for _ in range(4))
         self.heading, self.D, self.phi, self.sq_change = (np.zeros(n) for _ in range(4))
         self.freeze, self.totals = np.zeros(n, int), {key: np.zeros(n) for key in TOTALS}
-        self._reset_envs(np.arange(n))
+        self._reset_envs(np.arange(n), draw=False)
         return self._observe(), self._info(np.zeros(n, bool))
 
     # -- sensing (§4.1.1) --------------------------------------------------------------
-    def lidar(self, pos, heading):
-        """The 11 ray distances from each position, in the heading frame."""
+    def lidar(self, pos, heading, which=None):
+        """The 11 ray distances from each position (on maps which; default: each env's), in the heading frame."""
         ang = heading[:, None] + LIDAR_ANGLES[:, 0]
         dirs = np.stack([LIDAR_COS_EL * np.cos(ang), LIDAR_COS_EL * np.sin(ang), np.broadcast_to(LIDAR_SIN_EL, ang.shape)], -1)
-        return self.map.raycast(pos[:, None, :], dirs, self.cfg.lidar_range)
+        return self.stack.raycast(pos[:, None, :], dirs, self.cfg.lidar_range, (self.which if which is None else which)[:, None])
 
-    def _observe(self, pos=None, vel=None, goal=None, heading=None):
+    def _observe(self, pos=None, vel=None, goal=None, heading=None, which=None):
         """The 21 scaled numbers of §4.1.1 for the given states (default: the current), and
         with goal_local the 2 clipped numbers of the goal's x, y offset after them."""
         if pos is None:
             pos, vel, goal, heading = self.pos, self.vel, self.goal, self.heading
         delta = goal - pos                                     # Eq. 8
         D = np.sqrt((delta * delta).sum(1, keepdims=True))     # Eq. 9
-        obs = np.hstack([pos, vel, delta, D, self.lidar(pos, heading)]) / self.obs_scale
+        obs = np.hstack([pos, vel, delta, D, self.lidar(pos, heading, which)]) / self.obs_scale
         if self.cfg.goal_local:   # not the paper's: the last metres to the goal, resolved
             obs = np.hstack([obs, np.clip(delta[:, :2] / self.cfg.goal_local, -1.0, 1.0)])
         return obs.astype(np.float32)
 
     # -- dynamics and reward (§2, §4.1.3) ----------------------------------------------
     def step(self, actions):
-        c, m, n = self.cfg, self.map, self.num_envs
+        c, m, n = self.cfg, self.stack, self.num_envs
         a = np.asarray(actions, dtype=float)
         if a.shape != (n, ACT_DIM):
             raise ValueError(f"AmphibiousEnv.step: actions must have shape ({n}, 3), got {a.shape}")
@@ -535,7 +633,7 @@ class AmphibiousEnv:
         # Swept collision check: the first hit on the segment travelled this step.
         go = length > 1e-12
         dirs = np.where(go[:, None], seg, [1.0, 0.0, 0.0])
-        hit = m.raycast(p0, dirs, np.where(go, length, 0.0))
+        hit = m.raycast(p0, dirs, np.where(go, length, 0.0), self.which)
         collided = go & (hit < length - 1e-9)
         if collided.any():
             p1[collided] = p0[collided] + dirs[collided] / length[collided, None] * hit[collided, None]
@@ -548,7 +646,7 @@ class AmphibiousEnv:
         self.pos, self.vel = p1, (p1 - p0) / c.dt
         D = np.linalg.norm(self.goal - p1, axis=1)
         success = ~collided & (D <= c.goal_radius)
-        r, self.phi, _ = reward(c, m, p1, self.D, D, collided, success, a, self.prev_a, self.phi, energy)
+        r, self.phi, _ = reward(c, self.walls, p1, self.D, D, collided, success, a, self.prev_a, self.phi, energy)
         self.sq_change += ((a - self.prev_a) ** 2).sum(1)
         self.D, self.prev_a = D, a
         t, flown = self.totals, np.where(flight_seg, length, 0.0)
@@ -560,16 +658,11 @@ class AmphibiousEnv:
         done = terminated | truncated
         final = {k: np.where(done, v, np.nan) for k, v in t.items()}            # NaN: still running
         final.update(success=success, collision=collided, truncated=truncated, position=np.where(done[:, None], p1, np.nan))
-        idx = np.flatnonzero(done)
-        if len(idx):      # same-step autoreset: one LiDAR cast for the new and the final states
-            last = [v[idx] for v in (self.pos, self.vel, self.goal, self.heading)]
+        idx, final_obs = np.flatnonzero(done), self._observe()       # before any reset
+        obs = final_obs.copy()
+        if len(idx):      # same-step autoreset
             self._reset_envs(idx)
-            both = self._observe(*(np.concatenate([v, w]) for v, w in zip((self.pos, self.vel, self.goal, self.heading), last)))
-            obs, final_obs = both[:n], both[:n].copy()
-            final_obs[idx] = both[n:]
-        else:
-            obs = self._observe()
-            final_obs = obs.copy()
+            obs[idx] = self._observe(*(v[idx] for v in (self.pos, self.vel, self.goal, self.heading, self.which)))
         return obs, r, terminated, truncated, dict(self._info(done), final=final, final_obs=final_obs)
 
     def _info(self, done):
@@ -633,10 +726,9 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
     if not res > 0:
         raise ValueError(f"plan_energy_optimal: resolution must be > 0, got {resolution}")
     key = (res, bool(ground_only), cfg.flight_z, cfg.c_ground, cfg.c_air)
-    cache = m.__dict__.setdefault("_lattices", {})
-    if key not in cache:
-        cache[key] = _lattice(m, res, ground_only, cfg)
-    grid, free, edges = cache[key]
+    if key not in m._lattices:
+        m._lattices[key] = _lattice(m, res, ground_only, cfg)
+    grid, free, edges = m._lattices[key]
     shape = free.shape
 
     def node(p):

@@ -613,6 +613,86 @@ def test_unseen_maps_differ_and_keep_the_class():
     np.testing.assert_array_equal(make_map(3).boxes, make_map(3).boxes)
 
 
+# -- several maps in one vector of envs ------------------------------------------------------
+def test_a_map_stack_casts_and_tests_each_point_on_its_own_map():
+    """Rays and points on a stack of 6 maps, each tagged with its map: the same numbers as
+    each map alone gives (the lists of other maps never leak in)."""
+    tiny = Map(boxes=[BOX, [30, 0, 0, 30.5, 50, 1], [40, 0, 0, 40.5, 50, 2]], cylinders=[CYL], walls=[1, 2])
+    maps = [make_map(3, seed=env.MAP_SEEDS["train"][0] + k) for k in range(5)] + [tiny]
+    stack, rng = env.MapStack(maps), np.random.default_rng(4)
+    o, d = rng.uniform([0, 0, 0], [50, 50, 4], (400, 3)), rng.normal(size=(400, 11, 3))
+    w, length = rng.integers(6, size=400), rng.uniform(0, 2, 400)
+    lidar = stack.raycast(o[:, None], d, 10.0, w[:, None])
+    sweep = stack.raycast(o, d[:, 0], length, w)
+    for i in range(400):
+        np.testing.assert_array_equal(lidar[i], maps[w[i]].raycast(o[i:i + 1, None], d[i:i + 1], 10.0)[0])
+        assert sweep[i] == maps[w[i]].raycast(o[i:i + 1], d[i:i + 1, 0], length[i])[0]
+    assert 100 < (lidar < 10).sum() < lidar.size and (sweep < length).sum() > 5   # rays hit, some not
+    p = np.vstack([rng.uniform([0, 0, 0], [50, 50, 3], (3000, 3)), [[11, 11, 1]] * 6])
+    wp = np.append(rng.integers(6, size=3000), np.arange(6))
+    occ = stack.occupied(p, wp)
+    np.testing.assert_array_equal(occ, [maps[k].occupied(q) for q, k in zip(p, wp)])
+    assert occ[-6:].tolist() == [maps[k].occupied([11, 11, 1]) for k in range(6)] and occ[-1]   # the tiny map's box
+    with pytest.raises(ValueError, match="share their size"):
+        env.MapStack([TINY_MAP, Map(size=(40, 40, 20))])
+
+
+def test_envs_on_different_maps_collide_and_see_their_own_map():
+    """Two maps that differ by one box 3 m ahead of the start: the env on the map with the
+    box reads it and crashes into it, the env on the other drives on; with K maps env i
+    starts on map i mod K, and later episodes draw their maps from all K."""
+    box, empty = (Map(boxes=b, start=(10, 10, 0), goal=(40, 10, 0)) for b in ([[13, 9, 0, 14, 11, 5]], []))
+    e = AmphibiousEnv(3, num_envs=4, seed=0, maps=[box, empty])
+    assert e.which.tolist() == [0, 1, 0, 1] and e.map is None
+    lidar = e._observe()[:, 10] * 10.0
+    np.testing.assert_allclose(lidar, [3, 10, 3, 10], atol=1e-6)       # the front ray
+    for _ in range(3):                                                 # to the box's face, x = 13
+        _, _, term, _, info = e.step(np.tile([1.0, 0.0, 0.0], (4, 1)))
+        assert not term.any()
+    _, _, term, _, info = e.step(np.tile([1.0, 0.0, 0.0], (4, 1)))    # the fourth metre enters it
+    assert term.tolist() == [True, False, True, False] and info["final"]["collision"][0]
+    many = AmphibiousEnv(3, num_envs=2, seed=1, maps=4, task="learnable")
+    seen, rng = set(), np.random.default_rng(0)
+    for _ in range(300):
+        _, _, _, _, info = many.step(rng.uniform(-1, 1, (2, 3)))
+        seen |= set(many.which[info["done"]].tolist())              # the maps of the new episodes
+    assert seen == {0, 1, 2, 3} and [m.name for m in many.pool] == [f"env3-seed{env.MAP_SEEDS['train'][0] + k}" for k in range(4)]
+    one = AmphibiousEnv(many.pool[2], num_envs=1, seed=0)              # each env's LiDAR is its own map's
+    i = int(np.flatnonzero(many.which == 2)[0]) if (many.which == 2).any() else None
+    if i is not None:
+        np.testing.assert_array_equal(many.lidar(many.pos[i:i + 1], many.heading[i:i + 1], many.which[i:i + 1]),
+                                      one.lidar(many.pos[i:i + 1], many.heading[i:i + 1]))
+
+
+def test_each_env_is_paid_by_its_own_maps_walls():
+    """Two maps whose wall lies 5 m and 20 m ahead of the start: the same step earns on
+    each what the env on that map alone earns (the traversal bell only before a near wall)."""
+    a, b = (Map(boxes=[[x, 0, 0, x + 0.5, 50, 1.0]], walls=[0], start=(10, 25, 0), goal=(45, 25, 0)) for x in (15, 30))
+    both = AmphibiousEnv(3, num_envs=2, maps=[a, b])
+    step = np.array([[0.5, 0.0, 0.3]])
+    r = both.step(np.repeat(step, 2, 0))[1]
+    alone = [AmphibiousEnv(m, num_envs=1).step(step)[1][0] for m in (a, b)]
+    np.testing.assert_array_equal(r, alone)
+    assert r[0] - r[1] > 1.0                                           # beta * the bell, before a's wall
+
+
+def test_fresh_maps_are_drawn_at_every_episode_from_the_training_seeds():
+    e = AmphibiousEnv(1, num_envs=3, seed=0, maps="fresh")
+    names = [m.name for m in e.pool]
+    lo, hi = env.MAP_SEEDS["train"]
+    assert len(set(names)) == 3 and all(lo <= int(n.split("seed")[1]) < hi for n in names)
+    before = list(e.pool)
+    e.pos[1] = [60.0, 5.0, 0.0]                                        # env 1 off the map: its episode ends
+    _, _, term, _, _ = e.step(np.array([[0.0, 0, 0], [1, 0, 0], [0, 0, 0]]))
+    assert term.tolist() == [False, True, False]
+    assert e.pool[0] is before[0] and e.pool[2] is before[2] and e.pool[1] is not before[1]
+    assert e.stack.maps == e.pool and set(env.MAP_SEEDS.values()) == {(lo, hi), (10_000, 20_000), (20_000, 30_000)}
+    with pytest.raises(ValueError, match="maps must be"):
+        AmphibiousEnv(TINY_MAP, num_envs=2, maps="fresh")
+    with pytest.raises(ValueError, match="maps must be"):
+        AmphibiousEnv(3, num_envs=2, maps=0)
+
+
 # -- the energy-optimal planner --------------------------------------------------------------
 def test_planner_on_an_open_map_drives_the_diagonal():
     plan = plan_energy_optimal(Map(), 0.5)
