@@ -768,13 +768,18 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
 # -- the command line: the benchmark -----------------------------------------------------
 def _bench():
     print("env steps per second, random actions, Env 3 (one core):")
-    for n in (1, 16, 256):
-        env, acts = AmphibiousEnv(3, num_envs=n, seed=0), np.random.default_rng(0).uniform(-1, 1, (64, n, 3))
+    for n, maps in ((1, None), (16, None), (256, None), (16, 16), (16, "fresh")):
+        env, acts = AmphibiousEnv(3, num_envs=n, seed=0, maps=maps), np.random.default_rng(0).uniform(-1, 1, (64, n, 3))
         steps, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < 3.0:
             env.step(acts[steps % 64])
             steps += 1
-        print(f"  {n:4d} envs: {steps * n / (time.perf_counter() - t0):10,.0f} env-steps/s")
+        where = {None: "one map", 16: "16 maps", "fresh": "a new map every episode"}[maps]
+        print(f"  {n:4d} envs, {where:23s}: {steps * n / (time.perf_counter() - t0):10,.0f} env-steps/s")
+    t0 = time.perf_counter()
+    for k in range(20):
+        make_map(3, seed=MAP_SEEDS["train"][0] + k)
+    print(f"map generation, Env 3's class: {(time.perf_counter() - t0) / 20 * 1000:.0f} ms per map")
     for env_id in (1, 2, 3):
         t0 = time.perf_counter()
         plan = plan_energy_optimal(make_map(env_id), 0.5)

@@ -171,6 +171,12 @@ class Config:
     planner_resolution: float = run_arg(0.5, "lattice of the planner's optimum per final evaluation episode, m; 0: none")
     eval_every: int = run_arg(0, "also evaluate every this many env steps during training (evals.csv), 0 = never")
     unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K of the generator (unseen.json)")
+    maps: str = run_arg("", "train on maps of the env's class instead of its paper map: K (the first K training maps, "
+                        "each episode on one of them) or fresh (a new map every episode)")
+    heldout_maps: int = run_arg(0, "evaluate one episode on each of the first M held-out maps of the class (--heldout): "
+                                "every --eval-every env steps instead of the paper map (evals.csv), and at the end (heldout.json)")
+    heldout: str = run_arg("validation", "the held-out maps: validation (to choose settings on) or test (to report on)",
+                           choices=("validation", "test"))
     threads: int = run_arg(1, "torch threads (1: parallel runs do not oversubscribe cores)")
     device: str = run_arg("cpu", "torch device", choices=("cpu", "cuda"))
     progress: bool = run_arg(True, "show a tqdm bar")
@@ -185,7 +191,8 @@ VALID = dict(
     head=">= 1", log_std_init=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]", chunk=">= 1", attn_heads=">= 1",
     attn_dim=">= 1", ou_theta="> 0", ou_sigma="> 0", ou_dt="> 0", ddpg_hidden=">= 1", buffer_size=">= 1",
     tau="(0, 1]", ddpg_ou_theta="> 0", learning_starts=">= 0", updates_per_step=">= 1", eval_episodes=">= 1",
-    eval_seed=">= 0", eval_jitter=">= 0", planner_resolution=">= 0", eval_every=">= 0", unseen_maps=">= 0", threads=">= 1")
+    eval_seed=">= 0", eval_jitter=">= 0", planner_resolution=">= 0", eval_every=">= 0", unseen_maps=">= 0", heldout_maps=">= 0",
+    threads=">= 1")
 
 
 def in_range(v, rule):
@@ -251,6 +258,8 @@ def check_config(cfg):
     if heights is not None and (len(heights) != n_walls or not all(0 < h < ceiling for h in heights)):
         fail(f"--wall-heights must give env {cfg.env}'s {n_walls} cross-map wall(s) a height in (0, {ceiling:g}) m each, "
              f"got {cfg.wall_heights!r}")
+    if cfg.maps not in ("", "fresh") and not (cfg.maps.isdigit() and int(cfg.maps) >= 1):
+        fail(f"--maps must be a number of training maps >= 1 or 'fresh', got {cfg.maps!r}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
         fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
     if cfg.gru and cfg.rollout % cfg.chunk:
@@ -818,20 +827,29 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
 # counts the budget, evaluates, writes the run record and reads it back. The grid of runs
 # and the report (the paper's figures and tables) are experiments.py's.
 # ======================================================================================
-def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None):
+def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, maps=None):
     """The default env factory: env.py's AmphibiousEnv with task cfg.task on map cfg.env (or
-    an unseen map of the same generator), cfg.env_kwargs over the task's settings. Evaluation
-    envs follow the evaluation's protocol whatever env_kwargs say: no exploring starts, the
-    fixed start and goal with eval_jitter. Any factory with this signature can replace it."""
+    an unseen map of the same generator; for training, --maps; or these maps, a list),
+    cfg.env_kwargs over the task's settings. Evaluation envs follow the evaluation's protocol
+    whatever env_kwargs say: no exploring starts, the fixed start and goal with eval_jitter.
+    Any factory with the signature (cfg, num_envs, seed, evaluation) can replace it."""
     from env import AmphibiousEnv, make_map
     kw = dict(gamma=cfg.gamma, max_steps=cfg.max_steps, **json.loads(cfg.env_kwargs or "{}"))
     if evaluation:
         kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
+    elif cfg.maps and maps is None:
+        maps = cfg.maps if cfg.maps == "fresh" else int(cfg.maps)
     try:
-        where = make_map(cfg.env, seed=map_seed, wall_heights=wall_heights(cfg))
-        return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, task=cfg.task, **kw)
+        where = make_map(cfg.env, seed=map_seed, wall_heights=wall_heights(cfg)) if maps is None else cfg.env
+        return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, task=cfg.task, maps=maps, **kw)
     except (ValueError, RuntimeError) as e:   # e.g. an unknown env option in env_kwargs, or bad heights
         fail(str(e))
+
+
+def heldout_maps(cfg):
+    """The first cfg.heldout_maps maps of the class's held-out seeds (env.py's MAP_SEEDS[cfg.heldout])."""
+    from env import MAP_SEEDS, make_map
+    return [make_map(cfg.env, seed=MAP_SEEDS[cfg.heldout][0] + k) for k in range(cfg.heldout_maps)]
 
 
 def wall_heights(cfg):
@@ -925,6 +943,7 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0):
     the episode's own start to its goal (optimum_J) and the episode's energy_ratio to it."""
     obs, info = env.reset(seed=seed)
     N, goals = env.num_envs, np.round(env.goal, 3).tolist() if hasattr(env, "goal") else [None] * env.num_envs
+    maps = [env.pool[k] for k in env.which] if hasattr(env, "which") else [getattr(env, "map", None)] * N   # each episode's
     paths = [[p] for p in np.asarray(info["position"]).tolist()] if "position" in info else [[] for _ in range(N)]
     episodes, active = [None] * N, np.ones(N, bool)
     state = torch.zeros(N, actor.state_size, device=device)   # one episode per env: never reset
@@ -941,8 +960,8 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0):
                 active[i] = False
     if planner_resolution:
         from env import plan_energy_optimal
-        for e in episodes:
-            optimum = plan_energy_optimal(env.map, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg)["energy_J"]
+        for e, m in zip(episodes, maps):
+            optimum = plan_energy_optimal(m, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg)["energy_J"]
             e["optimum_J"], e["energy_ratio"] = optimum, e["energy_J"] / optimum
     return dict(seed=seed, episodes=episodes, summary=summarise(episodes))
 
@@ -1043,7 +1062,9 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     if final is not None:   # only now, so that a failed start leaves nothing behind
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
-    evaluator = lambda actor: evaluate(actor, eval_env, cfg.eval_seed, device)
+    heldout_env = (make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, maps=heldout_maps(cfg))
+                   if cfg.heldout_maps and evaluation else None)
+    evaluator = lambda actor: evaluate(actor, heldout_env or eval_env, cfg.eval_seed, device)
     log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None)
     if announce:
         print(f"ippo.py train: {budget_text(cfg)}", file=sys.stderr, flush=True)
@@ -1058,6 +1079,8 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     ev = evaluate(actor, eval_env, cfg.eval_seed, device, cfg.planner_resolution) if evaluation else None
     unseen = [dict(map_seed=k, summary=evaluate(actor, make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
                                                 cfg.eval_seed, device)["summary"]) for k in unseen_seeds]
+    heldout = heldout_env and dict(evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
+                                   maps=[m.name for m in heldout_env.pool])
     meta = dict(versions(), **provenance,
                 hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
                 started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
@@ -1070,10 +1093,12 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
         write_json(tmp / "eval.json", ev)
         if unseen:
             write_json(tmp / "unseen.json", unseen)
+        if heldout:
+            write_json(tmp / "heldout.json", heldout)
         if log.evals:
             with open(tmp / "evals.csv", "w", newline="") as f:
                 csv.writer(f).writerows([EVALS] + log.evals + [[log.env_steps, len(log.rows)]
-                                                                + [ev["summary"][k] for k in EVALS[2:]]])
+                                                                + [(heldout or ev)["summary"][k] for k in EVALS[2:]]])
         write_json(tmp / "meta.json", meta)   # written last of all: a finished record has it
         if final.exists():
             final.rmdir()
