@@ -1,12 +1,10 @@
 """The land-air amphibious world of Jiang et al., "Global Path Planning for Land-Air
-Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026), in numpy.
-
-Read in the paper's order: the world and the robot (§2, Table 1), the map geometry
-(occupancy, exact ray casting), the map generator (§5.1), the Markov decision process
+Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026), in numpy. In the
+paper's order: the world and the robot (§2, Table 1), the map geometry (occupancy, exact
+ray casting, several maps at once), the map generator (§5.1), the Markov decision process
 (§4.1, the reward of Eq. 10-17 in one function), the energy-optimal planner (the lower
-bound no learned policy can beat), and `python env.py --bench` (steps/s, planner time).
-The default task, "paper", is the paper's world; "learnable" (TASKS), the trainer's, holds
-the kit's measured deviations. Pictures: experiments.py; Gymnasium: gymnasium_env.py.
+bound), `python env.py --bench`. The default task, "paper", is the paper's world;
+"learnable" (TASKS), the trainer's, holds the kit's measured deviations.
 """
 import argparse
 import math
@@ -16,9 +14,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-# --------------------------------------------------------------------------------------
-# §2 and Table 1: the world and the robot. Every constant here is a default of EnvConfig.
-# --------------------------------------------------------------------------------------
+# == §2 and Table 1: the world and the robot ============================================
+# Every constant here is a default of EnvConfig.
 MAP_SIZE = (50.0, 50.0, 20.0)   # x, y, z extent in metres (Table 1)
 START = (5.0, 5.0, 0.0)          # the paper's figures differ: the kit uses one start and goal on all maps
 GOAL = (45.0, 45.0, 0.0)
@@ -104,10 +101,8 @@ def segment_energy(p0, p1, c_ground=46.4, c_air=270.3, flight_z=0.2):
     return length * np.where(flying, c_air, c_ground), length, flying
 
 
-# --------------------------------------------------------------------------------------
-# Map geometry: obstacles as arrays, occupancy and exact ray casting, vectorised over
-# any number of points or rays. Boxes are axis-aligned, cylinders vertical.
-# --------------------------------------------------------------------------------------
+# == Map geometry: occupancy and exact ray casting ======================================
+# Vectorised over any number of points, rays and maps. Boxes are axis-aligned, cylinders vertical.
 def _slab(rel_lo, rel_hi, inv):
     """Entry and exit distances of a ray through the slab lo <= x <= hi along one axis."""
     t1, t2 = rel_lo * inv, rel_hi * inv
@@ -130,12 +125,9 @@ def _cylinder_hits(o, d, inv, c):
     for the side, a slab in z for the caps. o, d, inv as in _box_hits."""
     ox, oy = o[0] - c[0], o[1] - c[1]                          # origin relative to the axis
     a, b, cc = d[0] * d[0] + d[1] * d[1], ox * d[0] + oy * d[1], ox * ox + oy * oy - c[2] * c[2]
-    disc = b * b - a * cc
-    vertical = a < 1e-12
-    sq = np.sqrt(np.maximum(disc, 0.0))
-    inv_a = 1.0 / np.where(vertical, 1.0, a)
-    t_in = np.where(vertical, -np.inf, (-b - sq) * inv_a)
-    t_out = np.where(vertical, np.inf, (-b + sq) * inv_a)
+    disc, vertical = b * b - a * cc, a < 1e-12
+    sq, inv_a = np.sqrt(np.maximum(disc, 0.0)), 1.0 / np.where(vertical, 1.0, a)
+    t_in, t_out = np.where(vertical, -np.inf, (-b - sq) * inv_a), np.where(vertical, np.inf, (-b + sq) * inv_a)
     side = np.where(vertical, cc <= 0, disc >= 0)
     nz, fz = _slab(c[3] - o[2], c[4] - o[2], inv[2])
     t_near, t_far = np.maximum(t_in, nz), np.minimum(t_out, fz)
@@ -149,8 +141,7 @@ class Map:
 
     def __init__(self, boxes=(), cylinders=(), walls=(), start=START, goal=GOAL,
                  size=MAP_SIZE, name="custom"):
-        self.boxes = np.asarray(boxes, float).reshape(-1, 6)
-        self.cylinders = np.asarray(cylinders, float).reshape(-1, 5)
+        self.boxes, self.cylinders = np.asarray(boxes, float).reshape(-1, 6), np.asarray(cylinders, float).reshape(-1, 5)
         self.walls = np.asarray(walls, int).reshape(-1)
         self.start, self.goal = np.asarray(start, float), np.asarray(goal, float)
         self.size, self.name = np.asarray(size, float), name
@@ -191,10 +182,8 @@ class Map:
     CULL_REACHES, CULL_CELL = (2.0, 10.0), 2.5
 
     def _cells(self, kind, reach):
-        """Per floor cell, the obstacles of this kind whose footprint lies within reach of
-        it: their parameters grown by EPS (6 or 5, n + 1, the last a far-away dummy, so
-        that no cell's list is empty), and the lists one after another (ids, grouped by
-        cell; counts, per cell)."""
+        """Per floor cell, the obstacles of this kind within reach of it: their parameters (6 or 5, n + 1, the
+        last a far-away dummy: no cell's list is empty), the lists one after another (ids), their counts and starts."""
         if (kind, reach) not in self._lists:
             p = self.boxes if kind == "box" else self.cylinders
             fp_lo, fp_hi = (p[:, :2], p[:, 3:5]) if kind == "box" else (p[:, :2] - p[:, 2:3], p[:, :2] + p[:, 2:3])
@@ -204,8 +193,7 @@ class Map:
             near = np.hypot(gap[..., 0], gap[..., 1]) <= reach
             cell, ids = np.nonzero(np.column_stack([near, ~near.any(1)]))
             pad = np.vstack([p, np.full(p.shape[1], 1e6)]).T.copy()
-            # Grow every slab by EPS: a ray lying exactly in a face plane (a zero direction
-            # component) then touches the closed box, whichever face it lies on.
+            # Grown by EPS: a ray lying exactly in a face plane then touches the closed box, whichever face.
             pad[[0, 1, 2] if kind == "box" else [3]] -= EPS
             pad[[3, 4, 5] if kind == "box" else [4]] += EPS
             counts = np.bincount(cell, minlength=n * n)
@@ -213,14 +201,12 @@ class Map:
         return self._lists[kind, reach]
 
     def _pairs(self, cell, kind, max_range):
-        """(ray origin, obstacle) pairs to test for M origins in these cells (M,): the
-        obstacles' parameters (6 or 5, P), each pair's origin (P,), and where each
-        origin's run of pairs starts (M,), for np.minimum.reduceat."""
+        """(ray origin, obstacle) pairs to test for M origins in these cells (M,): the obstacles' parameters
+        (6 or 5, P), each pair's origin (P,), where each origin's run starts (M,), for np.minimum.reduceat."""
         reach = next((r for r in self.CULL_REACHES if max_range <= r), np.inf)
         pad, ids, counts, first = self._cells(kind, reach)
         k = counts[cell]
-        owner = np.repeat(np.arange(len(cell)), k)                          # grouped by origin
-        starts = np.cumsum(k) - k
+        owner, starts = np.repeat(np.arange(len(cell)), k), np.cumsum(k) - k   # grouped by origin
         return pad[:, ids[np.repeat(first[cell] - starts, k) + np.arange(len(owner))]], owner, starts
 
     def raycast(self, origins, directions, max_range, which=0):
@@ -274,7 +260,7 @@ def fp_box(boxes=(), cylinders=()):
 
 
 def footprint(boxes, cylinders, size=MAP_SIZE, resolution=0.1, out=None):
-    """The floor's raster cells under these boxes and cylinders (with out: marked in it)."""
+    """The floor's raster cells under these obstacles (with out: marked in it)."""
     xs, ys = (np.arange(resolution / 2, n, resolution) for n in size[:2])
     fp = np.zeros((len(xs), len(ys)), bool) if out is None else out
     cut = lambda v, lo, hi: slice(np.searchsorted(v, lo, "left"), np.searchsorted(v, hi, "right"))  # lo <= v <= hi
@@ -287,22 +273,20 @@ def footprint(boxes, cylinders, size=MAP_SIZE, resolution=0.1, out=None):
 
 
 class MapStack(Map):
-    """Several maps of one size and wall count as one geometry, for robots on different
-    maps: occupied and raycast take `which`, each point's or origin's map. The obstacles
-    are concatenated (box_map, cylinder_map: whose they are), map k's per-cell lists come
-    after the first k maps' (cell k * cells + c), start, goal and the walls' arrays are
-    stacked (K, ...), and at(which) gives each robot's walls (N, W) for the reward."""
+    """Maps of one size and wall count as one geometry, for robots on different maps:
+    occupied and raycast take which, each point's or origin's map. The obstacles are
+    concatenated (box_map, cylinder_map: whose), map k's cell lists follow the first k maps'
+    (cell k * cells + c), start, goal and the walls' arrays are stacked (K, ...)."""
     WALLS = ("wall_axis", "wall_sign", "wall_near", "wall_far", "wall_height")
 
     def __init__(self, maps):
         self.maps = maps = list(maps)
-        if not maps or not all(isinstance(m, Map) for m in maps):
-            raise ValueError("MapStack: give one or more Map objects")
-        if any(np.any(m.size != maps[0].size) or len(m.walls) != len(maps[0].walls) for m in maps):
-            raise ValueError("MapStack: the maps must share their size and their number of cross-map walls")
-        nb, nc = [len(m.boxes) for m in maps], [len(m.cylinders) for m in maps]
+        if not maps or any(not isinstance(m, Map) or np.any(m.size != maps[0].size) or len(m.walls) != len(maps[0].walls)
+                           for m in maps):
+            raise ValueError("MapStack: give one or more Maps that share their size and their number of cross-map walls")
+        nb, nc, K = [len(m.boxes) for m in maps], [len(m.cylinders) for m in maps], np.arange(len(maps))
         self.boxes, self.cylinders = np.vstack([m.boxes for m in maps]), np.vstack([m.cylinders for m in maps])
-        self.box_map, self.cylinder_map = np.repeat(np.arange(len(maps)), nb), np.repeat(np.arange(len(maps)), nc)
+        self.box_map, self.cylinder_map = np.repeat(K, nb), np.repeat(K, nc)
         self.walls = np.concatenate([m.walls + k for m, k in zip(maps, np.cumsum([0] + nb[:-1]))])
         for key in ("start", "goal") + self.WALLS:
             setattr(self, key, np.stack([getattr(m, key) for m in maps]))
@@ -310,21 +294,19 @@ class MapStack(Map):
 
     def _cells(self, kind, reach):
         if (kind, reach) not in self._lists:   # each map's lists, its obstacles' ids offset by the maps before it
-            parts = [m._cells(kind, reach) for m in self.maps]
-            offset = np.cumsum([0] + [p[0].shape[1] for p in parts[:-1]])
-            counts = np.concatenate([p[2] for p in parts])
-            self._lists[kind, reach] = (np.hstack([p[0] for p in parts]), np.concatenate([p[1] + k for p, k in zip(parts, offset)]),
+            pad, ids, counts, _ = zip(*(m._cells(kind, reach) for m in self.maps))
+            offset, counts = np.cumsum([0] + [p.shape[1] for p in pad[:-1]]), np.concatenate(counts)
+            self._lists[kind, reach] = (np.hstack(pad), np.concatenate([i + k for i, k in zip(ids, offset)]),
                                         counts, np.cumsum(counts) - counts)
         return self._lists[kind, reach]
 
     def at(self, which):
+        """The walls of each robot's map (N, W), for the reward."""
         return SimpleNamespace(**{key: getattr(self, key)[which] for key in self.WALLS})
 
 
-# --------------------------------------------------------------------------------------
-# §5.1 and Table 1: the map generator. Seeded, so Env 1-3 are the same on every machine;
-# another seed gives an unseen map of the same class.
-# --------------------------------------------------------------------------------------
+# == §5.1 and Table 1: the map generator ================================================
+# Seeded, so Env 1-3 are the same on every machine; another seed gives an unseen map of the class.
 PAPER_MAPS = {   # density (footprint share), cluster count, cross-map wall heights
     1: dict(density=0.03, clusters=4, wall_heights=(1.0,), seed=1001),
     2: dict(density=0.04, clusters=5, wall_heights=(1.0, 1.5), seed=1002),
@@ -378,10 +360,7 @@ def make_map(env_id, seed=None, wall_heights=None):
     # Cross-map walls: thin in x, spanning the whole map in y, so every route from start
     # to goal crosses each of them (two walls are parallel: two separate hops).
     bands = [(20.0, 28.0)] if len(heights) == 1 else [(15.0, 21.0), (29.0, 35.0)]
-    boxes = []
-    for (lo, hi), h in zip(bands, heights):
-        x = rng.uniform(lo, hi)
-        boxes.append([x, 0, 0, x + WALL_THICKNESS, Y, h])
+    boxes = [[x, 0, 0, x + WALL_THICKNESS, Y, h] for x, h in zip([rng.uniform(*band) for band in bands], heights)]
     walls, cylinders = list(range(len(boxes))), []
     fp, (wall_lo, wall_hi) = footprint(boxes, ()), fp_box(boxes)
     wall_lo, wall_hi = wall_lo - 1.0, wall_hi + 1.0                  # keep 1 m off the walls
@@ -406,25 +385,17 @@ MAP_SEEDS = dict(train=(1_000_000, 2_000_000), validation=(10_000, 20_000), test
 
 
 def map_pool(env_id, maps=None, num_envs=1):
-    """The maps of an env's episodes: maps None, the one map env_id (a Map, or Env 1-3's
-    paper map); K, the first K training maps of env_id's class; a sequence of Maps; "fresh",
-    a new training map of the class for every episode (here the paper map stands in for
-    each env's until the first reset draws them)."""
-    if maps is None:
-        return [env_id if isinstance(env_id, Map) else make_map(env_id)]
-    if isinstance(maps, (list, tuple)) and maps and all(isinstance(m, Map) for m in maps):
-        return list(maps)
+    """The maps of an env's episodes (AmphibiousEnv's maps); fresh: the paper map in each env until the first reset."""
+    if maps is None or isinstance(maps, (list, tuple)) and maps and all(isinstance(m, Map) for m in maps):
+        return list(maps or [env_id if isinstance(env_id, Map) else make_map(env_id)])
     if isinstance(env_id, Map) or not (maps == "fresh" or isinstance(maps, (int, np.integer)) and maps >= 1):
-        raise ValueError(f"AmphibiousEnv: maps must be None, a count K >= 1 or 'fresh' (with env_id 1, 2 or 3), "
-                         f"or a list of Maps; got {maps!r}")
-    if maps == "fresh":
-        return [make_map(env_id)] * num_envs
-    return [make_map(env_id, seed=MAP_SEEDS["train"][0] + k) for k in range(maps)]
+        raise ValueError(f"AmphibiousEnv: maps must be None, a list of Maps, or a count K >= 1 or 'fresh' with env_id "
+                         f"1, 2 or 3; got {maps!r}")
+    return [make_map(env_id)] * num_envs if maps == "fresh" else [make_map(env_id, seed=MAP_SEEDS["train"][0] + k) for k in range(maps)]
 
 
-# --------------------------------------------------------------------------------------
-# §4.1: the Markov decision process. The whole reward (Eq. 10-17) is one function.
-# --------------------------------------------------------------------------------------
+# == §4.1: the Markov decision process ==================================================
+# The whole reward (Eq. 10-17) is one function.
 def traversal_bell(m, pos, cfg):
     """Per cross-map wall (N, W) of map m (or of each robot's map, MapStack.at): crossed yet,
     L_obstacle * exp(-(z - h_obs)^2 / sigma) of Eq. 15, and L_obstacle (1 while the uncrossed
@@ -474,11 +445,14 @@ TOTALS = ("steps", "return", "path_length", "flight_length", "ground_length", "e
 
 
 class AmphibiousEnv:
-    """num_envs robots on one map, stepped together, in the conventions of Gymnasium's
-    vector environments with same-step autoreset: an env whose episode ends in a step is
-    reset in the same call. task is "paper" (the default) or "learnable" (TASKS); overrides
+    """num_envs robots stepped together, in the conventions of Gymnasium's vector
+    environments with same-step autoreset: an env whose episode ends in a step is reset in
+    the same call. task is "paper" (the default) or "learnable" (TASKS); overrides
     (EnvConfig's fields) win over it. Arrays are shaped (num_envs, ...); obs_low, obs_high
-    and act_low, act_high bound an observation and an action.
+    and act_low, act_high bound an observation and an action. The map: env_id (a Map, or
+    Env 1-3's paper map), or with maps (beyond the paper) a list of Maps, K (the first K
+    training maps of env_id's class) or "fresh" (a new training map every episode); env i
+    starts on map i mod K, later episodes draw theirs; env.map is None then.
 
     info["done"]      terminated | truncated
     info["totals"]    the running totals (TOTALS) of the episode in progress (0 in a reset env)
@@ -505,7 +479,7 @@ class AmphibiousEnv:
         self.task, self.num_envs, self.fresh = task, int(num_envs), maps == "fresh"
         self.env_id, self.pool = env_id, map_pool(env_id, maps, self.num_envs)   # fresh: each env's own map
         self.map = self.pool[0] if maps is None else None                # the one map, if there is one
-        self.stack, self.which = MapStack(self.pool), np.arange(self.num_envs) % len(self.pool)
+        self.stack = MapStack(self.pool)
         self.max_steps, self.obs_dim = c.max_steps, OBS_DIM + (2 if c.goal_local else 0)
         size, diagonal = self.stack.size, np.linalg.norm(self.stack.size)   # fixed scaling, no running statistics:
         self.obs_scale = np.concatenate([size, [c.v_air] * 3, size, [diagonal], [c.lidar_range] * 11])
@@ -557,9 +531,8 @@ class AmphibiousEnv:
         raise RuntimeError("AmphibiousEnv: no free exploring start found")
 
     def _reset_envs(self, idx, draw=True):
-        """New episodes in envs idx: each draws its map (if there are several: from the
-        pool, uniformly; fresh: a new training map of the class; draw=False keeps env i's
-        on pool[i mod K], as at the first reset), then its start and goal."""
+        """New episodes in envs idx: each draws its map (from several, uniformly, unless
+        draw=False; fresh: a new training map of the class), then its start and goal."""
         n, m = len(idx), self.stack
         if self.fresh:
             for i in idx:
@@ -592,15 +565,16 @@ class AmphibiousEnv:
         self.pos, self.vel, self.prev_a, self.goal = (np.zeros((n, 3)) for _ in range(4))
         self.heading, self.D, self.phi, self.sq_change = (np.zeros(n) for _ in range(4))
         self.freeze, self.totals = np.zeros(n, int), {key: np.zeros(n) for key in TOTALS}
+        self.which = np.arange(n) % len(self.pool)                       # env i on pool[i mod K]
         self._reset_envs(np.arange(n), draw=False)
         return self._observe(), self._info(np.zeros(n, bool))
 
     # -- sensing (§4.1.1) --------------------------------------------------------------
-    def lidar(self, pos, heading, which=None):
-        """The 11 ray distances from each position (on maps which; default: each env's), in the heading frame."""
+    def lidar(self, pos, heading, which=0):
+        """The 11 ray distances from each position (on maps which), in the heading frame."""
         ang = heading[:, None] + LIDAR_ANGLES[:, 0]
         dirs = np.stack([LIDAR_COS_EL * np.cos(ang), LIDAR_COS_EL * np.sin(ang), np.broadcast_to(LIDAR_SIN_EL, ang.shape)], -1)
-        return self.stack.raycast(pos[:, None, :], dirs, self.cfg.lidar_range, (self.which if which is None else which)[:, None])
+        return self.stack.raycast(pos[:, None, :], dirs, self.cfg.lidar_range, np.asarray(which)[..., None])
 
     def _observe(self, pos=None, vel=None, goal=None, heading=None, which=None):
         """The 21 scaled numbers of §4.1.1 for the given states (default: the current), and
@@ -609,7 +583,7 @@ class AmphibiousEnv:
             pos, vel, goal, heading = self.pos, self.vel, self.goal, self.heading
         delta = goal - pos                                     # Eq. 8
         D = np.sqrt((delta * delta).sum(1, keepdims=True))     # Eq. 9
-        obs = np.hstack([pos, vel, delta, D, self.lidar(pos, heading, which)]) / self.obs_scale
+        obs = np.hstack([pos, vel, delta, D, self.lidar(pos, heading, self.which if which is None else which)]) / self.obs_scale
         if self.cfg.goal_local:   # not the paper's: the last metres to the goal, resolved
             obs = np.hstack([obs, np.clip(delta[:, :2] / self.cfg.goal_local, -1.0, 1.0)])
         return obs.astype(np.float32)
@@ -669,10 +643,8 @@ class AmphibiousEnv:
         return {"done": done, "totals": {k: v.copy() for k, v in self.totals.items()}, "position": self.pos.copy()}
 
 
-# --------------------------------------------------------------------------------------
-# The energy-optimal planner (beyond the paper), the lower bound for every learned policy:
-# shortest paths under the Eq. 1 cost on a voxel lattice with 26 neighbours.
-# --------------------------------------------------------------------------------------
+# == The energy-optimal planner (beyond the paper): the lower bound ======================
+# Shortest paths under the Eq. 1 cost on a voxel lattice with 26 neighbours.
 # Half of the 26 neighbour offsets; each edge is relaxed in both directions.
 OFFSETS = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)]
 

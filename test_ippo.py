@@ -657,6 +657,8 @@ def test_envs_on_different_maps_collide_and_see_their_own_map():
         _, _, _, _, info = many.step(rng.uniform(-1, 1, (2, 3)))
         seen |= set(many.which[info["done"]].tolist())              # the maps of the new episodes
     assert seen == {0, 1, 2, 3} and [m.name for m in many.pool] == [f"env3-seed{env.MAP_SEEDS['train'][0] + k}" for k in range(4)]
+    many.reset(seed=3)
+    assert many.which.tolist() == [0, 1]                               # a reset starts over: env i on map i mod K
     one = AmphibiousEnv(many.pool[2], num_envs=1, seed=0)              # each env's LiDAR is its own map's
     i = int(np.flatnonzero(many.which == 2)[0]) if (many.which == 2).any() else None
     if i is not None:
