@@ -1059,11 +1059,11 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     device = torch.device(cfg.device)
     envs = env_fn(cfg.num_envs, env_seed, False)
     eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
+    heldout_env = (make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, maps=heldout_maps(cfg))
+                   if cfg.heldout_maps and evaluation else None)
     if final is not None:   # only now, so that a failed start leaves nothing behind
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
-    heldout_env = (make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, maps=heldout_maps(cfg))
-                   if cfg.heldout_maps and evaluation else None)
     evaluator = lambda actor: evaluate(actor, heldout_env or eval_env, cfg.eval_seed, device)
     log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None)
     if announce:
