@@ -1375,6 +1375,30 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
     assert again["summary"] == pytest.approx(unseen[1]["summary"])
 
 
+def test_a_run_on_training_maps_is_evaluated_on_held_out_maps(tmp_path):
+    """--maps 2 trains on the class's first two training maps; --heldout-maps 3 evaluates one
+    episode on each of the first three validation maps, during training (evals.csv) and at
+    the end (heldout.json, each episode against its own map's optimum)."""
+    cfg = ippo.Config(env=1, steps=256, rollout=32, max_steps=20, eval_episodes=2, eval_every=128, maps="2",
+                      heldout_maps=3, planner_resolution=2.0, progress=False)
+    train_env = ippo.make_env(cfg, 4, 0)
+    assert [m.name for m in train_env.pool] == [f"env1-seed{env.MAP_SEEDS['train'][0] + k}" for k in range(2)]
+    ippo.train(cfg, out=tmp_path / "run")
+    held = json.loads((tmp_path / "run" / "heldout.json").read_text())
+    lo = env.MAP_SEEDS["validation"][0]
+    assert held["maps"] == [f"env1-seed{lo + k}" for k in range(3)] and held["summary"]["n"] == 3
+    for e, name in zip(held["episodes"], held["maps"]):
+        m = make_map(1, seed=int(name.split("seed")[1]))
+        assert e["optimum_J"] == pytest.approx(plan_energy_optimal(m, 2.0, e["path"][0], e["goal"])["energy_J"])
+    with open(tmp_path / "run" / "evals.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2 and float(rows[-1]["success_rate"]) == held["summary"]["success_rate"]   # at 0 and at the end
+    assert float(rows[-1]["mean_return"]) == pytest.approx(held["summary"]["mean_return"])
+    for bad in ("0", "x", "-1"):
+        with pytest.raises(SystemExit, match="--maps must be"):
+            ippo.check_config(dataclasses.replace(cfg, maps=bad))
+
+
 def test_the_trainer_builds_the_learnable_task_and_the_paper_is_one_flag_away():
     """The trainer's envs are env.py's learnable task: sigma = 2 m^2 in Eq. 15, where the paper's is 0.5 (the
     learning study's section 9: 1 m below h_obs = 2 m the bell is exp(-1 / 2) = 0.61, not exp(-2) = 0.14), and
