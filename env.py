@@ -391,7 +391,12 @@ def map_pool(env_id, maps=None, num_envs=1):
     if isinstance(env_id, Map) or not (maps == "fresh" or isinstance(maps, (int, np.integer)) and maps >= 1):
         raise ValueError(f"AmphibiousEnv: maps must be None, a list of Maps, or a count K >= 1 or 'fresh' with env_id "
                          f"1, 2 or 3; got {maps!r}")
-    return [make_map(env_id)] * num_envs if maps == "fresh" else [make_map(env_id, seed=MAP_SEEDS["train"][0] + k) for k in range(maps)]
+    return [make_map(env_id)] * num_envs if maps == "fresh" else maps_of(env_id, "train", maps)
+
+
+def maps_of(env_id, use, k):
+    """The first k maps of env_id's class among the seeds for this use (MAP_SEEDS: train, validation or test)."""
+    return [make_map(env_id, seed=MAP_SEEDS[use][0] + i) for i in range(k)]
 
 
 # == §4.1: the Markov decision process ==================================================

@@ -846,12 +846,6 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, maps=None):
         fail(str(e))
 
 
-def heldout_maps(cfg):
-    """The first cfg.heldout_maps maps of the class's held-out seeds (env.py's MAP_SEEDS[cfg.heldout])."""
-    from env import MAP_SEEDS, make_map
-    return [make_map(cfg.env, seed=MAP_SEEDS[cfg.heldout][0] + k) for k in range(cfg.heldout_maps)]
-
-
 def wall_heights(cfg):
     """The cross-map wall heights of --wall-heights as floats, or None for the map's own."""
     return [float(h) for h in cfg.wall_heights.split(",")] if cfg.wall_heights else None
@@ -1059,7 +1053,8 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     device = torch.device(cfg.device)
     envs = env_fn(cfg.num_envs, env_seed, False)
     eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
-    heldout_env = (make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, maps=heldout_maps(cfg))
+    from env import maps_of
+    heldout_env = (make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, maps=maps_of(cfg.env, cfg.heldout, cfg.heldout_maps))
                    if cfg.heldout_maps and evaluation else None)
     if final is not None:   # only now, so that a failed start leaves nothing behind
         final.parent.mkdir(parents=True, exist_ok=True)
