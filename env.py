@@ -637,11 +637,19 @@ class AmphibiousEnv:
         done = terminated | truncated
         final = {k: np.where(done, v, np.nan) for k, v in t.items()}            # NaN: still running
         final.update(success=success, collision=collided, truncated=truncated, position=np.where(done[:, None], p1, np.nan))
-        idx, final_obs = np.flatnonzero(done), self._observe()       # before any reset
-        obs = final_obs.copy()
-        if len(idx):      # same-step autoreset
+        idx, state = np.flatnonzero(done), lambda: (self.pos, self.vel, self.goal, self.heading, self.which)
+        if len(idx) and not self.fresh:   # same-step autoreset: one LiDAR cast for the new and the final states
+            last = [v[idx] for v in state()]
             self._reset_envs(idx)
-            obs[idx] = self._observe(*(v[idx] for v in (self.pos, self.vel, self.goal, self.heading, self.which)))
+            both = self._observe(*(np.concatenate([v, w]) for v, w in zip(state(), last)))
+            obs, final_obs = both[:n], both[:n].copy()
+            final_obs[idx] = both[n:]
+        else:             # (fresh: the finished episodes' maps leave the stack at the reset, so cast before it)
+            final_obs = self._observe()
+            obs = final_obs.copy()
+            if len(idx):
+                self._reset_envs(idx)
+                obs[idx] = self._observe(*(v[idx] for v in state()))
         return obs, r, terminated, truncated, dict(self._info(done), final=final, final_obs=final_obs)
 
     def _info(self, done):

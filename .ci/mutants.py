@@ -44,7 +44,7 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     ("ground and flight speed swapped", "env.py", "np.where(flying0, c.v_air, c.v_ground)", "np.where(flying0, c.v_ground, c.v_air)"),
     ("no freeze after a mode change", "env.py", "np.where(switched, int(round(c.freeze_s / c.dt)),", "np.where(switched, 0,"),
     ("time limit one step late", "env.py", 't["steps"] >= c.max_steps', 't["steps"] > c.max_steps'),
-    ("final observation replaced by the reset's", "env.py", "obs = final_obs.copy()", "obs = final_obs"),
+    ("final observation replaced by the reset's", "env.py", "final_obs[idx] = both[n:]", "final_obs[idx] = both[:n][idx]"),
     ("actions not scaled into the unit ball", "env.py", "return a / np.maximum(norm, 1.0)", "return a"),
     ("a collision that still reaches the goal", "env.py", "success = ~collided & (D <= c.goal_radius)", "success = D <= c.goal_radius"),
     # -- several maps in one vector of envs (MapStack)
