@@ -68,6 +68,8 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
 PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
     "paper": dict(seeds=8, first_seed=100, steps=500_000, eval_every=25_000, unseen_maps=3),
     "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2),
+    "general": dict(seeds=6, first_seed=100, steps=500_000, eval_every=50_000, heldout_maps=100, heldout="test",
+                    planner_resolution=0.0),   # beyond the paper: general_cells, tested on held-out test maps
     "smoke": dict(seeds=1, first_seed=0, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
                   max_steps=50, eval_episodes=5),
 }
@@ -105,6 +107,10 @@ def grid(profile, seeds=None):
     p = dict(PROFILES[profile])
     n, first = p.pop("seeds"), p.pop("first_seed")
     n = n if seeds is None else seeds
+    if profile == "general":   # cells of (variant, env, training maps, seeds)
+        cells = sorted(general_cells(n), key=lambda c: SPEED[c[0]])
+        return [(f"{v}-e{e}-m{m}-s{s}", dict(variant=v, env=e, maps=m, seed=s, episodes=10 ** 7, **p))
+                for s in range(first, first + n) for v, e, m, k in cells if s < first + k]
     pairs = sorted(((v, e) for v, x in VARIANTS.items() for e in sorted(x.maps, key=lambda e: e != 3)),
                    key=lambda ve: SPEED[ve[0]])
     return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(first, first + n) for v, e in pairs]
@@ -256,7 +262,8 @@ def load_grid(runs):
         except (ValueError, IndexError) as e:
             fail(f"{d}/evals.csv is corrupt ({e}): move the run away, or train it again")
         recs.append(dict(dir=d, env=cfg["env"], variant=cfg["variant"], seed=cfg["seed"], cfg=cfg, meta=rd("meta.json"),
-                         eval=ev, s=ev["summary"], unseen=rd("unseen.json") or [], evals=evals))
+                         eval=ev, s=ev["summary"], unseen=rd("unseen.json") or [], evals=evals, maps=cfg.get("maps", ""),
+                         heldout=rd("heldout.json")))
     return recs
 
 
@@ -376,11 +383,21 @@ def swap_in(tmp, dest):
 
 
 def first_runs(recs):
-    """{(env, variant): its run of the lowest seed} (the grid's first seed)."""
+    """{(env, variant, training maps): its run of the lowest seed} (the grid's first seed)."""
     first = {}
     for r in sorted(recs, key=lambda r: r["seed"]):
-        first.setdefault((r["env"], r["variant"]), r)
+        first.setdefault((r["env"], r["variant"], r.get("maps", "")), r)
     return first
+
+
+def save_policy(r, out, name):
+    """A whole run record, model included, as out/policies/name (written under a hidden name, then swapped in)."""
+    if (r["dir"] / "model.pt").is_file():
+        tmp = Path(tempfile.mkdtemp(prefix=".policy.partial-", dir=out))
+        shutil.copytree(r["dir"], tmp / "run")
+        (out / "policies").mkdir(exist_ok=True)
+        swap_in(tmp / "run", out / "policies" / name)
+        tmp.rmdir()
 
 
 def save_records(recs, out, policies=False):
@@ -401,6 +418,10 @@ def save_records(recs, out, policies=False):
             for name in ("config.json", "evals.csv", "unseen.json", "meta.json"):
                 if (r["dir"] / name).is_file():
                     shutil.copy2(r["dir"] / name, d / name)
+            if r.get("heldout"):   # each episode's start instead of its path (the optimum's start)
+                eps = [dict({k: v for k, v in x.items() if k != "path"}, start=x.get("start") or x["path"][0])
+                       for x in r["heldout"]["episodes"]]
+                write_json(d / "heldout.json", dict(r["heldout"], episodes=eps))
             keep = drawn_episode(r["eval"])
             eps = [x if x is keep else {k: v for k, v in x.items() if k != "path"} for x in r["eval"]["episodes"]]
             write_json(d / "eval.json", dict(r["eval"], episodes=eps))
@@ -411,12 +432,7 @@ def save_records(recs, out, policies=False):
                     w.writerows(csv.DictReader(f))
         swap_in(tmp, dest)
     for r in first_runs(recs).values() if policies else []:
-        if (r["dir"] / "model.pt").is_file():
-            tmp = Path(tempfile.mkdtemp(prefix=".policy.partial-", dir=out))
-            shutil.copytree(r["dir"], tmp / "run")
-            (out / "policies").mkdir(exist_ok=True)
-            swap_in(tmp / "run", out / "policies" / f"{r['variant']}-env{r['env']}")
-            tmp.rmdir()
+        save_policy(r, out, f"{r['variant']}-env{r['env']}")
 
 
 def pyplot():
@@ -494,7 +510,8 @@ def draw_path(ax, path, flight_z=0.2):
 
 def draw_map_file(env_id, path, map_seed=None):
     """One map in 3D with its energy-optimal path (a paper map, or an unseen one)."""
-    from env import make_map, plan_energy_optimal
+    from env import make_map
+    from planner import plan_energy_optimal
     check_map_seed(map_seed, "map")
     check_output_file(path, "map", FIGURE_TYPES)
     m = make_map(env_id, map_seed)
@@ -624,7 +641,7 @@ def ledger_claims(full="IPPO", base="PPO"):
     return claims
 
 
-def ledger_rows(by):
+def ledger_rows(by, claims=None):
     """The claims ledger: one row per claim and map (ledger_claims), each with the seed
     means, the effect (difference of the seed means, first - second, or first - the
     paper's value) with its 95 % bootstrap interval, the permutation p, the Holm p over
@@ -635,7 +652,7 @@ def ledger_rows(by):
     A run without a value (e.g. no success for energy) is left out and counted in the note;
     a run that never reaches LEARNT counts at its budget and is flagged there."""
     rows = []
-    for claim, tests in ledger_claims():
+    for claim, tests in claims or ledger_claims():
         for where, e, a, b, (label, value, sign, is_success) in tests:
             absolute = not isinstance(b, str)
             sides = [(a, by.get((e, a), []))] + ([] if absolute else [(b, by.get((e, b), []))])
@@ -925,7 +942,10 @@ def report(runs, out, profile=None, seeds=None, force=False):
     """Every figure and table, and out/README.md with the manifest, from the finished
     runs under runs. A missing run leaves empty cells; no runs at all, or fewer than the
     report already in out was made from (unless force), is an error."""
-    from env import make_map, plan_energy_optimal
+    if profile == "general":
+        return report_general(runs, out, seeds, force)
+    from env import make_map
+    from planner import plan_energy_optimal
     out, t0, commit = Path(out), time.time(), git_commit()   # the commit before writing
     recs, by = load_grid(runs), {}
     check_report_out(out, runs, len(recs), force)
@@ -964,9 +984,8 @@ def policies_line(out):
             f"{runs[0].name}` re-evaluates one")
 
 
-def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
-    """out/README.md: the manifest of the runs (and the runs still missing), then every
-    figure and table."""
+def manifest_lines(recs, profile, seeds, runs, report_s, commit):
+    """A report README's manifest of the runs (and of the runs still missing), as Markdown lines."""
     metas = [r["meta"] for r in recs]
     expected = [name for name, _ in grid(profile, seeds)] if profile in PROFILES else []
     missing = sorted(set(expected) - {r["dir"].name for r in recs})
@@ -987,6 +1006,15 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
                     f"{', '.join(sorted({str(m.get('cpu_capability', 'not recorded')) for m in metas}) or ['–'])}"),
         ("wall time", f"training {sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, {span / 3600:.2f} h from the "
                       f"first start to the last end; this report {report_s:.0f} s")]
+    lines = ["## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
+    if missing:
+        lines += [f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.", ""]
+    return lines
+
+
+def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
+    """out/README.md: the manifest of the runs (and the runs still missing), then every
+    figure and table."""
     text = ["# Results: the paper's figures and tables, regenerated by the kit", "",
             "Written by `python experiments.py report` (the last step of `bash reproduce.sh`) from the run records alone. "
             "A cell is the mean over seeds with the 95 % bootstrap interval across seeds in brackets (none with one "
@@ -994,9 +1022,7 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
             "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800).", "",
             "## The claims ledger", "", "Each claim of the paper against the runs below (effect: the difference of the "
             "seed means; the ledger's own section has every row, with its seeds, means, p and notes):", "",
-            md["claims_summary"], "## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
-    if missing:
-        text += [f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.", ""]
+            md["claims_summary"], *manifest_lines(recs, profile, seeds, runs, report_s, commit)]
     likelihoods = {}   # PPO runs with OU noise trained with another likelihood than today's default
     for r in recs:
         lik = recorded_config(r["cfg"]).ou_likelihood
@@ -1015,6 +1041,204 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
         ("policies", policies_line(out)),
         ("study", "the learning study, its report (`study/README.md`) and records")) if (out / d).is_dir()]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
+
+
+# -- the general study (beyond the paper): trained on maps of a class, tested on held-out test
+# -- maps that no choice saw; `experiments.py report --profile general` --------------------
+GENERAL_MAPS = ("1", "4", "16", "64", "fresh")   # distinct training maps of the memorisation curve (Env 3's class)
+GENERALIST = "IPPO"   # the variant also trained on Env 1 and Env 2's classes (chosen on development seeds, README)
+GENERAL_RES = 0.5     # the planner's lattice for the test maps' optima, m
+
+
+def general_cells(n):
+    """The general grid: [(variant, env, training maps, seeds)]. IPPO and PPO on 1, 4, 16
+    and 64 training maps of Env 3's class with half the seeds; every ablation variant on
+    fresh maps (a new one every episode) with all n; the generalist on Env 1 and 2's classes
+    with half the seeds."""
+    half = max(1, n // 2)
+    return ([(v, 3, m, half) for v in ("IPPO", "PPO") for m in GENERAL_MAPS[:-1]]
+            + [(v, 3, "fresh", n) for v in ABLATION] + [(GENERALIST, e, "fresh", half) for e in (1, 2)])
+
+
+def map_of_name(name, cache={}):
+    """The Map a record names ("env3-seed20000": make_map(3, seed=20000)), made once."""
+    from env import make_map
+    if name not in cache:
+        env_id, seed = name.removeprefix("env").split("-seed")
+        cache[name] = make_map(int(env_id), seed=int(seed))
+    return cache[name]
+
+
+def heldout_optima(recs, out):
+    """The planner's optimum of every held-out episode of recs from its own start to its own
+    goal, {(map, start, goal): J}: each planned once (the test maps, starts and goals are the
+    same in every run) and kept in out/heldout_optima.csv for the next report."""
+    from planner import plan_energy_optimal
+    path, known = out / "heldout_optima.csv", {}
+    key = lambda name, e: (name, tuple(round(v, 3) for v in e.get("start") or e["path"][0]), tuple(e["goal"]))
+    if path.is_file():
+        for row in list(csv.reader(path.open()))[1:]:
+            known[row[0], tuple(map(float, row[1:4])), tuple(map(float, row[4:7]))] = float(row[7])
+    todo = sorted({key(n, e) for r in recs if r["heldout"] for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])}
+                  - set(known))
+    for name, start, goal in todo:
+        known[name, start, goal] = plan_energy_optimal(map_of_name(name), GENERAL_RES, start, goal)["energy_J"]
+    write_csv(path, [["map", "start x", "start y", "start z", "goal x", "goal y", "goal z", f"optimum J at {GENERAL_RES} m"]]
+              + [[n, *s, *g, j] for (n, s, g), j in sorted(known.items())])
+    for r in recs:
+        if r["heldout"]:
+            r["optima"] = [known[key(n, e)] for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])]
+    return known
+
+
+def heldout_value(r, key, scale=1.0):
+    """A run's summary value on the held-out maps (heldout.json), None without one."""
+    v = (r["heldout"] or {}).get("summary", {}).get(key)
+    return None if v is None else v * scale
+
+
+def heldout_ratio(r):
+    """A run's energy over each held-out episode's optimum, the mean over its successes (None without one)."""
+    x = [e["energy_J"] / j for e, j in zip(r["heldout"]["episodes"], r["optima"]) if e["success"]] if r["heldout"] else []
+    return float(np.mean(x)) if x else None
+
+
+def general_claims():
+    """The general ledger's rows, as ledger_claims: on fresh maps of Env 3's class, tested on its test maps."""
+    success = ("success % on test maps", lambda r: heldout_value(r, "success_rate", 100), +1, True)
+    speed = lambda r: None if (x := learning_speed(r)) is None else x["steps"] / 1e6
+    singles = [v for v in ABLATION if sum(bool(VARIANTS[v].flags[k]) for k in ("gru", "ou", "attn")) == 1]
+    row = lambda a, b, metric: [("fresh maps", 3, a, b, metric)]
+    return [("IPPO succeeds on unseen maps more often than PPO", row("IPPO", "PPO", success)),
+            ("the ablation: IPPO succeeds more often than each variant with fewer improvements",
+             [(f"against {v}", 3, "IPPO", v, success) for v in ABLATION if v not in ("IPPO", "PPO")]),
+            ("the ablation: each improvement alone makes PPO succeed more often",
+             [(f"{v} alone", 3, v, "PPO", success) for v in singles]),
+            ("IPPO's paths need less energy against each map's optimum than PPO's",
+             row("IPPO", "PPO", ("energy / optimum (successes)", heldout_ratio, -1, False))),
+            ("IPPO's actions are smoother than PPO's",
+             row("IPPO", "PPO", ("mean ‖a_t − a_t−1‖²", lambda r: heldout_value(r, "mean_smoothness"), -1, False))),
+            ("IPPO learns to plan faster than PPO", row("IPPO", "PPO", (
+                f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} %", speed, -1, False)))]
+
+
+def general_tables(recs, out):
+    """The general study's tables: {name: Markdown}."""
+    md, cell = {}, lambda v, e, m: [r for r in recs if (r["variant"], r["env"], r["maps"]) == (v, e, m)]
+    held = lambda runs, f, scale=1.0: stat([f(r) for r in runs], scale)
+    rows = [(v, m, len(runs), held(runs, lambda r: heldout_value(r, "success_rate", 100)), held(runs, heldout_ratio),
+             held(runs, lambda r: heldout_value(r, "success_mean_flight_length")),
+             held(runs, lambda r: r["s"]["success_rate"], 100)) for v in ("IPPO", "PPO") for m in GENERAL_MAPS
+            if (runs := cell(v, 3, m))]
+    md["general_memorisation"] = write_table(out, "general_memorisation", [
+        "variant", "training maps", "seeds", "success % on test maps", "energy / optimum (successes)",
+        "flight m (successes)", "success % on the paper map"], rows, 2)
+    fresh = {(3, v): cell(v, 3, "fresh") for v in ABLATION if cell(v, 3, "fresh")}
+    rows = [(v, len(runs), held(runs, lambda r: heldout_value(r, "success_rate", 100)), held(runs, heldout_ratio),
+             held(runs, lambda r: heldout_value(r, "mean_smoothness")), held(runs, lambda r: r["meta"]["wall_time_s"] / 60))
+            for (_, v), runs in fresh.items()]
+    md["general_ablation"] = write_table(out, "general_ablation", [
+        "variant (fresh maps, Env 3's class)", "seeds", "success % on test maps", "energy / optimum (successes)",
+        "smoothness", "wall time min"], rows, 2)
+    md["general_learning_speed"] = write_table(out, "general_learning_speed", [
+        "env", "variant", "seeds with evaluations", f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
+        "(never: the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the "
+        "test-map success curve", f"seeds falling back below {100 * LEARNT:g} %"], learning_speed_rows(fresh), 3)
+    ledger = ledger_rows(fresh, general_claims())
+    md["general_ledger"] = write_table(out, "general_ledger", [
+        "claim", "comparison", "seeds", "mean (first)", "mean (second)", "effect [95 % interval]", "p (permutation)",
+        "Holm p", "verdict", "note"], [
+        (r["claim"], r["comparison"], r["seeds"], *(r["means"] + [None, None])[:2], r["effect"],
+         None if np.isnan(r["p"]) else r["p"], None if np.isnan(r["holm_p"]) else r["holm_p"], r["verdict"], r["note"] or "–")
+        for r in ledger], 3)
+    md["general_summary"] = ledger_summary_md(ledger)
+    goal = lambda r: (heldout_value(r, "success_rate") or 0) >= GOAL_SUCCESS and (heldout_ratio(r) or np.inf) <= GOAL_RATIO
+    rows = []
+    for e in (1, 2, 3):
+        runs = cell(GENERALIST, e, "fresh")
+        ls = [x for x in map(learning_speed, runs) if x]
+        rows.append((e, GENERALIST, len(runs), held(runs, lambda r: heldout_value(r, "success_rate", 100)),
+                     held(runs, heldout_ratio), f"{sum(map(goal, runs))} of {len(runs)}",
+                     stat([x["steps"] for x in ls], 1e-6), stat([x["seconds"] / 60 for x in ls]),
+                     f"{sum(not x['reached'] for x in ls)} of {len(ls)}"))
+    md["general_goal"] = write_table(out, "general_goal", [
+        "class", "variant (fresh maps)", "seeds", "success % on test maps", "energy / optimum (successes)",
+        f"seeds at the goal (≥ {100 * GOAL_SUCCESS:g} %, ≤ {GOAL_RATIO:g} ×)", f"M env steps to {100 * LEARNT:g} % on "
+        "test maps", "minutes to it", "seeds never there"], rows, 2)
+    return md
+
+
+def general_figures(recs, out):
+    """The memorisation curve, and the test-map success during training on fresh maps."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for v in ("IPPO", "PPO"):
+        for ax, f in zip(axes, (lambda r: heldout_value(r, "success_rate", 100), heldout_ratio)):
+            pts = [(i, stat([f(r) for r in recs if (r["variant"], r["env"], r["maps"]) == (v, 3, m)]))
+                   for i, m in enumerate(GENERAL_MAPS)]
+            pts = [(i, x) for i, x in pts if x]
+            if pts:
+                ax.errorbar([i for i, _ in pts], [x[0] for _, x in pts], capsize=3, marker="o", label=v,
+                            yerr=np.array([[x[0] - x[1], x[2] - x[0]] if not np.isnan(x[1]) else [0, 0] for _, x in pts]).T)
+    for ax, label in zip(axes, ("success % on 100 test maps", "energy / each map's optimum (successes)")):
+        ax.set(xticks=range(len(GENERAL_MAPS)), xticklabels=GENERAL_MAPS, xlabel="distinct training maps (Env 3's class)",
+               ylabel=label)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend()
+    axes[0].set_ylim(-3, 103)
+    save_figure(fig, out, "fig_memorisation")
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    for v in ABLATION:
+        band(ax, [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in recs
+                  if (r["variant"], r["env"], r["maps"]) == (v, 3, "fresh") and r["evals"]], v)
+    ax.set(xlabel="env steps (millions)", ylabel="success % on test maps", ylim=(-3, 103),
+           title="fresh maps of Env 3's class (band: worst to best seed)")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+    save_figure(fig, out, "fig_general_learning")
+
+
+GENERAL_REPORT = [("general_summary", "The ledger: do the improvements help a planner on maps it has not seen?"),
+                  ("fig_memorisation", "From memorisation to generalisation"),
+                  ("general_memorisation", "The memorisation curve, in numbers"),
+                  ("general_ablation", "The ablation on fresh maps"), ("fig_general_learning", "Learning on fresh maps"),
+                  ("general_learning_speed", "Learning speed on test maps"), ("general_ledger", "The ledger, every row"),
+                  ("general_goal", f"The goal: ≥ {100 * GOAL_SUCCESS:g} % on every class at ≤ {GOAL_RATIO:g} × the optimum")]
+
+
+def report_general(runs, out, seeds=None, force=False):
+    """The general study's report in out: tables, figures, the test maps' optima, README.md
+    and the run records (out/runs), with the generalist's first-seed policies (out/policies)."""
+    out, t0, commit = Path(out), time.time(), git_commit()
+    recs = [r for r in load_grid(runs) if r["heldout"]]
+    check_report_out(out, runs, len(recs), force)
+    out.mkdir(parents=True, exist_ok=True)
+    optima = heldout_optima(recs, out)
+    md = general_tables(recs, out)
+    general_figures(recs, out)
+    save_records(recs, out)
+    for (e, v, m), r in first_runs(recs).items():   # the generalist's run of the first seed on each class, whole
+        if (v, m) == (GENERALIST, "fresh"):
+            save_policy(r, out, f"{v}-fresh-env{e}")
+    finite = sum(np.isfinite(j) for j in optima.values())
+    from env import MAP_SEEDS
+    seeds_text = ", ".join(f"{use} {a:,}–{b - 1:,}" for use, (a, b) in MAP_SEEDS.items())
+    text = ["# The general study: a planner on maps it has not seen", "",
+            "Written by `python experiments.py report --profile general` from the run records alone. Each run trains on "
+            "maps of a class (1, 4, 16 or 64 fixed training maps, or a fresh map every episode; map seeds from "
+            f"{seeds_text}) and is tested on the class's first 100 test maps, one episode each, which no setting "
+            "of the kit was chosen on. A cell is the mean over seeds with its 95 % bootstrap interval; energy is over "
+            "each successful episode's own optimum (the planner from its start to its goal). The test maps' optima: "
+            f"{finite} of {len(optima)} finite (every test episode has a collision-free path).", "",
+            *manifest_lines(recs, "general", seeds, runs, time.time() - t0, commit)]
+    for name, title in GENERAL_REPORT:
+        text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") else md[name], ""]
+    text += ["- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
+             "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode.",
+             f"- `policies/`: {GENERALIST} trained on fresh maps of each class, the first seed, model included: "
+             f"`python ippo.py eval --run {out}/policies/{GENERALIST}-fresh-env3 --map-seed 20000` runs it on test map 0."]
+    atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
+    print(f"report: {len(recs)} runs -> {out}/README.md")
 
 
 # -- the command line ---------------------------------------------------------------------

@@ -7,7 +7,6 @@ network, §4.4), and DDPG, the §5.3 baseline, as a second short training functi
 Read top to bottom: the configuration (Table 2) and the variants (Table 3); the networks;
 the OU process; PPO (rollout, GAE, the update of Eq. 4-7); DDPG; then, under one banner,
 the env factory, the training log, the evaluation, the run record and the command line.
-The grid of runs, the paper's figures and tables and the bench are experiments.py's.
 
     python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
     python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
@@ -49,10 +48,8 @@ HERE = Path(__file__).resolve().parent
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0   # the clamp of the policy's log std
 
 
-# --------------------------------------------------------------------------------------
-# Table 2 (§5.1) and Table 3 (§5.2): every hyper-parameter, and the ablation variants.
-# paper= names where the paper gives the value; None marks our own choice.
-# --------------------------------------------------------------------------------------
+# == Table 2 (§5.1) and Table 3 (§5.2): the hyper-parameters and the variants ============
+# Every hyper-parameter and ablation variant; paper= names the paper's source, None marks our own choice.
 def hp(default, help, paper=None, choices=None):
     """A hyper-parameter: default, help line (--help), source in the paper (None: ours), choices."""
     return field(default=default, metadata=dict(help=help, paper=paper, choices=choices, table2=True))
@@ -121,6 +118,8 @@ class Config:
                         choices=("learnable", "paper"))
     max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2")
     env_kwargs: str = run_arg("", "env settings over the task's, as JSON, e.g. '{\"sigma_over\": 0.5}' (env.py's EnvConfig)")
+    maps: str = run_arg("", "train on maps of the env's class, not its paper map: K (the first K training maps; each "
+                        "episode draws one) or fresh (a new map every episode)")
     # -- PPO (§3, Eq. 4-7) ---------------------------------------------------------------
     gamma: float = hp(0.995, "discount factor (also the env's shaping discount)", paper="Table 2")
     gae_lambda: float = hp(0.95, "GAE factor lambda", paper="Table 2")
@@ -171,8 +170,6 @@ class Config:
     planner_resolution: float = run_arg(0.5, "lattice of the planner's optimum per final evaluation episode, m; 0: none")
     eval_every: int = run_arg(0, "also evaluate every this many env steps during training (evals.csv), 0 = never")
     unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K of the generator (unseen.json)")
-    maps: str = run_arg("", "train on maps of the env's class instead of its paper map: K (the first K training maps, "
-                        "each episode on one of them) or fresh (a new map every episode)")
     heldout_maps: int = run_arg(0, "evaluate one episode on each of the first M held-out maps of the class (--heldout): "
                                 "every --eval-every env steps instead of the paper map (evals.csv), and at the end (heldout.json)")
     heldout: str = run_arg("validation", "the held-out maps: validation (to choose settings on) or test (to report on)",
@@ -191,8 +188,8 @@ VALID = dict(
     head=">= 1", log_std_init=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]", chunk=">= 1", attn_heads=">= 1",
     attn_dim=">= 1", ou_theta="> 0", ou_sigma="> 0", ou_dt="> 0", ddpg_hidden=">= 1", buffer_size=">= 1",
     tau="(0, 1]", ddpg_ou_theta="> 0", learning_starts=">= 0", updates_per_step=">= 1", eval_episodes=">= 1",
-    eval_seed=">= 0", eval_jitter=">= 0", planner_resolution=">= 0", eval_every=">= 0", unseen_maps=">= 0", heldout_maps=">= 0",
-    threads=">= 1")
+    eval_seed=">= 0", eval_jitter=">= 0", planner_resolution=">= 0", eval_every=">= 0", unseen_maps=">= 0",
+    heldout_maps=">= 0", threads=">= 1")
 
 
 def in_range(v, rule):
@@ -225,8 +222,7 @@ def fail(msg):
     raise SystemExit(f"{PROG}: error: {msg}")
 
 
-def flag(name):
-    return "--" + name.replace("_", "-")
+flag = lambda name: "--" + name.replace("_", "-")   # a field's command-line flag
 
 
 def check_config(cfg):
@@ -275,11 +271,8 @@ def check_config(cfg):
         fail(f"--env-kwargs must be a JSON object, got {cfg.env_kwargs!r}")
 
 
-# --------------------------------------------------------------------------------------
-# §3 and §4.2, §4.4: the networks. Actor: the Fig. 7 policy (or its feed-forward twin);
-# critic: an MLP, or the Fig. 10 value network with multi-head self-attention.
-# --------------------------------------------------------------------------------------
-
+# == §3, §4.2 and §4.4: the networks =====================================================
+# Actor: the Fig. 7 policy (or its feed-forward twin); critic: an MLP, or the Fig. 10 attention value network.
 def layer_init(layer, std=math.sqrt(2), bias=0.0):
     """Orthogonal weights and constant bias (the PPO implementation detail; not from the paper)."""
     nn.init.orthogonal_(layer.weight, std)
@@ -336,8 +329,7 @@ class Actor(nn.Module):
             self.state_size = self.cell.state_size
         else:
             self.mid = nn.Sequential(layer_init(nn.Linear(H, H)), nn.ReLU())
-        self.mean_head = nn.Sequential(layer_init(nn.Linear(H, F)), nn.ReLU(),
-                                       layer_init(nn.Linear(F, act_dim), 0.01))
+        self.mean_head = nn.Sequential(layer_init(nn.Linear(H, F)), nn.ReLU(), layer_init(nn.Linear(F, act_dim), 0.01))
         if self.std_from_head:
             self.std_head = nn.Sequential(layer_init(nn.Linear(H, F)), nn.ReLU(),
                                           layer_init(nn.Linear(F, act_dim), 0.01, cfg.log_std_init))
@@ -438,10 +430,8 @@ class Critic(nn.Module):
         return self.out(X.flatten(1)).squeeze(-1)
 
 
-# --------------------------------------------------------------------------------------
-# §4.3: Ornstein-Uhlenbeck exploration (Eq. 25-26), one process per env and action
-# dimension, reset at episode starts from the stationary law.
-# --------------------------------------------------------------------------------------
+# == §4.3: Ornstein-Uhlenbeck exploration (Eq. 25-26) ====================================
+# One process per env and action dimension, reset at episode starts from the stationary law.
 def ou_step(x, eps, theta, sigma, dt, mu=0.0):
     """One step of the discretised OU process, eps ~ N(0, 1)."""
     return x + theta * (mu - x) * dt + sigma * math.sqrt(dt) * eps   # Eq. 26
@@ -476,10 +466,8 @@ class OUNoise:
             self.x[done] = self.rng.standard_normal((int(done.sum()), self.shape[1])) * self.std
 
 
-# --------------------------------------------------------------------------------------
-# §3: PPO (Eq. 4-7) with generalised advantage estimation. One implementation for all
-# five variants; the flags only change the actor, the critic and the noise.
-# --------------------------------------------------------------------------------------
+# == §3: PPO (Eq. 4-7) with generalised advantage estimation =============================
+# One implementation for all five variants; the flags only change the actor, the critic and the noise.
 def ou_conditional(mean, std, n_prev, start, rho):
     """The law of a_t = mean + std n_t when n_t is the unit OU process: given the previous
     draw, n_t ~ N(rho n_{t-1}, 1 - rho^2) with rho = 1 - theta dt, so a_t ~ N(mean + std rho
@@ -707,10 +695,8 @@ def train_ppo(cfg, envs, log, rng, device, env_seed=None):
         log.update_stats = agent.update(agent.advantages(buf))
 
 
-# --------------------------------------------------------------------------------------
-# §5.3: DDPG, the off-policy baseline (Lillicrap et al. 2016): deterministic actor, Q
-# critic, replay buffer, target networks with soft updates, OU exploration noise.
-# --------------------------------------------------------------------------------------
+# == §5.3: DDPG, the off-policy baseline (Lillicrap et al. 2016) =========================
+# Deterministic actor, Q critic, replay buffer, target networks with soft updates, OU exploration noise.
 class DDPGActor(nn.Module):
     """mu(s) = tanh(FC(FC(s) + ReLU, FC + ReLU)), deterministic."""
 
@@ -822,23 +808,21 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
                                            critic_t, opt_a, opt_c, cfg)
 
 
-# ======================================================================================
-# Running and recording. Everything below serves the algorithm above: it builds the envs,
-# counts the budget, evaluates, writes the run record and reads it back. The grid of runs
-# and the report (the paper's figures and tables) are experiments.py's.
-# ======================================================================================
-def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, maps=None):
+# == Running and recording ===============================================================
+# Everything below serves the algorithm above: it builds the envs, counts the budget, evaluates,
+# writes the run record and reads it back. The grid of runs and the report are experiments.py's.
+def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False):
     """The default env factory: env.py's AmphibiousEnv with task cfg.task on map cfg.env (or
-    an unseen map of the same generator; for training, --maps; or these maps, a list),
-    cfg.env_kwargs over the task's settings. Evaluation envs follow the evaluation's protocol
+    an unseen map of the same generator; for training, --maps; heldout: the first num_envs
+    maps of --heldout, one per env), cfg.env_kwargs over the task's settings. Evaluation envs follow the evaluation's protocol
     whatever env_kwargs say: no exploring starts, the fixed start and goal with eval_jitter.
     Any factory with the signature (cfg, num_envs, seed, evaluation) can replace it."""
-    from env import AmphibiousEnv, make_map
+    from env import AmphibiousEnv, make_map, maps_of
     kw = dict(gamma=cfg.gamma, max_steps=cfg.max_steps, **json.loads(cfg.env_kwargs or "{}"))
     if evaluation:
         kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
-    elif cfg.maps and maps is None:
-        maps = cfg.maps if cfg.maps == "fresh" else int(cfg.maps)
+    maps = (maps_of(cfg.env, cfg.heldout, num_envs) if heldout else None if evaluation or not cfg.maps
+            else cfg.maps if cfg.maps == "fresh" else int(cfg.maps))
     try:
         where = make_map(cfg.env, seed=map_seed, wall_heights=wall_heights(cfg)) if maps is None else cfg.env
         return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, task=cfg.task, maps=maps, **kw)
@@ -953,7 +937,7 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0):
                 episodes[i] = dict(m, goal=goals[i], path=[[round(v, 3) for v in p] for p in paths[i]])
                 active[i] = False
     if planner_resolution:
-        from env import plan_energy_optimal
+        from planner import plan_energy_optimal
         for e, m in zip(episodes, maps):
             optimum = plan_energy_optimal(m, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg)["energy_J"]
             e["optimum_J"], e["energy_ratio"] = optimum, e["energy_J"] / optimum
@@ -964,9 +948,8 @@ def summarise(episodes):
     """Success rate, means over all episodes, and path metrics over the successful ones."""
     mean = lambda k, eps: float(np.mean([e[k] for e in eps])) if eps else None
     s = dict(n=len(episodes), success_rate=mean("success", episodes), collision_rate=mean("collision", episodes))
-    for k in ("return", "steps", "path_length", "flight_length", "ground_length", "energy_J", "smoothness",
-              "mode_switches"):
-        s["mean_" + k] = mean(k, episodes)
+    s.update({"mean_" + k: mean(k, episodes) for k in ("return", "steps", "path_length", "flight_length",
+                                                       "ground_length", "energy_J", "smoothness", "mode_switches")})
     wins, ratio = [e for e in episodes if e["success"]], ("energy_ratio",) if "energy_ratio" in episodes[0] else ()
     for k in ("path_length", "flight_length", "ground_length", "energy_J") + ratio:
         s["success_mean_" + k] = mean(k, wins)
@@ -977,7 +960,8 @@ def summary_line(cfg, ev, map_seed=None):
     s, where = ev["summary"], f"env {cfg['env']}" + (f" (map seed {map_seed})" if map_seed is not None else "")
     return (f"{cfg['variant']} {where} seed {cfg['seed']}: success {100 * s['success_rate']:.1f} % | "
             f"return {s['mean_return']:.1f} | energy {s['mean_energy_J'] / 1000:.2f} kJ | "
-            f"path {s['mean_path_length']:.1f} m (flight {s['mean_flight_length']:.1f} m)")
+            f"path {s['mean_path_length']:.1f} m (flight {s['mean_flight_length']:.1f} m)"
+            + (f" | {s['success_mean_energy_ratio']:.2f} x the optimum" if s.get("success_mean_energy_ratio") else ""))
 
 
 def build_actor(model, obs_dim, act_dim, cfg):
@@ -1007,10 +991,10 @@ def git_commit():
 
 
 def source_hashes():
-    """sha256 of the code a run depends on (exact reproduction needs the same env.py)."""
+    """sha256 of the code a run depends on (exact reproduction needs the same env.py; planner.py: the energy ratios)."""
     import hashlib
     env_file = Path(sys.modules["env"].__file__) if "env" in sys.modules else HERE / "env.py"   # make_env's env.py
-    files = {"ippo.py": Path(__file__), "env.py": env_file}
+    files = {"ippo.py": Path(__file__), "env.py": env_file, "planner.py": HERE / "planner.py"}
     return {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items() if p.is_file()}
 
 
@@ -1053,9 +1037,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     device = torch.device(cfg.device)
     envs = env_fn(cfg.num_envs, env_seed, False)
     eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
-    from env import maps_of
-    heldout_env = (make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, maps=maps_of(cfg.env, cfg.heldout, cfg.heldout_maps))
-                   if cfg.heldout_maps and evaluation else None)
+    heldout_env = make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, heldout=True) if cfg.heldout_maps and evaluation else None
     if final is not None:   # only now, so that a failed start leaves nothing behind
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
@@ -1086,10 +1068,9 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
         torch.save(model, tmp / "model.pt")
         write_json(tmp / "config.json", asdict(cfg))
         write_json(tmp / "eval.json", ev)
-        if unseen:
-            write_json(tmp / "unseen.json", unseen)
-        if heldout:
-            write_json(tmp / "heldout.json", heldout)
+        for name, extra in (("unseen.json", unseen), ("heldout.json", heldout)):
+            if extra:
+                write_json(tmp / name, extra)
         if log.evals:
             with open(tmp / "evals.csv", "w", newline="") as f:
                 csv.writer(f).writerows([EVALS] + log.evals + [[log.env_steps, len(log.rows)]
@@ -1215,7 +1196,7 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
         fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (task {cfg.task}"
              + (f", env_kwargs {cfg.env_kwargs}" if cfg.env_kwargs else "") + f") gives {env.obs_dim}: model.pt "
              "and its config disagree")
-    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution if map_seed is None else 0.0)
+    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution)   # each episode's optimum
     if map_seed is not None:
         ev["map_seed"] = map_seed
     if save:

@@ -28,7 +28,8 @@ import torch
 import env
 import experiments
 import ippo
-from env import AmphibiousEnv, Map, make_map, plan_energy_optimal
+from env import AmphibiousEnv, Map, make_map
+from planner import plan_energy_optimal
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "results" / "study"))
@@ -1755,7 +1756,7 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert f"{PER_SEED} of {PER_SEED}" in readme and all(f"({name}.png)" in readme for name in experiments.FIGURES)
     # a run started from the command line records the hashes of both source files and the CPU kernels
     meta = json.loads((runs / "IPPO-e3-s0" / "meta.json").read_text())
-    assert meta["source_sha256"] == {n: hashlib.sha256((HERE / n).read_bytes()).hexdigest() for n in ("ippo.py", "env.py")}
+    assert meta["source_sha256"] == {n: hashlib.sha256((HERE / n).read_bytes()).hexdigest() for n in ("ippo.py", "env.py", "planner.py")}
     assert meta["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     # out/runs: the records without the models, from which the same report can be rebuilt
     recs = sorted((out / "runs").iterdir())
@@ -1966,3 +1967,70 @@ def test_report_keeps_the_first_seeds_policy_of_every_variant_on_each_map(tmp_pa
     experiments.save_records(recs[:1], out, policies=True)                # again: the folder is replaced whole
     assert (out / "policies" / "PPO-env1" / "model.pt").read_text() == "model of seed 101"
     assert experiments.policies_line(tmp_path) == "no run with its model"
+
+
+def test_general_grid_trains_each_cell_on_its_maps_seed_by_seed_and_tests_on_test_maps():
+    """The general profile: IPPO and PPO on 1-64 training maps with half the seeds, the five
+    ablation variants on fresh maps with all, the generalist on Env 1 and 2's classes with half;
+    every run evaluated on the first 100 test maps."""
+    g = experiments.grid("general", 4)
+    kw = dict(g)
+    assert len(g) == 8 * 2 + 5 * 4 + 2 * 2 and kw["IPPO-e3-m16-s101"]["maps"] == "16" and "IPPO-e3-m16-s102" not in kw
+    assert all((k["heldout"], k["heldout_maps"], k["planner_resolution"]) == ("test", 100, 0.0) for k in kw.values())
+    assert sorted(k["env"] for k in kw.values() if (k["variant"], k["maps"], k["seed"]) == ("IPPO", "fresh", 100)) == [1, 2, 3]
+    assert sorted({k["variant"] for k in kw.values() if k["maps"] == "fresh" and k["seed"] == 103}) == sorted(ippo.ABLATION)
+    seeds = [k["seed"] for _, k in g]
+    assert seeds == sorted(seeds)                                            # seed by seed
+    ippo.check_config(ippo.Config(**{k: v for k, v in kw["PPO-e3-m64-s100"].items()}))
+
+
+def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(tmp_path):
+    """report --profile general: each test episode's optimum planned once (heldout_optima.csv),
+    the energy ratio over the successful episodes, the records without paths, and the
+    generalist's first-seed policy kept whole; a rebuild from the records gives the same tables."""
+    cfg = ippo.Config(variant="PPO", env=3, maps="fresh", seed=100, steps=128, rollout=32, max_steps=10, eval_episodes=2,
+                      eval_every=64, heldout_maps=2, heldout="test", planner_resolution=0.0, progress=False)
+    ippo.train(cfg, out=tmp_path / "runs" / "PPO-e3-mfresh-s100")
+    ippo.train(dataclasses.replace(cfg, seed=101), out=tmp_path / "runs" / "PPO-e3-mfresh-s101")
+    fake = tmp_path / "runs" / "IPPO-e3-mfresh-s100"   # PPO's record as IPPO's, one episode a success at twice its optimum
+    shutil.copytree(tmp_path / "runs" / "PPO-e3-mfresh-s100", fake)
+    conf = json.loads((fake / "config.json").read_text())
+    (fake / "config.json").write_text(json.dumps(dict(conf, variant="IPPO", gru=True, ou=True, attn=True)))
+    held = json.loads((fake / "heldout.json").read_text())
+    e = held["episodes"][1]
+    optimum = plan_energy_optimal(make_map(3, seed=env.MAP_SEEDS["test"][0] + 1), 0.5, e["path"][0], e["goal"])["energy_J"]
+    e.update(success=True, energy_J=2 * optimum)
+    held["summary"]["success_rate"] = 0.5
+    (fake / "heldout.json").write_text(json.dumps(held))
+    out = tmp_path / "report"
+    experiments.main(["report", "--profile", "general", "--runs", str(tmp_path / "runs"), "--out", str(out)])
+    optima = list(csv.DictReader(open(out / "heldout_optima.csv")))
+    assert len(optima) == 2 and float(optima[1]["optimum J at 0.5 m"]) == pytest.approx(optimum)   # 3 runs, 2 episodes
+    rows = {r["variant (fresh maps, Env 3's class)"]: r for r in csv.DictReader(open(out / "general_ablation.csv"))}
+    assert float(rows["IPPO"]["energy / optimum (successes)"]) == pytest.approx(2.0) and rows["PPO"]["seeds"] == "2"
+    assert float(rows["IPPO"]["success % on test maps"]) == 50.0
+    kept = json.loads((out / "runs" / "IPPO-e3-mfresh-s100" / "heldout.json").read_text())["episodes"][1]
+    assert "path" not in kept and kept["start"] == e["path"][0]
+    assert (out / "policies" / "IPPO-fresh-env3" / "model.pt").is_file() and len(list((out / "policies").iterdir())) == 1
+    again = tmp_path / "again"
+    experiments.main(["report", "--profile", "general", "--runs", str(out / "runs"), "--out", str(again)])
+    for name in ("general_ablation", "general_memorisation", "general_ledger", "heldout_optima"):
+        assert (again / f"{name}.csv").read_text() == (out / f"{name}.csv").read_text()
+
+
+@pytest.mark.parametrize("name", ["IPPO-env3", "PPO-env1", "DDPG-env2"])
+def test_the_committed_policies_give_their_stored_evaluations_with_todays_code(name):
+    """The committed grid was trained at the commit its meta.json names: today's env.py and
+    ippo.py drive its policies to the same 25 episodes (bit for bit on the recording CPU
+    kernels; the planner's ratios are left to `ippo.py eval`, which checks them too)."""
+    run = HERE / "results" / "policies" / name
+    cfg, model, stored = ippo.load_run(run)
+    actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
+    ev = ippo.evaluate(actor, ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True), cfg.eval_seed,
+                       torch.device("cpu"))
+    ratios = ("optimum_J", "energy_ratio", "success_mean_energy_ratio")
+    stored = dict(stored, summary={k: v for k, v in stored["summary"].items() if k not in ratios},
+                  episodes=[{k: v for k, v in e.items() if k not in ratios} for e in stored["episodes"]])
+    verdict = ippo.compare_evaluations(json.loads(json.dumps(ev)), stored, ippo.run_kernels(run))
+    assert not verdict.startswith("DIFFERS"), verdict
+    assert [e["success"] for e in ev["episodes"]] == [e["success"] for e in stored["episodes"]]

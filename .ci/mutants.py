@@ -1,6 +1,6 @@
 """The test suite against plausible one-line bugs: `python .ci/mutants.py [-k WORD] [--jobs N]`.
 
-Each mutant below is one edit of env.py or ippo.py (an exact line fragment and its
+Each mutant below is one edit of env.py, planner.py or ippo.py (an exact line fragment and its
 replacement) that RL code is known to get wrong. For each, a copy of the kit gets the edit
 and the fast suite (`FAST=1 python -m pytest -x -q`) runs on it: a mutant is caught when
 some test fails. The README's test section lists what this prints. Exit status 1 if any
@@ -126,13 +126,25 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     ("energy ratio against the fixed start's optimum", "ippo.py", "planner_resolution, e[\"path\"][0], e[\"goal\"], cfg=env.cfg)",
      "planner_resolution, cfg=env.cfg)"),
     ("energy cost per J, not per kJ", "env.py", "-cfg.energy_cost * energy / 1000.0", "-cfg.energy_cost * energy"),
+    # -- the energy-optimal planner (planner.py)
+    ("planner: an edge flies only if both ends fly", "planner.py",
+     "flying = (grid[src][..., 2] > cfg.flight_z) | (grid[dst][..., 2] > cfg.flight_z)",
+     "flying = (grid[src][..., 2] > cfg.flight_z) & (grid[dst][..., 2] > cfg.flight_z)"),
+    ("planner: each edge relaxed in one direction only", "planner.py",
+     "            np.minimum(dist[src], dist[dst] + cost, out=dist[src])\n", ""),
+    ("planner: edge lengths counted in steps along the axes", "planner.py",
+     "length = res * math.sqrt(sum(k * k for k in o))", "length = res * sum(abs(k) for k in o)"),
+    ("planner: only edges leaving a point near an obstacle are ray-tested", "planner.py",
+     "test = ok & (near[src] | near[dst])", "test = ok & near[src]"),
+    ("planner: the lattice stops at the tallest obstacle's top", "planner.py",
+     "int(tops.max() / res) + 2)", "int(tops.max() / res))"),
 ]
 
 
 def copy_kit(tree, tmp):
     """The kit's code, scripts and tests from tree into tmp, and its committed records (results/,
     which some tests read) linked from the kit itself."""
-    for f in ("env.py", "ippo.py", "experiments.py", "gymnasium_env.py", "test_ippo.py", "reproduce.sh", "requirements.txt"):
+    for f in ("env.py", "planner.py", "ippo.py", "experiments.py", "gymnasium_env.py", "test_ippo.py", "reproduce.sh", "requirements.txt"):
         shutil.copy2(Path(tree) / f, Path(tmp) / f)
     (Path(tmp) / "results").symlink_to(HERE / "results")
 

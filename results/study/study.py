@@ -81,7 +81,7 @@ def episode_ratios(run, resolution=0.5):
     to its own goal, and whether it succeeded: (ratios, successes). A record made before
     eval.json held them gets them here (the goals are the evaluation env's after its reset
     with the evaluation seed, the same for every policy)."""
-    from env import plan_energy_optimal
+    from planner import plan_energy_optimal
     episodes = json.loads((Path(run) / "eval.json").read_text())["episodes"]
     if "energy_ratio" not in episodes[0]:
         cfg = recorded_config(json.loads((Path(run) / "config.json").read_text()))

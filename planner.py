@@ -1,0 +1,122 @@
+"""The energy-optimal planner (beyond the paper): the lowest-energy collision-free path
+on any map of env.py, the lower bound no learned policy can beat (Table 4's "optimal
+planner", and each evaluation episode's energy ratio). Shortest paths under the Eq. 1 cost
+on a voxel lattice with 26 neighbours; `python planner.py` plans Env 1-3 and times it.
+"""
+import argparse
+import math
+import time
+
+import numpy as np
+
+from env import EnvConfig, Map, make_map, segment_energy
+
+# == The lattice: free points, and edges that no obstacle cuts ==========================
+# Half of the 26 neighbour offsets; each edge is relaxed in both directions.
+OFFSETS = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)]
+
+
+def _shift(o, shape):
+    """Slices (src, dst) so that dst node = src node + o on a lattice of this shape."""
+    src = tuple(slice(max(0, -k), n - max(0, k)) for k, n in zip(o, shape))
+    dst = tuple(slice(max(0, k), n - max(0, -k)) for k, n in zip(o, shape))
+    return src, dst
+
+
+def _lattice(m, res, ground_only, cfg):
+    """The planner's lattice on map m: its points (nx, ny, nz, 3), which are free, the edges [(offset, src, dst, cost)]."""
+    tops = np.concatenate([m.boxes[:, 5], m.cylinders[:, 4], [0.0]])
+    nx, ny = (int(round(s / res)) + 1 for s in m.size[:2])
+    shape = (nx, ny, 1 if ground_only else min(int(m.size[2] / res) + 1, int(tops.max() / res) + 2))
+    grid = np.stack(np.meshgrid(*(np.arange(k) * res for k in shape), indexing="ij"), -1)
+    free = ~m.occupied(grid)
+    margin = 1.01 * res * math.sqrt(3)                         # the longest edge
+    grown = Map(m.boxes + np.repeat([-margin, margin], 3),
+                m.cylinders + np.array([0, 0, margin, -margin, margin]), size=m.size)
+    near = grown.occupied(grid)                                 # edges here need a ray test
+    edges = []
+    for o in OFFSETS:
+        if ground_only and o[2] != 0:
+            continue
+        src, dst = _shift(o, shape)
+        ok = free[src] & free[dst]
+        test = ok & (near[src] | near[dst])
+        length = res * math.sqrt(sum(k * k for k in o))
+        if test.any():   # in chunks of about 8192 rays
+            p = grid[src][test]
+            ok[test] = ~np.concatenate([m.raycast(q, np.broadcast_to(o, q.shape), length) < length - 1e-9
+                                        for q in np.array_split(p, -(-len(p) // 8192))])
+        flying = (grid[src][..., 2] > cfg.flight_z) | (grid[dst][..., 2] > cfg.flight_z)
+        cost = np.where(ok, length * np.where(flying, cfg.c_air, cfg.c_ground), np.inf).astype(np.float32)
+        edges.append((o, src, dst, cost))
+    return grid, free, edges
+
+
+def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=False, cfg=None):
+    """The lowest-energy collision-free path from start to goal (default: the map's; each
+    rounded to the nearest lattice point) on a lattice of this resolution: 26 neighbours,
+    each edge costing its length times C_air if either end flies, else C_ground (Eq. 1);
+    levels up to just above the tallest obstacle (higher only adds length); Dijkstra's
+    distances by vectorised Bellman-Ford relaxation until nothing changes. The lattice is
+    built once per map and kept on it (a map is not changed after it is made).
+    Returns dict(path (k, 3) or None, energy_J, length, flight_length, ground_length)."""
+    cfg = cfg or EnvConfig()
+    res = float(resolution)
+    if not res > 0:
+        raise ValueError(f"plan_energy_optimal: resolution must be > 0, got {resolution}")
+    key = (res, bool(ground_only), cfg.flight_z, cfg.c_ground, cfg.c_air)
+    if key not in m._lattices:
+        m._lattices[key] = _lattice(m, res, ground_only, cfg)
+    grid, free, edges = m._lattices[key]
+    shape = free.shape
+
+    def node(p):
+        ijk = tuple(int(round(v / res)) for v in p)
+        if not all(0 <= i < n for i, n in zip(ijk, shape)) or not free[ijk]:
+            raise ValueError(f"plan_energy_optimal: {tuple(p)} is not a free lattice point")
+        return ijk
+
+    s, g = node(m.start if start is None else start), node(m.goal if goal is None else goal)
+    dist = np.full(shape, np.inf, np.float32)   # float32: the path is chosen here, its energy summed in float64 below
+    dist[s] = 0.0
+    while True:
+        before = dist.copy()
+        for o, src, dst, cost in edges:
+            np.minimum(dist[dst], dist[src] + cost, out=dist[dst])
+            np.minimum(dist[src], dist[dst] + cost, out=dist[src])
+        if np.array_equal(before, dist):
+            break
+    if not np.isfinite(dist[g]):
+        return dict(path=None, energy_J=np.inf, length=np.inf, flight_length=np.inf, ground_length=np.inf)
+    path = [g]
+    while path[-1] != s:                      # walk back to the neighbour u of least dist[u] + cost(u, v)
+        v, best = path[-1], (np.inf, None)
+        for o, src, dst, cost in edges:
+            for sign in (1, -1):
+                u = tuple(a - sign * k for a, k in zip(v, o))
+                lo = u if sign == 1 else v     # cost is stored at the edge's lower end
+                if all(0 <= i < n for i, n in zip(u, shape)):
+                    best = min(best, (dist[u] + cost[tuple(i - sl.start for i, sl in zip(lo, src))], u), key=lambda t: t[0])
+        path.append(best[1])
+    pts = np.array(path[::-1], float) * res
+    energy, seg_len, flying = segment_energy(pts[:-1], pts[1:], cfg.c_ground, cfg.c_air, cfg.flight_z)
+    return dict(path=pts, energy_J=float(energy.sum()), length=float(seg_len.sum()),
+                flight_length=float(seg_len[flying].sum()), ground_length=float(seg_len[~flying].sum()))
+
+
+# == The command line: the paper maps' optima and the planner's time ======================
+def main(argv=None):
+    p = argparse.ArgumentParser(description="The energy-optimal planner on Env 1-3's paper maps (or an unseen map).")
+    p.add_argument("--env", type=int, nargs="+", choices=(1, 2, 3), default=[1, 2, 3], help="maps [default 1 2 3]")
+    p.add_argument("--map-seed", type=int, default=None, help="an unseen map of each class instead of its paper map")
+    p.add_argument("--resolution", type=float, default=0.5, help="lattice spacing, m [default 0.5]")
+    args = p.parse_args(argv)
+    for env_id in args.env:
+        m, t0 = make_map(env_id, seed=args.map_seed), time.perf_counter()
+        plan = plan_energy_optimal(m, args.resolution)
+        print(f"{m.name} at {args.resolution:g} m: {plan['energy_J'] / 1000:.2f} kJ, path {plan['length']:.1f} m "
+              f"(flight {plan['flight_length']:.1f} m), planned in {time.perf_counter() - t0:.2f} s")
+
+
+if __name__ == "__main__":
+    main()
