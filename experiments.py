@@ -1046,18 +1046,18 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
 # -- the general study (beyond the paper): trained on maps of a class, tested on held-out test
 # -- maps that no choice saw; `experiments.py report --profile general` --------------------
 GENERAL_MAPS = ("1", "4", "16", "64", "fresh")   # distinct training maps of the memorisation curve (Env 3's class)
-GENERALIST = "IPPO"   # the variant also trained on Env 1 and Env 2's classes (chosen on development seeds, README)
+GENERALISTS = ("IPPO", "PPO")   # the paper's method and its base, also trained on Env 1 and Env 2's classes
 GENERAL_RES = 0.5     # the planner's lattice for the test maps' optima, m
 
 
 def general_cells(n):
     """The general grid: [(variant, env, training maps, seeds)]. IPPO and PPO on 1, 4, 16
     and 64 training maps of Env 3's class with half the seeds; every ablation variant on
-    fresh maps (a new one every episode) with all n; the generalist on Env 1 and 2's classes
-    with half the seeds."""
+    fresh maps (a new one every episode) with all n; IPPO and PPO on fresh maps of Env 1 and
+    2's classes with half the seeds."""
     half = max(1, n // 2)
-    return ([(v, 3, m, half) for v in ("IPPO", "PPO") for m in GENERAL_MAPS[:-1]]
-            + [(v, 3, "fresh", n) for v in ABLATION] + [(GENERALIST, e, "fresh", half) for e in (1, 2)])
+    return ([(v, 3, m, half) for v in GENERALISTS for m in GENERAL_MAPS[:-1]]
+            + [(v, 3, "fresh", n) for v in ABLATION] + [(v, e, "fresh", half) for v in GENERALISTS for e in (1, 2)])
 
 
 def map_of_name(name, cache={}):
@@ -1128,7 +1128,7 @@ def general_tables(recs, out):
     held = lambda runs, f, scale=1.0: stat([f(r) for r in runs], scale)
     rows = [(v, m, len(runs), held(runs, lambda r: heldout_value(r, "success_rate", 100)), held(runs, heldout_ratio),
              held(runs, lambda r: heldout_value(r, "success_mean_flight_length")),
-             held(runs, lambda r: r["s"]["success_rate"], 100)) for v in ("IPPO", "PPO") for m in GENERAL_MAPS
+             held(runs, lambda r: r["s"]["success_rate"], 100)) for v in GENERALISTS for m in GENERAL_MAPS
             if (runs := cell(v, 3, m))]
     md["general_memorisation"] = write_table(out, "general_memorisation", [
         "variant", "training maps", "seeds", "success % on test maps", "energy / optimum (successes)",
@@ -1154,10 +1154,10 @@ def general_tables(recs, out):
     md["general_summary"] = ledger_summary_md(ledger)
     goal = lambda r: (heldout_value(r, "success_rate") or 0) >= GOAL_SUCCESS and (heldout_ratio(r) or np.inf) <= GOAL_RATIO
     rows = []
-    for e in (1, 2, 3):
-        runs = cell(GENERALIST, e, "fresh")
+    for e, v in itertools.product((1, 2, 3), GENERALISTS):
+        runs = cell(v, e, "fresh")
         ls = [x for x in map(learning_speed, runs) if x]
-        rows.append((e, GENERALIST, len(runs), held(runs, lambda r: heldout_value(r, "success_rate", 100)),
+        rows.append((e, v, len(runs), held(runs, lambda r: heldout_value(r, "success_rate", 100)),
                      held(runs, heldout_ratio), f"{sum(map(goal, runs))} of {len(runs)}",
                      stat([x["steps"] for x in ls], 1e-6), stat([x["seconds"] / 60 for x in ls]),
                      f"{sum(not x['reached'] for x in ls)} of {len(ls)}"))
@@ -1172,7 +1172,7 @@ def general_figures(recs, out):
     """The memorisation curve, and the test-map success during training on fresh maps."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    for v in ("IPPO", "PPO"):
+    for v in GENERALISTS:
         for ax, f in zip(axes, (lambda r: heldout_value(r, "success_rate", 100), heldout_ratio)):
             pts = [(i, stat([f(r) for r in recs if (r["variant"], r["env"], r["maps"]) == (v, 3, m)]))
                    for i, m in enumerate(GENERAL_MAPS)]
@@ -1208,7 +1208,7 @@ GENERAL_REPORT = [("general_summary", "The ledger: do the improvements help a pl
 
 def report_general(runs, out, seeds=None, force=False):
     """The general study's report in out: tables, figures, the test maps' optima, README.md
-    and the run records (out/runs), with the generalist's first-seed policies (out/policies)."""
+    and the run records (out/runs), with the generalists' first-seed policies (out/policies)."""
     out, t0, commit = Path(out), time.time(), git_commit()
     recs = [r for r in load_grid(runs) if r["heldout"]]
     check_report_out(out, runs, len(recs), force)
@@ -1217,8 +1217,8 @@ def report_general(runs, out, seeds=None, force=False):
     md = general_tables(recs, out)
     general_figures(recs, out)
     save_records(recs, out)
-    for (e, v, m), r in first_runs(recs).items():   # the generalist's run of the first seed on each class, whole
-        if (v, m) == (GENERALIST, "fresh"):
+    for (e, v, m), r in first_runs(recs).items():   # the generalists' runs of the first seed on each class, whole
+        if v in GENERALISTS and m == "fresh":
             save_policy(r, out, f"{v}-fresh-env{e}")
     finite = sum(np.isfinite(j) for j in optima.values())
     from env import MAP_SEEDS
@@ -1235,8 +1235,8 @@ def report_general(runs, out, seeds=None, force=False):
         text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") else md[name], ""]
     text += ["- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
              "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode.",
-             f"- `policies/`: {GENERALIST} trained on fresh maps of each class, the first seed, model included: "
-             f"`python ippo.py eval --run {out}/policies/{GENERALIST}-fresh-env3 --map-seed 20000` runs it on test map 0."]
+             f"- `policies/`: {' and '.join(GENERALISTS)} trained on fresh maps of each class, the first seed, model "
+             f"included: `python ippo.py eval --run {out}/policies/IPPO-fresh-env3 --map-seed 20000` runs one on test map 0."]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
     print(f"report: {len(recs)} runs -> {out}/README.md")
 

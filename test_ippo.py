@@ -1971,13 +1971,14 @@ def test_report_keeps_the_first_seeds_policy_of_every_variant_on_each_map(tmp_pa
 
 def test_general_grid_trains_each_cell_on_its_maps_seed_by_seed_and_tests_on_test_maps():
     """The general profile: IPPO and PPO on 1-64 training maps with half the seeds, the five
-    ablation variants on fresh maps with all, the generalist on Env 1 and 2's classes with half;
+    ablation variants on fresh maps with all, IPPO and PPO on Env 1 and 2's classes with half;
     every run evaluated on the first 100 test maps."""
     g = experiments.grid("general", 4)
     kw = dict(g)
-    assert len(g) == 8 * 2 + 5 * 4 + 2 * 2 and kw["IPPO-e3-m16-s101"]["maps"] == "16" and "IPPO-e3-m16-s102" not in kw
+    assert len(g) == 8 * 2 + 5 * 4 + 4 * 2 and kw["IPPO-e3-m16-s101"]["maps"] == "16" and "IPPO-e3-m16-s102" not in kw
     assert all((k["heldout"], k["heldout_maps"], k["planner_resolution"]) == ("test", 100, 0.0) for k in kw.values())
-    assert sorted(k["env"] for k in kw.values() if (k["variant"], k["maps"], k["seed"]) == ("IPPO", "fresh", 100)) == [1, 2, 3]
+    for v in ("IPPO", "PPO"):
+        assert sorted(k["env"] for k in kw.values() if (k["variant"], k["maps"], k["seed"]) == (v, "fresh", 100)) == [1, 2, 3]
     assert sorted({k["variant"] for k in kw.values() if k["maps"] == "fresh" and k["seed"] == 103}) == sorted(ippo.ABLATION)
     seeds = [k["seed"] for _, k in g]
     assert seeds == sorted(seeds)                                            # seed by seed
@@ -2011,7 +2012,8 @@ def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(
     assert float(rows["IPPO"]["success % on test maps"]) == 50.0
     kept = json.loads((out / "runs" / "IPPO-e3-mfresh-s100" / "heldout.json").read_text())["episodes"][1]
     assert "path" not in kept and kept["start"] == e["path"][0]
-    assert (out / "policies" / "IPPO-fresh-env3" / "model.pt").is_file() and len(list((out / "policies").iterdir())) == 1
+    assert sorted(p.name for p in (out / "policies").iterdir()) == ["IPPO-fresh-env3", "PPO-fresh-env3"]
+    assert (out / "policies" / "PPO-fresh-env3" / "model.pt").is_file()
     again = tmp_path / "again"
     experiments.main(["report", "--profile", "general", "--runs", str(out / "runs"), "--out", str(again)])
     for name in ("general_ablation", "general_memorisation", "general_ledger", "heldout_optima"):
