@@ -2036,3 +2036,33 @@ def test_the_committed_policies_give_their_stored_evaluations_with_todays_code(n
     verdict = ippo.compare_evaluations(json.loads(json.dumps(ev)), stored, ippo.run_kernels(run))
     assert not verdict.startswith("DIFFERS"), verdict
     assert [e["success"] for e in ev["episodes"]] == [e["success"] for e in stored["episodes"]]
+
+
+def test_a_fixed_map_run_trains_as_the_committed_grids_commit_did(tmp_path):
+    """The paper's path is unchanged by the several-maps code: IPPO on Env 3 and PPO on Env 1,
+    2,048 env steps each, give curve.csv, evals.csv and eval.json byte for byte as at commit
+    4d6bb11, which trained the committed grid (sha256 prefixes from that commit; comparable
+    only with the grid's versions and CPU kernels, so elsewhere the test skips)."""
+    grid = json.loads((HERE / "results" / "runs" / "IPPO-e3-s100" / "meta.json").read_text())
+    here = dict(ippo.versions(), cpu_capability=torch.backends.cpu.get_cpu_capability())
+    if any(here[k] != grid[k] for k in ("numpy", "torch", "cpu_capability")):
+        pytest.skip("the reference hashes need the grid's numpy, torch and CPU kernels")
+    want = {("IPPO", 3): ("ff0461b154a25659", "db95005c2067bbf3", "a1080c9f6e756b2b"),
+            ("PPO", 1): ("3da6bdebe7cb1948", "3edd9b50cfb6a78a", "416f243bbf4bda95")}
+    for (v, env_id), hashes in want.items():
+        cfg = ippo.Config(**ippo.VARIANTS[v].flags, env=env_id, steps=2048, rollout=64, eval_episodes=3, eval_every=1024,
+                          planner_resolution=0.0, progress=False)
+        ippo.train(cfg, out=tmp_path / v)
+        got = tuple(hashlib.sha256((tmp_path / v / n).read_bytes()).hexdigest()[:16] for n in ("curve.csv", "evals.csv", "eval.json"))
+        assert got == hashes, (v, got)
+
+
+def test_the_test_maps_are_solvable_and_only_through_the_air():
+    """The general report counts a finite optimum for every test episode (heldout_optima.csv);
+    here the first two test maps of each class on a coarse lattice: a path exists, and none on
+    the ground alone (the cross-map walls cut every ground route)."""
+    for c in (1, 2, 3):
+        for m in env.maps_of(c, "test", 2):
+            plan = plan_energy_optimal(m, 1.0)
+            assert np.isfinite(plan["energy_J"]) and plan["flight_length"] > 0
+            assert plan_energy_optimal(m, 1.0, ground_only=True)["path"] is None
