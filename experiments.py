@@ -1060,13 +1060,11 @@ def general_cells(n):
             + [(v, 3, "fresh", n) for v in ABLATION] + [(v, e, "fresh", half) for v in GENERALISTS for e in (1, 2)])
 
 
-def map_of_name(name, cache={}):
-    """The Map a record names ("env3-seed20000": make_map(3, seed=20000)), made once."""
+def map_of_name(name):
+    """The Map a record names: "env3-seed20000" is make_map(3, seed=20000)."""
     from env import make_map
-    if name not in cache:
-        env_id, seed = name.removeprefix("env").split("-seed")
-        cache[name] = make_map(int(env_id), seed=int(seed))
-    return cache[name]
+    env_id, seed = name.removeprefix("env").split("-seed")
+    return make_map(int(env_id), seed=int(seed))
 
 
 def heldout_optima(recs, out):
@@ -1081,8 +1079,10 @@ def heldout_optima(recs, out):
             known[row[0], tuple(map(float, row[1:4])), tuple(map(float, row[4:7]))] = float(row[7])
     todo = sorted({key(n, e) for r in recs if r["heldout"] for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])}
                   - set(known))
-    for name, start, goal in todo:
-        known[name, start, goal] = plan_energy_optimal(map_of_name(name), GENERAL_RES, start, goal)["energy_J"]
+    for name, episodes in itertools.groupby(todo, key=lambda k: k[0]):   # map by map: one lattice in memory at a time
+        m = map_of_name(name)
+        for _, start, goal in episodes:
+            known[name, start, goal] = plan_energy_optimal(m, GENERAL_RES, start, goal)["energy_J"]
     write_csv(path, [["map", "start x", "start y", "start z", "goal x", "goal y", "goal z", f"optimum J at {GENERAL_RES} m"]]
               + [[n, *s, *g, j] for (n, s, g), j in sorted(known.items())])
     for r in recs:

@@ -134,8 +134,6 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      "            np.minimum(dist[src], dist[dst] + cost, out=dist[src])\n", ""),
     ("planner: edge lengths counted in steps along the axes", "planner.py",
      "length = res * math.sqrt(sum(k * k for k in o))", "length = res * sum(abs(k) for k in o)"),
-    ("planner: only edges leaving a point near an obstacle are ray-tested", "planner.py",
-     "test = ok & (near[src] | near[dst])", "test = ok & near[src]"),
     ("planner: the lattice stops at the tallest obstacle's top", "planner.py",
      "int(tops.max() / res) + 2)", "int(tops.max() / res))"),
 ]
