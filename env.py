@@ -250,26 +250,29 @@ class Map:
 
     def footprint(self, resolution=0.1):
         """The floor's raster cells under an obstacle (their mean: Table 1's density)."""
-        return footprint(self.boxes, self.cylinders, self.size, resolution)
+        return footprint(self.boxes, self.cylinders, self.size, resolution)[0]
 
 
 def fp_box(boxes=(), cylinders=()):
-    """Each obstacle's footprint's bounding box on the floor: lo, hi (n, 2), boxes first."""
-    b, c = np.reshape(np.asarray(boxes, float), (-1, 6)), np.reshape(np.asarray(cylinders, float), (-1, 5))
-    return np.vstack([b[:, :2], c[:, :2] - c[:, 2:3]]), np.vstack([b[:, 3:5], c[:, :2] + c[:, 2:3]])
+    """Each obstacle's footprint's bounding box on the floor, boxes first: [(xlo, ylo, xhi, yhi)]."""
+    return [(b[0], b[1], b[3], b[4]) for b in boxes] + [(c[0] - c[2], c[1] - c[2], c[0] + c[2], c[1] + c[2]) for c in cylinders]
 
 
 def footprint(boxes, cylinders, size=MAP_SIZE, resolution=0.1, out=None):
-    """The floor's raster cells under these obstacles (with out: marked in it)."""
+    """The floor's raster cells under these obstacles (with out: marked in it), and how many of them it newly marks."""
     xs, ys = (np.arange(resolution / 2, n, resolution) for n in size[:2])
-    fp = np.zeros((len(xs), len(ys)), bool) if out is None else out
+    fp, new = np.zeros((len(xs), len(ys)), bool) if out is None else out, 0
     cut = lambda v, lo, hi: slice(np.searchsorted(v, lo, "left"), np.searchsorted(v, hi, "right"))  # lo <= v <= hi
     for b in boxes:
-        fp[cut(xs, b[0], b[3]), cut(ys, b[1], b[4])] = True
+        cells = fp[cut(xs, b[0], b[3]), cut(ys, b[1], b[4])]   # a view into fp
+        new += cells.size - np.count_nonzero(cells)
+        cells[...] = True
     for c in cylinders:   # within its square only
         i, j = cut(xs, c[0] - c[2], c[0] + c[2]), cut(ys, c[1] - c[2], c[1] + c[2])
-        fp[i, j] |= (xs[i, None] - c[0]) ** 2 + (ys[None, j] - c[1]) ** 2 <= c[2] ** 2
-    return fp
+        inside = (xs[i, None] - c[0]) ** 2 + (ys[None, j] - c[1]) ** 2 <= c[2] ** 2
+        new += np.count_nonzero(inside & ~fp[i, j])
+        fp[i, j] |= inside
+    return fp, new
 
 
 class MapStack(Map):
@@ -362,20 +365,19 @@ def make_map(env_id, seed=None, wall_heights=None):
     bands = [(20.0, 28.0)] if len(heights) == 1 else [(15.0, 21.0), (29.0, 35.0)]
     boxes = [[x, 0, 0, x + WALL_THICKNESS, Y, h] for x, h in zip([rng.uniform(*band) for band in bands], heights)]
     walls, cylinders = list(range(len(boxes))), []
-    fp, (wall_lo, wall_hi) = footprint(boxes, ()), fp_box(boxes)
-    wall_lo, wall_hi = wall_lo - 1.0, wall_hi + 1.0                  # keep 1 m off the walls
+    fp, filled = footprint(boxes, ())
+    near_wall = [(x0 - 1.0, y0 - 1.0, x1 + 1.0, y1 + 1.0) for x0, y0, x1, y1 in fp_box(boxes)]   # keep 1 m off the walls
     centres = rng.uniform(8.0, 42.0, (spec["clusters"], 2))
-    points = np.array([START[:2], GOAL[:2]])
-    while np.count_nonzero(fp) / fp.size < spec["density"]:   # the footprint's share
+    while filled / fp.size < spec["density"]:   # the footprint's share
         b, c = _random_obstacle(rng, centres[rng.integers(len(centres))])
-        lo, hi = fp_box(b, c)
-        gap = np.maximum(0, np.maximum(lo[None] - points[:, None], points[:, None] - hi[None]))
-        touches_wall = ((lo[:, None] <= wall_hi[None]) & (hi[:, None] >= wall_lo[None])).all(-1).any()
-        if (lo.min() < 0.5 or hi.max() > X - 0.5 or touches_wall
-                or np.hypot(gap[..., 0], gap[..., 1]).min() < CLEAR_ZONE):
+        parts = fp_box(b, c)   # (in plain numbers: this loop runs at every episode of a fresh-maps run)
+        if (min(min(p[0], p[1]) for p in parts) < 0.5 or max(max(p[2], p[3]) for p in parts) > X - 0.5
+                or any(p[0] <= w[2] and p[1] <= w[3] and p[2] >= w[0] and p[3] >= w[1] for p in parts for w in near_wall)
+                or min(math.hypot(max(0, p[0] - x, x - p[2]), max(0, p[1] - y, y - p[3]))
+                       for p in parts for x, y in (START[:2], GOAL[:2])) < CLEAR_ZONE):
             continue
         boxes, cylinders = boxes + b, cylinders + c
-        footprint(b, c, out=fp)
+        filled += footprint(b, c, out=fp)[1]
     return Map(boxes, cylinders, walls, name=f"env{env_id}" + ("" if seed is None else f"-seed{seed}"))
 
 

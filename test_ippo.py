@@ -2038,11 +2038,12 @@ def test_the_committed_policies_give_their_stored_evaluations_with_todays_code(n
     assert [e["success"] for e in ev["episodes"]] == [e["success"] for e in stored["episodes"]]
 
 
-def test_a_fixed_map_run_trains_as_the_committed_grids_commit_did(tmp_path):
+def test_runs_train_as_the_committed_grids_commits_did(tmp_path):
     """The paper's path is unchanged by the several-maps code: IPPO on Env 3 and PPO on Env 1,
     2,048 env steps each, give curve.csv, evals.csv and eval.json byte for byte as at commit
-    4d6bb11, which trained the committed grid (sha256 prefixes from that commit; comparable
-    only with the grid's versions and CPU kernels, so elsewhere the test skips)."""
+    4d6bb11, which trained the committed grid; PPO on fresh maps gives curve.csv, evals.csv and
+    heldout.json as at ebb313b, which trained the general grid (sha256 prefixes from those
+    commits; comparable only with the grid's versions and CPU kernels, so elsewhere it skips)."""
     grid = json.loads((HERE / "results" / "runs" / "IPPO-e3-s100" / "meta.json").read_text())
     here = dict(ippo.versions(), cpu_capability=torch.backends.cpu.get_cpu_capability())
     if any(here[k] != grid[k] for k in ("numpy", "torch", "cpu_capability")):
@@ -2055,6 +2056,11 @@ def test_a_fixed_map_run_trains_as_the_committed_grids_commit_did(tmp_path):
         ippo.train(cfg, out=tmp_path / v)
         got = tuple(hashlib.sha256((tmp_path / v / n).read_bytes()).hexdigest()[:16] for n in ("curve.csv", "evals.csv", "eval.json"))
         assert got == hashes, (v, got)
+    cfg = ippo.Config(**ippo.VARIANTS["PPO"].flags, env=3, maps="fresh", steps=2048, rollout=64, eval_episodes=3,
+                      eval_every=1024, heldout_maps=3, heldout="test", planner_resolution=0.0, progress=False)
+    ippo.train(cfg, out=tmp_path / "fresh")
+    got = tuple(hashlib.sha256((tmp_path / "fresh" / n).read_bytes()).hexdigest()[:16] for n in ("curve.csv", "evals.csv", "heldout.json"))
+    assert got == ("5f4f57aa5599ca33", "8fe3ec30b6daf4b7", "2191a0191a72a444"), got
 
 
 def test_the_test_maps_are_solvable_and_only_through_the_air():
