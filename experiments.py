@@ -404,8 +404,8 @@ def save_records(recs, out, policies=False):
     """out/runs: every run's record without its model, as much of it as the report reads,
     so that `experiments.py report --runs out/runs` rebuilds the same report and reproduce.sh
     counts these runs as finished: config, meta, evals.csv, unseen.json, eval.json with
-    the path of the drawn episode only, and for the Env 3 ablation curve.csv in
-    CURVE_COLUMNS. With policies, also out/policies/VARIANT-envE: for every variant on
+    the path of the drawn episode only, heldout.json with each episode's start instead of its
+    path, and for the Env 3 ablation on its paper map curve.csv in CURVE_COLUMNS. With policies, also out/policies/VARIANT-envE: for every variant on
     each map, its run of the lowest seed (the grid's first) whole, model included, to be
     re-evaluated with `ippo.py eval --run`. Each folder is written under a hidden name,
     then swapped in."""
@@ -425,7 +425,7 @@ def save_records(recs, out, policies=False):
             keep = drawn_episode(r["eval"])
             eps = [x if x is keep else {k: v for k, v in x.items() if k != "path"} for x in r["eval"]["episodes"]]
             write_json(d / "eval.json", dict(r["eval"], episodes=eps))
-            if r["env"] == 3 and r["variant"] in ABLATION and (r["dir"] / "curve.csv").is_file():
+            if r["env"] == 3 and r["variant"] in ABLATION and not r.get("maps") and (r["dir"] / "curve.csv").is_file():
                 with open(r["dir"] / "curve.csv") as f, open(d / "curve.csv", "w", newline="") as g:
                     w = csv.DictWriter(g, CURVE_COLUMNS, extrasaction="ignore")
                     w.writeheader()
