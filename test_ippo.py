@@ -1373,7 +1373,8 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
     unseen = json.loads((tmp_path / "run" / "unseen.json").read_text())
     assert [u["map_seed"] for u in unseen] == [1, 2] and all(u["summary"]["n"] == 2 for u in unseen)
     again = ippo.eval_run(tmp_path / "run", map_seed=2)   # the same evaluation, from the saved model
-    assert again["summary"] == pytest.approx(unseen[1]["summary"])
+    assert {k: again["summary"][k] for k in unseen[1]["summary"]} == pytest.approx(unseen[1]["summary"])
+    assert all(e["optimum_J"] > 0 for e in again["episodes"])   # eval plans each episode on the unseen map too
 
 
 def test_a_run_on_training_maps_is_evaluated_on_held_out_maps(tmp_path):
