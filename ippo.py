@@ -172,8 +172,7 @@ class Config:
     unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K of the generator (unseen.json)")
     heldout_maps: int = run_arg(0, "evaluate one episode on each of the first M held-out maps of the class (--heldout): "
                                 "every --eval-every env steps instead of the paper map (evals.csv), and at the end (heldout.json)")
-    heldout: str = run_arg("validation", "the held-out maps: validation (to choose settings on) or test (to report on)",
-                           choices=("validation", "test"))
+    heldout: str = run_arg("validation", "held-out maps: validation (choose on) or test (report on)", choices=("validation", "test"))
     threads: int = run_arg(1, "torch threads (1: parallel runs do not oversubscribe cores)")
     device: str = run_arg("cpu", "torch device", choices=("cpu", "cuda"))
     progress: bool = run_arg(True, "show a tqdm bar")
