@@ -605,6 +605,17 @@ def learning_speed_rows(by):
 CEILING, ALPHA = 97.0, 0.05   # the ledger: success % at which a test has no power; Holm's level
 
 
+def steps_to_learnt(r):
+    """learning_speed's env steps in millions (None without evaluations), for the ledgers."""
+    return None if (x := learning_speed(r)) is None else x["steps"] / 1e6
+
+
+def single_improvements(base="PPO"):
+    """The ablation variants that switch on exactly one of base's flags (PPO_GRU, PPO_OU, PPO_ATTEN)."""
+    switches = [k for k in VARIANTS[base].flags if k != "algo"]
+    return [v for v in ABLATION if sum(bool(VARIANTS[v].flags[k]) for k in switches) == 1]
+
+
 def ledger_claims(full="IPPO", base="PPO"):
     """The paper's claims as the ledger tests them, from VARIANTS, COMPARISON and ABLATION:
     [(claim, [(where, env, first, second or the paper's value, metric)])], where naming
@@ -612,17 +623,14 @@ def ledger_claims(full="IPPO", base="PPO"):
     paper claims for first - second: +1 higher, -1 lower; whether it is a success %)."""
     maps = lambda *v: sorted(set.intersection(*(set(VARIANTS[x].maps) for x in v)))
     success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True)
-    switches = [k for k in VARIANTS[base].flags if k != "algo"]
-    singles = [v for v in ABLATION if sum(bool(VARIANTS[v].flags[k]) for k in switches) == 1]
     pair = lambda a, b, metric: [(f"Env {e}", e, a, b, metric) for e in maps(a, b)]
     per_seed = lambda key, scale=1.0: lambda r: None if r["s"].get(key) is None else r["s"][key] * scale
-    speed = lambda r: None if (x := learning_speed(r)) is None else x["steps"] / 1e6
     claims = [(f"{full} succeeds more often than {v} (Table 5)", pair(full, v, success))
               for v in sorted(COMPARISON, key=lambda v: VARIANTS[v].flags["algo"] != "ppo") if v != full]
     claims += [(f"the ablation: {full} succeeds more often than each variant with fewer improvements (Figs. 12–13)",
                 [(f"against {v}", 3, full, v, success) for v in ABLATION if v != full]),
                (f"the ablation: each improvement alone makes {base} succeed more often (Figs. 12–13)",
-                [(f"{v} alone", 3, v, base, success) for v in singles if v != base]),
+                [(f"{v} alone", 3, v, base, success) for v in single_improvements(base) if v != base]),
                (f"{full} needs less energy than {base} (Table 4, successful episodes)",
                 pair(full, base, ("energy kJ", per_seed("success_mean_energy_J", 1e-3), -1, False))),
                (f"{full} flies less than {base} (Table 4, successful episodes)",
@@ -630,7 +638,7 @@ def ledger_claims(full="IPPO", base="PPO"):
                (f"{full}'s actions are smoother than {base}'s (§4.2, §6)",
                 pair(full, base, ("mean ‖a_t − a_t−1‖²", per_seed("mean_smoothness"), -1, False))),
                (f"{full} converges faster than {base} (Figs. 12–13)", pair(full, base, (
-                   f"M env steps to the first evaluation ≥ {100 * LEARNT:g} %", speed, -1, False))),
+                   f"M env steps to the first evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False))),
                (f"{full} generalises better than {base} (the paper tests no unseen map)",
                 pair(full, base, ("success % on unseen maps", unseen_success, +1, True)))]
     ddpg = [v for v in COMPARISON if VARIANTS[v].flags["algo"] == "ddpg"]
@@ -1097,6 +1105,16 @@ def heldout_value(r, key, scale=1.0):
     return None if v is None else v * scale
 
 
+def heldout_success(r):
+    """A run's success % on the held-out maps."""
+    return heldout_value(r, "success_rate", 100)
+
+
+def runs_of(recs, variant, env_id, maps):
+    """The runs of one cell of the general grid."""
+    return [r for r in recs if (r["variant"], r["env"], r["maps"]) == (variant, env_id, maps)]
+
+
 def heldout_ratio(r):
     """A run's energy over each held-out episode's optimum, the mean over its successes (None without one)."""
     x = [e["energy_J"] / j for e, j in zip(r["heldout"]["episodes"], r["optima"]) if e["success"]] if r["heldout"] else []
@@ -1105,36 +1123,34 @@ def heldout_ratio(r):
 
 def general_claims():
     """The general ledger's rows, as ledger_claims: on fresh maps of Env 3's class, tested on its test maps."""
-    success = ("success % on test maps", lambda r: heldout_value(r, "success_rate", 100), +1, True)
-    speed = lambda r: None if (x := learning_speed(r)) is None else x["steps"] / 1e6
-    singles = [v for v in ABLATION if sum(bool(VARIANTS[v].flags[k]) for k in ("gru", "ou", "attn")) == 1]
+    success = ("success % on test maps", heldout_success, +1, True)
     row = lambda a, b, metric: [("fresh maps", 3, a, b, metric)]
     return [("IPPO succeeds on unseen maps more often than PPO", row("IPPO", "PPO", success)),
             ("the ablation: IPPO succeeds more often than each variant with fewer improvements",
              [(f"against {v}", 3, "IPPO", v, success) for v in ABLATION if v not in ("IPPO", "PPO")]),
             ("the ablation: each improvement alone makes PPO succeed more often",
-             [(f"{v} alone", 3, v, "PPO", success) for v in singles]),
+             [(f"{v} alone", 3, v, "PPO", success) for v in single_improvements("PPO")]),
             ("IPPO's paths need less energy against each map's optimum than PPO's",
              row("IPPO", "PPO", ("energy / optimum (successes)", heldout_ratio, -1, False))),
             ("IPPO's actions are smoother than PPO's",
              row("IPPO", "PPO", ("mean ‖a_t − a_t−1‖²", lambda r: heldout_value(r, "mean_smoothness"), -1, False))),
             ("IPPO learns to plan faster than PPO", row("IPPO", "PPO", (
-                f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} %", speed, -1, False)))]
+                f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False)))]
 
 
 def general_tables(recs, out):
     """The general study's tables: {name: Markdown}."""
-    md, cell = {}, lambda v, e, m: [r for r in recs if (r["variant"], r["env"], r["maps"]) == (v, e, m)]
+    md = {}
     held = lambda runs, f, scale=1.0: stat([f(r) for r in runs], scale)
-    rows = [(v, m, len(runs), held(runs, lambda r: heldout_value(r, "success_rate", 100)), held(runs, heldout_ratio),
+    rows = [(v, m, len(runs), held(runs, heldout_success), held(runs, heldout_ratio),
              held(runs, lambda r: heldout_value(r, "success_mean_flight_length")),
              held(runs, lambda r: r["s"]["success_rate"], 100)) for v in GENERALISTS for m in GENERAL_MAPS
-            if (runs := cell(v, 3, m))]
+            if (runs := runs_of(recs, v, 3, m))]
     md["general_memorisation"] = write_table(out, "general_memorisation", [
         "variant", "training maps", "seeds", "success % on test maps", "energy / optimum (successes)",
         "flight m (successes)", "success % on the paper map"], rows, 2)
-    fresh = {(3, v): cell(v, 3, "fresh") for v in ABLATION if cell(v, 3, "fresh")}
-    rows = [(v, len(runs), held(runs, lambda r: heldout_value(r, "success_rate", 100)), held(runs, heldout_ratio),
+    fresh = {(3, v): runs_of(recs, v, 3, "fresh") for v in ABLATION if runs_of(recs, v, 3, "fresh")}
+    rows = [(v, len(runs), held(runs, heldout_success), held(runs, heldout_ratio),
              held(runs, lambda r: heldout_value(r, "mean_smoothness")), held(runs, lambda r: r["meta"]["wall_time_s"] / 60))
             for (_, v), runs in fresh.items()]
     md["general_ablation"] = write_table(out, "general_ablation", [
@@ -1155,9 +1171,9 @@ def general_tables(recs, out):
     goal = lambda r: (heldout_value(r, "success_rate") or 0) >= GOAL_SUCCESS and (heldout_ratio(r) or np.inf) <= GOAL_RATIO
     rows = []
     for e, v in itertools.product((1, 2, 3), GENERALISTS):
-        runs = cell(v, e, "fresh")
+        runs = runs_of(recs, v, e, "fresh")
         ls = [x for x in map(learning_speed, runs) if x]
-        rows.append((e, v, len(runs), held(runs, lambda r: heldout_value(r, "success_rate", 100)),
+        rows.append((e, v, len(runs), held(runs, heldout_success),
                      held(runs, heldout_ratio), f"{sum(map(goal, runs))} of {len(runs)}",
                      stat([x["steps"] for x in ls], 1e-6), stat([x["seconds"] / 60 for x in ls]),
                      f"{sum(not x['reached'] for x in ls)} of {len(ls)}"))
@@ -1173,9 +1189,8 @@ def general_figures(recs, out):
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for v in GENERALISTS:
-        for ax, f in zip(axes, (lambda r: heldout_value(r, "success_rate", 100), heldout_ratio)):
-            pts = [(i, stat([f(r) for r in recs if (r["variant"], r["env"], r["maps"]) == (v, 3, m)]))
-                   for i, m in enumerate(GENERAL_MAPS)]
+        for ax, f in zip(axes, (heldout_success, heldout_ratio)):
+            pts = [(i, stat([f(r) for r in runs_of(recs, v, 3, m)])) for i, m in enumerate(GENERAL_MAPS)]
             pts = [(i, x) for i, x in pts if x]
             if pts:
                 ax.errorbar([i for i, _ in pts], [x[0] for _, x in pts], capsize=3, marker="o", label=v,
@@ -1189,8 +1204,8 @@ def general_figures(recs, out):
     save_figure(fig, out, "fig_memorisation")
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for v in ABLATION:
-        band(ax, [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in recs
-                  if (r["variant"], r["env"], r["maps"]) == (v, 3, "fresh") and r["evals"]], v)
+        band(ax, [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in runs_of(recs, v, 3, "fresh")
+                  if r["evals"]], v)
     ax.set(xlabel="env steps (millions)", ylabel="success % on test maps", ylim=(-3, 103),
            title="fresh maps of Env 3's class (band: worst to best seed)")
     if ax.get_legend_handles_labels()[0]:
