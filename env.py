@@ -77,6 +77,12 @@ TASKS = {"paper": {}, "learnable": dict(
     explore_starts=0.75, explore_air=0.5,    # exploring starts in front of the walls
     start_jitter=1.5, goal_jitter=1.5)}      # start and goal drawn within 1.5 m
 
+
+def is_int(v):
+    """An integer, Python's or numpy's (a bool is not one: True is not a count or a seed)."""
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
 # What an option must be, checked when an env is made: name -> (test, the rule in words).
 RULES = {"num_envs": (lambda v: v >= 1, "at least 1"), "max_steps": (lambda v: v >= 1, "at least 1"),
          "traversal": (lambda v: v in ("literal", "potential"), "'literal' or 'potential'"),
@@ -356,7 +362,7 @@ def make_map(env_id, seed=None, wall_heights=None):
         raise ValueError(f"make_map: env {env_id} has {len(spec['wall_heights'])} cross-map walls")
     if not all(0 < h < MAP_SIZE[2] for h in heights):
         raise ValueError(f"make_map: each cross-map wall height must lie in (0, {MAP_SIZE[2]:g}) m, got {list(heights)}")
-    if seed is not None and not (isinstance(seed, (int, np.integer)) and seed >= 0):
+    if seed is not None and not (is_int(seed) and seed >= 0):
         raise ValueError(f"make_map: the map seed must be an integer >= 0, got {seed!r}")
     rng = np.random.default_rng(spec["seed"] if seed is None else seed + 7919 * env_id)
     X, Y = MAP_SIZE[:2]
@@ -381,8 +387,8 @@ def make_map(env_id, seed=None, wall_heights=None):
     return Map(boxes, cylinders, walls, name=f"env{env_id}" + ("" if seed is None else f"-seed{seed}"))
 
 
-# Map seeds by use, disjoint (beyond the paper): maps to train on, validation maps to choose
-# settings on, test maps to report on. (The unseen maps of a fixed-map run are seeds 1, 2, ...)
+# Map seeds by use (beyond the paper), each the range lo <= seed < hi, disjoint: maps to train on, validation
+# maps to choose settings on, test maps to report on. (The unseen maps of a fixed-map run are seeds 1, 2, ...)
 MAP_SEEDS = dict(train=(1_000_000, 2_000_000), validation=(10_000, 20_000), test=(20_000, 30_000))
 
 
@@ -390,15 +396,20 @@ def map_pool(env_id, maps=None, num_envs=1):
     """The maps of an env's episodes (AmphibiousEnv's maps); fresh: the paper map in each env until the first reset."""
     if maps is None or isinstance(maps, (list, tuple)) and maps and all(isinstance(m, Map) for m in maps):
         return list(maps or [env_id if isinstance(env_id, Map) else make_map(env_id)])
-    if isinstance(env_id, Map) or not (maps == "fresh" or isinstance(maps, (int, np.integer)) and maps >= 1):
+    if isinstance(env_id, Map) or not (isinstance(maps, str) and maps == "fresh" or is_int(maps) and maps >= 1):
         raise ValueError(f"AmphibiousEnv: maps must be None, a list of Maps, or a count K >= 1 or 'fresh' with env_id "
                          f"1, 2 or 3; got {maps!r}")
     return [make_map(env_id)] * num_envs if maps == "fresh" else maps_of(env_id, "train", maps)
 
 
 def maps_of(env_id, use, k):
-    """The first k maps of env_id's class among the seeds for this use (MAP_SEEDS: train, validation or test)."""
-    return [make_map(env_id, seed=MAP_SEEDS[use][0] + i) for i in range(k)]
+    """The first k maps of env_id's class among the seeds for this use (MAP_SEEDS), never beyond its range."""
+    if not (isinstance(use, str) and use in MAP_SEEDS):
+        raise ValueError(f"maps_of: use must be one of {', '.join(map(repr, MAP_SEEDS))}, got {use!r}")
+    lo, hi = MAP_SEEDS[use]
+    if not (is_int(k) and 0 <= k <= hi - lo):
+        raise ValueError(f"maps_of: k must be an integer in [0, {hi - lo}] (the {use} seeds {lo}-{hi - 1}), got {k!r}")
+    return [make_map(env_id, seed=lo + i) for i in range(k)]
 
 
 # == §4.1: the Markov decision process ==================================================
@@ -472,19 +483,20 @@ class AmphibiousEnv:
     obs_dim, act_dim = OBS_DIM, ACT_DIM
 
     def __init__(self, env_id=3, num_envs=16, seed=0, task="paper", maps=None, **overrides):
-        if task not in TASKS:
+        if not (isinstance(task, str) and task in TASKS):
             raise ValueError(f"AmphibiousEnv: unknown task {task!r} (choose {' or '.join(map(repr, TASKS))})")
         options = dict(TASKS[task], **overrides)
-        unknown = set(options) - {f.name for f in fields(EnvConfig)}
-        if unknown:
+        if unknown := set(options) - {f.name for f in fields(EnvConfig)}:
             raise ValueError(f"AmphibiousEnv: unknown option(s) {sorted(unknown)}")
         c = self.cfg = EnvConfig(**options)
         for name, (test, rule) in RULES.items():
             value = num_envs if name == "num_envs" else getattr(c, name)
+            if name in ("num_envs", "max_steps") and not is_int(value):   # counts: not 2.5, '4' or True
+                raise ValueError(f"AmphibiousEnv: {name} must be an integer (an int, not a bool), got {value!r}")
             if not test(value):
                 raise ValueError(f"AmphibiousEnv: {name} must be {rule}, got {value!r}")
-        self.task, self.num_envs, self.fresh = task, int(num_envs), maps == "fresh"
-        self.env_id, self.pool = env_id, map_pool(env_id, maps, self.num_envs)   # fresh: each env's own map
+        self.task, self.num_envs, self.env_id = task, int(num_envs), env_id
+        self.pool, self.fresh = map_pool(env_id, maps, self.num_envs), maps == "fresh"   # fresh: each env's own map
         self.map = self.pool[0] if maps is None else None                # the one map, if there is one
         self.stack = MapStack(self.pool)
         self.max_steps, self.obs_dim = c.max_steps, OBS_DIM + (2 if c.goal_local else 0)
@@ -566,6 +578,8 @@ class AmphibiousEnv:
 
     def reset(self, seed=None):
         """Start every env's episode; a seed re-seeds the env's generator, else it carries on."""
+        if seed is not None and not (is_int(seed) and seed >= 0):
+            raise ValueError(f"AmphibiousEnv: seed must be None or an integer >= 0, got {seed!r}")
         if seed is not None or not hasattr(self, "rng"):
             self.rng = np.random.default_rng(seed)
         n = self.num_envs

@@ -31,11 +31,15 @@ import json
 import math
 import os
 import platform
+import re
+import shutil
+import signal
 import socket
 import subprocess
 import sys
 import tempfile
 import time
+import zipfile
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
@@ -248,17 +252,27 @@ def check_config(cfg):
         heights = wall_heights(cfg)
     except ValueError:
         fail(f"--wall-heights must be heights in m separated by commas, e.g. 1.5,2, got {cfg.wall_heights!r}")
-    from env import MAP_SIZE, PAPER_MAPS
+    from env import MAP_SEEDS, MAP_SIZE, PAPER_MAPS
+    lo, hi = MAP_SEEDS[cfg.heldout]
+    if cfg.heldout_maps > hi - lo:
+        fail(f"--heldout-maps must be at most {hi - lo} (the {cfg.heldout} maps' seeds {lo}-{hi - 1}), got {cfg.heldout_maps}")
+    if cfg.unseen_maps >= min(lo for lo, _ in MAP_SEEDS.values()):   # unseen maps are seeds 1..K
+        fail(f"--unseen-maps must be below {min(lo for lo, _ in MAP_SEEDS.values())} (the held-out maps' seeds), got {cfg.unseen_maps}")
     n_walls, ceiling = len(PAPER_MAPS[cfg.env]["wall_heights"]), MAP_SIZE[2]
     if heights is not None and (len(heights) != n_walls or not all(0 < h < ceiling for h in heights)):
         fail(f"--wall-heights must give env {cfg.env}'s {n_walls} cross-map wall(s) a height in (0, {ceiling:g}) m each, "
              f"got {cfg.wall_heights!r}")
-    if cfg.maps not in ("", "fresh") and not (cfg.maps.isdigit() and int(cfg.maps) >= 1):
+    if cfg.maps not in ("", "fresh") and not (re.fullmatch("[0-9]+", cfg.maps) and int(cfg.maps) >= 1):
         fail(f"--maps must be a number of training maps >= 1 or 'fresh', got {cfg.maps!r}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
         fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
     if cfg.gru and cfg.rollout % cfg.chunk:
         fail(f"--rollout ({cfg.rollout}) must be a multiple of --chunk ({cfg.chunk}) with --gru")
+    if cfg.heldout != "validation" and not cfg.heldout_maps:
+        fail(f"--heldout {cfg.heldout} needs --heldout-maps M (the number of held-out maps to evaluate on)")
+    if cfg.algo == "ppo" and cfg.minibatch > cfg.num_envs * cfg.rollout:
+        fail(f"--minibatch ({cfg.minibatch}) must be at most one rollout, --num-envs x --rollout = "
+             f"{cfg.num_envs * cfg.rollout} transitions")
     if cfg.attn_dim % cfg.attn_heads:
         fail(f"--attn-dim ({cfg.attn_dim}) must be a multiple of --attn-heads ({cfg.attn_heads})")
     if cfg.device == "cuda" and not torch.cuda.is_available():
@@ -268,6 +282,15 @@ def check_config(cfg):
         assert isinstance(kw, dict)
     except (ValueError, AssertionError):
         fail(f"--env-kwargs must be a JSON object, got {cfg.env_kwargs!r}")
+    from env import EnvConfig
+    known = {f.name: type(f.default) for f in fields(EnvConfig)}
+    for k, v in kw.items():
+        if k in ("gamma", "max_steps"):
+            fail(f"--env-kwargs: {k} is the trainer's to set: use {flag(k)}")
+        if k not in known:
+            fail(f"--env-kwargs: {k!r} is not an env setting (env.py's EnvConfig has {', '.join(known)})")
+        if not (type(v) is known[k] or known[k] is float and type(v) is int):
+            fail(f"--env-kwargs: {k} must be a {known[k].__name__}, got {v!r}")
 
 
 # == §3, §4.2 and §4.4: the networks =====================================================
@@ -970,14 +993,33 @@ def build_actor(model, obs_dim, act_dim, cfg):
     return actor.eval()
 
 
+# A record's last bits depend on torch's CPU kernels and on numpy's SIMD loops. A family names
+# torch's; numpy's level is the one each implies. Lower ones are set by kernel_env's variables.
+NUMPY_LEVELS = dict(AVX512="X86_V4", AVX2="X86_V3", DEFAULT="X86_V2")
+
+
+def kernel_family():
+    """This process's CPU kernel family: AVX512, AVX2 or DEFAULT, or e.g. "AVX2, numpy X86_V4"
+    where numpy's SIMD level is not the one torch's family implies (records differ there too)."""
+    from numpy._core._multiarray_umath import __cpu_features__ as has
+    torch_family = torch.backends.cpu.get_cpu_capability()
+    level = next((k for k in ("X86_V4", "X86_V3") if has.get(k)), "X86_V2" if has.get("X86_V2") else platform.machine())
+    return torch_family if NUMPY_LEVELS.get(torch_family) == level else f"{torch_family}, numpy {level}"
+
+
+def kernel_env(family):
+    """The environment variables that make a new process use the kernels of family (a lower one than the CPU's)."""
+    off = list(NUMPY_LEVELS.values())[:list(NUMPY_LEVELS).index(family)]   # AVX512's levels above X86_V4 too:
+    return dict(ATEN_CPU_CAPABILITY=family.lower(), NPY_DISABLE_CPU_FEATURES=" ".join(["AVX512_SPR", "AVX512_ICL"] * bool(off) + off[::-1]))
+
+
 def versions():
-    """The library versions, and the CPU's vector extension that torch's kernels use (the
-    same seed gives the same numbers only on a machine with the same one)."""
+    """The library versions, and the CPU kernel family (the same seed gives the same numbers
+    only with the same versions and kernels)."""
     import matplotlib
     import tqdm as tqdm_module
     return dict(python=platform.python_version(), numpy=np.__version__, torch=torch.__version__,
-                matplotlib=matplotlib.__version__, tqdm=tqdm_module.__version__,
-                cpu_capability=torch.backends.cpu.get_cpu_capability())
+                matplotlib=matplotlib.__version__, tqdm=tqdm_module.__version__, cpu_capability=kernel_family())
 
 
 def git_commit():
@@ -1027,8 +1069,8 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     cfg = replace(cfg, variant=variant_name(cfg))
     check_config(cfg)
     final = Path(out) if out else None
-    if final is not None and final.exists() and (not final.is_dir() or any(final.iterdir())):
-        fail(f"{final} already exists; choose another --out or remove it")
+    if final is not None:
+        check_new_folder(final, "--out")
     unseen_seeds = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
     provenance = dict(git_commit=git_commit(), source_sha256=source_hashes())   # of the code that runs
@@ -1039,47 +1081,50 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     heldout_env = make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, heldout=True) if cfg.heldout_maps and evaluation else None
     if final is not None:   # only now, so that a failed start leaves nothing behind
         final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-", dir=final.parent))
-    evaluator = lambda actor: evaluate(actor, heldout_env or eval_env, cfg.eval_seed, device)
-    log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None)
-    if announce:
-        print(f"ippo.py train: {budget_text(cfg)}", file=sys.stderr, flush=True)
-    t0 = time.time()
+        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-{os.getpid()}-", dir=final.parent))
     try:
-        nets = (train_ddpg if cfg.algo == "ddpg" else train_ppo)(cfg, envs, log, rng, device, env_seed)
-    finally:
-        log.close()
-    wall = time.time() - t0
-    model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
-    actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
-    ev = evaluate(actor, eval_env, cfg.eval_seed, device, cfg.planner_resolution) if evaluation else None
-    unseen = [dict(map_seed=k, summary=evaluate(actor, make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
-                                                cfg.eval_seed, device)["summary"]) for k in unseen_seeds]
-    heldout = heldout_env and dict(evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
-                                   maps=[m.name for m in heldout_env.pool])
-    meta = dict(versions(), **provenance,
-                hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
-                started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
-                env_steps=log.env_steps, episodes=len(log.rows), steps_per_second=log.env_steps / max(wall, 1e-9),
-                budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
-                stop_reason=log.stop_reason, threads=cfg.threads, device=cfg.device, last_update=log.update_stats)
-    if final is not None:
-        torch.save(model, tmp / "model.pt")
-        write_json(tmp / "config.json", asdict(cfg))
-        write_json(tmp / "eval.json", ev)
-        for name, extra in (("unseen.json", unseen), ("heldout.json", heldout)):
-            if extra:
-                write_json(tmp / name, extra)
-        if log.evals:
-            with open(tmp / "evals.csv", "w", newline="") as f:
-                csv.writer(f).writerows([EVALS] + log.evals + [[log.env_steps, len(log.rows)]
-                                                                + [(heldout or ev)["summary"][k] for k in EVALS[2:]]])
-        write_json(tmp / "meta.json", meta)   # written last of all: a finished record has it
-        if final.exists():
-            final.rmdir()
-        os.chmod(tmp, 0o755)
-        os.rename(tmp, final)
-    return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
+        evaluator = lambda actor: evaluate(actor, heldout_env or eval_env, cfg.eval_seed, device)
+        log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None)
+        if announce:
+            print(f"ippo.py train: {budget_text(cfg)}", file=sys.stderr, flush=True)
+        t0 = time.time()
+        try:
+            nets = (train_ddpg if cfg.algo == "ddpg" else train_ppo)(cfg, envs, log, rng, device, env_seed)
+        finally:
+            log.close()
+        wall = time.time() - t0
+        model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
+        actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
+        ev = evaluate(actor, eval_env, cfg.eval_seed, device, cfg.planner_resolution) if evaluation else None
+        unseen = [dict(map_seed=k, summary=evaluate(actor, make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
+                                                    cfg.eval_seed, device)["summary"]) for k in unseen_seeds]
+        heldout = heldout_env and dict(evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
+                                       maps=[m.name for m in heldout_env.pool])
+        meta = dict(versions(), **provenance,
+                    hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
+                    started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
+                    env_steps=log.env_steps, episodes=len(log.rows), steps_per_second=log.env_steps / max(wall, 1e-9),
+                    budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
+                    stop_reason=log.stop_reason, threads=cfg.threads, device=cfg.device, last_update=log.update_stats)
+        if final is not None:
+            torch.save(model, tmp / "model.pt")
+            write_json(tmp / "config.json", asdict(cfg))
+            write_json(tmp / "eval.json", ev)
+            for name, extra in (("unseen.json", unseen), ("heldout.json", heldout)):
+                if extra:
+                    write_json(tmp / name, extra)
+            if log.evals:
+                with open(tmp / "evals.csv", "w", newline="") as f:
+                    csv.writer(f).writerows([EVALS] + log.evals + [[log.env_steps, len(log.rows)]
+                                                                    + [(heldout or ev)["summary"][k] for k in EVALS[2:]]])
+            write_json(tmp / "meta.json", meta)   # written last of all: a finished record has it
+            os.chmod(tmp, 0o755)
+            os.rename(tmp, final)
+        return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
+    except BaseException:   # an error, Ctrl-C or SIGTERM: no partial folder is left behind
+        if final is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 # Flags that older records name and this kit no longer has, with the value it trains with now
@@ -1115,16 +1160,24 @@ def load_run(run):
         if not (run / name).is_file():
             fail(f"{run} is not a finished run ({name} missing)")
     try:
+        if not zipfile.is_zipfile(run / "model.pt"):   # torch's own message would suggest weights_only=False
+            raise ValueError(f"model.pt is {'empty' if not (run / 'model.pt').stat().st_size else 'not a torch checkpoint'}")
         model = torch.load(run / "model.pt", map_location="cpu", weights_only=True)
         assert {"actor", "obs_dim", "act_dim", "config"} <= set(model), "model.pt lacks its networks or config"
         cfg, former = recorded_config(model["config"]), former_settings(model["config"])   # model.pt is self-contained
         stored = json.loads((run / "eval.json").read_text()) if (run / "eval.json").is_file() else None
     except Exception as e:  # any unreadable file: report it in one line
-        fail(f"{run} is corrupt ({type(e).__name__}: {str(e)[:80]})")
+        fail(f"{run} is corrupt ({type(e).__name__}: {first_line(e) or 'the file ends early'})")
     if former:
         fail(f"{run} was trained with " + ", ".join(f"{k} {v!r}" for k, v, _ in former) + ", settings this kit no "
              f"longer has: evaluate it with the code of commit {FORMER_COMMIT}")
     return cfg, model, stored
+
+
+def first_line(e, width=100):
+    """An exception's message on one line, cut at a word to at most width characters."""
+    line = (str(e).strip().splitlines() or [""])[0]
+    return line if len(line) <= width else line[:width].rsplit(" ", 1)[0] + " ..."
 
 
 def run_kernels(run):
@@ -1135,24 +1188,42 @@ def run_kernels(run):
         return None
 
 
-def compare_evaluations(new, stored, recorded_kernels, rtol=1e-5):
-    """How a re-evaluation compares with the stored eval.json: identical; or, on a machine
-    with other CPU kernels (whose floating-point sums differ in the last bits), equal within
-    rtol of every summary value; or different (the code or a library changed since)."""
-    here = torch.backends.cpu.get_cpu_capability()   # the stored record's fields only (it may predate some):
+def reference_evaluation(run, stored):
+    """What a re-evaluation here compares with: (evaluation, its kernels, its file name): the
+    stored eval.json, or where this machine's kernels are not the record's, the eval.FAMILY.json
+    of this machine's family where one is committed (made at the run's commit, without paths)."""
+    golden, kernels = Path(run) / f"eval.{kernel_family()}.json", run_kernels(run)
+    if stored is None or kernels == kernel_family() or not golden.is_file():
+        return stored, kernels, "eval.json"
+    try:
+        return json.loads(golden.read_text()), kernel_family(), golden.name
+    except ValueError as e:
+        fail(f"{golden} is corrupt ({e})")
+
+
+def compare_evaluations(new, stored, recorded_kernels, rtol=1e-5, name="eval.json"):
+    """How a re-evaluation compares with a stored one (eval.json, or the eval.FAMILY.json made
+    at the run's commit with this machine's kernels): identical; on other CPU kernels (whose
+    sums differ in the last bits, and a chaotic policy's episodes with them), within rtol of
+    every summary value, or else not comparable, with both success rates; different where the
+    kernels are the same (the code or a library changed since)."""
+    here = kernel_family()   # the stored record's fields only (it may predate some, and keep no paths):
     new = dict(new, summary={k: v for k, v in new["summary"].items() if k in stored["summary"]},
                episodes=[{k: v for k, v in e.items() if k in s} for e, s in zip(new["episodes"], stored["episodes"])])
     if new == stored:
-        return "identical to the stored eval.json"
+        return f"identical to the stored {name}"
     gap = max((abs(new["summary"][k] - v) / max(1.0, abs(v)) for k, v in stored["summary"].items()
                if isinstance(v, (int, float)) and isinstance(new["summary"].get(k), (int, float))), default=0.0)
     same_outcomes = [e["success"] for e in new["episodes"]] == [e["success"] for e in stored["episodes"]]
     kernels = f"recorded with {recorded_kernels or 'unrecorded'} kernels, this machine has {here}"
-    if recorded_kernels != here and same_outcomes and gap <= rtol:
-        return f"matches the stored eval.json within floating-point tolerance (largest relative summary difference {gap:.2g}; {kernels})"
-    return (f"DIFFERS from the stored eval.json (largest relative summary difference {gap:.3g}; {kernels}"
-            + (": the code or a library changed since the run, meta.json has its commit and versions)"
-               if recorded_kernels == here else ")"))
+    if recorded_kernels == here:
+        return (f"DIFFERS from the stored {name} (largest relative summary difference {gap:.3g}; {kernels}: the "
+                "code or a library changed since the run, meta.json has its commit and versions)")
+    if same_outcomes and gap <= rtol:
+        return f"matches the stored {name} within floating-point tolerance (largest relative summary difference {gap:.2g}; {kernels})"
+    wins = lambda ev: f"{sum(e['success'] for e in ev['episodes'])}/{len(ev['episodes'])}"
+    return (f"not comparable bit for bit with the stored {name} ({kernels}, and no eval.{here}.json is committed "
+            f"beside it): success {wins(new)} here, {wins(stored)} stored")
 
 
 FIGURE_TYPES = ("png", "pdf", "svg")
@@ -1171,6 +1242,37 @@ def check_output_file(path, what, suffixes=None):
              + ", ".join("." + x for x in suffixes))
 
 
+def check_writable(path, what):
+    """Fail at once, before any work, unless files can be made where path is to be (the nearest
+    folder above it that exists: a file in the way, a read-only or unmakeable place fail)."""
+    there = next(p for p in [*Path(path).absolute().parents] if p.exists())
+    if not there.is_dir():
+        fail(f"{what}: {there} is a file, so {path} cannot be made")
+    try:
+        Path(tempfile.mkdtemp(prefix=".write-check-", dir=there)).rmdir()
+    except OSError as e:
+        fail(f"{what}: cannot write into {there} ({e.strerror or type(e).__name__})")
+
+
+def check_new_folder(out, what):
+    """A run's folder: it must not exist yet, and its place must be writable. Hidden partial
+    folders of earlier runs into it whose process has ended (killed before they could clean up)
+    are removed."""
+    if out.exists():
+        fail(f"{what}: {out} already exists; choose another {what} or remove it")
+    check_writable(out, what)
+    for old in out.parent.glob(f".{out.name}.partial-*"):
+        pid = re.match(r"\.partial-(\d+)-", old.name[len(out.name) + 1:])
+        try:
+            os.kill(int(pid[1]), 0) if pid else None   # raises where no such process runs
+        except ProcessLookupError:
+            pid = None
+        except OSError:   # someone else's process
+            pass
+        if pid is None:
+            shutil.rmtree(old, ignore_errors=True)
+
+
 def check_map_seed(map_seed, what):
     if map_seed is not None and map_seed < 0:
         fail(f"{what} --map-seed must be >= 0 (an unseen map), got {map_seed}")
@@ -1182,6 +1284,7 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
     check_map_seed(map_seed, "eval")
     if save:
         check_output_file(save, "eval --save")
+        check_writable(save, "eval --save")
     cfg, model, stored = load_run(run)
     if episodes is not None:
         cfg = replace(cfg, eval_episodes=episodes)
@@ -1200,8 +1303,9 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
         ev["map_seed"] = map_seed
     if save:
         write_json(save, ev)
+    stored, kernels, name = reference_evaluation(run, stored)
     if stored is not None and map_seed is None and episodes in (None, len(stored["episodes"])):
-        print(f"{run}: {compare_evaluations(json.loads(json.dumps(ev)), stored, run_kernels(run))}")
+        print(f"{run}: {compare_evaluations(json.loads(json.dumps(ev)), stored, kernels, name=name)}")
     print(summary_line(asdict(cfg), ev, map_seed))
     return ev
 
@@ -1209,6 +1313,10 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
 # -- the command line: every Config field is a flag of `train`, with its help line -------
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage block)."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)(e[-+]?\d+)?$", re.I)   # --lr -1e-3 is a value
 
     def error(self, message):
         raise SystemExit(f"{self.prog}: error: {message} (see --help)")
@@ -1242,6 +1350,9 @@ def add_config_flags(p):
 
 def config_from_args(args):
     given = {f.name: getattr(args, f.name) for f in fields(Config) if getattr(args, f.name) is not None}
+    for k in ("maps", "wall_heights", "env_kwargs"):   # '' is their default: the flag left out
+        if given.get(k) == "":
+            fail(f"{flag(k)} needs a value (leave the flag out for the default)")
     if given.get("variant"):
         for k, v in VARIANTS[given["variant"]].flags.items():
             if k in given and given[k] != v and not (k == "ou" and given.get("algo") == "ddpg"):
@@ -1281,6 +1392,16 @@ def build_parser():
     return p
 
 
+def command_line(main):
+    """Run a script's main; Ctrl-C or SIGTERM ends it with one line (train removes what it was writing)."""
+    signal.signal(signal.SIGTERM, signal.default_int_handler)   # SIGTERM too raises KeyboardInterrupt
+    try:
+        main()
+    except KeyboardInterrupt:
+        print(f"\n{PROG}: interrupted; nothing half-written is left behind", file=sys.stderr)
+        raise SystemExit(130)
+
+
 def main(argv=None):
     global PROG
     PROG = "ippo.py"
@@ -1297,4 +1418,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    command_line(main)

@@ -61,9 +61,10 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
     built once per map and kept on it (a map is not changed after it is made).
     Returns dict(path (k, 3) or None, energy_J, length, flight_length, ground_length)."""
     cfg = cfg or EnvConfig()
-    res = float(resolution)
-    if not res > 0:
-        raise ValueError(f"plan_energy_optimal: resolution must be > 0, got {resolution}")
+    number = isinstance(resolution, (int, float, np.integer, np.floating)) and not isinstance(resolution, bool)
+    res = float(resolution) if number else math.nan
+    if not (math.isfinite(res) and res > 0):
+        raise ValueError(f"plan_energy_optimal: resolution must be a finite number > 0 (metres), got {resolution!r}")
     key = (res, bool(ground_only), cfg.flight_z, cfg.c_ground, cfg.c_air)
     if key not in m._lattices:
         m._lattices[key] = _lattice(m, res, ground_only, cfg)
@@ -111,6 +112,10 @@ def main(argv=None):
     p.add_argument("--map-seed", type=int, default=None, help="an unseen map of each class instead of its paper map")
     p.add_argument("--resolution", type=float, default=0.5, help="lattice spacing, m [default 0.5]")
     args = p.parse_args(argv)
+    if not (math.isfinite(args.resolution) and args.resolution > 0):   # one line, as argparse reports bad input
+        raise SystemExit(f"planner.py: error: --resolution must be a finite number > 0 (metres), got {args.resolution:g}")
+    if args.map_seed is not None and args.map_seed < 0:
+        raise SystemExit(f"planner.py: error: --map-seed must be an integer >= 0, got {args.map_seed}")
     for env_id in args.env:
         m, t0 = make_map(env_id, seed=args.map_seed), time.perf_counter()
         plan = plan_energy_optimal(m, args.resolution)

@@ -481,6 +481,95 @@ LEARNABLE = dict(traversal="potential", sigma_over=2.0, alt_near_wall=0.0, goal_
                  explore_air=0.5, start_jitter=1.5, goal_jitter=1.5)
 
 
+def test_counts_must_be_true_integers():
+    """num_envs (and max_steps) are counts: 2.5 is not silently 2, '4' and True are refused; numpy's integers are fine."""
+    for bad, shown in ((2.5, "2.5"), ("4", "'4'"), (True, "True")):
+        with pytest.raises(ValueError, match=r"AmphibiousEnv: num_envs must be an integer \(an int, not a bool\), "
+                                             f"got {shown}$"):
+            AmphibiousEnv(Map(), num_envs=bad)
+    with pytest.raises(ValueError, match=r"AmphibiousEnv: max_steps must be an integer \(an int, not a bool\), got 2.5$"):
+        AmphibiousEnv(Map(), num_envs=1, max_steps=2.5)
+    with pytest.raises(ValueError, match="num_envs must be at least 1, got 0"):
+        AmphibiousEnv(Map(), num_envs=0)
+    e = AmphibiousEnv(Map(), num_envs=np.int64(3), max_steps=np.int32(5))
+    assert e.num_envs == 3 and type(e.num_envs) is int and e.pos.shape == (3, 3)
+
+
+def test_maps_must_be_none_a_count_fresh_or_a_list_of_maps():
+    rule = r"AmphibiousEnv: maps must be None, a list of Maps, or a count K >= 1 or 'fresh' with env_id 1, 2 or 3; got "
+    for bad, shown in ((True, "True"), (False, "False"), (0, "0"), (-2, "-2"), (2.5, "2.5"), ("4", "'4'"),
+                       ("Fresh", "'Fresh'"), ([], r"\[\]"), ([1, 2], r"\[1, 2\]")):
+        with pytest.raises(ValueError, match=rule + shown + "$"):
+            AmphibiousEnv(1, num_envs=2, maps=bad)
+    e = AmphibiousEnv(1, num_envs=2, maps=np.int64(2))              # numpy's integers are counts
+    assert [m.name for m in e.pool] == [f"env1-seed{env.MAP_SEEDS['train'][0] + k}" for k in range(2)]
+
+
+def test_a_seed_must_be_none_or_an_integer_at_least_0():
+    e = AmphibiousEnv(Map(), num_envs=2, seed=np.int64(4))
+    for bad, shown in ((-1, "-1"), (1.5, "1.5"), ("3", "'3'"), (True, "True")):
+        with pytest.raises(ValueError, match=f"AmphibiousEnv: seed must be None or an integer >= 0, got {shown}$"):
+            e.reset(seed=bad)
+        with pytest.raises(ValueError, match=f"AmphibiousEnv: seed must be None or an integer >= 0, got {shown}$"):
+            AmphibiousEnv(Map(), num_envs=2, seed=bad)
+    np.testing.assert_array_equal(e.reset(seed=np.int64(4))[0], AmphibiousEnv(Map(), num_envs=2, seed=4).reset(seed=4)[0])
+    e.reset(seed=None)                                                 # None carries the generator on
+
+
+def test_maps_of_names_the_uses_and_refuses_bad_counts(monkeypatch):
+    assert env.maps_of(3, "validation", 0) == []
+    assert [m.name for m in env.maps_of(1, "test", np.int64(2))] == ["env1-seed20000", "env1-seed20001"]
+
+    def no_map(*args, **kwargs):
+        raise AssertionError("maps_of made a map before refusing its arguments")
+    monkeypatch.setattr(env, "make_map", no_map)                       # refused before any map is made
+    with pytest.raises(ValueError, match="maps_of: use must be one of 'train', 'validation', 'test', got 'nope'$"):
+        env.maps_of(3, "nope", 2)
+    with pytest.raises(ValueError, match=r"maps_of: use must be one of 'train', 'validation', 'test', got \['test'\]$"):
+        env.maps_of(3, ["test"], 2)
+    for bad, shown in ((-1, "-1"), (2.5, "2.5"), ("2", "'2'"), (True, "True"), (20000, "20000")):
+        with pytest.raises(ValueError, match=r"maps_of: k must be an integer in \[0, 10000\] "
+                                             rf"\(the validation seeds 10000-19999\), got {shown}$"):
+            env.maps_of(3, "validation", bad)
+
+
+def test_map_seed_ranges_are_disjoint_and_maps_of_stays_in_its_range(monkeypatch):
+    """The train, validation and test seeds (each lo <= seed < hi) never meet, and maps_of gives a use's first k
+    seeds in order for every k up to the whole range, and refuses the first count that would leave it."""
+    ranges = list(env.MAP_SEEDS.items())
+    assert [use for use, _ in ranges] == ["train", "validation", "test"]
+    assert all(isinstance(lo, int) and isinstance(hi, int) and 0 <= lo < hi for _, (lo, hi) in ranges)
+    for i, (a, (lo_a, hi_a)) in enumerate(ranges):
+        for b, (lo_b, hi_b) in ranges[i + 1:]:
+            assert hi_a <= lo_b or hi_b <= lo_a, (a, b)                # no seed in both
+    monkeypatch.setattr(env, "make_map", lambda env_id, seed: seed)    # the seeds maps_of asks for, without the maps
+    for use, (lo, hi) in ranges:
+        assert env.maps_of(3, use, 3) == [lo, lo + 1, lo + 2]
+        assert env.maps_of(3, use, hi - lo) == list(range(lo, hi))     # the whole range, in order
+        with pytest.raises(ValueError, match=rf"maps_of: k must be an integer in \[0, {hi - lo}\] "
+                                             rf"\(the {use} seeds {lo}-{hi - 1}\), got {hi - lo + 1}$"):
+            env.maps_of(3, use, hi - lo + 1)                           # its last seed would be the next use's
+
+
+def test_planner_resolution_must_be_a_finite_number_above_0():
+    for bad, shown in ((0, "0"), (-0.5, "-0.5"), (float("nan"), "nan"), (float("inf"), "inf"), ("0.5", "'0.5'"),
+                       (None, "None"), (True, "True")):
+        with pytest.raises(ValueError, match=r"plan_energy_optimal: resolution must be a finite number > 0 \(metres\), "
+                                             f"got {shown}$"):
+            plan_energy_optimal(Map(), bad)
+    assert plan_energy_optimal(Map(), np.int64(1))["energy_J"] == pytest.approx(46.4 * 40 * 2 ** 0.5)
+
+
+def test_planner_command_line_refuses_bad_numbers_in_one_line():
+    for flag, value in (("--resolution", "0"), ("--resolution", "-0.5"), ("--resolution", "nan"), ("--map-seed", "-1")):
+        run = subprocess.run([sys.executable, str(HERE / "planner.py"), "--env", "1", flag, value],
+                             capture_output=True, text=True, cwd=HERE, timeout=120)
+        err = run.stderr
+        assert run.returncode != 0 and run.stdout == "" and "Traceback" not in err, (flag, value, err)
+        assert err.startswith("planner.py: error: ") and err.count("\n") == 1 and err.strip() != "", (flag, value, err)
+        assert f"{flag} must be" in err and err.rstrip().endswith(f"got {value}"), (flag, value, err)
+
+
 def test_the_paper_task_is_envconfigs_defaults_and_the_learnable_task_holds_the_kits_deviations():
     assert AmphibiousEnv(3, num_envs=1).cfg == env.EnvConfig() and env.EnvConfig().traversal == "literal"
     e = AmphibiousEnv(3, num_envs=1, task="learnable")
@@ -1501,8 +1590,24 @@ BAD_INPUTS = [   # (command, what the one-line error must say); X is a run folde
     (["train", "--env-kwargs", '{"explore_starts": 5}', "--out", "X"], "explore_starts must be"),
     (["train", "--env-kwargs", '{"sigma_over": 0}', "--out", "X"], "sigma_over must be"),
     (["train", "--env-kwargs", "[1]", "--out", "X"], "--env-kwargs must be a JSON object"),
-    (["train", "--env-kwargs", '{"etaa": 1}', "--out", "X"], "unknown option(s) ['etaa']"),
+    (["train", "--env-kwargs", '{"etaa": 1}', "--out", "X"], "--env-kwargs: 'etaa' is not an env setting"),
+    (["train", "--env-kwargs", '{"sigma_over": "big"}', "--out", "X"], "--env-kwargs: sigma_over must be a float, got 'big'"),
+    (["train", "--env-kwargs", '{"traversal": null}', "--out", "X"], "--env-kwargs: traversal must be a str, got None"),
+    (["train", "--env-kwargs", '{"max_steps": 9}', "--out", "X"], "max_steps is the trainer's to set: use --max-steps"),
+    (["train", "--env-kwargs", '{"gamma": 0.9}', "--out", "X"], "gamma is the trainer's to set: use --gamma"),
+    (["train", "--lr", "-1e-3", "--out", "X"], "--lr must be > 0, got -0.001"),
+    (["train", "--maps", "", "--out", "X"], "--maps needs a value"),
+    (["train", "--maps", "²", "--out", "X"], "--maps must be a number of training maps >= 1 or 'fresh', got '²'"),
+    (["train", "--heldout", "test", "--out", "X"], "--heldout test needs --heldout-maps M"),
+    (["train", "--heldout-maps", "10001", "--out", "X"], "--heldout-maps must be at most 10000 (the validation maps' seeds"),
+    (["train", "--unseen-maps", "10000", "--out", "X"], "--unseen-maps must be below 10000"),
+    (["train", "--minibatch", "100000", "--out", "X"], "--minibatch (100000) must be at most one rollout"),
     (["train", "--out", "FILE"], "already exists"),
+    (["train", "--out", "EMPTY"], "already exists"),
+    (["train", "--out", "FILE/run"], "is a file, so"),
+    (["train", "--out", "/proc/run/x"], "--out: cannot write into /proc"),
+    (["eval", "--run", "MISSING", "--save", "/proc/e.json"], "eval --save: cannot write into /proc"),
+    (["eval", "--run", "EMPTYMODEL"], "is corrupt (ValueError: model.pt is empty)"),
     (["jobs", "--profile", "huge"], "argument --profile: invalid choice"),
     (["jobs", "--profile", "smoke", "--runs", "X", "--out", "FILE"], "is a file, not a folder for the report"),
     (["report", "--seeds", "0"], "argument --seeds: must be at least 1"),
@@ -1510,7 +1615,7 @@ BAD_INPUTS = [   # (command, what the one-line error must say); X is a run folde
     (["report", "--profile", "smoke", "--runs", "TRUNCATED", "--out", "X"], "run-s0/eval.json is corrupt"),
     (["report", "--profile", "smoke", "--runs", "RUNS", "--out", "FULLER"], "holds a report of 2 runs and this one would have 1"),
     (["eval", "--run", "MISSING"], "no run directory"),
-    (["eval", "--run", "CORRUPT"], "is corrupt"),
+    (["eval", "--run", "CORRUPT"], "is corrupt (ValueError: model.pt is not a torch checkpoint)"),
     (["eval", "--run", "MISSING", "--save", "NODIR/e.json"], "eval --save: no folder"),
     (["eval", "--run", "MISSING", "--map-seed", "-9000"], "eval --map-seed must be >= 0"),
     (["map", "1", "NODIR/m.png"], "map: no folder"),
@@ -1533,9 +1638,11 @@ def bad_input_folder(tmp_path):
     shutil.copytree(record, tmp_path / "runs" / "PPO-e1-s0")
     for name in ("PPO-e1-s0", "PPO-e2-s0"):
         shutil.copytree(record, tmp_path / "fuller" / "runs" / name)
+    shutil.copytree(corrupt, tmp_path / "emptymodel")
+    (tmp_path / "emptymodel" / "model.pt").write_bytes(b"")
     (tmp_path / "empty").mkdir()
     (tmp_path / "file").write_text("a file")
-    return {"CORRUPT": corrupt, "MISSING": tmp_path / "missing", "X": tmp_path / "x", "FILE": tmp_path / "file",
+    return {"CORRUPT": corrupt, "EMPTYMODEL": tmp_path / "emptymodel", "FILE/run": tmp_path / "file" / "run", "MISSING": tmp_path / "missing", "X": tmp_path / "x", "FILE": tmp_path / "file",
             "EMPTY": tmp_path / "empty", "TRUNCATED": tmp_path / "truncated", "RUNS": tmp_path / "runs",
             "FULLER": tmp_path / "fuller", "NODIR/e.json": tmp_path / "nodir" / "e.json",
             "NODIR/m.png": tmp_path / "nodir" / "m.png", "M.xyz": tmp_path / "m.xyz", "M.png": tmp_path / "m.png"}
@@ -2024,31 +2131,60 @@ def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(
 @pytest.mark.parametrize("name", ["IPPO-env3", "PPO-env1", "DDPG-env2"])
 def test_the_committed_policies_give_their_stored_evaluations_with_todays_code(name):
     """The committed grid was trained at the commit its meta.json names: today's env.py and
-    ippo.py drive its policies to the same 25 episodes (bit for bit on the recording CPU
-    kernels; the planner's ratios are left to `ippo.py eval`, which checks them too)."""
+    ippo.py drive its policies to the same 25 episodes bit for bit, against eval.json on the
+    recording kernels (AVX512) and against eval.AVX2.json or eval.DEFAULT.json, made at that
+    commit with those kernels, elsewhere (DDPG's episodes part ways across kernels: 1.6 x in
+    its summary). The planner's ratios are left to `ippo.py eval`, which checks them too."""
     run = HERE / "results" / "policies" / name
     cfg, model, stored = ippo.load_run(run)
+    stored, kernels, file = ippo.reference_evaluation(run, stored)
+    assert file == ("eval.json" if ippo.kernel_family() == "AVX512" else f"eval.{ippo.kernel_family()}.json")
     actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
     ev = ippo.evaluate(actor, ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True), cfg.eval_seed,
                        torch.device("cpu"))
     ratios = ("optimum_J", "energy_ratio", "success_mean_energy_ratio")
     stored = dict(stored, summary={k: v for k, v in stored["summary"].items() if k not in ratios},
                   episodes=[{k: v for k, v in e.items() if k not in ratios} for e in stored["episodes"]])
-    verdict = ippo.compare_evaluations(json.loads(json.dumps(ev)), stored, ippo.run_kernels(run))
-    assert not verdict.startswith("DIFFERS"), verdict
-    assert [e["success"] for e in ev["episodes"]] == [e["success"] for e in stored["episodes"]]
+    assert ippo.compare_evaluations(json.loads(json.dumps(ev)), stored, kernels, name=file) == f"identical to the stored {file}"
 
 
-def test_runs_train_as_the_committed_grids_commits_did(tmp_path):
+sys.path.insert(0, str(HERE / ".ci"))
+import sameness  # noqa: E402  (the golden records of results/sameness/ and their comparison)
+
+
+@end_to_end
+def test_runs_train_as_the_committed_grids_commits_did_on_every_kernel_family_this_cpu_has(tmp_path):
+    """The paper's path and the general study's, trained by today's code, give every record
+    byte for byte as the commits that trained the committed grids gave (results/sameness/:
+    the six variants, Env 1-3, the default rollout, evaluations during training, the final
+    evaluation with each episode's optimum, an unseen map, fresh maps and test maps). Each
+    kernel family the CPU has runs in a process of its own (ippo.kernel_env), both at once."""
+    grid = json.loads((HERE / "results" / "sameness" / "AVX2" / "IPPO-e1" / "meta.json").read_text())
+    if any(ippo.versions()[k] != grid[k] for k in ("numpy", "torch")):
+        pytest.skip(f"the golden records need numpy {grid['numpy']} and torch {grid['torch']} (requirements.txt)")
+    order = list(ippo.NUMPY_LEVELS)   # AVX512, AVX2, DEFAULT: a CPU runs its own family and those after it
+    families = [f.name for f in sorted(sameness.GOLDEN.iterdir())
+                if order.index(f.name) >= order.index(torch.backends.cpu.get_cpu_capability())]
+    assert "DEFAULT" in families
+    runs = {f: subprocess.Popen([sys.executable, str(HERE / ".ci" / "sameness.py"), "train", "--out", str(tmp_path / f)],
+                                env=dict(os.environ, **ippo.kernel_env(f)), stderr=subprocess.PIPE, text=True)
+            for f in families}
+    for f, proc in runs.items():
+        assert proc.wait() == 0, proc.stderr.read()[-2000:]
+        assert (tmp_path / f / "family").read_text() == f
+    differences = [line for f in families for line in sameness.check(tmp_path / f)]
+    assert not differences, "today's code trains otherwise than the grids' commits:\n" + "\n".join(differences)
+
+
+def test_on_avx512_short_runs_hash_as_at_the_grids_commits(tmp_path):
     """The paper's path is unchanged by the several-maps code: IPPO on Env 3 and PPO on Env 1,
     2,048 env steps each, give curve.csv, evals.csv and eval.json byte for byte as at commit
     4d6bb11, which trained the committed grid; PPO on fresh maps gives curve.csv, evals.csv and
     heldout.json as at ebb313b, which trained the general grid (sha256 prefixes from those
-    commits; comparable only with the grid's versions and CPU kernels, so elsewhere it skips)."""
+    commits, made with the grid's AVX512 kernels; on other CPUs the test above checks the same)."""
     grid = json.loads((HERE / "results" / "runs" / "IPPO-e3-s100" / "meta.json").read_text())
-    here = dict(ippo.versions(), cpu_capability=torch.backends.cpu.get_cpu_capability())
-    if any(here[k] != grid[k] for k in ("numpy", "torch", "cpu_capability")):
-        pytest.skip("the reference hashes need the grid's numpy, torch and CPU kernels")
+    if any(ippo.versions()[k] != grid[k] for k in ("numpy", "torch", "cpu_capability")):
+        pytest.skip("needs the grid's numpy, torch and AVX512 kernels (the golden records check the others)")
     want = {("IPPO", 3): ("ff0461b154a25659", "db95005c2067bbf3", "a1080c9f6e756b2b"),
             ("PPO", 1): ("3da6bdebe7cb1948", "3edd9b50cfb6a78a", "416f243bbf4bda95")}
     for (v, env_id), hashes in want.items():
@@ -2062,6 +2198,19 @@ def test_runs_train_as_the_committed_grids_commits_did(tmp_path):
     ippo.train(cfg, out=tmp_path / "fresh")
     got = tuple(hashlib.sha256((tmp_path / "fresh" / n).read_bytes()).hexdigest()[:16] for n in ("curve.csv", "evals.csv", "heldout.json"))
     assert got == ("5f4f57aa5599ca33", "8fe3ec30b6daf4b7", "2191a0191a72a444"), got
+
+
+
+def test_sameness_names_the_first_file_and_row_that_differ(tmp_path):
+    want, got = tmp_path / "want", tmp_path / "got"
+    for d, (row, energy) in ((want, ("1", "2.5")), (got, ("1", "2.75"))):
+        d.mkdir()
+        (d / "curve.csv").write_text(f"episode,energy_J\n{row},1.0\n2,{energy}\n")
+        (d / "eval.json").write_text(json.dumps(dict(episodes=[dict(path=[[0, 0], [1, float(energy)]])])))
+    assert sameness.compare(got, want) == [("curve.csv", "row 2: ['2', '2.75'] against ['2', '2.5']"),
+                                           ("eval.json", ".episodes[0].path[1][1]: 2.75 against 2.5")]
+    (got / "unseen.json").write_text("{}")
+    assert sameness.compare(got, want)[-1] == ("unseen.json", "not in the golden record")
 
 
 def test_the_test_maps_are_solvable_and_only_through_the_air():
