@@ -34,7 +34,7 @@ import torch.nn as nn
 
 import ippo
 from ippo import (ABLATION, COMPARISON, FIGURE_TYPES, HERE, NO_EPISODE_BUDGET, VARIANTS, Config, Parser,
-                  check_map_seed, check_output_file, fail, flag, former_settings, git_commit, positive_int,
+                  check_map_seed, check_output_file, command_line, fail, flag, former_settings, git_commit, positive_int,
                   recorded_config, table2_rows, train, versions, write_json)
 
 
@@ -172,11 +172,22 @@ def env_steps_so_far(run):
 
 
 def todo_runs(todo):
-    """The runs of a file of job_lines' commands: [(run folder, dict(variant, steps))]."""
+    """The runs of a file of job_lines' commands: [(run folder, dict(variant, steps))]; a
+    file missing, unreadable or not of such commands stops it with a one-line error."""
+    try:
+        lines = Path(todo).read_text().splitlines()
+    except FileNotFoundError:
+        fail(f"--todo {todo}: no such file (the commands of `experiments.py jobs`)")
+    except (OSError, UnicodeDecodeError) as e:
+        fail(f"--todo {todo}: cannot read it ({getattr(e, 'strerror', None) or e})")
     runs = []
-    for argv in map(shlex.split, Path(todo).read_text().splitlines()):
-        arg = lambda name: argv[argv.index(name) + 1]
-        runs.append((Path(arg("--out")), dict(variant=arg("--variant"), steps=int(arg("--steps")))))
+    for i, line in enumerate(lines, 1):
+        try:
+            argv = shlex.split(line)
+            arg = lambda name: argv[argv.index(name) + 1]
+            runs.append((Path(arg("--out")), dict(variant=arg("--variant"), steps=int(arg("--steps")))))
+        except (ValueError, IndexError):
+            fail(f"--todo {todo}: line {i} is not an `ippo.py train` command of `experiments.py jobs`")
     return runs
 
 
@@ -196,11 +207,16 @@ def grid_status(runs, elapsed):
             f"{sum(kw['steps'] for _, kw in runs) / 1e6:.2f} M env steps; {elapsed / 60:.1f} min elapsed, {to_go}")
 
 
-def watch(todo, every=60.0):
-    """Every `every` seconds a grid_status line, until every run of the todo file has finished."""
-    runs, t0 = todo_runs(todo), time.time()
+def watch(todo, every=60.0, poll=1.0, parent=None):
+    """Every `every` seconds a grid_status line, until every run of the todo file has finished
+    or its parent process (parent, or the one at the start) is gone: it checks every poll seconds."""
+    runs, t0, parent = todo_runs(todo), time.time(), parent or os.getppid()
     while runs:
-        time.sleep(every)
+        wake = time.time() + every
+        while (left := wake - time.time()) > 0:
+            time.sleep(min(poll, left))
+            if os.getppid() != parent:   # reparented: whoever started it has stopped
+                return
         print(grid_status(runs, time.time() - t0), flush=True)
         if all((out / "meta.json").is_file() for out, _ in runs):
             return
@@ -1257,6 +1273,17 @@ def report_general(runs, out, seeds=None, force=False):
 
 
 # -- the command line ---------------------------------------------------------------------
+def positive_seconds(s):
+    """--every's type: a finite number of seconds > 0."""
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {s!r}")
+    if not 0 < v < math.inf:
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {s}")
+    return v
+
+
 def build_parser():
     p = Parser(prog="experiments.py", description=__doc__.split("\n\n")[0],
                formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -1281,10 +1308,13 @@ def build_parser():
                    "are the committed reports]")
     r.add_argument("--force", action="store_true", help="replace a report in --out made from more runs")
     w = command("watch", "while a grid trains, a line on its progress every minute (reproduce.sh runs it)", "Until "
-                "every run of TODO (the commands of `experiments.py jobs`) has finished, print one line every --every "
-                "seconds: runs finished and training, env steps, time elapsed and to go.")
+                "every run of TODO (the commands of `experiments.py jobs`) has finished, or the process that started it "
+                "has ended, print one line every --every seconds: runs finished and training, env steps, time elapsed "
+                "and to go.")
     w.add_argument("--todo", required=True, help="the file of `experiments.py jobs` commands")
-    w.add_argument("--every", type=float, default=60.0, help="seconds between lines [default 60]")
+    w.add_argument("--every", type=positive_seconds, default=60.0, help="seconds between lines [default 60]")
+    w.add_argument("--parent", type=positive_int, default=None, help="stop when this process, its parent, has ended "
+                   "(reproduce.sh passes its PID, in case it ends before watch has started) [default: the parent now]")
     b = command("bench", "training env-steps per second of every variant on Env 3", "Train each variant for "
                 "--seconds on Env 3 (16 envs, no evaluation) and print its env-steps per second, rollouts and "
                 "updates together.")
@@ -1323,8 +1353,11 @@ def main(argv=None):
     elif args.cmd == "bench":
         bench(args.seconds, args.variants, threads=args.threads)
     else:
-        watch(args.todo, args.every)
+        try:
+            watch(args.todo, args.every, parent=args.parent)
+        except KeyboardInterrupt:   # stopped by reproduce.sh (SIGTERM) or Ctrl-C: it has nothing to say
+            raise SystemExit(130)
 
 
 if __name__ == "__main__":
-    main()
+    command_line(main)   # Ctrl-C: one line

@@ -936,18 +936,21 @@ def act_deterministic(actor, obs, state):
 
 
 @torch.no_grad()
-def evaluate(actor, env, seed, device, planner_resolution=0.0):
+def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
     """One deterministic episode in each of env.num_envs envs (reset with seed, so the
     jittered starts and goals are the same for every policy): each episode's metrics, goal
     and path, and their summary. With planner_resolution, also the planner's optimum from
-    the episode's own start to its goal (optimum_J) and the episode's energy_ratio to it."""
+    the episode's own start to its goal (optimum_J) and the episode's energy_ratio to it.
+    progress: a tqdm bar of the steps, then of the optima (ippo.py eval)."""
     obs, info = env.reset(seed=seed)
     N, goals = env.num_envs, np.round(env.goal, 3).tolist() if hasattr(env, "goal") else [None] * env.num_envs
     maps = [env.pool[k] for k in env.which] if hasattr(env, "which") else [getattr(env, "map", None)] * N   # each episode's
     paths = [[p] for p in np.asarray(info["position"]).tolist()] if "position" in info else [[] for _ in range(N)]
     episodes, active = [None] * N, np.ones(N, bool)
     state = torch.zeros(N, actor.state_size, device=device)   # one episode per env: never reset
+    bar = tqdm(desc=f"evaluating {N} episodes", unit="step", disable=not progress, leave=False)
     while active.any():
+        bar.update()
         a, state = act_deterministic(actor, torch.as_tensor(obs, device=device), state)
         obs, _, _, _, info = env.step(a.cpu().numpy())
         done = info["done"]
@@ -958,9 +961,10 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0):
                 m = {k: info["final"][k][i].item() for k in METRICS}
                 episodes[i] = dict(m, goal=goals[i], path=[[round(v, 3) for v in p] for p in paths[i]])
                 active[i] = False
+    bar.close()
     if planner_resolution:
         from planner import plan_energy_optimal
-        for e, m in zip(episodes, maps):
+        for e, m in tqdm(list(zip(episodes, maps)), desc="lattice optima", disable=not progress, leave=False):
             optimum = plan_energy_optimal(m, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg)["energy_J"]
             e["optimum_J"], e["energy_ratio"] = optimum, e["energy_J"] / optimum
     return dict(seed=seed, episodes=episodes, summary=summarise(episodes))
@@ -994,7 +998,7 @@ def build_actor(model, obs_dim, act_dim, cfg):
 
 
 # A record's last bits depend on torch's CPU kernels and on numpy's SIMD loops. A family names
-# torch's; numpy's level is the one each implies. Lower ones are set by kernel_env's variables.
+# torch's; numpy's level is the one each implies (.ci/sameness.py sets lower ones for a process).
 NUMPY_LEVELS = dict(AVX512="X86_V4", AVX2="X86_V3", DEFAULT="X86_V2")
 
 
@@ -1005,12 +1009,6 @@ def kernel_family():
     torch_family = torch.backends.cpu.get_cpu_capability()
     level = next((k for k in ("X86_V4", "X86_V3") if has.get(k)), "X86_V2" if has.get("X86_V2") else platform.machine())
     return torch_family if NUMPY_LEVELS.get(torch_family) == level else f"{torch_family}, numpy {level}"
-
-
-def kernel_env(family):
-    """The environment variables that make a new process use the kernels of family (a lower one than the CPU's)."""
-    off = list(NUMPY_LEVELS.values())[:list(NUMPY_LEVELS).index(family)]   # AVX512's levels above X86_V4 too:
-    return dict(ATEN_CPU_CAPABILITY=family.lower(), NPY_DISABLE_CPU_FEATURES=" ".join(["AVX512_SPR", "AVX512_ICL"] * bool(off) + off[::-1]))
 
 
 def versions():
@@ -1074,6 +1072,8 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     unseen_seeds = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
     provenance = dict(git_commit=git_commit(), source_sha256=source_hashes())   # of the code that runs
+    if provenance["git_commit"] is None:   # e.g. a copy of the kit outside a git checkout
+        provenance["no_commit"] = "not a git checkout: source_sha256 names the code that ran"
     rng, env_seed = seed_everything(cfg)
     device = torch.device(cfg.device)
     envs = env_fn(cfg.num_envs, env_seed, False)
@@ -1255,22 +1255,25 @@ def check_writable(path, what):
 
 
 def check_new_folder(out, what):
-    """A run's folder: it must not exist yet, and its place must be writable. Hidden partial
-    folders of earlier runs into it whose process has ended (killed before they could clean up)
-    are removed."""
+    """A run's folder must not exist yet, in a writable place; hidden partial folders of earlier
+    runs into it whose process has ended (killed before it could clean up) are removed."""
     if out.exists():
         fail(f"{what}: {out} already exists; choose another {what} or remove it")
     check_writable(out, what)
     for old in out.parent.glob(f".{out.name}.partial-*"):
-        pid = re.match(r"\.partial-(\d+)-", old.name[len(out.name) + 1:])
-        try:
-            os.kill(int(pid[1]), 0) if pid else None   # raises where no such process runs
-        except ProcessLookupError:
-            pid = None
-        except OSError:   # someone else's process
-            pass
-        if pid is None:
+        pid = re.fullmatch(r"\.partial-(\d+)-.*", old.name[len(out.name) + 1:])
+        if not (pid and running(int(pid[1]))):
             shutil.rmtree(old, ignore_errors=True)
+
+
+def running(pid):
+    try:
+        os.kill(pid, 0)   # no signal: only whether the process exists
+    except ProcessLookupError:
+        return False
+    except OSError:       # it exists, and is someone else's
+        pass
+    return True
 
 
 def check_map_seed(map_seed, what):
@@ -1298,7 +1301,7 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
         fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (task {cfg.task}"
              + (f", env_kwargs {cfg.env_kwargs}" if cfg.env_kwargs else "") + f") gives {env.obs_dim}: model.pt "
              "and its config disagree")
-    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution)   # each episode's optimum
+    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution, progress=True)
     if map_seed is not None:
         ev["map_seed"] = map_seed
     if save:

@@ -1,7 +1,10 @@
 """The energy-optimal planner (beyond the paper): the lowest-energy collision-free path
-on any map of env.py, the lower bound no learned policy can beat (Table 4's "optimal
-planner", and each evaluation episode's energy ratio). Shortest paths under the Eq. 1 cost
-on a voxel lattice with 26 neighbours; `python planner.py` plans Env 1-3 and times it.
+on any map of env.py among the paths of a voxel lattice (26 neighbours, 0.5 m by default):
+the lattice optimum (Table 4's "optimal planner", and each evaluation episode's energy
+ratio). It is not a strict lower bound: a straight segment between the lattice's 26
+directions is up to 8 % shorter than its lattice path in a plane, 11 % in space, so a path
+off the lattice can be cheaper (and at 0.5 m narrow gaps are missed). Eq. 1 is the cost;
+`python planner.py` plans Env 1-3 and times it.
 """
 import argparse
 import math

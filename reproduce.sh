@@ -18,6 +18,7 @@
 # would hold fewer runs than the one there.
 # Resumable: a finished run (its meta.json exists) is skipped; a run killed midway left
 # only a hidden .NAME.partial-* folder, which is removed and redone from the start.
+# Ctrl-C (or SIGTERM) stops every run and says how many finished; the next call resumes.
 # A finished run trained with other settings (say, before a default changed) stops it
 # with the run's name: move such runs away, or pass another --runs folder.
 set -euo pipefail
@@ -36,6 +37,7 @@ while [ $# -gt 0 ]; do
 done
 case "$PROFILE" in paper|quick|general|smoke) ;; *) echo "reproduce.sh: unknown profile '$PROFILE' (paper, quick, general or smoke)" >&2; exit 2;; esac
 case "$JOBS" in ''|*[!0-9]*|0) echo "reproduce.sh: --jobs must be a whole number >= 1, got '$JOBS'" >&2; exit 2;; esac
+[[ ${SEEDS:-1} =~ ^0*[1-9][0-9]*$ ]] || { echo "reproduce.sh: --seeds must be a whole number >= 1, got '$SEEDS'" >&2; exit 2; }
 RUNS=${RUNS:-runs/$PROFILE}
 OUT=${OUT:-$RUNS/report}
 [ ! -e "$RUNS" ] || [ -d "$RUNS" ] || { echo "reproduce.sh: --runs $RUNS is a file, not a folder" >&2; exit 2; }
@@ -48,17 +50,55 @@ else
     .venv/bin/pip install -q -r requirements.txt
     PY=.venv/bin/python
 fi
+# on any exit: none of this script's files left (only the lock's holder has any), nor the
+# folders it made for RUNS if they are empty
+NEW="" LOCKED="" TOTAL="" CHILD="" WATCH="" XARGS="" REPORTING=""
+if [ ! -e "$RUNS" ]; then NEW=$RUNS; while [ ! -e "$(dirname "$NEW")" ]; do NEW=$(dirname "$NEW"); done; fi
+cleanup() {
+    [ -z "$LOCKED" ] || rm -f "$RUNS/.todo" "$RUNS/.finished" "$RUNS/.lock"
+    local d=$RUNS
+    [ -z "$NEW" ] || while rmdir "$d" 2>/dev/null && [ "$d" != "$NEW" ]; do d=$(dirname "$d"); done
+}
+# Ctrl-C, SIGTERM, SIGHUP: stop everything started here (xargs and its runs are a process
+# group of their own), wait until it has, then one line; exit 128 + the signal's number
+stop() {
+    trap '' INT TERM HUP
+    [ "$XARGS" != starting ] || XARGS=${!:-}   # the signal came before XARGS=$!
+    for pid in $CHILD $WATCH; do kill -TERM "$pid" 2>/dev/null || true; done
+    if [ -n "$XARGS" ]; then
+        kill -TERM -- "-$XARGS" 2>/dev/null || true
+        wait "$XARGS" 2>/dev/null || true
+        for _ in $(seq 100); do kill -0 -- "-$XARGS" 2>/dev/null || break; sleep 0.1; done
+        kill -KILL -- "-$XARGS" 2>/dev/null || true
+    fi
+    wait 2>/dev/null || true
+    if [ -n "$REPORTING" ]; then
+        echo "reproduce.sh: interrupted while writing the report; the next run writes it" >&2
+    elif [ -n "$TOTAL" ]; then
+        echo "reproduce.sh: interrupted; $(cat "$RUNS/.finished" 2>/dev/null || echo 0) of $TOTAL runs finished, the rest resume on the next run" >&2
+    else
+        echo "reproduce.sh: interrupted before any run started" >&2
+    fi
+    exit "$1"
+}
+trap cleanup EXIT
+trap 'stop 130' INT
+trap 'stop 143' TERM
+trap 'stop 129' HUP
+child() { "$@" & CHILD=$!; wait "$CHILD"; CHILD=""; }   # in the background: the traps run at once
 mkdir -p "$RUNS"
 exec 9> "$RUNS/.lock"
-flock -n 9 || { echo "reproduce.sh: another reproduce.sh is working on $RUNS" >&2; exit 1; }
+flock -n 9 && [ "$RUNS/.lock" -ef /dev/fd/9 ] || { echo "reproduce.sh: another reproduce.sh is working on $RUNS" >&2; exit 1; }
+LOCKED=1
 rm -rf "$RUNS"/.*.partial-*
 SEED_FLAG=${SEEDS:+--seeds $SEEDS}
 # the plan (and every path and setting checked) before the first run starts
-"$PY" experiments.py jobs --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --jobs "$JOBS" --out "$OUT" > "$RUNS/.todo"
+child "$PY" experiments.py jobs --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --jobs "$JOBS" --out "$OUT" > "$RUNS/.todo"
 TOTAL=$(wc -l < "$RUNS/.todo")
 echo 0 > "$RUNS/.finished"
 run_one() {   # one train command; its output goes to RUN.log beside the run folder
     local out=${1##* } n
+    kill -0 "$SCRIPT" 2>/dev/null || exit 255   # reproduce.sh was killed (SIGKILL): no new run
     if bash -c "$1" > "$out.log" 2>&1; then
         n=$(flock "$RUNS/.finished" bash -c 'n=$(( $(cat "$1") + 1 )); echo $n > "$1"; echo $n' _ "$RUNS/.finished")
         echo "[$n of $TOTAL finished] $(tail -n 1 "$out.log")"
@@ -67,14 +107,24 @@ run_one() {   # one train command; its output goes to RUN.log beside the run fol
     fi
 }
 export -f run_one
-export RUNS TOTAL
+SCRIPT=$$
+export RUNS TOTAL SCRIPT
 STATUS=0
 if [ "$TOTAL" -gt 0 ]; then
     echo "reproduce.sh: $TOTAL runs, $JOBS at a time; each prints its evaluation when it ends (logs: $RUNS/*.log)"
-    "$PY" experiments.py watch --todo "$RUNS/.todo" &
+    "$PY" experiments.py watch --todo "$RUNS/.todo" --parent $$ &   # it ends if this script does
     WATCH=$!
-    xargs -P "$JOBS" -d '\n' -n 1 bash -c 'run_one "$1"' _ < "$RUNS/.todo" || STATUS=1
+    set -m   # xargs and the runs in a process group of their own, for stop
+    XARGS=starting
+    xargs -P "$JOBS" -d '\n' -n 1 bash -c 'run_one "$1"' _ < "$RUNS/.todo" &
+    XARGS=$!
+    set +m
+    wait "$XARGS" || STATUS=1
+    XARGS=""
     kill "$WATCH" 2>/dev/null || true
+    wait "$WATCH" 2>/dev/null || true
+    WATCH=""
 fi
-"$PY" experiments.py report --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --out "$OUT" $FORCE
+REPORTING=1
+child "$PY" experiments.py report --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --out "$OUT" $FORCE
 exit $STATUS

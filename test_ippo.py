@@ -17,8 +17,10 @@ import math
 import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -1433,6 +1435,29 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
         ippo.eval_run(out)
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(sig, tmp_path):
+    """Ctrl-C (SIGINT) or SIGTERM midway: exit 130, one line, no hidden .run.partial-* folder; a partial folder
+    left by a run killed outright (SIGKILL), whose process is gone, is removed by the next run into --out."""
+    p = subprocess.Popen([PY, str(HERE / "ippo.py"), "train", "--steps", "10000000", "--no-progress", "--out",
+                          str(tmp_path / "run")], stderr=subprocess.PIPE, text=True)
+    for _ in range(600):   # until the run is training (its partial folder exists)
+        if list(tmp_path.glob(".run.partial-*")) or p.poll() is not None:
+            break
+        time.sleep(0.1)
+    time.sleep(1.0)
+    p.send_signal(sig)
+    err = p.communicate(timeout=60)[1]
+    assert p.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1] == "ippo.py: interrupted; nothing half-written is left behind"
+    assert os.listdir(tmp_path) == []
+    (tmp_path / ".run.partial-999999999-abc").mkdir()               # no such process: a killed run's
+    (tmp_path / f".run.partial-{os.getpid()}-def").mkdir()          # a live process's: left alone
+    ippo.train(ippo.Config(env=1, steps=64, rollout=32, eval_episodes=1, max_steps=20, planner_resolution=0,
+                           progress=False), out=tmp_path / "run")
+    assert sorted(os.listdir(tmp_path)) == [f".run.partial-{os.getpid()}-def", "run"]
+
+
 def test_a_record_that_says_conditional_ou_likelihood_was_trained_with_the_stored_draw(tmp_path):
     """Records from before the recomputed likelihood call the stored-draw form "conditional": they read back as
     "stored", so the grid counts such a run as trained with other settings than today's default."""
@@ -1464,6 +1489,20 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
     again = ippo.eval_run(tmp_path / "run", map_seed=2)   # the same evaluation, from the saved model
     assert {k: again["summary"][k] for k in unseen[1]["summary"]} == pytest.approx(unseen[1]["summary"])
     assert all(e["optimum_J"] > 0 for e in again["episodes"])   # eval plans each episode on the unseen map too
+
+
+def test_a_run_outside_a_git_checkout_says_it_has_no_commit_and_hashes_its_sources(tmp_path):
+    kit = tmp_path / "kit"
+    kit.mkdir()
+    for name in ("ippo.py", "env.py", "planner.py"):
+        shutil.copy(HERE / name, kit / name)
+    subprocess.run([sys.executable, str(kit / "ippo.py"), "train", "--steps", "64", "--rollout", "32", "--eval-episodes",
+                    "1", "--max-steps", "20", "--planner-resolution", "0", "--no-progress", "--out", str(tmp_path / "run")],
+                   check=True, capture_output=True, cwd=tmp_path, timeout=300)
+    meta = json.loads((tmp_path / "run" / "meta.json").read_text())
+    assert meta["git_commit"] is None and meta["no_commit"].startswith("not a git checkout")
+    assert meta["source_sha256"] == {n: hashlib.sha256((HERE / n).read_bytes()).hexdigest()
+                                     for n in ("ippo.py", "env.py", "planner.py")}
 
 
 def test_a_run_on_training_maps_is_evaluated_on_held_out_maps(tmp_path):
@@ -1609,6 +1648,8 @@ BAD_INPUTS = [   # (command, what the one-line error must say); X is a run folde
     (["eval", "--run", "MISSING", "--save", "/proc/e.json"], "eval --save: cannot write into /proc"),
     (["eval", "--run", "EMPTYMODEL"], "is corrupt (ValueError: model.pt is empty)"),
     (["jobs", "--profile", "huge"], "argument --profile: invalid choice"),
+    (["watch", "--todo", "MISSING"], "missing: no such file"),
+    (["watch", "--todo", "FILE"], "line 1 is not an `ippo.py train` command"),
     (["jobs", "--profile", "smoke", "--runs", "X", "--out", "FILE"], "is a file, not a folder for the report"),
     (["report", "--seeds", "0"], "argument --seeds: must be at least 1"),
     (["report", "--profile", "smoke", "--runs", "EMPTY", "--out", "X"], "no finished run under"),
@@ -1802,8 +1843,8 @@ def test_machine_speed_is_the_median_of_the_runs_finished_here(tmp_path):
     assert experiments.machine_speed(tmp_path) == {v: 2000.0 for v in experiments.SPEED}
 
 
-def test_a_reevaluation_matches_exactly_within_tolerance_on_other_kernels_or_differs():
-    here = torch.backends.cpu.get_cpu_capability()
+def test_a_reevaluation_matches_exactly_within_tolerance_on_other_kernels_or_differs(tmp_path):
+    here = ippo.kernel_family()
     other = "AVX2" if here != "AVX2" else "AVX512"
     stored = dict(summary=dict(success_rate=1.0, mean_energy_J=8000.0), episodes=[dict(success=1)])
     near = dict(summary=dict(success_rate=1.0, mean_energy_J=8000.0 + 8e-3), episodes=[dict(success=1)])
@@ -1812,8 +1853,18 @@ def test_a_reevaluation_matches_exactly_within_tolerance_on_other_kernels_or_dif
     assert msg.startswith("matches the stored eval.json within floating-point tolerance") and f"recorded with {other} " \
         f"kernels, this machine has {here}" in msg
     assert ippo.compare_evaluations(near, stored, here).startswith("DIFFERS")          # same kernels: exact
-    flipped = dict(near, episodes=[dict(success=0)])
-    assert ippo.compare_evaluations(flipped, stored, other).startswith("DIFFERS")       # an outcome changed
+    assert ippo.compare_evaluations(near, stored, here, name="eval.X.json").startswith("DIFFERS from the stored eval.X.json")
+    flipped = dict(near, episodes=[dict(success=0)])                                    # other kernels, an outcome changed:
+    assert ippo.compare_evaluations(flipped, stored, other) == (
+        f"not comparable bit for bit with the stored eval.json (recorded with {other} kernels, this machine has {here}, "
+        f"and no eval.{here}.json is committed beside it): success 0/1 here, 1/1 stored")
+    # the golden evaluation of this machine's family, where one is beside the record, replaces eval.json
+    (tmp_path / "meta.json").write_text(json.dumps(dict(cpu_capability=other)))
+    assert ippo.reference_evaluation(tmp_path, stored) == (stored, other, "eval.json")
+    (tmp_path / f"eval.{here}.json").write_text(json.dumps(flipped))
+    assert ippo.reference_evaluation(tmp_path, stored) == (flipped, here, f"eval.{here}.json")
+    (tmp_path / "meta.json").write_text(json.dumps(dict(cpu_capability=here)))       # recorded here: eval.json
+    assert ippo.reference_evaluation(tmp_path, stored) == (stored, here, "eval.json")
 
 
 def test_reproduce_checks_its_paths_and_settings_before_any_run(tmp_path):
@@ -1832,17 +1883,163 @@ def test_reproduce_checks_its_paths_and_settings_before_any_run(tmp_path):
     assert p.stdout.rstrip().endswith("or pass another --runs folder.") and "--out results" in p.stdout
 
 
+LEFTOVERS = (".lock", ".todo", ".finished")
+
+
+def test_reproduce_refusals_leave_no_lock_todo_or_runs_folder(tmp_path):
+    """A refusal before the lock (--seeds 0, --seeds abc) or after it (a report folder that is a file, found by
+    `experiments.py jobs`): one line on stderr, exit non-zero, and neither the runs folder it would have made
+    (nor its parent, made for it) nor a .lock, .todo or .finished is left."""
+    (tmp_path / "file").write_text("x")
+    env = dict(os.environ, PYTHON=sys.executable)
+    for args, message in ((["--seeds", "0"], "--seeds must be a whole number >= 1, got '0'"),
+                          (["--seeds", "abc"], "--seeds must be a whole number >= 1, got 'abc'"),
+                          (["--out", str(tmp_path / "file")], "is a file, not a folder for the report")):
+        cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(tmp_path / "new" / "r")] + args
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+        assert p.returncode != 0 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr
+        assert not (tmp_path / "new").exists(), (args, sorted(str(x.relative_to(tmp_path)) for x in tmp_path.rglob("*")))
+        assert message in p.stderr, p.stderr
+    # a folder that was there stays, without the script's files
+    (tmp_path / "old").mkdir()
+    cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(tmp_path / "old"),
+           "--out", str(tmp_path / "file")]
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+    assert p.returncode != 0 and "is a file, not a folder for the report" in p.stderr, p.stderr[-500:]
+    assert (tmp_path / "old").is_dir() and list((tmp_path / "old").iterdir()) == []
+
+
+def test_reproduce_refuses_a_runs_folder_another_one_holds_and_leaves_its_files(tmp_path):
+    """The lock still keeps two reproduce.sh off one folder: with the lock held (as a first reproduce.sh holds it,
+    an flock on RUNS/.lock), a second refuses in one line and leaves the first one's .lock, .todo and .finished."""
+    import fcntl
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    (runs / ".todo").write_text("the first one's plan\n")
+    (runs / ".finished").write_text("3\n")
+    with open(runs / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        p = subprocess.run(["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(runs)],
+                           env=dict(os.environ, PYTHON=sys.executable), capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1 and p.stderr == f"reproduce.sh: another reproduce.sh is working on {runs}\n", p.stderr
+    assert sorted(x.name for x in runs.iterdir()) == sorted(LEFTOVERS)
+    assert (runs / ".todo").read_text() == "the first one's plan\n" and (runs / ".finished").read_text() == "3\n"
+
+
+def test_watch_of_a_missing_or_broken_todo_file_is_one_line(tmp_path):
+    for content, message in ((None, "no such file"), ("not a train command\n", "line 1 is not an `ippo.py train`")):
+        todo = tmp_path / "todo"
+        if content is not None:
+            todo.write_text(content)
+        p = subprocess.run([sys.executable, str(HERE / "experiments.py"), "watch", "--todo", str(todo)],
+                           capture_output=True, text=True, timeout=120)
+        assert p.returncode != 0 and "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        assert p.stderr.startswith(f"experiments.py: error: --todo {todo}: {message}"), p.stderr
+        assert p.stdout == ""
+
+
+def test_watch_ends_by_itself_when_its_parent_has_ended(tmp_path):
+    """The watcher's second safety, should reproduce.sh be killed without its trap (SIGKILL): it wakes every poll
+    seconds and ends once it is no longer its parent's child; with --parent PID (what reproduce.sh passes) also
+    when the parent ended while it was still starting."""
+    import time
+    todo = tmp_path / ".todo"
+    todo.write_text(f"python ippo.py train --variant PPO --steps 1000 --out {tmp_path / 'PPO-e1-s0'}\n")
+    t0 = time.time()
+    experiments.watch(todo, every=60.0, poll=0.1, parent=os.getpid())   # not this process's parent: "gone"
+    assert time.time() - t0 < 5
+    # by hand: the shell that starts it ends after half a second, while it is still importing torch
+    out = tmp_path / "watch.out"
+    p = subprocess.run(["bash", "-c", '"$0" "$1" watch --todo "$2" --parent $$ > "$3" 2>&1 & echo $!; sleep 0.5',
+                        sys.executable, str(HERE / "experiments.py"), str(todo), str(out)],
+                       capture_output=True, text=True, timeout=60)
+    pid, t0 = int(p.stdout), time.time()
+    while running(pid) and time.time() - t0 < 90:
+        time.sleep(0.2)
+    alive = running(pid)
+    if alive:
+        os.kill(pid, 9)
+    assert not alive and out.read_text() == "", out.read_text()
+
+
+def running(pid):
+    """Whether process pid runs (a zombie does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def session_processes(sid):
+    """The processes of session sid but ps itself: [(pid, args)]."""
+    ps = subprocess.run(["ps", "-eo", "pid=,sid=,args="], capture_output=True, text=True).stdout
+    return [(int(pid), args) for pid, s, args in (line.split(None, 2) for line in ps.splitlines() if line.strip())
+            if int(s) == sid]
+
+
+def interrupt_smoke(runs, timeout=600):
+    """Ctrl-C on `reproduce.sh --profile smoke --runs RUNS` once its first run trains (SIGINT to its process
+    group, as a terminal sends it); meanwhile a second reproduce.sh on RUNS refuses. The script stops every
+    process it started (the watcher, xargs, the train runs) within 30 s, its last line says how many runs
+    finished, it exits 130, and it leaves no .lock, .todo, .finished or partial folder. Returns the number of
+    runs finished (0 but on a very slow machine), for the caller's next, complete run of the profile."""
+    import re
+    import signal
+    import time
+    runs = Path(runs)
+    before = sum(1 for _ in runs.glob("*/meta.json"))
+    log = runs.parent / f"{runs.name}.interrupted.out"
+    env = dict(os.environ, PYTHON=sys.executable)
+    cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(runs), "--jobs", "2"]
+    with open(log, "w") as out:   # SIGINT as a terminal's foreground job has it (a background job of a script ignores it)
+        p = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        t0 = time.time()
+        while not list(runs.glob(".*.partial-*")) and p.poll() is None and time.time() - t0 < timeout:
+            time.sleep(0.2)
+        assert p.poll() is None and list(runs.glob(".*.partial-*")), log.read_text()[-1500:]
+        second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+        assert second.returncode == 1 and "another reproduce.sh is working on" in second.stderr, second.stderr
+        assert all((runs / name).is_file() for name in LEFTOVERS)          # the first one's files are still there
+        assert any("ippo.py train" in args for _, args in session_processes(p.pid))
+        os.killpg(p.pid, signal.SIGINT)
+        rc = p.wait(timeout=30)
+        t1 = time.time()
+        while session_processes(p.pid) and time.time() - t1 < 5:      # (an orphan's exit is reaped by init)
+            time.sleep(0.1)
+        left = session_processes(p.pid)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+        for pid, _ in session_processes(p.pid):   # whatever a failing reproduce.sh left running
+            os.kill(pid, signal.SIGKILL)
+    text = log.read_text()
+    assert rc == 130 and left == [], (rc, left, text[-1500:])
+    last = text.rstrip("\n").splitlines()[-1]
+    done = re.fullmatch(r"reproduce\.sh: interrupted; (\d+) of (\d+) runs finished, the rest resume on the next run",
+                        last)
+    assert done and int(done[2]) == PER_SEED - before and text.count("interrupted") == 1, text[-1500:]
+    assert int(done[1]) == sum(1 for _ in runs.glob("*/meta.json")) - before
+    assert not [x.name for x in runs.iterdir() if x.name in LEFTOVERS or ".partial-" in x.name]
+    log.unlink()
+    return int(done[1])
+
+
 @end_to_end
 def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_path):
     runs, out = tmp_path / "runs", tmp_path / "out"
     cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(runs), "--out", str(out),
            "--jobs", "2"]
     envvars = dict(os.environ, PYTHON=sys.executable)
+    done = interrupt_smoke(runs)   # Ctrl-C once the first run trains; the complete run below resumes after it
     r = subprocess.run(cmd, env=envvars, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
-    assert f"{PER_SEED} to do" in r.stderr
-    counts = re.findall(rf"^\[(\d+) of {PER_SEED} finished\]", r.stdout, re.M)
-    assert sorted(map(int, counts)) == list(range(1, 13))              # each count once, even when runs end together
+    assert f"{done} finished, {PER_SEED - done} to do" in r.stderr
+    counts = re.findall(rf"^\[(\d+) of {PER_SEED - done} finished\]", r.stdout, re.M)
+    assert sorted(map(int, counts)) == list(range(1, PER_SEED - done + 1))   # each count once, even when runs end together
     for name in experiments.FIGURES:
         for ext in ("png", "pdf"):
             assert (out / f"{name}.{ext}").stat().st_size > 5000, name
@@ -1865,7 +2062,7 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     # a run started from the command line records the hashes of both source files and the CPU kernels
     meta = json.loads((runs / "IPPO-e3-s0" / "meta.json").read_text())
     assert meta["source_sha256"] == {n: hashlib.sha256((HERE / n).read_bytes()).hexdigest() for n in ("ippo.py", "env.py", "planner.py")}
-    assert meta["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert meta["cpu_capability"] == ippo.kernel_family()
     # out/runs: the records without the models, from which the same report can be rebuilt
     recs = sorted((out / "runs").iterdir())
     assert len(recs) == PER_SEED and not list((out / "runs").glob("*/model.pt"))
@@ -1901,7 +2098,7 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
 
 
 # --------------------------------------------------------------------------------------
-# Part 4: held-out seeds, energy against the bound, the claims ledger, learning speed
+# Part 4: held-out seeds, energy against the lattice optimum, the claims ledger, learning speed
 # --------------------------------------------------------------------------------------
 def test_grid_trains_held_out_seeds_from_the_profiles_first_seed(tmp_path):
     jobs = experiments.grid("paper")
@@ -2158,7 +2355,7 @@ def test_runs_train_as_the_committed_grids_commits_did_on_every_kernel_family_th
     byte for byte as the commits that trained the committed grids gave (results/sameness/:
     the six variants, Env 1-3, the default rollout, evaluations during training, the final
     evaluation with each episode's optimum, an unseen map, fresh maps and test maps). Each
-    kernel family the CPU has runs in a process of its own (ippo.kernel_env), both at once."""
+    kernel family the CPU has runs in a process of its own (sameness.kernel_env), both at once."""
     grid = json.loads((HERE / "results" / "sameness" / "AVX2" / "IPPO-e1" / "meta.json").read_text())
     if any(ippo.versions()[k] != grid[k] for k in ("numpy", "torch")):
         pytest.skip(f"the golden records need numpy {grid['numpy']} and torch {grid['torch']} (requirements.txt)")
@@ -2167,7 +2364,7 @@ def test_runs_train_as_the_committed_grids_commits_did_on_every_kernel_family_th
                 if order.index(f.name) >= order.index(torch.backends.cpu.get_cpu_capability())]
     assert "DEFAULT" in families
     runs = {f: subprocess.Popen([sys.executable, str(HERE / ".ci" / "sameness.py"), "train", "--out", str(tmp_path / f)],
-                                env=dict(os.environ, **ippo.kernel_env(f)), stderr=subprocess.PIPE, text=True)
+                                env=dict(os.environ, **sameness.kernel_env(f)), stderr=subprocess.PIPE, text=True)
             for f in families}
     for f, proc in runs.items():
         assert proc.wait() == 0, proc.stderr.read()[-2000:]

@@ -2,10 +2,11 @@
 
     python .ci/sameness.py train --out DIR [--kit PATH]   # the runs below, with the kit at PATH
     python .ci/sameness.py check --out DIR                 # compare DIR with results/sameness/FAMILY/
-    python .ci/sameness.py make --family AVX2 --kit WORKTREE   # the golden records, at a grid's commit
+    python .ci/sameness.py make --family AVX2 --kit WORKTREES  # the golden records, at the grids' commits
+    env $(python .ci/sameness.py env --family DEFAULT) COMMAND  # COMMAND with the DEFAULT kernels
 
 A record's last bits depend on the CPU kernels of torch (AVX512, AVX2 or DEFAULT) and of
-numpy (X86_V4, X86_V3 or the X86_V2 baseline); ippo.kernel_env(FAMILY) sets both, so one
+numpy (X86_V4, X86_V3 or the X86_V2 baseline); kernel_env(FAMILY) sets both, so one
 machine with AVX512 can make and check every family, one with AVX2 the lower two. The
 golden records in results/sameness/FAMILY/ were made at the commits that trained the
 committed grids (4d6bb11: the paper grid; ebb313b: the general grid) by `make`, which runs
@@ -52,6 +53,14 @@ def policy_evals(family, kit, policies):
         ev["episodes"] = [{k: v for k, v in e.items() if k != "path"} for e in ev["episodes"]]
         ippo.write_json(Path(run) / f"eval.{family}.json", ev)
         (Path(run) / f".eval.{family}.tmp").unlink()
+
+
+def kernel_env(family):
+    """The environment variables that make a new process use the kernels of family (one the CPU has, or a lower one)."""
+    sys.path.insert(0, str(HERE))
+    from ippo import NUMPY_LEVELS
+    off = list(NUMPY_LEVELS.values())[:list(NUMPY_LEVELS).index(family)]   # and numpy's levels above X86_V4:
+    return dict(ATEN_CPU_CAPABILITY=family.lower(), NPY_DISABLE_CPU_FEATURES=" ".join(["AVX512_SPR", "AVX512_ICL"] * bool(off) + off[::-1]))
 
 
 def train_all(out, kit=HERE, runs=RUNS):
@@ -117,22 +126,22 @@ def check(out, golden=GOLDEN):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("cmd", choices=("train", "check", "make"))
+    p.add_argument("cmd", choices=("train", "check", "make", "env"))
     p.add_argument("--only", choices=("runs", "policies"), help="make: only the runs, or only the policies' evaluations")
     p.add_argument("--out", help="folder of the runs (train, check)")
     p.add_argument("--kit", default=str(HERE), help="the kit to train with (train; make: a work tree of a grid's commit)")
     p.add_argument("--family", help="make: the kernel family, AVX512, AVX2 or DEFAULT")
     a = p.parse_args(argv)
-    if a.cmd == "train":
+    if a.cmd == "env":   # for a shell: env $(python .ci/sameness.py env --family DEFAULT) COMMAND
+        print(" ".join(f"{k}={v.replace(' ', ',')}" for k, v in kernel_env(a.family).items()))
+    elif a.cmd == "train":
         train_all(a.out, a.kit)
     elif a.cmd == "check":
         lines = check(a.out)
         print("\n".join(lines) or "identical to the golden records")
         sys.exit(bool(lines))
     else:   # each run at its grid's commit: --kit is a folder of work trees named by commit
-        sys.path.insert(0, str(HERE))
-        import ippo
-        env = dict(os.environ, **ippo.kernel_env(a.family))
+        env = dict(os.environ, **kernel_env(a.family))
         here = subprocess.run([sys.executable, "-c", "import ippo; print(ippo.kernel_family())"], cwd=HERE, env=env,
                               capture_output=True, text=True, check=True).stdout.strip()
         if here != a.family:
