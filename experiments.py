@@ -24,7 +24,7 @@ import socket
 import sys
 import tempfile
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +33,7 @@ import torch
 import torch.nn as nn
 
 import ippo
-from ippo import (ABLATION, COMPARISON, FIGURE_TYPES, HERE, NO_EPISODE_BUDGET, VARIANTS, Config, Parser,
+from ippo import (FIGURE_TYPES, HERE, NO_EPISODE_BUDGET, VARIANTS, Config, Parser,
                   check_map_seed, check_output_file, command_line, fail, flag, former_settings, git_commit, positive_int,
                   recorded_config, table2_rows, train, versions, write_json)
 
@@ -44,7 +44,7 @@ def timed_run(name, seconds, env_id=3, threads=1, **overrides):
     its updates are timed too."""
     torch.optim.Adam([nn.Parameter(torch.zeros(1))])   # pay torch's one-off optimiser import before timing
     cfg = Config(env=env_id, episodes=NO_EPISODE_BUDGET, seconds=seconds, progress=False, threads=threads,
-                 learning_starts=2048, **dict(VARIANTS[name].flags, **overrides))
+                 learning_starts=2048, **dict(VARIANTS[name], **overrides))
     return train(cfg, evaluation=False)["meta"]
 
 
@@ -63,8 +63,37 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
         print(f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} {m['steps_per_second']:>9,.0f}", flush=True)
 
 
-# -- the grid of reproduce.sh (§5.2-5.3): each variant on its maps (VARIANTS), every seed,
+# -- the grid of reproduce.sh (§5.2-5.3): each variant on its maps (GRID), every seed,
 # -- one budget in env steps for every algorithm ------------------------------------------
+@dataclass(frozen=True)
+class GridVariant:
+    """How the grid trains a variant of ippo.VARIANTS, and what the paper reports of it: the maps
+    (Env 3 is the ablation's map, Env 1-3 the comparison's); its env-steps/s in a whole grid run,
+    two side by side on the 2-core machine (AVX512; the grid's time estimate); the paper's values
+    where it has them: Fig. 12-13 (final reward, success %, read off the figures) and Tables 4-5
+    per map (path, flight, ground m, energy kJ, reward, success %)."""
+    maps: tuple = (3,)
+    speed: float = 2500.0
+    paper_curve: tuple = None
+    paper_table: dict = None
+
+
+GRID = {   # the variants the grid, Table 3, the report and the ledger hold: a variant joins them here, by name
+    "PPO": GridVariant((1, 2, 3), 9700, (110, 70), {
+        1: (76.041, 72.536, 3.505, 19.769, 120.6, 84.0), 2: (72.087, 69.675, 2.412, 18.945, 117.5, 73.3),
+        3: (73.086, 62.639, 10.447, 17.416, 113.2, 70.8)}),
+    "PPO_ATTEN": GridVariant((3,), 4400, (130, 80)),
+    "PPO_OU": GridVariant((3,), 9400, (120, 72)),
+    "PPO_GRU": GridVariant((3,), 4950, (130, 75)),
+    "IPPO": GridVariant((1, 2, 3), 3000, (150, 85), {
+        1: (79.164, 24.702, 54.462, 9.204, 162.2, 93.0), 2: (81.280, 39.705, 41.575, 12.661, 154.1, 89.0),
+        3: (75.181, 28.550, 46.631, 9.881, 152.3, 85.7)}),
+    "DDPG": GridVariant((1, 2, 3), 2500, None, {
+        1: (74.049, 69.748, 4.301, 19.052, 122.4, 82.6), 2: (83.927, 80.974, 2.953, 22.024, 112.6, 70.5),
+        3: (71.816, 68.985, 2.831, 18.778, 103.6, 66.0)}),
+}
+ABLATION = [v for v, x in GRID.items() if VARIANTS[v]["algo"] == "ppo" and 3 in x.maps]   # Table 3, on Env 3
+COMPARISON = sorted((v for v, x in GRID.items() if 1 in x.maps), key=lambda v: v != "DDPG")   # Table 5's order
 PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
     "paper": dict(seeds=8, first_seed=100, steps=500_000, eval_every=25_000, unseen_maps=3),
     "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2),
@@ -74,7 +103,7 @@ PROFILES = {   # Config overrides of each profile; "seeds" is the default number
                   max_steps=50, eval_episodes=5),
 }
 DEVELOPMENT_SEEDS = range(10)   # the learning study's seeds, on which the kit's settings were chosen: not held out
-SPEED = {v: x.speed for v, x in VARIANTS.items()}   # env-steps/s of whole runs, for the estimate
+SPEED = {v: x.speed for v, x in GRID.items()}   # env-steps/s of whole runs, for the estimate
 BENCH_REFERENCE = {"PPO": 11157, "IPPO": 3247}   # `experiments.py bench` env-steps/s on SPEED's machine, the other core idle
 MACHINE = {"progress", "threads", "device"}   # Config fields that do not change what a run learns
 
@@ -91,7 +120,7 @@ def machine_speed(runs, seconds=1.5):
     if set(measured) >= set(SPEED):
         return {v: float(np.median(x)) for v, x in measured.items()}
     factor = {name: timed_run(name, seconds)["steps_per_second"] / ref for name, ref in BENCH_REFERENCE.items()}
-    like = lambda v: "IPPO" if VARIANTS[v].flags["gru"] or VARIANTS[v].flags["attn"] else "PPO"
+    like = lambda v: "IPPO" if VARIANTS[v]["gru"] or VARIANTS[v]["attn"] else "PPO"
     return {v: float(np.median(measured[v])) if v in measured else SPEED[v] * factor[like(v)] for v in SPEED}
 
 
@@ -111,7 +140,7 @@ def grid(profile, seeds=None):
         cells = sorted(general_cells(n), key=lambda c: SPEED[c[0]])
         return [(f"{v}-e{e}-m{m}-s{s}", dict(variant=v, env=e, maps=m, seed=s, episodes=10 ** 7, **p))
                 for s in range(first, first + n) for v, e, m, k in cells if s < first + k]
-    pairs = sorted(((v, e) for v, x in VARIANTS.items() for e in sorted(x.maps, key=lambda e: e != 3)),
+    pairs = sorted(((v, e) for v, x in GRID.items() for e in sorted(x.maps, key=lambda e: e != 3)),
                    key=lambda ve: SPEED[ve[0]])
     return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(first, first + n) for v, e in pairs]
 
@@ -121,7 +150,7 @@ def stale_settings(run, kw):
     train now (the defaults with kw), e.g. after a default changed: [(field, then, now)],
     its fields (one it does not record counts as today's default) and its former flags
     (FORMER); env.py's constants are not compared."""
-    want = asdict(replace(Config(), **VARIANTS[kw["variant"]].flags, **kw))
+    want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
     try:
         have = json.loads((Path(run) / "config.json").read_text())
         assert isinstance(have, dict), "not a JSON object"
@@ -249,7 +278,7 @@ CURVE_COLUMNS = ["episode", "env_steps", "return", "success", "steps"]   # the c
 
 def paper_row(e, v):
     """The paper's Table 4-5 row of variant v on Env e, or empty cells where the paper has none."""
-    x = VARIANTS.get(v)
+    x = GRID.get(v)
     return (x and x.paper_table or {}).get(e, (None,) * 6)
 
 
@@ -628,21 +657,21 @@ def steps_to_learnt(r):
 
 def single_improvements(base="PPO"):
     """The ablation variants that switch on exactly one of base's flags (PPO_GRU, PPO_OU, PPO_ATTEN)."""
-    switches = [k for k in VARIANTS[base].flags if k != "algo"]
-    return [v for v in ABLATION if sum(bool(VARIANTS[v].flags[k]) for k in switches) == 1]
+    switches = [k for k in VARIANTS[base] if k != "algo"]
+    return [v for v in ABLATION if sum(bool(VARIANTS[v][k]) for k in switches) == 1]
 
 
 def ledger_claims(full="IPPO", base="PPO"):
-    """The paper's claims as the ledger tests them, from VARIANTS, COMPARISON and ABLATION:
+    """The paper's claims as the ledger tests them, from GRID, COMPARISON and ABLATION:
     [(claim, [(where, env, first, second or the paper's value, metric)])], where naming
     the row within its claim, metric = (label, per-run value or None, the direction the
     paper claims for first - second: +1 higher, -1 lower; whether it is a success %)."""
-    maps = lambda *v: sorted(set.intersection(*(set(VARIANTS[x].maps) for x in v)))
+    maps = lambda *v: sorted(set.intersection(*(set(GRID[x].maps) for x in v)))
     success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True)
     pair = lambda a, b, metric: [(f"Env {e}", e, a, b, metric) for e in maps(a, b)]
     per_seed = lambda key, scale=1.0: lambda r: None if r["s"].get(key) is None else r["s"][key] * scale
     claims = [(f"{full} succeeds more often than {v} (Table 5)", pair(full, v, success))
-              for v in sorted(COMPARISON, key=lambda v: VARIANTS[v].flags["algo"] != "ppo") if v != full]
+              for v in sorted(COMPARISON, key=lambda v: VARIANTS[v]["algo"] != "ppo") if v != full]
     claims += [(f"the ablation: {full} succeeds more often than each variant with fewer improvements (Figs. 12–13)",
                 [(f"against {v}", 3, full, v, success) for v in ABLATION if v != full]),
                (f"the ablation: each improvement alone makes {base} succeed more often (Figs. 12–13)",
@@ -657,9 +686,9 @@ def ledger_claims(full="IPPO", base="PPO"):
                    f"M env steps to the first evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False))),
                (f"{full} generalises better than {base} (the paper tests no unseen map)",
                 pair(full, base, ("success % on unseen maps", unseen_success, +1, True)))]
-    ddpg = [v for v in COMPARISON if VARIANTS[v].flags["algo"] == "ddpg"]
+    ddpg = [v for v in COMPARISON if VARIANTS[v]["algo"] == "ddpg"]
     for v in ddpg:
-        paper = [(e, paper_row(e, v)[5]) for e in sorted(VARIANTS[v].maps) if paper_row(e, v)[5] is not None]
+        paper = [(e, paper_row(e, v)[5]) for e in sorted(GRID[v].maps) if paper_row(e, v)[5] is not None]
         claims.append((f"{v} succeeds in {'/'.join(f'{x:.1f}' for _, x in paper)} % (Table 5)",
                        [(f"Env {e}", e, v, x, success) for e, x in paper]))
     return claims
@@ -829,10 +858,10 @@ def report_tables(recs, by, out, maps, plans):
     md["table1_environment"] = write_table(out, "table1_environment", ["quantity", "value"], rows)
     md["table2_hyperparameters"] = write_table(out, "table2_hyperparameters", ["name", "default", "from the paper?", "meaning"],
                                                [(n, repr(d), p or "no", h) for n, d, p, h in table2_rows()])
-    switches = [k for k in VARIANTS["PPO"].flags if k != "algo"]   # gru, ou, attn and any flag a variant adds
+    switches = [k for k in VARIANTS["PPO"] if k != "algo"]   # gru, ou, attn and any flag a variant adds
     md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm"] + [
-        k.upper() for k in switches], [(v, x.flags["algo"].upper()) + tuple("✓" if x.flags[k] else "✗" for k in switches)
-                                       for v, x in VARIANTS.items()])
+        k.upper() for k in switches], [(v, VARIANTS[v]["algo"].upper()) + tuple("✓" if VARIANTS[v][k] else "✗" for k in switches)
+                                       for v in GRID])
     rows = table4_rows(by, plans)
     md["table4_paths_energy"] = write_table(out, "table4_paths_energy", [
         "env", "algorithm", "seeds", "seeds with a success", "path m", "flight m", "ground m", "energy kJ",
@@ -850,7 +879,7 @@ def report_tables(recs, by, out, maps, plans):
         "paper success %"], [r for e in (1, 2, 3) for r in reward_rows(e, COMPARISON, lambda v, e=e: paper_row(e, v)[4:])], 2)
     md["ablation_env3"] = write_table(out, "ablation_env3", [
         "env", "variant", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper final reward ≈",
-        "paper success % ≈"], reward_rows(3, ABLATION, lambda v: VARIANTS[v].paper_curve or (None, None)), 2)
+        "paper success % ≈"], reward_rows(3, ABLATION, lambda v: GRID[v].paper_curve or (None, None)), 2)
     groups = sorted(by)   # beyond the paper: smoothness, unseen maps, every run
     md["smoothness"] = write_table(out, "smoothness", [
         "env", "algorithm", "seeds", "smoothness: mean ‖a_t − a_t−1‖²", "mode switches per episode"],

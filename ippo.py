@@ -64,37 +64,10 @@ def run_arg(default, help, choices=None):
     return field(default=default, metadata=dict(help=help, paper=None, choices=choices, table2=False))
 
 
-@dataclass(frozen=True)
-class Variant:
-    """A row of Table 3 (or the §5.3 baseline): its flags; the maps the grid trains it on (Env 3
-    is the ablation's map, Env 1-3 the comparison's); its env-steps/s in a whole grid run, two side
-    by side on the 2-core machine (AVX512; the grid's time estimate); the paper's values where it
-    has them: Fig. 12-13 (final reward, success %, read off the figures) and Tables 4-5 per map
-    (path, flight, ground m, energy kJ, reward, success %)."""
-    flags: dict
-    maps: tuple = (3,)
-    speed: float = 2500.0
-    paper_curve: tuple = None
-    paper_table: dict = None
-
-
 ppo_flags = lambda gru=False, ou=False, attn=False: dict(algo="ppo", gru=gru, ou=ou, attn=attn)
-VARIANTS = {   # a new variant is one more entry; the grid, Table 3 and the report read them from here
-    "PPO": Variant(ppo_flags(), (1, 2, 3), 9700, (110, 70), {
-        1: (76.041, 72.536, 3.505, 19.769, 120.6, 84.0), 2: (72.087, 69.675, 2.412, 18.945, 117.5, 73.3),
-        3: (73.086, 62.639, 10.447, 17.416, 113.2, 70.8)}),
-    "PPO_ATTEN": Variant(ppo_flags(attn=True), (3,), 4400, (130, 80)),
-    "PPO_OU": Variant(ppo_flags(ou=True), (3,), 9400, (120, 72)),
-    "PPO_GRU": Variant(ppo_flags(gru=True), (3,), 4950, (130, 75)),
-    "IPPO": Variant(ppo_flags(True, True, True), (1, 2, 3), 3000, (150, 85), {
-        1: (79.164, 24.702, 54.462, 9.204, 162.2, 93.0), 2: (81.280, 39.705, 41.575, 12.661, 154.1, 89.0),
-        3: (75.181, 28.550, 46.631, 9.881, 152.3, 85.7)}),
-    "DDPG": Variant(dict(algo="ddpg", gru=False, ou=True, attn=False), (1, 2, 3), 2500, None, {
-        1: (74.049, 69.748, 4.301, 19.052, 122.4, 82.6), 2: (83.927, 80.974, 2.953, 22.024, 112.6, 70.5),
-        3: (71.816, 68.985, 2.831, 18.778, 103.6, 66.0)}),
-}
-ABLATION = [v for v, x in VARIANTS.items() if x.flags["algo"] == "ppo" and 3 in x.maps]   # Table 3, on Env 3
-COMPARISON = sorted((v for v, x in VARIANTS.items() if 1 in x.maps), key=lambda v: v != "DDPG")   # Table 5's order
+VARIANTS = {   # Table 3 and the §5.3 baseline, each by its flags (experiments.py's GRID: the maps it trains on)
+    "PPO": ppo_flags(), "PPO_ATTEN": ppo_flags(attn=True), "PPO_OU": ppo_flags(ou=True), "PPO_GRU": ppo_flags(gru=True),
+    "IPPO": ppo_flags(True, True, True), "DDPG": dict(algo="ddpg", gru=False, ou=True, attn=False)}
 
 
 @dataclass
@@ -213,8 +186,8 @@ def table2_rows():
 
 def variant_name(cfg):
     """The Table 3 name of a configuration's flags (the fields VARIANTS set), or "custom"."""
-    flags = {k: getattr(cfg, k) for k in VARIANTS["PPO"].flags} | dict(ou=cfg.ou or cfg.algo == "ddpg")
-    return next((k for k, v in VARIANTS.items() if v.flags == flags), "custom")
+    flags = {k: getattr(cfg, k) for k in VARIANTS["PPO"]} | dict(ou=cfg.ou or cfg.algo == "ddpg")
+    return next((k for k, v in VARIANTS.items() if v == flags), "custom")
 
 
 PROG = "ippo.py"   # the script that reports bad input (experiments.py's main sets its own name)
@@ -1063,7 +1036,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     announce: say on stderr which budget will end the run, once the envs are built."""
     cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")   # DDPG explores with OU noise
     if cfg.variant not in ("", "custom") and cfg.variant != variant_name(cfg):
-        fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[name].flags, ...))")
+        fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[name], ...))")
     cfg = replace(cfg, variant=variant_name(cfg))
     check_config(cfg)
     final = Path(out) if out else None
@@ -1357,7 +1330,7 @@ def config_from_args(args):
         if given.get(k) == "":
             fail(f"{flag(k)} needs a value (leave the flag out for the default)")
     if given.get("variant"):
-        for k, v in VARIANTS[given["variant"]].flags.items():
+        for k, v in VARIANTS[given["variant"]].items():
             if k in given and given[k] != v and not (k == "ou" and given.get("algo") == "ddpg"):
                 fail(f"--variant {given['variant']} sets {k}={v}, which conflicts with the {k} flag given")
             given[k] = v

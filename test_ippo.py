@@ -36,8 +36,9 @@ from planner import plan_energy_optimal
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "results" / "study"))
 import study  # noqa: E402  (the learning study's tools, results/study/study.py)
-# The end-to-end runs (real training, a minute and a half for the smoke profile); `FAST=1 python -m pytest -q`
-# leaves them out: the fast suite, which .ci/mutants.py runs against each of its one-line bugs.
+# The end-to-end runs (real training, a minute and a half for the smoke profile) and the tests of whole processes
+# (signals, leftovers); `FAST=1 python -m pytest -q` leaves them out: the fast suite, which .ci/mutants.py runs
+# against each of its one-line bugs.
 end_to_end = pytest.mark.skipif(os.environ.get("FAST") == "1", reason="an end-to-end run (FAST=1 skips it)")
 
 # --------------------------------------------------------------------------------------
@@ -562,6 +563,7 @@ def test_planner_resolution_must_be_a_finite_number_above_0():
     assert plan_energy_optimal(Map(), np.int64(1))["energy_J"] == pytest.approx(46.4 * 40 * 2 ** 0.5)
 
 
+@end_to_end
 def test_planner_command_line_refuses_bad_numbers_in_one_line():
     for flag, value in (("--resolution", "0"), ("--resolution", "-0.5"), ("--resolution", "nan"), ("--map-seed", "-1")):
         run = subprocess.run([sys.executable, str(HERE / "planner.py"), "--env", "1", flag, value],
@@ -854,7 +856,7 @@ def test_planner_path_is_collision_free_and_costed_by_the_model(env_id):
 # Part 2: ippo.py
 # --------------------------------------------------------------------------------------
 PY = sys.executable
-PER_SEED = sum(len(x.maps) for x in ippo.VARIANTS.values())   # the grid's runs per seed (12 for the paper's)
+PER_SEED = sum(len(x.maps) for x in experiments.GRID.values())   # the grid's runs per seed (12 for the paper's)
 
 
 def tiny_env_fn(cfg, m, **kw):
@@ -1301,7 +1303,7 @@ def test_ddpg_stores_each_episodes_own_next_state_bootstraps_truncation_and_rest
     monkeypatch.setattr(ippo, "ReplayBuffer", Recording)
     monkeypatch.setattr(ippo, "ddpg_update", lambda *args: {})
     N = 64
-    cfg = ippo.Config(**ippo.VARIANTS["DDPG"].flags, num_envs=N, steps=N * 120, learning_starts=0, progress=False)
+    cfg = ippo.Config(**ippo.VARIANTS["DDPG"], num_envs=N, steps=N * 120, learning_starts=0, progress=False)
     r = ippo.train(cfg, env_fn=lambda n, seed, evaluation: StubEnv(n, lengths=(5, 6, 7)), evaluation=False)
     buf = made[0]
     k = buf.n // N
@@ -1340,7 +1342,7 @@ def test_bellman_target_cuts_at_termination():
 def test_two_runs_with_one_seed_give_identical_curves(variant):
     steps = 2100 if variant == "IPPO" else 1200   # IPPO: one update, then acting with the updated policy
     cfg = ippo.Config(env=1, seed=3, steps=steps, eval_episodes=3, progress=False, learning_starts=400,
-                      **ippo.VARIANTS[variant].flags)
+                      **ippo.VARIANTS[variant])
     a, b = ippo.train(cfg), ippo.train(cfg)
     assert len(a["curve"]) > 5
     assert a["curve"] == b["curve"]
@@ -1435,6 +1437,7 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
         ippo.eval_run(out)
 
 
+@end_to_end
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(sig, tmp_path):
     """Ctrl-C (SIGINT) or SIGTERM midway: exit 130, one line, no hidden .run.partial-* folder; a partial folder
@@ -1466,7 +1469,7 @@ def test_a_record_that_says_conditional_ou_likelihood_was_trained_with_the_store
     run = tmp_path / f"IPPO-e3-s{experiments.PROFILES['paper']['first_seed']}"
     run.mkdir()
     _, kw = next(job for job in experiments.grid("paper") if job[0] == run.name)
-    trained = ippo.replace(ippo.Config(), **ippo.VARIANTS["IPPO"].flags, **kw)
+    trained = ippo.replace(ippo.Config(), **ippo.VARIANTS["IPPO"], **kw)
     (run / "config.json").write_text(json.dumps(dict(ippo.asdict(trained), ou_likelihood="conditional")))
     assert experiments.stale_settings(run, kw) == [("ou_likelihood", "stored", "recomputed")]
     # an older record without the task, with the former flags: as the kit trains now, or not
@@ -1491,6 +1494,7 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
     assert all(e["optimum_J"] > 0 for e in again["episodes"])   # eval plans each episode on the unseen map too
 
 
+@end_to_end
 def test_a_run_outside_a_git_checkout_says_it_has_no_commit_and_hashes_its_sources(tmp_path):
     kit = tmp_path / "kit"
     kit.mkdir()
@@ -1778,8 +1782,8 @@ def test_grid_holds_the_paper_protocol_seed_by_seed():
     names = [n for n, _ in jobs]
     assert len(jobs) == experiments.PROFILES["paper"]["seeds"] * PER_SEED and len(set(names)) == len(names)
     env3 = {kw["variant"] for _, kw in jobs if kw["env"] == 3}
-    assert env3 == set(ippo.ABLATION) | {"DDPG"}
-    assert {kw["variant"] for _, kw in jobs if kw["env"] == 1} == set(ippo.COMPARISON)
+    assert env3 == set(experiments.ABLATION) | {"DDPG"}
+    assert {kw["variant"] for _, kw in jobs if kw["env"] == 1} == set(experiments.COMPARISON)
     assert [kw["seed"] for _, kw in jobs] == sorted(kw["seed"] for _, kw in jobs)   # whole seeds first
     assert len({kw["steps"] for _, kw in jobs}) == 1                               # one budget for all
     assert len(experiments.grid("quick", seeds=3)) == 3 * PER_SEED
@@ -1789,7 +1793,7 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     name, kw = experiments.grid("smoke")[0]
     run = tmp_path / name
     run.mkdir()
-    cfg = ippo.asdict(ippo.replace(ippo.Config(), **ippo.VARIANTS[kw["variant"]].flags, **kw))
+    cfg = ippo.asdict(ippo.replace(ippo.Config(), **ippo.VARIANTS[kw["variant"]], **kw))
     (run / "meta.json").write_text("{}")
     del cfg["ent_coef"]   # a run without a field counts as trained with today's default
     (run / "config.json").write_text(json.dumps(dict(cfg, progress=True, threads=2)))
@@ -1886,6 +1890,7 @@ def test_reproduce_checks_its_paths_and_settings_before_any_run(tmp_path):
 LEFTOVERS = (".lock", ".todo", ".finished")
 
 
+@end_to_end
 def test_reproduce_refusals_leave_no_lock_todo_or_runs_folder(tmp_path):
     """A refusal before the lock (--seeds 0, --seeds abc) or after it (a report folder that is a file, found by
     `experiments.py jobs`): one line on stderr, exit non-zero, and neither the runs folder it would have made
@@ -1909,6 +1914,7 @@ def test_reproduce_refusals_leave_no_lock_todo_or_runs_folder(tmp_path):
     assert (tmp_path / "old").is_dir() and list((tmp_path / "old").iterdir()) == []
 
 
+@end_to_end
 def test_reproduce_refuses_a_runs_folder_another_one_holds_and_leaves_its_files(tmp_path):
     """The lock still keeps two reproduce.sh off one folder: with the lock held (as a first reproduce.sh holds it,
     an flock on RUNS/.lock), a second refuses in one line and leaves the first one's .lock, .todo and .finished."""
@@ -1926,6 +1932,7 @@ def test_reproduce_refuses_a_runs_folder_another_one_holds_and_leaves_its_files(
     assert (runs / ".todo").read_text() == "the first one's plan\n" and (runs / ".finished").read_text() == "3\n"
 
 
+@end_to_end
 def test_watch_of_a_missing_or_broken_todo_file_is_one_line(tmp_path):
     for content, message in ((None, "no such file"), ("not a train command\n", "line 1 is not an `ippo.py train`")):
         todo = tmp_path / "todo"
@@ -1938,6 +1945,7 @@ def test_watch_of_a_missing_or_broken_todo_file_is_one_line(tmp_path):
         assert p.stdout == ""
 
 
+@end_to_end
 def test_watch_ends_by_itself_when_its_parent_has_ended(tmp_path):
     """The watcher's second safety, should reproduce.sh be killed without its trap (SIGKILL): it wakes every poll
     seconds and ends once it is no longer its parent's child; with --parent PID (what reproduce.sh passes) also
@@ -2053,8 +2061,8 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert len(t4) == 12 and sum(r["algorithm"] == "optimal planner" for r in t4) == 3
     opt = [float(r["energy kJ"]) for r in t4 if r["algorithm"] == "optimal planner"]
     assert opt == pytest.approx([3.54, 4.74, 5.32], abs=0.01)      # the planner's energies (env.py --bench)
-    assert [r["algorithm"] for r in tables["table5_reward_success"]] == ippo.COMPARISON * 3
-    assert [r["variant"] for r in tables["ablation_env3"]] == ippo.ABLATION
+    assert [r["algorithm"] for r in tables["table5_reward_success"]] == experiments.COMPARISON * 3
+    assert [r["variant"] for r in tables["ablation_env3"]] == experiments.ABLATION
     assert len(tables["runs"]) == PER_SEED and len(tables["unseen_maps"]) == PER_SEED
     assert all(r["paper success %"] for r in tables["table5_reward_success"])
     readme = (out / "README.md").read_text()
@@ -2070,7 +2078,7 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
         eps = json.loads((d / "eval.json").read_text())["episodes"]
         assert len(eps) == 5 and sum("path" in e for e in eps) == 1      # the drawn episode's path only
     curves = sorted(d.name for d in recs if (d / "curve.csv").is_file())
-    assert curves == sorted(f"{v}-e3-s0" for v in ippo.ABLATION)
+    assert curves == sorted(f"{v}-e3-s0" for v in experiments.ABLATION)
     with open(out / "runs" / "IPPO-e3-s0" / "curve.csv") as f, open(runs / "IPPO-e3-s0" / "curve.csv") as g:
         kept, full = list(csv.DictReader(f)), list(csv.DictReader(g))
     assert list(kept[0]) == experiments.CURVE_COLUMNS and kept == [{k: r[k] for k in experiments.CURVE_COLUMNS} for r in full]
@@ -2284,7 +2292,7 @@ def test_general_grid_trains_each_cell_on_its_maps_seed_by_seed_and_tests_on_tes
     assert all((k["heldout"], k["heldout_maps"], k["planner_resolution"]) == ("test", 100, 0.0) for k in kw.values())
     for v in ("IPPO", "PPO"):
         assert sorted(k["env"] for k in kw.values() if (k["variant"], k["maps"], k["seed"]) == (v, "fresh", 100)) == [1, 2, 3]
-    assert sorted({k["variant"] for k in kw.values() if k["maps"] == "fresh" and k["seed"] == 103}) == sorted(ippo.ABLATION)
+    assert sorted({k["variant"] for k in kw.values() if k["maps"] == "fresh" and k["seed"] == 103}) == sorted(experiments.ABLATION)
     seeds = [k["seed"] for _, k in g]
     assert seeds == sorted(seeds)                                            # seed by seed
     ippo.check_config(ippo.Config(**{k: v for k, v in kw["PPO-e3-m64-s100"].items()}))
@@ -2385,12 +2393,12 @@ def test_on_avx512_short_runs_hash_as_at_the_grids_commits(tmp_path):
     want = {("IPPO", 3): ("ff0461b154a25659", "db95005c2067bbf3", "a1080c9f6e756b2b"),
             ("PPO", 1): ("3da6bdebe7cb1948", "3edd9b50cfb6a78a", "416f243bbf4bda95")}
     for (v, env_id), hashes in want.items():
-        cfg = ippo.Config(**ippo.VARIANTS[v].flags, env=env_id, steps=2048, rollout=64, eval_episodes=3, eval_every=1024,
+        cfg = ippo.Config(**ippo.VARIANTS[v], env=env_id, steps=2048, rollout=64, eval_episodes=3, eval_every=1024,
                           planner_resolution=0.0, progress=False)
         ippo.train(cfg, out=tmp_path / v)
         got = tuple(hashlib.sha256((tmp_path / v / n).read_bytes()).hexdigest()[:16] for n in ("curve.csv", "evals.csv", "eval.json"))
         assert got == hashes, (v, got)
-    cfg = ippo.Config(**ippo.VARIANTS["PPO"].flags, env=3, maps="fresh", steps=2048, rollout=64, eval_episodes=3,
+    cfg = ippo.Config(**ippo.VARIANTS["PPO"], env=3, maps="fresh", steps=2048, rollout=64, eval_episodes=3,
                       eval_every=1024, heldout_maps=3, heldout="test", planner_resolution=0.0, progress=False)
     ippo.train(cfg, out=tmp_path / "fresh")
     got = tuple(hashlib.sha256((tmp_path / "fresh" / n).read_bytes()).hexdigest()[:16] for n in ("curve.csv", "evals.csv", "heldout.json"))

@@ -68,7 +68,8 @@ def train_all(out, kit=HERE, runs=RUNS):
     sys.path.insert(0, str(kit))
     import ippo
     for name, (_, variant, fields) in runs.items():
-        ippo.train(ippo.Config(**ippo.VARIANTS[variant].flags, **COMMON, **fields), out=Path(out) / name)
+        flags = getattr(ippo.VARIANTS[variant], "flags", ippo.VARIANTS[variant])   # the grids' commits: Variant(flags, ...)
+        ippo.train(ippo.Config(**flags, **COMMON, **fields), out=Path(out) / name)
     family = ippo.kernel_family() if hasattr(ippo, "kernel_family") else None
     (Path(out) / "family").write_text(family or ippo.versions()["cpu_capability"])
     return family
