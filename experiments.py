@@ -24,7 +24,7 @@ import socket
 import sys
 import tempfile
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +35,7 @@ import torch.nn as nn
 import ippo
 from ippo import (FIGURE_TYPES, HERE, NO_EPISODE_BUDGET, VARIANTS, Config, Parser,
                   check_map_seed, check_output_file, command_line, fail, flag, former_settings, git_commit, positive_int,
-                  recorded_config, table2_rows, train, versions, write_json)
+                  recorded_config, train, versions, write_json)
 
 
 def timed_run(name, seconds, env_id=3, threads=1, **overrides):
@@ -274,6 +274,13 @@ REPORT = [   # (file, section title) in the order of the report's README.md
 FIGURES = [n for n, _ in REPORT if n.startswith("fig")]
 TABLES = [n for n, _ in REPORT if not n.startswith("fig")]
 CURVE_COLUMNS = ["episode", "env_steps", "return", "success", "steps"]   # the curve.csv columns the report keeps
+
+
+def table2_rows():
+    """(name, default, source in the paper or None, help) of every hyper-parameter: the
+    generated Table 2 (the env's constants are env.py's EnvConfig)."""
+    return [(f.name, f.default, f.metadata["paper"], f.metadata["help"])
+            for f in fields(Config) if f.metadata["table2"]]
 
 
 def paper_row(e, v):

@@ -6,7 +6,8 @@ policy, §4.2; --ou: Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 
 network, §4.4), and DDPG, the §5.3 baseline, as a second short training function.
 Read top to bottom: the configuration (Table 2) and the variants (Table 3); the networks;
 the OU process; PPO (rollout, GAE, the update of Eq. 4-7); DDPG; then, under one banner,
-the env factory, the training log, the evaluation, the run record and the command line.
+the env factory, the training log, the evaluation and the run record; last the command
+line with the checks of every setting.
 
     python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
     python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
@@ -155,115 +156,10 @@ class Config:
     progress: bool = run_arg(True, "show a tqdm bar")
 
 
-# The range of every numeric field, checked by check_config and stated by --help: ">= 1" a
-# bound, "(0, 1]" an interval (round brackets leave the end out). Floats must be finite.
-VALID = dict(
-    seed=">= 0", episodes=">= 1", steps=">= 1", seconds=">= 0", max_steps=">= 1", gamma="(0, 1]",
-    gae_lambda="[0, 1]", lr="> 0", clip_eps="(0, 1)", minibatch=">= 1", num_envs=">= 1", rollout=">= 1",
-    epochs=">= 1", vf_coef=">= 0", ent_coef=">= 0", max_grad_norm="> 0", reward_scale="> 0", hidden=">= 1",
-    head=">= 1", log_std_init=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]", chunk=">= 1", attn_heads=">= 1",
-    attn_dim=">= 1", ou_theta="> 0", ou_sigma="> 0", ou_dt="> 0", ddpg_hidden=">= 1", buffer_size=">= 1",
-    tau="(0, 1]", ddpg_ou_theta="> 0", learning_starts=">= 0", updates_per_step=">= 1", eval_episodes=">= 1",
-    eval_seed=">= 0", eval_jitter=">= 0", planner_resolution=">= 0", eval_every=">= 0", unseen_maps=">= 0",
-    heldout_maps=">= 0", threads=">= 1")
-
-
-def in_range(v, rule):
-    """Whether the number v satisfies a VALID rule (NaN satisfies none)."""
-    if rule[0] in "([":
-        lo, hi = (float(x) for x in rule[1:-1].split(","))
-        return (lo < v if rule[0] == "(" else lo <= v) and (v < hi if rule[-1] == ")" else v <= hi)
-    op, bound = rule.split()
-    return {">": v > float(bound), ">=": v >= float(bound), "<": v < float(bound)}[op]
-
-
-def table2_rows():
-    """(name, default, source in the paper or None, help) of every hyper-parameter: the
-    generated Table 2 (the env's constants are env.py's EnvConfig)."""
-    return [(f.name, f.default, f.metadata["paper"], f.metadata["help"])
-            for f in fields(Config) if f.metadata["table2"]]
-
-
 def variant_name(cfg):
     """The Table 3 name of a configuration's flags (the fields VARIANTS set), or "custom"."""
     flags = {k: getattr(cfg, k) for k in VARIANTS["PPO"]} | dict(ou=cfg.ou or cfg.algo == "ddpg")
     return next((k for k, v in VARIANTS.items() if v == flags), "custom")
-
-
-PROG = "ippo.py"   # the script that reports bad input (experiments.py's main sets its own name)
-
-
-def fail(msg):
-    """Stop with a one-line error that names the script (the command line's way to report bad input)."""
-    raise SystemExit(f"{PROG}: error: {msg}")
-
-
-flag = lambda name: "--" + name.replace("_", "-")   # a field's command-line flag
-
-
-def check_config(cfg):
-    """Reject settings that cannot work, with a one-line message that names the flag: each
-    field's type, its choices or its VALID range, then the rules that tie fields together."""
-    for f in fields(Config):
-        v, ch = getattr(cfg, f.name), f.metadata["choices"]
-        if ch and v not in ch:
-            fail(f"{flag(f.name)} must be one of {[c for c in ch if c not in ('', 'custom')]}, got {v!r}")
-        if type(f.default) in (bool, str) or ch:
-            if type(v) is not type(f.default):
-                fail(f"{flag(f.name)} must be a {type(f.default).__name__}, got {v!r}")
-            continue
-        number = (int,) if type(f.default) is int else (int, float)
-        if isinstance(v, bool) or not isinstance(v, number) or (isinstance(v, float) and not math.isfinite(v)):
-            fail(f"{flag(f.name)} must be a finite {type(f.default).__name__}, got {v!r}")
-        if not in_range(v, VALID[f.name]):
-            rule = VALID[f.name]
-            fail(f"{flag(f.name)} must be {'in ' * (rule[0] in '([')}{rule}, got {v!r}")
-    if not (cfg.ou_theta * cfg.ou_dt < 2 and cfg.ddpg_ou_theta * cfg.ou_dt < 2):
-        fail(f"the OU process needs theta dt < 2 (--ou-theta, --ddpg-ou-theta, --ou-dt), got theta {cfg.ou_theta}, "
-             f"{cfg.ddpg_ou_theta} and dt {cfg.ou_dt}")
-    try:
-        heights = wall_heights(cfg)
-    except ValueError:
-        fail(f"--wall-heights must be heights in m separated by commas, e.g. 1.5,2, got {cfg.wall_heights!r}")
-    from env import MAP_SEEDS, MAP_SIZE, PAPER_MAPS
-    lo, hi = MAP_SEEDS[cfg.heldout]
-    if cfg.heldout_maps > hi - lo:
-        fail(f"--heldout-maps must be at most {hi - lo} (the {cfg.heldout} maps' seeds {lo}-{hi - 1}), got {cfg.heldout_maps}")
-    if cfg.unseen_maps >= min(lo for lo, _ in MAP_SEEDS.values()):   # unseen maps are seeds 1..K
-        fail(f"--unseen-maps must be below {min(lo for lo, _ in MAP_SEEDS.values())} (the held-out maps' seeds), got {cfg.unseen_maps}")
-    n_walls, ceiling = len(PAPER_MAPS[cfg.env]["wall_heights"]), MAP_SIZE[2]
-    if heights is not None and (len(heights) != n_walls or not all(0 < h < ceiling for h in heights)):
-        fail(f"--wall-heights must give env {cfg.env}'s {n_walls} cross-map wall(s) a height in (0, {ceiling:g}) m each, "
-             f"got {cfg.wall_heights!r}")
-    if cfg.maps not in ("", "fresh") and not (re.fullmatch("[0-9]+", cfg.maps) and int(cfg.maps) >= 1):
-        fail(f"--maps must be a number of training maps >= 1 or 'fresh', got {cfg.maps!r}")
-    if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
-        fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
-    if cfg.gru and cfg.rollout % cfg.chunk:
-        fail(f"--rollout ({cfg.rollout}) must be a multiple of --chunk ({cfg.chunk}) with --gru")
-    if cfg.heldout != "validation" and not cfg.heldout_maps:
-        fail(f"--heldout {cfg.heldout} needs --heldout-maps M (the number of held-out maps to evaluate on)")
-    if cfg.algo == "ppo" and cfg.minibatch > cfg.num_envs * cfg.rollout:
-        fail(f"--minibatch ({cfg.minibatch}) must be at most one rollout, --num-envs x --rollout = "
-             f"{cfg.num_envs * cfg.rollout} transitions")
-    if cfg.attn_dim % cfg.attn_heads:
-        fail(f"--attn-dim ({cfg.attn_dim}) must be a multiple of --attn-heads ({cfg.attn_heads})")
-    if cfg.device == "cuda" and not torch.cuda.is_available():
-        fail("--device cuda: no CUDA device here")
-    try:
-        kw = json.loads(cfg.env_kwargs or "{}")
-        assert isinstance(kw, dict)
-    except (ValueError, AssertionError):
-        fail(f"--env-kwargs must be a JSON object, got {cfg.env_kwargs!r}")
-    from env import EnvConfig
-    known = {f.name: type(f.default) for f in fields(EnvConfig)}
-    for k, v in kw.items():
-        if k in ("gamma", "max_steps"):
-            fail(f"--env-kwargs: {k} is the trainer's to set: use {flag(k)}")
-        if k not in known:
-            fail(f"--env-kwargs: {k!r} is not an env setting (env.py's EnvConfig has {', '.join(known)})")
-        if not (type(v) is known[k] or known[k] is float and type(v) is int):
-            fail(f"--env-kwargs: {k} must be a {known[k].__name__}, got {v!r}")
 
 
 # == §3, §4.2 and §4.4: the networks =====================================================
@@ -1287,6 +1183,104 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
 
 
 # -- the command line: every Config field is a flag of `train`, with its help line -------
+# The range of every numeric field, checked by check_config and stated by --help: ">= 1" a
+# bound, "(0, 1]" an interval (round brackets leave the end out). Floats must be finite.
+VALID = dict(
+    seed=">= 0", episodes=">= 1", steps=">= 1", seconds=">= 0", max_steps=">= 1", gamma="(0, 1]",
+    gae_lambda="[0, 1]", lr="> 0", clip_eps="(0, 1)", minibatch=">= 1", num_envs=">= 1", rollout=">= 1",
+    epochs=">= 1", vf_coef=">= 0", ent_coef=">= 0", max_grad_norm="> 0", reward_scale="> 0", hidden=">= 1",
+    head=">= 1", log_std_init=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]", chunk=">= 1", attn_heads=">= 1",
+    attn_dim=">= 1", ou_theta="> 0", ou_sigma="> 0", ou_dt="> 0", ddpg_hidden=">= 1", buffer_size=">= 1",
+    tau="(0, 1]", ddpg_ou_theta="> 0", learning_starts=">= 0", updates_per_step=">= 1", eval_episodes=">= 1",
+    eval_seed=">= 0", eval_jitter=">= 0", planner_resolution=">= 0", eval_every=">= 0", unseen_maps=">= 0",
+    heldout_maps=">= 0", threads=">= 1")
+
+
+def in_range(v, rule):
+    """Whether the number v satisfies a VALID rule (NaN satisfies none)."""
+    if rule[0] in "([":
+        lo, hi = (float(x) for x in rule[1:-1].split(","))
+        return (lo < v if rule[0] == "(" else lo <= v) and (v < hi if rule[-1] == ")" else v <= hi)
+    op, bound = rule.split()
+    return {">": v > float(bound), ">=": v >= float(bound), "<": v < float(bound)}[op]
+
+
+PROG = "ippo.py"   # the script that reports bad input (experiments.py's main sets its own name)
+
+
+def fail(msg):
+    """Stop with a one-line error that names the script (the command line's way to report bad input)."""
+    raise SystemExit(f"{PROG}: error: {msg}")
+
+
+flag = lambda name: "--" + name.replace("_", "-")   # a field's command-line flag
+
+
+def check_config(cfg):
+    """Reject settings that cannot work, with a one-line message that names the flag: each
+    field's type, its choices or its VALID range, then the rules that tie fields together."""
+    for f in fields(Config):
+        v, ch = getattr(cfg, f.name), f.metadata["choices"]
+        if ch and v not in ch:
+            fail(f"{flag(f.name)} must be one of {[c for c in ch if c not in ('', 'custom')]}, got {v!r}")
+        if type(f.default) in (bool, str) or ch:
+            if type(v) is not type(f.default):
+                fail(f"{flag(f.name)} must be a {type(f.default).__name__}, got {v!r}")
+            continue
+        number = (int,) if type(f.default) is int else (int, float)
+        if isinstance(v, bool) or not isinstance(v, number) or (isinstance(v, float) and not math.isfinite(v)):
+            fail(f"{flag(f.name)} must be a finite {type(f.default).__name__}, got {v!r}")
+        if not in_range(v, VALID[f.name]):
+            rule = VALID[f.name]
+            fail(f"{flag(f.name)} must be {'in ' * (rule[0] in '([')}{rule}, got {v!r}")
+    if not (cfg.ou_theta * cfg.ou_dt < 2 and cfg.ddpg_ou_theta * cfg.ou_dt < 2):
+        fail(f"the OU process needs theta dt < 2 (--ou-theta, --ddpg-ou-theta, --ou-dt), got theta {cfg.ou_theta}, "
+             f"{cfg.ddpg_ou_theta} and dt {cfg.ou_dt}")
+    try:
+        heights = wall_heights(cfg)
+    except ValueError:
+        fail(f"--wall-heights must be heights in m separated by commas, e.g. 1.5,2, got {cfg.wall_heights!r}")
+    from env import MAP_SEEDS, MAP_SIZE, PAPER_MAPS
+    lo, hi = MAP_SEEDS[cfg.heldout]
+    if cfg.heldout_maps > hi - lo:
+        fail(f"--heldout-maps must be at most {hi - lo} (the {cfg.heldout} maps' seeds {lo}-{hi - 1}), got {cfg.heldout_maps}")
+    if cfg.unseen_maps >= min(lo for lo, _ in MAP_SEEDS.values()):   # unseen maps are seeds 1..K
+        fail(f"--unseen-maps must be below {min(lo for lo, _ in MAP_SEEDS.values())} (the held-out maps' seeds), got {cfg.unseen_maps}")
+    n_walls, ceiling = len(PAPER_MAPS[cfg.env]["wall_heights"]), MAP_SIZE[2]
+    if heights is not None and (len(heights) != n_walls or not all(0 < h < ceiling for h in heights)):
+        fail(f"--wall-heights must give env {cfg.env}'s {n_walls} cross-map wall(s) a height in (0, {ceiling:g}) m each, "
+             f"got {cfg.wall_heights!r}")
+    if cfg.maps not in ("", "fresh") and not (re.fullmatch("[0-9]+", cfg.maps) and int(cfg.maps) >= 1):
+        fail(f"--maps must be a number of training maps >= 1 or 'fresh', got {cfg.maps!r}")
+    if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
+        fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
+    if cfg.gru and cfg.rollout % cfg.chunk:
+        fail(f"--rollout ({cfg.rollout}) must be a multiple of --chunk ({cfg.chunk}) with --gru")
+    if cfg.heldout != "validation" and not cfg.heldout_maps:
+        fail(f"--heldout {cfg.heldout} needs --heldout-maps M (the number of held-out maps to evaluate on)")
+    if cfg.algo == "ppo" and cfg.minibatch > cfg.num_envs * cfg.rollout:
+        fail(f"--minibatch ({cfg.minibatch}) must be at most one rollout, --num-envs x --rollout = "
+             f"{cfg.num_envs * cfg.rollout} transitions")
+    if cfg.attn_dim % cfg.attn_heads:
+        fail(f"--attn-dim ({cfg.attn_dim}) must be a multiple of --attn-heads ({cfg.attn_heads})")
+    if cfg.device == "cuda" and not torch.cuda.is_available():
+        fail("--device cuda: no CUDA device here")
+    try:
+        kw = json.loads(cfg.env_kwargs or "{}")
+        assert isinstance(kw, dict)
+    except (ValueError, AssertionError):
+        fail(f"--env-kwargs must be a JSON object, got {cfg.env_kwargs!r}")
+    from env import EnvConfig
+    known = {f.name: type(f.default) for f in fields(EnvConfig)}
+    for k, v in kw.items():
+        if k in ("gamma", "max_steps"):
+            fail(f"--env-kwargs: {k} is the trainer's to set: use {flag(k)}")
+        if k not in known:
+            fail(f"--env-kwargs: {k!r} is not an env setting (env.py's EnvConfig has {', '.join(known)})")
+        if not (type(v) is known[k] or known[k] is float and type(v) is int):
+            fail(f"--env-kwargs: {k} must be a {known[k].__name__}, got {v!r}")
+
+
 class Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage block)."""
 
