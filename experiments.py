@@ -33,7 +33,7 @@ import torch
 import torch.nn as nn
 
 import ippo
-from ippo import (FIGURE_TYPES, HERE, NO_EPISODE_BUDGET, VARIANTS, Config, Parser,
+from ippo import (HERE, NO_EPISODE_BUDGET, VARIANTS, Config, Parser,
                   check_map_seed, check_output_file, command_line, fail, flag, former_settings, git_commit, positive_int,
                   recorded_config, train, versions, write_json)
 
@@ -281,6 +281,9 @@ def table2_rows():
     generated Table 2 (the env's constants are env.py's EnvConfig)."""
     return [(f.name, f.default, f.metadata["paper"], f.metadata["help"])
             for f in fields(Config) if f.metadata["table2"]]
+
+
+FIGURE_TYPES = ("png", "pdf", "svg")   # what `experiments.py map` writes
 
 
 def paper_row(e, v):

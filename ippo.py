@@ -907,8 +907,10 @@ def source_hashes():
 
 
 def write_json(path, obj):
-    with open(path, "w") as f:
-        json.dump(obj, f, indent=1)
+    """obj as JSON in path, through a temporary file beside it: a cut-off write leaves no half file."""
+    tmp = Path(f"{path}.partial-{os.getpid()}")
+    tmp.write_text(json.dumps(obj, indent=1))
+    os.replace(tmp, path)
 
 
 def seed_everything(cfg):
@@ -1095,12 +1097,9 @@ def compare_evaluations(new, stored, recorded_kernels, rtol=1e-5, name="eval.jso
             f"beside it): success {wins(new)} here, {wins(stored)} stored")
 
 
-FIGURE_TYPES = ("png", "pdf", "svg")
-
-
 def check_output_file(path, what, suffixes=None):
     """Fail at once, before any work, if path cannot be written: a missing folder, a folder
-    in its place, or (with suffixes) a file type that cannot be written."""
+    in its place, a folder without write access, or (with suffixes) a file type not in them."""
     path = Path(path)
     if not path.parent.is_dir():
         fail(f"{what}: no folder {path.parent} to write {path.name} into")
@@ -1109,6 +1108,7 @@ def check_output_file(path, what, suffixes=None):
     if suffixes and path.suffix.lower().lstrip(".") not in suffixes:
         fail(f"{what}: cannot write a {path.suffix or 'suffix-less'} file ({path.name}): use one of "
              + ", ".join("." + x for x in suffixes))
+    check_writable(path, what)
 
 
 def check_writable(path, what):
@@ -1156,7 +1156,6 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
     check_map_seed(map_seed, "eval")
     if save:
         check_output_file(save, "eval --save")
-        check_writable(save, "eval --save")
     cfg, model, stored = load_run(run)
     if episodes is not None:
         cfg = replace(cfg, eval_episodes=episodes)
