@@ -34,7 +34,7 @@ import torch.nn as nn
 
 import ippo
 from ippo import (HERE, NO_EPISODE_BUDGET, VARIANTS, Config, Parser,
-                  check_map_seed, check_output_file, command_line, fail, flag, former_settings, git_commit, positive_int,
+                  check_map_seed, check_output_file, command_line, fail, flag, git_commit, positive_int,
                   recorded_config, train, versions, write_json)
 
 
@@ -148,8 +148,7 @@ def grid(profile, seeds=None):
 def stale_settings(run, kw):
     """The settings in which a finished run's config.json differs from what the grid would
     train now (the defaults with kw), e.g. after a default changed: [(field, then, now)],
-    its fields (one it does not record counts as today's default) and its former flags
-    (FORMER); env.py's constants are not compared."""
+    its fields (one it does not record counts as today's default); env.py's constants are not compared."""
     want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
     try:
         have = json.loads((Path(run) / "config.json").read_text())
@@ -158,7 +157,7 @@ def stale_settings(run, kw):
         fail(f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again")
     then = asdict(recorded_config(have))
     moot = set() if want["algo"] == "ppo" and want["ou"] else {"ou_likelihood"}   # no PPO with OU noise: no such law
-    return [(k, then[k], v) for k, v in want.items() if k not in MACHINE | moot and then[k] != v] + former_settings(have)
+    return [(k, then[k], v) for k, v in want.items() if k not in MACHINE | moot and then[k] != v]
 
 
 def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
@@ -542,12 +541,10 @@ def path_ztop(paths, least=10.0):
 
 
 def explore_share(cfg):
-    """The share of a run's training episodes with an exploring start: the explore_starts its
-    config records (older records), else its task's (env.py's TASKS) under its env_kwargs."""
+    """The share of a run's training episodes with an exploring start: its task's (env.py's
+    TASKS) under its env_kwargs."""
     from env import TASKS, EnvConfig
-    if "explore_starts" in cfg:
-        return float(cfg["explore_starts"])
-    kw = dict(TASKS.get(cfg.get("task", Config.task), {}), **json.loads(cfg.get("env_kwargs") or "{}"))
+    kw = dict(TASKS[cfg["task"]], **json.loads(cfg["env_kwargs"] or "{}"))
     return float(kw.get("explore_starts", EnvConfig.explore_starts))
 
 
@@ -803,21 +800,16 @@ def ledger_summary_md(rows):
 GOAL_SUCCESS, GOAL_RATIO = 0.9, 1.5   # the energy goal: success >= 90 % at <= 1.5 x the planner's energy
 
 
-def energy_ratio(r, plan):
-    """(energy over the planner's optimum of a run's successful final-evaluation episodes,
-    whether the optimum is each episode's own): the record's success_mean_energy_ratio
-    (each episode against the optimum from its own start to its own goal) where it records
-    one, else, for a record without it, the mean success energy over plan's optimum from the
-    fixed start; None for the ratio without a success."""
-    if "success_mean_energy_ratio" in r["s"]:
-        return (r["s"]["success_mean_energy_ratio"], True)
-    j = r["s"]["success_mean_energy_J"]
-    return (None if j is None else j / plan["energy_J"], False)
+def energy_ratio(r):
+    """The energy over the planner's optimum of a run's successful final-evaluation episodes,
+    each against the optimum from its own start to its own goal (the record's
+    success_mean_energy_ratio); None without a success, or for a run evaluated without the planner."""
+    return r["s"].get("success_mean_energy_ratio")
 
 
-def at_goal(r, plan):
+def at_goal(r):
     """Whether a run meets the goal: success >= GOAL_SUCCESS and energy_ratio <= GOAL_RATIO."""
-    ratio = energy_ratio(r, plan)[0]
+    ratio = energy_ratio(r)
     return r["s"]["success_rate"] >= GOAL_SUCCESS and ratio is not None and ratio <= GOAL_RATIO
 
 
@@ -834,20 +826,18 @@ def seed_stat(by, e, v, key, scale=1.0):
 def table4_rows(by, plans):
     """Table 4's rows: per map and algorithm of COMPARISON the successful final-evaluation
     episodes' path, flight, ground length and energy, their energy over the planner's
-    optimum (energy_ratio: each episode's own where the records have it; the column after
-    says which), the seeds meeting the goal (at_goal) and the paper's values; then the
-    planner's row. by: {(env, variant): [run record]}, plans: {env: planner result}."""
+    optimum (energy_ratio: each episode's own; the column after says so), the seeds meeting
+    the goal (at_goal) and the paper's values; then the planner's row. by: {(env, variant):
+    [run record]}, plans: {env: planner result}."""
     rows = []
     for e, p in plans.items():
         for v in COMPARISON:
             n_win = seeds_of(by, e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
-            ratios = [x for x in seeds_of(by, e, v, lambda r: energy_ratio(r, p)) if x[0] is not None]
-            own = sum(o for _, o in ratios)
-            basis = ("–" if not ratios else "own start and goal" if own == len(ratios) else "fixed start (older records)"
-                     if not own else f"own for {own} of {len(ratios)} seeds, the fixed start for the rest")
+            ratios = [x for x in seeds_of(by, e, v, energy_ratio) if x is not None]
+            basis = "own start and goal" if ratios else "–"
             rows.append((e, v, len(n_win), sum(n_win)) + tuple(seed_stat(by, e, v, "success_mean_" + k) for k in (
                 "path_length", "flight_length", "ground_length")) + (seed_stat(by, e, v, "success_mean_energy_J", 1e-3),
-                stat(x for x, _ in ratios), basis, sum(seeds_of(by, e, v, lambda r: at_goal(r, p)))) + paper_row(e, v)[:4])
+                stat(ratios), basis, sum(seeds_of(by, e, v, at_goal))) + paper_row(e, v)[:4])
         rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"],
                      p["energy_J"] / 1000, 1.0, "fixed start", "–", None, None, None, None))
     return rows

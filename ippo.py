@@ -998,32 +998,16 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
         raise
 
 
-# Flags that older records name and this kit no longer has, with the value it trains with now
-# (the env settings of env.py's "learnable" task; the levers the learning study left off): a
-# record with another value needs the code of FORMER_COMMIT. RENAMED: values' older names.
-FORMER = dict(explore_starts=0.75, explore_air=0.5, train_jitter=1.5, goal_local=5.0, alt_near_wall=0.0,
-              traversal="potential", sigma_over=2.0, wall_curriculum=0, goal_scale=0.0, explore_anywhere=0.0,
-              goal_local_z=False, log_std_min=LOG_STD_MIN, twin_q=False)
-FORMER_COMMIT = "6746455"
-RENAMED = {("ou_likelihood", "conditional"): "stored"}
-
-
-def former_settings(d):
-    """[(field, recorded value, value now)] where a recorded config dict sets a former flag
-    otherwise than this kit trains."""
-    return [(k, d[k], v) for k, v in FORMER.items() if k in d and "task" not in d and d[k] != v]
-
-
 def recorded_config(d):
     """The Config a run was trained with, from its recorded dict (config.json, or the one in
     model.pt); a field it does not record counts as today's default."""
     names = {f.name for f in fields(Config)}
-    return Config(**{k: RENAMED.get((k, v), v) for k, v in d.items() if k in names})
+    return Config(**{k: v for k, v in d.items() if k in names})
 
 
 def load_run(run):
     """Config, model dict and stored eval.json (or None) of a finished run directory;
-    one-line errors for a missing, corrupt or former one."""
+    one-line errors for a missing or corrupt one."""
     run = Path(run)
     if not run.is_dir():
         fail(f"no run directory {run}")
@@ -1035,13 +1019,10 @@ def load_run(run):
             raise ValueError(f"model.pt is {'empty' if not (run / 'model.pt').stat().st_size else 'not a torch checkpoint'}")
         model = torch.load(run / "model.pt", map_location="cpu", weights_only=True)
         assert {"actor", "obs_dim", "act_dim", "config"} <= set(model), "model.pt lacks its networks or config"
-        cfg, former = recorded_config(model["config"]), former_settings(model["config"])   # model.pt is self-contained
+        cfg = recorded_config(model["config"])   # model.pt is self-contained
         stored = json.loads((run / "eval.json").read_text()) if (run / "eval.json").is_file() else None
     except Exception as e:  # any unreadable file: report it in one line
         fail(f"{run} is corrupt ({type(e).__name__}: {first_line(e) or 'the file ends early'})")
-    if former:
-        fail(f"{run} was trained with " + ", ".join(f"{k} {v!r}" for k, v, _ in former) + ", settings this kit no "
-             f"longer has: evaluate it with the code of commit {FORMER_COMMIT}")
     return cfg, model, stored
 
 

@@ -1429,12 +1429,6 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     torch.save(dict(model, config=dict(model["config"], env_kwargs='{"goal_local": 0}')), out / "model.pt")
     with pytest.raises(SystemExit, match='takes 23 inputs but its config .task learnable, env_kwargs {"goal_local": 0}. gives 21'):
         ippo.eval_run(out)
-    # a record of a former flag, set otherwise than the kit trains now: it needs the commit that has the flag
-    old = {k: v for k, v in model["config"].items() if k != "task"}
-    torch.save(dict(model, config=dict(old, explore_starts=0.5, goal_local_z=False)), out / "model.pt")
-    with pytest.raises(SystemExit, match=f"trained with explore_starts 0.5, settings this kit no longer has: .* "
-                                         f"commit {ippo.FORMER_COMMIT}"):
-        ippo.eval_run(out)
 
 
 @end_to_end
@@ -1461,23 +1455,16 @@ def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(s
     assert sorted(os.listdir(tmp_path)) == [f".run.partial-{os.getpid()}-def", "run"]
 
 
-def test_a_record_that_says_conditional_ou_likelihood_was_trained_with_the_stored_draw(tmp_path):
-    """Records from before the recomputed likelihood call the stored-draw form "conditional": they read back as
-    "stored", so the grid counts such a run as trained with other settings than today's default."""
-    assert ippo.recorded_config(dict(ou=True, ou_likelihood="conditional")).ou_likelihood == "stored"
-    assert ippo.recorded_config(dict(ou=True, ou_likelihood="marginal")).ou_likelihood == "marginal"
+def test_a_record_trained_with_the_stored_ou_likelihood_counts_as_trained_with_other_settings(tmp_path):
+    """A run with the stored-draw OU likelihood: the grid counts it as trained with other settings than today's default."""
     run = tmp_path / f"IPPO-e3-s{experiments.PROFILES['paper']['first_seed']}"
     run.mkdir()
     _, kw = next(job for job in experiments.grid("paper") if job[0] == run.name)
     trained = ippo.replace(ippo.Config(), **ippo.VARIANTS["IPPO"], **kw)
-    (run / "config.json").write_text(json.dumps(dict(ippo.asdict(trained), ou_likelihood="conditional")))
+    (run / "config.json").write_text(json.dumps(dict(ippo.asdict(trained), ou_likelihood="stored")))
     assert experiments.stale_settings(run, kw) == [("ou_likelihood", "stored", "recomputed")]
-    # an older record without the task, with the former flags: as the kit trains now, or not
-    old = {k: v for k, v in ippo.asdict(trained).items() if k != "task"}
-    (run / "config.json").write_text(json.dumps(dict(old, sigma_over=2.0, goal_local_z=False)))
-    assert experiments.stale_settings(run, kw) == []
-    (run / "config.json").write_text(json.dumps(dict(old, sigma_over=0.5, twin_q=False)))
-    assert experiments.stale_settings(run, kw) == [("sigma_over", 0.5, 2.0)]
+    (run / "config.json").write_text(json.dumps(dict(ippo.asdict(trained), env_kwargs='{"sigma_over": 0.5}')))
+    assert experiments.stale_settings(run, kw) == [("env_kwargs", '{"sigma_over": 0.5}', "")]
 
 
 @end_to_end
@@ -2121,28 +2108,23 @@ def test_grid_trains_held_out_seeds_from_the_profiles_first_seed(tmp_path):
     assert experiments.seed_line({3, 100}).startswith("100: held out") and "; 3: development seeds" in experiments.seed_line({3, 100})
 
 
-def summary(success_rate, energy_J, ratio="none recorded", **more):
-    """A final evaluation's summary as the report reads it; ratio: its success_mean_energy_ratio (an older
-    record without per-episode optima has no such key)."""
-    s = dict(success_rate=success_rate, success_mean_energy_J=energy_J, success_mean_path_length=60.0,
-             success_mean_flight_length=20.0, success_mean_ground_length=40.0, **more)
-    return s if ratio == "none recorded" else dict(s, success_mean_energy_ratio=ratio)
+def summary(success_rate, energy_J, ratio=None, **more):
+    """A final evaluation's summary as the report reads it; ratio: its success_mean_energy_ratio."""
+    return dict(success_rate=success_rate, success_mean_energy_J=energy_J, success_mean_path_length=60.0,
+                success_mean_flight_length=20.0, success_mean_ground_length=40.0, success_mean_energy_ratio=ratio, **more)
 
 
 def test_report_table4_energy_over_each_episodes_own_optimum_and_the_seeds_at_the_goal():
     plan = dict(length=60.0, flight_length=3.0, ground_length=57.0, energy_J=4000.0)
     new = [dict(s=summary(0.96, 6000.0, 1.4)), dict(s=summary(0.88, 5000.0, 1.2)), dict(s=summary(1.0, 9000.0, 1.6)),
            dict(s=summary(0.0, None, None))]
-    old = [dict(s=summary(1.0, 6000.0)), dict(s=summary(1.0, 12000.0))]           # no per-episode optimum: 1.5, 3.0
-    assert experiments.energy_ratio(new[0], plan) == (1.4, True) and experiments.energy_ratio(old[0], plan) == (1.5, False)
-    assert [experiments.at_goal(r, plan) for r in new + old] == [True, False, False, False, True, False]
-    rows = experiments.table4_rows({(1, "IPPO"): new, (1, "PPO"): old, (1, "DDPG"): old[:1] + new[:1] + [dict(s=summary(0.0, None))]},
-                                   {1: plan})                              # an older record without a success: no ratio
-    ippo_row, ppo_row, ddpg_row = (next(r for r in rows if r[1] == v) for v in ("IPPO", "PPO", "DDPG"))
+    assert experiments.energy_ratio(new[0]) == 1.4 and experiments.energy_ratio(new[3]) is None
+    assert [experiments.at_goal(r) for r in new] == [True, False, False, False]
+    rows = experiments.table4_rows({(1, "IPPO"): new, (1, "DDPG"): new[3:]}, {1: plan})   # DDPG: no success, no ratio
+    ippo_row, ddpg_row = (next(r for r in rows if r[1] == v) for v in ("IPPO", "DDPG"))
     assert ippo_row[8][0] == pytest.approx((1.4 + 1.2 + 1.6) / 3) and ippo_row[9] == "own start and goal"
     assert ippo_row[2:4] == (4, 3) and ippo_row[10] == 1                  # 4 seeds, 3 with a success, 1 at the goal
-    assert ppo_row[8][0] == pytest.approx(2.25) and ppo_row[9] == "fixed start (older records)" and ppo_row[10] == 1
-    assert ddpg_row[8][0] == pytest.approx(1.45) and ddpg_row[9] == "own for 1 of 2 seeds, the fixed start for the rest"
+    assert ddpg_row[9] == "–" and ddpg_row[10] == 0
     assert rows[-1][1] == "optimal planner" and rows[-1][7] == 4.0 and rows[-1][8] == 1.0
 
 
@@ -2246,7 +2228,6 @@ def test_ledger_power_note_says_when_no_row_can_pass_holm():
 
 
 def test_report_figures_read_the_exploring_share_from_the_runs_and_hold_every_path():
-    assert experiments.explore_share({"explore_starts": 0.5, "task": "learnable"}) == 0.5   # an older record says it
     assert experiments.explore_share({"task": "learnable", "env_kwargs": ""}) == env.TASKS["learnable"]["explore_starts"]
     assert experiments.explore_share({"task": "learnable", "env_kwargs": '{"explore_starts": 0.25}'}) == 0.25
     assert experiments.explore_share({"task": "paper", "env_kwargs": ""}) == 0.0

@@ -73,25 +73,10 @@ def study_table(groups):
     return "\n".join(lines)
 
 
-_OPTIMA = {}   # (env, start, goal) -> the planner's energy, J
-
-
-def episode_ratios(run, resolution=0.5):
+def episode_ratios(run):
     """Each final evaluation episode's energy over the planner's optimum from its own start
-    to its own goal, and whether it succeeded: (ratios, successes). A record made before
-    eval.json held them gets them here (the goals are the evaluation env's after its reset
-    with the evaluation seed, the same for every policy)."""
-    from planner import plan_energy_optimal
+    to its own goal (eval.json's energy_ratio), and whether it succeeded: (ratios, successes)."""
     episodes = json.loads((Path(run) / "eval.json").read_text())["episodes"]
-    if "energy_ratio" not in episodes[0]:
-        cfg = recorded_config(json.loads((Path(run) / "config.json").read_text()))
-        env = make_env(cfg, len(episodes), cfg.eval_seed, evaluation=True)
-        env.reset(seed=cfg.eval_seed)
-        for e, start, goal in zip(episodes, env.pos.tolist(), env.goal.tolist()):
-            key = (cfg.env, tuple(np.round(start, 3)), tuple(np.round(goal, 3)))
-            if key not in _OPTIMA:
-                _OPTIMA[key] = plan_energy_optimal(env.map, resolution, start, goal, cfg=env.cfg)["energy_J"]
-            e["energy_ratio"] = e["energy_J"] / _OPTIMA[key]
     return np.array([e["energy_ratio"] for e in episodes]), np.array([bool(e["success"]) for e in episodes])
 
 
