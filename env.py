@@ -1,10 +1,9 @@
-"""The land-air amphibious world of Jiang et al., "Global Path Planning for Land-Air
-Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026), in numpy. In the
-paper's order: the world and the robot (§2, Table 1), the map geometry (occupancy, exact
-ray casting, several maps at once), the map generator (§5.1), the Markov decision process
-(§4.1, the reward of Eq. 10-17 in one function), `python env.py --bench`. The default
-task, "paper", is the paper's world; "learnable" (TASKS), the trainer's, holds the kit's
-measured deviations. The energy-optimal planner on these maps: planner.py.
+"""The land-air amphibious world of Jiang et al., "Global Path Planning for Land-Air Amphibious
+Biomimetic Robot Based on Improved PPO" (Biomimetics 2026), in numpy. In the paper's order: the
+world and the robot (§2, Table 1), the map geometry (occupancy, exact ray casting, several maps
+at once), the map generator (§5.1), the Markov decision process (§4.1, the reward of Eq. 10-17
+in one function), `python env.py --bench`. The default task, "paper", is the paper's world;
+"learnable" (TASKS), the trainer's, holds the kit's measured deviations (the planner: planner.py).
 """
 import argparse
 import math
@@ -19,7 +18,6 @@ import numpy as np
 MAP_SIZE = (50.0, 50.0, 20.0)   # x, y, z extent in metres (Table 1)
 START = (5.0, 5.0, 0.0)          # the paper's figures differ: the kit uses one start and goal on all maps
 GOAL = (45.0, 45.0, 0.0)
-OBS_DIM, ACT_DIM = 21, 3         # §4.1.1 state, §4.1.2 action
 TINY = 1e-30                     # stands in for a zero direction component in ray casting
 EPS = 1e-10                      # obstacles grow by this much for ray casting (see Map)
 
@@ -28,7 +26,9 @@ EPS = 1e-10                      # obstacles grow by this much for ray casting (
 # front-upper-left, front-upper-right, front-lower-left, front-lower-right.
 LIDAR_ANGLES = np.radians([(0, 0), (90, 0), (-90, 0), (45, 0), (-45, 0), (0, 45), (0, -45),
                            (45, 45), (-45, 45), (45, -45), (-45, -45)])
-LIDAR_COS_EL, LIDAR_SIN_EL = np.cos(LIDAR_ANGLES[:, 1]), np.sin(LIDAR_ANGLES[:, 1])
+LIDAR_COS_EL, LIDAR_SIN_EL, N_RAYS = np.cos(LIDAR_ANGLES[:, 1]), np.sin(LIDAR_ANGLES[:, 1]), len(LIDAR_ANGLES)
+STATE = (("position", 3), ("velocity", 3), ("goal", 4), ("lidar", N_RAYS))   # §4.1.1, part by part (name, numbers)
+OBS_DIM, ACT_DIM = sum(n for _, n in STATE), 3   # §4.1.1 state, §4.1.2 action
 
 
 @dataclass
@@ -96,8 +96,7 @@ RULES = {"num_envs": (lambda v: v >= 1, "at least 1"), "max_steps": (lambda v: v
 def clip_actions(a):
     """§4.1.2: clip each component to [-1, 1], then scale into the unit ball."""
     a = np.clip(a, -1.0, 1.0)
-    norm = np.sqrt((a * a).sum(-1, keepdims=True))
-    return a / np.maximum(norm, 1.0)
+    return a / np.maximum(np.sqrt((a * a).sum(-1, keepdims=True)), 1.0)
 
 
 def segment_energy(p0, p1, c_ground=46.4, c_air=270.3, flight_z=0.2):
@@ -499,13 +498,14 @@ class AmphibiousEnv:
         self.pool, self.fresh = map_pool(env_id, maps, self.num_envs), maps == "fresh"   # fresh: each env's own map
         self.map = self.pool[0] if maps is None else None                # the one map, if there is one
         self.stack = MapStack(self.pool)
-        self.max_steps, self.obs_dim = c.max_steps, OBS_DIM + (2 if c.goal_local else 0)
+        self.obs_layout = STATE + ((("goal_local", 2),) if c.goal_local else ())   # env.obs_layout: optional
+        self.max_steps, self.obs_dim = c.max_steps, sum(n for _, n in self.obs_layout)
         size, diagonal = self.stack.size, np.linalg.norm(self.stack.size)   # fixed scaling, no running statistics:
-        self.obs_scale = np.concatenate([size, [c.v_air] * 3, size, [diagonal], [c.lidar_range] * 11])
+        self.obs_scale = np.concatenate([size, [c.v_air] * 3, size, [diagonal], [c.lidar_range] * N_RAYS])
         # ... into these ranges (a crash into the map's side may stop a hair, EPS, outside it).
         hair, v, local = 1e-6, max(c.v_air, c.v_ground), np.ones(self.obs_dim - OBS_DIM)
-        low = np.concatenate([[-hair] * 3, [-v] * 3, -size - hair, [0.0] * 12]) / self.obs_scale
-        high = np.concatenate([size + hair, [v] * 3, size + hair, [diagonal + hair], [c.lidar_range] * 11]) / self.obs_scale
+        low = np.concatenate([[-hair] * 3, [-v] * 3, -size - hair, [0.0] * (1 + N_RAYS)]) / self.obs_scale
+        high = np.concatenate([size + hair, [v] * 3, size + hair, [diagonal + hair], [c.lidar_range] * N_RAYS]) / self.obs_scale
         self.obs_low, self.obs_high = np.append(low, -local).astype(np.float32), np.append(high, local).astype(np.float32)
         self.act_low, self.act_high = -np.ones(ACT_DIM, np.float32), np.ones(ACT_DIM, np.float32)
         self.reset(seed)
@@ -592,13 +592,13 @@ class AmphibiousEnv:
 
     # -- sensing (§4.1.1) --------------------------------------------------------------
     def lidar(self, pos, heading, which=0):
-        """The 11 ray distances from each position (on maps which), in the heading frame."""
+        """The N_RAYS ray distances from each position (on maps which), in the heading frame."""
         ang = heading[:, None] + LIDAR_ANGLES[:, 0]
         dirs = np.stack([LIDAR_COS_EL * np.cos(ang), LIDAR_COS_EL * np.sin(ang), np.broadcast_to(LIDAR_SIN_EL, ang.shape)], -1)
         return self.stack.raycast(pos[:, None, :], dirs, self.cfg.lidar_range, np.asarray(which)[..., None])
 
     def _observe(self, pos=None, vel=None, goal=None, heading=None, which=None):
-        """The 21 scaled numbers of §4.1.1 for the given states (default: the current), and
+        """The OBS_DIM scaled numbers of §4.1.1 (STATE) for the given states (default: the current), and
         with goal_local the 2 clipped numbers of the goal's x, y offset after them."""
         if pos is None:
             pos, vel, goal, heading = self.pos, self.vel, self.goal, self.heading

@@ -16,6 +16,8 @@ line with the checks of every setting.
 The environment interface. The trainer needs only this, so any object that has it can
 replace env.py's AmphibiousEnv (pass a factory to train(); see make_env):
     env.num_envs, env.obs_dim, env.act_dim              ints
+    env.obs_layout       [(part, numbers)] the observation's parts in order (the attention critic's tokens;
+                         without it, --attn needs --attn-tokens scalars)
     obs, info = env.reset(seed=None)                    obs float32 (N, obs_dim), scaled to about [-1, 1]
     obs, reward, terminated, truncated, info = env.step(actions)    actions (N, act_dim) in [-1, 1]
     info["done"]         (N,) bool, terminated | truncated; done envs are reset in the same call
@@ -260,17 +262,16 @@ class Actor(nn.Module):
         return self.heads(torch.stack(out))
 
 
-def token_groups(obs_dim, kind):
-    """Which observation entries form each attention token. "groups" for env.py's 21-number
-    state: position (x, y, z), velocity, goal (dx, dy, dz, D), then each LiDAR ray alone:
-    14 tokens; with the learnable task's goal-local offset a 15th, its 2 numbers. "scalars"
-    (and any other obs_dim): one token per number."""
-    if kind == "groups" and obs_dim in (21, 23):
-        groups = [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + i] for i in range(11)]
-        if obs_dim > 21:
-            groups.append(list(range(21, obs_dim)))   # the clipped goal offset
-        return groups
-    return [[i] for i in range(obs_dim)]
+def token_groups(layout, kind):
+    """Which observation entries form each attention token, from the env's layout (obs_layout:
+    [(part, numbers)] in order). "groups": each part one token, but each LiDAR ray one (env.py:
+    position, velocity, goal (dx, dy, dz, D), 11 rays: 14 tokens; with the learnable task's
+    goal-local offset a 15th); "scalars": one token per number."""
+    groups, i = [], 0
+    for part, n in layout:
+        groups += [[i + k] for k in range(n)] if part == "lidar" or kind == "scalars" else [list(range(i, i + n))]
+        i += n
+    return groups
 
 
 class Critic(nn.Module):
@@ -280,13 +281,16 @@ class Critic(nn.Module):
     paper), then FC head + ReLU on the concatenated tokens and FC 1. Nothing mixes
     samples, so a batch gives the same values as one sample at a time."""
 
-    def __init__(self, obs_dim, cfg):
+    def __init__(self, obs_dim, cfg, layout=None):
         super().__init__()
         H, self.attn = cfg.hidden, cfg.attn
         if not self.attn:
             self.net = mlp(obs_dim, H, 1, 1.0)
             return
-        groups = token_groups(obs_dim, cfg.attn_tokens)
+        if layout is None and cfg.attn_tokens == "groups" or layout and sum(n for _, n in layout) != obs_dim:
+            fail(f"--attn-tokens groups needs the env's obs_layout, its parts adding up to its {obs_dim} inputs "
+                 f"(got {layout}); --attn-tokens scalars makes each number a token")
+        groups = token_groups(layout or [("inputs", obs_dim)], cfg.attn_tokens)
         self.n_tok, D = len(groups), cfg.attn_dim
         self.h, self.dk = cfg.attn_heads, D // cfg.attn_heads
         mask = torch.zeros(obs_dim, self.n_tok * D)       # token i sees only its own features
@@ -422,7 +426,7 @@ class PPOAgent:
         self.cfg, self.envs, self.rng, self.device = cfg, envs, rng, device
         N, A = envs.num_envs, envs.act_dim
         self.actor = Actor(envs.obs_dim, A, cfg).to(device)
-        self.critic = Critic(envs.obs_dim, cfg).to(device)
+        self.critic = Critic(envs.obs_dim, cfg, getattr(envs, "obs_layout", None)).to(device)
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5, fused=cfg.device == "cpu")
         self.noise = OUNoise((N, A), cfg, rng) if cfg.ou else None

@@ -1206,7 +1206,7 @@ def test_conditional_ou_likelihood_is_the_law_of_the_correlated_draw():
 # -- attention value network (Eq. 27-30) and DDPG's soft update --------------------------
 def test_attention_value_batch_equals_one_sample_at_a_time():
     torch.manual_seed(0)
-    critic = ippo.Critic(21, ippo.Config(attn=True))
+    critic = ippo.Critic(21, ippo.Config(attn=True), env.STATE)
     x = torch.rand(64, 21) * 2 - 1
     with torch.no_grad():
         batch = critic(x)
@@ -1221,7 +1221,7 @@ def test_attention_is_multi_head_attention_with_a_residual_on_per_token_embeddin
     token's own embedding (a change of one ray moves only that ray's token), X + attention(X), the output MLP."""
     torch.manual_seed(0)
     cfg = ippo.Config(attn=True)
-    critic = ippo.Critic(21, cfg)
+    critic = ippo.Critic(21, cfg, env.STATE)
     mha = torch.nn.MultiheadAttention(cfg.attn_dim, cfg.attn_heads, bias=False, batch_first=True)
     with torch.no_grad():
         mha.in_proj_weight.copy_(critic.w_qkv.weight)
@@ -1482,6 +1482,28 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
 
 
 @end_to_end
+def test_a_lidar_with_seven_rays_trains_ippo_with_no_edit_outside_env_py(tmp_path):
+    """The observation layout is derived from LIDAR_ANGLES (env.STATE, obs_layout): a copy of the kit whose env.py
+    keeps the first 7 rays trains IPPO (the attention critic's tokens included) and re-evaluates it."""
+    kit = tmp_path / "kit"
+    kit.mkdir()
+    for name in ("ippo.py", "env.py", "planner.py"):
+        shutil.copy(HERE / name, kit / name)
+    text = (kit / "env.py").read_text()
+    rays = re.search(r"LIDAR_ANGLES = np.radians\(\[.*?\]\)", text, re.S)[0]
+    (kit / "env.py").write_text(text.replace(rays, "LIDAR_ANGLES = np.radians([(0, 0), (90, 0), (-90, 0), (45, 0), "
+                                                   "(-45, 0), (0, 45), (0, -45)])"))
+    run = [sys.executable, str(kit / "ippo.py")]
+    subprocess.run(run + ["train", "--variant", "IPPO", "--steps", "256", "--rollout", "32", "--eval-episodes", "2",
+                          "--max-steps", "20", "--planner-resolution", "0", "--no-progress", "--out", str(tmp_path / "run")],
+                   check=True, capture_output=True, cwd=tmp_path, timeout=300)
+    model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
+    assert model["obs_dim"] == 3 + 3 + 4 + 7 + 2                      # the learnable task's goal offset after the rays
+    again = subprocess.run(run + ["eval", "--run", str(tmp_path / "run")], capture_output=True, text=True, timeout=300)
+    assert "identical to the stored eval.json" in again.stdout, again.stdout + again.stderr
+
+
+@end_to_end
 def test_a_run_outside_a_git_checkout_says_it_has_no_commit_and_hashes_its_sources(tmp_path):
     kit = tmp_path / "kit"
     kit.mkdir()
@@ -1535,8 +1557,12 @@ def test_the_trainer_builds_the_learnable_task_and_the_paper_is_one_flag_away():
             explore = 0.0 if evaluation or cfg.task == "paper" else 0.75
             assert (e.cfg.explore_starts, e.cfg.start_jitter) == (explore, 1.5 if evaluation or cfg.task != "paper" else 0.0)
         assert env.traversal_bell(m, pos, e.cfg)[1][0, 0] == pytest.approx(math.exp(-1 / sigma))
-    assert ippo.token_groups(23, "groups")[-1] == [21, 22] and len(ippo.token_groups(23, "groups")) == 15
-    assert len(ippo.token_groups(21, "groups")) == 14 and len(ippo.token_groups(21, "scalars")) == 21
+    local = AmphibiousEnv(3, num_envs=1, task="learnable").obs_layout
+    assert ippo.token_groups(local, "groups")[-1] == [21, 22] and len(ippo.token_groups(local, "groups")) == 15
+    assert ippo.token_groups(env.STATE, "groups")[:4] == [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9], [10]]
+    assert len(ippo.token_groups(env.STATE, "groups")) == 14 and len(ippo.token_groups(env.STATE, "scalars")) == 21
+    with pytest.raises(SystemExit, match="--attn-tokens groups needs the env's obs_layout"):
+        ippo.Critic(21, ippo.Config(attn=True))                         # an env that does not name its parts
 
 
 def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tmp_path):
