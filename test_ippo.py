@@ -615,7 +615,7 @@ def test_the_observation_bounds_hold_at_the_map_edges():
 def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_autoreset():
     """The loop of CleanRL's PPO on the adapter (the learnable task, 4 envs, a 30-step limit so that both episode
     ends occur), against the same AmphibiousEnv stepped alongside with the same actions."""
-    import gymnasium as gym
+    gym = pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
     from gymnasium_env import AmphibiousVectorEnv
     envs = AmphibiousVectorEnv(1, num_envs=4, seed=0, max_steps=30)
     twin = AmphibiousEnv(1, num_envs=4, seed=0, task="learnable", max_steps=30)
