@@ -624,6 +624,7 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
     assert isinstance(envs.single_observation_space, gym.spaces.Box) and envs.single_observation_space.shape == (23,)
     assert envs.observation_space.shape == (4, 23) and envs.action_space.shape == (4, 3)
     assert (envs.single_action_space.low.tolist(), envs.single_action_space.high.tolist()) == ([-1] * 3, [1] * 3)
+    since = np.full(4, time.perf_counter())                           # each env's episode began after this
     next_obs, infos = envs.reset(seed=3)
     obs, _ = twin.reset(seed=3)
     np.testing.assert_array_equal(next_obs, obs)
@@ -633,6 +634,7 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
     for step in range(300):
         assert envs.observation_space.contains(next_obs)
         action = envs.action_space.sample()
+        t0 = time.perf_counter()
         next_obs, reward, terminations, truncations, infos = envs.step(action)
         obs, r, term, trunc, info = twin.step(action)
         np.testing.assert_array_equal(next_obs, obs)                  # a finished env's next obs: its reset's
@@ -658,6 +660,8 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
         assert episode["r"][done].tolist() == ret[done].tolist() and (episode["r"][~done] == 0).all()
         assert episode["l"][done].tolist() == length[done].tolist() and episode["l"].dtype.kind == "i"
         assert (episode["t"][done] >= 0).all() and (episode["t"][~done] == 0).all()
+        assert (episode["t"][done] <= time.perf_counter() - since[done] + 1e-6).all()   # the episode's own seconds
+        since[done] = t0
         fin = infos["final_info"]                                      # CleanRL's read of the same numbers
         assert fin["_episode"].tolist() == done.tolist() and fin["episode"]["r"].tolist() == episode["r"].tolist()
         assert fin["success"].tolist() == info["final"]["success"].tolist() and fin["_success"].tolist() == done.tolist()
@@ -1287,6 +1291,35 @@ def test_ddpg_update_trains_the_critic_on_the_target_and_the_actor_on_the_critic
         assert not torch.equal(net.net[0].weight, old.net[0].weight)
     for target, net in ((actor_t, actor), (critic_t, critic)):
         assert all(torch.allclose(t, n) for t, n in zip(target.parameters(), net.parameters()))
+
+
+class FixedAction(torch.nn.Module):
+    """An actor that gives one action whatever the state (a parameter, so that an optimizer can step it)."""
+
+    def __init__(self, a):
+        super().__init__()
+        self.a = torch.nn.Parameter(torch.tensor(a))
+
+    def forward(self, s):
+        return self.a.expand(len(s), -1)
+
+
+def test_ddpg_target_takes_the_target_actors_action_into_the_target_critic():
+    """y = r + gamma Q'(s', mu'(s')) with a target critic that reads the action (Q' = the sum of a): the target
+    actor's action counts, in bellman_target and in ddpg_update's critic loss, not the actor's."""
+    sum_q = lambda s, a: a.sum(-1)
+    r, term, s2 = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0]), torch.zeros(2, 4)
+    assert ippo.bellman_target(r, term, s2, FixedAction([0.5, 0.25]), sum_q, 0.9).tolist() == pytest.approx([1.675, 1.0])
+    torch.manual_seed(0)
+    actor, actor_t, critic = FixedAction([-1.0, -1.0]), FixedAction([0.5, 0.25]), ippo.QCritic(4, 2, 8)
+    critic_t = ippo.QCritic(4, 2, 8)
+    critic_t.forward = sum_q                                          # its weights only for the soft update
+    batch = (torch.rand(8, 4), torch.rand(8, 2) * 2 - 1, torch.rand(8), torch.rand(8, 4), torch.zeros(8))
+    with torch.no_grad():
+        want = ((critic(batch[0], batch[1]) - (batch[2] + 0.9 * 0.75)) ** 2).mean().item()
+    opts = (torch.optim.Adam(actor.parameters(), lr=1e-3), torch.optim.Adam(critic.parameters(), lr=1e-3))
+    stats = ippo.ddpg_update(batch, actor, critic, actor_t, critic_t, *opts, ippo.Config(algo="ddpg", gamma=0.9))
+    assert stats["q_loss"] == pytest.approx(want, rel=1e-5)
 
 
 def test_ddpg_stores_each_episodes_own_next_state_bootstraps_truncation_and_restarts_its_noise(monkeypatch):
@@ -2243,6 +2276,17 @@ def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
     verdicts, numbers = summary["IPPO needs less energy than PPO (Table 4, successful episodes)"]
     assert verdicts == "**reproduced** (Env 1); **inconclusive (no runs)** (Env 2, Env 3)"
     assert numbers.startswith("energy kJ: Env 1: -4 [") and numbers.endswith("Holm p 0.04; Env 2: no runs; Env 3: no runs")
+
+
+def test_ledger_verdicts_follow_the_holm_p_not_the_raw_p():
+    """Four seeds a side, IPPO's energy below every PPO seed's: the exact p is 2/70 = 0.029 < 0.05, but Holm over
+    the ledger's tests lifts it above 0.05, so the verdict is inconclusive, not reproduced."""
+    ippo_runs = [speed_record(1.0, 100_000, energy_J=5000 + 100 * i, mean_smoothness=0.1 * i) for i in range(4)]
+    ppo_runs = [speed_record(1.0, 200_000, energy_J=9000 + 100 * i, mean_smoothness=0.1 * i) for i in range(4)]
+    rows = {r["comparison"]: r for r in experiments.ledger_rows({(1, "IPPO"): ippo_runs, (1, "PPO"): ppo_runs})}
+    energy = rows["IPPO − PPO, Env 1: energy kJ"]
+    assert energy["p"] == pytest.approx(2 / 70) and energy["holm_p"] >= 0.05
+    assert energy["verdict"].startswith("inconclusive")
 
 
 def test_ledger_power_note_says_when_no_row_can_pass_holm():

@@ -1,7 +1,7 @@
 """The test suite against plausible one-line bugs: `python .ci/mutants.py [-k WORD] [--jobs N]`.
 
-Each mutant below is one edit of env.py, planner.py or ippo.py (an exact line fragment and its
-replacement) that RL code is known to get wrong. For each, a copy of the kit gets the edit
+Each mutant below is one edit of env.py, planner.py, ippo.py, experiments.py or gymnasium_env.py
+(an exact line fragment and its replacement) that RL code is known to get wrong. For each, a copy of the kit gets the edit
 and the fast suite (`FAST=1 python -m pytest -x -q`) runs on it: a mutant is caught when
 some test fails. The README's test section lists what this prints. Exit status 1 if any
 mutant survives, or if a fragment no longer occurs exactly once (the code moved on: mend
@@ -45,7 +45,7 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     ("no freeze after a mode change", "env.py", "np.where(switched, int(round(c.freeze_s / c.dt)),", "np.where(switched, 0,"),
     ("time limit one step late", "env.py", 't["steps"] >= c.max_steps', 't["steps"] > c.max_steps'),
     ("final observation replaced by the reset's", "env.py", "final_obs[idx] = both[n:]", "final_obs[idx] = both[:n][idx]"),
-    ("actions not scaled into the unit ball", "env.py", "return a / np.maximum(norm, 1.0)", "return a"),
+    ("actions not scaled into the unit ball", "env.py", "return a / np.maximum(np.sqrt((a * a).sum(-1, keepdims=True)), 1.0)", "return a"),
     ("a collision that still reaches the goal", "env.py", "success = ~collided & (D <= c.goal_radius)", "success = D <= c.goal_radius"),
     # -- several maps in one vector of envs (MapStack)
     ("a stacked map's rays read the first map's cells", "env.py", " + np.broadcast_to(which, o_shape).reshape(-1) * (n * n)", ""),
@@ -136,6 +136,12 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      "length = res * math.sqrt(sum(k * k for k in o))", "length = res * sum(abs(k) for k in o)"),
     ("planner: the lattice stops at the tallest obstacle's top", "planner.py",
      "int(tops.max() / res) + 2)", "int(tops.max() / res))"),
+    # -- DDPG's target, the ledger's verdicts, the Gymnasium adapter's episode statistics
+    ("DDPG's target takes the actor's action, not the target actor's", "ippo.py",
+     "y = bellman_target(r, d, s2, actor_t, critic_t, cfg.gamma)", "y = bellman_target(r, d, s2, actor, critic_t, cfg.gamma)"),
+    ("ledger verdict on the raw p, not Holm's", "experiments.py", 'if hp < ALPHA else "inconclusive"',
+     'if row["p"] < ALPHA else "inconclusive"'),
+    ("adapter's episode seconds counted from the reset", "gymnasium_env.py", "            self.started[done] = now\n", ""),
 ]
 
 
