@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))   # the kit's folder
+sys.path.insert(0, str(Path(__file__).absolute().parents[2]))   # the kit's folder (as reached: a linked results/ keeps its kit)
 from experiments import atomic_write, band, pyplot, read_table  # noqa: E402
 from ippo import fail, make_env, recorded_config  # noqa: E402
 
