@@ -30,6 +30,7 @@ replace env.py's AmphibiousEnv (pass a factory to train(); see make_env):
 import argparse
 import copy
 import csv
+import functools
 import json
 import math
 import os
@@ -875,6 +876,7 @@ def build_actor(model, obs_dim, act_dim, cfg):
 NUMPY_LEVELS = dict(AVX512="X86_V4", AVX2="X86_V3", DEFAULT="X86_V2")
 
 
+@functools.cache
 def kernel_family():
     """This process's CPU kernel family: AVX512, AVX2 or DEFAULT, or e.g. "AVX2, numpy X86_V4"
     where numpy's SIMD level is not the one torch's family implies (records differ there too)."""
@@ -1048,11 +1050,12 @@ def reference_evaluation(run, stored):
     """What a re-evaluation here compares with: (evaluation, its kernels, its file name): the
     stored eval.json, or where this machine's kernels are not the record's, the eval.FAMILY.json
     of this machine's family where one is committed (made at the run's commit, without paths)."""
-    golden, kernels = Path(run) / f"eval.{kernel_family()}.json", run_kernels(run)
-    if stored is None or kernels == kernel_family() or not golden.is_file():
+    here, kernels = kernel_family(), run_kernels(run)
+    golden = Path(run) / f"eval.{here}.json"
+    if stored is None or kernels == here or not golden.is_file():
         return stored, kernels, "eval.json"
     try:
-        return json.loads(golden.read_text()), kernel_family(), golden.name
+        return json.loads(golden.read_text()), here, golden.name
     except ValueError as e:
         fail(f"{golden} is corrupt ({e})")
 
@@ -1099,7 +1102,7 @@ def check_output_file(path, what, suffixes=None):
 def check_writable(path, what):
     """Fail at once, before any work, unless files can be made where path is to be (the nearest
     folder above it that exists: a file in the way, a read-only or unmakeable place fail)."""
-    there = next(p for p in [*Path(path).absolute().parents] if p.exists())
+    there = next(p for p in Path(path).absolute().parents if p.exists())
     if not there.is_dir():
         fail(f"{what}: {there} is a file, so {path} cannot be made")
     try:
@@ -1225,11 +1228,11 @@ def check_config(cfg):
     except ValueError:
         fail(f"--wall-heights must be heights in m separated by commas, e.g. 1.5,2, got {cfg.wall_heights!r}")
     from env import MAP_SEEDS, MAP_SIZE, PAPER_MAPS
-    lo, hi = MAP_SEEDS[cfg.heldout]
+    (lo, hi), first = MAP_SEEDS[cfg.heldout], min(lo for lo, _ in MAP_SEEDS.values())
     if cfg.heldout_maps > hi - lo:
         fail(f"--heldout-maps must be at most {hi - lo} (the {cfg.heldout} maps' seeds {lo}-{hi - 1}), got {cfg.heldout_maps}")
-    if cfg.unseen_maps >= min(lo for lo, _ in MAP_SEEDS.values()):   # unseen maps are seeds 1..K
-        fail(f"--unseen-maps must be below {min(lo for lo, _ in MAP_SEEDS.values())} (the held-out maps' seeds), got {cfg.unseen_maps}")
+    if cfg.unseen_maps >= first:   # unseen maps are seeds 1..K
+        fail(f"--unseen-maps must be below {first} (the held-out maps' seeds), got {cfg.unseen_maps}")
     n_walls, ceiling = len(PAPER_MAPS[cfg.env]["wall_heights"]), MAP_SIZE[2]
     if heights is not None and (len(heights) != n_walls or not all(0 < h < ceiling for h in heights)):
         fail(f"--wall-heights must give env {cfg.env}'s {n_walls} cross-map wall(s) a height in (0, {ceiling:g}) m each, "

@@ -1173,8 +1173,8 @@ def test_ou_policy_gradient_is_unbiased_with_the_recomputed_draw(gru):
     rewards to come. With each episode split between two rollouts, the second rollout's estimate is its half, 4:
     its first step conditions on the previous rollout's stored draw. Through the std: 2 sum_t std_t^2 (about
     2.2) recomputed, about 2.8 stored. One estimate from 8,192 episodes spreads by about 0.09 (mean; 0.16 for the
-    stored form) and 0.07 (std); the tolerances are 0.4, 0.6 and 0.25. A review measured the two mistakes these
-    catch: n_{t-1} recomputed at a rollout's first step gives 3.06 for the second half, the std's share of
+    stored form) and 0.07 (std); the tolerances are 0.4, 0.6 and 0.25. The two mistakes these
+    catch give: n_{t-1} recomputed at a rollout's first step gives 3.06 for the second half, the std's share of
     n_{t-1} held fixed 2.73 for 2.17."""
     rho, T = 0.5, 8
     estimate, exact = ou_surrogate_gradient("recomputed", gru)
@@ -1766,7 +1766,7 @@ def test_the_command_line_prints_bad_input_as_one_line_without_a_traceback(args,
 
 def test_train_help_lists_every_flag_with_its_default():
     """`train --help` is how a reader finds a flag: every Config field appears with its default (a help line
-    with a literal % sign used to crash argparse's formatting)."""
+    with a literal % sign would crash argparse's formatting)."""
     p = subprocess.run([PY, str(HERE / "ippo.py"), "train", "--help"], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr[-300:]
     options = p.stdout.split("options:", 1)[1]   # after the usage block: an entry per flag, "  --flag ..." lines
@@ -2433,7 +2433,7 @@ def test_runs_train_as_the_committed_grids_commits_did_on_every_kernel_family_th
 
 
 def test_on_avx512_short_runs_hash_as_at_the_grids_commits(tmp_path):
-    """The paper's path is unchanged by the several-maps code: IPPO on Env 3 and PPO on Env 1,
+    """The paper's path as at the grids' commits: IPPO on Env 3 and PPO on Env 1,
     2,048 env steps each, give curve.csv, evals.csv and eval.json byte for byte as at commit
     4d6bb11, which trained the committed grid; PPO on fresh maps gives curve.csv, evals.csv and
     heldout.json as at ebb313b, which trained the general grid (sha256 prefixes from those
