@@ -21,9 +21,8 @@ GOAL = (45.0, 45.0, 0.0)
 TINY = 1e-30                     # stands in for a zero direction component in ray casting
 EPS = 1e-10                      # obstacles grow by this much for ray casting (see Map)
 
-# The 11 LiDAR directions of §4.1.1 as (azimuth, elevation) in degrees in the heading
-# frame: front, left, right, front-left, front-right, front-up, front-down,
-# front-upper-left, front-upper-right, front-lower-left, front-lower-right.
+# The 11 LiDAR directions of §4.1.1 as (azimuth, elevation) in degrees in the heading frame: front, left, right,
+# front-left, front-right, front-up, front-down, front-upper-left, -upper-right, -lower-left, -lower-right.
 LIDAR_ANGLES = np.radians([(0, 0), (90, 0), (-90, 0), (45, 0), (-45, 0), (0, 45), (0, -45),
                            (45, 45), (-45, 45), (45, -45), (-45, -45)])
 LIDAR_COS_EL, LIDAR_SIN_EL, N_RAYS = np.cos(LIDAR_ANGLES[:, 1]), np.sin(LIDAR_ANGLES[:, 1]), len(LIDAR_ANGLES)
@@ -83,7 +82,6 @@ def is_int(v):
     return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
 
 
-# What an option must be, checked when an env is made: name -> (test, the rule in words).
 RULES = {"num_envs": (lambda v: v >= 1, "at least 1"), "max_steps": (lambda v: v >= 1, "at least 1"),
          "traversal": (lambda v: v in ("literal", "potential"), "'literal' or 'potential'"),
          "dt": (lambda v: v > 0, "> 0 s"), "sigma_over": (lambda v: v > 0, "> 0 m^2"),
@@ -144,8 +142,7 @@ class Map:
     cylinders (nc, 5: cx, cy, r, zmin, zmax), and `walls`, the indices of the boxes that
     are cross-map walls (each spans the map and cuts every ground route)."""
 
-    def __init__(self, boxes=(), cylinders=(), walls=(), start=START, goal=GOAL,
-                 size=MAP_SIZE, name="custom"):
+    def __init__(self, boxes=(), cylinders=(), walls=(), start=START, goal=GOAL, size=MAP_SIZE, name="custom"):
         self.boxes, self.cylinders = np.asarray(boxes, float).reshape(-1, 6), np.asarray(cylinders, float).reshape(-1, 5)
         self.walls = np.asarray(walls, int).reshape(-1)
         self.start, self.goal = np.asarray(start, float), np.asarray(goal, float)
@@ -484,14 +481,17 @@ class AmphibiousEnv:
     def __init__(self, env_id=3, num_envs=16, seed=0, task="paper", maps=None, **overrides):
         if not (isinstance(task, str) and task in TASKS):
             raise ValueError(f"AmphibiousEnv: unknown task {task!r} (choose {' or '.join(map(repr, TASKS))})")
-        options = dict(TASKS[task], **overrides)
-        if unknown := set(options) - {f.name for f in fields(EnvConfig)}:
-            raise ValueError(f"AmphibiousEnv: unknown option(s) {sorted(unknown)}")
+        options, known = dict(TASKS[task], **overrides), {f.name: type(f.default) for f in fields(EnvConfig)}
+        if unknown := set(options) - set(known):
+            raise ValueError(f"AmphibiousEnv: unknown option(s) {sorted(unknown)} (EnvConfig has {', '.join(known)})")
+        for name, value in dict(options, num_envs=num_envs).items():   # a float takes an int, a count no bool
+            want = known.get(name, int)
+            if not (is_int(value) or want is float and isinstance(value, (float, np.floating)) if want in (int, float)
+                    else isinstance(value, want)):
+                raise ValueError(f"AmphibiousEnv: {name} must be a{'n' * (want is int)} {want.__name__}, got {value!r}")
         c = self.cfg = EnvConfig(**options)
-        for name, (test, rule) in RULES.items():
+        for name, (test, rule) in RULES.items():   # RULES: name -> (test, the rule in words)
             value = num_envs if name == "num_envs" else getattr(c, name)
-            if name in ("num_envs", "max_steps") and not is_int(value):   # counts: not 2.5, '4' or True
-                raise ValueError(f"AmphibiousEnv: {name} must be an integer (an int, not a bool), got {value!r}")
             if not test(value):
                 raise ValueError(f"AmphibiousEnv: {name} must be {rule}, got {value!r}")
         self.task, self.num_envs, self.env_id = task, int(num_envs), env_id

@@ -4,10 +4,8 @@ Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026, 11(1), 25)
 One PPO implementation with the paper's three improvements as flags (--gru: the Fig. 7
 policy, §4.2; --ou: Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value
 network, §4.4), and DDPG, the §5.3 baseline, as a second short training function.
-Read top to bottom: the configuration (Table 2) and the variants (Table 3); the networks;
-the OU process; PPO (rollout, GAE, the update of Eq. 4-7); DDPG; then, under one banner,
-the env factory, the training log, the evaluation and the run record; last the command
-line with the checks of every setting.
+Read top to bottom: Tables 2 and 3 (Config, VARIANTS); the networks; the OU process; PPO
+(rollout, GAE, Eq. 4-7); DDPG; running and recording; the command line and its checks.
 
     python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
     python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
@@ -58,14 +56,16 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0   # the clamp of the policy's log std
 
 # == Table 2 (§5.1) and Table 3 (§5.2): the hyper-parameters and the variants ============
 # Every hyper-parameter and ablation variant; paper= names the paper's source, None marks our own choice.
-def hp(default, help, paper=None, choices=None):
-    """A hyper-parameter: default, help line (--help), source in the paper (None: ours), choices."""
-    return field(default=default, metadata=dict(help=help, paper=paper, choices=choices, table2=True))
+# valid: a number's range, checked by check_config and stated by --help: ">= 1" a bound, "(0, 1]" an
+# interval (round brackets leave the end out); floats must be finite.
+def hp(default, help, paper=None, choices=None, valid=None):
+    """A hyper-parameter: default, help line (--help), source in the paper (None: ours), choices, range."""
+    return field(default=default, metadata=dict(help=help, paper=paper, choices=choices, valid=valid, table2=True))
 
 
-def run_arg(default, help, choices=None):
+def run_arg(default, help, choices=None, valid=None):
     """A choice of run (what to train, where, on which machine), not a Table 2 row."""
-    return field(default=default, metadata=dict(help=help, paper=None, choices=choices, table2=False))
+    return field(default=default, metadata=dict(help=help, paper=None, choices=choices, valid=valid, table2=False))
 
 
 ppo_flags = lambda gru=False, ou=False, attn=False: dict(algo="ppo", gru=gru, ou=ou, attn=attn)
@@ -79,82 +79,81 @@ class Config:
     """Every hyper-parameter (the generated Table 2) and every choice of run; each field
     is a flag of `ippo.py train` (underscores become dashes)."""
     # -- what to train ----------------------------------------------------------------
-    algo: str = run_arg("ppo", "algorithm: ppo (PPO with the flags below) or ddpg (the §5.3 baseline)",
-                        choices=("ppo", "ddpg"))
+    algo: str = run_arg("ppo", "ppo (PPO with the flags below) or ddpg (the §5.3 baseline)", choices=("ppo", "ddpg"))
     gru: bool = run_arg(False, "policy with a GRU (Fig. 7, §4.2), trained as recurrent PPO")
     ou: bool = run_arg(False, "Ornstein-Uhlenbeck exploration noise (§4.3, Eq. 25-26); DDPG always uses it")
     attn: bool = run_arg(False, "value network with multi-head self-attention (Fig. 10, §4.4)")
     variant: str = run_arg("", "Table 3 shorthand that sets algo, gru, ou and attn (recorded for every run)",
                            choices=("", *VARIANTS, "custom"))
     env: int = run_arg(3, "environment: map 1, 2 or 3 of Fig. 11", choices=(1, 2, 3))
-    wall_heights: str = run_arg("", "cross-map wall heights in m, comma-separated (default: the map's own)")
-    seed: int = run_arg(0, "one seed for torch, numpy, the env, the OU noise and replay sampling")
+    seed: int = run_arg(0, "one seed for torch, numpy, the env, the OU noise and replay sampling", valid=">= 0")
     # -- budget: whichever of episodes, steps and seconds ends first ------------------
-    episodes: int = hp(4100, "training episodes (Table 2 'training rounds')", paper="Table 2")
-    steps: int = run_arg(50_000_000, "env-step cap (a large cap: the paper budgets episodes only)")
-    seconds: float = run_arg(0.0, "wall-clock cap in seconds, 0 = none (bench uses it)")
+    episodes: int = hp(4100, "training episodes (Table 2 'training rounds')", paper="Table 2", valid=">= 1")
+    steps: int = run_arg(50_000_000, "env-step cap (a large cap: the paper budgets episodes only)", valid=">= 1")
+    seconds: float = run_arg(0.0, "wall-clock cap in seconds, 0 = none (bench uses it)", valid=">= 0")
     # -- environment: env.py's task settings (README, "Deviations from the paper") ---------
-    task: str = run_arg("learnable", "env.py's task: learnable (the kit's measured deviations: exploring starts, "
-                        "a wider traversal bell, the goal-local offset, ...) or paper (every setting as in the paper)",
-                        choices=("learnable", "paper"))
-    max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2")
-    env_kwargs: str = run_arg("", "env settings over the task's, as JSON, e.g. '{\"sigma_over\": 0.5}' (env.py's EnvConfig)")
+    task: str = run_arg("learnable", "env.py's task: learnable (the kit's measured deviations) or paper (every "
+                        "setting as in the paper)", choices=("learnable", "paper"))
+    max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2", valid=">= 1")
+    env_kwargs: str = run_arg("", "env settings over the task's as JSON, e.g. '{\"sigma_over\": 0.5}' (EnvConfig)")
     maps: str = run_arg("", "train on maps of the env's class, not its paper map: K (the first K training maps; each "
                         "episode draws one) or fresh (a new map every episode)")
     # -- PPO (§3, Eq. 4-7) ---------------------------------------------------------------
-    gamma: float = hp(0.995, "discount factor (also the env's shaping discount)", paper="Table 2")
-    gae_lambda: float = hp(0.95, "GAE factor lambda", paper="Table 2")
-    lr: float = hp(2.5e-4, "Adam learning rate (PPO; DDPG actor and critic)", paper="Table 2")
-    clip_eps: float = hp(0.2, "clipping range epsilon of Eq. 5", paper="Table 2")
-    minibatch: int = hp(256, "minibatch size in transitions (PPO and DDPG)", paper="Table 2 'batch size'")
-    num_envs: int = hp(16, "parallel environments")
-    rollout: int = hp(128, "rollout steps per env between PPO updates (16 x 128 = 2048 transitions)")
-    epochs: int = hp(4, "PPO epochs over each rollout")
-    vf_coef: float = hp(0.5, "c1 of Eq. 7, weight of the value loss")
-    ent_coef: float = hp(0.001, "c2 of Eq. 7, weight of the entropy bonus")
-    max_grad_norm: float = hp(0.5, "global gradient-norm clip")
+    gamma: float = hp(0.995, "discount factor (also the env's shaping discount)", paper="Table 2", valid="(0, 1]")
+    gae_lambda: float = hp(0.95, "GAE factor lambda", paper="Table 2", valid="[0, 1]")
+    lr: float = hp(2.5e-4, "Adam learning rate (PPO; DDPG actor and critic)", paper="Table 2", valid="> 0")
+    clip_eps: float = hp(0.2, "clipping range epsilon of Eq. 5", paper="Table 2", valid="(0, 1)")
+    minibatch: int = hp(256, "minibatch size in transitions (PPO and DDPG)", paper="Table 2 'batch size'", valid=">= 1")
+    num_envs: int = hp(16, "parallel environments", valid=">= 1")
+    rollout: int = hp(128, "rollout steps per env between PPO updates (16 x 128 = 2048 transitions)", valid=">= 1")
+    epochs: int = hp(4, "PPO epochs over each rollout", valid=">= 1")
+    vf_coef: float = hp(0.5, "c1 of Eq. 7, weight of the value loss", valid=">= 0")
+    ent_coef: float = hp(0.001, "c2 of Eq. 7, weight of the entropy bonus", valid=">= 0")
+    max_grad_norm: float = hp(0.5, "global gradient-norm clip", valid="> 0")
     norm_adv: bool = hp(True, "normalise advantages per minibatch")
-    anneal_lr: bool = hp(False, "anneal the learning rate linearly to 0 over the budget, whichever of episodes, "
-                         "steps and seconds ends first (default: constant)")
-    reward_scale: float = hp(0.01, "fixed factor on rewards for critics and advantages (no running statistics)")
+    anneal_lr: bool = hp(False, "anneal the learning rate linearly to 0 over the budget that ends first")
+    reward_scale: float = hp(0.01, "fixed factor on rewards for critics and advantages (no running statistics)",
+                             valid="> 0")
     # -- networks (Fig. 7 and Fig. 10) -------------------------------------------------
-    hidden: int = hp(128, "width of the feature layer and of the GRU (MLP critics: 2 layers)", paper="Fig. 7")
-    head: int = hp(64, "width of the mean and std heads", paper="Fig. 7")
+    hidden: int = hp(128, "width of the feature layer and the GRU (MLP critics: 2 layers)", paper="Fig. 7", valid=">= 1")
+    head: int = hp(64, "width of the mean and std heads", paper="Fig. 7", valid=">= 1")
     std_head: bool = hp(True, "state-dependent std head (Fig. 7), else a state-independent log std", paper="Fig. 7")
-    log_std_init: float = hp(-1.0, "initial log std of the Gaussian policy (std 0.37; the learning study's "
-                             "section 9: -0.5 often fails on Env 3)")
-    chunk: int = hp(16, "GRU: sequence length replayed in the update (divides rollout)")
-    attn_heads: int = hp(2, "attention heads h of Eq. 27-30")
-    attn_dim: int = hp(32, "token embedding width D (each head uses D / h)")
-    attn_tokens: str = hp("groups", "tokens: groups (position, velocity, goal, 11 rays: 14) or scalars (21)",
-                          choices=("groups", "scalars"))
+    log_std_init: float = hp(-1.0, "initial log std of the Gaussian policy (std 0.37; the study's section 9)",
+                             valid=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]")
+    chunk: int = hp(16, "GRU: sequence length replayed in the update (divides rollout)", valid=">= 1")
+    attn_heads: int = hp(2, "attention heads h of Eq. 27-30", valid=">= 1")
+    attn_dim: int = hp(32, "token embedding width D (each head uses D / h)", valid=">= 1")
+    attn_tokens: str = hp("groups", "tokens: groups (position, velocity, goal, each ray; env.obs_layout) or scalars "
+                          "(one per input)", choices=("groups", "scalars"))
     # -- OU process (§4.3, Eq. 25-26) --------------------------------------------------
-    ou_theta: float = hp(0.5, "PPO: OU mean-reversion rate theta (lag-1 autocorrelation 1 - theta dt; the "
-                         "learning study's choice: 0.15 fails on Env 3)")
-    ou_sigma: float = hp(0.2, "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)")
-    ou_dt: float = hp(1.0, "OU time step (one env step)")
-    ou_likelihood: str = hp("recomputed", "PPO's law of a_t under OU noise, given the previous step's draw: "
-                            "recomputed by the networks being updated (exact); stored as drawn while acting (biased); "
-                            "marginal: N(mean, std) (biased)", choices=("recomputed", "stored", "marginal"))
+    ou_theta: float = hp(0.5, "PPO: OU mean reversion theta (lag-1 autocorrelation 1 - theta dt; the study's "
+                         "section 5: 0.15 fails on Env 3)", valid="> 0")
+    ou_sigma: float = hp(0.2, "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)", valid="> 0")
+    ou_dt: float = hp(1.0, "OU time step (one env step)", valid="> 0")
+    ou_likelihood: str = hp("recomputed", "PPO's law of a_t under OU noise, given the previous draw: recomputed by the "
+                            "networks being updated (exact); stored while acting, or marginal N(mean, std) (biased)",
+                            choices=("recomputed", "stored", "marginal"))
     # -- DDPG (§5.3) -------------------------------------------------------------------
-    ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as the PPO networks)")
-    buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions")
-    tau: float = hp(0.005, "DDPG: soft target update rate")
-    ddpg_ou_theta: float = hp(0.15, "DDPG: theta of its additive OU noise (the original DDPG value)")
-    learning_starts: int = hp(10_000, "DDPG: env steps of uniform random actions before learning")
-    updates_per_step: int = hp(2, "DDPG: gradient steps per vector step (num_envs transitions; the learning "
-                               "study's section 8: 4 learns no better and takes 45 % longer)")
+    ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as PPO's)", valid=">= 1")
+    buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions", valid=">= 1")
+    tau: float = hp(0.005, "DDPG: soft target update rate", valid="(0, 1]")
+    ddpg_ou_theta: float = hp(0.15, "DDPG: theta of its additive OU noise (the original DDPG value)", valid="> 0")
+    learning_starts: int = hp(10_000, "DDPG: env steps of uniform random actions before learning", valid=">= 0")
+    updates_per_step: int = hp(2, "DDPG: gradient steps per vector step of num_envs transitions (the study's "
+                               "section 8: 4 learns no better)", valid=">= 1")
     # -- evaluation (25 deterministic episodes from the fixed start) and the machine ----
-    eval_episodes: int = hp(25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3")
-    eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed")
-    eval_jitter: float = hp(1.5, "evaluation start and goal jitter on the ground, m")
-    planner_resolution: float = run_arg(0.5, "lattice of the planner's optimum per final evaluation episode, m; 0: none")
-    eval_every: int = run_arg(0, "also evaluate every this many env steps during training (evals.csv), 0 = never")
-    unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K of the generator (unseen.json)")
-    heldout_maps: int = run_arg(0, "evaluate one episode on each of the first M held-out maps of the class (--heldout): "
-                                "every --eval-every env steps instead of the paper map (evals.csv), and at the end (heldout.json)")
-    heldout: str = run_arg("validation", "held-out maps: validation (choose on) or test (report on)", choices=("validation", "test"))
-    threads: int = run_arg(1, "torch threads (1: parallel runs do not oversubscribe cores)")
+    eval_episodes: int = hp(25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3", valid=">= 1")
+    eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed", valid=">= 0")
+    eval_jitter: float = hp(1.5, "evaluation start and goal jitter on the ground, m", valid=">= 0")
+    planner_resolution: float = run_arg(0.5, "the planner's lattice, m, for each final evaluation episode's optimum "
+                                        "(0: none)", valid=">= 0")
+    eval_every: int = run_arg(0, "also evaluate every this many env steps (evals.csv), 0: never", valid=">= 0")
+    unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K (unseen.json)", valid=">= 0")
+    heldout_maps: int = run_arg(0, "one episode on each of the first M held-out maps (--heldout): every --eval-every "
+                                "env steps instead of the paper map, and at the end (heldout.json)", valid=">= 0")
+    heldout: str = run_arg("validation", "held-out maps: validation (choose on) or test (report on)",
+                           choices=("validation", "test"))
+    threads: int = run_arg(1, "torch threads (1: parallel runs do not oversubscribe cores)", valid=">= 1")
     device: str = run_arg("cpu", "torch device", choices=("cpu", "cuda"))
     progress: bool = run_arg(True, "show a tqdm bar")
 
@@ -453,11 +452,9 @@ class PPOAgent:
         in one batch (the same numbers, much faster)."""
         cfg, envs, dev = self.cfg, self.envs, self.device
         T, N, A, D = cfg.rollout, envs.num_envs, envs.act_dim, envs.obs_dim
-        buf = dict(obs=np.zeros((T, N, D), np.float32), act=np.zeros((T, N, A), np.float32),
-                   logp=np.zeros((T, N), np.float32), state=np.zeros((T, N, self.actor.state_size), np.float32),
-                   start=np.zeros((T, N), np.float32), final_obs=np.zeros((T, N, D), np.float32),
-                   n_prev=np.zeros((T, N, A), np.float32),
-                   reward=np.zeros((T, N)), terminated=np.zeros((T, N), bool), truncated=np.zeros((T, N), bool))
+        z = lambda *shape, dtype=np.float32: np.zeros((T, N, *shape), dtype)   # one row per step and env
+        buf = dict(obs=z(D), act=z(A), logp=z(), state=z(self.actor.state_size), start=z(), final_obs=z(D), n_prev=z(A),
+                   reward=z(dtype=np.float64), terminated=z(dtype=bool), truncated=z(dtype=bool))
         for t in range(T):
             if self.actor.state_size:   # a recurrent policy: its state zeroed where an episode begins
                 self.state = self.actor.reset_state(self.state, torch.as_tensor(self.start, device=dev))
@@ -708,11 +705,10 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
 # Everything below serves the algorithm above: it builds the envs, counts the budget, evaluates,
 # writes the run record and reads it back. The grid of runs and the report are experiments.py's.
 def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False):
-    """The default env factory: env.py's AmphibiousEnv with task cfg.task on map cfg.env (or
-    an unseen map of the same generator; for training, --maps; heldout: the first num_envs
-    maps of --heldout, one per env), cfg.env_kwargs over the task's settings. Evaluation envs follow the evaluation's protocol
-    whatever env_kwargs say: no exploring starts, the fixed start and goal with eval_jitter.
-    Any factory with the signature (cfg, num_envs, seed, evaluation) can replace it."""
+    """The default env factory: env.py's AmphibiousEnv with cfg.task and cfg.env_kwargs on map cfg.env
+    (map_seed: an unseen map of its class; training: --maps; heldout: the first num_envs of --heldout).
+    Evaluation envs keep the protocol whatever env_kwargs say: the fixed start and goal with eval_jitter,
+    no exploring starts. Any factory (cfg, num_envs, seed, evaluation) can replace it."""
     from env import AmphibiousEnv, make_map, maps_of
     kw = dict(gamma=cfg.gamma, max_steps=cfg.max_steps, **json.loads(cfg.env_kwargs or "{}"))
     if evaluation:
@@ -720,15 +716,10 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False
     maps = (maps_of(cfg.env, cfg.heldout, num_envs) if heldout else None if evaluation or not cfg.maps
             else cfg.maps if cfg.maps == "fresh" else int(cfg.maps))
     try:
-        where = make_map(cfg.env, seed=map_seed, wall_heights=wall_heights(cfg)) if maps is None else cfg.env
+        where = make_map(cfg.env, seed=map_seed) if maps is None else cfg.env
         return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, task=cfg.task, maps=maps, **kw)
-    except (ValueError, RuntimeError) as e:   # e.g. an unknown env option in env_kwargs, or bad heights
+    except (ValueError, RuntimeError) as e:   # e.g. an env option of env_kwargs out of its range
         fail(str(e))
-
-
-def wall_heights(cfg):
-    """The cross-map wall heights of --wall-heights as floats, or None for the map's own."""
-    return [float(h) for h in cfg.wall_heights.split(",")] if cfg.wall_heights else None
 
 
 CURVE = ["episode", "env_steps", "return", "success", "collision", "steps", "path_length",
@@ -741,17 +732,16 @@ NO_EPISODE_BUDGET = 10 ** 9   # --steps or --seconds without --episodes: they en
 
 
 class RunLog:
-    """Counts env steps and finished episodes, writes curve.csv row by row, keeps the tqdm
-    bar, evaluates every cfg.eval_every env steps, and says when the budget has ended."""
+    """Counts env steps and episodes, writes curve.csv, keeps the bar, evaluates every
+    cfg.eval_every env steps, and says when the budget has ended."""
 
     def __init__(self, cfg, curve_path=None, evaluator=None):
         self.cfg, self.env_steps, self.rows, self.stop_reason = cfg, 0, [], None
         self.evaluator, self.evals, self.next_eval, self.update_stats = evaluator, [], 0, {}
         self.t0 = self.last_post = time.time()
-        self.file = open(curve_path, "w", newline="") if curve_path else None
-        if self.file:
-            self.writer = csv.writer(self.file)
-            self.writer.writerow(CURVE)
+        self.file = open(curve_path or os.devnull, "w", newline="")   # no curve_path: rows kept, not written
+        self.writer = csv.writer(self.file)
+        self.writer.writerow(CURVE)
         self.by_steps = cfg.steps < cfg.episodes * cfg.max_steps   # the bar counts the budget that can end first
         self.bar = tqdm(total=cfg.steps if self.by_steps else cfg.episodes, unit="step" if self.by_steps else "ep",
                         disable=not cfg.progress, dynamic_ncols=True, unit_scale=self.by_steps,
@@ -766,13 +756,11 @@ class RunLog:
             row = ([len(self.rows) + 1, self.env_steps] + [round(fin[k][i].item(), 4) for k in CURVE[2:-3]]
                    + [round(float(v), 3) for v in fin["position"][i]])
             self.rows.append([int(v) if isinstance(v, bool) else v for v in row])
-            if self.file:
-                self.writer.writerow(self.rows[-1])
+            self.writer.writerow(self.rows[-1])
         self.bar.update(min(n, cfg.steps - self.bar.n) if self.by_steps else min(len(done), cfg.episodes - self.bar.n))
         now = time.time()
         if now - self.last_post > 1.0 and self.rows:
-            if self.file:
-                self.file.flush()
+            self.file.flush()
             recent = np.array([r[2:4] for r in self.rows[-100:]])   # return, success
             self.bar.set_postfix(success=f"{recent[:, 1].mean():.2f}", ret=f"{recent[:, 0].mean():.0f}",
                                  sps=f"{self.env_steps / (now - self.t0):.0f}")
@@ -797,16 +785,7 @@ class RunLog:
 
     def close(self):
         self.bar.close()
-        if self.file:
-            self.file.close()
-
-
-def act_deterministic(actor, obs, state):
-    """The evaluation action: the Gaussian's mean (PPO) or mu(s) (DDPG)."""
-    if isinstance(actor, Actor):
-        mean, _, state = actor(obs, state)
-        return mean, state
-    return actor(obs), state
+        self.file.close()
 
 
 @torch.no_grad()
@@ -825,7 +804,8 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
     bar = tqdm(desc=f"evaluating {N} episodes", unit="step", disable=not progress, leave=False)
     while active.any():
         bar.update()
-        a, state = act_deterministic(actor, torch.as_tensor(obs, device=device), state)
+        x = torch.as_tensor(obs, device=device)   # the action: the Gaussian's mean (PPO) or mu(s) (DDPG)
+        a, _, state = actor(x, state) if isinstance(actor, Actor) else (actor(x), None, state)
         obs, _, _, _, info = env.step(a.cpu().numpy())
         done = info["done"]
         pos = np.where(done[:, None], info["final"]["position"], info["position"]) if done.any() else info["position"]
@@ -878,8 +858,7 @@ NUMPY_LEVELS = dict(AVX512="X86_V4", AVX2="X86_V3", DEFAULT="X86_V2")
 
 @functools.cache
 def kernel_family():
-    """This process's CPU kernel family: AVX512, AVX2 or DEFAULT, or e.g. "AVX2, numpy X86_V4"
-    where numpy's SIMD level is not the one torch's family implies (records differ there too)."""
+    """This process's CPU kernels: AVX512, AVX2, DEFAULT, or a mixed pair such as "AVX2, numpy X86_V4"."""
     from numpy._core._multiarray_umath import __cpu_features__ as has
     torch_family = torch.backends.cpu.get_cpu_capability()
     level = next((k for k in ("X86_V4", "X86_V3") if has.get(k)), "X86_V2" if has.get("X86_V2") else platform.machine())
@@ -887,8 +866,7 @@ def kernel_family():
 
 
 def versions():
-    """The library versions, and the CPU kernel family (the same seed gives the same numbers
-    only with the same versions and kernels)."""
+    """The library versions and CPU kernels: the same seed gives the same numbers with the same ones."""
     import matplotlib
     import tqdm as tqdm_module
     return dict(python=platform.python_version(), numpy=np.__version__, torch=torch.__version__,
@@ -904,12 +882,14 @@ def git_commit():
         return None
 
 
-def source_hashes():
-    """sha256 of the code a run depends on (exact reproduction needs the same env.py; planner.py: the energy ratios)."""
+def provenance():
+    """The commit and sha256 of the code a run depends on (outside git, the hashes alone name it)."""
     import hashlib
     env_file = Path(sys.modules["env"].__file__) if "env" in sys.modules else HERE / "env.py"   # make_env's env.py
     files = {"ippo.py": Path(__file__), "env.py": env_file, "planner.py": HERE / "planner.py"}
-    return {k: hashlib.sha256(p.read_bytes()).hexdigest() for k, p in files.items() if p.is_file()}
+    p = dict(git_commit=git_commit(), source_sha256={k: hashlib.sha256(f.read_bytes()).hexdigest()
+                                                     for k, f in files.items() if f.is_file()})
+    return p if p["git_commit"] else dict(p, no_commit="not a git checkout: source_sha256 names the code that ran")
 
 
 def write_json(path, obj):
@@ -920,11 +900,9 @@ def write_json(path, obj):
 
 
 def seed_everything(cfg):
-    """One seed for every random source, each with a stream of its own (numpy's SeedSequence
-    spawns them: the env's jitter and the trainer's noise share no bits): torch (network
-    initialisation), the env (the returned env seed, for its factory and reset) and the
-    trainer's numpy generator (action and OU noise, minibatches, replay sampling, DDPG's random
-    actions); torch on cfg.threads threads. Returns (the trainer's generator, the env seed)."""
+    """One seed for every random source, each its own stream (SeedSequence spawns them: no shared
+    bits): torch's initialisation, the env (the env seed) and the trainer's generator (action and OU
+    noise, minibatches, replay, DDPG's random actions). Returns (the trainer's generator, env seed)."""
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     env_stream, trainer_stream = np.random.SeedSequence(cfg.seed).spawn(2)
@@ -932,25 +910,20 @@ def seed_everything(cfg):
 
 
 def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
-    """Train one run, evaluate it, and with out write its run record. env_fn(num_envs,
-    seed, evaluation) builds the envs (default: make_env on cfg). The record is written
-    into a hidden temporary directory beside out and renamed to out at the very end, so
-    a run cut off midway leaves nothing that looks finished. Returns a dict with the
-    curve rows, the evaluation (None with evaluation=False, for bench) and the meta data.
-    announce: say on stderr which budget will end the run, once the envs are built."""
+    """Train one run, evaluate it, and with out write its run record: into a hidden folder beside
+    out, renamed to out at the very end (a run cut off leaves nothing that looks finished). env_fn
+    (num_envs, seed, evaluation) builds the envs (default: make_env). Returns config, curve rows,
+    evaluation (None with evaluation=False), meta and model; announce: name the budget on stderr."""
     cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")   # DDPG explores with OU noise
     if cfg.variant not in ("", "custom") and cfg.variant != variant_name(cfg):
         fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[name], ...))")
     cfg = replace(cfg, variant=variant_name(cfg))
     check_config(cfg)
-    final = Path(out) if out else None
-    if final is not None:
+    if final := Path(out) if out else None:
         check_new_folder(final, "--out")
     unseen_seeds = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
-    provenance = dict(git_commit=git_commit(), source_sha256=source_hashes())   # of the code that runs
-    if provenance["git_commit"] is None:   # e.g. a copy of the kit outside a git checkout
-        provenance["no_commit"] = "not a git checkout: source_sha256 names the code that ran"
+    code = provenance()   # of the code that runs
     rng, env_seed = seed_everything(cfg)
     device = torch.device(cfg.device)
     envs = env_fn(cfg.num_envs, env_seed, False)
@@ -977,7 +950,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
                                                     cfg.eval_seed, device)["summary"]) for k in unseen_seeds]
         heldout = heldout_env and dict(evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
                                        maps=[m.name for m in heldout_env.pool])
-        meta = dict(versions(), **provenance,
+        meta = dict(versions(), **code,
                     hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
                     started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
                     env_steps=log.env_steps, episodes=len(log.rows), steps_per_second=log.env_steps / max(wall, 1e-9),
@@ -1005,15 +978,13 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
 
 
 def recorded_config(d):
-    """The Config a run was trained with, from its recorded dict (config.json, or the one in
-    model.pt); a field it does not record counts as today's default."""
+    """The Config of a recorded dict (config.json, model.pt's); a field it lacks takes the default."""
     names = {f.name for f in fields(Config)}
     return Config(**{k: v for k, v in d.items() if k in names})
 
 
 def load_run(run):
-    """Config, model dict and stored eval.json (or None) of a finished run directory;
-    one-line errors for a missing or corrupt one."""
+    """Config, model dict and stored eval.json (or None) of a finished run; one line if not one."""
     run = Path(run)
     if not run.is_dir():
         fail(f"no run directory {run}")
@@ -1028,29 +999,19 @@ def load_run(run):
         cfg = recorded_config(model["config"])   # model.pt is self-contained
         stored = json.loads((run / "eval.json").read_text()) if (run / "eval.json").is_file() else None
     except Exception as e:  # any unreadable file: report it in one line
-        fail(f"{run} is corrupt ({type(e).__name__}: {first_line(e) or 'the file ends early'})")
+        first = (str(e).strip().splitlines() or [""])[0]   # torch's messages run to many lines
+        fail(f"{run} is corrupt ({type(e).__name__}: {first[:100] or 'the file ends early'})")
     return cfg, model, stored
 
 
-def first_line(e, width=100):
-    """An exception's message on one line, cut at a word to at most width characters."""
-    line = (str(e).strip().splitlines() or [""])[0]
-    return line if len(line) <= width else line[:width].rsplit(" ", 1)[0] + " ..."
-
-
-def run_kernels(run):
-    """The CPU kernels (torch's vector extension) a run was recorded with, or None."""
-    try:
-        return json.loads((Path(run) / "meta.json").read_text()).get("cpu_capability")
-    except (OSError, ValueError, AttributeError):
-        return None
-
-
 def reference_evaluation(run, stored):
-    """What a re-evaluation here compares with: (evaluation, its kernels, its file name): the
-    stored eval.json, or where this machine's kernels are not the record's, the eval.FAMILY.json
-    of this machine's family where one is committed (made at the run's commit, without paths)."""
-    here, kernels = kernel_family(), run_kernels(run)
+    """(evaluation, its kernels, its file name) a re-evaluation here compares with: eval.json, or on
+    other kernels than the record's, eval.FAMILY.json of this machine's family where one is committed."""
+    try:
+        kernels = json.loads((Path(run) / "meta.json").read_text()).get("cpu_capability")
+    except (OSError, ValueError, AttributeError):
+        kernels = None   # unrecorded: compared as other kernels
+    here = kernel_family()
     golden = Path(run) / f"eval.{here}.json"
     if stored is None or kernels == here or not golden.is_file():
         return stored, kernels, "eval.json"
@@ -1061,11 +1022,9 @@ def reference_evaluation(run, stored):
 
 
 def compare_evaluations(new, stored, recorded_kernels, rtol=1e-5, name="eval.json"):
-    """How a re-evaluation compares with a stored one (eval.json, or the eval.FAMILY.json made
-    at the run's commit with this machine's kernels): identical; on other CPU kernels (whose
-    sums differ in the last bits, and a chaotic policy's episodes with them), within rtol of
-    every summary value, or else not comparable, with both success rates; different where the
-    kernels are the same (the code or a library changed since)."""
+    """How a re-evaluation compares with a stored one (reference_evaluation's): identical; on
+    other CPU kernels (their sums differ in the last bits, a chaotic policy's episodes with them)
+    within rtol of every summary value, or not comparable; with the same kernels, different."""
     here = kernel_family()   # the stored record's fields only (it may predate some, and keep no paths):
     new = dict(new, summary={k: v for k, v in new["summary"].items() if k in stored["summary"]},
                episodes=[{k: v for k, v in e.items() if k in s} for e, s in zip(new["episodes"], stored["episodes"])])
@@ -1086,8 +1045,7 @@ def compare_evaluations(new, stored, recorded_kernels, rtol=1e-5, name="eval.jso
 
 
 def check_output_file(path, what, suffixes=None):
-    """Fail at once, before any work, if path cannot be written: a missing folder, a folder
-    in its place, a folder without write access, or (with suffixes) a file type not in them."""
+    """Fail before any work unless path can be written (its folder, its type among suffixes)."""
     path = Path(path)
     if not path.parent.is_dir():
         fail(f"{what}: no folder {path.parent} to write {path.name} into")
@@ -1100,8 +1058,7 @@ def check_output_file(path, what, suffixes=None):
 
 
 def check_writable(path, what):
-    """Fail at once, before any work, unless files can be made where path is to be (the nearest
-    folder above it that exists: a file in the way, a read-only or unmakeable place fail)."""
+    """Fail before any work unless files can be made in the nearest existing folder above path."""
     there = next(p for p in Path(path).absolute().parents if p.exists())
     if not there.is_dir():
         fail(f"{what}: {there} is a file, so {path} cannot be made")
@@ -1112,8 +1069,7 @@ def check_writable(path, what):
 
 
 def check_new_folder(out, what):
-    """A run's folder must not exist yet, in a writable place; hidden partial folders of earlier
-    runs into it whose process has ended (killed before it could clean up) are removed."""
+    """A run's folder: new, writable; partial folders of killed runs into it are removed."""
     if out.exists():
         fail(f"{what}: {out} already exists; choose another {what} or remove it")
     check_writable(out, what)
@@ -1153,10 +1109,9 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
     except Exception as e:
         fail(f"{run}: model.pt does not fit its config ({type(e).__name__})")
     env = make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True, map_seed=map_seed)
-    if env.obs_dim != model["obs_dim"]:   # e.g. a config edited by hand: the task and env_kwargs shape the state
-        fail(f"{run}: the policy takes {model['obs_dim']} inputs but its config (task {cfg.task}"
-             + (f", env_kwargs {cfg.env_kwargs}" if cfg.env_kwargs else "") + f") gives {env.obs_dim}: model.pt "
-             "and its config disagree")
+    if env.obs_dim != model["obs_dim"]:   # env.py's observation changed, or model.pt's config was edited
+        fail(f"{run}: the policy takes {model['obs_dim']} inputs but env.py gives {env.obs_dim} for its config "
+             f"(task {cfg.task}{', env_kwargs ' + cfg.env_kwargs if cfg.env_kwargs else ''})")
     ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution, progress=True)
     if map_seed is not None:
         ev["map_seed"] = map_seed
@@ -1170,17 +1125,7 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
 
 
 # -- the command line: every Config field is a flag of `train`, with its help line -------
-# The range of every numeric field, checked by check_config and stated by --help: ">= 1" a
-# bound, "(0, 1]" an interval (round brackets leave the end out). Floats must be finite.
-VALID = dict(
-    seed=">= 0", episodes=">= 1", steps=">= 1", seconds=">= 0", max_steps=">= 1", gamma="(0, 1]",
-    gae_lambda="[0, 1]", lr="> 0", clip_eps="(0, 1)", minibatch=">= 1", num_envs=">= 1", rollout=">= 1",
-    epochs=">= 1", vf_coef=">= 0", ent_coef=">= 0", max_grad_norm="> 0", reward_scale="> 0", hidden=">= 1",
-    head=">= 1", log_std_init=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]", chunk=">= 1", attn_heads=">= 1",
-    attn_dim=">= 1", ou_theta="> 0", ou_sigma="> 0", ou_dt="> 0", ddpg_hidden=">= 1", buffer_size=">= 1",
-    tau="(0, 1]", ddpg_ou_theta="> 0", learning_starts=">= 0", updates_per_step=">= 1", eval_episodes=">= 1",
-    eval_seed=">= 0", eval_jitter=">= 0", planner_resolution=">= 0", eval_every=">= 0", unseen_maps=">= 0",
-    heldout_maps=">= 0", threads=">= 1")
+VALID = {f.name: f.metadata["valid"] for f in fields(Config) if f.metadata["valid"]}   # each number's range
 
 
 def in_range(v, rule):
@@ -1220,23 +1165,14 @@ def check_config(cfg):
         if not in_range(v, VALID[f.name]):
             rule = VALID[f.name]
             fail(f"{flag(f.name)} must be {'in ' * (rule[0] in '([')}{rule}, got {v!r}")
-    if not (cfg.ou_theta * cfg.ou_dt < 2 and cfg.ddpg_ou_theta * cfg.ou_dt < 2):
-        fail(f"the OU process needs theta dt < 2 (--ou-theta, --ddpg-ou-theta, --ou-dt), got theta {cfg.ou_theta}, "
-             f"{cfg.ddpg_ou_theta} and dt {cfg.ou_dt}")
-    try:
-        heights = wall_heights(cfg)
-    except ValueError:
-        fail(f"--wall-heights must be heights in m separated by commas, e.g. 1.5,2, got {cfg.wall_heights!r}")
-    from env import MAP_SEEDS, MAP_SIZE, PAPER_MAPS
+    if not max(cfg.ou_theta, cfg.ddpg_ou_theta) * cfg.ou_dt < 2:
+        fail(f"the OU process needs theta dt < 2, got --ou-theta {cfg.ou_theta}, --ddpg-ou-theta {cfg.ddpg_ou_theta}, --ou-dt {cfg.ou_dt}")
+    from env import MAP_SEEDS
     (lo, hi), first = MAP_SEEDS[cfg.heldout], min(lo for lo, _ in MAP_SEEDS.values())
     if cfg.heldout_maps > hi - lo:
         fail(f"--heldout-maps must be at most {hi - lo} (the {cfg.heldout} maps' seeds {lo}-{hi - 1}), got {cfg.heldout_maps}")
     if cfg.unseen_maps >= first:   # unseen maps are seeds 1..K
         fail(f"--unseen-maps must be below {first} (the held-out maps' seeds), got {cfg.unseen_maps}")
-    n_walls, ceiling = len(PAPER_MAPS[cfg.env]["wall_heights"]), MAP_SIZE[2]
-    if heights is not None and (len(heights) != n_walls or not all(0 < h < ceiling for h in heights)):
-        fail(f"--wall-heights must give env {cfg.env}'s {n_walls} cross-map wall(s) a height in (0, {ceiling:g}) m each, "
-             f"got {cfg.wall_heights!r}")
     if cfg.maps not in ("", "fresh") and not (re.fullmatch("[0-9]+", cfg.maps) and int(cfg.maps) >= 1):
         fail(f"--maps must be a number of training maps >= 1 or 'fresh', got {cfg.maps!r}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
@@ -1257,15 +1193,8 @@ def check_config(cfg):
         assert isinstance(kw, dict)
     except (ValueError, AssertionError):
         fail(f"--env-kwargs must be a JSON object, got {cfg.env_kwargs!r}")
-    from env import EnvConfig
-    known = {f.name: type(f.default) for f in fields(EnvConfig)}
-    for k, v in kw.items():
-        if k in ("gamma", "max_steps"):
-            fail(f"--env-kwargs: {k} is the trainer's to set: use {flag(k)}")
-        if k not in known:
-            fail(f"--env-kwargs: {k!r} is not an env setting (env.py's EnvConfig has {', '.join(known)})")
-        if not (type(v) is known[k] or known[k] is float and type(v) is int):
-            fail(f"--env-kwargs: {k} must be a {known[k].__name__}, got {v!r}")
+    for k in {"gamma", "max_steps"} & set(kw):   # the other settings' names and types: env.py checks them
+        fail(f"--env-kwargs: {k} is the trainer's to set: use {flag(k)}")
 
 
 class Parser(argparse.ArgumentParser):
@@ -1280,13 +1209,10 @@ class Parser(argparse.ArgumentParser):
 
 
 def positive_int(s):
-    try:
-        v = int(s)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {s!r}")
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
-    return v
+    """argparse's type for a count: an integer, at least 1."""
+    if not (re.fullmatch(r"\s*[0-9]+\s*", s) and int(s) >= 1):
+        raise argparse.ArgumentTypeError(f"must be an integer, at least 1, got {s!r}")
+    return int(s)
 
 
 def add_config_flags(p):
@@ -1296,18 +1222,17 @@ def add_config_flags(p):
         origin = ("; paper: " + source if source else "; not from the paper") if f.metadata["table2"] else ""
         valid = f"; {VALID[f.name]}" if f.name in VALID else ""
         help = f"{f.metadata['help']} [default {f.default!r}{valid}{origin}]".replace("%", "%%")   # argparse formats %
-        if f.type in (bool, "bool"):
+        if f.type is bool:
             p.add_argument(flag(f.name), action=argparse.BooleanOptionalAction, default=None, help=help)
         else:
-            kind = {"int": int, "float": float, "str": str}.get(f.type, f.type) if isinstance(f.type, str) else f.type
             ch = [c for c in (f.metadata["choices"] or ()) if c not in ("", "custom")] or None
-            p.add_argument(flag(f.name), type=kind, default=None, choices=ch, help=help,
+            p.add_argument(flag(f.name), type=f.type, default=None, choices=ch, help=help,
                            metavar=None if ch else f.name.upper())
 
 
 def config_from_args(args):
     given = {f.name: getattr(args, f.name) for f in fields(Config) if getattr(args, f.name) is not None}
-    for k in ("maps", "wall_heights", "env_kwargs"):   # '' is their default: the flag left out
+    for k in ("maps", "env_kwargs"):   # '' is their default: the flag left out
         if given.get(k) == "":
             fail(f"{flag(k)} needs a value (leave the flag out for the default)")
     if given.get("variant"):
@@ -1334,14 +1259,12 @@ def build_parser():
     p = Parser(prog="ippo.py", description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="cmd", metavar="COMMAND", parser_class=Parser)
     command = lambda name, help, description: sub.add_parser(name, help=help, description=description)
-    t = command("train", "train one run and write its run record", "Train one run (PPO with the --gru, --ou and "
-                "--attn flags, or DDPG) and write its run record to --out. Every hyper-parameter is a flag; the help "
-                "of each says its default, its range and its source.")
+    t = command("train", "train one run and write its run record", "Train one run (PPO with --gru, --ou, --attn, "
+                "or DDPG) and write its run record to --out. Each flag's help gives its default, range and source.")
     add_config_flags(t)
     t.add_argument("--out", required=True, help="run directory to create (must not exist yet)")
-    e = command("eval", "re-evaluate a saved run and print its summary line", "Re-evaluate a run record (25 "
-                "deterministic episodes from the jittered fixed start; --map-seed K: on the unseen map K of the same "
-                "class), say whether it matches the stored eval.json and print the summary line.")
+    e = command("eval", "re-evaluate a saved run and print its summary line", "Re-evaluate a run record (its "
+                "deterministic episodes, or on the unseen map K), say whether it matches eval.json, print a summary.")
     e.add_argument("--run", required=True, help="run directory written by train")
     e.add_argument("--map-seed", type=int, default=None, help="evaluate on the unseen map make_map(env, seed=K)")
     e.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes (default: the run's, 25)")
@@ -1362,8 +1285,7 @@ def command_line(main):
 def main(argv=None):
     global PROG
     PROG = "ippo.py"
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = (parser := build_parser()).parse_args(argv)
     if args.cmd is None:
         fail(f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python ippo.py COMMAND "
              "--help` says more; the grid, the report and the bench are experiments.py's)")
