@@ -94,6 +94,9 @@ GRID = {   # the variants the grid, Table 3, the report and the ledger hold: a v
 }
 ABLATION = [v for v, x in GRID.items() if VARIANTS[v]["algo"] == "ppo" and 3 in x.maps]   # Table 3, on Env 3
 COMPARISON = sorted((v for v, x in GRID.items() if 1 in x.maps), key=lambda v: v != "DDPG")   # Table 5's order
+# The variants whose claims the ledgers test, by name: a variant added to GRID joins the grid, Table 3 and the
+# report, and the ledgers (and so the number of tests that Holm corrects over) only when named here too.
+LEDGER = ("IPPO", "PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "DDPG")
 PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
     "paper": dict(seeds=8, first_seed=100, steps=500_000, eval_every=25_000, unseen_maps=3),
     "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2),
@@ -663,24 +666,25 @@ def steps_to_learnt(r):
 
 
 def single_improvements(base="PPO"):
-    """The ablation variants that switch on exactly one of base's flags (PPO_GRU, PPO_OU, PPO_ATTEN)."""
+    """The ledger's ablation variants that switch on exactly one of base's flags (PPO_GRU, PPO_OU, PPO_ATTEN)."""
     switches = [k for k in VARIANTS[base] if k != "algo"]
-    return [v for v in ABLATION if sum(bool(VARIANTS[v][k]) for k in switches) == 1]
+    return [v for v in ABLATION if v in LEDGER and sum(bool(VARIANTS[v][k]) for k in switches) == 1]
 
 
 def ledger_claims(full="IPPO", base="PPO"):
-    """The paper's claims as the ledger tests them, from GRID, COMPARISON and ABLATION:
+    """The paper's claims as the ledger tests them, on COMPARISON's and ABLATION's variants in LEDGER:
     [(claim, [(where, env, first, second or the paper's value, metric)])], where naming
     the row within its claim, metric = (label, per-run value or None, the direction the
     paper claims for first - second: +1 higher, -1 lower; whether it is a success %)."""
     maps = lambda *v: sorted(set.intersection(*(set(GRID[x].maps) for x in v)))
+    comparison, ablation = ([v for v in vs if v in LEDGER] for vs in (COMPARISON, ABLATION))
     success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True)
     pair = lambda a, b, metric: [(f"Env {e}", e, a, b, metric) for e in maps(a, b)]
     per_seed = lambda key, scale=1.0: lambda r: None if r["s"].get(key) is None else r["s"][key] * scale
     claims = [(f"{full} succeeds more often than {v} (Table 5)", pair(full, v, success))
-              for v in sorted(COMPARISON, key=lambda v: VARIANTS[v]["algo"] != "ppo") if v != full]
+              for v in sorted(comparison, key=lambda v: VARIANTS[v]["algo"] != "ppo") if v != full]
     claims += [(f"the ablation: {full} succeeds more often than each variant with fewer improvements (Figs. 12–13)",
-                [(f"against {v}", 3, full, v, success) for v in ABLATION if v != full]),
+                [(f"against {v}", 3, full, v, success) for v in ablation if v != full]),
                (f"the ablation: each improvement alone makes {base} succeed more often (Figs. 12–13)",
                 [(f"{v} alone", 3, v, base, success) for v in single_improvements(base) if v != base]),
                (f"{full} needs less energy than {base} (Table 4, successful episodes)",
@@ -693,7 +697,7 @@ def ledger_claims(full="IPPO", base="PPO"):
                    f"M env steps to the first evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False))),
                (f"{full} generalises better than {base} (the paper tests no unseen map)",
                 pair(full, base, ("success % on unseen maps", unseen_success, +1, True)))]
-    ddpg = [v for v in COMPARISON if VARIANTS[v]["algo"] == "ddpg"]
+    ddpg = [v for v in comparison if VARIANTS[v]["algo"] == "ddpg"]
     for v in ddpg:
         paper = [(e, paper_row(e, v)[5]) for e in sorted(GRID[v].maps) if paper_row(e, v)[5] is not None]
         claims.append((f"{v} succeeds in {'/'.join(f'{x:.1f}' for _, x in paper)} % (Table 5)",
@@ -1172,7 +1176,7 @@ def general_claims():
     row = lambda a, b, metric: [("fresh maps", 3, a, b, metric)]
     return [("IPPO succeeds on unseen maps more often than PPO", row("IPPO", "PPO", success)),
             ("the ablation: IPPO succeeds more often than each variant with fewer improvements",
-             [(f"against {v}", 3, "IPPO", v, success) for v in ABLATION if v not in ("IPPO", "PPO")]),
+             [(f"against {v}", 3, "IPPO", v, success) for v in ABLATION if v in LEDGER and v not in ("IPPO", "PPO")]),
             ("the ablation: each improvement alone makes PPO succeed more often",
              [(f"{v} alone", 3, v, "PPO", success) for v in single_improvements("PPO")]),
             ("IPPO's paths need less energy against each map's optimum than PPO's",

@@ -100,17 +100,76 @@ def test_raycast_agrees_with_ray_marching_on_env3():
     np.testing.assert_allclose(got, march, atol=1.01e-3)
 
 
-def test_lidar_grouped_rays_equal_flat_rays():
-    e = AmphibiousEnv(3, num_envs=2, seed=0)
+def test_raycast_of_rays_grouped_by_origin_equals_the_same_rays_one_by_one():
+    """origins (N, 1, 3) with directions (N, R, 3), the LiDAR's call, take the grouped path of raycast; each ray
+    cast alone (N * R origins) reads the same distance (R = 5 here: any number of rays per origin)."""
+    m = make_map(3)
     rng = np.random.default_rng(2)
     pos = np.column_stack([rng.uniform(0, 50, 64), rng.uniform(0, 50, 64), rng.uniform(0, 3, 64)])
-    heading = rng.uniform(-np.pi, np.pi, 64)
-    grouped = e.lidar(pos, heading)
-    ang = heading[:, None] + env.LIDAR_ANGLES[:, 0]
-    el = env.LIDAR_ANGLES[:, 1]
-    dirs = np.stack([np.cos(el) * np.cos(ang), np.cos(el) * np.sin(ang), np.sin(el) + 0 * ang], -1)
-    flat = e.map.raycast(np.repeat(pos, 11, 0), dirs.reshape(-1, 3), 10.0).reshape(64, 11)
+    dirs = rng.normal(size=(64, 5, 3))
+    grouped = m.raycast(pos[:, None], dirs, 10.0)
+    flat = m.raycast(np.repeat(pos, 5, 0), dirs.reshape(-1, 3), 10.0).reshape(64, 5)
+    assert (grouped < 10).sum() > 20                                   # many rays hit something
     np.testing.assert_array_equal(grouped, flat)
+
+
+def parts(layout):
+    """Each part of an observation layout (env.STATE, an env's obs_layout) as its slice of the observation."""
+    ends = np.cumsum([n for _, n in layout])
+    return {name: slice(int(end - n), int(end)) for (name, n), end in zip(layout, ends)}
+
+
+RAYS = [tuple(a) for a in np.degrees(env.LIDAR_ANGLES).round().astype(int).tolist()]   # (azimuth, elevation) in degrees
+
+
+def ray(azimuth, elevation=0):
+    """The LiDAR ray at (azimuth, elevation) degrees in the heading frame: its index in the observation's rays."""
+    return RAYS.index((azimuth, elevation))
+
+
+def test_the_papers_state_is_21_numbers_with_11_lidar_rays():
+    """§4.1.1: position 3, velocity 3, goal (dx, dy, dz, D) 4 and 11 LiDAR distances, 21 inputs, the rays in the
+    order of env.py's comment. The one test of the paper's ray count: the others read the layout (env.STATE,
+    obs_layout), so another LIDAR_ANGLES changes this test (and the committed policies, trained on 21 inputs)."""
+    assert env.STATE == (("position", 3), ("velocity", 3), ("goal", 4), ("lidar", 11)) and env.OBS_DIM == 21
+    assert parts(env.STATE) == {"position": slice(0, 3), "velocity": slice(3, 6), "goal": slice(6, 10), "lidar": slice(10, 21)}
+    assert RAYS == [(0, 0), (90, 0), (-90, 0), (45, 0), (-45, 0), (0, 45), (0, -45), (45, 45), (-45, 45), (45, -45), (-45, -45)]
+    assert AmphibiousEnv(3, num_envs=1).obs_layout == env.STATE and env.N_RAYS == 11
+
+
+# What each ray reads from (25, 25, 5) m with one wall 3 m away (the walls span the map, nothing else lies within
+# the 10 m range, and the floor reads free): 3 m over the cosine of the angle between the ray and the wall's normal,
+# i.e. 3 head on, 3 / cos 45 = 3 sqrt 2 = 4.24 at 45 degrees, 3 / (cos 45 cos 45) = 6 for a ray 45 degrees to the
+# side and 45 up or down against a wall ahead or beside it; 10 (the range) for a ray parallel to the wall or away.
+S2, FREE = 3 * math.sqrt(2), 10.0
+SEES = {   # (azimuth, elevation): (wall ahead, on the left, on the right, above, below)
+    (0, 0): (3, FREE, FREE, FREE, FREE),
+    (90, 0): (FREE, 3, FREE, FREE, FREE),
+    (-90, 0): (FREE, FREE, 3, FREE, FREE),
+    (45, 0): (S2, S2, FREE, FREE, FREE),
+    (-45, 0): (S2, FREE, S2, FREE, FREE),
+    (0, 45): (S2, FREE, FREE, S2, FREE),
+    (0, -45): (S2, FREE, FREE, FREE, S2),
+    (45, 45): (6, 6, FREE, S2, FREE),
+    (-45, 45): (6, FREE, 6, S2, FREE),
+    (45, -45): (6, 6, FREE, FREE, S2),
+    (-45, -45): (6, FREE, 6, FREE, S2),
+}
+WALLS = {   # heading: the boxes 3 m ahead, left, right, above and below (25, 25, 5)
+    0.0: ([28, 0, 0, 29, 50, 20], [0, 28, 0, 50, 29, 20], [0, 21, 0, 50, 22, 20], [0, 0, 8, 50, 50, 9], [0, 0, 1, 50, 50, 2]),
+    90.0: ([0, 28, 0, 50, 29, 20], [21, 0, 0, 22, 50, 20], [28, 0, 0, 29, 50, 20], [0, 0, 8, 50, 50, 9], [0, 0, 1, 50, 50, 2]),
+}
+
+
+@pytest.mark.parametrize("heading", WALLS)
+def test_each_lidar_ray_reads_a_wall_3_m_away_at_its_hand_computed_distance(heading):
+    """Facing +x (heading 0) and +y (90 degrees; the left is then -x): one wall at a time ahead, left, right, above
+    or below, each ray against SEES, so a ray pointing anywhere but its (azimuth, elevation) in the heading frame
+    reads a wrong number in one of the five."""
+    for k, (side, box) in enumerate(zip(("ahead", "left", "right", "above", "below"), WALLS[heading])):
+        e = AmphibiousEnv(Map(boxes=[box]), num_envs=1)
+        got = e.lidar(np.array([[25.0, 25, 5]]), np.radians([heading]))[0]
+        np.testing.assert_allclose(got, [SEES[r][k] for r in RAYS], atol=1e-9, err_msg=f"the wall {side}; rays {RAYS}")
 
 
 def test_lidar_is_in_the_heading_frame():
@@ -118,13 +177,13 @@ def test_lidar_is_in_the_heading_frame():
     m = Map(boxes=[[13, 9, 0, 14, 11, 5]], start=(10, 10, 0), goal=(40, 10, 0))
     e = AmphibiousEnv(m, num_envs=1)
     obs, _ = e.reset()
-    lidar = obs[0, 10:] * 10.0
-    assert lidar[0] == pytest.approx(3.0, abs=1e-6)                   # front
-    assert lidar[1] == pytest.approx(10.0) and lidar[2] == pytest.approx(10.0)
+    lidar = obs[0, parts(e.obs_layout)["lidar"]] * 10.0
+    assert lidar[ray(0)] == pytest.approx(3.0, abs=1e-6)              # front
+    assert lidar[ray(90)] == pytest.approx(10.0) and lidar[ray(-90)] == pytest.approx(10.0)
     obs, *_ = e.step(np.array([[0.0, 1.0, 0.0]]))                     # drive 1 m toward +y
-    lidar = obs[0, 10:] * 10.0
-    assert lidar[2] == pytest.approx(3.0, abs=1e-6)                   # the box is now right
-    assert lidar[0] == pytest.approx(10.0)
+    lidar = obs[0, parts(e.obs_layout)["lidar"]] * 10.0
+    assert lidar[ray(-90)] == pytest.approx(3.0, abs=1e-6)            # the box is now right
+    assert lidar[ray(0)] == pytest.approx(10.0)
 
 
 def test_map_occupancy_is_closed_and_bounded():
@@ -484,18 +543,24 @@ LEARNABLE = dict(traversal="potential", sigma_over=2.0, alt_near_wall=0.0, goal_
                  explore_air=0.5, start_jitter=1.5, goal_jitter=1.5)
 
 
-def test_counts_must_be_true_integers():
-    """num_envs (and max_steps) are counts: 2.5 is not silently 2, '4' and True are refused; numpy's integers are fine."""
+def test_options_must_have_their_types_counts_true_integers():
+    """Every option has EnvConfig's type, checked when an env is made (from Python as from --env-kwargs): num_envs
+    and max_steps are counts (2.5 is not silently 2; '4' and True are refused; numpy's integers are fine), a float
+    setting takes any real number but no bool or string, traversal a string."""
     for bad, shown in ((2.5, "2.5"), ("4", "'4'"), (True, "True")):
-        with pytest.raises(ValueError, match=r"AmphibiousEnv: num_envs must be an integer \(an int, not a bool\), "
-                                             f"got {shown}$"):
+        with pytest.raises(ValueError, match=f"AmphibiousEnv: num_envs must be an int, got {shown}$"):
             AmphibiousEnv(Map(), num_envs=bad)
-    with pytest.raises(ValueError, match=r"AmphibiousEnv: max_steps must be an integer \(an int, not a bool\), got 2.5$"):
+    with pytest.raises(ValueError, match=r"AmphibiousEnv: max_steps must be an int, got 2.5$"):
         AmphibiousEnv(Map(), num_envs=1, max_steps=2.5)
+    for name, bad, shown in (("sigma_over", "big", "'big'"), ("sigma_over", True, "True"), ("traversal", None, "None")):
+        with pytest.raises(ValueError, match=f"AmphibiousEnv: {name} must be a (float|str), got {shown}$"):
+            AmphibiousEnv(Map(), num_envs=1, **{name: bad})
+    with pytest.raises(ValueError, match=r"unknown option\(s\) \['etaa'\] \(EnvConfig has v_ground, v_air"):
+        AmphibiousEnv(Map(), num_envs=1, etaa=1.0)
     with pytest.raises(ValueError, match="num_envs must be at least 1, got 0"):
         AmphibiousEnv(Map(), num_envs=0)
-    e = AmphibiousEnv(Map(), num_envs=np.int64(3), max_steps=np.int32(5))
-    assert e.num_envs == 3 and type(e.num_envs) is int and e.pos.shape == (3, 3)
+    e = AmphibiousEnv(Map(), num_envs=np.int64(3), max_steps=np.int32(5), sigma_over=np.float32(1), beta=50)
+    assert e.num_envs == 3 and type(e.num_envs) is int and e.pos.shape == (3, 3) and e.cfg.beta == 50
 
 
 def test_maps_must_be_none_a_count_fresh_or_a_list_of_maps():
@@ -577,35 +642,39 @@ def test_planner_command_line_refuses_bad_numbers_in_one_line():
 def test_the_paper_task_is_envconfigs_defaults_and_the_learnable_task_holds_the_kits_deviations():
     assert AmphibiousEnv(3, num_envs=1).cfg == env.EnvConfig() and env.EnvConfig().traversal == "literal"
     e = AmphibiousEnv(3, num_envs=1, task="learnable")
-    assert {k: getattr(e.cfg, k) for k in LEARNABLE} == LEARNABLE and e.obs_dim == 23
+    assert {k: getattr(e.cfg, k) for k in LEARNABLE} == LEARNABLE and e.obs_dim == env.OBS_DIM + 2   # + goal_local
     assert all(getattr(e.cfg, f.name) == f.default for f in dataclasses.fields(env.EnvConfig) if f.name not in LEARNABLE)
     o = AmphibiousEnv(3, num_envs=1, task="learnable", sigma_over=0.5, goal_local=0.0)   # overrides win
-    assert (o.cfg.sigma_over, o.cfg.goal_local, o.obs_dim, o.cfg.traversal) == (0.5, 0.0, 21, "potential")
+    assert (o.cfg.sigma_over, o.cfg.goal_local, o.obs_dim, o.cfg.traversal) == (0.5, 0.0, env.OBS_DIM, "potential")
     with pytest.raises(ValueError, match=r"unknown task 'learn' \(choose 'paper' or 'learnable'\)"):
         AmphibiousEnv(3, task="learn")
 
 
 def test_goal_local_appends_the_clipped_x_y_goal_offset_and_keeps_the_paper_state():
-    """goal_local 5 (the learnable task's) adds (dx, dy) / 5 m, clipped to [-1, 1], after the 21 numbers of the
-    paper's state, which stay as they were."""
+    """goal_local 5 (the learnable task's) adds (dx, dy) / 5 m, clipped to [-1, 1], after the numbers of the
+    paper's state (env.STATE), which stay as they were."""
     base, local = AmphibiousEnv(env_id=3, num_envs=1, seed=0), AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5)
-    assert (base.obs_dim, local.obs_dim) == (21, 23)
+    assert base.obs_layout == env.STATE and local.obs_layout == env.STATE + (("goal_local", 2),)
+    assert (base.obs_dim, local.obs_dim) == (env.OBS_DIM, env.OBS_DIM + 2)
     local.pos[0] = local.goal[0] + [-2.0, 8.0, 1.5]           # the goal 2 m ahead in x, 8 m back in y, 1.5 m below
     o = local._observe()[0]
-    np.testing.assert_allclose(o[21:], [0.4, -1.0], rtol=1e-6)
+    np.testing.assert_allclose(o[parts(local.obs_layout)["goal_local"]], [0.4, -1.0], rtol=1e-6)
     base.pos[0] = local.pos[0]
-    np.testing.assert_array_equal(o[:21], base._observe()[0])
+    np.testing.assert_array_equal(o[:env.OBS_DIM], base._observe()[0])
 
 
 def test_the_observation_bounds_hold_at_the_map_edges():
     """pos / (50, 50, 20) in [0, 1], vel / 2 m/s and the goal offset / map size in [-1, 1], D / diagonal and LiDAR /
     10 m in [0, 1], the goal-local pair in [-1, 1]; a crash into the map's side stops a hair outside it (x = -1e-10)."""
     e = AmphibiousEnv(Map(start=(0.5, 25, 0), goal=(45, 25, 0)), num_envs=1, task="learnable", explore_starts=0.0, start_jitter=0.0)
-    assert e.obs_low.shape == e.obs_high.shape == (23,) and e.obs_low.dtype == np.float32
-    np.testing.assert_allclose(e.obs_high[:10], [1, 1, 1, 1, 1, 1, 1, 1, 1, 1], atol=1e-7)
-    np.testing.assert_allclose(e.obs_low[:10], [0, 0, 0, -1, -1, -1, -1, -1, -1, 0], atol=1e-7)
-    np.testing.assert_allclose([e.obs_low[10:21], e.obs_high[10:21]], [np.zeros(11), np.ones(11)], atol=1e-7)
-    assert e.obs_low[21:].tolist() == [-1, -1] and e.obs_high[21:].tolist() == [1, 1]
+    assert e.obs_low.shape == e.obs_high.shape == (env.OBS_DIM + 2,) and e.obs_low.dtype == np.float32
+    low, high = ({name: b[cut].tolist() for name, cut in parts(e.obs_layout).items()} for b in (e.obs_low, e.obs_high))
+    want_low = {"position": [0, 0, 0], "velocity": [-1, -1, -1], "goal": [-1, -1, -1, 0], "lidar": [0] * env.N_RAYS,
+                "goal_local": [-1, -1]}
+    assert low.keys() == high.keys() == want_low.keys()
+    for name, want in want_low.items():
+        np.testing.assert_allclose(low[name], want, atol=1e-7, err_msg=name)
+        np.testing.assert_allclose(high[name], [1] * len(want), atol=1e-7, err_msg=name)
     assert e.act_low.tolist() == [-1, -1, -1] and e.act_high.tolist() == [1, 1, 1]
     _, _, term, _, info = e.step(np.array([[-1.0, 0, 0]]))
     last = info["final_obs"][0]
@@ -621,8 +690,8 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
     twin = AmphibiousEnv(1, num_envs=4, seed=0, task="learnable", max_steps=30)
     assert isinstance(envs, gym.vector.VectorEnv) and envs.num_envs == 4
     assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
-    assert isinstance(envs.single_observation_space, gym.spaces.Box) and envs.single_observation_space.shape == (23,)
-    assert envs.observation_space.shape == (4, 23) and envs.action_space.shape == (4, 3)
+    assert isinstance(envs.single_observation_space, gym.spaces.Box) and envs.single_observation_space.shape == (env.OBS_DIM + 2,)
+    assert envs.observation_space.shape == (4, env.OBS_DIM + 2) and envs.action_space.shape == (4, 3)
     assert (envs.single_action_space.low.tolist(), envs.single_action_space.high.tolist()) == ([-1] * 3, [1] * 3)
     since = np.full(4, time.perf_counter())                           # each env's episode began after this
     next_obs, infos = envs.reset(seed=3)
@@ -671,6 +740,236 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
     envs.close()
 
 
+def test_next_step_autoreset_returns_the_last_observation_then_the_new_start_and_ignores_that_action():
+    """Next-step autoreset (4 envs, a 30-step limit): the step that ends an episode returns env.py's final_obs and
+    its reward and flags; the env's next step its reset's observation, reward 0, no flags, whatever its action (a
+    second adapter given other actions there agrees to the bit), and that step counts in no episode (final steps =
+    the steps the learner took, 30 at a truncation). A twin AmphibiousEnv, given a zero action where the adapter
+    holds an env, runs alongside for the first 31 steps (the first episodes and their held steps: the twin counts
+    a held step, so from then on it may truncate a step early)."""
+    gym = pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
+    from gymnasium_env import AmphibiousVectorEnv
+    envs, other = (AmphibiousVectorEnv(1, num_envs=4, seed=0, max_steps=30, autoreset_mode=mode)
+                   for mode in ("NextStep", gym.vector.AutoresetMode.NEXT_STEP))
+    twin = AmphibiousEnv(1, num_envs=4, seed=0, task="learnable", max_steps=30)
+    assert envs.metadata["autoreset_mode"] == other.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    assert AmphibiousVectorEnv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP   # per instance
+    obs, _ = envs.reset(seed=3)
+    other.reset(seed=3)
+    np.testing.assert_array_equal(obs, twin.reset(seed=3)[0])
+    rng, held, new_start = np.random.default_rng(3), np.zeros(4, bool), obs
+    ret, length, seen = np.zeros(4), np.zeros(4, int), {"held": 0, "terminated": 0, "truncated": 0, "twin": set()}
+    for step in range(200):
+        action = rng.uniform(-1, 1, (4, 3))
+        out = envs.step(action)
+        obs, reward, terminations, truncations, infos = out
+        twisted = other.step(np.where(held[:, None], rng.uniform(-1, 1, (4, 3)), action))   # other held actions
+        for mine, theirs in zip(out[:4] + (infos["position"],), twisted[:4] + (twisted[4]["position"],)):
+            np.testing.assert_array_equal(mine, theirs)
+        assert set(infos) == set(twisted[4])
+        done = terminations | truncations
+        assert (reward[held] == 0).all() and not done[held].any()
+        if step <= 30:                                                 # the twin: env.py's own numbers
+            o, r, term, trunc, info = twin.step(np.where(held[:, None], 0.0, action))
+            np.testing.assert_array_equal(obs[held], new_start[held])  # the reset's observation, as env.py gave it
+            np.testing.assert_array_equal(obs[~held], info["final_obs"][~held])   # the last one where an episode ended
+            np.testing.assert_array_equal(reward[~held], r[~held])
+            assert terminations.tolist() == term.tolist() and truncations.tolist() == trunc.tolist()
+            new_start = o
+            seen["twin"] |= {("terminated" if term[i] else "truncated") for i in np.flatnonzero(done)}
+        seen["held"] += held.sum()
+        ret, length = ret + reward, length + ~held
+        if done.any():
+            fin = infos["final_info"]
+            assert fin["_success"].tolist() == done.tolist() and "final_obs" not in infos and "episode" not in infos
+            assert fin["return"][done].tolist() == ret[done].tolist()     # summed from the rewards returned
+            assert fin["steps"][done].tolist() == length[done].tolist()   # the steps not held
+            assert (length[truncations] == 30).all() and (length[terminations] < 30).all()
+            np.testing.assert_array_equal(infos["position"][done], fin["position"][done])   # where the episode ended
+        ret[done], length[done] = 0.0, 0
+        seen["terminated"] += terminations.sum()
+        seen["truncated"] += truncations.sum()
+        held = done
+    assert seen["twin"] == {"terminated", "truncated"} and seen["terminated"] > 4 and seen["truncated"] > 4
+    assert seen["held"] == seen["terminated"] + seen["truncated"] - done.sum()
+
+
+def test_gymnasiums_normalize_observation_and_record_episode_statistics_wrap_the_next_step_adapter():
+    """gymnasium.wrappers.vector's NormalizeObservation, TransformObservation and RecordEpisodeStatistics on the
+    next-step adapter (4 envs, 200 steps): the episode returns and lengths that RecordEpisodeStatistics counts from
+    the rewards and flags are env.py's final return and steps, and NormalizeObservation's running mean and variance
+    are those of the observations it saw (x / 50 m near 0.3, not its initial 0), which it applies."""
+    gym = pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
+    from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics, TransformObservation
+    from gymnasium_env import AmphibiousVectorEnv
+    seen = []
+    stats = RecordEpisodeStatistics(AmphibiousVectorEnv(1, num_envs=4, seed=0, max_steps=30, autoreset_mode="NextStep"))
+    envs = NormalizeObservation(TransformObservation(stats, lambda o: seen.append(o.copy()) or o))
+    envs.reset(seed=3)
+    envs.action_space.seed(3)
+    episodes = 0
+    for _ in range(200):
+        obs, _, terminations, truncations, infos = envs.step(envs.action_space.sample())
+        if "episode" in infos:
+            done, fin = terminations | truncations, infos["final_info"]
+            assert infos["_episode"].tolist() == done.tolist()
+            assert infos["episode"]["r"][done].tolist() == fin["return"][done].tolist()
+            assert infos["episode"]["l"][done].tolist() == fin["steps"][done].tolist()
+            episodes += done.sum()
+    assert episodes > 8 and stats.episode_count == episodes == len(stats.length_queue)
+    raw = np.concatenate(seen)                                   # the reset's and 200 steps' observations
+    assert raw.shape == (201 * 4, 23) and 0.2 < raw[:, 0].mean() < 0.5
+    np.testing.assert_allclose(envs.obs_rms.mean, raw.mean(0), atol=1e-5)
+    np.testing.assert_allclose(envs.obs_rms.var, raw.var(0), rtol=1e-3, atol=1e-6)
+    mean, var = envs.obs_rms.mean, envs.obs_rms.var
+    np.testing.assert_allclose(obs, (seen[-1] - mean) / np.sqrt(var + 1e-8), rtol=1e-5, atol=1e-5)   # the last step's
+
+
+def test_gymnasium_adapter_reports_its_autoreset_mode_and_the_next_step_wrappers_refuse_same_step():
+    """metadata["autoreset_mode"] is the instance's mode; with same-step autoreset NormalizeObservation and
+    TransformObservation refuse the adapter, and RecordEpisodeStatistics its "episode" key at the first episode end
+    (a 3-step limit); with next-step autoreset a reset after episode ends holds no env (its step is env.py's); a
+    mode the adapter does not offer is refused by name."""
+    gym = pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
+    from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics, TransformObservation
+    from gymnasium_env import AmphibiousVectorEnv
+    same = AmphibiousVectorEnv(1, num_envs=2, seed=0, max_steps=3)
+    assert same.metadata["autoreset_mode"] == same.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP
+    with pytest.raises(ValueError, match="NEXT_STEP"):
+        NormalizeObservation(same)
+    with pytest.raises(ValueError, match="NEXT_STEP"):
+        TransformObservation(same, lambda o: o)
+    stats = RecordEpisodeStatistics(same)
+    stats.reset(seed=0)
+    for _ in range(2):
+        stats.step(np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="'episode' but this key already exists"):
+        stats.step(np.zeros((2, 3)))                             # both envs truncated
+    nxt = AmphibiousVectorEnv(1, num_envs=2, seed=0, max_steps=3, autoreset_mode="NextStep")
+    twin = AmphibiousEnv(1, num_envs=2, seed=0, task="learnable", max_steps=3)
+    assert nxt.metadata["autoreset_mode"] == nxt.autoreset_mode == gym.vector.AutoresetMode.NEXT_STEP
+    for _ in range(3):
+        *_, truncations, _ = nxt.step(np.zeros((2, 3)))
+    assert truncations.all()                                     # both would be held in the next step, but a reset
+    nxt.reset(seed=1)                                            # starts afresh: no env is held
+    twin.reset(seed=1)
+    action = np.array([[1.0, 0, 0], [0, 1.0, 0]])
+    for mine, theirs in zip(nxt.step(action)[:2], twin.step(action)[:2]):
+        np.testing.assert_array_equal(mine, theirs)
+    for mode in ("next-step", gym.vector.AutoresetMode.DISABLED, None):
+        with pytest.raises(ValueError, match=r"unknown autoreset_mode .*(next-step|Disabled|None).*'SameStep' or "):
+            AmphibiousVectorEnv(1, num_envs=2, autoreset_mode=mode)
+
+
+def test_next_step_autoreset_with_one_step_episodes_alternates_an_episode_end_and_a_new_start():
+    """max_steps=1: the held env's zero action ends its episode too, in env.py, which resets it anew; the adapter
+    still returns a new start with reward 0 and no flags, so the steps alternate: an episode of 1 step (its reward
+    the episode's return), then a new start."""
+    gym = pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
+    from gymnasium.wrappers.vector import RecordEpisodeStatistics
+    from gymnasium_env import AmphibiousVectorEnv
+    envs = RecordEpisodeStatistics(AmphibiousVectorEnv(1, num_envs=2, seed=0, max_steps=1, autoreset_mode="NextStep"))
+    envs.reset(seed=0)
+    for step in range(6):
+        obs, reward, terminations, truncations, infos = envs.step(np.full((2, 3), 0.5))
+        assert (terminations | truncations).tolist() == [step % 2 == 0] * 2 and envs.observation_space.contains(obs)
+        if step % 2:
+            assert reward.tolist() == [0, 0] and not {"episode", "final_info"} & set(infos)
+        else:
+            assert infos["episode"]["l"].tolist() == infos["final_info"]["steps"].tolist() == [1, 1]
+            assert infos["episode"]["r"].tolist() == reward.tolist() == infos["final_info"]["return"].tolist()
+    assert envs.episode_count == 6
+
+
+def test_sb3_view_gives_terminal_observations_truncations_and_monitor_episodes_as_sb3_reads_them():
+    """The SB3 VecEnv view stepped by hand (4 envs, a 30-step limit, 150 steps) against a twin AmphibiousEnv: its
+    observations, rewards and dones are env.py's (same-step autoreset), "TimeLimit.truncated" is True exactly for
+    truncations, "terminal_observation" is env.py's final_obs, and "episode" (r, l, t) and "is_success" are the
+    finished episode's return (to 6 digits), steps, seconds since the view was made and success, as Monitor's;
+    env_method, get_attr and set_attr reach the one batched env."""
+    pytest.importorskip("stable_baselines3", reason="stable-baselines3 is optional (requirements.txt): for tests")
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import VecEnv
+    from gymnasium_env import sb3_vec_env
+    made = time.time()
+    view = sb3_vec_env(1, num_envs=4, seed=0, max_steps=30)
+    twin = AmphibiousEnv(1, num_envs=4, seed=0, task="learnable", max_steps=30)
+    assert isinstance(view, VecEnv) and view.num_envs == 4 and view.observation_space.shape == (23,)
+    assert view.get_attr("max_steps") == [30] * 4 and view.get_attr("max_steps", indices=[2]) == [30]
+    assert view.env_is_wrapped(Monitor) == [False] * 4 and view.render_mode is None
+    out = view.env_method("step", np.zeros((4, 3)))              # called once on the batched env, its result per index
+    assert len(out) == 4 and out[0] is out[3] and view.get_attr("totals")[0]["steps"].tolist() == [1] * 4
+    view.set_attr("note", "set once")
+    assert view.get_attr("note", indices=[0, 3]) == ["set once"] * 2
+    assert view.seed(5) == [5, 6, 7, 8]                          # at the next reset
+    np.testing.assert_array_equal(view.reset(), twin.reset(seed=5)[0])
+    rng, ret, length, ends = np.random.default_rng(5), np.zeros(4), np.zeros(4, int), {"terminated": 0, "truncated": 0}
+    for _ in range(150):
+        action = rng.uniform(-1, 1, (4, 3)).astype(np.float32)
+        obs, rewards, dones, infos = view.step(action)
+        o, r, term, trunc, info = twin.step(action)
+        np.testing.assert_array_equal(obs, o)
+        np.testing.assert_array_equal(rewards, r)
+        assert dones.tolist() == (term | trunc).tolist() and len(infos) == 4
+        assert [i["TimeLimit.truncated"] for i in infos] == trunc.tolist()
+        ret, length = ret + rewards, length + 1
+        for i, d in enumerate(infos):
+            if not dones[i]:
+                assert set(d) == {"TimeLimit.truncated"}
+                continue
+            np.testing.assert_array_equal(d["terminal_observation"], info["final_obs"][i])
+            assert d["episode"]["r"] == round(ret[i], 6) and d["episode"]["l"] == length[i] == info["final"]["steps"][i]
+            assert 0 <= d["episode"]["t"] <= time.time() - made and d["is_success"] == info["final"]["success"][i]
+        ends["terminated"], ends["truncated"] = ends["terminated"] + term.sum(), ends["truncated"] + trunc.sum()
+        ret[dones], length[dones] = 0.0, 0
+    assert ends["terminated"] > 4 and ends["truncated"] > 4
+
+
+def test_sb3_ppo_trains_on_the_sb3_view_with_no_glue():
+    """stable_baselines3.PPO("MlpPolicy", view) for one rollout (4 envs x 32 steps, a 30-step limit) and its update:
+    SB3 bootstraps exactly the truncated steps' rewards, by gamma times its value of the "terminal_observation", and
+    its ep_info_buffer holds every finished episode, with the return and length summed from the rewards it saw."""
+    sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is optional (requirements.txt): for tests")
+    from gymnasium_env import sb3_vec_env
+    rewards, bootstrap, episodes, ret, length = [], [], [], np.zeros(4), np.zeros(4, int)
+
+    def watch(seen, _):
+        """What PPO's rollout saw, step by step (its locals): the rewards, and the bootstrap due to each truncation."""
+        r, dones, infos, policy = seen["rewards"].copy(), seen["dones"], seen["infos"], seen["self"].policy
+        rewards.append(r)
+        bootstrap.append(np.zeros(4))
+        for i in np.flatnonzero(dones & [d["TimeLimit.truncated"] for d in infos]):
+            last = policy.obs_to_tensor(infos[i]["terminal_observation"])[0]
+            bootstrap[-1][i] = seen["self"].gamma * policy.predict_values(last).item()
+        ret[:], length[:] = ret + r, length + 1
+        episodes.extend((round(ret[i], 6), length[i]) for i in np.flatnonzero(dones))
+        ret[dones], length[dones] = 0.0, 0
+        return True
+
+    view = sb3_vec_env(1, num_envs=4, seed=0, max_steps=30)
+    model = sb3.PPO("MlpPolicy", view, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=4 * 32, callback=watch)
+    assert model.num_timesteps == 128 and model.rollout_buffer.rewards.shape == (32, 4)
+    bootstrap = np.array(bootstrap)
+    assert (bootstrap != 0).sum() >= 2                             # truncations at step 30
+    np.testing.assert_allclose(model.rollout_buffer.rewards, np.array(rewards) + bootstrap, rtol=1e-6, atol=1e-5)
+    assert len(episodes) >= 4 and [(e["r"], e["l"]) for e in model.ep_info_buffer] == episodes
+    assert len(model.ep_success_buffer) == len(episodes)
+
+
+def test_gymnasium_env_imports_without_stable_baselines3():
+    """Only sb3_vec_env imports stable_baselines3: without it the Gymnasium adapter works, and sb3_vec_env says so."""
+    pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
+    code = ("import sys; sys.modules['stable_baselines3'] = None\n"
+            "import numpy as np, gymnasium_env\n"
+            "envs = gymnasium_env.AmphibiousVectorEnv(1, num_envs=2, seed=0, autoreset_mode='NextStep')\n"
+            "obs, r, *_ = envs.step(np.zeros((2, 3)))\n"
+            "try:\n    gymnasium_env.sb3_vec_env(1, num_envs=2)\n"
+            "except ImportError:\n    print('no sb3', obs.shape, r.shape)\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "no sb3 (2, 23) (2,)"
+
+
 def test_env_py_runs_without_gymnasium():
     code = ("import sys; sys.modules['gymnasium'] = None\n"
             "import numpy as np, env\n"
@@ -678,7 +977,7 @@ def test_env_py_runs_without_gymnasium():
             "obs, r, *_ = e.step(np.zeros((2, 3)))\n"
             "try:\n    import gymnasium_env\nexcept ImportError:\n    print('no gymnasium', obs.shape, r.shape)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "no gymnasium (2, 23) (2,)"
+    assert out.strip() == f"no gymnasium (2, {env.OBS_DIM + 2}) (2,)"   # the learnable task's goal offset after the state
 
 
 # -- the paper maps ------------------------------------------------------------------------
@@ -742,7 +1041,7 @@ def test_envs_on_different_maps_collide_and_see_their_own_map():
     box, empty = (Map(boxes=b, start=(10, 10, 0), goal=(40, 10, 0)) for b in ([[13, 9, 0, 14, 11, 5]], []))
     e = AmphibiousEnv(3, num_envs=4, seed=0, maps=[box, empty])
     assert e.which.tolist() == [0, 1, 0, 1] and e.map is None
-    lidar = e._observe()[:, 10] * 10.0
+    lidar = e._observe()[:, parts(e.obs_layout)["lidar"]][:, ray(0)] * 10.0
     np.testing.assert_allclose(lidar, [3, 10, 3, 10], atol=1e-6)       # the front ray
     for _ in range(3):                                                 # to the box's face, x = 13
         _, _, term, _, info = e.step(np.tile([1.0, 0.0, 0.0], (4, 1)))
@@ -1210,8 +1509,8 @@ def test_conditional_ou_likelihood_is_the_law_of_the_correlated_draw():
 # -- attention value network (Eq. 27-30) and DDPG's soft update --------------------------
 def test_attention_value_batch_equals_one_sample_at_a_time():
     torch.manual_seed(0)
-    critic = ippo.Critic(21, ippo.Config(attn=True), env.STATE)
-    x = torch.rand(64, 21) * 2 - 1
+    critic = ippo.Critic(env.OBS_DIM, ippo.Config(attn=True), env.STATE)
+    x = torch.rand(64, env.OBS_DIM) * 2 - 1
     with torch.no_grad():
         batch = critic(x)
         single = torch.stack([critic(x[i:i + 1])[0] for i in range(64)])
@@ -1225,21 +1524,21 @@ def test_attention_is_multi_head_attention_with_a_residual_on_per_token_embeddin
     token's own embedding (a change of one ray moves only that ray's token), X + attention(X), the output MLP."""
     torch.manual_seed(0)
     cfg = ippo.Config(attn=True)
-    critic = ippo.Critic(21, cfg, env.STATE)
+    critic = ippo.Critic(env.OBS_DIM, cfg, env.STATE)
     mha = torch.nn.MultiheadAttention(cfg.attn_dim, cfg.attn_heads, bias=False, batch_first=True)
     with torch.no_grad():
         mha.in_proj_weight.copy_(critic.w_qkv.weight)
         mha.out_proj.weight.copy_(critic.w_o.weight)
         X = torch.randn(5, critic.n_tok, cfg.attn_dim)
         assert torch.allclose(critic.self_attention(X), mha(X, X, X, need_weights=False)[0], atol=1e-5)
-        obs = torch.rand(5, 21) * 2 - 1
+        obs = torch.rand(5, env.OBS_DIM) * 2 - 1
         own = critic.embed.weight * critic.mask.T             # each token's block of weights
         critic.embed.weight.normal_()                         # weights outside the blocks must not count
         critic.embed.weight.copy_(own + critic.embed.weight * (1 - critic.mask.T))
         tokens = lambda o: torch.relu(torch.nn.functional.linear(o, own, critic.embed.bias)).view(5, critic.n_tok, -1)
         T0 = tokens(obs)
         moved = obs.clone()
-        moved[:, 12] += 0.5                                   # the third LiDAR ray: token 3 + 2
+        moved[:, parts(env.STATE)["lidar"].start + 2] += 0.5  # the third LiDAR ray: token 3 + 2
         changed = (tokens(moved) - T0).abs().amax((0, 2)) > 0
         assert changed.tolist() == [i == 5 for i in range(critic.n_tok)]
         want = critic.out((T0 + mha(T0, T0, T0, need_weights=False)[0]).flatten(1)).squeeze(-1)
@@ -1460,7 +1759,8 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
         ippo.train(cfg, out=out)
     model = torch.load(out / "model.pt", weights_only=True)   # a config that no longer matches the policy's inputs
     torch.save(dict(model, config=dict(model["config"], env_kwargs='{"goal_local": 0}')), out / "model.pt")
-    with pytest.raises(SystemExit, match='takes 23 inputs but its config .task learnable, env_kwargs {"goal_local": 0}. gives 21'):
+    with pytest.raises(SystemExit, match=f'takes {env.OBS_DIM + 2} inputs but env.py gives {env.OBS_DIM} for its config '
+                                         f'.task learnable, env_kwargs {{"goal_local": 0}}.$'):
         ippo.eval_run(out)
 
 
@@ -1578,12 +1878,12 @@ def test_a_run_on_training_maps_is_evaluated_on_held_out_maps(tmp_path):
 def test_the_trainer_builds_the_learnable_task_and_the_paper_is_one_flag_away():
     """The trainer's envs are env.py's learnable task: sigma = 2 m^2 in Eq. 15, where the paper's is 0.5 (the
     learning study's section 9: 1 m below h_obs = 2 m the bell is exp(-1 / 2) = 0.61, not exp(-2) = 0.14), and
-    the goal offset clipped to +-5 m as 2 more inputs, which attention takes as a 15th token. The evaluation env
+    the goal offset clipped to +-5 m as 2 more inputs, which attention takes as one more token. The evaluation env
     has the same task but the evaluation's protocol: no exploring starts, jitter 1.5 m."""
     pos = np.array([[16.0, 25, 1.0]])   # 4 m before a 1.5 m wall: L_obstacle = 1
     m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
-    for cfg, sigma, dim in ((ippo.Config(), 2.0, 23), (ippo.Config(task="paper"), 0.5, 21),
-                            (ippo.Config(env_kwargs='{"sigma_over": 1.0, "goal_local": 0}'), 1.0, 21)):
+    for cfg, sigma, dim in ((ippo.Config(), 2.0, env.OBS_DIM + 2), (ippo.Config(task="paper"), 0.5, env.OBS_DIM),
+                            (ippo.Config(env_kwargs='{"sigma_over": 1.0, "goal_local": 0}'), 1.0, env.OBS_DIM)):
         for evaluation in (False, True):
             e = ippo.make_env(cfg, 1, 0, evaluation=evaluation)
             assert (e.cfg.sigma_over, e.obs_dim) == (sigma, dim)
@@ -1591,11 +1891,12 @@ def test_the_trainer_builds_the_learnable_task_and_the_paper_is_one_flag_away():
             assert (e.cfg.explore_starts, e.cfg.start_jitter) == (explore, 1.5 if evaluation or cfg.task != "paper" else 0.0)
         assert env.traversal_bell(m, pos, e.cfg)[1][0, 0] == pytest.approx(math.exp(-1 / sigma))
     local = AmphibiousEnv(3, num_envs=1, task="learnable").obs_layout
-    assert ippo.token_groups(local, "groups")[-1] == [21, 22] and len(ippo.token_groups(local, "groups")) == 15
-    assert ippo.token_groups(env.STATE, "groups")[:4] == [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9], [10]]
-    assert len(ippo.token_groups(env.STATE, "groups")) == 14 and len(ippo.token_groups(env.STATE, "scalars")) == 21
+    groups = ippo.token_groups(env.STATE, "groups")            # position, velocity, goal, then one token a ray
+    assert groups == [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + k] for k in range(env.N_RAYS)]
+    assert ippo.token_groups(env.STATE, "scalars") == [[i] for i in range(env.OBS_DIM)]
+    assert ippo.token_groups(local, "groups") == groups + [[env.OBS_DIM, env.OBS_DIM + 1]]   # the goal offset's token
     with pytest.raises(SystemExit, match="--attn-tokens groups needs the env's obs_layout"):
-        ippo.Critic(21, ippo.Config(attn=True))                         # an env that does not name its parts
+        ippo.Critic(env.OBS_DIM, ippo.Config(attn=True))                # an env that does not name its parts
 
 
 def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tmp_path):
@@ -1658,11 +1959,13 @@ def test_best_evaluation_during_training():
     assert experiments.best_evaluation(None) == (None, None)
 
 
-BAD_INPUTS = [   # (command, what the one-line error must say); X is a run folder that must not appear
-    (["train", "--variant", "FOO", "--out", "X"], "argument --variant: invalid choice"),
-    (["train", "--env", "4", "--out", "X"], "argument --env: invalid choice"),
+BAD_INPUTS = [   # (command, what the one-line error must say: the flag or file and what is wrong with it); X is a run
+    # folder that must not appear; a name of bad_input_folder (X, FILE, ...) in a command and <that name> in a message
+    # stand for its path
+    (["train", "--variant", "FOO", "--out", "X"], "argument --variant: invalid choice: 'FOO'"),
+    (["train", "--env", "4", "--out", "X"], "argument --env: invalid choice: 4 (choose from 1, 2, 3)"),
     (["train", "--episodes", "0", "--out", "X"], "--episodes must be >= 1, got 0"),
-    (["train", "--variant", "IPPO", "--no-ou", "--out", "X"], "--variant IPPO sets ou=True"),
+    (["train", "--variant", "IPPO", "--no-ou", "--out", "X"], "--variant IPPO sets ou=True, which conflicts with the ou flag given"),
     (["train", "--gamma", "1.5", "--out", "X"], "--gamma must be in (0, 1], got 1.5"),
     (["train", "--max-steps", "0", "--out", "X"], "--max-steps must be >= 1, got 0"),
     (["train", "--reward-scale", "0", "--out", "X"], "--reward-scale must be > 0, got 0.0"),
@@ -1671,47 +1974,49 @@ BAD_INPUTS = [   # (command, what the one-line error must say); X is a run folde
     (["train", "--lr", "-0.1", "--out", "X"], "--lr must be > 0, got -0.1"),
     (["train", "--lr", "nan", "--out", "X"], "--lr must be a finite float, got nan"),
     (["train", "--ou-theta", "0", "--out", "X"], "--ou-theta must be > 0, got 0.0"),
-    (["train", "--ou-theta", "2.5", "--out", "X"], "theta dt < 2"),
+    (["train", "--ou-theta", "2.5", "--out", "X"],
+     "the OU process needs theta dt < 2, got --ou-theta 2.5, --ddpg-ou-theta 0.15, --ou-dt 1.0"),
     (["train", "--unseen-maps", "-1", "--out", "X"], "--unseen-maps must be >= 0, got -1"),
-    (["train", "--wall-heights", "abc", "--out", "X"], "--wall-heights must be heights in m separated by commas"),
-    (["train", "--env", "1", "--wall-heights", "1,2", "--out", "X"], "--wall-heights must give env 1's 1 cross-map wall"),
-    (["train", "--task", "easy", "--out", "X"], "argument --task: invalid choice"),
-    (["train", "--env-kwargs", '{"explore_starts": 5}', "--out", "X"], "explore_starts must be"),
-    (["train", "--env-kwargs", '{"sigma_over": 0}', "--out", "X"], "sigma_over must be"),
-    (["train", "--env-kwargs", "[1]", "--out", "X"], "--env-kwargs must be a JSON object"),
-    (["train", "--env-kwargs", '{"etaa": 1}', "--out", "X"], "--env-kwargs: 'etaa' is not an env setting"),
-    (["train", "--env-kwargs", '{"sigma_over": "big"}', "--out", "X"], "--env-kwargs: sigma_over must be a float, got 'big'"),
-    (["train", "--env-kwargs", '{"traversal": null}', "--out", "X"], "--env-kwargs: traversal must be a str, got None"),
+    (["train", "--task", "easy", "--out", "X"], "argument --task: invalid choice: 'easy'"),
+    (["train", "--env-kwargs", '{"explore_starts": 5}', "--out", "X"],
+     "AmphibiousEnv: explore_starts must be a share in [0, 1], got 5"),
+    (["train", "--env-kwargs", '{"sigma_over": 0}', "--out", "X"], "AmphibiousEnv: sigma_over must be > 0 m^2, got 0"),
+    (["train", "--env-kwargs", "[1]", "--out", "X"], "--env-kwargs must be a JSON object, got '[1]'"),
+    (["train", "--env-kwargs", '{"etaa": 1}', "--out", "X"], "AmphibiousEnv: unknown option(s) ['etaa'] (EnvConfig has v_ground, v_air"),
+    (["train", "--env-kwargs", '{"sigma_over": "big"}', "--out", "X"], "AmphibiousEnv: sigma_over must be a float, got 'big'"),
+    (["train", "--env-kwargs", '{"traversal": null}', "--out", "X"], "AmphibiousEnv: traversal must be a str, got None"),
     (["train", "--env-kwargs", '{"max_steps": 9}', "--out", "X"], "max_steps is the trainer's to set: use --max-steps"),
     (["train", "--env-kwargs", '{"gamma": 0.9}', "--out", "X"], "gamma is the trainer's to set: use --gamma"),
     (["train", "--lr", "-1e-3", "--out", "X"], "--lr must be > 0, got -0.001"),
-    (["train", "--maps", "", "--out", "X"], "--maps needs a value"),
+    (["train", "--maps", "", "--out", "X"], "--maps needs a value (leave the flag out for the default)"),
     (["train", "--maps", "²", "--out", "X"], "--maps must be a number of training maps >= 1 or 'fresh', got '²'"),
     (["train", "--heldout", "test", "--out", "X"], "--heldout test needs --heldout-maps M"),
-    (["train", "--heldout-maps", "10001", "--out", "X"], "--heldout-maps must be at most 10000 (the validation maps' seeds"),
-    (["train", "--unseen-maps", "10000", "--out", "X"], "--unseen-maps must be below 10000"),
-    (["train", "--minibatch", "100000", "--out", "X"], "--minibatch (100000) must be at most one rollout"),
-    (["train", "--out", "FILE"], "already exists"),
-    (["train", "--out", "EMPTY"], "already exists"),
-    (["train", "--out", "FILE/run"], "is a file, so"),
+    (["train", "--heldout-maps", "10001", "--out", "X"],
+     "--heldout-maps must be at most 10000 (the validation maps' seeds 10000-19999), got 10001"),
+    (["train", "--unseen-maps", "10000", "--out", "X"], "--unseen-maps must be below 10000 (the held-out maps' seeds), got 10000"),
+    (["train", "--minibatch", "100000", "--out", "X"], "--minibatch (100000) must be at most one rollout, --num-envs x --rollout"),
+    (["train", "--out", "FILE"], "--out: <FILE> already exists; choose another --out or remove it"),
+    (["train", "--out", "EMPTY"], "--out: <EMPTY> already exists; choose another --out or remove it"),
+    (["train", "--out", "FILE/run"], "--out: <FILE> is a file, so <FILE/run> cannot be made"),
     (["train", "--out", "/proc/run/x"], "--out: cannot write into /proc"),
     (["eval", "--run", "MISSING", "--save", "/proc/e.json"], "eval --save: cannot write into /proc"),
-    (["eval", "--run", "EMPTYMODEL"], "is corrupt (ValueError: model.pt is empty)"),
-    (["jobs", "--profile", "huge"], "argument --profile: invalid choice"),
-    (["watch", "--todo", "MISSING"], "missing: no such file"),
-    (["watch", "--todo", "FILE"], "line 1 is not an `ippo.py train` command"),
-    (["jobs", "--profile", "smoke", "--runs", "X", "--out", "FILE"], "is a file, not a folder for the report"),
-    (["report", "--seeds", "0"], "argument --seeds: must be at least 1"),
-    (["report", "--profile", "smoke", "--runs", "EMPTY", "--out", "X"], "no finished run under"),
-    (["report", "--profile", "smoke", "--runs", "TRUNCATED", "--out", "X"], "run-s0/eval.json is corrupt"),
-    (["report", "--profile", "smoke", "--runs", "RUNS", "--out", "FULLER"], "holds a report of 2 runs and this one would have 1"),
-    (["eval", "--run", "MISSING"], "no run directory"),
-    (["eval", "--run", "CORRUPT"], "is corrupt (ValueError: model.pt is not a torch checkpoint)"),
-    (["eval", "--run", "MISSING", "--save", "NODIR/e.json"], "eval --save: no folder"),
-    (["eval", "--run", "MISSING", "--map-seed", "-9000"], "eval --map-seed must be >= 0"),
-    (["map", "1", "NODIR/m.png"], "map: no folder"),
-    (["map", "1", "M.xyz"], "map: cannot write a .xyz file"),
-    (["map", "1", "M.png", "--map-seed", "-9000"], "map --map-seed must be >= 0"),
+    (["eval", "--run", "EMPTYMODEL"], "<EMPTYMODEL> is corrupt (ValueError: model.pt is empty)"),
+    (["jobs", "--profile", "huge"], "argument --profile: invalid choice: 'huge'"),
+    (["watch", "--todo", "MISSING"], "--todo <MISSING>: no such file"),
+    (["watch", "--todo", "FILE"], "--todo <FILE>: line 1 is not an `ippo.py train` command"),
+    (["jobs", "--profile", "smoke", "--runs", "X", "--out", "FILE"], "--out <FILE> is a file, not a folder for the report"),
+    (["report", "--seeds", "0"], "argument --seeds: must be an integer, at least 1, got '0'"),
+    (["report", "--profile", "smoke", "--runs", "EMPTY", "--out", "X"], "no finished run under <EMPTY> (a typo in --runs?)"),
+    (["report", "--profile", "smoke", "--runs", "TRUNCATED", "--out", "X"], "<TRUNCATED>/run-s0/eval.json is corrupt (Unterminated"),
+    (["report", "--profile", "smoke", "--runs", "RUNS", "--out", "FULLER"],
+     "<FULLER> holds a report of 2 runs and this one would have 1 (from <RUNS>)"),
+    (["eval", "--run", "MISSING"], "no run directory <MISSING>"),
+    (["eval", "--run", "CORRUPT"], "<CORRUPT> is corrupt (ValueError: model.pt is not a torch checkpoint)"),
+    (["eval", "--run", "MISSING", "--save", "NODIR/e.json"], "eval --save: no folder <NODIR> to write e.json into"),
+    (["eval", "--run", "MISSING", "--map-seed", "-9000"], "eval --map-seed must be >= 0 (an unseen map), got -9000"),
+    (["map", "1", "NODIR/m.png"], "map: no folder <NODIR> to write m.png into"),
+    (["map", "1", "M.xyz"], "map: cannot write a .xyz file (m.xyz): use one of .png, .pdf, .svg"),
+    (["map", "1", "M.png", "--map-seed", "-9000"], "map --map-seed must be >= 0 (an unseen map), got -9000"),
     ([], "choose a command: train, eval"),
 ]
 
@@ -1735,8 +2040,15 @@ def bad_input_folder(tmp_path):
     (tmp_path / "file").write_text("a file")
     return {"CORRUPT": corrupt, "EMPTYMODEL": tmp_path / "emptymodel", "FILE/run": tmp_path / "file" / "run", "MISSING": tmp_path / "missing", "X": tmp_path / "x", "FILE": tmp_path / "file",
             "EMPTY": tmp_path / "empty", "TRUNCATED": tmp_path / "truncated", "RUNS": tmp_path / "runs",
-            "FULLER": tmp_path / "fuller", "NODIR/e.json": tmp_path / "nodir" / "e.json",
+            "FULLER": tmp_path / "fuller", "NODIR": tmp_path / "nodir", "NODIR/e.json": tmp_path / "nodir" / "e.json",
             "NODIR/m.png": tmp_path / "nodir" / "m.png", "M.xyz": tmp_path / "m.xyz", "M.png": tmp_path / "m.png"}
+
+
+def named(message, files):
+    """A BAD_INPUTS message with each <NAME> replaced by that file's path."""
+    for name, path in files.items():
+        message = message.replace(f"<{name}>", str(path))
+    return message
 
 
 def tree(path):
@@ -1750,17 +2062,20 @@ def test_bad_input_gives_one_line_error_that_names_the_problem_and_writes_nothin
     with pytest.raises(SystemExit) as stop:
         script = experiments if args and args[0] in ("jobs", "report", "watch", "map", "bench") else ippo
         script.main([str(files.get(a, a)) for a in args])
-    err = str(stop.value)
+    err, message = str(stop.value), named(message, files)
     assert err.startswith(script.__name__ + ".py") and "error:" in err and "\n" not in err and message in err, err
+    assert not re.search(r"<[A-Z][A-Za-z/.]*>", message), message   # every <NAME> in it stood for a path
     assert tree(tmp_path) == before                      # nothing written, nothing left behind
     assert capsys.readouterr().out == ""
 
 
-@pytest.mark.parametrize("args", [["train", "--lr", "nan", "--out", "X"], ["eval", "--run", "CORRUPT"]])
-def test_the_command_line_prints_bad_input_as_one_line_without_a_traceback(args, tmp_path):
+@pytest.mark.parametrize("args, message", [case for case in BAD_INPUTS if case[0] in (["train", "--lr", "nan", "--out", "X"],
+                                                                                      ["eval", "--run", "CORRUPT"])])
+def test_the_command_line_prints_bad_input_as_one_line_without_a_traceback(args, message, tmp_path):
     files = bad_input_folder(tmp_path)
     p = subprocess.run([PY, str(HERE / "ippo.py")] + [str(files.get(a, a)) for a in args], capture_output=True, text=True)
-    assert p.returncode != 0 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr
+    assert p.returncode != 0 and "Traceback" not in p.stderr and p.stdout == "", p.stderr
+    assert p.stderr == f"ippo.py: error: {named(message, files)}\n", p.stderr
     assert not (tmp_path / "x").exists()
 
 
@@ -1922,9 +2237,9 @@ def test_reproduce_checks_its_paths_and_settings_before_any_run(tmp_path):
     stderr, before anything trains."""
     (tmp_path / "file").write_text("x")
     env = dict(os.environ, PYTHON=sys.executable)
-    for args, message in ((["--out", str(tmp_path / "file")], "is a file, not a folder for the report"),
-                          (["--jobs", "two"], "--jobs must be a whole number"),
-                          (["--runs", str(tmp_path / "file")], "is a file, not a folder")):
+    for args, message in ((["--out", str(tmp_path / "file")], f"--out {tmp_path / 'file'} is a file, not a folder for the report"),
+                          (["--jobs", "two"], "reproduce.sh: --jobs must be a whole number >= 1, got 'two'"),
+                          (["--runs", str(tmp_path / "file")], f"reproduce.sh: --runs {tmp_path / 'file'} is a file, not a folder")):
         cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(tmp_path / "runs")] + args
         p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
         assert p.returncode != 0 and message in p.stderr and "Traceback" not in p.stderr, p.stderr[-500:]
@@ -1945,7 +2260,7 @@ def test_reproduce_refusals_leave_no_lock_todo_or_runs_folder(tmp_path):
     env = dict(os.environ, PYTHON=sys.executable)
     for args, message in ((["--seeds", "0"], "--seeds must be a whole number >= 1, got '0'"),
                           (["--seeds", "abc"], "--seeds must be a whole number >= 1, got 'abc'"),
-                          (["--out", str(tmp_path / "file")], "is a file, not a folder for the report")):
+                          (["--out", str(tmp_path / "file")], f"--out {tmp_path / 'file'} is a file, not a folder for the report")):
         cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(tmp_path / "new" / "r")] + args
         p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
         assert p.returncode != 0 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr
@@ -1956,7 +2271,8 @@ def test_reproduce_refusals_leave_no_lock_todo_or_runs_folder(tmp_path):
     cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(tmp_path / "old"),
            "--out", str(tmp_path / "file")]
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
-    assert p.returncode != 0 and "is a file, not a folder for the report" in p.stderr, p.stderr[-500:]
+    assert p.returncode != 0 and f"--out {tmp_path / 'file'} is a file, not a folder for the report" in p.stderr, p.stderr[-500:]
+    assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert (tmp_path / "old").is_dir() and list((tmp_path / "old").iterdir()) == []
 
 
@@ -2206,6 +2522,22 @@ def test_holm_adjusts_p_values_step_down_by_hand():
     assert experiments.smallest_p(5, 5) == pytest.approx(2 / 252) and experiments.smallest_p(5, 4) == pytest.approx(1 / 126)
 
 
+def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
+    """A variant added to GRID joins the grid, Table 3 and the report (ABLATION), but the ledgers' rows, and so
+    the number of tests Holm corrects over, stay as they were until LEDGER names it too."""
+    rows = lambda: [(claim, [r[:4] for r in rs]) for claims in (experiments.ledger_claims(), experiments.general_claims())
+                    for claim, rs in claims]
+    before = rows()
+    assert sum(len(rs) for _, rs in before) == 41   # the paper ledger's 31 rows and the general ledger's 10
+    monkeypatch.setitem(ippo.VARIANTS, "PPO_LN", dict(algo="ppo", gru=False, ou=False, attn=False))
+    monkeypatch.setitem(experiments.GRID, "PPO_LN", experiments.GridVariant((3,)))
+    monkeypatch.setattr(experiments, "ABLATION", experiments.ABLATION + ["PPO_LN"])
+    assert rows() == before
+    monkeypatch.setattr(experiments, "LEDGER", experiments.LEDGER + ("PPO_LN",))
+    added = [(claim, r) for claim, rs in rows() for r in rs if "PPO_LN" in r]
+    assert [r for _, r in added] == [("against PPO_LN", 3, "IPPO", "PPO_LN")] * 2   # the paper and general ledgers
+
+
 def test_ledger_bootstrap_interval_of_a_difference_by_hand():
     # a's resampled mean is 0, 0.5 or 1 (1/4, 1/2, 1/4), b's always 10: the difference's 2.5 and 97.5 percentiles
     assert experiments.bootstrap_diff_ci([0.0, 1.0], [10.0, 10.0, 10.0]) == (-10.0, -9.0)
@@ -2396,8 +2728,9 @@ def test_the_committed_policies_give_their_stored_evaluations_with_todays_code(n
     stored, kernels, file = ippo.reference_evaluation(run, stored)
     assert file == ("eval.json" if ippo.kernel_family() == "AVX512" else f"eval.{ippo.kernel_family()}.json")
     actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
-    ev = ippo.evaluate(actor, ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True), cfg.eval_seed,
-                       torch.device("cpu"))
+    envs = ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True)
+    assert envs.obs_dim == model["obs_dim"], f"the policy takes {model['obs_dim']} inputs, env.py gives {envs.obs_dim}"
+    ev = ippo.evaluate(actor, envs, cfg.eval_seed, torch.device("cpu"))
     ratios = ("optimum_J", "energy_ratio", "success_mean_energy_ratio")
     stored = dict(stored, summary={k: v for k, v in stored["summary"].items() if k not in ratios},
                   episodes=[{k: v for k, v in e.items() if k not in ratios} for e in stored["episodes"]])

@@ -142,6 +142,16 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     ("ledger verdict on the raw p, not Holm's", "experiments.py", 'if hp < ALPHA else "inconclusive"',
      'if row["p"] < ALPHA else "inconclusive"'),
     ("adapter's episode seconds counted from the reset", "gymnasium_env.py", "            self.started[done] = now\n", ""),
+    ("next-step autoreset returns the new start, not the last observation", "gymnasium_env.py",
+     'obs, self.held = np.where(done[:, None], info["final_obs"], obs), done', "self.held = done"),
+    ("next-step autoreset passes the held env's action on", "gymnasium_env.py",
+     "actions = np.where(held[:, None], 0.0, actions)", "actions = actions"),
+    # -- the LiDAR's directions and the env's option checks
+    ("LiDAR elevation rays mirrored (up reads down)", "env.py", "np.broadcast_to(LIDAR_SIN_EL, ang.shape)",
+     "np.broadcast_to(-LIDAR_SIN_EL, ang.shape)"),
+    ("LiDAR side rays mirrored (left reads right)", "env.py", "LIDAR_COS_EL * np.sin(ang)", "-LIDAR_COS_EL * np.sin(ang)"),
+    ("an option's type not checked (a string for a float)", "env.py",
+     "or want is float and isinstance(value, (float, np.floating)) if", "or want is float if"),
 ]
 
 
