@@ -360,15 +360,16 @@ def permutation_p(a, b, n=20_000, seed=0):
     return float(np.mean(np.abs(diff) >= abs(a.mean() - b.mean()) - 1e-12))
 
 
-def bootstrap_diff_ci(a, b, n=10_000, seed=0):
+def bootstrap_diff_ci(a, b, n=10_000, seed=0, relative=False):
     """95 % percentile bootstrap interval of mean(a) - mean(b) (a, b: one value per seed
-    each, resampled independently); (nan, nan) with fewer than two seeds on a side."""
+    each, resampled independently), or with relative of 100 (mean(a) / mean(b) - 1) %;
+    (nan, nan) with fewer than two seeds on a side."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     if len(a) < 2 or len(b) < 2:
         return (np.nan, np.nan)
     rng = np.random.default_rng(seed)
-    d = a[rng.integers(0, len(a), (n, len(a)))].mean(1) - b[rng.integers(0, len(b), (n, len(b)))].mean(1)
-    return tuple(float(v) for v in np.percentile(d, [2.5, 97.5]))
+    ma, mb = a[rng.integers(0, len(a), (n, len(a)))].mean(1), b[rng.integers(0, len(b), (n, len(b)))].mean(1)
+    return tuple(float(v) for v in np.percentile(100 * (ma / mb - 1) if relative else ma - mb, [2.5, 97.5]))
 
 
 def holm(pvalues):
@@ -665,6 +666,12 @@ def steps_to_learnt(r):
     return None if (x := learning_speed(r)) is None else x["steps"] / 1e6
 
 
+def seconds_to_learnt(r):
+    """learning_speed's wall time in s (None without evaluations): it depends on the machine
+    and on what ran beside each run (the committed grid: two runs at a time)."""
+    return None if (x := learning_speed(r)) is None else x["seconds"]
+
+
 def single_improvements(base="PPO"):
     """The ledger's ablation variants that switch on exactly one of base's flags (PPO_GRU, PPO_OU, PPO_ATTEN)."""
     switches = [k for k in VARIANTS[base] if k != "algo"]
@@ -673,113 +680,176 @@ def single_improvements(base="PPO"):
 
 def ledger_claims(full="IPPO", base="PPO"):
     """The paper's claims as the ledger tests them, on COMPARISON's and ABLATION's variants in LEDGER:
-    [(claim, [(where, env, first, second or the paper's value, metric)])], where naming
-    the row within its claim, metric = (label, per-run value or None, the direction the
-    paper claims for first - second: +1 higher, -1 lower; whether it is a success %)."""
+    [(claim, [(where, env, first, second or the paper's level, metric, the paper's effect)])], where naming
+    the row within its claim; metric = (label, per-run value or None, the direction the paper claims for
+    first - second: +1 higher, -1 lower; whether it is a success %; whether the effect is relative,
+    100 (first / second - 1) %); the paper's effect in the same units (Tables 4-5; for the ablation read
+    off Fig. 13's curves), None where the paper gives no number."""
     maps = lambda *v: sorted(set.intersection(*(set(GRID[x].maps) for x in v)))
     comparison, ablation = ([v for v in vs if v in LEDGER] for vs in (COMPARISON, ABLATION))
-    success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True)
-    pair = lambda a, b, metric: [(f"Env {e}", e, a, b, metric) for e in maps(a, b)]
+    success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True, False)
+    table = lambda e, v, k: paper_row(e, v)[k]   # Tables 4-5: path, flight, ground m, energy kJ, reward, success %
+    curve = lambda v: (GRID[v].paper_curve or (None, None))[1]   # Fig. 13's final success %, read off the figure
+    gap = lambda x, y: None if x is None or y is None else round(x - y, 3)
+    rel = lambda x, y: None if x is None or y is None else round(100 * (x / y - 1), 3)
+    pair = lambda a, b, metric, paper: [(f"Env {e}", e, a, b, metric, paper(e)) for e in maps(a, b)]
     per_seed = lambda key, scale=1.0: lambda r: None if r["s"].get(key) is None else r["s"][key] * scale
-    claims = [(f"{full} succeeds more often than {v} (Table 5)", pair(full, v, success))
+    claims = [(f"{full} succeeds more often than {v} (Table 5)",
+               pair(full, v, success, lambda e, v=v: gap(table(e, full, 5), table(e, v, 5))))
               for v in sorted(comparison, key=lambda v: VARIANTS[v]["algo"] != "ppo") if v != full]
     claims += [(f"the ablation: {full} succeeds more often than each variant with fewer improvements (Figs. 12–13)",
-                [(f"against {v}", 3, full, v, success) for v in ablation if v != full]),
+                [(f"against {v}", 3, full, v, success, gap(curve(full), curve(v))) for v in ablation if v != full]),
                (f"the ablation: each improvement alone makes {base} succeed more often (Figs. 12–13)",
-                [(f"{v} alone", 3, v, base, success) for v in single_improvements(base) if v != base]),
+                [(f"{v} alone", 3, v, base, success, gap(curve(v), curve(base)))
+                 for v in single_improvements(base) if v != base]),
                (f"{full} needs less energy than {base} (Table 4, successful episodes)",
-                pair(full, base, ("energy kJ", per_seed("success_mean_energy_J", 1e-3), -1, False))),
+                pair(full, base, ("energy, relative %", per_seed("success_mean_energy_J", 1e-3), -1, False, True),
+                     lambda e: rel(table(e, full, 3), table(e, base, 3)))),
                (f"{full} flies less than {base} (Table 4, successful episodes)",
-                pair(full, base, ("flight m", per_seed("success_mean_flight_length"), -1, False))),
+                pair(full, base, ("flight, relative %", per_seed("success_mean_flight_length"), -1, False, True),
+                     lambda e: rel(table(e, full, 1), table(e, base, 1)))),
                (f"{full}'s actions are smoother than {base}'s (§4.2, §6)",
-                pair(full, base, ("mean ‖a_t − a_t−1‖²", per_seed("mean_smoothness"), -1, False))),
-               (f"{full} converges faster than {base} (Figs. 12–13)", pair(full, base, (
-                   f"M env steps to the first evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False))),
+                pair(full, base, ("mean ‖a_t − a_t−1‖²", per_seed("mean_smoothness"), -1, False, False), lambda e: None)),
+               (f"{full} converges faster than {base} (Figs. 12–13), in env steps", pair(full, base, (
+                   f"M env steps to the first evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False, False),
+                   lambda e: None)),
+               (f"{full} converges faster than {base} (Figs. 12–13), in wall time", pair(full, base, (
+                   f"wall time s to the first evaluation ≥ {100 * LEARNT:g} %", seconds_to_learnt, -1, False, False),
+                   lambda e: None)),
                (f"{full} generalises better than {base} (the paper tests no unseen map)",
-                pair(full, base, ("success % on unseen maps", unseen_success, +1, True)))]
-    ddpg = [v for v in comparison if VARIANTS[v]["algo"] == "ddpg"]
-    for v in ddpg:
-        paper = [(e, paper_row(e, v)[5]) for e in sorted(GRID[v].maps) if paper_row(e, v)[5] is not None]
+                pair(full, base, ("success % on unseen maps", unseen_success, +1, True, False), lambda e: None))]
+    for v in [v for v in comparison if v in (full, base) or VARIANTS[v]["algo"] == "ddpg"]:
+        paper = [(e, table(e, v, 5)) for e in sorted(GRID[v].maps) if table(e, v, 5) is not None]
         claims.append((f"{v} succeeds in {'/'.join(f'{x:.1f}' for _, x in paper)} % (Table 5)",
-                       [(f"Env {e}", e, v, x, success) for e, x in paper]))
+                       [(f"Env {e}", e, v, x, success, None) for e, x in paper]))
     return claims
 
 
 def ledger_rows(by, claims=None):
-    """The claims ledger: one row per claim and map (ledger_claims), each with the seed
-    means, the effect (difference of the seed means, first - second, or first - the
-    paper's value) with its 95 % bootstrap interval, the permutation p, the Holm p over
-    every row with a test, and the verdict: reproduced (Holm p < ALPHA, the effect in the
-    paper's direction), not reproduced (Holm p < ALPHA against it; for the paper's own
-    value: the interval excludes it), else inconclusive; a row where both sides reach
-    CEILING % success, or every value is the same, is inconclusive for want of power.
+    """The claims ledger: one row per claim and map (ledger_claims), each with the seed means,
+    the effect (first - second, or relative: 100 (first / second - 1) %; for a level, first - the
+    paper's value) with its 95 % bootstrap interval, the paper's own effect where it gives one,
+    the permutation p, the Holm p (a test that two claims share counts once) and the verdict:
+    - reproduced: Holm p < ALPHA with the effect in the paper's direction (for a level: the
+      interval holds the paper's value), noting where the paper's effect lies outside the interval;
+    - contradicted: Holm p < ALPHA against the paper's direction;
+    - the paper's size ruled out: not significant, but the paper's effect (or level) lies
+      outside the kit's interval;
+    - inconclusive: none of these; at the ceiling (both sides at CEILING % success or more, or
+      every value the same) for want of power, said so.
     A run without a value (e.g. no success for energy) is left out and counted in the note;
     a run that never reaches LEARNT counts at its budget and is flagged there."""
-    rows = []
-    for claim, tests in claims or ledger_claims():
-        for where, e, a, b, (label, value, sign, is_success) in tests:
-            absolute = not isinstance(b, str)
-            sides = [(a, by.get((e, a), []))] + ([] if absolute else [(b, by.get((e, b), []))])
+    rows, tests = [], {}
+    for claim, specs in claims or ledger_claims():
+        for where, e, a, b, (label, value, sign, is_success, relative), paper in specs:
+            level = not isinstance(b, str)
+            sides = [(a, by.get((e, a), []))] + ([] if level else [(b, by.get((e, b), []))])
             vals = [[value(r) for r in runs] for _, runs in sides]
             x = [np.array([v for v in vs if v is not None], float) for vs in vals]
             note = [f"{name}: {vs.count(None)} of {len(vs)} seeds without a value, left out" for (name, _), vs in
                     zip(sides, vals) if None in vs]
-            if "env steps" in label:
+            if "to the first" in label:
                 note += [f"{name}: {k} of {len(runs)} seeds never reach {100 * LEARNT:g} % (counted at the budget)"
                          for name, runs in sides if (k := sum(not (s := learning_speed(r)) or not s["reached"] for r in runs))]
-            row = dict(claim=claim, where=where, comparison=f"{a} − {b if not absolute else f'the paper ({b:.1f})'}, Env {e}: "
+            row = dict(claim=claim, where=where, comparison=f"{a} − {b if not level else f'the paper ({b:.1f})'}, Env {e}: "
                        f"{label}", seeds=", ".join(str(len(v)) for v in x), means=[float(v.mean()) if len(v) else None for v in x],
-                       sign=sign, absolute=absolute, p=np.nan, note="; ".join(note))
+                       sign=sign, level=level, paper=float(b) if level else paper, p=np.nan, ceiling=False,
+                       note="; ".join(note))
             if any(not len(v) for v in x):
                 row.update(effect=None, verdict="inconclusive (no runs)")
-            elif absolute:
+            elif level:
                 lo, hi = bootstrap_ci(x[0])
-                row.update(effect=(row["means"][0] - b, lo - b, hi - b), verdict="inconclusive (one seed: no interval)"
-                           if np.isnan(lo) else "not reproduced" if not lo <= b <= hi else
-                           "inconclusive (the interval holds the paper's value)")
+                row.update(effect=(row["means"][0] - b, lo - b, hi - b))
                 row["means"].append(float(b))
             else:
-                row.update(effect=(row["means"][0] - row["means"][1],) + bootstrap_diff_ci(*x), p=permutation_p(*x))
+                m = row["means"]
+                row["effect"] = (100 * (m[0] / m[1] - 1) if relative else m[0] - m[1],) + bootstrap_diff_ci(*x, relative=relative)
+                key = (e, a, b, label)   # the same test in two claims (e.g. IPPO against PPO on Env 3) counts once
+                row["p"], row["test"] = tests.setdefault(key, permutation_p(*x)), key
                 pooled = np.concatenate(x)
-                if (is_success and min(row["means"]) >= CEILING) or pooled.min() == pooled.max():
-                    row["verdict"] = "inconclusive (ceiling: the test has no power)"
+                row["ceiling"] = ("at the ceiling" if is_success and min(m) >= CEILING else   # no power: why
+                                  "every value the same" if pooled.min() == pooled.max() else False)
             rows.append(row)
+    keys = list(tests)
     floor = ledger_floor(rows)[0]
-    for row, hp in zip(rows, holm([r["p"] for r in rows])):
-        row["holm_p"] = hp
+    holm_of = dict(zip(keys, holm([tests[k] for k in keys])))
+    for row in rows:
+        row["holm_p"] = holm_of.get(row.get("test"), np.nan)
         if "verdict" not in row:
-            right = row["effect"][0] * row["sign"] > 0
-            row["verdict"] = ("reproduced" if right else "not reproduced") if hp < ALPHA else "inconclusive" + (
-                f" (too few seeds: no Holm p can fall below {floor:.2f})" if floor >= ALPHA else "")
+            row["verdict"] = ledger_verdict(row, floor)
     return rows
+
+
+def ledger_verdict(row, floor):
+    """A ledger row's verdict (ledger_rows), from its Holm p, effect, interval and the paper's effect."""
+    effect, lo, hi = row["effect"]
+    if np.isnan(lo):
+        return "inconclusive (one seed: no interval)"
+    paper = 0.0 if row["level"] else row["paper"]   # the paper's value on the effect's scale (a level's: 0)
+    outside = paper is not None and not lo <= paper <= hi
+    if row["level"]:
+        return (f"the paper's size ruled out (the kit's level {'lower' if hi < 0 else 'higher'})" if outside
+                else "reproduced (the interval holds the paper's value)")
+    if row["holm_p"] < ALPHA and not row["ceiling"]:
+        if effect * row["sign"] < 0:
+            return "contradicted"
+        larger = outside and paper * row["sign"] < min(lo * row["sign"], hi * row["sign"])   # beyond the paper's
+        return "reproduced" + (f" ({'larger' if larger else 'smaller'} than the paper's)" if outside else "")
+    ceiling = f" ({row['ceiling']})" if row["ceiling"] else ""
+    if outside:
+        return "the paper's size ruled out" + ceiling
+    return "inconclusive" + (f" ({row['ceiling']}: the test has no power)" if row["ceiling"] else
+                             f" (too few seeds: no Holm p can fall below {floor:.2f})" if floor >= ALPHA else "")
+
+
+def unique_tests(rows):
+    """The rows with a test, a test that several rows share (their "test" key) once."""
+    return list({r.get("test", i): r for i, r in enumerate(rows) if not np.isnan(r["p"])}.values())
 
 
 def ledger_floor(rows):
     """What the ledger's test can show at all: (the smallest Holm p any row can reach, m
     times the smallest p permutation_p can give for the rows' seeds; the fewest seeds per
-    side with which m rows could reach Holm p < ALPHA); (nan, None) without a test."""
-    sizes = [tuple(map(int, r["seeds"].split(", "))) for r in rows if not np.isnan(r["p"])]
+    side with which m rows could reach Holm p < ALPHA); (nan, None) without a test. A test two
+    rows share counts once."""
+    sizes = [tuple(map(int, r["seeds"].split(", "))) for r in unique_tests(rows)]
     if not sizes:
         return (np.nan, None)
     m = len(sizes)
     return (m * min(smallest_p(*n) for n in sizes), next(n for n in itertools.count(2) if m * smallest_p(n, n) < ALPHA))
 
 
+def ledger_table_rows(rows):
+    """The ledger's rows as its CSV and Markdown table have them."""
+    nan = lambda v: None if v is None or np.isnan(v) else v
+    return [(r["claim"], r["comparison"], r["seeds"], *(r["means"] + [None, None])[:2], r["effect"],
+             None if r["level"] else r["paper"], nan(r["p"]), nan(r["holm_p"]), r["verdict"], r["note"] or "–")
+            for r in rows]
+
+
 def ledger_summary(rows):
-    """One line per claim of the ledger: [(claim, its verdicts by map, its effects with
-    their unit)]."""
+    """One line per claim of the ledger: [(claim, its verdicts by map, the kit's effects (a level:
+    the kit's value) with their interval, Holm p and the paper's value)]."""
     out = []
+    f = lambda v: "–" if v is None or np.isnan(v) else f"{v:+.3g}"
     for claim in dict.fromkeys(r["claim"] for r in rows):
         mine = [r for r in rows if r["claim"] == claim]
         verdicts = {}
         for r in mine:
             verdicts.setdefault(r["verdict"], []).append(r["where"])
-        f = lambda v: "–" if v is None or np.isnan(v) else f"{v:+.3g}"
+
+        def numbers(r):
+            if not r["effect"]:
+                return f"{r['where']}: no runs"
+            if r["level"]:   # the kit's level and its interval, beside the paper's
+                e, b = r["effect"], r["paper"]
+                return f"{r['where']}: {e[0] + b:.3g} [{e[1] + b:.3g}, {e[2] + b:.3g}] (paper {b:.3g})"
+            return (f"{r['where']}: {f(r['effect'][0])} [{f(r['effect'][1])}, {f(r['effect'][2])}]"
+                    + (f" (paper {f(r['paper'])})" if r["paper"] is not None else "")
+                    + (f", Holm p {r['holm_p']:.2g}" if not np.isnan(r["holm_p"]) else ""))
         out.append((claim, "; ".join(f"**{v}**" + ("" if len(ws) == len(mine) and len(mine) == 1 else
                                                     f" ({', '.join(ws)})") for v, ws in verdicts.items()),
-                    mine[0]["comparison"].split(": ", 1)[1] + ": " + "; ".join(f"{r['where']}: {f(r['effect'][0])} [{f(r['effect'][1])}, {f(r['effect'][2])}]"
-                              + (f", Holm p {r['holm_p']:.2f}" if not np.isnan(r["holm_p"]) else "")
-                              if r["effect"] else f"{r['where']}: no runs" for r in mine)))
+                    mine[0]["comparison"].split(": ", 1)[1] + ": " + "; ".join(map(numbers, mine))))
     return out
 
 
@@ -788,7 +858,7 @@ def ledger_power_note(rows):
     floor, need = ledger_floor(rows)
     if need is None:
         return "No row of the ledger has a test yet."
-    m, low = sum(not np.isnan(r["p"]) for r in rows), min(r["holm_p"] for r in rows if not np.isnan(r["p"]))
+    m, low = len(unique_tests(rows)), min(r["holm_p"] for r in unique_tests(rows))
     text = (f"The ledger corrects {m} tests (Holm); with the rows' seeds no Holm p can fall below {floor:.3f} "
             f"(the smallest here: {low:.3f}).")
     return text + (f" **No row can be reproduced or refuted by its test, whatever the runs say**: that takes at least "
@@ -797,7 +867,7 @@ def ledger_power_note(rows):
 
 def ledger_summary_md(rows):
     """The report README's opening: ledger_summary as a table, and ledger_power_note."""
-    return "\n".join(["| the paper's claim | verdict | effect [95 % interval], Holm p |", "|---|---|---|"]
+    return "\n".join(["| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |", "|---|---|---|"]
                       + [f"| {c} | {v} | {x} |" for c, v, x in ledger_summary(rows)]) + "\n\n" + ledger_power_note(rows) + "\n"
 
 
@@ -901,10 +971,7 @@ def report_tables(recs, by, out, maps, plans):
     ledger = ledger_rows(by)
     md["claims_ledger"] = write_table(out, "claims_ledger", [
         "claim", "comparison", "seeds", "mean (first)", "mean (second, or the paper's)", "effect [95 % interval]",
-        "p (permutation)", "Holm p", "verdict", "note"], [
-        (r["claim"], r["comparison"], r["seeds"], *(r["means"] + [None, None])[:2], r["effect"],
-         None if np.isnan(r["p"]) else r["p"], None if np.isnan(r["holm_p"]) else r["holm_p"], r["verdict"], r["note"] or "–")
-        for r in ledger], 3)
+        "the paper's effect", "p (permutation)", "Holm p", "verdict", "note"], ledger_table_rows(ledger), 3)
     md["claims_summary"] = ledger_summary_md(ledger)
     md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward",
                                            "energy kJ", "best success % during training", "at env steps"], [
@@ -1124,10 +1191,10 @@ def map_of_name(name):
     return make_map(int(env_id), seed=int(seed))
 
 
-def heldout_optima(recs, out):
+def heldout_optima(recs, out, keep=True):
     """The planner's optimum of every held-out episode of recs from its own start to its own
     goal, {(map, start, goal): J}: each planned once (the test maps, starts and goals are the
-    same in every run) and kept in out/heldout_optima.csv for the next report."""
+    same in every run) and, with keep, kept in out/heldout_optima.csv for the next report."""
     from planner import plan_energy_optimal
     path, known = out / "heldout_optima.csv", {}
     key = lambda name, e: (name, tuple(round(v, 3) for v in e.get("start") or e["path"][0]), tuple(e["goal"]))
@@ -1140,8 +1207,9 @@ def heldout_optima(recs, out):
         m = map_of_name(name)
         for _, start, goal in episodes:
             known[name, start, goal] = plan_energy_optimal(m, GENERAL_RES, start, goal)["energy_J"]
-    write_csv(path, [["map", "start x", "start y", "start z", "goal x", "goal y", "goal z", f"optimum J at {GENERAL_RES} m"]]
-              + [[n, *s, *g, j] for (n, s, g), j in sorted(known.items())])
+    if keep:
+        write_csv(path, [["map", "start x", "start y", "start z", "goal x", "goal y", "goal z", f"optimum J at {GENERAL_RES} m"]]
+                  + [[n, *s, *g, j] for (n, s, g), j in sorted(known.items())])
     for r in recs:
         if r["heldout"]:
             r["optima"] = [known[key(n, e)] for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])]
@@ -1159,6 +1227,11 @@ def heldout_success(r):
     return heldout_value(r, "success_rate", 100)
 
 
+def fresh_cells(recs):
+    """{(3, variant): runs} of the ablation's variants trained on fresh maps of Env 3's class: the general ledger's."""
+    return {(3, v): runs_of(recs, v, 3, "fresh") for v in ABLATION if runs_of(recs, v, 3, "fresh")}
+
+
 def runs_of(recs, variant, env_id, maps):
     """The runs of one cell of the general grid."""
     return [r for r in recs if (r["variant"], r["env"], r["maps"]) == (variant, env_id, maps)]
@@ -1171,20 +1244,21 @@ def heldout_ratio(r):
 
 
 def general_claims():
-    """The general ledger's rows, as ledger_claims: on fresh maps of Env 3's class, tested on its test maps."""
-    success = ("success % on test maps", heldout_success, +1, True)
-    row = lambda a, b, metric: [("fresh maps", 3, a, b, metric)]
+    """The general ledger's rows, as ledger_claims: on fresh maps of Env 3's class, tested on its test maps
+    (the paper tests no such map: no row has the paper's effect)."""
+    success = ("success % on test maps", heldout_success, +1, True, False)
+    row = lambda a, b, metric: [("fresh maps", 3, a, b, metric, None)]
     return [("IPPO succeeds on unseen maps more often than PPO", row("IPPO", "PPO", success)),
             ("the ablation: IPPO succeeds more often than each variant with fewer improvements",
-             [(f"against {v}", 3, "IPPO", v, success) for v in ABLATION if v in LEDGER and v not in ("IPPO", "PPO")]),
+             [(f"against {v}", 3, "IPPO", v, success, None) for v in ABLATION if v in LEDGER and v not in ("IPPO", "PPO")]),
             ("the ablation: each improvement alone makes PPO succeed more often",
-             [(f"{v} alone", 3, v, "PPO", success) for v in single_improvements("PPO")]),
+             [(f"{v} alone", 3, v, "PPO", success, None) for v in single_improvements("PPO")]),
             ("IPPO's paths need less energy against each map's optimum than PPO's",
-             row("IPPO", "PPO", ("energy / optimum (successes)", heldout_ratio, -1, False))),
+             row("IPPO", "PPO", ("energy / optimum (successes)", heldout_ratio, -1, False, False))),
             ("IPPO's actions are smoother than PPO's",
-             row("IPPO", "PPO", ("mean ‖a_t − a_t−1‖²", lambda r: heldout_value(r, "mean_smoothness"), -1, False))),
+             row("IPPO", "PPO", ("mean ‖a_t − a_t−1‖²", lambda r: heldout_value(r, "mean_smoothness"), -1, False, False))),
             ("IPPO learns to plan faster than PPO", row("IPPO", "PPO", (
-                f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False)))]
+                f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False, False)))]
 
 
 def general_tables(recs, out):
@@ -1198,7 +1272,7 @@ def general_tables(recs, out):
     md["general_memorisation"] = write_table(out, "general_memorisation", [
         "variant", "training maps", "seeds", "success % on test maps", "energy / optimum (successes)",
         "flight m (successes)", "success % on the paper map"], rows, 2)
-    fresh = {(3, v): runs_of(recs, v, 3, "fresh") for v in ABLATION if runs_of(recs, v, 3, "fresh")}
+    fresh = fresh_cells(recs)
     rows = [(v, len(runs), held(runs, heldout_success), held(runs, heldout_ratio),
              held(runs, lambda r: heldout_value(r, "mean_smoothness")), held(runs, lambda r: r["meta"]["wall_time_s"] / 60))
             for (_, v), runs in fresh.items()]
@@ -1211,11 +1285,8 @@ def general_tables(recs, out):
         "test-map success curve", f"seeds falling back below {100 * LEARNT:g} %"], learning_speed_rows(fresh), 3)
     ledger = ledger_rows(fresh, general_claims())
     md["general_ledger"] = write_table(out, "general_ledger", [
-        "claim", "comparison", "seeds", "mean (first)", "mean (second)", "effect [95 % interval]", "p (permutation)",
-        "Holm p", "verdict", "note"], [
-        (r["claim"], r["comparison"], r["seeds"], *(r["means"] + [None, None])[:2], r["effect"],
-         None if np.isnan(r["p"]) else r["p"], None if np.isnan(r["holm_p"]) else r["holm_p"], r["verdict"], r["note"] or "–")
-        for r in ledger], 3)
+        "claim", "comparison", "seeds", "mean (first)", "mean (second)", "effect [95 % interval]", "the paper's effect",
+        "p (permutation)", "Holm p", "verdict", "note"], ledger_table_rows(ledger), 3)
     md["general_summary"] = ledger_summary_md(ledger)
     goal = lambda r: (heldout_value(r, "success_rate") or 0) >= GOAL_SUCCESS and (heldout_ratio(r) or np.inf) <= GOAL_RATIO
     rows = []
@@ -1305,6 +1376,36 @@ def report_general(runs, out, seeds=None, force=False):
     print(f"report: {len(recs)} runs -> {out}/README.md")
 
 
+# -- the front README's verdict table, from both ledgers ----------------------------------------
+VERDICTS = ("<!-- the verdicts: written by `python experiments.py verdicts --readme README.md` -->", "<!-- /verdicts -->")
+
+
+def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "general" / "runs"):
+    """The front README's verdict table: every claim of the paper ledger (ledger_summary) on the
+    grid's runs, then the general ledger's first claim (IPPO against PPO on test maps; Holm over
+    that ledger's tests) on the general study's runs."""
+    by = {}
+    for r in load_grid(runs):
+        by.setdefault((r["env"], r["variant"]), []).append(r)
+    rows = ledger_summary(ledger_rows(by))
+    recs = [r for r in load_grid(general) if r["heldout"]]
+    heldout_optima(recs, Path(general).parent, keep=False)   # the ones kept beside the runs (the ledger's energy)
+    claim, verdict, numbers = ledger_summary(ledger_rows(fresh_cells(recs), general_claims()))[0]
+    rows.append((f"{claim} (beyond the paper: trained on fresh maps, 100 test maps)", verdict, numbers))
+    return "\n".join(["| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |",
+                      "|---|---|---|"] + [f"| {c} | {v} | {x} |" for c, v, x in rows])
+
+
+def write_verdicts(readme, table=None):
+    """Put verdict_table (or table) between readme's VERDICTS marks, through a temporary file."""
+    text = Path(readme).read_text()
+    if not all(m in text for m in VERDICTS):
+        fail(f"{readme} has no verdict table's marks ({VERDICTS[0]} ... {VERDICTS[1]})")
+    head, rest = text.split(VERDICTS[0], 1)
+    new = head + VERDICTS[0] + "\n" + (table or verdict_table()) + "\n" + VERDICTS[1] + rest.split(VERDICTS[1], 1)[1]
+    atomic_write(Path(readme), lambda p: p.write_text(new))
+
+
 # -- the command line ---------------------------------------------------------------------
 def positive_seconds(s):
     """--every's type: a finite number of seconds > 0."""
@@ -1354,6 +1455,10 @@ def build_parser():
     b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
     b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     b.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="variants to time")
+    v = command("verdicts", "the front README's verdict table from the committed ledgers' runs", "Print the "
+                "verdict table of the claims ledger (results/runs) and the general ledger (results/general/runs), "
+                "or with --readme FILE write it between FILE's marks.")
+    v.add_argument("--readme", default=None, help="the README whose table to rewrite (README.md)")
     mp = command("map", "draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE", "Draw map N (1, 2 or 3; "
                  "--map-seed K: an unseen map of that class) in 3D with its energy-optimal path to FILE (.png, .pdf "
                  "or .svg).")
@@ -1383,6 +1488,8 @@ def main(argv=None):
         report(runs, args.out or Path(runs) / "report", args.profile, args.seeds, args.force)
     elif args.cmd == "map":
         draw_map_file(args.n, args.file, args.map_seed)
+    elif args.cmd == "verdicts":
+        write_verdicts(args.readme) if args.readme else print(verdict_table())
     elif args.cmd == "bench":
         bench(args.seconds, args.variants, threads=args.threads)
     else:

@@ -140,7 +140,7 @@ class Config:
     ddpg_ou_theta: float = hp(0.15, "DDPG: theta of its additive OU noise (the original DDPG value)", valid="> 0")
     learning_starts: int = hp(10_000, "DDPG: env steps of uniform random actions before learning", valid=">= 0")
     updates_per_step: int = hp(2, "DDPG: gradient steps per vector step of num_envs transitions (the study's "
-                               "section 8: 4 learns no better)", valid=">= 1")
+                               "section 8: 4 learns no better, 45 % slower)", valid=">= 1")
     # -- evaluation (25 deterministic episodes from the fixed start) and the machine ----
     eval_episodes: int = hp(25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3", valid=">= 1")
     eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed", valid=">= 0")

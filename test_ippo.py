@@ -1770,14 +1770,18 @@ def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(s
     """Ctrl-C (SIGINT) or SIGTERM midway: exit 130, one line, no hidden .run.partial-* folder; a partial folder
     left by a run killed outright (SIGKILL), whose process is gone, is removed by the next run into --out."""
     p = subprocess.Popen([PY, str(HERE / "ippo.py"), "train", "--steps", "10000000", "--no-progress", "--out",
-                          str(tmp_path / "run")], stderr=subprocess.PIPE, text=True)
-    for _ in range(600):   # until the run is training (its partial folder exists)
-        if list(tmp_path.glob(".run.partial-*")) or p.poll() is not None:
-            break
-        time.sleep(0.1)
-    time.sleep(1.0)
-    p.send_signal(sig)
-    err = p.communicate(timeout=60)[1]
+                          str(tmp_path / "run")], stderr=subprocess.PIPE, text=True,   # SIGINT as a terminal's
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # job has it (see below)
+    try:
+        for _ in range(600):   # until the run is training (its partial folder exists)
+            if list(tmp_path.glob(".run.partial-*")) or p.poll() is not None:
+                break
+            time.sleep(0.1)
+        time.sleep(1.0)
+        p.send_signal(sig)
+        err = p.communicate(timeout=60)[1]
+    finally:   # a pytest started in the background of a script ignores SIGINT, and so would the run without
+        p.kill()   # preexec_fn: never leave it training
     assert p.returncode == 130 and "Traceback" not in err, err
     assert err.strip().splitlines()[-1] == "ippo.py: interrupted; nothing half-written is left behind"
     assert os.listdir(tmp_path) == []
@@ -2528,7 +2532,7 @@ def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
     rows = lambda: [(claim, [r[:4] for r in rs]) for claims in (experiments.ledger_claims(), experiments.general_claims())
                     for claim, rs in claims]
     before = rows()
-    assert sum(len(rs) for _, rs in before) == 41   # the paper ledger's 31 rows and the general ledger's 10
+    assert sum(len(rs) for _, rs in before) == 50   # the paper ledger's 40 rows and the general ledger's 10
     monkeypatch.setitem(ippo.VARIANTS, "PPO_LN", dict(algo="ppo", gru=False, ou=False, attn=False))
     monkeypatch.setitem(experiments.GRID, "PPO_LN", experiments.GridVariant((3,)))
     monkeypatch.setattr(experiments, "ABLATION", experiments.ABLATION + ["PPO_LN"])
@@ -2536,6 +2540,24 @@ def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
     monkeypatch.setattr(experiments, "LEDGER", experiments.LEDGER + ("PPO_LN",))
     added = [(claim, r) for claim, rs in rows() for r in rs if "PPO_LN" in r]
     assert [r for _, r in added] == [("against PPO_LN", 3, "IPPO", "PPO_LN")] * 2   # the paper and general ledgers
+
+
+def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
+    """README.md's verdict table is verdict_table() of the committed runs (experiments.py verdicts writes it), so it
+    cannot drift from the ledgers; write_verdicts replaces only what lies between the marks."""
+    table = experiments.verdict_table()
+    readme = (HERE / "README.md").read_text()
+    assert f"{experiments.VERDICTS[0]}\n{table}\n{experiments.VERDICTS[1]}" in readme
+    rows = table.splitlines()[2:]
+    assert len(rows) == 14 and rows[1].startswith("| IPPO succeeds more often than DDPG (Table 5) | **reproduced")
+    assert "| **contradicted** (Env 1, Env 2, Env 3) | wall time s" in rows[8]
+    page = tmp_path / "README.md"
+    page.write_text(f"before\n{experiments.VERDICTS[0]}\nold\n{experiments.VERDICTS[1]}\nafter\n")
+    experiments.write_verdicts(page, "| a | b |")
+    assert page.read_text() == f"before\n{experiments.VERDICTS[0]}\n| a | b |\n{experiments.VERDICTS[1]}\nafter\n"
+    page.write_text("no marks\n")
+    with pytest.raises(SystemExit, match="has no verdict table's marks"):
+        experiments.write_verdicts(page, "| a | b |")
 
 
 def test_ledger_bootstrap_interval_of_a_difference_by_hand():
@@ -2573,9 +2595,12 @@ def test_learning_speed_first_evaluation_at_90_area_and_falling_back_by_hand():
 
 
 def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
-    """IPPO against PPO on Env 1 with five tests (success at the ceiling, energy, flight, smoothness, speed), DDPG on
-    Env 2 and 3 alone (the paper's values 70.5 and 66.0 % only): three tests at the smallest exact p, 2/252, get the
-    Holm p 5 x 2/252 (the three smallest tie, each raised to the first)."""
+    """IPPO against PPO on Env 1 with six tests (success at the ceiling, energy, flight, smoothness, env steps and wall
+    time to 90 %), DDPG on Env 2 and 3 (the paper's levels 70.5 and 66.0 % only): four tests at the smallest exact p,
+    2/252, get the Holm p 6 x 2/252 = 0.048 (the four smallest tie, each raised to the first). The four verdicts:
+    reproduced (energy, 43.5 % less where the paper has 53.4 %: smaller than the paper's), contradicted (IPPO flies
+    45 % more), the paper's size ruled out (+9 points outside [-2.4, 0] at the ceiling; DDPG's 0 % against 70.5 %),
+    inconclusive (smoothness)."""
     ippo_runs = [speed_record(1.0 - 0.04 * (i == 4), 100_000, energy_J=e, success_mean_flight_length=30.0 + i,
                               mean_smoothness=sm)
                  for i, (e, sm) in enumerate(zip((5000, 5100, 5200, 5300, 5400), (0.1, 0.3, 0.2, 0.4, 0.5)))]
@@ -2584,41 +2609,65 @@ def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
     by = {(1, "IPPO"): ippo_runs, (1, "PPO"): ppo_runs, (2, "DDPG"): [speed_record(0.0) for _ in range(3)],
           (3, "DDPG"): [speed_record(x) for x in (0.60, 0.64, 0.68, 0.72)]}
     rows = {r["comparison"]: r for r in experiments.ledger_rows(by)}
-    energy, flight = rows["IPPO − PPO, Env 1: energy kJ"], rows["IPPO − PPO, Env 1: flight m"]
+    energy, flight = rows["IPPO − PPO, Env 1: energy, relative %"], rows["IPPO − PPO, Env 1: flight, relative %"]
     speed = rows["IPPO − PPO, Env 1: M env steps to the first evaluation ≥ 90 %"]
-    assert energy["effect"][0] == pytest.approx(-4.0) and -4.4 <= energy["effect"][1] < energy["effect"][2] <= -3.6
-    assert energy["p"] == pytest.approx(2 / 252) and energy["holm_p"] == pytest.approx(5 * 2 / 252)
-    assert energy["verdict"] == "reproduced"                          # IPPO lower, as the paper says
-    assert flight["effect"][0] == pytest.approx(10.0) and flight["verdict"] == "not reproduced"   # IPPO flies more
+    wall = rows["IPPO − PPO, Env 1: wall time s to the first evaluation ≥ 90 %"]
+    assert energy["effect"][0] == pytest.approx(100 * (5.2 / 9.2 - 1)) and -46 < energy["effect"][1] < energy["effect"][2] < -41
+    assert energy["paper"] == pytest.approx(100 * (9.204 / 19.769 - 1), abs=1e-3)   # Table 4: 9.204 against 19.769 kJ
+    assert energy["p"] == pytest.approx(2 / 252) and energy["holm_p"] == pytest.approx(6 * 2 / 252)
+    assert energy["verdict"] == "reproduced (smaller than the paper's)"              # IPPO lower, as the paper says
+    assert flight["effect"][0] == pytest.approx(100 * (32 / 22 - 1)) and flight["verdict"] == "contradicted"
     assert speed["effect"][0] == pytest.approx(0.1 - 0.26) and speed["verdict"] == "reproduced"
-    assert speed["note"] == "PPO: 1 of 5 seeds never reach 90 % (counted at the budget)"
+    assert wall["effect"][0] == pytest.approx(50 - 130) and wall["verdict"] == "reproduced"   # 250 s x steps / 500k
+    assert speed["note"] == wall["note"] == "PPO: 1 of 5 seeds never reach 90 % (counted at the budget)"
     smooth = rows["IPPO − PPO, Env 1: mean ‖a_t − a_t−1‖²"]
-    assert smooth["p"] == 1.0 and smooth["verdict"] == "inconclusive"
+    assert smooth["p"] == 1.0 and smooth["verdict"] == "inconclusive" and smooth["paper"] is None
     success = rows["IPPO − PPO, Env 1: success %"]
-    assert success["verdict"] == "inconclusive (ceiling: the test has no power)" and success["holm_p"] == 1.0
+    assert success["paper"] == pytest.approx(93.0 - 84.0) and success["effect"][1:] == pytest.approx((-2.4, 0.0))
+    assert success["verdict"] == "the paper's size ruled out (at the ceiling)" and success["holm_p"] == 1.0
     assert rows["IPPO − PPO, Env 2: success %"]["verdict"] == "inconclusive (no runs)"
     env2, env3 = rows["DDPG − the paper (70.5), Env 2: success %"], rows["DDPG − the paper (66.0), Env 3: success %"]
-    assert env2["effect"] == (-70.5, -70.5, -70.5) and env2["verdict"] == "not reproduced" and math.isnan(env2["p"])
-    assert env3["effect"][0] == pytest.approx(0.0) and env3["verdict"] == "inconclusive (the interval holds the paper's value)"
-    assert experiments.ledger_floor(list(rows.values())) == (pytest.approx(5 * 2 / 252), 5)   # 5 x 2/70 > 0.05
+    assert env2["effect"] == (-70.5, -70.5, -70.5) and math.isnan(env2["p"])
+    assert env2["verdict"] == "the paper's size ruled out (the kit's level lower)"
+    assert env3["effect"][0] == pytest.approx(0.0) and env3["verdict"] == "reproduced (the interval holds the paper's value)"
+    assert rows["IPPO − the paper (93.0), Env 1: success %"]["verdict"] == "the paper's size ruled out (the kit's level higher)"
+    assert experiments.ledger_floor(list(rows.values())) == (pytest.approx(6 * 2 / 252), 5)   # 6 x 2/70 > 0.05
     one_side_high = experiments.ledger_rows({(3, "IPPO"): [speed_record(1.0)] * 5,
                                              (3, "PPO_GRU"): [speed_record(x) for x in (1.0, 1.0, 0.9, 0.8, 1.0)]})
     assert [r["verdict"] for r in one_side_high if r["p"] == r["p"]] == ["inconclusive"]   # 100 against 94 %: no ceiling
     summary = dict((c, (v, x)) for c, v, x in experiments.ledger_summary(list(rows.values())))
     verdicts, numbers = summary["IPPO needs less energy than PPO (Table 4, successful episodes)"]
-    assert verdicts == "**reproduced** (Env 1); **inconclusive (no runs)** (Env 2, Env 3)"
-    assert numbers.startswith("energy kJ: Env 1: -4 [") and numbers.endswith("Holm p 0.04; Env 2: no runs; Env 3: no runs")
+    assert verdicts == "**reproduced (smaller than the paper's)** (Env 1); **inconclusive (no runs)** (Env 2, Env 3)"
+    assert numbers.startswith("energy, relative %: Env 1: -43.5 [")
+    assert numbers.endswith("(paper -53.4), Holm p 0.048; Env 2: no runs; Env 3: no runs")
+    verdicts, numbers = summary["DDPG succeeds in 82.6/70.5/66.0 % (Table 5)"]
+    assert numbers == "success %: Env 1: no runs; Env 2: 0 [0, 0] (paper 70.5); Env 3: 66 [62, 70] (paper 66)"
+
+
+def test_a_test_two_claims_share_counts_once_in_holm():
+    """IPPO against PPO on Env 3's success is a row of Table 5's claim and of the ablation's: one test, one Holm p.
+    With it, flight, env steps and wall time to 90 % (the same values on both sides: p = 1), Holm corrects over
+    4 tests, not 5: five seeds a side in complete separation, p = 2/252, Holm p 4 x 2/252; +40 points, larger
+    than the paper's +14.9."""
+    rows = experiments.ledger_rows({(3, "IPPO"): [speed_record(0.9 + 0.01 * i) for i in range(5)],
+                                    (3, "PPO"): [speed_record(0.5 + 0.01 * i) for i in range(5)]})
+    shared = [r for r in rows if r["comparison"] == "IPPO − PPO, Env 3: success %"]
+    assert [r["where"] for r in shared] == ["Env 3", "against PPO"] and len(experiments.unique_tests(rows)) == 4
+    assert [r["holm_p"] for r in shared] == [pytest.approx(4 * 2 / 252)] * 2
+    assert shared[0]["verdict"] == "reproduced (larger than the paper's)"
+    assert [r["paper"] for r in shared] == [pytest.approx(85.7 - 70.8), 85 - 70]   # Table 5; Fig. 13's curves
 
 
 def test_ledger_verdicts_follow_the_holm_p_not_the_raw_p():
     """Four seeds a side, IPPO's energy below every PPO seed's: the exact p is 2/70 = 0.029 < 0.05, but Holm over
-    the ledger's tests lifts it above 0.05, so the verdict is inconclusive, not reproduced."""
+    the ledger's tests lifts it above 0.05, so the verdict is not reproduced (the paper's 53 % is outside the
+    interval, so the paper's size is ruled out)."""
     ippo_runs = [speed_record(1.0, 100_000, energy_J=5000 + 100 * i, mean_smoothness=0.1 * i) for i in range(4)]
     ppo_runs = [speed_record(1.0, 200_000, energy_J=9000 + 100 * i, mean_smoothness=0.1 * i) for i in range(4)]
     rows = {r["comparison"]: r for r in experiments.ledger_rows({(1, "IPPO"): ippo_runs, (1, "PPO"): ppo_runs})}
-    energy = rows["IPPO − PPO, Env 1: energy kJ"]
+    energy = rows["IPPO − PPO, Env 1: energy, relative %"]
     assert energy["p"] == pytest.approx(2 / 70) and energy["holm_p"] >= 0.05
-    assert energy["verdict"].startswith("inconclusive")
+    assert energy["verdict"] == "the paper's size ruled out"
 
 
 def test_ledger_power_note_says_when_no_row_can_pass_holm():

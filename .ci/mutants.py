@@ -146,6 +146,9 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      'obs, self.held = np.where(done[:, None], info["final_obs"], obs), done', "self.held = done"),
     ("next-step autoreset passes the held env's action on", "gymnasium_env.py",
      "actions = np.where(held[:, None], 0.0, actions)", "actions = actions"),
+    ("a test two claims share counted twice in Holm", "experiments.py", "key = (e, a, b, label)", "key = (claim, e, a, b, label)"),
+    ("the paper's size ruled out where the interval holds it", "experiments.py",
+     "outside = paper is not None and not lo <= paper <= hi", "outside = paper is not None and lo <= paper <= hi"),
     # -- the LiDAR's directions and the env's option checks
     ("LiDAR elevation rays mirrored (up reads down)", "env.py", "np.broadcast_to(LIDAR_SIN_EL, ang.shape)",
      "np.broadcast_to(-LIDAR_SIN_EL, ang.shape)"),
