@@ -159,9 +159,10 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
 
 
 def copy_kit(tree, tmp):
-    """The kit's code, scripts and tests from tree into tmp (with .ci/sameness.py, which the tests
+    """The kit's code, scripts, tests and README from tree into tmp (with .ci/sameness.py, which the tests
     import), and its committed records (results/, which some tests read) linked from the kit itself."""
-    for f in ("env.py", "planner.py", "ippo.py", "experiments.py", "gymnasium_env.py", "test_ippo.py", "reproduce.sh", "requirements.txt"):
+    for f in ("env.py", "planner.py", "ippo.py", "experiments.py", "gymnasium_env.py", "test_ippo.py", "reproduce.sh",
+              "requirements.txt", "README.md"):   # README.md: a test checks its verdict table
         shutil.copy2(Path(tree) / f, Path(tmp) / f)
     (Path(tmp) / ".ci").mkdir()
     shutil.copy2(Path(tree) / ".ci" / "sameness.py", Path(tmp) / ".ci" / "sameness.py")   # the tests import it
