@@ -78,7 +78,7 @@ class GridVariant:
     paper_table: dict = None
 
 
-GRID = {   # the variants the grid, Table 3, the report and the ledger hold: a variant joins them here, by name
+GRID = {   # the variants the grid, Table 3 and the report hold: a variant joins them here, the ledgers in LEDGER
     "PPO": GridVariant((1, 2, 3), 9700, (110, 70), {
         1: (76.041, 72.536, 3.505, 19.769, 120.6, 84.0), 2: (72.087, 69.675, 2.412, 18.945, 117.5, 73.3),
         3: (73.086, 62.639, 10.447, 17.416, 113.2, 70.8)}),
@@ -919,12 +919,12 @@ def table4_rows(by, plans):
 
 def report_tables(recs, by, out, maps, plans):
     """Tables 1-5 and the tables beyond the paper: {name: Markdown}."""
-    from env import EnvConfig, PAPER_MAPS
+    from env import N_RAYS, EnvConfig, PAPER_MAPS
     md, c, m1 = {}, EnvConfig(), maps[1]
     rows = [("map size (m)", " × ".join(f"{v:g}" for v in m1.size)), ("start, goal", f"{m1.start.tolist()}, {m1.goal.tolist()}"),
             ("ground: speed, energy", f"{c.v_ground} m/s, {c.c_ground} J/m"), ("flight: speed, energy", f"{c.v_air} m/s, {c.c_air} J/m"),
             ("flight mode above; a mode change freezes for", f"{c.flight_z} m; {c.freeze_s} s"),
-            ("time step; episode limit; LiDAR", f"{c.dt} s; {c.max_steps} steps; 11 rays of {c.lidar_range} m")]
+            ("time step; episode limit; LiDAR", f"{c.dt} s; {c.max_steps} steps; {N_RAYS} rays of {c.lidar_range} m")]
     for e, m in maps.items():
         rows += [(f"Env {e}: obstacles (cylinders, boxes)", f"{len(m.cylinders)}, {len(m.boxes) - len(m.walls)} (footprint "
                   f"{100 * m.footprint().mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)"),

@@ -818,7 +818,7 @@ def test_gymnasiums_normalize_observation_and_record_episode_statistics_wrap_the
             episodes += done.sum()
     assert episodes > 8 and stats.episode_count == episodes == len(stats.length_queue)
     raw = np.concatenate(seen)                                   # the reset's and 200 steps' observations
-    assert raw.shape == (201 * 4, 23) and 0.2 < raw[:, 0].mean() < 0.5
+    assert raw.shape == (201 * 4, env.OBS_DIM + 2) and 0.2 < raw[:, 0].mean() < 0.5   # + the goal-local offset
     np.testing.assert_allclose(envs.obs_rms.mean, raw.mean(0), atol=1e-5)
     np.testing.assert_allclose(envs.obs_rms.var, raw.var(0), rtol=1e-3, atol=1e-6)
     mean, var = envs.obs_rms.mean, envs.obs_rms.var
@@ -894,7 +894,7 @@ def test_sb3_view_gives_terminal_observations_truncations_and_monitor_episodes_a
     made = time.time()
     view = sb3_vec_env(1, num_envs=4, seed=0, max_steps=30)
     twin = AmphibiousEnv(1, num_envs=4, seed=0, task="learnable", max_steps=30)
-    assert isinstance(view, VecEnv) and view.num_envs == 4 and view.observation_space.shape == (23,)
+    assert isinstance(view, VecEnv) and view.num_envs == 4 and view.observation_space.shape == (env.OBS_DIM + 2,)
     assert view.get_attr("max_steps") == [30] * 4 and view.get_attr("max_steps", indices=[2]) == [30]
     assert view.env_is_wrapped(Monitor) == [False] * 4 and view.render_mode is None
     out = view.env_method("step", np.zeros((4, 3)))              # called once on the batched env, its result per index
@@ -967,7 +967,7 @@ def test_gymnasium_env_imports_without_stable_baselines3():
             "try:\n    gymnasium_env.sb3_vec_env(1, num_envs=2)\n"
             "except ImportError:\n    print('no sb3', obs.shape, r.shape)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "no sb3 (2, 23) (2,)"
+    assert out.strip() == f"no sb3 (2, {env.OBS_DIM + 2}) (2,)"
 
 
 def test_env_py_runs_without_gymnasium():
@@ -2533,13 +2533,13 @@ def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
                     for claim, rs in claims]
     before = rows()
     assert sum(len(rs) for _, rs in before) == 50   # the paper ledger's 40 rows and the general ledger's 10
-    monkeypatch.setitem(ippo.VARIANTS, "PPO_LN", dict(algo="ppo", gru=False, ou=False, attn=False))
-    monkeypatch.setitem(experiments.GRID, "PPO_LN", experiments.GridVariant((3,)))
-    monkeypatch.setattr(experiments, "ABLATION", experiments.ABLATION + ["PPO_LN"])
+    monkeypatch.setitem(ippo.VARIANTS, "PPO_NEW", dict(ippo.VARIANTS["PPO"]))   # a stand-in: PPO's flags
+    monkeypatch.setitem(experiments.GRID, "PPO_NEW", experiments.GridVariant((3,)))
+    monkeypatch.setattr(experiments, "ABLATION", experiments.ABLATION + ["PPO_NEW"])
     assert rows() == before
-    monkeypatch.setattr(experiments, "LEDGER", experiments.LEDGER + ("PPO_LN",))
-    added = [(claim, r) for claim, rs in rows() for r in rs if "PPO_LN" in r]
-    assert [r for _, r in added] == [("against PPO_LN", 3, "IPPO", "PPO_LN")] * 2   # the paper and general ledgers
+    monkeypatch.setattr(experiments, "LEDGER", experiments.LEDGER + ("PPO_NEW",))
+    added = [(claim, r) for claim, rs in rows() for r in rs if "PPO_NEW" in r]
+    assert [r for _, r in added] == [("against PPO_NEW", 3, "IPPO", "PPO_NEW")] * 2   # the paper and general ledgers
 
 
 def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):

@@ -121,8 +121,9 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     # -- seeding and evaluation
     ("env and trainer on one stream", "ippo.py", "return np.random.default_rng(trainer_stream), int(env_stream.generate_state(1)[0])",
      "return np.random.default_rng(cfg.seed), cfg.seed"),
-    ("evaluation acts on a sample, not the mean", "ippo.py", "        mean, _, state = actor(obs, state)\n        return mean, state",
-     "        mean, std, state = actor(obs, state)\n        return mean + std * torch.randn_like(std), state"),
+    ("evaluation acts on a sample, not the mean", "ippo.py",
+     "a, _, state = actor(x, state) if isinstance(actor, Actor)",
+     "a, _, state = (lambda m, s, h: (m + s * torch.randn_like(s), s, h))(*actor(x, state)) if isinstance(actor, Actor)"),
     ("energy ratio against the fixed start's optimum", "ippo.py", "planner_resolution, e[\"path\"][0], e[\"goal\"], cfg=env.cfg)",
      "planner_resolution, cfg=env.cfg)"),
     ("energy cost per J, not per kJ", "env.py", "-cfg.energy_cost * energy / 1000.0", "-cfg.energy_cost * energy"),
@@ -139,8 +140,8 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     # -- DDPG's target, the ledger's verdicts, the Gymnasium adapter's episode statistics
     ("DDPG's target takes the actor's action, not the target actor's", "ippo.py",
      "y = bellman_target(r, d, s2, actor_t, critic_t, cfg.gamma)", "y = bellman_target(r, d, s2, actor, critic_t, cfg.gamma)"),
-    ("ledger verdict on the raw p, not Holm's", "experiments.py", 'if hp < ALPHA else "inconclusive"',
-     'if row["p"] < ALPHA else "inconclusive"'),
+    ("ledger verdict on the raw p, not Holm's", "experiments.py", 'if row["holm_p"] < ALPHA and not row["ceiling"]:',
+     'if row["p"] < ALPHA and not row["ceiling"]:'),
     ("adapter's episode seconds counted from the reset", "gymnasium_env.py", "            self.started[done] = now\n", ""),
     ("next-step autoreset returns the new start, not the last observation", "gymnasium_env.py",
      'obs, self.held = np.where(done[:, None], info["final_obs"], obs), done', "self.held = done"),
