@@ -288,8 +288,8 @@ class Critic(nn.Module):
             self.net = mlp(obs_dim, H, 1, 1.0)
             return
         if layout is None and cfg.attn_tokens == "groups" or layout and sum(n for _, n in layout) != obs_dim:
-            fail(f"--attn-tokens groups needs the env's obs_layout, its parts adding up to its {obs_dim} inputs "
-                 f"(got {layout}); --attn-tokens scalars makes each number a token")
+            raise ValueError(f"--attn-tokens groups needs the env's obs_layout, its parts adding up to its {obs_dim} "
+                             f"inputs (got {layout}); --attn-tokens scalars makes each number a token")
         groups = token_groups(layout or [("inputs", obs_dim)], cfg.attn_tokens)
         self.n_tok, D = len(groups), cfg.attn_dim
         self.h, self.dk = cfg.attn_heads, D // cfg.attn_heads

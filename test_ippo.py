@@ -1899,7 +1899,7 @@ def test_the_trainer_builds_the_learnable_task_and_the_paper_is_one_flag_away():
     assert groups == [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + k] for k in range(env.N_RAYS)]
     assert ippo.token_groups(env.STATE, "scalars") == [[i] for i in range(env.OBS_DIM)]
     assert ippo.token_groups(local, "groups") == groups + [[env.OBS_DIM, env.OBS_DIM + 1]]   # the goal offset's token
-    with pytest.raises(SystemExit, match="--attn-tokens groups needs the env's obs_layout"):
+    with pytest.raises(ValueError, match="--attn-tokens groups needs the env's obs_layout"):
         ippo.Critic(env.OBS_DIM, ippo.Config(attn=True))                # an env that does not name its parts
 
 
