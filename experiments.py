@@ -588,7 +588,8 @@ def band(ax, curves, label, n=80):
     if curves:
         grid = np.linspace(max(x[0] for x, _ in curves), min(x[-1] for x, _ in curves), n)
         ys = np.array([np.interp(grid, x, y) for x, y in curves])
-        line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)})")
+        line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)}"
+                        + ("; band: worst to best seed)" if len(curves) > 1 else ")"))
         ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
 
 
