@@ -484,10 +484,9 @@ class AmphibiousEnv:
         options, known = dict(TASKS[task], **overrides), {f.name: type(f.default) for f in fields(EnvConfig)}
         if unknown := set(options) - set(known):
             raise ValueError(f"AmphibiousEnv: unknown option(s) {sorted(unknown)} (EnvConfig has {', '.join(known)})")
-        for name, value in dict(options, num_envs=num_envs).items():   # a float takes an int, a count no bool
-            want = known.get(name, int)
-            if not (is_int(value) or want is float and isinstance(value, (float, np.floating)) if want in (int, float)
-                    else isinstance(value, want)):
+        for name, value in dict(options, num_envs=num_envs).items():   # a count takes no bool, 2.5 or '4'
+            want, real = known.get(name, int), is_int(value) or isinstance(value, (float, np.floating))
+            if not (is_int(value) if want is int else real if want is float else isinstance(value, want)):
                 raise ValueError(f"AmphibiousEnv: {name} must be a{'n' * (want is int)} {want.__name__}, got {value!r}")
         c = self.cfg = EnvConfig(**options)
         for name, (test, rule) in RULES.items():   # RULES: name -> (test, the rule in words)

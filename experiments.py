@@ -151,7 +151,7 @@ def grid(profile, seeds=None):
 def stale_settings(run, kw):
     """The settings in which a finished run's config.json differs from what the grid would
     train now (the defaults with kw), e.g. after a default changed: [(field, then, now)],
-    its fields (one it does not record counts as today's default); env.py's constants are not compared."""
+    its fields (one it does not record counts as the default); env.py's constants are not compared."""
     want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
     try:
         have = json.loads((Path(run) / "config.json").read_text())
@@ -322,6 +322,14 @@ def load_grid(runs):
                          eval=ev, s=ev["summary"], unseen=rd("unseen.json") or [], evals=evals, maps=cfg.get("maps", ""),
                          heldout=rd("heldout.json")))
     return recs
+
+
+def cells_of(recs):
+    """{(env, variant): runs} of a grid's records: the cells the paper report and its ledger read."""
+    by = {}
+    for r in recs:
+        by.setdefault((r["env"], r["variant"]), []).append(r)
+    return by
 
 
 def best_evaluation(evals):
@@ -1072,11 +1080,10 @@ def report(runs, out, profile=None, seeds=None, force=False):
     from env import make_map
     from planner import plan_energy_optimal
     out, t0, commit = Path(out), time.time(), git_commit()   # the commit before writing
-    recs, by = load_grid(runs), {}
+    recs = load_grid(runs)
     check_report_out(out, runs, len(recs), force)
     out.mkdir(parents=True, exist_ok=True)
-    for r in recs:
-        by.setdefault((r["env"], r["variant"]), []).append(r)
+    by = cells_of(recs)
     maps = {e: make_map(e) for e in (1, 2, 3)}
     plans = {e: plan_energy_optimal(m, 0.5) for e, m in maps.items()}
     md = report_tables(recs, by, out, maps, plans)
@@ -1148,13 +1155,13 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
             "## The claims ledger", "", "Each claim of the paper against the runs below (effect: the difference of the "
             "seed means; the ledger's own section has every row, with its seeds, means, p and notes):", "",
             md["claims_summary"], *manifest_lines(recs, profile, seeds, runs, report_s, commit)]
-    likelihoods = {}   # PPO runs with OU noise trained with another likelihood than today's default
+    likelihoods = {}   # PPO runs with OU noise trained with another likelihood than the default
     for r in recs:
         lik = recorded_config(r["cfg"]).ou_likelihood
         if r["cfg"]["algo"] == "ppo" and r["cfg"]["ou"] and lik != Config.ou_likelihood:
             likelihoods.setdefault(lik, []).append(r["dir"].name)
     for lik, names in likelihoods.items():
-        text += [f"**{len(names)} runs with OU noise were trained with the `{lik}` OU likelihood**, not today's "
+        text += [f"**{len(names)} runs with OU noise were trained with the `{lik}` OU likelihood**, not the "
                  f"default `{Config.ou_likelihood}`; their policy gradient was biased (the learning study's section 15, "
                  f"`results/study/README.md`, measures the difference): {', '.join(sorted(names))}.", ""]
     for name, title in REPORT:
@@ -1230,7 +1237,7 @@ def heldout_success(r):
 
 def fresh_cells(recs):
     """{(3, variant): runs} of the ablation's variants trained on fresh maps of Env 3's class: the general ledger's."""
-    return {(3, v): runs_of(recs, v, 3, "fresh") for v in ABLATION if runs_of(recs, v, 3, "fresh")}
+    return {(3, v): runs for v in ABLATION if (runs := runs_of(recs, v, 3, "fresh"))}
 
 
 def runs_of(recs, variant, env_id, maps):
@@ -1385,10 +1392,7 @@ def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "ge
     """The front README's verdict table: every claim of the paper ledger (ledger_summary) on the
     grid's runs, then the general ledger's first claim (IPPO against PPO on test maps; Holm over
     that ledger's tests) on the general study's runs."""
-    by = {}
-    for r in load_grid(runs):
-        by.setdefault((r["env"], r["variant"]), []).append(r)
-    rows = ledger_summary(ledger_rows(by))
+    rows = ledger_summary(ledger_rows(cells_of(load_grid(runs))))
     recs = [r for r in load_grid(general) if r["heldout"]]
     heldout_optima(recs, Path(general).parent, keep=False)   # the ones kept beside the runs (the ledger's energy)
     claim, verdict, numbers = ledger_summary(ledger_rows(fresh_cells(recs), general_claims()))[0]

@@ -1193,7 +1193,7 @@ def check_config(cfg):
         assert isinstance(kw, dict)
     except (ValueError, AssertionError):
         fail(f"--env-kwargs must be a JSON object, got {cfg.env_kwargs!r}")
-    for k in {"gamma", "max_steps"} & set(kw):   # the other settings' names and types: env.py checks them
+    for k in sorted({"gamma", "max_steps"} & set(kw)):   # the other settings' names and types: env.py checks them
         fail(f"--env-kwargs: {k} is the trainer's to set: use {flag(k)}")
 
 

@@ -1793,7 +1793,7 @@ def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(s
 
 
 def test_a_record_trained_with_the_stored_ou_likelihood_counts_as_trained_with_other_settings(tmp_path):
-    """A run with the stored-draw OU likelihood: the grid counts it as trained with other settings than today's default."""
+    """A run with the stored-draw OU likelihood: the grid counts it as trained with other settings than the default."""
     run = tmp_path / f"IPPO-e3-s{experiments.PROFILES['paper']['first_seed']}"
     run.mkdir()
     _, kw = next(job for job in experiments.grid("paper") if job[0] == run.name)
@@ -2160,17 +2160,17 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     run.mkdir()
     cfg = ippo.asdict(ippo.replace(ippo.Config(), **ippo.VARIANTS[kw["variant"]], **kw))
     (run / "meta.json").write_text("{}")
-    del cfg["ent_coef"]   # a run without a field counts as trained with today's default
+    del cfg["ent_coef"]   # a run without a field counts as trained with the default
     (run / "config.json").write_text(json.dumps(dict(cfg, progress=True, threads=2)))
     assert len(experiments.job_lines("smoke", None, tmp_path)) == PER_SEED - 1          # the matching run counts as finished
     assert f"1 finished, {PER_SEED - 1} to do" in capsys.readouterr().err
-    (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-0.5)))   # e.g. a default changed since
+    (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-0.5)))   # e.g. a run trained with another default
     with pytest.raises(SystemExit, match=f"1 finished run.*{name}: log_std_init -0.5, now -1.0"):
         experiments.job_lines("smoke", None, tmp_path)
     (run / "config.json").write_text(json.dumps(dict(cfg, task="paper")))
     with pytest.raises(SystemExit, match=f"{name}: task 'paper', now 'learnable'"):
         experiments.job_lines("smoke", None, tmp_path)
-    del cfg["max_steps"]   # an old run without a field the grid sets: today's default (800), not the grid's 50
+    del cfg["max_steps"]   # a run without a field the grid sets: the default (800), not the grid's 50
     (run / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(SystemExit, match=f"{name}: max_steps 800, now 50"):
         experiments.job_lines("smoke", None, tmp_path)
@@ -2282,7 +2282,7 @@ def test_reproduce_refusals_leave_no_lock_todo_or_runs_folder(tmp_path):
 
 @end_to_end
 def test_reproduce_refuses_a_runs_folder_another_one_holds_and_leaves_its_files(tmp_path):
-    """The lock still keeps two reproduce.sh off one folder: with the lock held (as a first reproduce.sh holds it,
+    """The lock keeps two reproduce.sh off one folder: with the lock held (as a first reproduce.sh holds it,
     an flock on RUNS/.lock), a second refuses in one line and leaves the first one's .lock, .todo and .finished."""
     import fcntl
     runs = tmp_path / "runs"
@@ -2766,8 +2766,8 @@ def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(
 
 
 @pytest.mark.parametrize("name", ["IPPO-env3", "PPO-env1", "DDPG-env2"])
-def test_the_committed_policies_give_their_stored_evaluations_with_todays_code(name):
-    """The committed grid was trained at the commit its meta.json names: today's env.py and
+def test_the_committed_policies_give_their_stored_evaluations_with_the_kits_code(name):
+    """The committed grid was trained at the commit its meta.json names: the kit's env.py and
     ippo.py drive its policies to the same 25 episodes bit for bit, against eval.json on the
     recording kernels (AVX512) and against eval.AVX2.json or eval.DEFAULT.json, made at that
     commit with those kernels, elsewhere (DDPG's episodes part ways across kernels: 1.6 x in
@@ -2792,7 +2792,7 @@ import sameness  # noqa: E402  (the golden records of results/sameness/ and thei
 
 @end_to_end
 def test_runs_train_as_the_committed_grids_commits_did_on_every_kernel_family_this_cpu_has(tmp_path):
-    """The paper's path and the general study's, trained by today's code, give every record
+    """The paper's path and the general study's, trained by the kit's code, give every record
     byte for byte as the commits that trained the committed grids gave (results/sameness/:
     the six variants, Env 1-3, the default rollout, evaluations during training, the final
     evaluation with each episode's optimum, an unseen map, fresh maps and test maps). Each
@@ -2811,7 +2811,7 @@ def test_runs_train_as_the_committed_grids_commits_did_on_every_kernel_family_th
         assert proc.wait() == 0, proc.stderr.read()[-2000:]
         assert (tmp_path / f / "family").read_text() == f
     differences = [line for f in families for line in sameness.check(tmp_path / f)]
-    assert not differences, "today's code trains otherwise than the grids' commits:\n" + "\n".join(differences)
+    assert not differences, "the kit's code trains otherwise than the grids' commits:\n" + "\n".join(differences)
 
 
 def test_on_avx512_short_runs_hash_as_at_the_grids_commits(tmp_path):

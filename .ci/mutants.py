@@ -155,7 +155,7 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      "np.broadcast_to(-LIDAR_SIN_EL, ang.shape)"),
     ("LiDAR side rays mirrored (left reads right)", "env.py", "LIDAR_COS_EL * np.sin(ang)", "-LIDAR_COS_EL * np.sin(ang)"),
     ("an option's type not checked (a string for a float)", "env.py",
-     "or want is float and isinstance(value, (float, np.floating)) if", "or want is float if"),
+     "else real if want is float else", "else True if want is float else"),
 ]
 
 

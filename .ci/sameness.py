@@ -1,4 +1,4 @@
-"""Today's code trains as the committed grids' commits did, on each CPU kernel family.
+"""The kit's code trains as the committed grids' commits did, on each CPU kernel family.
 
     python .ci/sameness.py train --out DIR [--kit PATH]   # the runs below, with the kit at PATH
     python .ci/sameness.py check --out DIR                 # compare DIR with results/sameness/FAMILY/
