@@ -102,6 +102,8 @@ PROFILES = {   # Config overrides of each profile; "seeds" is the default number
     "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2),
     "general": dict(seeds=6, first_seed=100, steps=500_000, eval_every=50_000, heldout_maps=100, heldout="test",
                     planner_resolution=0.0),   # beyond the paper: general_cells, tested on held-out test maps
+    "confirm": dict(seeds=16, first_seed=200, steps=500_000, eval_every=100_000, heldout_maps=1000, heldout="test",
+                    planner_resolution=0.0),   # results/confirm/PLAN.md: CONFIRM on fresh maps of Env 3's class
     "smoke": dict(seeds=1, first_seed=0, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
                   max_steps=50, eval_episodes=5),
 }
@@ -139,8 +141,9 @@ def grid(profile, seeds=None):
     p = dict(PROFILES[profile])
     n, first = p.pop("seeds"), p.pop("first_seed")
     n = n if seeds is None else seeds
-    if profile == "general":   # cells of (variant, env, training maps, seeds)
-        cells = sorted(general_cells(n), key=lambda c: SPEED[c[0]])
+    if profile in ("general", "confirm"):   # cells of (variant, env, training maps, seeds)
+        cells = sorted(general_cells(n) if profile == "general" else [(v, 3, "fresh", n) for v in CONFIRM],
+                       key=lambda c: SPEED[c[0]])
         return [(f"{v}-e{e}-m{m}-s{s}", dict(variant=v, env=e, maps=m, seed=s, episodes=10 ** 7, **p))
                 for s in range(first, first + n) for v, e, m, k in cells if s < first + k]
     pairs = sorted(((v, e) for v, x in GRID.items() for e in sorted(x.maps, key=lambda e: e != 3)),
@@ -1180,6 +1183,7 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
 GENERAL_MAPS = ("1", "4", "16", "64", "fresh")   # distinct training maps of the memorisation curve (Env 3's class)
 GENERALISTS = ("IPPO", "PPO")   # the paper's method and its base, also trained on Env 1 and Env 2's classes
 GENERAL_RES = 0.5     # the planner's lattice for the test maps' optima, m
+CONFIRM = ("IPPO", "PPO", "PPO_GRU")   # the confirmatory study's variants (results/confirm/PLAN.md)
 
 
 def general_cells(n):
