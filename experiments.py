@@ -1078,8 +1078,8 @@ def report(runs, out, profile=None, seeds=None, force=False):
     """Every figure and table, and out/README.md with the manifest, from the finished
     runs under runs. A missing run leaves empty cells; no runs at all, or fewer than the
     report already in out was made from (unless force), is an error."""
-    if profile == "general":
-        return report_general(runs, out, seeds, force)
+    if profile in ("general", "confirm"):
+        return (report_general if profile == "general" else report_confirm)(runs, out, seeds, force)
     from env import make_map
     from planner import plan_energy_optimal
     out, t0, commit = Path(out), time.time(), git_commit()   # the commit before writing
@@ -1388,19 +1388,156 @@ def report_general(runs, out, seeds=None, force=False):
     print(f"report: {len(recs)} runs -> {out}/README.md")
 
 
+# -- the confirmatory study (beyond the paper): results/confirm/PLAN.md, followed as written -------
+CONFIRM_PLAN = "results/confirm/PLAN.md"
+CONFIRM_LOG = [   # every way the study departs from its plan, with the reason (the report prints them all)
+    ("The exploratory learning speed (\"env steps to 90 % on the validation maps\") is measured on the test maps.",
+     "The plan's design has the evaluations during training on the test maps (`--heldout test`), and no run "
+     "evaluates on validation maps; the curves choose nothing, so the primary tests are untouched."),
+]
+
+
+def confirm_claims():
+    """The plan's three primary hypotheses, as ledger_claims: on fresh maps of Env 3's class, tested on
+    1,000 test maps; the paper's effect is its smallest (Tables 4-5: +9.0 points, Env 1; -33 %, Env 2;
+    Fig. 13: +5 points), the smallest effect of interest the plan's (CONFIRM_SESOI)."""
+    success = ("success % on test maps", heldout_success, +1, True, False)
+    ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, True)
+    row = lambda a, b, metric, paper: [("fresh maps", 3, a, b, metric, paper)]
+    return [("H1: IPPO succeeds more often than PPO (Table 5)", row("IPPO", "PPO", success, 9.0)),
+            ("H2: IPPO needs less energy than PPO (Table 4)", row("IPPO", "PPO", ratio, -33.0)),
+            ("H3: the GRU alone makes PPO succeed more often (Figs. 12–13)", row("PPO_GRU", "PPO", success, 5.0))]
+
+
+CONFIRM_SESOI = (5.0, -20.0, 5.0)   # the plan's smallest effects of interest of H1-H3, in the endpoints' units
+
+
+def confirm_tables(recs, out):
+    """The confirmatory study's tables: {name: Markdown}; the primary rows are ledger_rows of confirm_claims."""
+    cells = {(3, v): runs_of(recs, v, 3, "fresh") for v in CONFIRM}
+    rows = ledger_rows(cells, confirm_claims())
+    md = {"confirm_summary": ledger_summary_md(rows)}
+    excludes = lambda r, sesoi: ("–" if r["effect"] is None or np.isnan(r["effect"][1]) else
+                                 "yes" if not r["effect"][1] <= sesoi <= r["effect"][2] else "no")
+    md["confirm_primary"] = write_table(out, "confirm_primary", [
+        "hypothesis", "endpoint", "seeds", "mean (first)", "mean (second)", "effect [95 % interval]",
+        "the paper's smallest effect", "smallest effect of interest", "interval excludes it", "p (permutation)",
+        "Holm p (3 tests)", "verdict", "note"],
+        [(*t[:7], sesoi, excludes(r, sesoi), *t[7:]) for r, t, sesoi in zip(rows, ledger_table_rows(rows), CONFIRM_SESOI)], 3)
+    held = lambda runs, f: stat([f(r) for r in runs])
+    md["confirm_variants"] = write_table(out, "confirm_variants", [
+        "variant (fresh maps, Env 3's class)", "seeds", "success % on 1,000 test maps", "energy / optimum (successes)",
+        "flight m (successes)", "smoothness", "success % on the paper map", "wall time min"],
+        [(v, len(runs), held(runs, heldout_success), held(runs, heldout_ratio),
+          held(runs, lambda r: heldout_value(r, "success_mean_flight_length")),
+          held(runs, lambda r: heldout_value(r, "mean_smoothness")), held(runs, lambda r: 100 * r["s"]["success_rate"]),
+          held(runs, lambda r: r["meta"]["wall_time_s"] / 60)) for (_, v), runs in cells.items()], 2)
+    md["confirm_speed"] = write_table(out, "confirm_speed", [
+        "env", "variant", "seeds with evaluations", f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
+        "(never: the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the "
+        "test-map success curve", f"seeds falling back below {100 * LEARNT:g} %"], learning_speed_rows(cells), 3)
+    fmt = lambda x: "–" if x is None else f"{x:.3g}"
+    md["confirm_seeds"] = write_table(out, "confirm_seeds", ["variant", "seed", "success % on test maps",
+                                                              "energy / optimum (successes)", "successful test episodes"],
+                                      [(r["variant"], r["seed"], fmt(heldout_success(r)), fmt(heldout_ratio(r)),
+                                        sum(e["success"] for e in r["heldout"]["episodes"]))
+                                       for v in CONFIRM for r in sorted(cells[3, v], key=lambda r: r["seed"])])
+    return md, rows
+
+
+def confirm_figure(recs, out):
+    """Each seed's primary endpoints (H1-H3), and the test-map success during training."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for ax, (f, label) in zip(axes, ((heldout_success, "success % on 1,000 test maps"),
+                                     (heldout_ratio, "energy / each episode's optimum (successes)"))):
+        for i, v in enumerate(CONFIRM):
+            x = [y for r in runs_of(recs, v, 3, "fresh") if (y := f(r)) is not None]
+            ax.plot(i + np.linspace(-0.15, 0.15, len(x)) if len(x) > 1 else [i] * len(x), sorted(x), "o", alpha=0.6)
+            if x:
+                ax.hlines(np.mean(x), i - 0.3, i + 0.3, color="black")
+        ax.set(xticks=range(len(CONFIRM)), xticklabels=CONFIRM, ylabel=label, title="one point per seed (bar: mean)")
+    for v in CONFIRM:
+        band(axes[2], [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in runs_of(recs, v, 3, "fresh")
+                       if r["evals"]], v)
+    axes[2].set(xlabel="env steps (millions)", ylabel="success % on 1,000 test maps", ylim=(-3, 103),
+                title="during training (band: worst to best seed)")
+    if axes[2].get_legend_handles_labels()[0]:
+        axes[2].legend(fontsize=8)
+    save_figure(fig, out, "fig_confirm")
+
+
+CONFIRM_REPORT = [("confirm_summary", "The primary hypotheses: verdicts"),
+                  ("confirm_primary", "The primary hypotheses, every number"), ("fig_confirm", "Every seed"),
+                  ("confirm_variants", "Exploratory: the variants on the test maps"),
+                  ("confirm_speed", "Exploratory: learning speed on the test maps"),
+                  ("confirm_seeds", "Exploratory: each seed's endpoints")]
+
+
+def report_confirm(runs, out, seeds=None, force=False):
+    """The confirmatory study's report in out, as results/confirm/PLAN.md sets it out: the three
+    primary tests (Holm over them), whether the plan was followed (CONFIRM_LOG, and the runs the plan
+    names that are missing), the exploratory tables and figure, the test maps' optima (planned once,
+    kept in out/heldout_optima.csv) and the run records (out/runs)."""
+    out, t0, commit = Path(out), time.time(), git_commit()
+    recs = [r for r in load_grid(runs) if r["heldout"]]
+    check_report_out(out, runs, len(recs), force)
+    out.mkdir(parents=True, exist_ok=True)
+    heldout_optima(recs, out)
+    md, rows = confirm_tables(recs, out)
+    confirm_figure(recs, out)
+    save_records(recs, out)
+    planned, first = {name for name, _ in grid("confirm", seeds)}, PROFILES["confirm"]["first_seed"]
+    missing = sorted(planned - {r["dir"].name for r in recs})
+    log = CONFIRM_LOG + ([(f"{len(missing)} of the plan's {len(planned)} runs are missing ({', '.join(missing[:4])}"
+                           f"{' ...' if len(missing) > 4 else ''}).", "The study has not finished: every number here "
+                           "is provisional, and no verdict is the study's until all runs are in.")] if missing else [])
+    text = ["# The confirmatory study: three of the paper's claims where success is not at the ceiling", "",
+            f"Written by `python experiments.py report --profile confirm` from the run records alone, following "
+            f"[the plan](PLAN.md), which was committed before the study's first run. IPPO, PPO and PPO_GRU are trained "
+            f"on fresh maps of Env 3's class (500,000 env steps, seeds {first}–{first + PROFILES['confirm']['seeds'] - 1}) "
+            "and tested on the class's first "
+            "1,000 test maps (map seeds 20,000–20,999), one episode each; the last policy of each run. Each endpoint is "
+            "one value per seed; each test is a two-sided permutation test of the seed means, with Holm's correction "
+            "over the three primary tests.", "", *manifest_lines(recs, "confirm", seeds, runs, time.time() - t0, commit),
+            "", "## Was the plan followed?", "",
+            "Yes, except as logged here:" if log else "Yes: no deviation.", ""]
+    text += [f"- {what} *Why:* {why}" for what, why in log] + [""]
+    for name, title in CONFIRM_REPORT:
+        text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") else md[name], ""]
+    text += ["- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
+             "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode."]
+    atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
+    print(f"report: {len(recs)} runs -> {out}/README.md")
+    return rows
+
+
 # -- the front README's verdict table, from both ledgers ----------------------------------------
 VERDICTS = ("<!-- the verdicts: written by `python experiments.py verdicts --readme README.md` -->", "<!-- /verdicts -->")
 
 
-def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "general" / "runs"):
+def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "general" / "runs",
+                  confirm=HERE / "results" / "confirm" / "runs"):
     """The front README's verdict table: every claim of the paper ledger (ledger_summary) on the
     grid's runs, then the general ledger's first claim (IPPO against PPO on test maps; Holm over
-    that ledger's tests) on the general study's runs."""
+    that ledger's tests) on the general study's runs, then the confirmatory study's three
+    hypotheses (Holm over them), with no verdict before every run of its plan is in."""
     rows = ledger_summary(ledger_rows(cells_of(load_grid(runs))))
     recs = [r for r in load_grid(general) if r["heldout"]]
     heldout_optima(recs, Path(general).parent, keep=False)   # the ones kept beside the runs (the ledger's energy)
     claim, verdict, numbers = ledger_summary(ledger_rows(fresh_cells(recs), general_claims()))[0]
     rows.append((f"{claim} (beyond the paper: trained on fresh maps, 100 test maps)", verdict, numbers))
+    recs = [r for r in load_grid(confirm) if r["heldout"]] if Path(confirm).is_dir() else []
+    study, planned = "[the confirmatory study](results/confirm/README.md): H1–H3", len(grid("confirm"))
+    if len(recs) < planned:
+        rows.append(("the confirmatory study: H1–H3 of [its plan](results/confirm/PLAN.md)" if not recs else
+                     f"{study} of [its plan](results/confirm/PLAN.md)", f"**none yet**: {len(recs)} of its {planned} "
+                     "runs are in", "–"))
+    else:
+        heldout_optima(recs, Path(confirm).parent, keep=False)
+        summary = ledger_summary(ledger_rows({(3, v): runs_of(recs, v, 3, "fresh") for v in CONFIRM}, confirm_claims()))
+        rows.append((study, "; ".join(f"{c[:2]} {v}" for c, v, _ in summary),
+                     "; ".join(f"{c[:2]} {x.split(': ', 2)[-1]}" for c, _, x in summary)))
     return "\n".join(["| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |",
                       "|---|---|---|"] + [f"| {c} | {v} | {x} |" for c, v, x in rows])
 

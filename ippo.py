@@ -1,11 +1,10 @@
 """ippo.py: the trainer of Jiang, Liu, Wang, Wang, "Global Path Planning for Land-Air
 Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026, 11(1), 25).
 
-One PPO implementation with the paper's three improvements as flags (--gru: the Fig. 7
-policy, §4.2; --ou: Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value
-network, §4.4), and DDPG, the §5.3 baseline, as a second short training function.
-Read top to bottom: Tables 2 and 3 (Config, VARIANTS); the networks; the OU process; PPO
-(rollout, GAE, Eq. 4-7); DDPG; running and recording; the command line and its checks.
+One PPO implementation with the paper's three improvements as flags (--gru: the Fig. 7 policy, §4.2; --ou:
+Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value network, §4.4), and DDPG, the §5.3 baseline,
+as a second short training function. Read top to bottom: Tables 2 and 3 (Config, VARIANTS); the networks; the
+OU process; PPO (rollout, GAE, Eq. 4-7); DDPG; running and recording; the command line and its checks.
 
     python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
     python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
@@ -55,9 +54,8 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0   # the clamp of the policy's log std
 
 
 # == Table 2 (§5.1) and Table 3 (§5.2): the hyper-parameters and the variants ============
-# Every hyper-parameter and ablation variant; paper= names the paper's source, None marks our own choice.
-# valid: a number's range, checked by check_config and stated by --help: ">= 1" a bound, "(0, 1]" an
-# interval (round brackets leave the end out); floats must be finite.
+# Every hyper-parameter and ablation variant. valid: a number's range, checked by check_config and stated by --help:
+# ">= 1" a bound, "(0, 1]" an interval (round brackets leave the end out); floats must be finite.
 def hp(default, help, paper=None, choices=None, valid=None):
     """A hyper-parameter: default, help line (--help), source in the paper (None: ours), choices, range."""
     return field(default=default, metadata=dict(help=help, paper=paper, choices=choices, valid=valid, table2=True))
@@ -68,10 +66,11 @@ def run_arg(default, help, choices=None, valid=None):
     return field(default=default, metadata=dict(help=help, paper=None, choices=choices, valid=valid, table2=False))
 
 
-ppo_flags = lambda gru=False, ou=False, attn=False: dict(algo="ppo", gru=gru, ou=ou, attn=attn)
+ppo_flags = lambda gru=False, ou=False, attn=False: dict(algo="ppo", gru=gru, ou=ou, attn=attn, twin_q=False)
 VARIANTS = {   # Table 3 and the §5.3 baseline, each by its flags (experiments.py's GRID: the maps it trains on)
     "PPO": ppo_flags(), "PPO_ATTEN": ppo_flags(attn=True), "PPO_OU": ppo_flags(ou=True), "PPO_GRU": ppo_flags(gru=True),
-    "IPPO": ppo_flags(True, True, True), "DDPG": dict(algo="ddpg", gru=False, ou=True, attn=False)}
+    "IPPO": ppo_flags(True, True, True), "DDPG": dict(algo="ddpg", gru=False, ou=True, attn=False, twin_q=False),
+    "DDPG_TWIN": dict(algo="ddpg", gru=False, ou=True, attn=False, twin_q=True)}   # beyond the paper: TD3's two critics
 
 
 @dataclass
@@ -83,7 +82,8 @@ class Config:
     gru: bool = run_arg(False, "policy with a GRU (Fig. 7, §4.2), trained as recurrent PPO")
     ou: bool = run_arg(False, "Ornstein-Uhlenbeck exploration noise (§4.3, Eq. 25-26); DDPG always uses it")
     attn: bool = run_arg(False, "value network with multi-head self-attention (Fig. 10, §4.4)")
-    variant: str = run_arg("", "Table 3 shorthand that sets algo, gru, ou and attn (recorded for every run)",
+    twin_q: bool = run_arg(False, "DDPG: two Q critics, the target the smaller (TD3's clipped double Q; beyond the paper)")
+    variant: str = run_arg("", "Table 3 shorthand that sets algo, gru, ou, attn and twin_q (recorded for every run)",
                            choices=("", *VARIANTS, "custom"))
     env: int = run_arg(3, "environment: map 1, 2 or 3 of Fig. 11", choices=(1, 2, 3))
     seed: int = run_arg(0, "one seed for torch, numpy, the env, the OU noise and replay sampling", valid=">= 0")
@@ -148,6 +148,8 @@ class Config:
     planner_resolution: float = run_arg(0.5, "the planner's lattice, m, for each final evaluation episode's optimum "
                                         "(0: none)", valid=">= 0")
     eval_every: int = run_arg(0, "also evaluate every this many env steps (evals.csv), 0: never", valid=">= 0")
+    select_seed: int = run_arg(0, "with --eval-every, also evaluate with this evaluation seed and keep the best policy "
+                               "(model_best.pt, eval_best.json; evals.csv's select_ columns), 0: none", valid=">= 0")
     unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K (unseen.json)", valid=">= 0")
     heldout_maps: int = run_arg(0, "one episode on each of the first M held-out maps (--heldout): every --eval-every "
                                 "env steps instead of the paper map, and at the end (heldout.json)", valid=">= 0")
@@ -205,12 +207,11 @@ class GRUCell(nn.Module):
 
 
 class Actor(nn.Module):
-    """The Gaussian policy. With gru (Fig. 7): FC 128 + ReLU -> GRU 128 -> two heads of
-    64 (FC 64 + ReLU + FC act_dim) for the mean and the log std. Without gru: the same
-    with the GRU replaced by FC 128 + ReLU, so the ablation changes only the memory.
-    std = exp(clamped log std); with std_head=False a state-independent parameter.
-    The recurrent state is one (B, state_size) tensor, shaped here: the rollout stores it
-    and the update replays from it without knowing what it holds."""
+    """The Gaussian policy. With gru (Fig. 7): FC 128 + ReLU -> GRU 128 -> two heads of 64
+    (FC 64 + ReLU + FC act_dim) for the mean and the log std. Without gru: the same with the GRU replaced by
+    FC 128 + ReLU, so the ablation changes only the memory. std = exp(clamped log std); with std_head=False a
+    state-independent parameter. The recurrent state is one (B, state_size) tensor, shaped here: the rollout
+    stores it and the update replays from it without knowing what it holds."""
 
     def __init__(self, obs_dim, act_dim, cfg):
         super().__init__()
@@ -251,9 +252,8 @@ class Actor(nn.Module):
         return (*self.heads(y), state)
 
     def forward_sequence(self, obs, state0, starts):
-        """Replay stored sequences (time-major): obs (L, B, obs_dim), state0 (B, state_size)
-        the state stored at each sequence's first step, starts (L, B) 1.0 where an episode
-        begins. Returns mean, std (L, B, act_dim)."""
+        """Replay stored sequences (time-major): obs (L, B, obs_dim), state0 (B, state_size) the state stored at each
+        sequence's first step, starts (L, B) 1.0 where an episode begins. Returns mean, std (L, B, act_dim)."""
         xw = self.cell.x_part(self.features(obs))         # all steps at once
         state, out = state0, []
         for t in range(obs.shape[0]):
@@ -263,10 +263,9 @@ class Actor(nn.Module):
 
 
 def token_groups(layout, kind):
-    """Which observation entries form each attention token, from the env's layout (obs_layout:
-    [(part, numbers)] in order). "groups": each part one token, but each LiDAR ray one (env.py:
-    position, velocity, goal (dx, dy, dz, D), 11 rays: 14 tokens; with the learnable task's
-    goal-local offset a 15th); "scalars": one token per number."""
+    """Which observation entries form each attention token, from the env's layout (obs_layout: [(part, numbers)] in
+    order). "groups": each part one token, but each LiDAR ray one (env.py: position, velocity, goal (dx, dy, dz, D), 11
+    rays: 14 tokens; with the learnable task's goal-local offset a 15th); "scalars": one token per number."""
     groups, i = [], 0
     for part, n in layout:
         groups += [[i + k] for k in range(n)] if part == "lidar" or kind == "scalars" else [list(range(i, i + n))]
@@ -275,15 +274,14 @@ def token_groups(layout, kind):
 
 
 class Critic(nn.Module):
-    """V(s). MLP: FC hidden + ReLU, FC hidden + ReLU, FC 1. With attn (Fig. 10): each
-    token's features through its own linear map + ReLU (the MLP embedding), multi-head
-    self-attention written out as Eq. 27-30 with a residual connection (not in the
-    paper), then FC head + ReLU on the concatenated tokens and FC 1. Nothing mixes
-    samples, so a batch gives the same values as one sample at a time."""
+    """V(s). MLP: FC hidden + ReLU, FC hidden + ReLU, FC 1. With attn (Fig. 10): each token's features through
+    its own linear map + ReLU (the MLP embedding), multi-head self-attention written out as Eq. 27-30 with a
+    residual connection (not in the paper), then FC head + ReLU on the concatenated tokens and FC 1. Nothing
+    mixes samples, so a batch gives the same values as one sample at a time."""
 
     def __init__(self, obs_dim, cfg, layout=None):
         super().__init__()
-        H, self.attn = cfg.hidden, cfg.attn
+        H, F, self.attn = cfg.hidden, cfg.head, cfg.attn
         if not self.attn:
             self.net = mlp(obs_dim, H, 1, 1.0)
             return
@@ -305,7 +303,6 @@ class Critic(nn.Module):
                 self.embed.weight[i * D:(i + 1) * D, g] = nn.init.orthogonal_(torch.empty(D, len(g)), math.sqrt(2))
         self.w_qkv = nn.Linear(D, 3 * D, bias=False)    # W_i^Q, W_i^K, W_i^V of all heads side by side
         self.w_o = nn.Linear(D, D, bias=False)
-        F = cfg.head
         self.out = nn.Sequential(layer_init(nn.Linear(self.n_tok * D, F)), nn.ReLU(), layer_init(nn.Linear(F, 1), 1.0))
 
     def self_attention(self, X):
@@ -339,9 +336,8 @@ def ou_stationary_std(theta, sigma, dt):
 
 
 class OUNoise:
-    """OU noise of shape (num_envs, act_dim). unit=True divides by the stationary std
-    (PPO's draw n_t, which replaces the N(0, 1) draw of a = mean + std n); unit=False gives
-    the raw process (DDPG's additive noise)."""
+    """OU noise of shape (num_envs, act_dim). unit=True divides by the stationary std (PPO's draw n_t, which
+    replaces the N(0, 1) draw of a = mean + std n); unit=False gives the raw process (DDPG's additive noise)."""
 
     def __init__(self, shape, cfg, rng, unit=True):
         self.cfg, self.rng, self.shape = cfg, rng, shape
@@ -364,16 +360,14 @@ class OUNoise:
 # == §3: PPO (Eq. 4-7) with generalised advantage estimation =============================
 # One implementation for all five variants; the flags only change the actor, the critic and the noise.
 def ou_conditional(mean, std, n_prev, start, rho):
-    """The law of a_t = mean + std n_t when n_t is the unit OU process: given the previous
-    draw, n_t ~ N(rho n_{t-1}, 1 - rho^2) with rho = 1 - theta dt, so a_t ~ N(mean + std rho
-    n_{t-1}, std sqrt(1 - rho^2)); at an episode start n_t is fresh, N(0, 1).
-    In the update n_{t-1} must be a function of the parameters too: n_{t-1} = (a_{t-1} -
-    mean(s_{t-1})) / std(s_{t-1}) with the networks being updated (PPOAgent.evaluate_actions,
-    likelihood "recomputed"). Holding the draw stored at acting time fixed ("stored") drops
-    that dependence and biases the policy gradient, as the marginal N(mean, std) does."""
+    """The law of a_t = mean + std n_t when n_t is the unit OU process: given the previous draw, n_t ~
+    N(rho n_{t-1}, 1 - rho^2) with rho = 1 - theta dt, so a_t ~ N(mean + std rho n_{t-1}, std sqrt(1 - rho^2)); at
+    an episode start n_t is fresh, N(0, 1). In the update n_{t-1} must be a function of the parameters too:
+    n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) with the networks being updated (PPOAgent.evaluate_actions,
+    likelihood "recomputed"). Holding the draw stored at acting time fixed ("stored") drops that dependence and
+    biases the policy gradient, as the marginal N(mean, std) does."""
     fresh = start.unsqueeze(-1) if torch.is_tensor(start) else start[..., None]
-    return (mean + (1 - fresh) * std * rho * n_prev,
-            std * (fresh + (1 - fresh) * math.sqrt(1 - rho * rho)))
+    return (mean + (1 - fresh) * std * rho * n_prev, std * (fresh + (1 - fresh) * math.sqrt(1 - rho * rho)))
 
 
 def gaussian_logp(a, mean, std):
@@ -388,14 +382,11 @@ def gaussian_entropy(std):
 
 
 def gae(rewards, values, terminated, truncated, final_values, last_value, gamma, lam):
-    """Generalised advantage estimation (the A_t of Eq. 5) over a rollout shaped (T, N).
-    values[t] = V(s_t); last_value = V(s_T) after the rollout. After a terminated step
-    the future is worth 0; after a truncated one (time limit, not terminal) it is worth
-    final_values[t] = V(final observation). Either way the advantage sum stops there,
-    because the next row belongs to a new episode. Returns (advantages, value targets)."""
-    T = len(rewards)
-    adv = np.zeros_like(rewards)
-    running = np.zeros_like(last_value)
+    """Generalised advantage estimation (the A_t of Eq. 5) over a rollout shaped (T, N). values[t] = V(s_t);
+    last_value = V(s_T) after the rollout. After a terminated step the future is worth 0; after a truncated one
+    (time limit, not terminal) it is worth final_values[t] = V(final observation). Either way the advantage sum
+    stops there, because the next row belongs to a new episode. Returns (advantages, value targets)."""
+    T, adv, running = len(rewards), np.zeros_like(rewards), np.zeros_like(last_value)
     for t in reversed(range(T)):
         next_value = values[t + 1] if t + 1 < T else last_value
         next_value = np.where(truncated[t], final_values[t], next_value)
@@ -446,10 +437,9 @@ class PPOAgent:
 
     @torch.no_grad()
     def rollout(self, log):
-        """Act cfg.rollout steps in every env; returns the rollout as (T, N, ...) tensors,
-        or None if the budget ended during it. The critic is not needed while acting, so
-        V(s_t), V(final_obs) of truncated steps and V(s_T) are computed after the loop,
-        in one batch (the same numbers, much faster)."""
+        """Act cfg.rollout steps in every env; returns the rollout as (T, N, ...) tensors, or None if the
+        budget ended during it. The critic is not needed while acting, so V(s_t), V(final_obs) of truncated
+        steps and V(s_T) are computed after the loop, in one batch (the same numbers, much faster)."""
         cfg, envs, dev = self.cfg, self.envs, self.device
         T, N, A, D = cfg.rollout, envs.num_envs, envs.act_dim, envs.obs_dim
         z = lambda *shape, dtype=np.float32: np.zeros((T, N, *shape), dtype)   # one row per step and env
@@ -469,8 +459,7 @@ class PPOAgent:
             buf["logp"][t] = gaussian_logp(a, mean, std)
             self.n_prev = noise
             self.obs, reward, term, trunc, info = envs.step(a)
-            buf["reward"][t] = reward * cfg.reward_scale
-            buf["terminated"][t], buf["truncated"][t] = term, trunc
+            buf["reward"][t], buf["terminated"][t], buf["truncated"][t] = reward * cfg.reward_scale, term, trunc
             buf["final_obs"][t, trunc] = info["final_obs"][trunc]    # to bootstrap the time limit
             done = info["done"]
             if self.noise is not None:
@@ -498,15 +487,13 @@ class PPOAgent:
                             buf["final_value"], buf["last_value"], cfg.gamma, cfg.gae_lambda)
         out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "state", "start", "first",
                                                                 "n_prev", "prev_obs", "prev_act", "prev_state")}
-        out["adv"] = torch.as_tensor(adv, dtype=torch.float32, device=dev)
-        out["v_target"] = torch.as_tensor(v_target, dtype=torch.float32, device=dev)
-        return out
+        return dict(out, adv=torch.as_tensor(adv, dtype=torch.float32, device=dev),
+                    v_target=torch.as_tensor(v_target, dtype=torch.float32, device=dev))
 
     def minibatches(self, buf):
-        """One epoch of minibatches. Feed-forward: shuffled single transitions. GRU: the
-        rollout of each env cut into chunks of cfg.chunk steps, shuffled as whole chunks
-        (time-major (L, chunks, ...)), each with the recurrent state stored at its first step
-        (state0) and at the step before it (state_prev, for the recomputed OU likelihood)."""
+        """One epoch of minibatches. Feed-forward: shuffled single transitions. GRU: the rollout of each env cut into
+        chunks of cfg.chunk steps, shuffled as whole chunks (time-major (L, chunks, ...)), each with the recurrent state
+        stored at its first step (state0) and at the step before it (state_prev, for the recomputed OU likelihood)."""
         cfg = self.cfg
         keys = ("obs", "act", "logp", "adv", "v_target", "start", "first", "n_prev", "prev_obs", "prev_act")
         T, N = buf["logp"].shape
@@ -530,10 +517,9 @@ class PPOAgent:
             yield mb
 
     def evaluate_actions(self, mb):
-        """New log-probs, entropies and values of a minibatch, flattened to (B,). With the
-        recomputed OU likelihood the policy also runs on each step's previous state (for
-        the GRU: the step before each chunk from its stored input state, then the chunk),
-        so that n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) carries the gradient."""
+        """New log-probs, entropies and values of a minibatch, flattened to (B,). With the recomputed OU likelihood the
+        policy also runs on each step's previous state (for the GRU: the step before each chunk from its stored input
+        state, then the chunk), so that n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) carries the gradient."""
         recompute = self.likelihood == "recomputed"
         if self.cfg.gru:                 # chunks replayed from their stored recurrent state
             mean, std = self.actor.forward_sequence(mb["obs"], mb["state0"], mb["start"])
@@ -603,14 +589,18 @@ class DDPGActor(nn.Module):
 
 
 class QCritic(nn.Module):
-    """Q(s, a): the MLP on the concatenation [s, a]."""
+    """Q(s, a): the MLP on the concatenation [s, a]; with twin a second one, and both=True gives
+    (2, N) where there are two (the clipped double Q of TD3, beyond the paper)."""
 
-    def __init__(self, obs_dim, act_dim, width):
+    def __init__(self, obs_dim, act_dim, width, twin=False):
         super().__init__()
         self.net = mlp(obs_dim + act_dim, width, 1, 1.0)
+        self.net2 = mlp(obs_dim + act_dim, width, 1, 1.0) if twin else None
 
-    def forward(self, obs, act):
-        return self.net(torch.cat([obs, act], -1)).squeeze(-1)
+    def forward(self, obs, act, both=False):
+        x = torch.cat([obs, act], -1)
+        q = self.net(x).squeeze(-1)
+        return torch.stack([q, self.net2(x).squeeze(-1)]) if both and self.net2 is not None else q
 
 
 def soft_update(target, source, tau):
@@ -642,17 +632,18 @@ class ReplayBuffer:
 
 @torch.no_grad()
 def bellman_target(r, term, s2, actor_t, critic_t, gamma):
-    """y = r + gamma (1 - terminated) Q'(s', mu'(s')) with the target networks."""
-    return r + gamma * (1.0 - term) * critic_t(s2, actor_t(s2))
+    """y = r + gamma (1 - terminated) Q'(s', mu'(s')) with the target networks (two critics: the smaller Q')."""
+    q = critic_t(s2, actor_t(s2), both=True)
+    return r + gamma * (1.0 - term) * (q.min(0).values if q.dim() == 2 else q)
 
 
 def ddpg_update(batch, actor, critic, actor_t, critic_t, opt_a, opt_c, cfg):
     """One gradient step on a replay batch (s, a, r, s', terminated): the critic towards
     the Bellman target, then the actor up dQ/da, then each target network a soft step
-    towards its own network. Returns the critic's and the actor's loss."""
+    towards its own network (two critics: each towards y, the actor up the first). Returns both losses."""
     s, a, r, s2, d = batch
     y = bellman_target(r, d, s2, actor_t, critic_t, cfg.gamma)
-    c_loss = ((critic(s, a) - y) ** 2).mean()
+    c_loss = ((critic(s, a, both=True) - y) ** 2).mean(-1).sum()   # the sum of the critics' mean squared errors
     opt_c.zero_grad()
     c_loss.backward()
     opt_c.step()
@@ -672,10 +663,9 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
     steps take updates_per_step gradient steps per vector step. Returns the state dicts."""
     N, A = envs.num_envs, envs.act_dim
     actor = DDPGActor(envs.obs_dim, A, cfg.ddpg_hidden).to(device)
-    critic = QCritic(envs.obs_dim, A, cfg.ddpg_hidden).to(device)
+    critic = QCritic(envs.obs_dim, A, cfg.ddpg_hidden, cfg.twin_q).to(device)
     actor_t, critic_t = copy.deepcopy(actor), copy.deepcopy(critic)
-    opt_a = torch.optim.Adam(actor.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
-    opt_c = torch.optim.Adam(critic.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
+    opt_a, opt_c = (torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=cfg.device == "cpu") for net in (actor, critic))
     buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps + N), envs.obs_dim, A)
     noise = OUNoise((N, A), replace(cfg, ou_theta=cfg.ddpg_ou_theta), rng, unit=False)
     obs, _ = envs.reset(seed=env_seed)
@@ -702,8 +692,7 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
 
 
 # == Running and recording ===============================================================
-# Everything below serves the algorithm above: it builds the envs, counts the budget, evaluates,
-# writes the run record and reads it back. The grid of runs and the report are experiments.py's.
+# Builds the envs, counts the budget, evaluates, writes run records and reads them back (grid, report: experiments.py).
 def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False):
     """The default env factory: env.py's AmphibiousEnv with cfg.task and cfg.env_kwargs on map cfg.env
     (map_seed: an unseen map of its class; training: --maps; heldout: the first num_envs of --heldout).
@@ -726,6 +715,7 @@ CURVE = ["episode", "env_steps", "return", "success", "collision", "steps", "pat
          "flight_length", "ground_length", "energy_J", "mode_switches", "smoothness", "end_x", "end_y", "end_z"]
 EVALS = ["env_steps", "episodes", "success_rate", "collision_rate", "mean_return", "mean_energy_J",
          "mean_flight_length"]
+SELECTS = ["select_success_rate", "select_mean_return"]   # evals.csv's columns of the --select-seed evaluation
 METRICS = ["return", "success", "collision", "truncated", "steps", "path_length", "flight_length",
            "ground_length", "energy_J", "mode_switches", "smoothness"]
 NO_EPISODE_BUDGET = 10 ** 9   # --steps or --seconds without --episodes: they end the run
@@ -735,9 +725,9 @@ class RunLog:
     """Counts env steps and episodes, writes curve.csv, keeps the bar, evaluates every
     cfg.eval_every env steps, and says when the budget has ended."""
 
-    def __init__(self, cfg, curve_path=None, evaluator=None):
-        self.cfg, self.env_steps, self.rows, self.stop_reason = cfg, 0, [], None
-        self.evaluator, self.evals, self.next_eval, self.update_stats = evaluator, [], 0, {}
+    def __init__(self, cfg, curve_path=None, evaluator=None, selector=None):
+        self.cfg, self.env_steps, self.rows, self.stop_reason, self.best = cfg, 0, [], None, None
+        self.evaluator, self.selector, self.evals, self.next_eval, self.update_stats = evaluator, selector, [], 0, {}
         self.t0 = self.last_post = time.time()
         self.file = open(curve_path or os.devnull, "w", newline="")   # no curve_path: rows kept, not written
         self.writer = csv.writer(self.file)
@@ -781,7 +771,16 @@ class RunLog:
             return
         self.next_eval = self.env_steps + self.cfg.eval_every
         s = self.evaluator(actor)["summary"]
-        self.evals.append([self.env_steps, len(self.rows)] + [s[k] for k in EVALS[2:]])
+        self.evals.append([self.env_steps, len(self.rows)] + [s[k] for k in EVALS[2:]] + self.select(actor))
+
+    def select(self, actor):
+        """--select-seed's evaluation, [success, mean return] ([] without it); keeps the best actor (a tie: the earlier)."""
+        if self.selector is None:
+            return []
+        s = self.selector(actor)["summary"]
+        if self.best is None or [s["success_rate"], s["mean_return"]] > self.best[0]:
+            self.best = ([s["success_rate"], s["mean_return"]], self.env_steps, copy.deepcopy(actor.state_dict()))
+        return [s["success_rate"], s["mean_return"]]
 
     def close(self):
         self.bar.close()
@@ -790,11 +789,10 @@ class RunLog:
 
 @torch.no_grad()
 def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
-    """One deterministic episode in each of env.num_envs envs (reset with seed, so the
-    jittered starts and goals are the same for every policy): each episode's metrics, goal
-    and path, and their summary. With planner_resolution, also the planner's optimum from
-    the episode's own start to its goal (optimum_J) and the episode's energy_ratio to it.
-    progress: a tqdm bar of the steps, then of the optima (ippo.py eval)."""
+    """One deterministic episode in each of env.num_envs envs (reset with seed, so the jittered starts and
+    goals are the same for every policy): each episode's metrics, goal and path, and their summary. With
+    planner_resolution, also the planner's optimum from the episode's own start to its goal (optimum_J) and
+    the episode's energy_ratio to it. progress: a tqdm bar of the steps, then of the optima (ippo.py eval)."""
     obs, info = env.reset(seed=seed)
     N, goals = env.num_envs, np.round(env.goal, 3).tolist() if hasattr(env, "goal") else [None] * env.num_envs
     maps = [env.pool[k] for k in env.which] if hasattr(env, "which") else [getattr(env, "map", None)] * N   # each episode's
@@ -929,12 +927,14 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
     envs = env_fn(cfg.num_envs, env_seed, False)
     eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
     heldout_env = make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, heldout=True) if cfg.heldout_maps and evaluation else None
+    select_env = env_fn(cfg.eval_episodes, cfg.select_seed, True) if cfg.select_seed and evaluation else None
     if final is not None:   # only now, so that a failed start leaves nothing behind
         final.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-{os.getpid()}-", dir=final.parent))
     try:
         evaluator = lambda actor: evaluate(actor, heldout_env or eval_env, cfg.eval_seed, device)
-        log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None)
+        selector = select_env and (lambda actor: evaluate(actor, select_env, cfg.select_seed, device))
+        log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None, selector)
         if announce:
             print(f"ippo.py train: {budget_text(cfg)}", file=sys.stderr, flush=True)
         t0 = time.time()
@@ -950,6 +950,10 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
                                                     cfg.eval_seed, device)["summary"]) for k in unseen_seeds]
         heldout = heldout_env and dict(evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
                                        maps=[m.name for m in heldout_env.pool])
+        last_select = log.select(actor)   # the last policy is a candidate too
+        if best := log.best and dict(model, actor=log.best[2], selected_at=log.best[1]):   # its reported evaluation
+            ev_best = evaluate(build_actor(best, envs.obs_dim, envs.act_dim, cfg).to(device), eval_env, cfg.eval_seed,
+                               device, cfg.planner_resolution)
         meta = dict(versions(), **code,
                     hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
                     started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
@@ -960,13 +964,15 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
             torch.save(model, tmp / "model.pt")
             write_json(tmp / "config.json", asdict(cfg))
             write_json(tmp / "eval.json", ev)
-            for name, extra in (("unseen.json", unseen), ("heldout.json", heldout)):
+            for name, extra in (("unseen.json", unseen), ("heldout.json", heldout), ("eval_best.json", best and ev_best)):
                 if extra:
                     write_json(tmp / name, extra)
+            if best:
+                torch.save(best, tmp / "model_best.pt")
             if log.evals:
                 with open(tmp / "evals.csv", "w", newline="") as f:
-                    csv.writer(f).writerows([EVALS] + log.evals + [[log.env_steps, len(log.rows)]
-                                                                    + [(heldout or ev)["summary"][k] for k in EVALS[2:]]])
+                    csv.writer(f).writerows([EVALS + SELECTS * bool(best)] + log.evals + [
+                        [log.env_steps, len(log.rows)] + [(heldout or ev)["summary"][k] for k in EVALS[2:]] + last_select])
             write_json(tmp / "meta.json", meta)   # written last of all: a finished record has it
             os.chmod(tmp, 0o755)
             os.rename(tmp, final)
@@ -979,42 +985,41 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
 
 def recorded_config(d):
     """The Config of a recorded dict (config.json, model.pt's); a field it lacks takes the default."""
-    names = {f.name for f in fields(Config)}
-    return Config(**{k: v for k, v in d.items() if k in names})
+    return Config(**{f.name: d[f.name] for f in fields(Config) if f.name in d})
 
 
-def load_run(run):
-    """Config, model dict and stored eval.json (or None) of a finished run; one line if not one."""
-    run = Path(run)
+def load_run(run, best=False):
+    """Config, model dict and stored eval.json (or None) of a finished run, one line if not one (best: model_best.pt)."""
+    run, model_file, eval_file = Path(run), *(("model_best.pt", "eval_best.json") if best else ("model.pt", "eval.json"))
     if not run.is_dir():
         fail(f"no run directory {run}")
-    for name in ("config.json", "model.pt", "meta.json"):
+    for name in ("config.json", model_file, "meta.json"):
         if not (run / name).is_file():
-            fail(f"{run} is not a finished run ({name} missing)")
+            fail(f"{run} is not a finished run ({name} missing{'; train --select-seed writes it' * best})")
     try:
-        if not zipfile.is_zipfile(run / "model.pt"):   # torch's own message would suggest weights_only=False
-            raise ValueError(f"model.pt is {'empty' if not (run / 'model.pt').stat().st_size else 'not a torch checkpoint'}")
-        model = torch.load(run / "model.pt", map_location="cpu", weights_only=True)
-        assert {"actor", "obs_dim", "act_dim", "config"} <= set(model), "model.pt lacks its networks or config"
+        if not zipfile.is_zipfile(run / model_file):   # torch's own message would suggest weights_only=False
+            raise ValueError(f"{model_file} is {'empty' if not (run / model_file).stat().st_size else 'not a torch checkpoint'}")
+        model = torch.load(run / model_file, map_location="cpu", weights_only=True)
+        assert {"actor", "obs_dim", "act_dim", "config"} <= set(model), f"{model_file} lacks its networks or config"
         cfg = recorded_config(model["config"])   # model.pt is self-contained
-        stored = json.loads((run / "eval.json").read_text()) if (run / "eval.json").is_file() else None
+        stored = json.loads((run / eval_file).read_text()) if (run / eval_file).is_file() else None
     except Exception as e:  # any unreadable file: report it in one line
         first = (str(e).strip().splitlines() or [""])[0]   # torch's messages run to many lines
         fail(f"{run} is corrupt ({type(e).__name__}: {first[:100] or 'the file ends early'})")
     return cfg, model, stored
 
 
-def reference_evaluation(run, stored):
-    """(evaluation, its kernels, its file name) a re-evaluation here compares with: eval.json, or on
-    other kernels than the record's, eval.FAMILY.json of this machine's family where one is committed."""
+def reference_evaluation(run, stored, best=False):
+    """(evaluation, its kernels, its file name) a re-evaluation here compares with: eval.json (best: eval_best.json),
+    or on other kernels than the record's, eval.FAMILY.json of this machine's family where one is committed."""
     try:
         kernels = json.loads((Path(run) / "meta.json").read_text()).get("cpu_capability")
     except (OSError, ValueError, AttributeError):
         kernels = None   # unrecorded: compared as other kernels
     here = kernel_family()
     golden = Path(run) / f"eval.{here}.json"
-    if stored is None or kernels == here or not golden.is_file():
-        return stored, kernels, "eval.json"
+    if stored is None or kernels == here or best or not golden.is_file():
+        return stored, kernels, "eval_best.json" if best else "eval.json"
     try:
         return json.loads(golden.read_text()), here, golden.name
     except ValueError as e:
@@ -1082,10 +1087,8 @@ def check_new_folder(out, what):
 def running(pid):
     try:
         os.kill(pid, 0)   # no signal: only whether the process exists
-    except ProcessLookupError:
-        return False
-    except OSError:       # it exists, and is someone else's
-        pass
+    except OSError as e:   # ProcessLookupError: it does not; any other (no permission): it is someone else's
+        return not isinstance(e, ProcessLookupError)
     return True
 
 
@@ -1094,15 +1097,14 @@ def check_map_seed(map_seed, what):
         fail(f"{what} --map-seed must be >= 0 (an unseen map), got {map_seed}")
 
 
-def eval_run(run, map_seed=None, episodes=None, save=None):
-    """Re-evaluate a saved run: on its paper map (map_seed None) or an unseen map of the
-    same generator. With the defaults it reproduces the stored eval.json exactly."""
+def eval_run(run, map_seed=None, episodes=None, save=None, best=False):
+    """Re-evaluate a saved run's last policy (best: its selected one): on its paper map (map_seed None)
+    or an unseen map of the same generator. With the defaults it reproduces the stored eval.json exactly."""
     check_map_seed(map_seed, "eval")
     if save:
         check_output_file(save, "eval --save")
-    cfg, model, stored = load_run(run)
-    if episodes is not None:
-        cfg = replace(cfg, eval_episodes=episodes)
+    cfg, model, stored = load_run(run, best)
+    cfg = replace(cfg, eval_episodes=cfg.eval_episodes if episodes is None else episodes)
     torch.set_num_threads(cfg.threads)
     try:
         actor = build_actor(model, model["obs_dim"], model["act_dim"], cfg)
@@ -1117,7 +1119,7 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
         ev["map_seed"] = map_seed
     if save:
         write_json(save, ev)
-    stored, kernels, name = reference_evaluation(run, stored)
+    stored, kernels, name = reference_evaluation(run, stored, best)
     if stored is not None and map_seed is None and episodes in (None, len(stored["episodes"])):
         print(f"{run}: {compare_evaluations(json.loads(json.dumps(ev)), stored, kernels, name=name)}")
     print(summary_line(asdict(cfg), ev, map_seed))
@@ -1126,6 +1128,8 @@ def eval_run(run, map_seed=None, episodes=None, save=None):
 
 # -- the command line: every Config field is a flag of `train`, with its help line -------
 VALID = {f.name: f.metadata["valid"] for f in fields(Config) if f.metadata["valid"]}   # each number's range
+PROG = "ippo.py"   # the script that reports bad input (experiments.py's main sets its own name)
+flag = lambda name: "--" + name.replace("_", "-")   # a field's command-line flag
 
 
 def in_range(v, rule):
@@ -1137,15 +1141,9 @@ def in_range(v, rule):
     return {">": v > float(bound), ">=": v >= float(bound), "<": v < float(bound)}[op]
 
 
-PROG = "ippo.py"   # the script that reports bad input (experiments.py's main sets its own name)
-
-
 def fail(msg):
     """Stop with a one-line error that names the script (the command line's way to report bad input)."""
     raise SystemExit(f"{PROG}: error: {msg}")
-
-
-flag = lambda name: "--" + name.replace("_", "-")   # a field's command-line flag
 
 
 def check_config(cfg):
@@ -1162,8 +1160,7 @@ def check_config(cfg):
         number = (int,) if type(f.default) is int else (int, float)
         if isinstance(v, bool) or not isinstance(v, number) or (isinstance(v, float) and not math.isfinite(v)):
             fail(f"{flag(f.name)} must be a finite {type(f.default).__name__}, got {v!r}")
-        if not in_range(v, VALID[f.name]):
-            rule = VALID[f.name]
+        if not in_range(v, rule := VALID[f.name]):
             fail(f"{flag(f.name)} must be {'in ' * (rule[0] in '([')}{rule}, got {v!r}")
     if not max(cfg.ou_theta, cfg.ddpg_ou_theta) * cfg.ou_dt < 2:
         fail(f"the OU process needs theta dt < 2, got --ou-theta {cfg.ou_theta}, --ddpg-ou-theta {cfg.ddpg_ou_theta}, --ou-dt {cfg.ou_dt}")
@@ -1175,8 +1172,10 @@ def check_config(cfg):
         fail(f"--unseen-maps must be below {first} (the held-out maps' seeds), got {cfg.unseen_maps}")
     if cfg.maps not in ("", "fresh") and not (re.fullmatch("[0-9]+", cfg.maps) and int(cfg.maps) >= 1):
         fail(f"--maps must be a number of training maps >= 1 or 'fresh', got {cfg.maps!r}")
-    if cfg.algo == "ddpg" and (cfg.gru or cfg.attn):
-        fail("--gru and --attn are PPO flags (DDPG has a feed-forward actor and Q critic)")
+    if cfg.algo == "ddpg" and (cfg.gru or cfg.attn) or cfg.algo == "ppo" and cfg.twin_q:
+        fail("--gru and --attn are PPO flags, --twin-q is DDPG's (DDPG has a feed-forward actor and Q critics)")
+    if cfg.select_seed and (cfg.select_seed == cfg.eval_seed or not cfg.eval_every):
+        fail(f"--select-seed needs --eval-every and another seed than --eval-seed ({cfg.eval_seed}, the one reported)")
     if cfg.gru and cfg.rollout % cfg.chunk:
         fail(f"--rollout ({cfg.rollout}) must be a multiple of --chunk ({cfg.chunk}) with --gru")
     if cfg.heldout != "validation" and not cfg.heldout_maps:
@@ -1249,10 +1248,9 @@ def config_from_args(args):
 
 def budget_text(cfg):
     """The budgets that can end a run, in words."""
-    parts = ([f"{cfg.episodes:,} episodes"] if cfg.episodes < NO_EPISODE_BUDGET else []) + [f"{cfg.steps:,} env steps"]
-    parts += [f"{cfg.seconds:g} s"] if cfg.seconds else []
-    return "budget: " + (parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " or " + parts[-1]
-                         + ", whichever ends first")
+    parts = [f"{cfg.episodes:,} episodes"] * (cfg.episodes < NO_EPISODE_BUDGET) + [f"{cfg.steps:,} env steps"]
+    *rest, last = parts + [f"{cfg.seconds:g} s"] * bool(cfg.seconds)
+    return "budget: " + (f"{', '.join(rest)} or {last}, whichever ends first" if rest else last)
 
 
 def build_parser():
@@ -1269,6 +1267,7 @@ def build_parser():
     e.add_argument("--map-seed", type=int, default=None, help="evaluate on the unseen map make_map(env, seed=K)")
     e.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes (default: the run's, 25)")
     e.add_argument("--save", default=None, help="also write this evaluation to a JSON file")
+    e.add_argument("--best", action="store_true", help="the selected policy (model_best.pt; train --select-seed)")
     return p
 
 
@@ -1293,7 +1292,7 @@ def main(argv=None):
         r = train(config_from_args(args), out=args.out, announce=True)
         print(summary_line(asdict(r["cfg"]), r["eval"]))
     else:
-        eval_run(args.run, args.map_seed, args.episodes, args.save)
+        eval_run(args.run, args.map_seed, args.episodes, args.save, args.best)
 
 
 if __name__ == "__main__":

@@ -1592,6 +1592,78 @@ def test_ddpg_update_trains_the_critic_on_the_target_and_the_actor_on_the_critic
         assert all(torch.allclose(t, n) for t, n in zip(target.parameters(), net.parameters()))
 
 
+def test_twin_critics_each_learn_towards_the_smaller_target_q_and_the_actor_follows_the_first():
+    """DDPG_TWIN (TD3's clipped double Q): the target takes the smaller of the two target critics (3 and 1
+    here, so y = r + gamma 1), the critic loss is the sum of both critics' squared errors, both change, and
+    the actor's loss is the first critic's value of its actions."""
+    torch.manual_seed(0)
+    cfg = ippo.Config(**ippo.VARIANTS["DDPG_TWIN"], tau=1.0, gamma=0.9)
+    actor, critic, critic_t = ippo.DDPGActor(4, 2, 8), ippo.QCritic(4, 2, 8, twin=True), ippo.QCritic(4, 2, 8, twin=True)
+    with torch.no_grad():
+        for net, c in ((critic_t.net, 3.0), (critic_t.net2, 1.0)):
+            net[-1].weight.zero_()
+            net[-1].bias.fill_(c)
+    batch = (torch.rand(16, 4), torch.rand(16, 2) * 2 - 1, torch.rand(16), torch.rand(16, 4), torch.zeros(16))
+    s, a, r = batch[:3]
+    assert ippo.bellman_target(r, batch[4], batch[3], actor, critic_t, 0.9).tolist() == pytest.approx((r + 0.9).tolist())
+    assert critic(s, a).shape == (16,) and critic(s, a, both=True).shape == (2, 16)
+    with torch.no_grad():
+        want = sum(((q - (r + 0.9)) ** 2).mean().item() for q in critic(s, a, both=True))
+    before, actor_before = copy.deepcopy(critic), copy.deepcopy(actor)
+    opts = (torch.optim.Adam(actor.parameters(), lr=1e-2), torch.optim.Adam(critic.parameters(), lr=1e-2))
+    stats = ippo.ddpg_update(batch, actor, critic, copy.deepcopy(actor), critic_t, *opts, cfg)
+    assert stats["q_loss"] == pytest.approx(want, rel=1e-5)
+    with torch.no_grad():
+        assert stats["actor_loss"] == pytest.approx(-critic(s, actor_before(s)).mean().item(), rel=1e-5)
+    for new, old in ((critic.net, before.net), (critic.net2, before.net2)):
+        assert not torch.equal(new[0].weight, old[0].weight)
+    assert ippo.variant_name(cfg) == "DDPG_TWIN" and ippo.variant_name(ippo.Config(algo="ddpg")) == "DDPG"
+
+
+def test_the_selected_policy_is_the_best_selection_evaluation_and_its_record_reevaluates(tmp_path, capsys):
+    """--select-seed: every evaluation during training and the last policy are also evaluated with the
+    selection seed (evals.csv's select_ columns); model_best.pt holds the actor of the best one, by success,
+    then by mean return; eval_best.json is its evaluation with the reported seed, and `ippo.py eval --best`
+    reproduces it. Without the flag nothing of this is written."""
+    kw = dict(env=1, steps=3000, learning_starts=500, eval_every=1000, planner_resolution=0.0,
+              progress=False)
+    ippo.train(ippo.Config(**ippo.VARIANTS["DDPG"], select_seed=2027, **kw), out=tmp_path / "sel")
+    ippo.train(ippo.Config(**ippo.VARIANTS["DDPG"], **kw), out=tmp_path / "plain")
+    rows = list(csv.DictReader((tmp_path / "sel" / "evals.csv").open()))
+    assert [r["env_steps"] for r in rows] == ["0", "1008", "2016", "3008"]
+    key = lambda r: (float(r["select_success_rate"]), float(r["select_mean_return"]))
+    best = max(rows, key=key)   # max keeps the first of equal keys, as the trainer does
+    model = torch.load(tmp_path / "sel" / "model_best.pt", weights_only=True)
+    assert model["selected_at"] == int(best["env_steps"])
+    last = torch.load(tmp_path / "sel" / "model.pt", weights_only=True)
+    assert torch.equal(model["actor"]["net.0.weight"], last["actor"]["net.0.weight"]) == (model["selected_at"] == 3008)
+    plain = list(csv.DictReader((tmp_path / "plain" / "evals.csv").open()))   # the selection changes no training
+    assert [{k: r[k] for k in plain[0]} for r in rows] == plain
+    assert (tmp_path / "sel" / "curve.csv").read_bytes() == (tmp_path / "plain" / "curve.csv").read_bytes()
+    assert not {"model_best.pt", "eval_best.json"} & {p.name for p in (tmp_path / "plain").iterdir()}
+    ippo.main(["eval", "--run", str(tmp_path / "sel"), "--best"])
+    assert "identical to the stored eval_best.json" in capsys.readouterr().out
+
+
+def test_selection_keeps_a_copy_of_the_best_actor_by_success_then_return():
+    """RunLog.select with a stub selection evaluation: the best is the highest success, then the highest
+    mean return, an exact tie keeps the earlier, and the kept weights are a copy (training goes on changing
+    the live actor)."""
+    results = [(0.2, -50.0), (0.6, -90.0), (0.6, -40.0), (0.6, -40.0), (0.4, 10.0)]
+    todo = iter(results)
+    stub = lambda actor: dict(summary=dict(zip(("success_rate", "mean_return"), next(todo))))
+    log = ippo.RunLog(ippo.Config(progress=False), selector=stub)
+    actor = torch.nn.Linear(1, 1)
+    for step, result in enumerate(results):
+        log.env_steps = 1000 * step
+        with torch.no_grad():
+            actor.weight.fill_(step)
+        assert log.select(actor) == list(result)   # evals.csv's select_ columns
+    assert log.best[1] == 2000 and log.best[0] == [0.6, -40.0]
+    assert log.best[2]["weight"].item() == 2.0 and actor.weight.item() == 4.0
+    assert ippo.RunLog(ippo.Config(progress=False)).select(actor) == []
+
+
 class FixedAction(torch.nn.Module):
     """An actor that gives one action whatever the state (a parameter, so that an optimizer can step it)."""
 
@@ -1606,7 +1678,7 @@ class FixedAction(torch.nn.Module):
 def test_ddpg_target_takes_the_target_actors_action_into_the_target_critic():
     """y = r + gamma Q'(s', mu'(s')) with a target critic that reads the action (Q' = the sum of a): the target
     actor's action counts, in bellman_target and in ddpg_update's critic loss, not the actor's."""
-    sum_q = lambda s, a: a.sum(-1)
+    sum_q = lambda s, a, both=False: a.sum(-1)
     r, term, s2 = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0]), torch.zeros(2, 4)
     assert ippo.bellman_target(r, term, s2, FixedAction([0.5, 0.25]), sum_q, 0.9).tolist() == pytest.approx([1.675, 1.0])
     torch.manual_seed(0)
@@ -1999,6 +2071,12 @@ BAD_INPUTS = [   # (command, what the one-line error must say: the flag or file 
      "--heldout-maps must be at most 10000 (the validation maps' seeds 10000-19999), got 10001"),
     (["train", "--unseen-maps", "10000", "--out", "X"], "--unseen-maps must be below 10000 (the held-out maps' seeds), got 10000"),
     (["train", "--minibatch", "100000", "--out", "X"], "--minibatch (100000) must be at most one rollout, --num-envs x --rollout"),
+    (["train", "--twin-q", "--out", "X"], "--gru and --attn are PPO flags, --twin-q is DDPG's"),
+    (["train", "--algo", "ddpg", "--gru", "--out", "X"], "--gru and --attn are PPO flags, --twin-q is DDPG's"),
+    (["train", "--select-seed", "2027", "--out", "X"], "--select-seed needs --eval-every and another seed than --eval-seed"),
+    (["train", "--select-seed", "2026", "--eval-every", "100", "--out", "X"],
+     "--select-seed needs --eval-every and another seed than --eval-seed (2026, the one reported)"),
+    (["eval", "--run", "RUN", "--best"], "<RUN> is not a finished run (model_best.pt missing; train --select-seed writes it)"),
     (["train", "--out", "FILE"], "--out: <FILE> already exists; choose another --out or remove it"),
     (["train", "--out", "EMPTY"], "--out: <EMPTY> already exists; choose another --out or remove it"),
     (["train", "--out", "FILE/run"], "--out: <FILE> is a file, so <FILE/run> cannot be made"),
@@ -2044,6 +2122,7 @@ def bad_input_folder(tmp_path):
     (tmp_path / "file").write_text("a file")
     return {"CORRUPT": corrupt, "EMPTYMODEL": tmp_path / "emptymodel", "FILE/run": tmp_path / "file" / "run", "MISSING": tmp_path / "missing", "X": tmp_path / "x", "FILE": tmp_path / "file",
             "EMPTY": tmp_path / "empty", "TRUNCATED": tmp_path / "truncated", "RUNS": tmp_path / "runs",
+            "RUN": tmp_path / "runs" / "PPO-e1-s0",
             "FULLER": tmp_path / "fuller", "NODIR": tmp_path / "nodir", "NODIR/e.json": tmp_path / "nodir" / "e.json",
             "NODIR/m.png": tmp_path / "nodir" / "m.png", "M.xyz": tmp_path / "m.xyz", "M.png": tmp_path / "m.png"}
 
@@ -2549,7 +2628,7 @@ def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
     readme = (HERE / "README.md").read_text()
     assert f"{experiments.VERDICTS[0]}\n{table}\n{experiments.VERDICTS[1]}" in readme
     rows = table.splitlines()[2:]
-    assert len(rows) == 14 and rows[1].startswith("| IPPO succeeds more often than DDPG (Table 5) | **reproduced")
+    assert len(rows) == 15 and rows[1].startswith("| IPPO succeeds more often than DDPG (Table 5) | **reproduced")
     assert "| **contradicted** (Env 1, Env 2, Env 3) | wall time s" in rows[8]
     page = tmp_path / "README.md"
     page.write_text(f"before\n{experiments.VERDICTS[0]}\nold\n{experiments.VERDICTS[1]}\nafter\n")
@@ -2763,6 +2842,52 @@ def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(
     experiments.main(["report", "--profile", "general", "--runs", str(out / "runs"), "--out", str(again)])
     for name in ("general_ablation", "general_memorisation", "general_ledger", "heldout_optima"):
         assert (again / f"{name}.csv").read_text() == (out / f"{name}.csv").read_text()
+
+
+def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_missing_runs(tmp_path, monkeypatch):
+    """report --profile confirm on records whose test-map episodes are set by hand (two seeds a side):
+    H1 and H3 are success differences, H2 the relative energy ratio over each episode's own optimum;
+    Holm corrects over the three; a row says whether its interval excludes the plan's smallest effect;
+    the report says which of the plan's runs are missing."""
+    cfg = ippo.Config(variant="PPO", env=3, maps="fresh", seed=200, steps=128, rollout=32, max_steps=10, eval_episodes=2,
+                      eval_every=64, heldout_maps=2, heldout="test", planner_resolution=0.0, progress=False)
+    ippo.train(cfg, out=tmp_path / "base")
+    optima = [plan_energy_optimal(make_map(3, seed=env.MAP_SEEDS["test"][0] + i), 0.5, e["path"][0], e["goal"])["energy_J"]
+              for i, e in enumerate(json.loads((tmp_path / "base" / "heldout.json").read_text())["episodes"])]
+    flags = {v: {k: ippo.VARIANTS[v][k] for k in ("gru", "ou", "attn")} for v in experiments.CONFIRM}
+    wins = {"IPPO": ((1, 1), (1, 1)), "PPO": ((1, 0), (0, 1)), "PPO_GRU": ((1, 1), (1, 0))}   # per seed, per map
+    ratio = {"IPPO": 2.0, "PPO": 4.0, "PPO_GRU": 3.0}
+    for v, seeds in wins.items():
+        for seed, success in zip((200, 201), seeds):
+            run = tmp_path / "runs" / f"{v}-e3-mfresh-s{seed}"
+            shutil.copytree(tmp_path / "base", run)
+            conf = json.loads((run / "config.json").read_text())
+            (run / "config.json").write_text(json.dumps(dict(conf, variant=v, seed=seed, **flags[v])))
+            held = json.loads((run / "heldout.json").read_text())
+            for e, ok, j in zip(held["episodes"], success, optima):
+                e.update(success=bool(ok), energy_J=ratio[v] * j)
+            held["summary"]["success_rate"] = sum(success) / 2
+            (run / "heldout.json").write_text(json.dumps(held))
+    out = tmp_path / "report"
+    experiments.main(["report", "--profile", "confirm", "--runs", str(tmp_path / "runs"), "--out", str(out)])
+    rows = list(csv.DictReader(open(out / "confirm_primary.csv")))
+    assert [r["hypothesis"][:2] for r in rows] == ["H1", "H2", "H3"]
+    h1, h2, h3 = rows
+    assert float(h1["mean (first)"]) == 100.0 and float(h1["mean (second)"]) == 50.0
+    effects = [float(r["effect [95 % interval]"]) for r in rows]
+    assert effects == pytest.approx([50.0, -50.0, 25.0])   # H2: 100 (2 / 4 - 1) %
+    assert [float(r["smallest effect of interest"]) for r in rows] == [5.0, -20.0, 5.0]
+    assert [float(r["the paper's smallest effect"]) for r in rows] == [9.0, -33.0, 5.0]
+    p = [float(r["p (permutation)"]) for r in rows]
+    assert [float(r["Holm p (3 tests)"]) for r in rows] == pytest.approx(experiments.holm(p))
+    assert h2["interval excludes it"] == "yes" and h2["verdict"].startswith("the paper's size ruled out")
+    text = (out / "README.md").read_text()
+    assert "42 of the plan's 48 runs are missing" in text and "PLAN.md" in text
+    last = lambda: experiments.verdict_table(confirm=tmp_path / "runs").splitlines()[-1]
+    assert "**none yet**: 6 of its 48 runs are in" in last()   # no verdict before the plan's runs are all in
+    monkeypatch.setitem(experiments.PROFILES, "confirm", dict(experiments.PROFILES["confirm"], seeds=2))
+    assert last().split(" | ")[1] == "; ".join(f"{r['hypothesis'][:2]} **{r['verdict']}**" for r in rows)
+    assert last().split(" | ")[2].startswith("H1 +50 [")
 
 
 @pytest.mark.parametrize("name", ["IPPO-env3", "PPO-env1", "DDPG-env2"])
