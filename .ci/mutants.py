@@ -156,6 +156,21 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     ("LiDAR side rays mirrored (left reads right)", "env.py", "LIDAR_COS_EL * np.sin(ang)", "-LIDAR_COS_EL * np.sin(ang)"),
     ("an option's type not checked (a string for a float)", "env.py",
      "else real if want is float else", "else True if want is float else"),
+    # -- DDPG's twin critics, the selected policy, the confirmatory study
+    ("twin critics' target takes the larger Q'", "ippo.py", "q.min(0).values", "q.max(0).values"),
+    ("twin critics' loss the mean of both, not their sum", "ippo.py", "** 2).mean(-1).sum()", "** 2).mean()"),
+    ("the selected policy kept by reference (training changes it)", "ippo.py", "copy.deepcopy(actor.state_dict())",
+     "actor.state_dict()"),
+    ("a tie in the selection keeps the later policy", "ippo.py", "> self.best[0]", ">= self.best[0]"),
+    ("the last policy not a selection candidate", "ippo.py", "last_select = log.select(actor)", "last_select = []"),
+    ("the selection seed may be the reported one", "ippo.py",
+     "if cfg.select_seed and (cfg.select_seed == cfg.eval_seed or not cfg.eval_every):",
+     "if cfg.select_seed and not cfg.eval_every:"),
+    ("H2's energy effect a difference, not relative", "experiments.py",
+     'ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, True)',
+     'ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, False)'),
+    ("the confirmatory verdicts before the plan's runs are all in", "experiments.py", "    if len(recs) < planned:",
+     "    if not recs:"),
 ]
 
 
