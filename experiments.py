@@ -97,20 +97,21 @@ COMPARISON = sorted((v for v, x in GRID.items() if 1 in x.maps), key=lambda v: v
 # The variants whose claims the ledgers test, by name: a variant added to GRID joins the grid, Table 3 and the
 # report, and the ledgers (and so the number of tests that Holm corrects over) only when named here too.
 LEDGER = ("IPPO", "PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "DDPG")
+SELECT_SEED = 2027   # the selection episodes' evaluation seed (the reported one is 2026): the study's section 20
 PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
-    "paper": dict(seeds=8, first_seed=100, steps=500_000, eval_every=25_000, unseen_maps=3),
-    "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2),
+    "paper": dict(seeds=8, first_seed=100, steps=500_000, eval_every=25_000, unseen_maps=3, select_seed=SELECT_SEED),
+    "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2, select_seed=SELECT_SEED),
     "general": dict(seeds=6, first_seed=100, steps=500_000, eval_every=50_000, heldout_maps=100, heldout="test",
                     planner_resolution=0.0),   # beyond the paper: general_cells, tested on held-out test maps
     "confirm": dict(seeds=16, first_seed=200, steps=500_000, eval_every=100_000, heldout_maps=1000, heldout="test",
                     planner_resolution=0.0),   # results/confirm/PLAN.md: CONFIRM on fresh maps of Env 3's class
     "smoke": dict(seeds=1, first_seed=0, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
-                  max_steps=50, eval_episodes=5),
+                  max_steps=50, eval_episodes=5, select_seed=SELECT_SEED),
 }
 DEVELOPMENT_SEEDS = range(10)   # the learning study's seeds, on which the kit's settings were chosen: not held out
 SPEED = {v: x.speed for v, x in GRID.items()}   # env-steps/s of whole runs, for the estimate
 BENCH_REFERENCE = {"PPO": 11157, "IPPO": 3247}   # `experiments.py bench` env-steps/s on SPEED's machine, the other core idle
-MACHINE = {"progress", "threads", "device"}   # Config fields that do not change what a run learns
+MACHINE = {"progress", "threads", "device", "select_seed"}   # Config fields that do not change what a run learns
 
 
 def machine_speed(runs, seconds=1.5):
@@ -271,6 +272,7 @@ REPORT = [   # (file, section title) in the order of the report's README.md
     ("table4_paths_energy", "Table 4: path and energy of the successful episodes, and the energy-optimal planner"),
     ("table5_reward_success", "Table 5: average reward and success"),
     ("fig17_reward_success", "Figure 17: Table 5 as bars (hatched: the paper)"),
+    ("policy_selection", "Which policy: the last one, and the best evaluation on the selection episodes"),
     ("smoothness", "Beyond the paper: smoothness and mode switches per episode"),
     ("unseen_maps", "Beyond the paper: unseen maps of the same generator"),
     ("learning_speed", "Learning speed, from the evaluations during training (the paper's \"convergence speed\")"),
@@ -323,7 +325,7 @@ def load_grid(runs):
             fail(f"{d}/evals.csv is corrupt ({e}): move the run away, or train it again")
         recs.append(dict(dir=d, env=cfg["env"], variant=cfg["variant"], seed=cfg["seed"], cfg=cfg, meta=rd("meta.json"),
                          eval=ev, s=ev["summary"], unseen=rd("unseen.json") or [], evals=evals, maps=cfg.get("maps", ""),
-                         heldout=rd("heldout.json")))
+                         heldout=rd("heldout.json"), best=rd("eval_best.json")))
     return recs
 
 
@@ -484,7 +486,7 @@ def save_records(recs, out, policies=False):
         for r in recs:
             d = tmp / r["dir"].name
             d.mkdir()
-            for name in ("config.json", "evals.csv", "unseen.json", "meta.json"):
+            for name in ("config.json", "evals.csv", "unseen.json", "meta.json", "eval_best.json"):
                 if (r["dir"] / name).is_file():
                     shutil.copy2(r["dir"] / name, d / name)
             if r.get("heldout"):   # each episode's start instead of its path (the optimum's start)
@@ -966,7 +968,14 @@ def report_tables(recs, by, out, maps, plans):
     md["ablation_env3"] = write_table(out, "ablation_env3", [
         "env", "variant", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper final reward ≈",
         "paper success % ≈"], reward_rows(3, ABLATION, lambda v: GRID[v].paper_curve or (None, None)), 2)
-    groups = sorted(by)   # beyond the paper: smoothness, unseen maps, every run
+    groups = sorted(by)   # beyond the paper: the policy selected, smoothness, unseen maps, every run
+    best = lambda runs: [r for r in runs if r["best"]]
+    md["policy_selection"] = write_table(out, "policy_selection", [
+        "env", "algorithm", "seeds", "success %, the last policy", "seeds with a selected policy (--select-seed)",
+        "success %, the selected policy", "avg reward, the last policy", "avg reward, the selected policy"],
+        [(e, v, len(by[(e, v)]), seed_stat(by, e, v, "success_rate", 100), len(best(by[(e, v)])),
+          stat([100 * r["best"]["summary"]["success_rate"] for r in best(by[(e, v)])]), seed_stat(by, e, v, "mean_return"),
+          stat([r["best"]["summary"]["mean_return"] for r in best(by[(e, v)])])) for e, v in groups], 2)
     md["smoothness"] = write_table(out, "smoothness", [
         "env", "algorithm", "seeds", "smoothness: mean ‖a_t − a_t−1‖²", "mode switches per episode"],
         [(e, v, len(by[(e, v)]), seed_stat(by, e, v, "mean_smoothness"), seed_stat(by, e, v, "mean_mode_switches")) for e, v in groups], 3)
