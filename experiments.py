@@ -1492,15 +1492,20 @@ def report_confirm(runs, out, seeds=None, force=False):
     recs = [r for r in load_grid(runs) if r["heldout"]]
     check_report_out(out, runs, len(recs), force)
     out.mkdir(parents=True, exist_ok=True)
-    heldout_optima(recs, out)
-    md, rows = confirm_tables(recs, out)
-    confirm_figure(recs, out)
-    save_records(recs, out)
     planned, first = {name for name, _ in grid("confirm", seeds)}, PROFILES["confirm"]["first_seed"]
     missing = sorted(planned - {r["dir"].name for r in recs})
+    save_records(recs, out)
+    if missing:   # no interim look: the plan fixes the seeds, so nothing is shown before every run is in
+        rows, md = [], {name: "Withheld until all of the plan's runs are in (the plan fixes the number of seeds and "
+                              "takes no interim look)." for name, _ in CONFIRM_REPORT}
+    else:
+        heldout_optima(recs, out)
+        md, rows = confirm_tables(recs, out)
+        confirm_figure(recs, out)
     log = CONFIRM_LOG + ([(f"{len(missing)} of the plan's {len(planned)} runs are missing ({', '.join(missing[:4])}"
-                           f"{' ...' if len(missing) > 4 else ''}).", "The study has not finished: every number here "
-                           "is provisional, and no verdict is the study's until all runs are in.")] if missing else [])
+                           f"{' ...' if len(missing) > 4 else ''}).", "The study has not finished: the next "
+                           "`bash reproduce.sh --profile confirm` resumes it (copy `runs/` here to `runs/confirm/` first).")]
+                         if missing else [])
     text = ["# The confirmatory study: three of the paper's claims where success is not at the ceiling", "",
             f"Written by `python experiments.py report --profile confirm` from the run records alone, following "
             f"[the plan](PLAN.md), which was committed before the study's first run. IPPO, PPO and PPO_GRU are trained "
@@ -1513,7 +1518,7 @@ def report_confirm(runs, out, seeds=None, force=False):
             "Yes, except as logged here:" if log else "Yes: no deviation.", ""]
     text += [f"- {what} *Why:* {why}" for what, why in log] + [""]
     for name, title in CONFIRM_REPORT:
-        text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") else md[name], ""]
+        text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") and not missing else md[name], ""]
     text += ["- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
              "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode."]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))

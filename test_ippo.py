@@ -2870,6 +2870,14 @@ def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_
             (run / "heldout.json").write_text(json.dumps(held))
     out = tmp_path / "report"
     experiments.main(["report", "--profile", "confirm", "--runs", str(tmp_path / "runs"), "--out", str(out)])
+    text = (out / "README.md").read_text()   # 6 of 48 runs: nothing but the progress is shown
+    assert "42 of the plan's 48 runs are missing" in text and "PLAN.md" in text and "Withheld until all" in text
+    assert not (out / "confirm_primary.csv").exists() and len(list((out / "runs").iterdir())) == 6
+    last = lambda: experiments.verdict_table(confirm=tmp_path / "runs").splitlines()[-1]
+    assert "**none yet**: 6 of its 48 runs are in" in last()   # no verdict before the plan's runs are all in
+    monkeypatch.setitem(experiments.PROFILES, "confirm", dict(experiments.PROFILES["confirm"], seeds=2))
+    experiments.main(["report", "--profile", "confirm", "--runs", str(tmp_path / "runs"), "--out", str(out)])
+    assert "Yes, except as logged here" in (out / "README.md").read_text() and "missing" not in (out / "README.md").read_text()
     rows = list(csv.DictReader(open(out / "confirm_primary.csv")))
     assert [r["hypothesis"][:2] for r in rows] == ["H1", "H2", "H3"]
     h1, h2, h3 = rows
@@ -2881,11 +2889,6 @@ def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_
     p = [float(r["p (permutation)"]) for r in rows]
     assert [float(r["Holm p (3 tests)"]) for r in rows] == pytest.approx(experiments.holm(p))
     assert h2["interval excludes it"] == "yes" and h2["verdict"].startswith("the paper's size ruled out")
-    text = (out / "README.md").read_text()
-    assert "42 of the plan's 48 runs are missing" in text and "PLAN.md" in text
-    last = lambda: experiments.verdict_table(confirm=tmp_path / "runs").splitlines()[-1]
-    assert "**none yet**: 6 of its 48 runs are in" in last()   # no verdict before the plan's runs are all in
-    monkeypatch.setitem(experiments.PROFILES, "confirm", dict(experiments.PROFILES["confirm"], seeds=2))
     assert last().split(" | ")[1] == "; ".join(f"{r['hypothesis'][:2]} **{r['verdict']}**" for r in rows)
     assert last().split(" | ")[2].startswith("H1 +50 [")
 
