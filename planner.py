@@ -55,6 +55,54 @@ def _lattice(m, res, ground_only, cfg):
     return grid, free, edges
 
 
+def _distances(shape, edges, source):
+    """Each lattice point's least energy from source, J (inf: unreachable), by vectorised Bellman-Ford
+    relaxation until nothing changes; float32: a path is chosen with it, its energy summed in float64."""
+    dist = np.full(shape, np.inf, np.float32)
+    dist[source] = 0.0
+    while True:
+        before = dist.copy()
+        for o, src, dst, cost in edges:
+            np.minimum(dist[dst], dist[src] + cost, out=dist[dst])
+            np.minimum(dist[src], dist[dst] + cost, out=dist[src])
+        if np.array_equal(before, dist):
+            return dist
+
+
+def cost_to_go(m, resolution=0.5, goal=None, cfg=None):
+    """The least energy (J) from every lattice point of map m to goal (default: the map's), the field
+    C*(p) on the lattice of plan_energy_optimal (an edge costs the same both ways, so the distances from
+    the goal are the costs to it); a point p of space reads it at round(p / resolution). Returns the
+    (nx, ny, nz) array, inf where no path exists (inside an obstacle, above the lattice's top)."""
+    res, cfg = _resolution(resolution), cfg or EnvConfig()
+    grid, free, edges = _kept_lattice(m, res, False, cfg)
+    return _distances(free.shape, edges, _node(m.goal if goal is None else goal, res, free))
+
+
+def _resolution(resolution):
+    number = isinstance(resolution, (int, float, np.integer, np.floating)) and not isinstance(resolution, bool)
+    res = float(resolution) if number else math.nan
+    if not (math.isfinite(res) and res > 0):
+        raise ValueError(f"plan_energy_optimal: resolution must be a finite number > 0 (metres), got {resolution!r}")
+    return res
+
+
+def _kept_lattice(m, res, ground_only, cfg):
+    """_lattice, built once per map and kept on it (a map is not changed after it is made)."""
+    key = (res, bool(ground_only), cfg.flight_z, cfg.c_ground, cfg.c_air)
+    if key not in m._lattices:
+        m._lattices[key] = _lattice(m, res, ground_only, cfg)
+    return m._lattices[key]
+
+
+def _node(p, res, free):
+    """The lattice point nearest p, which must be free."""
+    ijk = tuple(int(round(v / res)) for v in p)
+    if not all(0 <= i < n for i, n in zip(ijk, free.shape)) or not free[ijk]:
+        raise ValueError(f"plan_energy_optimal: {tuple(p)} is not a free lattice point")
+    return ijk
+
+
 def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=False, cfg=None):
     """The lowest-energy collision-free path from start to goal (default: the map's; each
     rounded to the nearest lattice point) on a lattice of this resolution: 26 neighbours,
@@ -63,33 +111,11 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
     distances by vectorised Bellman-Ford relaxation until nothing changes. The lattice is
     built once per map and kept on it (a map is not changed after it is made).
     Returns dict(path (k, 3) or None, energy_J, length, flight_length, ground_length)."""
-    cfg = cfg or EnvConfig()
-    number = isinstance(resolution, (int, float, np.integer, np.floating)) and not isinstance(resolution, bool)
-    res = float(resolution) if number else math.nan
-    if not (math.isfinite(res) and res > 0):
-        raise ValueError(f"plan_energy_optimal: resolution must be a finite number > 0 (metres), got {resolution!r}")
-    key = (res, bool(ground_only), cfg.flight_z, cfg.c_ground, cfg.c_air)
-    if key not in m._lattices:
-        m._lattices[key] = _lattice(m, res, ground_only, cfg)
-    grid, free, edges = m._lattices[key]
+    res, cfg = _resolution(resolution), cfg or EnvConfig()
+    grid, free, edges = _kept_lattice(m, res, ground_only, cfg)
     shape = free.shape
-
-    def node(p):
-        ijk = tuple(int(round(v / res)) for v in p)
-        if not all(0 <= i < n for i, n in zip(ijk, shape)) or not free[ijk]:
-            raise ValueError(f"plan_energy_optimal: {tuple(p)} is not a free lattice point")
-        return ijk
-
-    s, g = node(m.start if start is None else start), node(m.goal if goal is None else goal)
-    dist = np.full(shape, np.inf, np.float32)   # float32: the path is chosen here, its energy summed in float64 below
-    dist[s] = 0.0
-    while True:
-        before = dist.copy()
-        for o, src, dst, cost in edges:
-            np.minimum(dist[dst], dist[src] + cost, out=dist[dst])
-            np.minimum(dist[src], dist[dst] + cost, out=dist[src])
-        if np.array_equal(before, dist):
-            break
+    s, g = (_node(p, res, free) for p in (m.start if start is None else start, m.goal if goal is None else goal))
+    dist = _distances(shape, edges, s)
     if not np.isfinite(dist[g]):
         return dict(path=None, energy_J=np.inf, length=np.inf, flight_length=np.inf, ground_length=np.inf)
     path = [g]

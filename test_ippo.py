@@ -36,6 +36,7 @@ from planner import plan_energy_optimal
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "results" / "study"))
 import study  # noqa: E402  (the learning study's tools, results/study/study.py)
+import energy_levers  # noqa: E402  (the study's section 21: levers towards the energy optimum)
 # The end-to-end runs (real training, a minute and a half for the smoke profile) and the tests of whole processes
 # (signals, leftovers); `FAST=1 python -m pytest -q` leaves them out: the fast suite, which .ci/mutants.py runs
 # against each of its one-line bugs.
@@ -2842,6 +2843,63 @@ def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(
     experiments.main(["report", "--profile", "general", "--runs", str(out / "runs"), "--out", str(again)])
     for name in ("general_ablation", "general_memorisation", "general_ledger", "heldout_optima"):
         assert (again / f"{name}.csv").read_text() == (out / f"{name}.csv").read_text()
+
+
+@pytest.mark.parametrize("into_the_wall", [False, True])
+def test_the_cost_to_go_potential_adds_phi_end_less_phi_start_and_reads_the_planners_energy(into_the_wall):
+    """energy_levers' potential on two training maps of Env 3's class, gamma 1: over an episode the shaped
+    rewards exceed the env's by Phi(s_T) - Phi(s_0), Phi = -10 C* in kJ, and C* at a start is the planner's
+    energy from it to the goal. Random actions end in truncation; driving from an exploring start into the
+    first wall ends in a collision, a terminal state, whose Phi is 0."""
+    kw = dict(env_id=3, num_envs=2, seed=3, maps=2, gamma=1.0, max_steps=15, explore_starts=float(into_the_wall),
+              explore_air=0.0)
+    raw, shaped = AmphibiousEnv(**kw), energy_levers.LeverEnv(AmphibiousEnv(**kw), "potential", 1.0, 3)
+    (_, info), _ = raw.reset(seed=3), shaped.reset(seed=3)
+    starts, which = info["position"].copy(), raw.which.copy()
+    for i in range(2):
+        m = raw.pool[which[i]]
+        want = plan_energy_optimal(m, 0.5, np.round(starts[i] / 0.5) * 0.5, m.goal)["energy_J"] / 1000
+        assert shaped.phi_now[i] == pytest.approx(-10 * want, rel=1e-5)
+    extra, ends, rng, terminal = np.zeros(2), [None, None], np.random.default_rng(0), []
+    toward = np.zeros((2, 3))   # along the first wall's axis, towards the goal
+    for i in range(2):
+        m = raw.pool[which[i]]
+        toward[i, m.wall_axis[0]] = m.wall_sign[0]
+    while None in ends:
+        a = toward if into_the_wall else rng.uniform(-1, 1, (2, 3))
+        _, r0, term, _, info = raw.step(a)
+        _, r1, *_ = shaped.step(a)
+        live = np.array([e is None for e in ends])   # still in its first episode (this step included)
+        extra += np.where(live, r1 - r0, 0.0)
+        for i in np.flatnonzero(info["done"] & live):
+            ends[i] = 0.0 if term[i] else shaped.phi(info["final"]["position"][i:i + 1], which[i:i + 1])[0]
+            terminal.append(bool(term[i]))
+    assert terminal == [into_the_wall] * 2
+    start_phi = [shaped.phi(starts[i:i + 1], which[i:i + 1])[0] for i in range(2)]
+    assert extra == pytest.approx([ends[i] - start_phi[i] for i in range(2)], abs=1e-6)
+
+
+def test_the_adapted_energy_price_follows_the_training_episodes_success():
+    """energy_levers' lagrange lever on a stub env: +0.1 (1 - 0.9) per success, -0.1 x 0.9 per failure,
+    never below 0, and the env's energy price set to it."""
+    class Stub:
+        cfg, pool, which = env.EnvConfig(), [None], np.zeros(1, int)
+
+        def __init__(self, outcomes):
+            self.outcomes = iter(outcomes)
+
+        def step(self, a):
+            ok = next(self.outcomes)
+            return None, np.zeros(1), np.ones(1, bool), np.zeros(1, bool), dict(done=np.ones(1, bool),
+                                                                               final=dict(success=np.array([ok])))
+    outcomes = [True] * 10 + [False] + [False] * 2
+    lever = energy_levers.LeverEnv(Stub(outcomes), "lagrange", 0.995, 3)
+    prices = []
+    for _ in outcomes:
+        lever.step(None)
+        prices.append(lever.price)
+        assert lever.env.cfg.energy_cost == lever.price
+    assert prices[9] == pytest.approx(0.1) and prices[10] == pytest.approx(0.01) and prices[-1] == 0.0
 
 
 def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_missing_runs(tmp_path, monkeypatch):

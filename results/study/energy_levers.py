@@ -1,0 +1,206 @@
+"""The learning study's section 21: levers towards paths near the energy optimum, on development
+seeds and validation maps (README.md, section 21, sets out the plan and its rule).
+
+Each lever is an env factory for ippo.train (its env_fn), so the kit's trainer and env are used as
+they are; what a lever adds lives here until the rule picks one:
+    baseline      the kit's defaults
+    price10       a fixed energy price: r -= 10 x the step's Eq. 1 energy in kJ (section 17's k = 10)
+    lagrange      the price adapted from the training episodes' success, as a Lagrange multiplier of
+                  "success >= 90 %": after each episode k += 0.1 (success - 0.9), within [0, 20]; so
+                  the price stays near 0 until the hop is found and rises as success allows
+    potential     shaping with the planner's cost-to-go, r += gamma Phi(s') - Phi(s), Phi = -10 C*(s)
+                  in kJ (Ng et al. 1999: the optimal policy is unchanged; guidance only)
+    potential10   price10 and that potential: the price of a step on an optimal path is paid back
+                  by the potential, so only the energy beyond the optimum costs
+    lagrange_potential  the adapted price k and Phi = -k C*(s)
+C*(s) is the least energy from the lattice point nearest s to the map's goal (planner.cost_to_go,
+0.5 m; inf inside an obstacle reads as the map's largest finite value); the policy still sees only
+its inputs. Training uses the first 64 training maps of the class (each map's C* planned once per
+run; the general study found 16-64 maps generalise as well as fresh ones).
+
+    python results/study/energy_levers.py train --lever lagrange --variant IPPO --env 3 --seed 0
+    python results/study/energy_levers.py plan     # the commands of the plan's runs not yet finished
+    python results/study/energy_levers.py table    # the section's table and its Pareto figure
+"""
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+KIT = Path(__file__).resolve().parent.parent.parent
+sys.path.insert(0, str(KIT))
+import ippo  # noqa: E402
+from env import make_map  # noqa: E402
+
+RUNS = Path(__file__).resolve().parent / "runs"
+LEVERS = {   # name: (fixed energy price per kJ, adapted price, potential weight: "k" follows the price)
+    "baseline": (0.0, False, 0.0), "price10": (10.0, False, 0.0), "lagrange": (0.0, True, 0.0),
+    "potential": (0.0, False, 10.0), "potential10": (10.0, False, 10.0), "lagrange_potential": (0.0, True, "k")}
+TARGET, STEP, K_MAX = 0.9, 0.1, 20.0      # the adapted price: success target, step per episode, ceiling
+TRAINING_MAPS, VALIDATION_MAPS, RES = 64, 100, 0.5
+STAGE1 = [(lever, v, 3, s) for lever in LEVERS for v in ("IPPO", "PPO") for s in (0, 1, 2)]
+GOAL_SUCCESS, GOAL_RATIO = 0.9, 1.5
+
+
+class LeverEnv:
+    """An AmphibiousEnv with a lever's price and potential; everything else is the env's own."""
+
+    def __init__(self, env, lever, gamma, env_id):
+        from planner import cost_to_go
+        self.env, self.gamma = env, gamma
+        self.price, self.adapt, self.weight = LEVERS[lever]
+        self.history = [(0, self.price)]   # (episodes so far, price) after every 100 episodes
+        self.episodes = 0
+        self.fields = None
+        if self.weight:
+            fields = [cost_to_go(m, RES) for m in env.pool]
+            nz = max(f.shape[2] for f in fields)
+            pad = [np.pad(f, ((0, 0), (0, 0), (0, nz - f.shape[2])), constant_values=np.inf) for f in fields]
+            self.fields = np.stack([np.where(np.isfinite(f), f, f[np.isfinite(f)].max()) for f in pad]) / 1000.0
+        self.env.cfg.energy_cost = self.price
+
+    def __getattr__(self, name):
+        return getattr(self.env, name)
+
+    def phi(self, pos, which):
+        """Phi(s) = -w C*(s), kJ times the weight (0 without a potential)."""
+        if self.fields is None:
+            return np.zeros(len(pos))
+        ijk = np.clip(np.rint(pos / RES).astype(int), 0, np.array(self.fields.shape[1:]) - 1)
+        w = self.price if self.weight == "k" else self.weight
+        return -w * self.fields[which, ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+
+    def reset(self, seed=None):
+        obs, info = self.env.reset(seed=seed)
+        self.phi_now = self.phi(info["position"], self.env.which)
+        return obs, info
+
+    def step(self, actions):
+        which = self.env.which.copy()   # each env's map during this step (a reset draws the next)
+        obs, reward, term, trunc, info = self.env.step(actions)
+        done = info["done"]
+        if self.fields is not None:
+            end = np.where(done[:, None], info["final"]["position"], info["position"])
+            phi_end = np.where(term, 0.0, self.phi(end, which))   # a terminal state's potential is 0
+            reward = reward + self.gamma * phi_end - self.phi_now
+            self.phi_now = self.phi(info["position"], self.env.which)
+        if self.adapt:
+            for ok in info["final"]["success"][done]:
+                self.price = float(np.clip(self.price + STEP * (float(ok) - TARGET), 0.0, K_MAX))
+                self.episodes += 1
+                if self.episodes % 100 == 0:
+                    self.history.append((self.episodes, round(self.price, 3)))
+            self.env.cfg.energy_cost = self.price
+        return obs, reward, term, trunc, info
+
+
+def config(lever, variant, env_id, seed, steps=500_000):
+    return ippo.Config(**ippo.VARIANTS[variant], env=env_id, seed=seed, maps=str(TRAINING_MAPS), steps=steps,
+                       episodes=10 ** 7, eval_every=100_000, heldout="validation", heldout_maps=VALIDATION_MAPS,
+                       planner_resolution=RES, progress=False)
+
+
+def run_name(lever, variant, env_id, seed):
+    return f"energy21-{lever}-{variant}-e{env_id}-s{seed}"
+
+
+def train(lever, variant, env_id, seed, out, steps=500_000):
+    """One run of a lever; its price history goes to out/lever.json."""
+    cfg, made = config(lever, variant, env_id, seed, steps), []
+
+    def env_fn(n, s, evaluation):
+        env = ippo.make_env(cfg, n, s, evaluation)
+        if not evaluation:
+            made.append(LeverEnv(env, lever, cfg.gamma, env_id))
+            return made[-1]
+        return env
+
+    r = ippo.train(cfg, out=out, env_fn=env_fn, announce=True)
+    ippo.write_json(Path(out) / "lever.json", dict(lever=lever, price_fixed=LEVERS[lever][0], adapted=LEVERS[lever][1],
+                                                   potential_weight=LEVERS[lever][2], target=TARGET, step=STEP,
+                                                   k_max=K_MAX, price_history=made[0].history))
+    return r
+
+
+def hops_per_wall(path, walls, flight_z=0.2):
+    """Take-offs (ground to air) of a path over the walls of its map."""
+    z = np.array(path)[:, 2] > flight_z
+    return int((z[1:] & ~z[:-1]).sum()) / max(1, walls)
+
+
+def run_metrics(d):
+    """A run's validation metrics: success %, energy / optimum and flight m (successes), hops per wall."""
+    held = json.loads((d / "heldout.json").read_text())
+    eps, names = held["episodes"], held["maps"]
+    wins = [e for e in eps if e["success"]]
+    walls = {n: len(make_map(int(n[3])).walls) for n in set(names)}   # a class's maps all have its walls
+    return dict(success=100 * np.mean([e["success"] for e in eps]),
+                ratio=float(np.mean([e["energy_ratio"] for e in wins])) if wins else None,
+                flight=float(np.mean([e["flight_length"] for e in wins])) if wins else None,
+                hops=float(np.mean([hops_per_wall(e["path"], walls[n]) for e, n in zip(eps, names) if e["success"]]))
+                if wins else None)
+
+
+def table(runs=RUNS, out=None):
+    """The section's table (Markdown on stdout) and its Pareto figure: every run a point on the
+    success x energy-ratio plane, the goal's corner marked."""
+    rows, points = [], {}
+    for lever in LEVERS:
+        for v in ("IPPO", "PPO"):
+            ms = [(s, run_metrics(runs / run_name(lever, v, 3, s))) for s in (0, 1, 2)
+                  if (runs / run_name(lever, v, 3, s) / "meta.json").is_file()]
+            if not ms:
+                continue
+            points[lever, v] = [(m["success"], m["ratio"]) for _, m in ms if m["ratio"] is not None]
+            f = lambda k: ", ".join("–" if m[k] is None else f"{m[k]:.3g}" for _, m in ms)
+            at = sum(m["success"] >= 100 * GOAL_SUCCESS and m["ratio"] is not None and m["ratio"] <= GOAL_RATIO
+                     for _, m in ms)
+            rows.append(f"| {lever} | {v} | {len(ms)} | {f('success')} | {f('ratio')} | {f('flight')} | {f('hops')} | "
+                        f"{sum(m['success'] == 0 for _, m in ms)} | {at} of {len(ms)} |")
+    print("| lever | variant | seeds | success % (per seed) | energy / optimum (per seed) | flight m | hops per wall | "
+          "seeds at 0 % | seeds at the goal |\n|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    if points:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+        for ax, v in zip(axes, ("IPPO", "PPO")):
+            for (lever, w), pts in points.items():
+                if w == v and pts:
+                    ax.plot([p[1] for p in pts], [p[0] for p in pts], "o", label=lever)
+            ax.axvspan(0, GOAL_RATIO, ymin=(100 * GOAL_SUCCESS + 3) / 106, color="green", alpha=0.1)
+            ax.set(title=f"{v}, Env 3's class, validation maps", xlabel="energy / each episode's optimum (successes)",
+                   ylim=(-3, 103), xlim=(1, None))
+            ax.legend(fontsize=7)
+        axes[0].set_ylabel("success %")
+        fig.savefig(out or Path(__file__).resolve().parent / "energy_levers.png", dpi=110, bbox_inches="tight",
+                    metadata={"Software": None})
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    t = sub.add_parser("train", help="one run of a lever")
+    t.add_argument("--lever", choices=list(LEVERS), required=True)
+    t.add_argument("--variant", choices=("IPPO", "PPO"), required=True)
+    t.add_argument("--env", type=int, choices=(1, 2, 3), default=3)
+    t.add_argument("--seed", type=int, choices=range(10), required=True, help="a development seed, 0-9")
+    t.add_argument("--steps", type=int, default=500_000)
+    t.add_argument("--out", default=None, help="default: runs/energy21-LEVER-VARIANT-eE-sS beside this script")
+    sub.add_parser("plan", help="the commands of stage 1's runs not yet finished")
+    sub.add_parser("table", help="the section's table and Pareto figure")
+    a = p.parse_args(argv)
+    if a.cmd == "train":
+        train(a.lever, a.variant, a.env, a.seed, a.out or RUNS / run_name(a.lever, a.variant, a.env, a.seed), a.steps)
+    elif a.cmd == "plan":
+        for lever, v, e, s in STAGE1:
+            if not (RUNS / run_name(lever, v, e, s) / "meta.json").is_file():
+                print(f"{sys.executable} {Path(__file__).resolve()} train --lever {lever} --variant {v} --env {e} --seed {s}")
+    else:
+        table()
+
+
+if __name__ == "__main__":
+    ippo.command_line(main)
