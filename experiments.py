@@ -1405,6 +1405,9 @@ CONFIRM_LOG = [   # every way the study departs from its plan, with the reason (
      "evaluates on validation maps; the curves choose nothing, so the primary tests are untouched."),
 ]
 
+CONFIRM_RERUNS = [   # the plan: "a run that fails to finish is rerun with the same seed and command", logged here
+]
+
 
 def confirm_claims():
     """The plan's three primary hypotheses, as ledger_claims: on fresh maps of Env 3's class, tested on
@@ -1517,6 +1520,9 @@ def report_confirm(runs, out, seeds=None, force=False):
             "", "## Was the plan followed?", "",
             "Yes, except as logged here:" if log else "Yes: no deviation.", ""]
     text += [f"- {what} *Why:* {why}" for what, why in log] + [""]
+    if CONFIRM_RERUNS:
+        text += ["Runs that did not finish and were rerun with the same seed and command, as the plan provides:", ""]
+        text += [f"- `{run}`: {why}" for run, why in CONFIRM_RERUNS] + [""]
     for name, title in CONFIRM_REPORT:
         text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") and not missing else md[name], ""]
     text += ["- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "

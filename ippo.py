@@ -82,7 +82,7 @@ class Config:
     gru: bool = run_arg(False, "policy with a GRU (Fig. 7, §4.2), trained as recurrent PPO")
     ou: bool = run_arg(False, "Ornstein-Uhlenbeck exploration noise (§4.3, Eq. 25-26); DDPG always uses it")
     attn: bool = run_arg(False, "value network with multi-head self-attention (Fig. 10, §4.4)")
-    twin_q: bool = run_arg(False, "DDPG: two Q critics, the target the smaller (TD3's clipped double Q; beyond the paper)")
+    twin_q: bool = run_arg(False, "DDPG: two Q critics, the target the smaller (TD3's clipped double Q; not the paper's)")
     variant: str = run_arg("", "Table 3 shorthand that sets algo, gru, ou, attn and twin_q (recorded for every run)",
                            choices=("", *VARIANTS, "custom"))
     env: int = run_arg(3, "environment: map 1, 2 or 3 of Fig. 11", choices=(1, 2, 3))
@@ -774,7 +774,7 @@ class RunLog:
         self.evals.append([self.env_steps, len(self.rows)] + [s[k] for k in EVALS[2:]] + self.select(actor))
 
     def select(self, actor):
-        """--select-seed's evaluation, [success, mean return] ([] without it); keeps the best actor (a tie: the earlier)."""
+        """--select-seed's evaluation, [success, mean return] ([] without); keeps the best actor (a tie: the earlier)."""
         if self.selector is None:
             return []
         s = self.selector(actor)["summary"]
@@ -989,7 +989,7 @@ def recorded_config(d):
 
 
 def load_run(run, best=False):
-    """Config, model dict and stored eval.json (or None) of a finished run, one line if not one (best: model_best.pt)."""
+    """Config, model dict and stored eval.json (or None) of a finished run, one line if not one (best: the selected)."""
     run, model_file, eval_file = Path(run), *(("model_best.pt", "eval_best.json") if best else ("model.pt", "eval.json"))
     if not run.is_dir():
         fail(f"no run directory {run}")
