@@ -1,0 +1,49 @@
+"""Section 20's table and the rule that picks DDPG's setting, from the runs of section20.sh.
+
+    python results/study/section20.py [RUNS]      (default: the runs folder beside this script)
+
+Per setting (six runs: Env 1 and Env 3, development seeds 0-2): the selection success of the
+best-evaluation policy (the rule's number: the best of evals.csv's select_success_rate, seed 2027),
+the reported success (seed 2026) of the selected policy (eval_best.json) and of the last one
+(eval.json). The rule: the highest mean of the rule's number over the six runs; a tie goes to
+the grid's own setting. Settings with fewer than six runs are shown and take no part.
+"""
+import csv
+import json
+import sys
+from pathlib import Path
+
+SETTINGS = ("grid", "tau0.001", "sigma0.1", "sigma0.4", "ups1", "ups4", "rs0.001", "ls50k")
+RUNS = [(e, s) for s in (0, 1, 2) for e in (1, 3)]
+
+
+def run_numbers(d):
+    """(the best selection success, the selected policy's reported success, the last policy's), in %."""
+    with open(d / "evals.csv") as f:
+        best = max(float(r["select_success_rate"]) for r in csv.DictReader(f))
+    rate = lambda name: 100 * json.loads((d / name).read_text())["summary"]["success_rate"]
+    return 100 * best, rate("eval_best.json"), rate("eval.json")
+
+
+def main(argv=None):
+    runs = Path((argv or sys.argv[1:] or [Path(__file__).resolve().parent / "runs"])[0])
+    print("| setting | runs | best selection success % (rule) | selected policy, reported success % | last policy, "
+          "reported success % | per run (Env, seed: rule, selected, last) |\n|---|---|---|---|---|---|")
+    means = {}
+    for name in SETTINGS:
+        done = [(e, s, run_numbers(d)) for e, s in RUNS if ((d := runs / f"ddpg20-{name}-e{e}-s{s}") / "meta.json").is_file()]
+        if not done:
+            continue
+        mean = [sum(x[2][k] for x in done) / len(done) for k in range(3)]
+        if len(done) == len(RUNS):
+            means[name] = mean[0]
+        per = "; ".join(f"{e}, {s}: {a:.0f}, {b:.0f}, {c:.0f}" for e, s, (a, b, c) in done)
+        print(f"| {name} | {len(done)} | {mean[0]:.1f} | {mean[1]:.1f} | {mean[2]:.1f} | {per} |")
+    if means:
+        top = max(means.values())
+        chosen = "grid" if means.get("grid") == top else next(n for n in SETTINGS if means.get(n) == top)
+        print(f"\nThe rule picks: {chosen} ({top:.1f} %){'' if len(means) == len(SETTINGS) else ' (not every setting is in)'}")
+
+
+if __name__ == "__main__":
+    main()
