@@ -1398,7 +1398,6 @@ def report_general(runs, out, seeds=None, force=False):
 
 
 # -- the confirmatory study (beyond the paper): results/confirm/PLAN.md, followed as written -------
-CONFIRM_PLAN = "results/confirm/PLAN.md"
 CONFIRM_LOG = [   # every way the study departs from its plan, with the reason (the report prints them all)
     ("The exploratory learning speed (\"env steps to 90 % on the validation maps\") is measured on the test maps.",
      "The plan's design has the evaluations during training on the test maps (`--heldout test`), and no run "
