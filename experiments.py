@@ -71,11 +71,13 @@ class GridVariant:
     (Env 3 is the ablation's map, Env 1-3 the comparison's); its env-steps/s in a whole grid run,
     two side by side on the 2-core machine (AVX512; the grid's time estimate); the paper's values
     where it has them: Fig. 12-13 (final reward, success %, read off the figures) and Tables 4-5
-    per map (path, flight, ground m, energy kJ, reward, success %)."""
+    per map (path, flight, ground m, energy kJ, reward, success %); settings: Config overrides the grid
+    trains this variant with beyond the profile's, as (field, value) pairs (e.g. DDPG's tuned ones)."""
     maps: tuple = (3,)
     speed: float = 2500.0
     paper_curve: tuple = None
     paper_table: dict = None
+    settings: tuple = ()
 
 
 GRID = {   # the variants the grid, Table 3 and the report hold: a variant joins them here, the ledgers in LEDGER
@@ -149,7 +151,8 @@ def grid(profile, seeds=None):
                 for s in range(first, first + n) for v, e, m, k in cells if s < first + k]
     pairs = sorted(((v, e) for v, x in GRID.items() for e in sorted(x.maps, key=lambda e: e != 3)),
                    key=lambda ve: SPEED[ve[0]])
-    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p)) for s in range(first, first + n) for v, e in pairs]
+    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p, **dict(GRID[v].settings)))
+            for s in range(first, first + n) for v, e in pairs]
 
 
 def stale_settings(run, kw):

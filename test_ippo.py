@@ -2234,6 +2234,14 @@ def test_grid_holds_the_paper_protocol_seed_by_seed():
     assert len(experiments.grid("quick", seeds=3)) == 3 * PER_SEED
 
 
+def test_a_grid_variants_own_settings_reach_its_runs_only(monkeypatch):
+    """GridVariant.settings: the grid trains that variant with them (DDPG's tuned settings), the others not."""
+    monkeypatch.setitem(experiments.GRID, "DDPG", dataclasses.replace(experiments.GRID["DDPG"], settings=(("tau", 0.001),)))
+    jobs = experiments.grid("paper", seeds=1)
+    assert {kw["variant"] for _, kw in jobs if kw.get("tau") == 0.001} == {"DDPG"}
+    assert sum("tau" in kw for _, kw in jobs) == 3
+
+
 def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsys):
     name, kw = experiments.grid("smoke")[0]
     run = tmp_path / name
