@@ -72,7 +72,7 @@ class GridVariant:
     two side by side on the 2-core machine (AVX512; the grid's time estimate); the paper's values
     where it has them: Fig. 12-13 (final reward, success %, read off the figures) and Tables 4-5
     per map (path, flight, ground m, energy kJ, reward, success %); settings: Config overrides the grid
-    trains this variant with beyond the profile's, as (field, value) pairs (e.g. DDPG's tuned ones)."""
+    trains this variant with, over the profile's, as (field, value) pairs (e.g. DDPG's tuned ones)."""
     maps: tuple = (3,)
     speed: float = 2500.0
     paper_curve: tuple = None
@@ -151,7 +151,7 @@ def grid(profile, seeds=None):
                 for s in range(first, first + n) for v, e, m, k in cells if s < first + k]
     pairs = sorted(((v, e) for v, x in GRID.items() for e in sorted(x.maps, key=lambda e: e != 3)),
                    key=lambda ve: SPEED[ve[0]])
-    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **p, **dict(GRID[v].settings)))
+    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **{**p, **dict(GRID[v].settings)}))
             for s in range(first, first + n) for v, e in pairs]
 
 
@@ -1405,6 +1405,10 @@ CONFIRM_LOG = [   # every way the study departs from its plan, with the reason (
     ("The exploratory learning speed (\"env steps to 90 % on the validation maps\") is measured on the test maps.",
      "The plan's design has the evaluations during training on the test maps (`--heldout test`), and no run "
      "evaluates on validation maps; the curves choose nothing, so the primary tests are untouched."),
+    ("The verdicts keep the ledger's ceiling rule: where both sides succeed in at least 97 % a difference is not "
+     "called reproduced or contradicted (the plan's list of verdicts leaves the rule out).",
+     "The plan says the verdicts are the ledger's, and the ledger has the rule; it can only apply where both sides "
+     "are at the ceiling, which the plan's design (a 90 % baseline) does not expect."),
 ]
 
 CONFIRM_RERUNS = [   # the plan: "a run that fails to finish is rerun with the same seed and command", logged here
@@ -1441,9 +1445,9 @@ def confirm_tables(recs, out):
     held = lambda runs, f: stat([f(r) for r in runs])
     md["confirm_variants"] = write_table(out, "confirm_variants", [
         "variant (fresh maps, Env 3's class)", "seeds", "success % on 1,000 test maps", "energy / optimum (successes)",
-        "flight m (successes)", "smoothness", "success % on the paper map", "wall time min"],
+        "flight m per test episode", "smoothness", "success % on the paper map", "wall time min"],
         [(v, len(runs), held(runs, heldout_success), held(runs, heldout_ratio),
-          held(runs, lambda r: heldout_value(r, "success_mean_flight_length")),
+          held(runs, lambda r: heldout_value(r, "mean_flight_length")),
           held(runs, lambda r: heldout_value(r, "mean_smoothness")), held(runs, lambda r: 100 * r["s"]["success_rate"]),
           held(runs, lambda r: r["meta"]["wall_time_s"] / 60)) for (_, v), runs in cells.items()], 2)
     md["confirm_speed"] = write_table(out, "confirm_speed", [
@@ -1488,21 +1492,29 @@ CONFIRM_REPORT = [("confirm_summary", "The primary hypotheses: verdicts"),
                   ("confirm_seeds", "Exploratory: each seed's endpoints")]
 
 
+def confirm_records(runs):
+    """The finished runs under runs that the plan names (grid("confirm")), with their test-map evaluation."""
+    planned = {name for name, _ in grid("confirm")}
+    return [r for r in load_grid(runs) if r["heldout"] and r["dir"].name in planned]
+
+
 def report_confirm(runs, out, seeds=None, force=False):
     """The confirmatory study's report in out, as results/confirm/PLAN.md sets it out: the three
     primary tests (Holm over them), whether the plan was followed (CONFIRM_LOG, and the runs the plan
     names that are missing), the exploratory tables and figure, the test maps' optima (planned once,
     kept in out/heldout_optima.csv) and the run records (out/runs)."""
+    if seeds not in (None, PROFILES["confirm"]["seeds"]):
+        fail(f"--seeds: the confirmatory study's plan fixes its seeds ({PROFILES['confirm']['seeds']}), got {seeds}")
     out, t0, commit = Path(out), time.time(), git_commit()
-    recs = [r for r in load_grid(runs) if r["heldout"]]
+    recs = confirm_records(runs)
     check_report_out(out, runs, len(recs), force)
     out.mkdir(parents=True, exist_ok=True)
-    planned, first = {name for name, _ in grid("confirm", seeds)}, PROFILES["confirm"]["first_seed"]
+    planned, first = {name for name, _ in grid("confirm")}, PROFILES["confirm"]["first_seed"]
     missing = sorted(planned - {r["dir"].name for r in recs})
-    save_records(recs, out)
-    if missing:   # no interim look: the plan fixes the seeds, so nothing is shown before every run is in
-        rows, md = [], {name: "Withheld until all of the plan's runs are in (the plan fixes the number of seeds and "
-                              "takes no interim look)." for name, _ in CONFIRM_REPORT}
+    save_records(recs, out)   # kept whole, so that the study resumes from them; nothing below reads them early
+    if missing:   # the plan fixes the seeds: no table, figure or test before every run is in
+        rows, md = [], {name: "Withheld until all of the plan's runs are in (the plan fixes the number of seeds; "
+                              "nothing is computed from the records before)." for name, _ in CONFIRM_REPORT}
     else:
         heldout_optima(recs, out)
         md, rows = confirm_tables(recs, out)
@@ -1549,7 +1561,7 @@ def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "ge
     heldout_optima(recs, Path(general).parent, keep=False)   # the ones kept beside the runs (the ledger's energy)
     claim, verdict, numbers = ledger_summary(ledger_rows(fresh_cells(recs), general_claims()))[0]
     rows.append((f"{claim} (beyond the paper: trained on fresh maps, 100 test maps)", verdict, numbers))
-    recs = [r for r in load_grid(confirm) if r["heldout"]] if Path(confirm).is_dir() else []
+    recs = confirm_records(confirm) if Path(confirm).is_dir() else []
     study, planned = "[the confirmatory study](results/confirm/README.md): H1–H3", len(grid("confirm"))
     if len(recs) < planned:
         rows.append(("the confirmatory study: H1–H3 of [its plan](results/confirm/PLAN.md)" if not recs else

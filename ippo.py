@@ -148,8 +148,8 @@ class Config:
     planner_resolution: float = run_arg(0.5, "the planner's lattice, m, for each final evaluation episode's optimum "
                                         "(0: none)", valid=">= 0")
     eval_every: int = run_arg(0, "also evaluate every this many env steps (evals.csv), 0: never", valid=">= 0")
-    select_seed: int = run_arg(0, "with --eval-every, also evaluate with this evaluation seed and keep the best policy "
-                               "(model_best.pt, eval_best.json; evals.csv's select_ columns), 0: none", valid=">= 0")
+    select_seed: int = run_arg(0, "with --eval-every, also evaluate the paper map with this evaluation seed and keep "
+                               "the best policy (model_best.pt, eval_best.json; evals.csv's select_ columns)", valid=">= 0")
     unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K (unseen.json)", valid=">= 0")
     heldout_maps: int = run_arg(0, "one episode on each of the first M held-out maps (--heldout): every --eval-every "
                                 "env steps instead of the paper map, and at the end (heldout.json)", valid=">= 0")
@@ -951,9 +951,9 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
         heldout = heldout_env and dict(evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
                                        maps=[m.name for m in heldout_env.pool])
         last_select = log.select(actor)   # the last policy is a candidate too
-        if best := log.best and dict(model, actor=log.best[2], selected_at=log.best[1]):   # its reported evaluation
-            ev_best = evaluate(build_actor(best, envs.obs_dim, envs.act_dim, cfg).to(device), eval_env, cfg.eval_seed,
-                               device, cfg.planner_resolution)
+        best = log.best and dict(model, actor=log.best[2], selected_at=log.best[1])   # the selected policy, if any
+        ev_best = best and evaluate(build_actor(best, envs.obs_dim, envs.act_dim, cfg).to(device), eval_env,
+                                    cfg.eval_seed, device, cfg.planner_resolution)   # on the reported episodes
         meta = dict(versions(), **code,
                     hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
                     started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
@@ -964,14 +964,14 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
             torch.save(model, tmp / "model.pt")
             write_json(tmp / "config.json", asdict(cfg))
             write_json(tmp / "eval.json", ev)
-            for name, extra in (("unseen.json", unseen), ("heldout.json", heldout), ("eval_best.json", best and ev_best)):
+            for name, extra in (("unseen.json", unseen), ("heldout.json", heldout), ("eval_best.json", ev_best)):
                 if extra:
                     write_json(tmp / name, extra)
             if best:
                 torch.save(best, tmp / "model_best.pt")
             if log.evals:
                 with open(tmp / "evals.csv", "w", newline="") as f:
-                    csv.writer(f).writerows([EVALS + SELECTS * bool(best)] + log.evals + [
+                    csv.writer(f).writerows([EVALS + (SELECTS if best else [])] + log.evals + [
                         [log.env_steps, len(log.rows)] + [(heldout or ev)["summary"][k] for k in EVALS[2:]] + last_select])
             write_json(tmp / "meta.json", meta)   # written last of all: a finished record has it
             os.chmod(tmp, 0o755)
@@ -995,7 +995,7 @@ def load_run(run, best=False):
         fail(f"no run directory {run}")
     for name in ("config.json", model_file, "meta.json"):
         if not (run / name).is_file():
-            fail(f"{run} is not a finished run ({name} missing{'; train --select-seed writes it' * best})")
+            fail(f"{run} is not a finished run ({name} missing{'; train --select-seed writes it' if best else ''})")
     try:
         if not zipfile.is_zipfile(run / model_file):   # torch's own message would suggest weights_only=False
             raise ValueError(f"{model_file} is {'empty' if not (run / model_file).stat().st_size else 'not a torch checkpoint'}")
@@ -1099,7 +1099,7 @@ def check_map_seed(map_seed, what):
 
 def eval_run(run, map_seed=None, episodes=None, save=None, best=False):
     """Re-evaluate a saved run's last policy (best: its selected one): on its paper map (map_seed None)
-    or an unseen map of the same generator. With the defaults it reproduces the stored eval.json exactly."""
+    or an unseen map of its generator. With the defaults it reproduces the stored eval.json (eval_best.json) exactly."""
     check_map_seed(map_seed, "eval")
     if save:
         check_output_file(save, "eval --save")
@@ -1174,8 +1174,8 @@ def check_config(cfg):
         fail(f"--maps must be a number of training maps >= 1 or 'fresh', got {cfg.maps!r}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn) or cfg.algo == "ppo" and cfg.twin_q:
         fail("--gru and --attn are PPO flags, --twin-q is DDPG's (DDPG has a feed-forward actor and Q critics)")
-    if cfg.select_seed and (cfg.select_seed == cfg.eval_seed or not cfg.eval_every):
-        fail(f"--select-seed needs --eval-every and another seed than --eval-seed ({cfg.eval_seed}, the one reported)")
+    if cfg.select_seed and (cfg.select_seed == cfg.eval_seed or not cfg.eval_every or cfg.heldout_maps):
+        fail(f"--select-seed needs --eval-every, no --heldout-maps and a seed other than --eval-seed {cfg.eval_seed}")
     if cfg.gru and cfg.rollout % cfg.chunk:
         fail(f"--rollout ({cfg.rollout}) must be a multiple of --chunk ({cfg.chunk}) with --gru")
     if cfg.heldout != "validation" and not cfg.heldout_maps:

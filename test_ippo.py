@@ -1642,6 +1642,11 @@ def test_the_selected_policy_is_the_best_selection_evaluation_and_its_record_ree
     assert [{k: r[k] for k in plain[0]} for r in rows] == plain
     assert (tmp_path / "sel" / "curve.csv").read_bytes() == (tmp_path / "plain" / "curve.csv").read_bytes()
     assert not {"model_best.pt", "eval_best.json"} & {p.name for p in (tmp_path / "plain").iterdir()}
+    ppo = dict(env=1, steps=1024, rollout=64, eval_every=512, eval_episodes=3, planner_resolution=0.0, progress=False)
+    for name, extra in (("ppo_sel", dict(select_seed=2027)), ("ppo_plain", {})):   # PPO's checkpoints, the same
+        ippo.train(ippo.Config(**ippo.VARIANTS["PPO"], **ppo, **extra), out=tmp_path / name)
+    assert (tmp_path / "ppo_sel" / "curve.csv").read_bytes() == (tmp_path / "ppo_plain" / "curve.csv").read_bytes()
+    assert (tmp_path / "ppo_sel" / "eval.json").read_bytes() == (tmp_path / "ppo_plain" / "eval.json").read_bytes()
     ippo.main(["eval", "--run", str(tmp_path / "sel"), "--best"])
     assert "identical to the stored eval_best.json" in capsys.readouterr().out
 
@@ -2074,9 +2079,11 @@ BAD_INPUTS = [   # (command, what the one-line error must say: the flag or file 
     (["train", "--minibatch", "100000", "--out", "X"], "--minibatch (100000) must be at most one rollout, --num-envs x --rollout"),
     (["train", "--twin-q", "--out", "X"], "--gru and --attn are PPO flags, --twin-q is DDPG's"),
     (["train", "--algo", "ddpg", "--gru", "--out", "X"], "--gru and --attn are PPO flags, --twin-q is DDPG's"),
-    (["train", "--select-seed", "2027", "--out", "X"], "--select-seed needs --eval-every and another seed than --eval-seed"),
+    (["train", "--select-seed", "2027", "--out", "X"], "--select-seed needs --eval-every, no --heldout-maps and a seed"),
     (["train", "--select-seed", "2026", "--eval-every", "100", "--out", "X"],
-     "--select-seed needs --eval-every and another seed than --eval-seed (2026, the one reported)"),
+     "--select-seed needs --eval-every, no --heldout-maps and a seed other than --eval-seed 2026"),
+    (["train", "--select-seed", "2027", "--eval-every", "100", "--heldout-maps", "3", "--out", "X"],
+     "--select-seed needs --eval-every, no --heldout-maps"),
     (["eval", "--run", "RUN", "--best"], "<RUN> is not a finished run (model_best.pt missing; train --select-seed writes it)"),
     (["train", "--out", "FILE"], "--out: <FILE> already exists; choose another --out or remove it"),
     (["train", "--out", "EMPTY"], "--out: <EMPTY> already exists; choose another --out or remove it"),
@@ -2854,37 +2861,39 @@ def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(
 
 
 @pytest.mark.parametrize("into_the_wall", [False, True])
-def test_the_cost_to_go_potential_adds_phi_end_less_phi_start_and_reads_the_planners_energy(into_the_wall):
-    """energy_levers' potential on two training maps of Env 3's class, gamma 1: over an episode the shaped
-    rewards exceed the env's by Phi(s_T) - Phi(s_0), Phi = -10 C* in kJ, and C* at a start is the planner's
-    energy from it to the goal. Random actions end in truncation; driving from an exploring start into the
-    first wall ends in a collision, a terminal state, whose Phi is 0."""
-    kw = dict(env_id=3, num_envs=2, seed=3, maps=2, gamma=1.0, max_steps=15, explore_starts=float(into_the_wall),
+def test_the_cost_to_go_potential_pays_gamma_phi_next_less_phi_and_reads_the_planners_energy(into_the_wall):
+    """energy_levers' potential on two training maps of Env 3's class, gamma 0.9: every step the shaped reward
+    exceeds the env's by gamma Phi(s') - Phi(s), Phi = -10 C* in kJ (C* at a start is the planner's energy from
+    it to the goal), Phi(s') read on the map the step was on and 0 for a terminal state, and Phi(s) after a
+    reset on the new episode's map. Random actions end in truncation; driving from an exploring start into the
+    first wall ends in a collision, a terminal state."""
+    kw = dict(env_id=3, num_envs=2, seed=3, maps=2, gamma=0.9, max_steps=6, explore_starts=float(into_the_wall),
               explore_air=0.0)
-    raw, shaped = AmphibiousEnv(**kw), energy_levers.LeverEnv(AmphibiousEnv(**kw), "potential", 1.0, 3)
+    raw, shaped = AmphibiousEnv(**kw), energy_levers.LeverEnv(AmphibiousEnv(**kw), "potential", 0.9)
     (_, info), _ = raw.reset(seed=3), shaped.reset(seed=3)
-    starts, which = info["position"].copy(), raw.which.copy()
     for i in range(2):
-        m = raw.pool[which[i]]
-        want = plan_energy_optimal(m, 0.5, np.round(starts[i] / 0.5) * 0.5, m.goal)["energy_J"] / 1000
+        m = raw.pool[raw.which[i]]
+        want = plan_energy_optimal(m, 0.5, np.round(info["position"][i] / 0.5) * 0.5, m.goal)["energy_J"] / 1000
         assert shaped.phi_now[i] == pytest.approx(-10 * want, rel=1e-5)
-    extra, ends, rng, terminal = np.zeros(2), [None, None], np.random.default_rng(0), []
-    toward = np.zeros((2, 3))   # along the first wall's axis, towards the goal
-    for i in range(2):
-        m = raw.pool[which[i]]
-        toward[i, m.wall_axis[0]] = m.wall_sign[0]
-    while None in ends:
+    fields = shaped.fields   # C* in kJ per training map, checked against the planner above
+    field = lambda pos, which: np.array([-10 * fields[w][tuple(np.clip(np.rint(p / 0.5).astype(int), 0,
+                                                                        np.array(fields[w].shape) - 1))]
+                                         for p, w in zip(pos, which)])
+    phi, rng, ends = field(info["position"], raw.which), np.random.default_rng(0), []
+    for _ in range(13):   # two episodes each, and the start of a third
+        toward = np.zeros((2, 3))   # along the first wall's axis, towards the goal
+        for i in range(2):
+            m = raw.pool[raw.which[i]]
+            toward[i, m.wall_axis[0]] = m.wall_sign[0]
         a = toward if into_the_wall else rng.uniform(-1, 1, (2, 3))
+        which = raw.which.copy()
         _, r0, term, _, info = raw.step(a)
         _, r1, *_ = shaped.step(a)
-        live = np.array([e is None for e in ends])   # still in its first episode (this step included)
-        extra += np.where(live, r1 - r0, 0.0)
-        for i in np.flatnonzero(info["done"] & live):
-            ends[i] = 0.0 if term[i] else shaped.phi(info["final"]["position"][i:i + 1], which[i:i + 1])[0]
-            terminal.append(bool(term[i]))
-    assert terminal == [into_the_wall] * 2
-    start_phi = [shaped.phi(starts[i:i + 1], which[i:i + 1])[0] for i in range(2)]
-    assert extra == pytest.approx([ends[i] - start_phi[i] for i in range(2)], abs=1e-6)
+        end = np.where(info["done"][:, None], info["final"]["position"], info["position"])
+        assert r1 - r0 == pytest.approx(0.9 * np.where(term, 0.0, field(end, which)) - phi, abs=1e-6)
+        phi = field(info["position"], raw.which)
+        ends += term[info["done"]].tolist()
+    assert len(ends) >= 4 and into_the_wall in ends   # the wall: some collisions; random actions: some time limits
 
 
 def test_the_adapted_energy_price_follows_the_training_episodes_success():
@@ -2901,13 +2910,17 @@ def test_the_adapted_energy_price_follows_the_training_episodes_success():
             return None, np.zeros(1), np.ones(1, bool), np.zeros(1, bool), dict(done=np.ones(1, bool),
                                                                                final=dict(success=np.array([ok])))
     outcomes = [True] * 10 + [False] + [False] * 2
-    lever = energy_levers.LeverEnv(Stub(outcomes), "lagrange", 0.995, 3)
+    lever = energy_levers.LeverEnv(Stub(outcomes), "lagrange", 0.995)
     prices = []
     for _ in outcomes:
         lever.step(None)
         prices.append(lever.price)
         assert lever.env.cfg.energy_cost == lever.price
     assert prices[9] == pytest.approx(0.1) and prices[10] == pytest.approx(0.01) and prices[-1] == 0.0
+    lever = energy_levers.LeverEnv(Stub([True] * 2100), "lagrange", 0.995)
+    for _ in range(2100):   # 0.01 a success: the ceiling of 20 after 2,000
+        lever.step(None)
+    assert lever.price == energy_levers.K_MAX == 20.0
 
 
 def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_missing_runs(tmp_path, monkeypatch):

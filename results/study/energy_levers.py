@@ -5,13 +5,15 @@ Each lever is an env factory for ippo.train (its env_fn), so the kit's trainer a
 they are; what a lever adds lives here until the rule picks one:
     baseline      the kit's defaults
     price10       a fixed energy price: r -= 10 x the step's Eq. 1 energy in kJ (section 17's k = 10)
-    lagrange      the price adapted from the training episodes' success, as a Lagrange multiplier of
-                  "success >= 90 %": after each episode k += 0.1 (success - 0.9), within [0, 20]; so
-                  the price stays near 0 until the hop is found and rises as success allows
+    lagrange      the price adapted from the training episodes' success by dual ascent on the constraint
+                  "success >= 90 %" (the price is the inverse of that constraint's Lagrange multiplier):
+                  after each episode k += 0.1 (success - 0.9), within [0, 20]; so the price stays near
+                  0 until the hop is found and rises as success allows
     potential     shaping with the planner's cost-to-go, r += gamma Phi(s') - Phi(s), Phi = -10 C*(s)
                   in kJ (Ng et al. 1999: the optimal policy is unchanged; guidance only)
-    potential10   price10 and that potential: the price of a step on an optimal path is paid back
-                  by the potential, so only the energy beyond the optimum costs
+    potential10   price10 and that potential: on an optimal path the potential pays the price back
+                  (exactly with gamma = 1 and the map's own goal; with gamma < 1 each step also earns
+                  (1 - gamma) 10 C*(s'), and training goals lie up to 1.5 m from the map's goal)
     lagrange_potential  the adapted price k and Phi = -k C*(s)
 C*(s) is the least energy from the lattice point nearest s to the map's goal (planner.cost_to_go,
 0.5 m; inf inside an obstacle reads as the map's largest finite value); the policy still sees only
@@ -19,8 +21,8 @@ its inputs. Training uses the first 64 training maps of the class (each map's C*
 run; the general study found 16-64 maps generalise as well as fresh ones).
 
     python results/study/energy_levers.py train --lever lagrange --variant IPPO --env 3 --seed 0
-    python results/study/energy_levers.py plan     # the commands of the plan's runs not yet finished
-    python results/study/energy_levers.py table    # the section's table and its Pareto figure
+    python results/study/energy_levers.py plan [--stage 2 --lever NAME]   # commands of unfinished runs
+    python results/study/energy_levers.py table    # the section's tables (both stages), its Pareto figure
 """
 import argparse
 import json
@@ -40,14 +42,16 @@ LEVERS = {   # name: (fixed energy price per kJ, adapted price, potential weight
     "potential": (0.0, False, 10.0), "potential10": (10.0, False, 10.0), "lagrange_potential": (0.0, True, "k")}
 TARGET, STEP, K_MAX = 0.9, 0.1, 20.0      # the adapted price: success target, step per episode, ceiling
 TRAINING_MAPS, VALIDATION_MAPS, RES = 64, 100, 0.5
-STAGE1 = [(lever, v, 3, s) for lever in LEVERS for v in ("IPPO", "PPO") for s in (0, 1, 2)]
+SEEDS, VARIANTS = (0, 1, 2), ("IPPO", "PPO")
+STAGE1 = [(lever, v, 3, s) for lever in LEVERS for v in VARIANTS for s in SEEDS]   # Env 3's class
+stage2 = lambda lever: [(lever, v, e, s) for e in (1, 2) for v in VARIANTS for s in SEEDS]   # the stage-1 winner
 GOAL_SUCCESS, GOAL_RATIO = 0.9, 1.5
 
 
 class LeverEnv:
     """An AmphibiousEnv with a lever's price and potential; everything else is the env's own."""
 
-    def __init__(self, env, lever, gamma, env_id):
+    def __init__(self, env, lever, gamma):
         from planner import cost_to_go
         self.env, self.gamma = env, gamma
         self.price, self.adapt, self.weight = LEVERS[lever]
@@ -64,7 +68,7 @@ class LeverEnv:
     def __getattr__(self, name):
         return getattr(self.env, name)
 
-    def phi(self, pos, which):
+    def potential(self, pos, which):
         """Phi(s) = -w C*(s), kJ times the weight (0 without a potential)."""
         if self.fields is None:
             return np.zeros(len(pos))
@@ -74,7 +78,7 @@ class LeverEnv:
 
     def reset(self, seed=None):
         obs, info = self.env.reset(seed=seed)
-        self.phi_now = self.phi(info["position"], self.env.which)
+        self.phi_now = self.potential(info["position"], self.env.which)
         return obs, info
 
     def step(self, actions):
@@ -83,9 +87,9 @@ class LeverEnv:
         done = info["done"]
         if self.fields is not None:
             end = np.where(done[:, None], info["final"]["position"], info["position"])
-            phi_end = np.where(term, 0.0, self.phi(end, which))   # a terminal state's potential is 0
+            phi_end = np.where(term, 0.0, self.potential(end, which))   # a terminal state's potential is 0
             reward = reward + self.gamma * phi_end - self.phi_now
-            self.phi_now = self.phi(info["position"], self.env.which)
+            self.phi_now = self.potential(info["position"], self.env.which)
         if self.adapt:
             for ok in info["final"]["success"][done]:
                 self.price = float(np.clip(self.price + STEP * (float(ok) - TARGET), 0.0, K_MAX))
@@ -96,7 +100,7 @@ class LeverEnv:
         return obs, reward, term, trunc, info
 
 
-def config(lever, variant, env_id, seed, steps=500_000):
+def config(variant, env_id, seed, steps=500_000):
     return ippo.Config(**ippo.VARIANTS[variant], env=env_id, seed=seed, maps=str(TRAINING_MAPS), steps=steps,
                        episodes=10 ** 7, eval_every=100_000, heldout="validation", heldout_maps=VALIDATION_MAPS,
                        planner_resolution=RES, progress=False)
@@ -108,12 +112,12 @@ def run_name(lever, variant, env_id, seed):
 
 def train(lever, variant, env_id, seed, out, steps=500_000):
     """One run of a lever; its price history goes to out/lever.json."""
-    cfg, made = config(lever, variant, env_id, seed, steps), []
+    cfg, made = config(variant, env_id, seed, steps), []
 
     def env_fn(n, s, evaluation):
         env = ippo.make_env(cfg, n, s, evaluation)
         if not evaluation:
-            made.append(LeverEnv(env, lever, cfg.gamma, env_id))
+            made.append(LeverEnv(env, lever, cfg.gamma))
             return made[-1]
         return env
 
@@ -143,24 +147,44 @@ def run_metrics(d):
                 if wins else None)
 
 
+def at_goal(m):
+    return m["success"] >= 100 * GOAL_SUCCESS and m["ratio"] is not None and m["ratio"] <= GOAL_RATIO
+
+
+def stage1_winner(at):
+    """The rule's stage-1 lever, from {lever: its finished stage-1 runs' metrics}: the most runs at the goal,
+    a tie to the lower mean ratio; None unless it has all six runs and at least 4 at the goal."""
+    whole = {lever: ms for lever, ms in at.items() if len(ms) == len(VARIANTS) * len(SEEDS)}
+    key = lambda lever: (sum(map(at_goal, whole[lever])),
+                         -np.mean([m["ratio"] for m in whole[lever] if m["ratio"] is not None] or [np.inf]))
+    best = max(whole, key=key, default=None)
+    return best if best is not None and key(best)[0] >= 4 else None
+
+
+def stage2_runs(runs=RUNS):
+    """Stage 2's runs of every lever with a stage-2 run under runs (stage 2 trains the stage-1 winner only)."""
+    levers = {lever for lever in LEVERS for _, v, e, s in stage2(lever) if (runs / run_name(lever, v, e, s)).is_dir()}
+    return [r for lever in sorted(levers) for r in stage2(lever)]
+
+
 def table(runs=RUNS, out=None):
-    """The section's table (Markdown on stdout) and its Pareto figure: every run a point on the
-    success x energy-ratio plane, the goal's corner marked."""
-    rows, points = [], {}
-    for lever in LEVERS:
-        for v in ("IPPO", "PPO"):
-            ms = [(s, run_metrics(runs / run_name(lever, v, 3, s))) for s in (0, 1, 2)
-                  if (runs / run_name(lever, v, 3, s) / "meta.json").is_file()]
-            if not ms:
-                continue
-            points[lever, v] = [(m["success"], m["ratio"]) for _, m in ms if m["ratio"] is not None]
+    """The section's table (Markdown on stdout: stage 1 on Env 3's class, then any stage-2 runs on
+    Env 1-2's), the stage-1 winner by the rule, and the Pareto figure of stage 1: every run a point on
+    the success x energy-ratio plane, the goal's corner marked."""
+    rows, points, at = [], {}, {}   # at: {lever: its stage-1 runs' metrics}
+    for lever, v, e in dict.fromkeys((lever, v, e) for lever, v, e, _ in STAGE1 + stage2_runs(runs)):
+        ms = [(s, run_metrics(runs / run_name(lever, v, e, s))) for s in SEEDS
+              if (runs / run_name(lever, v, e, s) / "meta.json").is_file()]
+        if ms:
+            if e == 3:
+                points[lever, v] = [(m["success"], m["ratio"]) for _, m in ms if m["ratio"] is not None]
+                at[lever] = at.get(lever, []) + [m for _, m in ms]
             f = lambda k: ", ".join("–" if m[k] is None else f"{m[k]:.3g}" for _, m in ms)
-            at = sum(m["success"] >= 100 * GOAL_SUCCESS and m["ratio"] is not None and m["ratio"] <= GOAL_RATIO
-                     for _, m in ms)
-            rows.append(f"| {lever} | {v} | {len(ms)} | {f('success')} | {f('ratio')} | {f('flight')} | {f('hops')} | "
-                        f"{sum(m['success'] == 0 for _, m in ms)} | {at} of {len(ms)} |")
-    print("| lever | variant | seeds | success % (per seed) | energy / optimum (per seed) | flight m | hops per wall | "
-          "seeds at 0 % | seeds at the goal |\n|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+            rows.append(f"| {lever} | {v} | {e} | {len(ms)} | {f('success')} | {f('ratio')} | {f('flight')} | "
+                        f"{f('hops')} | {sum(m['success'] == 0 for _, m in ms)} | {sum(at_goal(m) for _, m in ms)} of {len(ms)} |")
+    print("| lever | variant | class | seeds | success % (per seed) | energy / optimum (per seed) | flight m | hops per "
+          "wall | seeds at 0 % | seeds at the goal |\n|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
+    print(f"\nStage 1's winner by the rule: {stage1_winner(at) or 'none (no lever has 4 of its 6 runs at the goal)'}")
     if points:
         import matplotlib
         matplotlib.use("Agg")
@@ -189,13 +213,17 @@ def main(argv=None):
     t.add_argument("--seed", type=int, choices=range(10), required=True, help="a development seed, 0-9")
     t.add_argument("--steps", type=int, default=500_000)
     t.add_argument("--out", default=None, help="default: runs/energy21-LEVER-VARIANT-eE-sS beside this script")
-    sub.add_parser("plan", help="the commands of stage 1's runs not yet finished")
+    q = sub.add_parser("plan", help="the commands of a stage's runs not yet finished")
+    q.add_argument("--stage", type=int, choices=(1, 2), default=1)
+    q.add_argument("--lever", choices=list(LEVERS), help="stage 2: the stage-1 winner (`table` names it)")
     sub.add_parser("table", help="the section's table and Pareto figure")
     a = p.parse_args(argv)
     if a.cmd == "train":
         train(a.lever, a.variant, a.env, a.seed, a.out or RUNS / run_name(a.lever, a.variant, a.env, a.seed), a.steps)
     elif a.cmd == "plan":
-        for lever, v, e, s in STAGE1:
+        if a.stage == 2 and not a.lever:
+            p.error("--stage 2 needs --lever, the stage-1 winner that `table` names")
+        for lever, v, e, s in STAGE1 if a.stage == 1 else stage2(a.lever):
             if not (RUNS / run_name(lever, v, e, s) / "meta.json").is_file():
                 print(f"{sys.executable} {Path(__file__).resolve()} train --lever {lever} --variant {v} --env {e} --seed {s}")
     else:

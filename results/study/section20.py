@@ -43,6 +43,8 @@ def main(argv=None):
         top = max(means.values())
         chosen = "grid" if means.get("grid") == top else next(n for n in SETTINGS if means.get(n) == top)
         print(f"\nThe rule picks: {chosen} ({top:.1f} %){'' if len(means) == len(SETTINGS) else ' (not every setting is in)'}")
+        if top < 50:
+            print("No setting reaches 50 % (the plan: DDPG stays below the paper's level, as each setting's curves show).")
 
 
 if __name__ == "__main__":
