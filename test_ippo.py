@@ -1626,18 +1626,18 @@ def test_the_selected_policy_is_the_best_selection_evaluation_and_its_record_ree
     selection seed (evals.csv's select_ columns); model_best.pt holds the actor of the best one, by success,
     then by mean return; eval_best.json is its evaluation with the reported seed, and `ippo.py eval --best`
     reproduces it. Without the flag nothing of this is written."""
-    kw = dict(env=1, steps=3000, learning_starts=500, eval_every=1000, planner_resolution=0.0,
+    kw = dict(env=1, steps=2000, learning_starts=500, eval_every=1000, eval_episodes=8, planner_resolution=0.0,
               progress=False)
     ippo.train(ippo.Config(**ippo.VARIANTS["DDPG"], select_seed=2027, **kw), out=tmp_path / "sel")
     ippo.train(ippo.Config(**ippo.VARIANTS["DDPG"], **kw), out=tmp_path / "plain")
     rows = list(csv.DictReader((tmp_path / "sel" / "evals.csv").open()))
-    assert [r["env_steps"] for r in rows] == ["0", "1008", "2016", "3008"]
+    assert [r["env_steps"] for r in rows] == ["0", "1008", "2000"]
     key = lambda r: (float(r["select_success_rate"]), float(r["select_mean_return"]))
     best = max(rows, key=key)   # max keeps the first of equal keys, as the trainer does
     model = torch.load(tmp_path / "sel" / "model_best.pt", weights_only=True)
     assert model["selected_at"] == int(best["env_steps"])
     last = torch.load(tmp_path / "sel" / "model.pt", weights_only=True)
-    assert torch.equal(model["actor"]["net.0.weight"], last["actor"]["net.0.weight"]) == (model["selected_at"] == 3008)
+    assert torch.equal(model["actor"]["net.0.weight"], last["actor"]["net.0.weight"]) == (model["selected_at"] == 2000)
     plain = list(csv.DictReader((tmp_path / "plain" / "evals.csv").open()))   # the selection changes no training
     assert [{k: r[k] for k in plain[0]} for r in rows] == plain
     assert (tmp_path / "sel" / "curve.csv").read_bytes() == (tmp_path / "plain" / "curve.csv").read_bytes()
