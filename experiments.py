@@ -1412,6 +1412,9 @@ CONFIRM_LOG = [   # every way the study departs from its plan, with the reason (
 ]
 
 CONFIRM_RERUNS = [   # the plan: "a run that fails to finish is rerun with the same seed and command", logged here
+    ("IPPO-e3-mfresh-s210", "stopped at about 100,000 env steps when the machine was needed for other work (SIGTERM to "
+     "reproduce.sh, which keeps nothing of a run cut off); the resumed study trains it again from the start"),
+    ("PPO_GRU-e3-mfresh-s210", "stopped at its start in the same way; the resumed study trains it again from the start"),
 ]
 
 
