@@ -972,13 +972,13 @@ def report_tables(recs, by, out, maps, plans):
         "env", "variant", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper final reward ≈",
         "paper success % ≈"], reward_rows(3, ABLATION, lambda v: GRID[v].paper_curve or (None, None)), 2)
     groups = sorted(by)   # beyond the paper: the policy selected, smoothness, unseen maps, every run
-    best = lambda runs: [r for r in runs if r["best"]]
+    chosen = {ev: [r["best"]["summary"] for r in by[ev] if r["best"]] for ev in groups}   # the selected policies
     md["policy_selection"] = write_table(out, "policy_selection", [
         "env", "algorithm", "seeds", "success %, the last policy", "seeds with a selected policy (--select-seed)",
         "success %, the selected policy", "avg reward, the last policy", "avg reward, the selected policy"],
-        [(e, v, len(by[(e, v)]), seed_stat(by, e, v, "success_rate", 100), len(best(by[(e, v)])),
-          stat([100 * r["best"]["summary"]["success_rate"] for r in best(by[(e, v)])]), seed_stat(by, e, v, "mean_return"),
-          stat([r["best"]["summary"]["mean_return"] for r in best(by[(e, v)])])) for e, v in groups], 2)
+        [(e, v, len(by[(e, v)]), seed_stat(by, e, v, "success_rate", 100), len(chosen[e, v]),
+          stat([s["success_rate"] for s in chosen[e, v]], 100), seed_stat(by, e, v, "mean_return"),
+          stat([s["mean_return"] for s in chosen[e, v]])) for e, v in groups], 2)
     md["smoothness"] = write_table(out, "smoothness", [
         "env", "algorithm", "seeds", "smoothness: mean ‖a_t − a_t−1‖²", "mode switches per episode"],
         [(e, v, len(by[(e, v)]), seed_stat(by, e, v, "mean_smoothness"), seed_stat(by, e, v, "mean_mode_switches")) for e, v in groups], 3)
@@ -1433,9 +1433,19 @@ def confirm_claims():
 CONFIRM_SESOI = (5.0, -20.0, 5.0)   # the plan's smallest effects of interest of H1-H3, in the endpoints' units
 
 
+def confirm_cells(recs):
+    """{(3, variant): runs} of CONFIRM's variants, trained on fresh maps of Env 3's class."""
+    return {(3, v): runs_of(recs, v, 3, "fresh") for v in CONFIRM}
+
+
+def confirm_planned():
+    """The names of the runs the plan trains (grid("confirm"))."""
+    return {name for name, _ in grid("confirm")}
+
+
 def confirm_tables(recs, out):
     """The confirmatory study's tables: {name: Markdown}; the primary rows are ledger_rows of confirm_claims."""
-    cells = {(3, v): runs_of(recs, v, 3, "fresh") for v in CONFIRM}
+    cells = confirm_cells(recs)
     rows = ledger_rows(cells, confirm_claims())
     md = {"confirm_summary": ledger_summary_md(rows)}
     excludes = lambda r, sesoi: ("–" if r["effect"] is None or np.isnan(r["effect"][1]) else
@@ -1468,19 +1478,18 @@ def confirm_tables(recs, out):
 
 def confirm_figure(recs, out):
     """Each seed's primary endpoints (H1-H3), and the test-map success during training."""
-    plt = pyplot()
+    plt, cells = pyplot(), confirm_cells(recs)
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     for ax, (f, label) in zip(axes, ((heldout_success, "success % on 1,000 test maps"),
                                      (heldout_ratio, "energy / each episode's optimum (successes)"))):
         for i, v in enumerate(CONFIRM):
-            x = [y for r in runs_of(recs, v, 3, "fresh") if (y := f(r)) is not None]
+            x = [y for r in cells[3, v] if (y := f(r)) is not None]
             ax.plot(i + np.linspace(-0.15, 0.15, len(x)) if len(x) > 1 else [i] * len(x), sorted(x), "o", alpha=0.6)
             if x:
                 ax.hlines(np.mean(x), i - 0.3, i + 0.3, color="black")
         ax.set(xticks=range(len(CONFIRM)), xticklabels=CONFIRM, ylabel=label, title="one point per seed (bar: mean)")
     for v in CONFIRM:
-        band(axes[2], [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in runs_of(recs, v, 3, "fresh")
-                       if r["evals"]], v)
+        band(axes[2], [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in cells[3, v] if r["evals"]], v)
     axes[2].set(xlabel="env steps (millions)", ylabel="success % on 1,000 test maps", ylim=(-3, 103),
                 title="during training (band: worst to best seed)")
     if axes[2].get_legend_handles_labels()[0]:
@@ -1497,7 +1506,7 @@ CONFIRM_REPORT = [("confirm_summary", "The primary hypotheses: verdicts"),
 
 def confirm_records(runs):
     """The finished runs under runs that the plan names (grid("confirm")), with their test-map evaluation."""
-    planned = {name for name, _ in grid("confirm")}
+    planned = confirm_planned()
     return [r for r in load_grid(runs) if r["heldout"] and r["dir"].name in planned]
 
 
@@ -1512,7 +1521,7 @@ def report_confirm(runs, out, seeds=None, force=False):
     recs = confirm_records(runs)
     check_report_out(out, runs, len(recs), force)
     out.mkdir(parents=True, exist_ok=True)
-    planned, first = {name for name, _ in grid("confirm")}, PROFILES["confirm"]["first_seed"]
+    planned, first = confirm_planned(), PROFILES["confirm"]["first_seed"]
     missing = sorted(planned - {r["dir"].name for r in recs})
     save_records(recs, out)   # kept whole, so that the study resumes from them; nothing below reads them early
     if missing:   # the plan fixes the seeds: no table, figure or test before every run is in
@@ -1565,14 +1574,14 @@ def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "ge
     claim, verdict, numbers = ledger_summary(ledger_rows(fresh_cells(recs), general_claims()))[0]
     rows.append((f"{claim} (beyond the paper: trained on fresh maps, 100 test maps)", verdict, numbers))
     recs = confirm_records(confirm) if Path(confirm).is_dir() else []
-    study, planned = "[the confirmatory study](results/confirm/README.md): H1–H3", len(grid("confirm"))
+    study, planned = "[the confirmatory study](results/confirm/README.md): H1–H3", len(confirm_planned())
     if len(recs) < planned:
         rows.append(("the confirmatory study: H1–H3 of [its plan](results/confirm/PLAN.md)" if not recs else
                      f"{study} of [its plan](results/confirm/PLAN.md)", f"**none yet**: {len(recs)} of its {planned} "
                      "runs are in", "–"))
     else:
         heldout_optima(recs, Path(confirm).parent, keep=False)
-        summary = ledger_summary(ledger_rows({(3, v): runs_of(recs, v, 3, "fresh") for v in CONFIRM}, confirm_claims()))
+        summary = ledger_summary(ledger_rows(confirm_cells(recs), confirm_claims()))
         rows.append((study, "; ".join(f"{c[:2]} {v}" for c, v, _ in summary),
                      "; ".join(f"{c[:2]} {x.split(': ', 2)[-1]}" for c, _, x in summary)))
     return "\n".join(["| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |",

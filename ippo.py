@@ -778,9 +778,10 @@ class RunLog:
         if self.selector is None:
             return []
         s = self.selector(actor)["summary"]
-        if self.best is None or [s["success_rate"], s["mean_return"]] > self.best[0]:
-            self.best = ([s["success_rate"], s["mean_return"]], self.env_steps, copy.deepcopy(actor.state_dict()))
-        return [s["success_rate"], s["mean_return"]]
+        score = [s["success_rate"], s["mean_return"]]
+        if self.best is None or score > self.best[0]:
+            self.best = (score, self.env_steps, copy.deepcopy(actor.state_dict()))
+        return score
 
     def close(self):
         self.bar.close()

@@ -87,9 +87,10 @@ class LeverEnv:
         done = info["done"]
         if self.fields is not None:
             end = np.where(done[:, None], info["final"]["position"], info["position"])
-            phi_end = np.where(term, 0.0, self.potential(end, which))   # a terminal state's potential is 0
-            reward = reward + self.gamma * phi_end - self.phi_now
-            self.phi_now = self.potential(info["position"], self.env.which)
+            phi_next = self.potential(end, which)
+            reward = reward + self.gamma * np.where(term, 0.0, phi_next) - self.phi_now   # a terminal state's: 0
+            self.phi_now = phi_next   # where an episode ended, the new start's on its new map:
+            self.phi_now[done] = self.potential(info["position"][done], self.env.which[done])
         if self.adapt:
             for ok in info["final"]["success"][done]:
                 self.price = float(np.clip(self.price + STEP * (float(ok) - TARGET), 0.0, K_MAX))
