@@ -2923,6 +2923,39 @@ def test_the_adapted_energy_price_follows_the_training_episodes_success():
     assert lever.price == energy_levers.K_MAX == 20.0
 
 
+def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reaches_half(tmp_path, capsys):
+    """section20.py on hand-made records: the rule reads the best select_success_rate of each run, averages a
+    setting's six runs, gives a tie to the grid's setting, leaves settings with fewer runs out, and says
+    "No setting reaches 50 %" only when no setting's three runs on a map average 50 % or more."""
+    import section20
+
+    def run(name, env_id, seed, curve, selected=0.0, last=0.0):
+        d = tmp_path / "runs" / f"ddpg20-{name}-e{env_id}-s{seed}"
+        d.mkdir(parents=True)
+        (d / "meta.json").write_text("{}")
+        rows = [[k * 25000, 0, 0, 0, 0, 0, v, 0] for k, v in enumerate(curve)]
+        (d / "evals.csv").write_text("env_steps,a,b,c,d,e,select_success_rate,select_mean_return\n"
+                                     + "\n".join(",".join(map(str, r)) for r in rows))
+        for f, v in (("eval_best.json", selected), ("eval.json", last)):
+            (d / f).write_text(json.dumps(dict(summary=dict(success_rate=v))))
+    for e, s in section20.RUNS:
+        run("grid", e, s, [0.0, 0.4, 0.2], 0.3, 0.1)   # best 40 %
+        run("ups4", e, s, [0.0, 0.2, 0.4])              # the same mean: the tie goes to the grid
+        run("sigma0.1", e, s, [0.0, 0.48 if e == 1 else 0.2])   # 48 and 20: 34 %
+    run("tau0.001", 1, 0, [1.0])                     # one run only: shown, not in the rule
+    section20.main([str(tmp_path / "runs")])
+    out = capsys.readouterr().out
+    assert "| grid | 6 | 40.0 | 30.0 | 10.0 |" in out and "| tau0.001 | 1 | 100.0 |" in out
+    assert "The rule picks: grid (40.0 %)" in out and "sigma0.1 48.0, 20.0" in out
+    assert "No setting reaches 50 % on either map" in out and (tmp_path / "fig_section20.png").stat().st_size > 10_000
+    for s in (0, 1, 2):   # three runs on Env 1 at 60 %: ups4 now wins, and reaches 50 % on Env 1
+        (tmp_path / "runs" / f"ddpg20-ups4-e1-s{s}" / "evals.csv").write_text(
+            "env_steps,select_success_rate\n0,0.6")
+    section20.main([str(tmp_path / "runs")])
+    out = capsys.readouterr().out
+    assert "The rule picks: ups4 (50.0 %)" in out and "No setting reaches" not in out
+
+
 def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_missing_runs(tmp_path, monkeypatch):
     """report --profile confirm on records whose test-map episodes are set by hand (two seeds a side):
     H1 and H3 are success differences, H2 the relative energy ratio over each episode's own optimum;

@@ -6,7 +6,10 @@ Per setting (six runs: Env 1 and Env 3, development seeds 0-2): the selection su
 best-evaluation policy (the rule's number: the best of evals.csv's select_success_rate, seed 2027),
 the reported success (seed 2026) of the selected policy (eval_best.json) and of the last one
 (eval.json). The rule: the highest mean of the rule's number over the six runs; a tie goes to
-the grid's own setting. Settings with fewer than six runs are shown and take no part.
+the grid's own setting. Settings with fewer than six runs are shown and take no part. A setting
+"reaches 50 %" on a map when the mean of the rule's number over its three runs there does; when no
+setting does on either map, the script says so. The figure (fig_section20.png beside the runs
+folder) draws every setting's curve of selection success, the mean of its three runs, per map.
 """
 import csv
 import json
@@ -25,11 +28,38 @@ def run_numbers(d):
     return 100 * best, rate("eval_best.json"), rate("eval.json")
 
 
+def curve(d):
+    """[(env steps, selection success %)] of a run's evaluations during training."""
+    with open(d / "evals.csv") as f:
+        return [(int(r["env_steps"]), 100 * float(r["select_success_rate"])) for r in csv.DictReader(f)]
+
+
+def figure(runs, path):
+    """Each setting's mean selection-success curve on Env 1 and on Env 3 (the runs that exist)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, env in zip(axes, (1, 3)):
+        for name in SETTINGS:
+            curves = [curve(d) for s in (0, 1, 2) if ((d := runs / f"ddpg20-{name}-e{env}-s{s}") / "meta.json").is_file()]
+            if curves:
+                n = min(map(len, curves))
+                ax.plot([c[0] / 1e3 for c in curves[0][:n]], [sum(c[i][1] for c in curves) / len(curves) for i in range(n)],
+                        label=f"{name} ({len(curves)} seeds)")
+        ax.set(title=f"DDPG, Env {env}: selection episodes (seed 2027)", xlabel="k env steps", ylim=(-3, 103))
+    axes[0].set_ylabel("success %, mean of the seeds")
+    axes[1].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    print(f"\nfigure: {path}")
+
+
 def main(argv=None):
     runs = Path((argv or sys.argv[1:] or [Path(__file__).resolve().parent / "runs"])[0])
     print("| setting | runs | best selection success % (rule) | selected policy, reported success % | last policy, "
           "reported success % | per run (Env, seed: rule, selected, last) |\n|---|---|---|---|---|---|")
-    means = {}
+    means, per_map = {}, {}
     for name in SETTINGS:
         done = [(e, s, run_numbers(d)) for e, s in RUNS if ((d := runs / f"ddpg20-{name}-e{e}-s{s}") / "meta.json").is_file()]
         if not done:
@@ -37,14 +67,18 @@ def main(argv=None):
         mean = [sum(x[2][k] for x in done) / len(done) for k in range(3)]
         if len(done) == len(RUNS):
             means[name] = mean[0]
+            per_map[name] = [sum(x[2][0] for x in done if x[0] == e) / 3 for e in (1, 3)]
         per = "; ".join(f"{e}, {s}: {a:.0f}, {b:.0f}, {c:.0f}" for e, s, (a, b, c) in done)
         print(f"| {name} | {len(done)} | {mean[0]:.1f} | {mean[1]:.1f} | {mean[2]:.1f} | {per} |")
     if means:
         top = max(means.values())
         chosen = "grid" if means.get("grid") == top else next(n for n in SETTINGS if means.get(n) == top)
         print(f"\nThe rule picks: {chosen} ({top:.1f} %){'' if len(means) == len(SETTINGS) else ' (not every setting is in)'}")
-        if top < 50:
-            print("No setting reaches 50 % (the plan: DDPG stays below the paper's level, as each setting's curves show).")
+        print("Per map (Env 1, Env 3), the rule's number: " + "; ".join(f"{n} {a:.1f}, {b:.1f}" for n, (a, b) in per_map.items()))
+        if max(max(v) for v in per_map.values()) < 50:
+            print("No setting reaches 50 % on either map (the plan: DDPG stays below the paper's level, as each "
+                  "setting's curves in fig_section20.png show).")
+    figure(runs, runs.parent / "fig_section20.png")
 
 
 if __name__ == "__main__":
