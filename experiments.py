@@ -876,7 +876,8 @@ def ledger_power_note(rows):
     if need is None:
         return "No row of the ledger has a test yet."
     m, low = len(unique_tests(rows)), min(r["holm_p"] for r in unique_tests(rows))
-    text = (f"The ledger corrects {m} tests (Holm); with the rows' seeds no Holm p can fall below {floor:.3f} "
+    text = (f"The ledger corrects {m} tests (Holm); with the rows' seeds no Holm p can fall below "
+            f"{f'{floor:.3f}' if floor >= 0.001 else f'{floor:.1e}'} "
             f"(the smallest here: {low:.3f}).")
     return text + (f" **No row can be reproduced or refuted by its test, whatever the runs say**: that takes at least "
                    f"{need} seeds a side." if floor >= ALPHA else "")
