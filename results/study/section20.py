@@ -49,7 +49,9 @@ def figure(runs, path):
                         label=f"{name} ({len(curves)} seeds)")
         ax.set(title=f"DDPG, Env {env}: selection episodes (seed 2027)", xlabel="k env steps", ylim=(-3, 103))
     axes[0].set_ylabel("success %, mean of the seeds")
-    axes[1].legend(fontsize=7)
+    for ax in axes:
+        if ax.lines:
+            ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     print(f"\nfigure: {path}")
