@@ -1672,11 +1672,8 @@ def main(argv=None):
     elif args.cmd == "jobs":
         if args.out:
             check_report_out(args.out)
-        try:
-            for line in job_lines(args.profile, args.seeds, runs, args.jobs, args.all, not args.no_measure):
-                print(line, flush=True)
-        except BrokenPipeError:   # the reader stopped early (`experiments.py jobs | head`): not an error
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        for line in job_lines(args.profile, args.seeds, runs, args.jobs, args.all, not args.no_measure):
+            print(line, flush=True)   # a reader that stops early (`jobs | head`) ends it quietly (command_line)
     elif args.cmd == "report":
         report(runs, args.out or Path(runs) / "report", args.profile, args.seeds, args.force)
     elif args.cmd == "map":

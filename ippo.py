@@ -922,9 +922,8 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
         check_new_folder(final, "--out")
     unseen_seeds = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
-    code = provenance()   # of the code that runs
+    code, device = provenance(), torch.device(cfg.device)   # provenance: of the code that runs
     rng, env_seed = seed_everything(cfg)
-    device = torch.device(cfg.device)
     envs = env_fn(cfg.num_envs, env_seed, False)
     eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
     heldout_env = make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, heldout=True) if cfg.heldout_maps and evaluation else None
@@ -1017,8 +1016,7 @@ def reference_evaluation(run, stored, best=False):
         kernels = json.loads((Path(run) / "meta.json").read_text()).get("cpu_capability")
     except (OSError, ValueError, AttributeError):
         kernels = None   # unrecorded: compared as other kernels
-    here = kernel_family()
-    golden = Path(run) / f"eval.{here}.json"
+    golden = Path(run) / f"eval.{(here := kernel_family())}.json"
     if stored is None or kernels == here or best or not golden.is_file():
         return stored, kernels, "eval_best.json" if best else "eval.json"
     try:
@@ -1273,13 +1271,15 @@ def build_parser():
 
 
 def command_line(main):
-    """Run a script's main; Ctrl-C or SIGTERM ends it with one line (train removes what it was writing)."""
+    """Run a script's main; Ctrl-C or SIGTERM ends it with one line (train removes its partial run), `| head` quietly."""
     signal.signal(signal.SIGTERM, signal.default_int_handler)   # SIGTERM too raises KeyboardInterrupt
     try:
         main()
     except KeyboardInterrupt:
         print(f"\n{PROG}: interrupted; nothing half-written is left behind", file=sys.stderr)
         raise SystemExit(130)
+    except BrokenPipeError:   # not an error: what is still buffered goes nowhere
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 def main(argv=None):

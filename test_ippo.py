@@ -1870,6 +1870,16 @@ def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(s
     assert sorted(os.listdir(tmp_path)) == [f".run.partial-{os.getpid()}-def", "run"]
 
 
+def test_a_reader_that_stops_early_ends_a_script_quietly(tmp_path):
+    """`experiments.py jobs | head`: output to a pipe whose reader has gone ends the script with exit 0 and
+    only its estimate line on stderr (command_line), no BrokenPipeError traceback."""
+    p = subprocess.Popen([PY, str(HERE / "experiments.py"), "jobs", "--profile", "quick", "--runs", str(tmp_path / "r"),
+                          "--no-measure"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p.stdout.close()   # the reader stops before the first line (the script needs a second to import torch)
+    err = p.communicate(timeout=120)[1]
+    assert p.returncode == 0 and err.startswith("grid quick: 12 runs") and len(err.splitlines()) == 1, err
+
+
 def test_a_record_trained_with_the_stored_ou_likelihood_counts_as_trained_with_other_settings(tmp_path):
     """A run with the stored-draw OU likelihood: the grid counts it as trained with other settings than the default."""
     run = tmp_path / f"IPPO-e3-s{experiments.PROFILES['paper']['first_seed']}"
@@ -2294,7 +2304,7 @@ def test_grid_status_counts_finished_and_training_runs_and_the_time_to_go(tmp_pa
     to_go = 10 * (cost["PPO"] + cost["IPPO"] - done) / done
     assert experiments.grid_status(runs, 600.0) == (f"grid: 1 of 2 runs finished, 1 training; 0.30 of 0.40 M env steps; "
                                              f"10.0 min elapsed, about {to_go:.0f} min to go")
-    assert experiments.env_steps_so_far(tmp_path / "PPO-e2-s0") == 0            # not started: nothing yet
+    assert experiments.env_steps_so_far(tmp_path / "PPO-e2-s0") == 0            # not started: 0 env steps
 
 
 def test_machine_speed_is_the_median_of_the_runs_finished_here(tmp_path):
@@ -2440,8 +2450,8 @@ def running(pid):
         return False
 
 
-def session_processes(sid):
-    """The processes of session sid but ps itself: [(pid, args)]."""
+def processes_with_sid(sid):
+    """The processes whose SID (ps's sid column) is sid, ps itself aside: [(pid, args)]."""
     ps = subprocess.run(["ps", "-eo", "pid=,sid=,args="], capture_output=True, text=True).stdout
     return [(int(pid), args) for pid, s, args in (line.split(None, 2) for line in ps.splitlines() if line.strip())
             if int(s) == sid]
@@ -2472,18 +2482,18 @@ def interrupt_smoke(runs, timeout=600):
         second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
         assert second.returncode == 1 and "another reproduce.sh is working on" in second.stderr, second.stderr
         assert all((runs / name).is_file() for name in LEFTOVERS)          # the first one's files are still there
-        assert any("ippo.py train" in args for _, args in session_processes(p.pid))
+        assert any("ippo.py train" in args for _, args in processes_with_sid(p.pid))
         os.killpg(p.pid, signal.SIGINT)
         rc = p.wait(timeout=30)
         t1 = time.time()
-        while session_processes(p.pid) and time.time() - t1 < 5:      # (an orphan's exit is reaped by init)
+        while processes_with_sid(p.pid) and time.time() - t1 < 5:      # (an orphan's exit is reaped by init)
             time.sleep(0.1)
-        left = session_processes(p.pid)
+        left = processes_with_sid(p.pid)
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
-        for pid, _ in session_processes(p.pid):   # whatever a failing reproduce.sh left running
+        for pid, _ in processes_with_sid(p.pid):   # whatever a failing reproduce.sh left running
             os.kill(pid, signal.SIGKILL)
     text = log.read_text()
     assert rc == 130 and left == [], (rc, left, text[-1500:])

@@ -26,7 +26,6 @@ run; the general study found 16-64 maps generalise as well as fresh ones).
 """
 import argparse
 import json
-import os
 import sys
 from pathlib import Path
 
@@ -225,13 +224,10 @@ def main(argv=None):
     elif a.cmd == "plan":
         if a.stage == 2 and not a.lever:
             p.error("--stage 2 needs --lever, the stage-1 winner that `table` names")
-        try:
-            for lever, v, e, s in STAGE1 if a.stage == 1 else stage2(a.lever):
-                if not (RUNS / run_name(lever, v, e, s) / "meta.json").is_file():
-                    print(f"{sys.executable} {Path(__file__).resolve()} train --lever {lever} --variant {v} --env {e} "
-                          f"--seed {s}", flush=True)
-        except BrokenPipeError:   # the reader stopped early (`plan | head`): not an error
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        for lever, v, e, s in STAGE1 if a.stage == 1 else stage2(a.lever):
+            if not (RUNS / run_name(lever, v, e, s) / "meta.json").is_file():   # flushed: `plan | head` ends quietly
+                print(f"{sys.executable} {Path(__file__).resolve()} train --lever {lever} --variant {v} --env {e} "
+                      f"--seed {s}", flush=True)
     else:
         table()
 

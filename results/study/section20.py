@@ -20,18 +20,22 @@ SETTINGS = ("grid", "tau0.001", "sigma0.1", "sigma0.4", "ups1", "ups4", "rs0.001
 RUNS = [(e, s) for s in (0, 1, 2) for e in (1, 3)]
 
 
-def run_numbers(d):
-    """(the best selection success, the selected policy's reported success, the last policy's), in %."""
-    with open(d / "evals.csv") as f:
-        best = max(float(r["select_success_rate"]) for r in csv.DictReader(f))
-    rate = lambda name: 100 * json.loads((d / name).read_text())["summary"]["success_rate"]
-    return 100 * best, rate("eval_best.json"), rate("eval.json")
+def finished(runs, name, env, seed):
+    """The folder of a setting's finished run (meta.json is written last), None if it is not in."""
+    d = runs / f"ddpg20-{name}-e{env}-s{seed}"
+    return d if (d / "meta.json").is_file() else None
 
 
 def curve(d):
     """[(env steps, selection success %)] of a run's evaluations during training."""
     with open(d / "evals.csv") as f:
         return [(int(r["env_steps"]), 100 * float(r["select_success_rate"])) for r in csv.DictReader(f)]
+
+
+def run_numbers(d):
+    """(the best selection success, the selected policy's reported success, the last policy's), in %."""
+    rate = lambda name: 100 * json.loads((d / name).read_text())["summary"]["success_rate"]
+    return max(v for _, v in curve(d)), rate("eval_best.json"), rate("eval.json")
 
 
 def figure(runs, path):
@@ -42,7 +46,7 @@ def figure(runs, path):
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for ax, env in zip(axes, (1, 3)):
         for name in SETTINGS:
-            curves = [curve(d) for s in (0, 1, 2) if ((d := runs / f"ddpg20-{name}-e{env}-s{s}") / "meta.json").is_file()]
+            curves = [curve(d) for s in (0, 1, 2) if (d := finished(runs, name, env, s))]
             if curves:
                 n = min(map(len, curves))
                 ax.plot([c[0] / 1e3 for c in curves[0][:n]], [sum(c[i][1] for c in curves) / len(curves) for i in range(n)],
@@ -61,17 +65,17 @@ def main(argv=None):
     runs = Path((argv or sys.argv[1:] or [Path(__file__).resolve().parent / "runs"])[0])
     print("| setting | runs | best selection success % (rule) | selected policy, reported success % | last policy, "
           "reported success % | per run (Env, seed: rule, selected, last) |\n|---|---|---|---|---|---|")
-    means, per_map = {}, {}
+    per_map = {}   # {setting with all six runs: [its mean of the rule's number on Env 1, on Env 3]}
     for name in SETTINGS:
-        done = [(e, s, run_numbers(d)) for e, s in RUNS if ((d := runs / f"ddpg20-{name}-e{e}-s{s}") / "meta.json").is_file()]
+        done = [(e, s, run_numbers(d)) for e, s in RUNS if (d := finished(runs, name, e, s))]
         if not done:
             continue
         mean = [sum(x[2][k] for x in done) / len(done) for k in range(3)]
         if len(done) == len(RUNS):
-            means[name] = mean[0]
             per_map[name] = [sum(x[2][0] for x in done if x[0] == e) / 3 for e in (1, 3)]
         per = "; ".join(f"{e}, {s}: {a:.0f}, {b:.0f}, {c:.0f}" for e, s, (a, b, c) in done)
         print(f"| {name} | {len(done)} | {mean[0]:.1f} | {mean[1]:.1f} | {mean[2]:.1f} | {per} |")
+    means = {name: sum(v) / 2 for name, v in per_map.items()}   # the six runs' mean: both maps have three
     if means:
         top = max(means.values())
         chosen = "grid" if means.get("grid") == top else next(n for n in SETTINGS if means.get(n) == top)
