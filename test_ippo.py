@@ -3019,13 +3019,16 @@ def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_
 def test_the_committed_policies_give_their_stored_evaluations_with_the_kits_code(name):
     """The committed grid was trained at the commit its meta.json names: the kit's env.py and
     ippo.py drive its policies to the same 25 episodes bit for bit, against eval.json on the
-    recording kernels (AVX512) and against eval.AVX2.json or eval.DEFAULT.json, made at that
-    commit with those kernels, elsewhere (DDPG's episodes part ways across kernels: 1.6 x in
-    its summary). The planner's ratios are left to `ippo.py eval`, which checks them too."""
+    kernels meta.json names and elsewhere against the eval.FAMILY.json made at that commit with
+    this machine's kernels, where one is committed (DDPG's episodes part ways across kernels: 1.6 x
+    in its summary). The planner's ratios are left to `ippo.py eval`, which checks them too."""
     run = HERE / "results" / "policies" / name
+    recorded, here = json.loads((run / "meta.json").read_text())["cpu_capability"], ippo.kernel_family()
+    if here != recorded and not (run / f"eval.{here}.json").is_file():
+        pytest.skip(f"the policy was recorded with {recorded} kernels and no eval.{here}.json is committed beside it")
     cfg, model, stored = ippo.load_run(run)
     stored, kernels, file = ippo.reference_evaluation(run, stored)
-    assert file == ("eval.json" if ippo.kernel_family() == "AVX512" else f"eval.{ippo.kernel_family()}.json")
+    assert file == ("eval.json" if here == recorded else f"eval.{here}.json")
     actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
     envs = ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True)
     assert envs.obs_dim == model["obs_dim"], f"the policy takes {model['obs_dim']} inputs, env.py gives {envs.obs_dim}"
@@ -3070,8 +3073,8 @@ def test_on_avx512_short_runs_hash_as_at_the_grids_commits(tmp_path):
     4d6bb11, which trained the committed grid; PPO on fresh maps gives curve.csv, evals.csv and
     heldout.json as at ebb313b, which trained the general grid (sha256 prefixes from those
     commits, made with the grid's AVX512 kernels; on other CPUs the test above checks the same)."""
-    grid = json.loads((HERE / "results" / "runs" / "IPPO-e3-s100" / "meta.json").read_text())
-    if any(ippo.versions()[k] != grid[k] for k in ("numpy", "torch", "cpu_capability")):
+    grid = json.loads((HERE / "results" / "sameness" / "AVX2" / "IPPO-e1" / "meta.json").read_text())
+    if any(ippo.versions()[k] != grid[k] for k in ("numpy", "torch")) or ippo.kernel_family() != "AVX512":
         pytest.skip("needs the grid's numpy, torch and AVX512 kernels (the golden records check the others)")
     want = {("IPPO", 3): ("ff0461b154a25659", "db95005c2067bbf3", "a1080c9f6e756b2b"),
             ("PPO", 1): ("3da6bdebe7cb1948", "3edd9b50cfb6a78a", "416f243bbf4bda95")}
