@@ -1160,7 +1160,7 @@ def test_planner_path_is_collision_free_and_costed_by_the_model(env_id):
 # Part 2: ippo.py
 # --------------------------------------------------------------------------------------
 PY = sys.executable
-PER_SEED = sum(len(x.maps) for x in experiments.GRID.values())   # the grid's runs per seed (12 for the paper's)
+PER_SEED = sum(len(x.maps) for x in experiments.GRID.values())   # the grid's runs per seed (15 for the paper's)
 
 
 def tiny_env_fn(cfg, m, **kw):
@@ -1877,7 +1877,7 @@ def test_a_reader_that_stops_early_ends_a_script_quietly(tmp_path):
                           "--no-measure"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     p.stdout.close()   # the reader stops before the first line (the script needs a second to import torch)
     err = p.communicate(timeout=120)[1]
-    assert p.returncode == 0 and err.startswith("grid quick: 12 runs") and len(err.splitlines()) == 1, err
+    assert p.returncode == 0 and err.startswith(f"grid quick: {PER_SEED} runs") and len(err.splitlines()) == 1, err
 
 
 def test_a_record_trained_with_the_stored_ou_likelihood_counts_as_trained_with_other_settings(tmp_path):
@@ -2244,7 +2244,9 @@ def test_grid_holds_the_paper_protocol_seed_by_seed():
     names = [n for n, _ in jobs]
     assert len(jobs) == experiments.PROFILES["paper"]["seeds"] * PER_SEED and len(set(names)) == len(names)
     env3 = {kw["variant"] for _, kw in jobs if kw["env"] == 3}
-    assert env3 == set(experiments.ABLATION) | {"DDPG"}
+    assert env3 == set(experiments.ABLATION) | {"DDPG", "DDPG_TWIN"}
+    ddpg = {kw["variant"]: kw["updates_per_step"] for _, kw in jobs if kw["variant"].startswith("DDPG")}
+    assert ddpg == {"DDPG": 1, "DDPG_TWIN": 1}   # the study's section 20: its rule's setting, the twin the same
     assert {kw["variant"] for _, kw in jobs if kw["env"] == 1} == set(experiments.COMPARISON)
     assert [kw["seed"] for _, kw in jobs] == sorted(kw["seed"] for _, kw in jobs)   # whole seeds first
     assert len({kw["steps"] for _, kw in jobs}) == 1                               # one budget for all
@@ -2939,8 +2941,8 @@ def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reac
     "No setting reaches 50 %" only when no setting's three runs on a map average 50 % or more."""
     import section20
 
-    def run(name, env_id, seed, curve, selected=0.0, last=0.0):
-        d = tmp_path / "runs" / f"ddpg20-{name}-e{env_id}-s{seed}"
+    def run(name, env_id, seed, curve, selected=0.0, last=0.0, prefix="ddpg20"):
+        d = tmp_path / "runs" / f"{prefix}-{name}-e{env_id}-s{seed}"
         d.mkdir(parents=True)
         (d / "meta.json").write_text("{}")
         rows = [[k * 25000, 0, 0, 0, 0, 0, v, 0] for k, v in enumerate(curve)]
@@ -2952,10 +2954,12 @@ def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reac
         run("grid", e, s, [0.0, 0.4, 0.2], 0.3, 0.1)   # best 40 %
         run("ups4", e, s, [0.0, 0.2, 0.4])              # the same mean: the tie goes to the grid
         run("sigma0.1", e, s, [0.0, 0.48 if e == 1 else 0.2])   # 48 and 20: 34 %
+        run("grid", e, s, [0.9], prefix="ddpg20twin")   # DDPG_TWIN: shown, not in the rule
     run("tau0.001", 1, 0, [1.0])                     # one run only: shown, not in the rule
     section20.main([str(tmp_path / "runs")])
     out = capsys.readouterr().out
     assert "| grid | 6 | 40.0 | 30.0 | 10.0 |" in out and "| tau0.001 | 1 | 100.0 |" in out
+    assert "| DDPG_TWIN, grid (beyond the plan's rule) | 6 | 90.0 |" in out
     assert "The rule picks: grid (40.0 %)" in out and "sigma0.1 48.0, 20.0" in out
     assert "No setting reaches 50 % on either map" in out and (tmp_path / "fig_section20.png").stat().st_size > 10_000
     for s in (0, 1, 2):   # three runs on Env 1 at 60 %: ups4 now wins, and reaches 50 % on Env 1

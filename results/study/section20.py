@@ -10,6 +10,7 @@ the grid's own setting. Settings with fewer than six runs are shown and take no 
 "reaches 50 %" on a map when the mean of the rule's number over its three runs there does; when no
 setting does on either map, the script says so. The figure (fig_section20.png beside the runs
 folder) draws every setting's curve of selection success, the mean of its three runs, per map.
+DDPG_TWIN's runs (runs/ddpg20twin-SETTING-eE-sS) get a row of their own and take no part in the rule.
 """
 import csv
 import json
@@ -20,9 +21,10 @@ SETTINGS = ("grid", "tau0.001", "sigma0.1", "sigma0.4", "ups1", "ups4", "rs0.001
 RUNS = [(e, s) for s in (0, 1, 2) for e in (1, 3)]
 
 
-def finished(runs, name, env, seed):
-    """The folder of a setting's finished run (meta.json is written last), None if it is not in."""
-    d = runs / f"ddpg20-{name}-e{env}-s{seed}"
+def finished(runs, name, env, seed, prefix="ddpg20"):
+    """The folder of a setting's finished run (meta.json is written last), None if it is not in;
+    prefix ddpg20twin: DDPG_TWIN's run with that setting."""
+    d = runs / f"{prefix}-{name}-e{env}-s{seed}"
     return d if (d / "meta.json").is_file() else None
 
 
@@ -66,15 +68,16 @@ def main(argv=None):
     print("| setting | runs | best selection success % (rule) | selected policy, reported success % | last policy, "
           "reported success % | per run (Env, seed: rule, selected, last) |\n|---|---|---|---|---|---|")
     per_map = {}   # {setting with all six runs: [its mean of the rule's number on Env 1, on Env 3]}
-    for name in SETTINGS:
-        done = [(e, s, run_numbers(d)) for e, s in RUNS if (d := finished(runs, name, e, s))]
+    for prefix, name in [("ddpg20", n) for n in SETTINGS] + [("ddpg20twin", n) for n in SETTINGS]:
+        done = [(e, s, run_numbers(d)) for e, s in RUNS if (d := finished(runs, name, e, s, prefix))]
         if not done:
             continue
         mean = [sum(x[2][k] for x in done) / len(done) for k in range(3)]
-        if len(done) == len(RUNS):
+        if len(done) == len(RUNS) and prefix == "ddpg20":
             per_map[name] = [sum(x[2][0] for x in done if x[0] == e) / 3 for e in (1, 3)]
         per = "; ".join(f"{e}, {s}: {a:.0f}, {b:.0f}, {c:.0f}" for e, s, (a, b, c) in done)
-        print(f"| {name} | {len(done)} | {mean[0]:.1f} | {mean[1]:.1f} | {mean[2]:.1f} | {per} |")
+        label = name if prefix == "ddpg20" else f"DDPG_TWIN, {name} (beyond the plan's rule)"
+        print(f"| {label} | {len(done)} | {mean[0]:.1f} | {mean[1]:.1f} | {mean[2]:.1f} | {per} |")
     means = {name: sum(v) / 2 for name, v in per_map.items()}   # the six runs' mean: both maps have three
     if means:
         top = max(means.values())
