@@ -1041,14 +1041,14 @@ def report_figures(recs, by, out, maps, plans):
     save_figure(fig12, out, "fig12_ablation_reward")
     save_figure(fig13, out, "fig13_ablation_success")
     for e, name in zip((1, 2, 3), FIGURES[3:6]):   # Figures 14-16: paths (lowest seed, first success), the optimum
-        fig, drawn = plt.figure(figsize=(20, 5.5)), {"optimal planner": (dict(plans[e], success=1), "from the fixed start")}
+        fig, drawn = plt.figure(figsize=(5 * len(COMPARISON) + 5, 5.5)), {"optimal planner": (dict(plans[e], success=1), "from the fixed start")}
         for v in COMPARISON:
             if by.get((e, v)):
                 r = min(by[(e, v)], key=lambda r: r["seed"])
                 drawn[v] = (drawn_episode(r["eval"]), f"seed {r['seed']}")
         ztop = path_ztop([ep["path"] for ep, _ in drawn.values()])   # one z range for the figure: no path clipped
         for i, v in enumerate(COMPARISON[::-1] + ["optimal planner"]):
-            ax = fig.add_subplot(1, 4, i + 1, projection="3d", title=f"{v}: no run yet")
+            ax = fig.add_subplot(1, len(COMPARISON) + 1, i + 1, projection="3d", title=f"{v}: no run yet")
             draw_map(ax, maps[e], ztop)
             if v not in drawn:
                 continue
@@ -1059,12 +1059,13 @@ def report_figures(recs, by, out, maps, plans):
         save_figure(fig, out, name)
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))   # Figure 17: Table 5 as bars; the paper's hatched
     for ax, key, scale, k, label in ((axes[0], "mean_return", 1, 4, "avg reward"), (axes[1], "success_rate", 100, 5, "success %")):
+        w = 0.8 / len(COMPARISON)   # each variant's pair of bars: the kit's, the paper's
         for j, v in enumerate(COMPARISON):
             m, lo, hi = np.array([stat([r["s"][key] for r in by.get((e, v), [])], scale) or (np.nan,) * 3
                                   for e in (1, 2, 3)]).T
-            x = np.arange(3) + (j - 1) * 0.27
-            bar = ax.bar(x - 0.065, m, 0.13, yerr=np.nan_to_num(np.abs([m - lo, hi - m])), label=f"{v} (kit)", capsize=2)
-            ax.bar(x + 0.065, [paper_row(e, v)[k] or np.nan for e in (1, 2, 3)], 0.13, color=bar[0].get_facecolor(),
+            x = np.arange(3) + (j - (len(COMPARISON) - 1) / 2) * w
+            bar = ax.bar(x - w / 4, m, w / 2, yerr=np.nan_to_num(np.abs([m - lo, hi - m])), label=f"{v} (kit)", capsize=2)
+            ax.bar(x + w / 4, [paper_row(e, v)[k] or np.nan for e in (1, 2, 3)], w / 2, color=bar[0].get_facecolor(),
                    alpha=0.45, hatch="//", label=f"{v} (paper)")
         ax.set(xticks=range(3), xticklabels=["Env 1", "Env 2", "Env 3"], ylabel=label, title=f"Fig. 17: {label}")
         if key == "mean_return":   # DDPG's large negative rewards would flatten every other bar on a linear axis

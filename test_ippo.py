@@ -2529,15 +2529,16 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
         assert (out / f"{name}.md").is_file()
         with open(out / f"{name}.csv") as f:
             tables[name] = list(csv.DictReader(f))
-    assert len(tables["table3_ablation_variants"]) == 6
+    assert len(tables["table3_ablation_variants"]) == len(experiments.GRID)   # 7: the ablation's 5, DDPG, DDPG_TWIN
     t4 = tables["table4_paths_energy"]
-    assert len(t4) == 12 and sum(r["algorithm"] == "optimal planner" for r in t4) == 3
+    assert len(t4) == 3 * (len(experiments.COMPARISON) + 1) and sum(r["algorithm"] == "optimal planner" for r in t4) == 3
     opt = [float(r["energy kJ"]) for r in t4 if r["algorithm"] == "optimal planner"]
     assert opt == pytest.approx([3.54, 4.74, 5.32], abs=0.01)      # the planner's energies (env.py --bench)
     assert [r["algorithm"] for r in tables["table5_reward_success"]] == experiments.COMPARISON * 3
     assert [r["variant"] for r in tables["ablation_env3"]] == experiments.ABLATION
     assert len(tables["runs"]) == PER_SEED and len(tables["unseen_maps"]) == PER_SEED
-    assert all(r["paper success %"] for r in tables["table5_reward_success"])
+    assert all(bool(r["paper success %"]) == bool(experiments.GRID[r["algorithm"]].paper_table)   # DDPG_TWIN: none
+               for r in tables["table5_reward_success"])
     readme = (out / "README.md").read_text()
     assert f"{PER_SEED} of {PER_SEED}" in readme and all(f"({name}.png)" in readme for name in experiments.FIGURES)
     # a run started from the command line records the hashes of both source files and the CPU kernels
@@ -2570,7 +2571,7 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     stamps = {p: p.stat().st_mtime_ns for p in runs.glob("*/meta.json")}
     r = subprocess.run(cmd[:cmd.index("--out")] + cmd[cmd.index("--out") + 2:], env=envvars, capture_output=True,
                        text=True, timeout=300)                       # this time the report goes to RUNS/report
-    assert r.returncode == 0 and "11 finished, 1 to do" in r.stderr, r.stderr[-1500:]
+    assert r.returncode == 0 and f"{PER_SEED - 1} finished, 1 to do" in r.stderr, r.stderr[-1500:]
     assert {p: p.stat().st_mtime_ns for p in runs.glob("*/meta.json")} == {
         **stamps, runs / "PPO-e1-s0" / "meta.json": (runs / "PPO-e1-s0" / "meta.json").stat().st_mtime_ns}
     assert not list(runs.glob(".*partial*"))
