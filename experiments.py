@@ -90,10 +90,10 @@ GRID = {   # the variants the grid, Table 3 and the report hold: a variant joins
     "IPPO": GridVariant((1, 2, 3), 3000, (150, 85), {
         1: (79.164, 24.702, 54.462, 9.204, 162.2, 93.0), 2: (81.280, 39.705, 41.575, 12.661, 154.1, 89.0),
         3: (75.181, 28.550, 46.631, 9.881, 152.3, 85.7)}),
-    "DDPG": GridVariant((1, 2, 3), 3700, None, {   # section 20's one update per vector step: 1.47 x the speed of 2
+    "DDPG": GridVariant((1, 2, 3), 3700, None, {   # section 20's setting; 2,500 x its measured speed-up, 1.47
         1: (74.049, 69.748, 4.301, 19.052, 122.4, 82.6), 2: (83.927, 80.974, 2.953, 22.024, 112.6, 70.5),
         3: (71.816, 68.985, 2.831, 18.778, 103.6, 66.0)}, (("updates_per_step", 1),)),
-    "DDPG_TWIN": GridVariant((1, 2, 3), 2600, settings=(("updates_per_step", 1),)),   # beyond the paper: TD3's 2 critics
+    "DDPG_TWIN": GridVariant((1, 2, 3), 2600, settings=(("updates_per_step", 1),)),   # beyond the paper; 0.69 x DDPG
 }
 ABLATION = [v for v, x in GRID.items() if VARIANTS[v]["algo"] == "ppo" and 3 in x.maps]   # Table 3, on Env 3
 COMPARISON = sorted((v for v, x in GRID.items() if 1 in x.maps), key=lambda v: v != "DDPG")   # Table 5's order
@@ -1041,7 +1041,8 @@ def report_figures(recs, by, out, maps, plans):
     save_figure(fig12, out, "fig12_ablation_reward")
     save_figure(fig13, out, "fig13_ablation_success")
     for e, name in zip((1, 2, 3), FIGURES[3:6]):   # Figures 14-16: paths (lowest seed, first success), the optimum
-        fig, drawn = plt.figure(figsize=(5 * len(COMPARISON) + 5, 5.5)), {"optimal planner": (dict(plans[e], success=1), "from the fixed start")}
+        fig = plt.figure(figsize=(5 * len(COMPARISON) + 5, 5.5))
+        drawn = {"optimal planner": (dict(plans[e], success=1), "from the fixed start")}
         for v in COMPARISON:
             if by.get((e, v)):
                 r = min(by[(e, v)], key=lambda r: r["seed"])

@@ -3029,10 +3029,10 @@ def test_the_committed_policies_give_their_stored_evaluations_with_the_kits_code
     in its summary). The planner's ratios are left to `ippo.py eval`, which checks them too."""
     run = HERE / "results" / "policies" / name
     recorded, here = json.loads((run / "meta.json").read_text())["cpu_capability"], ippo.kernel_family()
-    if here != recorded and not (run / f"eval.{here}.json").is_file():
-        pytest.skip(f"the policy was recorded with {recorded} kernels and no eval.{here}.json is committed beside it")
     cfg, model, stored = ippo.load_run(run)
     stored, kernels, file = ippo.reference_evaluation(run, stored)
+    if kernels != here:   # reference_evaluation found no evaluation made with this machine's kernels
+        pytest.skip(f"the policy was recorded with {recorded} kernels and no eval.{here}.json is committed beside it")
     assert file == ("eval.json" if here == recorded else f"eval.{here}.json")
     actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
     envs = ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True)

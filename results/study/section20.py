@@ -68,15 +68,16 @@ def main(argv=None):
     print("| setting | runs | best selection success % (rule) | selected policy, reported success % | last policy, "
           "reported success % | per run (Env, seed: rule, selected, last) |\n|---|---|---|---|---|---|")
     per_map = {}   # {setting with all six runs: [its mean of the rule's number on Env 1, on Env 3]}
-    for prefix, name in [("ddpg20", n) for n in SETTINGS] + [("ddpg20twin", n) for n in SETTINGS]:
+    for twin, name in [(twin, n) for twin in (False, True) for n in SETTINGS]:
+        prefix = "ddpg20twin" if twin else "ddpg20"
         done = [(e, s, run_numbers(d)) for e, s in RUNS if (d := finished(runs, name, e, s, prefix))]
         if not done:
             continue
         mean = [sum(x[2][k] for x in done) / len(done) for k in range(3)]
-        if len(done) == len(RUNS) and prefix == "ddpg20":
+        if len(done) == len(RUNS) and not twin:
             per_map[name] = [sum(x[2][0] for x in done if x[0] == e) / 3 for e in (1, 3)]
         per = "; ".join(f"{e}, {s}: {a:.0f}, {b:.0f}, {c:.0f}" for e, s, (a, b, c) in done)
-        label = name if prefix == "ddpg20" else f"DDPG_TWIN, {name} (beyond the plan's rule)"
+        label = f"DDPG_TWIN, {name} (beyond the plan's rule)" if twin else name
         print(f"| {label} | {len(done)} | {mean[0]:.1f} | {mean[1]:.1f} | {mean[2]:.1f} | {per} |")
     means = {name: sum(v) / 2 for name, v in per_map.items()}   # the six runs' mean: both maps have three
     if means:
