@@ -677,6 +677,7 @@ def learning_speed_rows(by):
 
 
 CEILING, ALPHA = 97.0, 0.05   # the ledger: success % at which a test has no power; Holm's level
+SELECTED = ", selected"   # how a level row on the selected policies (--select-seed) names its map
 
 
 def steps_to_learnt(r):
@@ -699,13 +700,15 @@ def single_improvements(base="PPO"):
 def ledger_claims(full="IPPO", base="PPO"):
     """The paper's claims as the ledger tests them, on COMPARISON's and ABLATION's variants in LEDGER:
     [(claim, [(where, env, first, second or the paper's level, metric, the paper's effect)])], where naming
-    the row within its claim; metric = (label, per-run value or None, the direction the paper claims for
+    the row within its claim (a level's rows: the last policies, then the selected, where ending in SELECTED); metric = (label, per-run value or None, the direction the paper claims for
     first - second: +1 higher, -1 lower; whether it is a success %; whether the effect is relative,
     100 (first / second - 1) %); the paper's effect in the same units (Tables 4-5; for the ablation read
     off Fig. 13's curves), None where the paper gives no number."""
     maps = lambda *v: sorted(set.intersection(*(set(GRID[x].maps) for x in v)))
     comparison, ablation = ([v for v in vs if v in LEDGER] for vs in (COMPARISON, ABLATION))
     success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True, False)
+    selected = ("success %, the selected policy", lambda r: r.get("best") and 100 * r["best"]["summary"]["success_rate"],
+                +1, True, False)   # a run trained without --select-seed has no selected policy: None
     table = lambda e, v, k: paper_row(e, v)[k]   # Tables 4-5: path, flight, ground m, energy kJ, reward, success %
     curve = lambda v: (GRID[v].paper_curve or (None, None))[1]   # Fig. 13's final success %, read off the figure
     gap = lambda x, y: None if x is None or y is None else round(x - y, 3)
@@ -739,7 +742,8 @@ def ledger_claims(full="IPPO", base="PPO"):
     for v in [v for v in comparison if v in (full, base) or VARIANTS[v]["algo"] == "ddpg"]:
         paper = [(e, table(e, v, 5)) for e in sorted(GRID[v].maps) if table(e, v, 5) is not None]
         claims.append((f"{v} succeeds in {'/'.join(f'{x:.1f}' for _, x in paper)} % (Table 5)",
-                       [(f"Env {e}", e, v, x, success, None) for e, x in paper]))
+                       [(f"Env {e}", e, v, x, success, None) for e, x in paper]
+                       + [(f"Env {e}{SELECTED}", e, v, x, selected, None) for e, x in paper]))
     return claims
 
 
@@ -847,27 +851,35 @@ def ledger_table_rows(rows):
 
 def ledger_summary(rows):
     """One line per claim of the ledger: [(claim, its verdicts by map, the kit's effects (a level:
-    the kit's value) with their interval, Holm p and the paper's value)]."""
+    the kit's value, the last policies' and the selected's) with their interval, Holm p and the
+    paper's value)]. A level's rows on the selected policies show only where some run has one."""
     out = []
     f = lambda v: "–" if v is None or np.isnan(v) else f"{v:+.3g}"
+    level = lambda r: f"{r['effect'][0] + r['paper']:.3g} [{r['effect'][1] + r['paper']:.3g}, {r['effect'][2] + r['paper']:.3g}]"
     for claim in dict.fromkeys(r["claim"] for r in rows):
-        mine = [r for r in rows if r["claim"] == claim]
+        mine = [r for r in rows if r["claim"] == claim and (r["effect"] or not r["where"].endswith(SELECTED))]
+        chosen = {r["where"].removesuffix(SELECTED): r for r in mine if r["where"].endswith(SELECTED)}
         verdicts = {}
         for r in mine:
             verdicts.setdefault(r["verdict"], []).append(r["where"])
 
+        def places(ws):   # "Env 1, Env 2; selected: Env 3"
+            last, sel = ([w.removesuffix(SELECTED) for w in ws if w.endswith(SELECTED) == s] for s in (False, True))
+            return "; ".join(filter(None, (", ".join(last), sel and "selected: " + ", ".join(sel))))
+
         def numbers(r):
             if not r["effect"]:
                 return f"{r['where']}: no runs"
-            if r["level"]:   # the kit's level and its interval, beside the paper's
-                e, b = r["effect"], r["paper"]
-                return f"{r['where']}: {e[0] + b:.3g} [{e[1] + b:.3g}, {e[2] + b:.3g}] (paper {b:.3g})"
+            if r["level"]:   # the kit's level and its interval (and the selected policies'), beside the paper's
+                return (f"{r['where']}: {level(r)}" + (f"; {level(chosen[r['where']])}" if r["where"] in chosen else "")
+                        + f" (paper {r['paper']:.3g})")
             return (f"{r['where']}: {f(r['effect'][0])} [{f(r['effect'][1])}, {f(r['effect'][2])}]"
                     + (f" (paper {f(r['paper'])})" if r["paper"] is not None else "")
                     + (f", Holm p {r['holm_p']:.2g}" if not np.isnan(r["holm_p"]) else ""))
+        label = mine[0]["comparison"].split(": ", 1)[1] + (" (the last policy; the selected)" if chosen else "")
         out.append((claim, "; ".join(f"**{v}**" + ("" if len(ws) == len(mine) and len(mine) == 1 else
-                                                    f" ({', '.join(ws)})") for v, ws in verdicts.items()),
-                    mine[0]["comparison"].split(": ", 1)[1] + ": " + "; ".join(map(numbers, mine))))
+                                                    f" ({places(ws)})") for v, ws in verdicts.items()),
+                    label + ": " + "; ".join(numbers(r) for r in mine if not r["where"].endswith(SELECTED))))
     return out
 
 

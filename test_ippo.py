@@ -2640,7 +2640,7 @@ def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
     rows = lambda: [(claim, [r[:4] for r in rs]) for claims in (experiments.ledger_claims(), experiments.general_claims())
                     for claim, rs in claims]
     before = rows()
-    assert sum(len(rs) for _, rs in before) == 50   # the paper ledger's 40 rows and the general ledger's 10
+    assert sum(len(rs) for _, rs in before) == 59   # the paper ledger's 49 rows (9 on selected policies), the general's 10
     monkeypatch.setitem(ippo.VARIANTS, "PPO_NEW", dict(ippo.VARIANTS["PPO"]))   # a stand-in: PPO's flags
     monkeypatch.setitem(experiments.GRID, "PPO_NEW", experiments.GridVariant((3,)))
     monkeypatch.setattr(experiments, "ABLATION", experiments.ABLATION + ["PPO_NEW"])
@@ -2750,6 +2750,28 @@ def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
     assert numbers.endswith("(paper -53.4), Holm p 0.048; Env 2: no runs; Env 3: no runs")
     verdicts, numbers = summary["DDPG succeeds in 82.6/70.5/66.0 % (Table 5)"]
     assert numbers == "success %: Env 1: no runs; Env 2: 0 [0, 0] (paper 70.5); Env 3: 66 [62, 70] (paper 66)"
+
+
+def test_ledger_levels_hold_the_selected_policies_beside_the_last():
+    """DDPG's Table 5 level on Env 1 with four seeds whose last policies never succeed and whose selected ones succeed
+    80-86 %: the last policy's 82.6 % is ruled out, the selected policy's mean 83 % reproduces it. On Env 2 no run has a
+    selected policy (a grid trained without --select-seed): that row shows nowhere in the summary."""
+    best = lambda x: dict(speed_record(0.0), best=dict(summary=dict(success_rate=x)))
+    by = {(1, "DDPG"): [best(x) for x in (0.80, 0.82, 0.84, 0.86)], (2, "DDPG"): [dict(speed_record(0.0), best=None)] * 3}
+    rows = {r["comparison"]: r for r in experiments.ledger_rows(by)}
+    chosen = rows["DDPG − the paper (82.6), Env 1: success %, the selected policy"]
+    assert chosen["effect"][0] == pytest.approx(83.0 - 82.6) and chosen["where"] == "Env 1, selected"
+    assert chosen["verdict"] == "reproduced (the interval holds the paper's value)" and math.isnan(chosen["p"])
+    assert rows["DDPG − the paper (82.6), Env 1: success %"]["verdict"] == "the paper's size ruled out (the kit's level lower)"
+    assert rows["DDPG − the paper (70.5), Env 2: success %, the selected policy"]["verdict"] == "inconclusive (no runs)"
+    summary = dict((c, (v, x)) for c, v, x in experiments.ledger_summary(list(rows.values())))
+    verdicts, numbers = summary["DDPG succeeds in 82.6/70.5/66.0 % (Table 5)"]
+    assert verdicts == ("**the paper's size ruled out (the kit's level lower)** (Env 1, Env 2); **inconclusive (no runs)** "
+                        "(Env 3); **reproduced (the interval holds the paper's value)** (selected: Env 1)")
+    lo, hi = chosen["effect"][1:]
+    assert 80 <= lo + 82.6 < 83 < hi + 82.6 <= 86
+    assert numbers == (f"success % (the last policy; the selected): Env 1: 0 [0, 0]; 83 [{lo + 82.6:.3g}, {hi + 82.6:.3g}] "
+                       "(paper 82.6); Env 2: 0 [0, 0] (paper 70.5); Env 3: no runs")
 
 
 def test_a_test_two_claims_share_counts_once_in_holm():
