@@ -855,7 +855,8 @@ def ledger_summary(rows):
     paper's value)]. A level's rows on the selected policies show only where some run has one."""
     out = []
     f = lambda v: "–" if v is None or np.isnan(v) else f"{v:+.3g}"
-    level = lambda r: f"{r['effect'][0] + r['paper']:.3g} [{r['effect'][1] + r['paper']:.3g}, {r['effect'][2] + r['paper']:.3g}]"
+    g = lambda v: "–" if np.isnan(v) else f"{v:.3g}"
+    level = lambda r: "{} [{}, {}]".format(*(g(x + r["paper"]) for x in r["effect"]))   # one seed: no interval, [–, –]
     for claim in dict.fromkeys(r["claim"] for r in rows):
         mine = [r for r in rows if r["claim"] == claim and (r["effect"] or not r["where"].endswith(SELECTED))]
         chosen = {r["where"].removesuffix(SELECTED): r for r in mine if r["where"].endswith(SELECTED)}

@@ -2772,6 +2772,8 @@ def test_ledger_levels_hold_the_selected_policies_beside_the_last():
     assert 80 <= lo + 82.6 < 83 < hi + 82.6 <= 86
     assert numbers == (f"success % (the last policy; the selected): Env 1: 0 [0, 0]; 83 [{lo + 82.6:.3g}, {hi + 82.6:.3g}] "
                        "(paper 82.6); Env 2: 0 [0, 0] (paper 70.5); Env 3: no runs")
+    one = experiments.ledger_summary(experiments.ledger_rows({(3, "DDPG"): [best(0.7)]}))[-3]   # one seed: no interval
+    assert one[2] == "success % (the last policy; the selected): Env 1: no runs; Env 2: no runs; Env 3: 0 [–, –]; 70 [–, –] (paper 66)"
 
 
 def test_a_test_two_claims_share_counts_once_in_holm():
