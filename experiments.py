@@ -858,9 +858,10 @@ def ledger_summary(rows):
     f = lambda v: "–" if v is None or np.isnan(v) else f"{v:+.3g}"
     g = lambda v: "–" if np.isnan(v) else f"{v:.3g}"
     level = lambda r: "{} [{}, {}]".format(*(g(x + r["paper"]) for x in r["effect"]))   # one seed: no interval, [–, –]
+    picked = lambda r: r["where"].endswith(SELECTED)   # a level's row on the selected policies
     for claim in dict.fromkeys(r["claim"] for r in rows):
-        mine = [r for r in rows if r["claim"] == claim and (r["effect"] or not r["where"].endswith(SELECTED))]
-        chosen = {r["where"].removesuffix(SELECTED): r for r in mine if r["where"].endswith(SELECTED)}
+        mine = [r for r in rows if r["claim"] == claim and (r["effect"] or not picked(r))]
+        chosen = {r["where"].removesuffix(SELECTED): r for r in mine if picked(r)}
         verdicts = {}
         for r in mine:
             verdicts.setdefault(r["verdict"], []).append(r["where"])
@@ -881,7 +882,7 @@ def ledger_summary(rows):
         label = mine[0]["comparison"].split(": ", 1)[1] + (" (the last policy; the selected)" if chosen else "")
         out.append((claim, "; ".join(f"**{v}**" + ("" if len(ws) == len(mine) and len(mine) == 1 else
                                                     f" ({places(ws)})") for v, ws in verdicts.items()),
-                    label + ": " + "; ".join(numbers(r) for r in mine if not r["where"].endswith(SELECTED))))
+                    label + ": " + "; ".join(numbers(r) for r in mine if not picked(r))))
     return out
 
 

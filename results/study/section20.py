@@ -13,6 +13,7 @@ folder) draws every setting's curve of selection success, the mean of its three 
 DDPG_TWIN's runs (runs/ddpg20twin-SETTING-eE-sS) get a row of their own and take no part in the rule.
 """
 import csv
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -68,7 +69,7 @@ def main(argv=None):
     print("| setting | runs | best selection success % (rule) | selected policy, reported success % | last policy, "
           "reported success % | per run (Env, seed: rule, selected, last) |\n|---|---|---|---|---|---|")
     per_map = {}   # {setting with all six runs: [its mean of the rule's number on Env 1, on Env 3]}
-    for twin, name in [(twin, n) for twin in (False, True) for n in SETTINGS]:
+    for twin, name in itertools.product((False, True), SETTINGS):
         prefix = "ddpg20twin" if twin else "ddpg20"
         done = [(e, s, run_numbers(d)) for e, s in RUNS if (d := finished(runs, name, e, s, prefix))]
         if not done:
