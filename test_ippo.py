@@ -3099,9 +3099,10 @@ def test_runs_train_as_the_committed_grids_commits_did_on_every_kernel_family_th
 def test_on_avx512_short_runs_hash_as_at_the_grids_commits(tmp_path):
     """The paper's path as at the grids' commits: IPPO on Env 3 and PPO on Env 1,
     2,048 env steps each, give curve.csv, evals.csv and eval.json byte for byte as at commit
-    4d6bb11, which trained the committed grid; PPO on fresh maps gives curve.csv, evals.csv and
-    heldout.json as at ebb313b, which trained the general grid (sha256 prefixes from those
-    commits, made with the grid's AVX512 kernels; on other CPUs the test above checks the same)."""
+    4d6bb11, which trained the AVX512 grid of results/study/grid_v6 (9278496, the committed
+    grid's, trains alike); PPO on fresh maps gives curve.csv, evals.csv and heldout.json as at
+    ebb313b, which trained the general grid (sha256 prefixes from those commits, made with
+    AVX512 kernels; on other CPUs the test above checks the same)."""
     grid = json.loads((HERE / "results" / "sameness" / "AVX2" / "IPPO-e1" / "meta.json").read_text())
     if any(ippo.versions()[k] != grid[k] for k in ("numpy", "torch")) or ippo.kernel_family() != "AVX512":
         pytest.skip("needs the grid's numpy, torch and AVX512 kernels (the golden records check the others)")

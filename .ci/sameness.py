@@ -9,15 +9,16 @@ A record's last bits depend on the CPU kernels of torch (AVX512, AVX2 or DEFAULT
 numpy (X86_V4, X86_V3 or the X86_V2 baseline); kernel_env(FAMILY) sets both, so one
 machine with AVX512 can make and check every family, one with AVX2 the lower two. The
 golden records in results/sameness/FAMILY/ were made at the commits that trained the
-committed grids (4d6bb11: the paper grid; ebb313b: the general grid) by `make`, which runs
-`train` in a work tree of that commit. test_ippo.py runs `train` for AVX2 and DEFAULT and
+committed grids (9278496: the paper grid, whose later commits train alike; ebb313b: the
+general grid) by `make`, which runs `train` in a work tree of that commit. test_ippo.py runs `train` for AVX2 and DEFAULT and
 reports the first file and row that differ.
 
-The runs cover the paper's path: the six variants of the grid, Env 1-3, the default
+The runs cover the paper's path: the seven variants of the grid, Env 1-3, the default
 rollout (16 envs x 128 steps, two PPO updates), evaluations during training, the final
 evaluation with each episode's lattice optimum, an unseen map; and the general study's
 path (fresh maps, held-out test maps). DDPG starts learning after 1,024 steps, not 10,000,
-so that its updates run within the budget.
+so that its updates run within the budget; DDPG-e1 and DDPG_TWIN-e2 take the grid's one
+gradient step per vector step, DDPG-e3 two.
 """
 import argparse
 import csv
@@ -32,12 +33,14 @@ HERE = Path(__file__).resolve().parent.parent
 GOLDEN = HERE / "results" / "sameness"
 COMMON = dict(steps=4096, eval_episodes=3, eval_every=2048, seed=100, progress=False)
 RUNS = {   # name: (the grid's commit, its variant, the Config fields besides COMMON)
-    "IPPO-e1": ("4d6bb11", "IPPO", dict(env=1, unseen_maps=1)),
-    "PPO-e2": ("4d6bb11", "PPO", dict(env=2, unseen_maps=1)),
-    "DDPG-e3": ("4d6bb11", "DDPG", dict(env=3, unseen_maps=1, learning_starts=1024)),
-    "PPO_GRU-e3": ("4d6bb11", "PPO_GRU", dict(env=3)),
-    "PPO_OU-e3": ("4d6bb11", "PPO_OU", dict(env=3)),
-    "PPO_ATTEN-e3": ("4d6bb11", "PPO_ATTEN", dict(env=3)),
+    "IPPO-e1": ("9278496", "IPPO", dict(env=1, unseen_maps=1)),
+    "PPO-e2": ("9278496", "PPO", dict(env=2, unseen_maps=1)),
+    "DDPG-e3": ("9278496", "DDPG", dict(env=3, unseen_maps=1, learning_starts=1024)),
+    "PPO_GRU-e3": ("9278496", "PPO_GRU", dict(env=3)),
+    "PPO_OU-e3": ("9278496", "PPO_OU", dict(env=3)),
+    "PPO_ATTEN-e3": ("9278496", "PPO_ATTEN", dict(env=3)),
+    "DDPG-e1": ("9278496", "DDPG", dict(env=1, learning_starts=1024, updates_per_step=1)),
+    "DDPG_TWIN-e2": ("9278496", "DDPG_TWIN", dict(env=2, learning_starts=1024, updates_per_step=1)),
     "PPO-fresh-e3": ("ebb313b", "PPO", dict(env=3, maps="fresh", heldout_maps=3, heldout="test")),
 }
 FILES = ("curve.csv", "evals.csv", "eval.json", "unseen.json", "heldout.json")
@@ -45,10 +48,13 @@ POLICIES = sorted(HERE.glob("results/policies/*")) + sorted(HERE.glob("results/g
 
 
 def policy_evals(family, kit, policies):
-    """eval.FAMILY.json beside each committed policy: its evaluation by the kit in kit (paths left out)."""
+    """eval.FAMILY.json beside each committed policy recorded on other kernels (eval.json is this family's
+    where it was recorded with them): its evaluation by the kit in kit (paths left out)."""
     sys.path.insert(0, str(kit))
     import ippo
     for run in policies:
+        if json.loads((Path(run) / "meta.json").read_text()).get("cpu_capability") == family:
+            continue
         ev = ippo.eval_run(run, save=Path(run) / f".eval.{family}.tmp")
         ev["episodes"] = [{k: v for k, v in e.items() if k != "path"} for e in ev["episodes"]]
         ippo.write_json(Path(run) / f"eval.{family}.json", ev)
