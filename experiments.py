@@ -700,8 +700,8 @@ def single_improvements(base="PPO"):
 def ledger_claims(full="IPPO", base="PPO"):
     """The paper's claims as the ledger tests them, on COMPARISON's and ABLATION's variants in LEDGER:
     [(claim, [(where, env, first, second or the paper's level, metric, the paper's effect)])], where naming
-    the row within its claim (a level's rows: the last policies, then the selected ones, where ending in
-    SELECTED); metric = (label, per-run value or None, the direction the paper claims for first - second:
+    the row within its claim (Table 5's comparisons and levels: the last policies, then the selected ones,
+    where ending in SELECTED); metric = (label, per-run value or None, the direction the paper claims for first - second:
     +1 higher, -1 lower; whether it is a success %; whether the effect is relative, 100 (first / second
     - 1) %); the paper's effect in the same units (Tables 4-5; for the ablation read off Fig. 13's
     curves), None where the paper gives no number."""
@@ -714,10 +714,11 @@ def ledger_claims(full="IPPO", base="PPO"):
     curve = lambda v: (GRID[v].paper_curve or (None, None))[1]   # Fig. 13's final success %, read off the figure
     gap = lambda x, y: None if x is None or y is None else round(x - y, 3)
     rel = lambda x, y: None if x is None or y is None else round(100 * (x / y - 1), 3)
-    pair = lambda a, b, metric, paper: [(f"Env {e}", e, a, b, metric, paper(e)) for e in maps(a, b)]
+    pair = lambda a, b, metric, paper, where="": [(f"Env {e}{where}", e, a, b, metric, paper(e)) for e in maps(a, b)]
     per_seed = lambda key, scale=1.0: lambda r: None if r["s"].get(key) is None else r["s"][key] * scale
-    claims = [(f"{full} succeeds more often than {v} (Table 5)",
-               pair(full, v, success, lambda e, v=v: gap(table(e, full, 5), table(e, v, 5))))
+    claims = [(f"{full} succeeds more often than {v} (Table 5)",   # the last policies, then the selected ones
+               [row for metric, where in ((success, ""), (selected, SELECTED))
+                for row in pair(full, v, metric, lambda e, v=v: gap(table(e, full, 5), table(e, v, 5)), where)])
               for v in sorted(comparison, key=lambda v: VARIANTS[v]["algo"] != "ppo") if v != full]
     claims += [(f"the ablation: {full} succeeds more often than each variant with fewer improvements (Figs. 12–13)",
                 [(f"against {v}", 3, full, v, success, gap(curve(full), curve(v))) for v in ablation if v != full]),
@@ -852,13 +853,15 @@ def ledger_table_rows(rows):
 
 def ledger_summary(rows):
     """One line per claim of the ledger: [(claim, its verdicts by map, the kit's effects (a level:
-    the kit's value, the last policies' and the selected's) with their interval, Holm p and the
-    paper's value)]. A level's rows on the selected policies show only where some run has one."""
+    the kit's value) with their interval, Holm p and the paper's value, the last policies' and then
+    the selected's)]. A row on the selected policies shows only where some run has one."""
     out = []
     f = lambda v: "–" if v is None or np.isnan(v) else f"{v:+.3g}"
     g = lambda v: "–" if np.isnan(v) else f"{v:.3g}"
     level = lambda r: "{} [{}, {}]".format(*(g(x + r["paper"]) for x in r["effect"]))   # one seed: no interval, [–, –]
-    picked = lambda r: r["where"].endswith(SELECTED)   # a level's row on the selected policies
+    picked = lambda r: r["where"].endswith(SELECTED)   # a row on the selected policies
+    effect = lambda r, paper="": (f"{f(r['effect'][0])} [{f(r['effect'][1])}, {f(r['effect'][2])}]" + paper
+                                  + (f", Holm p {r['holm_p']:.2g}" if not np.isnan(r["holm_p"]) else ""))
     for claim in dict.fromkeys(r["claim"] for r in rows):
         mine = [r for r in rows if r["claim"] == claim and (r["effect"] or not picked(r))]
         chosen = {r["where"].removesuffix(SELECTED): r for r in mine if picked(r)}
@@ -873,12 +876,11 @@ def ledger_summary(rows):
         def numbers(r):
             if not r["effect"]:
                 return f"{r['where']}: no runs"
+            sel = chosen.get(r["where"])
             if r["level"]:   # the kit's level and its interval (and the selected policies'), beside the paper's
-                return (f"{r['where']}: {level(r)}" + (f"; {level(chosen[r['where']])}" if r["where"] in chosen else "")
-                        + f" (paper {r['paper']:.3g})")
-            return (f"{r['where']}: {f(r['effect'][0])} [{f(r['effect'][1])}, {f(r['effect'][2])}]"
-                    + (f" (paper {f(r['paper'])})" if r["paper"] is not None else "")
-                    + (f", Holm p {r['holm_p']:.2g}" if not np.isnan(r["holm_p"]) else ""))
+                return f"{r['where']}: {level(r)}" + (f"; {level(sel)}" if sel else "") + f" (paper {r['paper']:.3g})"
+            return (f"{r['where']}: " + effect(r, f" (paper {f(r['paper'])})" if r["paper"] is not None else "")
+                    + (f"; {effect(sel)}" if sel else ""))
         label = mine[0]["comparison"].split(": ", 1)[1] + (" (the last policy; the selected)" if chosen else "")
         out.append((claim, "; ".join(f"**{v}**" + ("" if len(ws) == len(mine) and len(mine) == 1 else
                                                     f" ({places(ws)})") for v, ws in verdicts.items()),

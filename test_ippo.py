@@ -2640,7 +2640,7 @@ def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
     rows = lambda: [(claim, [r[:4] for r in rs]) for claims in (experiments.ledger_claims(), experiments.general_claims())
                     for claim, rs in claims]
     before = rows()
-    assert sum(len(rs) for _, rs in before) == 59   # the paper ledger's 49 rows (9 on selected policies), the general's 10
+    assert sum(len(rs) for _, rs in before) == 65   # the paper ledger's 55 rows (15 on selected policies), the general's 10
     monkeypatch.setitem(ippo.VARIANTS, "PPO_NEW", dict(ippo.VARIANTS["PPO"]))   # a stand-in: PPO's flags
     monkeypatch.setitem(experiments.GRID, "PPO_NEW", experiments.GridVariant((3,)))
     monkeypatch.setattr(experiments, "ABLATION", experiments.ABLATION + ["PPO_NEW"])
@@ -2774,6 +2774,27 @@ def test_ledger_levels_hold_the_selected_policies_beside_the_last():
                        "(paper 82.6); Env 2: 0 [0, 0] (paper 70.5); Env 3: no runs")
     one = experiments.ledger_summary(experiments.ledger_rows({(3, "DDPG"): [best(0.7)]}))[-3]   # one seed: no interval
     assert one[2] == "success % (the last policy; the selected): Env 1: no runs; Env 2: no runs; Env 3: 0 [–, –]; 70 [–, –] (paper 66)"
+
+
+def test_table_5s_comparisons_test_the_selected_policies_beside_the_last():
+    """IPPO against DDPG on Env 1, five seeds a side: the last policies 100 % against 0 %, the selected 100 % against
+    60-64 %. Each pair is its own test (complete separation, p = 2/252 each; Holm over the 2 tests with a value: the
+    flight, energy and smoothness rows have none), so both are reproduced, the selected one by +38 points against the
+    paper's +10.4: larger than the paper's. The summary shows the selected effect after the last one's."""
+    run = lambda last, chosen: dict(speed_record(last), best=dict(summary=dict(success_rate=chosen)))
+    by = {(1, "IPPO"): [run(1.0, 1.0)] * 5, (1, "DDPG"): [run(0.0, 0.60 + 0.01 * i) for i in range(5)]}
+    rows = [r for r in experiments.ledger_rows(by) if r["claim"] == "IPPO succeeds more often than DDPG (Table 5)"]
+    last, chosen = (r for r in rows if r["effect"])
+    assert (last["where"], chosen["where"]) == ("Env 1", "Env 1, selected")
+    assert chosen["comparison"] == "IPPO − DDPG, Env 1: success %, the selected policy"
+    assert chosen["effect"][0] == pytest.approx(100 - 62) and chosen["p"] == pytest.approx(2 / 252)
+    assert chosen["test"] != last["test"] and chosen["holm_p"] == pytest.approx(2 * 2 / 252)
+    assert chosen["verdict"] == last["verdict"] == "reproduced (larger than the paper's)"
+    (_, verdicts, numbers), = [x for x in experiments.ledger_summary(rows)]
+    lo, hi = chosen["effect"][1:]
+    assert numbers.startswith("success % (the last policy; the selected): Env 1: +100 [+100, +100] (paper +10.4), "
+                              f"Holm p 0.016; +38 [{lo:+.3g}, {hi:+.3g}], Holm p 0.016; Env 2: no runs")
+    assert verdicts.startswith("**reproduced (larger than the paper's)** (Env 1; selected: Env 1)")
 
 
 def test_a_test_two_claims_share_counts_once_in_holm():

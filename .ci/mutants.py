@@ -171,6 +171,8 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      'ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, False)'),
     ("the confirmatory verdicts before the plan's runs are all in", "experiments.py", "    if len(recs) < planned:",
      "    if not recs:"),
+    ("Table 5's comparisons on the selected policies take the last ones", "experiments.py",
+     'for metric, where in ((success, ""), (selected, SELECTED))', 'for metric, where in ((success, ""), (success, SELECTED))'),
 ]
 
 
