@@ -466,10 +466,16 @@ def first_runs(recs):
 
 
 def save_policy(r, out, name):
-    """A whole run record, model included, as out/policies/name (written under a hidden name, then swapped in)."""
+    """A whole run record, model included, as out/policies/name (written under a hidden name, then swapped in).
+    Where the folder there holds the same model, its evaluations on other kernels (eval.FAMILY.json, made by
+    .ci/sameness.py) stay beside it."""
     if (r["dir"] / "model.pt").is_file():
         tmp = Path(tempfile.mkdtemp(prefix=".policy.partial-", dir=out))
         shutil.copytree(r["dir"], tmp / "run")
+        old = out / "policies" / name
+        if (old / "model.pt").is_file() and (old / "model.pt").read_bytes() == (r["dir"] / "model.pt").read_bytes():
+            for f in old.glob("eval.*.json"):
+                shutil.copy2(f, tmp / "run" / f.name)
         (out / "policies").mkdir(exist_ok=True)
         swap_in(tmp / "run", out / "policies" / name)
         tmp.rmdir()

@@ -2862,8 +2862,14 @@ def test_report_keeps_the_first_seeds_policy_of_every_variant_on_each_map(tmp_pa
     line = experiments.policies_line(out)
     assert line.startswith("the runs of seed 100 (the grid's first)") and "(DDPG-env3, PPO-env1)" in line
     assert line.endswith(f"`python ippo.py eval --run {out}/policies/DDPG-env3` re-evaluates one")
+    for name in ("PPO-env1", "DDPG-env3"):   # the other kernels' evaluations (.ci/sameness.py) of the same models
+        (out / "policies" / name / "eval.DEFAULT.json").write_text(f"{name} on DEFAULT")
+    experiments.save_records(recs, out, policies=True)                   # the same models: they stay
+    assert [(out / "policies" / n / "eval.DEFAULT.json").read_text() for n in ("PPO-env1", "DDPG-env3")] == [
+        "PPO-env1 on DEFAULT", "DDPG-env3 on DEFAULT"]
     experiments.save_records(recs[:1], out, policies=True)                # again: the folder is replaced whole
     assert (out / "policies" / "PPO-env1" / "model.pt").read_text() == "model of seed 101"
+    assert not (out / "policies" / "PPO-env1" / "eval.DEFAULT.json").exists()   # another model: its evaluation goes
     assert experiments.policies_line(tmp_path) == "no run with its model"
 
 
