@@ -2658,7 +2658,8 @@ def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
     assert f"{experiments.VERDICTS[0]}\n{table}\n{experiments.VERDICTS[1]}" in readme
     rows = table.splitlines()[2:]
     assert len(rows) == 15 and rows[1].startswith("| IPPO succeeds more often than DDPG (Table 5) | **reproduced")
-    assert "| **contradicted** (Env 1, Env 2, Env 3) | wall time s" in rows[8]
+    assert "| **contradicted** (Env 1, Env 3); **inconclusive** (Env 2) | wall time s" in rows[8]
+    assert "(selected: Env 2, Env 3) | success % (the last policy; the selected): Env 1: 0 [0, 0]; 55.5 [" in rows[10]
     page = tmp_path / "README.md"
     page.write_text(f"before\n{experiments.VERDICTS[0]}\nold\n{experiments.VERDICTS[1]}\nafter\n")
     experiments.write_verdicts(page, "| a | b |")
