@@ -706,11 +706,11 @@ def single_improvements(base="PPO"):
 def ledger_claims(full="IPPO", base="PPO"):
     """The paper's claims as the ledger tests them, on COMPARISON's and ABLATION's variants in LEDGER:
     [(claim, [(where, env, first, second or the paper's level, metric, the paper's effect)])], where naming
-    the row within its claim (Table 5's comparisons and levels: the last policies, then the selected ones,
-    where ending in SELECTED); metric = (label, per-run value or None, the direction the paper claims for first - second:
-    +1 higher, -1 lower; whether it is a success %; whether the effect is relative, 100 (first / second
-    - 1) %); the paper's effect in the same units (Tables 4-5; for the ablation read off Fig. 13's
-    curves), None where the paper gives no number."""
+    the row within its claim (Table 5's comparisons and levels: the last policies, then the selected
+    ones, where ending in SELECTED); metric = (label, per-run value or None, the direction the paper
+    claims for first - second: +1 higher, -1 lower; whether it is a success %; whether the effect is
+    relative, 100 (first / second - 1) %); the paper's effect in the same units (Tables 4-5; for the
+    ablation read off Fig. 13's curves), None where the paper gives no number."""
     maps = lambda *v: sorted(set.intersection(*(set(GRID[x].maps) for x in v)))
     comparison, ablation = ([v for v in vs if v in LEDGER] for vs in (COMPARISON, ABLATION))
     success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True, False)
