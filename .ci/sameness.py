@@ -10,8 +10,8 @@ numpy (X86_V4, X86_V3 or the X86_V2 baseline); kernel_env(FAMILY) sets both, so 
 machine with AVX512 can make and check every family, one with AVX2 the lower two. The
 golden records in results/sameness/FAMILY/ were made at the commits that trained the
 committed grids (9278496: the paper grid, whose later commits train alike; ebb313b: the
-general grid) by `make`, which runs `train` in a work tree of that commit. test_ippo.py runs `train` for AVX2 and DEFAULT and
-reports the first file and row that differ.
+general grid) by `make`, which runs `train` in a work tree of that commit. test_ippo.py
+runs `train` for AVX2 and DEFAULT and reports the first file and row that differ.
 
 The runs cover the paper's path: the seven variants of the grid, Env 1-3, the default
 rollout (16 envs x 128 steps, two PPO updates), evaluations during training, the final
@@ -48,12 +48,12 @@ POLICIES = sorted(HERE.glob("results/policies/*")) + sorted(HERE.glob("results/g
 
 
 def policy_evals(family, kit, policies):
-    """eval.FAMILY.json beside each committed policy recorded on other kernels (eval.json is this family's
-    where it was recorded with them): its evaluation by the kit in kit (paths left out)."""
+    """eval.FAMILY.json beside each committed policy recorded on other kernels (where it was
+    recorded with them, eval.json is that): its evaluation by the kit in kit (paths left out)."""
     sys.path.insert(0, str(kit))
     import ippo
     for run in policies:
-        if json.loads((Path(run) / "meta.json").read_text()).get("cpu_capability") == family:
+        if recorded(run, "cpu_capability") == family:
             continue
         ev = ippo.eval_run(run, save=Path(run) / f".eval.{family}.tmp")
         ev["episodes"] = [{k: v for k, v in e.items() if k != "path"} for e in ev["episodes"]]
@@ -81,8 +81,9 @@ def train_all(out, kit=HERE, runs=RUNS):
     return family
 
 
-def recorded_commit(run):
-    return json.loads((Path(run) / "meta.json").read_text())["git_commit"] or ""
+def recorded(run, key):
+    """A field of the run's meta.json ("" where it is empty)."""
+    return json.loads((Path(run) / "meta.json").read_text()).get(key) or ""
 
 
 def first_difference(got, want, where=""):
@@ -156,7 +157,7 @@ def main(argv=None):
         start = f"import sys; sys.path.insert(0, {str(HERE / '.ci')!r}); import sameness as s; s."
         for commit in sorted({c for c, _, _ in RUNS.values()}):
             kit, runs = str(Path(a.kit) / commit), [k for k, v in RUNS.items() if v[0] == commit]
-            policies = [str(p) for p in POLICIES if recorded_commit(p).startswith(commit)]
+            policies = [str(p) for p in POLICIES if recorded(p, "git_commit").startswith(commit)]
             steps = dict(runs=f"train_all({str(GOLDEN / a.family)!r}, {kit!r}, {{k: s.RUNS[k] for k in {runs!r}}})",
                          policies=f"policy_evals({a.family!r}, {kit!r}, {policies!r})")
             for step, code in steps.items():
