@@ -2988,6 +2988,31 @@ def test_the_adapted_energy_price_follows_the_training_episodes_success():
     assert lever.price == energy_levers.K_MAX == 20.0
 
 
+@pytest.mark.parametrize("name, price", [("gated10", 10.0), ("gated20", 20.0)])
+def test_the_gated_price_is_zero_until_half_of_the_last_100_episodes_succeed_then_stays(name, price):
+    """energy_levers' gated levers on a stub env: 60 failures, then successes; the price is 0 through episode
+    109 (49 successes among the last 100) and the gated price from episode 110 (50 of 100) on, also after
+    200 failures; the env's price follows it. gamma999_gated10 trains with gamma 0.999, the others 0.995."""
+    class Stub:
+        cfg, pool, which = env.EnvConfig(), [None], np.zeros(1, int)
+
+        def __init__(self, outcomes):
+            self.outcomes = iter(outcomes)
+
+        def step(self, a):
+            return None, np.zeros(1), np.ones(1, bool), np.zeros(1, bool), dict(
+                done=np.ones(1, bool), final=dict(success=np.array([next(self.outcomes)])))
+    outcomes = [False] * 60 + [True] * 50 + [False] * 200
+    lever, prices = energy_levers.LeverEnv(Stub(outcomes), name, 0.995), []
+    assert lever.price == 0.0
+    for _ in outcomes:
+        lever.step(None)
+        prices.append(lever.env.cfg.energy_cost)
+    assert prices[108] == 0.0 and prices[109] == price and set(prices[109:]) == {price}
+    assert lever.opened == 110 and lever.history[1] == (100, 0.0) and lever.history[-1] == (300, price)
+    assert [energy_levers.config("PPO", 3, 0, lever=n).gamma for n in ("gated10", "gamma999_gated10")] == [0.995, 0.999]
+
+
 def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reaches_half(tmp_path, capsys):
     """section20.py on hand-made records: the rule reads the best select_success_rate of each run, averages a
     setting's six runs, gives a tie to the grid's setting, leaves settings with fewer runs out, and says
