@@ -76,7 +76,9 @@ stop() {
     if [ -n "$REPORTING" ]; then
         echo "reproduce.sh: interrupted while writing the report; the next run writes it" >&2
     elif [ -n "$TOTAL" ]; then
-        echo "reproduce.sh: interrupted; $(cat "$RUNS/.finished" 2>/dev/null || echo 0) of $TOTAL runs finished, the rest resume on the next run" >&2
+        local n=0 line   # the runs of the plan with their records (a run can end as its counter is stopped)
+        while IFS= read -r line; do [ ! -f "${line##* }/meta.json" ] || n=$((n + 1)); done < "$RUNS/.todo"
+        echo "reproduce.sh: interrupted; $n of $TOTAL runs finished, the rest resume on the next run" >&2
     else
         echo "reproduce.sh: interrupted before any run started" >&2
     fi
