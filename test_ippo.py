@@ -3013,6 +3013,20 @@ def test_the_gated_price_is_zero_until_half_of_the_last_100_episodes_succeed_the
     assert [energy_levers.config("PPO", 3, 0, lever=n).gamma for n in ("gated10", "gamma999_gated10")] == [0.995, 0.999]
 
 
+def test_the_energy_levers_rule_needs_four_of_six_runs_at_the_goal_and_breaks_a_tie_by_the_lower_ratio():
+    """stage1_winner on hand-made metrics: a run is at the goal with success >= 90 % and ratio <= 1.5
+    (89 % or 1.51 is not); a lever needs its six runs and 4 of them there; of two with 4, the lower mean
+    ratio wins; a lever with 5 at the goal but one run missing is left out."""
+    m = lambda success, ratio: dict(success=success, ratio=ratio)
+    good, near = m(90.0, 1.5), [m(89.0, 1.2), m(95.0, 1.51), m(0.0, None)]
+    assert energy_levers.at_goal(good) and not any(map(energy_levers.at_goal, near))
+    three = {"a": [good] * 3 + near}
+    assert energy_levers.stage1_winner(three) is None
+    four = {"a": [m(90.0, 1.4)] * 4 + near[:2], "b": [m(99.0, 1.3)] * 4 + near[:2], "c": [good] * 5}
+    assert energy_levers.stage1_winner(four) == "b"
+    assert energy_levers.stage1_winner({"a": four["a"], "b": four["b"][:5] + [m(50.0, 3.0)] * 1}) == "a"
+
+
 def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reaches_half(tmp_path, capsys):
     """section20.py on hand-made records: the rule reads the best select_success_rate of each run, averages a
     setting's six runs, gives a tie to the grid's setting, leaves settings with fewer runs out, and says

@@ -176,8 +176,8 @@ def at_goal(m):
 
 
 def stage1_winner(at):
-    """A round's stage-1 lever by the rule, from {lever: its finished stage-1 runs' metrics}: the most runs at the goal,
-    a tie to the lower mean ratio; None unless it has all six runs and at least 4 at the goal."""
+    """A round's stage-1 lever by the rule, from {lever: its finished stage-1 runs' metrics}: the most
+    runs at the goal, a tie to the lower mean ratio; None unless it has all six runs and 4 at the goal."""
     whole = {lever: ms for lever, ms in at.items() if len(ms) == len(VARIANTS) * len(SEEDS)}
     key = lambda lever: (sum(map(at_goal, whole[lever])),
                          -np.mean([m["ratio"] for m in whole[lever] if m["ratio"] is not None] or [np.inf]))
