@@ -2961,28 +2961,29 @@ def test_the_cost_to_go_potential_pays_gamma_phi_next_less_phi_and_reads_the_pla
     assert len(ends) >= 4 and into_the_wall in ends   # the wall: some collisions; random actions: some time limits
 
 
+class EpisodeStub:
+    """One env whose every step ends an episode, succeeding as outcomes say: what energy_levers' price reads."""
+
+    def __init__(self, outcomes):
+        self.cfg, self.pool, self.which, self.outcomes = env.EnvConfig(), [None], np.zeros(1, int), iter(outcomes)
+
+    def step(self, a):
+        return None, np.zeros(1), np.ones(1, bool), np.zeros(1, bool), dict(
+            done=np.ones(1, bool), final=dict(success=np.array([next(self.outcomes)])))
+
+
 def test_the_adapted_energy_price_follows_the_training_episodes_success():
     """energy_levers' lagrange lever on a stub env: +0.1 (1 - 0.9) per success, -0.1 x 0.9 per failure,
     never below 0, and the env's energy price set to it."""
-    class Stub:
-        cfg, pool, which = env.EnvConfig(), [None], np.zeros(1, int)
-
-        def __init__(self, outcomes):
-            self.outcomes = iter(outcomes)
-
-        def step(self, a):
-            ok = next(self.outcomes)
-            return None, np.zeros(1), np.ones(1, bool), np.zeros(1, bool), dict(done=np.ones(1, bool),
-                                                                               final=dict(success=np.array([ok])))
     outcomes = [True] * 10 + [False] + [False] * 2
-    lever = energy_levers.LeverEnv(Stub(outcomes), "lagrange", 0.995)
+    lever = energy_levers.LeverEnv(EpisodeStub(outcomes), "lagrange", 0.995)
     prices = []
     for _ in outcomes:
         lever.step(None)
         prices.append(lever.price)
         assert lever.env.cfg.energy_cost == lever.price
     assert prices[9] == pytest.approx(0.1) and prices[10] == pytest.approx(0.01) and prices[-1] == 0.0
-    lever = energy_levers.LeverEnv(Stub([True] * 2100), "lagrange", 0.995)
+    lever = energy_levers.LeverEnv(EpisodeStub([True] * 2100), "lagrange", 0.995)
     for _ in range(2100):   # 0.01 a success: the ceiling of 20 after 2,000
         lever.step(None)
     assert lever.price == energy_levers.K_MAX == 20.0
@@ -2993,17 +2994,8 @@ def test_the_gated_price_is_zero_until_half_of_the_last_100_episodes_succeed_the
     """energy_levers' gated levers on a stub env: 60 failures, then successes; the price is 0 through episode
     109 (49 successes among the last 100) and the gated price from episode 110 (50 of 100) on, also after
     200 failures; the env's price follows it. gamma999_gated10 trains with gamma 0.999, the others 0.995."""
-    class Stub:
-        cfg, pool, which = env.EnvConfig(), [None], np.zeros(1, int)
-
-        def __init__(self, outcomes):
-            self.outcomes = iter(outcomes)
-
-        def step(self, a):
-            return None, np.zeros(1), np.ones(1, bool), np.zeros(1, bool), dict(
-                done=np.ones(1, bool), final=dict(success=np.array([next(self.outcomes)])))
     outcomes = [False] * 60 + [True] * 50 + [False] * 200
-    lever, prices = energy_levers.LeverEnv(Stub(outcomes), name, 0.995), []
+    lever, prices = energy_levers.LeverEnv(EpisodeStub(outcomes), name, 0.995), []
     assert lever.price == 0.0
     for _ in outcomes:
         lever.step(None)
