@@ -466,16 +466,10 @@ def first_runs(recs):
 
 
 def save_policy(r, out, name):
-    """A whole run record, model included, as out/policies/name (written under a hidden name, then swapped in).
-    Where the folder there holds the same model, its evaluations on other kernels (eval.FAMILY.json, made by
-    .ci/sameness.py) stay beside it."""
+    """A whole run record, model included, as out/policies/name (written under a hidden name, then swapped in)."""
     if (r["dir"] / "model.pt").is_file():
         tmp = Path(tempfile.mkdtemp(prefix=".policy.partial-", dir=out))
         shutil.copytree(r["dir"], tmp / "run")
-        old = out / "policies" / name
-        if (old / "model.pt").is_file() and (old / "model.pt").read_bytes() == (r["dir"] / "model.pt").read_bytes():
-            for f in old.glob("eval.*.json"):
-                shutil.copy2(f, tmp / "run" / f.name)
         (out / "policies").mkdir(exist_ok=True)
         swap_in(tmp / "run", out / "policies" / name)
         tmp.rmdir()
@@ -654,8 +648,9 @@ LEARNT = 0.9   # learning speed: the first evaluation during training with at le
 def learning_speed(r, level=LEARNT):
     """A run's learning speed from its evaluations during training (evals.csv): steps, the
     env steps to the first evaluation with success >= level (the run's env steps, its
-    budget, when none gets there: reached False); seconds, the wall time to it (wall_time_s
-    x steps / env_steps); auc, the area under the evaluation success curve (trapezoid over
+    budget, when none gets there: reached False); seconds, the wall time to it (measured at that
+    evaluation, meta.json's eval_wall_time_s, where the run recorded it: measured_wall; else
+    interpolated, wall_time_s x steps / env_steps); auc, the area under the evaluation success curve (trapezoid over
     env steps, over the budget: 1.0 = 100 % from the start); fell_back, an evaluation below
     level after the first that reached it. None without evaluations."""
     ev = r["evals"]
@@ -664,7 +659,10 @@ def learning_speed(r, level=LEARNT):
     x, y, budget = ev["env_steps"], ev["success_rate"], max(1, r["meta"]["env_steps"])
     hit = np.flatnonzero(y >= level - 1e-9)
     steps = float(x[hit[0]]) if len(hit) else float(budget)
-    return dict(steps=steps, reached=bool(len(hit)), seconds=r["meta"]["wall_time_s"] * steps / budget,
+    walls = r["meta"].get("eval_wall_time_s")   # measured at each evaluation (newer runs), else interpolated
+    measured = walls is not None and len(walls) == len(x)
+    seconds = walls[hit[0]] if measured and len(hit) else r["meta"]["wall_time_s"] * steps / budget
+    return dict(steps=steps, reached=bool(len(hit)), seconds=seconds, measured_wall=measured,
                 auc=float(np.trapezoid(y, x) / budget), fell_back=bool(len(hit) and (y[hit[0]:] < level - 1e-9).any()))
 
 

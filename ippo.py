@@ -728,6 +728,7 @@ class RunLog:
     def __init__(self, cfg, curve_path=None, evaluator=None, selector=None):
         self.cfg, self.env_steps, self.rows, self.stop_reason, self.best = cfg, 0, [], None, None
         self.evaluator, self.selector, self.evals, self.next_eval, self.update_stats = evaluator, selector, [], 0, {}
+        self.eval_wall = []   # the wall time, s, at each evaluation's start (meta.json: evals.csv stays machine-free)
         self.t0 = self.last_post = time.time()
         self.file = open(curve_path or os.devnull, "w", newline="")   # no curve_path: rows kept, not written
         self.writer = csv.writer(self.file)
@@ -770,6 +771,7 @@ class RunLog:
         if self.evaluator is None or not self.cfg.eval_every or self.env_steps < self.next_eval:
             return
         self.next_eval = self.env_steps + self.cfg.eval_every
+        self.eval_wall.append(round(time.time() - self.t0, 3))
         s = self.evaluator(actor)["summary"]
         self.evals.append([self.env_steps, len(self.rows)] + [s[k] for k in EVALS[2:]] + self.select(actor))
 
@@ -791,7 +793,9 @@ class RunLog:
 @torch.no_grad()
 def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
     """One deterministic episode in each of env.num_envs envs (reset with seed, so the jittered starts and
-    goals are the same for every policy): each episode's metrics, goal and path, and their summary. With
+    goals are the same for every policy): each episode's metrics, goal and path, and their summary. actor:
+    DDPG's mu(s), or any module with state_size called as actor(obs, state) -> (action, std, state): the
+    PPO Actor (its mean acts), scripted.ScriptedController. With
     planner_resolution, also the planner's optimum from the episode's own start to its goal (optimum_J) and
     the episode's energy_ratio to it. progress: a tqdm bar of the steps, then of the optima (ippo.py eval)."""
     obs, info = env.reset(seed=seed)
@@ -804,7 +808,7 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
     while active.any():
         bar.update()
         x = torch.as_tensor(obs, device=device)   # the action: the Gaussian's mean (PPO) or mu(s) (DDPG)
-        a, _, state = actor(x, state) if isinstance(actor, Actor) else (actor(x), None, state)
+        a, _, state = (actor(x), None, state) if isinstance(actor, DDPGActor) else actor(x, state)
         obs, _, _, _, info = env.step(a.cpu().numpy())
         done = info["done"]
         pos = np.where(done[:, None], info["final"]["position"], info["position"]) if done.any() else info["position"]
@@ -864,12 +868,58 @@ def kernel_family():
     return torch_family if NUMPY_LEVELS.get(torch_family) == level else f"{torch_family}, numpy {level}"
 
 
+# A record's last bits depend on the CPU: torch's and numpy's kernels are picked by its features,
+# and its model's own arithmetic units (oneDNN and MKL choose code paths per model). The signature
+# names all of it; "the same numbers" is promised for the same signature and versions only.
+SIGNATURE_VARIABLE = "IPPO_CPU_SIGNATURE"   # set, it stands in for this machine's (a pretended other CPU)
+KERNEL_FLAGS = re.compile(r"^(feat_)?(sse4|avx|fma|f16c|amx|asimd|sve|sme(\d|$)|i8mm|bf16|fphp|neon|dotprod)")
+
+
+def cpu_model_and_flags():
+    """The CPU's model name and feature flags, as the OS reports them (Linux, macOS; elsewhere
+    platform.processor() and no flags)."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+        field_of = lambda *keys: next((line.split(":", 1)[1].strip() for line in info.splitlines()
+                                       if line.split(":")[0].strip() in keys), "")
+        model = field_of("model name", "Hardware", "CPU part", "cpu model") or platform.processor()
+        return model, field_of("flags", "Features").split()
+    except OSError:
+        pass
+    try:
+        sysctl = lambda key: subprocess.run(["sysctl", "-n", key], capture_output=True, text=True, timeout=5).stdout
+        flags = [k.rsplit(".", 1)[-1].lower() for k in sysctl("hw.optional").split()]   # macOS: hw.optional.*
+        return sysctl("machdep.cpu.brand_string").strip() or platform.processor(), flags
+    except (OSError, subprocess.SubprocessError):
+        return platform.processor(), []
+
+
+@functools.cache
+def cpu_signature():
+    """(signature, parts): the CPU model, the flags that change kernels, torch's kernel capability
+    and numpy's dispatch targets in use, and a short string naming them, such as
+    "x86_64-AVX512-3f9c0a12d4" (machine, torch's capability, a hash of the parts)."""
+    import hashlib
+    from numpy._core._multiarray_umath import __cpu_baseline__, __cpu_dispatch__, __cpu_features__
+    model, flags = cpu_model_and_flags()
+    parts = dict(machine=platform.machine(), model=model,
+                 flags=sorted({f for f in flags if KERNEL_FLAGS.search(f)}),
+                 torch=torch.backends.cpu.get_cpu_capability(),
+                 numpy=list(__cpu_baseline__) + [t for t in __cpu_dispatch__ if __cpu_features__.get(t)])
+    digest = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:10]
+    signature = os.environ.get(SIGNATURE_VARIABLE) or f"{parts['machine']}-{parts['torch']}-{digest}"
+    return signature, parts
+
+
 def versions():
-    """The library versions and CPU kernels: the same seed gives the same numbers with the same ones."""
+    """The library versions and the CPU (its signature and the signature's parts): the same seed
+    gives the same numbers with the same ones."""
     import matplotlib
     import tqdm as tqdm_module
+    signature, parts = cpu_signature()
     return dict(python=platform.python_version(), numpy=np.__version__, torch=torch.__version__,
-                matplotlib=matplotlib.__version__, tqdm=tqdm_module.__version__, cpu_capability=kernel_family())
+                matplotlib=matplotlib.__version__, tqdm=tqdm_module.__version__, cpu_capability=kernel_family(),
+                cpu_signature=signature, cpu=parts)
 
 
 def git_commit():
@@ -959,7 +1009,8 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
                     started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
                     env_steps=log.env_steps, episodes=len(log.rows), steps_per_second=log.env_steps / max(wall, 1e-9),
                     budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
-                    stop_reason=log.stop_reason, threads=cfg.threads, device=cfg.device, last_update=log.update_stats)
+                    stop_reason=log.stop_reason, threads=cfg.threads, device=cfg.device, last_update=log.update_stats,
+                    eval_wall_time_s=log.eval_wall + [round(wall, 3)] * bool(log.evals))   # evals.csv's rows
         if final is not None:
             torch.save(model, tmp / "model.pt")
             write_json(tmp / "config.json", asdict(cfg))
@@ -1009,43 +1060,73 @@ def load_run(run, best=False):
     return cfg, model, stored
 
 
-def reference_evaluation(run, stored, best=False):
-    """(evaluation, its kernels, its file name) a re-evaluation here compares with: eval.json (best: eval_best.json),
-    or on other kernels than the record's, eval.FAMILY.json of this machine's family where one is committed."""
+def recorded_meta(run):
+    """A run's meta.json as a dict ({} where it is missing or unreadable: compared as another CPU)."""
     try:
-        kernels = json.loads((Path(run) / "meta.json").read_text()).get("cpu_capability")
-    except (OSError, ValueError, AttributeError):
-        kernels = None   # unrecorded: compared as other kernels
-    golden = Path(run) / f"eval.{(here := kernel_family())}.json"
-    if stored is None or kernels == here or best or not golden.is_file():
-        return stored, kernels, "eval_best.json" if best else "eval.json"
-    try:
-        return json.loads(golden.read_text()), here, golden.name
-    except ValueError as e:
-        fail(f"{golden} is corrupt ({e})")
+        meta = json.loads((Path(run) / "meta.json").read_text())
+        return meta if isinstance(meta, dict) else {}
+    except (OSError, ValueError):
+        return {}
 
 
-def compare_evaluations(new, stored, recorded_kernels, rtol=1e-5, name="eval.json"):
-    """How a re-evaluation compares with a stored one (reference_evaluation's): identical; on
-    other CPU kernels (their sums differ in the last bits, a chaotic policy's episodes with them)
-    within rtol of every summary value, or not comparable; with the same kernels, different."""
-    here = kernel_family()   # the stored record's fields only (it may predate some, and keep no paths):
+def binomial_interval(k, n, alpha):
+    """The exact (Clopper-Pearson) 1 - alpha interval of a success rate k / n, by bisection."""
+    tail = lambda p, ks: sum(math.comb(n, j) * p ** j * (1 - p) ** (n - j) for j in ks)
+    def root(f):   # f rises from False to True on [0, 1]
+        lo, hi = 0.0, 1.0
+        for _ in range(60):
+            lo, hi = (lo, (lo + hi) / 2) if f((lo + hi) / 2) else ((lo + hi) / 2, hi)
+        return hi
+    lower = 0.0 if k == 0 else root(lambda p: tail(p, range(k, n + 1)) >= alpha / 2)
+    upper = 1.0 if k == n else root(lambda p: tail(p, range(k + 1)) <= alpha / 2)
+    return lower, upper
+
+
+REEVALUATION_ALPHA = 1e-3   # the statistical check's level, each of its three tests
+
+
+def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATION_ALPHA):
+    """(passed, one line): a re-evaluation of a policy against its stored evaluation; recorded is
+    the run's meta.json. On the CPU signature and library versions it was recorded with: bit for bit.
+    Elsewhere the episodes' sums differ in their last bits, and a chaotic policy's paths part ways
+    with them, so the check is statistical and takes the two evaluations as independent samples of
+    the policy's episodes (the worst case, every episode parted: DDPG's policies are checked so):
+    - the success count within the exact 1 - alpha binomial interval of the recorded k / n (the
+      counts it reaches, rounded outwards);
+    - the mean energy and path length of all n episodes within z * s * sqrt(2 / n) of the recorded
+      means: one policy draws both samples from one law, so their means differ by s * sqrt(2 / n)
+      in standard deviation, s the recorded episodes'; z, the normal 1 - alpha / 2 quantile (3.29),
+      fails a sound policy once in 1,000 checks. A perturbed policy fails it (test_ippo.py)."""
+    from statistics import NormalDist
+    here = versions()   # the stored record's fields only (it may predate some, and keep no paths):
     new = dict(new, summary={k: v for k, v in new["summary"].items() if k in stored["summary"]},
                episodes=[{k: v for k, v in e.items() if k in s} for e, s in zip(new["episodes"], stored["episodes"])])
-    if new == stored:
-        return f"identical to the stored {name}"
-    gap = max((abs(new["summary"][k] - v) / max(1.0, abs(v)) for k, v in stored["summary"].items()
-               if isinstance(v, (int, float)) and isinstance(new["summary"].get(k), (int, float))), default=0.0)
-    same_outcomes = [e["success"] for e in new["episodes"]] == [e["success"] for e in stored["episodes"]]
-    kernels = f"recorded with {recorded_kernels or 'unrecorded'} kernels, this machine has {here}"
-    if recorded_kernels == here:
-        return (f"DIFFERS from the stored {name} (largest relative summary difference {gap:.3g}; {kernels}: the "
-                "code or a library changed since the run, meta.json has its commit and versions)")
-    if same_outcomes and gap <= rtol:
-        return f"matches the stored {name} within floating-point tolerance (largest relative summary difference {gap:.2g}; {kernels})"
-    wins = lambda ev: f"{sum(e['success'] for e in ev['episodes'])}/{len(ev['episodes'])}"
-    return (f"not comparable bit for bit with the stored {name} ({kernels}, and no eval.{here}.json is committed "
-            f"beside it): success {wins(new)} here, {wins(stored)} stored")
+    recorded_sig = recorded.get("cpu_signature")   # None: a record made before signatures
+    same_libraries = all(recorded.get(k) == here[k] for k in ("numpy", "torch"))
+    if recorded_sig == here["cpu_signature"] and same_libraries:
+        if new == stored:
+            return True, f"bit for bit: identical to the stored {name} (recorded on this CPU, {recorded_sig})"
+        return False, (f"bit for bit: DIFFERS from the stored {name} (recorded on this CPU, {recorded_sig}, with these "
+                       "versions: the code changed since the run; meta.json has its commit)")
+    why = (f"recorded on {f'CPU {recorded_sig}' if recorded_sig else 'an unrecorded CPU'}, this one is "
+           f"{here['cpu_signature']}" if same_libraries or "numpy" not in recorded else
+           f"recorded with numpy {recorded.get('numpy')} and torch {recorded.get('torch')}")
+    n, problems = len(stored["episodes"]), []
+    wins = [sum(bool(e["success"]) for e in ev["episodes"]) for ev in (stored, new)]
+    lo, hi = binomial_interval(wins[0], n, alpha)
+    lo, hi = math.floor(lo * n + 1e-9), math.ceil(hi * n - 1e-9)   # the counts the interval reaches
+    if len(new["episodes"]) != n or not lo <= wins[1] <= hi:
+        problems.append("success")
+    parts = [f"success {wins[1]}/{len(new['episodes'])} (recorded {wins[0]}/{n}: {lo}-{hi} pass)"]
+    z = NormalDist().inv_cdf(1 - alpha / 2)
+    for key, unit in (("energy_J", "J"), ("path_length", "m")):
+        a, b = (np.array([e[key] for e in ev["episodes"]], float) for ev in (stored, new))
+        gap, tol = b.mean() - a.mean(), z * a.std(ddof=1) * math.sqrt(2 / n) if n > 1 else 0.0
+        if not abs(gap) <= max(tol, 1e-9 * abs(a.mean())):
+            problems.append(key)
+        parts.append(f"{key.split('_')[0]} {gap:+.4g} {unit} (tolerance {tol:.3g})")
+    verdict = f"FAILS ({', '.join(problems)})" if problems else "passes" + ", bit for bit identical too" * (new == stored)
+    return not problems, f"statistical check ({why}) against the stored {name} {verdict}: " + "; ".join(parts)
 
 
 def check_output_file(path, what, suffixes=None):
@@ -1118,9 +1199,9 @@ def eval_run(run, map_seed=None, episodes=None, save=None, best=False):
         ev["map_seed"] = map_seed
     if save:
         write_json(save, ev)
-    stored, kernels, name = reference_evaluation(run, stored, best)
     if stored is not None and map_seed is None and episodes in (None, len(stored["episodes"])):
-        print(f"{run}: {compare_evaluations(json.loads(json.dumps(ev)), stored, kernels, name=name)}")
+        name = "eval_best.json" if best else "eval.json"
+        print(f"{run}: {check_reevaluation(json.loads(json.dumps(ev)), stored, recorded_meta(run), name)[1]}")
     print(summary_line(asdict(cfg), ev, map_seed))
     return ev
 

@@ -15,6 +15,7 @@ import hashlib
 import json
 import math
 import os
+import platform
 import re
 import shutil
 import signal
@@ -1114,11 +1115,11 @@ def test_planner_hops_a_wall_at_the_cost_the_model_gives():
 
 
 class Heading(torch.nn.Module):
-    """A feed-forward policy that always drives north-east."""
+    """A policy that always drives north-east, with the actors' interface."""
     state_size = 0
 
-    def forward(self, obs):
-        return torch.tensor([[0.7, 0.7, 0.0]]).expand(len(obs), 3)
+    def forward(self, obs, state):
+        return torch.tensor([[0.7, 0.7, 0.0]]).expand(len(obs), 3), None, state
 
 
 def test_each_evaluation_episode_is_measured_against_its_own_optimum():
@@ -1651,6 +1652,25 @@ def test_the_selected_policy_is_the_best_selection_evaluation_and_its_record_ree
     assert "identical to the stored eval_best.json" in capsys.readouterr().out
 
 
+def test_the_selection_never_sees_the_reported_episodes(monkeypatch):
+    """--select-seed 2027: every evaluation that chooses the policy runs with the selection seed on
+    episodes whose starts and goals are not the reported ones (seed 2026), and the reported
+    evaluations (during training, the final one) never run with the selection seed."""
+    calls, evaluate = [], ippo.evaluate
+    def spy(actor, env, seed, device, *a, **k):
+        ev = evaluate(actor, env, seed, device, *a, **k)
+        calls.append((seed, tuple(tuple(e["path"][0]) + tuple(e["goal"]) for e in ev["episodes"])))
+        return ev
+    monkeypatch.setattr(ippo, "evaluate", spy)
+    cfg = ippo.Config(**ippo.VARIANTS["PPO"], env=1, steps=1024, rollout=64, eval_every=512, eval_episodes=3,
+                      select_seed=2027, planner_resolution=0.0, progress=False)
+    ippo.train(cfg)
+    chosen = [episodes for seed, episodes in calls if seed == 2027]
+    reported = [episodes for seed, episodes in calls if seed == 2026]
+    assert [seed for seed, _ in calls] == [2026, 2027, 2026, 2027, 2026]   # at 0; the last policy; the chosen one
+    assert not set().union(*chosen) & set().union(*reported)              # no start and goal in common
+
+
 def test_selection_keeps_a_copy_of_the_best_actor_by_success_then_return():
     """RunLog.select with a stub selection evaluation: the best is the highest success, then the highest
     mean return, an exact tie keeps the earlier, and the kept weights are a copy (training goes on changing
@@ -1824,6 +1844,8 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     assert [int(x.split(",")[0]) for x in evals[1:]] == [0, 1024, 2048]
     meta = json.loads((out / "meta.json").read_text())
     assert meta["env_steps"] == 2048 and meta["stop_reason"] == "steps" and meta["episodes"] == len(r["curve"])
+    walls = meta["eval_wall_time_s"]   # measured at each of evals.csv's rows, the last at the run's end
+    assert len(walls) == 3 and walls == sorted(walls) and walls[-1] == round(meta["wall_time_s"], 3)
     rows = (out / "curve.csv").read_text().strip().splitlines()
     assert len(rows) == 1 + len(r["curve"]) and rows[0].startswith("episode,env_steps,return,success")
     ev = json.loads((out / "eval.json").read_text())
@@ -1831,8 +1853,12 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     p = subprocess.run([PY, str(HERE / "ippo.py"), "eval", "--run", str(out)], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     lines = p.stdout.strip().splitlines()
-    assert "identical to the stored eval.json" in lines[0]
+    assert lines[0] == f"{out}: bit for bit: identical to the stored eval.json (recorded on this CPU, {ippo.cpu_signature()[0]})"
     assert "PPO_GRU env 1 seed 0: success" in lines[-1] and " %" in lines[-1]
+    pretend = dict(os.environ, **{ippo.SIGNATURE_VARIABLE: "pretended-cpu"})   # on another CPU: the statistical check
+    p = subprocess.run([PY, str(HERE / "ippo.py"), "eval", "--run", str(out)], capture_output=True, text=True, env=pretend)
+    assert p.stdout.startswith(f"{out}: statistical check (recorded on CPU {ippo.cpu_signature()[0]}, this one is "
+                               "pretended-cpu) against the stored eval.json passes, bit for bit identical too"), p.stdout
     with pytest.raises(SystemExit, match="already exists"):
         ippo.train(cfg, out=out)
     model = torch.load(out / "model.pt", weights_only=True)   # a config that no longer matches the policy's inputs
@@ -2319,28 +2345,57 @@ def test_machine_speed_is_the_median_of_the_runs_finished_here(tmp_path):
     assert experiments.machine_speed(tmp_path) == {v: 2000.0 for v in experiments.SPEED}
 
 
-def test_a_reevaluation_matches_exactly_within_tolerance_on_other_kernels_or_differs(tmp_path):
-    here = ippo.kernel_family()
-    other = "AVX2" if here != "AVX2" else "AVX512"
-    stored = dict(summary=dict(success_rate=1.0, mean_energy_J=8000.0), episodes=[dict(success=1)])
-    near = dict(summary=dict(success_rate=1.0, mean_energy_J=8000.0 + 8e-3), episodes=[dict(success=1)])
-    assert ippo.compare_evaluations(stored, stored, here) == "identical to the stored eval.json"
-    msg = ippo.compare_evaluations(near, stored, other)
-    assert msg.startswith("matches the stored eval.json within floating-point tolerance") and f"recorded with {other} " \
-        f"kernels, this machine has {here}" in msg
-    assert ippo.compare_evaluations(near, stored, here).startswith("DIFFERS")          # same kernels: exact
-    assert ippo.compare_evaluations(near, stored, here, name="eval.X.json").startswith("DIFFERS from the stored eval.X.json")
-    flipped = dict(near, episodes=[dict(success=0)])                                    # other kernels, an outcome changed:
-    assert ippo.compare_evaluations(flipped, stored, other) == (
-        f"not comparable bit for bit with the stored eval.json (recorded with {other} kernels, this machine has {here}, "
-        f"and no eval.{here}.json is committed beside it): success 0/1 here, 1/1 stored")
-    # the golden evaluation of this machine's family, where one is beside the record, replaces eval.json
-    (tmp_path / "meta.json").write_text(json.dumps(dict(cpu_capability=other)))
-    assert ippo.reference_evaluation(tmp_path, stored) == (stored, other, "eval.json")
-    (tmp_path / f"eval.{here}.json").write_text(json.dumps(flipped))
-    assert ippo.reference_evaluation(tmp_path, stored) == (flipped, here, f"eval.{here}.json")
-    (tmp_path / "meta.json").write_text(json.dumps(dict(cpu_capability=here)))       # recorded here: eval.json
-    assert ippo.reference_evaluation(tmp_path, stored) == (stored, here, "eval.json")
+def test_a_reevaluation_is_compared_bit_for_bit_on_its_cpu_and_statistically_elsewhere(monkeypatch):
+    """Same CPU signature and versions: identical or DIFFERS. Another signature: the success count
+    within the exact 99.9 % binomial interval of the recorded one, the mean energy and path within
+    3.29 s sqrt(2 / n) of the recorded means (s: the recorded episodes' standard deviation)."""
+    here = ippo.versions()
+    energies = [8000.0, 8400.0, 7600.0, 8000.0] * 5   # s = 290.2 J; tolerance 3.29 * 290.2 * sqrt(2 / 20) = 302.0 J
+    episode = lambda i, e, won=1: dict(success=won, energy_J=e, path_length=60.0 + i, goal=[45, 45, 0])
+    stored = dict(summary=dict(success_rate=1.0), episodes=[episode(i, e) for i, e in enumerate(energies)])
+    moved = lambda de, won=1: dict(stored, episodes=[episode(i, e + de, won) for i, e in enumerate(energies)])
+    ours = dict(cpu_signature=here["cpu_signature"], numpy=here["numpy"], torch=here["torch"])
+    assert ippo.check_reevaluation(stored, stored, ours) == (
+        True, f"bit for bit: identical to the stored eval.json (recorded on this CPU, {here['cpu_signature']})")
+    ok, line = ippo.check_reevaluation(moved(1e-6), stored, ours)
+    assert not ok and line.startswith("bit for bit: DIFFERS from the stored eval.json")
+    foreign = dict(ours, cpu_signature="aarch64-DEFAULT-0000000000")
+    ok, line = ippo.check_reevaluation(moved(301.0), stored, foreign)
+    assert ok and line.startswith("statistical check (recorded on CPU aarch64-DEFAULT-0000000000, this one is ")
+    assert "passes: success 20/20 (recorded 20/20: 13-20 pass); energy +301 J (tolerance 302); path +0 m" in line
+    ok, line = ippo.check_reevaluation(moved(303.0), stored, foreign)
+    assert not ok and "FAILS (energy_J): " in line
+    fewer = dict(stored, episodes=[dict(e, success=i >= 7) for i, e in enumerate(stored["episodes"])])   # 13/20
+    assert ippo.check_reevaluation(fewer, stored, foreign)[0]
+    fewest = dict(stored, episodes=[dict(e, success=i >= 8) for i, e in enumerate(stored["episodes"])])   # 12/20
+    ok, line = ippo.check_reevaluation(fewest, stored, dict(ours, torch="0.1"))
+    assert not ok and line.startswith("statistical check (recorded with numpy") and "FAILS (success)" in line
+    ok, line = ippo.check_reevaluation(stored, stored, {})   # a record made before signatures
+    assert ok and "recorded on an unrecorded CPU" in line and line.count("bit for bit identical too") == 1
+    lo, hi = ippo.binomial_interval(24, 25, 1e-3)   # the exact interval's ends, by their tail sums
+    assert sum(math.comb(25, j) * lo ** j * (1 - lo) ** (25 - j) for j in range(24, 26)) == pytest.approx(5e-4)
+    assert hi ** 25 == pytest.approx(1 - 5e-4) and ippo.binomial_interval(0, 25, 1e-3)[0] == 0.0
+    monkeypatch.setenv(ippo.SIGNATURE_VARIABLE, "pretended-cpu")   # a pretended other machine
+    ippo.cpu_signature.cache_clear()
+    try:
+        assert ippo.versions()["cpu_signature"] == "pretended-cpu"
+        assert ippo.check_reevaluation(stored, stored, ours)[1].startswith("statistical check")
+    finally:
+        monkeypatch.delenv(ippo.SIGNATURE_VARIABLE)
+        ippo.cpu_signature.cache_clear()
+
+
+def test_the_cpu_signature_names_the_model_kernel_flags_torch_and_numpy():
+    signature, parts = ippo.cpu_signature()
+    assert set(parts) == {"machine", "model", "flags", "torch", "numpy"} and parts["torch"] in signature
+    assert signature.startswith(f"{platform.machine()}-{torch.backends.cpu.get_cpu_capability()}-")
+    assert re.fullmatch(r"[0-9a-f]{10}", signature.rsplit("-", 1)[1])
+    assert not any(ippo.KERNEL_FLAGS.search(f) for f in ("smep", "ht", "sse2", "aes"))
+    assert all(ippo.KERNEL_FLAGS.search(f) for f in ("avx2", "avx512_vnni", "fma", "asimd", "sve2", "feat_bf16"))
+    code = "import ippo; print(ippo.cpu_signature()[0])"   # the plainest kernels: another signature
+    other = subprocess.run([PY, "-c", code], cwd=HERE, capture_output=True, text=True,
+                           env=dict(os.environ, **sameness.other_kernels_env())).stdout.strip()
+    assert other.startswith(f"{platform.machine()}-DEFAULT-") and other != signature
 
 
 def test_reproduce_checks_its_paths_and_settings_before_any_run(tmp_path):
@@ -2544,7 +2599,8 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     # a run started from the command line records the hashes of both source files and the CPU kernels
     meta = json.loads((runs / "IPPO-e3-s0" / "meta.json").read_text())
     assert meta["source_sha256"] == {n: hashlib.sha256((HERE / n).read_bytes()).hexdigest() for n in ("ippo.py", "env.py", "planner.py")}
-    assert meta["cpu_capability"] == ippo.kernel_family()
+    assert meta["cpu_capability"] == ippo.kernel_family() and meta["cpu_signature"] == ippo.cpu_signature()[0]
+    assert meta["cpu"]["torch"] == torch.backends.cpu.get_cpu_capability() and meta["cpu"]["flags"] == ippo.cpu_signature()[1]["flags"]
     # out/runs: the records without the models, from which the same report can be rebuilt
     recs = sorted((out / "runs").iterdir())
     assert len(recs) == PER_SEED and not list((out / "runs").glob("*/model.pt"))
@@ -2696,7 +2752,11 @@ def test_learning_speed_first_evaluation_at_90_area_and_falling_back_by_hand():
                  meta=dict(env_steps=250_000, wall_time_s=80.0))    # the last evaluation before the budget's end
     # never at 90 %: counted at the budget, 250k; (0.25 + 0.69) x 100k over 250k
     assert experiments.learning_speed(never) == dict(steps=250_000, reached=False, seconds=80.0, auc=pytest.approx(0.376),
-                                                     fell_back=False)
+                                                     fell_back=False, measured_wall=False)
+    measured = dict(r, meta=dict(r["meta"], eval_wall_time_s=[0.0, 30.0, 70.0, 120.0, 200.0]))   # newer records
+    assert experiments.learning_speed(measured)["seconds"] == 70.0 and experiments.learning_speed(measured)["measured_wall"]
+    ls = experiments.learning_speed(dict(never, meta=dict(never["meta"], eval_wall_time_s=[0.0, 30.0, 70.0])))
+    assert ls["seconds"] == 80.0 and ls["measured_wall"]   # never at 90 %: the whole run's wall time
     assert experiments.learning_speed(dict(evals=None)) is None
     (row,) = experiments.learning_speed_rows({(3, "PPO"): [r, never]})
     assert row[:3] == (3, "PPO", 2) and row[3][0] == pytest.approx(0.225) and row[4][0] == pytest.approx(90.0)
@@ -2863,14 +2923,8 @@ def test_report_keeps_the_first_seeds_policy_of_every_variant_on_each_map(tmp_pa
     line = experiments.policies_line(out)
     assert line.startswith("the runs of seed 100 (the grid's first)") and "(DDPG-env3, PPO-env1)" in line
     assert line.endswith(f"`python ippo.py eval --run {out}/policies/DDPG-env3` re-evaluates one")
-    for name in ("PPO-env1", "DDPG-env3"):   # the other kernels' evaluations (.ci/sameness.py) of the same models
-        (out / "policies" / name / "eval.DEFAULT.json").write_text(f"{name} on DEFAULT")
-    experiments.save_records(recs, out, policies=True)                   # the same models: they stay
-    assert [(out / "policies" / n / "eval.DEFAULT.json").read_text() for n in ("PPO-env1", "DDPG-env3")] == [
-        "PPO-env1 on DEFAULT", "DDPG-env3 on DEFAULT"]
     experiments.save_records(recs[:1], out, policies=True)                # again: the folder is replaced whole
     assert (out / "policies" / "PPO-env1" / "model.pt").read_text() == "model of seed 101"
-    assert not (out / "policies" / "PPO-env1" / "eval.DEFAULT.json").exists()   # another model: its evaluation goes
     assert experiments.policies_line(tmp_path) == "no run with its model"
 
 
@@ -3103,20 +3157,16 @@ def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_
     assert last().split(" | ")[2].startswith("H1 +50 [")
 
 
-@pytest.mark.parametrize("name", ["IPPO-env3", "PPO-env1", "DDPG-env2"])
-def test_the_committed_policies_give_their_stored_evaluations_with_the_kits_code(name):
-    """The committed grid was trained at the commit its meta.json names: the kit's env.py and
-    ippo.py drive its policies to the same 25 episodes bit for bit, against eval.json on the
-    kernels meta.json names and elsewhere against the eval.FAMILY.json made at that commit with
-    this machine's kernels, where one is committed (DDPG's episodes part ways across kernels: 1.6 x
-    in its summary). The planner's ratios are left to `ippo.py eval`, which checks them too."""
-    run = HERE / "results" / "policies" / name
-    recorded, here = json.loads((run / "meta.json").read_text())["cpu_capability"], ippo.kernel_family()
+COMMITTED_POLICIES = sorted(HERE.glob("results/policies/*")) + sorted(HERE.glob("results/general/policies/*"))
+
+
+@pytest.mark.parametrize("run", COMMITTED_POLICIES, ids=lambda p: p.name)
+def test_the_committed_policies_give_their_stored_evaluations_with_the_kits_code(run):
+    """The committed grids' policies, driven by the kit's env.py and ippo.py, give their 25 stored
+    episodes: bit for bit on the CPU signature and versions a record names, elsewhere (and for
+    records made before signatures) within the statistical check's bounds (ippo.check_reevaluation).
+    The planner's ratios are left to `ippo.py eval`, which checks them too."""
     cfg, model, stored = ippo.load_run(run)
-    stored, kernels, file = ippo.reference_evaluation(run, stored)
-    if kernels != here:   # reference_evaluation found no evaluation made with this machine's kernels
-        pytest.skip(f"the policy was recorded with {recorded} kernels and no eval.{here}.json is committed beside it")
-    assert file == ("eval.json" if here == recorded else f"eval.{here}.json")
     actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
     envs = ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True)
     assert envs.obs_dim == model["obs_dim"], f"the policy takes {model['obs_dim']} inputs, env.py gives {envs.obs_dim}"
@@ -3124,61 +3174,54 @@ def test_the_committed_policies_give_their_stored_evaluations_with_the_kits_code
     ratios = ("optimum_J", "energy_ratio", "success_mean_energy_ratio")
     stored = dict(stored, summary={k: v for k, v in stored["summary"].items() if k not in ratios},
                   episodes=[{k: v for k, v in e.items() if k not in ratios} for e in stored["episodes"]])
-    assert ippo.compare_evaluations(json.loads(json.dumps(ev)), stored, kernels, name=file) == f"identical to the stored {file}"
+    ok, line = ippo.check_reevaluation(json.loads(json.dumps(ev)), stored, ippo.recorded_meta(run))
+    assert ok, line
+
+
+@pytest.mark.parametrize("name", ["PPO-env3", "DDPG-env2"])
+def test_a_perturbed_committed_policy_fails_the_statistical_check(name):
+    """Every weight times (1 + 0.2 N(0, 1)): PPO-env3 spends 6.5 kJ more, DDPG-env2 flies 265 m less,
+    far outside the bounds (0.36 kJ; 243 m), and the check fails."""
+    run = HERE / "results" / "policies" / name
+    cfg, model, stored = ippo.load_run(run)
+    actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
+    noise = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.mul_(1 + 0.2 * torch.randn(p.shape, generator=noise))
+    ev = ippo.evaluate(actor, ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True),
+                       cfg.eval_seed, torch.device("cpu"))
+    ok, line = ippo.check_reevaluation(json.loads(json.dumps(ev)), stored, ippo.recorded_meta(run))
+    assert not ok and line.startswith("statistical check") and "FAILS (energy_J, path_length)" in line, line
 
 
 sys.path.insert(0, str(HERE / ".ci"))
-import sameness  # noqa: E402  (the golden records of results/sameness/ and their comparison)
+import sameness  # noqa: E402  (the runs trained at the grids' commits and their comparison)
 
 
 @end_to_end
-def test_runs_train_as_the_committed_grids_commits_did_on_every_kernel_family_this_cpu_has(tmp_path):
+def test_runs_train_as_the_committed_grids_commits_did_on_this_machine(tmp_path):
     """The paper's path and the general study's, trained by the kit's code, give every record
-    byte for byte as the commits that trained the committed grids gave (results/sameness/:
-    the six variants, Env 1-3, the default rollout, evaluations during training, the final
-    evaluation with each episode's optimum, an unseen map, fresh maps and test maps). Each
-    kernel family the CPU has runs in a process of its own (sameness.kernel_env), both at once."""
-    grid = json.loads((HERE / "results" / "sameness" / "AVX2" / "IPPO-e1" / "meta.json").read_text())
-    if any(ippo.versions()[k] != grid[k] for k in ("numpy", "torch")):
-        pytest.skip(f"the golden records need numpy {grid['numpy']} and torch {grid['torch']} (requirements.txt)")
-    order = list(ippo.NUMPY_LEVELS)   # AVX512, AVX2, DEFAULT: a CPU runs its own family and those after it
-    families = [f.name for f in sorted(sameness.GOLDEN.iterdir())
-                if order.index(f.name) >= order.index(torch.backends.cpu.get_cpu_capability())]
-    assert "DEFAULT" in families
-    runs = {f: subprocess.Popen([sys.executable, str(HERE / ".ci" / "sameness.py"), "train", "--out", str(tmp_path / f)],
-                                env=dict(os.environ, **sameness.kernel_env(f)), stderr=subprocess.PIPE, text=True)
-            for f in families}
-    for f, proc in runs.items():
-        assert proc.wait() == 0, proc.stderr.read()[-2000:]
-        assert (tmp_path / f / "family").read_text() == f
-    differences = [line for f in families for line in sameness.check(tmp_path / f)]
+    byte for byte as the code of the commits that trained the committed grids gives on this
+    machine (.ci/sameness.py: the seven variants, Env 1-3, the default rollout, evaluations
+    during training, the final evaluation with each episode's optimum, an unseen map, fresh maps
+    and test maps). The commits' runs are cached per CPU signature and versions; the kit's and
+    the commits' train side by side. Without git history: two trainings of one seed agree."""
+    commits = sorted({c for c, _, _ in sameness.RUNS.values()})
+    train = lambda out: subprocess.Popen([PY, str(HERE / ".ci" / "sameness.py"), "train", "--out", str(out)],
+                                         stderr=subprocess.PIPE, text=True)
+    kit = train(tmp_path / "kit")
+    if sameness.has_history(commits):
+        references = {c: sameness.reference(c) for c in commits}
+    else:
+        import warnings
+        warnings.warn(f"no git history holds {', '.join(commits)}: two trainings of the kit are compared instead")
+        again = train(tmp_path / "again" / "runs")
+        assert again.wait() == 0, again.stderr.read()[-2000:]
+        references = dict.fromkeys(commits, tmp_path / "again")
+    assert kit.wait() == 0, kit.stderr.read()[-2000:]
+    differences = sameness.check(tmp_path / "kit", references)
     assert not differences, "the kit's code trains otherwise than the grids' commits:\n" + "\n".join(differences)
-
-
-def test_on_avx512_short_runs_hash_as_at_the_grids_commits(tmp_path):
-    """The paper's path as at the grids' commits: IPPO on Env 3 and PPO on Env 1,
-    2,048 env steps each, give curve.csv, evals.csv and eval.json byte for byte as at commit
-    4d6bb11, which trained the AVX512 grid of results/study/grid_v6 (9278496, the committed
-    grid's, trains alike); PPO on fresh maps gives curve.csv, evals.csv and heldout.json as at
-    ebb313b, which trained the general grid (sha256 prefixes from those commits, made with
-    AVX512 kernels; on other CPUs the test above checks the same)."""
-    grid = json.loads((HERE / "results" / "sameness" / "AVX2" / "IPPO-e1" / "meta.json").read_text())
-    if any(ippo.versions()[k] != grid[k] for k in ("numpy", "torch")) or ippo.kernel_family() != "AVX512":
-        pytest.skip("needs the grid's numpy, torch and AVX512 kernels (the golden records check the others)")
-    want = {("IPPO", 3): ("ff0461b154a25659", "db95005c2067bbf3", "a1080c9f6e756b2b"),
-            ("PPO", 1): ("3da6bdebe7cb1948", "3edd9b50cfb6a78a", "416f243bbf4bda95")}
-    for (v, env_id), hashes in want.items():
-        cfg = ippo.Config(**ippo.VARIANTS[v], env=env_id, steps=2048, rollout=64, eval_episodes=3, eval_every=1024,
-                          planner_resolution=0.0, progress=False)
-        ippo.train(cfg, out=tmp_path / v)
-        got = tuple(hashlib.sha256((tmp_path / v / n).read_bytes()).hexdigest()[:16] for n in ("curve.csv", "evals.csv", "eval.json"))
-        assert got == hashes, (v, got)
-    cfg = ippo.Config(**ippo.VARIANTS["PPO"], env=3, maps="fresh", steps=2048, rollout=64, eval_episodes=3,
-                      eval_every=1024, heldout_maps=3, heldout="test", planner_resolution=0.0, progress=False)
-    ippo.train(cfg, out=tmp_path / "fresh")
-    got = tuple(hashlib.sha256((tmp_path / "fresh" / n).read_bytes()).hexdigest()[:16] for n in ("curve.csv", "evals.csv", "heldout.json"))
-    assert got == ("5f4f57aa5599ca33", "8fe3ec30b6daf4b7", "2191a0191a72a444"), got
-
 
 
 def test_sameness_names_the_first_file_and_row_that_differ(tmp_path):
@@ -3190,7 +3233,7 @@ def test_sameness_names_the_first_file_and_row_that_differ(tmp_path):
     assert sameness.compare(got, want) == [("curve.csv", "row 2: ['2', '2.75'] against ['2', '2.5']"),
                                            ("eval.json", ".episodes[0].path[1][1]: 2.75 against 2.5")]
     (got / "unseen.json").write_text("{}")
-    assert sameness.compare(got, want)[-1] == ("unseen.json", "not in the golden record")
+    assert sameness.compare(got, want)[-1] == ("unseen.json", "not in the reference")
 
 
 def test_the_test_maps_are_solvable_and_only_through_the_air():

@@ -122,8 +122,8 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
     ("env and trainer on one stream", "ippo.py", "return np.random.default_rng(trainer_stream), int(env_stream.generate_state(1)[0])",
      "return np.random.default_rng(cfg.seed), cfg.seed"),
     ("evaluation acts on a sample, not the mean", "ippo.py",
-     "a, _, state = actor(x, state) if isinstance(actor, Actor)",
-     "a, _, state = (lambda m, s, h: (m + s * torch.randn_like(s), s, h))(*actor(x, state)) if isinstance(actor, Actor)"),
+     "else actor(x, state)",
+     "else (lambda m, s, h: (m + s * torch.randn_like(s), s, h))(*actor(x, state))"),
     ("energy ratio against the fixed start's optimum", "ippo.py", "planner_resolution, e[\"path\"][0], e[\"goal\"], cfg=env.cfg)",
      "planner_resolution, cfg=env.cfg)"),
     ("energy cost per J, not per kJ", "env.py", "-cfg.energy_cost * energy / 1000.0", "-cfg.energy_cost * energy"),
@@ -173,6 +173,13 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      "    if not recs:"),
     ("Table 5's comparisons on the selected policies take the last ones", "experiments.py",
      'for metric, where in ((success, ""), (selected, SELECTED))', 'for metric, where in ((success, ""), (success, SELECTED))'),
+    # -- the selection kept from the reported episodes; the re-evaluation check on other CPUs
+    ("the selection evaluated on the reported episodes", "ippo.py",
+     "evaluate(actor, select_env, cfg.select_seed, device)", "evaluate(actor, eval_env, cfg.eval_seed, device)"),
+    ("the statistical check's bound without sqrt(2 / n)", "ippo.py", "z * a.std(ddof=1) * math.sqrt(2 / n)",
+     "z * a.std(ddof=1)"),
+    ("a record of another CPU compared bit for bit", "ippo.py",
+     'if recorded_sig == here["cpu_signature"] and same_libraries:', "if same_libraries:"),
 ]
 
 
