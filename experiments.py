@@ -333,6 +333,63 @@ def load_grid(runs):
     return recs
 
 
+RULE = "SCRIPTED"   # the scripted controller (scripted.py): the policies' inputs, a rule, no training
+
+
+RULE_PROTOCOL = ("task", "max_steps", "eval_seed", "eval_episodes", "eval_jitter", "planner_resolution")
+
+
+def rule_record(env_id, like=None, known=None, heldout=None, n=0):
+    """The scripted controller evaluated as a run of the grid is, as a record like load_grid's with
+    one "seed", under the evaluation protocol (RULE_PROTOCOL) of the run config like (a dict; default:
+    Config's): the paper map's evaluation episodes (eval.json's place), each with its optimum from
+    known {goal: J} (a learned run's eval.json on the same episodes) or planned; with heldout, also
+    the first n maps of that use (heldout.json's place; heldout_optima gives their optima). No
+    training: no curve, no evaluations during training, no selected policy."""
+    from planner import plan_energy_optimal
+    from scripted import ScriptedController
+    protocol = {k: v for k, v in (like or {}).items() if k in RULE_PROTOCOL}
+    cfg = Config(env=env_id, **protocol, **(dict(heldout=heldout, heldout_maps=n) if heldout else {}))
+    cpu = torch.device("cpu")
+    env = ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True)
+    ev = ippo.evaluate(ScriptedController.for_env(env), env, cfg.eval_seed, cpu)
+    for e in ev["episodes"] if known or cfg.planner_resolution else ():   # as the run's record has them
+        e["optimum_J"] = (known or {}).get(tuple(e["goal"])) or plan_energy_optimal(
+            env.pool[0], cfg.planner_resolution or GENERAL_RES, e["path"][0], e["goal"], cfg=env.cfg)["energy_J"]
+        e["energy_ratio"] = e["energy_J"] / e["optimum_J"]
+    ev["summary"] = ippo.summarise(ev["episodes"])
+    held = None
+    if heldout:
+        env = ippo.make_env(cfg, n, cfg.eval_seed, evaluation=True, heldout=True)
+        held = dict(ippo.evaluate(ScriptedController.for_env(env), env, cfg.eval_seed, cpu),
+                    maps=[m.name for m in env.pool])
+    return dict(dir=None, env=env_id, variant=RULE, seed="–", cfg=asdict(cfg), meta={}, eval=ev, s=ev["summary"],
+                unseen=[], evals=None, maps="fresh" if heldout else "", heldout=held, best=None)
+
+
+def save_rule(r, out):
+    """A rule_record's evaluations as out/scripted/NAME.json: the paper map's (each path kept) and the
+    held-out maps' (each episode's start in place of its path, a failed episode's path kept)."""
+    (out / "scripted").mkdir(parents=True, exist_ok=True)
+    held = r["heldout"] and dict(r["heldout"], episodes=[e if not e["success"] else dict(
+        {k: v for k, v in e.items() if k != "path"}, start=e["path"][0]) for e in r["heldout"]["episodes"]])
+    name = f"{RULE}-env{r['env']}" + (f"-{r['cfg']['heldout']}{len(held['episodes'])}" if held else "")
+    write_json(out / "scripted" / f"{name}.json", dict(eval=r["eval"], heldout=held, config=r["cfg"]))
+
+
+def paper_optima(recs, env_id):
+    """{goal: optimum J} of the evaluation episodes of recs on Env env_id's paper map (every
+    run's episodes have the same starts and goals: the evaluation seed draws them)."""
+    return {tuple(e["goal"]): e["optimum_J"] for r in recs if r["env"] == env_id
+            for e in r["eval"]["episodes"] if "optimum_J" in e}
+
+
+def rule_cells(recs, envs=(1, 2, 3)):
+    """{(env, RULE): [the rule's record]} on the paper maps that recs have runs on."""
+    first = {r["env"]: r for r in sorted(recs, key=lambda r: r["seed"], reverse=True)}   # the protocol of one run
+    return {(e, RULE): [rule_record(e, first[e]["cfg"], paper_optima(recs, e))] for e in envs if e in first}
+
+
 def cells_of(recs):
     """{(env, variant): runs} of a grid's records: the cells the paper report and its ledger read."""
     by = {}
@@ -745,6 +802,12 @@ def ledger_claims(full="IPPO", base="PPO"):
                    lambda e: None)),
                (f"{full} generalises better than {base} (the paper tests no unseen map)",
                 pair(full, base, ("success % on unseen maps", unseen_success, +1, True, False), lambda e: None))]
+    for v in (full, base):   # beyond the paper: against the scripted controller (RULE), on the paper maps
+        claims += [(f"{v} succeeds more often than the scripted controller (beyond the paper)",
+                    [(f"Env {e}", e, v, RULE, success, None) for e in maps(v)]),
+                   (f"{v} needs less energy than the scripted controller (successful episodes; beyond the paper)",
+                    [(f"Env {e}", e, v, RULE, ("energy, relative %", per_seed("success_mean_energy_J", 1e-3), -1,
+                                               False, True), None) for e in maps(v)])]
     for v in [v for v in comparison if v in (full, base) or VARIANTS[v]["algo"] == "ddpg"]:
         paper = [(e, table(e, v, 5)) for e in sorted(GRID[v].maps) if table(e, v, 5) is not None]
         claims.append((f"{v} succeeds in {'/'.join(f'{x:.1f}' for _, x in paper)} % (Table 5)",
@@ -765,12 +828,16 @@ def ledger_rows(by, claims=None):
       outside the kit's interval;
     - inconclusive: none of these; at the ceiling (both sides at CEILING % success or more, or
       every value the same) for want of power, said so.
+    Against the scripted controller (second = RULE: one value c, no seeds) there is no test and no
+    Holm p: the effect is first's seed mean - c (or relative) with the seed means' 95 % bootstrap
+    interval, and the verdict "reproduced" where the interval lies wholly on the claimed side, "the
+    rule does better" where wholly on the other, else inconclusive (at the ceiling: both at CEILING).
     A run without a value (e.g. no success for energy) is left out and counted in the note;
     a run that never reaches LEARNT counts at its budget and is flagged there."""
     rows, tests = [], {}
     for claim, specs in claims or ledger_claims():
         for where, e, a, b, (label, value, sign, is_success, relative), paper in specs:
-            level = not isinstance(b, str)
+            level, rule = not isinstance(b, str), b == RULE
             sides = [(a, by.get((e, a), []))] + ([] if level else [(b, by.get((e, b), []))])
             vals = [[value(r) for r in runs] for _, runs in sides]
             x = [np.array([v for v in vs if v is not None], float) for vs in vals]
@@ -783,8 +850,14 @@ def ledger_rows(by, claims=None):
                        f"{label}", seeds=", ".join(str(len(v)) for v in x), means=[float(v.mean()) if len(v) else None for v in x],
                        sign=sign, level=level, paper=float(b) if level else paper, p=np.nan, ceiling=False,
                        note="; ".join(note))
+            row["rule"] = rule
             if any(not len(v) for v in x):
                 row.update(effect=None, verdict="inconclusive (no runs)")
+            elif rule:   # the rule's one value c: the seeds' interval against it
+                c, (lo, hi), m = x[1][0], bootstrap_ci(x[0]), row["means"]
+                shift = (lambda v: 100 * (v / c - 1)) if relative else (lambda v: v - c)
+                row["effect"] = (shift(m[0]), shift(lo), shift(hi))
+                row["ceiling"] = "at the ceiling" if is_success and min(m) >= CEILING else False
             elif level:
                 lo, hi = bootstrap_ci(x[0])
                 row.update(effect=(row["means"][0] - b, lo - b, hi - b))
@@ -813,6 +886,12 @@ def ledger_verdict(row, floor):
     effect, lo, hi = row["effect"]
     if np.isnan(lo):
         return "inconclusive (one seed: no interval)"
+    if row.get("rule"):   # against the scripted controller: the seeds' 95 % interval decides
+        if row["ceiling"]:
+            return "inconclusive (at the ceiling: both succeed)"
+        side = min(lo * row["sign"], hi * row["sign"])
+        return ("the rule does better" if max(lo * row["sign"], hi * row["sign"]) < 0 else
+                "reproduced" if side > 0 else "inconclusive")
     paper = 0.0 if row["level"] else row["paper"]   # the paper's value on the effect's scale (a level's: 0)
     outside = paper is not None and not lo <= paper <= hi
     if row["level"]:
@@ -945,7 +1024,7 @@ def table4_rows(by, plans):
     [run record]}, plans: {env: planner result}."""
     rows = []
     for e, p in plans.items():
-        for v in COMPARISON:
+        for v in COMPARISON + [RULE] * ((e, RULE) in by):
             n_win = seeds_of(by, e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
             ratios = [x for x in seeds_of(by, e, v, energy_ratio) if x is not None]
             basis = "own start and goal" if ratios else "–"
@@ -957,8 +1036,9 @@ def table4_rows(by, plans):
     return rows
 
 
-def report_tables(recs, by, out, maps, plans):
-    """Tables 1-5 and the tables beyond the paper: {name: Markdown}."""
+def report_tables(recs, by, out, maps, plans, rules=None):
+    """Tables 1-5 and the tables beyond the paper: {name: Markdown}. rules: rule_cells, the scripted
+    controller's rows in Tables 4-5 and the ledger."""
     from env import N_RAYS, EnvConfig, PAPER_MAPS
     md, c, m1 = {}, EnvConfig(), maps[1]
     rows = [("map size (m)", " × ".join(f"{v:g}" for v in m1.size)), ("start, goal", f"{m1.start.tolist()}, {m1.goal.tolist()}"),
@@ -976,7 +1056,8 @@ def report_tables(recs, by, out, maps, plans):
     md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm"] + [
         k.upper() for k in switches], [(v, VARIANTS[v]["algo"].upper()) + tuple("✓" if VARIANTS[v][k] else "✗" for k in switches)
                                        for v in GRID])
-    rows = table4_rows(by, plans)
+    both = {**by, **(rules or {})}
+    rows = table4_rows(both, plans)
     md["table4_paths_energy"] = write_table(out, "table4_paths_energy", [
         "env", "algorithm", "seeds", "seeds with a success", "path m", "flight m", "ground m", "energy kJ",
         "energy / own optimum (successes)", "the optimum's start and goal",
@@ -985,9 +1066,10 @@ def report_tables(recs, by, out, maps, plans):
 
     def reward_rows(e, variants, paper):   # Table 5 and the ablation: reward, success, the test against IPPO
         ippo = seeds_of(by, e, "IPPO", lambda r: r["s"]["success_rate"])
-        return [(e, v, len(by.get((e, v), [])), seed_stat(by, e, v, "mean_return"), seed_stat(by, e, v, "success_rate", 100),
-                 None if v == "IPPO" else permutation_p(ippo, seeds_of(by, e, v, lambda r: r["s"]["success_rate"])))
-                + tuple(paper(v)) for v in variants]
+        test = lambda v: None if v in ("IPPO", RULE) else permutation_p(ippo, seeds_of(by, e, v, lambda r: r["s"]["success_rate"]))
+        return [(e, v, len(both.get((e, v), [])), seed_stat(both, e, v, "mean_return"),
+                 seed_stat(both, e, v, "success_rate", 100), test(v)) + tuple(paper(v))
+                for v in variants + [RULE] * ((e, RULE) in both and variants is COMPARISON)]
     md["table5_reward_success"] = write_table(out, "table5_reward_success", [
         "env", "algorithm", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper avg reward",
         "paper success %"], [r for e in (1, 2, 3) for r in reward_rows(e, COMPARISON, lambda v, e=e: paper_row(e, v)[4:])], 2)
@@ -1015,7 +1097,7 @@ def report_tables(recs, by, out, maps, plans):
         "the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the evaluation "
         "success curve (1 = 100 % from the start)", f"seeds falling back below {100 * LEARNT:g} % after reaching it"],
         learning_speed_rows(by), 3)
-    ledger = ledger_rows(by)
+    ledger = ledger_rows(both)
     md["claims_ledger"] = write_table(out, "claims_ledger", [
         "claim", "comparison", "seeds", "mean (first)", "mean (second, or the paper's)", "effect [95 % interval]",
         "the paper's effect", "p (permutation)", "Holm p", "verdict", "note"], ledger_table_rows(ledger), 3)
@@ -1027,8 +1109,8 @@ def report_tables(recs, by, out, maps, plans):
     return md
 
 
-def report_figures(recs, by, out, maps, plans):
-    """Figures 11-17."""
+def report_figures(recs, by, out, maps, plans, rules=None):
+    """Figures 11-17 (Figures 14-16 with the scripted controller's path where rules has it)."""
     plt = pyplot()
     fig = plt.figure(figsize=(15, 5))   # Figure 11: the maps
     for e, m in maps.items():
@@ -1062,15 +1144,18 @@ def report_figures(recs, by, out, maps, plans):
     save_figure(fig12, out, "fig12_ablation_reward")
     save_figure(fig13, out, "fig13_ablation_success")
     for e, name in zip((1, 2, 3), FIGURES[3:6]):   # Figures 14-16: paths (lowest seed, first success), the optimum
-        fig = plt.figure(figsize=(5 * len(COMPARISON) + 5, 5.5))
+        panels = COMPARISON[::-1] + [RULE] * bool((rules or {}).get((e, RULE))) + ["optimal planner"]
+        fig = plt.figure(figsize=(5 * len(panels), 5.5))
         drawn = {"optimal planner": (dict(plans[e], success=1), "from the fixed start")}
         for v in COMPARISON:
             if by.get((e, v)):
                 r = min(by[(e, v)], key=lambda r: r["seed"])
                 drawn[v] = (drawn_episode(r["eval"]), f"seed {r['seed']}")
+        if RULE in panels:
+            drawn[RULE] = (drawn_episode(rules[(e, RULE)][0]["eval"]), "no training")
         ztop = path_ztop([ep["path"] for ep, _ in drawn.values()])   # one z range for the figure: no path clipped
-        for i, v in enumerate(COMPARISON[::-1] + ["optimal planner"]):
-            ax = fig.add_subplot(1, len(COMPARISON) + 1, i + 1, projection="3d", title=f"{v}: no run yet")
+        for i, v in enumerate(panels):
+            ax = fig.add_subplot(1, len(panels), i + 1, projection="3d", title=f"{v}: no run yet")
             draw_map(ax, maps[e], ztop)
             if v not in drawn:
                 continue
@@ -1123,11 +1208,13 @@ def report(runs, out, profile=None, seeds=None, force=False):
     recs = load_grid(runs)
     check_report_out(out, runs, len(recs), force)
     out.mkdir(parents=True, exist_ok=True)
-    by = cells_of(recs)
+    by, rules = cells_of(recs), rule_cells(recs)
     maps = {e: make_map(e) for e in (1, 2, 3)}
     plans = {e: plan_energy_optimal(m, 0.5) for e, m in maps.items()}
-    md = report_tables(recs, by, out, maps, plans)
-    report_figures(recs, by, out, maps, plans)
+    md = report_tables(recs, by, out, maps, plans, rules)
+    report_figures(recs, by, out, maps, plans, rules)
+    for (r,) in rules.values():
+        save_rule(r, out)
     save_records(recs, out, policies=profile == "paper")
     write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t0, commit)
     print(f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)")
@@ -1184,6 +1271,13 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
     return lines
 
 
+RULE_TEXT = (f"{RULE} is the scripted controller of `scripted.py`: a rule that reads the policies' observation "
+             "only (position, velocity, goal offset, the 11 rays), with no training, evaluated by the report itself on "
+             "the same episodes (a deterministic rule: one value, no seeds; its evaluations in `scripted/`). Against "
+             "it the ledger has no test: the seeds' 95 % interval decides. Its energy can fall below the lattice "
+             "optimum's: the lattice (0.5 m) is no strict bound, a path off it is shorter and tops a wall by 5 cm.")
+
+
 def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
     """out/README.md: the manifest of the runs (and the runs still missing), then every
     figure and table."""
@@ -1191,7 +1285,7 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
             "Written by `python experiments.py report` (the last step of `bash reproduce.sh`) from the run records alone. "
             "A cell is the mean over seeds with the 95 % bootstrap interval across seeds in brackets (none with one "
             "seed); `p` is a two-sided permutation test of the per-seed success rates against IPPO's. The paper's "
-            "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800).", "",
+            "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800). " + RULE_TEXT, "",
             "## The claims ledger", "", "Each claim of the paper against the runs below (effect: the difference of the "
             "seed means; the ledger's own section has every row, with its seeds, means, p and notes):", "",
             md["claims_summary"], *manifest_lines(recs, profile, seeds, runs, report_s, commit)]
@@ -1307,12 +1401,17 @@ def general_claims():
             ("IPPO's actions are smoother than PPO's",
              row("IPPO", "PPO", ("mean ‖a_t − a_t−1‖²", lambda r: heldout_value(r, "mean_smoothness"), -1, False, False))),
             ("IPPO learns to plan faster than PPO", row("IPPO", "PPO", (
-                f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False, False)))]
+                f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False, False)))] + [
+            claim for v in GENERALISTS for claim in (
+                (f"{v} succeeds on test maps more often than the scripted controller", row(v, RULE, success)),
+                (f"{v}'s paths need less energy against each map's optimum than the scripted controller's",
+                 row(v, RULE, ("energy / optimum (successes)", heldout_ratio, -1, False, False))))]
 
 
-def general_tables(recs, out):
-    """The general study's tables: {name: Markdown}."""
-    md = {}
+def general_tables(recs, out, rules=()):
+    """The general study's tables: {name: Markdown}; rules: rule_record of each class on its test maps
+    (the scripted controller's rows in the ledger and the goal table)."""
+    md, rule = {}, {r["env"]: r for r in rules}
     held = lambda runs, f, scale=1.0: stat([f(r) for r in runs], scale)
     rows = [(v, m, len(runs), held(runs, heldout_success), held(runs, heldout_ratio),
              held(runs, lambda r: heldout_value(r, "success_mean_flight_length")),
@@ -1332,7 +1431,7 @@ def general_tables(recs, out):
         "env", "variant", "seeds with evaluations", f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
         "(never: the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the "
         "test-map success curve", f"seeds falling back below {100 * LEARNT:g} %"], learning_speed_rows(fresh), 3)
-    ledger = ledger_rows(fresh, general_claims())
+    ledger = ledger_rows({**fresh, **({(3, RULE): [rule[3]]} if 3 in rule else {})}, general_claims())
     md["general_ledger"] = write_table(out, "general_ledger", [
         "claim", "comparison", "seeds", "mean (first)", "mean (second)", "effect [95 % interval]", "the paper's effect",
         "p (permutation)", "Holm p", "verdict", "note"], ledger_table_rows(ledger), 3)
@@ -1346,6 +1445,10 @@ def general_tables(recs, out):
                      held(runs, heldout_ratio), f"{sum(map(goal, runs))} of {len(runs)}",
                      stat([x["steps"] for x in ls], 1e-6), stat([x["seconds"] / 60 for x in ls]),
                      f"{sum(not x['reached'] for x in ls)} of {len(ls)}"))
+        if v == GENERALISTS[-1] and e in rule:   # the scripted controller: no training, one evaluation
+            r = rule[e]
+            rows.append((e, f"{RULE} (no training)", "–", heldout_success(r), heldout_ratio(r),
+                         "yes" if goal(r) else "no", "–", "–", "–"))
     md["general_goal"] = write_table(out, "general_goal", [
         "class", "variant (fresh maps)", "seeds", "success % on test maps", "energy / optimum (successes)",
         f"seeds at the goal (≥ {100 * GOAL_SUCCESS:g} %, ≤ {GOAL_RATIO:g} ×)", f"M env steps to {100 * LEARNT:g} % on "
@@ -1353,10 +1456,15 @@ def general_tables(recs, out):
     return md
 
 
-def general_figures(recs, out):
-    """The memorisation curve, and the test-map success during training on fresh maps."""
+def general_figures(recs, out, rules=()):
+    """The memorisation curve (the scripted controller's level on the same test maps dashed), the
+    test-map success during training on fresh maps, and the scripted controller's failed test episodes."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    for r in rules:
+        if r["env"] == 3:
+            for ax, f in zip(axes, (heldout_success, heldout_ratio)):
+                ax.axhline(f(r), color="black", ls="--", lw=1, label=f"{RULE} (no training)")
     for v in GENERALISTS:
         for ax, f in zip(axes, (heldout_success, heldout_ratio)):
             pts = [(i, stat([f(r) for r in runs_of(recs, v, 3, m)])) for i, m in enumerate(GENERAL_MAPS)]
@@ -1380,6 +1488,18 @@ def general_figures(recs, out):
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     save_figure(fig, out, "fig_general_learning")
+    failed = [(r["env"], m, e) for r in rules for m, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])
+              if not e["success"]]
+    fig = plt.figure(figsize=(5 * max(1, len(failed[:4])), 5))
+    for i, (c, name, e) in enumerate(failed[:4]):
+        ax = fig.add_subplot(1, len(failed[:4]), i + 1, projection="3d")
+        draw_map(ax, map_of_name(name), path_ztop([e["path"]]))
+        draw_path(ax, e["path"])
+        why = "collided" if e["collision"] else "ran out of steps" if e["truncated"] else "stopped"
+        ax.set_title(f"class {c}, {name}: {why} after {e['steps']:.0f} steps", fontsize=9)
+    if not failed:
+        fig.text(0.5, 0.5, f"{RULE} failed no test episode", ha="center")
+    save_figure(fig, out, "fig_rule_failures")
 
 
 GENERAL_REPORT = [("general_summary", "The ledger: do the improvements help a planner on maps it has not seen?"),
@@ -1387,7 +1507,8 @@ GENERAL_REPORT = [("general_summary", "The ledger: do the improvements help a pl
                   ("general_memorisation", "The memorisation curve, in numbers"),
                   ("general_ablation", "The ablation on fresh maps"), ("fig_general_learning", "Learning on fresh maps"),
                   ("general_learning_speed", "Learning speed on test maps"), ("general_ledger", "The ledger, every row"),
-                  ("general_goal", f"The goal: ≥ {100 * GOAL_SUCCESS:g} % on every class at ≤ {GOAL_RATIO:g} × the optimum")]
+                  ("general_goal", f"The goal: ≥ {100 * GOAL_SUCCESS:g} % on every class at ≤ {GOAL_RATIO:g} × the optimum"),
+                  ("fig_rule_failures", f"Where the scripted controller ({RULE}) fails on the test maps")]
 
 
 def report_general(runs, out, seeds=None, force=False):
@@ -1397,9 +1518,14 @@ def report_general(runs, out, seeds=None, force=False):
     recs = [r for r in load_grid(runs) if r["heldout"]]
     check_report_out(out, runs, len(recs), force)
     out.mkdir(parents=True, exist_ok=True)
-    optima = heldout_optima(recs, out)
-    md = general_tables(recs, out)
-    general_figures(recs, out)
+    like = {c: r["cfg"] for r in recs for c in (r["env"],)}
+    rules = [rule_record(c, like[c], paper_optima(recs, c), "test", len(runs_of(recs, "PPO", c, "fresh")[0]["heldout"]["maps"]))
+             for c in (1, 2, 3) if c in like and runs_of(recs, "PPO", c, "fresh")]
+    optima = heldout_optima(recs + rules, out)
+    md = general_tables(recs, out, rules)
+    general_figures(recs, out, rules)
+    for r in rules:
+        save_rule(r, out)
     save_records(recs, out)
     for (e, v, m), r in first_runs(recs).items():   # the generalists' runs of the first seed on each class, whole
         if v in GENERALISTS and m == "fresh":
@@ -1413,7 +1539,7 @@ def report_general(runs, out, seeds=None, force=False):
             f"{seeds_text}) and is tested on the class's first 100 test maps, one episode each, which no setting "
             "of the kit was chosen on. A cell is the mean over seeds with its 95 % bootstrap interval; energy is over "
             "each successful episode's own optimum (the planner from its start to its goal). The test maps' optima: "
-            f"{finite} of {len(optima)} finite (every test episode has a collision-free path).", "",
+            f"{finite} of {len(optima)} finite (every test episode has a collision-free path). " + RULE_TEXT, "",
             *manifest_lines(recs, "general", seeds, runs, time.time() - t0, commit)]
     for name, title in GENERAL_REPORT:
         text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") else md[name], ""]
@@ -1468,8 +1594,9 @@ def confirm_planned():
     return {name for name, _ in grid("confirm")}
 
 
-def confirm_tables(recs, out):
-    """The confirmatory study's tables: {name: Markdown}; the primary rows are ledger_rows of confirm_claims."""
+def confirm_tables(recs, out, rule=None):
+    """The confirmatory study's tables: {name: Markdown}; the primary rows are ledger_rows of confirm_claims;
+    rule (rule_record on the same test maps) adds the scripted controller's row to the exploratory variants' table."""
     cells = confirm_cells(recs)
     rows = ledger_rows(cells, confirm_claims())
     md = {"confirm_summary": ledger_summary_md(rows)}
@@ -1487,7 +1614,11 @@ def confirm_tables(recs, out):
         [(v, len(runs), held(runs, heldout_success), held(runs, heldout_ratio),
           held(runs, lambda r: heldout_value(r, "mean_flight_length")),
           held(runs, lambda r: heldout_value(r, "mean_smoothness")), held(runs, lambda r: 100 * r["s"]["success_rate"]),
-          held(runs, lambda r: r["meta"]["wall_time_s"] / 60)) for (_, v), runs in cells.items()], 2)
+          held(runs, lambda r: r["meta"]["wall_time_s"] / 60)) for (_, v), runs in cells.items()]
+        + [(f"{RULE} (no training; exploratory, not in the plan)", "–", held([rule], heldout_success),
+            held([rule], heldout_ratio), held([rule], lambda r: heldout_value(r, "mean_flight_length")),
+            held([rule], lambda r: heldout_value(r, "mean_smoothness")), held([rule], lambda r: 100 * r["s"]["success_rate"]),
+            "–")] * bool(rule), 2)
     md["confirm_speed"] = write_table(out, "confirm_speed", [
         "env", "variant", "seeds with evaluations", f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
         "(never: the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the "
@@ -1553,9 +1684,11 @@ def report_confirm(runs, out, seeds=None, force=False):
         rows, md = [], {name: "Withheld until all of the plan's runs are in (the plan fixes the number of seeds; "
                               "nothing is computed from the records before)." for name, _ in CONFIRM_REPORT}
     else:
-        heldout_optima(recs, out)
-        md, rows = confirm_tables(recs, out)
+        rule = rule_record(3, recs[0]["cfg"], paper_optima(recs, 3), "test", len(recs[0]["heldout"]["maps"]))
+        heldout_optima(recs + [rule], out)
+        md, rows = confirm_tables(recs, out, rule)
         confirm_figure(recs, out)
+        save_rule(rule, out)
     log = CONFIRM_LOG + ([(f"{len(missing)} of the plan's {len(planned)} runs are missing ({', '.join(missing[:4])}"
                            f"{' ...' if len(missing) > 4 else ''}).", "The study has not finished: the next "
                            "`bash reproduce.sh --profile confirm` resumes it (copy `runs/` here to `runs/confirm/` first).")]
@@ -1567,7 +1700,8 @@ def report_confirm(runs, out, seeds=None, force=False):
             "and tested on the class's first "
             "1,000 test maps (map seeds 20,000–20,999), one episode each; the last policy of each run. Each endpoint is "
             "one value per seed; each test is a two-sided permutation test of the seed means, with Holm's correction "
-            "over the three primary tests.", "", *manifest_lines(recs, "confirm", seeds, runs, time.time() - t0, commit),
+            "over the three primary tests. The scripted controller's row (" + RULE + ") is exploratory: the plan "
+            "does not name it.", "", *manifest_lines(recs, "confirm", seeds, runs, time.time() - t0, commit),
             "", "## Was the plan followed?", "",
             "Yes, except as logged here:" if log else "Yes: no deviation.", ""]
     text += [f"- {what} *Why:* {why}" for what, why in log] + [""]
@@ -1593,11 +1727,16 @@ def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "ge
     grid's runs, then the general ledger's first claim (IPPO against PPO on test maps; Holm over
     that ledger's tests) on the general study's runs, then the confirmatory study's three
     hypotheses (Holm over them), with no verdict before every run of its plan is in."""
-    rows = ledger_summary(ledger_rows(cells_of(load_grid(runs))))
+    grid = load_grid(runs)
+    rows = ledger_summary(ledger_rows({**cells_of(grid), **rule_cells(grid)}))
+    rows, rule_rows = [r for r in rows if "scripted" not in r[0]], [r for r in rows if "scripted" in r[0]]
     recs = [r for r in load_grid(general) if r["heldout"]]
-    heldout_optima(recs, Path(general).parent, keep=False)   # the ones kept beside the runs (the ledger's energy)
-    claim, verdict, numbers = ledger_summary(ledger_rows(fresh_cells(recs), general_claims()))[0]
+    rule = rule_record(3, recs[0]["cfg"], paper_optima(recs, 3), "test", len(recs[0]["heldout"]["maps"]))
+    heldout_optima(recs + [rule], Path(general).parent, keep=False)   # the ones kept beside the runs (the ledger's energy)
+    general_rows = ledger_summary(ledger_rows({**fresh_cells(recs), (3, RULE): [rule]}, general_claims()))
+    claim, verdict, numbers = general_rows[0]
     rows.append((f"{claim} (beyond the paper: trained on fresh maps, 100 test maps)", verdict, numbers))
+    rows.append(rule_line(rule_rows, [r for r in general_rows if "scripted" in r[0]]))
     recs = confirm_records(confirm) if Path(confirm).is_dir() else []
     study, planned = "[the confirmatory study](results/confirm/README.md): H1–H3", len(confirm_planned())
     if len(recs) < planned:
@@ -1611,6 +1750,17 @@ def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "ge
                      "; ".join(f"{c[:2]} {x.split(': ', 2)[-1]}" for c, _, x in summary)))
     return "\n".join(["| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |",
                       "|---|---|---|"] + [f"| {c} | {v} | {x} |" for c, v, x in rows])
+
+
+def rule_line(paper_rows, test_rows):
+    """The front table's one row on the scripted controller: each learned variant's verdicts, success
+    then energy, on the paper maps and on the test maps (ledger_summary's rows of the rule's claims)."""
+    short = lambda rows: "; ".join(f"{c.split()[0]} {'success' if 'succeeds' in c else 'energy'}: "
+                                   + v.replace(" (", " ").replace(")", "") for c, v, _ in rows)
+    numbers = "; ".join(f"{c.split()[0]} {'success %' if 'succeeds' in c else 'energy'}: {x.split(': ', 1)[1]}"
+                        for c, _, x in paper_rows + test_rows)
+    return ("learning beats a scripted controller with the same inputs (beyond the paper: paper maps; 100 test maps)",
+            f"paper maps: {short(paper_rows)}; test maps: {short(test_rows)}", numbers)
 
 
 def write_verdicts(readme, table=None):

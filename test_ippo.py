@@ -2537,9 +2537,14 @@ def interrupt_smoke(runs, timeout=600):
             time.sleep(0.2)
         assert p.poll() is None and list(runs.glob(".*.partial-*")), log.read_text()[-1500:]
         second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
-        assert second.returncode == 1 and "another reproduce.sh is working on" in second.stderr, second.stderr
+        assert second.returncode == 1 and "another reproduce.sh is working on" in second.stderr, (
+            second.stderr + "\n-- the first's log:\n" + log.read_text()[-1500:])
         assert all((runs / name).is_file() for name in LEFTOVERS)          # the first one's files are still there
-        assert any("ippo.py train" in args for _, args in processes_with_sid(p.pid))
+        training = lambda: any("ippo.py train" in args for _, args in processes_with_sid(p.pid))
+        t1 = time.time()   # a run may just have ended: wait for the next one's process, not on a clock
+        while not training() and p.poll() is None and time.time() - t1 < timeout:
+            time.sleep(0.05)
+        assert training(), log.read_text()[-1500:]
         os.killpg(p.pid, signal.SIGINT)
         rc = p.wait(timeout=30)
         t1 = time.time()
@@ -2586,10 +2591,11 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
             tables[name] = list(csv.DictReader(f))
     assert len(tables["table3_ablation_variants"]) == len(experiments.GRID)   # 7: the ablation's 5, DDPG, DDPG_TWIN
     t4 = tables["table4_paths_energy"]
-    assert len(t4) == 3 * (len(experiments.COMPARISON) + 1) and sum(r["algorithm"] == "optimal planner" for r in t4) == 3
+    assert len(t4) == 3 * (len(experiments.COMPARISON) + 2) and sum(r["algorithm"] == "optimal planner" for r in t4) == 3
+    assert [r["seeds"] for r in t4 if r["algorithm"] == experiments.RULE] == ["1"] * 3   # the scripted controller
     opt = [float(r["energy kJ"]) for r in t4 if r["algorithm"] == "optimal planner"]
     assert opt == pytest.approx([3.54, 4.74, 5.32], abs=0.01)      # the planner's energies (env.py --bench)
-    assert [r["algorithm"] for r in tables["table5_reward_success"]] == experiments.COMPARISON * 3
+    assert [r["algorithm"] for r in tables["table5_reward_success"]] == (experiments.COMPARISON + [experiments.RULE]) * 3
     assert [r["variant"] for r in tables["ablation_env3"]] == experiments.ABLATION
     assert len(tables["runs"]) == PER_SEED and len(tables["unseen_maps"]) == PER_SEED
     assert all(bool(r["paper success %"]) == bool(experiments.GRID[r["algorithm"]].paper_table)   # DDPG_TWIN: none
@@ -2696,7 +2702,8 @@ def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
     rows = lambda: [(claim, [r[:4] for r in rs]) for claims in (experiments.ledger_claims(), experiments.general_claims())
                     for claim, rs in claims]
     before = rows()
-    assert sum(len(rs) for _, rs in before) == 65   # the paper ledger's 55 rows (15 on selected policies), the general's 10
+    assert sum(len(rs) for _, rs in before) == 81   # the paper ledger's 67 rows (15 on selected policies, 12 against
+    # the scripted controller), the general's 14 (4 against it)
     monkeypatch.setitem(ippo.VARIANTS, "PPO_NEW", dict(ippo.VARIANTS["PPO"]))   # a stand-in: PPO's flags
     monkeypatch.setitem(experiments.GRID, "PPO_NEW", experiments.GridVariant((3,)))
     monkeypatch.setattr(experiments, "ABLATION", experiments.ABLATION + ["PPO_NEW"])
@@ -2761,6 +2768,27 @@ def test_learning_speed_first_evaluation_at_90_area_and_falling_back_by_hand():
     (row,) = experiments.learning_speed_rows({(3, "PPO"): [r, never]})
     assert row[:3] == (3, "PPO", 2) and row[3][0] == pytest.approx(0.225) and row[4][0] == pytest.approx(90.0)
     assert row[5] == 1 and row[6][0] == pytest.approx((0.675 + 0.376) / 2) and row[7] == "1 of 1"
+
+
+def test_the_ledger_against_the_scripted_controller_decides_by_the_seeds_interval_with_no_test():
+    """Against the scripted controller (one value, no seeds): the effect is the seed mean minus its value
+    (energy: relative), the interval the seed means' bootstrap interval shifted the same way; no p, no
+    Holm; the rule does better where the interval lies wholly on the other side than the claim's."""
+    rule = experiments.RULE
+    by = {(1, "IPPO"): [speed_record(x, energy_J=e) for x, e in ((0.90, 8000), (0.92, 8400), (0.94, 7600), (0.96, 8000))],
+          (1, "PPO"): [speed_record(1.0, energy_J=e) for e in (3000, 3200, 2800, 3000)],
+          (1, rule): [speed_record(1.0, energy_J=4000)]}
+    rows = {r["comparison"]: r for r in experiments.ledger_rows(by)}
+    success, energy = rows[f"IPPO − {rule}, Env 1: success %"], rows[f"IPPO − {rule}, Env 1: energy, relative %"]
+    assert success["effect"][0] == pytest.approx(93.0 - 100.0) and success["effect"][2] < 0 and math.isnan(success["p"])
+    assert success["verdict"] == "the rule does better" and math.isnan(success["holm_p"])
+    assert energy["effect"][0] == pytest.approx(100.0) and energy["verdict"] == "the rule does better"   # twice the energy
+    ppo_energy = rows[f"PPO − {rule}, Env 1: energy, relative %"]
+    assert ppo_energy["effect"][0] == pytest.approx(-25.0) and ppo_energy["effect"][2] < 0   # 3,000 against 4,000 J
+    assert ppo_energy["verdict"] == "reproduced"
+    assert rows[f"PPO − {rule}, Env 1: success %"]["verdict"] == "inconclusive (at the ceiling: both succeed)"
+    no_rule = {k: v for k, v in by.items() if k[1] != rule}
+    assert experiments.ledger_floor(experiments.ledger_rows(by)) == experiments.ledger_floor(experiments.ledger_rows(no_rule))
 
 
 def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():

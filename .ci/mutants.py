@@ -1,6 +1,6 @@
 """The test suite against plausible one-line bugs: `python .ci/mutants.py [-k WORD] [--jobs N]`.
 
-Each mutant below is one edit of env.py, planner.py, ippo.py, experiments.py or gymnasium_env.py
+Each mutant below is one edit of env.py, planner.py, ippo.py, experiments.py, scripted.py or gymnasium_env.py
 (an exact line fragment and its replacement) that RL code is known to get wrong. For each, a copy of the kit gets the edit
 and the fast suite (`FAST=1 python -m pytest -x -q`) runs on it: a mutant is caught when
 some test fails. The README's test section lists what this prints. Exit status 1 if any
@@ -180,14 +180,20 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      "z * a.std(ddof=1)"),
     ("a record of another CPU compared bit for bit", "ippo.py",
      'if recorded_sig == here["cpu_signature"] and same_libraries:', "if same_libraries:"),
+    # -- the ledger's rows against the scripted controller
+    ("against the rule: the claimed side flipped", "experiments.py",
+     'return ("the rule does better" if max(lo * row["sign"], hi * row["sign"]) < 0 else',
+     'return ("the rule does better" if max(lo * row["sign"], hi * row["sign"]) > 0 else'),
+    ("against the rule: a relative effect taken as a difference", "experiments.py",
+     "shift = (lambda v: 100 * (v / c - 1)) if relative else (lambda v: v - c)", "shift = lambda v: v - c"),
 ]
 
 
 def copy_kit(tree, tmp):
     """The kit's code, scripts, tests and README from tree into tmp (with .ci/sameness.py, which the tests
     import), and its committed records (results/, which some tests read) linked from the kit itself."""
-    for f in ("env.py", "planner.py", "ippo.py", "experiments.py", "gymnasium_env.py", "test_ippo.py", "reproduce.sh",
-              "requirements.txt", "README.md"):   # README.md: a test checks its verdict table
+    for f in ("env.py", "planner.py", "ippo.py", "experiments.py", "gymnasium_env.py", "scripted.py", "test_ippo.py",
+              "test_scripted.py", "reproduce.sh", "requirements.txt", "README.md"):   # README.md: a test checks its verdict table
         shutil.copy2(Path(tree) / f, Path(tmp) / f)
     (Path(tmp) / ".ci").mkdir()
     shutil.copy2(Path(tree) / ".ci" / "sameness.py", Path(tmp) / ".ci" / "sameness.py")   # the tests import it
@@ -207,7 +213,7 @@ def run(mutant, timeout, tree=HERE):
             (Path(tmp) / name).write_text(text.replace(old, new))
         t0 = time.time()
         try:
-            p = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "test_ippo.py"],
+            p = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "test_ippo.py", "test_scripted.py"],
                                cwd=tmp, capture_output=True, text=True, timeout=timeout,
                                env=dict(os.environ, FAST="1"))
         except subprocess.TimeoutExpired:
