@@ -1464,7 +1464,8 @@ def general_figures(recs, out, rules=()):
     for r in rules:
         if r["env"] == 3:
             for ax, f in zip(axes, (heldout_success, heldout_ratio)):
-                ax.axhline(f(r), color="black", ls="--", lw=1, label=f"{RULE} (no training)")
+                if f(r) is not None:   # (no success: no energy ratio)
+                    ax.axhline(f(r), color="black", ls="--", lw=1, label=f"{RULE} (no training)")
     for v in GENERALISTS:
         for ax, f in zip(axes, (heldout_success, heldout_ratio)):
             pts = [(i, stat([f(r) for r in runs_of(recs, v, 3, m)])) for i, m in enumerate(GENERAL_MAPS)]
@@ -1488,17 +1489,20 @@ def general_figures(recs, out, rules=()):
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     save_figure(fig, out, "fig_general_learning")
-    failed = [(r["env"], m, e) for r in rules for m, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])
-              if not e["success"]]
-    fig = plt.figure(figsize=(5 * max(1, len(failed[:4])), 5))
-    for i, (c, name, e) in enumerate(failed[:4]):
-        ax = fig.add_subplot(1, len(failed[:4]), i + 1, projection="3d")
+    episodes = [(r["env"], m, e, j) for r in rules for m, e, j in zip(r["heldout"]["maps"], r["heldout"]["episodes"],
+                                                                       r.get("optima") or [np.nan] * len(r["heldout"]["maps"]))]
+    failed = [x for x in episodes if not x[2]["success"]]   # none: the three it spends most on against the optimum
+    shown = failed[:4] or sorted(episodes, key=lambda x: -x[2]["energy_J"] / x[3])[:3]
+    fig = plt.figure(figsize=(5 * max(1, len(shown)), 5))
+    for i, (c, name, e, optimum) in enumerate(shown):
+        ax = fig.add_subplot(1, len(shown), i + 1, projection="3d")
         draw_map(ax, map_of_name(name), path_ztop([e["path"]]))
         draw_path(ax, e["path"])
-        why = "collided" if e["collision"] else "ran out of steps" if e["truncated"] else "stopped"
-        ax.set_title(f"class {c}, {name}: {why} after {e['steps']:.0f} steps", fontsize=9)
+        why = ("collided" if e["collision"] else "ran out of steps" if e["truncated"] else "stopped") if not e["success"] \
+            else f"reached the goal at {e['energy_J'] / optimum:.2f} × the optimum"
+        ax.set_title(f"class {c}, {name}:\n{why} ({e['steps']:.0f} steps)", fontsize=9)
     if not failed:
-        fig.text(0.5, 0.5, f"{RULE} failed no test episode", ha="center")
+        fig.suptitle(f"{RULE} failed no test episode: its three most costly against each one's optimum", fontsize=10)
     save_figure(fig, out, "fig_rule_failures")
 
 
@@ -1508,7 +1512,7 @@ GENERAL_REPORT = [("general_summary", "The ledger: do the improvements help a pl
                   ("general_ablation", "The ablation on fresh maps"), ("fig_general_learning", "Learning on fresh maps"),
                   ("general_learning_speed", "Learning speed on test maps"), ("general_ledger", "The ledger, every row"),
                   ("general_goal", f"The goal: ≥ {100 * GOAL_SUCCESS:g} % on every class at ≤ {GOAL_RATIO:g} × the optimum"),
-                  ("fig_rule_failures", f"Where the scripted controller ({RULE}) fails on the test maps")]
+                  ("fig_rule_failures", f"Where the scripted controller ({RULE}) fails on the test maps, or spends most")]
 
 
 def report_general(runs, out, seeds=None, force=False):
@@ -1728,15 +1732,15 @@ def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "ge
     that ledger's tests) on the general study's runs, then the confirmatory study's three
     hypotheses (Holm over them), with no verdict before every run of its plan is in."""
     grid = load_grid(runs)
-    rows = ledger_summary(ledger_rows({**cells_of(grid), **rule_cells(grid)}))
-    rows, rule_rows = [r for r in rows if "scripted" not in r[0]], [r for r in rows if "scripted" in r[0]]
+    paper = ledger_rows({**cells_of(grid), **rule_cells(grid)})
+    rows = [r for r in ledger_summary(paper) if "scripted" not in r[0]]
     recs = [r for r in load_grid(general) if r["heldout"]]
     rule = rule_record(3, recs[0]["cfg"], paper_optima(recs, 3), "test", len(recs[0]["heldout"]["maps"]))
     heldout_optima(recs + [rule], Path(general).parent, keep=False)   # the ones kept beside the runs (the ledger's energy)
-    general_rows = ledger_summary(ledger_rows({**fresh_cells(recs), (3, RULE): [rule]}, general_claims()))
-    claim, verdict, numbers = general_rows[0]
+    general = ledger_rows({**fresh_cells(recs), (3, RULE): [rule]}, general_claims())
+    claim, verdict, numbers = ledger_summary(general)[0]
     rows.append((f"{claim} (beyond the paper: trained on fresh maps, 100 test maps)", verdict, numbers))
-    rows.append(rule_line(rule_rows, [r for r in general_rows if "scripted" in r[0]]))
+    rows.append(rule_line([r for r in paper + general if r.get("rule")]))
     recs = confirm_records(confirm) if Path(confirm).is_dir() else []
     study, planned = "[the confirmatory study](results/confirm/README.md): H1–H3", len(confirm_planned())
     if len(recs) < planned:
@@ -1752,15 +1756,19 @@ def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "ge
                       "|---|---|---|"] + [f"| {c} | {v} | {x} |" for c, v, x in rows])
 
 
-def rule_line(paper_rows, test_rows):
-    """The front table's one row on the scripted controller: each learned variant's verdicts, success
-    then energy, on the paper maps and on the test maps (ledger_summary's rows of the rule's claims)."""
-    short = lambda rows: "; ".join(f"{c.split()[0]} {'success' if 'succeeds' in c else 'energy'}: "
-                                   + v.replace(" (", " ").replace(")", "") for c, v, _ in rows)
-    numbers = "; ".join(f"{c.split()[0]} {'success %' if 'succeeds' in c else 'energy'}: {x.split(': ', 1)[1]}"
-                        for c, _, x in paper_rows + test_rows)
-    return ("learning beats a scripted controller with the same inputs (beyond the paper: paper maps; 100 test maps)",
-            f"paper maps: {short(paper_rows)}; test maps: {short(test_rows)}", numbers)
+def rule_line(rows):
+    """The front table's one row on the scripted controller, from the ledgers' rows against it (paper
+    maps, test maps): how many rows have each verdict, and four numbers: energy on Env 3's paper map
+    and success on its class's test maps, IPPO's and PPO's."""
+    counts = {}
+    for r in rows:
+        counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
+    pick = lambda v, label: next((r for r in rows if r["comparison"].startswith(f"{v} − {RULE}, Env 3: {label}")), None)
+    cell = lambda r: "–" if r is None else "{:+.3g} [{:+.3g}, {:+.3g}]".format(*r["effect"])
+    numbers = [f"{what}: " + ", ".join(f"{v} {cell(pick(v, label))}" for v in ("IPPO", "PPO")) for what, label in (
+        ("energy, relative % (Env 3)", "energy, relative %"), ("success % (Env 3's test maps)", "success % on test maps"))]
+    return ("a learned policy beats the scripted controller: same inputs, no training (beyond the paper)",
+            "; ".join(f"**{v}** ({n} of {len(rows)} rows)" for v, n in counts.items()), "; ".join(numbers))
 
 
 def write_verdicts(readme, table=None):

@@ -2720,7 +2720,10 @@ def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
     readme = (HERE / "README.md").read_text()
     assert f"{experiments.VERDICTS[0]}\n{table}\n{experiments.VERDICTS[1]}" in readme
     rows = table.splitlines()[2:]
-    assert len(rows) == 15 and rows[1].startswith("| IPPO succeeds more often than DDPG (Table 5) | **reproduced")
+    assert len(rows) == 16 and rows[1].startswith("| IPPO succeeds more often than DDPG (Table 5) | **reproduced")
+    assert rows[14].startswith("| a learned policy beats the scripted controller: same inputs, no training (beyond the "
+                               "paper) | **inconclusive (at the ceiling: both succeed)** (5 of 16 rows); **the rule does "
+                               "better** (11 of 16 rows) | energy, relative % (Env 3): IPPO +145 [")
     assert "| **contradicted** (Env 1, Env 3); **inconclusive** (Env 2) | wall time s" in rows[8]
     assert "(selected: Env 2, Env 3) | success % (the last policy; the selected): Env 1: 0 [0, 0]; 55.5 [" in rows[10]
     page = tmp_path / "README.md"
