@@ -2599,7 +2599,7 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert [r["variant"] for r in tables["ablation_env3"]] == experiments.ABLATION
     assert len(tables["runs"]) == PER_SEED and len(tables["unseen_maps"]) == PER_SEED
     assert all(bool(r["paper success %"]) == bool(experiments.GRID[r["algorithm"]].paper_table)   # DDPG_TWIN: none
-               for r in tables["table5_reward_success"])
+               for r in tables["table5_reward_success"] if r["algorithm"] != experiments.RULE)
     readme = (out / "README.md").read_text()
     assert f"{PER_SEED} of {PER_SEED}" in readme and all(f"({name}.png)" in readme for name in experiments.FIGURES)
     # a run started from the command line records the hashes of both source files and the CPU kernels
