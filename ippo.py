@@ -98,6 +98,8 @@ class Config:
     env_kwargs: str = run_arg("", "env settings over the task's as JSON, e.g. '{\"sigma_over\": 0.5}' (EnvConfig)")
     maps: str = run_arg("", "train on maps of the env's class, not its paper map: K (the first K training maps; each "
                         "episode draws one) or fresh (a new map every episode)")
+    guide: str = run_arg("", "beyond the paper: residual (the policy's action is added to the scripted controller's, in "
+                         "training and evaluation: residual RL) or none ('')", choices=("", "residual"))
     # -- PPO (§3, Eq. 4-7) ---------------------------------------------------------------
     gamma: float = hp(0.995, "discount factor (also the env's shaping discount)", paper="Table 2", valid="(0, 1]")
     gae_lambda: float = hp(0.95, "GAE factor lambda", paper="Table 2", valid="[0, 1]")
@@ -695,7 +697,8 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
 # Builds the envs, counts the budget, evaluates, writes run records and reads them back (grid, report: experiments.py).
 def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False):
     """The default env factory: env.py's AmphibiousEnv with cfg.task and cfg.env_kwargs on map cfg.env
-    (map_seed: an unseen map of its class; training: --maps; heldout: the first num_envs of --heldout).
+    (map_seed: an unseen map of its class; training: --maps; heldout: the first num_envs of --heldout;
+    --guide residual: wrapped in scripted.ResidualEnv).
     Evaluation envs keep the protocol whatever env_kwargs say: the fixed start and goal with eval_jitter,
     no exploring starts. Any factory (cfg, num_envs, seed, evaluation) can replace it."""
     from env import AmphibiousEnv, make_map, maps_of
@@ -706,9 +709,13 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False
             else cfg.maps if cfg.maps == "fresh" else int(cfg.maps))
     try:
         where = make_map(cfg.env, seed=map_seed) if maps is None else cfg.env
-        return AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, task=cfg.task, maps=maps, **kw)
+        env = AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, task=cfg.task, maps=maps, **kw)
     except (ValueError, RuntimeError) as e:   # e.g. an env option of env_kwargs out of its range
         fail(str(e))
+    if cfg.guide == "residual":   # the policy learns a correction to the scripted controller (scripted.py)
+        from scripted import ResidualEnv
+        env = ResidualEnv(env)
+    return env
 
 
 CURVE = ["episode", "env_steps", "return", "success", "collision", "steps", "path_length",

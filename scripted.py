@@ -35,6 +35,7 @@ and a hop tops a wall by a climb step, not by the lattice's 0.5 m).
 """
 import math
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -158,3 +159,31 @@ class ScriptedController(nn.Module):
                            torch.where(keep, new_waste, zero), torch.where(keep, budget, zero),
                            (keep & new_climbing).double()], -1)
         return (d / reach[:, None]).float(), None, new.to(state.dtype)
+
+
+class ResidualEnv:
+    """An env whose actions are corrections to the scripted controller's (residual RL, Silver et al.
+    2018; ippo.py train --guide residual): step(a) steps the wrapped env with controller(obs) + a, so a
+    zero action drives as the controller does. The policy sees the same observation; the controller's
+    memory restarts where an episode ends (its zero state begins one). Everything else (num_envs,
+    obs_dim, cfg, pool, ...) is the wrapped env's."""
+
+    def __init__(self, env, controller=None):
+        self.env, self.controller = env, controller or ScriptedController.for_env(env)
+
+    def __getattr__(self, name):
+        if name == "env":   # (before __init__ has set it, e.g. while unpickling)
+            raise AttributeError(name)
+        return getattr(self.env, name)
+
+    def reset(self, seed=None):
+        self.obs, info = self.env.reset(seed=seed)
+        self.state = torch.zeros(self.env.num_envs, self.controller.state_size)   # as evaluate keeps it
+        return self.obs, info
+
+    @torch.no_grad()
+    def step(self, actions):
+        base, _, self.state = self.controller(torch.as_tensor(self.obs), self.state)
+        self.obs, reward, terminated, truncated, info = self.env.step(base.double().numpy() + np.asarray(actions, float))
+        self.state[torch.as_tensor(info["done"])] = 0.0
+        return self.obs, reward, terminated, truncated, info

@@ -167,3 +167,33 @@ def test_a_short_run_on_validation_maps():
     ev = ippo.evaluate(ScriptedController.for_env(env), env, cfg.eval_seed, torch.device("cpu"), planner_resolution=0.5)
     assert ev["summary"]["success_rate"] == 1.0
     assert ev["summary"]["success_mean_energy_ratio"] <= 1.15, [e["energy_ratio"] for e in ev["episodes"]]
+
+
+class ZeroPolicy(torch.nn.Module):
+    """A residual policy that corrects nothing."""
+    state_size = 0
+
+    def forward(self, obs, state):
+        return torch.zeros(len(obs), 3), None, state
+
+
+def test_a_zero_residual_drives_as_the_controller_does_and_its_memory_restarts_with_each_episode():
+    """--guide residual: make_env wraps the env in ResidualEnv; a zero correction gives the controller's
+    paths bit for bit on 4 validation maps (every episode a success), and where an episode ends (3 steps
+    here) the controller's memory row is zeroed for the next."""
+    import dataclasses
+    from scripted import ResidualEnv
+    cfg = ippo.Config(env=3, heldout="validation", heldout_maps=4, guide="residual")
+    plain = ippo.make_env(dataclasses.replace(cfg, guide=""), 4, cfg.eval_seed, evaluation=True, heldout=True)
+    wrapped = ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True, heldout=True)
+    assert isinstance(wrapped, ResidualEnv) and wrapped.num_envs == 4 and wrapped.obs_dim == plain.obs_dim
+    cpu = torch.device("cpu")
+    alone = ippo.evaluate(ScriptedController.for_env(plain), plain, cfg.eval_seed, cpu)
+    corrected = ippo.evaluate(ZeroPolicy(), wrapped, cfg.eval_seed, cpu)
+    assert [e["path"] for e in corrected["episodes"]] == [e["path"] for e in alone["episodes"]]
+    assert corrected["summary"]["success_rate"] == 1.0
+    short = ippo.make_env(dataclasses.replace(cfg, max_steps=3), 4, 0, evaluation=True, heldout=True)
+    short.reset(seed=0)
+    for t in range(3):
+        short.step(np.zeros((4, 3)))
+        assert (short.state[:, 0] == (1.0 if t < 2 else 0.0)).all()   # started, until the truncation resets it

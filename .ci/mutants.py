@@ -186,6 +186,9 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      'return ("the rule does better" if max(lo * row["sign"], hi * row["sign"]) > 0 else'),
     ("against the rule: a relative effect taken as a difference", "experiments.py",
      "shift = (lambda v: 100 * (v / c - 1)) if relative else (lambda v: v - c)", "shift = lambda v: v - c"),
+    # -- the scripted controller as the base of a residual policy
+    ("the residual controller's memory kept across episodes", "scripted.py",
+     'self.state[torch.as_tensor(info["done"])] = 0.0', "pass"),
 ]
 
 
@@ -244,8 +247,11 @@ def main():
             print(f"{verdict:8} {secs:5.0f} s  {m[1]:8} {m[0]}" + (f"  ({test})" if test else ""), flush=True)
             rows.append(f"| {m[0]} | `{m[1]}` | " + (f"`{test}` |" if caught and test else f"**{verdict}** |"))
     print(f"{len(todo) - bad} of {len(todo)} mutants caught")
-    if args.md:
-        Path(args.md).write_text("\n".join(rows) + f"\n\n{len(todo) - bad} of {len(todo)} mutants caught.\n")
+    if args.md:   # with the machine it ran on (ippo.cpu_signature)
+        code = "import ippo; print(ippo.cpu_signature()[0], ippo.cpu_signature()[1]['model'], sep=', ')"
+        machine = subprocess.run([sys.executable, "-c", code], cwd=args.tree, capture_output=True, text=True).stdout.strip()
+        Path(args.md).write_text("\n".join(rows) + f"\n\n{len(todo) - bad} of {len(todo)} mutants caught, on CPU "
+                                 f"{machine}.\n")
     sys.exit(1 if bad else 0)
 
 
