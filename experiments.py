@@ -1305,6 +1305,7 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
                  "drawn path only, evals.csv, unseen maps; the Env 3 ablation's curve.csv): `python experiments.py report --runs "
                  f"{out}/runs --out DIR` rebuilds this report from them"),
         ("policies", policies_line(out)),
+        ("scripted", f"the scripted controller's evaluations ({RULE}), made by this report"),
         ("study", "the learning study, its report (`study/README.md`) and records")) if (out / d).is_dir()]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
 
@@ -1549,6 +1550,7 @@ def report_general(runs, out, seeds=None, force=False):
         text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") else md[name], ""]
     text += ["- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
              "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode.",
+             f"- `scripted/`: the scripted controller's evaluations ({RULE}), made by this report.",
              f"- `policies/`: {' and '.join(GENERALISTS)} trained on fresh maps of each class, the first seed, model "
              f"included: `python ippo.py eval --run {out}/policies/IPPO-fresh-env3 --map-seed 20000` runs one on test map 0."]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
@@ -1716,6 +1718,7 @@ def report_confirm(runs, out, seeds=None, force=False):
         text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") and not missing else md[name], ""]
     text += ["- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
              "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode."]
+    text += [f"- `scripted/`: the scripted controller's evaluation ({RULE}), made by this report."] * (not missing)
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
     print(f"report: {len(recs)} runs -> {out}/README.md")
     return rows
