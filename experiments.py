@@ -14,6 +14,7 @@ The trainer, its configuration and the variants are ippo.py's; this file only re
 import argparse
 import csv
 import itertools
+from collections import Counter
 import json
 import math
 import os
@@ -367,12 +368,17 @@ def rule_record(env_id, like=None, known=None, heldout=None, n=0):
                 unseen=[], evals=None, maps="fresh" if heldout else "", heldout=held, best=None)
 
 
+def start_only(e):
+    """An evaluation episode with its start in place of its path (the optimum's start)."""
+    return dict({k: v for k, v in e.items() if k != "path"}, start=e.get("start") or e["path"][0])
+
+
 def save_rule(r, out):
     """A rule_record's evaluations as out/scripted/NAME.json: the paper map's (each path kept) and the
     held-out maps' (each episode's start in place of its path, a failed episode's path kept)."""
     (out / "scripted").mkdir(parents=True, exist_ok=True)
-    held = r["heldout"] and dict(r["heldout"], episodes=[e if not e["success"] else dict(
-        {k: v for k, v in e.items() if k != "path"}, start=e["path"][0]) for e in r["heldout"]["episodes"]])
+    held = r["heldout"] and dict(r["heldout"], episodes=[start_only(e) if e["success"] else e
+                                                         for e in r["heldout"]["episodes"]])
     name = f"{RULE}-env{r['env']}" + (f"-{r['cfg']['heldout']}{len(held['episodes'])}" if held else "")
     write_json(out / "scripted" / f"{name}.json", dict(eval=r["eval"], heldout=held, config=r["cfg"]))
 
@@ -386,8 +392,8 @@ def paper_optima(recs, env_id):
 
 def rule_cells(recs, envs=(1, 2, 3)):
     """{(env, RULE): [the rule's record]} on the paper maps that recs have runs on."""
-    first = {r["env"]: r for r in sorted(recs, key=lambda r: r["seed"], reverse=True)}   # the protocol of one run
-    return {(e, RULE): [rule_record(e, first[e]["cfg"], paper_optima(recs, e))] for e in envs if e in first}
+    like = {r["env"]: r["cfg"] for r in recs}   # the evaluation protocol: every run of a grid's
+    return {(e, RULE): [rule_record(e, like[e], paper_optima(recs, e))] for e in envs if e in like}
 
 
 def cells_of(recs):
@@ -551,9 +557,8 @@ def save_records(recs, out, policies=False):
                 if (r["dir"] / name).is_file():
                     shutil.copy2(r["dir"] / name, d / name)
             if r.get("heldout"):   # each episode's start instead of its path (the optimum's start)
-                eps = [dict({k: v for k, v in x.items() if k != "path"}, start=x.get("start") or x["path"][0])
-                       for x in r["heldout"]["episodes"]]
-                write_json(d / "heldout.json", dict(r["heldout"], episodes=eps))
+                held = dict(r["heldout"], episodes=[start_only(e) for e in r["heldout"]["episodes"]])
+                write_json(d / "heldout.json", held)
             keep = drawn_episode(r["eval"])
             eps = [x if x is keep else {k: v for k, v in x.items() if k != "path"} for x in r["eval"]["episodes"]]
             write_json(d / "eval.json", dict(r["eval"], episodes=eps))
@@ -848,9 +853,8 @@ def ledger_rows(by, claims=None):
                          for name, runs in sides if (k := sum(not (s := learning_speed(r)) or not s["reached"] for r in runs))]
             row = dict(claim=claim, where=where, comparison=f"{a} − {b if not level else f'the paper ({b:.1f})'}, Env {e}: "
                        f"{label}", seeds=", ".join(str(len(v)) for v in x), means=[float(v.mean()) if len(v) else None for v in x],
-                       sign=sign, level=level, paper=float(b) if level else paper, p=np.nan, ceiling=False,
-                       note="; ".join(note))
-            row["rule"] = rule
+                       sign=sign, level=level, rule=rule, paper=float(b) if level else paper, p=np.nan,
+                       ceiling=False, note="; ".join(note))
             if any(not len(v) for v in x):
                 row.update(effect=None, verdict="inconclusive (no runs)")
             elif rule:   # the rule's one value c: the seeds' interval against it
@@ -889,9 +893,8 @@ def ledger_verdict(row, floor):
     if row.get("rule"):   # against the scripted controller: the seeds' 95 % interval decides
         if row["ceiling"]:
             return "inconclusive (at the ceiling: both succeed)"
-        side = min(lo * row["sign"], hi * row["sign"])
-        return ("the rule does better" if max(lo * row["sign"], hi * row["sign"]) < 0 else
-                "reproduced" if side > 0 else "inconclusive")
+        low, high = sorted((lo * row["sign"], hi * row["sign"]))   # on the claimed side: > 0
+        return "the rule does better" if high < 0 else "reproduced" if low > 0 else "inconclusive"
     paper = 0.0 if row["level"] else row["paper"]   # the paper's value on the effect's scale (a level's: 0)
     outside = paper is not None and not lo <= paper <= hi
     if row["level"]:
@@ -1523,7 +1526,7 @@ def report_general(runs, out, seeds=None, force=False):
     recs = [r for r in load_grid(runs) if r["heldout"]]
     check_report_out(out, runs, len(recs), force)
     out.mkdir(parents=True, exist_ok=True)
-    like = {c: r["cfg"] for r in recs for c in (r["env"],)}
+    like = {r["env"]: r["cfg"] for r in recs}
     rules = [rule_record(c, like[c], paper_optima(recs, c), "test", len(runs_of(recs, "PPO", c, "fresh")[0]["heldout"]["maps"]))
              for c in (1, 2, 3) if c in like and runs_of(recs, "PPO", c, "fresh")]
     optima = heldout_optima(recs + rules, out)
@@ -1614,17 +1617,16 @@ def confirm_tables(recs, out, rule=None):
         "Holm p (3 tests)", "verdict", "note"],
         [(*t[:7], sesoi, excludes(r, sesoi), *t[7:]) for r, t, sesoi in zip(rows, ledger_table_rows(rows), CONFIRM_SESOI)], 3)
     held = lambda runs, f: stat([f(r) for r in runs])
+    endpoints = lambda runs: [held(runs, f) for f in (
+        heldout_success, heldout_ratio, lambda r: heldout_value(r, "mean_flight_length"),
+        lambda r: heldout_value(r, "mean_smoothness"), lambda r: 100 * r["s"]["success_rate"])]
     md["confirm_variants"] = write_table(out, "confirm_variants", [
         "variant (fresh maps, Env 3's class)", "seeds", "success % on 1,000 test maps", "energy / optimum (successes)",
         "flight m per test episode", "smoothness", "success % on the paper map", "wall time min"],
-        [(v, len(runs), held(runs, heldout_success), held(runs, heldout_ratio),
-          held(runs, lambda r: heldout_value(r, "mean_flight_length")),
-          held(runs, lambda r: heldout_value(r, "mean_smoothness")), held(runs, lambda r: 100 * r["s"]["success_rate"]),
-          held(runs, lambda r: r["meta"]["wall_time_s"] / 60)) for (_, v), runs in cells.items()]
-        + [(f"{RULE} (no training; exploratory, not in the plan)", "–", held([rule], heldout_success),
-            held([rule], heldout_ratio), held([rule], lambda r: heldout_value(r, "mean_flight_length")),
-            held([rule], lambda r: heldout_value(r, "mean_smoothness")), held([rule], lambda r: 100 * r["s"]["success_rate"]),
-            "–")] * bool(rule), 2)
+        [(v, len(runs), *endpoints(runs), held(runs, lambda r: r["meta"]["wall_time_s"] / 60))
+         for (_, v), runs in cells.items()]
+        + [(f"{RULE} (no training; exploratory, not in the plan)", "–", *endpoints([rule]), "–")]
+        * bool(rule), 2)
     md["confirm_speed"] = write_table(out, "confirm_speed", [
         "env", "variant", "seeds with evaluations", f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
         "(never: the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the "
@@ -1763,9 +1765,7 @@ def rule_line(rows):
     """The front table's one row on the scripted controller, from the ledgers' rows against it (paper
     maps, test maps): how many rows have each verdict, and four numbers: energy on Env 3's paper map
     and success on its class's test maps, IPPO's and PPO's."""
-    counts = {}
-    for r in rows:
-        counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
+    counts = Counter(r["verdict"] for r in rows)
     pick = lambda v, label: next((r for r in rows if r["comparison"].startswith(f"{v} − {RULE}, Env 3: {label}")), None)
     cell = lambda r: "–" if r is None else "{:+.3g} [{:+.3g}, {:+.3g}]".format(*r["effect"])
     numbers = [f"{what}: " + ", ".join(f"{v} {cell(pick(v, label))}" for v in ("IPPO", "PPO")) for what, label in (

@@ -1128,7 +1128,7 @@ def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATI
     z = NormalDist().inv_cdf(1 - alpha / 2)
     for key, unit in (("energy_J", "J"), ("path_length", "m")):
         a, b = (np.array([e[key] for e in ev["episodes"]], float) for ev in (stored, new))
-        gap, tol = b.mean() - a.mean(), z * a.std(ddof=1) * math.sqrt(2 / n) if n > 1 else 0.0
+        gap, tol = b.mean() - a.mean(), (z * a.std(ddof=1) * math.sqrt(2 / n) if n > 1 else 0.0)
         if not abs(gap) <= max(tol, 1e-9 * abs(a.mean())):
             problems.append(key)
         parts.append(f"{key.split('_')[0]} {gap:+.4g} {unit} (tolerance {tol:.3g})")

@@ -182,8 +182,7 @@ MUTANTS = [   # (kind of bug, file, fragment, replacement)
      'if recorded_sig == here["cpu_signature"] and same_libraries:', "if same_libraries:"),
     # -- the ledger's rows against the scripted controller
     ("against the rule: the claimed side flipped", "experiments.py",
-     'return ("the rule does better" if max(lo * row["sign"], hi * row["sign"]) < 0 else',
-     'return ("the rule does better" if max(lo * row["sign"], hi * row["sign"]) > 0 else'),
+     '"the rule does better" if high < 0 else', '"the rule does better" if low > 0 else'),
     ("against the rule: a relative effect taken as a difference", "experiments.py",
      "shift = (lambda v: 100 * (v / c - 1)) if relative else (lambda v: v - c)", "shift = lambda v: v - c"),
     # -- the scripted controller as the base of a residual policy

@@ -1,9 +1,9 @@
 """The kit's code trains as the committed grids' commits did, compared on the machine that runs it.
 
-    python .ci/sameness.py train --out DIR [--kit PATH]   # the runs below, with the kit at PATH
-    python .ci/sameness.py reference                      # the same runs at the grids' commits (cached)
-    python .ci/sameness.py check --out DIR                # DIR against the references: what differs
-    env $(python .ci/sameness.py env) COMMAND             # COMMAND with torch's and numpy's plainest kernels
+    python .ci/sameness.py train --out DIR [--kit PATH]  # the runs below, with the kit at PATH
+    python .ci/sameness.py reference         # the same runs at the grids' commits (cached)
+    python .ci/sameness.py check --out DIR   # DIR against the references: what differs
+    env $(python .ci/sameness.py env) COMMAND  # COMMAND with torch's, numpy's plainest kernels
 
 A record's last bits depend on the CPU (its model and features pick torch's and numpy's kernels)
 and on the library versions, so no stored record can be right on every machine. Instead the runs
@@ -90,10 +90,10 @@ def machine_key():
     return f"{v['cpu_signature']}-numpy{v['numpy']}-torch{v['torch']}".replace("+", "_")
 
 
-def reference(commit, runs=None):
-    """The folder of the runs trained by the code of commit on this machine (its CPU signature and
+def reference(commit):
+    """The folder of commit's runs (RUNS) trained by its code on this machine (its CPU signature and
     versions), trained now unless cached: written under a hidden name, then renamed."""
-    runs = runs or {k: v for k, v in RUNS.items() if v[0] == commit}
+    runs = [k for k, v in RUNS.items() if v[0] == commit]
     folder = CACHE / f"{commit}-{machine_key()}"
     if (folder / "done").is_file():
         return folder
@@ -105,7 +105,9 @@ def reference(commit, runs=None):
             sys.exit(f"sameness.py: git archive {commit} failed: {archive.stderr.decode().strip()}")
         subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive.stdout, check=True)
         code = f"import sys; sys.path.insert(0, {str(HERE / '.ci')!r}); import sameness as s; "
-        code += f"s.train_all({str(tmp / 'runs')!r}, {str(tmp)!r}, {{k: s.RUNS[k] for k in {sorted(runs)!r}}})"
+        code += (
+            f"s.train_all({str(tmp / 'runs')!r}, {str(tmp)!r}, {{k: s.RUNS[k] for k in {runs!r}}})"
+        )
         subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp)
         (tmp / "done").write_text(commit)
         shutil.rmtree(folder, ignore_errors=True)
@@ -146,7 +148,11 @@ def compare(got_dir, want_dir):
                 g, w = (list(csv.reader(io.StringIO(p.read_text()))) for p in (got, want))
                 row = next((i for i, (a, b) in enumerate(zip(g, w)) if a != b), min(len(g), len(w)))
                 short = row < min(len(g), len(w))
-                what = f"row {row}: {g[row]} against {w[row]}" if short else f"{len(g)} rows against {len(w)}"
+                what = (
+                    f"row {row}: {g[row]} against {w[row]}"
+                    if short
+                    else f"{len(g)} rows against {len(w)}"
+                )
             else:
                 got_json, want_json = json.loads(got.read_text()), json.loads(want.read_text())
                 what = first_difference(got_json, want_json) or "formatting"
@@ -155,7 +161,8 @@ def compare(got_dir, want_dir):
 
 
 def check(out, references):
-    """Every run of out against its reference (references: commit -> folder): lines that say what differs."""
+    """Every run of out against its reference (references: commit -> folder): lines that say what
+    differs."""
     return [
         f"{run}/{name}: {what}"
         for run, (commit, _, _) in RUNS.items()
