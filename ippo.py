@@ -415,10 +415,12 @@ class PPOAgent:
     """Actor, critic, optimiser and the state carried from one rollout to the next
     (the last observation, the recurrent state, the episode-start flags, the OU noise)."""
 
-    def __init__(self, cfg, envs, rng, device, env_seed=None):
+    def __init__(self, cfg, envs, rng, device, env_seed=None, actor_init=None):
         self.cfg, self.envs, self.rng, self.device = cfg, envs, rng, device
         N, A = envs.num_envs, envs.act_dim
         self.actor = Actor(envs.obs_dim, A, cfg).to(device)
+        if actor_init is not None:   # a policy to start from (the study's cloned ones)
+            self.actor.load_state_dict(actor_init)
         self.critic = Critic(envs.obs_dim, cfg, getattr(envs, "obs_layout", None)).to(device)
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5, fused=cfg.device == "cpu")
@@ -560,10 +562,10 @@ class PPOAgent:
         return stats
 
 
-def train_ppo(cfg, envs, log, rng, device, env_seed=None):
+def train_ppo(cfg, envs, log, rng, device, env_seed=None, actor_init=None):
     """Algorithm 1 of the paper: alternate rollouts and PPO updates until the budget
     ends. Returns the networks' state dicts."""
-    agent = PPOAgent(cfg, envs, rng, device, env_seed)
+    agent = PPOAgent(cfg, envs, rng, device, env_seed, actor_init)
     while True:
         if cfg.anneal_lr:   # to 0 at the end of whichever budget ends first
             frac = max(0.0, 1.0 - log.budget_used())
@@ -965,11 +967,12 @@ def seed_everything(cfg):
     return np.random.default_rng(trainer_stream), int(env_stream.generate_state(1)[0])
 
 
-def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
+def train(cfg, out=None, env_fn=None, evaluation=True, announce=False, actor_init=None):
     """Train one run, evaluate it, and with out write its run record: into a hidden folder beside
     out, renamed to out at the very end (a run cut off leaves nothing that looks finished). env_fn
     (num_envs, seed, evaluation) builds the envs (default: make_env). Returns config, curve rows,
-    evaluation (None with evaluation=False), meta and model; announce: name the budget on stderr."""
+    evaluation (None with evaluation=False), meta and model; announce: name the budget on stderr.
+    actor_init: a state dict PPO's actor starts from (default: a fresh actor)."""
     cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")   # DDPG explores with OU noise
     if cfg.variant not in ("", "custom") and cfg.variant != variant_name(cfg):
         fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[name], ...))")
@@ -996,7 +999,10 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False):
             print(f"ippo.py train: {budget_text(cfg)}", file=sys.stderr, flush=True)
         t0 = time.time()
         try:
-            nets = (train_ddpg if cfg.algo == "ddpg" else train_ppo)(cfg, envs, log, rng, device, env_seed)
+            if cfg.algo == "ddpg":
+                nets = train_ddpg(cfg, envs, log, rng, device, env_seed)
+            else:
+                nets = train_ppo(cfg, envs, log, rng, device, env_seed, actor_init)
         finally:
             log.close()
         wall = time.time() - t0

@@ -179,7 +179,10 @@ class ScriptedController(nn.Module):
 
     def forward(self, obs, state=None):
         state = obs.new_zeros(len(obs), self.state_size) if state is None else state
-        x, mem = obs[:, : len(self.scale)].double() * self.scale.to(obs.device), state.double()
+        x, mem = (
+            obs[:, : len(self.scale)].double() * self.scale.to(obs.device),
+            state.double(),
+        )
         part = lambda name: x[:, self.part[name]]
         pos, step, goal, ray = (
             part("position"),
@@ -191,16 +194,27 @@ class ScriptedController(nn.Module):
         zero, full = torch.zeros_like(z), lambda v: torch.full_like(z, v)
         # The heading: the last horizontal step's direction (env.py's rule), else the remembered
         # one.
-        to_goal, dist = torch.atan2(goal[:, 1], goal[:, 0]), torch.linalg.norm(goal, dim=1)
+        to_goal, dist = (
+            torch.atan2(goal[:, 1], goal[:, 0]),
+            torch.linalg.norm(goal, dim=1),
+        )
         heading = torch.where(mem[:, STARTED] > 0.5, torch.atan2(mem[:, SIN], mem[:, COS]), to_goal)
         step_len = torch.linalg.norm(step[:, :2], dim=1)
         heading = torch.where(step_len > 1e-9, torch.atan2(step[:, 1], step[:, 0]), heading)
         waste = mem[:, WASTE] + step_len - (step[:, :2] * goal).sum(1) / dist.clamp(min=1e-9)
-        dev, climbing, air = mem[:, DEVIATION], mem[:, CLIMBING] > 0.5, z > self.flight_z
+        dev, climbing, air = (
+            mem[:, DEVIATION],
+            mem[:, CLIMBING] > 0.5,
+            z > self.flight_z,
+        )
         up = along(
             heading,
             zero,
-            torch.where(z < self.flight_z - 2e-4, self.flight_z - 1e-4 - z, full(self.climb_step)),
+            torch.where(
+                z < self.flight_z - 2e-4,
+                self.flight_z - 1e-4 - z,
+                full(self.climb_step),
+            ),
         )
         ahead = torch.minimum(F - m, full(self.v_ground * self.dt)).clamp(
             min=0
@@ -237,7 +251,9 @@ class ScriptedController(nn.Module):
         new_climbing = torch.where(look, climbing, ~open_ & (climbing | give_up))
         landing = ~air & (z > 1e-6) & ~climbing  # rule 6, the rest
         ground = torch.where(
-            landing[:, None], along(heading, torch.where(F - m >= z, z, zero), -z), ground
+            landing[:, None],
+            along(heading, torch.where(F - m >= z, z, zero), -z),
+            ground,
         )
         # -- in the air (rules 4-6) -----------------------------------------------------------
         down = torch.minimum(
@@ -272,33 +288,79 @@ class ScriptedController(nn.Module):
         return (d / reach[:, None]).float(), None, new.to(state.dtype)
 
 
+# The residual's reach (ResidualEnv): the policy's action, clipped to [-1, 1], turns the
+# controller's horizontal move by up to TURN and stretches it, and its vertical move, by up to
+# STRETCH of their lengths.
+TURN, STRETCH = math.radians(15.0), 0.5
+
+
+def corrected(base, a):
+    """The controller's actions base (B, 3) corrected by the policy's a (B, 3), in the heading's
+    frame: the horizontal part turned by TURN * a0 and scaled by 1 + STRETCH * a1, the vertical
+    part scaled by 1 + STRETCH * a2 (a clipped to [-1, 1]). A zero a returns base bit for bit. The
+    frame keeps the controller's own kinds of move: a look stays a look (a tiny horizontal step),
+    a climb stays straight up (a horizontal part of a climb would turn the LiDAR), a drive on the
+    floor stays on the floor (a lift would start the landing rule)."""
+    a = np.clip(np.asarray(a, float), -1.0, 1.0)
+    turn, grow = TURN * a[:, 0], 1.0 + STRETCH * a[:, 1]
+    c, s = np.cos(turn), np.sin(turn)
+    x, y = base[:, 0], base[:, 1]
+    return np.stack(
+        [
+            (c * x - s * y) * grow,
+            (s * x + c * y) * grow,
+            base[:, 2] * (1.0 + STRETCH * a[:, 2]),
+        ],
+        1,
+    )
+
+
 class ResidualEnv:
-    """An env whose actions are corrections to the scripted controller's (residual RL, Silver et al.
-    2018; ippo.py train --guide residual): step(a) steps the wrapped env with controller(obs) + a,
-    so a zero action drives as the controller does. The policy sees the same observation; the
+    """An env whose actions correct the scripted controller's (residual RL, Silver et al. 2018;
+    ippo.py train --guide residual): step(a) steps the wrapped env with corrected(controller's
+    action, a), so a zero action drives as the controller does. A correction added to the action
+    would not do: a look is a step of 1e-5 m that any addition outweighs, and a little sideways
+    motion on a climb, or lift on the floor, breaks the controller's memory (measured: 0.6 % of
+    each step, added, leaves every validation episode unfinished; in the heading's frame, noise of
+    0.05 leaves them all successful). The policy sees the observation with the controller's action
+    for it appended (obs_layout's last part, "guide"), so that it knows what it corrects. The
     controller's memory restarts where an episode ends (its zero state begins one). Everything else
-    (num_envs, obs_dim, cfg, pool, ...) is the wrapped env's."""
+    (num_envs, cfg, pool, ...) is the wrapped env's."""
 
     def __init__(self, env, controller=None):
         self.env, self.controller = env, controller or ScriptedController.for_env(env)
+        self.obs_layout = tuple(env.obs_layout) + (("guide", 3),)
+        self.obs_dim = env.obs_dim + 3
+        self.obs_low = np.append(env.obs_low, -np.ones(3, np.float32))
+        self.obs_high = np.append(env.obs_high, np.ones(3, np.float32))
 
     def __getattr__(self, name):
         if name == "env":  # (before __init__ has set it, e.g. while unpickling)
             raise AttributeError(name)
         return getattr(self.env, name)
 
-    def reset(self, seed=None):
-        self.obs, info = self.env.reset(seed=seed)
-        self.state = torch.zeros(
-            self.env.num_envs, self.controller.state_size
-        )  # as evaluate keeps it
-        return self.obs, info
-
     @torch.no_grad()
-    def step(self, actions):
-        base, _, self.state = self.controller(torch.as_tensor(self.obs), self.state)
-        self.obs, reward, terminated, truncated, info = self.env.step(
-            base.double().numpy() + np.asarray(actions, float)
+    def guided(self, obs, state):
+        """obs with the controller's action from state appended, that action, the next state."""
+        base, _, after = self.controller(torch.as_tensor(obs), state)
+        return (
+            np.hstack([obs, base.numpy().astype(obs.dtype)]),
+            base.double().numpy(),
+            after,
         )
-        self.state[torch.as_tensor(info["done"])] = 0.0
-        return self.obs, reward, terminated, truncated, info
+
+    def reset(self, seed=None):
+        obs, info = self.env.reset(seed=seed)
+        state = torch.zeros(self.env.num_envs, self.controller.state_size)  # as evaluate keeps it
+        obs, self.base, self.after = self.guided(obs, state)
+        return obs, info
+
+    def step(self, actions):
+        obs, reward, terminated, truncated, info = self.env.step(corrected(self.base, actions))
+        state, done = self.after, info["done"]
+        final = np.hstack([info["final_obs"], np.zeros((len(done), 3), np.float32)])
+        if truncated.any():  # the observation a time limit bootstraps from, with its guide
+            final[truncated] = self.guided(info["final_obs"][truncated], state[truncated])[0]
+        state[torch.as_tensor(done)] = 0.0
+        obs, self.base, self.after = self.guided(obs, state)
+        return obs, reward, terminated, truncated, dict(info, final_obs=final)

@@ -97,8 +97,14 @@ def test_rays_are_named_in_env_order():
     frame)."""
     az, el = np.degrees(LIDAR_ANGLES).T
     assert len(RAYS) == len(LIDAR_ANGLES)
-    assert (az[FRONT], el[FRONT]) == (0, 0) and (az[FRONT_DOWN], el[FRONT_DOWN]) == (0, -45)
-    assert (az[FRONT_LEFT], el[FRONT_LEFT]) == (45, 0) and (az[FRONT_RIGHT], el[FRONT_RIGHT]) == (
+    assert (az[FRONT], el[FRONT]) == (0, 0) and (az[FRONT_DOWN], el[FRONT_DOWN]) == (
+        0,
+        -45,
+    )
+    assert (az[FRONT_LEFT], el[FRONT_LEFT]) == (45, 0) and (
+        az[FRONT_RIGHT],
+        el[FRONT_RIGHT],
+    ) == (
         -45,
         0,
     )
@@ -259,20 +265,28 @@ class ZeroPolicy(torch.nn.Module):
 def test_a_zero_residual_drives_as_the_controller_does_and_its_memory_restarts_with_each_episode():
     """--guide residual: make_env wraps the env in ResidualEnv; a zero correction gives the
     controller's paths bit for bit on 4 validation maps (every episode a success), and where an
-    episode ends (3 steps here) the controller's memory row is zeroed for the next."""
+    episode ends (3 steps here) the controller starts the next with a zero memory."""
     import dataclasses
     from scripted import ResidualEnv
 
     cfg = ippo.Config(env=3, heldout="validation", heldout_maps=4, guide="residual")
     plain = ippo.make_env(
-        dataclasses.replace(cfg, guide=""), 4, cfg.eval_seed, evaluation=True, heldout=True
+        dataclasses.replace(cfg, guide=""),
+        4,
+        cfg.eval_seed,
+        evaluation=True,
+        heldout=True,
     )
     wrapped = ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True, heldout=True)
     assert (
         isinstance(wrapped, ResidualEnv)
         and wrapped.num_envs == 4
-        and wrapped.obs_dim == plain.obs_dim
+        and wrapped.obs_dim == plain.obs_dim + 3
+        and wrapped.obs_layout[-1] == ("guide", 3)
     )
+    obs, _ = wrapped.reset(seed=cfg.eval_seed)
+    first, _, _ = ScriptedController.for_env(plain)(torch.as_tensor(obs[:, :-3]))
+    assert np.array_equal(obs[:, -3:], first.numpy())  # the policy sees what it corrects
     cpu = torch.device("cpu")
     alone = ippo.evaluate(ScriptedController.for_env(plain), plain, cfg.eval_seed, cpu)
     corrected = ippo.evaluate(ZeroPolicy(), wrapped, cfg.eval_seed, cpu)
@@ -281,9 +295,65 @@ def test_a_zero_residual_drives_as_the_controller_does_and_its_memory_restarts_w
     short = ippo.make_env(
         dataclasses.replace(cfg, max_steps=3), 4, 0, evaluation=True, heldout=True
     )
+    seen = []  # the memory each controller call starts from
+
+    class Spy(ScriptedController):
+        def forward(self, obs, state=None):
+            seen.append(state.clone())
+            return super().forward(obs, state)
+
+    short.controller = Spy.for_env(plain)
     short.reset(seed=0)
     for t in range(3):
-        short.step(np.zeros((4, 3)))
-        assert (
-            short.state[:, 0] == (1.0 if t < 2 else 0.0)
-        ).all()  # started, until the truncation resets it
+        _, _, _, truncated, _ = short.step(np.zeros((4, 3)))
+        assert truncated.all() == (t == 2)
+    # the reset, two steps, the truncated episode's last observation (its guide, to bootstrap
+    # from), the next episode's first: a zero memory
+    assert [float(m[:, STARTED].sum()) for m in seen] == [0.0, 4.0, 4.0, 4.0, 0.0]
+
+
+def test_a_correction_turns_and_stretches_a_move_in_the_headings_frame():
+    """corrected(): zero leaves a move bit for bit; a0 = 1 turns a horizontal move by 15 degrees
+    and a1 = 1 makes it 1.5 times as long; a climb stays straight up whatever a0 and a1 say (a
+    sideways part would turn the LiDAR), and a2 = -1 halves it; actions beyond 1 count as 1."""
+    from scripted import STRETCH, TURN, corrected
+
+    base = np.array([[0.6, 0.0, 0.0], [0.0, 0.0, 0.05], [1e-5, 0.0, 0.0]])
+    assert np.array_equal(corrected(base, np.zeros((3, 3))), base)
+    turned = corrected(base, np.tile([1.0, 1.0, -1.0], (3, 1)))
+    assert math.degrees(math.atan2(turned[0, 1], turned[0, 0])) == pytest.approx(15.0)
+    assert np.linalg.norm(turned[0]) == pytest.approx(0.6 * (1 + STRETCH))
+    assert turned[1].tolist() == [0.0, 0.0, 0.025]
+    assert np.linalg.norm(turned[2]) == pytest.approx(1.5e-5)  # a look stays a look
+    assert np.array_equal(corrected(base, np.full((3, 3), 7.0)), corrected(base, np.ones((3, 3))))
+    assert TURN == pytest.approx(math.radians(15.0))
+
+
+def test_the_controller_survives_small_corrections_in_the_headings_frame_only():
+    """On 6 validation maps of Env 3's class: Gaussian corrections of 0.05 (the residual runs'
+    initial std) through corrected() keep every episode successful; the same noise added to the
+    action, scaled by each move's length, leaves none successful."""
+    from scripted import corrected
+
+    cfg = ippo.Config(env=3, heldout="validation", heldout_maps=6)
+    rng = np.random.default_rng(0)
+
+    class Noisy(torch.nn.Module):
+        state_size = ScriptedController.state_size
+
+        def __init__(self, env, framed):
+            super().__init__()
+            self.controller, self.framed = ScriptedController.for_env(env), framed
+
+        def forward(self, obs, state):
+            base, _, state = self.controller(obs, state)
+            d, a = base.double().numpy(), 0.05 * rng.standard_normal((len(obs), 3))
+            out = corrected(d, a) if self.framed else d + np.linalg.norm(d, axis=1)[:, None] * a
+            return torch.as_tensor(out), None, state
+
+    rates = []
+    for framed in (True, False):
+        env = ippo.make_env(cfg, 6, cfg.eval_seed, evaluation=True, heldout=True)
+        ev = ippo.evaluate(Noisy(env, framed), env, cfg.eval_seed, torch.device("cpu"))
+        rates.append(ev["summary"]["success_rate"])
+    assert rates == [1.0, 0.0]
