@@ -239,7 +239,10 @@ def table(runs=RUNS, out=None):
         "seed) | flight m | runs at the goal | runs better than the controller |\n"
         "|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows)
     )
-    if at:
+    unfinished = [r for r in stage1() if not (runs / run_name(*r) / "meta.json").is_file()]
+    if unfinished:
+        print(f"\nStage 1: {len(unfinished)} of {len(stage1())} runs not finished, no winner yet")
+    elif at:
         best = stage1_winner(at)
         print(
             f"\nStage 1's winner by the rule: {best or 'none (none has 4 of its 6 runs at the goal)'}"
