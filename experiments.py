@@ -11,6 +11,7 @@ permutation tests, smoothness, unseen maps, the energy-optimal planner).
 
 The trainer, its configuration and the variants are ippo.py's; this file only reads them.
 """
+
 import argparse
 import csv
 import itertools
@@ -34,18 +35,42 @@ import torch
 import torch.nn as nn
 
 import ippo
-from ippo import (HERE, NO_EPISODE_BUDGET, VARIANTS, Config, Parser,
-                  check_map_seed, check_output_file, command_line, fail, flag, git_commit, positive_int,
-                  recorded_config, train, versions, write_json)
+from ippo import (
+    HERE,
+    NO_EPISODE_BUDGET,
+    VARIANTS,
+    Config,
+    Parser,
+    check_map_seed,
+    check_output_file,
+    command_line,
+    fail,
+    flag,
+    git_commit,
+    positive_int,
+    recorded_config,
+    train,
+    versions,
+    write_json,
+)
 
 
 def timed_run(name, seconds, env_id=3, threads=1, **overrides):
     """seconds of training of variant name, no evaluation; its meta data (steps_per_second).
     DDPG starts learning after 2,048 env steps here (instead of learning_starts) so that
     its updates are timed too."""
-    torch.optim.Adam([nn.Parameter(torch.zeros(1))])   # pay torch's one-off optimiser import before timing
-    cfg = Config(env=env_id, episodes=NO_EPISODE_BUDGET, seconds=seconds, progress=False, threads=threads,
-                 learning_starts=2048, **dict(VARIANTS[name], **overrides))
+    torch.optim.Adam(
+        [nn.Parameter(torch.zeros(1))]
+    )  # pay torch's one-off optimiser import before timing
+    cfg = Config(
+        env=env_id,
+        episodes=NO_EPISODE_BUDGET,
+        seconds=seconds,
+        progress=False,
+        threads=threads,
+        learning_starts=2048,
+        **dict(VARIANTS[name], **overrides),
+    )
     return train(cfg, evaluation=False)["meta"]
 
 
@@ -53,15 +78,26 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
     """End-to-end training env-steps per second (rollouts and updates together) of each
     variant, seconds of training each (timed_run), after the env alone."""
     from env import AmphibiousEnv
-    env, rng, n, t = AmphibiousEnv(env_id=env_id, num_envs=16, seed=0), np.random.default_rng(0), 0, time.time()
+
+    env, rng, n, t = (
+        AmphibiousEnv(env_id=env_id, num_envs=16, seed=0),
+        np.random.default_rng(0),
+        0,
+        time.time(),
+    )
     while time.time() - t < 1.0:
         env.step(rng.uniform(-1, 1, (16, 3)))
         n += 16
-    print(f"Env {env_id}, 16 envs, {threads} torch thread(s); env alone (random actions): "
-          f"{n / (time.time() - t):,.0f} steps/s\n{'variant':<10} {'env steps':>10} {'seconds':>8} {'steps/s':>9}")
+    print(
+        f"Env {env_id}, 16 envs, {threads} torch thread(s); env alone (random actions): "
+        f"{n / (time.time() - t):,.0f} steps/s\n{'variant':<10} {'env steps':>10} {'seconds':>8} {'steps/s':>9}"
+    )
     for name in variants:
         m = timed_run(name, seconds, env_id, threads, **overrides)
-        print(f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} {m['steps_per_second']:>9,.0f}", flush=True)
+        print(
+            f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} {m['steps_per_second']:>9,.0f}",
+            flush=True,
+        )
 
 
 # -- the grid of reproduce.sh (§5.2-5.3): each variant on its maps (GRID), every seed,
@@ -74,6 +110,7 @@ class GridVariant:
     where it has them: Fig. 12-13 (final reward, success %, read off the figures) and Tables 4-5
     per map (path, flight, ground m, energy kJ, reward, success %); settings: Config overrides the grid
     trains this variant with, over the profile's, as (field, value) pairs (e.g. DDPG's tuned ones)."""
+
     maps: tuple = (3,)
     speed: float = 2500.0
     paper_curve: tuple = None
@@ -81,41 +118,117 @@ class GridVariant:
     settings: tuple = ()
 
 
-GRID = {   # the variants the grid, Table 3 and the report hold: a variant joins them here, the ledgers in LEDGER
-    "PPO": GridVariant((1, 2, 3), 9700, (110, 70), {
-        1: (76.041, 72.536, 3.505, 19.769, 120.6, 84.0), 2: (72.087, 69.675, 2.412, 18.945, 117.5, 73.3),
-        3: (73.086, 62.639, 10.447, 17.416, 113.2, 70.8)}),
+GRID = {  # the variants the grid, Table 3 and the report hold: a variant joins them here, the ledgers in LEDGER
+    "PPO": GridVariant(
+        (1, 2, 3),
+        9700,
+        (110, 70),
+        {
+            1: (76.041, 72.536, 3.505, 19.769, 120.6, 84.0),
+            2: (72.087, 69.675, 2.412, 18.945, 117.5, 73.3),
+            3: (73.086, 62.639, 10.447, 17.416, 113.2, 70.8),
+        },
+    ),
     "PPO_ATTEN": GridVariant((3,), 4400, (130, 80)),
     "PPO_OU": GridVariant((3,), 9400, (120, 72)),
     "PPO_GRU": GridVariant((3,), 4950, (130, 75)),
-    "IPPO": GridVariant((1, 2, 3), 3000, (150, 85), {
-        1: (79.164, 24.702, 54.462, 9.204, 162.2, 93.0), 2: (81.280, 39.705, 41.575, 12.661, 154.1, 89.0),
-        3: (75.181, 28.550, 46.631, 9.881, 152.3, 85.7)}),
-    "DDPG": GridVariant((1, 2, 3), 3700, None, {   # section 20's setting; 2,500 x its measured speed-up, 1.47
-        1: (74.049, 69.748, 4.301, 19.052, 122.4, 82.6), 2: (83.927, 80.974, 2.953, 22.024, 112.6, 70.5),
-        3: (71.816, 68.985, 2.831, 18.778, 103.6, 66.0)}, (("updates_per_step", 1),)),
-    "DDPG_TWIN": GridVariant((1, 2, 3), 2600, settings=(("updates_per_step", 1),)),   # beyond the paper; 0.69 x DDPG
+    "IPPO": GridVariant(
+        (1, 2, 3),
+        3000,
+        (150, 85),
+        {
+            1: (79.164, 24.702, 54.462, 9.204, 162.2, 93.0),
+            2: (81.280, 39.705, 41.575, 12.661, 154.1, 89.0),
+            3: (75.181, 28.550, 46.631, 9.881, 152.3, 85.7),
+        },
+    ),
+    "DDPG": GridVariant(
+        (1, 2, 3),
+        3700,
+        None,
+        {  # section 20's setting; 2,500 x its measured speed-up, 1.47
+            1: (74.049, 69.748, 4.301, 19.052, 122.4, 82.6),
+            2: (83.927, 80.974, 2.953, 22.024, 112.6, 70.5),
+            3: (71.816, 68.985, 2.831, 18.778, 103.6, 66.0),
+        },
+        (("updates_per_step", 1),),
+    ),
+    "DDPG_TWIN": GridVariant(
+        (1, 2, 3), 2600, settings=(("updates_per_step", 1),)
+    ),  # beyond the paper; 0.69 x DDPG
 }
-ABLATION = [v for v, x in GRID.items() if VARIANTS[v]["algo"] == "ppo" and 3 in x.maps]   # Table 3, on Env 3
-COMPARISON = sorted((v for v, x in GRID.items() if 1 in x.maps), key=lambda v: v != "DDPG")   # Table 5's order
+ABLATION = [
+    v for v, x in GRID.items() if VARIANTS[v]["algo"] == "ppo" and 3 in x.maps
+]  # Table 3, on Env 3
+COMPARISON = sorted(
+    (v for v, x in GRID.items() if 1 in x.maps), key=lambda v: v != "DDPG"
+)  # Table 5's order
 # The variants whose claims the ledgers test, by name: a variant added to GRID joins the grid, Table 3 and the
 # report, and the ledgers (and so the number of tests that Holm corrects over) only when named here too.
 LEDGER = ("IPPO", "PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "DDPG")
-SELECT_SEED = 2027   # the selection episodes' evaluation seed (the reported one is 2026): the study's section 20
-PROFILES = {   # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
-    "paper": dict(seeds=8, first_seed=100, steps=500_000, eval_every=25_000, unseen_maps=3, select_seed=SELECT_SEED),
-    "quick": dict(seeds=1, first_seed=100, steps=200_000, eval_every=50_000, unseen_maps=2, select_seed=SELECT_SEED),
-    "general": dict(seeds=6, first_seed=100, steps=500_000, eval_every=50_000, heldout_maps=100, heldout="test",
-                    planner_resolution=0.0),   # beyond the paper: general_cells, tested on held-out test maps
-    "confirm": dict(seeds=16, first_seed=200, steps=500_000, eval_every=100_000, heldout_maps=1000, heldout="test",
-                    planner_resolution=0.0),   # results/confirm/PLAN.md: CONFIRM on fresh maps of Env 3's class
-    "smoke": dict(seeds=1, first_seed=0, steps=1_024, eval_every=512, unseen_maps=1, rollout=32, learning_starts=256,
-                  max_steps=50, eval_episodes=5, select_seed=SELECT_SEED),
+SELECT_SEED = 2027  # the selection episodes' evaluation seed (the reported one is 2026): the study's section 20
+PROFILES = {  # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
+    "paper": dict(
+        seeds=8,
+        first_seed=100,
+        steps=500_000,
+        eval_every=25_000,
+        unseen_maps=3,
+        select_seed=SELECT_SEED,
+    ),
+    "quick": dict(
+        seeds=1,
+        first_seed=100,
+        steps=200_000,
+        eval_every=50_000,
+        unseen_maps=2,
+        select_seed=SELECT_SEED,
+    ),
+    "general": dict(
+        seeds=6,
+        first_seed=100,
+        steps=500_000,
+        eval_every=50_000,
+        heldout_maps=100,
+        heldout="test",
+        planner_resolution=0.0,
+    ),  # beyond the paper: general_cells, tested on held-out test maps
+    "confirm": dict(
+        seeds=16,
+        first_seed=200,
+        steps=500_000,
+        eval_every=100_000,
+        heldout_maps=1000,
+        heldout="test",
+        planner_resolution=0.0,
+    ),  # results/confirm/PLAN.md: CONFIRM on fresh maps of Env 3's class
+    "smoke": dict(
+        seeds=1,
+        first_seed=0,
+        steps=1_024,
+        eval_every=512,
+        unseen_maps=1,
+        rollout=32,
+        learning_starts=256,
+        max_steps=50,
+        eval_episodes=5,
+        select_seed=SELECT_SEED,
+    ),
 }
-DEVELOPMENT_SEEDS = range(10)   # the learning study's seeds, on which the kit's settings were chosen: not held out
-SPEED = {v: x.speed for v, x in GRID.items()}   # env-steps/s of whole runs, for the estimate
-BENCH_REFERENCE = {"PPO": 11157, "IPPO": 3247}   # `experiments.py bench` env-steps/s on SPEED's machine, the other core idle
-MACHINE = {"progress", "threads", "device", "select_seed"}   # Config fields that do not change what a run learns
+DEVELOPMENT_SEEDS = range(
+    10
+)  # the learning study's seeds, on which the kit's settings were chosen: not held out
+SPEED = {v: x.speed for v, x in GRID.items()}  # env-steps/s of whole runs, for the estimate
+BENCH_REFERENCE = {
+    "PPO": 11157,
+    "IPPO": 3247,
+}  # `experiments.py bench` env-steps/s on SPEED's machine, the other core idle
+MACHINE = {
+    "progress",
+    "threads",
+    "device",
+    "select_seed",
+}  # Config fields that do not change what a run learns
 
 
 def machine_speed(runs, seconds=1.5):
@@ -124,18 +237,34 @@ def machine_speed(runs, seconds=1.5):
     here (PPO for the feed-forward variants and DDPG, IPPO for those with a GRU or attention)."""
     measured = {}
     for m in (json.loads(p.read_text()) for p in Path(runs).glob("*/meta.json")):
-        variant = m.get("command", "").split("--variant ")[-1].split()[0] if "--variant " in m.get("command", "") else None
-        if m.get("hostname") == socket.gethostname() and m.get("env_steps", 0) > 10_000 and variant in SPEED:
+        variant = (
+            m.get("command", "").split("--variant ")[-1].split()[0]
+            if "--variant " in m.get("command", "")
+            else None
+        )
+        if (
+            m.get("hostname") == socket.gethostname()
+            and m.get("env_steps", 0) > 10_000
+            and variant in SPEED
+        ):
             measured.setdefault(variant, []).append(m["steps_per_second"])
     if set(measured) >= set(SPEED):
         return {v: float(np.median(x)) for v, x in measured.items()}
-    factor = {name: timed_run(name, seconds)["steps_per_second"] / ref for name, ref in BENCH_REFERENCE.items()}
+    factor = {
+        name: timed_run(name, seconds)["steps_per_second"] / ref
+        for name, ref in BENCH_REFERENCE.items()
+    }
     like = lambda v: "IPPO" if VARIANTS[v]["gru"] or VARIANTS[v]["attn"] else "PPO"
-    return {v: float(np.median(measured[v])) if v in measured else SPEED[v] * factor[like(v)] for v in SPEED}
+    return {
+        v: float(np.median(measured[v])) if v in measured else SPEED[v] * factor[like(v)]
+        for v in SPEED
+    }
 
 
 def run_seconds(kw, speed):
-    return kw["steps"] / speed[kw["variant"]] + 5   # the speeds include the evaluations; 5 s start-up
+    return (
+        kw["steps"] / speed[kw["variant"]] + 5
+    )  # the speeds include the evaluations; 5 s start-up
 
 
 def grid(profile, seeds=None):
@@ -146,15 +275,29 @@ def grid(profile, seeds=None):
     p = dict(PROFILES[profile])
     n, first = p.pop("seeds"), p.pop("first_seed")
     n = n if seeds is None else seeds
-    if profile in ("general", "confirm"):   # cells of (variant, env, training maps, seeds)
-        cells = sorted(general_cells(n) if profile == "general" else [(v, 3, "fresh", n) for v in CONFIRM],
-                       key=lambda c: SPEED[c[0]])
-        return [(f"{v}-e{e}-m{m}-s{s}", dict(variant=v, env=e, maps=m, seed=s, episodes=10 ** 7, **p))
-                for s in range(first, first + n) for v, e, m, k in cells if s < first + k]
-    pairs = sorted(((v, e) for v, x in GRID.items() for e in sorted(x.maps, key=lambda e: e != 3)),
-                   key=lambda ve: SPEED[ve[0]])
-    return [(f"{v}-e{e}-s{s}", dict(variant=v, env=e, seed=s, episodes=10 ** 7, **{**p, **dict(GRID[v].settings)}))
-            for s in range(first, first + n) for v, e in pairs]
+    if profile in ("general", "confirm"):  # cells of (variant, env, training maps, seeds)
+        cells = sorted(
+            general_cells(n) if profile == "general" else [(v, 3, "fresh", n) for v in CONFIRM],
+            key=lambda c: SPEED[c[0]],
+        )
+        return [
+            (f"{v}-e{e}-m{m}-s{s}", dict(variant=v, env=e, maps=m, seed=s, episodes=10**7, **p))
+            for s in range(first, first + n)
+            for v, e, m, k in cells
+            if s < first + k
+        ]
+    pairs = sorted(
+        ((v, e) for v, x in GRID.items() for e in sorted(x.maps, key=lambda e: e != 3)),
+        key=lambda ve: SPEED[ve[0]],
+    )
+    return [
+        (
+            f"{v}-e{e}-s{s}",
+            dict(variant=v, env=e, seed=s, episodes=10**7, **{**p, **dict(GRID[v].settings)}),
+        )
+        for s in range(first, first + n)
+        for v, e in pairs
+    ]
 
 
 def stale_settings(run, kw):
@@ -166,9 +309,13 @@ def stale_settings(run, kw):
         have = json.loads((Path(run) / "config.json").read_text())
         assert isinstance(have, dict), "not a JSON object"
     except (OSError, ValueError, AssertionError) as e:
-        fail(f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again")
+        fail(
+            f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again"
+        )
     then = asdict(recorded_config(have))
-    moot = set() if want["algo"] == "ppo" and want["ou"] else {"ou_likelihood"}   # no PPO with OU noise: no such law
+    moot = (
+        set() if want["algo"] == "ppo" and want["ou"] else {"ou_likelihood"}
+    )  # no PPO with OU noise: no such law
     return [(k, then[k], v) for k, v in want.items() if k not in MACHINE | moot and then[k] != v]
 
 
@@ -179,22 +326,38 @@ def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
     with other settings stops it: counting it would mix two settings in one grid."""
     planned = grid(profile, seeds)
     done = {name for name, _ in planned if (Path(runs) / name / "meta.json").is_file()}
-    stale = [(name, d) for name, kw in planned if name in done and (d := stale_settings(Path(runs) / name, kw))]
+    stale = [
+        (name, d)
+        for name, kw in planned
+        if name in done and (d := stale_settings(Path(runs) / name, kw))
+    ]
     if stale:
         name, diff = stale[0]
-        fail(f"{len(stale)} finished run(s) under {runs} were trained with other settings than the {profile} "
-             f"profile's now ({name}: " + ", ".join(f"{k} {a!r}, now {b!r}" for k, a, b in diff[:3]) +
-             (f" and {len(diff) - 3} more" if len(diff) > 3 else "") + "): move them away or pass another --runs folder")
+        fail(
+            f"{len(stale)} finished run(s) under {runs} were trained with other settings than the {profile} "
+            f"profile's now ({name}: "
+            + ", ".join(f"{k} {a!r}, now {b!r}" for k, a, b in diff[:3])
+            + (f" and {len(diff) - 3} more" if len(diff) > 3 else "")
+            + "): move them away or pass another --runs folder"
+        )
     todo = [(name, kw) for name, kw in planned if everything or name not in done]
-    slow = sum(run_seconds(kw, SPEED) for _, kw in todo) > 120   # worth a few seconds of measuring
+    slow = sum(run_seconds(kw, SPEED) for _, kw in todo) > 120  # worth a few seconds of measuring
     speed = machine_speed(runs) if measure and slow else SPEED
-    lines = [shlex.join([sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
-                        + [x for k, v in kw.items() for x in (flag(k), str(v))] + ["--out", str(Path(runs) / name)])
-             for name, kw in todo]
+    lines = [
+        shlex.join(
+            [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
+            + [x for k, v in kw.items() for x in (flag(k), str(v))]
+            + ["--out", str(Path(runs) / name)]
+        )
+        for name, kw in todo
+    ]
     minutes = sum(run_seconds(kw, speed) for _, kw in todo) / max(1, min(jobs, len(todo))) / 60
-    print(f"grid {profile}: {len(planned)} runs, {len(planned) - len(todo)} finished, {len(todo)} to do; estimated "
-          f"{minutes:.0f} min with {jobs} parallel jobs" + (" (this machine's speed)" if speed is not SPEED else ""),
-          file=sys.stderr)
+    print(
+        f"grid {profile}: {len(planned)} runs, {len(planned) - len(todo)} finished, {len(todo)} to do; estimated "
+        f"{minutes:.0f} min with {jobs} parallel jobs"
+        + (" (this machine's speed)" if speed is not SPEED else ""),
+        file=sys.stderr,
+    )
     return lines
 
 
@@ -206,7 +369,7 @@ def env_steps_so_far(run):
             rows = f.read().decode(errors="replace").strip().splitlines()
         try:
             return int(rows[-1].split(",")[1])
-        except (IndexError, ValueError):   # no episode finished yet, or only the header
+        except (IndexError, ValueError):  # no episode finished yet, or only the header
             return 0
     return 0
 
@@ -225,9 +388,13 @@ def todo_runs(todo):
         try:
             argv = shlex.split(line)
             arg = lambda name: argv[argv.index(name) + 1]
-            runs.append((Path(arg("--out")), dict(variant=arg("--variant"), steps=int(arg("--steps")))))
+            runs.append(
+                (Path(arg("--out")), dict(variant=arg("--variant"), steps=int(arg("--steps"))))
+            )
         except (ValueError, IndexError):
-            fail(f"--todo {todo}: line {i} is not an `ippo.py train` command of `experiments.py jobs`")
+            fail(
+                f"--todo {todo}: line {i} is not an `ippo.py train` command of `experiments.py jobs`"
+            )
     return runs
 
 
@@ -236,15 +403,20 @@ def grid_status(runs, elapsed):
     training, env steps, time elapsed and to go (the share of the work done so far, each
     run weighted by its SPEED-estimated time, taken as the rate of what is left)."""
     done = total = steps = finished = training = 0
-    for out, kw in runs:   # finished: its record is written (the last env step is followed by the evaluation)
+    for (
+        out,
+        kw,
+    ) in runs:  # finished: its record is written (the last env step is followed by the evaluation)
         end = (out / "meta.json").is_file()
         k = kw["steps"] if end else min(kw["steps"], env_steps_so_far(out))
         finished, training = finished + end, training + (not end and k > 0)
         cost = run_seconds(kw, SPEED)
         done, total, steps = done + cost * k / kw["steps"], total + cost, steps + k
     to_go = f"about {elapsed * (total - done) / done / 60:.0f} min to go" if done else "estimating"
-    return (f"grid: {finished} of {len(runs)} runs finished, {training} training; {steps / 1e6:.2f} of "
-            f"{sum(kw['steps'] for _, kw in runs) / 1e6:.2f} M env steps; {elapsed / 60:.1f} min elapsed, {to_go}")
+    return (
+        f"grid: {finished} of {len(runs)} runs finished, {training} training; {steps / 1e6:.2f} of "
+        f"{sum(kw['steps'] for _, kw in runs) / 1e6:.2f} M env steps; {elapsed / 60:.1f} min elapsed, {to_go}"
+    )
 
 
 def watch(todo, every=60.0, poll=1.0, parent=None):
@@ -255,7 +427,7 @@ def watch(todo, every=60.0, poll=1.0, parent=None):
         wake = time.time() + every
         while (left := wake - time.time()) > 0:
             time.sleep(min(poll, left))
-            if os.getppid() != parent:   # reparented: whoever started it has stopped
+            if os.getppid() != parent:  # reparented: whoever started it has stopped
                 return
         print(grid_status(runs, time.time() - t0), flush=True)
         if all((out / "meta.json").is_file() for out, _ in runs):
@@ -265,37 +437,65 @@ def watch(todo, every=60.0, poll=1.0, parent=None):
 # -- the report: Figures 11-17 and Tables 1-5 from whatever runs exist, the paper's values
 # -- beside ours, and what the paper lacks (intervals over seeds, permutation tests,
 # -- smoothness, unseen maps) -------------------------------------------------------------
-REPORT = [   # (file, section title) in the order of the report's README.md
-    ("fig11_maps", "Figure 11: the three maps"), ("table1_environment", "Table 1: the environment"),
-    ("table2_hyperparameters", "Table 2: hyper-parameters (the defaults; the grid's budget is in the manifest)"),
+REPORT = [  # (file, section title) in the order of the report's README.md
+    ("fig11_maps", "Figure 11: the three maps"),
+    ("table1_environment", "Table 1: the environment"),
+    (
+        "table2_hyperparameters",
+        "Table 2: hyper-parameters (the defaults; the grid's budget is in the manifest)",
+    ),
     ("table3_ablation_variants", "Table 3: the ablation's variants"),
     ("fig12_ablation_reward", "Figure 12: ablation on Env 3, return per training episode"),
     ("fig13_ablation_success", "Figure 13: ablation on Env 3, success"),
-    ("ablation_env3", "The ablation on Env 3: the deterministic evaluation (25 episodes per policy)"),
+    (
+        "ablation_env3",
+        "The ablation on Env 3: the deterministic evaluation (25 episodes per policy)",
+    ),
     ("fig14_paths_env1", "Figure 14: paths on Env 1 (green: ground, blue: flight)"),
-    ("fig15_paths_env2", "Figure 15: paths on Env 2"), ("fig16_paths_env3", "Figure 16: paths on Env 3"),
-    ("table4_paths_energy", "Table 4: path and energy of the successful episodes, and the energy-optimal planner"),
+    ("fig15_paths_env2", "Figure 15: paths on Env 2"),
+    ("fig16_paths_env3", "Figure 16: paths on Env 3"),
+    (
+        "table4_paths_energy",
+        "Table 4: path and energy of the successful episodes, and the energy-optimal planner",
+    ),
     ("table5_reward_success", "Table 5: average reward and success"),
     ("fig17_reward_success", "Figure 17: Table 5 as bars (hatched: the paper)"),
-    ("policy_selection", "Which policy: the last one, and the best evaluation on the selection episodes"),
+    (
+        "policy_selection",
+        "Which policy: the last one, and the best evaluation on the selection episodes",
+    ),
     ("smoothness", "Beyond the paper: smoothness and mode switches per episode"),
     ("unseen_maps", "Beyond the paper: unseen maps of the same generator"),
-    ("learning_speed", "Learning speed, from the evaluations during training (the paper's \"convergence speed\")"),
+    (
+        "learning_speed",
+        'Learning speed, from the evaluations during training (the paper\'s "convergence speed")',
+    ),
     ("fig_learning_speed", "Learning speed: evaluation success during training"),
-    ("claims_ledger", "The claims ledger: each claim of the paper, tested on the runs"), ("runs", "Every run")]
+    ("claims_ledger", "The claims ledger: each claim of the paper, tested on the runs"),
+    ("runs", "Every run"),
+]
 FIGURES = [n for n, _ in REPORT if n.startswith("fig")]
 TABLES = [n for n, _ in REPORT if not n.startswith("fig")]
-CURVE_COLUMNS = ["episode", "env_steps", "return", "success", "steps"]   # the curve.csv columns the report keeps
+CURVE_COLUMNS = [
+    "episode",
+    "env_steps",
+    "return",
+    "success",
+    "steps",
+]  # the curve.csv columns the report keeps
 
 
 def table2_rows():
     """(name, default, source in the paper or None, help) of every hyper-parameter: the
     generated Table 2 (the env's constants are env.py's EnvConfig)."""
-    return [(f.name, f.default, f.metadata["paper"], f.metadata["help"])
-            for f in fields(Config) if f.metadata["table2"]]
+    return [
+        (f.name, f.default, f.metadata["paper"], f.metadata["help"])
+        for f in fields(Config)
+        if f.metadata["table2"]
+    ]
 
 
-FIGURE_TYPES = ("png", "pdf", "svg")   # what `experiments.py map` writes
+FIGURE_TYPES = ("png", "pdf", "svg")  # what `experiments.py map` writes
 
 
 def paper_row(e, v):
@@ -308,36 +508,67 @@ def read_table(path):
     """A CSV written by train as a dict of float arrays, one per column."""
     with open(path) as f:
         rows = list(csv.reader(f))
-    return {k: np.array([float(r[i]) if r[i] not in ("", "None") else np.nan for r in rows[1:]])
-            for i, k in enumerate(rows[0])}
+    return {
+        k: np.array([float(r[i]) if r[i] not in ("", "None") else np.nan for r in rows[1:]])
+        for i, k in enumerate(rows[0])
+    }
 
 
 def load_grid(runs):
     """Every finished run directly under runs (meta.json, written last, marks one)."""
     recs = []
-    for d in sorted(p.parent for p in Path(runs).glob("*/meta.json") if not p.parent.name.startswith(".")):
+    for d in sorted(
+        p.parent for p in Path(runs).glob("*/meta.json") if not p.parent.name.startswith(".")
+    ):
+
         def rd(name):
             try:
                 return json.loads((d / name).read_text()) if (d / name).is_file() else None
             except ValueError as e:
                 fail(f"{d}/{name} is corrupt ({e}): move the run away, or train it again")
+
         cfg, ev = rd("config.json"), rd("eval.json")
         if not isinstance(cfg, dict) or not isinstance(ev, dict) or "summary" not in ev:
-            fail(f"{d} has a meta.json but no readable config.json and eval.json: move the run away, or train it again")
+            fail(
+                f"{d} has a meta.json but no readable config.json and eval.json: move the run away, or train it again"
+            )
         try:
             evals = read_table(d / "evals.csv") if (d / "evals.csv").is_file() else None
         except (ValueError, IndexError) as e:
             fail(f"{d}/evals.csv is corrupt ({e}): move the run away, or train it again")
-        recs.append(dict(dir=d, env=cfg["env"], variant=cfg["variant"], seed=cfg["seed"], cfg=cfg, meta=rd("meta.json"),
-                         eval=ev, s=ev["summary"], unseen=rd("unseen.json") or [], evals=evals, maps=cfg.get("maps", ""),
-                         heldout=rd("heldout.json"), best=rd("eval_best.json")))
+        recs.append(
+            dict(
+                dir=d,
+                env=cfg["env"],
+                variant=cfg["variant"],
+                seed=cfg["seed"],
+                cfg=cfg,
+                meta=rd("meta.json"),
+                eval=ev,
+                s=ev["summary"],
+                unseen=rd("unseen.json") or [],
+                evals=evals,
+                maps=cfg.get("maps", ""),
+                heldout=rd("heldout.json"),
+                best=rd("eval_best.json"),
+            )
+        )
     return recs
 
 
-RULE = "SCRIPTED"   # the scripted controller (scripted.py): the policies' inputs, a rule, no training
+RULE = (
+    "SCRIPTED"  # the scripted controller (scripted.py): the policies' inputs, a rule, no training
+)
 
 
-RULE_PROTOCOL = ("task", "max_steps", "eval_seed", "eval_episodes", "eval_jitter", "planner_resolution")
+RULE_PROTOCOL = (
+    "task",
+    "max_steps",
+    "eval_seed",
+    "eval_episodes",
+    "eval_jitter",
+    "planner_resolution",
+)
 
 
 def rule_record(env_id, like=None, known=None, heldout=None, n=0):
@@ -349,23 +580,44 @@ def rule_record(env_id, like=None, known=None, heldout=None, n=0):
     training: no curve, no evaluations during training, no selected policy."""
     from planner import plan_energy_optimal
     from scripted import ScriptedController
+
     protocol = {k: v for k, v in (like or {}).items() if k in RULE_PROTOCOL}
-    cfg = Config(env=env_id, **protocol, **(dict(heldout=heldout, heldout_maps=n) if heldout else {}))
+    cfg = Config(
+        env=env_id, **protocol, **(dict(heldout=heldout, heldout_maps=n) if heldout else {})
+    )
     cpu = torch.device("cpu")
     env = ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True)
     ev = ippo.evaluate(ScriptedController.for_env(env), env, cfg.eval_seed, cpu)
-    for e in ev["episodes"] if known or cfg.planner_resolution else ():   # as the run's record has them
+    for e in (
+        ev["episodes"] if known or cfg.planner_resolution else ()
+    ):  # as the run's record has them
         e["optimum_J"] = (known or {}).get(tuple(e["goal"])) or plan_energy_optimal(
-            env.pool[0], cfg.planner_resolution or GENERAL_RES, e["path"][0], e["goal"], cfg=env.cfg)["energy_J"]
+            env.pool[0], cfg.planner_resolution or GENERAL_RES, e["path"][0], e["goal"], cfg=env.cfg
+        )["energy_J"]
         e["energy_ratio"] = e["energy_J"] / e["optimum_J"]
     ev["summary"] = ippo.summarise(ev["episodes"])
     held = None
     if heldout:
         env = ippo.make_env(cfg, n, cfg.eval_seed, evaluation=True, heldout=True)
-        held = dict(ippo.evaluate(ScriptedController.for_env(env), env, cfg.eval_seed, cpu),
-                    maps=[m.name for m in env.pool])
-    return dict(dir=None, env=env_id, variant=RULE, seed="–", cfg=asdict(cfg), meta={}, eval=ev, s=ev["summary"],
-                unseen=[], evals=None, maps="fresh" if heldout else "", heldout=held, best=None)
+        held = dict(
+            ippo.evaluate(ScriptedController.for_env(env), env, cfg.eval_seed, cpu),
+            maps=[m.name for m in env.pool],
+        )
+    return dict(
+        dir=None,
+        env=env_id,
+        variant=RULE,
+        seed="–",
+        cfg=asdict(cfg),
+        meta={},
+        eval=ev,
+        s=ev["summary"],
+        unseen=[],
+        evals=None,
+        maps="fresh" if heldout else "",
+        heldout=held,
+        best=None,
+    )
 
 
 def start_only(e):
@@ -377,22 +629,33 @@ def save_rule(r, out):
     """A rule_record's evaluations as out/scripted/NAME.json: the paper map's (each path kept) and the
     held-out maps' (each episode's start in place of its path, a failed episode's path kept)."""
     (out / "scripted").mkdir(parents=True, exist_ok=True)
-    held = r["heldout"] and dict(r["heldout"], episodes=[start_only(e) if e["success"] else e
-                                                         for e in r["heldout"]["episodes"]])
-    name = f"{RULE}-env{r['env']}" + (f"-{r['cfg']['heldout']}{len(held['episodes'])}" if held else "")
-    write_json(out / "scripted" / f"{name}.json", dict(eval=r["eval"], heldout=held, config=r["cfg"]))
+    held = r["heldout"] and dict(
+        r["heldout"],
+        episodes=[start_only(e) if e["success"] else e for e in r["heldout"]["episodes"]],
+    )
+    name = f"{RULE}-env{r['env']}" + (
+        f"-{r['cfg']['heldout']}{len(held['episodes'])}" if held else ""
+    )
+    write_json(
+        out / "scripted" / f"{name}.json", dict(eval=r["eval"], heldout=held, config=r["cfg"])
+    )
 
 
 def paper_optima(recs, env_id):
     """{goal: optimum J} of the evaluation episodes of recs on Env env_id's paper map (every
     run's episodes have the same starts and goals: the evaluation seed draws them)."""
-    return {tuple(e["goal"]): e["optimum_J"] for r in recs if r["env"] == env_id
-            for e in r["eval"]["episodes"] if "optimum_J" in e}
+    return {
+        tuple(e["goal"]): e["optimum_J"]
+        for r in recs
+        if r["env"] == env_id
+        for e in r["eval"]["episodes"]
+        if "optimum_J" in e
+    }
 
 
 def rule_cells(recs, envs=(1, 2, 3)):
     """{(env, RULE): [the rule's record]} on the paper maps that recs have runs on."""
-    like = {r["env"]: r["cfg"] for r in recs}   # the evaluation protocol: every run of a grid's
+    like = {r["env"]: r["cfg"] for r in recs}  # the evaluation protocol: every run of a grid's
     return {(e, RULE): [rule_record(e, like[e], paper_optima(recs, e))] for e in envs if e in like}
 
 
@@ -433,7 +696,9 @@ def permutation_p(a, b, n=20_000, seed=0):
     if math.comb(len(pool), k) <= n:
         picks = np.array(list(itertools.combinations(range(len(pool)), k)))
     else:
-        picks = np.vstack([np.arange(k), np.argsort(np.random.default_rng(seed).random((n, len(pool))), 1)[:, :k]])
+        picks = np.vstack(
+            [np.arange(k), np.argsort(np.random.default_rng(seed).random((n, len(pool))), 1)[:, :k]]
+        )
     mask = np.zeros((len(picks), len(pool)), bool)
     mask[np.arange(len(picks))[:, None], picks] = True
     diff = (mask @ pool) / k - (~mask @ pool) / (len(pool) - k)
@@ -448,8 +713,13 @@ def bootstrap_diff_ci(a, b, n=10_000, seed=0, relative=False):
     if len(a) < 2 or len(b) < 2:
         return (np.nan, np.nan)
     rng = np.random.default_rng(seed)
-    ma, mb = a[rng.integers(0, len(a), (n, len(a)))].mean(1), b[rng.integers(0, len(b), (n, len(b)))].mean(1)
-    return tuple(float(v) for v in np.percentile(100 * (ma / mb - 1) if relative else ma - mb, [2.5, 97.5]))
+    ma, mb = (
+        a[rng.integers(0, len(a), (n, len(a)))].mean(1),
+        b[rng.integers(0, len(b), (n, len(b)))].mean(1),
+    )
+    return tuple(
+        float(v) for v in np.percentile(100 * (ma / mb - 1) if relative else ma - mb, [2.5, 97.5])
+    )
 
 
 def holm(pvalues):
@@ -460,7 +730,9 @@ def holm(pvalues):
     idx = np.flatnonzero(~np.isnan(p))
     order = idx[np.argsort(p[idx], kind="stable")]
     adjusted = np.full(len(p), np.nan)
-    adjusted[order] = np.minimum(1.0, np.maximum.accumulate(p[order] * (len(order) - np.arange(len(order)))))
+    adjusted[order] = np.minimum(
+        1.0, np.maximum.accumulate(p[order] * (len(order) - np.arange(len(order))))
+    )
     return adjusted.tolist()
 
 
@@ -469,7 +741,11 @@ def smallest_p(na, nb, n=20_000):
     most extreme split(s) of C(na + nb, na), two of them when the sides are equal; else 1 / (n + 1)."""
     if not (na and nb):
         return np.nan
-    return (2 if na == nb else 1) / math.comb(na + nb, na) if math.comb(na + nb, na) <= n else 1 / (n + 1)
+    return (
+        (2 if na == nb else 1) / math.comb(na + nb, na)
+        if math.comb(na + nb, na) <= n
+        else 1 / (n + 1)
+    )
 
 
 def stat(values, scale=1.0):
@@ -489,21 +765,47 @@ def write_csv(path, rows):
     def write(tmp):
         with open(tmp, "w", newline="") as f:
             csv.writer(f).writerows(rows)
+
     atomic_write(path, write)
 
 
 def write_table(out, name, header, rows, digits=1):
     """name.md and name.csv; a (mean, low, high) cell is "mean [low, high]" in Markdown
     and three columns in CSV. Returns the Markdown."""
-    fmt = lambda v: ("–" if v is None or (isinstance(v, float) and np.isnan(v))
-                     else f"{v:,.{digits}f}" if isinstance(v, float) else str(v))
-    cell = lambda v: fmt(v[0]) + ("" if np.isnan(v[1]) else f" [{fmt(v[1])}, {fmt(v[2])}]") if isinstance(v, tuple) else fmt(v)
-    md = "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-                   + ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]) + "\n"
+    fmt = lambda v: (
+        "–"
+        if v is None or (isinstance(v, float) and np.isnan(v))
+        else f"{v:,.{digits}f}"
+        if isinstance(v, float)
+        else str(v)
+    )
+    cell = lambda v: (
+        fmt(v[0]) + ("" if np.isnan(v[1]) else f" [{fmt(v[1])}, {fmt(v[2])}]")
+        if isinstance(v, tuple)
+        else fmt(v)
+    )
+    md = (
+        "\n".join(
+            ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+            + ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]
+        )
+        + "\n"
+    )
     ci = [any(isinstance(r[i], tuple) for r in rows) for i in range(len(header))]
-    spread = lambda v: list(v) if isinstance(v, tuple) else [v, None, None]   # a plain value: no interval
-    write_csv(out / f"{name}.csv", [[x for h, c in zip(header, ci) for x in ([h, h + " CI low", h + " CI high"] if c else [h])]]
-              + [[x for v, c in zip(r, ci) for x in (spread(v) if c else [v])] for r in rows])
+    spread = lambda v: (
+        list(v) if isinstance(v, tuple) else [v, None, None]
+    )  # a plain value: no interval
+    write_csv(
+        out / f"{name}.csv",
+        [
+            [
+                x
+                for h, c in zip(header, ci)
+                for x in ([h, h + " CI low", h + " CI high"] if c else [h])
+            ]
+        ]
+        + [[x for v, c in zip(r, ci) for x in (spread(v) if c else [v])] for r in rows],
+    )
     atomic_write(out / f"{name}.md", lambda p: p.write_text(md))
     return md
 
@@ -511,7 +813,7 @@ def write_table(out, name, header, rows, digits=1):
 def swap_in(tmp, dest):
     """Replace folder dest by folder tmp, so that dest is whole at every moment but one rename."""
     old = dest.with_name(f".{dest.name}.old")
-    if old.exists() and not dest.exists():   # an earlier swap cut off between its renames
+    if old.exists() and not dest.exists():  # an earlier swap cut off between its renames
         old.rename(dest)
     shutil.rmtree(old, ignore_errors=True)
     if dest.exists():
@@ -548,7 +850,9 @@ def save_records(recs, out, policies=False):
     re-evaluated with `ippo.py eval --run`. Each folder is written under a hidden name,
     then swapped in."""
     dest = out / "runs"
-    if recs and not any(r["dir"].parent.resolve() == dest.resolve() for r in recs):   # no runs: keep the old records
+    if recs and not any(
+        r["dir"].parent.resolve() == dest.resolve() for r in recs
+    ):  # no runs: keep the old records
         tmp = Path(tempfile.mkdtemp(prefix=".runs.partial-", dir=out))
         for r in recs:
             d = tmp / r["dir"].name
@@ -556,13 +860,23 @@ def save_records(recs, out, policies=False):
             for name in ("config.json", "evals.csv", "unseen.json", "meta.json", "eval_best.json"):
                 if (r["dir"] / name).is_file():
                     shutil.copy2(r["dir"] / name, d / name)
-            if r.get("heldout"):   # each episode's start instead of its path (the optimum's start)
-                held = dict(r["heldout"], episodes=[start_only(e) for e in r["heldout"]["episodes"]])
+            if r.get("heldout"):  # each episode's start instead of its path (the optimum's start)
+                held = dict(
+                    r["heldout"], episodes=[start_only(e) for e in r["heldout"]["episodes"]]
+                )
                 write_json(d / "heldout.json", held)
             keep = drawn_episode(r["eval"])
-            eps = [x if x is keep else {k: v for k, v in x.items() if k != "path"} for x in r["eval"]["episodes"]]
+            eps = [
+                x if x is keep else {k: v for k, v in x.items() if k != "path"}
+                for x in r["eval"]["episodes"]
+            ]
             write_json(d / "eval.json", dict(r["eval"], episodes=eps))
-            if r["env"] == 3 and r["variant"] in ABLATION and not r.get("maps") and (r["dir"] / "curve.csv").is_file():
+            if (
+                r["env"] == 3
+                and r["variant"] in ABLATION
+                and not r.get("maps")
+                and (r["dir"] / "curve.csv").is_file()
+            ):
                 with open(r["dir"] / "curve.csv") as f, open(d / "curve.csv", "w", newline="") as g:
                     w = csv.DictWriter(g, CURVE_COLUMNS, extrasaction="ignore")
                     w.writeheader()
@@ -574,15 +888,23 @@ def save_records(recs, out, policies=False):
 
 def pyplot():
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
 def save_figure(fig, out, name):
     """PNG and PDF, without a creation date, so that the same runs give the same files."""
-    for ext, meta in (("png", {"Software": None}), ("pdf", {"CreationDate": None, "Producer": None})):
-        atomic_write(out / f"{name}.{ext}", lambda p: fig.savefig(p, dpi=110, bbox_inches="tight", metadata=meta))
+    for ext, meta in (
+        ("png", {"Software": None}),
+        ("pdf", {"CreationDate": None, "Producer": None}),
+    ):
+        atomic_write(
+            out / f"{name}.{ext}",
+            lambda p: fig.savefig(p, dpi=110, bbox_inches="tight", metadata=meta),
+        )
     pyplot().close(fig)
 
 
@@ -598,22 +920,48 @@ def draw_map(ax, m, ztop=10.0, legend=False):
     is_wall = np.isin(np.arange(len(b)), m.walls)
     for sel, colour in ((~is_wall, "#9aa5b1"), (is_wall, "#c0504d")):
         if sel.any():
-            ax.bar3d(*b[sel, :3].T, *(b[sel, 3:] - b[sel, :3]).T, color=colour, alpha=0.5, edgecolor="none")
+            ax.bar3d(
+                *b[sel, :3].T,
+                *(b[sel, 3:] - b[sel, :3]).T,
+                color=colour,
+                alpha=0.5,
+                edgecolor="none",
+            )
     for cx, cy, r, z0, z1 in m.cylinders:
-        ax.plot_surface(cx + r * np.cos(ang)[None].repeat(2, 0), cy + r * np.sin(ang)[None].repeat(2, 0),
-                        np.array([[z0], [z1]]).repeat(24, 1), color="#7f8c9a", alpha=0.6, linewidth=0)
+        ax.plot_surface(
+            cx + r * np.cos(ang)[None].repeat(2, 0),
+            cy + r * np.sin(ang)[None].repeat(2, 0),
+            np.array([[z0], [z1]]).repeat(24, 1),
+            color="#7f8c9a",
+            alpha=0.6,
+            linewidth=0,
+        )
     ax.scatter(*m.start, color="red", s=40)
     ax.scatter(*m.goal, color="red", marker="*", s=160)
-    ax.set(xlim=(0, m.size[0]), ylim=(0, m.size[1]), zlim=(0, ztop), xlabel="x (m)", ylabel="y (m)",
-           zticks=np.arange(0, ztop + 1e-9, 5 if ztop <= 25 else 10))
+    ax.set(
+        xlim=(0, m.size[0]),
+        ylim=(0, m.size[1]),
+        zlim=(0, ztop),
+        xlabel="x (m)",
+        ylabel="y (m)",
+        zticks=np.arange(0, ztop + 1e-9, 5 if ztop <= 25 else 10),
+    )
     if legend:
         from matplotlib.lines import Line2D
         from matplotlib.patches import Patch
-        ax.legend(handles=[Patch(color="#c0504d", alpha=0.5, label="cross-map walls"), Patch(color="#9aa5b1", alpha=0.6,
-                  label="other obstacles"), Line2D([], [], color="red", marker="o", ls="", label="start"),
-                  Line2D([], [], color="red", marker="*", ms=12, ls="", label="goal")], fontsize=7, loc="upper left")
+
+        ax.legend(
+            handles=[
+                Patch(color="#c0504d", alpha=0.5, label="cross-map walls"),
+                Patch(color="#9aa5b1", alpha=0.6, label="other obstacles"),
+                Line2D([], [], color="red", marker="o", ls="", label="start"),
+                Line2D([], [], color="red", marker="*", ms=12, ls="", label="goal"),
+            ],
+            fontsize=7,
+            loc="upper left",
+        )
     ax.set_zlabel("z (m)", labelpad=-2)
-    ax.set_box_aspect((1, 1, 0.3), zoom=0.82)   # room for the z label inside the panel
+    ax.set_box_aspect((1, 1, 0.3), zoom=0.82)  # room for the z label inside the panel
 
 
 def path_ztop(paths, least=10.0):
@@ -627,6 +975,7 @@ def explore_share(cfg):
     """The share of a run's training episodes with an exploring start: its task's (env.py's
     TASKS) under its env_kwargs."""
     from env import TASKS, EnvConfig
+
     kw = dict(TASKS[cfg["task"]], **json.loads(cfg["env_kwargs"] or "{}"))
     return float(kw.get("explore_starts", EnvConfig.explore_starts))
 
@@ -634,12 +983,19 @@ def explore_share(cfg):
 def draw_path(ax, path, flight_z=0.2):
     """A path (k, 3): its ground segments green, its flight segments blue."""
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
     p = np.asarray(path, float)
     fly = (p[:-1, 2] > flight_z) | (p[1:, 2] > flight_z)
     for sel, colour, label in ((~fly, "#2e8b57", "ground"), (fly, "#1f5fbf", "flight")):
         if sel.any():
-            ax.add_collection3d(Line3DCollection([p[i:i + 2] for i in np.flatnonzero(sel)], colors=colour,
-                                                 linewidths=2, label=label))
+            ax.add_collection3d(
+                Line3DCollection(
+                    [p[i : i + 2] for i in np.flatnonzero(sel)],
+                    colors=colour,
+                    linewidths=2,
+                    label=label,
+                )
+            )
     ax.legend(fontsize=7, loc="upper left")
 
 
@@ -647,6 +1003,7 @@ def draw_map_file(env_id, path, map_seed=None):
     """One map in 3D with its energy-optimal path (a paper map, or an unseen one)."""
     from env import make_map
     from planner import plan_energy_optimal
+
     check_map_seed(map_seed, "map")
     check_output_file(path, "map", FIGURE_TYPES)
     m = make_map(env_id, map_seed)
@@ -654,8 +1011,10 @@ def draw_map_file(env_id, path, map_seed=None):
     ax = (fig := pyplot().figure(figsize=(7, 6))).add_subplot(projection="3d")
     draw_map(ax, m, path_ztop([plan["path"]]))
     draw_path(ax, plan["path"])
-    ax.set_title(f"{m.name}: optimal {plan['energy_J'] / 1000:.2f} kJ, {plan['length']:.1f} m "
-                 f"({plan['flight_length']:.1f} m flown)")
+    ax.set_title(
+        f"{m.name}: optimal {plan['energy_J'] / 1000:.2f} kJ, {plan['length']:.1f} m "
+        f"({plan['flight_length']:.1f} m flown)"
+    )
     fig.savefig(path, dpi=120, bbox_inches="tight")
     print(f"wrote {path}")
 
@@ -667,8 +1026,12 @@ def band(ax, curves, label, n=80):
     if curves:
         grid = np.linspace(max(x[0] for x, _ in curves), min(x[-1] for x, _ in curves), n)
         ys = np.array([np.interp(grid, x, y) for x, y in curves])
-        line, = ax.plot(grid / 1e6, ys.mean(0), label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)}"
-                        + ("; band: worst to best seed)" if len(curves) > 1 else ")"))
+        (line,) = ax.plot(
+            grid / 1e6,
+            ys.mean(0),
+            label=f"{label} ({len(curves)} seed{'s' * (len(curves) > 1)}"
+            + ("; band: worst to best seed)" if len(curves) > 1 else ")"),
+        )
         ax.fill_between(grid / 1e6, ys.min(0), ys.max(0), color=line.get_color(), alpha=0.15)
 
 
@@ -686,25 +1049,34 @@ def check_report_out(out, runs=None, n_runs=None, force=False):
     if n_runs == 0:
         fail(f"no finished run under {runs} (a typo in --runs?): nothing to report")
     if n_runs is not None and n_runs < have and not force:
-        fail(f"{out} holds a report of {have} runs and this one would have {n_runs} (from {runs}): pass --force to "
-             "replace it, or choose another --out")
+        fail(
+            f"{out} holds a report of {have} runs and this one would have {n_runs} (from {runs}): pass --force to "
+            "replace it, or choose another --out"
+        )
 
 
 def unseen_success(r):
     """A run's success % on its unseen maps (the mean over the maps), None without any."""
-    return 100 * float(np.mean([u["summary"]["success_rate"] for u in r["unseen"]])) if r["unseen"] else None
+    return (
+        100 * float(np.mean([u["summary"]["success_rate"] for u in r["unseen"]]))
+        if r["unseen"]
+        else None
+    )
 
 
 def unseen_success_energy(r):
     """A run's mean energy in J over the successful episodes on all its unseen maps (each
     map's success_mean_energy_J weighted by its successes, as Table 4 on the paper map);
     None without a success."""
-    wins = [(u["summary"]["success_rate"] * u["summary"]["n"], u["summary"]["success_mean_energy_J"]) for u in r["unseen"]
-            if u["summary"]["success_mean_energy_J"] is not None]
+    wins = [
+        (u["summary"]["success_rate"] * u["summary"]["n"], u["summary"]["success_mean_energy_J"])
+        for u in r["unseen"]
+        if u["summary"]["success_mean_energy_J"] is not None
+    ]
     return sum(k * j for k, j in wins) / sum(k for k, _ in wins) if wins else None
 
 
-LEARNT = 0.9   # learning speed: the first evaluation during training with at least this success
+LEARNT = 0.9  # learning speed: the first evaluation during training with at least this success
 
 
 def learning_speed(r, level=LEARNT):
@@ -721,11 +1093,19 @@ def learning_speed(r, level=LEARNT):
     x, y, budget = ev["env_steps"], ev["success_rate"], max(1, r["meta"]["env_steps"])
     hit = np.flatnonzero(y >= level - 1e-9)
     steps = float(x[hit[0]]) if len(hit) else float(budget)
-    walls = r["meta"].get("eval_wall_time_s")   # measured at each evaluation (newer runs), else interpolated
+    walls = r["meta"].get(
+        "eval_wall_time_s"
+    )  # measured at each evaluation (newer runs), else interpolated
     measured = walls is not None and len(walls) == len(x)
     seconds = walls[hit[0]] if measured and len(hit) else r["meta"]["wall_time_s"] * steps / budget
-    return dict(steps=steps, reached=bool(len(hit)), seconds=seconds, measured_wall=measured,
-                auc=float(np.trapezoid(y, x) / budget), fell_back=bool(len(hit) and (y[hit[0]:] < level - 1e-9).any()))
+    return dict(
+        steps=steps,
+        reached=bool(len(hit)),
+        seconds=seconds,
+        measured_wall=measured,
+        auc=float(np.trapezoid(y, x) / budget),
+        fell_back=bool(len(hit) and (y[hit[0] :] < level - 1e-9).any()),
+    )
 
 
 def learning_speed_rows(by):
@@ -736,14 +1116,25 @@ def learning_speed_rows(by):
     rows = []
     for e, v in sorted(by):
         ls = [x for x in map(learning_speed, by[(e, v)]) if x is not None]
-        rows.append((e, v, len(ls), stat([x["steps"] for x in ls], 1e-6), stat([x["seconds"] for x in ls]),
-                     sum(not x["reached"] for x in ls), stat([x["auc"] for x in ls]),
-                     f"{sum(x['fell_back'] for x in ls)} of {sum(x['reached'] for x in ls)}" if ls else "–"))
+        rows.append(
+            (
+                e,
+                v,
+                len(ls),
+                stat([x["steps"] for x in ls], 1e-6),
+                stat([x["seconds"] for x in ls]),
+                sum(not x["reached"] for x in ls),
+                stat([x["auc"] for x in ls]),
+                f"{sum(x['fell_back'] for x in ls)} of {sum(x['reached'] for x in ls)}"
+                if ls
+                else "–",
+            )
+        )
     return rows
 
 
-CEILING, ALPHA = 97.0, 0.05   # the ledger: success % at which a test has no power; Holm's level
-SELECTED = ", selected"   # how a level row on the selected policies (--select-seed) names its map
+CEILING, ALPHA = 97.0, 0.05  # the ledger: success % at which a test has no power; Holm's level
+SELECTED = ", selected"  # how a level row on the selected policies (--select-seed) names its map
 
 
 def steps_to_learnt(r):
@@ -774,50 +1165,164 @@ def ledger_claims(full="IPPO", base="PPO"):
     maps = lambda *v: sorted(set.intersection(*(set(GRID[x].maps) for x in v)))
     comparison, ablation = ([v for v in vs if v in LEDGER] for vs in (COMPARISON, ABLATION))
     success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True, False)
-    selected = ("success %, the selected policy", lambda r: r.get("best") and 100 * r["best"]["summary"]["success_rate"],
-                +1, True, False)   # a run trained without --select-seed has no selected policy: None
-    table = lambda e, v, k: paper_row(e, v)[k]   # Tables 4-5: path, flight, ground m, energy kJ, reward, success %
-    curve = lambda v: (GRID[v].paper_curve or (None, None))[1]   # Fig. 13's final success %, read off the figure
+    selected = (
+        "success %, the selected policy",
+        lambda r: r.get("best") and 100 * r["best"]["summary"]["success_rate"],
+        +1,
+        True,
+        False,
+    )  # a run trained without --select-seed has no selected policy: None
+    table = lambda e, v, k: paper_row(e, v)[
+        k
+    ]  # Tables 4-5: path, flight, ground m, energy kJ, reward, success %
+    curve = lambda v: (GRID[v].paper_curve or (None, None))[
+        1
+    ]  # Fig. 13's final success %, read off the figure
     gap = lambda x, y: None if x is None or y is None else round(x - y, 3)
     rel = lambda x, y: None if x is None or y is None else round(100 * (x / y - 1), 3)
-    pair = lambda a, b, metric, paper, where="": [(f"Env {e}{where}", e, a, b, metric, paper(e)) for e in maps(a, b)]
-    per_seed = lambda key, scale=1.0: lambda r: None if r["s"].get(key) is None else r["s"][key] * scale
-    claims = [(f"{full} succeeds more often than {v} (Table 5)",   # the last policies, then the selected ones
-               [row for metric, where in ((success, ""), (selected, SELECTED))
-                for row in pair(full, v, metric, lambda e, v=v: gap(table(e, full, 5), table(e, v, 5)), where)])
-              for v in sorted(comparison, key=lambda v: VARIANTS[v]["algo"] != "ppo") if v != full]
-    claims += [(f"the ablation: {full} succeeds more often than each variant with fewer improvements (Figs. 12–13)",
-                [(f"against {v}", 3, full, v, success, gap(curve(full), curve(v))) for v in ablation if v != full]),
-               (f"the ablation: each improvement alone makes {base} succeed more often (Figs. 12–13)",
-                [(f"{v} alone", 3, v, base, success, gap(curve(v), curve(base)))
-                 for v in single_improvements(base) if v != base]),
-               (f"{full} needs less energy than {base} (Table 4, successful episodes)",
-                pair(full, base, ("energy, relative %", per_seed("success_mean_energy_J", 1e-3), -1, False, True),
-                     lambda e: rel(table(e, full, 3), table(e, base, 3)))),
-               (f"{full} flies less than {base} (Table 4, successful episodes)",
-                pair(full, base, ("flight, relative %", per_seed("success_mean_flight_length"), -1, False, True),
-                     lambda e: rel(table(e, full, 1), table(e, base, 1)))),
-               (f"{full}'s actions are smoother than {base}'s (§4.2, §6)",
-                pair(full, base, ("mean ‖a_t − a_t−1‖²", per_seed("mean_smoothness"), -1, False, False), lambda e: None)),
-               (f"{full} converges faster than {base} (Figs. 12–13), in env steps", pair(full, base, (
-                   f"M env steps to the first evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False, False),
-                   lambda e: None)),
-               (f"{full} converges faster than {base} (Figs. 12–13), in wall time", pair(full, base, (
-                   f"wall time s to the first evaluation ≥ {100 * LEARNT:g} %", seconds_to_learnt, -1, False, False),
-                   lambda e: None)),
-               (f"{full} generalises better than {base} (the paper tests no unseen map)",
-                pair(full, base, ("success % on unseen maps", unseen_success, +1, True, False), lambda e: None))]
-    for v in (full, base):   # beyond the paper: against the scripted controller (RULE), on the paper maps
-        claims += [(f"{v} succeeds more often than the scripted controller (beyond the paper)",
-                    [(f"Env {e}", e, v, RULE, success, None) for e in maps(v)]),
-                   (f"{v} needs less energy than the scripted controller (successful episodes; beyond the paper)",
-                    [(f"Env {e}", e, v, RULE, ("energy, relative %", per_seed("success_mean_energy_J", 1e-3), -1,
-                                               False, True), None) for e in maps(v)])]
+    pair = lambda a, b, metric, paper, where="": [
+        (f"Env {e}{where}", e, a, b, metric, paper(e)) for e in maps(a, b)
+    ]
+    per_seed = lambda key, scale=1.0: (
+        lambda r: None if r["s"].get(key) is None else r["s"][key] * scale
+    )
+    claims = [
+        (
+            f"{full} succeeds more often than {v} (Table 5)",  # the last policies, then the selected ones
+            [
+                row
+                for metric, where in ((success, ""), (selected, SELECTED))
+                for row in pair(
+                    full, v, metric, lambda e, v=v: gap(table(e, full, 5), table(e, v, 5)), where
+                )
+            ],
+        )
+        for v in sorted(comparison, key=lambda v: VARIANTS[v]["algo"] != "ppo")
+        if v != full
+    ]
+    claims += [
+        (
+            f"the ablation: {full} succeeds more often than each variant with fewer improvements (Figs. 12–13)",
+            [
+                (f"against {v}", 3, full, v, success, gap(curve(full), curve(v)))
+                for v in ablation
+                if v != full
+            ],
+        ),
+        (
+            f"the ablation: each improvement alone makes {base} succeed more often (Figs. 12–13)",
+            [
+                (f"{v} alone", 3, v, base, success, gap(curve(v), curve(base)))
+                for v in single_improvements(base)
+                if v != base
+            ],
+        ),
+        (
+            f"{full} needs less energy than {base} (Table 4, successful episodes)",
+            pair(
+                full,
+                base,
+                ("energy, relative %", per_seed("success_mean_energy_J", 1e-3), -1, False, True),
+                lambda e: rel(table(e, full, 3), table(e, base, 3)),
+            ),
+        ),
+        (
+            f"{full} flies less than {base} (Table 4, successful episodes)",
+            pair(
+                full,
+                base,
+                ("flight, relative %", per_seed("success_mean_flight_length"), -1, False, True),
+                lambda e: rel(table(e, full, 1), table(e, base, 1)),
+            ),
+        ),
+        (
+            f"{full}'s actions are smoother than {base}'s (§4.2, §6)",
+            pair(
+                full,
+                base,
+                ("mean ‖a_t − a_t−1‖²", per_seed("mean_smoothness"), -1, False, False),
+                lambda e: None,
+            ),
+        ),
+        (
+            f"{full} converges faster than {base} (Figs. 12–13), in env steps",
+            pair(
+                full,
+                base,
+                (
+                    f"M env steps to the first evaluation ≥ {100 * LEARNT:g} %",
+                    steps_to_learnt,
+                    -1,
+                    False,
+                    False,
+                ),
+                lambda e: None,
+            ),
+        ),
+        (
+            f"{full} converges faster than {base} (Figs. 12–13), in wall time",
+            pair(
+                full,
+                base,
+                (
+                    f"wall time s to the first evaluation ≥ {100 * LEARNT:g} %",
+                    seconds_to_learnt,
+                    -1,
+                    False,
+                    False,
+                ),
+                lambda e: None,
+            ),
+        ),
+        (
+            f"{full} generalises better than {base} (the paper tests no unseen map)",
+            pair(
+                full,
+                base,
+                ("success % on unseen maps", unseen_success, +1, True, False),
+                lambda e: None,
+            ),
+        ),
+    ]
+    for v in (
+        full,
+        base,
+    ):  # beyond the paper: against the scripted controller (RULE), on the paper maps
+        claims += [
+            (
+                f"{v} succeeds more often than the scripted controller (beyond the paper)",
+                [(f"Env {e}", e, v, RULE, success, None) for e in maps(v)],
+            ),
+            (
+                f"{v} needs less energy than the scripted controller (successful episodes; beyond the paper)",
+                [
+                    (
+                        f"Env {e}",
+                        e,
+                        v,
+                        RULE,
+                        (
+                            "energy, relative %",
+                            per_seed("success_mean_energy_J", 1e-3),
+                            -1,
+                            False,
+                            True,
+                        ),
+                        None,
+                    )
+                    for e in maps(v)
+                ],
+            ),
+        ]
     for v in [v for v in comparison if v in (full, base) or VARIANTS[v]["algo"] == "ddpg"]:
         paper = [(e, table(e, v, 5)) for e in sorted(GRID[v].maps) if table(e, v, 5) is not None]
-        claims.append((f"{v} succeeds in {'/'.join(f'{x:.1f}' for _, x in paper)} % (Table 5)",
-                       [(f"Env {e}", e, v, x, success, None) for e, x in paper]
-                       + [(f"Env {e}{SELECTED}", e, v, x, selected, None) for e, x in paper]))
+        claims.append(
+            (
+                f"{v} succeeds in {'/'.join(f'{x:.1f}' for _, x in paper)} % (Table 5)",
+                [(f"Env {e}", e, v, x, success, None) for e, x in paper]
+                + [(f"Env {e}{SELECTED}", e, v, x, selected, None) for e, x in paper],
+            )
+        )
     return claims
 
 
@@ -846,18 +1351,34 @@ def ledger_rows(by, claims=None):
             sides = [(a, by.get((e, a), []))] + ([] if level else [(b, by.get((e, b), []))])
             vals = [[value(r) for r in runs] for _, runs in sides]
             x = [np.array([v for v in vs if v is not None], float) for vs in vals]
-            note = [f"{name}: {vs.count(None)} of {len(vs)} seeds without a value, left out" for (name, _), vs in
-                    zip(sides, vals) if None in vs]
+            note = [
+                f"{name}: {vs.count(None)} of {len(vs)} seeds without a value, left out"
+                for (name, _), vs in zip(sides, vals)
+                if None in vs
+            ]
             if "to the first" in label:
-                note += [f"{name}: {k} of {len(runs)} seeds never reach {100 * LEARNT:g} % (counted at the budget)"
-                         for name, runs in sides if (k := sum(not (s := learning_speed(r)) or not s["reached"] for r in runs))]
-            row = dict(claim=claim, where=where, comparison=f"{a} − {b if not level else f'the paper ({b:.1f})'}, Env {e}: "
-                       f"{label}", seeds=", ".join(str(len(v)) for v in x), means=[float(v.mean()) if len(v) else None for v in x],
-                       sign=sign, level=level, rule=rule, paper=float(b) if level else paper, p=np.nan,
-                       ceiling=False, note="; ".join(note))
+                note += [
+                    f"{name}: {k} of {len(runs)} seeds never reach {100 * LEARNT:g} % (counted at the budget)"
+                    for name, runs in sides
+                    if (k := sum(not (s := learning_speed(r)) or not s["reached"] for r in runs))
+                ]
+            row = dict(
+                claim=claim,
+                where=where,
+                comparison=f"{a} − {b if not level else f'the paper ({b:.1f})'}, Env {e}: {label}",
+                seeds=", ".join(str(len(v)) for v in x),
+                means=[float(v.mean()) if len(v) else None for v in x],
+                sign=sign,
+                level=level,
+                rule=rule,
+                paper=float(b) if level else paper,
+                p=np.nan,
+                ceiling=False,
+                note="; ".join(note),
+            )
             if any(not len(v) for v in x):
                 row.update(effect=None, verdict="inconclusive (no runs)")
-            elif rule:   # the rule's one value c: the seeds' interval against it
+            elif rule:  # the rule's one value c: the seeds' interval against it
                 c, (lo, hi), m = x[1][0], bootstrap_ci(x[0]), row["means"]
                 shift = (lambda v: 100 * (v / c - 1)) if relative else (lambda v: v - c)
                 row["effect"] = (shift(m[0]), shift(lo), shift(hi))
@@ -868,12 +1389,25 @@ def ledger_rows(by, claims=None):
                 row["means"].append(float(b))
             else:
                 m = row["means"]
-                row["effect"] = (100 * (m[0] / m[1] - 1) if relative else m[0] - m[1],) + bootstrap_diff_ci(*x, relative=relative)
-                key = (e, a, b, label)   # the same test in two claims (e.g. IPPO against PPO on Env 3) counts once
+                row["effect"] = (
+                    100 * (m[0] / m[1] - 1) if relative else m[0] - m[1],
+                ) + bootstrap_diff_ci(*x, relative=relative)
+                key = (
+                    e,
+                    a,
+                    b,
+                    label,
+                )  # the same test in two claims (e.g. IPPO against PPO on Env 3) counts once
                 row["p"], row["test"] = tests.setdefault(key, permutation_p(*x)), key
                 pooled = np.concatenate(x)
-                row["ceiling"] = ("at the ceiling" if is_success and min(m) >= CEILING else   # no power: why
-                                  "every value the same" if pooled.min() == pooled.max() else False)
+                row["ceiling"] = (
+                    "at the ceiling"
+                    if is_success and min(m) >= CEILING
+                    # no power: why
+                    else "every value the same"
+                    if pooled.min() == pooled.max()
+                    else False
+                )
             rows.append(row)
     keys = list(tests)
     floor = ledger_floor(rows)[0]
@@ -890,26 +1424,40 @@ def ledger_verdict(row, floor):
     effect, lo, hi = row["effect"]
     if np.isnan(lo):
         return "inconclusive (one seed: no interval)"
-    if row.get("rule"):   # against the scripted controller: the seeds' 95 % interval decides
+    if row.get("rule"):  # against the scripted controller: the seeds' 95 % interval decides
         if row["ceiling"]:
             return "inconclusive (at the ceiling: both succeed)"
-        low, high = sorted((lo * row["sign"], hi * row["sign"]))   # on the claimed side: > 0
+        low, high = sorted((lo * row["sign"], hi * row["sign"]))  # on the claimed side: > 0
         return "the rule does better" if high < 0 else "reproduced" if low > 0 else "inconclusive"
-    paper = 0.0 if row["level"] else row["paper"]   # the paper's value on the effect's scale (a level's: 0)
+    paper = (
+        0.0 if row["level"] else row["paper"]
+    )  # the paper's value on the effect's scale (a level's: 0)
     outside = paper is not None and not lo <= paper <= hi
     if row["level"]:
-        return (f"the paper's size ruled out (the kit's level {'lower' if hi < 0 else 'higher'})" if outside
-                else "reproduced (the interval holds the paper's value)")
+        return (
+            f"the paper's size ruled out (the kit's level {'lower' if hi < 0 else 'higher'})"
+            if outside
+            else "reproduced (the interval holds the paper's value)"
+        )
     if row["holm_p"] < ALPHA and not row["ceiling"]:
         if effect * row["sign"] < 0:
             return "contradicted"
-        larger = outside and paper * row["sign"] < min(lo * row["sign"], hi * row["sign"])   # beyond the paper's
-        return "reproduced" + (f" ({'larger' if larger else 'smaller'} than the paper's)" if outside else "")
+        larger = outside and paper * row["sign"] < min(
+            lo * row["sign"], hi * row["sign"]
+        )  # beyond the paper's
+        return "reproduced" + (
+            f" ({'larger' if larger else 'smaller'} than the paper's)" if outside else ""
+        )
     ceiling = f" ({row['ceiling']})" if row["ceiling"] else ""
     if outside:
         return "the paper's size ruled out" + ceiling
-    return "inconclusive" + (f" ({row['ceiling']}: the test has no power)" if row["ceiling"] else
-                             f" (too few seeds: no Holm p can fall below {floor:.2f})" if floor >= ALPHA else "")
+    return "inconclusive" + (
+        f" ({row['ceiling']}: the test has no power)"
+        if row["ceiling"]
+        else f" (too few seeds: no Holm p can fall below {floor:.2f})"
+        if floor >= ALPHA
+        else ""
+    )
 
 
 def unique_tests(rows):
@@ -926,15 +1474,30 @@ def ledger_floor(rows):
     if not sizes:
         return (np.nan, None)
     m = len(sizes)
-    return (m * min(smallest_p(*n) for n in sizes), next(n for n in itertools.count(2) if m * smallest_p(n, n) < ALPHA))
+    return (
+        m * min(smallest_p(*n) for n in sizes),
+        next(n for n in itertools.count(2) if m * smallest_p(n, n) < ALPHA),
+    )
 
 
 def ledger_table_rows(rows):
     """The ledger's rows as its CSV and Markdown table have them."""
     nan = lambda v: None if v is None or np.isnan(v) else v
-    return [(r["claim"], r["comparison"], r["seeds"], *(r["means"] + [None, None])[:2], r["effect"],
-             None if r["level"] else r["paper"], nan(r["p"]), nan(r["holm_p"]), r["verdict"], r["note"] or "–")
-            for r in rows]
+    return [
+        (
+            r["claim"],
+            r["comparison"],
+            r["seeds"],
+            *(r["means"] + [None, None])[:2],
+            r["effect"],
+            None if r["level"] else r["paper"],
+            nan(r["p"]),
+            nan(r["holm_p"]),
+            r["verdict"],
+            r["note"] or "–",
+        )
+        for r in rows
+    ]
 
 
 def ledger_summary(rows):
@@ -944,10 +1507,15 @@ def ledger_summary(rows):
     out = []
     f = lambda v: "–" if v is None or np.isnan(v) else f"{v:+.3g}"
     g = lambda v: "–" if np.isnan(v) else f"{v:.3g}"
-    level = lambda r: "{} [{}, {}]".format(*(g(x + r["paper"]) for x in r["effect"]))   # one seed: no interval, [–, –]
-    picked = lambda r: r["where"].endswith(SELECTED)   # a row on the selected policies
-    effect = lambda r, paper="": (f"{f(r['effect'][0])} [{f(r['effect'][1])}, {f(r['effect'][2])}]" + paper
-                                  + (f", Holm p {r['holm_p']:.2g}" if not np.isnan(r["holm_p"]) else ""))
+    level = lambda r: "{} [{}, {}]".format(
+        *(g(x + r["paper"]) for x in r["effect"])
+    )  # one seed: no interval, [–, –]
+    picked = lambda r: r["where"].endswith(SELECTED)  # a row on the selected policies
+    effect = lambda r, paper="": (
+        f"{f(r['effect'][0])} [{f(r['effect'][1])}, {f(r['effect'][2])}]"
+        + paper
+        + (f", Holm p {r['holm_p']:.2g}" if not np.isnan(r["holm_p"]) else "")
+    )
     for claim in dict.fromkeys(r["claim"] for r in rows):
         mine = [r for r in rows if r["claim"] == claim and (r["effect"] or not picked(r))]
         chosen = {r["where"].removesuffix(SELECTED): r for r in mine if picked(r)}
@@ -955,22 +1523,45 @@ def ledger_summary(rows):
         for r in mine:
             verdicts.setdefault(r["verdict"], []).append(r["where"])
 
-        def places(ws):   # "Env 1, Env 2; selected: Env 3"
-            last, sel = ([w.removesuffix(SELECTED) for w in ws if w.endswith(SELECTED) == s] for s in (False, True))
+        def places(ws):  # "Env 1, Env 2; selected: Env 3"
+            last, sel = (
+                [w.removesuffix(SELECTED) for w in ws if w.endswith(SELECTED) == s]
+                for s in (False, True)
+            )
             return "; ".join(filter(None, (", ".join(last), sel and "selected: " + ", ".join(sel))))
 
         def numbers(r):
             if not r["effect"]:
                 return f"{r['where']}: no runs"
             sel = chosen.get(r["where"])
-            if r["level"]:   # the kit's level and its interval (and the selected policies'), beside the paper's
-                return f"{r['where']}: {level(r)}" + (f"; {level(sel)}" if sel else "") + f" (paper {r['paper']:.3g})"
-            return (f"{r['where']}: " + effect(r, f" (paper {f(r['paper'])})" if r["paper"] is not None else "")
-                    + (f"; {effect(sel)}" if sel else ""))
-        label = mine[0]["comparison"].split(": ", 1)[1] + (" (the last policy; the selected)" if chosen else "")
-        out.append((claim, "; ".join(f"**{v}**" + ("" if len(ws) == len(mine) and len(mine) == 1 else
-                                                    f" ({places(ws)})") for v, ws in verdicts.items()),
-                    label + ": " + "; ".join(numbers(r) for r in mine if not picked(r))))
+            if r[
+                "level"
+            ]:  # the kit's level and its interval (and the selected policies'), beside the paper's
+                return (
+                    f"{r['where']}: {level(r)}"
+                    + (f"; {level(sel)}" if sel else "")
+                    + f" (paper {r['paper']:.3g})"
+                )
+            return (
+                f"{r['where']}: "
+                + effect(r, f" (paper {f(r['paper'])})" if r["paper"] is not None else "")
+                + (f"; {effect(sel)}" if sel else "")
+            )
+
+        label = mine[0]["comparison"].split(": ", 1)[1] + (
+            " (the last policy; the selected)" if chosen else ""
+        )
+        out.append(
+            (
+                claim,
+                "; ".join(
+                    f"**{v}**"
+                    + ("" if len(ws) == len(mine) and len(mine) == 1 else f" ({places(ws)})")
+                    for v, ws in verdicts.items()
+                ),
+                label + ": " + "; ".join(numbers(r) for r in mine if not picked(r)),
+            )
+        )
     return out
 
 
@@ -980,20 +1571,39 @@ def ledger_power_note(rows):
     if need is None:
         return "No row of the ledger has a test yet."
     m, low = len(unique_tests(rows)), min(r["holm_p"] for r in unique_tests(rows))
-    text = (f"The ledger corrects {m} tests (Holm); with the rows' seeds no Holm p can fall below "
-            f"{f'{floor:.3f}' if floor >= 0.001 else f'{floor:.1e}'} "
-            f"(the smallest here: {low:.3f}).")
-    return text + (f" **No row can be reproduced or refuted by its test, whatever the runs say**: that takes at least "
-                   f"{need} seeds a side." if floor >= ALPHA else "")
+    text = (
+        f"The ledger corrects {m} tests (Holm); with the rows' seeds no Holm p can fall below "
+        f"{f'{floor:.3f}' if floor >= 0.001 else f'{floor:.1e}'} "
+        f"(the smallest here: {low:.3f})."
+    )
+    return text + (
+        f" **No row can be reproduced or refuted by its test, whatever the runs say**: that takes at least "
+        f"{need} seeds a side."
+        if floor >= ALPHA
+        else ""
+    )
 
 
 def ledger_summary_md(rows):
     """The report README's opening: ledger_summary as a table, and ledger_power_note."""
-    return "\n".join(["| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |", "|---|---|---|"]
-                      + [f"| {c} | {v} | {x} |" for c, v, x in ledger_summary(rows)]) + "\n\n" + ledger_power_note(rows) + "\n"
+    return (
+        "\n".join(
+            [
+                "| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |",
+                "|---|---|---|",
+            ]
+            + [f"| {c} | {v} | {x} |" for c, v, x in ledger_summary(rows)]
+        )
+        + "\n\n"
+        + ledger_power_note(rows)
+        + "\n"
+    )
 
 
-GOAL_SUCCESS, GOAL_RATIO = 0.9, 1.5   # the energy goal: success >= 90 % at <= 1.5 x the planner's energy
+GOAL_SUCCESS, GOAL_RATIO = (
+    0.9,
+    1.5,
+)  # the energy goal: success >= 90 % at <= 1.5 x the planner's energy
 
 
 def energy_ratio(r):
@@ -1031,11 +1641,39 @@ def table4_rows(by, plans):
             n_win = seeds_of(by, e, v, lambda r: r["s"]["success_mean_energy_J"] is not None)
             ratios = [x for x in seeds_of(by, e, v, energy_ratio) if x is not None]
             basis = "own start and goal" if ratios else "–"
-            rows.append((e, v, len(n_win), sum(n_win)) + tuple(seed_stat(by, e, v, "success_mean_" + k) for k in (
-                "path_length", "flight_length", "ground_length")) + (seed_stat(by, e, v, "success_mean_energy_J", 1e-3),
-                stat(ratios), basis, sum(seeds_of(by, e, v, at_goal))) + paper_row(e, v)[:4])
-        rows.append((e, "optimal planner", "–", "–", p["length"], p["flight_length"], p["ground_length"],
-                     p["energy_J"] / 1000, 1.0, "fixed start", "–", None, None, None, None))
+            rows.append(
+                (e, v, len(n_win), sum(n_win))
+                + tuple(
+                    seed_stat(by, e, v, "success_mean_" + k)
+                    for k in ("path_length", "flight_length", "ground_length")
+                )
+                + (
+                    seed_stat(by, e, v, "success_mean_energy_J", 1e-3),
+                    stat(ratios),
+                    basis,
+                    sum(seeds_of(by, e, v, at_goal)),
+                )
+                + paper_row(e, v)[:4]
+            )
+        rows.append(
+            (
+                e,
+                "optimal planner",
+                "–",
+                "–",
+                p["length"],
+                p["flight_length"],
+                p["ground_length"],
+                p["energy_J"] / 1000,
+                1.0,
+                "fixed start",
+                "–",
+                None,
+                None,
+                None,
+                None,
+            )
+        )
     return rows
 
 
@@ -1043,111 +1681,378 @@ def report_tables(recs, by, out, maps, plans, rules=None):
     """Tables 1-5 and the tables beyond the paper: {name: Markdown}. rules: rule_cells, the scripted
     controller's rows in Tables 4-5 and the ledger."""
     from env import N_RAYS, EnvConfig, PAPER_MAPS
+
     md, c, m1 = {}, EnvConfig(), maps[1]
-    rows = [("map size (m)", " × ".join(f"{v:g}" for v in m1.size)), ("start, goal", f"{m1.start.tolist()}, {m1.goal.tolist()}"),
-            ("ground: speed, energy", f"{c.v_ground} m/s, {c.c_ground} J/m"), ("flight: speed, energy", f"{c.v_air} m/s, {c.c_air} J/m"),
-            ("flight mode above; a mode change freezes for", f"{c.flight_z} m; {c.freeze_s} s"),
-            ("time step; episode limit; LiDAR", f"{c.dt} s; {c.max_steps} steps; {N_RAYS} rays of {c.lidar_range} m")]
+    rows = [
+        ("map size (m)", " × ".join(f"{v:g}" for v in m1.size)),
+        ("start, goal", f"{m1.start.tolist()}, {m1.goal.tolist()}"),
+        ("ground: speed, energy", f"{c.v_ground} m/s, {c.c_ground} J/m"),
+        ("flight: speed, energy", f"{c.v_air} m/s, {c.c_air} J/m"),
+        ("flight mode above; a mode change freezes for", f"{c.flight_z} m; {c.freeze_s} s"),
+        (
+            "time step; episode limit; LiDAR",
+            f"{c.dt} s; {c.max_steps} steps; {N_RAYS} rays of {c.lidar_range} m",
+        ),
+    ]
     for e, m in maps.items():
-        rows += [(f"Env {e}: obstacles (cylinders, boxes)", f"{len(m.cylinders)}, {len(m.boxes) - len(m.walls)} (footprint "
-                  f"{100 * m.footprint().mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)"),
-                 (f"Env {e}: cross-map walls", ", ".join(f"{h:g} m" for h in m.boxes[m.walls, 5]))]
+        rows += [
+            (
+                f"Env {e}: obstacles (cylinders, boxes)",
+                f"{len(m.cylinders)}, {len(m.boxes) - len(m.walls)} (footprint "
+                f"{100 * m.footprint().mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)",
+            ),
+            (f"Env {e}: cross-map walls", ", ".join(f"{h:g} m" for h in m.boxes[m.walls, 5])),
+        ]
     md["table1_environment"] = write_table(out, "table1_environment", ["quantity", "value"], rows)
-    md["table2_hyperparameters"] = write_table(out, "table2_hyperparameters", ["name", "default", "from the paper?", "meaning"],
-                                               [(n, repr(d), p or "no", h) for n, d, p, h in table2_rows()])
-    switches = [k for k in VARIANTS["PPO"] if k != "algo"]   # gru, ou, attn and any flag a variant adds
-    md["table3_ablation_variants"] = write_table(out, "table3_ablation_variants", ["variant", "algorithm"] + [
-        k.upper() for k in switches], [(v, VARIANTS[v]["algo"].upper()) + tuple("✓" if VARIANTS[v][k] else "✗" for k in switches)
-                                       for v in GRID])
+    md["table2_hyperparameters"] = write_table(
+        out,
+        "table2_hyperparameters",
+        ["name", "default", "from the paper?", "meaning"],
+        [(n, repr(d), p or "no", h) for n, d, p, h in table2_rows()],
+    )
+    switches = [
+        k for k in VARIANTS["PPO"] if k != "algo"
+    ]  # gru, ou, attn and any flag a variant adds
+    md["table3_ablation_variants"] = write_table(
+        out,
+        "table3_ablation_variants",
+        ["variant", "algorithm"] + [k.upper() for k in switches],
+        [
+            (v, VARIANTS[v]["algo"].upper())
+            + tuple("✓" if VARIANTS[v][k] else "✗" for k in switches)
+            for v in GRID
+        ],
+    )
     both = {**by, **(rules or {})}
     rows = table4_rows(both, plans)
-    md["table4_paths_energy"] = write_table(out, "table4_paths_energy", [
-        "env", "algorithm", "seeds", "seeds with a success", "path m", "flight m", "ground m", "energy kJ",
-        "energy / own optimum (successes)", "the optimum's start and goal",
-        f"seeds at the goal (success ≥ {100 * GOAL_SUCCESS:g} %, energy ≤ {GOAL_RATIO:g} × optimum)",
-        "paper path m", "paper flight m", "paper ground m", "paper energy kJ"], rows, 2)
+    md["table4_paths_energy"] = write_table(
+        out,
+        "table4_paths_energy",
+        [
+            "env",
+            "algorithm",
+            "seeds",
+            "seeds with a success",
+            "path m",
+            "flight m",
+            "ground m",
+            "energy kJ",
+            "energy / own optimum (successes)",
+            "the optimum's start and goal",
+            f"seeds at the goal (success ≥ {100 * GOAL_SUCCESS:g} %, energy ≤ {GOAL_RATIO:g} × optimum)",
+            "paper path m",
+            "paper flight m",
+            "paper ground m",
+            "paper energy kJ",
+        ],
+        rows,
+        2,
+    )
 
-    def reward_rows(e, variants, paper):   # Table 5 and the ablation: reward, success, the test against IPPO
+    def reward_rows(
+        e, variants, paper
+    ):  # Table 5 and the ablation: reward, success, the test against IPPO
         ippo = seeds_of(by, e, "IPPO", lambda r: r["s"]["success_rate"])
-        test = lambda v: None if v in ("IPPO", RULE) else permutation_p(ippo, seeds_of(by, e, v, lambda r: r["s"]["success_rate"]))
-        return [(e, v, len(both.get((e, v), [])), seed_stat(both, e, v, "mean_return"),
-                 seed_stat(both, e, v, "success_rate", 100), test(v)) + tuple(paper(v))
-                for v in variants + [RULE] * ((e, RULE) in both and variants is COMPARISON)]
-    md["table5_reward_success"] = write_table(out, "table5_reward_success", [
-        "env", "algorithm", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper avg reward",
-        "paper success %"], [r for e in (1, 2, 3) for r in reward_rows(e, COMPARISON, lambda v, e=e: paper_row(e, v)[4:])], 2)
-    md["ablation_env3"] = write_table(out, "ablation_env3", [
-        "env", "variant", "seeds", "avg reward", "success %", "p (success = IPPO's)", "paper final reward ≈",
-        "paper success % ≈"], reward_rows(3, ABLATION, lambda v: GRID[v].paper_curve or (None, None)), 2)
-    groups = sorted(by)   # beyond the paper: the policy selected, smoothness, unseen maps, every run
-    chosen = {ev: [r["best"]["summary"] for r in by[ev] if r["best"]] for ev in groups}   # the selected policies
-    md["policy_selection"] = write_table(out, "policy_selection", [
-        "env", "algorithm", "seeds", "success %, the last policy", "seeds with a selected policy (--select-seed)",
-        "success %, the selected policy", "avg reward, the last policy", "avg reward, the selected policy"],
-        [(e, v, len(by[(e, v)]), seed_stat(by, e, v, "success_rate", 100), len(chosen[e, v]),
-          stat([s["success_rate"] for s in chosen[e, v]], 100), seed_stat(by, e, v, "mean_return"),
-          stat([s["mean_return"] for s in chosen[e, v]])) for e, v in groups], 2)
-    md["smoothness"] = write_table(out, "smoothness", [
-        "env", "algorithm", "seeds", "smoothness: mean ‖a_t − a_t−1‖²", "mode switches per episode"],
-        [(e, v, len(by[(e, v)]), seed_stat(by, e, v, "mean_smoothness"), seed_stat(by, e, v, "mean_mode_switches")) for e, v in groups], 3)
-    md["unseen_maps"] = write_table(out, "unseen_maps", [
-        "env", "algorithm", "seeds", "unseen maps", "success % (paper map)", "success % (unseen maps)",
-        "energy kJ of the successful episodes (unseen maps)"],
-        [(e, v, len(by[(e, v)]), len(by[(e, v)][0]["unseen"]), seed_stat(by, e, v, "success_rate", 100),
-          stat(seeds_of(by, e, v, unseen_success)), stat(seeds_of(by, e, v, unseen_success_energy), 1e-3)) for e, v in groups])
-    md["learning_speed"] = write_table(out, "learning_speed", [
-        "env", "variant", "seeds with evaluations", f"M env steps to the first evaluation ≥ {100 * LEARNT:g} % (never: "
-        "the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the evaluation "
-        "success curve (1 = 100 % from the start)", f"seeds falling back below {100 * LEARNT:g} % after reaching it"],
-        learning_speed_rows(by), 3)
+        test = lambda v: (
+            None
+            if v in ("IPPO", RULE)
+            else permutation_p(ippo, seeds_of(by, e, v, lambda r: r["s"]["success_rate"]))
+        )
+        return [
+            (
+                e,
+                v,
+                len(both.get((e, v), [])),
+                seed_stat(both, e, v, "mean_return"),
+                seed_stat(both, e, v, "success_rate", 100),
+                test(v),
+            )
+            + tuple(paper(v))
+            for v in variants + [RULE] * ((e, RULE) in both and variants is COMPARISON)
+        ]
+
+    md["table5_reward_success"] = write_table(
+        out,
+        "table5_reward_success",
+        [
+            "env",
+            "algorithm",
+            "seeds",
+            "avg reward",
+            "success %",
+            "p (success = IPPO's)",
+            "paper avg reward",
+            "paper success %",
+        ],
+        [
+            r
+            for e in (1, 2, 3)
+            for r in reward_rows(e, COMPARISON, lambda v, e=e: paper_row(e, v)[4:])
+        ],
+        2,
+    )
+    md["ablation_env3"] = write_table(
+        out,
+        "ablation_env3",
+        [
+            "env",
+            "variant",
+            "seeds",
+            "avg reward",
+            "success %",
+            "p (success = IPPO's)",
+            "paper final reward ≈",
+            "paper success % ≈",
+        ],
+        reward_rows(3, ABLATION, lambda v: GRID[v].paper_curve or (None, None)),
+        2,
+    )
+    groups = sorted(by)  # beyond the paper: the policy selected, smoothness, unseen maps, every run
+    chosen = {
+        ev: [r["best"]["summary"] for r in by[ev] if r["best"]] for ev in groups
+    }  # the selected policies
+    md["policy_selection"] = write_table(
+        out,
+        "policy_selection",
+        [
+            "env",
+            "algorithm",
+            "seeds",
+            "success %, the last policy",
+            "seeds with a selected policy (--select-seed)",
+            "success %, the selected policy",
+            "avg reward, the last policy",
+            "avg reward, the selected policy",
+        ],
+        [
+            (
+                e,
+                v,
+                len(by[(e, v)]),
+                seed_stat(by, e, v, "success_rate", 100),
+                len(chosen[e, v]),
+                stat([s["success_rate"] for s in chosen[e, v]], 100),
+                seed_stat(by, e, v, "mean_return"),
+                stat([s["mean_return"] for s in chosen[e, v]]),
+            )
+            for e, v in groups
+        ],
+        2,
+    )
+    md["smoothness"] = write_table(
+        out,
+        "smoothness",
+        [
+            "env",
+            "algorithm",
+            "seeds",
+            "smoothness: mean ‖a_t − a_t−1‖²",
+            "mode switches per episode",
+        ],
+        [
+            (
+                e,
+                v,
+                len(by[(e, v)]),
+                seed_stat(by, e, v, "mean_smoothness"),
+                seed_stat(by, e, v, "mean_mode_switches"),
+            )
+            for e, v in groups
+        ],
+        3,
+    )
+    md["unseen_maps"] = write_table(
+        out,
+        "unseen_maps",
+        [
+            "env",
+            "algorithm",
+            "seeds",
+            "unseen maps",
+            "success % (paper map)",
+            "success % (unseen maps)",
+            "energy kJ of the successful episodes (unseen maps)",
+        ],
+        [
+            (
+                e,
+                v,
+                len(by[(e, v)]),
+                len(by[(e, v)][0]["unseen"]),
+                seed_stat(by, e, v, "success_rate", 100),
+                stat(seeds_of(by, e, v, unseen_success)),
+                stat(seeds_of(by, e, v, unseen_success_energy), 1e-3),
+            )
+            for e, v in groups
+        ],
+    )
+    md["learning_speed"] = write_table(
+        out,
+        "learning_speed",
+        [
+            "env",
+            "variant",
+            "seeds with evaluations",
+            f"M env steps to the first evaluation ≥ {100 * LEARNT:g} % (never: the budget)",
+            "wall time s to it",
+            f"seeds never reaching {100 * LEARNT:g} %",
+            "area under the evaluation success curve (1 = 100 % from the start)",
+            f"seeds falling back below {100 * LEARNT:g} % after reaching it",
+        ],
+        learning_speed_rows(by),
+        3,
+    )
     ledger = ledger_rows(both)
-    md["claims_ledger"] = write_table(out, "claims_ledger", [
-        "claim", "comparison", "seeds", "mean (first)", "mean (second, or the paper's)", "effect [95 % interval]",
-        "the paper's effect", "p (permutation)", "Holm p", "verdict", "note"], ledger_table_rows(ledger), 3)
+    md["claims_ledger"] = write_table(
+        out,
+        "claims_ledger",
+        [
+            "claim",
+            "comparison",
+            "seeds",
+            "mean (first)",
+            "mean (second, or the paper's)",
+            "effect [95 % interval]",
+            "the paper's effect",
+            "p (permutation)",
+            "Holm p",
+            "verdict",
+            "note",
+        ],
+        ledger_table_rows(ledger),
+        3,
+    )
     md["claims_summary"] = ledger_summary_md(ledger)
-    md["runs"] = write_table(out, "runs", ["run", "env steps", "episodes", "wall time s", "success %", "avg reward",
-                                           "energy kJ", "best success % during training", "at env steps"], [
-        (r["dir"].name, r["meta"]["env_steps"], r["meta"]["episodes"], r["meta"]["wall_time_s"], 100 * r["s"]["success_rate"],
-         r["s"]["mean_return"], r["s"]["mean_energy_J"] / 1000) + best_evaluation(r["evals"]) for r in recs])
+    md["runs"] = write_table(
+        out,
+        "runs",
+        [
+            "run",
+            "env steps",
+            "episodes",
+            "wall time s",
+            "success %",
+            "avg reward",
+            "energy kJ",
+            "best success % during training",
+            "at env steps",
+        ],
+        [
+            (
+                r["dir"].name,
+                r["meta"]["env_steps"],
+                r["meta"]["episodes"],
+                r["meta"]["wall_time_s"],
+                100 * r["s"]["success_rate"],
+                r["s"]["mean_return"],
+                r["s"]["mean_energy_J"] / 1000,
+            )
+            + best_evaluation(r["evals"])
+            for r in recs
+        ],
+    )
     return md
 
 
 def report_figures(recs, by, out, maps, plans, rules=None):
     """Figures 11-17 (Figures 14-16 with the scripted controller's path where rules has it)."""
     plt = pyplot()
-    fig = plt.figure(figsize=(15, 5))   # Figure 11: the maps
+    fig = plt.figure(figsize=(15, 5))  # Figure 11: the maps
     for e, m in maps.items():
-        draw_map(fig.add_subplot(1, 3, e, projection="3d", title=f"Env {e} (full height, 0–{m.size[2]:g} m)"), m,
-                 ztop=float(m.size[2]), legend=True)
+        draw_map(
+            fig.add_subplot(
+                1, 3, e, projection="3d", title=f"Env {e} (full height, 0–{m.size[2]:g} m)"
+            ),
+            m,
+            ztop=float(m.size[2]),
+            legend=True,
+        )
     save_figure(fig, out, "fig11_maps")
-    fig12, ax12 = plt.subplots(figsize=(7, 4.5))   # Figures 12 and 13: the ablation's learning curves on Env 3
+    fig12, ax12 = plt.subplots(
+        figsize=(7, 4.5)
+    )  # Figures 12 and 13: the ablation's learning curves on Env 3
     fig13, (ax_a, ax_b) = plt.subplots(1, 2, figsize=(13, 4.5))
-    block = lambda c, key: c[key][:len(c[key]) // 100 * 100].reshape(-1, 100)   # blocks of 100 episodes
+    block = lambda c, key: c[key][: len(c[key]) // 100 * 100].reshape(
+        -1, 100
+    )  # blocks of 100 episodes
     for v in ABLATION:
-        curves = [read_table(r["dir"] / "curve.csv") for r in by.get((3, v), []) if (r["dir"] / "curve.csv").is_file()]
+        curves = [
+            read_table(r["dir"] / "curve.csv")
+            for r in by.get((3, v), [])
+            if (r["dir"] / "curve.csv").is_file()
+        ]
         w = [max(1, min(100, len(c["return"]))) for c in curves]
-        band(ax12, [(c["env_steps"][k - 1:], np.convolve(c["return"], np.ones(k) / k, "valid")) for c, k in zip(curves, w)], v)
+        band(
+            ax12,
+            [
+                (c["env_steps"][k - 1 :], np.convolve(c["return"], np.ones(k) / k, "valid"))
+                for c, k in zip(curves, w)
+            ],
+            v,
+        )
         band(ax_a, [(block(c, "env_steps")[:, -1], block(c, "success").mean(1)) for c in curves], v)
-        band(ax_b, [(r["evals"]["env_steps"], r["evals"]["success_rate"]) for r in by.get((3, v), []) if r["evals"]], v)
+        band(
+            ax_b,
+            [
+                (r["evals"]["env_steps"], r["evals"]["success_rate"])
+                for r in by.get((3, v), [])
+                if r["evals"]
+            ],
+            v,
+        )
     n_eval = sorted({r["cfg"]["eval_episodes"] for r in recs}) or [Config.eval_episodes]
-    ax12.set(xlabel="env steps (millions)", ylabel="return per training episode (mean of 100)", title="Fig. 12: ablation on Env 3")
+    ax12.set(
+        xlabel="env steps (millions)",
+        ylabel="return per training episode (mean of 100)",
+        title="Fig. 12: ablation on Env 3",
+    )
     shares = sorted({explore_share(r["cfg"]) for v in ABLATION for r in by.get((3, v), [])})
-    starts = ("no exploring start" if shares == [0.0] else "share with an exploring start: " + " or ".join(
-        f"{100 * x:g} %" for x in shares) + (" (the runs differ)" if len(shares) > 1 else "")) if shares else "no run yet"
-    ax_a.set(title=f"Fig. 13, the paper's measure (training episodes; {starts})",
-             ylabel="success per 100 episodes", xlabel="env steps (millions)")
-    ax_b.set(title="Fig. 13, the evaluation from the fixed start", xlabel="env steps (millions)",
-             ylabel=f"success, {' or '.join(map(str, n_eval))} deterministic episodes")
-    for ax, needs in ((ax12, "101 training episodes"), (ax_a, "200 training episodes"), (ax_b, "two evaluations")):
+    starts = (
+        (
+            "no exploring start"
+            if shares == [0.0]
+            else "share with an exploring start: "
+            + " or ".join(f"{100 * x:g} %" for x in shares)
+            + (" (the runs differ)" if len(shares) > 1 else "")
+        )
+        if shares
+        else "no run yet"
+    )
+    ax_a.set(
+        title=f"Fig. 13, the paper's measure (training episodes; {starts})",
+        ylabel="success per 100 episodes",
+        xlabel="env steps (millions)",
+    )
+    ax_b.set(
+        title="Fig. 13, the evaluation from the fixed start",
+        xlabel="env steps (millions)",
+        ylabel=f"success, {' or '.join(map(str, n_eval))} deterministic episodes",
+    )
+    for ax, needs in (
+        (ax12, "101 training episodes"),
+        (ax_a, "200 training episodes"),
+        (ax_b, "two evaluations"),
+    ):
         if ax.lines:
             ax.legend(fontsize=8)
-        else:   # e.g. the smoke profile's runs are too short
-            ax.text(0.5, 0.5, f"no curve: no Env 3 ablation run\nwith {needs} yet", ha="center", va="center",
-                    transform=ax.transAxes, color="grey")
+        else:  # e.g. the smoke profile's runs are too short
+            ax.text(
+                0.5,
+                0.5,
+                f"no curve: no Env 3 ablation run\nwith {needs} yet",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+                color="grey",
+            )
     save_figure(fig12, out, "fig12_ablation_reward")
     save_figure(fig13, out, "fig13_ablation_success")
-    for e, name in zip((1, 2, 3), FIGURES[3:6]):   # Figures 14-16: paths (lowest seed, first success), the optimum
-        panels = COMPARISON[::-1] + [RULE] * bool((rules or {}).get((e, RULE))) + ["optimal planner"]
+    for e, name in zip(
+        (1, 2, 3), FIGURES[3:6]
+    ):  # Figures 14-16: paths (lowest seed, first success), the optimum
+        panels = (
+            COMPARISON[::-1] + [RULE] * bool((rules or {}).get((e, RULE))) + ["optimal planner"]
+        )
         fig = plt.figure(figsize=(5 * len(panels), 5.5))
         drawn = {"optimal planner": (dict(plans[e], success=1), "from the fixed start")}
         for v in COMPARISON:
@@ -1156,7 +2061,9 @@ def report_figures(recs, by, out, maps, plans, rules=None):
                 drawn[v] = (drawn_episode(r["eval"]), f"seed {r['seed']}")
         if RULE in panels:
             drawn[RULE] = (drawn_episode(rules[(e, RULE)][0]["eval"]), "no training")
-        ztop = path_ztop([ep["path"] for ep, _ in drawn.values()])   # one z range for the figure: no path clipped
+        ztop = path_ztop(
+            [ep["path"] for ep, _ in drawn.values()]
+        )  # one z range for the figure: no path clipped
         for i, v in enumerate(panels):
             ax = fig.add_subplot(1, len(panels), i + 1, projection="3d", title=f"{v}: no run yet")
             draw_map(ax, maps[e], ztop)
@@ -1164,37 +2071,95 @@ def report_figures(recs, by, out, maps, plans, rules=None):
                 continue
             ep, where = drawn[v]
             draw_path(ax, ep["path"])
-            ax.set_title(f"{v} ({where}): {'reached the goal' if ep['success'] else 'failed'}\n"
-                         f"{ep['energy_J'] / 1000:.2f} kJ, {ep['flight_length']:.1f} m flown", fontsize=9)
+            ax.set_title(
+                f"{v} ({where}): {'reached the goal' if ep['success'] else 'failed'}\n"
+                f"{ep['energy_J'] / 1000:.2f} kJ, {ep['flight_length']:.1f} m flown",
+                fontsize=9,
+            )
         save_figure(fig, out, name)
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))   # Figure 17: Table 5 as bars; the paper's hatched
-    for ax, key, scale, k, label in ((axes[0], "mean_return", 1, 4, "avg reward"), (axes[1], "success_rate", 100, 5, "success %")):
-        w = 0.8 / len(COMPARISON)   # each variant's pair of bars: the kit's, the paper's
+    fig, axes = plt.subplots(
+        1, 2, figsize=(13, 4.5)
+    )  # Figure 17: Table 5 as bars; the paper's hatched
+    for ax, key, scale, k, label in (
+        (axes[0], "mean_return", 1, 4, "avg reward"),
+        (axes[1], "success_rate", 100, 5, "success %"),
+    ):
+        w = 0.8 / len(COMPARISON)  # each variant's pair of bars: the kit's, the paper's
         for j, v in enumerate(COMPARISON):
-            m, lo, hi = np.array([stat([r["s"][key] for r in by.get((e, v), [])], scale) or (np.nan,) * 3
-                                  for e in (1, 2, 3)]).T
+            m, lo, hi = np.array(
+                [
+                    stat([r["s"][key] for r in by.get((e, v), [])], scale) or (np.nan,) * 3
+                    for e in (1, 2, 3)
+                ]
+            ).T
             x = np.arange(3) + (j - (len(COMPARISON) - 1) / 2) * w
-            bar = ax.bar(x - w / 4, m, w / 2, yerr=np.nan_to_num(np.abs([m - lo, hi - m])), label=f"{v} (kit)", capsize=2)
-            ax.bar(x + w / 4, [paper_row(e, v)[k] or np.nan for e in (1, 2, 3)], w / 2, color=bar[0].get_facecolor(),
-                   alpha=0.45, hatch="//", label=f"{v} (paper)")
-        ax.set(xticks=range(3), xticklabels=["Env 1", "Env 2", "Env 3"], ylabel=label, title=f"Fig. 17: {label}")
-        if key == "mean_return":   # DDPG's large negative rewards would flatten every other bar on a linear axis
+            bar = ax.bar(
+                x - w / 4,
+                m,
+                w / 2,
+                yerr=np.nan_to_num(np.abs([m - lo, hi - m])),
+                label=f"{v} (kit)",
+                capsize=2,
+            )
+            ax.bar(
+                x + w / 4,
+                [paper_row(e, v)[k] or np.nan for e in (1, 2, 3)],
+                w / 2,
+                color=bar[0].get_facecolor(),
+                alpha=0.45,
+                hatch="//",
+                label=f"{v} (paper)",
+            )
+        ax.set(
+            xticks=range(3),
+            xticklabels=["Env 1", "Env 2", "Env 3"],
+            ylabel=label,
+            title=f"Fig. 17: {label}",
+        )
+        if (
+            key == "mean_return"
+        ):  # DDPG's large negative rewards would flatten every other bar on a linear axis
             ax.set_yscale("symlog", linthresh=100)
-            ax.set_title("Fig. 17: avg reward (symlog axis: linear within ±100, logarithmic beyond)")
+            ax.set_title(
+                "Fig. 17: avg reward (symlog axis: linear within ±100, logarithmic beyond)"
+            )
         ax.legend(fontsize=7, ncol=3, loc="upper center", bbox_to_anchor=(0.5, -0.08))
     save_figure(fig, out, "fig17_reward_success")
-    fig, axes = plt.subplots(1, 4, figsize=(22, 4.5), sharey=True)   # learning speed: evaluation success in training
-    panels = [(f"Env {e}: the comparison", e, COMPARISON) for e in (1, 2, 3)] + [("Env 3: the ablation", 3, ABLATION)]
+    fig, axes = plt.subplots(
+        1, 4, figsize=(22, 4.5), sharey=True
+    )  # learning speed: evaluation success in training
+    panels = [(f"Env {e}: the comparison", e, COMPARISON) for e in (1, 2, 3)] + [
+        ("Env 3: the ablation", 3, ABLATION)
+    ]
     for ax, (title, e, variants) in zip(axes, panels):
         for v in variants:
-            band(ax, [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in by.get((e, v), []) if r["evals"]], v)
+            band(
+                ax,
+                [
+                    (r["evals"]["env_steps"], 100 * r["evals"]["success_rate"])
+                    for r in by.get((e, v), [])
+                    if r["evals"]
+                ],
+                v,
+            )
         if ax.lines:
             ax.legend(fontsize=8, loc="lower right")
         else:
-            ax.text(0.5, 0.5, "no curve: no run with\ntwo evaluations yet", ha="center", va="center", transform=ax.transAxes,
-                    color="grey")
+            ax.text(
+                0.5,
+                0.5,
+                "no curve: no run with\ntwo evaluations yet",
+                ha="center",
+                va="center",
+                transform=ax.transAxes,
+                color="grey",
+            )
         ax.axhline(100 * LEARNT, color="grey", ls=":", lw=1)
-        ax.set(title=f"{title} (dotted: {100 * LEARNT:g} %)", xlabel="env steps (millions)", ylim=(-3, 103))
+        ax.set(
+            title=f"{title} (dotted: {100 * LEARNT:g} %)",
+            xlabel="env steps (millions)",
+            ylim=(-3, 103),
+        )
     axes[0].set_ylabel(f"success %, {' or '.join(map(str, n_eval))} deterministic episodes")
     save_figure(fig, out, "fig_learning_speed")
 
@@ -1207,7 +2172,8 @@ def report(runs, out, profile=None, seeds=None, force=False):
         return (report_general if profile == "general" else report_confirm)(runs, out, seeds, force)
     from env import make_map
     from planner import plan_energy_optimal
-    out, t0, commit = Path(out), time.time(), git_commit()   # the commit before writing
+
+    out, t0, commit = Path(out), time.time(), git_commit()  # the commit before writing
     recs = load_grid(runs)
     check_report_out(out, runs, len(recs), force)
     out.mkdir(parents=True, exist_ok=True)
@@ -1220,30 +2186,51 @@ def report(runs, out, profile=None, seeds=None, force=False):
         save_rule(r, out)
     save_records(recs, out, policies=profile == "paper")
     write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t0, commit)
-    print(f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)")
+    print(
+        f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)"
+    )
 
 
 def seed_line(seeds):
     """The manifest's seeds and whether they are held out: a seed outside DEVELOPMENT_SEEDS
     had no part in choosing the kit's settings."""
     span = lambda x: ", ".join(map(str, sorted(x)))
-    held, dev = [s for s in seeds if s not in DEVELOPMENT_SEEDS], [s for s in seeds if s in DEVELOPMENT_SEEDS]
+    held, dev = (
+        [s for s in seeds if s not in DEVELOPMENT_SEEDS],
+        [s for s in seeds if s in DEVELOPMENT_SEEDS],
+    )
     d = f"{DEVELOPMENT_SEEDS.start}–{DEVELOPMENT_SEEDS.stop - 1}"
-    return "; ".join(([f"{span(held)}: held out (no setting of the kit was chosen on them)"] if held else []) +
-                     ([f"{span(dev)}: development seeds (the kit's settings were chosen on seeds {d}), not held out"]
-                      if dev else [])) or "–"
+    return (
+        "; ".join(
+            ([f"{span(held)}: held out (no setting of the kit was chosen on them)"] if held else [])
+            + (
+                [
+                    f"{span(dev)}: development seeds (the kit's settings were chosen on seeds {d}), not held out"
+                ]
+                if dev
+                else []
+            )
+        )
+        or "–"
+    )
 
 
 def policies_line(out):
     """The report README's line on out/policies: which runs, of which seeds, and how to
     re-evaluate one."""
-    runs = sorted(d for d in (out / "policies").iterdir() if (d / "config.json").is_file()) if (out / "policies").is_dir() else []
+    runs = (
+        sorted(d for d in (out / "policies").iterdir() if (d / "config.json").is_file())
+        if (out / "policies").is_dir()
+        else []
+    )
     if not runs:
         return "no run with its model"
     seeds = sorted({json.loads((d / "config.json").read_text())["seed"] for d in runs})
-    return (f"the runs of seed {' or '.join(map(str, seeds))} (the grid's first) with their models, of every variant on "
-            f"each map it trains ({', '.join(d.name for d in runs)}): `python ippo.py eval --run {out}/policies/"
-            f"{runs[0].name}` re-evaluates one")
+    return (
+        f"the runs of seed {' or '.join(map(str, seeds))} (the grid's first) with their models, of every variant on "
+        f"each map it trains ({', '.join(d.name for d in runs)}): `python ippo.py eval --run {out}/policies/"
+        f"{runs[0].name}` re-evaluates one"
+    )
 
 
 def manifest_lines(recs, profile, seeds, runs, report_s, commit):
@@ -1254,71 +2241,140 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
     other = sorted(r["dir"].name for r in recs if expected and r["dir"].name not in expected)
     starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
     span = max(s + m["wall_time_s"] for s, m in zip(starts, metas)) - min(starts) if metas else 0
-    m0 = metas[0] if metas else dict(versions(), hostname=socket.gethostname(), platform=platform.platform())
+    m0 = (
+        metas[0]
+        if metas
+        else dict(versions(), hostname=socket.gethostname(), platform=platform.platform())
+    )
     manifest = [
-        ("profile; runs folder", f"{profile}; {runs}"), ("finished runs", f"{len(recs) - len(other)} of "
-         f"{len(expected) or len(recs)}" + (f"; and {len(other)} runs outside the {profile} grid (other seeds or "
-                                            f"settings): {', '.join(other[:6])}" + (", …" if len(other) > 6 else "")
-                                            if other else "")),
+        ("profile; runs folder", f"{profile}; {runs}"),
+        (
+            "finished runs",
+            f"{len(recs) - len(other)} of "
+            f"{len(expected) or len(recs)}"
+            + (
+                f"; and {len(other)} runs outside the {profile} grid (other seeds or "
+                f"settings): {', '.join(other[:6])}" + (", …" if len(other) > 6 else "")
+                if other
+                else ""
+            ),
+        ),
         ("seeds", seed_line({r["seed"] for r in recs})),
-        ("budget per run", "; ".join(f"{s:,} env steps" for s in sorted({r["cfg"]["steps"] for r in recs})) or "–"),
-        ("commits of the runs; of the report", ", ".join(sorted({str(m["git_commit"]) for m in metas})) + f"; {commit}"),
-        ("versions", ", ".join(f"{k} {m0[k]}" for k in ("python", "numpy", "torch", "matplotlib", "tqdm"))),
-        ("machine", f"{m0['hostname']}, {os.cpu_count()} cores, {m0['platform']}, CPU kernels "
-                    f"{', '.join(sorted({str(m.get('cpu_capability', 'not recorded')) for m in metas}) or ['–'])}"),
-        ("wall time", f"training {sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, {span / 3600:.2f} h from the "
-                      f"first start to the last end; this report {report_s:.0f} s")]
-    lines = ["## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
+        (
+            "budget per run",
+            "; ".join(f"{s:,} env steps" for s in sorted({r["cfg"]["steps"] for r in recs})) or "–",
+        ),
+        (
+            "commits of the runs; of the report",
+            ", ".join(sorted({str(m["git_commit"]) for m in metas})) + f"; {commit}",
+        ),
+        (
+            "versions",
+            ", ".join(f"{k} {m0[k]}" for k in ("python", "numpy", "torch", "matplotlib", "tqdm")),
+        ),
+        (
+            "machine",
+            f"{m0['hostname']}, {os.cpu_count()} cores, {m0['platform']}, CPU kernels "
+            f"{', '.join(sorted({str(m.get('cpu_capability', 'not recorded')) for m in metas}) or ['–'])}",
+        ),
+        (
+            "wall time",
+            f"training {sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, {span / 3600:.2f} h from the "
+            f"first start to the last end; this report {report_s:.0f} s",
+        ),
+    ]
+    lines = (
+        ["## Manifest", "", "| | |", "|---|---|"] + [f"| {k} | {v} |" for k, v in manifest] + [""]
+    )
     if missing:
-        lines += [f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.", ""]
+        lines += [
+            f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.",
+            "",
+        ]
     return lines
 
 
-RULE_TEXT = (f"{RULE} is the scripted controller of `scripted.py`: a rule that reads the policies' observation "
-             "only (position, velocity, goal offset, the 11 rays), with no training, evaluated by the report itself on "
-             "the same episodes (a deterministic rule: one value, no seeds; its evaluations in `scripted/`). Against "
-             "it the ledger has no test: the seeds' 95 % interval decides. Its energy can fall below the lattice "
-             "optimum's: the lattice (0.5 m) is no strict bound, a path off it is shorter and tops a wall by 5 cm.")
+RULE_TEXT = (
+    f"{RULE} is the scripted controller of `scripted.py`: a rule that reads the policies' observation "
+    "only (position, velocity, goal offset, the 11 rays), with no training, evaluated by the report itself on "
+    "the same episodes (a deterministic rule: one value, no seeds; its evaluations in `scripted/`). Against "
+    "it the ledger has no test: the seeds' 95 % interval decides. Its energy can fall below the lattice "
+    "optimum's: the lattice (0.5 m) is no strict bound, a path off it is shorter and tops a wall by 5 cm."
+)
 
 
 def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
     """out/README.md: the manifest of the runs (and the runs still missing), then every
     figure and table."""
-    text = ["# Results: the paper's figures and tables, regenerated by the kit", "",
-            "Written by `python experiments.py report` (the last step of `bash reproduce.sh`) from the run records alone. "
-            "A cell is the mean over seeds with the 95 % bootstrap interval across seeds in brackets (none with one "
-            "seed); `p` is a two-sided permutation test of the per-seed success rates against IPPO's. The paper's "
-            "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800). " + RULE_TEXT, "",
-            "## The claims ledger", "", "Each claim of the paper against the runs below (effect: the difference of the "
-            "seed means; the ledger's own section has every row, with its seeds, means, p and notes):", "",
-            md["claims_summary"], *manifest_lines(recs, profile, seeds, runs, report_s, commit)]
-    likelihoods = {}   # PPO runs with OU noise trained with another likelihood than the default
+    text = [
+        "# Results: the paper's figures and tables, regenerated by the kit",
+        "",
+        "Written by `python experiments.py report` (the last step of `bash reproduce.sh`) from the run records alone. "
+        "A cell is the mean over seeds with the 95 % bootstrap interval across seeds in brackets (none with one "
+        "seed); `p` is a two-sided permutation test of the per-seed success rates against IPPO's. The paper's "
+        "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800). "
+        + RULE_TEXT,
+        "",
+        "## The claims ledger",
+        "",
+        "Each claim of the paper against the runs below (effect: the difference of the "
+        "seed means; the ledger's own section has every row, with its seeds, means, p and notes):",
+        "",
+        md["claims_summary"],
+        *manifest_lines(recs, profile, seeds, runs, report_s, commit),
+    ]
+    likelihoods = {}  # PPO runs with OU noise trained with another likelihood than the default
     for r in recs:
         lik = recorded_config(r["cfg"]).ou_likelihood
         if r["cfg"]["algo"] == "ppo" and r["cfg"]["ou"] and lik != Config.ou_likelihood:
             likelihoods.setdefault(lik, []).append(r["dir"].name)
     for lik, names in likelihoods.items():
-        text += [f"**{len(names)} runs with OU noise were trained with the `{lik}` OU likelihood**, not the "
-                 f"default `{Config.ou_likelihood}`; their policy gradient was biased (the learning study's section 15, "
-                 f"`results/study/README.md`, measures the difference): {', '.join(sorted(names))}.", ""]
+        text += [
+            f"**{len(names)} runs with OU noise were trained with the `{lik}` OU likelihood**, not the "
+            f"default `{Config.ou_likelihood}`; their policy gradient was biased (the learning study's section 15, "
+            f"`results/study/README.md`, measures the difference): {', '.join(sorted(names))}.",
+            "",
+        ]
     for name, title in REPORT:
-        text += [f"## {title}", "", f"![{name}]({name}.png)" if name in FIGURES else md[name] + f"\n(`{name}.csv`)", ""]
-    text += [f"- `{d}/`: {what}" for d, what in (
-        ("runs", "the run records behind every number here, without the models (config, meta, evaluation with the "
-                 "drawn path only, evals.csv, unseen maps; the Env 3 ablation's curve.csv): `python experiments.py report --runs "
-                 f"{out}/runs --out DIR` rebuilds this report from them"),
-        ("policies", policies_line(out)),
-        ("scripted", f"the scripted controller's evaluations ({RULE}), made by this report"),
-        ("study", "the learning study, its report (`study/README.md`) and records")) if (out / d).is_dir()]
+        text += [
+            f"## {title}",
+            "",
+            f"![{name}]({name}.png)" if name in FIGURES else md[name] + f"\n(`{name}.csv`)",
+            "",
+        ]
+    text += [
+        f"- `{d}/`: {what}"
+        for d, what in (
+            (
+                "runs",
+                "the run records behind every number here, without the models (config, meta, evaluation with the "
+                "drawn path only, evals.csv, unseen maps; the Env 3 ablation's curve.csv): `python experiments.py report --runs "
+                f"{out}/runs --out DIR` rebuilds this report from them",
+            ),
+            ("policies", policies_line(out)),
+            ("scripted", f"the scripted controller's evaluations ({RULE}), made by this report"),
+            ("study", "the learning study, its report (`study/README.md`) and records"),
+        )
+        if (out / d).is_dir()
+    ]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
 
 
 # -- the general study (beyond the paper): trained on maps of a class, tested on held-out test
 # -- maps that no choice saw; `experiments.py report --profile general` --------------------
-GENERAL_MAPS = ("1", "4", "16", "64", "fresh")   # distinct training maps of the memorisation curve (Env 3's class)
-GENERALISTS = ("IPPO", "PPO")   # the paper's method and its base, also trained on Env 1 and Env 2's classes
-GENERAL_RES = 0.5     # the planner's lattice for the test maps' optima, m
-CONFIRM = ("IPPO", "PPO", "PPO_GRU")   # the confirmatory study's variants (results/confirm/PLAN.md)
+GENERAL_MAPS = (
+    "1",
+    "4",
+    "16",
+    "64",
+    "fresh",
+)  # distinct training maps of the memorisation curve (Env 3's class)
+GENERALISTS = (
+    "IPPO",
+    "PPO",
+)  # the paper's method and its base, also trained on Env 1 and Env 2's classes
+GENERAL_RES = 0.5  # the planner's lattice for the test maps' optima, m
+CONFIRM = ("IPPO", "PPO", "PPO_GRU")  # the confirmatory study's variants (results/confirm/PLAN.md)
 
 
 def general_cells(n):
@@ -1327,13 +2383,17 @@ def general_cells(n):
     fresh maps (a new one every episode) with all n; IPPO and PPO on fresh maps of Env 1 and
     2's classes with half the seeds."""
     half = max(1, n // 2)
-    return ([(v, 3, m, half) for v in GENERALISTS for m in GENERAL_MAPS[:-1]]
-            + [(v, 3, "fresh", n) for v in ABLATION] + [(v, e, "fresh", half) for v in GENERALISTS for e in (1, 2)])
+    return (
+        [(v, 3, m, half) for v in GENERALISTS for m in GENERAL_MAPS[:-1]]
+        + [(v, 3, "fresh", n) for v in ABLATION]
+        + [(v, e, "fresh", half) for v in GENERALISTS for e in (1, 2)]
+    )
 
 
 def map_of_name(name):
     """The Map a record names: "env3-seed20000" is make_map(3, seed=20000)."""
     from env import make_map
+
     env_id, seed = name.removeprefix("env").split("-seed")
     return make_map(int(env_id), seed=int(seed))
 
@@ -1343,23 +2403,53 @@ def heldout_optima(recs, out, keep=True):
     goal, {(map, start, goal): J}: each planned once (the test maps, starts and goals are the
     same in every run) and, with keep, kept in out/heldout_optima.csv for the next report."""
     from planner import plan_energy_optimal
+
     path, known = out / "heldout_optima.csv", {}
-    key = lambda name, e: (name, tuple(round(v, 3) for v in e.get("start") or e["path"][0]), tuple(e["goal"]))
+    key = lambda name, e: (
+        name,
+        tuple(round(v, 3) for v in e.get("start") or e["path"][0]),
+        tuple(e["goal"]),
+    )
     if path.is_file():
         for row in list(csv.reader(path.open()))[1:]:
             known[row[0], tuple(map(float, row[1:4])), tuple(map(float, row[4:7]))] = float(row[7])
-    todo = sorted({key(n, e) for r in recs if r["heldout"] for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])}
-                  - set(known))
-    for name, episodes in itertools.groupby(todo, key=lambda k: k[0]):   # map by map: one lattice in memory at a time
+    todo = sorted(
+        {
+            key(n, e)
+            for r in recs
+            if r["heldout"]
+            for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])
+        }
+        - set(known)
+    )
+    for name, episodes in itertools.groupby(
+        todo, key=lambda k: k[0]
+    ):  # map by map: one lattice in memory at a time
         m = map_of_name(name)
         for _, start, goal in episodes:
             known[name, start, goal] = plan_energy_optimal(m, GENERAL_RES, start, goal)["energy_J"]
     if keep:
-        write_csv(path, [["map", "start x", "start y", "start z", "goal x", "goal y", "goal z", f"optimum J at {GENERAL_RES} m"]]
-                  + [[n, *s, *g, j] for (n, s, g), j in sorted(known.items())])
+        write_csv(
+            path,
+            [
+                [
+                    "map",
+                    "start x",
+                    "start y",
+                    "start z",
+                    "goal x",
+                    "goal y",
+                    "goal z",
+                    f"optimum J at {GENERAL_RES} m",
+                ]
+            ]
+            + [[n, *s, *g, j] for (n, s, g), j in sorted(known.items())],
+        )
     for r in recs:
         if r["heldout"]:
-            r["optima"] = [known[key(n, e)] for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])]
+            r["optima"] = [
+                known[key(n, e)] for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])
+            ]
     return known
 
 
@@ -1386,7 +2476,11 @@ def runs_of(recs, variant, env_id, maps):
 
 def heldout_ratio(r):
     """A run's energy over each held-out episode's optimum, the mean over its successes (None without one)."""
-    x = [e["energy_J"] / j for e, j in zip(r["heldout"]["episodes"], r["optima"]) if e["success"]] if r["heldout"] else []
+    x = (
+        [e["energy_J"] / j for e, j in zip(r["heldout"]["episodes"], r["optima"]) if e["success"]]
+        if r["heldout"]
+        else []
+    )
     return float(np.mean(x)) if x else None
 
 
@@ -1395,21 +2489,66 @@ def general_claims():
     (the paper tests no such map: no row has the paper's effect)."""
     success = ("success % on test maps", heldout_success, +1, True, False)
     row = lambda a, b, metric: [("fresh maps", 3, a, b, metric, None)]
-    return [("IPPO succeeds on unseen maps more often than PPO", row("IPPO", "PPO", success)),
-            ("the ablation: IPPO succeeds more often than each variant with fewer improvements",
-             [(f"against {v}", 3, "IPPO", v, success, None) for v in ABLATION if v in LEDGER and v not in ("IPPO", "PPO")]),
-            ("the ablation: each improvement alone makes PPO succeed more often",
-             [(f"{v} alone", 3, v, "PPO", success, None) for v in single_improvements("PPO")]),
-            ("IPPO's paths need less energy against each map's optimum than PPO's",
-             row("IPPO", "PPO", ("energy / optimum (successes)", heldout_ratio, -1, False, False))),
-            ("IPPO's actions are smoother than PPO's",
-             row("IPPO", "PPO", ("mean ‖a_t − a_t−1‖²", lambda r: heldout_value(r, "mean_smoothness"), -1, False, False))),
-            ("IPPO learns to plan faster than PPO", row("IPPO", "PPO", (
-                f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} %", steps_to_learnt, -1, False, False)))] + [
-            claim for v in GENERALISTS for claim in (
-                (f"{v} succeeds on test maps more often than the scripted controller", row(v, RULE, success)),
-                (f"{v}'s paths need less energy against each map's optimum than the scripted controller's",
-                 row(v, RULE, ("energy / optimum (successes)", heldout_ratio, -1, False, False))))]
+    return [
+        ("IPPO succeeds on unseen maps more often than PPO", row("IPPO", "PPO", success)),
+        (
+            "the ablation: IPPO succeeds more often than each variant with fewer improvements",
+            [
+                (f"against {v}", 3, "IPPO", v, success, None)
+                for v in ABLATION
+                if v in LEDGER and v not in ("IPPO", "PPO")
+            ],
+        ),
+        (
+            "the ablation: each improvement alone makes PPO succeed more often",
+            [(f"{v} alone", 3, v, "PPO", success, None) for v in single_improvements("PPO")],
+        ),
+        (
+            "IPPO's paths need less energy against each map's optimum than PPO's",
+            row("IPPO", "PPO", ("energy / optimum (successes)", heldout_ratio, -1, False, False)),
+        ),
+        (
+            "IPPO's actions are smoother than PPO's",
+            row(
+                "IPPO",
+                "PPO",
+                (
+                    "mean ‖a_t − a_t−1‖²",
+                    lambda r: heldout_value(r, "mean_smoothness"),
+                    -1,
+                    False,
+                    False,
+                ),
+            ),
+        ),
+        (
+            "IPPO learns to plan faster than PPO",
+            row(
+                "IPPO",
+                "PPO",
+                (
+                    f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} %",
+                    steps_to_learnt,
+                    -1,
+                    False,
+                    False,
+                ),
+            ),
+        ),
+    ] + [
+        claim
+        for v in GENERALISTS
+        for claim in (
+            (
+                f"{v} succeeds on test maps more often than the scripted controller",
+                row(v, RULE, success),
+            ),
+            (
+                f"{v}'s paths need less energy against each map's optimum than the scripted controller's",
+                row(v, RULE, ("energy / optimum (successes)", heldout_ratio, -1, False, False)),
+            ),
+        )
+    ]
 
 
 def general_tables(recs, out, rules=()):
@@ -1417,46 +2556,156 @@ def general_tables(recs, out, rules=()):
     (the scripted controller's rows in the ledger and the goal table)."""
     md, rule = {}, {r["env"]: r for r in rules}
     held = lambda runs, f, scale=1.0: stat([f(r) for r in runs], scale)
-    rows = [(v, m, len(runs), held(runs, heldout_success), held(runs, heldout_ratio),
-             held(runs, lambda r: heldout_value(r, "success_mean_flight_length")),
-             held(runs, lambda r: r["s"]["success_rate"], 100)) for v in GENERALISTS for m in GENERAL_MAPS
-            if (runs := runs_of(recs, v, 3, m))]
-    md["general_memorisation"] = write_table(out, "general_memorisation", [
-        "variant", "training maps", "seeds", "success % on test maps", "energy / optimum (successes)",
-        "flight m (successes)", "success % on the paper map"], rows, 2)
+    rows = [
+        (
+            v,
+            m,
+            len(runs),
+            held(runs, heldout_success),
+            held(runs, heldout_ratio),
+            held(runs, lambda r: heldout_value(r, "success_mean_flight_length")),
+            held(runs, lambda r: r["s"]["success_rate"], 100),
+        )
+        for v in GENERALISTS
+        for m in GENERAL_MAPS
+        if (runs := runs_of(recs, v, 3, m))
+    ]
+    md["general_memorisation"] = write_table(
+        out,
+        "general_memorisation",
+        [
+            "variant",
+            "training maps",
+            "seeds",
+            "success % on test maps",
+            "energy / optimum (successes)",
+            "flight m (successes)",
+            "success % on the paper map",
+        ],
+        rows,
+        2,
+    )
     fresh = fresh_cells(recs)
-    rows = [(v, len(runs), held(runs, heldout_success), held(runs, heldout_ratio),
-             held(runs, lambda r: heldout_value(r, "mean_smoothness")), held(runs, lambda r: r["meta"]["wall_time_s"] / 60))
-            for (_, v), runs in fresh.items()]
-    md["general_ablation"] = write_table(out, "general_ablation", [
-        "variant (fresh maps, Env 3's class)", "seeds", "success % on test maps", "energy / optimum (successes)",
-        "smoothness", "wall time min"], rows, 2)
-    md["general_learning_speed"] = write_table(out, "general_learning_speed", [
-        "env", "variant", "seeds with evaluations", f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
-        "(never: the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the "
-        "test-map success curve", f"seeds falling back below {100 * LEARNT:g} %"], learning_speed_rows(fresh), 3)
-    ledger = ledger_rows({**fresh, **({(3, RULE): [rule[3]]} if 3 in rule else {})}, general_claims())
-    md["general_ledger"] = write_table(out, "general_ledger", [
-        "claim", "comparison", "seeds", "mean (first)", "mean (second)", "effect [95 % interval]", "the paper's effect",
-        "p (permutation)", "Holm p", "verdict", "note"], ledger_table_rows(ledger), 3)
+    rows = [
+        (
+            v,
+            len(runs),
+            held(runs, heldout_success),
+            held(runs, heldout_ratio),
+            held(runs, lambda r: heldout_value(r, "mean_smoothness")),
+            held(runs, lambda r: r["meta"]["wall_time_s"] / 60),
+        )
+        for (_, v), runs in fresh.items()
+    ]
+    md["general_ablation"] = write_table(
+        out,
+        "general_ablation",
+        [
+            "variant (fresh maps, Env 3's class)",
+            "seeds",
+            "success % on test maps",
+            "energy / optimum (successes)",
+            "smoothness",
+            "wall time min",
+        ],
+        rows,
+        2,
+    )
+    md["general_learning_speed"] = write_table(
+        out,
+        "general_learning_speed",
+        [
+            "env",
+            "variant",
+            "seeds with evaluations",
+            f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
+            "(never: the budget)",
+            "wall time s to it",
+            f"seeds never reaching {100 * LEARNT:g} %",
+            "area under the test-map success curve",
+            f"seeds falling back below {100 * LEARNT:g} %",
+        ],
+        learning_speed_rows(fresh),
+        3,
+    )
+    ledger = ledger_rows(
+        {**fresh, **({(3, RULE): [rule[3]]} if 3 in rule else {})}, general_claims()
+    )
+    md["general_ledger"] = write_table(
+        out,
+        "general_ledger",
+        [
+            "claim",
+            "comparison",
+            "seeds",
+            "mean (first)",
+            "mean (second)",
+            "effect [95 % interval]",
+            "the paper's effect",
+            "p (permutation)",
+            "Holm p",
+            "verdict",
+            "note",
+        ],
+        ledger_table_rows(ledger),
+        3,
+    )
     md["general_summary"] = ledger_summary_md(ledger)
-    goal = lambda r: (heldout_value(r, "success_rate") or 0) >= GOAL_SUCCESS and (heldout_ratio(r) or np.inf) <= GOAL_RATIO
+    goal = lambda r: (
+        (heldout_value(r, "success_rate") or 0) >= GOAL_SUCCESS
+        and (heldout_ratio(r) or np.inf) <= GOAL_RATIO
+    )
     rows = []
     for e, v in itertools.product((1, 2, 3), GENERALISTS):
         runs = runs_of(recs, v, e, "fresh")
         ls = [x for x in map(learning_speed, runs) if x]
-        rows.append((e, v, len(runs), held(runs, heldout_success),
-                     held(runs, heldout_ratio), f"{sum(map(goal, runs))} of {len(runs)}",
-                     stat([x["steps"] for x in ls], 1e-6), stat([x["seconds"] / 60 for x in ls]),
-                     f"{sum(not x['reached'] for x in ls)} of {len(ls)}"))
-        if v == GENERALISTS[-1] and e in rule:   # the scripted controller: no training, one evaluation
+        rows.append(
+            (
+                e,
+                v,
+                len(runs),
+                held(runs, heldout_success),
+                held(runs, heldout_ratio),
+                f"{sum(map(goal, runs))} of {len(runs)}",
+                stat([x["steps"] for x in ls], 1e-6),
+                stat([x["seconds"] / 60 for x in ls]),
+                f"{sum(not x['reached'] for x in ls)} of {len(ls)}",
+            )
+        )
+        if (
+            v == GENERALISTS[-1] and e in rule
+        ):  # the scripted controller: no training, one evaluation
             r = rule[e]
-            rows.append((e, f"{RULE} (no training)", "–", heldout_success(r), heldout_ratio(r),
-                         "yes" if goal(r) else "no", "–", "–", "–"))
-    md["general_goal"] = write_table(out, "general_goal", [
-        "class", "variant (fresh maps)", "seeds", "success % on test maps", "energy / optimum (successes)",
-        f"seeds at the goal (≥ {100 * GOAL_SUCCESS:g} %, ≤ {GOAL_RATIO:g} ×)", f"M env steps to {100 * LEARNT:g} % on "
-        "test maps", "minutes to it", "seeds never there"], rows, 2)
+            rows.append(
+                (
+                    e,
+                    f"{RULE} (no training)",
+                    "–",
+                    heldout_success(r),
+                    heldout_ratio(r),
+                    "yes" if goal(r) else "no",
+                    "–",
+                    "–",
+                    "–",
+                )
+            )
+    md["general_goal"] = write_table(
+        out,
+        "general_goal",
+        [
+            "class",
+            "variant (fresh maps)",
+            "seeds",
+            "success % on test maps",
+            "energy / optimum (successes)",
+            f"seeds at the goal (≥ {100 * GOAL_SUCCESS:g} %, ≤ {GOAL_RATIO:g} ×)",
+            f"M env steps to {100 * LEARNT:g} % on test maps",
+            "minutes to it",
+            "seeds never there",
+        ],
+        rows,
+        2,
+    )
     return md
 
 
@@ -1468,55 +2717,111 @@ def general_figures(recs, out, rules=()):
     for r in rules:
         if r["env"] == 3:
             for ax, f in zip(axes, (heldout_success, heldout_ratio)):
-                if f(r) is not None:   # (no success: no energy ratio)
+                if f(r) is not None:  # (no success: no energy ratio)
                     ax.axhline(f(r), color="black", ls="--", lw=1, label=f"{RULE} (no training)")
     for v in GENERALISTS:
         for ax, f in zip(axes, (heldout_success, heldout_ratio)):
-            pts = [(i, stat([f(r) for r in runs_of(recs, v, 3, m)])) for i, m in enumerate(GENERAL_MAPS)]
+            pts = [
+                (i, stat([f(r) for r in runs_of(recs, v, 3, m)]))
+                for i, m in enumerate(GENERAL_MAPS)
+            ]
             pts = [(i, x) for i, x in pts if x]
             if pts:
-                ax.errorbar([i for i, _ in pts], [x[0] for _, x in pts], capsize=3, marker="o", label=v,
-                            yerr=np.array([[x[0] - x[1], x[2] - x[0]] if not np.isnan(x[1]) else [0, 0] for _, x in pts]).T)
-    for ax, label in zip(axes, ("success % on 100 test maps", "energy / each map's optimum (successes)")):
-        ax.set(xticks=range(len(GENERAL_MAPS)), xticklabels=GENERAL_MAPS, xlabel="distinct training maps (Env 3's class)",
-               ylabel=label)
+                ax.errorbar(
+                    [i for i, _ in pts],
+                    [x[0] for _, x in pts],
+                    capsize=3,
+                    marker="o",
+                    label=v,
+                    yerr=np.array(
+                        [
+                            [x[0] - x[1], x[2] - x[0]] if not np.isnan(x[1]) else [0, 0]
+                            for _, x in pts
+                        ]
+                    ).T,
+                )
+    for ax, label in zip(
+        axes, ("success % on 100 test maps", "energy / each map's optimum (successes)")
+    ):
+        ax.set(
+            xticks=range(len(GENERAL_MAPS)),
+            xticklabels=GENERAL_MAPS,
+            xlabel="distinct training maps (Env 3's class)",
+            ylabel=label,
+        )
         if ax.get_legend_handles_labels()[0]:
             ax.legend()
     axes[0].set_ylim(-3, 103)
     save_figure(fig, out, "fig_memorisation")
     fig, ax = plt.subplots(figsize=(6, 3.6))
     for v in ABLATION:
-        band(ax, [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in runs_of(recs, v, 3, "fresh")
-                  if r["evals"]], v)
-    ax.set(xlabel="env steps (millions)", ylabel="success % on test maps", ylim=(-3, 103),
-           title="fresh maps of Env 3's class (band: worst to best seed)")
+        band(
+            ax,
+            [
+                (r["evals"]["env_steps"], 100 * r["evals"]["success_rate"])
+                for r in runs_of(recs, v, 3, "fresh")
+                if r["evals"]
+            ],
+            v,
+        )
+    ax.set(
+        xlabel="env steps (millions)",
+        ylabel="success % on test maps",
+        ylim=(-3, 103),
+        title="fresh maps of Env 3's class (band: worst to best seed)",
+    )
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     save_figure(fig, out, "fig_general_learning")
-    episodes = [(r["env"], m, e, j) for r in rules for m, e, j in zip(r["heldout"]["maps"], r["heldout"]["episodes"],
-                                                                       r.get("optima") or [np.nan] * len(r["heldout"]["maps"]))]
-    failed = [x for x in episodes if not x[2]["success"]]   # none: the three it spends most on against the optimum
+    episodes = [
+        (r["env"], m, e, j)
+        for r in rules
+        for m, e, j in zip(
+            r["heldout"]["maps"],
+            r["heldout"]["episodes"],
+            r.get("optima") or [np.nan] * len(r["heldout"]["maps"]),
+        )
+    ]
+    failed = [
+        x for x in episodes if not x[2]["success"]
+    ]  # none: the three it spends most on against the optimum
     shown = failed[:4] or sorted(episodes, key=lambda x: -x[2]["energy_J"] / x[3])[:3]
     fig = plt.figure(figsize=(5 * max(1, len(shown)), 5))
     for i, (c, name, e, optimum) in enumerate(shown):
         ax = fig.add_subplot(1, len(shown), i + 1, projection="3d")
         draw_map(ax, map_of_name(name), path_ztop([e["path"]]))
         draw_path(ax, e["path"])
-        why = ("collided" if e["collision"] else "ran out of steps" if e["truncated"] else "stopped") if not e["success"] \
+        why = (
+            ("collided" if e["collision"] else "ran out of steps" if e["truncated"] else "stopped")
+            if not e["success"]
             else f"reached the goal at {e['energy_J'] / optimum:.2f} × the optimum"
+        )
         ax.set_title(f"class {c}, {name}:\n{why} ({e['steps']:.0f} steps)", fontsize=9)
     if not failed:
-        fig.suptitle(f"{RULE} failed no test episode: its three most costly against each one's optimum", fontsize=10)
+        fig.suptitle(
+            f"{RULE} failed no test episode: its three most costly against each one's optimum",
+            fontsize=10,
+        )
     save_figure(fig, out, "fig_rule_failures")
 
 
-GENERAL_REPORT = [("general_summary", "The ledger: do the improvements help a planner on maps it has not seen?"),
-                  ("fig_memorisation", "From memorisation to generalisation"),
-                  ("general_memorisation", "The memorisation curve, in numbers"),
-                  ("general_ablation", "The ablation on fresh maps"), ("fig_general_learning", "Learning on fresh maps"),
-                  ("general_learning_speed", "Learning speed on test maps"), ("general_ledger", "The ledger, every row"),
-                  ("general_goal", f"The goal: ≥ {100 * GOAL_SUCCESS:g} % on every class at ≤ {GOAL_RATIO:g} × the optimum"),
-                  ("fig_rule_failures", f"Where the scripted controller ({RULE}) fails on the test maps, or spends most")]
+GENERAL_REPORT = [
+    ("general_summary", "The ledger: do the improvements help a planner on maps it has not seen?"),
+    ("fig_memorisation", "From memorisation to generalisation"),
+    ("general_memorisation", "The memorisation curve, in numbers"),
+    ("general_ablation", "The ablation on fresh maps"),
+    ("fig_general_learning", "Learning on fresh maps"),
+    ("general_learning_speed", "Learning speed on test maps"),
+    ("general_ledger", "The ledger, every row"),
+    (
+        "general_goal",
+        f"The goal: ≥ {100 * GOAL_SUCCESS:g} % on every class at ≤ {GOAL_RATIO:g} × the optimum",
+    ),
+    (
+        "fig_rule_failures",
+        f"Where the scripted controller ({RULE}) fails on the test maps, or spends most",
+    ),
+]
 
 
 def report_general(runs, out, seeds=None, force=False):
@@ -1527,54 +2832,88 @@ def report_general(runs, out, seeds=None, force=False):
     check_report_out(out, runs, len(recs), force)
     out.mkdir(parents=True, exist_ok=True)
     like = {r["env"]: r["cfg"] for r in recs}
-    rules = [rule_record(c, like[c], paper_optima(recs, c), "test", len(runs_of(recs, "PPO", c, "fresh")[0]["heldout"]["maps"]))
-             for c in (1, 2, 3) if c in like and runs_of(recs, "PPO", c, "fresh")]
+    rules = [
+        rule_record(
+            c,
+            like[c],
+            paper_optima(recs, c),
+            "test",
+            len(runs_of(recs, "PPO", c, "fresh")[0]["heldout"]["maps"]),
+        )
+        for c in (1, 2, 3)
+        if c in like and runs_of(recs, "PPO", c, "fresh")
+    ]
     optima = heldout_optima(recs + rules, out)
     md = general_tables(recs, out, rules)
     general_figures(recs, out, rules)
     for r in rules:
         save_rule(r, out)
     save_records(recs, out)
-    for (e, v, m), r in first_runs(recs).items():   # the generalists' runs of the first seed on each class, whole
+    for (e, v, m), r in first_runs(
+        recs
+    ).items():  # the generalists' runs of the first seed on each class, whole
         if v in GENERALISTS and m == "fresh":
             save_policy(r, out, f"{v}-fresh-env{e}")
     finite = sum(np.isfinite(j) for j in optima.values())
     from env import MAP_SEEDS
+
     seeds_text = ", ".join(f"{use} {a:,}–{b - 1:,}" for use, (a, b) in MAP_SEEDS.items())
-    text = ["# The general study: a planner on maps it has not seen", "",
-            "Written by `python experiments.py report --profile general` from the run records alone. Each run trains on "
-            "maps of a class (1, 4, 16 or 64 fixed training maps, or a fresh map every episode; map seeds from "
-            f"{seeds_text}) and is tested on the class's first 100 test maps, one episode each, which no setting "
-            "of the kit was chosen on. A cell is the mean over seeds with its 95 % bootstrap interval; energy is over "
-            "each successful episode's own optimum (the planner from its start to its goal). The test maps' optima: "
-            f"{finite} of {len(optima)} finite (every test episode has a collision-free path). " + RULE_TEXT, "",
-            *manifest_lines(recs, "general", seeds, runs, time.time() - t0, commit)]
+    text = [
+        "# The general study: a planner on maps it has not seen",
+        "",
+        "Written by `python experiments.py report --profile general` from the run records alone. Each run trains on "
+        "maps of a class (1, 4, 16 or 64 fixed training maps, or a fresh map every episode; map seeds from "
+        f"{seeds_text}) and is tested on the class's first 100 test maps, one episode each, which no setting "
+        "of the kit was chosen on. A cell is the mean over seeds with its 95 % bootstrap interval; energy is over "
+        "each successful episode's own optimum (the planner from its start to its goal). The test maps' optima: "
+        f"{finite} of {len(optima)} finite (every test episode has a collision-free path). "
+        + RULE_TEXT,
+        "",
+        *manifest_lines(recs, "general", seeds, runs, time.time() - t0, commit),
+    ]
     for name, title in GENERAL_REPORT:
-        text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") else md[name], ""]
-    text += ["- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
-             "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode.",
-             f"- `scripted/`: the scripted controller's evaluations ({RULE}), made by this report.",
-             f"- `policies/`: {' and '.join(GENERALISTS)} trained on fresh maps of each class, the first seed, model "
-             f"included: `python ippo.py eval --run {out}/policies/IPPO-fresh-env3 --map-seed 20000` runs one on test map 0."]
+        text += [
+            f"## {title}",
+            "",
+            f"![{name}]({name}.png)" if name.startswith("fig") else md[name],
+            "",
+        ]
+    text += [
+        "- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
+        "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode.",
+        f"- `scripted/`: the scripted controller's evaluations ({RULE}), made by this report.",
+        f"- `policies/`: {' and '.join(GENERALISTS)} trained on fresh maps of each class, the first seed, model "
+        f"included: `python ippo.py eval --run {out}/policies/IPPO-fresh-env3 --map-seed 20000` runs one on test map 0.",
+    ]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
     print(f"report: {len(recs)} runs -> {out}/README.md")
 
 
 # -- the confirmatory study (beyond the paper): results/confirm/PLAN.md, followed as written -------
-CONFIRM_LOG = [   # every way the study departs from its plan, with the reason (the report prints them all)
-    ("The exploratory learning speed (\"env steps to 90 % on the validation maps\") is measured on the test maps.",
-     "The plan's design has the evaluations during training on the test maps (`--heldout test`), and no run "
-     "evaluates on validation maps; the curves choose nothing, so the primary tests are untouched."),
-    ("The verdicts keep the ledger's ceiling rule: where both sides succeed in at least 97 % a difference is not "
-     "called reproduced or contradicted (the plan's list of verdicts leaves the rule out).",
-     "The plan says the verdicts are the ledger's, and the ledger has the rule; it can only apply where both sides "
-     "are at the ceiling, which the plan's design (a 90 % baseline) does not expect."),
+CONFIRM_LOG = [  # every way the study departs from its plan, with the reason (the report prints them all)
+    (
+        'The exploratory learning speed ("env steps to 90 % on the validation maps") is measured on the test maps.',
+        "The plan's design has the evaluations during training on the test maps (`--heldout test`), and no run "
+        "evaluates on validation maps; the curves choose nothing, so the primary tests are untouched.",
+    ),
+    (
+        "The verdicts keep the ledger's ceiling rule: where both sides succeed in at least 97 % a difference is not "
+        "called reproduced or contradicted (the plan's list of verdicts leaves the rule out).",
+        "The plan says the verdicts are the ledger's, and the ledger has the rule; it can only apply where both sides "
+        "are at the ceiling, which the plan's design (a 90 % baseline) does not expect.",
+    ),
 ]
 
-CONFIRM_RERUNS = [   # the plan: "a run that fails to finish is rerun with the same seed and command", logged here
-    ("IPPO-e3-mfresh-s210", "stopped at about 100,000 env steps when the machine was needed for other work (SIGTERM to "
-     "reproduce.sh, which keeps nothing of a run cut off); the resumed study trains it again from the start"),
-    ("PPO_GRU-e3-mfresh-s210", "stopped at its start in the same way; the resumed study trains it again from the start"),
+CONFIRM_RERUNS = [  # the plan: "a run that fails to finish is rerun with the same seed and command", logged here
+    (
+        "IPPO-e3-mfresh-s210",
+        "stopped at about 100,000 env steps when the machine was needed for other work (SIGTERM to "
+        "reproduce.sh, which keeps nothing of a run cut off); the resumed study trains it again from the start",
+    ),
+    (
+        "PPO_GRU-e3-mfresh-s210",
+        "stopped at its start in the same way; the resumed study trains it again from the start",
+    ),
 ]
 
 
@@ -1585,12 +2924,21 @@ def confirm_claims():
     success = ("success % on test maps", heldout_success, +1, True, False)
     ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, True)
     row = lambda a, b, metric, paper: [("fresh maps", 3, a, b, metric, paper)]
-    return [("H1: IPPO succeeds more often than PPO (Table 5)", row("IPPO", "PPO", success, 9.0)),
-            ("H2: IPPO needs less energy than PPO (Table 4)", row("IPPO", "PPO", ratio, -33.0)),
-            ("H3: the GRU alone makes PPO succeed more often (Figs. 12–13)", row("PPO_GRU", "PPO", success, 5.0))]
+    return [
+        ("H1: IPPO succeeds more often than PPO (Table 5)", row("IPPO", "PPO", success, 9.0)),
+        ("H2: IPPO needs less energy than PPO (Table 4)", row("IPPO", "PPO", ratio, -33.0)),
+        (
+            "H3: the GRU alone makes PPO succeed more often (Figs. 12–13)",
+            row("PPO_GRU", "PPO", success, 5.0),
+        ),
+    ]
 
 
-CONFIRM_SESOI = (5.0, -20.0, 5.0)   # the plan's smallest effects of interest of H1-H3, in the endpoints' units
+CONFIRM_SESOI = (
+    5.0,
+    -20.0,
+    5.0,
+)  # the plan's smallest effects of interest of H1-H3, in the endpoints' units
 
 
 def confirm_cells(recs):
@@ -1609,34 +2957,109 @@ def confirm_tables(recs, out, rule=None):
     cells = confirm_cells(recs)
     rows = ledger_rows(cells, confirm_claims())
     md = {"confirm_summary": ledger_summary_md(rows)}
-    excludes = lambda r, sesoi: ("–" if r["effect"] is None or np.isnan(r["effect"][1]) else
-                                 "yes" if not r["effect"][1] <= sesoi <= r["effect"][2] else "no")
-    md["confirm_primary"] = write_table(out, "confirm_primary", [
-        "hypothesis", "endpoint", "seeds", "mean (first)", "mean (second)", "effect [95 % interval]",
-        "the paper's smallest effect", "smallest effect of interest", "interval excludes it", "p (permutation)",
-        "Holm p (3 tests)", "verdict", "note"],
-        [(*t[:7], sesoi, excludes(r, sesoi), *t[7:]) for r, t, sesoi in zip(rows, ledger_table_rows(rows), CONFIRM_SESOI)], 3)
+    excludes = lambda r, sesoi: (
+        "–"
+        if r["effect"] is None or np.isnan(r["effect"][1])
+        else "yes"
+        if not r["effect"][1] <= sesoi <= r["effect"][2]
+        else "no"
+    )
+    md["confirm_primary"] = write_table(
+        out,
+        "confirm_primary",
+        [
+            "hypothesis",
+            "endpoint",
+            "seeds",
+            "mean (first)",
+            "mean (second)",
+            "effect [95 % interval]",
+            "the paper's smallest effect",
+            "smallest effect of interest",
+            "interval excludes it",
+            "p (permutation)",
+            "Holm p (3 tests)",
+            "verdict",
+            "note",
+        ],
+        [
+            (*t[:7], sesoi, excludes(r, sesoi), *t[7:])
+            for r, t, sesoi in zip(rows, ledger_table_rows(rows), CONFIRM_SESOI)
+        ],
+        3,
+    )
     held = lambda runs, f: stat([f(r) for r in runs])
-    endpoints = lambda runs: [held(runs, f) for f in (
-        heldout_success, heldout_ratio, lambda r: heldout_value(r, "mean_flight_length"),
-        lambda r: heldout_value(r, "mean_smoothness"), lambda r: 100 * r["s"]["success_rate"])]
-    md["confirm_variants"] = write_table(out, "confirm_variants", [
-        "variant (fresh maps, Env 3's class)", "seeds", "success % on 1,000 test maps", "energy / optimum (successes)",
-        "flight m per test episode", "smoothness", "success % on the paper map", "wall time min"],
-        [(v, len(runs), *endpoints(runs), held(runs, lambda r: r["meta"]["wall_time_s"] / 60))
-         for (_, v), runs in cells.items()]
+    endpoints = lambda runs: [
+        held(runs, f)
+        for f in (
+            heldout_success,
+            heldout_ratio,
+            lambda r: heldout_value(r, "mean_flight_length"),
+            lambda r: heldout_value(r, "mean_smoothness"),
+            lambda r: 100 * r["s"]["success_rate"],
+        )
+    ]
+    md["confirm_variants"] = write_table(
+        out,
+        "confirm_variants",
+        [
+            "variant (fresh maps, Env 3's class)",
+            "seeds",
+            "success % on 1,000 test maps",
+            "energy / optimum (successes)",
+            "flight m per test episode",
+            "smoothness",
+            "success % on the paper map",
+            "wall time min",
+        ],
+        [
+            (v, len(runs), *endpoints(runs), held(runs, lambda r: r["meta"]["wall_time_s"] / 60))
+            for (_, v), runs in cells.items()
+        ]
         + [(f"{RULE} (no training; exploratory, not in the plan)", "–", *endpoints([rule]), "–")]
-        * bool(rule), 2)
-    md["confirm_speed"] = write_table(out, "confirm_speed", [
-        "env", "variant", "seeds with evaluations", f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
-        "(never: the budget)", "wall time s to it", f"seeds never reaching {100 * LEARNT:g} %", "area under the "
-        "test-map success curve", f"seeds falling back below {100 * LEARNT:g} %"], learning_speed_rows(cells), 3)
+        * bool(rule),
+        2,
+    )
+    md["confirm_speed"] = write_table(
+        out,
+        "confirm_speed",
+        [
+            "env",
+            "variant",
+            "seeds with evaluations",
+            f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
+            "(never: the budget)",
+            "wall time s to it",
+            f"seeds never reaching {100 * LEARNT:g} %",
+            "area under the test-map success curve",
+            f"seeds falling back below {100 * LEARNT:g} %",
+        ],
+        learning_speed_rows(cells),
+        3,
+    )
     fmt = lambda x: "–" if x is None else f"{x:.3g}"
-    md["confirm_seeds"] = write_table(out, "confirm_seeds", ["variant", "seed", "success % on test maps",
-                                                              "energy / optimum (successes)", "successful test episodes"],
-                                      [(r["variant"], r["seed"], fmt(heldout_success(r)), fmt(heldout_ratio(r)),
-                                        sum(e["success"] for e in r["heldout"]["episodes"]))
-                                       for v in CONFIRM for r in sorted(cells[3, v], key=lambda r: r["seed"])])
+    md["confirm_seeds"] = write_table(
+        out,
+        "confirm_seeds",
+        [
+            "variant",
+            "seed",
+            "success % on test maps",
+            "energy / optimum (successes)",
+            "successful test episodes",
+        ],
+        [
+            (
+                r["variant"],
+                r["seed"],
+                fmt(heldout_success(r)),
+                fmt(heldout_ratio(r)),
+                sum(e["success"] for e in r["heldout"]["episodes"]),
+            )
+            for v in CONFIRM
+            for r in sorted(cells[3, v], key=lambda r: r["seed"])
+        ],
+    )
     return md, rows
 
 
@@ -1644,28 +3067,58 @@ def confirm_figure(recs, out):
     """Each seed's primary endpoints (H1-H3), and the test-map success during training."""
     plt, cells = pyplot(), confirm_cells(recs)
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    for ax, (f, label) in zip(axes, ((heldout_success, "success % on 1,000 test maps"),
-                                     (heldout_ratio, "energy / each episode's optimum (successes)"))):
+    for ax, (f, label) in zip(
+        axes,
+        (
+            (heldout_success, "success % on 1,000 test maps"),
+            (heldout_ratio, "energy / each episode's optimum (successes)"),
+        ),
+    ):
         for i, v in enumerate(CONFIRM):
             x = [y for r in cells[3, v] if (y := f(r)) is not None]
-            ax.plot(i + np.linspace(-0.15, 0.15, len(x)) if len(x) > 1 else [i] * len(x), sorted(x), "o", alpha=0.6)
+            ax.plot(
+                i + np.linspace(-0.15, 0.15, len(x)) if len(x) > 1 else [i] * len(x),
+                sorted(x),
+                "o",
+                alpha=0.6,
+            )
             if x:
                 ax.hlines(np.mean(x), i - 0.3, i + 0.3, color="black")
-        ax.set(xticks=range(len(CONFIRM)), xticklabels=CONFIRM, ylabel=label, title="one point per seed (bar: mean)")
+        ax.set(
+            xticks=range(len(CONFIRM)),
+            xticklabels=CONFIRM,
+            ylabel=label,
+            title="one point per seed (bar: mean)",
+        )
     for v in CONFIRM:
-        band(axes[2], [(r["evals"]["env_steps"], 100 * r["evals"]["success_rate"]) for r in cells[3, v] if r["evals"]], v)
-    axes[2].set(xlabel="env steps (millions)", ylabel="success % on 1,000 test maps", ylim=(-3, 103),
-                title="during training (band: worst to best seed)")
+        band(
+            axes[2],
+            [
+                (r["evals"]["env_steps"], 100 * r["evals"]["success_rate"])
+                for r in cells[3, v]
+                if r["evals"]
+            ],
+            v,
+        )
+    axes[2].set(
+        xlabel="env steps (millions)",
+        ylabel="success % on 1,000 test maps",
+        ylim=(-3, 103),
+        title="during training (band: worst to best seed)",
+    )
     if axes[2].get_legend_handles_labels()[0]:
         axes[2].legend(fontsize=8)
     save_figure(fig, out, "fig_confirm")
 
 
-CONFIRM_REPORT = [("confirm_summary", "The primary hypotheses: verdicts"),
-                  ("confirm_primary", "The primary hypotheses, every number"), ("fig_confirm", "Every seed"),
-                  ("confirm_variants", "Exploratory: the variants on the test maps"),
-                  ("confirm_speed", "Exploratory: learning speed on the test maps"),
-                  ("confirm_seeds", "Exploratory: each seed's endpoints")]
+CONFIRM_REPORT = [
+    ("confirm_summary", "The primary hypotheses: verdicts"),
+    ("confirm_primary", "The primary hypotheses, every number"),
+    ("fig_confirm", "Every seed"),
+    ("confirm_variants", "Exploratory: the variants on the test maps"),
+    ("confirm_speed", "Exploratory: learning speed on the test maps"),
+    ("confirm_seeds", "Exploratory: each seed's endpoints"),
+]
 
 
 def confirm_records(runs):
@@ -1680,58 +3133,106 @@ def report_confirm(runs, out, seeds=None, force=False):
     names that are missing), the exploratory tables and figure, the test maps' optima (planned once,
     kept in out/heldout_optima.csv) and the run records (out/runs)."""
     if seeds not in (None, PROFILES["confirm"]["seeds"]):
-        fail(f"--seeds: the confirmatory study's plan fixes its seeds ({PROFILES['confirm']['seeds']}), got {seeds}")
+        fail(
+            f"--seeds: the confirmatory study's plan fixes its seeds ({PROFILES['confirm']['seeds']}), got {seeds}"
+        )
     out, t0, commit = Path(out), time.time(), git_commit()
     recs = confirm_records(runs)
     check_report_out(out, runs, len(recs), force)
     out.mkdir(parents=True, exist_ok=True)
     planned, first = confirm_planned(), PROFILES["confirm"]["first_seed"]
     missing = sorted(planned - {r["dir"].name for r in recs})
-    save_records(recs, out)   # kept whole, so that the study resumes from them; nothing below reads them early
-    if missing:   # the plan fixes the seeds: no table, figure or test before every run is in
-        rows, md = [], {name: "Withheld until all of the plan's runs are in (the plan fixes the number of seeds; "
-                              "nothing is computed from the records before)." for name, _ in CONFIRM_REPORT}
+    save_records(
+        recs, out
+    )  # kept whole, so that the study resumes from them; nothing below reads them early
+    if missing:  # the plan fixes the seeds: no table, figure or test before every run is in
+        rows, md = (
+            [],
+            {
+                name: "Withheld until all of the plan's runs are in (the plan fixes the number of seeds; "
+                "nothing is computed from the records before)."
+                for name, _ in CONFIRM_REPORT
+            },
+        )
     else:
-        rule = rule_record(3, recs[0]["cfg"], paper_optima(recs, 3), "test", len(recs[0]["heldout"]["maps"]))
+        rule = rule_record(
+            3, recs[0]["cfg"], paper_optima(recs, 3), "test", len(recs[0]["heldout"]["maps"])
+        )
         heldout_optima(recs + [rule], out)
         md, rows = confirm_tables(recs, out, rule)
         confirm_figure(recs, out)
         save_rule(rule, out)
-    log = CONFIRM_LOG + ([(f"{len(missing)} of the plan's {len(planned)} runs are missing ({', '.join(missing[:4])}"
-                           f"{' ...' if len(missing) > 4 else ''}).", "The study has not finished: the next "
-                           "`bash reproduce.sh --profile confirm` resumes it (copy `runs/` here to `runs/confirm/` first).")]
-                         if missing else [])
-    text = ["# The confirmatory study: three of the paper's claims where success is not at the ceiling", "",
-            f"Written by `python experiments.py report --profile confirm` from the run records alone, following "
-            f"[the plan](PLAN.md), which was committed before the study's first run. IPPO, PPO and PPO_GRU are trained "
-            f"on fresh maps of Env 3's class (500,000 env steps, seeds {first}–{first + PROFILES['confirm']['seeds'] - 1}) "
-            "and tested on the class's first "
-            "1,000 test maps (map seeds 20,000–20,999), one episode each; the last policy of each run. Each endpoint is "
-            "one value per seed; each test is a two-sided permutation test of the seed means, with Holm's correction "
-            "over the three primary tests. The scripted controller's row (" + RULE + ") is exploratory: the plan "
-            "does not name it.", "", *manifest_lines(recs, "confirm", seeds, runs, time.time() - t0, commit),
-            "", "## Was the plan followed?", "",
-            "Yes, except as logged here:" if log else "Yes: no deviation.", ""]
+    log = CONFIRM_LOG + (
+        [
+            (
+                f"{len(missing)} of the plan's {len(planned)} runs are missing ({', '.join(missing[:4])}"
+                f"{' ...' if len(missing) > 4 else ''}).",
+                "The study has not finished: the next "
+                "`bash reproduce.sh --profile confirm` resumes it (copy `runs/` here to `runs/confirm/` first).",
+            )
+        ]
+        if missing
+        else []
+    )
+    text = [
+        "# The confirmatory study: three of the paper's claims where success is not at the ceiling",
+        "",
+        f"Written by `python experiments.py report --profile confirm` from the run records alone, following "
+        f"[the plan](PLAN.md), which was committed before the study's first run. IPPO, PPO and PPO_GRU are trained "
+        f"on fresh maps of Env 3's class (500,000 env steps, seeds {first}–{first + PROFILES['confirm']['seeds'] - 1}) "
+        "and tested on the class's first "
+        "1,000 test maps (map seeds 20,000–20,999), one episode each; the last policy of each run. Each endpoint is "
+        "one value per seed; each test is a two-sided permutation test of the seed means, with Holm's correction "
+        "over the three primary tests. The scripted controller's row ("
+        + RULE
+        + ") is exploratory: the plan "
+        "does not name it.",
+        "",
+        *manifest_lines(recs, "confirm", seeds, runs, time.time() - t0, commit),
+        "",
+        "## Was the plan followed?",
+        "",
+        "Yes, except as logged here:" if log else "Yes: no deviation.",
+        "",
+    ]
     text += [f"- {what} *Why:* {why}" for what, why in log] + [""]
     if CONFIRM_RERUNS:
-        text += ["Runs that did not finish and were rerun with the same seed and command, as the plan provides:", ""]
+        text += [
+            "Runs that did not finish and were rerun with the same seed and command, as the plan provides:",
+            "",
+        ]
         text += [f"- `{run}`: {why}" for run, why in CONFIRM_RERUNS] + [""]
     for name, title in CONFIRM_REPORT:
-        text += [f"## {title}", "", f"![{name}]({name}.png)" if name.startswith("fig") and not missing else md[name], ""]
-    text += ["- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
-             "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode."]
-    text += [f"- `scripted/`: the scripted controller's evaluation ({RULE}), made by this report."] * (not missing)
+        text += [
+            f"## {title}",
+            "",
+            f"![{name}]({name}.png)" if name.startswith("fig") and not missing else md[name],
+            "",
+        ]
+    text += [
+        "- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
+        "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode."
+    ]
+    text += [
+        f"- `scripted/`: the scripted controller's evaluation ({RULE}), made by this report."
+    ] * (not missing)
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
     print(f"report: {len(recs)} runs -> {out}/README.md")
     return rows
 
 
 # -- the front README's verdict table, from both ledgers ----------------------------------------
-VERDICTS = ("<!-- the verdicts: written by `python experiments.py verdicts --readme README.md` -->", "<!-- /verdicts -->")
+VERDICTS = (
+    "<!-- the verdicts: written by `python experiments.py verdicts --readme README.md` -->",
+    "<!-- /verdicts -->",
+)
 
 
-def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "general" / "runs",
-                  confirm=HERE / "results" / "confirm" / "runs"):
+def verdict_table(
+    runs=HERE / "results" / "runs",
+    general=HERE / "results" / "general" / "runs",
+    confirm=HERE / "results" / "confirm" / "runs",
+):
     """The front README's verdict table: every claim of the paper ledger (ledger_summary) on the
     grid's runs, then the general ledger's first claim (IPPO against PPO on test maps; Holm over
     that ledger's tests) on the general study's runs, then the confirmatory study's three
@@ -1740,25 +3241,50 @@ def verdict_table(runs=HERE / "results" / "runs", general=HERE / "results" / "ge
     paper = ledger_rows({**cells_of(grid), **rule_cells(grid)})
     rows = [r for r in ledger_summary(paper) if "scripted" not in r[0]]
     recs = [r for r in load_grid(general) if r["heldout"]]
-    rule = rule_record(3, recs[0]["cfg"], paper_optima(recs, 3), "test", len(recs[0]["heldout"]["maps"]))
-    heldout_optima(recs + [rule], Path(general).parent, keep=False)   # the ones kept beside the runs (the ledger's energy)
+    rule = rule_record(
+        3, recs[0]["cfg"], paper_optima(recs, 3), "test", len(recs[0]["heldout"]["maps"])
+    )
+    heldout_optima(
+        recs + [rule], Path(general).parent, keep=False
+    )  # the ones kept beside the runs (the ledger's energy)
     general = ledger_rows({**fresh_cells(recs), (3, RULE): [rule]}, general_claims())
     claim, verdict, numbers = ledger_summary(general)[0]
-    rows.append((f"{claim} (beyond the paper: trained on fresh maps, 100 test maps)", verdict, numbers))
+    rows.append(
+        (f"{claim} (beyond the paper: trained on fresh maps, 100 test maps)", verdict, numbers)
+    )
     rows.append(rule_line([r for r in paper + general if r.get("rule")]))
     recs = confirm_records(confirm) if Path(confirm).is_dir() else []
-    study, planned = "[the confirmatory study](results/confirm/README.md): H1–H3", len(confirm_planned())
+    study, planned = (
+        "[the confirmatory study](results/confirm/README.md): H1–H3",
+        len(confirm_planned()),
+    )
     if len(recs) < planned:
-        rows.append(("the confirmatory study: H1–H3 of [its plan](results/confirm/PLAN.md)" if not recs else
-                     f"{study} of [its plan](results/confirm/PLAN.md)", f"**none yet**: {len(recs)} of its {planned} "
-                     "runs are in", "–"))
+        rows.append(
+            (
+                "the confirmatory study: H1–H3 of [its plan](results/confirm/PLAN.md)"
+                if not recs
+                else f"{study} of [its plan](results/confirm/PLAN.md)",
+                f"**none yet**: {len(recs)} of its {planned} runs are in",
+                "–",
+            )
+        )
     else:
         heldout_optima(recs, Path(confirm).parent, keep=False)
         summary = ledger_summary(ledger_rows(confirm_cells(recs), confirm_claims()))
-        rows.append((study, "; ".join(f"{c[:2]} {v}" for c, v, _ in summary),
-                     "; ".join(f"{c[:2]} {x.split(': ', 2)[-1]}" for c, _, x in summary)))
-    return "\n".join(["| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |",
-                      "|---|---|---|"] + [f"| {c} | {v} | {x} |" for c, v, x in rows])
+        rows.append(
+            (
+                study,
+                "; ".join(f"{c[:2]} {v}" for c, v, _ in summary),
+                "; ".join(f"{c[:2]} {x.split(': ', 2)[-1]}" for c, _, x in summary),
+            )
+        )
+    return "\n".join(
+        [
+            "| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |",
+            "|---|---|---|",
+        ]
+        + [f"| {c} | {v} | {x} |" for c, v, x in rows]
+    )
 
 
 def rule_line(rows):
@@ -1766,12 +3292,22 @@ def rule_line(rows):
     maps, test maps): how many rows have each verdict, and four numbers: energy on Env 3's paper map
     and success on its class's test maps, IPPO's and PPO's."""
     counts = Counter(r["verdict"] for r in rows)
-    pick = lambda v, label: next((r for r in rows if r["comparison"].startswith(f"{v} − {RULE}, Env 3: {label}")), None)
+    pick = lambda v, label: next(
+        (r for r in rows if r["comparison"].startswith(f"{v} − {RULE}, Env 3: {label}")), None
+    )
     cell = lambda r: "–" if r is None else "{:+.3g} [{:+.3g}, {:+.3g}]".format(*r["effect"])
-    numbers = [f"{what}: " + ", ".join(f"{v} {cell(pick(v, label))}" for v in ("IPPO", "PPO")) for what, label in (
-        ("energy, relative % (Env 3)", "energy, relative %"), ("success % (Env 3's test maps)", "success % on test maps"))]
-    return ("a learned policy beats the scripted controller: same inputs, no training (beyond the paper)",
-            "; ".join(f"**{v}** ({n} of {len(rows)} rows)" for v, n in counts.items()), "; ".join(numbers))
+    numbers = [
+        f"{what}: " + ", ".join(f"{v} {cell(pick(v, label))}" for v in ("IPPO", "PPO"))
+        for what, label in (
+            ("energy, relative % (Env 3)", "energy, relative %"),
+            ("success % (Env 3's test maps)", "success % on test maps"),
+        )
+    ]
+    return (
+        "a learned policy beats the scripted controller: same inputs, no training (beyond the paper)",
+        "; ".join(f"**{v}** ({n} of {len(rows)} rows)" for v, n in counts.items()),
+        "; ".join(numbers),
+    )
 
 
 def write_verdicts(readme, table=None):
@@ -1780,7 +3316,15 @@ def write_verdicts(readme, table=None):
     if not all(m in text for m in VERDICTS):
         fail(f"{readme} has no verdict table's marks ({VERDICTS[0]} ... {VERDICTS[1]})")
     head, rest = text.split(VERDICTS[0], 1)
-    new = head + VERDICTS[0] + "\n" + (table or verdict_table()) + "\n" + VERDICTS[1] + rest.split(VERDICTS[1], 1)[1]
+    new = (
+        head
+        + VERDICTS[0]
+        + "\n"
+        + (table or verdict_table())
+        + "\n"
+        + VERDICTS[1]
+        + rest.split(VERDICTS[1], 1)[1]
+    )
     atomic_write(Path(readme), lambda p: p.write_text(new))
 
 
@@ -1797,49 +3341,120 @@ def positive_seconds(s):
 
 
 def build_parser():
-    p = Parser(prog="experiments.py", description=__doc__.split("\n\n")[0],
-               formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(
+        prog="experiments.py",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = p.add_subparsers(dest="cmd", metavar="COMMAND", parser_class=Parser)
-    command = lambda name, help, description: sub.add_parser(name, help=help, description=description)
-    j = command("jobs", "print one train command per run of a profile's grid not finished yet", "Print one `ippo.py "
-                "train` command per run of the profile's grid not finished yet under --runs, and on stderr the plan "
-                "with a time estimate from this machine's speed.")
-    r = command("report", "Figures 11-17, Tables 1-5 and README.md from the finished runs", "Write Figures 11-17, "
-                "Tables 1-5 and README.md (with the manifest of the runs) to --out from the finished runs under "
-                "--runs; the run records go to OUT/runs.")
+    command = lambda name, help, description: sub.add_parser(
+        name, help=help, description=description
+    )
+    j = command(
+        "jobs",
+        "print one train command per run of a profile's grid not finished yet",
+        "Print one `ippo.py "
+        "train` command per run of the profile's grid not finished yet under --runs, and on stderr the plan "
+        "with a time estimate from this machine's speed.",
+    )
+    r = command(
+        "report",
+        "Figures 11-17, Tables 1-5 and README.md from the finished runs",
+        "Write Figures 11-17, "
+        "Tables 1-5 and README.md (with the manifest of the runs) to --out from the finished runs under "
+        "--runs; the run records go to OUT/runs.",
+    )
     for q in (j, r):
-        q.add_argument("--profile", choices=list(PROFILES), default="paper", help="grid profile [default paper]")
-        q.add_argument("--seeds", type=positive_int, default=None, help="the number of seeds, from the profile's first "
-                       "(paper, quick: 100; smoke: 0) [default: the profile's]")
+        q.add_argument(
+            "--profile",
+            choices=list(PROFILES),
+            default="paper",
+            help="grid profile [default paper]",
+        )
+        q.add_argument(
+            "--seeds",
+            type=positive_int,
+            default=None,
+            help="the number of seeds, from the profile's first "
+            "(paper, quick: 100; smoke: 0) [default: the profile's]",
+        )
         q.add_argument("--runs", default=None, help="run folder [default runs/PROFILE]")
-    j.add_argument("--jobs", type=positive_int, default=os.cpu_count() or 1, help="parallel jobs (for the estimate)")
-    j.add_argument("--all", action="store_true", help="also the finished runs (e.g. for a cluster's job array)")
-    j.add_argument("--out", default=None, help="the report folder to come: checked now, before any training")
-    j.add_argument("--no-measure", action="store_true", help="estimate from the reference speeds, without a bench here")
-    r.add_argument("--out", default=None, help="report folder [default RUNS/report; results (paper) and results/quick "
-                   "are the committed reports]")
-    r.add_argument("--force", action="store_true", help="replace a report in --out made from more runs")
-    w = command("watch", "while a grid trains, a line on its progress every minute (reproduce.sh runs it)", "Until "
-                "every run of TODO (the commands of `experiments.py jobs`) has finished, or the process that started it "
-                "has ended, print one line every --every seconds: runs finished and training, env steps, time elapsed "
-                "and to go.")
+    j.add_argument(
+        "--jobs",
+        type=positive_int,
+        default=os.cpu_count() or 1,
+        help="parallel jobs (for the estimate)",
+    )
+    j.add_argument(
+        "--all", action="store_true", help="also the finished runs (e.g. for a cluster's job array)"
+    )
+    j.add_argument(
+        "--out", default=None, help="the report folder to come: checked now, before any training"
+    )
+    j.add_argument(
+        "--no-measure",
+        action="store_true",
+        help="estimate from the reference speeds, without a bench here",
+    )
+    r.add_argument(
+        "--out",
+        default=None,
+        help="report folder [default RUNS/report; results (paper) and results/quick "
+        "are the committed reports]",
+    )
+    r.add_argument(
+        "--force", action="store_true", help="replace a report in --out made from more runs"
+    )
+    w = command(
+        "watch",
+        "while a grid trains, a line on its progress every minute (reproduce.sh runs it)",
+        "Until "
+        "every run of TODO (the commands of `experiments.py jobs`) has finished, or the process that started it "
+        "has ended, print one line every --every seconds: runs finished and training, env steps, time elapsed "
+        "and to go.",
+    )
     w.add_argument("--todo", required=True, help="the file of `experiments.py jobs` commands")
-    w.add_argument("--every", type=positive_seconds, default=60.0, help="seconds between lines [default 60]")
-    w.add_argument("--parent", type=positive_int, default=None, help="stop when this process, its parent, has ended "
-                   "(reproduce.sh passes its PID, in case it ends before watch has started) [default: the parent now]")
-    b = command("bench", "training env-steps per second of every variant on Env 3", "Train each variant for "
-                "--seconds on Env 3 (16 envs, no evaluation) and print its env-steps per second, rollouts and "
-                "updates together.")
+    w.add_argument(
+        "--every", type=positive_seconds, default=60.0, help="seconds between lines [default 60]"
+    )
+    w.add_argument(
+        "--parent",
+        type=positive_int,
+        default=None,
+        help="stop when this process, its parent, has ended "
+        "(reproduce.sh passes its PID, in case it ends before watch has started) [default: the parent now]",
+    )
+    b = command(
+        "bench",
+        "training env-steps per second of every variant on Env 3",
+        "Train each variant for "
+        "--seconds on Env 3 (16 envs, no evaluation) and print its env-steps per second, rollouts and "
+        "updates together.",
+    )
     b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
     b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
-    b.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS), help="variants to time")
-    v = command("verdicts", "the front README's verdict table from the committed ledgers' runs", "Print the "
-                "verdict table of the claims ledger (results/runs) and the general ledger (results/general/runs), "
-                "or with --readme FILE write it between FILE's marks.")
+    b.add_argument(
+        "--variants",
+        nargs="+",
+        choices=list(VARIANTS),
+        default=list(VARIANTS),
+        help="variants to time",
+    )
+    v = command(
+        "verdicts",
+        "the front README's verdict table from the committed ledgers' runs",
+        "Print the "
+        "verdict table of the claims ledger (results/runs) and the general ledger (results/general/runs), "
+        "or with --readme FILE write it between FILE's marks.",
+    )
     v.add_argument("--readme", default=None, help="the README whose table to rewrite (README.md)")
-    mp = command("map", "draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE", "Draw map N (1, 2 or 3; "
-                 "--map-seed K: an unseen map of that class) in 3D with its energy-optimal path to FILE (.png, .pdf "
-                 "or .svg).")
+    mp = command(
+        "map",
+        "draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE",
+        "Draw map N (1, 2 or 3; "
+        "--map-seed K: an unseen map of that class) in 3D with its energy-optimal path to FILE (.png, .pdf "
+        "or .svg).",
+    )
     mp.add_argument("n", type=int, choices=(1, 2, 3), help="map")
     mp.add_argument("file", help="figure file (PNG or PDF)")
     mp.add_argument("--map-seed", type=int, default=None, help="an unseen map of that class")
@@ -1852,13 +3467,19 @@ def main(argv=None):
     args = parser.parse_args(argv)
     runs = getattr(args, "runs", None) or f"runs/{getattr(args, 'profile', '')}"
     if args.cmd is None:
-        fail(f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python experiments.py "
-             "COMMAND --help` says more)")
+        fail(
+            f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python experiments.py "
+            "COMMAND --help` says more)"
+        )
     elif args.cmd == "jobs":
         if args.out:
             check_report_out(args.out)
-        for line in job_lines(args.profile, args.seeds, runs, args.jobs, args.all, not args.no_measure):
-            print(line, flush=True)   # a reader that stops early (`jobs | head`) ends it quietly (command_line)
+        for line in job_lines(
+            args.profile, args.seeds, runs, args.jobs, args.all, not args.no_measure
+        ):
+            print(
+                line, flush=True
+            )  # a reader that stops early (`jobs | head`) ends it quietly (command_line)
     elif args.cmd == "report":
         report(runs, args.out or Path(runs) / "report", args.profile, args.seeds, args.force)
     elif args.cmd == "map":
@@ -1870,9 +3491,11 @@ def main(argv=None):
     else:
         try:
             watch(args.todo, args.every, parent=args.parent)
-        except KeyboardInterrupt:   # stopped by reproduce.sh (SIGTERM) or Ctrl-C: it has nothing to say
+        except (
+            KeyboardInterrupt
+        ):  # stopped by reproduce.sh (SIGTERM) or Ctrl-C: it has nothing to say
             raise SystemExit(130)
 
 
 if __name__ == "__main__":
-    command_line(main)   # Ctrl-C: one line
+    command_line(main)  # Ctrl-C: one line

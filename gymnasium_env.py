@@ -16,6 +16,7 @@ its new first one, with reward 0). Stable-Baselines3's learners take sb3_vec_env
     from gymnasium_env import sb3_vec_env
     model = stable_baselines3.PPO("MlpPolicy", sb3_vec_env(env_id=3, num_envs=16, seed=0)).learn(100_000)
 """
+
 import time
 
 import gymnasium as gym
@@ -28,8 +29,10 @@ MODES = (gym.vector.AutoresetMode.SAME_STEP, gym.vector.AutoresetMode.NEXT_STEP)
 
 def boxes(e):
     """One env's observation and action spaces: float32 Boxes of e's bounds."""
-    return (gym.spaces.Box(e.obs_low, e.obs_high, dtype=np.float32),
-            gym.spaces.Box(e.act_low, e.act_high, dtype=np.float32))
+    return (
+        gym.spaces.Box(e.obs_low, e.obs_high, dtype=np.float32),
+        gym.spaces.Box(e.act_low, e.act_high, dtype=np.float32),
+    )
 
 
 class AmphibiousVectorEnv(gym.vector.VectorEnv):
@@ -51,19 +54,34 @@ class AmphibiousVectorEnv(gym.vector.VectorEnv):
     to the reset's zeros, so that step counts in no episode. (Should the zero action end the
     episode, with max_steps=1 or a start at the goal, env.py resets the env anew: that start is
     the one returned.)"""
+
     metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
 
-    def __init__(self, env_id=3, num_envs=16, seed=0, task="learnable", autoreset_mode="SameStep", **overrides):
+    def __init__(
+        self,
+        env_id=3,
+        num_envs=16,
+        seed=0,
+        task="learnable",
+        autoreset_mode="SameStep",
+        **overrides,
+    ):
         self.autoreset_mode = next((m for m in MODES if autoreset_mode in (m, m.value)), None)
         if self.autoreset_mode is None:
-            raise ValueError(f"AmphibiousVectorEnv: unknown autoreset_mode {autoreset_mode!r} "
-                             "(choose 'SameStep' or 'NextStep', or gym.vector.AutoresetMode's SAME_STEP or NEXT_STEP)")
+            raise ValueError(
+                f"AmphibiousVectorEnv: unknown autoreset_mode {autoreset_mode!r} "
+                "(choose 'SameStep' or 'NextStep', or gym.vector.AutoresetMode's SAME_STEP or NEXT_STEP)"
+            )
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         self.env = e = AmphibiousEnv(env_id, num_envs, seed, task, **overrides)
         self.num_envs, self.started = e.num_envs, np.full(e.num_envs, time.perf_counter())
-        self.held = np.zeros(e.num_envs, bool)            # next-step: the envs that show their new start this step
+        self.held = np.zeros(
+            e.num_envs, bool
+        )  # next-step: the envs that show their new start this step
         self.single_observation_space, self.single_action_space = boxes(e)
-        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, e.num_envs)
+        self.observation_space = gym.vector.utils.batch_space(
+            self.single_observation_space, e.num_envs
+        )
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, e.num_envs)
 
     def reset(self, *, seed=None, options=None):
@@ -74,10 +92,15 @@ class AmphibiousVectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions):
         held = self.held
-        if held.any():                                    # next-step: the held envs wait (see the docstring)
+        if held.any():  # next-step: the held envs wait (see the docstring)
             actions = np.where(held[:, None], 0.0, actions)
         obs, r, terminated, truncated, info = self.env.step(actions)
-        done, fin, now, position = info["done"] & ~held, info["final"], time.perf_counter(), info["position"]
+        done, fin, now, position = (
+            info["done"] & ~held,
+            info["final"],
+            time.perf_counter(),
+            info["position"],
+        )
         if held.any():
             for total in self.env.totals.values():
                 total[held] = 0.0
@@ -87,11 +110,16 @@ class AmphibiousVectorEnv(gym.vector.VectorEnv):
             position = np.where(done[:, None], fin["position"], position)
         infos = {"position": position, "_position": np.ones(self.num_envs, bool)}
         if done.any():
-            final_info = dict({k: np.nan_to_num(v) for k, v in fin.items()}, **{"_" + k: done for k in fin})
+            final_info = dict(
+                {k: np.nan_to_num(v) for k, v in fin.items()}, **{"_" + k: done for k in fin}
+            )
             infos.update(final_info=final_info, _final_info=done)
         if done.any() and self.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP:
-            episode = {"r": np.where(done, fin["return"], 0.0), "l": np.where(done, fin["steps"], 0).astype(int),
-                       "t": np.where(done, np.round(now - self.started, 6), 0.0)}
+            episode = {
+                "r": np.where(done, fin["return"], 0.0),
+                "l": np.where(done, fin["steps"], 0).astype(int),
+                "t": np.where(done, np.round(now - self.started, 6), 0.0),
+            }
             self.started[done] = now
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(done):
@@ -115,7 +143,10 @@ def sb3_vec_env(env_id=3, num_envs=16, seed=0, task="learnable", **overrides):
     class AmphibiousSB3VecEnv(VecEnv):
         def __init__(self):
             self.env = e = AmphibiousEnv(env_id, num_envs, seed, task, **overrides)
-            e.render_mode, self.t_start = None, time.time()   # SB3 asks every env for its render mode: none here
+            e.render_mode, self.t_start = (
+                None,
+                time.time(),
+            )  # SB3 asks every env for its render mode: none here
             super().__init__(e.num_envs, *boxes(e))
 
         def reset(self):
@@ -132,8 +163,15 @@ def sb3_vec_env(env_id=3, num_envs=16, seed=0, task="learnable", **overrides):
             fin, t = info["final"], round(time.time() - self.t_start, 6)
             infos = [{"TimeLimit.truncated": bool(cut)} for cut in truncated]
             for i in np.flatnonzero(info["done"]):
-                infos[i].update(terminal_observation=info["final_obs"][i], is_success=bool(fin["success"][i]),
-                                episode={"r": round(float(fin["return"][i]), 6), "l": int(fin["steps"][i]), "t": t})
+                infos[i].update(
+                    terminal_observation=info["final_obs"][i],
+                    is_success=bool(fin["success"][i]),
+                    episode={
+                        "r": round(float(fin["return"][i]), 6),
+                        "l": int(fin["steps"][i]),
+                        "t": t,
+                    },
+                )
             return obs, r, info["done"], infos
 
         def close(self):

@@ -24,6 +24,7 @@ replace env.py's AmphibiousEnv (pass a factory to train(); see make_env):
                          mode_switches, smoothness, success, collision, truncated; "position" (N, 3)
     info["position"]     (N, 3) positions after reset and after each step (the evaluation's paths)
 """
+
 import argparse
 import copy
 import csv
@@ -50,7 +51,7 @@ import torch.nn as nn
 from tqdm import tqdm
 
 HERE = Path(__file__).resolve().parent
-LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0   # the clamp of the policy's log std
+LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0  # the clamp of the policy's log std
 
 
 # == Table 2 (§5.1) and Table 3 (§5.2): the hyper-parameters and the variants ============
@@ -58,106 +59,233 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0   # the clamp of the policy's log std
 # ">= 1" a bound, "(0, 1]" an interval (round brackets leave the end out); floats must be finite.
 def hp(default, help, paper=None, choices=None, valid=None):
     """A hyper-parameter: default, help line (--help), source in the paper (None: ours), choices, range."""
-    return field(default=default, metadata=dict(help=help, paper=paper, choices=choices, valid=valid, table2=True))
+    return field(
+        default=default,
+        metadata=dict(help=help, paper=paper, choices=choices, valid=valid, table2=True),
+    )
 
 
 def run_arg(default, help, choices=None, valid=None):
     """A choice of run (what to train, where, on which machine), not a Table 2 row."""
-    return field(default=default, metadata=dict(help=help, paper=None, choices=choices, valid=valid, table2=False))
+    return field(
+        default=default,
+        metadata=dict(help=help, paper=None, choices=choices, valid=valid, table2=False),
+    )
 
 
-ppo_flags = lambda gru=False, ou=False, attn=False: dict(algo="ppo", gru=gru, ou=ou, attn=attn, twin_q=False)
-VARIANTS = {   # Table 3 and the §5.3 baseline, each by its flags (experiments.py's GRID: the maps it trains on)
-    "PPO": ppo_flags(), "PPO_ATTEN": ppo_flags(attn=True), "PPO_OU": ppo_flags(ou=True), "PPO_GRU": ppo_flags(gru=True),
-    "IPPO": ppo_flags(True, True, True), "DDPG": dict(algo="ddpg", gru=False, ou=True, attn=False, twin_q=False),
-    "DDPG_TWIN": dict(algo="ddpg", gru=False, ou=True, attn=False, twin_q=True)}   # beyond the paper: TD3's two critics
+ppo_flags = lambda gru=False, ou=False, attn=False: dict(
+    algo="ppo", gru=gru, ou=ou, attn=attn, twin_q=False
+)
+VARIANTS = {  # Table 3 and the §5.3 baseline, each by its flags (experiments.py's GRID: the maps it trains on)
+    "PPO": ppo_flags(),
+    "PPO_ATTEN": ppo_flags(attn=True),
+    "PPO_OU": ppo_flags(ou=True),
+    "PPO_GRU": ppo_flags(gru=True),
+    "IPPO": ppo_flags(True, True, True),
+    "DDPG": dict(algo="ddpg", gru=False, ou=True, attn=False, twin_q=False),
+    "DDPG_TWIN": dict(algo="ddpg", gru=False, ou=True, attn=False, twin_q=True),
+}  # beyond the paper: TD3's two critics
 
 
 @dataclass
 class Config:
     """Every hyper-parameter (the generated Table 2) and every choice of run; each field
     is a flag of `ippo.py train` (underscores become dashes)."""
+
     # -- what to train ----------------------------------------------------------------
-    algo: str = run_arg("ppo", "ppo (PPO with the flags below) or ddpg (the §5.3 baseline)", choices=("ppo", "ddpg"))
+    algo: str = run_arg(
+        "ppo", "ppo (PPO with the flags below) or ddpg (the §5.3 baseline)", choices=("ppo", "ddpg")
+    )
     gru: bool = run_arg(False, "policy with a GRU (Fig. 7, §4.2), trained as recurrent PPO")
-    ou: bool = run_arg(False, "Ornstein-Uhlenbeck exploration noise (§4.3, Eq. 25-26); DDPG always uses it")
+    ou: bool = run_arg(
+        False, "Ornstein-Uhlenbeck exploration noise (§4.3, Eq. 25-26); DDPG always uses it"
+    )
     attn: bool = run_arg(False, "value network with multi-head self-attention (Fig. 10, §4.4)")
-    twin_q: bool = run_arg(False, "DDPG: two Q critics, the target the smaller (TD3's clipped double Q; not the paper's)")
-    variant: str = run_arg("", "Table 3 shorthand that sets algo, gru, ou, attn and twin_q (recorded for every run)",
-                           choices=("", *VARIANTS, "custom"))
+    twin_q: bool = run_arg(
+        False,
+        "DDPG: two Q critics, the target the smaller (TD3's clipped double Q; not the paper's)",
+    )
+    variant: str = run_arg(
+        "",
+        "Table 3 shorthand that sets algo, gru, ou, attn and twin_q (recorded for every run)",
+        choices=("", *VARIANTS, "custom"),
+    )
     env: int = run_arg(3, "environment: map 1, 2 or 3 of Fig. 11", choices=(1, 2, 3))
-    seed: int = run_arg(0, "one seed for torch, numpy, the env, the OU noise and replay sampling", valid=">= 0")
+    seed: int = run_arg(
+        0, "one seed for torch, numpy, the env, the OU noise and replay sampling", valid=">= 0"
+    )
     # -- budget: whichever of episodes, steps and seconds ends first ------------------
-    episodes: int = hp(4100, "training episodes (Table 2 'training rounds')", paper="Table 2", valid=">= 1")
-    steps: int = run_arg(50_000_000, "env-step cap (a large cap: the paper budgets episodes only)", valid=">= 1")
-    seconds: float = run_arg(0.0, "wall-clock cap in seconds, 0 = none (bench uses it)", valid=">= 0")
+    episodes: int = hp(
+        4100, "training episodes (Table 2 'training rounds')", paper="Table 2", valid=">= 1"
+    )
+    steps: int = run_arg(
+        50_000_000, "env-step cap (a large cap: the paper budgets episodes only)", valid=">= 1"
+    )
+    seconds: float = run_arg(
+        0.0, "wall-clock cap in seconds, 0 = none (bench uses it)", valid=">= 0"
+    )
     # -- environment: env.py's task settings (README, "Deviations from the paper") ---------
-    task: str = run_arg("learnable", "env.py's task: learnable (the kit's measured deviations) or paper (every "
-                        "setting as in the paper)", choices=("learnable", "paper"))
-    max_steps: int = hp(800, "maximum steps per episode, then truncation (bootstrapped)", paper="Table 2", valid=">= 1")
-    env_kwargs: str = run_arg("", "env settings over the task's as JSON, e.g. '{\"sigma_over\": 0.5}' (EnvConfig)")
-    maps: str = run_arg("", "train on maps of the env's class, not its paper map: K (the first K training maps; each "
-                        "episode draws one) or fresh (a new map every episode)")
-    guide: str = run_arg("", "beyond the paper: residual (the policy's action is added to the scripted controller's, in "
-                         "training and evaluation: residual RL) or none ('')", choices=("", "residual"))
+    task: str = run_arg(
+        "learnable",
+        "env.py's task: learnable (the kit's measured deviations) or paper (every "
+        "setting as in the paper)",
+        choices=("learnable", "paper"),
+    )
+    max_steps: int = hp(
+        800,
+        "maximum steps per episode, then truncation (bootstrapped)",
+        paper="Table 2",
+        valid=">= 1",
+    )
+    env_kwargs: str = run_arg(
+        "", "env settings over the task's as JSON, e.g. '{\"sigma_over\": 0.5}' (EnvConfig)"
+    )
+    maps: str = run_arg(
+        "",
+        "train on maps of the env's class, not its paper map: K (the first K training maps; each "
+        "episode draws one) or fresh (a new map every episode)",
+    )
+    guide: str = run_arg(
+        "",
+        "beyond the paper: residual (the policy's action is added to the scripted controller's, in "
+        "training and evaluation: residual RL) or none ('')",
+        choices=("", "residual"),
+    )
     # -- PPO (§3, Eq. 4-7) ---------------------------------------------------------------
-    gamma: float = hp(0.995, "discount factor (also the env's shaping discount)", paper="Table 2", valid="(0, 1]")
+    gamma: float = hp(
+        0.995, "discount factor (also the env's shaping discount)", paper="Table 2", valid="(0, 1]"
+    )
     gae_lambda: float = hp(0.95, "GAE factor lambda", paper="Table 2", valid="[0, 1]")
-    lr: float = hp(2.5e-4, "Adam learning rate (PPO; DDPG actor and critic)", paper="Table 2", valid="> 0")
+    lr: float = hp(
+        2.5e-4, "Adam learning rate (PPO; DDPG actor and critic)", paper="Table 2", valid="> 0"
+    )
     clip_eps: float = hp(0.2, "clipping range epsilon of Eq. 5", paper="Table 2", valid="(0, 1)")
-    minibatch: int = hp(256, "minibatch size in transitions (PPO and DDPG)", paper="Table 2 'batch size'", valid=">= 1")
+    minibatch: int = hp(
+        256,
+        "minibatch size in transitions (PPO and DDPG)",
+        paper="Table 2 'batch size'",
+        valid=">= 1",
+    )
     num_envs: int = hp(16, "parallel environments", valid=">= 1")
-    rollout: int = hp(128, "rollout steps per env between PPO updates (16 x 128 = 2048 transitions)", valid=">= 1")
+    rollout: int = hp(
+        128, "rollout steps per env between PPO updates (16 x 128 = 2048 transitions)", valid=">= 1"
+    )
     epochs: int = hp(4, "PPO epochs over each rollout", valid=">= 1")
     vf_coef: float = hp(0.5, "c1 of Eq. 7, weight of the value loss", valid=">= 0")
     ent_coef: float = hp(0.001, "c2 of Eq. 7, weight of the entropy bonus", valid=">= 0")
     max_grad_norm: float = hp(0.5, "global gradient-norm clip", valid="> 0")
     norm_adv: bool = hp(True, "normalise advantages per minibatch")
-    anneal_lr: bool = hp(False, "anneal the learning rate linearly to 0 over the budget that ends first")
-    reward_scale: float = hp(0.01, "fixed factor on rewards for critics and advantages (no running statistics)",
-                             valid="> 0")
+    anneal_lr: bool = hp(
+        False, "anneal the learning rate linearly to 0 over the budget that ends first"
+    )
+    reward_scale: float = hp(
+        0.01,
+        "fixed factor on rewards for critics and advantages (no running statistics)",
+        valid="> 0",
+    )
     # -- networks (Fig. 7 and Fig. 10) -------------------------------------------------
-    hidden: int = hp(128, "width of the feature layer and the GRU (MLP critics: 2 layers)", paper="Fig. 7", valid=">= 1")
+    hidden: int = hp(
+        128,
+        "width of the feature layer and the GRU (MLP critics: 2 layers)",
+        paper="Fig. 7",
+        valid=">= 1",
+    )
     head: int = hp(64, "width of the mean and std heads", paper="Fig. 7", valid=">= 1")
-    std_head: bool = hp(True, "state-dependent std head (Fig. 7), else a state-independent log std", paper="Fig. 7")
-    log_std_init: float = hp(-1.0, "initial log std of the Gaussian policy (std 0.37; the study's section 9)",
-                             valid=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]")
-    chunk: int = hp(16, "GRU: sequence length replayed in the update (divides rollout)", valid=">= 1")
+    std_head: bool = hp(
+        True, "state-dependent std head (Fig. 7), else a state-independent log std", paper="Fig. 7"
+    )
+    log_std_init: float = hp(
+        -1.0,
+        "initial log std of the Gaussian policy (std 0.37; the study's section 9)",
+        valid=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]",
+    )
+    chunk: int = hp(
+        16, "GRU: sequence length replayed in the update (divides rollout)", valid=">= 1"
+    )
     attn_heads: int = hp(2, "attention heads h of Eq. 27-30", valid=">= 1")
     attn_dim: int = hp(32, "token embedding width D (each head uses D / h)", valid=">= 1")
-    attn_tokens: str = hp("groups", "tokens: groups (position, velocity, goal, each ray; env.obs_layout) or scalars "
-                          "(one per input)", choices=("groups", "scalars"))
+    attn_tokens: str = hp(
+        "groups",
+        "tokens: groups (position, velocity, goal, each ray; env.obs_layout) or scalars "
+        "(one per input)",
+        choices=("groups", "scalars"),
+    )
     # -- OU process (§4.3, Eq. 25-26) --------------------------------------------------
-    ou_theta: float = hp(0.5, "PPO: OU mean reversion theta (lag-1 autocorrelation 1 - theta dt; the study's "
-                         "section 5: 0.15 fails on Env 3)", valid="> 0")
-    ou_sigma: float = hp(0.2, "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)", valid="> 0")
+    ou_theta: float = hp(
+        0.5,
+        "PPO: OU mean reversion theta (lag-1 autocorrelation 1 - theta dt; the study's "
+        "section 5: 0.15 fails on Env 3)",
+        valid="> 0",
+    )
+    ou_sigma: float = hp(
+        0.2,
+        "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)",
+        valid="> 0",
+    )
     ou_dt: float = hp(1.0, "OU time step (one env step)", valid="> 0")
-    ou_likelihood: str = hp("recomputed", "PPO's law of a_t under OU noise, given the previous draw: recomputed by the "
-                            "networks being updated (exact); stored while acting, or marginal N(mean, std) (biased)",
-                            choices=("recomputed", "stored", "marginal"))
+    ou_likelihood: str = hp(
+        "recomputed",
+        "PPO's law of a_t under OU noise, given the previous draw: recomputed by the "
+        "networks being updated (exact); stored while acting, or marginal N(mean, std) (biased)",
+        choices=("recomputed", "stored", "marginal"),
+    )
     # -- DDPG (§5.3) -------------------------------------------------------------------
-    ddpg_hidden: int = hp(128, "DDPG: width of the two hidden layers of actor and critic (as PPO's)", valid=">= 1")
+    ddpg_hidden: int = hp(
+        128, "DDPG: width of the two hidden layers of actor and critic (as PPO's)", valid=">= 1"
+    )
     buffer_size: int = hp(1_000_000, "DDPG: replay buffer capacity in transitions", valid=">= 1")
     tau: float = hp(0.005, "DDPG: soft target update rate", valid="(0, 1]")
-    ddpg_ou_theta: float = hp(0.15, "DDPG: theta of its additive OU noise (the original DDPG value)", valid="> 0")
-    learning_starts: int = hp(10_000, "DDPG: env steps of uniform random actions before learning", valid=">= 0")
-    updates_per_step: int = hp(2, "DDPG: gradient steps per vector step of num_envs transitions (the study's "
-                               "section 8: 4 learns no better, 45 % slower)", valid=">= 1")
+    ddpg_ou_theta: float = hp(
+        0.15, "DDPG: theta of its additive OU noise (the original DDPG value)", valid="> 0"
+    )
+    learning_starts: int = hp(
+        10_000, "DDPG: env steps of uniform random actions before learning", valid=">= 0"
+    )
+    updates_per_step: int = hp(
+        2,
+        "DDPG: gradient steps per vector step of num_envs transitions (the study's "
+        "section 8: 4 learns no better, 45 % slower)",
+        valid=">= 1",
+    )
     # -- evaluation (25 deterministic episodes from the fixed start) and the machine ----
-    eval_episodes: int = hp(25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3", valid=">= 1")
-    eval_seed: int = hp(2026, "evaluation seed, the same for every algorithm and training seed", valid=">= 0")
+    eval_episodes: int = hp(
+        25, "evaluation episodes (the paper's 25 independent runs)", paper="§5.3", valid=">= 1"
+    )
+    eval_seed: int = hp(
+        2026, "evaluation seed, the same for every algorithm and training seed", valid=">= 0"
+    )
     eval_jitter: float = hp(1.5, "evaluation start and goal jitter on the ground, m", valid=">= 0")
-    planner_resolution: float = run_arg(0.5, "the planner's lattice, m, for each final evaluation episode's optimum "
-                                        "(0: none)", valid=">= 0")
-    eval_every: int = run_arg(0, "also evaluate every this many env steps (evals.csv), 0: never", valid=">= 0")
-    select_seed: int = run_arg(0, "with --eval-every, also evaluate the paper map with this evaluation seed and keep "
-                               "the best policy (model_best.pt, eval_best.json; evals.csv's select_ columns)", valid=">= 0")
-    unseen_maps: int = run_arg(0, "after training, also evaluate on unseen maps 1..K (unseen.json)", valid=">= 0")
-    heldout_maps: int = run_arg(0, "one episode on each of the first M held-out maps (--heldout): every --eval-every "
-                                "env steps instead of the paper map, and at the end (heldout.json)", valid=">= 0")
-    heldout: str = run_arg("validation", "held-out maps: validation (choose on) or test (report on)",
-                           choices=("validation", "test"))
-    threads: int = run_arg(1, "torch threads (1: parallel runs do not oversubscribe cores)", valid=">= 1")
+    planner_resolution: float = run_arg(
+        0.5,
+        "the planner's lattice, m, for each final evaluation episode's optimum (0: none)",
+        valid=">= 0",
+    )
+    eval_every: int = run_arg(
+        0, "also evaluate every this many env steps (evals.csv), 0: never", valid=">= 0"
+    )
+    select_seed: int = run_arg(
+        0,
+        "with --eval-every, also evaluate the paper map with this evaluation seed and keep "
+        "the best policy (model_best.pt, eval_best.json; evals.csv's select_ columns)",
+        valid=">= 0",
+    )
+    unseen_maps: int = run_arg(
+        0, "after training, also evaluate on unseen maps 1..K (unseen.json)", valid=">= 0"
+    )
+    heldout_maps: int = run_arg(
+        0,
+        "one episode on each of the first M held-out maps (--heldout): every --eval-every "
+        "env steps instead of the paper map, and at the end (heldout.json)",
+        valid=">= 0",
+    )
+    heldout: str = run_arg(
+        "validation",
+        "held-out maps: validation (choose on) or test (report on)",
+        choices=("validation", "test"),
+    )
+    threads: int = run_arg(
+        1, "torch threads (1: parallel runs do not oversubscribe cores)", valid=">= 1"
+    )
     device: str = run_arg("cpu", "torch device", choices=("cpu", "cuda"))
     progress: bool = run_arg(True, "show a tqdm bar")
 
@@ -180,8 +308,13 @@ def layer_init(layer, std=math.sqrt(2), bias=0.0):
 
 def mlp(n_in, width, n_out, out_gain):
     """FC width + ReLU, FC width + ReLU, FC n_out: the MLP critic, and DDPG's actor and critic."""
-    return nn.Sequential(layer_init(nn.Linear(n_in, width)), nn.ReLU(), layer_init(nn.Linear(width, width)), nn.ReLU(),
-                         layer_init(nn.Linear(width, n_out), out_gain))
+    return nn.Sequential(
+        layer_init(nn.Linear(n_in, width)),
+        nn.ReLU(),
+        layer_init(nn.Linear(width, width)),
+        nn.ReLU(),
+        layer_init(nn.Linear(width, n_out), out_gain),
+    )
 
 
 class GRUCell(nn.Module):
@@ -193,18 +326,20 @@ class GRUCell(nn.Module):
     def __init__(self, n_in, n_h):
         super().__init__()
         self.state_size = n_h
-        self.x_part = layer_init(nn.Linear(n_in, 3 * n_h), 1.0)          # W_r, W_z, W_h~ on x_t; b_r, b_z, b_h
+        self.x_part = layer_init(
+            nn.Linear(n_in, 3 * n_h), 1.0
+        )  # W_r, W_z, W_h~ on x_t; b_r, b_z, b_h
         self.h_rz = layer_init(nn.Linear(n_h, 2 * n_h, bias=False), 1.0)  # W_r, W_z on h_{t-1}
-        self.h_cand = layer_init(nn.Linear(n_h, n_h, bias=False), 1.0)    # W_h~ on r_t * h_{t-1}
+        self.h_cand = layer_init(nn.Linear(n_h, n_h, bias=False), 1.0)  # W_h~ on r_t * h_{t-1}
 
     def forward(self, xw, h):
         """One step from xw = x_part(x_t) and the state h_{t-1}; returns the output and the state, h_t both."""
         xr, xz, xh = xw.chunk(3, -1)
         hr, hz = self.h_rz(h).chunk(2, -1)
-        r = torch.sigmoid(xr + hr)                        # Eq. 21
-        z = torch.sigmoid(xz + hz)                        # Eq. 22
-        h_cand = torch.tanh(xh + self.h_cand(r * h))      # Eq. 23
-        h = z * h_cand + (1 - z) * h                      # Eq. 24
+        r = torch.sigmoid(xr + hr)  # Eq. 21
+        z = torch.sigmoid(xz + hz)  # Eq. 22
+        h_cand = torch.tanh(xh + self.h_cand(r * h))  # Eq. 23
+        h = z * h_cand + (1 - z) * h  # Eq. 24
         return h, h
 
 
@@ -218,17 +353,26 @@ class Actor(nn.Module):
     def __init__(self, obs_dim, act_dim, cfg):
         super().__init__()
         H, F = cfg.hidden, cfg.head
-        self.gru, self.std_from_head, self.state_size = cfg.gru, cfg.std_head, 0   # feed-forward: no state
+        self.gru, self.std_from_head, self.state_size = (
+            cfg.gru,
+            cfg.std_head,
+            0,
+        )  # feed-forward: no state
         self.features = nn.Sequential(layer_init(nn.Linear(obs_dim, H)), nn.ReLU())
         if self.gru:
             self.cell = GRUCell(H, H)
             self.state_size = self.cell.state_size
         else:
             self.mid = nn.Sequential(layer_init(nn.Linear(H, H)), nn.ReLU())
-        self.mean_head = nn.Sequential(layer_init(nn.Linear(H, F)), nn.ReLU(), layer_init(nn.Linear(F, act_dim), 0.01))
+        self.mean_head = nn.Sequential(
+            layer_init(nn.Linear(H, F)), nn.ReLU(), layer_init(nn.Linear(F, act_dim), 0.01)
+        )
         if self.std_from_head:
-            self.std_head = nn.Sequential(layer_init(nn.Linear(H, F)), nn.ReLU(),
-                                          layer_init(nn.Linear(F, act_dim), 0.01, cfg.log_std_init))
+            self.std_head = nn.Sequential(
+                layer_init(nn.Linear(H, F)),
+                nn.ReLU(),
+                layer_init(nn.Linear(F, act_dim), 0.01, cfg.log_std_init),
+            )
         else:
             self.log_std = nn.Parameter(torch.full((act_dim,), cfg.log_std_init))
 
@@ -256,7 +400,7 @@ class Actor(nn.Module):
     def forward_sequence(self, obs, state0, starts):
         """Replay stored sequences (time-major): obs (L, B, obs_dim), state0 (B, state_size) the state stored at each
         sequence's first step, starts (L, B) 1.0 where an episode begins. Returns mean, std (L, B, act_dim)."""
-        xw = self.cell.x_part(self.features(obs))         # all steps at once
+        xw = self.cell.x_part(self.features(obs))  # all steps at once
         state, out = state0, []
         for t in range(obs.shape[0]):
             y, state = self.cell(xw[t], self.reset_state(state, starts[t]))
@@ -270,7 +414,11 @@ def token_groups(layout, kind):
     rays: 14 tokens; with the learnable task's goal-local offset a 15th); "scalars": one token per number."""
     groups, i = [], 0
     for part, n in layout:
-        groups += [[i + k] for k in range(n)] if part == "lidar" or kind == "scalars" else [list(range(i, i + n))]
+        groups += (
+            [[i + k] for k in range(n)]
+            if part == "lidar" or kind == "scalars"
+            else [list(range(i, i + n))]
+        )
         i += n
     return groups
 
@@ -287,39 +435,56 @@ class Critic(nn.Module):
         if not self.attn:
             self.net = mlp(obs_dim, H, 1, 1.0)
             return
-        if layout is None and cfg.attn_tokens == "groups" or layout and sum(n for _, n in layout) != obs_dim:
-            raise ValueError(f"--attn-tokens groups needs the env's obs_layout, its parts adding up to its {obs_dim} "
-                             f"inputs (got {layout}); --attn-tokens scalars makes each number a token")
+        if (
+            layout is None
+            and cfg.attn_tokens == "groups"
+            or layout
+            and sum(n for _, n in layout) != obs_dim
+        ):
+            raise ValueError(
+                f"--attn-tokens groups needs the env's obs_layout, its parts adding up to its {obs_dim} "
+                f"inputs (got {layout}); --attn-tokens scalars makes each number a token"
+            )
         groups = token_groups(layout or [("inputs", obs_dim)], cfg.attn_tokens)
         self.n_tok, D = len(groups), cfg.attn_dim
         self.h, self.dk = cfg.attn_heads, D // cfg.attn_heads
-        mask = torch.zeros(obs_dim, self.n_tok * D)       # token i sees only its own features
+        mask = torch.zeros(obs_dim, self.n_tok * D)  # token i sees only its own features
         for i, g in enumerate(groups):
-            mask[g, i * D:(i + 1) * D] = 1.0
+            mask[g, i * D : (i + 1) * D] = 1.0
         self.register_buffer("mask", mask)
-        self.embed = nn.Linear(obs_dim, self.n_tok * D)   # all tokens' own linear maps side by side
+        self.embed = nn.Linear(obs_dim, self.n_tok * D)  # all tokens' own linear maps side by side
         nn.init.zeros_(self.embed.bias)
         with torch.no_grad():
             self.embed.weight.zero_()
-            for i, g in enumerate(groups):   # each token's block: orthogonal, gain sqrt(2)
-                self.embed.weight[i * D:(i + 1) * D, g] = nn.init.orthogonal_(torch.empty(D, len(g)), math.sqrt(2))
-        self.w_qkv = nn.Linear(D, 3 * D, bias=False)    # W_i^Q, W_i^K, W_i^V of all heads side by side
+            for i, g in enumerate(groups):  # each token's block: orthogonal, gain sqrt(2)
+                self.embed.weight[i * D : (i + 1) * D, g] = nn.init.orthogonal_(
+                    torch.empty(D, len(g)), math.sqrt(2)
+                )
+        self.w_qkv = nn.Linear(
+            D, 3 * D, bias=False
+        )  # W_i^Q, W_i^K, W_i^V of all heads side by side
         self.w_o = nn.Linear(D, D, bias=False)
-        self.out = nn.Sequential(layer_init(nn.Linear(self.n_tok * D, F)), nn.ReLU(), layer_init(nn.Linear(F, 1), 1.0))
+        self.out = nn.Sequential(
+            layer_init(nn.Linear(self.n_tok * D, F)), nn.ReLU(), layer_init(nn.Linear(F, 1), 1.0)
+        )
 
     def self_attention(self, X):
         """Multi-head self-attention over tokens X (B, N, D)."""
         B, N, _ = X.shape
-        Q, K, V = (self.w_qkv(X).view(B, N, 3, self.h, self.dk).permute(2, 0, 3, 1, 4))   # Eq. 27, each (B, h, N, dk)
-        A = torch.softmax(Q @ K.transpose(-2, -1) / math.sqrt(self.dk), -1)               # Eq. 28
-        heads = A @ V                                                                     # Eq. 29
-        return self.w_o(heads.transpose(1, 2).reshape(B, N, self.h * self.dk))            # Eq. 30
+        Q, K, V = (
+            self.w_qkv(X).view(B, N, 3, self.h, self.dk).permute(2, 0, 3, 1, 4)
+        )  # Eq. 27, each (B, h, N, dk)
+        A = torch.softmax(Q @ K.transpose(-2, -1) / math.sqrt(self.dk), -1)  # Eq. 28
+        heads = A @ V  # Eq. 29
+        return self.w_o(heads.transpose(1, 2).reshape(B, N, self.h * self.dk))  # Eq. 30
 
     def forward(self, obs):
         if not self.attn:
             return self.net(obs).squeeze(-1)
-        W = self.embed.weight * self.mask.T                # block structure: one linear map per token
-        X = torch.relu(nn.functional.linear(obs, W, self.embed.bias)).view(-1, self.n_tok, W.shape[0] // self.n_tok)
+        W = self.embed.weight * self.mask.T  # block structure: one linear map per token
+        X = torch.relu(nn.functional.linear(obs, W, self.embed.bias)).view(
+            -1, self.n_tok, W.shape[0] // self.n_tok
+        )
         X = X + self.self_attention(X)
         return self.out(X.flatten(1)).squeeze(-1)
 
@@ -328,7 +493,7 @@ class Critic(nn.Module):
 # One process per env and action dimension, reset at episode starts from the stationary law.
 def ou_step(x, eps, theta, sigma, dt, mu=0.0):
     """One step of the discretised OU process, eps ~ N(0, 1)."""
-    return x + theta * (mu - x) * dt + sigma * math.sqrt(dt) * eps   # Eq. 26
+    return x + theta * (mu - x) * dt + sigma * math.sqrt(dt) * eps  # Eq. 26
 
 
 def ou_stationary_std(theta, sigma, dt):
@@ -345,12 +510,14 @@ class OUNoise:
         self.cfg, self.rng, self.shape = cfg, rng, shape
         self.std = ou_stationary_std(cfg.ou_theta, cfg.ou_sigma, cfg.ou_dt)
         self.scale = 1.0 / self.std if unit else 1.0
-        self.x = rng.standard_normal(shape) * self.std     # x_0 from the stationary law
+        self.x = rng.standard_normal(shape) * self.std  # x_0 from the stationary law
 
     def __call__(self):
         """The current noise; then advance every process by one step."""
         n, c = self.x * self.scale, self.cfg
-        self.x = ou_step(self.x, self.rng.standard_normal(self.shape), c.ou_theta, c.ou_sigma, c.ou_dt)
+        self.x = ou_step(
+            self.x, self.rng.standard_normal(self.shape), c.ou_theta, c.ou_sigma, c.ou_dt
+        )
         return n
 
     def reset(self, done):
@@ -369,7 +536,10 @@ def ou_conditional(mean, std, n_prev, start, rho):
     likelihood "recomputed"). Holding the draw stored at acting time fixed ("stored") drops that dependence and
     biases the policy gradient, as the marginal N(mean, std) does."""
     fresh = start.unsqueeze(-1) if torch.is_tensor(start) else start[..., None]
-    return (mean + (1 - fresh) * std * rho * n_prev, std * (fresh + (1 - fresh) * math.sqrt(1 - rho * rho)))
+    return (
+        mean + (1 - fresh) * std * rho * n_prev,
+        std * (fresh + (1 - fresh) * math.sqrt(1 - rho * rho)),
+    )
 
 
 def gaussian_logp(a, mean, std):
@@ -396,19 +566,23 @@ def gae(rewards, values, terminated, truncated, final_values, last_value, gamma,
         delta = rewards[t] + gamma * next_value - values[t]
         running = delta + gamma * lam * (1.0 - (terminated[t] | truncated[t])) * running
         adv[t] = running
-    return adv, adv + values   # V_target of Eq. 6
+    return adv, adv + values  # V_target of Eq. 6
 
 
 def ppo_loss(logp, old_logp, adv, value, v_target, entropy, clip_eps, c1, c2):
     """The loss of Eq. 7 to minimise, with its parts."""
-    ratio = (logp - old_logp).exp()                                            # Eq. 4
+    ratio = (logp - old_logp).exp()  # Eq. 4
     l_clip = torch.min(ratio * adv, ratio.clamp(1 - clip_eps, 1 + clip_eps) * adv).mean()  # Eq. 5
-    l_value = ((value - v_target) ** 2).mean()                                 # Eq. 6
+    l_value = ((value - v_target) ** 2).mean()  # Eq. 6
     s = entropy.mean()
-    loss = -l_clip + c1 * l_value - c2 * s                                     # Eq. 7
-    return loss, dict(l_clip=l_clip.item(), l_value=l_value.item(), entropy=s.item(),
-                      approx_kl=((ratio - 1) - ratio.log()).mean().item(),
-                      clip_frac=((ratio - 1).abs() > clip_eps).float().mean().item())
+    loss = -l_clip + c1 * l_value - c2 * s  # Eq. 7
+    return loss, dict(
+        l_clip=l_clip.item(),
+        l_value=l_value.item(),
+        entropy=s.item(),
+        approx_kl=((ratio - 1) - ratio.log()).mean().item(),
+        clip_frac=((ratio - 1).abs() > clip_eps).float().mean().item(),
+    )
 
 
 class PPOAgent:
@@ -419,25 +593,36 @@ class PPOAgent:
         self.cfg, self.envs, self.rng, self.device = cfg, envs, rng, device
         N, A = envs.num_envs, envs.act_dim
         self.actor = Actor(envs.obs_dim, A, cfg).to(device)
-        if actor_init is not None:   # a policy to start from (the study's cloned ones)
+        if actor_init is not None:  # a policy to start from (the study's cloned ones)
             self.actor.load_state_dict(actor_init)
         self.critic = Critic(envs.obs_dim, cfg, getattr(envs, "obs_layout", None)).to(device)
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5, fused=cfg.device == "cpu")
         self.noise = OUNoise((N, A), cfg, rng) if cfg.ou else None
         self.obs, _ = envs.reset(seed=env_seed)
-        self.state = torch.zeros(N, self.actor.state_size, device=device)   # the recurrent state (none without a GRU)
-        self.start = np.ones(N, np.float32)   # 1.0: this step begins an episode
-        self.n_prev = np.zeros((N, A))        # the previous step's noise draw n_{t-1}
+        self.state = torch.zeros(
+            N, self.actor.state_size, device=device
+        )  # the recurrent state (none without a GRU)
+        self.start = np.ones(N, np.float32)  # 1.0: this step begins an episode
+        self.n_prev = np.zeros((N, A))  # the previous step's noise draw n_{t-1}
         # the previous step's observation, action and recurrent input state (the recomputed n_{t-1})
-        self.prev = dict(obs=np.zeros_like(self.obs), act=np.zeros((N, A), np.float32),
-                         state=np.zeros((N, self.actor.state_size), np.float32))
-        self.likelihood = cfg.ou_likelihood if cfg.ou else "iid"   # i.i.d. noise: N(mean, std) is exact
+        self.prev = dict(
+            obs=np.zeros_like(self.obs),
+            act=np.zeros((N, A), np.float32),
+            state=np.zeros((N, self.actor.state_size), np.float32),
+        )
+        self.likelihood = (
+            cfg.ou_likelihood if cfg.ou else "iid"
+        )  # i.i.d. noise: N(mean, std) is exact
         self.rho = 1.0 - cfg.ou_theta * cfg.ou_dt
 
     def draw(self):
         """n_t: the OU sample scaled to unit variance, else i.i.d. N(0, 1)."""
-        return self.noise() if self.noise is not None else self.rng.standard_normal((self.envs.num_envs, self.envs.act_dim))
+        return (
+            self.noise()
+            if self.noise is not None
+            else self.rng.standard_normal((self.envs.num_envs, self.envs.act_dim))
+        )
 
     @torch.no_grad()
     def rollout(self, log):
@@ -446,25 +631,45 @@ class PPOAgent:
         steps and V(s_T) are computed after the loop, in one batch (the same numbers, much faster)."""
         cfg, envs, dev = self.cfg, self.envs, self.device
         T, N, A, D = cfg.rollout, envs.num_envs, envs.act_dim, envs.obs_dim
-        z = lambda *shape, dtype=np.float32: np.zeros((T, N, *shape), dtype)   # one row per step and env
-        buf = dict(obs=z(D), act=z(A), logp=z(), state=z(self.actor.state_size), start=z(), final_obs=z(D), n_prev=z(A),
-                   reward=z(dtype=np.float64), terminated=z(dtype=bool), truncated=z(dtype=bool))
+        z = lambda *shape, dtype=np.float32: np.zeros(
+            (T, N, *shape), dtype
+        )  # one row per step and env
+        buf = dict(
+            obs=z(D),
+            act=z(A),
+            logp=z(),
+            state=z(self.actor.state_size),
+            start=z(),
+            final_obs=z(D),
+            n_prev=z(A),
+            reward=z(dtype=np.float64),
+            terminated=z(dtype=bool),
+            truncated=z(dtype=bool),
+        )
         for t in range(T):
-            if self.actor.state_size:   # a recurrent policy: its state zeroed where an episode begins
-                self.state = self.actor.reset_state(self.state, torch.as_tensor(self.start, device=dev))
+            if (
+                self.actor.state_size
+            ):  # a recurrent policy: its state zeroed where an episode begins
+                self.state = self.actor.reset_state(
+                    self.state, torch.as_tensor(self.start, device=dev)
+                )
                 buf["state"][t] = self.state.cpu().numpy()
             buf["obs"][t], buf["start"][t] = self.obs, self.start
             mean, std, self.state = self.actor(torch.as_tensor(self.obs, device=dev), self.state)
             mean, std, noise = mean.cpu().numpy(), std.cpu().numpy(), self.draw()
-            a = mean + std * noise                                   # the action noise: n_t, OU or N(0, 1)
+            a = mean + std * noise  # the action noise: n_t, OU or N(0, 1)
             buf["act"][t], buf["n_prev"][t] = a, self.n_prev
             if self.likelihood in ("recomputed", "stored"):
                 mean, std = ou_conditional(mean, std, self.n_prev, self.start, self.rho)
             buf["logp"][t] = gaussian_logp(a, mean, std)
             self.n_prev = noise
             self.obs, reward, term, trunc, info = envs.step(a)
-            buf["reward"][t], buf["terminated"][t], buf["truncated"][t] = reward * cfg.reward_scale, term, trunc
-            buf["final_obs"][t, trunc] = info["final_obs"][trunc]    # to bootstrap the time limit
+            buf["reward"][t], buf["terminated"][t], buf["truncated"][t] = (
+                reward * cfg.reward_scale,
+                term,
+                trunc,
+            )
+            buf["final_obs"][t, trunc] = info["final_obs"][trunc]  # to bootstrap the time limit
             done = info["done"]
             if self.noise is not None:
                 self.noise.reset(done)
@@ -472,10 +677,16 @@ class PPOAgent:
             self.n_prev[done] = 0.0
             if log.step(info, N):
                 return None
-        for k in ("obs", "act", "state"):   # each step's previous one: the rows shifted, the last rollout's in front
+        for k in (
+            "obs",
+            "act",
+            "state",
+        ):  # each step's previous one: the rows shifted, the last rollout's in front
             buf["prev_" + k] = np.concatenate([self.prev[k][None], buf[k][:-1]])
         self.prev = {k: buf[k][-1].copy() for k in ("obs", "act", "state")}
-        buf["first"] = np.repeat((np.arange(T) == 0).astype(np.float32)[:, None], N, 1)   # the rollout's first step
+        buf["first"] = np.repeat(
+            (np.arange(T) == 0).astype(np.float32)[:, None], N, 1
+        )  # the rollout's first step
         V = lambda x: self.critic(torch.as_tensor(x, device=dev)).cpu().numpy()
         buf["value"] = V(buf["obs"].reshape(T * N, D)).reshape(T, N)
         buf["final_value"] = np.zeros((T, N), np.float32)
@@ -487,35 +698,75 @@ class PPOAgent:
     def advantages(self, buf):
         """GAE on the rollout; returns the tensors the update needs."""
         cfg, dev = self.cfg, self.device
-        adv, v_target = gae(buf["reward"], buf["value"], buf["terminated"], buf["truncated"],
-                            buf["final_value"], buf["last_value"], cfg.gamma, cfg.gae_lambda)
-        out = {k: torch.as_tensor(buf[k], device=dev) for k in ("obs", "act", "logp", "state", "start", "first",
-                                                                "n_prev", "prev_obs", "prev_act", "prev_state")}
-        return dict(out, adv=torch.as_tensor(adv, dtype=torch.float32, device=dev),
-                    v_target=torch.as_tensor(v_target, dtype=torch.float32, device=dev))
+        adv, v_target = gae(
+            buf["reward"],
+            buf["value"],
+            buf["terminated"],
+            buf["truncated"],
+            buf["final_value"],
+            buf["last_value"],
+            cfg.gamma,
+            cfg.gae_lambda,
+        )
+        out = {
+            k: torch.as_tensor(buf[k], device=dev)
+            for k in (
+                "obs",
+                "act",
+                "logp",
+                "state",
+                "start",
+                "first",
+                "n_prev",
+                "prev_obs",
+                "prev_act",
+                "prev_state",
+            )
+        }
+        return dict(
+            out,
+            adv=torch.as_tensor(adv, dtype=torch.float32, device=dev),
+            v_target=torch.as_tensor(v_target, dtype=torch.float32, device=dev),
+        )
 
     def minibatches(self, buf):
         """One epoch of minibatches. Feed-forward: shuffled single transitions. GRU: the rollout of each env cut into
         chunks of cfg.chunk steps, shuffled as whole chunks (time-major (L, chunks, ...)), each with the recurrent state
         stored at its first step (state0) and at the step before it (state_prev, for the recomputed OU likelihood)."""
         cfg = self.cfg
-        keys = ("obs", "act", "logp", "adv", "v_target", "start", "first", "n_prev", "prev_obs", "prev_act")
+        keys = (
+            "obs",
+            "act",
+            "logp",
+            "adv",
+            "v_target",
+            "start",
+            "first",
+            "n_prev",
+            "prev_obs",
+            "prev_act",
+        )
         T, N = buf["logp"].shape
         if not cfg.gru:
             flat = {k: buf[k].reshape(T * N, *buf[k].shape[2:]) for k in keys}
             order = torch.as_tensor(self.rng.permutation(T * N), device=self.device)
             for i in range(0, T * N, cfg.minibatch):
-                yield {k: v[order[i:i + cfg.minibatch]] for k, v in flat.items()}
+                yield {k: v[order[i : i + cfg.minibatch]] for k, v in flat.items()}
             return
         L = cfg.chunk
-        C = T // L * N                                       # chunk c = (k, n): steps kL..kL+L-1 of env n
-        seq = {k: buf[k].reshape(T // L, L, N, *buf[k].shape[2:]).transpose(0, 1).reshape(L, C, *buf[k].shape[2:])
-               for k in keys}
+        C = T // L * N  # chunk c = (k, n): steps kL..kL+L-1 of env n
+        seq = {
+            k: buf[k]
+            .reshape(T // L, L, N, *buf[k].shape[2:])
+            .transpose(0, 1)
+            .reshape(L, C, *buf[k].shape[2:])
+            for k in keys
+        }
         state0, state_prev = buf["state"][::L].reshape(C, -1), buf["prev_state"][::L].reshape(C, -1)
         order = torch.as_tensor(self.rng.permutation(C), device=self.device)
         per = max(1, cfg.minibatch // L)
         for i in range(0, C, per):
-            idx = order[i:i + per]
+            idx = order[i : i + per]
             mb = {k: v[:, idx] for k, v in seq.items()}
             mb["state0"], mb["state_prev"] = state0[idx], state_prev[idx]
             yield mb
@@ -525,24 +776,37 @@ class PPOAgent:
         policy also runs on each step's previous state (for the GRU: the step before each chunk from its stored input
         state, then the chunk), so that n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) carries the gradient."""
         recompute = self.likelihood == "recomputed"
-        if self.cfg.gru:                 # chunks replayed from their stored recurrent state
+        if self.cfg.gru:  # chunks replayed from their stored recurrent state
             mean, std = self.actor.forward_sequence(mb["obs"], mb["state0"], mb["start"])
-            if recompute:                # the step before each chunk from its stored input state, then the chunk's
+            if (
+                recompute
+            ):  # the step before each chunk from its stored input state, then the chunk's
                 m0, s0, _ = self.actor(mb["prev_obs"][0], mb["state_prev"])
-                prev_mean, prev_std = torch.cat([m0[None], mean[:-1]]), torch.cat([s0[None], std[:-1]])
-        elif recompute:                  # s_t and s_{t-1} in one batch
+                prev_mean, prev_std = (
+                    torch.cat([m0[None], mean[:-1]]),
+                    torch.cat([s0[None], std[:-1]]),
+                )
+        elif recompute:  # s_t and s_{t-1} in one batch
             mean, std, _ = self.actor(torch.cat([mb["obs"], mb["prev_obs"]]))
             (mean, prev_mean), (std, prev_std) = mean.chunk(2), std.chunk(2)
         else:
             mean, std, _ = self.actor(mb["obs"])
         if self.likelihood in ("recomputed", "stored"):
             n_prev = mb["n_prev"]
-            if recompute:   # at a rollout's first step the previous step is the previous rollout's, taken with
+            if (
+                recompute
+            ):  # at a rollout's first step the previous step is the previous rollout's, taken with
                 # older parameters: its draw is data, as the stored recurrent state is
-                n_prev = torch.where(mb["first"].unsqueeze(-1) > 0, n_prev, (mb["prev_act"] - prev_mean) / prev_std)
+                n_prev = torch.where(
+                    mb["first"].unsqueeze(-1) > 0, n_prev, (mb["prev_act"] - prev_mean) / prev_std
+                )
             mean, std = ou_conditional(mean, std, n_prev, mb["start"], self.rho)
         logp = gaussian_logp(mb["act"], mean, std).reshape(-1)
-        return logp, gaussian_entropy(std).reshape(-1), self.critic(mb["obs"].reshape(-1, mb["obs"].shape[-1]))
+        return (
+            logp,
+            gaussian_entropy(std).reshape(-1),
+            self.critic(mb["obs"].reshape(-1, mb["obs"].shape[-1])),
+        )
 
     def update(self, buf):
         """cfg.epochs passes of minibatch Adam steps on the loss of Eq. 7."""
@@ -553,8 +817,17 @@ class PPOAgent:
                 adv = mb["adv"].reshape(-1)
                 if cfg.norm_adv and len(adv) > 1:
                     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-                loss, stats = ppo_loss(logp, mb["logp"].reshape(-1), adv, value, mb["v_target"].reshape(-1),
-                                       entropy, cfg.clip_eps, cfg.vf_coef, cfg.ent_coef)
+                loss, stats = ppo_loss(
+                    logp,
+                    mb["logp"].reshape(-1),
+                    adv,
+                    value,
+                    mb["v_target"].reshape(-1),
+                    entropy,
+                    cfg.clip_eps,
+                    cfg.vf_coef,
+                    cfg.ent_coef,
+                )
                 self.opt.zero_grad()
                 loss.backward()
                 nn.utils.clip_grad_norm_(self.params, cfg.max_grad_norm)
@@ -567,7 +840,7 @@ def train_ppo(cfg, envs, log, rng, device, env_seed=None, actor_init=None):
     ends. Returns the networks' state dicts."""
     agent = PPOAgent(cfg, envs, rng, device, env_seed, actor_init)
     while True:
-        if cfg.anneal_lr:   # to 0 at the end of whichever budget ends first
+        if cfg.anneal_lr:  # to 0 at the end of whichever budget ends first
             frac = max(0.0, 1.0 - log.budget_used())
             for g in agent.opt.param_groups:
                 g["lr"] = frac * cfg.lr
@@ -609,7 +882,7 @@ class QCritic(nn.Module):
 
 def soft_update(target, source, tau):
     """theta_target <- tau * theta + (1 - tau) * theta_target, parameter by parameter."""
-    with torch.no_grad():   # one fused call for all parameters: tp + tau * (p - tp)
+    with torch.no_grad():  # one fused call for all parameters: tp + tau * (p - tp)
         torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
 
 
@@ -619,13 +892,21 @@ class ReplayBuffer:
 
     def __init__(self, size, obs_dim, act_dim):
         self.size, self.n, self.i = size, 0, 0
-        self.obs, self.next_obs, self.act = (np.zeros((size, d), np.float32) for d in (obs_dim, obs_dim, act_dim))
+        self.obs, self.next_obs, self.act = (
+            np.zeros((size, d), np.float32) for d in (obs_dim, obs_dim, act_dim)
+        )
         self.rew, self.term = np.zeros(size, np.float32), np.zeros(size, np.float32)
 
     def add(self, obs, act, rew, next_obs, term):
         k = len(obs)
         idx = (self.i + np.arange(k)) % self.size
-        self.obs[idx], self.act[idx], self.rew[idx], self.next_obs[idx], self.term[idx] = obs, act, rew, next_obs, term
+        self.obs[idx], self.act[idx], self.rew[idx], self.next_obs[idx], self.term[idx] = (
+            obs,
+            act,
+            rew,
+            next_obs,
+            term,
+        )
         self.i, self.n = (self.i + k) % self.size, min(self.n + k, self.size)
 
     def sample(self, rng, batch, device):
@@ -647,11 +928,13 @@ def ddpg_update(batch, actor, critic, actor_t, critic_t, opt_a, opt_c, cfg):
     towards its own network (two critics: each towards y, the actor up the first). Returns both losses."""
     s, a, r, s2, d = batch
     y = bellman_target(r, d, s2, actor_t, critic_t, cfg.gamma)
-    c_loss = ((critic(s, a, both=True) - y) ** 2).mean(-1).sum()   # the sum of the critics' mean squared errors
+    c_loss = (
+        ((critic(s, a, both=True) - y) ** 2).mean(-1).sum()
+    )  # the sum of the critics' mean squared errors
     opt_c.zero_grad()
     c_loss.backward()
     opt_c.step()
-    critic.requires_grad_(False)   # the actor's step needs dQ/da, not the critic's weight gradients
+    critic.requires_grad_(False)  # the actor's step needs dQ/da, not the critic's weight gradients
     a_loss = -critic(s, actor(s)).mean()
     opt_a.zero_grad()
     a_loss.backward()
@@ -669,7 +952,10 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
     actor = DDPGActor(envs.obs_dim, A, cfg.ddpg_hidden).to(device)
     critic = QCritic(envs.obs_dim, A, cfg.ddpg_hidden, cfg.twin_q).to(device)
     actor_t, critic_t = copy.deepcopy(actor), copy.deepcopy(critic)
-    opt_a, opt_c = (torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=cfg.device == "cpu") for net in (actor, critic))
+    opt_a, opt_c = (
+        torch.optim.Adam(net.parameters(), lr=cfg.lr, fused=cfg.device == "cpu")
+        for net in (actor, critic)
+    )
     buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps + N), envs.obs_dim, A)
     noise = OUNoise((N, A), replace(cfg, ou_theta=cfg.ddpg_ou_theta), rng, unit=False)
     obs, _ = envs.reset(seed=env_seed)
@@ -677,11 +963,11 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
         log.checkpoint(actor)
         if log.env_steps < cfg.learning_starts:
             a = rng.uniform(-1.0, 1.0, (N, A))
-            noise()   # keep the noise stream aligned whatever learning_starts is
+            noise()  # keep the noise stream aligned whatever learning_starts is
         else:
             with torch.no_grad():
                 mu = actor(torch.as_tensor(obs, device=device)).cpu().numpy()
-            a = np.clip(mu + noise(), -1.0, 1.0)       # the action noise: mu(s) + x_t of the OU process
+            a = np.clip(mu + noise(), -1.0, 1.0)  # the action noise: mu(s) + x_t of the OU process
         next_obs, reward, term, trunc, info = envs.step(a)
         buffer.add(obs, a, reward * cfg.reward_scale, info["final_obs"], term)
         noise.reset(info["done"])
@@ -691,8 +977,16 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
         if log.env_steps < cfg.learning_starts:
             continue
         for _ in range(cfg.updates_per_step):
-            log.update_stats = ddpg_update(buffer.sample(rng, cfg.minibatch, device), actor, critic, actor_t,
-                                           critic_t, opt_a, opt_c, cfg)
+            log.update_stats = ddpg_update(
+                buffer.sample(rng, cfg.minibatch, device),
+                actor,
+                critic,
+                actor_t,
+                critic_t,
+                opt_a,
+                opt_c,
+                cfg,
+            )
 
 
 # == Running and recording ===============================================================
@@ -704,30 +998,79 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False
     Evaluation envs keep the protocol whatever env_kwargs say: the fixed start and goal with eval_jitter,
     no exploring starts. Any factory (cfg, num_envs, seed, evaluation) can replace it."""
     from env import AmphibiousEnv, make_map, maps_of
+
     kw = dict(gamma=cfg.gamma, max_steps=cfg.max_steps, **json.loads(cfg.env_kwargs or "{}"))
     if evaluation:
         kw.update(start_jitter=cfg.eval_jitter, goal_jitter=cfg.eval_jitter, explore_starts=0.0)
-    maps = (maps_of(cfg.env, cfg.heldout, num_envs) if heldout else None if evaluation or not cfg.maps
-            else cfg.maps if cfg.maps == "fresh" else int(cfg.maps))
+    maps = (
+        maps_of(cfg.env, cfg.heldout, num_envs)
+        if heldout
+        else None
+        if evaluation or not cfg.maps
+        else cfg.maps
+        if cfg.maps == "fresh"
+        else int(cfg.maps)
+    )
     try:
         where = make_map(cfg.env, seed=map_seed) if maps is None else cfg.env
-        env = AmphibiousEnv(env_id=where, num_envs=num_envs, seed=seed, task=cfg.task, maps=maps, **kw)
-    except (ValueError, RuntimeError) as e:   # e.g. an env option of env_kwargs out of its range
+        env = AmphibiousEnv(
+            env_id=where, num_envs=num_envs, seed=seed, task=cfg.task, maps=maps, **kw
+        )
+    except (ValueError, RuntimeError) as e:  # e.g. an env option of env_kwargs out of its range
         fail(str(e))
-    if cfg.guide == "residual":   # the policy learns a correction to the scripted controller (scripted.py)
+    if (
+        cfg.guide == "residual"
+    ):  # the policy learns a correction to the scripted controller (scripted.py)
         from scripted import ResidualEnv
+
         env = ResidualEnv(env)
     return env
 
 
-CURVE = ["episode", "env_steps", "return", "success", "collision", "steps", "path_length",
-         "flight_length", "ground_length", "energy_J", "mode_switches", "smoothness", "end_x", "end_y", "end_z"]
-EVALS = ["env_steps", "episodes", "success_rate", "collision_rate", "mean_return", "mean_energy_J",
-         "mean_flight_length"]
-SELECTS = ["select_success_rate", "select_mean_return"]   # evals.csv's columns of the --select-seed evaluation
-METRICS = ["return", "success", "collision", "truncated", "steps", "path_length", "flight_length",
-           "ground_length", "energy_J", "mode_switches", "smoothness"]
-NO_EPISODE_BUDGET = 10 ** 9   # --steps or --seconds without --episodes: they end the run
+CURVE = [
+    "episode",
+    "env_steps",
+    "return",
+    "success",
+    "collision",
+    "steps",
+    "path_length",
+    "flight_length",
+    "ground_length",
+    "energy_J",
+    "mode_switches",
+    "smoothness",
+    "end_x",
+    "end_y",
+    "end_z",
+]
+EVALS = [
+    "env_steps",
+    "episodes",
+    "success_rate",
+    "collision_rate",
+    "mean_return",
+    "mean_energy_J",
+    "mean_flight_length",
+]
+SELECTS = [
+    "select_success_rate",
+    "select_mean_return",
+]  # evals.csv's columns of the --select-seed evaluation
+METRICS = [
+    "return",
+    "success",
+    "collision",
+    "truncated",
+    "steps",
+    "path_length",
+    "flight_length",
+    "ground_length",
+    "energy_J",
+    "mode_switches",
+    "smoothness",
+]
+NO_EPISODE_BUDGET = 10**9  # --steps or --seconds without --episodes: they end the run
 
 
 class RunLog:
@@ -736,44 +1079,75 @@ class RunLog:
 
     def __init__(self, cfg, curve_path=None, evaluator=None, selector=None):
         self.cfg, self.env_steps, self.rows, self.stop_reason, self.best = cfg, 0, [], None, None
-        self.evaluator, self.selector, self.evals, self.next_eval, self.update_stats = evaluator, selector, [], 0, {}
-        self.eval_wall = []   # the wall time, s, at each evaluation's start (meta.json: evals.csv stays machine-free)
+        self.evaluator, self.selector, self.evals, self.next_eval, self.update_stats = (
+            evaluator,
+            selector,
+            [],
+            0,
+            {},
+        )
+        self.eval_wall = []  # the wall time, s, at each evaluation's start (meta.json: evals.csv stays machine-free)
         self.t0 = self.last_post = time.time()
-        self.file = open(curve_path or os.devnull, "w", newline="")   # no curve_path: rows kept, not written
+        self.file = open(
+            curve_path or os.devnull, "w", newline=""
+        )  # no curve_path: rows kept, not written
         self.writer = csv.writer(self.file)
         self.writer.writerow(CURVE)
-        self.by_steps = cfg.steps < cfg.episodes * cfg.max_steps   # the bar counts the budget that can end first
-        self.bar = tqdm(total=cfg.steps if self.by_steps else cfg.episodes, unit="step" if self.by_steps else "ep",
-                        disable=not cfg.progress, dynamic_ncols=True, unit_scale=self.by_steps,
-                        desc=f"{variant_name(cfg)} env {cfg.env} seed {cfg.seed}")
+        self.by_steps = (
+            cfg.steps < cfg.episodes * cfg.max_steps
+        )  # the bar counts the budget that can end first
+        self.bar = tqdm(
+            total=cfg.steps if self.by_steps else cfg.episodes,
+            unit="step" if self.by_steps else "ep",
+            disable=not cfg.progress,
+            dynamic_ncols=True,
+            unit_scale=self.by_steps,
+            desc=f"{variant_name(cfg)} env {cfg.env} seed {cfg.seed}",
+        )
 
     def step(self, info, n):
         """Record one vector step of n env steps; True when the budget has ended."""
         cfg, fin = self.cfg, info.get("final", {})
         self.env_steps += n
         done = np.flatnonzero(info["done"])
-        for i in done[:max(0, cfg.episodes - len(self.rows))]:
-            row = ([len(self.rows) + 1, self.env_steps] + [round(fin[k][i].item(), 4) for k in CURVE[2:-3]]
-                   + [round(float(v), 3) for v in fin["position"][i]])
+        for i in done[: max(0, cfg.episodes - len(self.rows))]:
+            row = (
+                [len(self.rows) + 1, self.env_steps]
+                + [round(fin[k][i].item(), 4) for k in CURVE[2:-3]]
+                + [round(float(v), 3) for v in fin["position"][i]]
+            )
             self.rows.append([int(v) if isinstance(v, bool) else v for v in row])
             self.writer.writerow(self.rows[-1])
-        self.bar.update(min(n, cfg.steps - self.bar.n) if self.by_steps else min(len(done), cfg.episodes - self.bar.n))
+        self.bar.update(
+            min(n, cfg.steps - self.bar.n)
+            if self.by_steps
+            else min(len(done), cfg.episodes - self.bar.n)
+        )
         now = time.time()
         if now - self.last_post > 1.0 and self.rows:
             self.file.flush()
-            recent = np.array([r[2:4] for r in self.rows[-100:]])   # return, success
-            self.bar.set_postfix(success=f"{recent[:, 1].mean():.2f}", ret=f"{recent[:, 0].mean():.0f}",
-                                 sps=f"{self.env_steps / (now - self.t0):.0f}")
+            recent = np.array([r[2:4] for r in self.rows[-100:]])  # return, success
+            self.bar.set_postfix(
+                success=f"{recent[:, 1].mean():.2f}",
+                ret=f"{recent[:, 0].mean():.0f}",
+                sps=f"{self.env_steps / (now - self.t0):.0f}",
+            )
             self.last_post = now
-        ended = dict(episodes=len(self.rows) >= cfg.episodes, steps=self.env_steps >= cfg.steps,
-                     seconds=bool(cfg.seconds) and now - self.t0 >= cfg.seconds)
+        ended = dict(
+            episodes=len(self.rows) >= cfg.episodes,
+            steps=self.env_steps >= cfg.steps,
+            seconds=bool(cfg.seconds) and now - self.t0 >= cfg.seconds,
+        )
         self.stop_reason = next((k for k, v in ended.items() if v), None)
         return self.stop_reason is not None
 
     def budget_used(self):
         """The share used of whichever budget (episodes, env steps, seconds) is nearest its end."""
         used = [len(self.rows) / self.cfg.episodes, self.env_steps / self.cfg.steps]
-        return min(1.0, max(used + ([(time.time() - self.t0) / self.cfg.seconds] if self.cfg.seconds else [])))
+        return min(
+            1.0,
+            max(used + ([(time.time() - self.t0) / self.cfg.seconds] if self.cfg.seconds else [])),
+        )
 
     def checkpoint(self, actor):
         """Between updates: the deterministic evaluation every cfg.eval_every env steps (evals.csv)."""
@@ -782,7 +1156,9 @@ class RunLog:
         self.next_eval = self.env_steps + self.cfg.eval_every
         self.eval_wall.append(round(time.time() - self.t0, 3))
         s = self.evaluator(actor)["summary"]
-        self.evals.append([self.env_steps, len(self.rows)] + [s[k] for k in EVALS[2:]] + self.select(actor))
+        self.evals.append(
+            [self.env_steps, len(self.rows)] + [s[k] for k in EVALS[2:]] + self.select(actor)
+        )
 
     def select(self, actor):
         """--select-seed's evaluation, [success, mean return] ([] without); keeps the best actor (a tie: the earlier)."""
@@ -808,30 +1184,54 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
     planner_resolution, also the planner's optimum from the episode's own start to its goal (optimum_J) and
     the episode's energy_ratio to it. progress: a tqdm bar of the steps, then of the optima (ippo.py eval)."""
     obs, info = env.reset(seed=seed)
-    N, goals = env.num_envs, np.round(env.goal, 3).tolist() if hasattr(env, "goal") else [None] * env.num_envs
-    maps = [env.pool[k] for k in env.which] if hasattr(env, "which") else [getattr(env, "map", None)] * N   # each episode's
-    paths = [[p] for p in np.asarray(info["position"]).tolist()] if "position" in info else [[] for _ in range(N)]
+    N, goals = (
+        env.num_envs,
+        np.round(env.goal, 3).tolist() if hasattr(env, "goal") else [None] * env.num_envs,
+    )
+    maps = (
+        [env.pool[k] for k in env.which]
+        if hasattr(env, "which")
+        else [getattr(env, "map", None)] * N
+    )  # each episode's
+    paths = (
+        [[p] for p in np.asarray(info["position"]).tolist()]
+        if "position" in info
+        else [[] for _ in range(N)]
+    )
     episodes, active = [None] * N, np.ones(N, bool)
-    state = torch.zeros(N, actor.state_size, device=device)   # one episode per env: never reset
+    state = torch.zeros(N, actor.state_size, device=device)  # one episode per env: never reset
     bar = tqdm(desc=f"evaluating {N} episodes", unit="step", disable=not progress, leave=False)
     while active.any():
         bar.update()
-        x = torch.as_tensor(obs, device=device)   # the action: the Gaussian's mean (PPO) or mu(s) (DDPG)
+        x = torch.as_tensor(
+            obs, device=device
+        )  # the action: the Gaussian's mean (PPO) or mu(s) (DDPG)
         a, _, state = (actor(x), None, state) if isinstance(actor, DDPGActor) else actor(x, state)
         obs, _, _, _, info = env.step(a.cpu().numpy())
         done = info["done"]
-        pos = np.where(done[:, None], info["final"]["position"], info["position"]) if done.any() else info["position"]
+        pos = (
+            np.where(done[:, None], info["final"]["position"], info["position"])
+            if done.any()
+            else info["position"]
+        )
         for i in np.flatnonzero(active):
             paths[i].append(pos[i].tolist())
             if done[i]:
                 m = {k: info["final"][k][i].item() for k in METRICS}
-                episodes[i] = dict(m, goal=goals[i], path=[[round(v, 3) for v in p] for p in paths[i]])
+                episodes[i] = dict(
+                    m, goal=goals[i], path=[[round(v, 3) for v in p] for p in paths[i]]
+                )
                 active[i] = False
     bar.close()
     if planner_resolution:
         from planner import plan_energy_optimal
-        for e, m in tqdm(list(zip(episodes, maps)), desc="lattice optima", disable=not progress, leave=False):
-            optimum = plan_energy_optimal(m, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg)["energy_J"]
+
+        for e, m in tqdm(
+            list(zip(episodes, maps)), desc="lattice optima", disable=not progress, leave=False
+        ):
+            optimum = plan_energy_optimal(
+                m, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg
+            )["energy_J"]
             e["optimum_J"], e["energy_ratio"] = optimum, e["energy_J"] / optimum
     return dict(seed=seed, episodes=episodes, summary=summarise(episodes))
 
@@ -839,26 +1239,59 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
 def summarise(episodes):
     """Success rate, means over all episodes, and path metrics over the successful ones."""
     mean = lambda k, eps: float(np.mean([e[k] for e in eps])) if eps else None
-    s = dict(n=len(episodes), success_rate=mean("success", episodes), collision_rate=mean("collision", episodes))
-    s.update({"mean_" + k: mean(k, episodes) for k in ("return", "steps", "path_length", "flight_length",
-                                                       "ground_length", "energy_J", "smoothness", "mode_switches")})
-    wins, ratio = [e for e in episodes if e["success"]], ("energy_ratio",) if "energy_ratio" in episodes[0] else ()
+    s = dict(
+        n=len(episodes),
+        success_rate=mean("success", episodes),
+        collision_rate=mean("collision", episodes),
+    )
+    s.update(
+        {
+            "mean_" + k: mean(k, episodes)
+            for k in (
+                "return",
+                "steps",
+                "path_length",
+                "flight_length",
+                "ground_length",
+                "energy_J",
+                "smoothness",
+                "mode_switches",
+            )
+        }
+    )
+    wins, ratio = (
+        [e for e in episodes if e["success"]],
+        ("energy_ratio",) if "energy_ratio" in episodes[0] else (),
+    )
     for k in ("path_length", "flight_length", "ground_length", "energy_J") + ratio:
         s["success_mean_" + k] = mean(k, wins)
     return s
 
 
 def summary_line(cfg, ev, map_seed=None):
-    s, where = ev["summary"], f"env {cfg['env']}" + (f" (map seed {map_seed})" if map_seed is not None else "")
-    return (f"{cfg['variant']} {where} seed {cfg['seed']}: success {100 * s['success_rate']:.1f} % | "
-            f"return {s['mean_return']:.1f} | energy {s['mean_energy_J'] / 1000:.2f} kJ | "
-            f"path {s['mean_path_length']:.1f} m (flight {s['mean_flight_length']:.1f} m)"
-            + (f" | {s['success_mean_energy_ratio']:.2f} x the optimum" if s.get("success_mean_energy_ratio") else ""))
+    s, where = (
+        ev["summary"],
+        f"env {cfg['env']}" + (f" (map seed {map_seed})" if map_seed is not None else ""),
+    )
+    return (
+        f"{cfg['variant']} {where} seed {cfg['seed']}: success {100 * s['success_rate']:.1f} % | "
+        f"return {s['mean_return']:.1f} | energy {s['mean_energy_J'] / 1000:.2f} kJ | "
+        f"path {s['mean_path_length']:.1f} m (flight {s['mean_flight_length']:.1f} m)"
+        + (
+            f" | {s['success_mean_energy_ratio']:.2f} x the optimum"
+            if s.get("success_mean_energy_ratio")
+            else ""
+        )
+    )
 
 
 def build_actor(model, obs_dim, act_dim, cfg):
     """The actor of a saved model (model.pt), ready to evaluate."""
-    actor = DDPGActor(obs_dim, act_dim, cfg.ddpg_hidden) if cfg.algo == "ddpg" else Actor(obs_dim, act_dim, cfg)
+    actor = (
+        DDPGActor(obs_dim, act_dim, cfg.ddpg_hidden)
+        if cfg.algo == "ddpg"
+        else Actor(obs_dim, act_dim, cfg)
+    )
     actor.load_state_dict(model["actor"])
     return actor.eval()
 
@@ -872,16 +1305,28 @@ NUMPY_LEVELS = dict(AVX512="X86_V4", AVX2="X86_V3", DEFAULT="X86_V2")
 def kernel_family():
     """This process's CPU kernels: AVX512, AVX2, DEFAULT, or a mixed pair such as "AVX2, numpy X86_V4"."""
     from numpy._core._multiarray_umath import __cpu_features__ as has
+
     torch_family = torch.backends.cpu.get_cpu_capability()
-    level = next((k for k in ("X86_V4", "X86_V3") if has.get(k)), "X86_V2" if has.get("X86_V2") else platform.machine())
-    return torch_family if NUMPY_LEVELS.get(torch_family) == level else f"{torch_family}, numpy {level}"
+    level = next(
+        (k for k in ("X86_V4", "X86_V3") if has.get(k)),
+        "X86_V2" if has.get("X86_V2") else platform.machine(),
+    )
+    return (
+        torch_family
+        if NUMPY_LEVELS.get(torch_family) == level
+        else f"{torch_family}, numpy {level}"
+    )
 
 
 # A record's last bits depend on the CPU: torch's and numpy's kernels are picked by its features,
 # and its model's own arithmetic units (oneDNN and MKL choose code paths per model). The signature
 # names all of it; "the same numbers" is promised for the same signature and versions only.
-SIGNATURE_VARIABLE = "IPPO_CPU_SIGNATURE"   # set, it stands in for this machine's (a pretended other CPU)
-KERNEL_FLAGS = re.compile(r"^(feat_)?(sse4|avx|fma|f16c|amx|asimd|sve|sme(\d|$)|i8mm|bf16|fphp|neon|dotprod)")
+SIGNATURE_VARIABLE = (
+    "IPPO_CPU_SIGNATURE"  # set, it stands in for this machine's (a pretended other CPU)
+)
+KERNEL_FLAGS = re.compile(
+    r"^(feat_)?(sse4|avx|fma|f16c|amx|asimd|sve|sme(\d|$)|i8mm|bf16|fphp|neon|dotprod)"
+)
 
 
 def cpu_model_and_flags():
@@ -889,15 +1334,25 @@ def cpu_model_and_flags():
     platform.processor() and no flags)."""
     try:
         info = Path("/proc/cpuinfo").read_text()
-        field_of = lambda *keys: next((line.split(":", 1)[1].strip() for line in info.splitlines()
-                                       if line.split(":")[0].strip() in keys), "")
+        field_of = lambda *keys: next(
+            (
+                line.split(":", 1)[1].strip()
+                for line in info.splitlines()
+                if line.split(":")[0].strip() in keys
+            ),
+            "",
+        )
         model = field_of("model name", "Hardware", "CPU part", "cpu model") or platform.processor()
         return model, field_of("flags", "Features").split()
     except OSError:
         pass
     try:
-        sysctl = lambda key: subprocess.run(["sysctl", "-n", key], capture_output=True, text=True, timeout=5).stdout
-        flags = [k.rsplit(".", 1)[-1].lower() for k in sysctl("hw.optional").split()]   # macOS: hw.optional.*
+        sysctl = lambda key: (
+            subprocess.run(["sysctl", "-n", key], capture_output=True, text=True, timeout=5).stdout
+        )
+        flags = [
+            k.rsplit(".", 1)[-1].lower() for k in sysctl("hw.optional").split()
+        ]  # macOS: hw.optional.*
         return sysctl("machdep.cpu.brand_string").strip() or platform.processor(), flags
     except (OSError, subprocess.SubprocessError):
         return platform.processor(), []
@@ -910,13 +1365,19 @@ def cpu_signature():
     "x86_64-AVX512-3f9c0a12d4" (machine, torch's capability, a hash of the parts)."""
     import hashlib
     from numpy._core._multiarray_umath import __cpu_baseline__, __cpu_dispatch__, __cpu_features__
+
     model, flags = cpu_model_and_flags()
-    parts = dict(machine=platform.machine(), model=model,
-                 flags=sorted({f for f in flags if KERNEL_FLAGS.search(f)}),
-                 torch=torch.backends.cpu.get_cpu_capability(),
-                 numpy=list(__cpu_baseline__) + [t for t in __cpu_dispatch__ if __cpu_features__.get(t)])
+    parts = dict(
+        machine=platform.machine(),
+        model=model,
+        flags=sorted({f for f in flags if KERNEL_FLAGS.search(f)}),
+        torch=torch.backends.cpu.get_cpu_capability(),
+        numpy=list(__cpu_baseline__) + [t for t in __cpu_dispatch__ if __cpu_features__.get(t)],
+    )
     digest = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:10]
-    signature = os.environ.get(SIGNATURE_VARIABLE) or f"{parts['machine']}-{parts['torch']}-{digest}"
+    signature = (
+        os.environ.get(SIGNATURE_VARIABLE) or f"{parts['machine']}-{parts['torch']}-{digest}"
+    )
     return signature, parts
 
 
@@ -925,16 +1386,29 @@ def versions():
     gives the same numbers with the same ones."""
     import matplotlib
     import tqdm as tqdm_module
+
     signature, parts = cpu_signature()
-    return dict(python=platform.python_version(), numpy=np.__version__, torch=torch.__version__,
-                matplotlib=matplotlib.__version__, tqdm=tqdm_module.__version__, cpu_capability=kernel_family(),
-                cpu_signature=signature, cpu=parts)
+    return dict(
+        python=platform.python_version(),
+        numpy=np.__version__,
+        torch=torch.__version__,
+        matplotlib=matplotlib.__version__,
+        tqdm=tqdm_module.__version__,
+        cpu_capability=kernel_family(),
+        cpu_signature=signature,
+        cpu=parts,
+    )
 
 
 def git_commit():
     try:
-        git = lambda *a: subprocess.run(["git", *a], cwd=HERE, capture_output=True, text=True, timeout=10)
-        out, dirty = git("rev-parse", "HEAD"), git("status", "--porcelain", "--untracked-files=no").stdout.strip()
+        git = lambda *a: subprocess.run(
+            ["git", *a], cwd=HERE, capture_output=True, text=True, timeout=10
+        )
+        out, dirty = (
+            git("rev-parse", "HEAD"),
+            git("status", "--porcelain", "--untracked-files=no").stdout.strip(),
+        )
         return (out.stdout.strip() + ("+dirty" if dirty else "")) if out.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
         return None
@@ -943,11 +1417,22 @@ def git_commit():
 def provenance():
     """The commit and sha256 of the code a run depends on (outside git, the hashes alone name it)."""
     import hashlib
-    env_file = Path(sys.modules["env"].__file__) if "env" in sys.modules else HERE / "env.py"   # make_env's env.py
+
+    env_file = (
+        Path(sys.modules["env"].__file__) if "env" in sys.modules else HERE / "env.py"
+    )  # make_env's env.py
     files = {"ippo.py": Path(__file__), "env.py": env_file, "planner.py": HERE / "planner.py"}
-    p = dict(git_commit=git_commit(), source_sha256={k: hashlib.sha256(f.read_bytes()).hexdigest()
-                                                     for k, f in files.items() if f.is_file()})
-    return p if p["git_commit"] else dict(p, no_commit="not a git checkout: source_sha256 names the code that ran")
+    p = dict(
+        git_commit=git_commit(),
+        source_sha256={
+            k: hashlib.sha256(f.read_bytes()).hexdigest() for k, f in files.items() if f.is_file()
+        },
+    )
+    return (
+        p
+        if p["git_commit"]
+        else dict(p, no_commit="not a git checkout: source_sha256 names the code that ran")
+    )
 
 
 def write_json(path, obj):
@@ -973,7 +1458,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False, actor_ini
     (num_envs, seed, evaluation) builds the envs (default: make_env). Returns config, curve rows,
     evaluation (None with evaluation=False), meta and model; announce: name the budget on stderr.
     actor_init: a state dict PPO's actor starts from (default: a fresh actor)."""
-    cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")   # DDPG explores with OU noise
+    cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")  # DDPG explores with OU noise
     if cfg.variant not in ("", "custom") and cfg.variant != variant_name(cfg):
         fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[name], ...))")
     cfg = replace(cfg, variant=variant_name(cfg))
@@ -982,19 +1467,31 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False, actor_ini
         check_new_folder(final, "--out")
     unseen_seeds = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
-    code, device = provenance(), torch.device(cfg.device)   # provenance: of the code that runs
+    code, device = provenance(), torch.device(cfg.device)  # provenance: of the code that runs
     rng, env_seed = seed_everything(cfg)
     envs = env_fn(cfg.num_envs, env_seed, False)
     eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
-    heldout_env = make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, heldout=True) if cfg.heldout_maps and evaluation else None
-    select_env = env_fn(cfg.eval_episodes, cfg.select_seed, True) if cfg.select_seed and evaluation else None
-    if final is not None:   # only now, so that a failed start leaves nothing behind
+    heldout_env = (
+        make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, heldout=True)
+        if cfg.heldout_maps and evaluation
+        else None
+    )
+    select_env = (
+        env_fn(cfg.eval_episodes, cfg.select_seed, True) if cfg.select_seed and evaluation else None
+    )
+    if final is not None:  # only now, so that a failed start leaves nothing behind
         final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.partial-{os.getpid()}-", dir=final.parent))
+        tmp = Path(
+            tempfile.mkdtemp(prefix=f".{final.name}.partial-{os.getpid()}-", dir=final.parent)
+        )
     try:
         evaluator = lambda actor: evaluate(actor, heldout_env or eval_env, cfg.eval_seed, device)
-        selector = select_env and (lambda actor: evaluate(actor, select_env, cfg.select_seed, device))
-        log = RunLog(cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None, selector)
+        selector = select_env and (
+            lambda actor: evaluate(actor, select_env, cfg.select_seed, device)
+        )
+        log = RunLog(
+            cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None, selector
+        )
         if announce:
             print(f"ippo.py train: {budget_text(cfg)}", file=sys.stderr, flush=True)
         t0 = time.time()
@@ -1008,40 +1505,85 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False, actor_ini
         wall = time.time() - t0
         model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
         actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
-        ev = evaluate(actor, eval_env, cfg.eval_seed, device, cfg.planner_resolution) if evaluation else None
-        unseen = [dict(map_seed=k, summary=evaluate(actor, make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
-                                                    cfg.eval_seed, device)["summary"]) for k in unseen_seeds]
-        heldout = heldout_env and dict(evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
-                                       maps=[m.name for m in heldout_env.pool])
-        last_select = log.select(actor)   # the last policy is a candidate too
-        best = log.best and dict(model, actor=log.best[2], selected_at=log.best[1])   # the selected policy, if any
-        ev_best = best and evaluate(build_actor(best, envs.obs_dim, envs.act_dim, cfg).to(device), eval_env,
-                                    cfg.eval_seed, device, cfg.planner_resolution)   # on the reported episodes
-        meta = dict(versions(), **code,
-                    hostname=socket.gethostname(), platform=platform.platform(), command=" ".join(sys.argv),
-                    started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)), wall_time_s=wall,
-                    env_steps=log.env_steps, episodes=len(log.rows), steps_per_second=log.env_steps / max(wall, 1e-9),
-                    budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
-                    stop_reason=log.stop_reason, threads=cfg.threads, device=cfg.device, last_update=log.update_stats,
-                    eval_wall_time_s=log.eval_wall + [round(wall, 3)] * bool(log.evals))   # evals.csv's rows
+        ev = (
+            evaluate(actor, eval_env, cfg.eval_seed, device, cfg.planner_resolution)
+            if evaluation
+            else None
+        )
+        unseen = [
+            dict(
+                map_seed=k,
+                summary=evaluate(
+                    actor,
+                    make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
+                    cfg.eval_seed,
+                    device,
+                )["summary"],
+            )
+            for k in unseen_seeds
+        ]
+        heldout = heldout_env and dict(
+            evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
+            maps=[m.name for m in heldout_env.pool],
+        )
+        last_select = log.select(actor)  # the last policy is a candidate too
+        best = log.best and dict(
+            model, actor=log.best[2], selected_at=log.best[1]
+        )  # the selected policy, if any
+        ev_best = best and evaluate(
+            build_actor(best, envs.obs_dim, envs.act_dim, cfg).to(device),
+            eval_env,
+            cfg.eval_seed,
+            device,
+            cfg.planner_resolution,
+        )  # on the reported episodes
+        meta = dict(
+            versions(),
+            **code,
+            hostname=socket.gethostname(),
+            platform=platform.platform(),
+            command=" ".join(sys.argv),
+            started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)),
+            wall_time_s=wall,
+            env_steps=log.env_steps,
+            episodes=len(log.rows),
+            steps_per_second=log.env_steps / max(wall, 1e-9),
+            budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
+            stop_reason=log.stop_reason,
+            threads=cfg.threads,
+            device=cfg.device,
+            last_update=log.update_stats,
+            eval_wall_time_s=log.eval_wall + [round(wall, 3)] * bool(log.evals),
+        )  # evals.csv's rows
         if final is not None:
             torch.save(model, tmp / "model.pt")
             write_json(tmp / "config.json", asdict(cfg))
             write_json(tmp / "eval.json", ev)
-            for name, extra in (("unseen.json", unseen), ("heldout.json", heldout), ("eval_best.json", ev_best)):
+            for name, extra in (
+                ("unseen.json", unseen),
+                ("heldout.json", heldout),
+                ("eval_best.json", ev_best),
+            ):
                 if extra:
                     write_json(tmp / name, extra)
             if best:
                 torch.save(best, tmp / "model_best.pt")
             if log.evals:
                 with open(tmp / "evals.csv", "w", newline="") as f:
-                    csv.writer(f).writerows([EVALS + (SELECTS if best else [])] + log.evals + [
-                        [log.env_steps, len(log.rows)] + [(heldout or ev)["summary"][k] for k in EVALS[2:]] + last_select])
-            write_json(tmp / "meta.json", meta)   # written last of all: a finished record has it
+                    csv.writer(f).writerows(
+                        [EVALS + (SELECTS if best else [])]
+                        + log.evals
+                        + [
+                            [log.env_steps, len(log.rows)]
+                            + [(heldout or ev)["summary"][k] for k in EVALS[2:]]
+                            + last_select
+                        ]
+                    )
+            write_json(tmp / "meta.json", meta)  # written last of all: a finished record has it
             os.chmod(tmp, 0o755)
             os.rename(tmp, final)
         return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
-    except BaseException:   # an error, Ctrl-C or SIGTERM: no partial folder is left behind
+    except BaseException:  # an error, Ctrl-C or SIGTERM: no partial folder is left behind
         if final is not None:
             shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -1054,21 +1596,32 @@ def recorded_config(d):
 
 def load_run(run, best=False):
     """Config, model dict and stored eval.json (or None) of a finished run, one line if not one (best: the selected)."""
-    run, model_file, eval_file = Path(run), *(("model_best.pt", "eval_best.json") if best else ("model.pt", "eval.json"))
+    run, model_file, eval_file = (
+        Path(run),
+        *(("model_best.pt", "eval_best.json") if best else ("model.pt", "eval.json")),
+    )
     if not run.is_dir():
         fail(f"no run directory {run}")
     for name in ("config.json", model_file, "meta.json"):
         if not (run / name).is_file():
-            fail(f"{run} is not a finished run ({name} missing{'; train --select-seed writes it' if best else ''})")
+            fail(
+                f"{run} is not a finished run ({name} missing{'; train --select-seed writes it' if best else ''})"
+            )
     try:
-        if not zipfile.is_zipfile(run / model_file):   # torch's own message would suggest weights_only=False
-            raise ValueError(f"{model_file} is {'empty' if not (run / model_file).stat().st_size else 'not a torch checkpoint'}")
+        if not zipfile.is_zipfile(
+            run / model_file
+        ):  # torch's own message would suggest weights_only=False
+            raise ValueError(
+                f"{model_file} is {'empty' if not (run / model_file).stat().st_size else 'not a torch checkpoint'}"
+            )
         model = torch.load(run / model_file, map_location="cpu", weights_only=True)
-        assert {"actor", "obs_dim", "act_dim", "config"} <= set(model), f"{model_file} lacks its networks or config"
-        cfg = recorded_config(model["config"])   # model.pt is self-contained
+        assert {"actor", "obs_dim", "act_dim", "config"} <= set(model), (
+            f"{model_file} lacks its networks or config"
+        )
+        cfg = recorded_config(model["config"])  # model.pt is self-contained
         stored = json.loads((run / eval_file).read_text()) if (run / eval_file).is_file() else None
     except Exception as e:  # any unreadable file: report it in one line
-        first = (str(e).strip().splitlines() or [""])[0]   # torch's messages run to many lines
+        first = (str(e).strip().splitlines() or [""])[0]  # torch's messages run to many lines
         fail(f"{run} is corrupt ({type(e).__name__}: {first[:100] or 'the file ends early'})")
     return cfg, model, stored
 
@@ -1084,18 +1637,20 @@ def recorded_meta(run):
 
 def binomial_interval(k, n, alpha):
     """The exact (Clopper-Pearson) 1 - alpha interval of a success rate k / n, by bisection."""
-    tail = lambda p, ks: sum(math.comb(n, j) * p ** j * (1 - p) ** (n - j) for j in ks)
-    def root(f):   # f rises from False to True on [0, 1]
+    tail = lambda p, ks: sum(math.comb(n, j) * p**j * (1 - p) ** (n - j) for j in ks)
+
+    def root(f):  # f rises from False to True on [0, 1]
         lo, hi = 0.0, 1.0
         for _ in range(60):
             lo, hi = (lo, (lo + hi) / 2) if f((lo + hi) / 2) else ((lo + hi) / 2, hi)
         return hi
+
     lower = 0.0 if k == 0 else root(lambda p: tail(p, range(k, n + 1)) >= alpha / 2)
     upper = 1.0 if k == n else root(lambda p: tail(p, range(k + 1)) <= alpha / 2)
     return lower, upper
 
 
-REEVALUATION_ALPHA = 1e-3   # the statistical check's level, each of its three tests
+REEVALUATION_ALPHA = 1e-3  # the statistical check's level, each of its three tests
 
 
 def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATION_ALPHA):
@@ -1111,23 +1666,38 @@ def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATI
       in standard deviation, s the recorded episodes'; z, the normal 1 - alpha / 2 quantile (3.29),
       fails a sound policy once in 1,000 checks. A perturbed policy fails it (test_ippo.py)."""
     from statistics import NormalDist
-    here = versions()   # the stored record's fields only (it may predate some, and keep no paths):
-    new = dict(new, summary={k: v for k, v in new["summary"].items() if k in stored["summary"]},
-               episodes=[{k: v for k, v in e.items() if k in s} for e, s in zip(new["episodes"], stored["episodes"])])
-    recorded_sig = recorded.get("cpu_signature")   # None: a record made before signatures
+
+    here = versions()  # the stored record's fields only (it may predate some, and keep no paths):
+    new = dict(
+        new,
+        summary={k: v for k, v in new["summary"].items() if k in stored["summary"]},
+        episodes=[
+            {k: v for k, v in e.items() if k in s}
+            for e, s in zip(new["episodes"], stored["episodes"])
+        ],
+    )
+    recorded_sig = recorded.get("cpu_signature")  # None: a record made before signatures
     same_libraries = all(recorded.get(k) == here[k] for k in ("numpy", "torch"))
     if recorded_sig == here["cpu_signature"] and same_libraries:
         if new == stored:
-            return True, f"bit for bit: identical to the stored {name} (recorded on this CPU, {recorded_sig})"
-        return False, (f"bit for bit: DIFFERS from the stored {name} (recorded on this CPU, {recorded_sig}, with these "
-                       "versions: the code changed since the run; meta.json has its commit)")
-    why = (f"recorded on {f'CPU {recorded_sig}' if recorded_sig else 'an unrecorded CPU'}, this one is "
-           f"{here['cpu_signature']}" if same_libraries or "numpy" not in recorded else
-           f"recorded with numpy {recorded.get('numpy')} and torch {recorded.get('torch')}")
+            return (
+                True,
+                f"bit for bit: identical to the stored {name} (recorded on this CPU, {recorded_sig})",
+            )
+        return False, (
+            f"bit for bit: DIFFERS from the stored {name} (recorded on this CPU, {recorded_sig}, with these "
+            "versions: the code changed since the run; meta.json has its commit)"
+        )
+    why = (
+        f"recorded on {f'CPU {recorded_sig}' if recorded_sig else 'an unrecorded CPU'}, this one is "
+        f"{here['cpu_signature']}"
+        if same_libraries or "numpy" not in recorded
+        else f"recorded with numpy {recorded.get('numpy')} and torch {recorded.get('torch')}"
+    )
     n, problems = len(stored["episodes"]), []
     wins = [sum(bool(e["success"]) for e in ev["episodes"]) for ev in (stored, new)]
     lo, hi = binomial_interval(wins[0], n, alpha)
-    lo, hi = math.floor(lo * n + 1e-9), math.ceil(hi * n - 1e-9)   # the counts the interval reaches
+    lo, hi = math.floor(lo * n + 1e-9), math.ceil(hi * n - 1e-9)  # the counts the interval reaches
     if len(new["episodes"]) != n or not lo <= wins[1] <= hi:
         problems.append("success")
     parts = [f"success {wins[1]}/{len(new['episodes'])} (recorded {wins[0]}/{n}: {lo}-{hi} pass)"]
@@ -1138,8 +1708,15 @@ def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATI
         if not abs(gap) <= max(tol, 1e-9 * abs(a.mean())):
             problems.append(key)
         parts.append(f"{key.split('_')[0]} {gap:+.4g} {unit} (tolerance {tol:.3g})")
-    verdict = f"FAILS ({', '.join(problems)})" if problems else "passes" + ", bit for bit identical too" * (new == stored)
-    return not problems, f"statistical check ({why}) against the stored {name} {verdict}: " + "; ".join(parts)
+    verdict = (
+        f"FAILS ({', '.join(problems)})"
+        if problems
+        else "passes" + ", bit for bit identical too" * (new == stored)
+    )
+    return (
+        not problems,
+        f"statistical check ({why}) against the stored {name} {verdict}: " + "; ".join(parts),
+    )
 
 
 def check_output_file(path, what, suffixes=None):
@@ -1150,8 +1727,10 @@ def check_output_file(path, what, suffixes=None):
     if path.is_dir():
         fail(f"{what}: {path} is a folder, not a file")
     if suffixes and path.suffix.lower().lstrip(".") not in suffixes:
-        fail(f"{what}: cannot write a {path.suffix or 'suffix-less'} file ({path.name}): use one of "
-             + ", ".join("." + x for x in suffixes))
+        fail(
+            f"{what}: cannot write a {path.suffix or 'suffix-less'} file ({path.name}): use one of "
+            + ", ".join("." + x for x in suffixes)
+        )
     check_writable(path, what)
 
 
@@ -1172,15 +1751,17 @@ def check_new_folder(out, what):
         fail(f"{what}: {out} already exists; choose another {what} or remove it")
     check_writable(out, what)
     for old in out.parent.glob(f".{out.name}.partial-*"):
-        pid = re.fullmatch(r"\.partial-(\d+)-.*", old.name[len(out.name) + 1:])
+        pid = re.fullmatch(r"\.partial-(\d+)-.*", old.name[len(out.name) + 1 :])
         if not (pid and running(int(pid[1]))):
             shutil.rmtree(old, ignore_errors=True)
 
 
 def running(pid):
     try:
-        os.kill(pid, 0)   # no signal: only whether the process exists
-    except OSError as e:   # ProcessLookupError: it does not; any other (no permission): it is someone else's
+        os.kill(pid, 0)  # no signal: only whether the process exists
+    except (
+        OSError
+    ) as e:  # ProcessLookupError: it does not; any other (no permission): it is someone else's
         return not isinstance(e, ProcessLookupError)
     return True
 
@@ -1204,25 +1785,35 @@ def eval_run(run, map_seed=None, episodes=None, save=None, best=False):
     except Exception as e:
         fail(f"{run}: model.pt does not fit its config ({type(e).__name__})")
     env = make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True, map_seed=map_seed)
-    if env.obs_dim != model["obs_dim"]:   # env.py's observation changed, or model.pt's config was edited
-        fail(f"{run}: the policy takes {model['obs_dim']} inputs but env.py gives {env.obs_dim} for its config "
-             f"(task {cfg.task}{', env_kwargs ' + cfg.env_kwargs if cfg.env_kwargs else ''})")
-    ev = evaluate(actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution, progress=True)
+    if (
+        env.obs_dim != model["obs_dim"]
+    ):  # env.py's observation changed, or model.pt's config was edited
+        fail(
+            f"{run}: the policy takes {model['obs_dim']} inputs but env.py gives {env.obs_dim} for its config "
+            f"(task {cfg.task}{', env_kwargs ' + cfg.env_kwargs if cfg.env_kwargs else ''})"
+        )
+    ev = evaluate(
+        actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution, progress=True
+    )
     if map_seed is not None:
         ev["map_seed"] = map_seed
     if save:
         write_json(save, ev)
     if stored is not None and map_seed is None and episodes in (None, len(stored["episodes"])):
         name = "eval_best.json" if best else "eval.json"
-        print(f"{run}: {check_reevaluation(json.loads(json.dumps(ev)), stored, recorded_meta(run), name)[1]}")
+        print(
+            f"{run}: {check_reevaluation(json.loads(json.dumps(ev)), stored, recorded_meta(run), name)[1]}"
+        )
     print(summary_line(asdict(cfg), ev, map_seed))
     return ev
 
 
 # -- the command line: every Config field is a flag of `train`, with its help line -------
-VALID = {f.name: f.metadata["valid"] for f in fields(Config) if f.metadata["valid"]}   # each number's range
-PROG = "ippo.py"   # the script that reports bad input (experiments.py's main sets its own name)
-flag = lambda name: "--" + name.replace("_", "-")   # a field's command-line flag
+VALID = {
+    f.name: f.metadata["valid"] for f in fields(Config) if f.metadata["valid"]
+}  # each number's range
+PROG = "ippo.py"  # the script that reports bad input (experiments.py's main sets its own name)
+flag = lambda name: "--" + name.replace("_", "-")  # a field's command-line flag
 
 
 def in_range(v, rule):
@@ -1245,37 +1836,62 @@ def check_config(cfg):
     for f in fields(Config):
         v, ch = getattr(cfg, f.name), f.metadata["choices"]
         if ch and v not in ch:
-            fail(f"{flag(f.name)} must be one of {[c for c in ch if c not in ('', 'custom')]}, got {v!r}")
+            fail(
+                f"{flag(f.name)} must be one of {[c for c in ch if c not in ('', 'custom')]}, got {v!r}"
+            )
         if type(f.default) in (bool, str) or ch:
             if type(v) is not type(f.default):
                 fail(f"{flag(f.name)} must be a {type(f.default).__name__}, got {v!r}")
             continue
         number = (int,) if type(f.default) is int else (int, float)
-        if isinstance(v, bool) or not isinstance(v, number) or (isinstance(v, float) and not math.isfinite(v)):
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, number)
+            or (isinstance(v, float) and not math.isfinite(v))
+        ):
             fail(f"{flag(f.name)} must be a finite {type(f.default).__name__}, got {v!r}")
         if not in_range(v, rule := VALID[f.name]):
             fail(f"{flag(f.name)} must be {'in ' * (rule[0] in '([')}{rule}, got {v!r}")
     if not max(cfg.ou_theta, cfg.ddpg_ou_theta) * cfg.ou_dt < 2:
-        fail(f"the OU process needs theta dt < 2, got --ou-theta {cfg.ou_theta}, --ddpg-ou-theta {cfg.ddpg_ou_theta}, --ou-dt {cfg.ou_dt}")
+        fail(
+            f"the OU process needs theta dt < 2, got --ou-theta {cfg.ou_theta}, --ddpg-ou-theta {cfg.ddpg_ou_theta}, --ou-dt {cfg.ou_dt}"
+        )
     from env import MAP_SEEDS
+
     (lo, hi), first = MAP_SEEDS[cfg.heldout], min(lo for lo, _ in MAP_SEEDS.values())
     if cfg.heldout_maps > hi - lo:
-        fail(f"--heldout-maps must be at most {hi - lo} (the {cfg.heldout} maps' seeds {lo}-{hi - 1}), got {cfg.heldout_maps}")
-    if cfg.unseen_maps >= first:   # unseen maps are seeds 1..K
-        fail(f"--unseen-maps must be below {first} (the held-out maps' seeds), got {cfg.unseen_maps}")
-    if cfg.maps not in ("", "fresh") and not (re.fullmatch("[0-9]+", cfg.maps) and int(cfg.maps) >= 1):
+        fail(
+            f"--heldout-maps must be at most {hi - lo} (the {cfg.heldout} maps' seeds {lo}-{hi - 1}), got {cfg.heldout_maps}"
+        )
+    if cfg.unseen_maps >= first:  # unseen maps are seeds 1..K
+        fail(
+            f"--unseen-maps must be below {first} (the held-out maps' seeds), got {cfg.unseen_maps}"
+        )
+    if cfg.maps not in ("", "fresh") and not (
+        re.fullmatch("[0-9]+", cfg.maps) and int(cfg.maps) >= 1
+    ):
         fail(f"--maps must be a number of training maps >= 1 or 'fresh', got {cfg.maps!r}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn) or cfg.algo == "ppo" and cfg.twin_q:
-        fail("--gru and --attn are PPO flags, --twin-q is DDPG's (DDPG has a feed-forward actor and Q critics)")
-    if cfg.select_seed and (cfg.select_seed == cfg.eval_seed or not cfg.eval_every or cfg.heldout_maps):
-        fail(f"--select-seed needs --eval-every, no --heldout-maps and a seed other than --eval-seed {cfg.eval_seed}")
+        fail(
+            "--gru and --attn are PPO flags, --twin-q is DDPG's (DDPG has a feed-forward actor and Q critics)"
+        )
+    if cfg.select_seed and (
+        cfg.select_seed == cfg.eval_seed or not cfg.eval_every or cfg.heldout_maps
+    ):
+        fail(
+            f"--select-seed needs --eval-every, no --heldout-maps and a seed other than --eval-seed {cfg.eval_seed}"
+        )
     if cfg.gru and cfg.rollout % cfg.chunk:
         fail(f"--rollout ({cfg.rollout}) must be a multiple of --chunk ({cfg.chunk}) with --gru")
     if cfg.heldout != "validation" and not cfg.heldout_maps:
-        fail(f"--heldout {cfg.heldout} needs --heldout-maps M (the number of held-out maps to evaluate on)")
+        fail(
+            f"--heldout {cfg.heldout} needs --heldout-maps M (the number of held-out maps to evaluate on)"
+        )
     if cfg.algo == "ppo" and cfg.minibatch > cfg.num_envs * cfg.rollout:
-        fail(f"--minibatch ({cfg.minibatch}) must be at most one rollout, --num-envs x --rollout = "
-             f"{cfg.num_envs * cfg.rollout} transitions")
+        fail(
+            f"--minibatch ({cfg.minibatch}) must be at most one rollout, --num-envs x --rollout = "
+            f"{cfg.num_envs * cfg.rollout} transitions"
+        )
     if cfg.attn_dim % cfg.attn_heads:
         fail(f"--attn-dim ({cfg.attn_dim}) must be a multiple of --attn-heads ({cfg.attn_heads})")
     if cfg.device == "cuda" and not torch.cuda.is_available():
@@ -1285,7 +1901,9 @@ def check_config(cfg):
         assert isinstance(kw, dict)
     except (ValueError, AssertionError):
         fail(f"--env-kwargs must be a JSON object, got {cfg.env_kwargs!r}")
-    for k in sorted({"gamma", "max_steps"} & set(kw)):   # the other settings' names and types: env.py checks them
+    for k in sorted(
+        {"gamma", "max_steps"} & set(kw)
+    ):  # the other settings' names and types: env.py checks them
         fail(f"--env-kwargs: {k} is the trainer's to set: use {flag(k)}")
 
 
@@ -1294,7 +1912,9 @@ class Parser(argparse.ArgumentParser):
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
-        self._negative_number_matcher = re.compile(r"^-(\d+\.?\d*|\.\d+)(e[-+]?\d+)?$", re.I)   # --lr -1e-3 is a value
+        self._negative_number_matcher = re.compile(
+            r"^-(\d+\.?\d*|\.\d+)(e[-+]?\d+)?$", re.I
+        )  # --lr -1e-3 is a value
 
     def error(self, message):
         raise SystemExit(f"{self.prog}: error: {message} (see --help)")
@@ -1311,68 +1931,120 @@ def add_config_flags(p):
     """One flag per Config field; default None, so the flags given explicitly are known."""
     for f in fields(Config):
         source = f.metadata["paper"]
-        origin = ("; paper: " + source if source else "; not from the paper") if f.metadata["table2"] else ""
+        origin = (
+            ("; paper: " + source if source else "; not from the paper")
+            if f.metadata["table2"]
+            else ""
+        )
         valid = f"; {VALID[f.name]}" if f.name in VALID else ""
-        help = f"{f.metadata['help']} [default {f.default!r}{valid}{origin}]".replace("%", "%%")   # argparse formats %
+        help = f"{f.metadata['help']} [default {f.default!r}{valid}{origin}]".replace(
+            "%", "%%"
+        )  # argparse formats %
         if f.type is bool:
-            p.add_argument(flag(f.name), action=argparse.BooleanOptionalAction, default=None, help=help)
+            p.add_argument(
+                flag(f.name), action=argparse.BooleanOptionalAction, default=None, help=help
+            )
         else:
             ch = [c for c in (f.metadata["choices"] or ()) if c not in ("", "custom")] or None
-            p.add_argument(flag(f.name), type=f.type, default=None, choices=ch, help=help,
-                           metavar=None if ch else f.name.upper())
+            p.add_argument(
+                flag(f.name),
+                type=f.type,
+                default=None,
+                choices=ch,
+                help=help,
+                metavar=None if ch else f.name.upper(),
+            )
 
 
 def config_from_args(args):
-    given = {f.name: getattr(args, f.name) for f in fields(Config) if getattr(args, f.name) is not None}
-    for k in ("maps", "env_kwargs"):   # '' is their default: the flag left out
+    given = {
+        f.name: getattr(args, f.name) for f in fields(Config) if getattr(args, f.name) is not None
+    }
+    for k in ("maps", "env_kwargs"):  # '' is their default: the flag left out
         if given.get(k) == "":
             fail(f"{flag(k)} needs a value (leave the flag out for the default)")
     if given.get("variant"):
         for k, v in VARIANTS[given["variant"]].items():
             if k in given and given[k] != v and not (k == "ou" and given.get("algo") == "ddpg"):
-                fail(f"--variant {given['variant']} sets {k}={v}, which conflicts with the {k} flag given")
+                fail(
+                    f"--variant {given['variant']} sets {k}={v}, which conflicts with the {k} flag given"
+                )
             given[k] = v
     if given.get("algo") == "ddpg":
-        given["ou"] = True   # DDPG explores with OU noise (the original DDPG choice)
+        given["ou"] = True  # DDPG explores with OU noise (the original DDPG choice)
     if ("steps" in given or "seconds" in given) and "episodes" not in given:
-        given["episodes"] = NO_EPISODE_BUDGET   # asked for steps or seconds: they end the run, not 4,100 episodes
+        given["episodes"] = (
+            NO_EPISODE_BUDGET  # asked for steps or seconds: they end the run, not 4,100 episodes
+        )
     return Config(**given)
 
 
 def budget_text(cfg):
     """The budgets that can end a run, in words."""
-    parts = [f"{cfg.episodes:,} episodes"] * (cfg.episodes < NO_EPISODE_BUDGET) + [f"{cfg.steps:,} env steps"]
+    parts = [f"{cfg.episodes:,} episodes"] * (cfg.episodes < NO_EPISODE_BUDGET) + [
+        f"{cfg.steps:,} env steps"
+    ]
     *rest, last = parts + [f"{cfg.seconds:g} s"] * bool(cfg.seconds)
     return "budget: " + (f"{', '.join(rest)} or {last}, whichever ends first" if rest else last)
 
 
 def build_parser():
-    p = Parser(prog="ippo.py", description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = Parser(
+        prog="ippo.py",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = p.add_subparsers(dest="cmd", metavar="COMMAND", parser_class=Parser)
-    command = lambda name, help, description: sub.add_parser(name, help=help, description=description)
-    t = command("train", "train one run and write its run record", "Train one run (PPO with --gru, --ou, --attn, "
-                "or DDPG) and write its run record to --out. Each flag's help gives its default, range and source.")
+    command = lambda name, help, description: sub.add_parser(
+        name, help=help, description=description
+    )
+    t = command(
+        "train",
+        "train one run and write its run record",
+        "Train one run (PPO with --gru, --ou, --attn, "
+        "or DDPG) and write its run record to --out. Each flag's help gives its default, range and source.",
+    )
     add_config_flags(t)
     t.add_argument("--out", required=True, help="run directory to create (must not exist yet)")
-    e = command("eval", "re-evaluate a saved run and print its summary line", "Re-evaluate a run record (its "
-                "deterministic episodes, or on the unseen map K), say whether it matches eval.json, print a summary.")
+    e = command(
+        "eval",
+        "re-evaluate a saved run and print its summary line",
+        "Re-evaluate a run record (its "
+        "deterministic episodes, or on the unseen map K), say whether it matches eval.json, print a summary.",
+    )
     e.add_argument("--run", required=True, help="run directory written by train")
-    e.add_argument("--map-seed", type=int, default=None, help="evaluate on the unseen map make_map(env, seed=K)")
-    e.add_argument("--episodes", type=positive_int, default=None, help="evaluation episodes (default: the run's, 25)")
+    e.add_argument(
+        "--map-seed",
+        type=int,
+        default=None,
+        help="evaluate on the unseen map make_map(env, seed=K)",
+    )
+    e.add_argument(
+        "--episodes",
+        type=positive_int,
+        default=None,
+        help="evaluation episodes (default: the run's, 25)",
+    )
     e.add_argument("--save", default=None, help="also write this evaluation to a JSON file")
-    e.add_argument("--best", action="store_true", help="the selected policy (model_best.pt; train --select-seed)")
+    e.add_argument(
+        "--best",
+        action="store_true",
+        help="the selected policy (model_best.pt; train --select-seed)",
+    )
     return p
 
 
 def command_line(main):
     """Run a script's main; Ctrl-C or SIGTERM ends it with one line (train removes its partial run), `| head` quietly."""
-    signal.signal(signal.SIGTERM, signal.default_int_handler)   # SIGTERM too raises KeyboardInterrupt
+    signal.signal(
+        signal.SIGTERM, signal.default_int_handler
+    )  # SIGTERM too raises KeyboardInterrupt
     try:
         main()
     except KeyboardInterrupt:
         print(f"\n{PROG}: interrupted; nothing half-written is left behind", file=sys.stderr)
         raise SystemExit(130)
-    except BrokenPipeError:   # not an error: what is still buffered goes nowhere
+    except BrokenPipeError:  # not an error: what is still buffered goes nowhere
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
@@ -1381,8 +2053,10 @@ def main(argv=None):
     PROG = "ippo.py"
     args = (parser := build_parser()).parse_args(argv)
     if args.cmd is None:
-        fail(f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python ippo.py COMMAND "
-             "--help` says more; the grid, the report and the bench are experiments.py's)")
+        fail(
+            f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python ippo.py COMMAND "
+            "--help` says more; the grid, the report and the bench are experiments.py's)"
+        )
     elif args.cmd == "train":
         r = train(config_from_args(args), out=args.out, announce=True)
         print(summary_line(asdict(r["cfg"]), r["eval"]))

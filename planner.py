@@ -6,6 +6,7 @@ directions is up to 8 % shorter than its lattice path in a plane, 11 % in space,
 off the lattice can be cheaper (and at 0.5 m narrow gaps are missed). Eq. 1 is the cost;
 `python planner.py` plans Env 1-3 and times it.
 """
+
 import argparse
 import math
 import time
@@ -16,7 +17,9 @@ from env import EnvConfig, Map, make_map, segment_energy
 
 # == The lattice: free points, and edges that no obstacle cuts ==========================
 # Half of the 26 neighbour offsets; each edge is relaxed in both directions.
-OFFSETS = [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)]
+OFFSETS = [
+    (i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)
+]
 
 
 def _shift(o, shape):
@@ -33,10 +36,13 @@ def _lattice(m, res, ground_only, cfg):
     shape = (nx, ny, 1 if ground_only else min(int(m.size[2] / res) + 1, int(tops.max() / res) + 2))
     grid = np.stack(np.meshgrid(*(np.arange(k) * res for k in shape), indexing="ij"), -1)
     free = ~m.occupied(grid)
-    margin = 1.01 * res * math.sqrt(3)                         # the longest edge
-    grown = Map(m.boxes + np.repeat([-margin, margin], 3),
-                m.cylinders + np.array([0, 0, margin, -margin, margin]), size=m.size)
-    near = grown.occupied(grid)                                 # edges here need a ray test
+    margin = 1.01 * res * math.sqrt(3)  # the longest edge
+    grown = Map(
+        m.boxes + np.repeat([-margin, margin], 3),
+        m.cylinders + np.array([0, 0, margin, -margin, margin]),
+        size=m.size,
+    )
+    near = grown.occupied(grid)  # edges here need a ray test
     edges = []
     for o in OFFSETS:
         if ground_only and o[2] != 0:
@@ -45,12 +51,18 @@ def _lattice(m, res, ground_only, cfg):
         ok = free[src] & free[dst]
         test = ok & (near[src] | near[dst])
         length = res * math.sqrt(sum(k * k for k in o))
-        if test.any():   # in chunks of about 8192 rays
+        if test.any():  # in chunks of about 8192 rays
             p = grid[src][test]
-            ok[test] = ~np.concatenate([m.raycast(q, np.broadcast_to(o, q.shape), length) < length - 1e-9
-                                        for q in np.array_split(p, -(-len(p) // 8192))])
+            ok[test] = ~np.concatenate(
+                [
+                    m.raycast(q, np.broadcast_to(o, q.shape), length) < length - 1e-9
+                    for q in np.array_split(p, -(-len(p) // 8192))
+                ]
+            )
         flying = (grid[src][..., 2] > cfg.flight_z) | (grid[dst][..., 2] > cfg.flight_z)
-        cost = np.where(ok, length * np.where(flying, cfg.c_air, cfg.c_ground), np.inf).astype(np.float32)
+        cost = np.where(ok, length * np.where(flying, cfg.c_air, cfg.c_ground), np.inf).astype(
+            np.float32
+        )
         edges.append((o, src, dst, cost))
     return grid, free, edges
 
@@ -80,10 +92,14 @@ def cost_to_go(m, resolution=0.5, goal=None, cfg=None):
 
 
 def _resolution(resolution):
-    number = isinstance(resolution, (int, float, np.integer, np.floating)) and not isinstance(resolution, bool)
+    number = isinstance(resolution, (int, float, np.integer, np.floating)) and not isinstance(
+        resolution, bool
+    )
     res = float(resolution) if number else math.nan
     if not (math.isfinite(res) and res > 0):
-        raise ValueError(f"plan_energy_optimal: resolution must be a finite number > 0 (metres), got {resolution!r}")
+        raise ValueError(
+            f"plan_energy_optimal: resolution must be a finite number > 0 (metres), got {resolution!r}"
+        )
     return res
 
 
@@ -114,42 +130,80 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
     res, cfg = _resolution(resolution), cfg or EnvConfig()
     grid, free, edges = _kept_lattice(m, res, ground_only, cfg)
     shape = free.shape
-    s, g = (_node(p, res, free) for p in (m.start if start is None else start, m.goal if goal is None else goal))
+    s, g = (
+        _node(p, res, free)
+        for p in (m.start if start is None else start, m.goal if goal is None else goal)
+    )
     dist = _distances(shape, edges, s)
     if not np.isfinite(dist[g]):
-        return dict(path=None, energy_J=np.inf, length=np.inf, flight_length=np.inf, ground_length=np.inf)
+        return dict(
+            path=None, energy_J=np.inf, length=np.inf, flight_length=np.inf, ground_length=np.inf
+        )
     path = [g]
-    while path[-1] != s:                      # walk back to the neighbour u of least dist[u] + cost(u, v)
+    while path[-1] != s:  # walk back to the neighbour u of least dist[u] + cost(u, v)
         v, best = path[-1], (np.inf, None)
         for o, src, dst, cost in edges:
             for sign in (1, -1):
                 u = tuple(a - sign * k for a, k in zip(v, o))
-                lo = u if sign == 1 else v     # cost is stored at the edge's lower end
+                lo = u if sign == 1 else v  # cost is stored at the edge's lower end
                 if all(0 <= i < n for i, n in zip(u, shape)):
-                    best = min(best, (dist[u] + cost[tuple(i - sl.start for i, sl in zip(lo, src))], u), key=lambda t: t[0])
+                    best = min(
+                        best,
+                        (dist[u] + cost[tuple(i - sl.start for i, sl in zip(lo, src))], u),
+                        key=lambda t: t[0],
+                    )
         path.append(best[1])
     pts = np.array(path[::-1], float) * res
-    energy, seg_len, flying = segment_energy(pts[:-1], pts[1:], cfg.c_ground, cfg.c_air, cfg.flight_z)
-    return dict(path=pts, energy_J=float(energy.sum()), length=float(seg_len.sum()),
-                flight_length=float(seg_len[flying].sum()), ground_length=float(seg_len[~flying].sum()))
+    energy, seg_len, flying = segment_energy(
+        pts[:-1], pts[1:], cfg.c_ground, cfg.c_air, cfg.flight_z
+    )
+    return dict(
+        path=pts,
+        energy_J=float(energy.sum()),
+        length=float(seg_len.sum()),
+        flight_length=float(seg_len[flying].sum()),
+        ground_length=float(seg_len[~flying].sum()),
+    )
 
 
 # == The command line: the paper maps' optima and the planner's time ======================
 def main(argv=None):
-    p = argparse.ArgumentParser(description="The energy-optimal planner on Env 1-3's paper maps (or an unseen map).")
-    p.add_argument("--env", type=int, nargs="+", choices=(1, 2, 3), default=[1, 2, 3], help="maps [default 1 2 3]")
-    p.add_argument("--map-seed", type=int, default=None, help="an unseen map of each class instead of its paper map")
+    p = argparse.ArgumentParser(
+        description="The energy-optimal planner on Env 1-3's paper maps (or an unseen map)."
+    )
+    p.add_argument(
+        "--env",
+        type=int,
+        nargs="+",
+        choices=(1, 2, 3),
+        default=[1, 2, 3],
+        help="maps [default 1 2 3]",
+    )
+    p.add_argument(
+        "--map-seed",
+        type=int,
+        default=None,
+        help="an unseen map of each class instead of its paper map",
+    )
     p.add_argument("--resolution", type=float, default=0.5, help="lattice spacing, m [default 0.5]")
     args = p.parse_args(argv)
-    if not (math.isfinite(args.resolution) and args.resolution > 0):   # one line, as argparse reports bad input
-        raise SystemExit(f"planner.py: error: --resolution must be a finite number > 0 (metres), got {args.resolution:g}")
+    if not (
+        math.isfinite(args.resolution) and args.resolution > 0
+    ):  # one line, as argparse reports bad input
+        raise SystemExit(
+            f"planner.py: error: --resolution must be a finite number > 0 (metres), got {args.resolution:g}"
+        )
     if args.map_seed is not None and args.map_seed < 0:
-        raise SystemExit(f"planner.py: error: --map-seed must be an integer >= 0, got {args.map_seed}")
+        raise SystemExit(
+            f"planner.py: error: --map-seed must be an integer >= 0, got {args.map_seed}"
+        )
     for env_id in args.env:
         m, t0 = make_map(env_id, seed=args.map_seed), time.perf_counter()
         plan = plan_energy_optimal(m, args.resolution)
-        print(f"{m.name} at {args.resolution:g} m: {plan['energy_J'] / 1000:.2f} kJ, path {plan['length']:.1f} m "
-              f"(flight {plan['flight_length']:.1f} m), planned in {time.perf_counter() - t0:.2f} s")
+        print(
+            f"{m.name} at {args.resolution:g} m: {plan['energy_J'] / 1000:.2f} kJ, path {plan['length']:.1f} m "
+            f"(flight {plan['flight_length']:.1f} m), planned in {time.perf_counter() - t0:.2f} s"
+        )
 
 
 if __name__ == "__main__":

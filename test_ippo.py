@@ -8,6 +8,7 @@ ippo.py (a stub env through the real rollout into GAE and DDPG's buffer, the OU 
 the OU policy gradient, the clipped loss, the GRU replay, attention, DDPG, seeding, whole
 runs); part 3 the grid, the statistics and the report.
 """
+
 import copy
 import csv
 import dataclasses
@@ -38,16 +39,19 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "results" / "study"))
 import study  # noqa: E402  (the learning study's tools, results/study/study.py)
 import energy_levers  # noqa: E402  (the study's section 21: levers towards the energy optimum)
+
 # The end-to-end runs (real training, a minute and a half for the smoke profile) and the tests of whole processes
 # (signals, leftovers); `FAST=1 python -m pytest -q` leaves them out: the fast suite, which .ci/mutants.py runs
 # against each of its one-line bugs.
-end_to_end = pytest.mark.skipif(os.environ.get("FAST") == "1", reason="an end-to-end run (FAST=1 skips it)")
+end_to_end = pytest.mark.skipif(
+    os.environ.get("FAST") == "1", reason="an end-to-end run (FAST=1 skips it)"
+)
 
 # --------------------------------------------------------------------------------------
 # Part 1: env.py
 # --------------------------------------------------------------------------------------
-BOX = [10, 10, 0, 12, 12, 3]                  # a 2 x 2 x 3 m box
-CYL = [20, 20, 1.0, 0, 2]                      # a cylinder of radius 1 m, 2 m tall
+BOX = [10, 10, 0, 12, 12, 3]  # a 2 x 2 x 3 m box
+CYL = [20, 20, 1.0, 0, 2]  # a cylinder of radius 1 m, 2 m tall
 TINY_MAP = Map(boxes=[BOX], cylinders=[CYL])
 
 
@@ -55,24 +59,27 @@ def cast(origin, direction, max_range=50.0, m=TINY_MAP):
     return float(m.raycast(np.array([origin], float), np.array([direction], float), max_range)[0])
 
 
-@pytest.mark.parametrize("origin, direction, expected", [
-    ((5, 11, 1), (1, 0, 0), 5.0),                          # box face
-    ((11, 15, 1), (0, -1, 0), 3.0),                        # box face from the other side
-    ((15, 20, 1), (1, 0, 0), 4.0),                         # cylinder side, head on
-    ((17, 17, 1), (1, 1, 0), 3 * math.sqrt(2) - 1.0),      # cylinder side, diagonal
-    ((20, 20, 5), (0, 0, -1), 3.0),                        # cylinder top (cap)
-    ((18, 20, 4), (1, 0, -1), 2 * math.sqrt(2)),           # cylinder cap, oblique
-    ((45, 30, 1), (1, 0, 0), 5.0),                         # side boundary x = 50
-    ((30, 3, 1), (0, -1, 0), 3.0),                         # side boundary y = 0
-    ((30, 30, 15), (0, 0, 1), 5.0),                        # ceiling
-    ((30, 30, 1), (0, 0, -1), 50.0),                       # the floor reads free (max range)
-    ((30, 30, 1), (1, 0, -1), 50.0),                       # ... also at a slant
-    ((10, 5, 1), (0, 1, 0), 5.0),                          # axis-parallel, in the face plane
-    ((9.99, 5, 1), (0, 1, 0), 45.0),                       # ... just outside it: boundary
-    ((11, 11, 1), (1, 0, 0), 0.0),                         # starting inside a box
-    ((20.5, 20, 1), (0, 0, 1), 0.0),                       # starting inside a cylinder
-    ((5, 11, 1), (-1, 0, 0), 5.0),                         # away from the box: boundary
-])
+@pytest.mark.parametrize(
+    "origin, direction, expected",
+    [
+        ((5, 11, 1), (1, 0, 0), 5.0),  # box face
+        ((11, 15, 1), (0, -1, 0), 3.0),  # box face from the other side
+        ((15, 20, 1), (1, 0, 0), 4.0),  # cylinder side, head on
+        ((17, 17, 1), (1, 1, 0), 3 * math.sqrt(2) - 1.0),  # cylinder side, diagonal
+        ((20, 20, 5), (0, 0, -1), 3.0),  # cylinder top (cap)
+        ((18, 20, 4), (1, 0, -1), 2 * math.sqrt(2)),  # cylinder cap, oblique
+        ((45, 30, 1), (1, 0, 0), 5.0),  # side boundary x = 50
+        ((30, 3, 1), (0, -1, 0), 3.0),  # side boundary y = 0
+        ((30, 30, 15), (0, 0, 1), 5.0),  # ceiling
+        ((30, 30, 1), (0, 0, -1), 50.0),  # the floor reads free (max range)
+        ((30, 30, 1), (1, 0, -1), 50.0),  # ... also at a slant
+        ((10, 5, 1), (0, 1, 0), 5.0),  # axis-parallel, in the face plane
+        ((9.99, 5, 1), (0, 1, 0), 45.0),  # ... just outside it: boundary
+        ((11, 11, 1), (1, 0, 0), 0.0),  # starting inside a box
+        ((20.5, 20, 1), (0, 0, 1), 0.0),  # starting inside a cylinder
+        ((5, 11, 1), (-1, 0, 0), 5.0),  # away from the box: boundary
+    ],
+)
 def test_raycast_against_hand_computed_distances(origin, direction, expected):
     assert cast(origin, direction) == pytest.approx(expected, abs=1e-9)
 
@@ -88,17 +95,25 @@ def test_raycast_agrees_with_ray_marching_on_env3():
     m = make_map(3)
     rng = np.random.default_rng(1)
     n = 300
-    o = np.column_stack([rng.uniform(0, 50, n), rng.uniform(0, 50, n), rng.choice([0.0, 0.7, 1.6, 3.0], n)])
+    o = np.column_stack(
+        [rng.uniform(0, 50, n), rng.uniform(0, 50, n), rng.choice([0.0, 0.7, 1.6, 3.0], n)]
+    )
     d = rng.normal(size=(n, 3))
-    d[::7, 2] = 0.0                                                    # horizontal rays
+    d[::7, 2] = 0.0  # horizontal rays
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     ts = np.linspace(0, 10, 10001)
     pts = o[:, None] + ts[None, :, None] * d[:, None]
     occ, below = m.occupied(pts), pts[..., 2] < 0
-    march = np.array([10.0 if below[i].any() and (not occ[i].any() or below[i].argmax() < occ[i].argmax())
-                      else (ts[occ[i].argmax()] if occ[i].any() else 10.0) for i in range(n)])
+    march = np.array(
+        [
+            10.0
+            if below[i].any() and (not occ[i].any() or below[i].argmax() < occ[i].argmax())
+            else (ts[occ[i].argmax()] if occ[i].any() else 10.0)
+            for i in range(n)
+        ]
+    )
     got = m.raycast(o, d, 10.0)
-    assert (got < 10).sum() > 50                                       # many rays hit something
+    assert (got < 10).sum() > 50  # many rays hit something
     np.testing.assert_allclose(got, march, atol=1.01e-3)
 
 
@@ -111,7 +126,7 @@ def test_raycast_of_rays_grouped_by_origin_equals_the_same_rays_one_by_one():
     dirs = rng.normal(size=(64, 5, 3))
     grouped = m.raycast(pos[:, None], dirs, 10.0)
     flat = m.raycast(np.repeat(pos, 5, 0), dirs.reshape(-1, 3), 10.0).reshape(64, 5)
-    assert (grouped < 10).sum() > 20                                   # many rays hit something
+    assert (grouped < 10).sum() > 20  # many rays hit something
     np.testing.assert_array_equal(grouped, flat)
 
 
@@ -121,7 +136,9 @@ def parts(layout):
     return {name: slice(int(end - n), int(end)) for (name, n), end in zip(layout, ends)}
 
 
-RAYS = [tuple(a) for a in np.degrees(env.LIDAR_ANGLES).round().astype(int).tolist()]   # (azimuth, elevation) in degrees
+RAYS = [
+    tuple(a) for a in np.degrees(env.LIDAR_ANGLES).round().astype(int).tolist()
+]  # (azimuth, elevation) in degrees
 
 
 def ray(azimuth, elevation=0):
@@ -133,9 +150,29 @@ def test_the_papers_state_is_21_numbers_with_11_lidar_rays():
     """§4.1.1: position 3, velocity 3, goal (dx, dy, dz, D) 4 and 11 LiDAR distances, 21 inputs, the rays in the
     order of env.py's comment. The one test of the paper's ray count: the others read the layout (env.STATE,
     obs_layout), so another LIDAR_ANGLES changes this test (and the committed policies, trained on 21 inputs)."""
-    assert env.STATE == (("position", 3), ("velocity", 3), ("goal", 4), ("lidar", 11)) and env.OBS_DIM == 21
-    assert parts(env.STATE) == {"position": slice(0, 3), "velocity": slice(3, 6), "goal": slice(6, 10), "lidar": slice(10, 21)}
-    assert RAYS == [(0, 0), (90, 0), (-90, 0), (45, 0), (-45, 0), (0, 45), (0, -45), (45, 45), (-45, 45), (45, -45), (-45, -45)]
+    assert (
+        env.STATE == (("position", 3), ("velocity", 3), ("goal", 4), ("lidar", 11))
+        and env.OBS_DIM == 21
+    )
+    assert parts(env.STATE) == {
+        "position": slice(0, 3),
+        "velocity": slice(3, 6),
+        "goal": slice(6, 10),
+        "lidar": slice(10, 21),
+    }
+    assert RAYS == [
+        (0, 0),
+        (90, 0),
+        (-90, 0),
+        (45, 0),
+        (-45, 0),
+        (0, 45),
+        (0, -45),
+        (45, 45),
+        (-45, 45),
+        (45, -45),
+        (-45, -45),
+    ]
     assert AmphibiousEnv(3, num_envs=1).obs_layout == env.STATE and env.N_RAYS == 11
 
 
@@ -144,7 +181,7 @@ def test_the_papers_state_is_21_numbers_with_11_lidar_rays():
 # i.e. 3 head on, 3 / cos 45 = 3 sqrt 2 = 4.24 at 45 degrees, 3 / (cos 45 cos 45) = 6 for a ray 45 degrees to the
 # side and 45 up or down against a wall ahead or beside it; 10 (the range) for a ray parallel to the wall or away.
 S2, FREE = 3 * math.sqrt(2), 10.0
-SEES = {   # (azimuth, elevation): (wall ahead, on the left, on the right, above, below)
+SEES = {  # (azimuth, elevation): (wall ahead, on the left, on the right, above, below)
     (0, 0): (3, FREE, FREE, FREE, FREE),
     (90, 0): (FREE, 3, FREE, FREE, FREE),
     (-90, 0): (FREE, FREE, 3, FREE, FREE),
@@ -157,9 +194,21 @@ SEES = {   # (azimuth, elevation): (wall ahead, on the left, on the right, above
     (45, -45): (6, 6, FREE, FREE, S2),
     (-45, -45): (6, FREE, 6, FREE, S2),
 }
-WALLS = {   # heading: the boxes 3 m ahead, left, right, above and below (25, 25, 5)
-    0.0: ([28, 0, 0, 29, 50, 20], [0, 28, 0, 50, 29, 20], [0, 21, 0, 50, 22, 20], [0, 0, 8, 50, 50, 9], [0, 0, 1, 50, 50, 2]),
-    90.0: ([0, 28, 0, 50, 29, 20], [21, 0, 0, 22, 50, 20], [28, 0, 0, 29, 50, 20], [0, 0, 8, 50, 50, 9], [0, 0, 1, 50, 50, 2]),
+WALLS = {  # heading: the boxes 3 m ahead, left, right, above and below (25, 25, 5)
+    0.0: (
+        [28, 0, 0, 29, 50, 20],
+        [0, 28, 0, 50, 29, 20],
+        [0, 21, 0, 50, 22, 20],
+        [0, 0, 8, 50, 50, 9],
+        [0, 0, 1, 50, 50, 2],
+    ),
+    90.0: (
+        [0, 28, 0, 50, 29, 20],
+        [21, 0, 0, 22, 50, 20],
+        [28, 0, 0, 29, 50, 20],
+        [0, 0, 8, 50, 50, 9],
+        [0, 0, 1, 50, 50, 2],
+    ),
 }
 
 
@@ -168,10 +217,14 @@ def test_each_lidar_ray_reads_a_wall_3_m_away_at_its_hand_computed_distance(head
     """Facing +x (heading 0) and +y (90 degrees; the left is then -x): one wall at a time ahead, left, right, above
     or below, each ray against SEES, so a ray pointing anywhere but its (azimuth, elevation) in the heading frame
     reads a wrong number in one of the five."""
-    for k, (side, box) in enumerate(zip(("ahead", "left", "right", "above", "below"), WALLS[heading])):
+    for k, (side, box) in enumerate(
+        zip(("ahead", "left", "right", "above", "below"), WALLS[heading])
+    ):
         e = AmphibiousEnv(Map(boxes=[box]), num_envs=1)
         got = e.lidar(np.array([[25.0, 25, 5]]), np.radians([heading]))[0]
-        np.testing.assert_allclose(got, [SEES[r][k] for r in RAYS], atol=1e-9, err_msg=f"the wall {side}; rays {RAYS}")
+        np.testing.assert_allclose(
+            got, [SEES[r][k] for r in RAYS], atol=1e-9, err_msg=f"the wall {side}; rays {RAYS}"
+        )
 
 
 def test_lidar_is_in_the_heading_frame():
@@ -180,16 +233,24 @@ def test_lidar_is_in_the_heading_frame():
     e = AmphibiousEnv(m, num_envs=1)
     obs, _ = e.reset()
     lidar = obs[0, parts(e.obs_layout)["lidar"]] * 10.0
-    assert lidar[ray(0)] == pytest.approx(3.0, abs=1e-6)              # front
+    assert lidar[ray(0)] == pytest.approx(3.0, abs=1e-6)  # front
     assert lidar[ray(90)] == pytest.approx(10.0) and lidar[ray(-90)] == pytest.approx(10.0)
-    obs, *_ = e.step(np.array([[0.0, 1.0, 0.0]]))                     # drive 1 m toward +y
+    obs, *_ = e.step(np.array([[0.0, 1.0, 0.0]]))  # drive 1 m toward +y
     lidar = obs[0, parts(e.obs_layout)["lidar"]] * 10.0
-    assert lidar[ray(-90)] == pytest.approx(3.0, abs=1e-6)            # the box is now right
+    assert lidar[ray(-90)] == pytest.approx(3.0, abs=1e-6)  # the box is now right
     assert lidar[ray(0)] == pytest.approx(10.0)
 
 
 def test_map_occupancy_is_closed_and_bounded():
-    pts = [(11, 11, 1), (12, 12, 3), (12.01, 11, 1), (20, 20.999, 2), (25, 25, 0), (-0.1, 5, 1), (5, 5, 20.1)]
+    pts = [
+        (11, 11, 1),
+        (12, 12, 3),
+        (12.01, 11, 1),
+        (20, 20.999, 2),
+        (25, 25, 0),
+        (-0.1, 5, 1),
+        (5, 5, 20.1),
+    ]
     assert TINY_MAP.occupied(np.array(pts)).tolist() == [True, True, False, True, False, True, True]
 
 
@@ -206,11 +267,11 @@ def drive(e, action, steps):
 
 def test_ground_and_flight_energy_for_10_m():
     e = AmphibiousEnv(OPEN, num_envs=1)
-    *_, (obs, r, term, trunc, info) = drive(e, [1.0, 0, 0], 10)      # 10 m at 1 m/s
+    *_, (obs, r, term, trunc, info) = drive(e, [1.0, 0, 0], 10)  # 10 m at 1 m/s
     assert info["totals"]["ground_length"][0] == pytest.approx(10.0)
     assert info["totals"]["energy_J"][0] == pytest.approx(464.0)
     air = AmphibiousEnv(Map(start=(5, 25, 3), goal=(45, 25, 0)), num_envs=1)
-    *_, (obs, r, term, trunc, info) = drive(air, [1.0, 0, 0], 5)     # 10 m at 2 m/s
+    *_, (obs, r, term, trunc, info) = drive(air, [1.0, 0, 0], 5)  # 10 m at 2 m/s
     assert info["position"][0].tolist() == pytest.approx([15, 25, 3])
     assert info["totals"]["flight_length"][0] == pytest.approx(10.0)
     assert info["totals"]["energy_J"][0] == pytest.approx(2703.0)
@@ -219,11 +280,13 @@ def test_ground_and_flight_energy_for_10_m():
 def test_two_metre_flight_step_into_a_thin_wall_collides():
     wall = Map(boxes=[[10, 0, 0, 10.5, 50, 5]], walls=[0], start=(9.0, 25, 3), goal=(40, 25, 0))
     e = AmphibiousEnv(wall, num_envs=1)
-    obs, r, term, trunc, info = e.step(np.array([[1.0, 0, 0]]))      # 9.0 -> 11.0 crosses the wall
+    obs, r, term, trunc, info = e.step(np.array([[1.0, 0, 0]]))  # 9.0 -> 11.0 crosses the wall
     assert term[0] and info["final"]["collision"][0] and not info["final"]["success"][0]
-    assert info["final"]["position"][0].tolist() == pytest.approx([10.0, 25, 3])  # stopped at the face
+    assert info["final"]["position"][0].tolist() == pytest.approx(
+        [10.0, 25, 3]
+    )  # stopped at the face
     assert info["final"]["path_length"][0] == pytest.approx(1.0)
-    assert r[0] < -100 + 5                                            # the collision penalty
+    assert r[0] < -100 + 5  # the collision penalty
     assert info["position"][0].tolist() == pytest.approx([9.0, 25, 3])  # autoreset to the start
 
 
@@ -235,7 +298,9 @@ def test_a_collision_within_the_goal_radius_is_a_crash_not_a_success():
     _, r, term, _, info = e.step(np.array([[1.0, 0, 0]]))
     assert term[0] and info["final"]["collision"][0] and not info["final"]["success"][0]
     assert info["final"]["position"][0, 0] == pytest.approx(44.5)
-    assert r[0] == pytest.approx((1.3 - 0.5) - 100 - 0.1 - 0.1 * 1.0, abs=1e-6)   # Eq. 10, 12, 13, 14
+    assert r[0] == pytest.approx(
+        (1.3 - 0.5) - 100 - 0.1 - 0.1 * 1.0, abs=1e-6
+    )  # Eq. 10, 12, 13, 14
 
 
 def test_leaving_the_map_is_a_collision():
@@ -246,13 +311,13 @@ def test_leaving_the_map_is_a_collision():
 
 def test_mode_change_freezes_the_robot_for_two_seconds():
     e = AmphibiousEnv(OPEN, num_envs=1)
-    _, _, _, _, info = e.step(np.array([[0, 0, 1.0]]))               # take off: z 0 -> 1 m
+    _, _, _, _, info = e.step(np.array([[0, 0, 1.0]]))  # take off: z 0 -> 1 m
     assert info["position"][0, 2] == pytest.approx(1.0)
     assert info["totals"]["mode_switches"][0] == 1
-    for _ in range(2):                                                # 2 s of folding tracks
+    for _ in range(2):  # 2 s of folding tracks
         _, _, _, _, info = e.step(np.array([[1.0, 0, 0]]))
         assert info["position"][0].tolist() == pytest.approx([5, 25, 1.0])
-    _, _, _, _, info = e.step(np.array([[1.0, 0, 0]]))               # now it flies at 2 m/s
+    _, _, _, _, info = e.step(np.array([[1.0, 0, 0]]))  # now it flies at 2 m/s
     assert info["position"][0].tolist() == pytest.approx([7, 25, 1.0])
     free = AmphibiousEnv(OPEN, num_envs=1, freeze_s=0.0)
     free.step(np.array([[0, 0, 1.0]]))
@@ -264,8 +329,8 @@ def test_actions_are_clipped_into_the_unit_ball_and_nan_is_refused():
     e = AmphibiousEnv(OPEN, num_envs=2)
     _, _, _, _, info = e.step(np.array([[5.0, 0, 0], [1.0, 1.0, 0]]))
     step = info["position"] - np.array([[5, 25, 0], [5, 25, 0]])
-    assert step[0].tolist() == pytest.approx([1, 0, 0])              # clipped to 1
-    assert np.linalg.norm(step[1]) == pytest.approx(1.0)             # (1, 1) scaled to norm 1
+    assert step[0].tolist() == pytest.approx([1, 0, 0])  # clipped to 1
+    assert np.linalg.norm(step[1]) == pytest.approx(1.0)  # (1, 1) scaled to norm 1
     for bad in (np.nan, np.inf):
         with pytest.raises(ValueError, match="NaN or infinite"):
             e.step(np.array([[bad, 0, 0], [0, 0, 0]]))
@@ -280,50 +345,85 @@ def test_each_reward_term_against_a_hand_computation():
     = 1), at the goal, having turned from +y to +x."""
     m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
     cfg = env.EnvConfig()
-    pos, a, a_prev = np.array([[10.0, 25, 0.1], [16.0, 25, 2.2]]), np.array([[0, 1.0, 0], [1.0, 0, 0]]), np.array([[0, 1.0, 0], [0, 1.0, 0]])
-    args = (m, pos, np.array([10.0, 3.0]), np.array([9.0, 0.5]), np.array([True, False]), np.array([False, True]), a, a_prev)
-    bell = math.exp(-0.2 ** 2 / 0.5)                                  # at 2.2 m, 0.2 m above h_obs
-    energy = np.array([46.4, 540.6])                                  # J: 1 m driven, 2 m flown
+    pos, a, a_prev = (
+        np.array([[10.0, 25, 0.1], [16.0, 25, 2.2]]),
+        np.array([[0, 1.0, 0], [1.0, 0, 0]]),
+        np.array([[0, 1.0, 0], [0, 1.0, 0]]),
+    )
+    args = (
+        m,
+        pos,
+        np.array([10.0, 3.0]),
+        np.array([9.0, 0.5]),
+        np.array([True, False]),
+        np.array([False, True]),
+        a,
+        a_prev,
+    )
+    bell = math.exp(-(0.2**2) / 0.5)  # at 2.2 m, 0.2 m above h_obs
+    energy = np.array([46.4, 540.6])  # J: 1 m driven, 2 m flown
     total, phi, terms = env.reward(cfg, *args, np.array([0.0, 50.0]), energy)
-    assert terms["distance"].tolist() == [1.0, 2.5]                   # Eq. 10
-    assert terms["altitude"] == pytest.approx([0.0, -10.0])           # Eq. 11: 5 x (2.2 - 0.2)
-    assert terms["collision"].tolist() == [-100.0, 0.0]               # Eq. 12
-    assert terms["time"].tolist() == [-0.1, -0.1]                     # Eq. 13
-    assert terms["smooth"] == pytest.approx([0.0, -0.2])              # Eq. 14: 0.1 x |(1, -1, 0)|^2
-    assert terms["traversal"] == pytest.approx([0.0, 50 * bell])      # Eq. 15 as written (the paper task)
-    assert terms["terminal"].tolist() == [0.0, 800.0]                 # Eq. 16
-    assert terms["energy"].tolist() == [0.0, 0.0]                     # the paper's reward has no energy term
-    assert total.tolist() == [sum(terms[k][i] for k in terms) for i in range(2)]   # Eq. 17, the sum in that order
+    assert terms["distance"].tolist() == [1.0, 2.5]  # Eq. 10
+    assert terms["altitude"] == pytest.approx([0.0, -10.0])  # Eq. 11: 5 x (2.2 - 0.2)
+    assert terms["collision"].tolist() == [-100.0, 0.0]  # Eq. 12
+    assert terms["time"].tolist() == [-0.1, -0.1]  # Eq. 13
+    assert terms["smooth"] == pytest.approx([0.0, -0.2])  # Eq. 14: 0.1 x |(1, -1, 0)|^2
+    assert terms["traversal"] == pytest.approx(
+        [0.0, 50 * bell]
+    )  # Eq. 15 as written (the paper task)
+    assert terms["terminal"].tolist() == [0.0, 800.0]  # Eq. 16
+    assert terms["energy"].tolist() == [0.0, 0.0]  # the paper's reward has no energy term
+    assert total.tolist() == [
+        sum(terms[k][i] for k in terms) for i in range(2)
+    ]  # Eq. 17, the sum in that order
     assert phi == pytest.approx([0.0, 50 * bell])
     potential = env.EnvConfig(traversal="potential", alt_near_wall=0.0, energy_cost=10.0)
     _, _, terms = env.reward(potential, *args, np.array([0.0, 50.0]), energy)
-    assert terms["energy"] == pytest.approx([-0.464, -5.406])         # 10 per kJ of Eq. 1 energy
-    _, _, terms = env.reward(dataclasses.replace(potential, energy_near_wall=0.0), *args, np.array([0.0, 50.0]), energy)
-    assert terms["energy"] == pytest.approx([-0.464, 0.0])            # suspended while L_obstacle = 1
-    assert terms["traversal"] == pytest.approx([0.0, 0.995 * 50 * bell - 50])   # gamma Phi(s') - Phi(s)
-    assert terms["altitude"].tolist() == [0.0, 0.0]                   # suspended while L_obstacle = 1
+    assert terms["energy"] == pytest.approx([-0.464, -5.406])  # 10 per kJ of Eq. 1 energy
+    _, _, terms = env.reward(
+        dataclasses.replace(potential, energy_near_wall=0.0), *args, np.array([0.0, 50.0]), energy
+    )
+    assert terms["energy"] == pytest.approx([-0.464, 0.0])  # suspended while L_obstacle = 1
+    assert terms["traversal"] == pytest.approx(
+        [0.0, 0.995 * 50 * bell - 50]
+    )  # gamma Phi(s') - Phi(s)
+    assert terms["altitude"].tolist() == [0.0, 0.0]  # suspended while L_obstacle = 1
     # Eq. 15 bell at h_obs = 1.5 + 0.5 m: exp(-(z - 2)^2 / 0.5).
-    pos = np.array([[16.0, 25, 2.0], [16.0, 25, 3.0], [14.0, 25, 2.0], [21.0, 25, 0.0], [20.2, 25, 2.5]])
+    pos = np.array(
+        [[16.0, 25, 2.0], [16.0, 25, 3.0], [14.0, 25, 2.0], [21.0, 25, 0.0], [20.2, 25, 2.5]]
+    )
     crossed, bell, near = env.traversal_bell(m, pos, cfg)
     assert near[:, 0].tolist() == [True, True, False, False, True]
-    assert crossed[:, 0].tolist() == [False, False, False, True, False]   # above the wall is not past its far face
-    np.testing.assert_allclose(bell[:, 0], [1.0, math.exp(-2.0), 0.0, 0.0, math.exp(-0.5)])  # 6 m away: L = 0
-    np.testing.assert_allclose(env.traversal_potential(m, pos, cfg), [50, 50 * math.exp(-2), 0, 50, 50 * math.exp(-0.5)])
+    assert crossed[:, 0].tolist() == [
+        False,
+        False,
+        False,
+        True,
+        False,
+    ]  # above the wall is not past its far face
+    np.testing.assert_allclose(
+        bell[:, 0], [1.0, math.exp(-2.0), 0.0, 0.0, math.exp(-0.5)]
+    )  # 6 m away: L = 0
+    np.testing.assert_allclose(
+        env.traversal_potential(m, pos, cfg), [50, 50 * math.exp(-2), 0, 50, 50 * math.exp(-0.5)]
+    )
 
 
 def test_a_step_reward_is_the_sum_of_the_terms():
     """A flight step toward the goal, action change from (0,0,0): Eq. 17 by hand."""
     e = AmphibiousEnv(Map(start=(5, 25, 3), goal=(45, 25, 0)), num_envs=1)
-    _, r, *_ = e.step(np.array([[0.6, 0.0, 0.8]]))                   # moves (1.2, 0, 1.6)
+    _, r, *_ = e.step(np.array([[0.6, 0.0, 0.8]]))  # moves (1.2, 0, 1.6)
     d0, d1 = math.hypot(40, 3), math.hypot(38.8, 4.6)
     expected = (d0 - d1) - 5.0 * (4.6 - 0.2) - 0.1 - 0.1 * (0.36 + 0.64)
     assert r[0] == pytest.approx(expected)
     e = AmphibiousEnv(Map(start=(5, 25, 3), goal=(45, 25, 0)), num_envs=1, energy_cost=10.0)
-    _, r, *_ = e.step(np.array([[0.6, 0.0, 0.8]]))                   # 2 m flown: 540.6 J of Eq. 1
+    _, r, *_ = e.step(np.array([[0.6, 0.0, 0.8]]))  # 2 m flown: 540.6 J of Eq. 1
     assert r[0] == pytest.approx(expected - 10 * 0.5406)
-    _, r, term, _, info = AmphibiousEnv(Map(start=(44.5, 25, 0), goal=(45, 25, 0)), 1).step(np.array([[1.0, 0, 0]]))
-    assert term[0] and info["final"]["success"][0]                    # 0.5 m from the goal
-    assert r[0] == pytest.approx(0.5 - 0.5 - 0.1 - 0.1 + 800)        # D 0.5 -> 0.5 (overshoot)
+    _, r, term, _, info = AmphibiousEnv(Map(start=(44.5, 25, 0), goal=(45, 25, 0)), 1).step(
+        np.array([[1.0, 0, 0]])
+    )
+    assert term[0] and info["final"]["success"][0]  # 0.5 m from the goal
+    assert r[0] == pytest.approx(0.5 - 0.5 - 0.1 - 0.1 + 800)  # D 0.5 -> 0.5 (overshoot)
 
 
 # -- the obstacle-traversal term: the potential cannot be farmed, the literal one can -----
@@ -342,12 +442,12 @@ def scripted_return(traversal, policy, steps=800, **overrides):
     raise AssertionError("episode did not end")
 
 
-def climb_to(p, z):   # vertical action that reaches height z without overshooting
+def climb_to(p, z):  # vertical action that reaches height z without overshooting
     speed = 2.0 if p[2] > 0.2 else 1.0
     return np.clip((z - p[2]) / speed, -1.0, 1.0)
 
 
-def hop(p, t):        # drive, climb to h_obs = 2 m in front of the wall, fly over, land, drive
+def hop(p, t):  # drive, climb to h_obs = 2 m in front of the wall, fly over, land, drive
     if p[0] < 18.0:
         return np.array([1.0, 0, 0])
     if p[0] < 21.5:
@@ -355,19 +455,26 @@ def hop(p, t):        # drive, climb to h_obs = 2 m in front of the wall, fly ov
     return np.array([0, 0, climb_to(p, 0.0)]) if p[2] > 0 else np.array([1.0, 0, 0])
 
 
-def hover(p, t):      # drive up to the wall, climb to h_obs = 2 m and stay there
+def hover(p, t):  # drive up to the wall, climb to h_obs = 2 m and stay there
     if p[0] < 18.0:
         return np.array([1.0, 0, 0])
     return np.array([0, 0, climb_to(p, 2.0)])
 
 
-def shuttle(p, t):    # toward the wall at h_obs, away from it at 3 m, for the whole episode
+def shuttle(p, t):  # toward the wall at h_obs, away from it at 3 m, for the whole episode
     if p[0] < 16.0 and p[2] < 1.9:
-        return np.array([1.0, 0, 0]) if p[2] < 0.1 or p[0] < 15 else np.array([0, 0, climb_to(p, 2.0)])
+        return (
+            np.array([1.0, 0, 0]) if p[2] < 0.1 or p[0] < 15 else np.array([0, 0, climb_to(p, 2.0)])
+        )
     if p[0] < 15.0 and p[2] < 1.9:
         return np.array([0, 0, climb_to(p, 2.0)])
-    phase = t % 4     # 2 m toward the wall, up 1 m, 2 m back, down 1 m
-    return [np.array([1.0, 0, 0]), np.array([0, 0, 0.5]), np.array([-1.0, 0, 0]), np.array([0, 0, -0.5])][phase]
+    phase = t % 4  # 2 m toward the wall, up 1 m, 2 m back, down 1 m
+    return [
+        np.array([1.0, 0, 0]),
+        np.array([0, 0, 0.5]),
+        np.array([-1.0, 0, 0]),
+        np.array([0, 0, -0.5]),
+    ][phase]
 
 
 def test_suspending_the_altitude_penalty_near_walls_still_cannot_be_farmed():
@@ -385,14 +492,16 @@ def test_potential_traversal_term_cannot_be_farmed_and_literal_can():
     """Measured: potential hop +838, hover -7,282, shuttle -3,367; literal hop +915,
     hover +32,085, shuttle +8,800 (hovering at h_obs earns 35 x the hop)."""
     hop_pot, ok = scripted_return("potential", hop)
-    assert ok and hop_pot > 800                                       # reaches the goal
+    assert ok and hop_pot > 800  # reaches the goal
     hover_pot, _ = scripted_return("potential", hover)
     shuttle_pot, _ = scripted_return("potential", shuttle)
-    assert hover_pot < -7000 and shuttle_pot < -3000                  # loitering costs
+    assert hover_pot < -7000 and shuttle_pot < -3000  # loitering costs
     hop_lit, ok = scripted_return("literal", hop)
     hover_lit, _ = scripted_return("literal", hover)
     shuttle_lit, _ = scripted_return("literal", shuttle)
-    assert ok and hover_lit > 30 * hop_lit and shuttle_lit > 9 * hop_lit  # the literal term is farmed
+    assert (
+        ok and hover_lit > 30 * hop_lit and shuttle_lit > 9 * hop_lit
+    )  # the literal term is farmed
 
 
 # -- episodes: autoreset, truncation, metrics, seeding, exploring starts -----------------
@@ -401,10 +510,10 @@ def test_autoreset_keeps_the_final_observation_and_totals():
     obs0, _ = e.reset()
     for t in range(3):
         obs, r, term, trunc, info = e.step(np.array([[1.0, 0, 0], [0.0, 1.0, 0]]))
-    assert trunc.tolist() == [True, True] and not term.any()          # truncated, not terminal
+    assert trunc.tolist() == [True, True] and not term.any()  # truncated, not terminal
     assert info["final"]["steps"].tolist() == [3, 3]
     assert info["final_obs"][0, 0] * 50 == pytest.approx(8.0, abs=1e-5)  # x after 3 m
-    np.testing.assert_array_equal(obs, obs0)                          # the new episode's start
+    np.testing.assert_array_equal(obs, obs0)  # the new episode's start
     assert info["totals"]["steps"].tolist() == [0, 0]
 
 
@@ -421,14 +530,16 @@ def test_first_step_after_an_autoreset_pays_what_a_fresh_episode_pays():
     for t in range(k + 2):
         last = hop(e.pos[0], t)
         _, _, _, trunc, info = e.step(last[None])
-    assert trunc[0] and info["final"]["position"][0, 0] > 20.5           # ended past the wall
+    assert trunc[0] and info["final"]["position"][0, 0] > 20.5  # ended past the wall
     assert env.traversal_potential(WALL, info["final"]["position"], e.cfg)[0] == pytest.approx(50.0)
-    a = np.array([[0.0, 0.6, 0.0]])                                       # unlike the last action
+    a = np.array([[0.0, 0.6, 0.0]])  # unlike the last action
     assert not np.allclose(a[0], last)
     _, r_after, *_ = e.step(a)
     _, r_fresh, *_ = AmphibiousEnv(WALL, num_envs=1, max_steps=k + 2, traversal="potential").step(a)
     assert r_after[0] == pytest.approx(r_fresh[0], abs=1e-9)
-    assert r_fresh[0] == pytest.approx(-0.1 - 0.1 * 0.36 + (40.0 - math.hypot(40.0, 0.6)), abs=1e-9)  # Eq. 13, 14, 10
+    assert r_fresh[0] == pytest.approx(
+        -0.1 - 0.1 * 0.36 + (40.0 - math.hypot(40.0, 0.6)), abs=1e-9
+    )  # Eq. 13, 14, 10
 
 
 def test_the_traversal_term_keeps_the_crossing_at_termination():
@@ -436,14 +547,23 @@ def test_the_traversal_term_keeps_the_crossing_at_termination():
     Phi(s_T) - Phi(s_0), so a crash just after the hop keeps the wall's beta = 50 (the return with beta = 50
     minus the one with beta = 0 on the same flight), and a crash into the wall at 1.2 m keeps the bell's
     50 exp(-(1.2 - 2)^2 / sigma) (sigma = 0.5 m^2, the paper's)."""
-    m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5], [23, 0, 0, 24, 50, 3]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
+    m = Map(
+        boxes=[[20, 0, 0, 20.5, 50, 1.5], [23, 0, 0, 24, 50, 3]],
+        walls=[0],
+        start=(5, 25, 0),
+        goal=(45, 25, 0),
+    )
 
-    def crash_after(p, t):   # hop at h_obs = 2 m and fly on into the box at x = 23
+    def crash_after(p, t):  # hop at h_obs = 2 m and fly on into the box at x = 23
         if p[0] < 18.0:
             return np.array([1.0, 0, 0])
-        return np.array([0, 0, climb_to(p, 2.0)]) if p[2] < 2.0 and p[0] < 21 else np.array([1.0, 0, 0])
+        return (
+            np.array([0, 0, climb_to(p, 2.0)])
+            if p[2] < 2.0 and p[0] < 21
+            else np.array([1.0, 0, 0])
+        )
 
-    def crash_into(p, t):    # climb to 1.2 m in front of the 1.5 m wall, then fly into it
+    def crash_into(p, t):  # climb to 1.2 m in front of the 1.5 m wall, then fly into it
         if p[0] < 18.0:
             return np.array([1.0, 0, 0])
         return np.array([0, 0, climb_to(p, 1.2)]) if p[2] < 1.2 else np.array([1.0, 0, 0])
@@ -456,9 +576,14 @@ def test_the_traversal_term_keeps_the_crossing_at_termination():
                 return info["final"]
         raise AssertionError("episode did not end")
 
-    for policy, end_x, phi_end in ((crash_after, 23.0, 50.0), (crash_into, 20.0, 50.0 * math.exp(-0.64 / 0.5))):
+    for policy, end_x, phi_end in (
+        (crash_after, 23.0, 50.0),
+        (crash_into, 20.0, 50.0 * math.exp(-0.64 / 0.5)),
+    ):
         with_term, without = episode(policy, 50.0), episode(policy, 0.0)
-        assert with_term["collision"][0] and with_term["position"][0, 0] == pytest.approx(end_x, abs=0.01)
+        assert with_term["collision"][0] and with_term["position"][0, 0] == pytest.approx(
+            end_x, abs=0.01
+        )
         assert with_term["return"][0] - without["return"][0] == pytest.approx(phi_end, abs=0.01)
 
 
@@ -471,33 +596,43 @@ def test_episode_totals_add_up_the_steps():
         ret += r
         done = info["done"]
         np.testing.assert_allclose(info["final"]["return"][done], ret[done])
-        assert np.isnan(info["final"]["return"][~done]).all() and np.isnan(info["final"]["position"][~done]).all()
-        assert not (info["final"]["success"] | info["final"]["collision"] | info["final"]["truncated"])[~done].any()
+        assert (
+            np.isnan(info["final"]["return"][~done]).all()
+            and np.isnan(info["final"]["position"][~done]).all()
+        )
+        assert not (
+            info["final"]["success"] | info["final"]["collision"] | info["final"]["truncated"]
+        )[~done].any()
         finished += [{k: v[i] for k, v in info["final"].items()} for i in np.flatnonzero(done)]
         ret[done] = 0.0
         np.testing.assert_allclose(info["totals"]["return"], ret)
     assert finished
     ep = {k: np.array([f[k] for f in finished]) for k in finished[0]}
     np.testing.assert_allclose(ep["path_length"], ep["flight_length"] + ep["ground_length"])
-    np.testing.assert_allclose(ep["energy_J"], 46.4 * ep["ground_length"] + 270.3 * ep["flight_length"])
+    np.testing.assert_allclose(
+        ep["energy_J"], 46.4 * ep["ground_length"] + 270.3 * ep["flight_length"]
+    )
 
 
 def test_same_seed_gives_the_same_episode():
     def run(seed):
-        e = AmphibiousEnv(2, num_envs=8, seed=seed, start_jitter=1.5, goal_jitter=1.5, explore_starts=0.5)
+        e = AmphibiousEnv(
+            2, num_envs=8, seed=seed, start_jitter=1.5, goal_jitter=1.5, explore_starts=0.5
+        )
         rng = np.random.default_rng(seed)
         out = [e.reset()[0]]
         for _ in range(100):
             obs, r, term, trunc, info = e.step(rng.uniform(-1, 1, (8, 3)))
             out += [obs, r, term]
         return out
+
     a, b, c = run(5), run(5), run(6)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
     assert not all(np.array_equal(x, y) for x, y in zip(a, c))
     e = AmphibiousEnv(1, num_envs=4, seed=0, start_jitter=1.5)
     first, again = e.reset(seed=9)[0], e.reset(seed=9)[0]
-    np.testing.assert_array_equal(first, again)                       # a seed restarts the generator
-    assert not np.array_equal(e.reset()[0], again)                    # no seed: it carries on
+    np.testing.assert_array_equal(first, again)  # a seed restarts the generator
+    assert not np.array_equal(e.reset()[0], again)  # no seed: it carries on
 
 
 def test_jittered_and_exploring_starts_are_free_and_where_they_should_be():
@@ -508,17 +643,26 @@ def test_jittered_and_exploring_starts_are_free_and_where_they_should_be():
     assert np.linalg.norm(e.pos - m.start, axis=1).std() > 0.2
     x = AmphibiousEnv(m, num_envs=200, seed=1, explore_starts=1.0)
     assert not m.occupied(x.pos).any() and (x.pos[:, 2] == 0).all()
-    gap = (m.wall_near[None] - x.pos[:, m.wall_axis]) * m.wall_sign      # metres before each wall
+    gap = (m.wall_near[None] - x.pos[:, m.wall_axis]) * m.wall_sign  # metres before each wall
     front = ((gap >= 1.0) & (gap <= 10.0)).any(1)
     assert front.all()
-    assert set(np.argmax((gap >= 1.0) & (gap <= 10.0), 1)) == {0, 1}   # both walls used
+    assert set(np.argmax((gap >= 1.0) & (gap <= 10.0), 1)) == {0, 1}  # both walls used
     air = AmphibiousEnv(m, num_envs=200, seed=2, explore_starts=1.0, explore_air=1.0)
-    wall = np.argmax((((m.wall_near[None] - air.pos[:, m.wall_axis]) * m.wall_sign) >= 1.0)
-                     & (((m.wall_near[None] - air.pos[:, m.wall_axis]) * m.wall_sign) <= 10.0), 1)
+    wall = np.argmax(
+        (((m.wall_near[None] - air.pos[:, m.wall_axis]) * m.wall_sign) >= 1.0)
+        & (((m.wall_near[None] - air.pos[:, m.wall_axis]) * m.wall_sign) <= 10.0),
+        1,
+    )
     above = air.pos[:, 2] - m.wall_height[wall]
     assert above.min() >= 0.25 and above.max() <= 1.5 and not m.occupied(air.pos).any()
-    anywhere = AmphibiousEnv(OPEN, num_envs=400, seed=3, explore_starts=1.0)   # a map without walls: anywhere
-    assert anywhere.pos[:, 0].min() < 10 and anywhere.pos[:, 0].max() > 40 and (anywhere.pos[:, 2] == 0).all()
+    anywhere = AmphibiousEnv(
+        OPEN, num_envs=400, seed=3, explore_starts=1.0
+    )  # a map without walls: anywhere
+    assert (
+        anywhere.pos[:, 0].min() < 10
+        and anywhere.pos[:, 0].max() > 40
+        and (anywhere.pos[:, 2] == 0).all()
+    )
 
 
 def test_bad_arguments_raise_clear_errors():
@@ -528,21 +672,33 @@ def test_bad_arguments_raise_clear_errors():
         AmphibiousEnv(1, num_envs=1, etaa=2.0)
     with pytest.raises(ValueError, match="num_envs must be at least 1, got 0"):
         AmphibiousEnv(1, num_envs=0)
-    for option, message in ((dict(traversal="both"), "traversal must be 'literal' or 'potential', got 'both'"),
-                            (dict(goal_local=-1), "goal_local must be a distance >= 0 m"),
-                            (dict(explore_starts=1.5), r"explore_starts must be a share in \[0, 1\], got 1.5"),
-                            (dict(task="learnable", start_jitter=-1), "start_jitter must be a radius >= 0 m")):
+    for option, message in (
+        (dict(traversal="both"), "traversal must be 'literal' or 'potential', got 'both'"),
+        (dict(goal_local=-1), "goal_local must be a distance >= 0 m"),
+        (dict(explore_starts=1.5), r"explore_starts must be a share in \[0, 1\], got 1.5"),
+        (dict(task="learnable", start_jitter=-1), "start_jitter must be a radius >= 0 m"),
+    ):
         with pytest.raises(ValueError, match=message):
             AmphibiousEnv(1, num_envs=1, **option)
-    with pytest.raises(ValueError, match=r"each cross-map wall height must lie in \(0, 20\) m, got \[-1\]"):
+    with pytest.raises(
+        ValueError, match=r"each cross-map wall height must lie in \(0, 20\) m, got \[-1\]"
+    ):
         make_map(1, wall_heights=(-1,))
     with pytest.raises(ValueError, match="the map seed must be an integer >= 0, got -9000"):
         make_map(1, seed=-9000)
 
 
 # -- tasks, the observation's range and the Gymnasium adapter -------------------------------
-LEARNABLE = dict(traversal="potential", sigma_over=2.0, alt_near_wall=0.0, goal_local=5.0, explore_starts=0.75,
-                 explore_air=0.5, start_jitter=1.5, goal_jitter=1.5)
+LEARNABLE = dict(
+    traversal="potential",
+    sigma_over=2.0,
+    alt_near_wall=0.0,
+    goal_local=5.0,
+    explore_starts=0.75,
+    explore_air=0.5,
+    start_jitter=1.5,
+    goal_jitter=1.5,
+)
 
 
 def test_options_must_have_their_types_counts_true_integers():
@@ -550,56 +706,99 @@ def test_options_must_have_their_types_counts_true_integers():
     and max_steps are counts (2.5 is not silently 2; '4' and True are refused; numpy's integers are fine), a float
     setting takes any real number but no bool or string, traversal a string."""
     for bad, shown in ((2.5, "2.5"), ("4", "'4'"), (True, "True")):
-        with pytest.raises(ValueError, match=f"AmphibiousEnv: num_envs must be an int, got {shown}$"):
+        with pytest.raises(
+            ValueError, match=f"AmphibiousEnv: num_envs must be an int, got {shown}$"
+        ):
             AmphibiousEnv(Map(), num_envs=bad)
     with pytest.raises(ValueError, match=r"AmphibiousEnv: max_steps must be an int, got 2.5$"):
         AmphibiousEnv(Map(), num_envs=1, max_steps=2.5)
-    for name, bad, shown in (("sigma_over", "big", "'big'"), ("sigma_over", True, "True"), ("traversal", None, "None")):
-        with pytest.raises(ValueError, match=f"AmphibiousEnv: {name} must be a (float|str), got {shown}$"):
+    for name, bad, shown in (
+        ("sigma_over", "big", "'big'"),
+        ("sigma_over", True, "True"),
+        ("traversal", None, "None"),
+    ):
+        with pytest.raises(
+            ValueError, match=f"AmphibiousEnv: {name} must be a (float|str), got {shown}$"
+        ):
             AmphibiousEnv(Map(), num_envs=1, **{name: bad})
-    with pytest.raises(ValueError, match=r"unknown option\(s\) \['etaa'\] \(EnvConfig has v_ground, v_air"):
+    with pytest.raises(
+        ValueError, match=r"unknown option\(s\) \['etaa'\] \(EnvConfig has v_ground, v_air"
+    ):
         AmphibiousEnv(Map(), num_envs=1, etaa=1.0)
     with pytest.raises(ValueError, match="num_envs must be at least 1, got 0"):
         AmphibiousEnv(Map(), num_envs=0)
-    e = AmphibiousEnv(Map(), num_envs=np.int64(3), max_steps=np.int32(5), sigma_over=np.float32(1), beta=50)
-    assert e.num_envs == 3 and type(e.num_envs) is int and e.pos.shape == (3, 3) and e.cfg.beta == 50
+    e = AmphibiousEnv(
+        Map(), num_envs=np.int64(3), max_steps=np.int32(5), sigma_over=np.float32(1), beta=50
+    )
+    assert (
+        e.num_envs == 3 and type(e.num_envs) is int and e.pos.shape == (3, 3) and e.cfg.beta == 50
+    )
 
 
 def test_maps_must_be_none_a_count_fresh_or_a_list_of_maps():
     rule = r"AmphibiousEnv: maps must be None, a list of Maps, or a count K >= 1 or 'fresh' with env_id 1, 2 or 3; got "
-    for bad, shown in ((True, "True"), (False, "False"), (0, "0"), (-2, "-2"), (2.5, "2.5"), ("4", "'4'"),
-                       ("Fresh", "'Fresh'"), ([], r"\[\]"), ([1, 2], r"\[1, 2\]")):
+    for bad, shown in (
+        (True, "True"),
+        (False, "False"),
+        (0, "0"),
+        (-2, "-2"),
+        (2.5, "2.5"),
+        ("4", "'4'"),
+        ("Fresh", "'Fresh'"),
+        ([], r"\[\]"),
+        ([1, 2], r"\[1, 2\]"),
+    ):
         with pytest.raises(ValueError, match=rule + shown + "$"):
             AmphibiousEnv(1, num_envs=2, maps=bad)
-    e = AmphibiousEnv(1, num_envs=2, maps=np.int64(2))              # numpy's integers are counts
-    assert [m.name for m in e.pool] == [f"env1-seed{env.MAP_SEEDS['train'][0] + k}" for k in range(2)]
+    e = AmphibiousEnv(1, num_envs=2, maps=np.int64(2))  # numpy's integers are counts
+    assert [m.name for m in e.pool] == [
+        f"env1-seed{env.MAP_SEEDS['train'][0] + k}" for k in range(2)
+    ]
 
 
 def test_a_seed_must_be_none_or_an_integer_at_least_0():
     e = AmphibiousEnv(Map(), num_envs=2, seed=np.int64(4))
     for bad, shown in ((-1, "-1"), (1.5, "1.5"), ("3", "'3'"), (True, "True")):
-        with pytest.raises(ValueError, match=f"AmphibiousEnv: seed must be None or an integer >= 0, got {shown}$"):
+        with pytest.raises(
+            ValueError, match=f"AmphibiousEnv: seed must be None or an integer >= 0, got {shown}$"
+        ):
             e.reset(seed=bad)
-        with pytest.raises(ValueError, match=f"AmphibiousEnv: seed must be None or an integer >= 0, got {shown}$"):
+        with pytest.raises(
+            ValueError, match=f"AmphibiousEnv: seed must be None or an integer >= 0, got {shown}$"
+        ):
             AmphibiousEnv(Map(), num_envs=2, seed=bad)
-    np.testing.assert_array_equal(e.reset(seed=np.int64(4))[0], AmphibiousEnv(Map(), num_envs=2, seed=4).reset(seed=4)[0])
-    e.reset(seed=None)                                                 # None carries the generator on
+    np.testing.assert_array_equal(
+        e.reset(seed=np.int64(4))[0], AmphibiousEnv(Map(), num_envs=2, seed=4).reset(seed=4)[0]
+    )
+    e.reset(seed=None)  # None carries the generator on
 
 
 def test_maps_of_names_the_uses_and_refuses_bad_counts(monkeypatch):
     assert env.maps_of(3, "validation", 0) == []
-    assert [m.name for m in env.maps_of(1, "test", np.int64(2))] == ["env1-seed20000", "env1-seed20001"]
+    assert [m.name for m in env.maps_of(1, "test", np.int64(2))] == [
+        "env1-seed20000",
+        "env1-seed20001",
+    ]
 
     def no_map(*args, **kwargs):
         raise AssertionError("maps_of made a map before refusing its arguments")
-    monkeypatch.setattr(env, "make_map", no_map)                       # refused before any map is made
-    with pytest.raises(ValueError, match="maps_of: use must be one of 'train', 'validation', 'test', got 'nope'$"):
+
+    monkeypatch.setattr(env, "make_map", no_map)  # refused before any map is made
+    with pytest.raises(
+        ValueError, match="maps_of: use must be one of 'train', 'validation', 'test', got 'nope'$"
+    ):
         env.maps_of(3, "nope", 2)
-    with pytest.raises(ValueError, match=r"maps_of: use must be one of 'train', 'validation', 'test', got \['test'\]$"):
+    with pytest.raises(
+        ValueError,
+        match=r"maps_of: use must be one of 'train', 'validation', 'test', got \['test'\]$",
+    ):
         env.maps_of(3, ["test"], 2)
     for bad, shown in ((-1, "-1"), (2.5, "2.5"), ("2", "'2'"), (True, "True"), (20000, "20000")):
-        with pytest.raises(ValueError, match=r"maps_of: k must be an integer in \[0, 10000\] "
-                                             rf"\(the validation seeds 10000-19999\), got {shown}$"):
+        with pytest.raises(
+            ValueError,
+            match=r"maps_of: k must be an integer in \[0, 10000\] "
+            rf"\(the validation seeds 10000-19999\), got {shown}$",
+        ):
             env.maps_of(3, "validation", bad)
 
 
@@ -608,46 +807,99 @@ def test_map_seed_ranges_are_disjoint_and_maps_of_stays_in_its_range(monkeypatch
     seeds in order for every k up to the whole range, and refuses the first count that would leave it."""
     ranges = list(env.MAP_SEEDS.items())
     assert [use for use, _ in ranges] == ["train", "validation", "test"]
-    assert all(isinstance(lo, int) and isinstance(hi, int) and 0 <= lo < hi for _, (lo, hi) in ranges)
+    assert all(
+        isinstance(lo, int) and isinstance(hi, int) and 0 <= lo < hi for _, (lo, hi) in ranges
+    )
     for i, (a, (lo_a, hi_a)) in enumerate(ranges):
-        for b, (lo_b, hi_b) in ranges[i + 1:]:
-            assert hi_a <= lo_b or hi_b <= lo_a, (a, b)                # no seed in both
-    monkeypatch.setattr(env, "make_map", lambda env_id, seed: seed)    # the seeds maps_of asks for, without the maps
+        for b, (lo_b, hi_b) in ranges[i + 1 :]:
+            assert hi_a <= lo_b or hi_b <= lo_a, (a, b)  # no seed in both
+    monkeypatch.setattr(
+        env, "make_map", lambda env_id, seed: seed
+    )  # the seeds maps_of asks for, without the maps
     for use, (lo, hi) in ranges:
         assert env.maps_of(3, use, 3) == [lo, lo + 1, lo + 2]
-        assert env.maps_of(3, use, hi - lo) == list(range(lo, hi))     # the whole range, in order
-        with pytest.raises(ValueError, match=rf"maps_of: k must be an integer in \[0, {hi - lo}\] "
-                                             rf"\(the {use} seeds {lo}-{hi - 1}\), got {hi - lo + 1}$"):
-            env.maps_of(3, use, hi - lo + 1)                           # its last seed would be the next use's
+        assert env.maps_of(3, use, hi - lo) == list(range(lo, hi))  # the whole range, in order
+        with pytest.raises(
+            ValueError,
+            match=rf"maps_of: k must be an integer in \[0, {hi - lo}\] "
+            rf"\(the {use} seeds {lo}-{hi - 1}\), got {hi - lo + 1}$",
+        ):
+            env.maps_of(3, use, hi - lo + 1)  # its last seed would be the next use's
 
 
 def test_planner_resolution_must_be_a_finite_number_above_0():
-    for bad, shown in ((0, "0"), (-0.5, "-0.5"), (float("nan"), "nan"), (float("inf"), "inf"), ("0.5", "'0.5'"),
-                       (None, "None"), (True, "True")):
-        with pytest.raises(ValueError, match=r"plan_energy_optimal: resolution must be a finite number > 0 \(metres\), "
-                                             f"got {shown}$"):
+    for bad, shown in (
+        (0, "0"),
+        (-0.5, "-0.5"),
+        (float("nan"), "nan"),
+        (float("inf"), "inf"),
+        ("0.5", "'0.5'"),
+        (None, "None"),
+        (True, "True"),
+    ):
+        with pytest.raises(
+            ValueError,
+            match=r"plan_energy_optimal: resolution must be a finite number > 0 \(metres\), "
+            f"got {shown}$",
+        ):
             plan_energy_optimal(Map(), bad)
-    assert plan_energy_optimal(Map(), np.int64(1))["energy_J"] == pytest.approx(46.4 * 40 * 2 ** 0.5)
+    assert plan_energy_optimal(Map(), np.int64(1))["energy_J"] == pytest.approx(46.4 * 40 * 2**0.5)
 
 
 @end_to_end
 def test_planner_command_line_refuses_bad_numbers_in_one_line():
-    for flag, value in (("--resolution", "0"), ("--resolution", "-0.5"), ("--resolution", "nan"), ("--map-seed", "-1")):
-        run = subprocess.run([sys.executable, str(HERE / "planner.py"), "--env", "1", flag, value],
-                             capture_output=True, text=True, cwd=HERE, timeout=120)
+    for flag, value in (
+        ("--resolution", "0"),
+        ("--resolution", "-0.5"),
+        ("--resolution", "nan"),
+        ("--map-seed", "-1"),
+    ):
+        run = subprocess.run(
+            [sys.executable, str(HERE / "planner.py"), "--env", "1", flag, value],
+            capture_output=True,
+            text=True,
+            cwd=HERE,
+            timeout=120,
+        )
         err = run.stderr
-        assert run.returncode != 0 and run.stdout == "" and "Traceback" not in err, (flag, value, err)
-        assert err.startswith("planner.py: error: ") and err.count("\n") == 1 and err.strip() != "", (flag, value, err)
-        assert f"{flag} must be" in err and err.rstrip().endswith(f"got {value}"), (flag, value, err)
+        assert run.returncode != 0 and run.stdout == "" and "Traceback" not in err, (
+            flag,
+            value,
+            err,
+        )
+        assert (
+            err.startswith("planner.py: error: ") and err.count("\n") == 1 and err.strip() != ""
+        ), (flag, value, err)
+        assert f"{flag} must be" in err and err.rstrip().endswith(f"got {value}"), (
+            flag,
+            value,
+            err,
+        )
 
 
 def test_the_paper_task_is_envconfigs_defaults_and_the_learnable_task_holds_the_kits_deviations():
-    assert AmphibiousEnv(3, num_envs=1).cfg == env.EnvConfig() and env.EnvConfig().traversal == "literal"
+    assert (
+        AmphibiousEnv(3, num_envs=1).cfg == env.EnvConfig()
+        and env.EnvConfig().traversal == "literal"
+    )
     e = AmphibiousEnv(3, num_envs=1, task="learnable")
-    assert {k: getattr(e.cfg, k) for k in LEARNABLE} == LEARNABLE and e.obs_dim == env.OBS_DIM + 2   # + goal_local
-    assert all(getattr(e.cfg, f.name) == f.default for f in dataclasses.fields(env.EnvConfig) if f.name not in LEARNABLE)
-    o = AmphibiousEnv(3, num_envs=1, task="learnable", sigma_over=0.5, goal_local=0.0)   # overrides win
-    assert (o.cfg.sigma_over, o.cfg.goal_local, o.obs_dim, o.cfg.traversal) == (0.5, 0.0, env.OBS_DIM, "potential")
+    assert {
+        k: getattr(e.cfg, k) for k in LEARNABLE
+    } == LEARNABLE and e.obs_dim == env.OBS_DIM + 2  # + goal_local
+    assert all(
+        getattr(e.cfg, f.name) == f.default
+        for f in dataclasses.fields(env.EnvConfig)
+        if f.name not in LEARNABLE
+    )
+    o = AmphibiousEnv(
+        3, num_envs=1, task="learnable", sigma_over=0.5, goal_local=0.0
+    )  # overrides win
+    assert (o.cfg.sigma_over, o.cfg.goal_local, o.obs_dim, o.cfg.traversal) == (
+        0.5,
+        0.0,
+        env.OBS_DIM,
+        "potential",
+    )
     with pytest.raises(ValueError, match=r"unknown task 'learn' \(choose 'paper' or 'learnable'\)"):
         AmphibiousEnv(3, task="learn")
 
@@ -655,24 +907,47 @@ def test_the_paper_task_is_envconfigs_defaults_and_the_learnable_task_holds_the_
 def test_goal_local_appends_the_clipped_x_y_goal_offset_and_keeps_the_paper_state():
     """goal_local 5 (the learnable task's) adds (dx, dy) / 5 m, clipped to [-1, 1], after the numbers of the
     paper's state (env.STATE), which stay as they were."""
-    base, local = AmphibiousEnv(env_id=3, num_envs=1, seed=0), AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5)
+    base, local = (
+        AmphibiousEnv(env_id=3, num_envs=1, seed=0),
+        AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5),
+    )
     assert base.obs_layout == env.STATE and local.obs_layout == env.STATE + (("goal_local", 2),)
     assert (base.obs_dim, local.obs_dim) == (env.OBS_DIM, env.OBS_DIM + 2)
-    local.pos[0] = local.goal[0] + [-2.0, 8.0, 1.5]           # the goal 2 m ahead in x, 8 m back in y, 1.5 m below
+    local.pos[0] = local.goal[0] + [
+        -2.0,
+        8.0,
+        1.5,
+    ]  # the goal 2 m ahead in x, 8 m back in y, 1.5 m below
     o = local._observe()[0]
     np.testing.assert_allclose(o[parts(local.obs_layout)["goal_local"]], [0.4, -1.0], rtol=1e-6)
     base.pos[0] = local.pos[0]
-    np.testing.assert_array_equal(o[:env.OBS_DIM], base._observe()[0])
+    np.testing.assert_array_equal(o[: env.OBS_DIM], base._observe()[0])
 
 
 def test_the_observation_bounds_hold_at_the_map_edges():
     """pos / (50, 50, 20) in [0, 1], vel / 2 m/s and the goal offset / map size in [-1, 1], D / diagonal and LiDAR /
     10 m in [0, 1], the goal-local pair in [-1, 1]; a crash into the map's side stops a hair outside it (x = -1e-10)."""
-    e = AmphibiousEnv(Map(start=(0.5, 25, 0), goal=(45, 25, 0)), num_envs=1, task="learnable", explore_starts=0.0, start_jitter=0.0)
-    assert e.obs_low.shape == e.obs_high.shape == (env.OBS_DIM + 2,) and e.obs_low.dtype == np.float32
-    low, high = ({name: b[cut].tolist() for name, cut in parts(e.obs_layout).items()} for b in (e.obs_low, e.obs_high))
-    want_low = {"position": [0, 0, 0], "velocity": [-1, -1, -1], "goal": [-1, -1, -1, 0], "lidar": [0] * env.N_RAYS,
-                "goal_local": [-1, -1]}
+    e = AmphibiousEnv(
+        Map(start=(0.5, 25, 0), goal=(45, 25, 0)),
+        num_envs=1,
+        task="learnable",
+        explore_starts=0.0,
+        start_jitter=0.0,
+    )
+    assert (
+        e.obs_low.shape == e.obs_high.shape == (env.OBS_DIM + 2,) and e.obs_low.dtype == np.float32
+    )
+    low, high = (
+        {name: b[cut].tolist() for name, cut in parts(e.obs_layout).items()}
+        for b in (e.obs_low, e.obs_high)
+    )
+    want_low = {
+        "position": [0, 0, 0],
+        "velocity": [-1, -1, -1],
+        "goal": [-1, -1, -1, 0],
+        "lidar": [0] * env.N_RAYS,
+        "goal_local": [-1, -1],
+    }
     assert low.keys() == high.keys() == want_low.keys()
     for name, want in want_low.items():
         np.testing.assert_allclose(low[name], want, atol=1e-7, err_msg=name)
@@ -686,16 +961,27 @@ def test_the_observation_bounds_hold_at_the_map_edges():
 def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_autoreset():
     """The loop of CleanRL's PPO on the adapter (the learnable task, 4 envs, a 30-step limit so that both episode
     ends occur), against the same AmphibiousEnv stepped alongside with the same actions."""
-    gym = pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
+    gym = pytest.importorskip(
+        "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
+    )
     from gymnasium_env import AmphibiousVectorEnv
+
     envs = AmphibiousVectorEnv(1, num_envs=4, seed=0, max_steps=30)
     twin = AmphibiousEnv(1, num_envs=4, seed=0, task="learnable", max_steps=30)
     assert isinstance(envs, gym.vector.VectorEnv) and envs.num_envs == 4
     assert envs.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
-    assert isinstance(envs.single_observation_space, gym.spaces.Box) and envs.single_observation_space.shape == (env.OBS_DIM + 2,)
-    assert envs.observation_space.shape == (4, env.OBS_DIM + 2) and envs.action_space.shape == (4, 3)
-    assert (envs.single_action_space.low.tolist(), envs.single_action_space.high.tolist()) == ([-1] * 3, [1] * 3)
-    since = np.full(4, time.perf_counter())                           # each env's episode began after this
+    assert isinstance(
+        envs.single_observation_space, gym.spaces.Box
+    ) and envs.single_observation_space.shape == (env.OBS_DIM + 2,)
+    assert envs.observation_space.shape == (4, env.OBS_DIM + 2) and envs.action_space.shape == (
+        4,
+        3,
+    )
+    assert (envs.single_action_space.low.tolist(), envs.single_action_space.high.tolist()) == (
+        [-1] * 3,
+        [1] * 3,
+    )
+    since = np.full(4, time.perf_counter())  # each env's episode began after this
     next_obs, infos = envs.reset(seed=3)
     obs, _ = twin.reset(seed=3)
     np.testing.assert_array_equal(next_obs, obs)
@@ -708,7 +994,7 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
         t0 = time.perf_counter()
         next_obs, reward, terminations, truncations, infos = envs.step(action)
         obs, r, term, trunc, info = twin.step(action)
-        np.testing.assert_array_equal(next_obs, obs)                  # a finished env's next obs: its reset's
+        np.testing.assert_array_equal(next_obs, obs)  # a finished env's next obs: its reset's
         np.testing.assert_array_equal(reward, r)
         assert terminations.tolist() == term.tolist() and truncations.tolist() == trunc.tolist()
         ret, length = ret + reward, length + 1
@@ -718,7 +1004,7 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
         if not done.any():
             assert not {"final_obs", "final_info", "episode"} & set(infos)
             continue
-        for key in ("_final_obs", "_final_info", "_episode"):          # True exactly for the finished envs
+        for key in ("_final_obs", "_final_info", "_episode"):  # True exactly for the finished envs
             assert infos[key].tolist() == done.tolist()
         for i in range(4):
             if done[i]:
@@ -728,14 +1014,26 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
             else:
                 assert infos["final_obs"][i] is None
         episode = infos["episode"]
-        assert episode["r"][done].tolist() == ret[done].tolist() and (episode["r"][~done] == 0).all()
-        assert episode["l"][done].tolist() == length[done].tolist() and episode["l"].dtype.kind == "i"
+        assert (
+            episode["r"][done].tolist() == ret[done].tolist() and (episode["r"][~done] == 0).all()
+        )
+        assert (
+            episode["l"][done].tolist() == length[done].tolist() and episode["l"].dtype.kind == "i"
+        )
         assert (episode["t"][done] >= 0).all() and (episode["t"][~done] == 0).all()
-        assert (episode["t"][done] <= time.perf_counter() - since[done] + 1e-6).all()   # the episode's own seconds
+        assert (
+            episode["t"][done] <= time.perf_counter() - since[done] + 1e-6
+        ).all()  # the episode's own seconds
         since[done] = t0
-        fin = infos["final_info"]                                      # CleanRL's read of the same numbers
-        assert fin["_episode"].tolist() == done.tolist() and fin["episode"]["r"].tolist() == episode["r"].tolist()
-        assert fin["success"].tolist() == info["final"]["success"].tolist() and fin["_success"].tolist() == done.tolist()
+        fin = infos["final_info"]  # CleanRL's read of the same numbers
+        assert (
+            fin["_episode"].tolist() == done.tolist()
+            and fin["episode"]["r"].tolist() == episode["r"].tolist()
+        )
+        assert (
+            fin["success"].tolist() == info["final"]["success"].tolist()
+            and fin["_success"].tolist() == done.tolist()
+        )
         np.testing.assert_array_equal(fin["steps"][done], info["final"]["steps"][done])
         ret[done], length[done] = 0.0, 0
     assert ends["terminated"] > 4 and ends["truncated"] > 4
@@ -749,50 +1047,87 @@ def test_next_step_autoreset_returns_the_last_observation_then_the_new_start_and
     the steps the learner took, 30 at a truncation). A twin AmphibiousEnv, given a zero action where the adapter
     holds an env, runs alongside for the first 31 steps (the first episodes and their held steps: the twin counts
     a held step, so from then on it may truncate a step early)."""
-    gym = pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
+    gym = pytest.importorskip(
+        "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
+    )
     from gymnasium_env import AmphibiousVectorEnv
-    envs, other = (AmphibiousVectorEnv(1, num_envs=4, seed=0, max_steps=30, autoreset_mode=mode)
-                   for mode in ("NextStep", gym.vector.AutoresetMode.NEXT_STEP))
+
+    envs, other = (
+        AmphibiousVectorEnv(1, num_envs=4, seed=0, max_steps=30, autoreset_mode=mode)
+        for mode in ("NextStep", gym.vector.AutoresetMode.NEXT_STEP)
+    )
     twin = AmphibiousEnv(1, num_envs=4, seed=0, task="learnable", max_steps=30)
-    assert envs.metadata["autoreset_mode"] == other.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
-    assert AmphibiousVectorEnv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP   # per instance
+    assert (
+        envs.metadata["autoreset_mode"]
+        == other.metadata["autoreset_mode"]
+        == gym.vector.AutoresetMode.NEXT_STEP
+    )
+    assert (
+        AmphibiousVectorEnv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    )  # per instance
     obs, _ = envs.reset(seed=3)
     other.reset(seed=3)
     np.testing.assert_array_equal(obs, twin.reset(seed=3)[0])
     rng, held, new_start = np.random.default_rng(3), np.zeros(4, bool), obs
-    ret, length, seen = np.zeros(4), np.zeros(4, int), {"held": 0, "terminated": 0, "truncated": 0, "twin": set()}
+    ret, length, seen = (
+        np.zeros(4),
+        np.zeros(4, int),
+        {"held": 0, "terminated": 0, "truncated": 0, "twin": set()},
+    )
     for step in range(200):
         action = rng.uniform(-1, 1, (4, 3))
         out = envs.step(action)
         obs, reward, terminations, truncations, infos = out
-        twisted = other.step(np.where(held[:, None], rng.uniform(-1, 1, (4, 3)), action))   # other held actions
-        for mine, theirs in zip(out[:4] + (infos["position"],), twisted[:4] + (twisted[4]["position"],)):
+        twisted = other.step(
+            np.where(held[:, None], rng.uniform(-1, 1, (4, 3)), action)
+        )  # other held actions
+        for mine, theirs in zip(
+            out[:4] + (infos["position"],), twisted[:4] + (twisted[4]["position"],)
+        ):
             np.testing.assert_array_equal(mine, theirs)
         assert set(infos) == set(twisted[4])
         done = terminations | truncations
         assert (reward[held] == 0).all() and not done[held].any()
-        if step <= 30:                                                 # the twin: env.py's own numbers
+        if step <= 30:  # the twin: env.py's own numbers
             o, r, term, trunc, info = twin.step(np.where(held[:, None], 0.0, action))
-            np.testing.assert_array_equal(obs[held], new_start[held])  # the reset's observation, as env.py gave it
-            np.testing.assert_array_equal(obs[~held], info["final_obs"][~held])   # the last one where an episode ended
+            np.testing.assert_array_equal(
+                obs[held], new_start[held]
+            )  # the reset's observation, as env.py gave it
+            np.testing.assert_array_equal(
+                obs[~held], info["final_obs"][~held]
+            )  # the last one where an episode ended
             np.testing.assert_array_equal(reward[~held], r[~held])
             assert terminations.tolist() == term.tolist() and truncations.tolist() == trunc.tolist()
             new_start = o
-            seen["twin"] |= {("terminated" if term[i] else "truncated") for i in np.flatnonzero(done)}
+            seen["twin"] |= {
+                ("terminated" if term[i] else "truncated") for i in np.flatnonzero(done)
+            }
         seen["held"] += held.sum()
         ret, length = ret + reward, length + ~held
         if done.any():
             fin = infos["final_info"]
-            assert fin["_success"].tolist() == done.tolist() and "final_obs" not in infos and "episode" not in infos
-            assert fin["return"][done].tolist() == ret[done].tolist()     # summed from the rewards returned
-            assert fin["steps"][done].tolist() == length[done].tolist()   # the steps not held
+            assert (
+                fin["_success"].tolist() == done.tolist()
+                and "final_obs" not in infos
+                and "episode" not in infos
+            )
+            assert (
+                fin["return"][done].tolist() == ret[done].tolist()
+            )  # summed from the rewards returned
+            assert fin["steps"][done].tolist() == length[done].tolist()  # the steps not held
             assert (length[truncations] == 30).all() and (length[terminations] < 30).all()
-            np.testing.assert_array_equal(infos["position"][done], fin["position"][done])   # where the episode ended
+            np.testing.assert_array_equal(
+                infos["position"][done], fin["position"][done]
+            )  # where the episode ended
         ret[done], length[done] = 0.0, 0
         seen["terminated"] += terminations.sum()
         seen["truncated"] += truncations.sum()
         held = done
-    assert seen["twin"] == {"terminated", "truncated"} and seen["terminated"] > 4 and seen["truncated"] > 4
+    assert (
+        seen["twin"] == {"terminated", "truncated"}
+        and seen["terminated"] > 4
+        and seen["truncated"] > 4
+    )
     assert seen["held"] == seen["terminated"] + seen["truncated"] - done.sum()
 
 
@@ -801,11 +1136,20 @@ def test_gymnasiums_normalize_observation_and_record_episode_statistics_wrap_the
     next-step adapter (4 envs, 200 steps): the episode returns and lengths that RecordEpisodeStatistics counts from
     the rewards and flags are env.py's final return and steps, and NormalizeObservation's running mean and variance
     are those of the observations it saw (x / 50 m near 0.3, not its initial 0), which it applies."""
-    gym = pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
-    from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics, TransformObservation
+    gym = pytest.importorskip(
+        "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
+    )
+    from gymnasium.wrappers.vector import (
+        NormalizeObservation,
+        RecordEpisodeStatistics,
+        TransformObservation,
+    )
     from gymnasium_env import AmphibiousVectorEnv
+
     seen = []
-    stats = RecordEpisodeStatistics(AmphibiousVectorEnv(1, num_envs=4, seed=0, max_steps=30, autoreset_mode="NextStep"))
+    stats = RecordEpisodeStatistics(
+        AmphibiousVectorEnv(1, num_envs=4, seed=0, max_steps=30, autoreset_mode="NextStep")
+    )
     envs = NormalizeObservation(TransformObservation(stats, lambda o: seen.append(o.copy()) or o))
     envs.reset(seed=3)
     envs.action_space.seed(3)
@@ -819,12 +1163,16 @@ def test_gymnasiums_normalize_observation_and_record_episode_statistics_wrap_the
             assert infos["episode"]["l"][done].tolist() == fin["steps"][done].tolist()
             episodes += done.sum()
     assert episodes > 8 and stats.episode_count == episodes == len(stats.length_queue)
-    raw = np.concatenate(seen)                                   # the reset's and 200 steps' observations
-    assert raw.shape == (201 * 4, env.OBS_DIM + 2) and 0.2 < raw[:, 0].mean() < 0.5   # + the goal-local offset
+    raw = np.concatenate(seen)  # the reset's and 200 steps' observations
+    assert (
+        raw.shape == (201 * 4, env.OBS_DIM + 2) and 0.2 < raw[:, 0].mean() < 0.5
+    )  # + the goal-local offset
     np.testing.assert_allclose(envs.obs_rms.mean, raw.mean(0), atol=1e-5)
     np.testing.assert_allclose(envs.obs_rms.var, raw.var(0), rtol=1e-3, atol=1e-6)
     mean, var = envs.obs_rms.mean, envs.obs_rms.var
-    np.testing.assert_allclose(obs, (seen[-1] - mean) / np.sqrt(var + 1e-8), rtol=1e-5, atol=1e-5)   # the last step's
+    np.testing.assert_allclose(
+        obs, (seen[-1] - mean) / np.sqrt(var + 1e-8), rtol=1e-5, atol=1e-5
+    )  # the last step's
 
 
 def test_gymnasium_adapter_reports_its_autoreset_mode_and_the_next_step_wrappers_refuse_same_step():
@@ -832,11 +1180,20 @@ def test_gymnasium_adapter_reports_its_autoreset_mode_and_the_next_step_wrappers
     TransformObservation refuse the adapter, and RecordEpisodeStatistics its "episode" key at the first episode end
     (a 3-step limit); with next-step autoreset a reset after episode ends holds no env (its step is env.py's); a
     mode the adapter does not offer is refused by name."""
-    gym = pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
-    from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics, TransformObservation
+    gym = pytest.importorskip(
+        "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
+    )
+    from gymnasium.wrappers.vector import (
+        NormalizeObservation,
+        RecordEpisodeStatistics,
+        TransformObservation,
+    )
     from gymnasium_env import AmphibiousVectorEnv
+
     same = AmphibiousVectorEnv(1, num_envs=2, seed=0, max_steps=3)
-    assert same.metadata["autoreset_mode"] == same.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP
+    assert (
+        same.metadata["autoreset_mode"] == same.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP
+    )
     with pytest.raises(ValueError, match="NEXT_STEP"):
         NormalizeObservation(same)
     with pytest.raises(ValueError, match="NEXT_STEP"):
@@ -846,20 +1203,24 @@ def test_gymnasium_adapter_reports_its_autoreset_mode_and_the_next_step_wrappers
     for _ in range(2):
         stats.step(np.zeros((2, 3)))
     with pytest.raises(ValueError, match="'episode' but this key already exists"):
-        stats.step(np.zeros((2, 3)))                             # both envs truncated
+        stats.step(np.zeros((2, 3)))  # both envs truncated
     nxt = AmphibiousVectorEnv(1, num_envs=2, seed=0, max_steps=3, autoreset_mode="NextStep")
     twin = AmphibiousEnv(1, num_envs=2, seed=0, task="learnable", max_steps=3)
-    assert nxt.metadata["autoreset_mode"] == nxt.autoreset_mode == gym.vector.AutoresetMode.NEXT_STEP
+    assert (
+        nxt.metadata["autoreset_mode"] == nxt.autoreset_mode == gym.vector.AutoresetMode.NEXT_STEP
+    )
     for _ in range(3):
         *_, truncations, _ = nxt.step(np.zeros((2, 3)))
-    assert truncations.all()                                     # both would be held in the next step, but a reset
-    nxt.reset(seed=1)                                            # starts afresh: no env is held
+    assert truncations.all()  # both would be held in the next step, but a reset
+    nxt.reset(seed=1)  # starts afresh: no env is held
     twin.reset(seed=1)
     action = np.array([[1.0, 0, 0], [0, 1.0, 0]])
     for mine, theirs in zip(nxt.step(action)[:2], twin.step(action)[:2]):
         np.testing.assert_array_equal(mine, theirs)
     for mode in ("next-step", gym.vector.AutoresetMode.DISABLED, None):
-        with pytest.raises(ValueError, match=r"unknown autoreset_mode .*(next-step|Disabled|None).*'SameStep' or "):
+        with pytest.raises(
+            ValueError, match=r"unknown autoreset_mode .*(next-step|Disabled|None).*'SameStep' or "
+        ):
             AmphibiousVectorEnv(1, num_envs=2, autoreset_mode=mode)
 
 
@@ -867,19 +1228,30 @@ def test_next_step_autoreset_with_one_step_episodes_alternates_an_episode_end_an
     """max_steps=1: the held env's zero action ends its episode too, in env.py, which resets it anew; the adapter
     still returns a new start with reward 0 and no flags, so the steps alternate: an episode of 1 step (its reward
     the episode's return), then a new start."""
-    gym = pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
+    gym = pytest.importorskip(
+        "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
+    )
     from gymnasium.wrappers.vector import RecordEpisodeStatistics
     from gymnasium_env import AmphibiousVectorEnv
-    envs = RecordEpisodeStatistics(AmphibiousVectorEnv(1, num_envs=2, seed=0, max_steps=1, autoreset_mode="NextStep"))
+
+    envs = RecordEpisodeStatistics(
+        AmphibiousVectorEnv(1, num_envs=2, seed=0, max_steps=1, autoreset_mode="NextStep")
+    )
     envs.reset(seed=0)
     for step in range(6):
         obs, reward, terminations, truncations, infos = envs.step(np.full((2, 3), 0.5))
-        assert (terminations | truncations).tolist() == [step % 2 == 0] * 2 and envs.observation_space.contains(obs)
+        assert (terminations | truncations).tolist() == [
+            step % 2 == 0
+        ] * 2 and envs.observation_space.contains(obs)
         if step % 2:
             assert reward.tolist() == [0, 0] and not {"episode", "final_info"} & set(infos)
         else:
             assert infos["episode"]["l"].tolist() == infos["final_info"]["steps"].tolist() == [1, 1]
-            assert infos["episode"]["r"].tolist() == reward.tolist() == infos["final_info"]["return"].tolist()
+            assert (
+                infos["episode"]["r"].tolist()
+                == reward.tolist()
+                == infos["final_info"]["return"].tolist()
+            )
     assert envs.episode_count == 6
 
 
@@ -889,23 +1261,43 @@ def test_sb3_view_gives_terminal_observations_truncations_and_monitor_episodes_a
     truncations, "terminal_observation" is env.py's final_obs, and "episode" (r, l, t) and "is_success" are the
     finished episode's return (to 6 digits), steps, seconds since the view was made and success, as Monitor's;
     env_method, get_attr and set_attr reach the one batched env."""
-    pytest.importorskip("stable_baselines3", reason="stable-baselines3 is optional (requirements.txt): for tests")
+    pytest.importorskip(
+        "stable_baselines3", reason="stable-baselines3 is optional (requirements.txt): for tests"
+    )
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import VecEnv
     from gymnasium_env import sb3_vec_env
+
     made = time.time()
     view = sb3_vec_env(1, num_envs=4, seed=0, max_steps=30)
     twin = AmphibiousEnv(1, num_envs=4, seed=0, task="learnable", max_steps=30)
-    assert isinstance(view, VecEnv) and view.num_envs == 4 and view.observation_space.shape == (env.OBS_DIM + 2,)
-    assert view.get_attr("max_steps") == [30] * 4 and view.get_attr("max_steps", indices=[2]) == [30]
+    assert (
+        isinstance(view, VecEnv)
+        and view.num_envs == 4
+        and view.observation_space.shape == (env.OBS_DIM + 2,)
+    )
+    assert view.get_attr("max_steps") == [30] * 4 and view.get_attr("max_steps", indices=[2]) == [
+        30
+    ]
     assert view.env_is_wrapped(Monitor) == [False] * 4 and view.render_mode is None
-    out = view.env_method("step", np.zeros((4, 3)))              # called once on the batched env, its result per index
-    assert len(out) == 4 and out[0] is out[3] and view.get_attr("totals")[0]["steps"].tolist() == [1] * 4
+    out = view.env_method(
+        "step", np.zeros((4, 3))
+    )  # called once on the batched env, its result per index
+    assert (
+        len(out) == 4
+        and out[0] is out[3]
+        and view.get_attr("totals")[0]["steps"].tolist() == [1] * 4
+    )
     view.set_attr("note", "set once")
     assert view.get_attr("note", indices=[0, 3]) == ["set once"] * 2
-    assert view.seed(5) == [5, 6, 7, 8]                          # at the next reset
+    assert view.seed(5) == [5, 6, 7, 8]  # at the next reset
     np.testing.assert_array_equal(view.reset(), twin.reset(seed=5)[0])
-    rng, ret, length, ends = np.random.default_rng(5), np.zeros(4), np.zeros(4, int), {"terminated": 0, "truncated": 0}
+    rng, ret, length, ends = (
+        np.random.default_rng(5),
+        np.zeros(4),
+        np.zeros(4, int),
+        {"terminated": 0, "truncated": 0},
+    )
     for _ in range(150):
         action = rng.uniform(-1, 1, (4, 3)).astype(np.float32)
         obs, rewards, dones, infos = view.step(action)
@@ -920,9 +1312,18 @@ def test_sb3_view_gives_terminal_observations_truncations_and_monitor_episodes_a
                 assert set(d) == {"TimeLimit.truncated"}
                 continue
             np.testing.assert_array_equal(d["terminal_observation"], info["final_obs"][i])
-            assert d["episode"]["r"] == round(ret[i], 6) and d["episode"]["l"] == length[i] == info["final"]["steps"][i]
-            assert 0 <= d["episode"]["t"] <= time.time() - made and d["is_success"] == info["final"]["success"][i]
-        ends["terminated"], ends["truncated"] = ends["terminated"] + term.sum(), ends["truncated"] + trunc.sum()
+            assert (
+                d["episode"]["r"] == round(ret[i], 6)
+                and d["episode"]["l"] == length[i] == info["final"]["steps"][i]
+            )
+            assert (
+                0 <= d["episode"]["t"] <= time.time() - made
+                and d["is_success"] == info["final"]["success"][i]
+            )
+        ends["terminated"], ends["truncated"] = (
+            ends["terminated"] + term.sum(),
+            ends["truncated"] + trunc.sum(),
+        )
         ret[dones], length[dones] = 0.0, 0
     assert ends["terminated"] > 4 and ends["truncated"] > 4
 
@@ -931,13 +1332,21 @@ def test_sb3_ppo_trains_on_the_sb3_view_with_no_glue():
     """stable_baselines3.PPO("MlpPolicy", view) for one rollout (4 envs x 32 steps, a 30-step limit) and its update:
     SB3 bootstraps exactly the truncated steps' rewards, by gamma times its value of the "terminal_observation", and
     its ep_info_buffer holds every finished episode, with the return and length summed from the rewards it saw."""
-    sb3 = pytest.importorskip("stable_baselines3", reason="stable-baselines3 is optional (requirements.txt): for tests")
+    sb3 = pytest.importorskip(
+        "stable_baselines3", reason="stable-baselines3 is optional (requirements.txt): for tests"
+    )
     from gymnasium_env import sb3_vec_env
+
     rewards, bootstrap, episodes, ret, length = [], [], [], np.zeros(4), np.zeros(4, int)
 
     def watch(seen, _):
         """What PPO's rollout saw, step by step (its locals): the rewards, and the bootstrap due to each truncation."""
-        r, dones, infos, policy = seen["rewards"].copy(), seen["dones"], seen["infos"], seen["self"].policy
+        r, dones, infos, policy = (
+            seen["rewards"].copy(),
+            seen["dones"],
+            seen["infos"],
+            seen["self"].policy,
+        )
         rewards.append(r)
         bootstrap.append(np.zeros(4))
         for i in np.flatnonzero(dones & [d["TimeLimit.truncated"] for d in infos]):
@@ -953,33 +1362,47 @@ def test_sb3_ppo_trains_on_the_sb3_view_with_no_glue():
     model.learn(total_timesteps=4 * 32, callback=watch)
     assert model.num_timesteps == 128 and model.rollout_buffer.rewards.shape == (32, 4)
     bootstrap = np.array(bootstrap)
-    assert (bootstrap != 0).sum() >= 2                             # truncations at step 30
-    np.testing.assert_allclose(model.rollout_buffer.rewards, np.array(rewards) + bootstrap, rtol=1e-6, atol=1e-5)
+    assert (bootstrap != 0).sum() >= 2  # truncations at step 30
+    np.testing.assert_allclose(
+        model.rollout_buffer.rewards, np.array(rewards) + bootstrap, rtol=1e-6, atol=1e-5
+    )
     assert len(episodes) >= 4 and [(e["r"], e["l"]) for e in model.ep_info_buffer] == episodes
     assert len(model.ep_success_buffer) == len(episodes)
 
 
 def test_gymnasium_env_imports_without_stable_baselines3():
     """Only sb3_vec_env imports stable_baselines3: without it the Gymnasium adapter works, and sb3_vec_env says so."""
-    pytest.importorskip("gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it")
-    code = ("import sys; sys.modules['stable_baselines3'] = None\n"
-            "import numpy as np, gymnasium_env\n"
-            "envs = gymnasium_env.AmphibiousVectorEnv(1, num_envs=2, seed=0, autoreset_mode='NextStep')\n"
-            "obs, r, *_ = envs.step(np.zeros((2, 3)))\n"
-            "try:\n    gymnasium_env.sb3_vec_env(1, num_envs=2)\n"
-            "except ImportError:\n    print('no sb3', obs.shape, r.shape)\n")
-    out = subprocess.run([sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True, check=True).stdout
+    pytest.importorskip(
+        "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
+    )
+    code = (
+        "import sys; sys.modules['stable_baselines3'] = None\n"
+        "import numpy as np, gymnasium_env\n"
+        "envs = gymnasium_env.AmphibiousVectorEnv(1, num_envs=2, seed=0, autoreset_mode='NextStep')\n"
+        "obs, r, *_ = envs.step(np.zeros((2, 3)))\n"
+        "try:\n    gymnasium_env.sb3_vec_env(1, num_envs=2)\n"
+        "except ImportError:\n    print('no sb3', obs.shape, r.shape)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True, check=True
+    ).stdout
     assert out.strip() == f"no sb3 (2, {env.OBS_DIM + 2}) (2,)"
 
 
 def test_env_py_runs_without_gymnasium():
-    code = ("import sys; sys.modules['gymnasium'] = None\n"
-            "import numpy as np, env\n"
-            "e = env.AmphibiousEnv(1, num_envs=2, seed=0, task='learnable')\n"
-            "obs, r, *_ = e.step(np.zeros((2, 3)))\n"
-            "try:\n    import gymnasium_env\nexcept ImportError:\n    print('no gymnasium', obs.shape, r.shape)\n")
-    out = subprocess.run([sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True, check=True).stdout
-    assert out.strip() == f"no gymnasium (2, {env.OBS_DIM + 2}) (2,)"   # the learnable task's goal offset after the state
+    code = (
+        "import sys; sys.modules['gymnasium'] = None\n"
+        "import numpy as np, env\n"
+        "e = env.AmphibiousEnv(1, num_envs=2, seed=0, task='learnable')\n"
+        "obs, r, *_ = e.step(np.zeros((2, 3)))\n"
+        "try:\n    import gymnasium_env\nexcept ImportError:\n    print('no gymnasium', obs.shape, r.shape)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True, check=True
+    ).stdout
+    assert (
+        out.strip() == f"no gymnasium (2, {env.OBS_DIM + 2}) (2,)"
+    )  # the learnable task's goal offset after the state
 
 
 # -- the paper maps ------------------------------------------------------------------------
@@ -988,9 +1411,11 @@ def test_paper_maps_density_clear_zones_and_reachable_goal(env_id, density):
     m = make_map(env_id)
     assert density <= m.footprint().mean() <= density + 0.01
     assert len(m.walls) == (1 if env_id == 1 else 2)
-    assert np.ptp(m.wall_height) > 0 or env_id == 1                   # two walls, two heights
-    for centre in (m.start, m.goal):                                   # 3 m clear zones
-        ring = centre + np.stack([3 * np.cos(a := np.linspace(0, 2 * np.pi, 64)), 3 * np.sin(a), 0 * a], -1)
+    assert np.ptp(m.wall_height) > 0 or env_id == 1  # two walls, two heights
+    for centre in (m.start, m.goal):  # 3 m clear zones
+        ring = centre + np.stack(
+            [3 * np.cos(a := np.linspace(0, 2 * np.pi, 64)), 3 * np.sin(a), 0 * a], -1
+        )
         disc = centre + np.random.default_rng(0).uniform(-3, 3, (2000, 3)) * [1, 1, 0]
         disc = disc[np.linalg.norm(disc - centre, axis=1) <= 3]
         for z in (0.0, 1.0, 4.9):
@@ -999,10 +1424,13 @@ def test_paper_maps_density_clear_zones_and_reachable_goal(env_id, density):
     assert plan["path"] is not None and plan["flight_length"] > 0
     assert plan_energy_optimal(m, 0.5, ground_only=True)["path"] is None
     others = np.setdiff1d(np.arange(len(m.boxes)), m.walls)
-    for w in m.walls:                                                  # each wall alone cuts
+    for w in m.walls:  # each wall alone cuts
         alone = Map(m.boxes[np.r_[others, w]], m.cylinders, [len(others)])
         assert plan_energy_optimal(alone, 0.5, ground_only=True)["path"] is None
-    assert plan_energy_optimal(Map(m.boxes[others], m.cylinders), 0.5, ground_only=True)["path"] is not None
+    assert (
+        plan_energy_optimal(Map(m.boxes[others], m.cylinders), 0.5, ground_only=True)["path"]
+        is not None
+    )
 
 
 def test_unseen_maps_differ_and_keep_the_class():
@@ -1016,7 +1444,9 @@ def test_unseen_maps_differ_and_keep_the_class():
 def test_a_map_stack_casts_and_tests_each_point_on_its_own_map():
     """Rays and points on a stack of 6 maps, each tagged with its map: the same numbers as
     each map alone gives (the lists of other maps never leak in)."""
-    tiny = Map(boxes=[BOX, [30, 0, 0, 30.5, 50, 1], [40, 0, 0, 40.5, 50, 2]], cylinders=[CYL], walls=[1, 2])
+    tiny = Map(
+        boxes=[BOX, [30, 0, 0, 30.5, 50, 1], [40, 0, 0, 40.5, 50, 2]], cylinders=[CYL], walls=[1, 2]
+    )
     maps = [make_map(3, seed=env.MAP_SEEDS["train"][0] + k) for k in range(5)] + [tiny]
     stack, rng = env.MapStack(maps), np.random.default_rng(4)
     o, d = rng.uniform([0, 0, 0], [50, 50, 4], (400, 3)), rng.normal(size=(400, 11, 3))
@@ -1024,14 +1454,20 @@ def test_a_map_stack_casts_and_tests_each_point_on_its_own_map():
     lidar = stack.raycast(o[:, None], d, 10.0, w[:, None])
     sweep = stack.raycast(o, d[:, 0], length, w)
     for i in range(400):
-        np.testing.assert_array_equal(lidar[i], maps[w[i]].raycast(o[i:i + 1, None], d[i:i + 1], 10.0)[0])
-        assert sweep[i] == maps[w[i]].raycast(o[i:i + 1], d[i:i + 1, 0], length[i])[0]
-    assert 100 < (lidar < 10).sum() < lidar.size and (sweep < length).sum() > 5   # rays hit, some not
+        np.testing.assert_array_equal(
+            lidar[i], maps[w[i]].raycast(o[i : i + 1, None], d[i : i + 1], 10.0)[0]
+        )
+        assert sweep[i] == maps[w[i]].raycast(o[i : i + 1], d[i : i + 1, 0], length[i])[0]
+    assert (
+        100 < (lidar < 10).sum() < lidar.size and (sweep < length).sum() > 5
+    )  # rays hit, some not
     p = np.vstack([rng.uniform([0, 0, 0], [50, 50, 3], (3000, 3)), [[11, 11, 1]] * 6])
     wp = np.append(rng.integers(6, size=3000), np.arange(6))
     occ = stack.occupied(p, wp)
     np.testing.assert_array_equal(occ, [maps[k].occupied(q) for q, k in zip(p, wp)])
-    assert occ[-6:].tolist() == [maps[k].occupied([11, 11, 1]) for k in range(6)] and occ[-1]   # the tiny map's box
+    assert (
+        occ[-6:].tolist() == [maps[k].occupied([11, 11, 1]) for k in range(6)] and occ[-1]
+    )  # the tiny map's box
     with pytest.raises(ValueError, match="share their size"):
         env.MapStack([TINY_MAP, Map(size=(40, 40, 20))])
 
@@ -1040,41 +1476,50 @@ def test_envs_on_different_maps_collide_and_see_their_own_map():
     """Two maps that differ by one box 3 m ahead of the start: the env on the map with the
     box reads it and crashes into it, the env on the other drives on; with K maps env i
     starts on map i mod K, and later episodes draw their maps from all K."""
-    box, empty = (Map(boxes=b, start=(10, 10, 0), goal=(40, 10, 0)) for b in ([[13, 9, 0, 14, 11, 5]], []))
+    box, empty = (
+        Map(boxes=b, start=(10, 10, 0), goal=(40, 10, 0)) for b in ([[13, 9, 0, 14, 11, 5]], [])
+    )
     e = AmphibiousEnv(3, num_envs=4, seed=0, maps=[box, empty])
     assert e.which.tolist() == [0, 1, 0, 1] and e.map is None
     lidar = e._observe()[:, parts(e.obs_layout)["lidar"]][:, ray(0)] * 10.0
-    np.testing.assert_allclose(lidar, [3, 10, 3, 10], atol=1e-6)       # the front ray
-    for _ in range(3):                                                 # to the box's face, x = 13
+    np.testing.assert_allclose(lidar, [3, 10, 3, 10], atol=1e-6)  # the front ray
+    for _ in range(3):  # to the box's face, x = 13
         _, _, term, _, info = e.step(np.tile([1.0, 0.0, 0.0], (4, 1)))
         assert not term.any()
-    _, _, term, _, info = e.step(np.tile([1.0, 0.0, 0.0], (4, 1)))    # the fourth metre enters it
+    _, _, term, _, info = e.step(np.tile([1.0, 0.0, 0.0], (4, 1)))  # the fourth metre enters it
     assert term.tolist() == [True, False, True, False] and info["final"]["collision"][0]
     many = AmphibiousEnv(3, num_envs=2, seed=1, maps=4, task="learnable")
     seen, rng = set(), np.random.default_rng(0)
     for _ in range(300):
         _, _, _, _, info = many.step(rng.uniform(-1, 1, (2, 3)))
-        seen |= set(many.which[info["done"]].tolist())              # the maps of the new episodes
-    assert seen == {0, 1, 2, 3} and [m.name for m in many.pool] == [f"env3-seed{env.MAP_SEEDS['train'][0] + k}" for k in range(4)]
+        seen |= set(many.which[info["done"]].tolist())  # the maps of the new episodes
+    assert seen == {0, 1, 2, 3} and [m.name for m in many.pool] == [
+        f"env3-seed{env.MAP_SEEDS['train'][0] + k}" for k in range(4)
+    ]
     many.reset(seed=3)
-    assert many.which.tolist() == [0, 1]                               # a reset starts over: env i on map i mod K
-    one = AmphibiousEnv(many.pool[2], num_envs=1, seed=0)              # each env's LiDAR is its own map's
+    assert many.which.tolist() == [0, 1]  # a reset starts over: env i on map i mod K
+    one = AmphibiousEnv(many.pool[2], num_envs=1, seed=0)  # each env's LiDAR is its own map's
     i = int(np.flatnonzero(many.which == 2)[0]) if (many.which == 2).any() else None
     if i is not None:
-        np.testing.assert_array_equal(many.lidar(many.pos[i:i + 1], many.heading[i:i + 1], many.which[i:i + 1]),
-                                      one.lidar(many.pos[i:i + 1], many.heading[i:i + 1]))
+        np.testing.assert_array_equal(
+            many.lidar(many.pos[i : i + 1], many.heading[i : i + 1], many.which[i : i + 1]),
+            one.lidar(many.pos[i : i + 1], many.heading[i : i + 1]),
+        )
 
 
 def test_each_env_is_paid_by_its_own_maps_walls():
     """Two maps whose wall lies 5 m and 20 m ahead of the start: the same step earns on
     each what the env on that map alone earns (the traversal bell only before a near wall)."""
-    a, b = (Map(boxes=[[x, 0, 0, x + 0.5, 50, 1.0]], walls=[0], start=(10, 25, 0), goal=(45, 25, 0)) for x in (15, 30))
+    a, b = (
+        Map(boxes=[[x, 0, 0, x + 0.5, 50, 1.0]], walls=[0], start=(10, 25, 0), goal=(45, 25, 0))
+        for x in (15, 30)
+    )
     both = AmphibiousEnv(3, num_envs=2, maps=[a, b])
     step = np.array([[0.5, 0.0, 0.3]])
     r = both.step(np.repeat(step, 2, 0))[1]
     alone = [AmphibiousEnv(m, num_envs=1).step(step)[1][0] for m in (a, b)]
     np.testing.assert_array_equal(r, alone)
-    assert r[0] - r[1] > 1.0                                           # beta * the bell, before a's wall
+    assert r[0] - r[1] > 1.0  # beta * the bell, before a's wall
 
 
 def test_fresh_maps_are_drawn_at_every_episode_from_the_training_seeds():
@@ -1083,11 +1528,15 @@ def test_fresh_maps_are_drawn_at_every_episode_from_the_training_seeds():
     lo, hi = env.MAP_SEEDS["train"]
     assert len(set(names)) == 3 and all(lo <= int(n.split("seed")[1]) < hi for n in names)
     before = list(e.pool)
-    e.pos[1] = [60.0, 5.0, 0.0]                                        # env 1 off the map: its episode ends
+    e.pos[1] = [60.0, 5.0, 0.0]  # env 1 off the map: its episode ends
     _, _, term, _, _ = e.step(np.array([[0.0, 0, 0], [1, 0, 0], [0, 0, 0]]))
     assert term.tolist() == [False, True, False]
     assert e.pool[0] is before[0] and e.pool[2] is before[2] and e.pool[1] is not before[1]
-    assert e.stack.maps == e.pool and set(env.MAP_SEEDS.values()) == {(lo, hi), (10_000, 20_000), (20_000, 30_000)}
+    assert e.stack.maps == e.pool and set(env.MAP_SEEDS.values()) == {
+        (lo, hi),
+        (10_000, 20_000),
+        (20_000, 30_000),
+    }
     with pytest.raises(ValueError, match="maps must be"):
         AmphibiousEnv(TINY_MAP, num_envs=2, maps="fresh")
     with pytest.raises(ValueError, match="maps must be"):
@@ -1098,7 +1547,9 @@ def test_fresh_maps_are_drawn_at_every_episode_from_the_training_seeds():
 def test_planner_on_an_open_map_drives_the_diagonal():
     plan = plan_energy_optimal(Map(), 0.5)
     assert plan["length"] == pytest.approx(40 * math.sqrt(2))
-    assert plan["energy_J"] == pytest.approx(46.4 * 40 * math.sqrt(2)) and plan["flight_length"] == 0
+    assert (
+        plan["energy_J"] == pytest.approx(46.4 * 40 * math.sqrt(2)) and plan["flight_length"] == 0
+    )
 
 
 def test_planner_hops_a_wall_at_the_cost_the_model_gives():
@@ -1109,13 +1560,16 @@ def test_planner_hops_a_wall_at_the_cost_the_model_gives():
     flight, ground = 3.5 + math.sqrt(2) / 2 * 2, 38.5
     assert plan["flight_length"] == pytest.approx(flight)
     assert plan["ground_length"] == pytest.approx(ground)
-    assert plan["energy_J"] == pytest.approx(46.4 * ground + 270.3 * flight)   # 3114.7 J
+    assert plan["energy_J"] == pytest.approx(46.4 * ground + 270.3 * flight)  # 3114.7 J
     e, length, _ = env.segment_energy(plan["path"][:-1], plan["path"][1:])
-    assert plan["energy_J"] == pytest.approx(e.sum()) and plan["length"] == pytest.approx(length.sum())
+    assert plan["energy_J"] == pytest.approx(e.sum()) and plan["length"] == pytest.approx(
+        length.sum()
+    )
 
 
 class Heading(torch.nn.Module):
     """A policy that always drives north-east, with the actors' interface."""
+
     state_size = 0
 
     def forward(self, obs, state):
@@ -1133,11 +1587,15 @@ def test_each_evaluation_episode_is_measured_against_its_own_optimum():
     for ep, start, goal in zip(ev["episodes"], e.pos, e.goal):
         d = np.abs(np.round(goal[:2] / 0.5) - np.round(start[:2] / 0.5))
         optima.append(46.4 * 0.5 * (d.max() - d.min() + math.sqrt(2) * d.min()))
-        assert ep["path"][0] == pytest.approx(start.tolist(), abs=1e-3) and ep["goal"] == pytest.approx(goal.tolist(), abs=1e-3)
+        assert ep["path"][0] == pytest.approx(start.tolist(), abs=1e-3) and ep[
+            "goal"
+        ] == pytest.approx(goal.tolist(), abs=1e-3)
         assert ep["energy_ratio"] == pytest.approx(ep["energy_J"] / ep["optimum_J"])
     assert [ep["optimum_J"] for ep in ev["episodes"]] == pytest.approx(optima, rel=1e-6)
     assert np.ptp(optima) > 10 and ev["summary"]["success_mean_energy_ratio"] is None
-    assert "optimum_J" not in ippo.evaluate(Heading(), e, 7, "cpu")["episodes"][0]    # planner_resolution 0: not planned
+    assert (
+        "optimum_J" not in ippo.evaluate(Heading(), e, 7, "cpu")["episodes"][0]
+    )  # planner_resolution 0: not planned
 
 
 @pytest.mark.parametrize("env_id", [1, 3])
@@ -1148,9 +1606,11 @@ def test_planner_path_is_collision_free_and_costed_by_the_model(env_id):
     seg = p[1:] - p[:-1]
     length = np.linalg.norm(seg, axis=1)
     free = m.raycast(p[:-1], seg, length)
-    np.testing.assert_allclose(free, length)                            # no segment hits anything
+    np.testing.assert_allclose(free, length)  # no segment hits anything
     assert not m.occupied(p).any()
-    energy = sum(length[i] * (270.3 if max(p[i, 2], p[i + 1, 2]) > 0.2 else 46.4) for i in range(len(seg)))
+    energy = sum(
+        length[i] * (270.3 if max(p[i, 2], p[i + 1, 2]) > 0.2 else 46.4) for i in range(len(seg))
+    )
     assert plan["energy_J"] == pytest.approx(energy)
     # A bound by hand: no path is shorter than the straight line, and every path climbs
     # above the tallest wall and comes down again, so flies at least twice its height.
@@ -1161,15 +1621,27 @@ def test_planner_path_is_collision_free_and_costed_by_the_model(env_id):
 # Part 2: ippo.py
 # --------------------------------------------------------------------------------------
 PY = sys.executable
-PER_SEED = sum(len(x.maps) for x in experiments.GRID.values())   # the grid's runs per seed (15 for the paper's)
+PER_SEED = sum(
+    len(x.maps) for x in experiments.GRID.values()
+)  # the grid's runs per seed (15 for the paper's)
 
 
 def tiny_env_fn(cfg, m, **kw):
     """An env factory on map m; evaluation envs get the evaluation's start and goal jitter."""
+
     def env_fn(n, seed, evaluation):
         j = cfg.eval_jitter if evaluation else 0.0
-        return AmphibiousEnv(env_id=m, num_envs=n, seed=seed, gamma=cfg.gamma, start_jitter=j, goal_jitter=j,
-                             max_steps=cfg.max_steps, **kw)
+        return AmphibiousEnv(
+            env_id=m,
+            num_envs=n,
+            seed=seed,
+            gamma=cfg.gamma,
+            start_jitter=j,
+            goal_jitter=j,
+            max_steps=cfg.max_steps,
+            **kw,
+        )
+
     return env_fn
 
 
@@ -1179,6 +1651,7 @@ class StubEnv:
     episode of env i, step in it, 1), independent of the actions. Env i's episodes last lengths[i % len] steps; even episodes
     end terminated, odd ones truncated (the time limit). The reward is the first action component (reward=
     "action"), its square ("square") or 100 i + 10 episode + step ("code")."""
+
     obs_dim, act_dim = 4, 3
 
     def __init__(self, num_envs, lengths=(8,), reward="action", truncate_odd=True):
@@ -1190,13 +1663,22 @@ class StubEnv:
         return np.column_stack([i, self.episode, self.t, np.ones(self.num_envs)]).astype(np.float32)
 
     def reset(self, seed=None):
-        self.t, self.episode, self.ret = np.zeros(self.num_envs, int), np.zeros(self.num_envs, int), np.zeros(self.num_envs)
+        self.t, self.episode, self.ret = (
+            np.zeros(self.num_envs, int),
+            np.zeros(self.num_envs, int),
+            np.zeros(self.num_envs),
+        )
         return self.observe(), {}
 
     def step(self, actions):
         a = np.asarray(actions, float)
-        r = (a[:, 0] if self.reward == "action" else a[:, 0] ** 2 if self.reward == "square"
-             else 100.0 * np.arange(self.num_envs) + 10.0 * self.episode + self.t)
+        r = (
+            a[:, 0]
+            if self.reward == "action"
+            else a[:, 0] ** 2
+            if self.reward == "square"
+            else 100.0 * np.arange(self.num_envs) + 10.0 * self.episode + self.t
+        )
         self.t += 1
         self.ret += r
         end = self.t >= self.lengths
@@ -1204,11 +1686,20 @@ class StubEnv:
         terminated = end & ~truncated
         final_obs = self.observe()
         zeros = np.zeros(self.num_envs)
-        final = dict({k: zeros for k in ippo.METRICS}, position=np.zeros((self.num_envs, 3)),
-                     **{"return": self.ret.copy(), "steps": self.t.astype(float), "success": terminated})
+        final = dict(
+            {k: zeros for k in ippo.METRICS},
+            position=np.zeros((self.num_envs, 3)),
+            **{"return": self.ret.copy(), "steps": self.t.astype(float), "success": terminated},
+        )
         self.t[end], self.ret[end] = 0, 0.0
         self.episode[end] += 1
-        return self.observe(), r, terminated, truncated, dict(done=end, final_obs=final_obs, final=final)
+        return (
+            self.observe(),
+            r,
+            terminated,
+            truncated,
+            dict(done=end, final_obs=final_obs, final=final),
+        )
 
 
 def test_evaluation_acts_on_the_policy_mean_and_reads_each_episode_once():
@@ -1219,11 +1710,17 @@ def test_evaluation_acts_on_the_policy_mean_and_reads_each_episode_once():
         torch.manual_seed(0)
         actor = ippo.Actor(4, 3, ippo.Config(gru=gru, log_std_init=0.5))
         envs, step = StubEnv(3, lengths=(3, 4, 5)), StubEnv.step
-        envs.step = lambda a: (lambda out: out[:4] + (dict(out[4], position=np.zeros((3, 3))),))(step(envs, a))
+        envs.step = lambda a: (lambda out: out[:4] + (dict(out[4], position=np.zeros((3, 3))),))(
+            step(envs, a)
+        )
         ev = ippo.evaluate(actor, envs, 0, "cpu")
-        obs, state, want = StubEnv(3, lengths=(3, 4, 5)).reset()[0], torch.zeros(3, actor.state_size), np.zeros(3)
+        obs, state, want = (
+            StubEnv(3, lengths=(3, 4, 5)).reset()[0],
+            torch.zeros(3, actor.state_size),
+            np.zeros(3),
+        )
         with torch.no_grad():
-            for t in range(5):   # the stub's observations do not depend on the actions
+            for t in range(5):  # the stub's observations do not depend on the actions
                 mean, std, state = actor(torch.as_tensor(obs), state)
                 want += np.where(t < envs.lengths, mean[:, 0].numpy(), 0.0)
                 obs[:, 2] += 1
@@ -1248,18 +1745,20 @@ def test_rollout_feeds_gae_the_episodes_as_they_happened():
     (episodes cross the rollout's end): the stored observations, episode starts, final observations of truncated
     steps, rewards and the previous step's observation and action are those of the episodes, and GAE's
     advantages equal a reference computed episode by episode from the encoded (env, episode, step)."""
-    cfg = ippo.Config(num_envs=3, rollout=11, gamma=0.9, gae_lambda=0.8, reward_scale=0.01, progress=False)
+    cfg = ippo.Config(
+        num_envs=3, rollout=11, gamma=0.9, gae_lambda=0.8, reward_scale=0.01, progress=False
+    )
     envs = StubEnv(3, lengths=(4, 5, 6), reward="code")
     agent = stub_agent(cfg, envs)
     agent.critic = CodeValue()
     V = lambda env_i, ep, step: 0.5 * step + 0.1 * ep - 0.2 * env_i
-    last_act = None   # the previous rollout's last actions
+    last_act = None  # the previous rollout's last actions
     for k in range(2):
         buf = agent.rollout(ippo.RunLog(cfg))
         out = agent.advantages(buf)
         for i, L in enumerate((4, 5, 6)):
             for t in range(11):
-                n = 11 * k + t                                  # the env's step count since reset
+                n = 11 * k + t  # the env's step count since reset
                 ep, step = n // L, n % L
                 code = lambda ep, step: pytest.approx([i / 3, ep, step])
                 assert buf["obs"][t, i, :3].tolist() == code(ep, step)
@@ -1269,7 +1768,7 @@ def test_rollout_feeds_gae_the_episodes_as_they_happened():
                 assert buf["truncated"][t, i] == (step == L - 1 and ep % 2 == 1)
                 if buf["truncated"][t, i]:
                     assert buf["final_obs"][t, i, :3].tolist() == code(ep, L)
-                if n > 0:                                       # the step before, across the rollouts' seam too
+                if n > 0:  # the step before, across the rollouts' seam too
                     assert buf["prev_obs"][t, i, :3].tolist() == code((n - 1) // L, (n - 1) % L)
                     prev_act = buf["act"][t - 1, i] if t else last_act[i]
                     np.testing.assert_array_equal(buf["prev_act"][t, i], prev_act)
@@ -1281,7 +1780,7 @@ def test_rollout_feeds_gae_the_episodes_as_they_happened():
                     e2, s2 = m // L, m % L
                     if e2 != ep:
                         break
-                    if s2 == L - 1:                             # the episode's last step
+                    if s2 == L - 1:  # the episode's last step
                         nxt = 0.0 if ep % 2 == 0 else V(i, ep, L)
                     else:
                         nxt = V(i, ep, s2 + 1)
@@ -1301,9 +1800,9 @@ def test_gae_matches_hand_unrolled_sum_with_termination_and_truncation():
     v = np.array([[0.5, 0.1], [1.5, 0.2], [2.5, 0.3], [3.5, 0.4]])
     term = np.zeros((4, 2), bool)
     trunc = np.zeros((4, 2), bool)
-    term[1, 0] = True            # env 0 terminates at t=1: nothing after it
-    trunc[2, 0] = True           # env 0 is truncated at t=2: bootstrap V(final_obs) = 7
-    trunc[1, 1] = True           # env 1 is truncated at t=1: V(final_obs) = -2
+    term[1, 0] = True  # env 0 terminates at t=1: nothing after it
+    trunc[2, 0] = True  # env 0 is truncated at t=2: bootstrap V(final_obs) = 7
+    trunc[1, 1] = True  # env 1 is truncated at t=1: V(final_obs) = -2
     final = np.zeros((4, 2))
     final[2, 0], final[1, 1] = 7.0, -2.0
     last = np.array([10.0, 20.0])
@@ -1338,14 +1837,16 @@ def test_clipped_loss_on_hand_made_batch():
 
 # -- OU process (Eq. 26) ----------------------------------------------------------------
 def test_ou_step_and_unit_stationary_variance_and_autocorrelation():
-    assert ippo.ou_step(1.0, 0.5, theta=0.15, sigma=0.2, dt=1.0) == pytest.approx(1.0 - 0.15 + 0.2 * 0.5)
+    assert ippo.ou_step(1.0, 0.5, theta=0.15, sigma=0.2, dt=1.0) == pytest.approx(
+        1.0 - 0.15 + 0.2 * 0.5
+    )
     cfg = ippo.Config(ou_theta=0.15, ou_sigma=0.7, ou_dt=1.0)
     noise = ippo.OUNoise((2000, 1), cfg, np.random.default_rng(0))
-    xs = np.stack([noise()[:, 0] for _ in range(1000)])          # (time, processes)
+    xs = np.stack([noise()[:, 0] for _ in range(1000)])  # (time, processes)
     assert xs.var() == pytest.approx(1.0, abs=0.02)
-    lag1 = (xs[1:] * xs[:-1]).mean() / (xs ** 2).mean()
+    lag1 = (xs[1:] * xs[:-1]).mean() / (xs**2).mean()
     assert lag1 == pytest.approx(1 - 0.15 * 1.0, abs=0.01)
-    noise.reset(np.ones(2000, bool))                              # restart from the stationary law
+    noise.reset(np.ones(2000, bool))  # restart from the stationary law
     assert noise.x.std() / noise.std == pytest.approx(1.0, abs=0.05)
 
 
@@ -1358,52 +1859,75 @@ def test_gru_cell_is_eq_21_to_24_with_the_reset_gate_before_the_candidates_weigh
     x, h = torch.randn(5, 3), torch.randn(5, 4)
     Wx, bx, Wh, Wc = cell.x_part.weight, cell.x_part.bias, cell.h_rz.weight, cell.h_cand.weight
     with torch.no_grad():
-        r = torch.sigmoid(x @ Wx[:4].T + bx[:4] + h @ Wh[:4].T)                # Eq. 21
-        z = torch.sigmoid(x @ Wx[4:8].T + bx[4:8] + h @ Wh[4:].T)              # Eq. 22
-        cand = torch.tanh(x @ Wx[8:].T + bx[8:] + (r * h) @ Wc.T)              # Eq. 23
-        want = z * cand + (1 - z) * h                                          # Eq. 24
+        r = torch.sigmoid(x @ Wx[:4].T + bx[:4] + h @ Wh[:4].T)  # Eq. 21
+        z = torch.sigmoid(x @ Wx[4:8].T + bx[4:8] + h @ Wh[4:].T)  # Eq. 22
+        cand = torch.tanh(x @ Wx[8:].T + bx[8:] + (r * h) @ Wc.T)  # Eq. 23
+        want = z * cand + (1 - z) * h  # Eq. 24
         out, state = cell(cell.x_part(x), h)
-        assert torch.allclose(out, want, atol=1e-6) and torch.equal(out, state)   # the GRU's state is its output
+        assert torch.allclose(out, want, atol=1e-6) and torch.equal(
+            out, state
+        )  # the GRU's state is its output
 
 
 @pytest.mark.parametrize("likelihood", ["marginal", "stored", "recomputed"])
 @pytest.mark.parametrize("gru", [True, False])
-def test_replayed_logp_equals_acting_logp_after_an_update_with_episode_starts_inside_chunks(likelihood, gru):
+def test_replayed_logp_equals_acting_logp_after_an_update_with_episode_starts_inside_chunks(
+    likelihood, gru
+):
     """Rollout, update, rollout: the second rollout (its first steps continue episodes of the first, acted on with
     the parameters before the update) replayed at the start of its update gives the log-probs recorded while
     acting, ratio 1, under each OU likelihood: the GRU's chunks start from their stored hidden state, and the
     recomputed likelihood takes the previous rollout's last draw as stored."""
-    cfg = ippo.Config(gru=gru, ou=True, progress=False, num_envs=4, rollout=32, chunk=16, max_steps=7,
-                      minibatch=32, episodes=10 ** 6, ou_likelihood=likelihood, lr=1e-2)
+    cfg = ippo.Config(
+        gru=gru,
+        ou=True,
+        progress=False,
+        num_envs=4,
+        rollout=32,
+        chunk=16,
+        max_steps=7,
+        minibatch=32,
+        episodes=10**6,
+        ou_likelihood=likelihood,
+        lr=1e-2,
+    )
     torch.manual_seed(0)
     envs = tiny_env_fn(cfg, Map(start=(5, 5, 0), goal=(30, 5, 0)))(cfg.num_envs, 0, False)
     agent = ippo.PPOAgent(cfg, envs, np.random.default_rng(0), torch.device("cpu"))
-    with torch.no_grad():   # a policy whose mean depends strongly on the hidden state
+    with torch.no_grad():  # a policy whose mean depends strongly on the hidden state
         agent.actor.mean_head[2].weight.mul_(300.0)
     before = copy.deepcopy(agent.actor.state_dict())
     agent.update(agent.advantages(agent.rollout(ippo.RunLog(cfg))))
     assert not torch.equal(before["mean_head.2.bias"], agent.actor.state_dict()["mean_head.2.bias"])
     buf = agent.advantages(agent.rollout(ippo.RunLog(cfg)))
-    assert buf["start"][0].min() == 0                     # an episode runs on across the rollouts' seam
+    assert buf["start"][0].min() == 0  # an episode runs on across the rollouts' seam
     if not gru:
         with torch.no_grad():
-            worst = max((agent.evaluate_actions(mb)[0] - mb["logp"].reshape(-1)).abs().max().item()
-                        for mb in agent.minibatches(buf))
-        assert worst < 5e-5                               # float32 rounding of log-probs of a few hundred
+            worst = max(
+                (agent.evaluate_actions(mb)[0] - mb["logp"].reshape(-1)).abs().max().item()
+                for mb in agent.minibatches(buf)
+            )
+        assert worst < 5e-5  # float32 rounding of log-probs of a few hundred
         return
-    assert 0 < buf["start"][1:].sum() and (buf["start"].reshape(2, 16, 4)[:, 1:].sum() > 0)  # starts inside chunks
+    assert 0 < buf["start"][1:].sum() and (
+        buf["start"].reshape(2, 16, 4)[:, 1:].sum() > 0
+    )  # starts inside chunks
     n, worst, worst_no_reset = 0, 0.0, 0.0
     for mb in agent.minibatches(buf):
         with torch.no_grad():
             logp, _, _ = agent.evaluate_actions(mb)
             worst = max(worst, (logp - mb["logp"].reshape(-1)).abs().max().item())
-            mean, std = agent.actor.forward_sequence(mb["obs"], mb["state0"], torch.zeros_like(mb["start"]))
+            mean, std = agent.actor.forward_sequence(
+                mb["obs"], mb["state0"], torch.zeros_like(mb["start"])
+            )
             wrong = ippo.gaussian_logp(mb["act"], mean, std).reshape(-1)
-            worst_no_reset = max(worst_no_reset, (wrong - mb["logp"].reshape(-1)).abs().max().item())
+            worst_no_reset = max(
+                worst_no_reset, (wrong - mb["logp"].reshape(-1)).abs().max().item()
+            )
         n += logp.numel()
     assert n == 32 * 4
     assert worst < 1e-5
-    assert worst_no_reset > 1e-2   # the check is sharp: forgetting the resets is caught
+    assert worst_no_reset > 1e-2  # the check is sharp: forgetting the resets is caught
 
 
 def test_rollout_ou_draws_restart_at_episode_starts_and_the_logp_conditions_on_the_previous_draw():
@@ -1417,7 +1941,9 @@ def test_rollout_ou_draws_restart_at_episode_starts_and_the_logp_conditions_on_t
     with torch.no_grad():
         mean, std, _ = agent.actor(torch.as_tensor(buf["obs"]))
         n = ((torch.as_tensor(buf["act"]) - mean) / std).numpy()
-        m, sd = ippo.ou_conditional(mean[1:], std[1:], torch.as_tensor(n[:-1]), torch.as_tensor(buf["start"][1:]), 0.7)
+        m, sd = ippo.ou_conditional(
+            mean[1:], std[1:], torch.as_tensor(n[:-1]), torch.as_tensor(buf["start"][1:]), 0.7
+        )
         logp = ippo.gaussian_logp(torch.as_tensor(buf["act"][1:]), m, sd).numpy()
     np.testing.assert_allclose(buf["logp"][1:], logp, atol=1e-4)
     start = buf["start"][1:] > 0
@@ -1441,10 +1967,26 @@ def ou_surrogate_gradient(likelihood, gru, T=8, N=8192, of="mean", rollout=None)
     before the rollout belongs to the first (exact: the second half's share). The GRU replays chunks of 2 steps,
     so chunks start mid-episode too."""
     L = rollout or T
-    cfg = ippo.Config(ou=True, gru=gru, ou_theta=0.5, num_envs=N, rollout=L, chunk=2, minibatch=L * N, gamma=1.0,
-                      gae_lambda=1.0, reward_scale=1.0, norm_adv=False, ou_likelihood=likelihood, episodes=10 ** 9,
-                      progress=False)
-    agent = stub_agent(cfg, StubEnv(N, lengths=(T,), truncate_odd=False, reward="action" if of == "mean" else "square"))
+    cfg = ippo.Config(
+        ou=True,
+        gru=gru,
+        ou_theta=0.5,
+        num_envs=N,
+        rollout=L,
+        chunk=2,
+        minibatch=L * N,
+        gamma=1.0,
+        gae_lambda=1.0,
+        reward_scale=1.0,
+        norm_adv=False,
+        ou_likelihood=likelihood,
+        episodes=10**9,
+        progress=False,
+    )
+    agent = stub_agent(
+        cfg,
+        StubEnv(N, lengths=(T,), truncate_odd=False, reward="action" if of == "mean" else "square"),
+    )
     with torch.no_grad():
         agent.critic.net[-1].weight.zero_()
         agent.critic.net[-1].bias.zero_()
@@ -1453,12 +1995,21 @@ def ou_surrogate_gradient(likelihood, gru, T=8, N=8192, of="mean", rollout=None)
         buf = agent.advantages(agent.rollout(ippo.RunLog(cfg)))
     mb = next(agent.minibatches(buf))
     logp, entropy, value = agent.evaluate_actions(mb)
-    loss, _ = ippo.ppo_loss(logp, mb["logp"].reshape(-1), mb["adv"].reshape(-1), value,
-                            mb["v_target"].reshape(-1), entropy, 0.2, 0.0, 0.0)
+    loss, _ = ippo.ppo_loss(
+        logp,
+        mb["logp"].reshape(-1),
+        mb["adv"].reshape(-1),
+        value,
+        mb["v_target"].reshape(-1),
+        entropy,
+        0.2,
+        0.0,
+        0.0,
+    )
     estimate = L * torch.autograd.grad(-loss, head[2].bias)[0][0].item()
     if of == "mean":
         return estimate, float(L)
-    with torch.no_grad():   # the std of each state of the rollout, as the policy acted
+    with torch.no_grad():  # the std of each state of the rollout, as the policy acted
         if gru:
             _, std = agent.actor.forward_sequence(buf["obs"], buf["state"][0], buf["start"])
         else:
@@ -1484,9 +2035,13 @@ def test_ou_policy_gradient_is_unbiased_with_the_recomputed_draw(gru):
     assert exact == 4 and estimate == pytest.approx(exact, abs=0.4)
     estimate, exact = ou_surrogate_gradient("recomputed", gru, of="std")
     assert estimate == pytest.approx(exact, abs=0.25)
-    if not gru:   # the test is sharp: the stored draw's gradients are off by far more than the tolerance
+    if (
+        not gru
+    ):  # the test is sharp: the stored draw's gradients are off by far more than the tolerance
         estimate, _ = ou_surrogate_gradient("stored", gru)
-        assert estimate == pytest.approx(sum(rho ** k for t in range(T) for k in range(T - t)), abs=0.6)
+        assert estimate == pytest.approx(
+            sum(rho**k for t in range(T) for k in range(T - t)), abs=0.6
+        )
         estimate, exact = ou_surrogate_gradient("stored", gru, of="std")
         assert estimate - exact > 0.35
 
@@ -1497,15 +2052,19 @@ def test_conditional_ou_likelihood_is_the_law_of_the_correlated_draw():
     rho, mean, std = 0.85, torch.tensor([[0.2, -0.1, 0.0]]), torch.tensor([[0.5, 0.4, 0.3]])
     n_prev = torch.tensor([[1.0, -2.0, 0.5]])
     m, s = ippo.ou_conditional(mean, std, n_prev, torch.tensor([0.0]), rho)
-    np.testing.assert_allclose(m.numpy(), [[0.2 + 0.5 * 0.85, -0.1 - 0.4 * 1.7, 0.3 * 0.425]], rtol=1e-6)
-    np.testing.assert_allclose(s.numpy(), std.numpy() * math.sqrt(1 - rho ** 2), rtol=1e-6)
+    np.testing.assert_allclose(
+        m.numpy(), [[0.2 + 0.5 * 0.85, -0.1 - 0.4 * 1.7, 0.3 * 0.425]], rtol=1e-6
+    )
+    np.testing.assert_allclose(s.numpy(), std.numpy() * math.sqrt(1 - rho**2), rtol=1e-6)
     m0, s0 = ippo.ou_conditional(mean, std, n_prev, torch.tensor([1.0]), rho)
     assert torch.equal(m0, mean) and torch.equal(s0, std)
     # The kit's OU draws: n_t - rho n_{t-1} has mean 0 and spread sqrt(1 - rho^2).
     noise = ippo.OUNoise((1000, 3), ippo.Config(ou_theta=0.15), np.random.default_rng(0))
     n = np.stack([noise() for _ in range(200)])
     resid = n[1:] - rho * n[:-1]
-    assert abs(resid.mean()) < 0.01 and resid.std() == pytest.approx(math.sqrt(1 - rho ** 2), rel=0.01)
+    assert abs(resid.mean()) < 0.01 and resid.std() == pytest.approx(
+        math.sqrt(1 - rho**2), rel=0.01
+    )
 
 
 # -- attention value network (Eq. 27-30) and DDPG's soft update --------------------------
@@ -1515,7 +2074,7 @@ def test_attention_value_batch_equals_one_sample_at_a_time():
     x = torch.rand(64, env.OBS_DIM) * 2 - 1
     with torch.no_grad():
         batch = critic(x)
-        single = torch.stack([critic(x[i:i + 1])[0] for i in range(64)])
+        single = torch.stack([critic(x[i : i + 1])[0] for i in range(64)])
     assert batch.shape == (64,) and batch.std() > 1e-4
     assert torch.allclose(batch, single, atol=1e-6)
 
@@ -1532,12 +2091,16 @@ def test_attention_is_multi_head_attention_with_a_residual_on_per_token_embeddin
         mha.in_proj_weight.copy_(critic.w_qkv.weight)
         mha.out_proj.weight.copy_(critic.w_o.weight)
         X = torch.randn(5, critic.n_tok, cfg.attn_dim)
-        assert torch.allclose(critic.self_attention(X), mha(X, X, X, need_weights=False)[0], atol=1e-5)
+        assert torch.allclose(
+            critic.self_attention(X), mha(X, X, X, need_weights=False)[0], atol=1e-5
+        )
         obs = torch.rand(5, env.OBS_DIM) * 2 - 1
-        own = critic.embed.weight * critic.mask.T             # each token's block of weights
-        critic.embed.weight.normal_()                         # weights outside the blocks must not count
+        own = critic.embed.weight * critic.mask.T  # each token's block of weights
+        critic.embed.weight.normal_()  # weights outside the blocks must not count
         critic.embed.weight.copy_(own + critic.embed.weight * (1 - critic.mask.T))
-        tokens = lambda o: torch.relu(torch.nn.functional.linear(o, own, critic.embed.bias)).view(5, critic.n_tok, -1)
+        tokens = lambda o: torch.relu(torch.nn.functional.linear(o, own, critic.embed.bias)).view(
+            5, critic.n_tok, -1
+        )
         T0 = tokens(obs)
         moved = obs.clone()
         moved[:, parts(env.STATE)["lidar"].start + 2] += 0.5  # the third LiDAR ray: token 3 + 2
@@ -1577,7 +2140,13 @@ def test_ddpg_update_trains_the_critic_on_the_target_and_the_actor_on_the_critic
     cfg = ippo.Config(algo="ddpg", tau=1.0, gamma=0.9)
     actor, critic = ippo.DDPGActor(4, 2, 8), ippo.QCritic(4, 2, 8)
     actor_t, critic_t = ippo.DDPGActor(4, 2, 8), constant_q(3.0)
-    batch = (torch.rand(16, 4), torch.rand(16, 2) * 2 - 1, torch.rand(16), torch.rand(16, 4), torch.zeros(16))
+    batch = (
+        torch.rand(16, 4),
+        torch.rand(16, 2) * 2 - 1,
+        torch.rand(16),
+        torch.rand(16, 4),
+        torch.zeros(16),
+    )
     s, a, r = batch[:3]
     with torch.no_grad():
         want_q = ((critic(s, a) - (r + 0.9 * 3.0)) ** 2).mean().item()
@@ -1586,8 +2155,12 @@ def test_ddpg_update_trains_the_critic_on_the_target_and_the_actor_on_the_critic
     opt_c = torch.optim.Adam(critic.parameters(), lr=1e-2)
     stats = ippo.ddpg_update(batch, actor, critic, actor_t, critic_t, opt_a, opt_c, cfg)
     assert stats["q_loss"] == pytest.approx(want_q, rel=1e-5)
-    with torch.no_grad():   # the actor's loss: the critic (after its step) on the actor's actions before its step
-        assert stats["actor_loss"] == pytest.approx(-critic(s, before[0](s)).mean().item(), rel=1e-5)
+    with (
+        torch.no_grad()
+    ):  # the actor's loss: the critic (after its step) on the actor's actions before its step
+        assert stats["actor_loss"] == pytest.approx(
+            -critic(s, before[0](s)).mean().item(), rel=1e-5
+        )
     for net, old in zip((actor, critic), before):
         assert not torch.equal(net.net[0].weight, old.net[0].weight)
     for target, net in ((actor_t, actor), (critic_t, critic)):
@@ -1600,54 +2173,106 @@ def test_twin_critics_each_learn_towards_the_smaller_target_q_and_the_actor_foll
     the actor's loss is the first critic's value of its actions."""
     torch.manual_seed(0)
     cfg = ippo.Config(**ippo.VARIANTS["DDPG_TWIN"], tau=1.0, gamma=0.9)
-    actor, critic, critic_t = ippo.DDPGActor(4, 2, 8), ippo.QCritic(4, 2, 8, twin=True), ippo.QCritic(4, 2, 8, twin=True)
+    actor, critic, critic_t = (
+        ippo.DDPGActor(4, 2, 8),
+        ippo.QCritic(4, 2, 8, twin=True),
+        ippo.QCritic(4, 2, 8, twin=True),
+    )
     with torch.no_grad():
         for net, c in ((critic_t.net, 3.0), (critic_t.net2, 1.0)):
             net[-1].weight.zero_()
             net[-1].bias.fill_(c)
-    batch = (torch.rand(16, 4), torch.rand(16, 2) * 2 - 1, torch.rand(16), torch.rand(16, 4), torch.zeros(16))
+    batch = (
+        torch.rand(16, 4),
+        torch.rand(16, 2) * 2 - 1,
+        torch.rand(16),
+        torch.rand(16, 4),
+        torch.zeros(16),
+    )
     s, a, r = batch[:3]
-    assert ippo.bellman_target(r, batch[4], batch[3], actor, critic_t, 0.9).tolist() == pytest.approx((r + 0.9).tolist())
+    assert ippo.bellman_target(
+        r, batch[4], batch[3], actor, critic_t, 0.9
+    ).tolist() == pytest.approx((r + 0.9).tolist())
     assert critic(s, a).shape == (16,) and critic(s, a, both=True).shape == (2, 16)
     with torch.no_grad():
         want = sum(((q - (r + 0.9)) ** 2).mean().item() for q in critic(s, a, both=True))
     before, actor_before = copy.deepcopy(critic), copy.deepcopy(actor)
-    opts = (torch.optim.Adam(actor.parameters(), lr=1e-2), torch.optim.Adam(critic.parameters(), lr=1e-2))
+    opts = (
+        torch.optim.Adam(actor.parameters(), lr=1e-2),
+        torch.optim.Adam(critic.parameters(), lr=1e-2),
+    )
     stats = ippo.ddpg_update(batch, actor, critic, copy.deepcopy(actor), critic_t, *opts, cfg)
     assert stats["q_loss"] == pytest.approx(want, rel=1e-5)
     with torch.no_grad():
-        assert stats["actor_loss"] == pytest.approx(-critic(s, actor_before(s)).mean().item(), rel=1e-5)
+        assert stats["actor_loss"] == pytest.approx(
+            -critic(s, actor_before(s)).mean().item(), rel=1e-5
+        )
     for new, old in ((critic.net, before.net), (critic.net2, before.net2)):
         assert not torch.equal(new[0].weight, old[0].weight)
-    assert ippo.variant_name(cfg) == "DDPG_TWIN" and ippo.variant_name(ippo.Config(algo="ddpg")) == "DDPG"
+    assert (
+        ippo.variant_name(cfg) == "DDPG_TWIN"
+        and ippo.variant_name(ippo.Config(algo="ddpg")) == "DDPG"
+    )
 
 
-def test_the_selected_policy_is_the_best_selection_evaluation_and_its_record_reevaluates(tmp_path, capsys):
+def test_the_selected_policy_is_the_best_selection_evaluation_and_its_record_reevaluates(
+    tmp_path, capsys
+):
     """--select-seed: every evaluation during training and the last policy are also evaluated with the
     selection seed (evals.csv's select_ columns); model_best.pt holds the actor of the best one, by success,
     then by mean return; eval_best.json is its evaluation with the reported seed, and `ippo.py eval --best`
     reproduces it. Without the flag nothing of this is written."""
-    kw = dict(env=1, steps=2000, learning_starts=500, eval_every=1000, eval_episodes=8, planner_resolution=0.0,
-              progress=False)
+    kw = dict(
+        env=1,
+        steps=2000,
+        learning_starts=500,
+        eval_every=1000,
+        eval_episodes=8,
+        planner_resolution=0.0,
+        progress=False,
+    )
     ippo.train(ippo.Config(**ippo.VARIANTS["DDPG"], select_seed=2027, **kw), out=tmp_path / "sel")
     ippo.train(ippo.Config(**ippo.VARIANTS["DDPG"], **kw), out=tmp_path / "plain")
     rows = list(csv.DictReader((tmp_path / "sel" / "evals.csv").open()))
     assert [r["env_steps"] for r in rows] == ["0", "1008", "2000"]
     key = lambda r: (float(r["select_success_rate"]), float(r["select_mean_return"]))
-    best = max(rows, key=key)   # max keeps the first of equal keys, as the trainer does
+    best = max(rows, key=key)  # max keeps the first of equal keys, as the trainer does
     model = torch.load(tmp_path / "sel" / "model_best.pt", weights_only=True)
     assert model["selected_at"] == int(best["env_steps"])
     last = torch.load(tmp_path / "sel" / "model.pt", weights_only=True)
-    assert torch.equal(model["actor"]["net.0.weight"], last["actor"]["net.0.weight"]) == (model["selected_at"] == 2000)
-    plain = list(csv.DictReader((tmp_path / "plain" / "evals.csv").open()))   # the selection changes no training
+    assert torch.equal(model["actor"]["net.0.weight"], last["actor"]["net.0.weight"]) == (
+        model["selected_at"] == 2000
+    )
+    plain = list(
+        csv.DictReader((tmp_path / "plain" / "evals.csv").open())
+    )  # the selection changes no training
     assert [{k: r[k] for k in plain[0]} for r in rows] == plain
-    assert (tmp_path / "sel" / "curve.csv").read_bytes() == (tmp_path / "plain" / "curve.csv").read_bytes()
-    assert not {"model_best.pt", "eval_best.json"} & {p.name for p in (tmp_path / "plain").iterdir()}
-    ppo = dict(env=1, steps=1024, rollout=64, eval_every=512, eval_episodes=3, planner_resolution=0.0, progress=False)
-    for name, extra in (("ppo_sel", dict(select_seed=2027)), ("ppo_plain", {})):   # PPO's checkpoints, the same
+    assert (tmp_path / "sel" / "curve.csv").read_bytes() == (
+        tmp_path / "plain" / "curve.csv"
+    ).read_bytes()
+    assert not {"model_best.pt", "eval_best.json"} & {
+        p.name for p in (tmp_path / "plain").iterdir()
+    }
+    ppo = dict(
+        env=1,
+        steps=1024,
+        rollout=64,
+        eval_every=512,
+        eval_episodes=3,
+        planner_resolution=0.0,
+        progress=False,
+    )
+    for name, extra in (
+        ("ppo_sel", dict(select_seed=2027)),
+        ("ppo_plain", {}),
+    ):  # PPO's checkpoints, the same
         ippo.train(ippo.Config(**ippo.VARIANTS["PPO"], **ppo, **extra), out=tmp_path / name)
-    assert (tmp_path / "ppo_sel" / "curve.csv").read_bytes() == (tmp_path / "ppo_plain" / "curve.csv").read_bytes()
-    assert (tmp_path / "ppo_sel" / "eval.json").read_bytes() == (tmp_path / "ppo_plain" / "eval.json").read_bytes()
+    assert (tmp_path / "ppo_sel" / "curve.csv").read_bytes() == (
+        tmp_path / "ppo_plain" / "curve.csv"
+    ).read_bytes()
+    assert (tmp_path / "ppo_sel" / "eval.json").read_bytes() == (
+        tmp_path / "ppo_plain" / "eval.json"
+    ).read_bytes()
     ippo.main(["eval", "--run", str(tmp_path / "sel"), "--best"])
     assert "identical to the stored eval_best.json" in capsys.readouterr().out
 
@@ -1657,18 +2282,35 @@ def test_the_selection_never_sees_the_reported_episodes(monkeypatch):
     episodes whose starts and goals are not the reported ones (seed 2026), and the reported
     evaluations (during training, the final one) never run with the selection seed."""
     calls, evaluate = [], ippo.evaluate
+
     def spy(actor, env, seed, device, *a, **k):
         ev = evaluate(actor, env, seed, device, *a, **k)
         calls.append((seed, tuple(tuple(e["path"][0]) + tuple(e["goal"]) for e in ev["episodes"])))
         return ev
+
     monkeypatch.setattr(ippo, "evaluate", spy)
-    cfg = ippo.Config(**ippo.VARIANTS["PPO"], env=1, steps=1024, rollout=64, eval_every=512, eval_episodes=3,
-                      select_seed=2027, planner_resolution=0.0, progress=False)
+    cfg = ippo.Config(
+        **ippo.VARIANTS["PPO"],
+        env=1,
+        steps=1024,
+        rollout=64,
+        eval_every=512,
+        eval_episodes=3,
+        select_seed=2027,
+        planner_resolution=0.0,
+        progress=False,
+    )
     ippo.train(cfg)
     chosen = [episodes for seed, episodes in calls if seed == 2027]
     reported = [episodes for seed, episodes in calls if seed == 2026]
-    assert [seed for seed, _ in calls] == [2026, 2027, 2026, 2027, 2026]   # at 0; the last policy; the chosen one
-    assert not set().union(*chosen) & set().union(*reported)              # no start and goal in common
+    assert [seed for seed, _ in calls] == [
+        2026,
+        2027,
+        2026,
+        2027,
+        2026,
+    ]  # at 0; the last policy; the chosen one
+    assert not set().union(*chosen) & set().union(*reported)  # no start and goal in common
 
 
 def test_selection_keeps_a_copy_of_the_best_actor_by_success_then_return():
@@ -1684,7 +2326,7 @@ def test_selection_keeps_a_copy_of_the_best_actor_by_success_then_return():
         log.env_steps = 1000 * step
         with torch.no_grad():
             actor.weight.fill_(step)
-        assert log.select(actor) == list(result)   # evals.csv's select_ columns
+        assert log.select(actor) == list(result)  # evals.csv's select_ columns
     assert log.best[1] == 2000 and log.best[0] == [0.6, -40.0]
     assert log.best[2]["weight"].item() == 2.0 and actor.weight.item() == 4.0
     assert ippo.RunLog(ippo.Config(progress=False)).select(actor) == []
@@ -1706,20 +2348,39 @@ def test_ddpg_target_takes_the_target_actors_action_into_the_target_critic():
     actor's action counts, in bellman_target and in ddpg_update's critic loss, not the actor's."""
     sum_q = lambda s, a, both=False: a.sum(-1)
     r, term, s2 = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0]), torch.zeros(2, 4)
-    assert ippo.bellman_target(r, term, s2, FixedAction([0.5, 0.25]), sum_q, 0.9).tolist() == pytest.approx([1.675, 1.0])
+    assert ippo.bellman_target(
+        r, term, s2, FixedAction([0.5, 0.25]), sum_q, 0.9
+    ).tolist() == pytest.approx([1.675, 1.0])
     torch.manual_seed(0)
-    actor, actor_t, critic = FixedAction([-1.0, -1.0]), FixedAction([0.5, 0.25]), ippo.QCritic(4, 2, 8)
+    actor, actor_t, critic = (
+        FixedAction([-1.0, -1.0]),
+        FixedAction([0.5, 0.25]),
+        ippo.QCritic(4, 2, 8),
+    )
     critic_t = ippo.QCritic(4, 2, 8)
-    critic_t.forward = sum_q                                          # its weights only for the soft update
-    batch = (torch.rand(8, 4), torch.rand(8, 2) * 2 - 1, torch.rand(8), torch.rand(8, 4), torch.zeros(8))
+    critic_t.forward = sum_q  # its weights only for the soft update
+    batch = (
+        torch.rand(8, 4),
+        torch.rand(8, 2) * 2 - 1,
+        torch.rand(8),
+        torch.rand(8, 4),
+        torch.zeros(8),
+    )
     with torch.no_grad():
         want = ((critic(batch[0], batch[1]) - (batch[2] + 0.9 * 0.75)) ** 2).mean().item()
-    opts = (torch.optim.Adam(actor.parameters(), lr=1e-3), torch.optim.Adam(critic.parameters(), lr=1e-3))
-    stats = ippo.ddpg_update(batch, actor, critic, actor_t, critic_t, *opts, ippo.Config(algo="ddpg", gamma=0.9))
+    opts = (
+        torch.optim.Adam(actor.parameters(), lr=1e-3),
+        torch.optim.Adam(critic.parameters(), lr=1e-3),
+    )
+    stats = ippo.ddpg_update(
+        batch, actor, critic, actor_t, critic_t, *opts, ippo.Config(algo="ddpg", gamma=0.9)
+    )
     assert stats["q_loss"] == pytest.approx(want, rel=1e-5)
 
 
-def test_ddpg_stores_each_episodes_own_next_state_bootstraps_truncation_and_restarts_its_noise(monkeypatch):
+def test_ddpg_stores_each_episodes_own_next_state_bootstraps_truncation_and_restarts_its_noise(
+    monkeypatch,
+):
     """DDPG on stub episodes of 5-7 steps (odd ones truncated) with its updates switched off, so mu stays the
     initial actor: every stored s' is the next state of the same episode (the final one at an episode's end, not
     the reset's), only termination is stored as terminal, the reward is scaled, and the OU noise a - mu(s) has
@@ -1730,28 +2391,33 @@ def test_ddpg_stores_each_episodes_own_next_state_bootstraps_truncation_and_rest
         def __init__(self, *args):
             super().__init__(*args)
             made.append(self)
+
     monkeypatch.setattr(ippo, "ReplayBuffer", Recording)
     monkeypatch.setattr(ippo, "ddpg_update", lambda *args: {})
     N = 64
-    cfg = ippo.Config(**ippo.VARIANTS["DDPG"], num_envs=N, steps=N * 120, learning_starts=0, progress=False)
-    r = ippo.train(cfg, env_fn=lambda n, seed, evaluation: StubEnv(n, lengths=(5, 6, 7)), evaluation=False)
+    cfg = ippo.Config(
+        **ippo.VARIANTS["DDPG"], num_envs=N, steps=N * 120, learning_starts=0, progress=False
+    )
+    r = ippo.train(
+        cfg, env_fn=lambda n, seed, evaluation: StubEnv(n, lengths=(5, 6, 7)), evaluation=False
+    )
     buf = made[0]
     k = buf.n // N
-    obs, nxt, act = (x[:k * N].reshape(k, N, -1) for x in (buf.obs, buf.next_obs, buf.act))
-    term, rew = buf.term[:k * N].reshape(k, N), buf.rew[:k * N].reshape(k, N)
+    obs, nxt, act = (x[: k * N].reshape(k, N, -1) for x in (buf.obs, buf.next_obs, buf.act))
+    term, rew = buf.term[: k * N].reshape(k, N), buf.rew[: k * N].reshape(k, N)
     L = np.resize([5, 6, 7], N)
     step, ep = obs[..., 2], obs[..., 1]
     np.testing.assert_array_equal(step, np.arange(k)[:, None] % L)
-    np.testing.assert_array_equal(nxt[..., 2], step + 1)                 # s' of the same episode ...
-    np.testing.assert_array_equal(nxt[..., 1], ep)                       # ... also at its last step
+    np.testing.assert_array_equal(nxt[..., 2], step + 1)  # s' of the same episode ...
+    np.testing.assert_array_equal(nxt[..., 1], ep)  # ... also at its last step
     last = step == L - 1
-    np.testing.assert_array_equal(term, last & (ep % 2 == 0))            # truncation is not terminal
+    np.testing.assert_array_equal(term, last & (ep % 2 == 0))  # truncation is not terminal
     np.testing.assert_allclose(rew, 0.01 * act[..., 0], rtol=1e-6)
     actor = ippo.DDPGActor(4, 3, cfg.ddpg_hidden)
     actor.load_state_dict(r["model"]["actor"])
     with torch.no_grad():
         x = act - actor(torch.as_tensor(obs)).numpy()
-    ok = (np.abs(act) < 0.999).all(-1)                                    # not clipped to [-1, 1]
+    ok = (np.abs(act) < 0.999).all(-1)  # not clipped to [-1, 1]
     pair = ok[1:] & ok[:-1]
     corr = lambda sel: np.corrcoef(x[1:][sel].ravel(), x[:-1][sel].ravel())[0, 1]
     start = step[1:] == 0
@@ -1763,16 +2429,27 @@ def test_bellman_target_cuts_at_termination():
     """A constant target critic, 5.0: y = r + gamma Q', r alone where the episode terminated."""
     mu = ippo.DDPGActor(4, 2, 8)
     r, term, s2 = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0]), torch.zeros(2, 4)
-    assert ippo.bellman_target(r, term, s2, mu, constant_q(5.0), 0.9).tolist() == pytest.approx([5.5, 1.0])
+    assert ippo.bellman_target(r, term, s2, mu, constant_q(5.0), 0.9).tolist() == pytest.approx(
+        [5.5, 1.0]
+    )
 
 
 # -- whole runs ------------------------------------------------------------------------------
 @pytest.mark.parametrize("variant", ["IPPO", "DDPG"])
 @end_to_end
 def test_two_runs_with_one_seed_give_identical_curves(variant):
-    steps = 2100 if variant == "IPPO" else 1200   # IPPO: one update, then acting with the updated policy
-    cfg = ippo.Config(env=1, seed=3, steps=steps, eval_episodes=3, progress=False, learning_starts=400,
-                      **ippo.VARIANTS[variant])
+    steps = (
+        2100 if variant == "IPPO" else 1200
+    )  # IPPO: one update, then acting with the updated policy
+    cfg = ippo.Config(
+        env=1,
+        seed=3,
+        steps=steps,
+        eval_episodes=3,
+        progress=False,
+        learning_starts=400,
+        **ippo.VARIANTS[variant],
+    )
     a, b = ippo.train(cfg), ippo.train(cfg)
     assert len(a["curve"]) > 5
     assert a["curve"] == b["curve"]
@@ -1784,12 +2461,19 @@ def test_two_runs_with_one_seed_give_identical_curves(variant):
 def test_asking_for_steps_gets_them_and_train_names_the_budget_that_ends_the_run():
     """`train --steps 500000` alone is not cut at the default 4,100 episodes; with --episodes too, whichever
     ends first, and the text says so."""
-    parse = lambda *a: ippo.config_from_args(ippo.build_parser().parse_args(["train", "--out", "x", *a]))
+    parse = lambda *a: ippo.config_from_args(
+        ippo.build_parser().parse_args(["train", "--out", "x", *a])
+    )
     steps_only = parse("--steps", "500000")
-    assert steps_only.episodes == ippo.NO_EPISODE_BUDGET and ippo.budget_text(steps_only) == "budget: 500,000 env steps"
+    assert (
+        steps_only.episodes == ippo.NO_EPISODE_BUDGET
+        and ippo.budget_text(steps_only) == "budget: 500,000 env steps"
+    )
     both = parse("--steps", "500000", "--episodes", "60")
     assert both.episodes == 60
-    assert ippo.budget_text(both) == "budget: 60 episodes or 500,000 env steps, whichever ends first"
+    assert (
+        ippo.budget_text(both) == "budget: 60 episodes or 500,000 env steps, whichever ends first"
+    )
     assert parse().episodes == 4100
 
 
@@ -1799,8 +2483,11 @@ def test_the_learning_rate_anneals_to_zero_over_whichever_budget_ends_first(monk
     the 50 M step cap (over which the rate would stay at 99.99 %)."""
     seen = []
     real = ippo.PPOAgent.update
-    monkeypatch.setattr(ippo.PPOAgent, "update", lambda self, buf: seen.append(self.opt.param_groups[0]["lr"]) or
-                        real(self, buf))
+    monkeypatch.setattr(
+        ippo.PPOAgent,
+        "update",
+        lambda self, buf: seen.append(self.opt.param_groups[0]["lr"]) or real(self, buf),
+    )
     cfg = ippo.Config(anneal_lr=True, episodes=64, lr=1e-3, progress=False)
     ippo.train(cfg, env_fn=lambda n, seed, evaluation: StubEnv(n, lengths=(128,)), evaluation=False)
     assert seen == pytest.approx([1e-3, 0.75e-3, 0.5e-3])
@@ -1835,36 +2522,78 @@ def test_ppo_learns_tiny_open_map():
 @end_to_end
 def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     out = tmp_path / "run"
-    cfg = ippo.Config(env=1, variant="", gru=True, steps=2048, rollout=64, eval_episodes=3, eval_every=1024,
-                      progress=False)
+    cfg = ippo.Config(
+        env=1,
+        variant="",
+        gru=True,
+        steps=2048,
+        rollout=64,
+        eval_episodes=3,
+        eval_every=1024,
+        progress=False,
+    )
     r = ippo.train(cfg, out=out)
-    assert sorted(os.listdir(tmp_path)) == ["run"]   # no partial directory left behind
-    assert {"config.json", "meta.json", "curve.csv", "model.pt", "eval.json", "evals.csv"} <= set(os.listdir(out))
-    evals = (out / "evals.csv").read_text().strip().splitlines()          # at 0, 1024 and the end
+    assert sorted(os.listdir(tmp_path)) == ["run"]  # no partial directory left behind
+    assert {"config.json", "meta.json", "curve.csv", "model.pt", "eval.json", "evals.csv"} <= set(
+        os.listdir(out)
+    )
+    evals = (out / "evals.csv").read_text().strip().splitlines()  # at 0, 1024 and the end
     assert [int(x.split(",")[0]) for x in evals[1:]] == [0, 1024, 2048]
     meta = json.loads((out / "meta.json").read_text())
-    assert meta["env_steps"] == 2048 and meta["stop_reason"] == "steps" and meta["episodes"] == len(r["curve"])
-    walls = meta["eval_wall_time_s"]   # measured at each of evals.csv's rows, the last at the run's end
+    assert (
+        meta["env_steps"] == 2048
+        and meta["stop_reason"] == "steps"
+        and meta["episodes"] == len(r["curve"])
+    )
+    walls = meta[
+        "eval_wall_time_s"
+    ]  # measured at each of evals.csv's rows, the last at the run's end
     assert len(walls) == 3 and walls == sorted(walls) and walls[-1] == round(meta["wall_time_s"], 3)
     rows = (out / "curve.csv").read_text().strip().splitlines()
-    assert len(rows) == 1 + len(r["curve"]) and rows[0].startswith("episode,env_steps,return,success")
+    assert len(rows) == 1 + len(r["curve"]) and rows[0].startswith(
+        "episode,env_steps,return,success"
+    )
     ev = json.loads((out / "eval.json").read_text())
-    assert len(ev["episodes"]) == 3 and len(ev["episodes"][0]["path"]) == ev["episodes"][0]["steps"] + 1
-    p = subprocess.run([PY, str(HERE / "ippo.py"), "eval", "--run", str(out)], capture_output=True, text=True)
+    assert (
+        len(ev["episodes"]) == 3
+        and len(ev["episodes"][0]["path"]) == ev["episodes"][0]["steps"] + 1
+    )
+    p = subprocess.run(
+        [PY, str(HERE / "ippo.py"), "eval", "--run", str(out)], capture_output=True, text=True
+    )
     assert p.returncode == 0, p.stderr
     lines = p.stdout.strip().splitlines()
-    assert lines[0] == f"{out}: bit for bit: identical to the stored eval.json (recorded on this CPU, {ippo.cpu_signature()[0]})"
+    assert (
+        lines[0]
+        == f"{out}: bit for bit: identical to the stored eval.json (recorded on this CPU, {ippo.cpu_signature()[0]})"
+    )
     assert "PPO_GRU env 1 seed 0: success" in lines[-1] and " %" in lines[-1]
-    pretend = dict(os.environ, **{ippo.SIGNATURE_VARIABLE: "pretended-cpu"})   # on another CPU: the statistical check
-    p = subprocess.run([PY, str(HERE / "ippo.py"), "eval", "--run", str(out)], capture_output=True, text=True, env=pretend)
-    assert p.stdout.startswith(f"{out}: statistical check (recorded on CPU {ippo.cpu_signature()[0]}, this one is "
-                               "pretended-cpu) against the stored eval.json passes, bit for bit identical too"), p.stdout
+    pretend = dict(
+        os.environ, **{ippo.SIGNATURE_VARIABLE: "pretended-cpu"}
+    )  # on another CPU: the statistical check
+    p = subprocess.run(
+        [PY, str(HERE / "ippo.py"), "eval", "--run", str(out)],
+        capture_output=True,
+        text=True,
+        env=pretend,
+    )
+    assert p.stdout.startswith(
+        f"{out}: statistical check (recorded on CPU {ippo.cpu_signature()[0]}, this one is "
+        "pretended-cpu) against the stored eval.json passes, bit for bit identical too"
+    ), p.stdout
     with pytest.raises(SystemExit, match="already exists"):
         ippo.train(cfg, out=out)
-    model = torch.load(out / "model.pt", weights_only=True)   # a config that no longer matches the policy's inputs
-    torch.save(dict(model, config=dict(model["config"], env_kwargs='{"goal_local": 0}')), out / "model.pt")
-    with pytest.raises(SystemExit, match=f'takes {env.OBS_DIM + 2} inputs but env.py gives {env.OBS_DIM} for its config '
-                                         f'.task learnable, env_kwargs {{"goal_local": 0}}.$'):
+    model = torch.load(
+        out / "model.pt", weights_only=True
+    )  # a config that no longer matches the policy's inputs
+    torch.save(
+        dict(model, config=dict(model["config"], env_kwargs='{"goal_local": 0}')), out / "model.pt"
+    )
+    with pytest.raises(
+        SystemExit,
+        match=f"takes {env.OBS_DIM + 2} inputs but env.py gives {env.OBS_DIM} for its config "
+        f'.task learnable, env_kwargs {{"goal_local": 0}}.$',
+    ):
         ippo.eval_run(out)
 
 
@@ -1873,40 +2602,83 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
 def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(sig, tmp_path):
     """Ctrl-C (SIGINT) or SIGTERM midway: exit 130, one line, no hidden .run.partial-* folder; a partial folder
     left by a run killed outright (SIGKILL), whose process is gone, is removed by the next run into --out."""
-    p = subprocess.Popen([PY, str(HERE / "ippo.py"), "train", "--steps", "10000000", "--no-progress", "--out",
-                          str(tmp_path / "run")], stderr=subprocess.PIPE, text=True,   # SIGINT as a terminal's
-                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # job has it (see below)
+    p = subprocess.Popen(
+        [
+            PY,
+            str(HERE / "ippo.py"),
+            "train",
+            "--steps",
+            "10000000",
+            "--no-progress",
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        stderr=subprocess.PIPE,
+        text=True,  # SIGINT as a terminal's
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # job has it (see below)
     try:
-        for _ in range(600):   # until the run is training (its partial folder exists)
+        for _ in range(600):  # until the run is training (its partial folder exists)
             if list(tmp_path.glob(".run.partial-*")) or p.poll() is not None:
                 break
             time.sleep(0.1)
         time.sleep(1.0)
         p.send_signal(sig)
         err = p.communicate(timeout=60)[1]
-    finally:   # a pytest started in the background of a script ignores SIGINT, and so would the run without
-        p.kill()   # preexec_fn: never leave it training
+    finally:  # a pytest started in the background of a script ignores SIGINT, and so would the run without
+        p.kill()  # preexec_fn: never leave it training
     assert p.returncode == 130 and "Traceback" not in err, err
-    assert err.strip().splitlines()[-1] == "ippo.py: interrupted; nothing half-written is left behind"
+    assert (
+        err.strip().splitlines()[-1] == "ippo.py: interrupted; nothing half-written is left behind"
+    )
     assert os.listdir(tmp_path) == []
-    (tmp_path / ".run.partial-999999999-abc").mkdir()               # no such process: a killed run's
-    (tmp_path / f".run.partial-{os.getpid()}-def").mkdir()          # a live process's: left alone
-    ippo.train(ippo.Config(env=1, steps=64, rollout=32, eval_episodes=1, max_steps=20, planner_resolution=0,
-                           progress=False), out=tmp_path / "run")
+    (tmp_path / ".run.partial-999999999-abc").mkdir()  # no such process: a killed run's
+    (tmp_path / f".run.partial-{os.getpid()}-def").mkdir()  # a live process's: left alone
+    ippo.train(
+        ippo.Config(
+            env=1,
+            steps=64,
+            rollout=32,
+            eval_episodes=1,
+            max_steps=20,
+            planner_resolution=0,
+            progress=False,
+        ),
+        out=tmp_path / "run",
+    )
     assert sorted(os.listdir(tmp_path)) == [f".run.partial-{os.getpid()}-def", "run"]
 
 
 def test_a_reader_that_stops_early_ends_a_script_quietly(tmp_path):
     """`experiments.py jobs | head`: output to a pipe whose reader has gone ends the script with exit 0 and
     only its estimate line on stderr (command_line), no BrokenPipeError traceback."""
-    p = subprocess.Popen([PY, str(HERE / "experiments.py"), "jobs", "--profile", "quick", "--runs", str(tmp_path / "r"),
-                          "--no-measure"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    p.stdout.close()   # the reader stops before the first line (the script needs a second to import torch)
+    p = subprocess.Popen(
+        [
+            PY,
+            str(HERE / "experiments.py"),
+            "jobs",
+            "--profile",
+            "quick",
+            "--runs",
+            str(tmp_path / "r"),
+            "--no-measure",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    p.stdout.close()  # the reader stops before the first line (the script needs a second to import torch)
     err = p.communicate(timeout=120)[1]
-    assert p.returncode == 0 and err.startswith(f"grid quick: {PER_SEED} runs") and len(err.splitlines()) == 1, err
+    assert (
+        p.returncode == 0
+        and err.startswith(f"grid quick: {PER_SEED} runs")
+        and len(err.splitlines()) == 1
+    ), err
 
 
-def test_a_record_trained_with_the_stored_ou_likelihood_counts_as_trained_with_other_settings(tmp_path):
+def test_a_record_trained_with_the_stored_ou_likelihood_counts_as_trained_with_other_settings(
+    tmp_path,
+):
     """A run with the stored-draw OU likelihood: the grid counts it as trained with other settings than the default."""
     run = tmp_path / f"IPPO-e3-s{experiments.PROFILES['paper']['first_seed']}"
     run.mkdir()
@@ -1914,22 +2686,32 @@ def test_a_record_trained_with_the_stored_ou_likelihood_counts_as_trained_with_o
     trained = ippo.replace(ippo.Config(), **ippo.VARIANTS["IPPO"], **kw)
     (run / "config.json").write_text(json.dumps(dict(ippo.asdict(trained), ou_likelihood="stored")))
     assert experiments.stale_settings(run, kw) == [("ou_likelihood", "stored", "recomputed")]
-    (run / "config.json").write_text(json.dumps(dict(ippo.asdict(trained), env_kwargs='{"sigma_over": 0.5}')))
+    (run / "config.json").write_text(
+        json.dumps(dict(ippo.asdict(trained), env_kwargs='{"sigma_over": 0.5}'))
+    )
     assert experiments.stale_settings(run, kw) == [("env_kwargs", '{"sigma_over": 0.5}', "")]
 
 
 @end_to_end
 def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, monkeypatch):
-    commits = iter(["commit-at-start", "commit-at-end"])   # e.g. a commit landing while a long run trains
+    commits = iter(
+        ["commit-at-start", "commit-at-end"]
+    )  # e.g. a commit landing while a long run trains
     monkeypatch.setattr(ippo, "git_commit", lambda: next(commits))
     cfg = ippo.Config(env=1, steps=512, rollout=32, eval_episodes=2, unseen_maps=2, progress=False)
     ippo.train(cfg, out=tmp_path / "run")
-    assert json.loads((tmp_path / "run" / "meta.json").read_text())["git_commit"] == "commit-at-start"
+    assert (
+        json.loads((tmp_path / "run" / "meta.json").read_text())["git_commit"] == "commit-at-start"
+    )
     unseen = json.loads((tmp_path / "run" / "unseen.json").read_text())
     assert [u["map_seed"] for u in unseen] == [1, 2] and all(u["summary"]["n"] == 2 for u in unseen)
-    again = ippo.eval_run(tmp_path / "run", map_seed=2)   # the same evaluation, from the saved model
-    assert {k: again["summary"][k] for k in unseen[1]["summary"]} == pytest.approx(unseen[1]["summary"])
-    assert all(e["optimum_J"] > 0 for e in again["episodes"])   # eval plans each episode on the unseen map too
+    again = ippo.eval_run(tmp_path / "run", map_seed=2)  # the same evaluation, from the saved model
+    assert {k: again["summary"][k] for k in unseen[1]["summary"]} == pytest.approx(
+        unseen[1]["summary"]
+    )
+    assert all(
+        e["optimum_J"] > 0 for e in again["episodes"]
+    )  # eval plans each episode on the unseen map too
 
 
 @end_to_end
@@ -1942,15 +2724,44 @@ def test_a_lidar_with_seven_rays_trains_ippo_with_no_edit_outside_env_py(tmp_pat
         shutil.copy(HERE / name, kit / name)
     text = (kit / "env.py").read_text()
     rays = re.search(r"LIDAR_ANGLES = np.radians\(\[.*?\]\)", text, re.S)[0]
-    (kit / "env.py").write_text(text.replace(rays, "LIDAR_ANGLES = np.radians([(0, 0), (90, 0), (-90, 0), (45, 0), "
-                                                   "(-45, 0), (0, 45), (0, -45)])"))
+    (kit / "env.py").write_text(
+        text.replace(
+            rays,
+            "LIDAR_ANGLES = np.radians([(0, 0), (90, 0), (-90, 0), (45, 0), "
+            "(-45, 0), (0, 45), (0, -45)])",
+        )
+    )
     run = [sys.executable, str(kit / "ippo.py")]
-    subprocess.run(run + ["train", "--variant", "IPPO", "--steps", "256", "--rollout", "32", "--eval-episodes", "2",
-                          "--max-steps", "20", "--planner-resolution", "0", "--no-progress", "--out", str(tmp_path / "run")],
-                   check=True, capture_output=True, cwd=tmp_path, timeout=300)
+    subprocess.run(
+        run
+        + [
+            "train",
+            "--variant",
+            "IPPO",
+            "--steps",
+            "256",
+            "--rollout",
+            "32",
+            "--eval-episodes",
+            "2",
+            "--max-steps",
+            "20",
+            "--planner-resolution",
+            "0",
+            "--no-progress",
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        check=True,
+        capture_output=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
     model = torch.load(tmp_path / "run" / "model.pt", weights_only=True)
-    assert model["obs_dim"] == 3 + 3 + 4 + 7 + 2                      # the learnable task's goal offset after the rays
-    again = subprocess.run(run + ["eval", "--run", str(tmp_path / "run")], capture_output=True, text=True, timeout=300)
+    assert model["obs_dim"] == 3 + 3 + 4 + 7 + 2  # the learnable task's goal offset after the rays
+    again = subprocess.run(
+        run + ["eval", "--run", str(tmp_path / "run")], capture_output=True, text=True, timeout=300
+    )
     assert "identical to the stored eval.json" in again.stdout, again.stdout + again.stderr
 
 
@@ -1960,33 +2771,72 @@ def test_a_run_outside_a_git_checkout_says_it_has_no_commit_and_hashes_its_sourc
     kit.mkdir()
     for name in ("ippo.py", "env.py", "planner.py"):
         shutil.copy(HERE / name, kit / name)
-    subprocess.run([sys.executable, str(kit / "ippo.py"), "train", "--steps", "64", "--rollout", "32", "--eval-episodes",
-                    "1", "--max-steps", "20", "--planner-resolution", "0", "--no-progress", "--out", str(tmp_path / "run")],
-                   check=True, capture_output=True, cwd=tmp_path, timeout=300)
+    subprocess.run(
+        [
+            sys.executable,
+            str(kit / "ippo.py"),
+            "train",
+            "--steps",
+            "64",
+            "--rollout",
+            "32",
+            "--eval-episodes",
+            "1",
+            "--max-steps",
+            "20",
+            "--planner-resolution",
+            "0",
+            "--no-progress",
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        check=True,
+        capture_output=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
     meta = json.loads((tmp_path / "run" / "meta.json").read_text())
     assert meta["git_commit"] is None and meta["no_commit"].startswith("not a git checkout")
-    assert meta["source_sha256"] == {n: hashlib.sha256((HERE / n).read_bytes()).hexdigest()
-                                     for n in ("ippo.py", "env.py", "planner.py")}
+    assert meta["source_sha256"] == {
+        n: hashlib.sha256((HERE / n).read_bytes()).hexdigest()
+        for n in ("ippo.py", "env.py", "planner.py")
+    }
 
 
 def test_a_run_on_training_maps_is_evaluated_on_held_out_maps(tmp_path):
     """--maps 2 trains on the class's first two training maps; --heldout-maps 3 evaluates one
     episode on each of the first three validation maps, during training (evals.csv) and at
     the end (heldout.json, each episode against its own map's optimum)."""
-    cfg = ippo.Config(env=1, steps=256, rollout=32, max_steps=20, eval_episodes=2, eval_every=128, maps="2",
-                      heldout_maps=3, planner_resolution=2.0, progress=False)
+    cfg = ippo.Config(
+        env=1,
+        steps=256,
+        rollout=32,
+        max_steps=20,
+        eval_episodes=2,
+        eval_every=128,
+        maps="2",
+        heldout_maps=3,
+        planner_resolution=2.0,
+        progress=False,
+    )
     train_env = ippo.make_env(cfg, 4, 0)
-    assert [m.name for m in train_env.pool] == [f"env1-seed{env.MAP_SEEDS['train'][0] + k}" for k in range(2)]
+    assert [m.name for m in train_env.pool] == [
+        f"env1-seed{env.MAP_SEEDS['train'][0] + k}" for k in range(2)
+    ]
     ippo.train(cfg, out=tmp_path / "run")
     held = json.loads((tmp_path / "run" / "heldout.json").read_text())
     lo = env.MAP_SEEDS["validation"][0]
     assert held["maps"] == [f"env1-seed{lo + k}" for k in range(3)] and held["summary"]["n"] == 3
     for e, name in zip(held["episodes"], held["maps"]):
         m = make_map(1, seed=int(name.split("seed")[1]))
-        assert e["optimum_J"] == pytest.approx(plan_energy_optimal(m, 2.0, e["path"][0], e["goal"])["energy_J"])
+        assert e["optimum_J"] == pytest.approx(
+            plan_energy_optimal(m, 2.0, e["path"][0], e["goal"])["energy_J"]
+        )
     with open(tmp_path / "run" / "evals.csv") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 2 and float(rows[-1]["success_rate"]) == held["summary"]["success_rate"]   # at 0 and at the end
+    assert (
+        len(rows) == 2 and float(rows[-1]["success_rate"]) == held["summary"]["success_rate"]
+    )  # at 0 and at the end
     assert float(rows[-1]["mean_return"]) == pytest.approx(held["summary"]["mean_return"])
     for bad in ("0", "x", "-1"):
         with pytest.raises(SystemExit, match="--maps must be"):
@@ -1998,23 +2848,33 @@ def test_the_trainer_builds_the_learnable_task_and_the_paper_is_one_flag_away():
     learning study's section 9: 1 m below h_obs = 2 m the bell is exp(-1 / 2) = 0.61, not exp(-2) = 0.14), and
     the goal offset clipped to +-5 m as 2 more inputs, which attention takes as one more token. The evaluation env
     has the same task but the evaluation's protocol: no exploring starts, jitter 1.5 m."""
-    pos = np.array([[16.0, 25, 1.0]])   # 4 m before a 1.5 m wall: L_obstacle = 1
+    pos = np.array([[16.0, 25, 1.0]])  # 4 m before a 1.5 m wall: L_obstacle = 1
     m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
-    for cfg, sigma, dim in ((ippo.Config(), 2.0, env.OBS_DIM + 2), (ippo.Config(task="paper"), 0.5, env.OBS_DIM),
-                            (ippo.Config(env_kwargs='{"sigma_over": 1.0, "goal_local": 0}'), 1.0, env.OBS_DIM)):
+    for cfg, sigma, dim in (
+        (ippo.Config(), 2.0, env.OBS_DIM + 2),
+        (ippo.Config(task="paper"), 0.5, env.OBS_DIM),
+        (ippo.Config(env_kwargs='{"sigma_over": 1.0, "goal_local": 0}'), 1.0, env.OBS_DIM),
+    ):
         for evaluation in (False, True):
             e = ippo.make_env(cfg, 1, 0, evaluation=evaluation)
             assert (e.cfg.sigma_over, e.obs_dim) == (sigma, dim)
             explore = 0.0 if evaluation or cfg.task == "paper" else 0.75
-            assert (e.cfg.explore_starts, e.cfg.start_jitter) == (explore, 1.5 if evaluation or cfg.task != "paper" else 0.0)
+            assert (e.cfg.explore_starts, e.cfg.start_jitter) == (
+                explore,
+                1.5 if evaluation or cfg.task != "paper" else 0.0,
+            )
         assert env.traversal_bell(m, pos, e.cfg)[1][0, 0] == pytest.approx(math.exp(-1 / sigma))
     local = AmphibiousEnv(3, num_envs=1, task="learnable").obs_layout
-    groups = ippo.token_groups(env.STATE, "groups")            # position, velocity, goal, then one token a ray
+    groups = ippo.token_groups(
+        env.STATE, "groups"
+    )  # position, velocity, goal, then one token a ray
     assert groups == [[0, 1, 2], [3, 4, 5], [6, 7, 8, 9]] + [[10 + k] for k in range(env.N_RAYS)]
     assert ippo.token_groups(env.STATE, "scalars") == [[i] for i in range(env.OBS_DIM)]
-    assert ippo.token_groups(local, "groups") == groups + [[env.OBS_DIM, env.OBS_DIM + 1]]   # the goal offset's token
+    assert ippo.token_groups(local, "groups") == groups + [
+        [env.OBS_DIM, env.OBS_DIM + 1]
+    ]  # the goal offset's token
     with pytest.raises(ValueError, match="--attn-tokens groups needs the env's obs_layout"):
-        ippo.Critic(env.OBS_DIM, ippo.Config(attn=True))                # an env that does not name its parts
+        ippo.Critic(env.OBS_DIM, ippo.Config(attn=True))  # an env that does not name its parts
 
 
 def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tmp_path):
@@ -2026,15 +2886,35 @@ def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tm
     e = ippo.make_env(cfg, 4, cfg.eval_seed, evaluation=True)
     e.reset(seed=cfg.eval_seed)
     g = e.goal[1]
-    near = [[5.0, 5.0, 0.0], [20.0, 20.0, 3.0], (g + [0, 1.2, 0]).tolist(), (g + [0, 3.0, 0]).tolist()]
+    near = [
+        [5.0, 5.0, 0.0],
+        [20.0, 20.0, 3.0],
+        (g + [0, 1.2, 0]).tolist(),
+        (g + [0, 3.0, 0]).tolist(),
+    ]
     run = tmp_path / "ippo-e3-s0"
     run.mkdir()
     (run / "config.json").write_text(json.dumps(ippo.asdict(cfg)))
-    (run / "eval.json").write_text(json.dumps(dict(seed=cfg.eval_seed, episodes=[
-        dict(success=1, collision=0, steps=60, path=[e.goal[0].tolist()]),
-        dict(success=0, collision=1, steps=70, path=near),
-        dict(success=0, collision=1, steps=20, path=[[5.0, 5.0, 0.0], [20.0, 20.0, 2.0], [30.5, 25.0, 1.0]]),
-        dict(success=0, collision=0, steps=800, path=[[5.0, 5.0, 0.0], [10.0, 30.0, 0.0]])])))
+    (run / "eval.json").write_text(
+        json.dumps(
+            dict(
+                seed=cfg.eval_seed,
+                episodes=[
+                    dict(success=1, collision=0, steps=60, path=[e.goal[0].tolist()]),
+                    dict(success=0, collision=1, steps=70, path=near),
+                    dict(
+                        success=0,
+                        collision=1,
+                        steps=20,
+                        path=[[5.0, 5.0, 0.0], [20.0, 20.0, 2.0], [30.5, 25.0, 1.0]],
+                    ),
+                    dict(
+                        success=0, collision=0, steps=800, path=[[5.0, 5.0, 0.0], [10.0, 30.0, 0.0]]
+                    ),
+                ],
+            )
+        )
+    )
     md = study.goal_misses({"ippo-e3": [run]}, tmp_path / "m.csv")
     with open(tmp_path / "m.csv") as f:
         rows = list(csv.DictReader(f))
@@ -2044,7 +2924,7 @@ def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tm
     nominal = min(np.linalg.norm(np.array(near) - [45, 45, 0], axis=1))
     assert float(rows[0]["to_nominal_m"]) == pytest.approx(nominal, abs=0.005)
     assert "| ippo-e3 | 3 | 1 | 1.20-1.20 |" in md and md.endswith(" | 1 |")
-    assert 0 < np.linalg.norm(g[:2] - [45, 45]) <= 1.5   # the goal is jittered, as in the evaluation
+    assert 0 < np.linalg.norm(g[:2] - [45, 45]) <= 1.5  # the goal is jittered, as in the evaluation
 
 
 def test_study_table_reports_success_first_90_and_early_training(tmp_path):
@@ -2056,34 +2936,59 @@ def test_study_table_reports_success_first_90_and_early_training(tmp_path):
         d.mkdir()
         (d / "eval.json").write_text(json.dumps({"summary": {"success_rate": final}}))
         (d / "meta.json").write_text(json.dumps({"env_steps": 400_000, "wall_time_s": 240.0}))
-        (d / "evals.csv").write_text("env_steps,success_rate\n0,0.0\n100000,0.92\n400000,%s\n" % final)
-        ends, lengths = [50_000, 60_000, 100_000, 150_000, 200_000], [40, 90 + 60 * seed, 30 + 60 * seed, 80, 20]
-        (d / "curve.csv").write_text("episode,env_steps,success,steps\n" + "".join(
-            f"{i},{s},{w},{n}\n" for i, (s, w, n) in enumerate(zip(ends, wins, lengths))))
+        (d / "evals.csv").write_text(
+            "env_steps,success_rate\n0,0.0\n100000,0.92\n400000,%s\n" % final
+        )
+        ends, lengths = (
+            [50_000, 60_000, 100_000, 150_000, 200_000],
+            [40, 90 + 60 * seed, 30 + 60 * seed, 80, 20],
+        )
+        (d / "curve.csv").write_text(
+            "episode,env_steps,success,steps\n"
+            + "".join(f"{i},{s},{w},{n}\n" for i, (s, w, n) in enumerate(zip(ends, wins, lengths)))
+        )
     md = study.study_table(study.group_runs(tmp_path.iterdir()))
     # the first episode ended at 50k, outside (50k, 100k]: seed 0 (90 + 30) / 2 = 60 steps, seed 1 (150 + 90) / 2 = 120
-    assert "| ippo-e3 | 2 | 400,000 | 50 % | 100, 0 | 0.10 M, 1.0 min; 0.10 M, 1.0 min | 3, 0 | 60, 120 |" in md
+    assert (
+        "| ippo-e3 | 2 | 400,000 | 50 % | 100, 0 | 0.10 M, 1.0 min; 0.10 M, 1.0 min | 3, 0 | 60, 120 |"
+        in md
+    )
     assert study.early_successes(tmp_path / "ippo-e3-s0", steps=100_000) == 2
     assert study.early_length(tmp_path / "ippo-e3-s0", lo=0, hi=50_000) == 40
-    assert np.isnan(study.early_length(tmp_path / "ippo-e3-s1", lo=300_000, hi=400_000))   # no episode ended there
-    (tmp_path / "ippo-e3-s1" / "curve.csv").write_text("episode,env_steps,return,success\n1,60000,-5.0,0\n")
-    md = study.study_table(study.group_runs(tmp_path.iterdir()))   # results/runs keeps no steps column
+    assert np.isnan(
+        study.early_length(tmp_path / "ippo-e3-s1", lo=300_000, hi=400_000)
+    )  # no episode ended there
+    (tmp_path / "ippo-e3-s1" / "curve.csv").write_text(
+        "episode,env_steps,return,success\n1,60000,-5.0,0\n"
+    )
+    md = study.study_table(
+        study.group_runs(tmp_path.iterdir())
+    )  # results/runs keeps no steps column
     assert "| 3, 0 | 60, – |" in md
 
 
 def test_best_evaluation_during_training():
-    evals = {"env_steps": np.array([0.0, 50_000, 100_000, 150_000]), "success_rate": np.array([0.0, 0.96, 0.96, 0.12])}
-    assert experiments.best_evaluation(evals) == (96.0, 50_000)   # the first time it was best
+    evals = {
+        "env_steps": np.array([0.0, 50_000, 100_000, 150_000]),
+        "success_rate": np.array([0.0, 0.96, 0.96, 0.12]),
+    }
+    assert experiments.best_evaluation(evals) == (96.0, 50_000)  # the first time it was best
     assert experiments.best_evaluation(None) == (None, None)
 
 
-BAD_INPUTS = [   # (command, what the one-line error must say: the flag or file and what is wrong with it); X is a run
+BAD_INPUTS = [  # (command, what the one-line error must say: the flag or file and what is wrong with it); X is a run
     # folder that must not appear; a name of bad_input_folder (X, FILE, ...) in a command and <that name> in a message
     # stand for its path
     (["train", "--variant", "FOO", "--out", "X"], "argument --variant: invalid choice: 'FOO'"),
-    (["train", "--env", "4", "--out", "X"], "argument --env: invalid choice: 4 (choose from 1, 2, 3)"),
+    (
+        ["train", "--env", "4", "--out", "X"],
+        "argument --env: invalid choice: 4 (choose from 1, 2, 3)",
+    ),
     (["train", "--episodes", "0", "--out", "X"], "--episodes must be >= 1, got 0"),
-    (["train", "--variant", "IPPO", "--no-ou", "--out", "X"], "--variant IPPO sets ou=True, which conflicts with the ou flag given"),
+    (
+        ["train", "--variant", "IPPO", "--no-ou", "--out", "X"],
+        "--variant IPPO sets ou=True, which conflicts with the ou flag given",
+    ),
     (["train", "--gamma", "1.5", "--out", "X"], "--gamma must be in (0, 1], got 1.5"),
     (["train", "--max-steps", "0", "--out", "X"], "--max-steps must be >= 1, got 0"),
     (["train", "--reward-scale", "0", "--out", "X"], "--reward-scale must be > 0, got 0.0"),
@@ -2092,57 +2997,148 @@ BAD_INPUTS = [   # (command, what the one-line error must say: the flag or file 
     (["train", "--lr", "-0.1", "--out", "X"], "--lr must be > 0, got -0.1"),
     (["train", "--lr", "nan", "--out", "X"], "--lr must be a finite float, got nan"),
     (["train", "--ou-theta", "0", "--out", "X"], "--ou-theta must be > 0, got 0.0"),
-    (["train", "--ou-theta", "2.5", "--out", "X"],
-     "the OU process needs theta dt < 2, got --ou-theta 2.5, --ddpg-ou-theta 0.15, --ou-dt 1.0"),
+    (
+        ["train", "--ou-theta", "2.5", "--out", "X"],
+        "the OU process needs theta dt < 2, got --ou-theta 2.5, --ddpg-ou-theta 0.15, --ou-dt 1.0",
+    ),
     (["train", "--unseen-maps", "-1", "--out", "X"], "--unseen-maps must be >= 0, got -1"),
     (["train", "--task", "easy", "--out", "X"], "argument --task: invalid choice: 'easy'"),
-    (["train", "--env-kwargs", '{"explore_starts": 5}', "--out", "X"],
-     "AmphibiousEnv: explore_starts must be a share in [0, 1], got 5"),
-    (["train", "--env-kwargs", '{"sigma_over": 0}', "--out", "X"], "AmphibiousEnv: sigma_over must be > 0 m^2, got 0"),
-    (["train", "--env-kwargs", "[1]", "--out", "X"], "--env-kwargs must be a JSON object, got '[1]'"),
-    (["train", "--env-kwargs", '{"etaa": 1}', "--out", "X"], "AmphibiousEnv: unknown option(s) ['etaa'] (EnvConfig has v_ground, v_air"),
-    (["train", "--env-kwargs", '{"sigma_over": "big"}', "--out", "X"], "AmphibiousEnv: sigma_over must be a float, got 'big'"),
-    (["train", "--env-kwargs", '{"traversal": null}', "--out", "X"], "AmphibiousEnv: traversal must be a str, got None"),
-    (["train", "--env-kwargs", '{"max_steps": 9}', "--out", "X"], "max_steps is the trainer's to set: use --max-steps"),
-    (["train", "--env-kwargs", '{"gamma": 0.9}', "--out", "X"], "gamma is the trainer's to set: use --gamma"),
+    (
+        ["train", "--env-kwargs", '{"explore_starts": 5}', "--out", "X"],
+        "AmphibiousEnv: explore_starts must be a share in [0, 1], got 5",
+    ),
+    (
+        ["train", "--env-kwargs", '{"sigma_over": 0}', "--out", "X"],
+        "AmphibiousEnv: sigma_over must be > 0 m^2, got 0",
+    ),
+    (
+        ["train", "--env-kwargs", "[1]", "--out", "X"],
+        "--env-kwargs must be a JSON object, got '[1]'",
+    ),
+    (
+        ["train", "--env-kwargs", '{"etaa": 1}', "--out", "X"],
+        "AmphibiousEnv: unknown option(s) ['etaa'] (EnvConfig has v_ground, v_air",
+    ),
+    (
+        ["train", "--env-kwargs", '{"sigma_over": "big"}', "--out", "X"],
+        "AmphibiousEnv: sigma_over must be a float, got 'big'",
+    ),
+    (
+        ["train", "--env-kwargs", '{"traversal": null}', "--out", "X"],
+        "AmphibiousEnv: traversal must be a str, got None",
+    ),
+    (
+        ["train", "--env-kwargs", '{"max_steps": 9}', "--out", "X"],
+        "max_steps is the trainer's to set: use --max-steps",
+    ),
+    (
+        ["train", "--env-kwargs", '{"gamma": 0.9}', "--out", "X"],
+        "gamma is the trainer's to set: use --gamma",
+    ),
     (["train", "--lr", "-1e-3", "--out", "X"], "--lr must be > 0, got -0.001"),
-    (["train", "--maps", "", "--out", "X"], "--maps needs a value (leave the flag out for the default)"),
-    (["train", "--maps", "²", "--out", "X"], "--maps must be a number of training maps >= 1 or 'fresh', got '²'"),
+    (
+        ["train", "--maps", "", "--out", "X"],
+        "--maps needs a value (leave the flag out for the default)",
+    ),
+    (
+        ["train", "--maps", "²", "--out", "X"],
+        "--maps must be a number of training maps >= 1 or 'fresh', got '²'",
+    ),
     (["train", "--heldout", "test", "--out", "X"], "--heldout test needs --heldout-maps M"),
-    (["train", "--heldout-maps", "10001", "--out", "X"],
-     "--heldout-maps must be at most 10000 (the validation maps' seeds 10000-19999), got 10001"),
-    (["train", "--unseen-maps", "10000", "--out", "X"], "--unseen-maps must be below 10000 (the held-out maps' seeds), got 10000"),
-    (["train", "--minibatch", "100000", "--out", "X"], "--minibatch (100000) must be at most one rollout, --num-envs x --rollout"),
+    (
+        ["train", "--heldout-maps", "10001", "--out", "X"],
+        "--heldout-maps must be at most 10000 (the validation maps' seeds 10000-19999), got 10001",
+    ),
+    (
+        ["train", "--unseen-maps", "10000", "--out", "X"],
+        "--unseen-maps must be below 10000 (the held-out maps' seeds), got 10000",
+    ),
+    (
+        ["train", "--minibatch", "100000", "--out", "X"],
+        "--minibatch (100000) must be at most one rollout, --num-envs x --rollout",
+    ),
     (["train", "--twin-q", "--out", "X"], "--gru and --attn are PPO flags, --twin-q is DDPG's"),
-    (["train", "--algo", "ddpg", "--gru", "--out", "X"], "--gru and --attn are PPO flags, --twin-q is DDPG's"),
-    (["train", "--select-seed", "2027", "--out", "X"], "--select-seed needs --eval-every, no --heldout-maps and a seed"),
-    (["train", "--select-seed", "2026", "--eval-every", "100", "--out", "X"],
-     "--select-seed needs --eval-every, no --heldout-maps and a seed other than --eval-seed 2026"),
-    (["train", "--select-seed", "2027", "--eval-every", "100", "--heldout-maps", "3", "--out", "X"],
-     "--select-seed needs --eval-every, no --heldout-maps"),
-    (["eval", "--run", "RUN", "--best"], "<RUN> is not a finished run (model_best.pt missing; train --select-seed writes it)"),
+    (
+        ["train", "--algo", "ddpg", "--gru", "--out", "X"],
+        "--gru and --attn are PPO flags, --twin-q is DDPG's",
+    ),
+    (
+        ["train", "--select-seed", "2027", "--out", "X"],
+        "--select-seed needs --eval-every, no --heldout-maps and a seed",
+    ),
+    (
+        ["train", "--select-seed", "2026", "--eval-every", "100", "--out", "X"],
+        "--select-seed needs --eval-every, no --heldout-maps and a seed other than --eval-seed 2026",
+    ),
+    (
+        [
+            "train",
+            "--select-seed",
+            "2027",
+            "--eval-every",
+            "100",
+            "--heldout-maps",
+            "3",
+            "--out",
+            "X",
+        ],
+        "--select-seed needs --eval-every, no --heldout-maps",
+    ),
+    (
+        ["eval", "--run", "RUN", "--best"],
+        "<RUN> is not a finished run (model_best.pt missing; train --select-seed writes it)",
+    ),
     (["train", "--out", "FILE"], "--out: <FILE> already exists; choose another --out or remove it"),
-    (["train", "--out", "EMPTY"], "--out: <EMPTY> already exists; choose another --out or remove it"),
+    (
+        ["train", "--out", "EMPTY"],
+        "--out: <EMPTY> already exists; choose another --out or remove it",
+    ),
     (["train", "--out", "FILE/run"], "--out: <FILE> is a file, so <FILE/run> cannot be made"),
     (["train", "--out", "/proc/run/x"], "--out: cannot write into /proc"),
-    (["eval", "--run", "MISSING", "--save", "/proc/e.json"], "eval --save: cannot write into /proc"),
+    (
+        ["eval", "--run", "MISSING", "--save", "/proc/e.json"],
+        "eval --save: cannot write into /proc",
+    ),
     (["eval", "--run", "EMPTYMODEL"], "<EMPTYMODEL> is corrupt (ValueError: model.pt is empty)"),
     (["jobs", "--profile", "huge"], "argument --profile: invalid choice: 'huge'"),
     (["watch", "--todo", "MISSING"], "--todo <MISSING>: no such file"),
     (["watch", "--todo", "FILE"], "--todo <FILE>: line 1 is not an `ippo.py train` command"),
-    (["jobs", "--profile", "smoke", "--runs", "X", "--out", "FILE"], "--out <FILE> is a file, not a folder for the report"),
+    (
+        ["jobs", "--profile", "smoke", "--runs", "X", "--out", "FILE"],
+        "--out <FILE> is a file, not a folder for the report",
+    ),
     (["report", "--seeds", "0"], "argument --seeds: must be an integer, at least 1, got '0'"),
-    (["report", "--profile", "smoke", "--runs", "EMPTY", "--out", "X"], "no finished run under <EMPTY> (a typo in --runs?)"),
-    (["report", "--profile", "smoke", "--runs", "TRUNCATED", "--out", "X"], "<TRUNCATED>/run-s0/eval.json is corrupt (Unterminated"),
-    (["report", "--profile", "smoke", "--runs", "RUNS", "--out", "FULLER"],
-     "<FULLER> holds a report of 2 runs and this one would have 1 (from <RUNS>)"),
+    (
+        ["report", "--profile", "smoke", "--runs", "EMPTY", "--out", "X"],
+        "no finished run under <EMPTY> (a typo in --runs?)",
+    ),
+    (
+        ["report", "--profile", "smoke", "--runs", "TRUNCATED", "--out", "X"],
+        "<TRUNCATED>/run-s0/eval.json is corrupt (Unterminated",
+    ),
+    (
+        ["report", "--profile", "smoke", "--runs", "RUNS", "--out", "FULLER"],
+        "<FULLER> holds a report of 2 runs and this one would have 1 (from <RUNS>)",
+    ),
     (["eval", "--run", "MISSING"], "no run directory <MISSING>"),
-    (["eval", "--run", "CORRUPT"], "<CORRUPT> is corrupt (ValueError: model.pt is not a torch checkpoint)"),
-    (["eval", "--run", "MISSING", "--save", "NODIR/e.json"], "eval --save: no folder <NODIR> to write e.json into"),
-    (["eval", "--run", "MISSING", "--map-seed", "-9000"], "eval --map-seed must be >= 0 (an unseen map), got -9000"),
+    (
+        ["eval", "--run", "CORRUPT"],
+        "<CORRUPT> is corrupt (ValueError: model.pt is not a torch checkpoint)",
+    ),
+    (
+        ["eval", "--run", "MISSING", "--save", "NODIR/e.json"],
+        "eval --save: no folder <NODIR> to write e.json into",
+    ),
+    (
+        ["eval", "--run", "MISSING", "--map-seed", "-9000"],
+        "eval --map-seed must be >= 0 (an unseen map), got -9000",
+    ),
     (["map", "1", "NODIR/m.png"], "map: no folder <NODIR> to write m.png into"),
     (["map", "1", "M.xyz"], "map: cannot write a .xyz file (m.xyz): use one of .png, .pdf, .svg"),
-    (["map", "1", "M.png", "--map-seed", "-9000"], "map --map-seed must be >= 0 (an unseen map), got -9000"),
+    (
+        ["map", "1", "M.png", "--map-seed", "-9000"],
+        "map --map-seed must be >= 0 (an unseen map), got -9000",
+    ),
     ([], "choose a command: train, eval"),
 ]
 
@@ -2164,11 +3160,24 @@ def bad_input_folder(tmp_path):
     (tmp_path / "emptymodel" / "model.pt").write_bytes(b"")
     (tmp_path / "empty").mkdir()
     (tmp_path / "file").write_text("a file")
-    return {"CORRUPT": corrupt, "EMPTYMODEL": tmp_path / "emptymodel", "FILE/run": tmp_path / "file" / "run", "MISSING": tmp_path / "missing", "X": tmp_path / "x", "FILE": tmp_path / "file",
-            "EMPTY": tmp_path / "empty", "TRUNCATED": tmp_path / "truncated", "RUNS": tmp_path / "runs",
-            "RUN": tmp_path / "runs" / "PPO-e1-s0",
-            "FULLER": tmp_path / "fuller", "NODIR": tmp_path / "nodir", "NODIR/e.json": tmp_path / "nodir" / "e.json",
-            "NODIR/m.png": tmp_path / "nodir" / "m.png", "M.xyz": tmp_path / "m.xyz", "M.png": tmp_path / "m.png"}
+    return {
+        "CORRUPT": corrupt,
+        "EMPTYMODEL": tmp_path / "emptymodel",
+        "FILE/run": tmp_path / "file" / "run",
+        "MISSING": tmp_path / "missing",
+        "X": tmp_path / "x",
+        "FILE": tmp_path / "file",
+        "EMPTY": tmp_path / "empty",
+        "TRUNCATED": tmp_path / "truncated",
+        "RUNS": tmp_path / "runs",
+        "RUN": tmp_path / "runs" / "PPO-e1-s0",
+        "FULLER": tmp_path / "fuller",
+        "NODIR": tmp_path / "nodir",
+        "NODIR/e.json": tmp_path / "nodir" / "e.json",
+        "NODIR/m.png": tmp_path / "nodir" / "m.png",
+        "M.xyz": tmp_path / "m.xyz",
+        "M.png": tmp_path / "m.png",
+    }
 
 
 def named(message, files):
@@ -2183,24 +3192,45 @@ def tree(path):
 
 
 @pytest.mark.parametrize("args, message", BAD_INPUTS)
-def test_bad_input_gives_one_line_error_that_names_the_problem_and_writes_nothing(args, message, tmp_path, capsys):
+def test_bad_input_gives_one_line_error_that_names_the_problem_and_writes_nothing(
+    args, message, tmp_path, capsys
+):
     files = bad_input_folder(tmp_path)
     before = tree(tmp_path)
     with pytest.raises(SystemExit) as stop:
-        script = experiments if args and args[0] in ("jobs", "report", "watch", "map", "bench") else ippo
+        script = (
+            experiments if args and args[0] in ("jobs", "report", "watch", "map", "bench") else ippo
+        )
         script.main([str(files.get(a, a)) for a in args])
     err, message = str(stop.value), named(message, files)
-    assert err.startswith(script.__name__ + ".py") and "error:" in err and "\n" not in err and message in err, err
-    assert not re.search(r"<[A-Z][A-Za-z/.]*>", message), message   # every <NAME> in it stood for a path
-    assert tree(tmp_path) == before                      # nothing written, nothing left behind
+    assert (
+        err.startswith(script.__name__ + ".py")
+        and "error:" in err
+        and "\n" not in err
+        and message in err
+    ), err
+    assert not re.search(r"<[A-Z][A-Za-z/.]*>", message), (
+        message
+    )  # every <NAME> in it stood for a path
+    assert tree(tmp_path) == before  # nothing written, nothing left behind
     assert capsys.readouterr().out == ""
 
 
-@pytest.mark.parametrize("args, message", [case for case in BAD_INPUTS if case[0] in (["train", "--lr", "nan", "--out", "X"],
-                                                                                      ["eval", "--run", "CORRUPT"])])
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        case
+        for case in BAD_INPUTS
+        if case[0] in (["train", "--lr", "nan", "--out", "X"], ["eval", "--run", "CORRUPT"])
+    ],
+)
 def test_the_command_line_prints_bad_input_as_one_line_without_a_traceback(args, message, tmp_path):
     files = bad_input_folder(tmp_path)
-    p = subprocess.run([PY, str(HERE / "ippo.py")] + [str(files.get(a, a)) for a in args], capture_output=True, text=True)
+    p = subprocess.run(
+        [PY, str(HERE / "ippo.py")] + [str(files.get(a, a)) for a in args],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode != 0 and "Traceback" not in p.stderr and p.stdout == "", p.stderr
     assert p.stderr == f"ippo.py: error: {named(message, files)}\n", p.stderr
     assert not (tmp_path / "x").exists()
@@ -2209,24 +3239,50 @@ def test_the_command_line_prints_bad_input_as_one_line_without_a_traceback(args,
 def test_train_help_lists_every_flag_with_its_default():
     """`train --help` is how a reader finds a flag: every Config field appears with its default (a help line
     with a literal % sign would crash argparse's formatting)."""
-    p = subprocess.run([PY, str(HERE / "ippo.py"), "train", "--help"], capture_output=True, text=True)
+    p = subprocess.run(
+        [PY, str(HERE / "ippo.py"), "train", "--help"], capture_output=True, text=True
+    )
     assert p.returncode == 0, p.stderr[-300:]
-    options = p.stdout.split("options:", 1)[1]   # after the usage block: an entry per flag, "  --flag ..." lines
-    entries = {e.split()[0].rstrip(","): " ".join(e.split()) for e in re.split(r"\n(?=  -)", options) if e.strip()}
-    missing = [f.name for f in ippo.fields(ippo.Config)
-               if f"[default {f.default!r}" not in entries.get("--" + f.name.replace("_", "-"), "")]
+    options = p.stdout.split("options:", 1)[
+        1
+    ]  # after the usage block: an entry per flag, "  --flag ..." lines
+    entries = {
+        e.split()[0].rstrip(","): " ".join(e.split())
+        for e in re.split(r"\n(?=  -)", options)
+        if e.strip()
+    }
+    missing = [
+        f.name
+        for f in ippo.fields(ippo.Config)
+        if f"[default {f.default!r}" not in entries.get("--" + f.name.replace("_", "-"), "")
+    ]
     assert missing == [] and len(entries) >= len(ippo.fields(ippo.Config))
-    assert any(" % " in e for e in entries.values())   # the help line with a % sign is shown as written
+    assert any(
+        " % " in e for e in entries.values()
+    )  # the help line with a % sign is shown as written
     # every number has its range, checked by check_config and stated in its help
-    numbers = [f.name for f in ippo.fields(ippo.Config) if type(f.default) in (int, float) and not f.metadata["choices"]]
+    numbers = [
+        f.name
+        for f in ippo.fields(ippo.Config)
+        if type(f.default) in (int, float) and not f.metadata["choices"]
+    ]
     assert sorted(numbers) == sorted(ippo.VALID)
-    assert all(f"[default {getattr(ippo.Config, n)!r}; {ippo.VALID[n]}" in entries["--" + n.replace("_", "-")]
-               for n in numbers)
+    assert all(
+        f"[default {getattr(ippo.Config, n)!r}; {ippo.VALID[n]}"
+        in entries["--" + n.replace("_", "-")]
+        for n in numbers
+    )
     assert "[default 0.995; (0, 1]" in entries["--gamma"]
 
 
 def test_range_rules_by_hand():
-    assert [ippo.in_range(v, "(0, 1]") for v in (0, 0.5, 1, 1.5, float("nan"))] == [False, True, True, False, False]
+    assert [ippo.in_range(v, "(0, 1]") for v in (0, 0.5, 1, 1.5, float("nan"))] == [
+        False,
+        True,
+        True,
+        False,
+        False,
+    ]
     assert [ippo.in_range(v, "[0, 1)") for v in (0, 1)] == [True, False]
     assert [ippo.in_range(v, ">= 1") for v in (0, 1)] == [False, True]
     assert [ippo.in_range(v, "> 0") for v in (0, 1e-9)] == [False, True]
@@ -2240,8 +3296,8 @@ def test_range_rules_by_hand():
 # --------------------------------------------------------------------------------------
 def test_bootstrap_interval_and_permutation_test_by_hand():
     lo, hi = experiments.bootstrap_ci([0.0, 1.0])
-    assert lo == 0.0 and hi == 1.0                   # resampling two seeds: means 0, 0.5 or 1
-    assert np.isnan(experiments.bootstrap_ci([0.7])[0])     # one seed: no interval
+    assert lo == 0.0 and hi == 1.0  # resampling two seeds: means 0, 0.5 or 1
+    assert np.isnan(experiments.bootstrap_ci([0.7])[0])  # one seed: no interval
     lo, hi = experiments.bootstrap_ci([0.8, 0.9, 1.0, 0.7, 0.6])
     assert 0.6 < lo < 0.8 < hi < 1.0
     # a = (1, 1, 1), b = (0, 0, 0): of the C(6, 3) = 20 splits only the two extreme ones
@@ -2249,39 +3305,68 @@ def test_bootstrap_interval_and_permutation_test_by_hand():
     assert experiments.permutation_p([1, 1, 1], [0, 0, 0]) == pytest.approx(0.1)
     assert experiments.permutation_p([0.5, 0.6], [0.5, 0.6]) == 1.0
     # C(16, 8) = 12,870 splits <= 20,000: still exact, and far apart samples give p = 2 / 12,870
-    assert experiments.permutation_p(np.arange(8.0), np.arange(8.0) + 100) == pytest.approx(2 / 12870)
-    p = experiments.permutation_p(np.arange(10.0), np.arange(10.0) + 100)   # 184,756 splits: 20,000 random ones
-    assert 1 / 20_001 <= p <= 5 / 20_001 and experiments.smallest_p(10, 10) == pytest.approx(1 / 20_001)
+    assert experiments.permutation_p(np.arange(8.0), np.arange(8.0) + 100) == pytest.approx(
+        2 / 12870
+    )
+    p = experiments.permutation_p(
+        np.arange(10.0), np.arange(10.0) + 100
+    )  # 184,756 splits: 20,000 random ones
+    assert 1 / 20_001 <= p <= 5 / 20_001 and experiments.smallest_p(10, 10) == pytest.approx(
+        1 / 20_001
+    )
 
 
 def test_table_cells_with_and_without_intervals(tmp_path):
     rows = [("PPO", (0.5, 0.25, 0.75), 3), ("optimal", 1.0, None), ("DDPG", None, 2)]
     md = experiments.write_table(tmp_path, "t", ["algorithm", "energy", "seeds"], rows, digits=2)
-    assert "| PPO | 0.50 [0.25, 0.75] | 3 |" in md and "| optimal | 1.00 | – |" in md and "| DDPG | – | 2 |" in md
+    assert (
+        "| PPO | 0.50 [0.25, 0.75] | 3 |" in md
+        and "| optimal | 1.00 | – |" in md
+        and "| DDPG | – | 2 |" in md
+    )
     with open(tmp_path / "t.csv") as f:
         table = list(csv.reader(f))
     assert table[0] == ["algorithm", "energy", "energy CI low", "energy CI high", "seeds"]
-    assert table[1] == ["PPO", "0.5", "0.25", "0.75", "3"] and table[2] == ["optimal", "1.0", "", "", ""]
+    assert table[1] == ["PPO", "0.5", "0.25", "0.75", "3"] and table[2] == [
+        "optimal",
+        "1.0",
+        "",
+        "",
+        "",
+    ]
     assert table[3] == ["DDPG", "", "", "", "2"]
 
 
 def test_grid_holds_the_paper_protocol_seed_by_seed():
     jobs = experiments.grid("paper")
     names = [n for n, _ in jobs]
-    assert len(jobs) == experiments.PROFILES["paper"]["seeds"] * PER_SEED and len(set(names)) == len(names)
+    assert len(jobs) == experiments.PROFILES["paper"]["seeds"] * PER_SEED and len(
+        set(names)
+    ) == len(names)
     env3 = {kw["variant"] for _, kw in jobs if kw["env"] == 3}
     assert env3 == set(experiments.ABLATION) | {"DDPG", "DDPG_TWIN"}
-    ddpg = {kw["variant"]: kw["updates_per_step"] for _, kw in jobs if kw["variant"].startswith("DDPG")}
-    assert ddpg == {"DDPG": 1, "DDPG_TWIN": 1}   # the study's section 20: its rule's setting, the twin the same
+    ddpg = {
+        kw["variant"]: kw["updates_per_step"] for _, kw in jobs if kw["variant"].startswith("DDPG")
+    }
+    assert ddpg == {
+        "DDPG": 1,
+        "DDPG_TWIN": 1,
+    }  # the study's section 20: its rule's setting, the twin the same
     assert {kw["variant"] for _, kw in jobs if kw["env"] == 1} == set(experiments.COMPARISON)
-    assert [kw["seed"] for _, kw in jobs] == sorted(kw["seed"] for _, kw in jobs)   # whole seeds first
-    assert len({kw["steps"] for _, kw in jobs}) == 1                               # one budget for all
+    assert [kw["seed"] for _, kw in jobs] == sorted(
+        kw["seed"] for _, kw in jobs
+    )  # whole seeds first
+    assert len({kw["steps"] for _, kw in jobs}) == 1  # one budget for all
     assert len(experiments.grid("quick", seeds=3)) == 3 * PER_SEED
 
 
 def test_a_grid_variants_own_settings_reach_its_runs_only(monkeypatch):
     """GridVariant.settings: the grid trains that variant with them (DDPG's tuned settings), the others not."""
-    monkeypatch.setitem(experiments.GRID, "DDPG", dataclasses.replace(experiments.GRID["DDPG"], settings=(("tau", 0.001),)))
+    monkeypatch.setitem(
+        experiments.GRID,
+        "DDPG",
+        dataclasses.replace(experiments.GRID["DDPG"], settings=(("tau", 0.001),)),
+    )
     jobs = experiments.grid("paper", seeds=1)
     assert {kw["variant"] for _, kw in jobs if kw.get("tau") == 0.001} == {"DDPG"}
     assert sum("tau" in kw for _, kw in jobs) == 3
@@ -2293,21 +3378,27 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
     run.mkdir()
     cfg = ippo.asdict(ippo.replace(ippo.Config(), **ippo.VARIANTS[kw["variant"]], **kw))
     (run / "meta.json").write_text("{}")
-    del cfg["ent_coef"]   # a run without a field counts as trained with the default
+    del cfg["ent_coef"]  # a run without a field counts as trained with the default
     (run / "config.json").write_text(json.dumps(dict(cfg, progress=True, threads=2)))
-    assert len(experiments.job_lines("smoke", None, tmp_path)) == PER_SEED - 1          # the matching run counts as finished
+    assert (
+        len(experiments.job_lines("smoke", None, tmp_path)) == PER_SEED - 1
+    )  # the matching run counts as finished
     assert f"1 finished, {PER_SEED - 1} to do" in capsys.readouterr().err
-    (run / "config.json").write_text(json.dumps(dict(cfg, log_std_init=-0.5)))   # e.g. a run trained with another default
+    (run / "config.json").write_text(
+        json.dumps(dict(cfg, log_std_init=-0.5))
+    )  # e.g. a run trained with another default
     with pytest.raises(SystemExit, match=f"1 finished run.*{name}: log_std_init -0.5, now -1.0"):
         experiments.job_lines("smoke", None, tmp_path)
     (run / "config.json").write_text(json.dumps(dict(cfg, task="paper")))
     with pytest.raises(SystemExit, match=f"{name}: task 'paper', now 'learnable'"):
         experiments.job_lines("smoke", None, tmp_path)
-    del cfg["max_steps"]   # a run without a field the grid sets: the default (800), not the grid's 50
+    del cfg[
+        "max_steps"
+    ]  # a run without a field the grid sets: the default (800), not the grid's 50
     (run / "config.json").write_text(json.dumps(cfg))
     with pytest.raises(SystemExit, match=f"{name}: max_steps 800, now 50"):
         experiments.job_lines("smoke", None, tmp_path)
-    for broken in ('{"lr": 0.1', "null"):                              # cut off mid-write; not an object
+    for broken in ('{"lr": 0.1', "null"):  # cut off mid-write; not an object
         (run / "config.json").write_text(broken)
         with pytest.raises(SystemExit, match="no readable config.json"):
             experiments.job_lines("smoke", None, tmp_path)
@@ -2321,27 +3412,50 @@ def test_grid_status_counts_finished_and_training_runs_and_the_time_to_go(tmp_pa
     ppo.mkdir()
     (ppo / "meta.json").write_text("{}")
     (tmp_path / ".IPPO-e1-s0.partial-x").mkdir()
-    (tmp_path / ".IPPO-e1-s0.partial-x" / "curve.csv").write_text(",".join(ippo.CURVE) + "\n1,90000,0\n2,100000,0\n")
+    (tmp_path / ".IPPO-e1-s0.partial-x" / "curve.csv").write_text(
+        ",".join(ippo.CURVE) + "\n1,90000,0\n2,100000,0\n"
+    )
     todo = tmp_path / ".todo"
-    todo.write_text("\n".join(f"python ippo.py train --variant {v} --steps 200000 --out {d}"
-                               for v, d in (("PPO", ppo), ("IPPO", ippo_run))) + "\n")
+    todo.write_text(
+        "\n".join(
+            f"python ippo.py train --variant {v} --steps 200000 --out {d}"
+            for v, d in (("PPO", ppo), ("IPPO", ippo_run))
+        )
+        + "\n"
+    )
     runs = experiments.todo_runs(todo)
-    assert runs == [(ppo, dict(variant="PPO", steps=200_000)), (ippo_run, dict(variant="IPPO", steps=200_000))]
+    assert runs == [
+        (ppo, dict(variant="PPO", steps=200_000)),
+        (ippo_run, dict(variant="IPPO", steps=200_000)),
+    ]
     cost = {v: 200_000 / experiments.SPEED[v] + 5 for v in ("PPO", "IPPO")}
     done = cost["PPO"] + cost["IPPO"] / 2
     to_go = 10 * (cost["PPO"] + cost["IPPO"] - done) / done
-    assert experiments.grid_status(runs, 600.0) == (f"grid: 1 of 2 runs finished, 1 training; 0.30 of 0.40 M env steps; "
-                                             f"10.0 min elapsed, about {to_go:.0f} min to go")
-    assert experiments.env_steps_so_far(tmp_path / "PPO-e2-s0") == 0            # not started: 0 env steps
+    assert experiments.grid_status(runs, 600.0) == (
+        f"grid: 1 of 2 runs finished, 1 training; 0.30 of 0.40 M env steps; "
+        f"10.0 min elapsed, about {to_go:.0f} min to go"
+    )
+    assert experiments.env_steps_so_far(tmp_path / "PPO-e2-s0") == 0  # not started: 0 env steps
 
 
 def test_machine_speed_is_the_median_of_the_runs_finished_here(tmp_path):
     import socket
-    for i, (v, sps) in enumerate((v, sps) for v in experiments.SPEED for sps in (1000.0, 3000.0, 2000.0)):
+
+    for i, (v, sps) in enumerate(
+        (v, sps) for v in experiments.SPEED for sps in (1000.0, 3000.0, 2000.0)
+    ):
         d = tmp_path / f"{v}-s{i}"
         d.mkdir()
-        (d / "meta.json").write_text(json.dumps(dict(hostname=socket.gethostname(), env_steps=500_000,
-                                                     steps_per_second=sps, command=f"train --variant {v} --out x")))
+        (d / "meta.json").write_text(
+            json.dumps(
+                dict(
+                    hostname=socket.gethostname(),
+                    env_steps=500_000,
+                    steps_per_second=sps,
+                    command=f"train --variant {v} --out x",
+                )
+            )
+        )
     assert experiments.machine_speed(tmp_path) == {v: 2000.0 for v in experiments.SPEED}
 
 
@@ -2350,32 +3464,64 @@ def test_a_reevaluation_is_compared_bit_for_bit_on_its_cpu_and_statistically_els
     within the exact 99.9 % binomial interval of the recorded one, the mean energy and path within
     3.29 s sqrt(2 / n) of the recorded means (s: the recorded episodes' standard deviation)."""
     here = ippo.versions()
-    energies = [8000.0, 8400.0, 7600.0, 8000.0] * 5   # s = 290.2 J; tolerance 3.29 * 290.2 * sqrt(2 / 20) = 302.0 J
-    episode = lambda i, e, won=1: dict(success=won, energy_J=e, path_length=60.0 + i, goal=[45, 45, 0])
-    stored = dict(summary=dict(success_rate=1.0), episodes=[episode(i, e) for i, e in enumerate(energies)])
-    moved = lambda de, won=1: dict(stored, episodes=[episode(i, e + de, won) for i, e in enumerate(energies)])
+    energies = [
+        8000.0,
+        8400.0,
+        7600.0,
+        8000.0,
+    ] * 5  # s = 290.2 J; tolerance 3.29 * 290.2 * sqrt(2 / 20) = 302.0 J
+    episode = lambda i, e, won=1: dict(
+        success=won, energy_J=e, path_length=60.0 + i, goal=[45, 45, 0]
+    )
+    stored = dict(
+        summary=dict(success_rate=1.0), episodes=[episode(i, e) for i, e in enumerate(energies)]
+    )
+    moved = lambda de, won=1: dict(
+        stored, episodes=[episode(i, e + de, won) for i, e in enumerate(energies)]
+    )
     ours = dict(cpu_signature=here["cpu_signature"], numpy=here["numpy"], torch=here["torch"])
     assert ippo.check_reevaluation(stored, stored, ours) == (
-        True, f"bit for bit: identical to the stored eval.json (recorded on this CPU, {here['cpu_signature']})")
+        True,
+        f"bit for bit: identical to the stored eval.json (recorded on this CPU, {here['cpu_signature']})",
+    )
     ok, line = ippo.check_reevaluation(moved(1e-6), stored, ours)
     assert not ok and line.startswith("bit for bit: DIFFERS from the stored eval.json")
     foreign = dict(ours, cpu_signature="aarch64-DEFAULT-0000000000")
     ok, line = ippo.check_reevaluation(moved(301.0), stored, foreign)
-    assert ok and line.startswith("statistical check (recorded on CPU aarch64-DEFAULT-0000000000, this one is ")
-    assert "passes: success 20/20 (recorded 20/20: 13-20 pass); energy +301 J (tolerance 302); path +0 m" in line
+    assert ok and line.startswith(
+        "statistical check (recorded on CPU aarch64-DEFAULT-0000000000, this one is "
+    )
+    assert (
+        "passes: success 20/20 (recorded 20/20: 13-20 pass); energy +301 J (tolerance 302); path +0 m"
+        in line
+    )
     ok, line = ippo.check_reevaluation(moved(303.0), stored, foreign)
     assert not ok and "FAILS (energy_J): " in line
-    fewer = dict(stored, episodes=[dict(e, success=i >= 7) for i, e in enumerate(stored["episodes"])])   # 13/20
+    fewer = dict(
+        stored, episodes=[dict(e, success=i >= 7) for i, e in enumerate(stored["episodes"])]
+    )  # 13/20
     assert ippo.check_reevaluation(fewer, stored, foreign)[0]
-    fewest = dict(stored, episodes=[dict(e, success=i >= 8) for i, e in enumerate(stored["episodes"])])   # 12/20
+    fewest = dict(
+        stored, episodes=[dict(e, success=i >= 8) for i, e in enumerate(stored["episodes"])]
+    )  # 12/20
     ok, line = ippo.check_reevaluation(fewest, stored, dict(ours, torch="0.1"))
-    assert not ok and line.startswith("statistical check (recorded with numpy") and "FAILS (success)" in line
-    ok, line = ippo.check_reevaluation(stored, stored, {})   # a record made before signatures
-    assert ok and "recorded on an unrecorded CPU" in line and line.count("bit for bit identical too") == 1
-    lo, hi = ippo.binomial_interval(24, 25, 1e-3)   # the exact interval's ends, by their tail sums
-    assert sum(math.comb(25, j) * lo ** j * (1 - lo) ** (25 - j) for j in range(24, 26)) == pytest.approx(5e-4)
-    assert hi ** 25 == pytest.approx(1 - 5e-4) and ippo.binomial_interval(0, 25, 1e-3)[0] == 0.0
-    monkeypatch.setenv(ippo.SIGNATURE_VARIABLE, "pretended-cpu")   # a pretended other machine
+    assert (
+        not ok
+        and line.startswith("statistical check (recorded with numpy")
+        and "FAILS (success)" in line
+    )
+    ok, line = ippo.check_reevaluation(stored, stored, {})  # a record made before signatures
+    assert (
+        ok
+        and "recorded on an unrecorded CPU" in line
+        and line.count("bit for bit identical too") == 1
+    )
+    lo, hi = ippo.binomial_interval(24, 25, 1e-3)  # the exact interval's ends, by their tail sums
+    assert sum(
+        math.comb(25, j) * lo**j * (1 - lo) ** (25 - j) for j in range(24, 26)
+    ) == pytest.approx(5e-4)
+    assert hi**25 == pytest.approx(1 - 5e-4) and ippo.binomial_interval(0, 25, 1e-3)[0] == 0.0
+    monkeypatch.setenv(ippo.SIGNATURE_VARIABLE, "pretended-cpu")  # a pretended other machine
     ippo.cpu_signature.cache_clear()
     try:
         assert ippo.versions()["cpu_signature"] == "pretended-cpu"
@@ -2387,14 +3533,25 @@ def test_a_reevaluation_is_compared_bit_for_bit_on_its_cpu_and_statistically_els
 
 def test_the_cpu_signature_names_the_model_kernel_flags_torch_and_numpy():
     signature, parts = ippo.cpu_signature()
-    assert set(parts) == {"machine", "model", "flags", "torch", "numpy"} and parts["torch"] in signature
+    assert (
+        set(parts) == {"machine", "model", "flags", "torch", "numpy"}
+        and parts["torch"] in signature
+    )
     assert signature.startswith(f"{platform.machine()}-{torch.backends.cpu.get_cpu_capability()}-")
     assert re.fullmatch(r"[0-9a-f]{10}", signature.rsplit("-", 1)[1])
     assert not any(ippo.KERNEL_FLAGS.search(f) for f in ("smep", "ht", "sse2", "aes"))
-    assert all(ippo.KERNEL_FLAGS.search(f) for f in ("avx2", "avx512_vnni", "fma", "asimd", "sve2", "feat_bf16"))
-    code = "import ippo; print(ippo.cpu_signature()[0])"   # the plainest kernels: another signature
-    other = subprocess.run([PY, "-c", code], cwd=HERE, capture_output=True, text=True,
-                           env=dict(os.environ, **sameness.other_kernels_env())).stdout.strip()
+    assert all(
+        ippo.KERNEL_FLAGS.search(f)
+        for f in ("avx2", "avx512_vnni", "fma", "asimd", "sve2", "feat_bf16")
+    )
+    code = "import ippo; print(ippo.cpu_signature()[0])"  # the plainest kernels: another signature
+    other = subprocess.run(
+        [PY, "-c", code],
+        cwd=HERE,
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, **sameness.other_kernels_env()),
+    ).stdout.strip()
     assert other.startswith(f"{platform.machine()}-DEFAULT-") and other != signature
 
 
@@ -2403,15 +3560,36 @@ def test_reproduce_checks_its_paths_and_settings_before_any_run(tmp_path):
     stderr, before anything trains."""
     (tmp_path / "file").write_text("x")
     env = dict(os.environ, PYTHON=sys.executable)
-    for args, message in ((["--out", str(tmp_path / "file")], f"--out {tmp_path / 'file'} is a file, not a folder for the report"),
-                          (["--jobs", "two"], "reproduce.sh: --jobs must be a whole number >= 1, got 'two'"),
-                          (["--runs", str(tmp_path / "file")], f"reproduce.sh: --runs {tmp_path / 'file'} is a file, not a folder")):
-        cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(tmp_path / "runs")] + args
+    for args, message in (
+        (
+            ["--out", str(tmp_path / "file")],
+            f"--out {tmp_path / 'file'} is a file, not a folder for the report",
+        ),
+        (["--jobs", "two"], "reproduce.sh: --jobs must be a whole number >= 1, got 'two'"),
+        (
+            ["--runs", str(tmp_path / "file")],
+            f"reproduce.sh: --runs {tmp_path / 'file'} is a file, not a folder",
+        ),
+    ):
+        cmd = [
+            "bash",
+            str(HERE / "reproduce.sh"),
+            "--profile",
+            "smoke",
+            "--runs",
+            str(tmp_path / "runs"),
+        ] + args
         p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
-        assert p.returncode != 0 and message in p.stderr and "Traceback" not in p.stderr, p.stderr[-500:]
-        assert not list((tmp_path / "runs").glob("*-s0"))                 # nothing trained
-    p = subprocess.run(["bash", str(HERE / "reproduce.sh"), "--help"], capture_output=True, text=True)
-    assert p.stdout.rstrip().endswith("or pass another --runs folder.") and "--out results" in p.stdout
+        assert p.returncode != 0 and message in p.stderr and "Traceback" not in p.stderr, p.stderr[
+            -500:
+        ]
+        assert not list((tmp_path / "runs").glob("*-s0"))  # nothing trained
+    p = subprocess.run(
+        ["bash", str(HERE / "reproduce.sh"), "--help"], capture_output=True, text=True
+    )
+    assert (
+        p.stdout.rstrip().endswith("or pass another --runs folder.") and "--out results" in p.stdout
+    )
 
 
 LEFTOVERS = (".lock", ".todo", ".finished")
@@ -2424,20 +3602,50 @@ def test_reproduce_refusals_leave_no_lock_todo_or_runs_folder(tmp_path):
     (nor its parent, made for it) nor a .lock, .todo or .finished is left."""
     (tmp_path / "file").write_text("x")
     env = dict(os.environ, PYTHON=sys.executable)
-    for args, message in ((["--seeds", "0"], "--seeds must be a whole number >= 1, got '0'"),
-                          (["--seeds", "abc"], "--seeds must be a whole number >= 1, got 'abc'"),
-                          (["--out", str(tmp_path / "file")], f"--out {tmp_path / 'file'} is a file, not a folder for the report")):
-        cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(tmp_path / "new" / "r")] + args
+    for args, message in (
+        (["--seeds", "0"], "--seeds must be a whole number >= 1, got '0'"),
+        (["--seeds", "abc"], "--seeds must be a whole number >= 1, got 'abc'"),
+        (
+            ["--out", str(tmp_path / "file")],
+            f"--out {tmp_path / 'file'} is a file, not a folder for the report",
+        ),
+    ):
+        cmd = [
+            "bash",
+            str(HERE / "reproduce.sh"),
+            "--profile",
+            "smoke",
+            "--runs",
+            str(tmp_path / "new" / "r"),
+        ] + args
         p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
-        assert p.returncode != 0 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr
-        assert not (tmp_path / "new").exists(), (args, sorted(str(x.relative_to(tmp_path)) for x in tmp_path.rglob("*")))
+        assert (
+            p.returncode != 0
+            and len(p.stderr.strip().splitlines()) == 1
+            and "Traceback" not in p.stderr
+        ), p.stderr
+        assert not (tmp_path / "new").exists(), (
+            args,
+            sorted(str(x.relative_to(tmp_path)) for x in tmp_path.rglob("*")),
+        )
         assert message in p.stderr, p.stderr
     # a folder that was there stays, without the script's files
     (tmp_path / "old").mkdir()
-    cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(tmp_path / "old"),
-           "--out", str(tmp_path / "file")]
+    cmd = [
+        "bash",
+        str(HERE / "reproduce.sh"),
+        "--profile",
+        "smoke",
+        "--runs",
+        str(tmp_path / "old"),
+        "--out",
+        str(tmp_path / "file"),
+    ]
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
-    assert p.returncode != 0 and f"--out {tmp_path / 'file'} is a file, not a folder for the report" in p.stderr, p.stderr[-500:]
+    assert (
+        p.returncode != 0
+        and f"--out {tmp_path / 'file'} is a file, not a folder for the report" in p.stderr
+    ), p.stderr[-500:]
     assert "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert (tmp_path / "old").is_dir() and list((tmp_path / "old").iterdir()) == []
 
@@ -2447,28 +3655,50 @@ def test_reproduce_refuses_a_runs_folder_another_one_holds_and_leaves_its_files(
     """The lock keeps two reproduce.sh off one folder: with the lock held (as a first reproduce.sh holds it,
     an flock on RUNS/.lock), a second refuses in one line and leaves the first one's .lock, .todo and .finished."""
     import fcntl
+
     runs = tmp_path / "runs"
     runs.mkdir()
     (runs / ".todo").write_text("the first one's plan\n")
     (runs / ".finished").write_text("3\n")
     with open(runs / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        p = subprocess.run(["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(runs)],
-                           env=dict(os.environ, PYTHON=sys.executable), capture_output=True, text=True, timeout=120)
-    assert p.returncode == 1 and p.stderr == f"reproduce.sh: another reproduce.sh is working on {runs}\n", p.stderr
+        p = subprocess.run(
+            ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(runs)],
+            env=dict(os.environ, PYTHON=sys.executable),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+    assert (
+        p.returncode == 1
+        and p.stderr == f"reproduce.sh: another reproduce.sh is working on {runs}\n"
+    ), p.stderr
     assert sorted(x.name for x in runs.iterdir()) == sorted(LEFTOVERS)
-    assert (runs / ".todo").read_text() == "the first one's plan\n" and (runs / ".finished").read_text() == "3\n"
+    assert (runs / ".todo").read_text() == "the first one's plan\n" and (
+        runs / ".finished"
+    ).read_text() == "3\n"
 
 
 @end_to_end
 def test_watch_of_a_missing_or_broken_todo_file_is_one_line(tmp_path):
-    for content, message in ((None, "no such file"), ("not a train command\n", "line 1 is not an `ippo.py train`")):
+    for content, message in (
+        (None, "no such file"),
+        ("not a train command\n", "line 1 is not an `ippo.py train`"),
+    ):
         todo = tmp_path / "todo"
         if content is not None:
             todo.write_text(content)
-        p = subprocess.run([sys.executable, str(HERE / "experiments.py"), "watch", "--todo", str(todo)],
-                           capture_output=True, text=True, timeout=120)
-        assert p.returncode != 0 and "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        p = subprocess.run(
+            [sys.executable, str(HERE / "experiments.py"), "watch", "--todo", str(todo)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert (
+            p.returncode != 0
+            and "Traceback" not in p.stderr
+            and len(p.stderr.strip().splitlines()) == 1
+        ), p.stderr
         assert p.stderr.startswith(f"experiments.py: error: --todo {todo}: {message}"), p.stderr
         assert p.stdout == ""
 
@@ -2479,16 +3709,32 @@ def test_watch_ends_by_itself_when_its_parent_has_ended(tmp_path):
     seconds and ends once it is no longer its parent's child; with --parent PID (what reproduce.sh passes) also
     when the parent ended while it was still starting."""
     import time
+
     todo = tmp_path / ".todo"
-    todo.write_text(f"python ippo.py train --variant PPO --steps 1000 --out {tmp_path / 'PPO-e1-s0'}\n")
+    todo.write_text(
+        f"python ippo.py train --variant PPO --steps 1000 --out {tmp_path / 'PPO-e1-s0'}\n"
+    )
     t0 = time.time()
-    experiments.watch(todo, every=60.0, poll=0.1, parent=os.getpid())   # not this process's parent: "gone"
+    experiments.watch(
+        todo, every=60.0, poll=0.1, parent=os.getpid()
+    )  # not this process's parent: "gone"
     assert time.time() - t0 < 5
     # by hand: the shell that starts it ends after half a second, while it is still importing torch
     out = tmp_path / "watch.out"
-    p = subprocess.run(["bash", "-c", '"$0" "$1" watch --todo "$2" --parent $$ > "$3" 2>&1 & echo $!; sleep 0.5',
-                        sys.executable, str(HERE / "experiments.py"), str(todo), str(out)],
-                       capture_output=True, text=True, timeout=60)
+    p = subprocess.run(
+        [
+            "bash",
+            "-c",
+            '"$0" "$1" watch --todo "$2" --parent $$ > "$3" 2>&1 & echo $!; sleep 0.5',
+            sys.executable,
+            str(HERE / "experiments.py"),
+            str(todo),
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     pid, t0 = int(p.stdout), time.time()
     while running(pid) and time.time() - t0 < 90:
         time.sleep(0.2)
@@ -2510,8 +3756,11 @@ def running(pid):
 def processes_with_sid(sid):
     """The processes whose SID (ps's sid column) is sid, ps itself aside: [(pid, args)]."""
     ps = subprocess.run(["ps", "-eo", "pid=,sid=,args="], capture_output=True, text=True).stdout
-    return [(int(pid), args) for pid, s, args in (line.split(None, 2) for line in ps.splitlines() if line.strip())
-            if int(s) == sid]
+    return [
+        (int(pid), args)
+        for pid, s, args in (line.split(None, 2) for line in ps.splitlines() if line.strip())
+        if int(s) == sid
+    ]
 
 
 def interrupt_smoke(runs, timeout=600):
@@ -2523,46 +3772,77 @@ def interrupt_smoke(runs, timeout=600):
     import re
     import signal
     import time
+
     runs = Path(runs)
     before = sum(1 for _ in runs.glob("*/meta.json"))
     log = runs.parent / f"{runs.name}.interrupted.out"
     env = dict(os.environ, PYTHON=sys.executable)
-    cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(runs), "--jobs", "2"]
-    with open(log, "w") as out:   # SIGINT as a terminal's foreground job has it (a background job of a script ignores it)
-        p = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True,
-                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    cmd = [
+        "bash",
+        str(HERE / "reproduce.sh"),
+        "--profile",
+        "smoke",
+        "--runs",
+        str(runs),
+        "--jobs",
+        "2",
+    ]
+    with (
+        open(log, "w") as out
+    ):  # SIGINT as a terminal's foreground job has it (a background job of a script ignores it)
+        p = subprocess.Popen(
+            cmd,
+            env=env,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )
     try:
         t0 = time.time()
-        while not list(runs.glob(".*.partial-*")) and p.poll() is None and time.time() - t0 < timeout:
+        while (
+            not list(runs.glob(".*.partial-*")) and p.poll() is None and time.time() - t0 < timeout
+        ):
             time.sleep(0.2)
         assert p.poll() is None and list(runs.glob(".*.partial-*")), log.read_text()[-1500:]
         second = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
         assert second.returncode == 1 and "another reproduce.sh is working on" in second.stderr, (
-            second.stderr + "\n-- the first's log:\n" + log.read_text()[-1500:])
-        assert all((runs / name).is_file() for name in LEFTOVERS)          # the first one's files are still there
+            second.stderr + "\n-- the first's log:\n" + log.read_text()[-1500:]
+        )
+        assert all(
+            (runs / name).is_file() for name in LEFTOVERS
+        )  # the first one's files are still there
         training = lambda: any("ippo.py train" in args for _, args in processes_with_sid(p.pid))
-        t1 = time.time()   # a run may just have ended: wait for the next one's process, not on a clock
+        t1 = (
+            time.time()
+        )  # a run may just have ended: wait for the next one's process, not on a clock
         while not training() and p.poll() is None and time.time() - t1 < timeout:
             time.sleep(0.05)
         assert training(), log.read_text()[-1500:]
         os.killpg(p.pid, signal.SIGINT)
         rc = p.wait(timeout=30)
         t1 = time.time()
-        while processes_with_sid(p.pid) and time.time() - t1 < 5:      # (an orphan's exit is reaped by init)
+        while (
+            processes_with_sid(p.pid) and time.time() - t1 < 5
+        ):  # (an orphan's exit is reaped by init)
             time.sleep(0.1)
         left = processes_with_sid(p.pid)
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
             p.wait()
-        for pid, _ in processes_with_sid(p.pid):   # whatever a failing reproduce.sh left running
+        for pid, _ in processes_with_sid(p.pid):  # whatever a failing reproduce.sh left running
             os.kill(pid, signal.SIGKILL)
     text = log.read_text()
     assert rc == 130 and left == [], (rc, left, text[-1500:])
     last = text.rstrip("\n").splitlines()[-1]
-    done = re.fullmatch(r"reproduce\.sh: interrupted; (\d+) of (\d+) runs finished, the rest resume on the next run",
-                        last)
-    assert done and int(done[2]) == PER_SEED - before and text.count("interrupted") == 1, text[-1500:]
+    done = re.fullmatch(
+        r"reproduce\.sh: interrupted; (\d+) of (\d+) runs finished, the rest resume on the next run",
+        last,
+    )
+    assert done and int(done[2]) == PER_SEED - before and text.count("interrupted") == 1, text[
+        -1500:
+    ]
     assert int(done[1]) == sum(1 for _ in runs.glob("*/meta.json")) - before
     assert not [x.name for x in runs.iterdir() if x.name in LEFTOVERS or ".partial-" in x.name]
     log.unlink()
@@ -2572,15 +3852,29 @@ def interrupt_smoke(runs, timeout=600):
 @end_to_end
 def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_path):
     runs, out = tmp_path / "runs", tmp_path / "out"
-    cmd = ["bash", str(HERE / "reproduce.sh"), "--profile", "smoke", "--runs", str(runs), "--out", str(out),
-           "--jobs", "2"]
+    cmd = [
+        "bash",
+        str(HERE / "reproduce.sh"),
+        "--profile",
+        "smoke",
+        "--runs",
+        str(runs),
+        "--out",
+        str(out),
+        "--jobs",
+        "2",
+    ]
     envvars = dict(os.environ, PYTHON=sys.executable)
-    done = interrupt_smoke(runs)   # Ctrl-C once the first run trains; the complete run below resumes after it
+    done = interrupt_smoke(
+        runs
+    )  # Ctrl-C once the first run trains; the complete run below resumes after it
     r = subprocess.run(cmd, env=envvars, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout[-1500:] + r.stderr[-1500:]
     assert f"{done} finished, {PER_SEED - done} to do" in r.stderr
     counts = re.findall(rf"^\[(\d+) of {PER_SEED - done} finished\]", r.stdout, re.M)
-    assert sorted(map(int, counts)) == list(range(1, PER_SEED - done + 1))   # each count once, even when runs end together
+    assert sorted(map(int, counts)) == list(
+        range(1, PER_SEED - done + 1)
+    )  # each count once, even when runs end together
     for name in experiments.FIGURES:
         for ext in ("png", "pdf"):
             assert (out / f"{name}.{ext}").stat().st_size > 5000, name
@@ -2589,40 +3883,73 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
         assert (out / f"{name}.md").is_file()
         with open(out / f"{name}.csv") as f:
             tables[name] = list(csv.DictReader(f))
-    assert len(tables["table3_ablation_variants"]) == len(experiments.GRID)   # 7: the ablation's 5, DDPG, DDPG_TWIN
+    assert len(tables["table3_ablation_variants"]) == len(
+        experiments.GRID
+    )  # 7: the ablation's 5, DDPG, DDPG_TWIN
     t4 = tables["table4_paths_energy"]
-    assert len(t4) == 3 * (len(experiments.COMPARISON) + 2) and sum(r["algorithm"] == "optimal planner" for r in t4) == 3
-    assert [r["seeds"] for r in t4 if r["algorithm"] == experiments.RULE] == ["1"] * 3   # the scripted controller
+    assert (
+        len(t4) == 3 * (len(experiments.COMPARISON) + 2)
+        and sum(r["algorithm"] == "optimal planner" for r in t4) == 3
+    )
+    assert [r["seeds"] for r in t4 if r["algorithm"] == experiments.RULE] == [
+        "1"
+    ] * 3  # the scripted controller
     opt = [float(r["energy kJ"]) for r in t4 if r["algorithm"] == "optimal planner"]
-    assert opt == pytest.approx([3.54, 4.74, 5.32], abs=0.01)      # the planner's energies (env.py --bench)
-    assert [r["algorithm"] for r in tables["table5_reward_success"]] == (experiments.COMPARISON + [experiments.RULE]) * 3
+    assert opt == pytest.approx(
+        [3.54, 4.74, 5.32], abs=0.01
+    )  # the planner's energies (env.py --bench)
+    assert [r["algorithm"] for r in tables["table5_reward_success"]] == (
+        experiments.COMPARISON + [experiments.RULE]
+    ) * 3
     assert [r["variant"] for r in tables["ablation_env3"]] == experiments.ABLATION
     assert len(tables["runs"]) == PER_SEED and len(tables["unseen_maps"]) == PER_SEED
-    assert all(bool(r["paper success %"]) == bool(experiments.GRID[r["algorithm"]].paper_table)   # DDPG_TWIN: none
-               for r in tables["table5_reward_success"] if r["algorithm"] != experiments.RULE)
+    assert all(
+        bool(r["paper success %"])
+        == bool(experiments.GRID[r["algorithm"]].paper_table)  # DDPG_TWIN: none
+        for r in tables["table5_reward_success"]
+        if r["algorithm"] != experiments.RULE
+    )
     readme = (out / "README.md").read_text()
-    assert f"{PER_SEED} of {PER_SEED}" in readme and all(f"({name}.png)" in readme for name in experiments.FIGURES)
+    assert f"{PER_SEED} of {PER_SEED}" in readme and all(
+        f"({name}.png)" in readme for name in experiments.FIGURES
+    )
     # a run started from the command line records the hashes of both source files and the CPU kernels
     meta = json.loads((runs / "IPPO-e3-s0" / "meta.json").read_text())
-    assert meta["source_sha256"] == {n: hashlib.sha256((HERE / n).read_bytes()).hexdigest() for n in ("ippo.py", "env.py", "planner.py")}
-    assert meta["cpu_capability"] == ippo.kernel_family() and meta["cpu_signature"] == ippo.cpu_signature()[0]
-    assert meta["cpu"]["torch"] == torch.backends.cpu.get_cpu_capability() and meta["cpu"]["flags"] == ippo.cpu_signature()[1]["flags"]
+    assert meta["source_sha256"] == {
+        n: hashlib.sha256((HERE / n).read_bytes()).hexdigest()
+        for n in ("ippo.py", "env.py", "planner.py")
+    }
+    assert (
+        meta["cpu_capability"] == ippo.kernel_family()
+        and meta["cpu_signature"] == ippo.cpu_signature()[0]
+    )
+    assert (
+        meta["cpu"]["torch"] == torch.backends.cpu.get_cpu_capability()
+        and meta["cpu"]["flags"] == ippo.cpu_signature()[1]["flags"]
+    )
     # out/runs: the records without the models, from which the same report can be rebuilt
     recs = sorted((out / "runs").iterdir())
     assert len(recs) == PER_SEED and not list((out / "runs").glob("*/model.pt"))
     for d in recs:
         eps = json.loads((d / "eval.json").read_text())["episodes"]
-        assert len(eps) == 5 and sum("path" in e for e in eps) == 1      # the drawn episode's path only
+        assert len(eps) == 5 and sum("path" in e for e in eps) == 1  # the drawn episode's path only
     curves = sorted(d.name for d in recs if (d / "curve.csv").is_file())
     assert curves == sorted(f"{v}-e3-s0" for v in experiments.ABLATION)
-    with open(out / "runs" / "IPPO-e3-s0" / "curve.csv") as f, open(runs / "IPPO-e3-s0" / "curve.csv") as g:
+    with (
+        open(out / "runs" / "IPPO-e3-s0" / "curve.csv") as f,
+        open(runs / "IPPO-e3-s0" / "curve.csv") as g,
+    ):
         kept, full = list(csv.DictReader(f)), list(csv.DictReader(g))
-    assert list(kept[0]) == experiments.CURVE_COLUMNS and kept == [{k: r[k] for k in experiments.CURVE_COLUMNS} for r in full]
+    assert list(kept[0]) == experiments.CURVE_COLUMNS and kept == [
+        {k: r[k] for k in experiments.CURVE_COLUMNS} for r in full
+    ]
     experiments.report(out / "runs", tmp_path / "again", profile="smoke")
-    experiments.save_records([], out)                                       # a report of no runs keeps the records
+    experiments.save_records([], out)  # a report of no runs keeps the records
     assert len(list((out / "runs").iterdir())) == PER_SEED
     for name in experiments.TABLES:
-        assert (tmp_path / "again" / f"{name}.csv").read_text() == (out / f"{name}.csv").read_text(), name
+        assert (tmp_path / "again" / f"{name}.csv").read_text() == (
+            out / f"{name}.csv"
+        ).read_text(), name
     # a second run trains only the run killed midway (its hidden partial folder is all that
     # is left of it), from the start; nothing else is trained again, and the retrained run
     # (the same seed) gives byte-identical figures: no creation dates in PNG and PDF
@@ -2631,14 +3958,23 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     (runs / ".PPO-e1-s0.partial-abc").mkdir()
     (runs / ".PPO-e1-s0.partial-abc" / "curve.csv").write_text("episode\n1\n")
     stamps = {p: p.stat().st_mtime_ns for p in runs.glob("*/meta.json")}
-    r = subprocess.run(cmd[:cmd.index("--out")] + cmd[cmd.index("--out") + 2:], env=envvars, capture_output=True,
-                       text=True, timeout=300)                       # this time the report goes to RUNS/report
+    r = subprocess.run(
+        cmd[: cmd.index("--out")] + cmd[cmd.index("--out") + 2 :],
+        env=envvars,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )  # this time the report goes to RUNS/report
     assert r.returncode == 0 and f"{PER_SEED - 1} finished, 1 to do" in r.stderr, r.stderr[-1500:]
     assert {p: p.stat().st_mtime_ns for p in runs.glob("*/meta.json")} == {
-        **stamps, runs / "PPO-e1-s0" / "meta.json": (runs / "PPO-e1-s0" / "meta.json").stat().st_mtime_ns}
+        **stamps,
+        runs / "PPO-e1-s0" / "meta.json": (runs / "PPO-e1-s0" / "meta.json").stat().st_mtime_ns,
+    }
     assert not list(runs.glob(".*partial*"))
     assert {p.name: p.read_bytes() for p in (runs / "report").glob("fig*")} == figures
-    assert experiments.job_lines("smoke", None, runs) == []          # nothing left: no command, not even an empty line
+    assert (
+        experiments.job_lines("smoke", None, runs) == []
+    )  # nothing left: no command, not even an empty line
 
 
 # --------------------------------------------------------------------------------------
@@ -2648,69 +3984,109 @@ def test_grid_trains_held_out_seeds_from_the_profiles_first_seed(tmp_path):
     jobs = experiments.grid("paper")
     assert sorted({kw["seed"] for _, kw in jobs}) == list(range(100, 108))
     assert all(name == f"{kw['variant']}-e{kw['env']}-s{kw['seed']}" for name, kw in jobs)
-    assert all("first_seed" not in kw and "seeds" not in kw for _, kw in jobs)     # Config overrides only
+    assert all(
+        "first_seed" not in kw and "seeds" not in kw for _, kw in jobs
+    )  # Config overrides only
     assert {kw["seed"] for _, kw in experiments.grid("quick", seeds=2)} == {100, 101}
     assert {kw["seed"] for _, kw in experiments.grid("smoke")} == {0}
     lines = experiments.job_lines("quick", None, tmp_path, measure=False)
     assert len(lines) == PER_SEED and all("--seed 100 " in x and x.endswith("-s100") for x in lines)
-    assert experiments.seed_line({101, 100}) == "100, 101: held out (no setting of the kit was chosen on them)"
-    assert experiments.seed_line({3, 100}).startswith("100: held out") and "; 3: development seeds" in experiments.seed_line({3, 100})
+    assert (
+        experiments.seed_line({101, 100})
+        == "100, 101: held out (no setting of the kit was chosen on them)"
+    )
+    assert experiments.seed_line({3, 100}).startswith(
+        "100: held out"
+    ) and "; 3: development seeds" in experiments.seed_line({3, 100})
 
 
 def summary(success_rate, energy_J, ratio=None, **more):
     """A final evaluation's summary as the report reads it; ratio: its success_mean_energy_ratio."""
-    return dict(success_rate=success_rate, success_mean_energy_J=energy_J, success_mean_path_length=60.0,
-                success_mean_flight_length=20.0, success_mean_ground_length=40.0, success_mean_energy_ratio=ratio, **more)
+    return dict(
+        success_rate=success_rate,
+        success_mean_energy_J=energy_J,
+        success_mean_path_length=60.0,
+        success_mean_flight_length=20.0,
+        success_mean_ground_length=40.0,
+        success_mean_energy_ratio=ratio,
+        **more,
+    )
 
 
 def test_report_table4_energy_over_each_episodes_own_optimum_and_the_seeds_at_the_goal():
     plan = dict(length=60.0, flight_length=3.0, ground_length=57.0, energy_J=4000.0)
-    new = [dict(s=summary(0.96, 6000.0, 1.4)), dict(s=summary(0.88, 5000.0, 1.2)), dict(s=summary(1.0, 9000.0, 1.6)),
-           dict(s=summary(0.0, None, None))]
+    new = [
+        dict(s=summary(0.96, 6000.0, 1.4)),
+        dict(s=summary(0.88, 5000.0, 1.2)),
+        dict(s=summary(1.0, 9000.0, 1.6)),
+        dict(s=summary(0.0, None, None)),
+    ]
     assert experiments.energy_ratio(new[0]) == 1.4 and experiments.energy_ratio(new[3]) is None
     assert [experiments.at_goal(r) for r in new] == [True, False, False, False]
-    rows = experiments.table4_rows({(1, "IPPO"): new, (1, "DDPG"): new[3:]}, {1: plan})   # DDPG: no success, no ratio
+    rows = experiments.table4_rows(
+        {(1, "IPPO"): new, (1, "DDPG"): new[3:]}, {1: plan}
+    )  # DDPG: no success, no ratio
     ippo_row, ddpg_row = (next(r for r in rows if r[1] == v) for v in ("IPPO", "DDPG"))
-    assert ippo_row[8][0] == pytest.approx((1.4 + 1.2 + 1.6) / 3) and ippo_row[9] == "own start and goal"
-    assert ippo_row[2:4] == (4, 3) and ippo_row[10] == 1                  # 4 seeds, 3 with a success, 1 at the goal
+    assert (
+        ippo_row[8][0] == pytest.approx((1.4 + 1.2 + 1.6) / 3)
+        and ippo_row[9] == "own start and goal"
+    )
+    assert ippo_row[2:4] == (4, 3) and ippo_row[10] == 1  # 4 seeds, 3 with a success, 1 at the goal
     assert ddpg_row[9] == "–" and ddpg_row[10] == 0
     assert rows[-1][1] == "optimal planner" and rows[-1][7] == 4.0 and rows[-1][8] == 1.0
 
 
 def test_report_unseen_map_energy_averages_the_successful_episodes_only():
-    u = lambda sr, success_J, all_J: dict(summary=dict(n=25, success_rate=sr, success_mean_energy_J=success_J,
-                                                       mean_energy_J=all_J))
+    u = lambda sr, success_J, all_J: dict(
+        summary=dict(n=25, success_rate=sr, success_mean_energy_J=success_J, mean_energy_J=all_J)
+    )
     r = dict(unseen=[u(0.8, 10000.0, 30000.0), u(0.2, 20000.0, 50000.0), u(0.0, None, 90000.0)])
-    assert experiments.unseen_success_energy(r) == pytest.approx((20 * 10000 + 5 * 20000) / 25)   # 12,000 J
+    assert experiments.unseen_success_energy(r) == pytest.approx(
+        (20 * 10000 + 5 * 20000) / 25
+    )  # 12,000 J
     assert experiments.unseen_success(r) == pytest.approx(100 / 3)
     assert experiments.unseen_success_energy(dict(unseen=[u(0.0, None, 9.0)])) is None
-    assert experiments.unseen_success(dict(unseen=[])) is None and experiments.unseen_success_energy(dict(unseen=[])) is None
+    assert (
+        experiments.unseen_success(dict(unseen=[])) is None
+        and experiments.unseen_success_energy(dict(unseen=[])) is None
+    )
 
 
 def test_holm_adjusts_p_values_step_down_by_hand():
     # sorted: 0.005 x 4 = 0.02; 0.01 x 3 = 0.03; 0.03 x 2 = 0.06; 0.04 x 1 = 0.04, raised to the 0.06 before it
     assert experiments.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
-    assert experiments.holm([0.5, 0.6]) == [1.0, 1.0]                      # 0.5 x 2 capped at 1; 0.6 raised to it
-    p = experiments.holm([float("nan"), 0.02, 0.03])                       # no test: not counted in m = 2
+    assert experiments.holm([0.5, 0.6]) == [1.0, 1.0]  # 0.5 x 2 capped at 1; 0.6 raised to it
+    p = experiments.holm([float("nan"), 0.02, 0.03])  # no test: not counted in m = 2
     assert math.isnan(p[0]) and p[1:] == pytest.approx([0.04, 0.04])
-    assert experiments.smallest_p(5, 5) == pytest.approx(2 / 252) and experiments.smallest_p(5, 4) == pytest.approx(1 / 126)
+    assert experiments.smallest_p(5, 5) == pytest.approx(2 / 252) and experiments.smallest_p(
+        5, 4
+    ) == pytest.approx(1 / 126)
 
 
 def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
     """A variant added to GRID joins the grid, Table 3 and the report (ABLATION), but the ledgers' rows, and so
     the number of tests Holm corrects over, stay as they were until LEDGER names it too."""
-    rows = lambda: [(claim, [r[:4] for r in rs]) for claims in (experiments.ledger_claims(), experiments.general_claims())
-                    for claim, rs in claims]
+    rows = lambda: [
+        (claim, [r[:4] for r in rs])
+        for claims in (experiments.ledger_claims(), experiments.general_claims())
+        for claim, rs in claims
+    ]
     before = rows()
-    assert sum(len(rs) for _, rs in before) == 81   # the paper ledger's 67 rows (15 on selected policies, 12 against
+    assert (
+        sum(len(rs) for _, rs in before) == 81
+    )  # the paper ledger's 67 rows (15 on selected policies, 12 against
     # the scripted controller), the general's 14 (4 against it)
-    monkeypatch.setitem(ippo.VARIANTS, "PPO_NEW", dict(ippo.VARIANTS["PPO"]))   # a stand-in: PPO's flags
+    monkeypatch.setitem(
+        ippo.VARIANTS, "PPO_NEW", dict(ippo.VARIANTS["PPO"])
+    )  # a stand-in: PPO's flags
     monkeypatch.setitem(experiments.GRID, "PPO_NEW", experiments.GridVariant((3,)))
     monkeypatch.setattr(experiments, "ABLATION", experiments.ABLATION + ["PPO_NEW"])
     assert rows() == before
     monkeypatch.setattr(experiments, "LEDGER", experiments.LEDGER + ("PPO_NEW",))
     added = [(claim, r) for claim, rs in rows() for r in rs if "PPO_NEW" in r]
-    assert [r for _, r in added] == [("against PPO_NEW", 3, "IPPO", "PPO_NEW")] * 2   # the paper and general ledgers
+    assert [r for _, r in added] == [
+        ("against PPO_NEW", 3, "IPPO", "PPO_NEW")
+    ] * 2  # the paper and general ledgers
 
 
 def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
@@ -2720,16 +4096,26 @@ def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
     readme = (HERE / "README.md").read_text()
     assert f"{experiments.VERDICTS[0]}\n{table}\n{experiments.VERDICTS[1]}" in readme
     rows = table.splitlines()[2:]
-    assert len(rows) == 16 and rows[1].startswith("| IPPO succeeds more often than DDPG (Table 5) | **reproduced")
-    assert rows[14].startswith("| a learned policy beats the scripted controller: same inputs, no training (beyond the "
-                               "paper) | **inconclusive (at the ceiling: both succeed)** (5 of 16 rows); **the rule does "
-                               "better** (11 of 16 rows) | energy, relative % (Env 3): IPPO +145 [")
+    assert len(rows) == 16 and rows[1].startswith(
+        "| IPPO succeeds more often than DDPG (Table 5) | **reproduced"
+    )
+    assert rows[14].startswith(
+        "| a learned policy beats the scripted controller: same inputs, no training (beyond the "
+        "paper) | **inconclusive (at the ceiling: both succeed)** (5 of 16 rows); **the rule does "
+        "better** (11 of 16 rows) | energy, relative % (Env 3): IPPO +145 ["
+    )
     assert "| **contradicted** (Env 1, Env 3); **inconclusive** (Env 2) | wall time s" in rows[8]
-    assert "(selected: Env 2, Env 3) | success % (the last policy; the selected): Env 1: 0 [0, 0]; 55.5 [" in rows[10]
+    assert (
+        "(selected: Env 2, Env 3) | success % (the last policy; the selected): Env 1: 0 [0, 0]; 55.5 ["
+        in rows[10]
+    )
     page = tmp_path / "README.md"
     page.write_text(f"before\n{experiments.VERDICTS[0]}\nold\n{experiments.VERDICTS[1]}\nafter\n")
     experiments.write_verdicts(page, "| a | b |")
-    assert page.read_text() == f"before\n{experiments.VERDICTS[0]}\n| a | b |\n{experiments.VERDICTS[1]}\nafter\n"
+    assert (
+        page.read_text()
+        == f"before\n{experiments.VERDICTS[0]}\n| a | b |\n{experiments.VERDICTS[1]}\nafter\n"
+    )
     page.write_text("no marks\n")
     with pytest.raises(SystemExit, match="has no verdict table's marks"):
         experiments.write_verdicts(page, "| a | b |")
@@ -2740,36 +4126,71 @@ def test_ledger_bootstrap_interval_of_a_difference_by_hand():
     assert experiments.bootstrap_diff_ci([0.0, 1.0], [10.0, 10.0, 10.0]) == (-10.0, -9.0)
     # both sides resampled on their own: a difference of -1 or +1 has probability 1/16 each, above 2.5 %
     assert experiments.bootstrap_diff_ci([0.0, 1.0], [0.0, 1.0]) == (-1.0, 1.0)
-    assert all(math.isnan(v) for v in experiments.bootstrap_diff_ci([1.0], [0.0, 1.0]))   # one seed: no interval
+    assert all(
+        math.isnan(v) for v in experiments.bootstrap_diff_ci([1.0], [0.0, 1.0])
+    )  # one seed: no interval
 
 
 def speed_record(success, first90=None, budget=500_000, wall=250.0, **s):
     """A run record with evaluations every 100k env steps: 0 % until first90, 95 % from there on."""
     x = np.arange(0, budget + 1, 100_000, dtype=float)
     y = np.where(x >= (first90 if first90 is not None else np.inf), 0.95, 0.0)
-    return dict(s=dict(summary(success, s.pop("energy_J", None)), **s), evals=dict(env_steps=x, success_rate=y),
-                meta=dict(env_steps=budget, wall_time_s=wall), unseen=[])
+    return dict(
+        s=dict(summary(success, s.pop("energy_J", None)), **s),
+        evals=dict(env_steps=x, success_rate=y),
+        meta=dict(env_steps=budget, wall_time_s=wall),
+        unseen=[],
+    )
 
 
 def test_learning_speed_first_evaluation_at_90_area_and_falling_back_by_hand():
-    r = dict(evals=dict(env_steps=np.array([0.0, 1e5, 2e5, 3e5, 4e5]), success_rate=np.array([0, 0.5, 0.9, 0.8, 1.0])),
-             meta=dict(env_steps=400_000, wall_time_s=200.0))
+    r = dict(
+        evals=dict(
+            env_steps=np.array([0.0, 1e5, 2e5, 3e5, 4e5]),
+            success_rate=np.array([0, 0.5, 0.9, 0.8, 1.0]),
+        ),
+        meta=dict(env_steps=400_000, wall_time_s=200.0),
+    )
     ls = experiments.learning_speed(r)
-    assert ls["steps"] == 200_000 and ls["reached"] and ls["seconds"] == pytest.approx(100.0) and ls["fell_back"]
+    assert (
+        ls["steps"] == 200_000
+        and ls["reached"]
+        and ls["seconds"] == pytest.approx(100.0)
+        and ls["fell_back"]
+    )
     # trapezoids of 100k steps: 0.25 + 0.70 + 0.85 + 0.90 = 2.70, times 100k, over the 400k budget
     assert ls["auc"] == pytest.approx(0.675)
-    never = dict(evals=dict(env_steps=np.array([0.0, 1e5, 2e5]), success_rate=np.array([0, 0.5, 0.88])),
-                 meta=dict(env_steps=250_000, wall_time_s=80.0))    # the last evaluation before the budget's end
+    never = dict(
+        evals=dict(env_steps=np.array([0.0, 1e5, 2e5]), success_rate=np.array([0, 0.5, 0.88])),
+        meta=dict(env_steps=250_000, wall_time_s=80.0),
+    )  # the last evaluation before the budget's end
     # never at 90 %: counted at the budget, 250k; (0.25 + 0.69) x 100k over 250k
-    assert experiments.learning_speed(never) == dict(steps=250_000, reached=False, seconds=80.0, auc=pytest.approx(0.376),
-                                                     fell_back=False, measured_wall=False)
-    measured = dict(r, meta=dict(r["meta"], eval_wall_time_s=[0.0, 30.0, 70.0, 120.0, 200.0]))   # newer records
-    assert experiments.learning_speed(measured)["seconds"] == 70.0 and experiments.learning_speed(measured)["measured_wall"]
-    ls = experiments.learning_speed(dict(never, meta=dict(never["meta"], eval_wall_time_s=[0.0, 30.0, 70.0])))
-    assert ls["seconds"] == 80.0 and ls["measured_wall"]   # never at 90 %: the whole run's wall time
+    assert experiments.learning_speed(never) == dict(
+        steps=250_000,
+        reached=False,
+        seconds=80.0,
+        auc=pytest.approx(0.376),
+        fell_back=False,
+        measured_wall=False,
+    )
+    measured = dict(
+        r, meta=dict(r["meta"], eval_wall_time_s=[0.0, 30.0, 70.0, 120.0, 200.0])
+    )  # newer records
+    assert (
+        experiments.learning_speed(measured)["seconds"] == 70.0
+        and experiments.learning_speed(measured)["measured_wall"]
+    )
+    ls = experiments.learning_speed(
+        dict(never, meta=dict(never["meta"], eval_wall_time_s=[0.0, 30.0, 70.0]))
+    )
+    assert ls["seconds"] == 80.0 and ls["measured_wall"]  # never at 90 %: the whole run's wall time
     assert experiments.learning_speed(dict(evals=None)) is None
     (row,) = experiments.learning_speed_rows({(3, "PPO"): [r, never]})
-    assert row[:3] == (3, "PPO", 2) and row[3][0] == pytest.approx(0.225) and row[4][0] == pytest.approx(90.0)
+    assert (
+        row[:3] == (3, "PPO", 2)
+        and row[3][0] == pytest.approx(0.225)
+        and row[4][0] == pytest.approx(90.0)
+    )
     assert row[5] == 1 and row[6][0] == pytest.approx((0.675 + 0.376) / 2) and row[7] == "1 of 1"
 
 
@@ -2778,20 +4199,41 @@ def test_the_ledger_against_the_scripted_controller_decides_by_the_seeds_interva
     (energy: relative), the interval the seed means' bootstrap interval shifted the same way; no p, no
     Holm; the rule does better where the interval lies wholly on the other side than the claim's."""
     rule = experiments.RULE
-    by = {(1, "IPPO"): [speed_record(x, energy_J=e) for x, e in ((0.90, 8000), (0.92, 8400), (0.94, 7600), (0.96, 8000))],
-          (1, "PPO"): [speed_record(1.0, energy_J=e) for e in (3000, 3200, 2800, 3000)],
-          (1, rule): [speed_record(1.0, energy_J=4000)]}
+    by = {
+        (1, "IPPO"): [
+            speed_record(x, energy_J=e)
+            for x, e in ((0.90, 8000), (0.92, 8400), (0.94, 7600), (0.96, 8000))
+        ],
+        (1, "PPO"): [speed_record(1.0, energy_J=e) for e in (3000, 3200, 2800, 3000)],
+        (1, rule): [speed_record(1.0, energy_J=4000)],
+    }
     rows = {r["comparison"]: r for r in experiments.ledger_rows(by)}
-    success, energy = rows[f"IPPO − {rule}, Env 1: success %"], rows[f"IPPO − {rule}, Env 1: energy, relative %"]
-    assert success["effect"][0] == pytest.approx(93.0 - 100.0) and success["effect"][2] < 0 and math.isnan(success["p"])
+    success, energy = (
+        rows[f"IPPO − {rule}, Env 1: success %"],
+        rows[f"IPPO − {rule}, Env 1: energy, relative %"],
+    )
+    assert (
+        success["effect"][0] == pytest.approx(93.0 - 100.0)
+        and success["effect"][2] < 0
+        and math.isnan(success["p"])
+    )
     assert success["verdict"] == "the rule does better" and math.isnan(success["holm_p"])
-    assert energy["effect"][0] == pytest.approx(100.0) and energy["verdict"] == "the rule does better"   # twice the energy
+    assert (
+        energy["effect"][0] == pytest.approx(100.0) and energy["verdict"] == "the rule does better"
+    )  # twice the energy
     ppo_energy = rows[f"PPO − {rule}, Env 1: energy, relative %"]
-    assert ppo_energy["effect"][0] == pytest.approx(-25.0) and ppo_energy["effect"][2] < 0   # 3,000 against 4,000 J
+    assert (
+        ppo_energy["effect"][0] == pytest.approx(-25.0) and ppo_energy["effect"][2] < 0
+    )  # 3,000 against 4,000 J
     assert ppo_energy["verdict"] == "reproduced"
-    assert rows[f"PPO − {rule}, Env 1: success %"]["verdict"] == "inconclusive (at the ceiling: both succeed)"
+    assert (
+        rows[f"PPO − {rule}, Env 1: success %"]["verdict"]
+        == "inconclusive (at the ceiling: both succeed)"
+    )
     no_rule = {k: v for k, v in by.items() if k[1] != rule}
-    assert experiments.ledger_floor(experiments.ledger_rows(by)) == experiments.ledger_floor(experiments.ledger_rows(no_rule))
+    assert experiments.ledger_floor(experiments.ledger_rows(by)) == experiments.ledger_floor(
+        experiments.ledger_rows(no_rule)
+    )
 
 
 def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
@@ -2801,47 +4243,110 @@ def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
     reproduced (energy, 43.5 % less where the paper has 53.4 %: smaller than the paper's), contradicted (IPPO flies
     45 % more), the paper's size ruled out (+9 points outside [-2.4, 0] at the ceiling; DDPG's 0 % against 70.5 %),
     inconclusive (smoothness)."""
-    ippo_runs = [speed_record(1.0 - 0.04 * (i == 4), 100_000, energy_J=e, success_mean_flight_length=30.0 + i,
-                              mean_smoothness=sm)
-                 for i, (e, sm) in enumerate(zip((5000, 5100, 5200, 5300, 5400), (0.1, 0.3, 0.2, 0.4, 0.5)))]
-    ppo_runs = [speed_record(1.0, f, energy_J=e, success_mean_flight_length=20.0 + i, mean_smoothness=sm) for i, (f, e, sm)
-                in enumerate(zip((200_000,) * 4 + (None,), (9000, 9100, 9200, 9300, 9400), (0.2, 0.4, 0.3, 0.5, 0.1)))]
-    by = {(1, "IPPO"): ippo_runs, (1, "PPO"): ppo_runs, (2, "DDPG"): [speed_record(0.0) for _ in range(3)],
-          (3, "DDPG"): [speed_record(x) for x in (0.60, 0.64, 0.68, 0.72)]}
+    ippo_runs = [
+        speed_record(
+            1.0 - 0.04 * (i == 4),
+            100_000,
+            energy_J=e,
+            success_mean_flight_length=30.0 + i,
+            mean_smoothness=sm,
+        )
+        for i, (e, sm) in enumerate(zip((5000, 5100, 5200, 5300, 5400), (0.1, 0.3, 0.2, 0.4, 0.5)))
+    ]
+    ppo_runs = [
+        speed_record(1.0, f, energy_J=e, success_mean_flight_length=20.0 + i, mean_smoothness=sm)
+        for i, (f, e, sm) in enumerate(
+            zip((200_000,) * 4 + (None,), (9000, 9100, 9200, 9300, 9400), (0.2, 0.4, 0.3, 0.5, 0.1))
+        )
+    ]
+    by = {
+        (1, "IPPO"): ippo_runs,
+        (1, "PPO"): ppo_runs,
+        (2, "DDPG"): [speed_record(0.0) for _ in range(3)],
+        (3, "DDPG"): [speed_record(x) for x in (0.60, 0.64, 0.68, 0.72)],
+    }
     rows = {r["comparison"]: r for r in experiments.ledger_rows(by)}
-    energy, flight = rows["IPPO − PPO, Env 1: energy, relative %"], rows["IPPO − PPO, Env 1: flight, relative %"]
+    energy, flight = (
+        rows["IPPO − PPO, Env 1: energy, relative %"],
+        rows["IPPO − PPO, Env 1: flight, relative %"],
+    )
     speed = rows["IPPO − PPO, Env 1: M env steps to the first evaluation ≥ 90 %"]
     wall = rows["IPPO − PPO, Env 1: wall time s to the first evaluation ≥ 90 %"]
-    assert energy["effect"][0] == pytest.approx(100 * (5.2 / 9.2 - 1)) and -46 < energy["effect"][1] < energy["effect"][2] < -41
-    assert energy["paper"] == pytest.approx(100 * (9.204 / 19.769 - 1), abs=1e-3)   # Table 4: 9.204 against 19.769 kJ
+    assert (
+        energy["effect"][0] == pytest.approx(100 * (5.2 / 9.2 - 1))
+        and -46 < energy["effect"][1] < energy["effect"][2] < -41
+    )
+    assert energy["paper"] == pytest.approx(
+        100 * (9.204 / 19.769 - 1), abs=1e-3
+    )  # Table 4: 9.204 against 19.769 kJ
     assert energy["p"] == pytest.approx(2 / 252) and energy["holm_p"] == pytest.approx(6 * 2 / 252)
-    assert energy["verdict"] == "reproduced (smaller than the paper's)"              # IPPO lower, as the paper says
-    assert flight["effect"][0] == pytest.approx(100 * (32 / 22 - 1)) and flight["verdict"] == "contradicted"
+    assert (
+        energy["verdict"] == "reproduced (smaller than the paper's)"
+    )  # IPPO lower, as the paper says
+    assert (
+        flight["effect"][0] == pytest.approx(100 * (32 / 22 - 1))
+        and flight["verdict"] == "contradicted"
+    )
     assert speed["effect"][0] == pytest.approx(0.1 - 0.26) and speed["verdict"] == "reproduced"
-    assert wall["effect"][0] == pytest.approx(50 - 130) and wall["verdict"] == "reproduced"   # 250 s x steps / 500k
-    assert speed["note"] == wall["note"] == "PPO: 1 of 5 seeds never reach 90 % (counted at the budget)"
+    assert (
+        wall["effect"][0] == pytest.approx(50 - 130) and wall["verdict"] == "reproduced"
+    )  # 250 s x steps / 500k
+    assert (
+        speed["note"]
+        == wall["note"]
+        == "PPO: 1 of 5 seeds never reach 90 % (counted at the budget)"
+    )
     smooth = rows["IPPO − PPO, Env 1: mean ‖a_t − a_t−1‖²"]
     assert smooth["p"] == 1.0 and smooth["verdict"] == "inconclusive" and smooth["paper"] is None
     success = rows["IPPO − PPO, Env 1: success %"]
-    assert success["paper"] == pytest.approx(93.0 - 84.0) and success["effect"][1:] == pytest.approx((-2.4, 0.0))
-    assert success["verdict"] == "the paper's size ruled out (at the ceiling)" and success["holm_p"] == 1.0
+    assert success["paper"] == pytest.approx(93.0 - 84.0) and success["effect"][
+        1:
+    ] == pytest.approx((-2.4, 0.0))
+    assert (
+        success["verdict"] == "the paper's size ruled out (at the ceiling)"
+        and success["holm_p"] == 1.0
+    )
     assert rows["IPPO − PPO, Env 2: success %"]["verdict"] == "inconclusive (no runs)"
-    env2, env3 = rows["DDPG − the paper (70.5), Env 2: success %"], rows["DDPG − the paper (66.0), Env 3: success %"]
+    env2, env3 = (
+        rows["DDPG − the paper (70.5), Env 2: success %"],
+        rows["DDPG − the paper (66.0), Env 3: success %"],
+    )
     assert env2["effect"] == (-70.5, -70.5, -70.5) and math.isnan(env2["p"])
     assert env2["verdict"] == "the paper's size ruled out (the kit's level lower)"
-    assert env3["effect"][0] == pytest.approx(0.0) and env3["verdict"] == "reproduced (the interval holds the paper's value)"
-    assert rows["IPPO − the paper (93.0), Env 1: success %"]["verdict"] == "the paper's size ruled out (the kit's level higher)"
-    assert experiments.ledger_floor(list(rows.values())) == (pytest.approx(6 * 2 / 252), 5)   # 6 x 2/70 > 0.05
-    one_side_high = experiments.ledger_rows({(3, "IPPO"): [speed_record(1.0)] * 5,
-                                             (3, "PPO_GRU"): [speed_record(x) for x in (1.0, 1.0, 0.9, 0.8, 1.0)]})
-    assert [r["verdict"] for r in one_side_high if r["p"] == r["p"]] == ["inconclusive"]   # 100 against 94 %: no ceiling
+    assert (
+        env3["effect"][0] == pytest.approx(0.0)
+        and env3["verdict"] == "reproduced (the interval holds the paper's value)"
+    )
+    assert (
+        rows["IPPO − the paper (93.0), Env 1: success %"]["verdict"]
+        == "the paper's size ruled out (the kit's level higher)"
+    )
+    assert experiments.ledger_floor(list(rows.values())) == (
+        pytest.approx(6 * 2 / 252),
+        5,
+    )  # 6 x 2/70 > 0.05
+    one_side_high = experiments.ledger_rows(
+        {
+            (3, "IPPO"): [speed_record(1.0)] * 5,
+            (3, "PPO_GRU"): [speed_record(x) for x in (1.0, 1.0, 0.9, 0.8, 1.0)],
+        }
+    )
+    assert [r["verdict"] for r in one_side_high if r["p"] == r["p"]] == [
+        "inconclusive"
+    ]  # 100 against 94 %: no ceiling
     summary = dict((c, (v, x)) for c, v, x in experiments.ledger_summary(list(rows.values())))
     verdicts, numbers = summary["IPPO needs less energy than PPO (Table 4, successful episodes)"]
-    assert verdicts == "**reproduced (smaller than the paper's)** (Env 1); **inconclusive (no runs)** (Env 2, Env 3)"
+    assert (
+        verdicts
+        == "**reproduced (smaller than the paper's)** (Env 1); **inconclusive (no runs)** (Env 2, Env 3)"
+    )
     assert numbers.startswith("energy, relative %: Env 1: -43.5 [")
     assert numbers.endswith("(paper -53.4), Holm p 0.048; Env 2: no runs; Env 3: no runs")
     verdicts, numbers = summary["DDPG succeeds in 82.6/70.5/66.0 % (Table 5)"]
-    assert numbers == "success %: Env 1: no runs; Env 2: 0 [0, 0] (paper 70.5); Env 3: 66 [62, 70] (paper 66)"
+    assert (
+        numbers
+        == "success %: Env 1: no runs; Env 2: 0 [0, 0] (paper 70.5); Env 3: 66 [62, 70] (paper 66)"
+    )
 
 
 def test_ledger_levels_hold_the_selected_policies_beside_the_last():
@@ -2849,23 +4354,45 @@ def test_ledger_levels_hold_the_selected_policies_beside_the_last():
     80-86 %: the last policy's 82.6 % is ruled out, the selected policy's mean 83 % reproduces it. On Env 2 no run has a
     selected policy (a grid trained without --select-seed): that row shows nowhere in the summary."""
     best = lambda x: dict(speed_record(0.0), best=dict(summary=dict(success_rate=x)))
-    by = {(1, "DDPG"): [best(x) for x in (0.80, 0.82, 0.84, 0.86)], (2, "DDPG"): [dict(speed_record(0.0), best=None)] * 3}
+    by = {
+        (1, "DDPG"): [best(x) for x in (0.80, 0.82, 0.84, 0.86)],
+        (2, "DDPG"): [dict(speed_record(0.0), best=None)] * 3,
+    }
     rows = {r["comparison"]: r for r in experiments.ledger_rows(by)}
     chosen = rows["DDPG − the paper (82.6), Env 1: success %, the selected policy"]
-    assert chosen["effect"][0] == pytest.approx(83.0 - 82.6) and chosen["where"] == "Env 1, selected"
-    assert chosen["verdict"] == "reproduced (the interval holds the paper's value)" and math.isnan(chosen["p"])
-    assert rows["DDPG − the paper (82.6), Env 1: success %"]["verdict"] == "the paper's size ruled out (the kit's level lower)"
-    assert rows["DDPG − the paper (70.5), Env 2: success %, the selected policy"]["verdict"] == "inconclusive (no runs)"
+    assert (
+        chosen["effect"][0] == pytest.approx(83.0 - 82.6) and chosen["where"] == "Env 1, selected"
+    )
+    assert chosen["verdict"] == "reproduced (the interval holds the paper's value)" and math.isnan(
+        chosen["p"]
+    )
+    assert (
+        rows["DDPG − the paper (82.6), Env 1: success %"]["verdict"]
+        == "the paper's size ruled out (the kit's level lower)"
+    )
+    assert (
+        rows["DDPG − the paper (70.5), Env 2: success %, the selected policy"]["verdict"]
+        == "inconclusive (no runs)"
+    )
     summary = dict((c, (v, x)) for c, v, x in experiments.ledger_summary(list(rows.values())))
     verdicts, numbers = summary["DDPG succeeds in 82.6/70.5/66.0 % (Table 5)"]
-    assert verdicts == ("**the paper's size ruled out (the kit's level lower)** (Env 1, Env 2); **inconclusive (no runs)** "
-                        "(Env 3); **reproduced (the interval holds the paper's value)** (selected: Env 1)")
+    assert verdicts == (
+        "**the paper's size ruled out (the kit's level lower)** (Env 1, Env 2); **inconclusive (no runs)** "
+        "(Env 3); **reproduced (the interval holds the paper's value)** (selected: Env 1)"
+    )
     lo, hi = chosen["effect"][1:]
     assert 80 <= lo + 82.6 < 83 < hi + 82.6 <= 86
-    assert numbers == (f"success % (the last policy; the selected): Env 1: 0 [0, 0]; 83 [{lo + 82.6:.3g}, {hi + 82.6:.3g}] "
-                       "(paper 82.6); Env 2: 0 [0, 0] (paper 70.5); Env 3: no runs")
-    one = experiments.ledger_summary(experiments.ledger_rows({(3, "DDPG"): [best(0.7)]}))[-3]   # one seed: no interval
-    assert one[2] == "success % (the last policy; the selected): Env 1: no runs; Env 2: no runs; Env 3: 0 [–, –]; 70 [–, –] (paper 66)"
+    assert numbers == (
+        f"success % (the last policy; the selected): Env 1: 0 [0, 0]; 83 [{lo + 82.6:.3g}, {hi + 82.6:.3g}] "
+        "(paper 82.6); Env 2: 0 [0, 0] (paper 70.5); Env 3: no runs"
+    )
+    one = experiments.ledger_summary(experiments.ledger_rows({(3, "DDPG"): [best(0.7)]}))[
+        -3
+    ]  # one seed: no interval
+    assert (
+        one[2]
+        == "success % (the last policy; the selected): Env 1: no runs; Env 2: no runs; Env 3: 0 [–, –]; 70 [–, –] (paper 66)"
+    )
 
 
 def test_table_5s_comparisons_test_the_selected_policies_beside_the_last():
@@ -2873,19 +4400,30 @@ def test_table_5s_comparisons_test_the_selected_policies_beside_the_last():
     60-64 %. Each pair is its own test (complete separation, p = 2/252 each; Holm over the 2 tests with a value: the
     flight, energy and smoothness rows have none), so both are reproduced, the selected one by +38 points against the
     paper's +10.4: larger than the paper's. The summary shows the selected effect after the last one's."""
-    run = lambda last, chosen: dict(speed_record(last), best=dict(summary=dict(success_rate=chosen)))
-    by = {(1, "IPPO"): [run(1.0, 1.0)] * 5, (1, "DDPG"): [run(0.0, 0.60 + 0.01 * i) for i in range(5)]}
-    rows = [r for r in experiments.ledger_rows(by) if r["claim"] == "IPPO succeeds more often than DDPG (Table 5)"]
+    run = lambda last, chosen: dict(
+        speed_record(last), best=dict(summary=dict(success_rate=chosen))
+    )
+    by = {
+        (1, "IPPO"): [run(1.0, 1.0)] * 5,
+        (1, "DDPG"): [run(0.0, 0.60 + 0.01 * i) for i in range(5)],
+    }
+    rows = [
+        r
+        for r in experiments.ledger_rows(by)
+        if r["claim"] == "IPPO succeeds more often than DDPG (Table 5)"
+    ]
     last, chosen = (r for r in rows if r["effect"])
     assert (last["where"], chosen["where"]) == ("Env 1", "Env 1, selected")
     assert chosen["comparison"] == "IPPO − DDPG, Env 1: success %, the selected policy"
     assert chosen["effect"][0] == pytest.approx(100 - 62) and chosen["p"] == pytest.approx(2 / 252)
     assert chosen["test"] != last["test"] and chosen["holm_p"] == pytest.approx(2 * 2 / 252)
     assert chosen["verdict"] == last["verdict"] == "reproduced (larger than the paper's)"
-    (_, verdicts, numbers), = [x for x in experiments.ledger_summary(rows)]
+    ((_, verdicts, numbers),) = [x for x in experiments.ledger_summary(rows)]
     lo, hi = chosen["effect"][1:]
-    assert numbers.startswith("success % (the last policy; the selected): Env 1: +100 [+100, +100] (paper +10.4), "
-                              f"Holm p 0.016; +38 [{lo:+.3g}, {hi:+.3g}], Holm p 0.016; Env 2: no runs")
+    assert numbers.startswith(
+        "success % (the last policy; the selected): Env 1: +100 [+100, +100] (paper +10.4), "
+        f"Holm p 0.016; +38 [{lo:+.3g}, {hi:+.3g}], Holm p 0.016; Env 2: no runs"
+    )
     assert verdicts.startswith("**reproduced (larger than the paper's)** (Env 1; selected: Env 1)")
 
 
@@ -2894,67 +4432,119 @@ def test_a_test_two_claims_share_counts_once_in_holm():
     With it, flight, env steps and wall time to 90 % (the same values on both sides: p = 1), Holm corrects over
     4 tests, not 5: five seeds a side in complete separation, p = 2/252, Holm p 4 x 2/252; +40 points, larger
     than the paper's +14.9."""
-    rows = experiments.ledger_rows({(3, "IPPO"): [speed_record(0.9 + 0.01 * i) for i in range(5)],
-                                    (3, "PPO"): [speed_record(0.5 + 0.01 * i) for i in range(5)]})
+    rows = experiments.ledger_rows(
+        {
+            (3, "IPPO"): [speed_record(0.9 + 0.01 * i) for i in range(5)],
+            (3, "PPO"): [speed_record(0.5 + 0.01 * i) for i in range(5)],
+        }
+    )
     shared = [r for r in rows if r["comparison"] == "IPPO − PPO, Env 3: success %"]
-    assert [r["where"] for r in shared] == ["Env 3", "against PPO"] and len(experiments.unique_tests(rows)) == 4
+    assert [r["where"] for r in shared] == ["Env 3", "against PPO"] and len(
+        experiments.unique_tests(rows)
+    ) == 4
     assert [r["holm_p"] for r in shared] == [pytest.approx(4 * 2 / 252)] * 2
     assert shared[0]["verdict"] == "reproduced (larger than the paper's)"
-    assert [r["paper"] for r in shared] == [pytest.approx(85.7 - 70.8), 85 - 70]   # Table 5; Fig. 13's curves
+    assert [r["paper"] for r in shared] == [
+        pytest.approx(85.7 - 70.8),
+        85 - 70,
+    ]  # Table 5; Fig. 13's curves
 
 
 def test_ledger_verdicts_follow_the_holm_p_not_the_raw_p():
     """Four seeds a side, IPPO's energy below every PPO seed's: the exact p is 2/70 = 0.029 < 0.05, but Holm over
     the ledger's tests lifts it above 0.05, so the verdict is not reproduced (the paper's 53 % is outside the
     interval, so the paper's size is ruled out)."""
-    ippo_runs = [speed_record(1.0, 100_000, energy_J=5000 + 100 * i, mean_smoothness=0.1 * i) for i in range(4)]
-    ppo_runs = [speed_record(1.0, 200_000, energy_J=9000 + 100 * i, mean_smoothness=0.1 * i) for i in range(4)]
-    rows = {r["comparison"]: r for r in experiments.ledger_rows({(1, "IPPO"): ippo_runs, (1, "PPO"): ppo_runs})}
+    ippo_runs = [
+        speed_record(1.0, 100_000, energy_J=5000 + 100 * i, mean_smoothness=0.1 * i)
+        for i in range(4)
+    ]
+    ppo_runs = [
+        speed_record(1.0, 200_000, energy_J=9000 + 100 * i, mean_smoothness=0.1 * i)
+        for i in range(4)
+    ]
+    rows = {
+        r["comparison"]: r
+        for r in experiments.ledger_rows({(1, "IPPO"): ippo_runs, (1, "PPO"): ppo_runs})
+    }
     energy = rows["IPPO − PPO, Env 1: energy, relative %"]
     assert energy["p"] == pytest.approx(2 / 70) and energy["holm_p"] >= 0.05
     assert energy["verdict"] == "the paper's size ruled out"
 
 
 def test_ledger_power_note_says_when_no_row_can_pass_holm():
-    rows = [dict(p=2 / 252, seeds="5, 5", holm_p=28 * 2 / 252)] * 28 + [dict(p=float("nan"), seeds="5", holm_p=float("nan"))]
-    note = experiments.ledger_power_note(rows)   # 28 x 2/252 = 0.222; 7 a side: 28 x 2/3432 = 0.016 < 0.05, 6: 0.061
-    assert "corrects 28 tests" in note and "cannot" not in note and "no Holm p can fall below 0.222" in note
+    rows = [dict(p=2 / 252, seeds="5, 5", holm_p=28 * 2 / 252)] * 28 + [
+        dict(p=float("nan"), seeds="5", holm_p=float("nan"))
+    ]
+    note = experiments.ledger_power_note(
+        rows
+    )  # 28 x 2/252 = 0.222; 7 a side: 28 x 2/3432 = 0.016 < 0.05, 6: 0.061
+    assert (
+        "corrects 28 tests" in note
+        and "cannot" not in note
+        and "no Holm p can fall below 0.222" in note
+    )
     assert note.endswith("that takes at least 7 seeds a side.")
-    assert "No row can be" not in experiments.ledger_power_note(rows[:5])        # 5 x 2/252 = 0.040 < 0.05
+    assert "No row can be" not in experiments.ledger_power_note(
+        rows[:5]
+    )  # 5 x 2/252 = 0.040 < 0.05
 
 
 def test_report_figures_read_the_exploring_share_from_the_runs_and_hold_every_path():
-    assert experiments.explore_share({"task": "learnable", "env_kwargs": ""}) == env.TASKS["learnable"]["explore_starts"]
-    assert experiments.explore_share({"task": "learnable", "env_kwargs": '{"explore_starts": 0.25}'}) == 0.25
+    assert (
+        experiments.explore_share({"task": "learnable", "env_kwargs": ""})
+        == env.TASKS["learnable"]["explore_starts"]
+    )
+    assert (
+        experiments.explore_share({"task": "learnable", "env_kwargs": '{"explore_starts": 0.25}'})
+        == 0.25
+    )
     assert experiments.explore_share({"task": "paper", "env_kwargs": ""}) == 0.0
     path = lambda *z: [[1.0, 1.0, h] for h in z]
-    assert experiments.path_ztop([path(0, 3.2)]) == 10.0                   # at least the 10 m the paths mostly use
-    assert experiments.path_ztop([path(0, 3.2), path(0, 12.3, 0)]) == 15.0  # the highest point of any path, rounded up
+    assert experiments.path_ztop([path(0, 3.2)]) == 10.0  # at least the 10 m the paths mostly use
+    assert (
+        experiments.path_ztop([path(0, 3.2), path(0, 12.3, 0)]) == 15.0
+    )  # the highest point of any path, rounded up
     assert experiments.path_ztop([path(20.0)]) == 20.0 and experiments.path_ztop([]) == 10.0
 
 
 def test_report_keeps_the_first_seeds_policy_of_every_variant_on_each_map(tmp_path):
     recs = []
-    for variant, env_id, seed, model in (("PPO", 1, 101, True), ("PPO", 1, 100, True), ("DDPG", 3, 100, True),
-                                         ("IPPO", 1, 100, False)):   # IPPO's run without its model: nothing to keep
+    for variant, env_id, seed, model in (
+        ("PPO", 1, 101, True),
+        ("PPO", 1, 100, True),
+        ("DDPG", 3, 100, True),
+        ("IPPO", 1, 100, False),
+    ):  # IPPO's run without its model: nothing to keep
         d = tmp_path / "grid" / f"{variant}-e{env_id}-s{seed}"
         d.mkdir(parents=True)
         (d / "config.json").write_text(json.dumps(dict(variant=variant, env=env_id, seed=seed)))
         (d / "meta.json").write_text("{}")
         if model:
             (d / "model.pt").write_text(f"model of seed {seed}")
-        recs.append(dict(dir=d, env=env_id, variant=variant, seed=seed,
-                         eval=dict(summary={}, episodes=[dict(success=1, path=[[5.0, 5.0, 0.0]])])))
+        recs.append(
+            dict(
+                dir=d,
+                env=env_id,
+                variant=variant,
+                seed=seed,
+                eval=dict(summary={}, episodes=[dict(success=1, path=[[5.0, 5.0, 0.0]])]),
+            )
+        )
     out = tmp_path / "report"
     out.mkdir()
     experiments.save_records(recs, out, policies=True)
     assert sorted(p.name for p in (out / "policies").iterdir()) == ["DDPG-env3", "PPO-env1"]
-    assert (out / "policies" / "PPO-env1" / "model.pt").read_text() == "model of seed 100"      # the lowest seed
+    assert (
+        out / "policies" / "PPO-env1" / "model.pt"
+    ).read_text() == "model of seed 100"  # the lowest seed
     assert not list((out / "runs").glob("*/model.pt")) and len(list((out / "runs").iterdir())) == 4
     line = experiments.policies_line(out)
-    assert line.startswith("the runs of seed 100 (the grid's first)") and "(DDPG-env3, PPO-env1)" in line
+    assert (
+        line.startswith("the runs of seed 100 (the grid's first)")
+        and "(DDPG-env3, PPO-env1)" in line
+    )
     assert line.endswith(f"`python ippo.py eval --run {out}/policies/DDPG-env3` re-evaluates one")
-    experiments.save_records(recs[:1], out, policies=True)                # again: the folder is replaced whole
+    experiments.save_records(recs[:1], out, policies=True)  # again: the folder is replaced whole
     assert (out / "policies" / "PPO-env1" / "model.pt").read_text() == "model of seed 101"
     assert experiments.policies_line(tmp_path) == "no run with its model"
 
@@ -2965,13 +4555,26 @@ def test_general_grid_trains_each_cell_on_its_maps_seed_by_seed_and_tests_on_tes
     every run evaluated on the first 100 test maps."""
     g = experiments.grid("general", 4)
     kw = dict(g)
-    assert len(g) == 8 * 2 + 5 * 4 + 4 * 2 and kw["IPPO-e3-m16-s101"]["maps"] == "16" and "IPPO-e3-m16-s102" not in kw
-    assert all((k["heldout"], k["heldout_maps"], k["planner_resolution"]) == ("test", 100, 0.0) for k in kw.values())
+    assert (
+        len(g) == 8 * 2 + 5 * 4 + 4 * 2
+        and kw["IPPO-e3-m16-s101"]["maps"] == "16"
+        and "IPPO-e3-m16-s102" not in kw
+    )
+    assert all(
+        (k["heldout"], k["heldout_maps"], k["planner_resolution"]) == ("test", 100, 0.0)
+        for k in kw.values()
+    )
     for v in ("IPPO", "PPO"):
-        assert sorted(k["env"] for k in kw.values() if (k["variant"], k["maps"], k["seed"]) == (v, "fresh", 100)) == [1, 2, 3]
-    assert sorted({k["variant"] for k in kw.values() if k["maps"] == "fresh" and k["seed"] == 103}) == sorted(experiments.ABLATION)
+        assert sorted(
+            k["env"]
+            for k in kw.values()
+            if (k["variant"], k["maps"], k["seed"]) == (v, "fresh", 100)
+        ) == [1, 2, 3]
+    assert sorted(
+        {k["variant"] for k in kw.values() if k["maps"] == "fresh" and k["seed"] == 103}
+    ) == sorted(experiments.ABLATION)
     seeds = [k["seed"] for _, k in g]
-    assert seeds == sorted(seeds)                                            # seed by seed
+    assert seeds == sorted(seeds)  # seed by seed
     ippo.check_config(ippo.Config(**{k: v for k, v in kw["PPO-e3-m64-s100"].items()}))
 
 
@@ -2979,59 +4582,116 @@ def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(
     """report --profile general: each test episode's optimum planned once (heldout_optima.csv),
     the energy ratio over the successful episodes, the records without paths, and the
     generalist's first-seed policy kept whole; a rebuild from the records gives the same tables."""
-    cfg = ippo.Config(variant="PPO", env=3, maps="fresh", seed=100, steps=128, rollout=32, max_steps=10, eval_episodes=2,
-                      eval_every=64, heldout_maps=2, heldout="test", planner_resolution=0.0, progress=False)
+    cfg = ippo.Config(
+        variant="PPO",
+        env=3,
+        maps="fresh",
+        seed=100,
+        steps=128,
+        rollout=32,
+        max_steps=10,
+        eval_episodes=2,
+        eval_every=64,
+        heldout_maps=2,
+        heldout="test",
+        planner_resolution=0.0,
+        progress=False,
+    )
     ippo.train(cfg, out=tmp_path / "runs" / "PPO-e3-mfresh-s100")
     ippo.train(dataclasses.replace(cfg, seed=101), out=tmp_path / "runs" / "PPO-e3-mfresh-s101")
-    fake = tmp_path / "runs" / "IPPO-e3-mfresh-s100"   # PPO's record as IPPO's, one episode a success at twice its optimum
+    fake = (
+        tmp_path / "runs" / "IPPO-e3-mfresh-s100"
+    )  # PPO's record as IPPO's, one episode a success at twice its optimum
     shutil.copytree(tmp_path / "runs" / "PPO-e3-mfresh-s100", fake)
     conf = json.loads((fake / "config.json").read_text())
-    (fake / "config.json").write_text(json.dumps(dict(conf, variant="IPPO", gru=True, ou=True, attn=True)))
+    (fake / "config.json").write_text(
+        json.dumps(dict(conf, variant="IPPO", gru=True, ou=True, attn=True))
+    )
     held = json.loads((fake / "heldout.json").read_text())
     e = held["episodes"][1]
-    optimum = plan_energy_optimal(make_map(3, seed=env.MAP_SEEDS["test"][0] + 1), 0.5, e["path"][0], e["goal"])["energy_J"]
+    optimum = plan_energy_optimal(
+        make_map(3, seed=env.MAP_SEEDS["test"][0] + 1), 0.5, e["path"][0], e["goal"]
+    )["energy_J"]
     e.update(success=True, energy_J=2 * optimum)
     held["summary"]["success_rate"] = 0.5
     (fake / "heldout.json").write_text(json.dumps(held))
     out = tmp_path / "report"
-    experiments.main(["report", "--profile", "general", "--runs", str(tmp_path / "runs"), "--out", str(out)])
+    experiments.main(
+        ["report", "--profile", "general", "--runs", str(tmp_path / "runs"), "--out", str(out)]
+    )
     optima = list(csv.DictReader(open(out / "heldout_optima.csv")))
-    assert len(optima) == 2 and float(optima[1]["optimum J at 0.5 m"]) == pytest.approx(optimum)   # 3 runs, 2 episodes
-    rows = {r["variant (fresh maps, Env 3's class)"]: r for r in csv.DictReader(open(out / "general_ablation.csv"))}
-    assert float(rows["IPPO"]["energy / optimum (successes)"]) == pytest.approx(2.0) and rows["PPO"]["seeds"] == "2"
+    assert len(optima) == 2 and float(optima[1]["optimum J at 0.5 m"]) == pytest.approx(
+        optimum
+    )  # 3 runs, 2 episodes
+    rows = {
+        r["variant (fresh maps, Env 3's class)"]: r
+        for r in csv.DictReader(open(out / "general_ablation.csv"))
+    }
+    assert (
+        float(rows["IPPO"]["energy / optimum (successes)"]) == pytest.approx(2.0)
+        and rows["PPO"]["seeds"] == "2"
+    )
     assert float(rows["IPPO"]["success % on test maps"]) == 50.0
-    kept = json.loads((out / "runs" / "IPPO-e3-mfresh-s100" / "heldout.json").read_text())["episodes"][1]
+    kept = json.loads((out / "runs" / "IPPO-e3-mfresh-s100" / "heldout.json").read_text())[
+        "episodes"
+    ][1]
     assert "path" not in kept and kept["start"] == e["path"][0]
-    assert sorted(p.name for p in (out / "policies").iterdir()) == ["IPPO-fresh-env3", "PPO-fresh-env3"]
+    assert sorted(p.name for p in (out / "policies").iterdir()) == [
+        "IPPO-fresh-env3",
+        "PPO-fresh-env3",
+    ]
     assert (out / "policies" / "PPO-fresh-env3" / "model.pt").is_file()
     again = tmp_path / "again"
-    experiments.main(["report", "--profile", "general", "--runs", str(out / "runs"), "--out", str(again)])
+    experiments.main(
+        ["report", "--profile", "general", "--runs", str(out / "runs"), "--out", str(again)]
+    )
     for name in ("general_ablation", "general_memorisation", "general_ledger", "heldout_optima"):
         assert (again / f"{name}.csv").read_text() == (out / f"{name}.csv").read_text()
 
 
 @pytest.mark.parametrize("into_the_wall", [False, True])
-def test_the_cost_to_go_potential_pays_gamma_phi_next_less_phi_and_reads_the_planners_energy(into_the_wall):
+def test_the_cost_to_go_potential_pays_gamma_phi_next_less_phi_and_reads_the_planners_energy(
+    into_the_wall,
+):
     """energy_levers' potential on two training maps of Env 3's class, gamma 0.9: every step the shaped reward
     exceeds the env's by gamma Phi(s') - Phi(s), Phi = -10 C* in kJ (C* at a start is the planner's energy from
     it to the goal), Phi(s') read on the map the step was on and 0 for a terminal state, and Phi(s) after a
     reset on the new episode's map. Random actions end in truncation; driving from an exploring start into the
     first wall ends in a collision, a terminal state."""
-    kw = dict(env_id=3, num_envs=2, seed=3, maps=2, gamma=0.9, max_steps=6, explore_starts=float(into_the_wall),
-              explore_air=0.0)
+    kw = dict(
+        env_id=3,
+        num_envs=2,
+        seed=3,
+        maps=2,
+        gamma=0.9,
+        max_steps=6,
+        explore_starts=float(into_the_wall),
+        explore_air=0.0,
+    )
     raw, shaped = AmphibiousEnv(**kw), energy_levers.LeverEnv(AmphibiousEnv(**kw), "potential", 0.9)
     (_, info), _ = raw.reset(seed=3), shaped.reset(seed=3)
     for i in range(2):
         m = raw.pool[raw.which[i]]
-        want = plan_energy_optimal(m, 0.5, np.round(info["position"][i] / 0.5) * 0.5, m.goal)["energy_J"] / 1000
+        want = (
+            plan_energy_optimal(m, 0.5, np.round(info["position"][i] / 0.5) * 0.5, m.goal)[
+                "energy_J"
+            ]
+            / 1000
+        )
         assert shaped.phi_now[i] == pytest.approx(-10 * want, rel=1e-5)
-    fields = shaped.fields   # C* in kJ per training map, checked against the planner above
-    field = lambda pos, which: np.array([-10 * fields[w][tuple(np.clip(np.rint(p / 0.5).astype(int), 0,
-                                                                        np.array(fields[w].shape) - 1))]
-                                         for p, w in zip(pos, which)])
+    fields = shaped.fields  # C* in kJ per training map, checked against the planner above
+    field = lambda pos, which: np.array(
+        [
+            -10
+            * fields[w][
+                tuple(np.clip(np.rint(p / 0.5).astype(int), 0, np.array(fields[w].shape) - 1))
+            ]
+            for p, w in zip(pos, which)
+        ]
+    )
     phi, rng, ends = field(info["position"], raw.which), np.random.default_rng(0), []
-    for _ in range(13):   # two episodes each, and the start of a third
-        toward = np.zeros((2, 3))   # along the first wall's axis, towards the goal
+    for _ in range(13):  # two episodes each, and the start of a third
+        toward = np.zeros((2, 3))  # along the first wall's axis, towards the goal
         for i in range(2):
             m = raw.pool[raw.which[i]]
             toward[i, m.wall_axis[0]] = m.wall_sign[0]
@@ -3040,21 +4700,35 @@ def test_the_cost_to_go_potential_pays_gamma_phi_next_less_phi_and_reads_the_pla
         _, r0, term, _, info = raw.step(a)
         _, r1, *_ = shaped.step(a)
         end = np.where(info["done"][:, None], info["final"]["position"], info["position"])
-        assert r1 - r0 == pytest.approx(0.9 * np.where(term, 0.0, field(end, which)) - phi, abs=1e-6)
+        assert r1 - r0 == pytest.approx(
+            0.9 * np.where(term, 0.0, field(end, which)) - phi, abs=1e-6
+        )
         phi = field(info["position"], raw.which)
         ends += term[info["done"]].tolist()
-    assert len(ends) >= 4 and into_the_wall in ends   # the wall: some collisions; random actions: some time limits
+    assert (
+        len(ends) >= 4 and into_the_wall in ends
+    )  # the wall: some collisions; random actions: some time limits
 
 
 class EpisodeStub:
     """One env whose every step ends an episode, succeeding as outcomes say: what energy_levers' price reads."""
 
     def __init__(self, outcomes):
-        self.cfg, self.pool, self.which, self.outcomes = env.EnvConfig(), [None], np.zeros(1, int), iter(outcomes)
+        self.cfg, self.pool, self.which, self.outcomes = (
+            env.EnvConfig(),
+            [None],
+            np.zeros(1, int),
+            iter(outcomes),
+        )
 
     def step(self, a):
-        return None, np.zeros(1), np.ones(1, bool), np.zeros(1, bool), dict(
-            done=np.ones(1, bool), final=dict(success=np.array([next(self.outcomes)])))
+        return (
+            None,
+            np.zeros(1),
+            np.ones(1, bool),
+            np.zeros(1, bool),
+            dict(done=np.ones(1, bool), final=dict(success=np.array([next(self.outcomes)]))),
+        )
 
 
 def test_the_adapted_energy_price_follows_the_training_episodes_success():
@@ -3067,15 +4741,19 @@ def test_the_adapted_energy_price_follows_the_training_episodes_success():
         lever.step(None)
         prices.append(lever.price)
         assert lever.env.cfg.energy_cost == lever.price
-    assert prices[9] == pytest.approx(0.1) and prices[10] == pytest.approx(0.01) and prices[-1] == 0.0
+    assert (
+        prices[9] == pytest.approx(0.1) and prices[10] == pytest.approx(0.01) and prices[-1] == 0.0
+    )
     lever = energy_levers.LeverEnv(EpisodeStub([True] * 2100), "lagrange", 0.995)
-    for _ in range(2100):   # 0.01 a success: the ceiling of 20 after 2,000
+    for _ in range(2100):  # 0.01 a success: the ceiling of 20 after 2,000
         lever.step(None)
     assert lever.price == energy_levers.K_MAX == 20.0
 
 
 @pytest.mark.parametrize("name, price", [("gated10", 10.0), ("gated20", 20.0)])
-def test_the_gated_price_is_zero_until_half_of_the_last_100_episodes_succeed_then_stays(name, price):
+def test_the_gated_price_is_zero_until_half_of_the_last_100_episodes_succeed_then_stays(
+    name, price
+):
     """energy_levers' gated levers on a stub env: 60 failures, then successes; the price is 0 through episode
     109 (49 successes among the last 100) and the gated price from episode 110 (50 of 100) on, also after
     200 failures; the env's price follows it. gamma999_gated10 trains with gamma 0.999, the others 0.995."""
@@ -3086,8 +4764,12 @@ def test_the_gated_price_is_zero_until_half_of_the_last_100_episodes_succeed_the
         lever.step(None)
         prices.append(lever.env.cfg.energy_cost)
     assert prices[108] == 0.0 and prices[109] == price and set(prices[109:]) == {price}
-    assert lever.opened == 110 and lever.history[1] == (100, 0.0) and lever.history[-1] == (300, price)
-    assert [energy_levers.config("PPO", 3, 0, lever=n).gamma for n in ("gated10", "gamma999_gated10")] == [0.995, 0.999]
+    assert (
+        lever.opened == 110 and lever.history[1] == (100, 0.0) and lever.history[-1] == (300, price)
+    )
+    assert [
+        energy_levers.config("PPO", 3, 0, lever=n).gamma for n in ("gated10", "gamma999_gated10")
+    ] == [0.995, 0.999]
 
 
 def test_the_energy_levers_rule_needs_four_of_six_runs_at_the_goal_and_breaks_a_tie_by_the_lower_ratio():
@@ -3101,10 +4783,15 @@ def test_the_energy_levers_rule_needs_four_of_six_runs_at_the_goal_and_breaks_a_
     assert energy_levers.stage1_winner(three) is None
     four = {"a": [m(90.0, 1.4)] * 4 + near[:2], "b": [m(99.0, 1.3)] * 4 + near[:2], "c": [good] * 5}
     assert energy_levers.stage1_winner(four) == "b"
-    assert energy_levers.stage1_winner({"a": four["a"], "b": four["b"][:5] + [m(50.0, 3.0)] * 1}) == "a"
+    assert (
+        energy_levers.stage1_winner({"a": four["a"], "b": four["b"][:5] + [m(50.0, 3.0)] * 1})
+        == "a"
+    )
 
 
-def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reaches_half(tmp_path, capsys):
+def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reaches_half(
+    tmp_path, capsys
+):
     """section20.py on hand-made records: the rule reads the best select_success_rate of each run, averages a
     setting's six runs, gives a tie to the grid's setting, leaves settings with fewer runs out, and says
     "No setting reaches 50 %" only when no setting's three runs on a map average 50 % or more."""
@@ -3115,80 +4802,137 @@ def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reac
         d.mkdir(parents=True)
         (d / "meta.json").write_text("{}")
         rows = [[k * 25000, 0, 0, 0, 0, 0, v, 0] for k, v in enumerate(curve)]
-        (d / "evals.csv").write_text("env_steps,a,b,c,d,e,select_success_rate,select_mean_return\n"
-                                     + "\n".join(",".join(map(str, r)) for r in rows))
+        (d / "evals.csv").write_text(
+            "env_steps,a,b,c,d,e,select_success_rate,select_mean_return\n"
+            + "\n".join(",".join(map(str, r)) for r in rows)
+        )
         for f, v in (("eval_best.json", selected), ("eval.json", last)):
             (d / f).write_text(json.dumps(dict(summary=dict(success_rate=v))))
+
     for e, s in section20.RUNS:
-        run("grid", e, s, [0.0, 0.4, 0.2], 0.3, 0.1)   # best 40 %
-        run("ups4", e, s, [0.0, 0.2, 0.4])              # the same mean: the tie goes to the grid
-        run("sigma0.1", e, s, [0.0, 0.48 if e == 1 else 0.2])   # 48 and 20: 34 %
-        run("grid", e, s, [0.9], prefix="ddpg20twin")   # DDPG_TWIN: shown, not in the rule
-    run("tau0.001", 1, 0, [1.0])                     # one run only: shown, not in the rule
+        run("grid", e, s, [0.0, 0.4, 0.2], 0.3, 0.1)  # best 40 %
+        run("ups4", e, s, [0.0, 0.2, 0.4])  # the same mean: the tie goes to the grid
+        run("sigma0.1", e, s, [0.0, 0.48 if e == 1 else 0.2])  # 48 and 20: 34 %
+        run("grid", e, s, [0.9], prefix="ddpg20twin")  # DDPG_TWIN: shown, not in the rule
+    run("tau0.001", 1, 0, [1.0])  # one run only: shown, not in the rule
     section20.main([str(tmp_path / "runs")])
     out = capsys.readouterr().out
     assert "| grid | 6 | 40.0 | 30.0 | 10.0 |" in out and "| tau0.001 | 1 | 100.0 |" in out
     assert "| DDPG_TWIN, grid (beyond the plan's rule) | 6 | 90.0 |" in out
     assert "The rule picks: grid (40.0 %)" in out and "sigma0.1 48.0, 20.0" in out
-    assert "No setting reaches 50 % on either map" in out and (tmp_path / "fig_section20.png").stat().st_size > 10_000
-    for s in (0, 1, 2):   # three runs on Env 1 at 60 %: ups4 now wins, and reaches 50 % on Env 1
+    assert (
+        "No setting reaches 50 % on either map" in out
+        and (tmp_path / "fig_section20.png").stat().st_size > 10_000
+    )
+    for s in (0, 1, 2):  # three runs on Env 1 at 60 %: ups4 now wins, and reaches 50 % on Env 1
         (tmp_path / "runs" / f"ddpg20-ups4-e1-s{s}" / "evals.csv").write_text(
-            "env_steps,select_success_rate\n0,0.6")
+            "env_steps,select_success_rate\n0,0.6"
+        )
     section20.main([str(tmp_path / "runs")])
     out = capsys.readouterr().out
     assert "The rule picks: ups4 (50.0 %)" in out and "No setting reaches" not in out
 
 
-def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_missing_runs(tmp_path, monkeypatch):
+def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_missing_runs(
+    tmp_path, monkeypatch
+):
     """report --profile confirm on records whose test-map episodes are set by hand (two seeds a side):
     H1 and H3 are success differences, H2 the relative energy ratio over each episode's own optimum;
     Holm corrects over the three; a row says whether its interval excludes the plan's smallest effect;
     the report says which of the plan's runs are missing."""
-    cfg = ippo.Config(variant="PPO", env=3, maps="fresh", seed=200, steps=128, rollout=32, max_steps=10, eval_episodes=2,
-                      eval_every=64, heldout_maps=2, heldout="test", planner_resolution=0.0, progress=False)
+    cfg = ippo.Config(
+        variant="PPO",
+        env=3,
+        maps="fresh",
+        seed=200,
+        steps=128,
+        rollout=32,
+        max_steps=10,
+        eval_episodes=2,
+        eval_every=64,
+        heldout_maps=2,
+        heldout="test",
+        planner_resolution=0.0,
+        progress=False,
+    )
     ippo.train(cfg, out=tmp_path / "base")
-    optima = [plan_energy_optimal(make_map(3, seed=env.MAP_SEEDS["test"][0] + i), 0.5, e["path"][0], e["goal"])["energy_J"]
-              for i, e in enumerate(json.loads((tmp_path / "base" / "heldout.json").read_text())["episodes"])]
-    flags = {v: {k: ippo.VARIANTS[v][k] for k in ("gru", "ou", "attn")} for v in experiments.CONFIRM}
-    wins = {"IPPO": ((1, 1), (1, 1)), "PPO": ((1, 0), (0, 1)), "PPO_GRU": ((1, 1), (1, 0))}   # per seed, per map
+    optima = [
+        plan_energy_optimal(
+            make_map(3, seed=env.MAP_SEEDS["test"][0] + i), 0.5, e["path"][0], e["goal"]
+        )["energy_J"]
+        for i, e in enumerate(
+            json.loads((tmp_path / "base" / "heldout.json").read_text())["episodes"]
+        )
+    ]
+    flags = {
+        v: {k: ippo.VARIANTS[v][k] for k in ("gru", "ou", "attn")} for v in experiments.CONFIRM
+    }
+    wins = {
+        "IPPO": ((1, 1), (1, 1)),
+        "PPO": ((1, 0), (0, 1)),
+        "PPO_GRU": ((1, 1), (1, 0)),
+    }  # per seed, per map
     ratio = {"IPPO": 2.0, "PPO": 4.0, "PPO_GRU": 3.0}
     for v, seeds in wins.items():
         for seed, success in zip((200, 201), seeds):
             run = tmp_path / "runs" / f"{v}-e3-mfresh-s{seed}"
             shutil.copytree(tmp_path / "base", run)
             conf = json.loads((run / "config.json").read_text())
-            (run / "config.json").write_text(json.dumps(dict(conf, variant=v, seed=seed, **flags[v])))
+            (run / "config.json").write_text(
+                json.dumps(dict(conf, variant=v, seed=seed, **flags[v]))
+            )
             held = json.loads((run / "heldout.json").read_text())
             for e, ok, j in zip(held["episodes"], success, optima):
                 e.update(success=bool(ok), energy_J=ratio[v] * j)
             held["summary"]["success_rate"] = sum(success) / 2
             (run / "heldout.json").write_text(json.dumps(held))
     out = tmp_path / "report"
-    experiments.main(["report", "--profile", "confirm", "--runs", str(tmp_path / "runs"), "--out", str(out)])
-    text = (out / "README.md").read_text()   # 6 of 48 runs: nothing but the progress is shown
-    assert "42 of the plan's 48 runs are missing" in text and "PLAN.md" in text and "Withheld until all" in text
+    experiments.main(
+        ["report", "--profile", "confirm", "--runs", str(tmp_path / "runs"), "--out", str(out)]
+    )
+    text = (out / "README.md").read_text()  # 6 of 48 runs: nothing but the progress is shown
+    assert (
+        "42 of the plan's 48 runs are missing" in text
+        and "PLAN.md" in text
+        and "Withheld until all" in text
+    )
     assert not (out / "confirm_primary.csv").exists() and len(list((out / "runs").iterdir())) == 6
     last = lambda: experiments.verdict_table(confirm=tmp_path / "runs").splitlines()[-1]
-    assert "**none yet**: 6 of its 48 runs are in" in last()   # no verdict before the plan's runs are all in
-    monkeypatch.setitem(experiments.PROFILES, "confirm", dict(experiments.PROFILES["confirm"], seeds=2))
-    experiments.main(["report", "--profile", "confirm", "--runs", str(tmp_path / "runs"), "--out", str(out)])
-    assert "Yes, except as logged here" in (out / "README.md").read_text() and "missing" not in (out / "README.md").read_text()
+    assert (
+        "**none yet**: 6 of its 48 runs are in" in last()
+    )  # no verdict before the plan's runs are all in
+    monkeypatch.setitem(
+        experiments.PROFILES, "confirm", dict(experiments.PROFILES["confirm"], seeds=2)
+    )
+    experiments.main(
+        ["report", "--profile", "confirm", "--runs", str(tmp_path / "runs"), "--out", str(out)]
+    )
+    assert (
+        "Yes, except as logged here" in (out / "README.md").read_text()
+        and "missing" not in (out / "README.md").read_text()
+    )
     rows = list(csv.DictReader(open(out / "confirm_primary.csv")))
     assert [r["hypothesis"][:2] for r in rows] == ["H1", "H2", "H3"]
     h1, h2, h3 = rows
     assert float(h1["mean (first)"]) == 100.0 and float(h1["mean (second)"]) == 50.0
     effects = [float(r["effect [95 % interval]"]) for r in rows]
-    assert effects == pytest.approx([50.0, -50.0, 25.0])   # H2: 100 (2 / 4 - 1) %
+    assert effects == pytest.approx([50.0, -50.0, 25.0])  # H2: 100 (2 / 4 - 1) %
     assert [float(r["smallest effect of interest"]) for r in rows] == [5.0, -20.0, 5.0]
     assert [float(r["the paper's smallest effect"]) for r in rows] == [9.0, -33.0, 5.0]
     p = [float(r["p (permutation)"]) for r in rows]
     assert [float(r["Holm p (3 tests)"]) for r in rows] == pytest.approx(experiments.holm(p))
-    assert h2["interval excludes it"] == "yes" and h2["verdict"].startswith("the paper's size ruled out")
-    assert last().split(" | ")[1] == "; ".join(f"{r['hypothesis'][:2]} **{r['verdict']}**" for r in rows)
+    assert h2["interval excludes it"] == "yes" and h2["verdict"].startswith(
+        "the paper's size ruled out"
+    )
+    assert last().split(" | ")[1] == "; ".join(
+        f"{r['hypothesis'][:2]} **{r['verdict']}**" for r in rows
+    )
     assert last().split(" | ")[2].startswith("H1 +50 [")
 
 
-COMMITTED_POLICIES = sorted(HERE.glob("results/policies/*")) + sorted(HERE.glob("results/general/policies/*"))
+COMMITTED_POLICIES = sorted(HERE.glob("results/policies/*")) + sorted(
+    HERE.glob("results/general/policies/*")
+)
 
 
 @pytest.mark.parametrize("run", COMMITTED_POLICIES, ids=lambda p: p.name)
@@ -3200,11 +4944,16 @@ def test_the_committed_policies_give_their_stored_evaluations_with_the_kits_code
     cfg, model, stored = ippo.load_run(run)
     actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
     envs = ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True)
-    assert envs.obs_dim == model["obs_dim"], f"the policy takes {model['obs_dim']} inputs, env.py gives {envs.obs_dim}"
+    assert envs.obs_dim == model["obs_dim"], (
+        f"the policy takes {model['obs_dim']} inputs, env.py gives {envs.obs_dim}"
+    )
     ev = ippo.evaluate(actor, envs, cfg.eval_seed, torch.device("cpu"))
     ratios = ("optimum_J", "energy_ratio", "success_mean_energy_ratio")
-    stored = dict(stored, summary={k: v for k, v in stored["summary"].items() if k not in ratios},
-                  episodes=[{k: v for k, v in e.items() if k not in ratios} for e in stored["episodes"]])
+    stored = dict(
+        stored,
+        summary={k: v for k, v in stored["summary"].items() if k not in ratios},
+        episodes=[{k: v for k, v in e.items() if k not in ratios} for e in stored["episodes"]],
+    )
     ok, line = ippo.check_reevaluation(json.loads(json.dumps(ev)), stored, ippo.recorded_meta(run))
     assert ok, line
 
@@ -3220,10 +4969,16 @@ def test_a_perturbed_committed_policy_fails_the_statistical_check(name):
     with torch.no_grad():
         for p in actor.parameters():
             p.mul_(1 + 0.2 * torch.randn(p.shape, generator=noise))
-    ev = ippo.evaluate(actor, ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True),
-                       cfg.eval_seed, torch.device("cpu"))
+    ev = ippo.evaluate(
+        actor,
+        ippo.make_env(cfg, cfg.eval_episodes, cfg.eval_seed, evaluation=True),
+        cfg.eval_seed,
+        torch.device("cpu"),
+    )
     ok, line = ippo.check_reevaluation(json.loads(json.dumps(ev)), stored, ippo.recorded_meta(run))
-    assert not ok and line.startswith("statistical check") and "FAILS (energy_J, path_length)" in line, line
+    assert (
+        not ok and line.startswith("statistical check") and "FAILS (energy_J, path_length)" in line
+    ), line
 
 
 sys.path.insert(0, str(HERE / ".ci"))
@@ -3239,20 +4994,28 @@ def test_runs_train_as_the_committed_grids_commits_did_on_this_machine(tmp_path)
     and test maps). The commits' runs are cached per CPU signature and versions; the kit's and
     the commits' train side by side. Without git history: two trainings of one seed agree."""
     commits = sorted({c for c, _, _ in sameness.RUNS.values()})
-    train = lambda out: subprocess.Popen([PY, str(HERE / ".ci" / "sameness.py"), "train", "--out", str(out)],
-                                         stderr=subprocess.PIPE, text=True)
+    train = lambda out: subprocess.Popen(
+        [PY, str(HERE / ".ci" / "sameness.py"), "train", "--out", str(out)],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     kit = train(tmp_path / "kit")
     if sameness.has_history(commits):
         references = {c: sameness.reference(c) for c in commits}
     else:
         import warnings
-        warnings.warn(f"no git history holds {', '.join(commits)}: two trainings of the kit are compared instead")
+
+        warnings.warn(
+            f"no git history holds {', '.join(commits)}: two trainings of the kit are compared instead"
+        )
         again = train(tmp_path / "again" / "runs")
         assert again.wait() == 0, again.stderr.read()[-2000:]
         references = dict.fromkeys(commits, tmp_path / "again")
     assert kit.wait() == 0, kit.stderr.read()[-2000:]
     differences = sameness.check(tmp_path / "kit", references)
-    assert not differences, "the kit's code trains otherwise than the grids' commits:\n" + "\n".join(differences)
+    assert not differences, (
+        "the kit's code trains otherwise than the grids' commits:\n" + "\n".join(differences)
+    )
 
 
 def test_sameness_names_the_first_file_and_row_that_differ(tmp_path):
@@ -3260,9 +5023,13 @@ def test_sameness_names_the_first_file_and_row_that_differ(tmp_path):
     for d, (row, energy) in ((want, ("1", "2.5")), (got, ("1", "2.75"))):
         d.mkdir()
         (d / "curve.csv").write_text(f"episode,energy_J\n{row},1.0\n2,{energy}\n")
-        (d / "eval.json").write_text(json.dumps(dict(episodes=[dict(path=[[0, 0], [1, float(energy)]])])))
-    assert sameness.compare(got, want) == [("curve.csv", "row 2: ['2', '2.75'] against ['2', '2.5']"),
-                                           ("eval.json", ".episodes[0].path[1][1]: 2.75 against 2.5")]
+        (d / "eval.json").write_text(
+            json.dumps(dict(episodes=[dict(path=[[0, 0], [1, float(energy)]])]))
+        )
+    assert sameness.compare(got, want) == [
+        ("curve.csv", "row 2: ['2', '2.75'] against ['2', '2.5']"),
+        ("eval.json", ".episodes[0].path[1][1]: 2.75 against 2.5"),
+    ]
     (got / "unseen.json").write_text("{}")
     assert sameness.compare(got, want)[-1] == ("unseen.json", "not in the reference")
 

@@ -13,6 +13,7 @@ taken at its one-sided 80 % upper confidence limit, so that the design does not 
 pilot's luck. The test is the plan's, a two-sided permutation test of the seed means (here 2,000
 random splits per simulated study), at Bonferroni's alpha / 3, below which Holm's power cannot
 fall. Writes power.csv beside this file."""
+
 import argparse
 import csv
 import sys
@@ -21,14 +22,26 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent.parent))   # the kit
+sys.path.insert(0, str(HERE.parent.parent))  # the kit
 import experiments as x  # noqa: E402
 
-ALPHA, FAMILY, MAPS, POWER = 0.05, 3, 1000, 0.80   # Holm over three primaries; test maps per seed; the target
+ALPHA, FAMILY, MAPS, POWER = (
+    0.05,
+    3,
+    1000,
+    0.80,
+)  # Holm over three primaries; test maps per seed; the target
 # (hypothesis, endpoint, the smallest effect of interest, its baseline level), as PLAN.md states them
-PRIMARY = [("H1: IPPO succeeds more often than PPO", "success", 0.05, 0.90),
-           ("H2: IPPO's energy ratio is lower than PPO's", "ratio", 0.20, 2.5),   # 20 % of the baseline ratio
-           ("H3: PPO_GRU succeeds more often than PPO", "success", 0.05, 0.90)]
+PRIMARY = [
+    ("H1: IPPO succeeds more often than PPO", "success", 0.05, 0.90),
+    (
+        "H2: IPPO's energy ratio is lower than PPO's",
+        "ratio",
+        0.20,
+        2.5,
+    ),  # 20 % of the baseline ratio
+    ("H3: PPO_GRU succeeds more often than PPO", "success", 0.05, 0.90),
+]
 
 
 def pilot():
@@ -38,10 +51,20 @@ def pilot():
     x.heldout_optima(recs, HERE.parent / "general", keep=False)
     out = {}
     for (_, v), runs in x.fresh_cells(recs).items():
-        ratios = [[e["energy_J"] / j for e, j in zip(r["heldout"]["episodes"], r["optima"]) if e["success"]] for r in runs]
-        out[v] = dict(success=np.array([x.heldout_success(r) / 100 for r in runs]),
-                      ratio=np.array([np.mean(q) for q in ratios]), maps=len(runs[0]["heldout"]["episodes"]),
-                      episode_sd=float(np.mean([np.std(q, ddof=1) for q in ratios])))
+        ratios = [
+            [
+                e["energy_J"] / j
+                for e, j in zip(r["heldout"]["episodes"], r["optima"])
+                if e["success"]
+            ]
+            for r in runs
+        ]
+        out[v] = dict(
+            success=np.array([x.heldout_success(r) / 100 for r in runs]),
+            ratio=np.array([np.mean(q) for q in ratios]),
+            maps=len(runs[0]["heldout"]["episodes"]),
+            episode_sd=float(np.mean([np.std(q, ddof=1) for q in ratios])),
+        )
     return out
 
 
@@ -50,11 +73,18 @@ def between_sd(cells, endpoint, rng):
     one-sided 80 % upper confidence limit (chi-square with the pooled degrees of freedom, its 20 %
     quantile drawn by simulation: no scipy); (estimate, upper limit, degrees of freedom)."""
     df = sum(len(c[endpoint]) - 1 for c in cells.values())
-    seeds = sum(float(np.var(c[endpoint], ddof=1)) * (len(c[endpoint]) - 1) for c in cells.values()) / df
+    seeds = (
+        sum(float(np.var(c[endpoint], ddof=1)) * (len(c[endpoint]) - 1) for c in cells.values())
+        / df
+    )
     if endpoint == "success":
-        noise = np.mean([np.mean(c["success"] * (1 - c["success"])) / c["maps"] for c in cells.values()])
+        noise = np.mean(
+            [np.mean(c["success"] * (1 - c["success"])) / c["maps"] for c in cells.values()]
+        )
     else:
-        noise = np.mean([c["episode_sd"] ** 2 / (np.mean(c["success"]) * c["maps"]) for c in cells.values()])
+        noise = np.mean(
+            [c["episode_sd"] ** 2 / (np.mean(c["success"]) * c["maps"]) for c in cells.values()]
+        )
     var = max(seeds - noise, 0.0)
     q20 = np.quantile(rng.chisquare(df, 1_000_000), 0.20)
     return float(np.sqrt(var)), float(np.sqrt(var * df / q20)), df
@@ -62,18 +92,22 @@ def between_sd(cells, endpoint, rng):
 
 def simulate(n, effect, level, sd, endpoint, episode_sd, rng, sims, splits=2000):
     """The share of sims simulated studies, n seeds a side, whose permutation p < ALPHA / FAMILY."""
+
     def seeds(mean, k):
         own = mean + sd * rng.standard_normal((sims, k))
         if endpoint == "success":
             return rng.binomial(MAPS, np.clip(own, 0, 1)) / MAPS
         return own + episode_sd / np.sqrt(0.9 * MAPS) * rng.standard_normal((sims, k))
+
     a, b = seeds(level + effect, n), seeds(level, n)
     pool = np.concatenate([a, b], 1)
     observed = np.abs(a.mean(1) - b.mean(1))
-    order = np.argsort(rng.random((splits, 2 * n)), 1)[:, :n]                 # the same random splits for every study
+    order = np.argsort(rng.random((splits, 2 * n)), 1)[
+        :, :n
+    ]  # the same random splits for every study
     mask = np.zeros((splits, 2 * n), bool)
     mask[np.arange(splits)[:, None], order] = True
-    diff = np.abs(pool @ mask.T / n - pool @ ~mask.T / n)                     # (sims, splits)
+    diff = np.abs(pool @ mask.T / n - pool @ ~mask.T / n)  # (sims, splits)
     p = ((diff >= observed[:, None] - 1e-12).sum(1) + 1) / (splits + 1)
     return float(np.mean(p < ALPHA / FAMILY))
 
@@ -93,13 +127,31 @@ def main():
             power = simulate(n, effect, level, upper, endpoint, episode_sd, rng, args.sims)
             if power >= POWER:
                 break
-        rows.append([name, endpoint, sei, level, round(est, 4), round(upper, 4), df, n, round(power, 3)])
-        print(f"{name}: between-seed sd {est:.4f} (80 % upper limit {upper:.4f}, {df} df); {n} seeds a side "
-              f"give {100 * power:.0f} % power for {sei:g}{' of the baseline' if endpoint == 'ratio' else ''}", flush=True)
+        rows.append(
+            [name, endpoint, sei, level, round(est, 4), round(upper, 4), df, n, round(power, 3)]
+        )
+        print(
+            f"{name}: between-seed sd {est:.4f} (80 % upper limit {upper:.4f}, {df} df); {n} seeds a side "
+            f"give {100 * power:.0f} % power for {sei:g}{' of the baseline' if endpoint == 'ratio' else ''}",
+            flush=True,
+        )
     with open(HERE / "power.csv", "w", newline="") as f:
-        csv.writer(f).writerows([["hypothesis", "endpoint", "smallest effect of interest", "baseline level",
-                                  "between-seed sd (pilot)", "its 80 % upper limit", "degrees of freedom",
-                                  "seeds a side", "power"]] + rows)
+        csv.writer(f).writerows(
+            [
+                [
+                    "hypothesis",
+                    "endpoint",
+                    "smallest effect of interest",
+                    "baseline level",
+                    "between-seed sd (pilot)",
+                    "its 80 % upper limit",
+                    "degrees of freedom",
+                    "seeds a side",
+                    "power",
+                ]
+            ]
+            + rows
+        )
 
 
 if __name__ == "__main__":
