@@ -22,8 +22,9 @@ GOAL = (45.0, 45.0, 0.0)
 TINY = 1e-30  # stands in for a zero direction component in ray casting
 EPS = 1e-10  # obstacles grow by this much for ray casting (see Map)
 
-# The 11 LiDAR directions of §4.1.1 as (azimuth, elevation) in degrees in the heading frame: front, left, right,
-# front-left, front-right, front-up, front-down, front-upper-left, -upper-right, -lower-left, -lower-right.
+# The 11 LiDAR directions of §4.1.1 as (azimuth, elevation) in degrees in the heading frame: front,
+# left, right, front-left, front-right, front-up, front-down,
+# front-upper-left, -upper-right, -lower-left, -lower-right.
 LIDAR_ANGLES = np.radians(
     [
         (0, 0),
@@ -99,7 +100,8 @@ class EnvConfig:
     explore_air: float = 0.0  # ... or, for this share of them, in the air 0.25-1.5 m above the wall
 
 
-# The named tasks, as EnvConfig overrides: "paper" is EnvConfig as it stands; "learnable" the kit's deviations.
+# The named tasks, as EnvConfig overrides: "paper" is EnvConfig as it stands; "learnable" the kit's
+# deviations.
 TASKS = {
     "paper": {},
     "learnable": dict(
@@ -243,8 +245,9 @@ class Map:
     CULL_REACHES, CULL_CELL = (2.0, 10.0), 2.5
 
     def _cells(self, kind, reach):
-        """Per floor cell, the obstacles of this kind within reach of it: their parameters (6 or 5, n + 1, the
-        last a far-away dummy: no cell's list is empty), the lists one after another (ids), their counts and starts."""
+        """Per floor cell, the obstacles of this kind within reach of it: their parameters (6 or 5,
+        n + 1, the last a far-away dummy: no cell's list is empty), the lists one after another
+        (ids), their counts and starts."""
         if (kind, reach) not in self._lists:
             p = self.boxes if kind == "box" else self.cylinders
             fp_lo, fp_hi = (
@@ -264,7 +267,8 @@ class Map:
             near = np.hypot(gap[..., 0], gap[..., 1]) <= reach
             cell, ids = np.nonzero(np.column_stack([near, ~near.any(1)]))
             pad = np.vstack([p, np.full(p.shape[1], 1e6)]).T.copy()
-            # Grown by EPS: a ray lying exactly in a face plane then touches the closed box, whichever face.
+            # Grown by EPS: a ray lying exactly in a face plane then touches the closed box,
+            # whichever face.
             pad[[0, 1, 2] if kind == "box" else [3]] -= EPS
             pad[[3, 4, 5] if kind == "box" else [4]] += EPS
             counts = np.bincount(cell, minlength=n * n)
@@ -272,8 +276,9 @@ class Map:
         return self._lists[kind, reach]
 
     def _pairs(self, cell, kind, max_range):
-        """(ray origin, obstacle) pairs to test for M origins in these cells (M,): the obstacles' parameters
-        (6 or 5, P), each pair's origin (P,), where each origin's run starts (M,), for np.minimum.reduceat."""
+        """(ray origin, obstacle) pairs to test for M origins in these cells (M,): the obstacles'
+        parameters (6 or 5, P), each pair's origin (P,), where each origin's run starts (M,), for
+        np.minimum.reduceat."""
         reach = next((r for r in self.CULL_REACHES if max_range <= r), np.inf)
         pad, ids, counts, first = self._cells(kind, reach)
         k = counts[cell]
@@ -336,14 +341,16 @@ class Map:
 
 
 def fp_box(boxes=(), cylinders=()):
-    """Each obstacle's footprint's bounding box on the floor, boxes first: [(xlo, ylo, xhi, yhi)]."""
+    """Each obstacle's footprint's bounding box on the floor, boxes first:
+    [(xlo, ylo, xhi, yhi)]."""
     return [(b[0], b[1], b[3], b[4]) for b in boxes] + [
         (c[0] - c[2], c[1] - c[2], c[0] + c[2], c[1] + c[2]) for c in cylinders
     ]
 
 
 def footprint(boxes, cylinders, size=MAP_SIZE, resolution=0.1, out=None):
-    """The floor's raster cells under these obstacles (with out: marked in it), and how many of them it newly marks."""
+    """The floor's raster cells under these obstacles (with out: marked in it), and how many of them
+    it newly marks."""
     xs, ys = (np.arange(resolution / 2, n, resolution) for n in size[:2])
     fp, new = np.zeros((len(xs), len(ys)), bool) if out is None else out, 0
     cut = lambda v, lo, hi: slice(
@@ -378,7 +385,8 @@ class MapStack(Map):
             for m in maps
         ):
             raise ValueError(
-                "MapStack: give one or more Maps that share their size and their number of cross-map walls"
+                "MapStack: give one or more Maps that share their size and their "
+                "number of cross-map walls"
             )
         nb, nc, K = (
             [len(m.boxes) for m in maps],
@@ -390,7 +398,9 @@ class MapStack(Map):
             np.vstack([m.cylinders for m in maps]),
         )
         self.box_map, self.cylinder_map = np.repeat(K, nb), np.repeat(K, nc)
-        self.walls = np.concatenate([m.walls + k for m, k in zip(maps, np.cumsum([0] + nb[:-1]))])
+        self.walls = np.concatenate(
+            [m.walls + k for m, k in zip(maps, np.cumsum([0] + nb[:-1]), strict=True)]
+        )
         for key in ("start", "goal") + self.WALLS:
             setattr(self, key, np.stack([getattr(m, key) for m in maps]))
         self.size, self.name, self._lists, self._lattices = (
@@ -405,11 +415,11 @@ class MapStack(Map):
             kind,
             reach,
         ) not in self._lists:  # each map's lists, its obstacles' ids offset by the maps before it
-            pad, ids, counts, _ = zip(*(m._cells(kind, reach) for m in self.maps))
+            pad, ids, counts, _ = zip(*(m._cells(kind, reach) for m in self.maps), strict=True)
             offset, counts = np.cumsum([0] + [p.shape[1] for p in pad[:-1]]), np.concatenate(counts)
             self._lists[kind, reach] = (
                 np.hstack(pad),
-                np.concatenate([i + k for i, k in zip(ids, offset)]),
+                np.concatenate([i + k for i, k in zip(ids, offset, strict=True)]),
                 counts,
                 np.cumsum(counts) - counts,
             )
@@ -468,7 +478,8 @@ def make_map(env_id, seed=None, wall_heights=None):
         raise ValueError(f"make_map: env {env_id} has {len(spec['wall_heights'])} cross-map walls")
     if not all(0 < h < MAP_SIZE[2] for h in heights):
         raise ValueError(
-            f"make_map: each cross-map wall height must lie in (0, {MAP_SIZE[2]:g}) m, got {list(heights)}"
+            f"make_map: each cross-map wall height must lie in (0, {MAP_SIZE[2]:g}) m, "
+            f"got {list(heights)}"
         )
     if seed is not None and not (is_int(seed) and seed >= 0):
         raise ValueError(f"make_map: the map seed must be an integer >= 0, got {seed!r}")
@@ -479,7 +490,7 @@ def make_map(env_id, seed=None, wall_heights=None):
     bands = [(20.0, 28.0)] if len(heights) == 1 else [(15.0, 21.0), (29.0, 35.0)]
     boxes = [
         [x, 0, 0, x + WALL_THICKNESS, Y, h]
-        for x, h in zip([rng.uniform(*band) for band in bands], heights)
+        for x, h in zip([rng.uniform(*band) for band in bands], heights, strict=True)
     ]
     walls, cylinders = list(range(len(boxes))), []
     fp, filled = footprint(boxes, ())
@@ -515,13 +526,15 @@ def make_map(env_id, seed=None, wall_heights=None):
     )
 
 
-# Map seeds by use (beyond the paper), each the range lo <= seed < hi, disjoint: maps to train on, validation
-# maps to choose settings on, test maps to report on. (The unseen maps of a fixed-map run are seeds 1, 2, ...)
+# Map seeds by use (beyond the paper), each the range lo <= seed < hi, disjoint: maps to train on,
+# validation maps to choose settings on, test maps to report on. (The unseen maps of a fixed-map run
+# are seeds 1, 2, ...)
 MAP_SEEDS = dict(train=(1_000_000, 2_000_000), validation=(10_000, 20_000), test=(20_000, 30_000))
 
 
 def map_pool(env_id, maps=None, num_envs=1):
-    """The maps of an env's episodes (AmphibiousEnv's maps); fresh: the paper map in each env until the first reset."""
+    """The maps of an env's episodes (AmphibiousEnv's maps); fresh: the paper map in each env until
+    the first reset."""
     if (
         maps is None
         or isinstance(maps, (list, tuple))
@@ -533,14 +546,15 @@ def map_pool(env_id, maps=None, num_envs=1):
         isinstance(maps, str) and maps == "fresh" or is_int(maps) and maps >= 1
     ):
         raise ValueError(
-            f"AmphibiousEnv: maps must be None, a list of Maps, or a count K >= 1 or 'fresh' with env_id "
-            f"1, 2 or 3; got {maps!r}"
+            "AmphibiousEnv: maps must be None, a list of Maps, or a count K >= 1 or 'fresh' with "
+            f"env_id 1, 2 or 3; got {maps!r}"
         )
     return [make_map(env_id)] * num_envs if maps == "fresh" else maps_of(env_id, "train", maps)
 
 
 def maps_of(env_id, use, k):
-    """The first k maps of env_id's class among the seeds for this use (MAP_SEEDS), never beyond its range."""
+    """The first k maps of env_id's class among the seeds for this use (MAP_SEEDS), never
+    beyond its range."""
     if not (isinstance(use, str) and use in MAP_SEEDS):
         raise ValueError(
             f"maps_of: use must be one of {', '.join(map(repr, MAP_SEEDS))}, got {use!r}"
@@ -548,7 +562,8 @@ def maps_of(env_id, use, k):
     lo, hi = MAP_SEEDS[use]
     if not (is_int(k) and 0 <= k <= hi - lo):
         raise ValueError(
-            f"maps_of: k must be an integer in [0, {hi - lo}] (the {use} seeds {lo}-{hi - 1}), got {k!r}"
+            f"maps_of: k must be an integer in [0, {hi - lo}] (the {use} seeds {lo}-{hi - 1}), "
+            f"got {k!r}"
         )
     return [make_map(env_id, seed=lo + i) for i in range(k)]
 
@@ -571,7 +586,8 @@ def traversal_bell(m, pos, cfg):
 
 
 def traversal_potential(m, pos, cfg):
-    """The kit's potential for Eq. 15: Phi(s) = beta * sum over walls of (1 if crossed, else the bell)."""
+    """The kit's potential for Eq. 15: Phi(s) = beta * sum over walls of
+    (1 if crossed, else the bell)."""
     crossed, bell, _ = traversal_bell(m, pos, cfg)
     return cfg.beta * (crossed + bell).sum(-1)
 
@@ -673,7 +689,8 @@ class AmphibiousEnv:
         )
         if unknown := set(options) - set(known):
             raise ValueError(
-                f"AmphibiousEnv: unknown option(s) {sorted(unknown)} (EnvConfig has {', '.join(known)})"
+                f"AmphibiousEnv: unknown option(s) {sorted(unknown)} "
+                f"(EnvConfig has {', '.join(known)})"
             )
         for name, value in dict(
             options, num_envs=num_envs
@@ -686,7 +703,8 @@ class AmphibiousEnv:
                 is_int(value) if want is int else real if want is float else isinstance(value, want)
             ):
                 raise ValueError(
-                    f"AmphibiousEnv: {name} must be a{'n' * (want is int)} {want.__name__}, got {value!r}"
+                    f"AmphibiousEnv: {name} must be a{'n' * (want is int)} {want.__name__}, "
+                    f"got {value!r}"
                 )
         c = self.cfg = EnvConfig(**options)
         for name, (test, rule) in RULES.items():  # RULES: name -> (test, the rule in words)
@@ -844,8 +862,8 @@ class AmphibiousEnv:
         )
 
     def _observe(self, pos=None, vel=None, goal=None, heading=None, which=None):
-        """The OBS_DIM scaled numbers of §4.1.1 (STATE) for the given states (default: the current), and
-        with goal_local the 2 clipped numbers of the goal's x, y offset after them."""
+        """The OBS_DIM scaled numbers of §4.1.1 (STATE) for the given states (default: the current),
+        and with goal_local the 2 clipped numbers of the goal's x, y offset after them."""
         if pos is None:
             pos, vel, goal, heading = self.pos, self.vel, self.goal, self.heading
         delta = goal - pos  # Eq. 8
@@ -875,7 +893,8 @@ class AmphibiousEnv:
         if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a).all(1))
             raise ValueError(
-                f"AmphibiousEnv.step: actions contain NaN or infinite values (envs {bad[:8].tolist()})"
+                "AmphibiousEnv.step: actions contain NaN or infinite values "
+                f"(envs {bad[:8].tolist()})"
             )
         a = clip_actions(a)
         p0 = self.pos
@@ -913,7 +932,9 @@ class AmphibiousEnv:
         self.D, self.prev_a = D, a
         t, flown = self.totals, np.where(flight_seg, length, 0.0)
         for key, add in zip(
-            TOTALS, (1, r, length, flown, np.where(flight_seg, 0.0, length), energy, switched)
+            TOTALS,
+            (1, r, length, flown, np.where(flight_seg, 0.0, length), energy, switched),
+            strict=False,
         ):
             t[key] += add
         t["smoothness"] = self.sq_change / t["steps"]  # mean ||a_t - a_{t-1}||^2
@@ -936,10 +957,13 @@ class AmphibiousEnv:
         ):  # same-step autoreset: one LiDAR cast for the new and the final states
             last = [v[idx] for v in state()]
             self._reset_envs(idx)
-            both = self._observe(*(np.concatenate([v, w]) for v, w in zip(state(), last)))
+            both = self._observe(
+                *(np.concatenate([v, w]) for v, w in zip(state(), last, strict=True))
+            )
             obs, final_obs = both[:n], both[:n].copy()
             final_obs[idx] = both[n:]
-        else:  # (fresh: the finished episodes' maps leave the stack at the reset, so cast before it)
+        else:
+            # (fresh: the finished episodes' maps leave the stack at the reset, so cast before it)
             final_obs = self._observe()
             obs = final_obs.copy()
             if len(idx):
@@ -975,7 +999,8 @@ def _bench():
             steps += 1
         where = {None: "one map", 16: "16 maps", "fresh": "a new map every episode"}[maps]
         print(
-            f"  {n:4d} envs, {where:23s}: {steps * n / (time.perf_counter() - t0):10,.0f} env-steps/s"
+            f"  {n:4d} envs, {where:23s}: {steps * n / (time.perf_counter() - t0):10,.0f} "
+            "env-steps/s"
         )
     t0 = time.perf_counter()
     for k in range(20):
@@ -986,7 +1011,8 @@ def _bench():
 
 def main(argv=None):
     p = argparse.ArgumentParser(
-        description="The land-air amphibious environment: its benchmark (pictures: experiments.py map)."
+        description="The land-air amphibious environment: its benchmark "
+        "(pictures: experiments.py map)."
     )
     p.add_argument(
         "--bench",

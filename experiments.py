@@ -3,11 +3,12 @@ that ippo.py trains, and the report, Figures 11-17 and Tables 1-5 read from the 
 alone, the paper's values beside ours, with what the paper lacks (intervals over seeds,
 permutation tests, smoothness, unseen maps, the energy-optimal planner).
 
-    python experiments.py jobs --profile paper --runs runs/paper   # one `ippo.py train` line per run to do
-    python experiments.py watch --todo FILE                        # the grid's progress every minute
+    python experiments.py jobs --profile paper
+        --runs runs/paper                                 # one `ippo.py train` line per run to do
+    python experiments.py watch --todo FILE               # the grid's progress every minute
     python experiments.py report --profile paper --runs runs/paper --out DIR
-    python experiments.py map 3 map3.png [--map-seed 7]            # a map and its energy-optimal path
-    python experiments.py bench                                    # training env-steps/s of every variant
+    python experiments.py map 3 map3.png [--map-seed 7]   # a map and its energy-optimal path
+    python experiments.py bench                           # training env-steps/s of every variant
 
 The trainer, its configuration and the variants are ippo.py's; this file only reads them.
 """
@@ -15,7 +16,6 @@ The trainer, its configuration and the variants are ippo.py's; this file only re
 import argparse
 import csv
 import itertools
-from collections import Counter
 import json
 import math
 import os
@@ -26,11 +26,11 @@ import socket
 import sys
 import tempfile
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
 import numpy as np
-
 import torch
 import torch.nn as nn
 
@@ -90,12 +90,14 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
         n += 16
     print(
         f"Env {env_id}, 16 envs, {threads} torch thread(s); env alone (random actions): "
-        f"{n / (time.time() - t):,.0f} steps/s\n{'variant':<10} {'env steps':>10} {'seconds':>8} {'steps/s':>9}"
+        f"{n / (time.time() - t):,.0f} steps/s\n{'variant':<10} {'env steps':>10} "
+        f"{'seconds':>8} {'steps/s':>9}"
     )
     for name in variants:
         m = timed_run(name, seconds, env_id, threads, **overrides)
         print(
-            f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} {m['steps_per_second']:>9,.0f}",
+            f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} "
+            f"{m['steps_per_second']:>9,.0f}",
             flush=True,
         )
 
@@ -108,8 +110,9 @@ class GridVariant:
     (Env 3 is the ablation's map, Env 1-3 the comparison's); its env-steps/s in a whole grid run,
     two side by side on the 2-core machine (AVX512; the grid's time estimate); the paper's values
     where it has them: Fig. 12-13 (final reward, success %, read off the figures) and Tables 4-5
-    per map (path, flight, ground m, energy kJ, reward, success %); settings: Config overrides the grid
-    trains this variant with, over the profile's, as (field, value) pairs (e.g. DDPG's tuned ones)."""
+    per map (path, flight, ground m, energy kJ, reward, success %); settings: Config overrides the
+    grid trains this variant with, over the profile's, as (field, value) pairs
+    (e.g. DDPG's tuned ones)."""
 
     maps: tuple = (3,)
     speed: float = 2500.0
@@ -118,7 +121,9 @@ class GridVariant:
     settings: tuple = ()
 
 
-GRID = {  # the variants the grid, Table 3 and the report hold: a variant joins them here, the ledgers in LEDGER
+# the variants the grid, Table 3 and the report hold: a variant joins them here,
+# the ledgers in LEDGER
+GRID = {
     "PPO": GridVariant(
         (1, 2, 3),
         9700,
@@ -163,11 +168,14 @@ ABLATION = [
 COMPARISON = sorted(
     (v for v, x in GRID.items() if 1 in x.maps), key=lambda v: v != "DDPG"
 )  # Table 5's order
-# The variants whose claims the ledgers test, by name: a variant added to GRID joins the grid, Table 3 and the
-# report, and the ledgers (and so the number of tests that Holm corrects over) only when named here too.
+# The variants whose claims the ledgers test, by name: a variant added to GRID joins the grid,
+# Table 3 and the report, and the ledgers (and so the number of tests that Holm corrects over) only
+# when named here too.
 LEDGER = ("IPPO", "PPO", "PPO_ATTEN", "PPO_OU", "PPO_GRU", "DDPG")
-SELECT_SEED = 2027  # the selection episodes' evaluation seed (the reported one is 2026): the study's section 20
-PROFILES = {  # Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
+# the selection episodes' evaluation seed (the reported one is 2026): the study's section 20
+SELECT_SEED = 2027
+# Config overrides of each profile; "seeds" is the default number of seeds, from "first_seed" on
+PROFILES = {
     "paper": dict(
         seeds=8,
         first_seed=100,
@@ -303,14 +311,16 @@ def grid(profile, seeds=None):
 def stale_settings(run, kw):
     """The settings in which a finished run's config.json differs from what the grid would
     train now (the defaults with kw), e.g. after a default changed: [(field, then, now)],
-    its fields (one it does not record counts as the default); env.py's constants are not compared."""
+    its fields (one it does not record counts as the default); env.py's constants
+    are not compared."""
     want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
     try:
         have = json.loads((Path(run) / "config.json").read_text())
         assert isinstance(have, dict), "not a JSON object"
     except (OSError, ValueError, AssertionError) as e:
         fail(
-            f"{run} has a meta.json but no readable config.json ({e}): move the run away and run again"
+            f"{run} has a meta.json but no readable config.json ({e}): "
+            "move the run away and run again"
         )
     then = asdict(recorded_config(have))
     moot = (
@@ -334,8 +344,8 @@ def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
     if stale:
         name, diff = stale[0]
         fail(
-            f"{len(stale)} finished run(s) under {runs} were trained with other settings than the {profile} "
-            f"profile's now ({name}: "
+            f"{len(stale)} finished run(s) under {runs} were trained with other settings than the "
+            f"{profile} profile's now ({name}: "
             + ", ".join(f"{k} {a!r}, now {b!r}" for k, a, b in diff[:3])
             + (f" and {len(diff) - 3} more" if len(diff) > 3 else "")
             + "): move them away or pass another --runs folder"
@@ -353,8 +363,8 @@ def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
     ]
     minutes = sum(run_seconds(kw, speed) for _, kw in todo) / max(1, min(jobs, len(todo))) / 60
     print(
-        f"grid {profile}: {len(planned)} runs, {len(planned) - len(todo)} finished, {len(todo)} to do; estimated "
-        f"{minutes:.0f} min with {jobs} parallel jobs"
+        f"grid {profile}: {len(planned)} runs, {len(planned) - len(todo)} finished, {len(todo)} to "
+        f"do; estimated {minutes:.0f} min with {jobs} parallel jobs"
         + (" (this machine's speed)" if speed is not SPEED else ""),
         file=sys.stderr,
     )
@@ -362,7 +372,8 @@ def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
 
 
 def env_steps_so_far(run):
-    """Env steps of a run in training: the last row of the curve.csv in its hidden partial folder."""
+    """Env steps of a run in training: the last row of the curve.csv in its hidden
+    partial folder."""
     for curve in Path(run).parent.glob(f".{Path(run).name}.partial-*/curve.csv"):
         with open(curve, "rb") as f:
             f.seek(max(0, curve.stat().st_size - 4096))
@@ -387,13 +398,14 @@ def todo_runs(todo):
     for i, line in enumerate(lines, 1):
         try:
             argv = shlex.split(line)
-            arg = lambda name: argv[argv.index(name) + 1]
+            arg = lambda name, argv=argv: argv[argv.index(name) + 1]
             runs.append(
                 (Path(arg("--out")), dict(variant=arg("--variant"), steps=int(arg("--steps"))))
             )
         except (ValueError, IndexError):
             fail(
-                f"--todo {todo}: line {i} is not an `ippo.py train` command of `experiments.py jobs`"
+                f"--todo {todo}: line {i} is not an `ippo.py train` "
+                "command of `experiments.py jobs`"
             )
     return runs
 
@@ -415,13 +427,15 @@ def grid_status(runs, elapsed):
     to_go = f"about {elapsed * (total - done) / done / 60:.0f} min to go" if done else "estimating"
     return (
         f"grid: {finished} of {len(runs)} runs finished, {training} training; {steps / 1e6:.2f} of "
-        f"{sum(kw['steps'] for _, kw in runs) / 1e6:.2f} M env steps; {elapsed / 60:.1f} min elapsed, {to_go}"
+        f"{sum(kw['steps'] for _, kw in runs) / 1e6:.2f} M env steps; "
+        f"{elapsed / 60:.1f} min elapsed, {to_go}"
     )
 
 
 def watch(todo, every=60.0, poll=1.0, parent=None):
     """Every `every` seconds a grid_status line, until every run of the todo file has finished
-    or its parent process (parent, or the one at the start) is gone: it checks every poll seconds."""
+    or its parent process (parent, or the one at the start) is gone: it checks
+    every poll seconds."""
     runs, t0, parent = todo_runs(todo), time.time(), parent or os.getppid()
     while runs:
         wake = time.time() + every
@@ -521,7 +535,7 @@ def load_grid(runs):
         p.parent for p in Path(runs).glob("*/meta.json") if not p.parent.name.startswith(".")
     ):
 
-        def rd(name):
+        def rd(name, d=d):
             try:
                 return json.loads((d / name).read_text()) if (d / name).is_file() else None
             except ValueError as e:
@@ -530,7 +544,8 @@ def load_grid(runs):
         cfg, ev = rd("config.json"), rd("eval.json")
         if not isinstance(cfg, dict) or not isinstance(ev, dict) or "summary" not in ev:
             fail(
-                f"{d} has a meta.json but no readable config.json and eval.json: move the run away, or train it again"
+                f"{d} has a meta.json but no readable config.json and eval.json: "
+                "move the run away, or train it again"
             )
         try:
             evals = read_table(d / "evals.csv") if (d / "evals.csv").is_file() else None
@@ -573,11 +588,11 @@ RULE_PROTOCOL = (
 
 def rule_record(env_id, like=None, known=None, heldout=None, n=0):
     """The scripted controller evaluated as a run of the grid is, as a record like load_grid's with
-    one "seed", under the evaluation protocol (RULE_PROTOCOL) of the run config like (a dict; default:
-    Config's): the paper map's evaluation episodes (eval.json's place), each with its optimum from
-    known {goal: J} (a learned run's eval.json on the same episodes) or planned; with heldout, also
-    the first n maps of that use (heldout.json's place; heldout_optima gives their optima). No
-    training: no curve, no evaluations during training, no selected policy."""
+    one "seed", under the evaluation protocol (RULE_PROTOCOL) of the run config like (a dict;
+    default: Config's): the paper map's evaluation episodes (eval.json's place), each with its
+    optimum from known {goal: J} (a learned run's eval.json on the same episodes) or planned; with
+    heldout, also the first n maps of that use (heldout.json's place; heldout_optima gives their
+    optima). No training: no curve, no evaluations during training, no selected policy."""
     from planner import plan_energy_optimal
     from scripted import ScriptedController
 
@@ -626,8 +641,8 @@ def start_only(e):
 
 
 def save_rule(r, out):
-    """A rule_record's evaluations as out/scripted/NAME.json: the paper map's (each path kept) and the
-    held-out maps' (each episode's start in place of its path, a failed episode's path kept)."""
+    """A rule_record's evaluations as out/scripted/NAME.json: the paper map's (each path kept) and
+    the held-out maps' (each episode's start in place of its path, a failed episode's path kept)."""
     (out / "scripted").mkdir(parents=True, exist_ok=True)
     held = r["heldout"] and dict(
         r["heldout"],
@@ -660,7 +675,8 @@ def rule_cells(recs, envs=(1, 2, 3)):
 
 
 def cells_of(recs):
-    """{(env, variant): runs} of a grid's records: the cells the paper report and its ledger read."""
+    """{(env, variant): runs} of a grid's records: the cells the paper report and
+    its ledger read."""
     by = {}
     for r in recs:
         by.setdefault((r["env"], r["variant"]), []).append(r)
@@ -738,7 +754,8 @@ def holm(pvalues):
 
 def smallest_p(na, nb, n=20_000):
     """The smallest p permutation_p can give for na against nb seeds: exact enumeration, the
-    most extreme split(s) of C(na + nb, na), two of them when the sides are equal; else 1 / (n + 1)."""
+    most extreme split(s) of C(na + nb, na), two of them when the sides are equal;
+    else 1 / (n + 1)."""
     if not (na and nb):
         return np.nan
     return (
@@ -800,11 +817,13 @@ def write_table(out, name, header, rows, digits=1):
         [
             [
                 x
-                for h, c in zip(header, ci)
+                for h, c in zip(header, ci, strict=True)
                 for x in ([h, h + " CI low", h + " CI high"] if c else [h])
             ]
         ]
-        + [[x for v, c in zip(r, ci) for x in (spread(v) if c else [v])] for r in rows],
+        + [
+            [x for v, c in zip(r, ci, strict=True) for x in (spread(v) if c else [v])] for r in rows
+        ],
     )
     atomic_write(out / f"{name}.md", lambda p: p.write_text(md))
     return md
@@ -831,7 +850,8 @@ def first_runs(recs):
 
 
 def save_policy(r, out, name):
-    """A whole run record, model included, as out/policies/name (written under a hidden name, then swapped in)."""
+    """A whole run record, model included, as out/policies/name
+    (written under a hidden name, then swapped in)."""
     if (r["dir"] / "model.pt").is_file():
         tmp = Path(tempfile.mkdtemp(prefix=".policy.partial-", dir=out))
         shutil.copytree(r["dir"], tmp / "run")
@@ -845,10 +865,10 @@ def save_records(recs, out, policies=False):
     so that `experiments.py report --runs out/runs` rebuilds the same report and reproduce.sh
     counts these runs as finished: config, meta, evals.csv, unseen.json, eval.json with
     the path of the drawn episode only, heldout.json with each episode's start instead of its
-    path, and for the Env 3 ablation on its paper map curve.csv in CURVE_COLUMNS. With policies, also out/policies/VARIANT-envE: for every variant on
-    each map, its run of the lowest seed (the grid's first) whole, model included, to be
-    re-evaluated with `ippo.py eval --run`. Each folder is written under a hidden name,
-    then swapped in."""
+    path, and for the Env 3 ablation on its paper map curve.csv in CURVE_COLUMNS. With policies,
+    also out/policies/VARIANT-envE: for every variant on each map, its run of the lowest seed (the
+    grid's first) whole, model included, to be re-evaluated with `ippo.py eval --run`. Each folder
+    is written under a hidden name, then swapped in."""
     dest = out / "runs"
     if recs and not any(
         r["dir"].parent.resolve() == dest.resolve() for r in recs
@@ -903,7 +923,7 @@ def save_figure(fig, out, name):
     ):
         atomic_write(
             out / f"{name}.{ext}",
-            lambda p: fig.savefig(p, dpi=110, bbox_inches="tight", metadata=meta),
+            lambda p, meta=meta: fig.savefig(p, dpi=110, bbox_inches="tight", metadata=meta),
         )
     pyplot().close(fig)
 
@@ -1050,8 +1070,8 @@ def check_report_out(out, runs=None, n_runs=None, force=False):
         fail(f"no finished run under {runs} (a typo in --runs?): nothing to report")
     if n_runs is not None and n_runs < have and not force:
         fail(
-            f"{out} holds a report of {have} runs and this one would have {n_runs} (from {runs}): pass --force to "
-            "replace it, or choose another --out"
+            f"{out} holds a report of {have} runs and this one would have {n_runs} (from {runs}): "
+            "pass --force to replace it, or choose another --out"
         )
 
 
@@ -1084,9 +1104,9 @@ def learning_speed(r, level=LEARNT):
     env steps to the first evaluation with success >= level (the run's env steps, its
     budget, when none gets there: reached False); seconds, the wall time to it (measured at that
     evaluation, meta.json's eval_wall_time_s, where the run recorded it: measured_wall; else
-    interpolated, wall_time_s x steps / env_steps); auc, the area under the evaluation success curve (trapezoid over
-    env steps, over the budget: 1.0 = 100 % from the start); fell_back, an evaluation below
-    level after the first that reached it. None without evaluations."""
+    interpolated, wall_time_s x steps / env_steps); auc, the area under the evaluation success curve
+    (trapezoid over env steps, over the budget: 1.0 = 100 % from the start); fell_back, an
+    evaluation below level after the first that reached it. None without evaluations."""
     ev = r["evals"]
     if not ev or not len(ev["success_rate"]):
         return None
@@ -1149,19 +1169,21 @@ def seconds_to_learnt(r):
 
 
 def single_improvements(base="PPO"):
-    """The ledger's ablation variants that switch on exactly one of base's flags (PPO_GRU, PPO_OU, PPO_ATTEN)."""
+    """The ledger's ablation variants that switch on exactly one of base's flags
+    (PPO_GRU, PPO_OU, PPO_ATTEN)."""
     switches = [k for k in VARIANTS[base] if k != "algo"]
     return [v for v in ABLATION if v in LEDGER and sum(bool(VARIANTS[v][k]) for k in switches) == 1]
 
 
 def ledger_claims(full="IPPO", base="PPO"):
-    """The paper's claims as the ledger tests them, on COMPARISON's and ABLATION's variants in LEDGER:
-    [(claim, [(where, env, first, second or the paper's level, metric, the paper's effect)])], where naming
-    the row within its claim (Table 5's comparisons and levels: the last policies, then the selected
-    ones, where ending in SELECTED); metric = (label, per-run value or None, the direction the paper
-    claims for first - second: +1 higher, -1 lower; whether it is a success %; whether the effect is
-    relative, 100 (first / second - 1) %); the paper's effect in the same units (Tables 4-5; for the
-    ablation read off Fig. 13's curves), None where the paper gives no number."""
+    """The paper's claims as the ledger tests them, on COMPARISON's and ABLATION's variants in
+    LEDGER: [(claim, [(where, env, first, second or the paper's level, metric, the paper's
+    effect)])], where naming the row within its claim (Table 5's comparisons and levels: the last
+    policies, then the selected ones, where ending in SELECTED); metric = (label, per-run value or
+    None, the direction the paper claims for first - second: +1 higher, -1 lower; whether it is a
+    success %; whether the effect is relative, 100 (first / second - 1) %); the paper's effect in
+    the same units (Tables 4-5; for the ablation read off Fig. 13's curves), None where the paper
+    gives no number."""
     maps = lambda *v: sorted(set.intersection(*(set(GRID[x].maps) for x in v)))
     comparison, ablation = ([v for v in vs if v in LEDGER] for vs in (COMPARISON, ABLATION))
     success = ("success %", lambda r: 100 * r["s"]["success_rate"], +1, True, False)
@@ -1188,7 +1210,8 @@ def ledger_claims(full="IPPO", base="PPO"):
     )
     claims = [
         (
-            f"{full} succeeds more often than {v} (Table 5)",  # the last policies, then the selected ones
+            # the last policies, then the selected ones
+            f"{full} succeeds more often than {v} (Table 5)",
             [
                 row
                 for metric, where in ((success, ""), (selected, SELECTED))
@@ -1202,7 +1225,8 @@ def ledger_claims(full="IPPO", base="PPO"):
     ]
     claims += [
         (
-            f"the ablation: {full} succeeds more often than each variant with fewer improvements (Figs. 12–13)",
+            f"the ablation: {full} succeeds more often than each variant with fewer "
+            "improvements (Figs. 12–13)",
             [
                 (f"against {v}", 3, full, v, success, gap(curve(full), curve(v)))
                 for v in ablation
@@ -1294,7 +1318,8 @@ def ledger_claims(full="IPPO", base="PPO"):
                 [(f"Env {e}", e, v, RULE, success, None) for e in maps(v)],
             ),
             (
-                f"{v} needs less energy than the scripted controller (successful episodes; beyond the paper)",
+                f"{v} needs less energy than the scripted controller (successful episodes; "
+                "beyond the paper)",
                 [
                     (
                         f"Env {e}",
@@ -1341,9 +1366,9 @@ def ledger_rows(by, claims=None):
     Against the scripted controller (second = RULE: one value c, no seeds) there is no test and no
     Holm p: the effect is first's seed mean - c (or relative) with the seed means' 95 % bootstrap
     interval, and the verdict "reproduced" where the interval lies wholly on the claimed side, "the
-    rule does better" where wholly on the other, else inconclusive (at the ceiling: both at CEILING).
-    A run without a value (e.g. no success for energy) is left out and counted in the note;
-    a run that never reaches LEARNT counts at its budget and is flagged there."""
+    rule does better" where wholly on the other, else inconclusive (at the ceiling: both at
+    CEILING). A run without a value (e.g. no success for energy) is left out and counted in the
+    note; a run that never reaches LEARNT counts at its budget and is flagged there."""
     rows, tests = [], {}
     for claim, specs in claims or ledger_claims():
         for where, e, a, b, (label, value, sign, is_success, relative), paper in specs:
@@ -1353,12 +1378,13 @@ def ledger_rows(by, claims=None):
             x = [np.array([v for v in vs if v is not None], float) for vs in vals]
             note = [
                 f"{name}: {vs.count(None)} of {len(vs)} seeds without a value, left out"
-                for (name, _), vs in zip(sides, vals)
+                for (name, _), vs in zip(sides, vals, strict=True)
                 if None in vs
             ]
             if "to the first" in label:
                 note += [
-                    f"{name}: {k} of {len(runs)} seeds never reach {100 * LEARNT:g} % (counted at the budget)"
+                    f"{name}: {k} of {len(runs)} seeds never reach {100 * LEARNT:g} % "
+                    "(counted at the budget)"
                     for name, runs in sides
                     if (k := sum(not (s := learning_speed(r)) or not s["reached"] for r in runs))
                 ]
@@ -1380,7 +1406,7 @@ def ledger_rows(by, claims=None):
                 row.update(effect=None, verdict="inconclusive (no runs)")
             elif rule:  # the rule's one value c: the seeds' interval against it
                 c, (lo, hi), m = x[1][0], bootstrap_ci(x[0]), row["means"]
-                shift = (lambda v: 100 * (v / c - 1)) if relative else (lambda v: v - c)
+                shift = (lambda v, c=c: 100 * (v / c - 1)) if relative else (lambda v, c=c: v - c)
                 row["effect"] = (shift(m[0]), shift(lo), shift(hi))
                 row["ceiling"] = "at the ceiling" if is_success and min(m) >= CEILING else False
             elif level:
@@ -1392,12 +1418,8 @@ def ledger_rows(by, claims=None):
                 row["effect"] = (
                     100 * (m[0] / m[1] - 1) if relative else m[0] - m[1],
                 ) + bootstrap_diff_ci(*x, relative=relative)
-                key = (
-                    e,
-                    a,
-                    b,
-                    label,
-                )  # the same test in two claims (e.g. IPPO against PPO on Env 3) counts once
+                # the same test in two claims (e.g. IPPO against PPO on Env 3) counts once
+                key = (e, a, b, label)
                 row["p"], row["test"] = tests.setdefault(key, permutation_p(*x)), key
                 pooled = np.concatenate(x)
                 row["ceiling"] = (
@@ -1411,7 +1433,7 @@ def ledger_rows(by, claims=None):
             rows.append(row)
     keys = list(tests)
     floor = ledger_floor(rows)[0]
-    holm_of = dict(zip(keys, holm([tests[k] for k in keys])))
+    holm_of = dict(zip(keys, holm([tests[k] for k in keys]), strict=True))
     for row in rows:
         row["holm_p"] = holm_of.get(row.get("test"), np.nan)
         if "verdict" not in row:
@@ -1420,7 +1442,8 @@ def ledger_rows(by, claims=None):
 
 
 def ledger_verdict(row, floor):
-    """A ledger row's verdict (ledger_rows), from its Holm p, effect, interval and the paper's effect."""
+    """A ledger row's verdict (ledger_rows), from its Holm p, effect, interval and the
+    paper's effect."""
     effect, lo, hi = row["effect"]
     if np.isnan(lo):
         return "inconclusive (one seed: no interval)"
@@ -1530,7 +1553,7 @@ def ledger_summary(rows):
             )
             return "; ".join(filter(None, (", ".join(last), sel and "selected: " + ", ".join(sel))))
 
-        def numbers(r):
+        def numbers(r, chosen=chosen):
             if not r["effect"]:
                 return f"{r['where']}: no runs"
             sel = chosen.get(r["where"])
@@ -1577,8 +1600,8 @@ def ledger_power_note(rows):
         f"(the smallest here: {low:.3f})."
     )
     return text + (
-        f" **No row can be reproduced or refuted by its test, whatever the runs say**: that takes at least "
-        f"{need} seeds a side."
+        " **No row can be reproduced or refuted by its test, whatever the runs say**: that takes "
+        f"at least {need} seeds a side."
         if floor >= ALPHA
         else ""
     )
@@ -1589,7 +1612,8 @@ def ledger_summary_md(rows):
     return (
         "\n".join(
             [
-                "| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |",
+                "| the paper's claim | verdict | the kit's effect [95 % interval] "
+                "(the paper's), Holm p |",
                 "|---|---|---|",
             ]
             + [f"| {c} | {v} | {x} |" for c, v, x in ledger_summary(rows)]
@@ -1609,7 +1633,8 @@ GOAL_SUCCESS, GOAL_RATIO = (
 def energy_ratio(r):
     """The energy over the planner's optimum of a run's successful final-evaluation episodes,
     each against the optimum from its own start to its own goal (the record's
-    success_mean_energy_ratio); None without a success, or for a run evaluated without the planner."""
+    success_mean_energy_ratio); None without a success, or for a run evaluated
+    without the planner."""
     return r["s"].get("success_mean_energy_ratio")
 
 
@@ -1620,7 +1645,8 @@ def at_goal(r):
 
 
 def seeds_of(by, e, v, f):
-    """f of each run of variant v on Env e (by: {(env, variant): [run record]}), one value per seed."""
+    """f of each run of variant v on Env e (by: {(env, variant): [run record]}), one
+    value per seed."""
     return [f(r) for r in by.get((e, v), [])]
 
 
@@ -1680,7 +1706,7 @@ def table4_rows(by, plans):
 def report_tables(recs, by, out, maps, plans, rules=None):
     """Tables 1-5 and the tables beyond the paper: {name: Markdown}. rules: rule_cells, the scripted
     controller's rows in Tables 4-5 and the ledger."""
-    from env import N_RAYS, EnvConfig, PAPER_MAPS
+    from env import N_RAYS, PAPER_MAPS, EnvConfig
 
     md, c, m1 = {}, EnvConfig(), maps[1]
     rows = [
@@ -1699,7 +1725,8 @@ def report_tables(recs, by, out, maps, plans, rules=None):
             (
                 f"Env {e}: obstacles (cylinders, boxes)",
                 f"{len(m.cylinders)}, {len(m.boxes) - len(m.walls)} (footprint "
-                f"{100 * m.footprint().mean():.1f} %, target {100 * PAPER_MAPS[e]['density']:.0f} %)",
+                f"{100 * m.footprint().mean():.1f} %, "
+                f"target {100 * PAPER_MAPS[e]['density']:.0f} %)",
             ),
             (f"Env {e}: cross-map walls", ", ".join(f"{h:g} m" for h in m.boxes[m.walls, 5])),
         ]
@@ -1739,7 +1766,8 @@ def report_tables(recs, by, out, maps, plans, rules=None):
             "energy kJ",
             "energy / own optimum (successes)",
             "the optimum's start and goal",
-            f"seeds at the goal (success ≥ {100 * GOAL_SUCCESS:g} %, energy ≤ {GOAL_RATIO:g} × optimum)",
+            f"seeds at the goal (success ≥ {100 * GOAL_SUCCESS:g} %, "
+            f"energy ≤ {GOAL_RATIO:g} × optimum)",
             "paper path m",
             "paper flight m",
             "paper ground m",
@@ -1986,7 +2014,7 @@ def report_figures(recs, by, out, maps, plans, rules=None):
             ax12,
             [
                 (c["env_steps"][k - 1 :], np.convolve(c["return"], np.ones(k) / k, "valid"))
-                for c, k in zip(curves, w)
+                for c, k in zip(curves, w, strict=True)
             ],
             v,
         )
@@ -2048,7 +2076,7 @@ def report_figures(recs, by, out, maps, plans, rules=None):
     save_figure(fig12, out, "fig12_ablation_reward")
     save_figure(fig13, out, "fig13_ablation_success")
     for e, name in zip(
-        (1, 2, 3), FIGURES[3:6]
+        (1, 2, 3), FIGURES[3:6], strict=True
     ):  # Figures 14-16: paths (lowest seed, first success), the optimum
         panels = (
             COMPARISON[::-1] + [RULE] * bool((rules or {}).get((e, RULE))) + ["optimal planner"]
@@ -2131,7 +2159,7 @@ def report_figures(recs, by, out, maps, plans, rules=None):
     panels = [(f"Env {e}: the comparison", e, COMPARISON) for e in (1, 2, 3)] + [
         ("Env 3: the ablation", 3, ABLATION)
     ]
-    for ax, (title, e, variants) in zip(axes, panels):
+    for ax, (title, e, variants) in zip(axes, panels, strict=True):
         for v in variants:
             band(
                 ax,
@@ -2187,7 +2215,8 @@ def report(runs, out, profile=None, seeds=None, force=False):
     save_records(recs, out, policies=profile == "paper")
     write_report_readme(out, recs, md, profile, seeds, runs, time.time() - t0, commit)
     print(
-        f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), {len(TABLES)} tables (MD, CSV)"
+        f"report: {len(recs)} runs -> {out}/README.md, {len(FIGURES)} figures (PNG, PDF), "
+        f"{len(TABLES)} tables (MD, CSV)"
     )
 
 
@@ -2205,7 +2234,8 @@ def seed_line(seeds):
             ([f"{span(held)}: held out (no setting of the kit was chosen on them)"] if held else [])
             + (
                 [
-                    f"{span(dev)}: development seeds (the kit's settings were chosen on seeds {d}), not held out"
+                    f"{span(dev)}: development seeds "
+                    f"(the kit's settings were chosen on seeds {d}), not held out"
                 ]
                 if dev
                 else []
@@ -2227,9 +2257,9 @@ def policies_line(out):
         return "no run with its model"
     seeds = sorted({json.loads((d / "config.json").read_text())["seed"] for d in runs})
     return (
-        f"the runs of seed {' or '.join(map(str, seeds))} (the grid's first) with their models, of every variant on "
-        f"each map it trains ({', '.join(d.name for d in runs)}): `python ippo.py eval --run {out}/policies/"
-        f"{runs[0].name}` re-evaluates one"
+        f"the runs of seed {' or '.join(map(str, seeds))} (the grid's first) with their models, of "
+        f"every variant on each map it trains ({', '.join(d.name for d in runs)}): `python ippo.py "
+        f"eval --run {out}/policies/{runs[0].name}` re-evaluates one"
     )
 
 
@@ -2240,7 +2270,11 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
     missing = sorted(set(expected) - {r["dir"].name for r in recs})
     other = sorted(r["dir"].name for r in recs if expected and r["dir"].name not in expected)
     starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
-    span = max(s + m["wall_time_s"] for s, m in zip(starts, metas)) - min(starts) if metas else 0
+    span = (
+        max(s + m["wall_time_s"] for s, m in zip(starts, metas, strict=True)) - min(starts)
+        if metas
+        else 0
+    )
     m0 = (
         metas[0]
         if metas
@@ -2275,12 +2309,13 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
         (
             "machine",
             f"{m0['hostname']}, {os.cpu_count()} cores, {m0['platform']}, CPU kernels "
-            f"{', '.join(sorted({str(m.get('cpu_capability', 'not recorded')) for m in metas}) or ['–'])}",
+            f"{', '.join(sorted({str(m.get('cpu_capability', 'not recorded')) for m in metas}) or ['–'])}",  # noqa: E501
         ),
         (
             "wall time",
-            f"training {sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, {span / 3600:.2f} h from the "
-            f"first start to the last end; this report {report_s:.0f} s",
+            f"training {sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, "
+            f"{span / 3600:.2f} h from the first start to the last end; "
+            f"this report {report_s:.0f} s",
         ),
     ]
     lines = (
@@ -2288,18 +2323,20 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
     )
     if missing:
         lines += [
-            f"Not finished yet ({len(missing)}): {', '.join(missing)}. `bash reproduce.sh` resumes the grid.",
+            f"Not finished yet ({len(missing)}): "
+            f"{', '.join(missing)}. `bash reproduce.sh` resumes the grid.",
             "",
         ]
     return lines
 
 
 RULE_TEXT = (
-    f"{RULE} is the scripted controller of `scripted.py`: a rule that reads the policies' observation "
-    "only (position, velocity, goal offset, the 11 rays), with no training, evaluated by the report itself on "
-    "the same episodes (a deterministic rule: one value, no seeds; its evaluations in `scripted/`). Against "
-    "it the ledger has no test: the seeds' 95 % interval decides. Its energy can fall below the lattice "
-    "optimum's: the lattice (0.5 m) is no strict bound, a path off it is shorter and tops a wall by 5 cm."
+    f"{RULE} is the scripted controller of `scripted.py`: a rule that reads the policies' "
+    "observation only (position, velocity, goal offset, the 11 rays), with no training, evaluated "
+    "by the report itself on the same episodes (a deterministic rule: one value, no seeds; its "
+    "evaluations in `scripted/`). Against it the ledger has no test: the seeds' 95 % interval "
+    "decides. Its energy can fall below the lattice optimum's: the lattice (0.5 m) is no strict "
+    "bound, a path off it is shorter and tops a wall by 5 cm."
 )
 
 
@@ -2309,11 +2346,12 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
     text = [
         "# Results: the paper's figures and tables, regenerated by the kit",
         "",
-        "Written by `python experiments.py report` (the last step of `bash reproduce.sh`) from the run records alone. "
-        "A cell is the mean over seeds with the 95 % bootstrap interval across seeds in brackets (none with one "
-        "seed); `p` is a two-sided permutation test of the per-seed success rates against IPPO's. The paper's "
-        "values stand beside ours; the kit's rewards are on another scale (the goal alone pays 800). "
-        + RULE_TEXT,
+        "Written by `python experiments.py report` (the last step of `bash reproduce.sh`) from "
+        "the run records alone. A cell is the mean over seeds with the 95 % "
+        "bootstrap interval across seeds in brackets (none with one seed); `p` is a "
+        "two-sided permutation test of the per-seed success rates against IPPO's. "
+        "The paper's values stand beside ours; the kit's rewards are on another "
+        "scale (the goal alone pays 800). " + RULE_TEXT,
         "",
         "## The claims ledger",
         "",
@@ -2330,9 +2368,10 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
             likelihoods.setdefault(lik, []).append(r["dir"].name)
     for lik, names in likelihoods.items():
         text += [
-            f"**{len(names)} runs with OU noise were trained with the `{lik}` OU likelihood**, not the "
-            f"default `{Config.ou_likelihood}`; their policy gradient was biased (the learning study's section 15, "
-            f"`results/study/README.md`, measures the difference): {', '.join(sorted(names))}.",
+            f"**{len(names)} runs with OU noise were trained with the `{lik}` OU likelihood**, not "
+            f"the default `{Config.ou_likelihood}`; their policy gradient was biased (the "
+            "learning study's section 15, `results/study/README.md`, measures the difference): "
+            f"{', '.join(sorted(names))}.",
             "",
         ]
     for name, title in REPORT:
@@ -2347,9 +2386,10 @@ def write_report_readme(out, recs, md, profile, seeds, runs, report_s, commit):
         for d, what in (
             (
                 "runs",
-                "the run records behind every number here, without the models (config, meta, evaluation with the "
-                "drawn path only, evals.csv, unseen maps; the Env 3 ablation's curve.csv): `python experiments.py report --runs "
-                f"{out}/runs --out DIR` rebuilds this report from them",
+                "the run records behind every number here, without the models (config, meta, "
+                "evaluation with the drawn path only, evals.csv, unseen maps; the Env 3 "
+                f"ablation's curve.csv): `python experiments.py report --runs {out}/runs --out "
+                "DIR` rebuilds this report from them",
             ),
             ("policies", policies_line(out)),
             ("scripted", f"the scripted controller's evaluations ({RULE}), made by this report"),
@@ -2418,7 +2458,7 @@ def heldout_optima(recs, out, keep=True):
             key(n, e)
             for r in recs
             if r["heldout"]
-            for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])
+            for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"], strict=True)
         }
         - set(known)
     )
@@ -2448,7 +2488,8 @@ def heldout_optima(recs, out, keep=True):
     for r in recs:
         if r["heldout"]:
             r["optima"] = [
-                known[key(n, e)] for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"])
+                known[key(n, e)]
+                for n, e in zip(r["heldout"]["maps"], r["heldout"]["episodes"], strict=True)
             ]
     return known
 
@@ -2465,7 +2506,8 @@ def heldout_success(r):
 
 
 def fresh_cells(recs):
-    """{(3, variant): runs} of the ablation's variants trained on fresh maps of Env 3's class: the general ledger's."""
+    """{(3, variant): runs} of the ablation's variants trained on fresh maps of Env 3's class: the
+    general ledger's."""
     return {(3, v): runs for v in ABLATION if (runs := runs_of(recs, v, 3, "fresh"))}
 
 
@@ -2475,9 +2517,14 @@ def runs_of(recs, variant, env_id, maps):
 
 
 def heldout_ratio(r):
-    """A run's energy over each held-out episode's optimum, the mean over its successes (None without one)."""
+    """A run's energy over each held-out episode's optimum, the mean over its successes
+    (None without one)."""
     x = (
-        [e["energy_J"] / j for e, j in zip(r["heldout"]["episodes"], r["optima"]) if e["success"]]
+        [
+            e["energy_J"] / j
+            for e, j in zip(r["heldout"]["episodes"], r["optima"], strict=True)
+            if e["success"]
+        ]
         if r["heldout"]
         else []
     )
@@ -2485,8 +2532,8 @@ def heldout_ratio(r):
 
 
 def general_claims():
-    """The general ledger's rows, as ledger_claims: on fresh maps of Env 3's class, tested on its test maps
-    (the paper tests no such map: no row has the paper's effect)."""
+    """The general ledger's rows, as ledger_claims: on fresh maps of Env 3's class, tested on its
+    test maps (the paper tests no such map: no row has the paper's effect)."""
     success = ("success % on test maps", heldout_success, +1, True, False)
     row = lambda a, b, metric: [("fresh maps", 3, a, b, metric, None)]
     return [
@@ -2544,7 +2591,8 @@ def general_claims():
                 row(v, RULE, success),
             ),
             (
-                f"{v}'s paths need less energy against each map's optimum than the scripted controller's",
+                f"{v}'s paths need less energy against each map's optimum than "
+                "the scripted controller's",
                 row(v, RULE, ("energy / optimum (successes)", heldout_ratio, -1, False, False)),
             ),
         )
@@ -2552,8 +2600,8 @@ def general_claims():
 
 
 def general_tables(recs, out, rules=()):
-    """The general study's tables: {name: Markdown}; rules: rule_record of each class on its test maps
-    (the scripted controller's rows in the ledger and the goal table)."""
+    """The general study's tables: {name: Markdown}; rules: rule_record of each class on its test
+    maps (the scripted controller's rows in the ledger and the goal table)."""
     md, rule = {}, {r["env"]: r for r in rules}
     held = lambda runs, f, scale=1.0: stat([f(r) for r in runs], scale)
     rows = [
@@ -2711,16 +2759,17 @@ def general_tables(recs, out, rules=()):
 
 def general_figures(recs, out, rules=()):
     """The memorisation curve (the scripted controller's level on the same test maps dashed), the
-    test-map success during training on fresh maps, and the scripted controller's failed test episodes."""
+    test-map success during training on fresh maps, and the scripted controller's
+    failed test episodes."""
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for r in rules:
         if r["env"] == 3:
-            for ax, f in zip(axes, (heldout_success, heldout_ratio)):
+            for ax, f in zip(axes, (heldout_success, heldout_ratio), strict=True):
                 if f(r) is not None:  # (no success: no energy ratio)
                     ax.axhline(f(r), color="black", ls="--", lw=1, label=f"{RULE} (no training)")
     for v in GENERALISTS:
-        for ax, f in zip(axes, (heldout_success, heldout_ratio)):
+        for ax, f in zip(axes, (heldout_success, heldout_ratio), strict=True):
             pts = [
                 (i, stat([f(r) for r in runs_of(recs, v, 3, m)]))
                 for i, m in enumerate(GENERAL_MAPS)
@@ -2741,7 +2790,7 @@ def general_figures(recs, out, rules=()):
                     ).T,
                 )
     for ax, label in zip(
-        axes, ("success % on 100 test maps", "energy / each map's optimum (successes)")
+        axes, ("success % on 100 test maps", "energy / each map's optimum (successes)"), strict=True
     ):
         ax.set(
             xticks=range(len(GENERAL_MAPS)),
@@ -2780,6 +2829,7 @@ def general_figures(recs, out, rules=()):
             r["heldout"]["maps"],
             r["heldout"]["episodes"],
             r.get("optima") or [np.nan] * len(r["heldout"]["maps"]),
+            strict=True,
         )
     ]
     failed = [
@@ -2861,13 +2911,13 @@ def report_general(runs, out, seeds=None, force=False):
     text = [
         "# The general study: a planner on maps it has not seen",
         "",
-        "Written by `python experiments.py report --profile general` from the run records alone. Each run trains on "
-        "maps of a class (1, 4, 16 or 64 fixed training maps, or a fresh map every episode; map seeds from "
-        f"{seeds_text}) and is tested on the class's first 100 test maps, one episode each, which no setting "
-        "of the kit was chosen on. A cell is the mean over seeds with its 95 % bootstrap interval; energy is over "
-        "each successful episode's own optimum (the planner from its start to its goal). The test maps' optima: "
-        f"{finite} of {len(optima)} finite (every test episode has a collision-free path). "
-        + RULE_TEXT,
+        "Written by `python experiments.py report --profile general` from the run records alone. "
+        "Each run trains on maps of a class (1, 4, 16 or 64 fixed training maps, or a fresh map "
+        f"every episode; map seeds from {seeds_text}) and is tested on the class's first 100 test "
+        "maps, one episode each, which no setting of the kit was chosen on. A cell is the mean "
+        "over seeds with its 95 % bootstrap interval; energy is over each successful episode's "
+        f"own optimum (the planner from its start to its goal). The test maps' optima: {finite} of "
+        f"{len(optima)} finite (every test episode has a collision-free path). " + RULE_TEXT,
         "",
         *manifest_lines(recs, "general", seeds, runs, time.time() - t0, commit),
     ]
@@ -2879,36 +2929,45 @@ def report_general(runs, out, seeds=None, force=False):
             "",
         ]
     text += [
-        "- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
-        "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode.",
+        "- `runs/`: the run records behind every number here, without the models; `heldout.json` "
+        "with each episode's start instead of its path. `heldout_optima.csv`: "
+        "the optimum of every test episode.",
         f"- `scripted/`: the scripted controller's evaluations ({RULE}), made by this report.",
-        f"- `policies/`: {' and '.join(GENERALISTS)} trained on fresh maps of each class, the first seed, model "
-        f"included: `python ippo.py eval --run {out}/policies/IPPO-fresh-env3 --map-seed 20000` runs one on test map 0.",
+        f"- `policies/`: {' and '.join(GENERALISTS)} trained on fresh maps of each class, the "
+        f"first seed, model included: `python ippo.py eval --run {out}/policies/IPPO-fresh-env3 "
+        "--map-seed 20000` runs one on test map 0.",
     ]
     atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
     print(f"report: {len(recs)} runs -> {out}/README.md")
 
 
 # -- the confirmatory study (beyond the paper): results/confirm/PLAN.md, followed as written -------
-CONFIRM_LOG = [  # every way the study departs from its plan, with the reason (the report prints them all)
+# every way the study departs from its plan, with the reason (the report prints them all)
+CONFIRM_LOG = [
     (
-        'The exploratory learning speed ("env steps to 90 % on the validation maps") is measured on the test maps.',
-        "The plan's design has the evaluations during training on the test maps (`--heldout test`), and no run "
-        "evaluates on validation maps; the curves choose nothing, so the primary tests are untouched.",
+        'The exploratory learning speed ("env steps to 90 % on the validation maps") is '
+        "measured on the test maps.",
+        "The plan's design has the evaluations during training on the test maps (`--heldout "
+        "test`), and no run evaluates on validation maps; the curves choose nothing, so the "
+        "primary tests are untouched.",
     ),
     (
-        "The verdicts keep the ledger's ceiling rule: where both sides succeed in at least 97 % a difference is not "
-        "called reproduced or contradicted (the plan's list of verdicts leaves the rule out).",
-        "The plan says the verdicts are the ledger's, and the ledger has the rule; it can only apply where both sides "
-        "are at the ceiling, which the plan's design (a 90 % baseline) does not expect.",
+        "The verdicts keep the ledger's ceiling rule: where both sides succeed in at least 97 % a "
+        "difference is not called reproduced or contradicted "
+        "(the plan's list of verdicts leaves the rule out).",
+        "The plan says the verdicts are the ledger's, and the ledger has the rule; it can only "
+        "apply where both sides are at the ceiling, which the plan's design "
+        "(a 90 % baseline) does not expect.",
     ),
 ]
 
-CONFIRM_RERUNS = [  # the plan: "a run that fails to finish is rerun with the same seed and command", logged here
+# the plan: "a run that fails to finish is rerun with the same seed and command", logged here
+CONFIRM_RERUNS = [
     (
         "IPPO-e3-mfresh-s210",
-        "stopped at about 100,000 env steps when the machine was needed for other work (SIGTERM to "
-        "reproduce.sh, which keeps nothing of a run cut off); the resumed study trains it again from the start",
+        "stopped at about 100,000 env steps when the machine was needed for other work (SIGTERM "
+        "to reproduce.sh, which keeps nothing of a run cut off); "
+        "the resumed study trains it again from the start",
     ),
     (
         "PPO_GRU-e3-mfresh-s210",
@@ -2918,9 +2977,9 @@ CONFIRM_RERUNS = [  # the plan: "a run that fails to finish is rerun with the sa
 
 
 def confirm_claims():
-    """The plan's three primary hypotheses, as ledger_claims: on fresh maps of Env 3's class, tested on
-    1,000 test maps; the paper's effect is its smallest (Tables 4-5: +9.0 points, Env 1; -33 %, Env 2;
-    Fig. 13: +5 points), the smallest effect of interest the plan's (CONFIRM_SESOI)."""
+    """The plan's three primary hypotheses, as ledger_claims: on fresh maps of Env 3's class, tested
+    on 1,000 test maps; the paper's effect is its smallest (Tables 4-5: +9.0 points, Env 1; -33 %,
+    Env 2; Fig. 13: +5 points), the smallest effect of interest the plan's (CONFIRM_SESOI)."""
     success = ("success % on test maps", heldout_success, +1, True, False)
     ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, True)
     row = lambda a, b, metric, paper: [("fresh maps", 3, a, b, metric, paper)]
@@ -2952,8 +3011,9 @@ def confirm_planned():
 
 
 def confirm_tables(recs, out, rule=None):
-    """The confirmatory study's tables: {name: Markdown}; the primary rows are ledger_rows of confirm_claims;
-    rule (rule_record on the same test maps) adds the scripted controller's row to the exploratory variants' table."""
+    """The confirmatory study's tables: {name: Markdown}; the primary rows are ledger_rows of
+    confirm_claims; rule (rule_record on the same test maps) adds the scripted controller's row to
+    the exploratory variants' table."""
     cells = confirm_cells(recs)
     rows = ledger_rows(cells, confirm_claims())
     md = {"confirm_summary": ledger_summary_md(rows)}
@@ -2984,7 +3044,7 @@ def confirm_tables(recs, out, rule=None):
         ],
         [
             (*t[:7], sesoi, excludes(r, sesoi), *t[7:])
-            for r, t, sesoi in zip(rows, ledger_table_rows(rows), CONFIRM_SESOI)
+            for r, t, sesoi in zip(rows, ledger_table_rows(rows), CONFIRM_SESOI, strict=True)
         ],
         3,
     )
@@ -3073,6 +3133,7 @@ def confirm_figure(recs, out):
             (heldout_success, "success % on 1,000 test maps"),
             (heldout_ratio, "energy / each episode's optimum (successes)"),
         ),
+        strict=False,
     ):
         for i, v in enumerate(CONFIRM):
             x = [y for r in cells[3, v] if (y := f(r)) is not None]
@@ -3122,19 +3183,21 @@ CONFIRM_REPORT = [
 
 
 def confirm_records(runs):
-    """The finished runs under runs that the plan names (grid("confirm")), with their test-map evaluation."""
+    """The finished runs under runs that the plan names (grid("confirm")), with their
+    test-map evaluation."""
     planned = confirm_planned()
     return [r for r in load_grid(runs) if r["heldout"] and r["dir"].name in planned]
 
 
 def report_confirm(runs, out, seeds=None, force=False):
     """The confirmatory study's report in out, as results/confirm/PLAN.md sets it out: the three
-    primary tests (Holm over them), whether the plan was followed (CONFIRM_LOG, and the runs the plan
-    names that are missing), the exploratory tables and figure, the test maps' optima (planned once,
-    kept in out/heldout_optima.csv) and the run records (out/runs)."""
+    primary tests (Holm over them), whether the plan was followed (CONFIRM_LOG, and the runs the
+    plan names that are missing), the exploratory tables and figure, the test maps' optima (planned
+    once, kept in out/heldout_optima.csv) and the run records (out/runs)."""
     if seeds not in (None, PROFILES["confirm"]["seeds"]):
         fail(
-            f"--seeds: the confirmatory study's plan fixes its seeds ({PROFILES['confirm']['seeds']}), got {seeds}"
+            "--seeds: the confirmatory study's plan fixes its seeds "
+            f"({PROFILES['confirm']['seeds']}), got {seeds}"
         )
     out, t0, commit = Path(out), time.time(), git_commit()
     recs = confirm_records(runs)
@@ -3149,8 +3212,8 @@ def report_confirm(runs, out, seeds=None, force=False):
         rows, md = (
             [],
             {
-                name: "Withheld until all of the plan's runs are in (the plan fixes the number of seeds; "
-                "nothing is computed from the records before)."
+                name: "Withheld until all of the plan's runs are in (the plan fixes the number of "
+                "seeds; nothing is computed from the records before)."
                 for name, _ in CONFIRM_REPORT
             },
         )
@@ -3165,10 +3228,10 @@ def report_confirm(runs, out, seeds=None, force=False):
     log = CONFIRM_LOG + (
         [
             (
-                f"{len(missing)} of the plan's {len(planned)} runs are missing ({', '.join(missing[:4])}"
-                f"{' ...' if len(missing) > 4 else ''}).",
-                "The study has not finished: the next "
-                "`bash reproduce.sh --profile confirm` resumes it (copy `runs/` here to `runs/confirm/` first).",
+                f"{len(missing)} of the plan's {len(planned)} runs are missing "
+                f"({', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}).",
+                "The study has not finished: the next `bash reproduce.sh --profile confirm` "
+                "resumes it (copy `runs/` here to `runs/confirm/` first).",
             )
         ]
         if missing
@@ -3177,15 +3240,14 @@ def report_confirm(runs, out, seeds=None, force=False):
     text = [
         "# The confirmatory study: three of the paper's claims where success is not at the ceiling",
         "",
-        f"Written by `python experiments.py report --profile confirm` from the run records alone, following "
-        f"[the plan](PLAN.md), which was committed before the study's first run. IPPO, PPO and PPO_GRU are trained "
-        f"on fresh maps of Env 3's class (500,000 env steps, seeds {first}–{first + PROFILES['confirm']['seeds'] - 1}) "
-        "and tested on the class's first "
-        "1,000 test maps (map seeds 20,000–20,999), one episode each; the last policy of each run. Each endpoint is "
-        "one value per seed; each test is a two-sided permutation test of the seed means, with Holm's correction "
-        "over the three primary tests. The scripted controller's row ("
-        + RULE
-        + ") is exploratory: the plan "
+        "Written by `python experiments.py report --profile confirm` from the run records alone, "
+        "following [the plan](PLAN.md), which was committed before the study's first run. IPPO, "
+        "PPO and PPO_GRU are trained on fresh maps of Env 3's class (500,000 env steps, seeds "
+        f"{first}–{first + PROFILES['confirm']['seeds'] - 1}) and tested on the class's first "
+        "1,000 test maps (map seeds 20,000–20,999), one episode each; the last policy of each "
+        "run. Each endpoint is one value per seed; each test is a two-sided permutation test of "
+        "the seed means, with Holm's correction over the three primary tests. The "
+        "scripted controller's row (" + RULE + ") is exploratory: the plan "
         "does not name it.",
         "",
         *manifest_lines(recs, "confirm", seeds, runs, time.time() - t0, commit),
@@ -3198,7 +3260,8 @@ def report_confirm(runs, out, seeds=None, force=False):
     text += [f"- {what} *Why:* {why}" for what, why in log] + [""]
     if CONFIRM_RERUNS:
         text += [
-            "Runs that did not finish and were rerun with the same seed and command, as the plan provides:",
+            "Runs that did not finish and were rerun with the same seed and command, "
+            "as the plan provides:",
             "",
         ]
         text += [f"- `{run}`: {why}" for run, why in CONFIRM_RERUNS] + [""]
@@ -3210,8 +3273,9 @@ def report_confirm(runs, out, seeds=None, force=False):
             "",
         ]
     text += [
-        "- `runs/`: the run records behind every number here, without the models; `heldout.json` with each "
-        "episode's start instead of its path. `heldout_optima.csv`: the optimum of every test episode."
+        "- `runs/`: the run records behind every number here, without the models; `heldout.json` "
+        "with each episode's start instead of its path. `heldout_optima.csv`: "
+        "the optimum of every test episode."
     ]
     text += [
         f"- `scripted/`: the scripted controller's evaluation ({RULE}), made by this report."
@@ -3280,7 +3344,8 @@ def verdict_table(
         )
     return "\n".join(
         [
-            "| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), Holm p |",
+            "| the paper's claim | verdict | the kit's effect [95 % interval] (the paper's), "
+            "Holm p |",
             "|---|---|---|",
         ]
         + [f"| {c} | {v} | {x} |" for c, v, x in rows]
@@ -3288,9 +3353,9 @@ def verdict_table(
 
 
 def rule_line(rows):
-    """The front table's one row on the scripted controller, from the ledgers' rows against it (paper
-    maps, test maps): how many rows have each verdict, and four numbers: energy on Env 3's paper map
-    and success on its class's test maps, IPPO's and PPO's."""
+    """The front table's one row on the scripted controller, from the ledgers' rows against it
+    (paper maps, test maps): how many rows have each verdict, and four numbers: energy on Env 3's
+    paper map and success on its class's test maps, IPPO's and PPO's."""
     counts = Counter(r["verdict"] for r in rows)
     pick = lambda v, label: next(
         (r for r in rows if r["comparison"].startswith(f"{v} − {RULE}, Env 3: {label}")), None
@@ -3304,7 +3369,8 @@ def rule_line(rows):
         )
     ]
     return (
-        "a learned policy beats the scripted controller: same inputs, no training (beyond the paper)",
+        "a learned policy beats the scripted controller: same inputs, no training "
+        "(beyond the paper)",
         "; ".join(f"**{v}** ({n} of {len(rows)} rows)" for v, n in counts.items()),
         "; ".join(numbers),
     )
@@ -3334,7 +3400,7 @@ def positive_seconds(s):
     try:
         v = float(s)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {s!r}")
+        raise argparse.ArgumentTypeError(f"not a number: {s!r}") from None
     if not 0 < v < math.inf:
         raise argparse.ArgumentTypeError(f"must be a finite number of seconds > 0, got {s}")
     return v
@@ -3353,16 +3419,14 @@ def build_parser():
     j = command(
         "jobs",
         "print one train command per run of a profile's grid not finished yet",
-        "Print one `ippo.py "
-        "train` command per run of the profile's grid not finished yet under --runs, and on stderr the plan "
-        "with a time estimate from this machine's speed.",
+        "Print one `ippo.py train` command per run of the profile's grid not finished yet under "
+        "--runs, and on stderr the plan with a time estimate from this machine's speed.",
     )
     r = command(
         "report",
         "Figures 11-17, Tables 1-5 and README.md from the finished runs",
-        "Write Figures 11-17, "
-        "Tables 1-5 and README.md (with the manifest of the runs) to --out from the finished runs under "
-        "--runs; the run records go to OUT/runs.",
+        "Write Figures 11-17, Tables 1-5 and README.md (with the manifest of the runs) to --out "
+        "from the finished runs under --runs; the run records go to OUT/runs.",
     )
     for q in (j, r):
         q.add_argument(
@@ -3408,10 +3472,9 @@ def build_parser():
     w = command(
         "watch",
         "while a grid trains, a line on its progress every minute (reproduce.sh runs it)",
-        "Until "
-        "every run of TODO (the commands of `experiments.py jobs`) has finished, or the process that started it "
-        "has ended, print one line every --every seconds: runs finished and training, env steps, time elapsed "
-        "and to go.",
+        "Until every run of TODO (the commands of `experiments.py jobs`) has finished, or the "
+        "process that started it has ended, print one line every --every seconds: runs finished "
+        "and training, env steps, time elapsed and to go.",
     )
     w.add_argument("--todo", required=True, help="the file of `experiments.py jobs` commands")
     w.add_argument(
@@ -3421,15 +3484,14 @@ def build_parser():
         "--parent",
         type=positive_int,
         default=None,
-        help="stop when this process, its parent, has ended "
-        "(reproduce.sh passes its PID, in case it ends before watch has started) [default: the parent now]",
+        help="stop when this process, its parent, has ended (reproduce.sh passes its PID, in case "
+        "it ends before watch has started) [default: the parent now]",
     )
     b = command(
         "bench",
         "training env-steps per second of every variant on Env 3",
-        "Train each variant for "
-        "--seconds on Env 3 (16 envs, no evaluation) and print its env-steps per second, rollouts and "
-        "updates together.",
+        "Train each variant for --seconds on Env 3 (16 envs, no evaluation) and print its "
+        "env-steps per second, rollouts and updates together.",
     )
     b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
     b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
@@ -3443,17 +3505,15 @@ def build_parser():
     v = command(
         "verdicts",
         "the front README's verdict table from the committed ledgers' runs",
-        "Print the "
-        "verdict table of the claims ledger (results/runs) and the general ledger (results/general/runs), "
-        "or with --readme FILE write it between FILE's marks.",
+        "Print the verdict table of the claims ledger (results/runs) and the general ledger "
+        "(results/general/runs), or with --readme FILE write it between FILE's marks.",
     )
     v.add_argument("--readme", default=None, help="the README whose table to rewrite (README.md)")
     mp = command(
         "map",
         "draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE",
-        "Draw map N (1, 2 or 3; "
-        "--map-seed K: an unseen map of that class) in 3D with its energy-optimal path to FILE (.png, .pdf "
-        "or .svg).",
+        "Draw map N (1, 2 or 3; --map-seed K: an unseen map of that class) in 3D with its "
+        "energy-optimal path to FILE (.png, .pdf or .svg).",
     )
     mp.add_argument("n", type=int, choices=(1, 2, 3), help="map")
     mp.add_argument("file", help="figure file (PNG or PDF)")
@@ -3468,8 +3528,8 @@ def main(argv=None):
     runs = getattr(args, "runs", None) or f"runs/{getattr(args, 'profile', '')}"
     if args.cmd is None:
         fail(
-            f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python experiments.py "
-            "COMMAND --help` says more)"
+            f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python "
+            "experiments.py COMMAND --help` says more)"
         )
     elif args.cmd == "jobs":
         if args.out:
@@ -3494,7 +3554,7 @@ def main(argv=None):
         except (
             KeyboardInterrupt
         ):  # stopped by reproduce.sh (SIGTERM) or Ctrl-C: it has nothing to say
-            raise SystemExit(130)
+            raise SystemExit(130) from None
 
 
 if __name__ == "__main__":

@@ -4,7 +4,9 @@ Stable-Baselines3 VecEnv. The only file that imports gymnasium (stable_baselines
 sb3_vec_env): env.py and ippo.py run without them.
 
     from gymnasium_env import AmphibiousVectorEnv
-    envs = AmphibiousVectorEnv(env_id=3, num_envs=16, seed=0)   # the learnable task; task="paper" for the paper's
+    envs = AmphibiousVectorEnv(
+        env_id=3, num_envs=16, seed=0
+    )  # the learnable task; task="paper" for the paper's
 
 Two autoreset modes (https://farama.org/Vector-Autoreset-Mode), named as SyncVectorEnv's
 autoreset_mode: "SameStep" (the default, env.py's own: a step that ends an episode returns the
@@ -14,7 +16,9 @@ gymnasium.wrappers.vector expect: that step returns the last observation, the en
 its new first one, with reward 0). Stable-Baselines3's learners take sb3_vec_env with no glue:
 
     from gymnasium_env import sb3_vec_env
-    model = stable_baselines3.PPO("MlpPolicy", sb3_vec_env(env_id=3, num_envs=16, seed=0)).learn(100_000)
+    model = stable_baselines3.PPO(
+        "MlpPolicy", sb3_vec_env(env_id=3, num_envs=16, seed=0)
+    ).learn(100_000)
 """
 
 import time
@@ -69,8 +73,8 @@ class AmphibiousVectorEnv(gym.vector.VectorEnv):
         self.autoreset_mode = next((m for m in MODES if autoreset_mode in (m, m.value)), None)
         if self.autoreset_mode is None:
             raise ValueError(
-                f"AmphibiousVectorEnv: unknown autoreset_mode {autoreset_mode!r} "
-                "(choose 'SameStep' or 'NextStep', or gym.vector.AutoresetMode's SAME_STEP or NEXT_STEP)"
+                f"AmphibiousVectorEnv: unknown autoreset_mode {autoreset_mode!r} (choose "
+                "'SameStep' or 'NextStep', or gym.vector.AutoresetMode's SAME_STEP or NEXT_STEP)"
             )
         self.metadata = dict(self.metadata, autoreset_mode=self.autoreset_mode)
         self.env = e = AmphibiousEnv(env_id, num_envs, seed, task, **overrides)

@@ -1,10 +1,11 @@
 """ippo.py: the trainer of Jiang, Liu, Wang, Wang, "Global Path Planning for Land-Air
 Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026, 11(1), 25).
 
-One PPO implementation with the paper's three improvements as flags (--gru: the Fig. 7 policy, §4.2; --ou:
-Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value network, §4.4), and DDPG, the §5.3 baseline,
-as a second short training function. Read top to bottom: Tables 2 and 3 (Config, VARIANTS); the networks; the
-OU process; PPO (rollout, GAE, Eq. 4-7); DDPG; running and recording; the command line and its checks.
+One PPO implementation with the paper's three improvements as flags (--gru: the Fig. 7 policy, §4.2;
+--ou: Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value network, §4.4), and DDPG, the
+§5.3 baseline, as a second short training function. Read top to bottom: Tables 2 and 3 (Config,
+VARIANTS); the networks; the OU process; PPO (rollout, GAE, Eq. 4-7); DDPG; running and recording;
+the command line and its checks.
 
     python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
     python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
@@ -13,12 +14,14 @@ OU process; PPO (rollout, GAE, Eq. 4-7); DDPG; running and recording; the comman
 The environment interface. The trainer needs only this, so any object that has it can
 replace env.py's AmphibiousEnv (pass a factory to train(); see make_env):
     env.num_envs, env.obs_dim, env.act_dim              ints
-    env.obs_layout       [(part, numbers)] the observation's parts in order (the attention critic's tokens;
-                         without it, --attn needs --attn-tokens scalars)
-    obs, info = env.reset(seed=None)                    obs float32 (N, obs_dim), scaled to about [-1, 1]
+    env.obs_layout       [(part, numbers)] the observation's parts in order (the attention
+                         critic's tokens; without it, --attn needs --attn-tokens scalars)
+    obs, info = env.reset(seed=None)                    obs float32 (N, obs_dim), scaled to
+                                                        about [-1, 1]
     obs, reward, terminated, truncated, info = env.step(actions)    actions (N, act_dim) in [-1, 1]
     info["done"]         (N,) bool, terminated | truncated; done envs are reset in the same call
-    info["final_obs"]    (N, obs_dim) the last observation of a finished episode (bootstraps truncation)
+    info["final_obs"]    (N, obs_dim) the last observation of a finished episode (bootstraps
+                         truncation)
     info["final"][key]   (N,) totals of the finished episodes (read where info["done"] only):
                          return, steps, path_length, flight_length, ground_length, energy_J,
                          mode_switches, smoothness, success, collision, truncated; "position" (N, 3)
@@ -55,10 +58,12 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0  # the clamp of the policy's log std
 
 
 # == Table 2 (§5.1) and Table 3 (§5.2): the hyper-parameters and the variants ============
-# Every hyper-parameter and ablation variant. valid: a number's range, checked by check_config and stated by --help:
-# ">= 1" a bound, "(0, 1]" an interval (round brackets leave the end out); floats must be finite.
+# Every hyper-parameter and ablation variant. valid: a number's range, checked by check_config and
+# stated by --help: ">= 1" a bound, "(0, 1]" an interval (round brackets leave the end out); floats
+# must be finite.
 def hp(default, help, paper=None, choices=None, valid=None):
-    """A hyper-parameter: default, help line (--help), source in the paper (None: ours), choices, range."""
+    """A hyper-parameter: default, help line (--help), source in the paper (None: ours),
+    choices, range."""
     return field(
         default=default,
         metadata=dict(help=help, paper=paper, choices=choices, valid=valid, table2=True),
@@ -76,7 +81,8 @@ def run_arg(default, help, choices=None, valid=None):
 ppo_flags = lambda gru=False, ou=False, attn=False: dict(
     algo="ppo", gru=gru, ou=ou, attn=attn, twin_q=False
 )
-VARIANTS = {  # Table 3 and the §5.3 baseline, each by its flags (experiments.py's GRID: the maps it trains on)
+# Table 3 and the §5.3 baseline, each by its flags (experiments.py's GRID: the maps it trains on)
+VARIANTS = {
     "PPO": ppo_flags(),
     "PPO_ATTEN": ppo_flags(attn=True),
     "PPO_OU": ppo_flags(ou=True),
@@ -297,8 +303,9 @@ def variant_name(cfg):
 
 
 # == §3, §4.2 and §4.4: the networks =====================================================
-# Actor: the Fig. 7 policy (or its feed-forward twin); critic: an MLP, or the Fig. 10 attention value network.
-def layer_init(layer, std=math.sqrt(2), bias=0.0):
+# Actor: the Fig. 7 policy (or its feed-forward twin); critic: an MLP, or the Fig. 10 attention
+# value network.
+def layer_init(layer, std=math.sqrt(2), bias=0.0):  # noqa: B008 (a float, computed once)
     """Orthogonal weights and constant bias (the PPO implementation detail; not from the paper)."""
     nn.init.orthogonal_(layer.weight, std)
     if layer.bias is not None:
@@ -333,7 +340,8 @@ class GRUCell(nn.Module):
         self.h_cand = layer_init(nn.Linear(n_h, n_h, bias=False), 1.0)  # W_h~ on r_t * h_{t-1}
 
     def forward(self, xw, h):
-        """One step from xw = x_part(x_t) and the state h_{t-1}; returns the output and the state, h_t both."""
+        """One step from xw = x_part(x_t) and the state h_{t-1}; returns the output and the
+        state, h_t both."""
         xr, xz, xh = xw.chunk(3, -1)
         hr, hz = self.h_rz(h).chunk(2, -1)
         r = torch.sigmoid(xr + hr)  # Eq. 21
@@ -345,10 +353,11 @@ class GRUCell(nn.Module):
 
 class Actor(nn.Module):
     """The Gaussian policy. With gru (Fig. 7): FC 128 + ReLU -> GRU 128 -> two heads of 64
-    (FC 64 + ReLU + FC act_dim) for the mean and the log std. Without gru: the same with the GRU replaced by
-    FC 128 + ReLU, so the ablation changes only the memory. std = exp(clamped log std); with std_head=False a
-    state-independent parameter. The recurrent state is one (B, state_size) tensor, shaped here: the rollout
-    stores it and the update replays from it without knowing what it holds."""
+    (FC 64 + ReLU + FC act_dim) for the mean and the log std. Without gru: the same with the GRU
+    replaced by FC 128 + ReLU, so the ablation changes only the memory. std = exp(clamped log std);
+    with std_head=False a state-independent parameter. The recurrent state is one (B, state_size)
+    tensor, shaped here: the rollout stores it and the update replays from it without
+    knowing what it holds."""
 
     def __init__(self, obs_dim, act_dim, cfg):
         super().__init__()
@@ -398,8 +407,9 @@ class Actor(nn.Module):
         return (*self.heads(y), state)
 
     def forward_sequence(self, obs, state0, starts):
-        """Replay stored sequences (time-major): obs (L, B, obs_dim), state0 (B, state_size) the state stored at each
-        sequence's first step, starts (L, B) 1.0 where an episode begins. Returns mean, std (L, B, act_dim)."""
+        """Replay stored sequences (time-major): obs (L, B, obs_dim), state0 (B, state_size) the
+        state stored at each sequence's first step, starts (L, B) 1.0 where an episode begins.
+        Returns mean, std (L, B, act_dim)."""
         xw = self.cell.x_part(self.features(obs))  # all steps at once
         state, out = state0, []
         for t in range(obs.shape[0]):
@@ -409,9 +419,10 @@ class Actor(nn.Module):
 
 
 def token_groups(layout, kind):
-    """Which observation entries form each attention token, from the env's layout (obs_layout: [(part, numbers)] in
-    order). "groups": each part one token, but each LiDAR ray one (env.py: position, velocity, goal (dx, dy, dz, D), 11
-    rays: 14 tokens; with the learnable task's goal-local offset a 15th); "scalars": one token per number."""
+    """Which observation entries form each attention token, from the env's layout (obs_layout:
+    [(part, numbers)] in order). "groups": each part one token, but each LiDAR ray one (env.py:
+    position, velocity, goal (dx, dy, dz, D), 11 rays: 14 tokens; with the learnable task's
+    goal-local offset a 15th); "scalars": one token per number."""
     groups, i = [], 0
     for part, n in layout:
         groups += (
@@ -424,10 +435,11 @@ def token_groups(layout, kind):
 
 
 class Critic(nn.Module):
-    """V(s). MLP: FC hidden + ReLU, FC hidden + ReLU, FC 1. With attn (Fig. 10): each token's features through
-    its own linear map + ReLU (the MLP embedding), multi-head self-attention written out as Eq. 27-30 with a
-    residual connection (not in the paper), then FC head + ReLU on the concatenated tokens and FC 1. Nothing
-    mixes samples, so a batch gives the same values as one sample at a time."""
+    """V(s). MLP: FC hidden + ReLU, FC hidden + ReLU, FC 1. With attn (Fig. 10): each token's
+    features through its own linear map + ReLU (the MLP embedding), multi-head self-attention
+    written out as Eq. 27-30 with a residual connection (not in the paper), then FC head + ReLU on
+    the concatenated tokens and FC 1. Nothing mixes samples, so a batch gives the same values as one
+    sample at a time."""
 
     def __init__(self, obs_dim, cfg, layout=None):
         super().__init__()
@@ -442,8 +454,8 @@ class Critic(nn.Module):
             and sum(n for _, n in layout) != obs_dim
         ):
             raise ValueError(
-                f"--attn-tokens groups needs the env's obs_layout, its parts adding up to its {obs_dim} "
-                f"inputs (got {layout}); --attn-tokens scalars makes each number a token"
+                "--attn-tokens groups needs the env's obs_layout, its parts adding up to its "
+                f"{obs_dim} inputs (got {layout}); --attn-tokens scalars makes each number a token"
             )
         groups = token_groups(layout or [("inputs", obs_dim)], cfg.attn_tokens)
         self.n_tok, D = len(groups), cfg.attn_dim
@@ -503,8 +515,9 @@ def ou_stationary_std(theta, sigma, dt):
 
 
 class OUNoise:
-    """OU noise of shape (num_envs, act_dim). unit=True divides by the stationary std (PPO's draw n_t, which
-    replaces the N(0, 1) draw of a = mean + std n); unit=False gives the raw process (DDPG's additive noise)."""
+    """OU noise of shape (num_envs, act_dim). unit=True divides by the stationary std (PPO's draw
+    n_t, which replaces the N(0, 1) draw of a = mean + std n); unit=False gives the raw process
+    (DDPG's additive noise)."""
 
     def __init__(self, shape, cfg, rng, unit=True):
         self.cfg, self.rng, self.shape = cfg, rng, shape
@@ -527,14 +540,16 @@ class OUNoise:
 
 
 # == §3: PPO (Eq. 4-7) with generalised advantage estimation =============================
-# One implementation for all five variants; the flags only change the actor, the critic and the noise.
+# One implementation for all five variants; the flags only change the actor, the critic and the
+# noise.
 def ou_conditional(mean, std, n_prev, start, rho):
-    """The law of a_t = mean + std n_t when n_t is the unit OU process: given the previous draw, n_t ~
-    N(rho n_{t-1}, 1 - rho^2) with rho = 1 - theta dt, so a_t ~ N(mean + std rho n_{t-1}, std sqrt(1 - rho^2)); at
-    an episode start n_t is fresh, N(0, 1). In the update n_{t-1} must be a function of the parameters too:
-    n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) with the networks being updated (PPOAgent.evaluate_actions,
-    likelihood "recomputed"). Holding the draw stored at acting time fixed ("stored") drops that dependence and
-    biases the policy gradient, as the marginal N(mean, std) does."""
+    """The law of a_t = mean + std n_t when n_t is the unit OU process: given the previous draw, n_t
+    ~ N(rho n_{t-1}, 1 - rho^2) with rho = 1 - theta dt, so a_t ~ N(mean + std rho n_{t-1}, std
+    sqrt(1 - rho^2)); at an episode start n_t is fresh, N(0, 1). In the update n_{t-1} must be a
+    function of the parameters too: n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) with the
+    networks being updated (PPOAgent.evaluate_actions, likelihood "recomputed"). Holding the draw
+    stored at acting time fixed ("stored") drops that dependence and biases the policy gradient, as
+    the marginal N(mean, std) does."""
     fresh = start.unsqueeze(-1) if torch.is_tensor(start) else start[..., None]
     return (
         mean + (1 - fresh) * std * rho * n_prev,
@@ -543,7 +558,8 @@ def ou_conditional(mean, std, n_prev, start, rho):
 
 
 def gaussian_logp(a, mean, std):
-    """log N(a; mean, std), summed over action dimensions (torch tensors, or numpy arrays while acting)."""
+    """log N(a; mean, std), summed over action dimensions
+    (torch tensors, or numpy arrays while acting)."""
     log = torch.log if torch.is_tensor(std) else np.log
     return (-0.5 * ((a - mean) / std) ** 2 - log(std) - 0.5 * math.log(2 * math.pi)).sum(-1)
 
@@ -554,10 +570,11 @@ def gaussian_entropy(std):
 
 
 def gae(rewards, values, terminated, truncated, final_values, last_value, gamma, lam):
-    """Generalised advantage estimation (the A_t of Eq. 5) over a rollout shaped (T, N). values[t] = V(s_t);
-    last_value = V(s_T) after the rollout. After a terminated step the future is worth 0; after a truncated one
-    (time limit, not terminal) it is worth final_values[t] = V(final observation). Either way the advantage sum
-    stops there, because the next row belongs to a new episode. Returns (advantages, value targets)."""
+    """Generalised advantage estimation (the A_t of Eq. 5) over a rollout shaped (T, N).
+    values[t] = V(s_t); last_value = V(s_T) after the rollout. After a terminated step the future is
+    worth 0; after a truncated one (time limit, not terminal) it is worth final_values[t] = V(final
+    observation). Either way the advantage sum stops there, because the next row belongs to a new
+    episode. Returns (advantages, value targets)."""
     T, adv, running = len(rewards), np.zeros_like(rewards), np.zeros_like(last_value)
     for t in reversed(range(T)):
         next_value = values[t + 1] if t + 1 < T else last_value
@@ -626,9 +643,10 @@ class PPOAgent:
 
     @torch.no_grad()
     def rollout(self, log):
-        """Act cfg.rollout steps in every env; returns the rollout as (T, N, ...) tensors, or None if the
-        budget ended during it. The critic is not needed while acting, so V(s_t), V(final_obs) of truncated
-        steps and V(s_T) are computed after the loop, in one batch (the same numbers, much faster)."""
+        """Act cfg.rollout steps in every env; returns the rollout as (T, N, ...) tensors, or None
+        if the budget ended during it. The critic is not needed while acting, so V(s_t),
+        V(final_obs) of truncated steps and V(s_T) are computed after the loop, in one batch
+        (the same numbers, much faster)."""
         cfg, envs, dev = self.cfg, self.envs, self.device
         T, N, A, D = cfg.rollout, envs.num_envs, envs.act_dim, envs.obs_dim
         z = lambda *shape, dtype=np.float32: np.zeros(
@@ -730,9 +748,10 @@ class PPOAgent:
         )
 
     def minibatches(self, buf):
-        """One epoch of minibatches. Feed-forward: shuffled single transitions. GRU: the rollout of each env cut into
-        chunks of cfg.chunk steps, shuffled as whole chunks (time-major (L, chunks, ...)), each with the recurrent state
-        stored at its first step (state0) and at the step before it (state_prev, for the recomputed OU likelihood)."""
+        """One epoch of minibatches. Feed-forward: shuffled single transitions. GRU: the rollout of
+        each env cut into chunks of cfg.chunk steps, shuffled as whole chunks (time-major (L,
+        chunks, ...)), each with the recurrent state stored at its first step (state0) and at the
+        step before it (state_prev, for the recomputed OU likelihood)."""
         cfg = self.cfg
         keys = (
             "obs",
@@ -772,9 +791,10 @@ class PPOAgent:
             yield mb
 
     def evaluate_actions(self, mb):
-        """New log-probs, entropies and values of a minibatch, flattened to (B,). With the recomputed OU likelihood the
-        policy also runs on each step's previous state (for the GRU: the step before each chunk from its stored input
-        state, then the chunk), so that n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) carries the gradient."""
+        """New log-probs, entropies and values of a minibatch, flattened to (B,). With the
+        recomputed OU likelihood the policy also runs on each step's previous state (for the GRU:
+        the step before each chunk from its stored input state, then the chunk), so that
+        n_{t-1} = (a_{t-1} - mean(s_{t-1})) / std(s_{t-1}) carries the gradient."""
         recompute = self.likelihood == "recomputed"
         if self.cfg.gru:  # chunks replayed from their stored recurrent state
             mean, std = self.actor.forward_sequence(mb["obs"], mb["state0"], mb["start"])
@@ -852,7 +872,8 @@ def train_ppo(cfg, envs, log, rng, device, env_seed=None, actor_init=None):
 
 
 # == §5.3: DDPG, the off-policy baseline (Lillicrap et al. 2016) =========================
-# Deterministic actor, Q critic, replay buffer, target networks with soft updates, OU exploration noise.
+# Deterministic actor, Q critic, replay buffer, target networks with soft updates, OU exploration
+# noise.
 class DDPGActor(nn.Module):
     """mu(s) = tanh(FC(FC(s) + ReLU, FC + ReLU)), deterministic."""
 
@@ -917,7 +938,8 @@ class ReplayBuffer:
 
 @torch.no_grad()
 def bellman_target(r, term, s2, actor_t, critic_t, gamma):
-    """y = r + gamma (1 - terminated) Q'(s', mu'(s')) with the target networks (two critics: the smaller Q')."""
+    """y = r + gamma (1 - terminated) Q'(s', mu'(s')) with the target networks
+    (two critics: the smaller Q')."""
     q = critic_t(s2, actor_t(s2), both=True)
     return r + gamma * (1.0 - term) * (q.min(0).values if q.dim() == 2 else q)
 
@@ -925,7 +947,8 @@ def bellman_target(r, term, s2, actor_t, critic_t, gamma):
 def ddpg_update(batch, actor, critic, actor_t, critic_t, opt_a, opt_c, cfg):
     """One gradient step on a replay batch (s, a, r, s', terminated): the critic towards
     the Bellman target, then the actor up dQ/da, then each target network a soft step
-    towards its own network (two critics: each towards y, the actor up the first). Returns both losses."""
+    towards its own network (two critics: each towards y, the actor up the first).
+    Returns both losses."""
     s, a, r, s2, d = batch
     y = bellman_target(r, d, s2, actor_t, critic_t, cfg.gamma)
     c_loss = (
@@ -990,13 +1013,15 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
 
 
 # == Running and recording ===============================================================
-# Builds the envs, counts the budget, evaluates, writes run records and reads them back (grid, report: experiments.py).
+# Builds the envs, counts the budget, evaluates, writes run records and reads them back (grid,
+# report: experiments.py).
 def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False):
-    """The default env factory: env.py's AmphibiousEnv with cfg.task and cfg.env_kwargs on map cfg.env
-    (map_seed: an unseen map of its class; training: --maps; heldout: the first num_envs of --heldout;
-    --guide residual: wrapped in scripted.ResidualEnv).
-    Evaluation envs keep the protocol whatever env_kwargs say: the fixed start and goal with eval_jitter,
-    no exploring starts. Any factory (cfg, num_envs, seed, evaluation) can replace it."""
+    """The default env factory: env.py's AmphibiousEnv with cfg.task and cfg.env_kwargs on map
+    cfg.env (map_seed: an unseen map of its class; training: --maps; heldout: the first num_envs of
+    --heldout; --guide residual: wrapped in scripted.ResidualEnv).
+    Evaluation envs keep the protocol whatever env_kwargs say: the fixed start and goal with
+    eval_jitter, no exploring starts. Any factory (cfg, num_envs, seed, evaluation)
+    can replace it."""
     from env import AmphibiousEnv, make_map, maps_of
 
     kw = dict(gamma=cfg.gamma, max_steps=cfg.max_steps, **json.loads(cfg.env_kwargs or "{}"))
@@ -1086,7 +1111,8 @@ class RunLog:
             0,
             {},
         )
-        self.eval_wall = []  # the wall time, s, at each evaluation's start (meta.json: evals.csv stays machine-free)
+        # the wall time, s, at each evaluation's start (meta.json: evals.csv stays machine-free)
+        self.eval_wall = []
         self.t0 = self.last_post = time.time()
         self.file = open(
             curve_path or os.devnull, "w", newline=""
@@ -1150,7 +1176,8 @@ class RunLog:
         )
 
     def checkpoint(self, actor):
-        """Between updates: the deterministic evaluation every cfg.eval_every env steps (evals.csv)."""
+        """Between updates: the deterministic evaluation every cfg.eval_every env
+        steps (evals.csv)."""
         if self.evaluator is None or not self.cfg.eval_every or self.env_steps < self.next_eval:
             return
         self.next_eval = self.env_steps + self.cfg.eval_every
@@ -1161,7 +1188,8 @@ class RunLog:
         )
 
     def select(self, actor):
-        """--select-seed's evaluation, [success, mean return] ([] without); keeps the best actor (a tie: the earlier)."""
+        """--select-seed's evaluation, [success, mean return] ([] without); keeps the best actor
+        (a tie: the earlier)."""
         if self.selector is None:
             return []
         s = self.selector(actor)["summary"]
@@ -1177,12 +1205,13 @@ class RunLog:
 
 @torch.no_grad()
 def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
-    """One deterministic episode in each of env.num_envs envs (reset with seed, so the jittered starts and
-    goals are the same for every policy): each episode's metrics, goal and path, and their summary. actor:
-    DDPG's mu(s), or any module with state_size called as actor(obs, state) -> (action, std, state): the
-    PPO Actor (its mean acts), scripted.ScriptedController. With
-    planner_resolution, also the planner's optimum from the episode's own start to its goal (optimum_J) and
-    the episode's energy_ratio to it. progress: a tqdm bar of the steps, then of the optima (ippo.py eval)."""
+    """One deterministic episode in each of env.num_envs envs (reset with seed, so the jittered
+    starts and goals are the same for every policy): each episode's metrics, goal and path, and
+    their summary. actor: DDPG's mu(s), or any module with state_size called as
+    actor(obs, state) -> (action, std, state): the PPO Actor (its mean acts),
+    scripted.ScriptedController. With planner_resolution, also the planner's optimum from the
+    episode's own start to its goal (optimum_J) and the episode's energy_ratio to it. progress: a
+    tqdm bar of the steps, then of the optima (ippo.py eval)."""
     obs, info = env.reset(seed=seed)
     N, goals = (
         env.num_envs,
@@ -1227,7 +1256,10 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
         from planner import plan_energy_optimal
 
         for e, m in tqdm(
-            list(zip(episodes, maps)), desc="lattice optima", disable=not progress, leave=False
+            list(zip(episodes, maps, strict=True)),
+            desc="lattice optima",
+            disable=not progress,
+            leave=False,
         ):
             optimum = plan_energy_optimal(
                 m, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg
@@ -1303,7 +1335,8 @@ NUMPY_LEVELS = dict(AVX512="X86_V4", AVX2="X86_V3", DEFAULT="X86_V2")
 
 @functools.cache
 def kernel_family():
-    """This process's CPU kernels: AVX512, AVX2, DEFAULT, or a mixed pair such as "AVX2, numpy X86_V4"."""
+    """This process's CPU kernels: AVX512, AVX2, DEFAULT, or a mixed pair such as
+    "AVX2, numpy X86_V4"."""
     from numpy._core._multiarray_umath import __cpu_features__ as has
 
     torch_family = torch.backends.cpu.get_cpu_capability()
@@ -1364,6 +1397,7 @@ def cpu_signature():
     and numpy's dispatch targets in use, and a short string naming them, such as
     "x86_64-AVX512-3f9c0a12d4" (machine, torch's capability, a hash of the parts)."""
     import hashlib
+
     from numpy._core._multiarray_umath import __cpu_baseline__, __cpu_dispatch__, __cpu_features__
 
     model, flags = cpu_model_and_flags()
@@ -1415,7 +1449,8 @@ def git_commit():
 
 
 def provenance():
-    """The commit and sha256 of the code a run depends on (outside git, the hashes alone name it)."""
+    """The commit and sha256 of the code a run depends on
+    (outside git, the hashes alone name it)."""
     import hashlib
 
     env_file = (
@@ -1436,7 +1471,8 @@ def provenance():
 
 
 def write_json(path, obj):
-    """obj as JSON in path, through a temporary file beside it: a cut-off write leaves no half file."""
+    """obj as JSON in path, through a temporary file beside it: a cut-off write
+    leaves no half file."""
     tmp = Path(f"{path}.partial-{os.getpid()}")
     tmp.write_text(json.dumps(obj, indent=1))
     os.replace(tmp, path)
@@ -1445,7 +1481,8 @@ def write_json(path, obj):
 def seed_everything(cfg):
     """One seed for every random source, each its own stream (SeedSequence spawns them: no shared
     bits): torch's initialisation, the env (the env seed) and the trainer's generator (action and OU
-    noise, minibatches, replay, DDPG's random actions). Returns (the trainer's generator, env seed)."""
+    noise, minibatches, replay, DDPG's random actions). Returns (the trainer's
+    generator, env seed)."""
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     env_stream, trainer_stream = np.random.SeedSequence(cfg.seed).spawn(2)
@@ -1590,12 +1627,14 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False, actor_ini
 
 
 def recorded_config(d):
-    """The Config of a recorded dict (config.json, model.pt's); a field it lacks takes the default."""
+    """The Config of a recorded dict (config.json, model.pt's); a field it lacks
+    takes the default."""
     return Config(**{f.name: d[f.name] for f in fields(Config) if f.name in d})
 
 
 def load_run(run, best=False):
-    """Config, model dict and stored eval.json (or None) of a finished run, one line if not one (best: the selected)."""
+    """Config, model dict and stored eval.json (or None) of a finished run, one line if not one
+    (best: the selected)."""
     run, model_file, eval_file = (
         Path(run),
         *(("model_best.pt", "eval_best.json") if best else ("model.pt", "eval.json")),
@@ -1605,14 +1644,16 @@ def load_run(run, best=False):
     for name in ("config.json", model_file, "meta.json"):
         if not (run / name).is_file():
             fail(
-                f"{run} is not a finished run ({name} missing{'; train --select-seed writes it' if best else ''})"
+                f"{run} is not a finished run ({name} "
+                f"missing{'; train --select-seed writes it' if best else ''})"
             )
     try:
         if not zipfile.is_zipfile(
             run / model_file
         ):  # torch's own message would suggest weights_only=False
             raise ValueError(
-                f"{model_file} is {'empty' if not (run / model_file).stat().st_size else 'not a torch checkpoint'}"
+                f"{model_file} is "
+                f"{'empty' if not (run / model_file).stat().st_size else 'not a torch checkpoint'}"
             )
         model = torch.load(run / model_file, map_location="cpu", weights_only=True)
         assert {"actor", "obs_dim", "act_dim", "config"} <= set(model), (
@@ -1627,7 +1668,8 @@ def load_run(run, best=False):
 
 
 def recorded_meta(run):
-    """A run's meta.json as a dict ({} where it is missing or unreadable: compared as another CPU)."""
+    """A run's meta.json as a dict ({} where it is missing or unreadable: compared
+    as another CPU)."""
     try:
         meta = json.loads((Path(run) / "meta.json").read_text())
         return meta if isinstance(meta, dict) else {}
@@ -1655,10 +1697,10 @@ REEVALUATION_ALPHA = 1e-3  # the statistical check's level, each of its three te
 
 def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATION_ALPHA):
     """(passed, one line): a re-evaluation of a policy against its stored evaluation; recorded is
-    the run's meta.json. On the CPU signature and library versions it was recorded with: bit for bit.
-    Elsewhere the episodes' sums differ in their last bits, and a chaotic policy's paths part ways
-    with them, so the check is statistical and takes the two evaluations as independent samples of
-    the policy's episodes (the worst case, every episode parted: DDPG's policies are checked so):
+    the run's meta.json. On the CPU signature and library versions it was recorded with: bit for
+    bit. Elsewhere the episodes' sums differ in their last bits, and a chaotic policy's paths part
+    ways with them, so the check is statistical and takes the two evaluations as independent samples
+    of the policy's episodes (the worst case, every episode parted: DDPG's policies are checked so):
     - the success count within the exact 1 - alpha binomial interval of the recorded k / n (the
       counts it reaches, rounded outwards);
     - the mean energy and path length of all n episodes within z * s * sqrt(2 / n) of the recorded
@@ -1673,7 +1715,7 @@ def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATI
         summary={k: v for k, v in new["summary"].items() if k in stored["summary"]},
         episodes=[
             {k: v for k, v in e.items() if k in s}
-            for e, s in zip(new["episodes"], stored["episodes"])
+            for e, s in zip(new["episodes"], stored["episodes"], strict=False)
         ],
     )
     recorded_sig = recorded.get("cpu_signature")  # None: a record made before signatures
@@ -1682,15 +1724,16 @@ def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATI
         if new == stored:
             return (
                 True,
-                f"bit for bit: identical to the stored {name} (recorded on this CPU, {recorded_sig})",
+                f"bit for bit: identical to the stored {name} "
+                f"(recorded on this CPU, {recorded_sig})",
             )
         return False, (
-            f"bit for bit: DIFFERS from the stored {name} (recorded on this CPU, {recorded_sig}, with these "
-            "versions: the code changed since the run; meta.json has its commit)"
+            f"bit for bit: DIFFERS from the stored {name} (recorded on this CPU, {recorded_sig}, "
+            "with these versions: the code changed since the run; meta.json has its commit)"
         )
     why = (
-        f"recorded on {f'CPU {recorded_sig}' if recorded_sig else 'an unrecorded CPU'}, this one is "
-        f"{here['cpu_signature']}"
+        f"recorded on {f'CPU {recorded_sig}' if recorded_sig else 'an unrecorded CPU'}, this one "
+        f"is {here['cpu_signature']}"
         if same_libraries or "numpy" not in recorded
         else f"recorded with numpy {recorded.get('numpy')} and torch {recorded.get('torch')}"
     )
@@ -1772,8 +1815,9 @@ def check_map_seed(map_seed, what):
 
 
 def eval_run(run, map_seed=None, episodes=None, save=None, best=False):
-    """Re-evaluate a saved run's last policy (best: its selected one): on its paper map (map_seed None)
-    or an unseen map of its generator. With the defaults it reproduces the stored eval.json (eval_best.json) exactly."""
+    """Re-evaluate a saved run's last policy (best: its selected one): on its paper map (map_seed
+    None) or an unseen map of its generator. With the defaults it reproduces the stored eval.json
+    (eval_best.json) exactly."""
     check_map_seed(map_seed, "eval")
     if save:
         check_output_file(save, "eval --save")
@@ -1789,8 +1833,9 @@ def eval_run(run, map_seed=None, episodes=None, save=None, best=False):
         env.obs_dim != model["obs_dim"]
     ):  # env.py's observation changed, or model.pt's config was edited
         fail(
-            f"{run}: the policy takes {model['obs_dim']} inputs but env.py gives {env.obs_dim} for its config "
-            f"(task {cfg.task}{', env_kwargs ' + cfg.env_kwargs if cfg.env_kwargs else ''})"
+            f"{run}: the policy takes {model['obs_dim']} inputs but env.py gives {env.obs_dim} for "
+            "its config (task "
+            f"{cfg.task}{', env_kwargs ' + cfg.env_kwargs if cfg.env_kwargs else ''})"
         )
     ev = evaluate(
         actor, env, cfg.eval_seed, torch.device("cpu"), cfg.planner_resolution, progress=True
@@ -1802,7 +1847,8 @@ def eval_run(run, map_seed=None, episodes=None, save=None, best=False):
     if stored is not None and map_seed is None and episodes in (None, len(stored["episodes"])):
         name = "eval_best.json" if best else "eval.json"
         print(
-            f"{run}: {check_reevaluation(json.loads(json.dumps(ev)), stored, recorded_meta(run), name)[1]}"
+            f"{run}: "
+            f"{check_reevaluation(json.loads(json.dumps(ev)), stored, recorded_meta(run), name)[1]}"
         )
     print(summary_line(asdict(cfg), ev, map_seed))
     return ev
@@ -1826,7 +1872,8 @@ def in_range(v, rule):
 
 
 def fail(msg):
-    """Stop with a one-line error that names the script (the command line's way to report bad input)."""
+    """Stop with a one-line error that names the script
+    (the command line's way to report bad input)."""
     raise SystemExit(f"{PROG}: error: {msg}")
 
 
@@ -1837,7 +1884,8 @@ def check_config(cfg):
         v, ch = getattr(cfg, f.name), f.metadata["choices"]
         if ch and v not in ch:
             fail(
-                f"{flag(f.name)} must be one of {[c for c in ch if c not in ('', 'custom')]}, got {v!r}"
+                f"{flag(f.name)} must be one of {[c for c in ch if c not in ('', 'custom')]}, "
+                f"got {v!r}"
             )
         if type(f.default) in (bool, str) or ch:
             if type(v) is not type(f.default):
@@ -1854,14 +1902,16 @@ def check_config(cfg):
             fail(f"{flag(f.name)} must be {'in ' * (rule[0] in '([')}{rule}, got {v!r}")
     if not max(cfg.ou_theta, cfg.ddpg_ou_theta) * cfg.ou_dt < 2:
         fail(
-            f"the OU process needs theta dt < 2, got --ou-theta {cfg.ou_theta}, --ddpg-ou-theta {cfg.ddpg_ou_theta}, --ou-dt {cfg.ou_dt}"
+            f"the OU process needs theta dt < 2, got --ou-theta {cfg.ou_theta}, --ddpg-ou-theta "
+            f"{cfg.ddpg_ou_theta}, --ou-dt {cfg.ou_dt}"
         )
     from env import MAP_SEEDS
 
     (lo, hi), first = MAP_SEEDS[cfg.heldout], min(lo for lo, _ in MAP_SEEDS.values())
     if cfg.heldout_maps > hi - lo:
         fail(
-            f"--heldout-maps must be at most {hi - lo} (the {cfg.heldout} maps' seeds {lo}-{hi - 1}), got {cfg.heldout_maps}"
+            f"--heldout-maps must be at most {hi - lo} (the {cfg.heldout} maps' seeds "
+            f"{lo}-{hi - 1}), got {cfg.heldout_maps}"
         )
     if cfg.unseen_maps >= first:  # unseen maps are seeds 1..K
         fail(
@@ -1873,19 +1923,22 @@ def check_config(cfg):
         fail(f"--maps must be a number of training maps >= 1 or 'fresh', got {cfg.maps!r}")
     if cfg.algo == "ddpg" and (cfg.gru or cfg.attn) or cfg.algo == "ppo" and cfg.twin_q:
         fail(
-            "--gru and --attn are PPO flags, --twin-q is DDPG's (DDPG has a feed-forward actor and Q critics)"
+            "--gru and --attn are PPO flags, --twin-q is DDPG's "
+            "(DDPG has a feed-forward actor and Q critics)"
         )
     if cfg.select_seed and (
         cfg.select_seed == cfg.eval_seed or not cfg.eval_every or cfg.heldout_maps
     ):
         fail(
-            f"--select-seed needs --eval-every, no --heldout-maps and a seed other than --eval-seed {cfg.eval_seed}"
+            "--select-seed needs --eval-every, no --heldout-maps and a seed other than "
+            f"--eval-seed {cfg.eval_seed}"
         )
     if cfg.gru and cfg.rollout % cfg.chunk:
         fail(f"--rollout ({cfg.rollout}) must be a multiple of --chunk ({cfg.chunk}) with --gru")
     if cfg.heldout != "validation" and not cfg.heldout_maps:
         fail(
-            f"--heldout {cfg.heldout} needs --heldout-maps M (the number of held-out maps to evaluate on)"
+            f"--heldout {cfg.heldout} needs --heldout-maps M "
+            "(the number of held-out maps to evaluate on)"
         )
     if cfg.algo == "ppo" and cfg.minibatch > cfg.num_envs * cfg.rollout:
         fail(
@@ -1967,7 +2020,8 @@ def config_from_args(args):
         for k, v in VARIANTS[given["variant"]].items():
             if k in given and given[k] != v and not (k == "ou" and given.get("algo") == "ddpg"):
                 fail(
-                    f"--variant {given['variant']} sets {k}={v}, which conflicts with the {k} flag given"
+                    f"--variant {given['variant']} sets {k}={v}, "
+                    f"which conflicts with the {k} flag given"
                 )
             given[k] = v
     if given.get("algo") == "ddpg":
@@ -2001,16 +2055,16 @@ def build_parser():
     t = command(
         "train",
         "train one run and write its run record",
-        "Train one run (PPO with --gru, --ou, --attn, "
-        "or DDPG) and write its run record to --out. Each flag's help gives its default, range and source.",
+        "Train one run (PPO with --gru, --ou, --attn, or DDPG) and write its run record to --out. "
+        "Each flag's help gives its default, range and source.",
     )
     add_config_flags(t)
     t.add_argument("--out", required=True, help="run directory to create (must not exist yet)")
     e = command(
         "eval",
         "re-evaluate a saved run and print its summary line",
-        "Re-evaluate a run record (its "
-        "deterministic episodes, or on the unseen map K), say whether it matches eval.json, print a summary.",
+        "Re-evaluate a run record (its deterministic episodes, or on the unseen map K), say "
+        "whether it matches eval.json, print a summary.",
     )
     e.add_argument("--run", required=True, help="run directory written by train")
     e.add_argument(
@@ -2035,7 +2089,8 @@ def build_parser():
 
 
 def command_line(main):
-    """Run a script's main; Ctrl-C or SIGTERM ends it with one line (train removes its partial run), `| head` quietly."""
+    """Run a script's main; Ctrl-C or SIGTERM ends it with one line (train removes its partial run),
+    `| head` quietly."""
     signal.signal(
         signal.SIGTERM, signal.default_int_handler
     )  # SIGTERM too raises KeyboardInterrupt
@@ -2043,7 +2098,7 @@ def command_line(main):
         main()
     except KeyboardInterrupt:
         print(f"\n{PROG}: interrupted; nothing half-written is left behind", file=sys.stderr)
-        raise SystemExit(130)
+        raise SystemExit(130) from None
     except BrokenPipeError:  # not an error: what is still buffered goes nowhere
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
@@ -2054,8 +2109,9 @@ def main(argv=None):
     args = (parser := build_parser()).parse_args(argv)
     if args.cmd is None:
         fail(
-            f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python ippo.py COMMAND "
-            "--help` says more; the grid, the report and the bench are experiments.py's)"
+            f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python "
+            "ippo.py COMMAND --help` says more; the grid, "
+            "the report and the bench are experiments.py's)"
         )
     elif args.cmd == "train":
         r = train(config_from_args(args), out=args.out, announce=True)

@@ -24,13 +24,14 @@ OFFSETS = [
 
 def _shift(o, shape):
     """Slices (src, dst) so that dst node = src node + o on a lattice of this shape."""
-    src = tuple(slice(max(0, -k), n - max(0, k)) for k, n in zip(o, shape))
-    dst = tuple(slice(max(0, k), n - max(0, -k)) for k, n in zip(o, shape))
+    src = tuple(slice(max(0, -k), n - max(0, k)) for k, n in zip(o, shape, strict=True))
+    dst = tuple(slice(max(0, k), n - max(0, -k)) for k, n in zip(o, shape, strict=True))
     return src, dst
 
 
 def _lattice(m, res, ground_only, cfg):
-    """The planner's lattice on map m: its points (nx, ny, nz, 3), which are free, the edges [(offset, src, dst, cost)]."""
+    """The planner's lattice on map m: its points (nx, ny, nz, 3), which are free, the edges
+    [(offset, src, dst, cost)]."""
     tops = np.concatenate([m.boxes[:, 5], m.cylinders[:, 4], [0.0]])
     nx, ny = (int(round(s / res)) + 1 for s in m.size[:2])
     shape = (nx, ny, 1 if ground_only else min(int(m.size[2] / res) + 1, int(tops.max() / res) + 2))
@@ -68,13 +69,14 @@ def _lattice(m, res, ground_only, cfg):
 
 
 def _distances(shape, edges, source):
-    """Each lattice point's least energy from source, J (inf: unreachable), by vectorised Bellman-Ford
-    relaxation until nothing changes; float32: a path is chosen with it, its energy summed in float64."""
+    """Each lattice point's least energy from source, J (inf: unreachable), by vectorised
+    Bellman-Ford relaxation until nothing changes; float32: a path is chosen with it, its energy
+    summed in float64."""
     dist = np.full(shape, np.inf, np.float32)
     dist[source] = 0.0
     while True:
         before = dist.copy()
-        for o, src, dst, cost in edges:
+        for _o, src, dst, cost in edges:
             np.minimum(dist[dst], dist[src] + cost, out=dist[dst])
             np.minimum(dist[src], dist[dst] + cost, out=dist[src])
         if np.array_equal(before, dist):
@@ -82,10 +84,11 @@ def _distances(shape, edges, source):
 
 
 def cost_to_go(m, resolution=0.5, goal=None, cfg=None):
-    """The least energy (J) from every lattice point of map m to goal (default: the map's), the field
-    C*(p) on the lattice of plan_energy_optimal (an edge costs the same both ways, so the distances from
-    the goal are the costs to it); a point p of space reads it at round(p / resolution). Returns the
-    (nx, ny, nz) array, inf where no path exists (inside an obstacle, above the lattice's top)."""
+    """The least energy (J) from every lattice point of map m to goal (default: the map's), the
+    field C*(p) on the lattice of plan_energy_optimal (an edge costs the same both ways, so the
+    distances from the goal are the costs to it); a point p of space reads it at
+    round(p / resolution). Returns the (nx, ny, nz) array, inf where no path exists (inside an
+    obstacle, above the lattice's top)."""
     res, cfg = _resolution(resolution), cfg or EnvConfig()
     grid, free, edges = _kept_lattice(m, res, False, cfg)
     return _distances(free.shape, edges, _node(m.goal if goal is None else goal, res, free))
@@ -98,7 +101,8 @@ def _resolution(resolution):
     res = float(resolution) if number else math.nan
     if not (math.isfinite(res) and res > 0):
         raise ValueError(
-            f"plan_energy_optimal: resolution must be a finite number > 0 (metres), got {resolution!r}"
+            "plan_energy_optimal: resolution must be a finite number > 0 (metres), "
+            f"got {resolution!r}"
         )
     return res
 
@@ -114,7 +118,7 @@ def _kept_lattice(m, res, ground_only, cfg):
 def _node(p, res, free):
     """The lattice point nearest p, which must be free."""
     ijk = tuple(int(round(v / res)) for v in p)
-    if not all(0 <= i < n for i, n in zip(ijk, free.shape)) or not free[ijk]:
+    if not all(0 <= i < n for i, n in zip(ijk, free.shape, strict=True)) or not free[ijk]:
         raise ValueError(f"plan_energy_optimal: {tuple(p)} is not a free lattice point")
     return ijk
 
@@ -142,14 +146,18 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
     path = [g]
     while path[-1] != s:  # walk back to the neighbour u of least dist[u] + cost(u, v)
         v, best = path[-1], (np.inf, None)
-        for o, src, dst, cost in edges:
+        for o, src, _dst, cost in edges:
             for sign in (1, -1):
-                u = tuple(a - sign * k for a, k in zip(v, o))
+                u = tuple(a - sign * k for a, k in zip(v, o, strict=True))
                 lo = u if sign == 1 else v  # cost is stored at the edge's lower end
-                if all(0 <= i < n for i, n in zip(u, shape)):
+                if all(0 <= i < n for i, n in zip(u, shape, strict=True)):
                     best = min(
                         best,
-                        (dist[u] + cost[tuple(i - sl.start for i, sl in zip(lo, src))], u),
+                        (
+                            dist[u]
+                            + cost[tuple(i - sl.start for i, sl in zip(lo, src, strict=True))],
+                            u,
+                        ),
                         key=lambda t: t[0],
                     )
         path.append(best[1])
@@ -191,7 +199,8 @@ def main(argv=None):
         math.isfinite(args.resolution) and args.resolution > 0
     ):  # one line, as argparse reports bad input
         raise SystemExit(
-            f"planner.py: error: --resolution must be a finite number > 0 (metres), got {args.resolution:g}"
+            "planner.py: error: --resolution must be a finite number > 0 (metres), "
+            f"got {args.resolution:g}"
         )
     if args.map_seed is not None and args.map_seed < 0:
         raise SystemExit(
@@ -201,8 +210,9 @@ def main(argv=None):
         m, t0 = make_map(env_id, seed=args.map_seed), time.perf_counter()
         plan = plan_energy_optimal(m, args.resolution)
         print(
-            f"{m.name} at {args.resolution:g} m: {plan['energy_J'] / 1000:.2f} kJ, path {plan['length']:.1f} m "
-            f"(flight {plan['flight_length']:.1f} m), planned in {time.perf_counter() - t0:.2f} s"
+            f"{m.name} at {args.resolution:g} m: {plan['energy_J'] / 1000:.2f} kJ, path "
+            f"{plan['length']:.1f} m (flight {plan['flight_length']:.1f} m), planned in "
+            f"{time.perf_counter() - t0:.2f} s"
         )
 
 

@@ -130,7 +130,9 @@ class ScriptedController(nn.Module):
             obs_scale, dtype=torch.float64
         )  # the observation's parts in metres
         ends = torch.cumsum(torch.tensor([n for _, n in obs_layout]), 0).tolist()
-        self.part = {name: slice(end - n, end) for (name, n), end in zip(obs_layout, ends)}
+        self.part = {
+            name: slice(end - n, end) for (name, n), end in zip(obs_layout, ends, strict=True)
+        }
         self.v_ground, self.v_air, self.dt, self.range, self.flight_z = (
             v_ground,
             v_air,

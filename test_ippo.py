@@ -38,11 +38,15 @@ from planner import plan_energy_optimal
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "results" / "study"))
 import study  # noqa: E402  (the learning study's tools, results/study/study.py)
+
+# isort: split
+# study before energy_levers: energy_levers puts the kit that a linked results/ resolves to first
+# on sys.path, study the kit as reached (.ci/mutants.py's copies link results/)
 import energy_levers  # noqa: E402  (the study's section 21: levers towards the energy optimum)
 
-# The end-to-end runs (real training, a minute and a half for the smoke profile) and the tests of whole processes
-# (signals, leftovers); `FAST=1 python -m pytest -q` leaves them out: the fast suite, which .ci/mutants.py runs
-# against each of its one-line bugs.
+# The end-to-end runs (real training, a minute and a half for the smoke profile) and the tests of
+# whole processes (signals, leftovers); `FAST=1 python -m pytest -q` leaves them out: the fast
+# suite, which .ci/mutants.py runs against each of its one-line bugs.
 end_to_end = pytest.mark.skipif(
     os.environ.get("FAST") == "1", reason="an end-to-end run (FAST=1 skips it)"
 )
@@ -118,8 +122,9 @@ def test_raycast_agrees_with_ray_marching_on_env3():
 
 
 def test_raycast_of_rays_grouped_by_origin_equals_the_same_rays_one_by_one():
-    """origins (N, 1, 3) with directions (N, R, 3), the LiDAR's call, take the grouped path of raycast; each ray
-    cast alone (N * R origins) reads the same distance (R = 5 here: any number of rays per origin)."""
+    """origins (N, 1, 3) with directions (N, R, 3), the LiDAR's call, take the grouped path of
+    raycast; each ray cast alone (N * R origins) reads the same distance
+    (R = 5 here: any number of rays per origin)."""
     m = make_map(3)
     rng = np.random.default_rng(2)
     pos = np.column_stack([rng.uniform(0, 50, 64), rng.uniform(0, 50, 64), rng.uniform(0, 3, 64)])
@@ -131,9 +136,12 @@ def test_raycast_of_rays_grouped_by_origin_equals_the_same_rays_one_by_one():
 
 
 def parts(layout):
-    """Each part of an observation layout (env.STATE, an env's obs_layout) as its slice of the observation."""
+    """Each part of an observation layout (env.STATE, an env's obs_layout) as its slice of
+    the observation."""
     ends = np.cumsum([n for _, n in layout])
-    return {name: slice(int(end - n), int(end)) for (name, n), end in zip(layout, ends)}
+    return {
+        name: slice(int(end - n), int(end)) for (name, n), end in zip(layout, ends, strict=True)
+    }
 
 
 RAYS = [
@@ -142,14 +150,16 @@ RAYS = [
 
 
 def ray(azimuth, elevation=0):
-    """The LiDAR ray at (azimuth, elevation) degrees in the heading frame: its index in the observation's rays."""
+    """The LiDAR ray at (azimuth, elevation) degrees in the heading frame: its index in the
+    observation's rays."""
     return RAYS.index((azimuth, elevation))
 
 
 def test_the_papers_state_is_21_numbers_with_11_lidar_rays():
-    """§4.1.1: position 3, velocity 3, goal (dx, dy, dz, D) 4 and 11 LiDAR distances, 21 inputs, the rays in the
-    order of env.py's comment. The one test of the paper's ray count: the others read the layout (env.STATE,
-    obs_layout), so another LIDAR_ANGLES changes this test (and the committed policies, trained on 21 inputs)."""
+    """§4.1.1: position 3, velocity 3, goal (dx, dy, dz, D) 4 and 11 LiDAR distances, 21 inputs, the
+    rays in the order of env.py's comment. The one test of the paper's ray count: the others read
+    the layout (env.STATE, obs_layout), so another LIDAR_ANGLES changes this test
+    (and the committed policies, trained on 21 inputs)."""
     assert (
         env.STATE == (("position", 3), ("velocity", 3), ("goal", 4), ("lidar", 11))
         and env.OBS_DIM == 21
@@ -176,10 +186,11 @@ def test_the_papers_state_is_21_numbers_with_11_lidar_rays():
     assert AmphibiousEnv(3, num_envs=1).obs_layout == env.STATE and env.N_RAYS == 11
 
 
-# What each ray reads from (25, 25, 5) m with one wall 3 m away (the walls span the map, nothing else lies within
-# the 10 m range, and the floor reads free): 3 m over the cosine of the angle between the ray and the wall's normal,
-# i.e. 3 head on, 3 / cos 45 = 3 sqrt 2 = 4.24 at 45 degrees, 3 / (cos 45 cos 45) = 6 for a ray 45 degrees to the
-# side and 45 up or down against a wall ahead or beside it; 10 (the range) for a ray parallel to the wall or away.
+# What each ray reads from (25, 25, 5) m with one wall 3 m away (the walls span the map, nothing
+# else lies within the 10 m range, and the floor reads free): 3 m over the cosine of the angle
+# between the ray and the wall's normal, i.e. 3 head on, 3 / cos 45 = 3 sqrt 2 = 4.24 at 45 degrees,
+# 3 / (cos 45 cos 45) = 6 for a ray 45 degrees to the side and 45 up or down against a wall ahead or
+# beside it; 10 (the range) for a ray parallel to the wall or away.
 S2, FREE = 3 * math.sqrt(2), 10.0
 SEES = {  # (azimuth, elevation): (wall ahead, on the left, on the right, above, below)
     (0, 0): (3, FREE, FREE, FREE, FREE),
@@ -214,11 +225,11 @@ WALLS = {  # heading: the boxes 3 m ahead, left, right, above and below (25, 25,
 
 @pytest.mark.parametrize("heading", WALLS)
 def test_each_lidar_ray_reads_a_wall_3_m_away_at_its_hand_computed_distance(heading):
-    """Facing +x (heading 0) and +y (90 degrees; the left is then -x): one wall at a time ahead, left, right, above
-    or below, each ray against SEES, so a ray pointing anywhere but its (azimuth, elevation) in the heading frame
-    reads a wrong number in one of the five."""
+    """Facing +x (heading 0) and +y (90 degrees; the left is then -x): one wall at a time ahead,
+    left, right, above or below, each ray against SEES, so a ray pointing anywhere but its (azimuth,
+    elevation) in the heading frame reads a wrong number in one of the five."""
     for k, (side, box) in enumerate(
-        zip(("ahead", "left", "right", "above", "below"), WALLS[heading])
+        zip(("ahead", "left", "right", "above", "below"), WALLS[heading], strict=True)
     ):
         e = AmphibiousEnv(Map(boxes=[box]), num_envs=1)
         got = e.lidar(np.array([[25.0, 25, 5]]), np.radians([heading]))[0]
@@ -291,8 +302,8 @@ def test_two_metre_flight_step_into_a_thin_wall_collides():
 
 
 def test_a_collision_within_the_goal_radius_is_a_crash_not_a_success():
-    """A thin wall 0.5 m before the goal: the step that hits it ends 0.5 m from the goal, inside the 1 m radius,
-    and is a collision (-100, terminated) without the goal's 800."""
+    """A thin wall 0.5 m before the goal: the step that hits it ends 0.5 m from the goal, inside the
+    1 m radius, and is a collision (-100, terminated) without the goal's 800."""
     m = Map(boxes=[[44.5, 24, 0, 44.8, 26, 3]], start=(43.7, 25, 0), goal=(45, 25, 0))
     e = AmphibiousEnv(m, num_envs=1)
     _, r, term, _, info = e.step(np.array([[1.0, 0, 0]]))
@@ -340,9 +351,9 @@ def test_actions_are_clipped_into_the_unit_ball_and_nan_is_refused():
 
 # -- the reward, term by term ------------------------------------------------------------
 def test_each_reward_term_against_a_hand_computation():
-    """env.reward for two robots on a map with a 1.5 m wall at x = 20 (h_obs = 2 m): one at (10, 25, 0.1), 10 m
-    before the wall, that got 1 m closer to the goal and crashed; one at (16, 25, 2.2), 4 m before it (L_obstacle
-    = 1), at the goal, having turned from +y to +x."""
+    """env.reward for two robots on a map with a 1.5 m wall at x = 20 (h_obs = 2 m): one at (10, 25,
+    0.1), 10 m before the wall, that got 1 m closer to the goal and crashed; one at (16, 25, 2.2), 4
+    m before it (L_obstacle = 1), at the goal, having turned from +y to +x."""
     m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
     cfg = env.EnvConfig()
     pos, a, a_prev = (
@@ -508,7 +519,7 @@ def test_potential_traversal_term_cannot_be_farmed_and_literal_can():
 def test_autoreset_keeps_the_final_observation_and_totals():
     e = AmphibiousEnv(OPEN, num_envs=2, max_steps=3)
     obs0, _ = e.reset()
-    for t in range(3):
+    for _ in range(3):
         obs, r, term, trunc, info = e.step(np.array([[1.0, 0, 0], [0.0, 1.0, 0]]))
     assert trunc.tolist() == [True, True] and not term.any()  # truncated, not terminal
     assert info["final"]["steps"].tolist() == [3, 3]
@@ -518,9 +529,10 @@ def test_autoreset_keeps_the_final_observation_and_totals():
 
 
 def test_first_step_after_an_autoreset_pays_what_a_fresh_episode_pays():
-    """An episode truncated just after the hop (potential 50, last action a climb or a drive) restarts before the
-    wall: its first step then earns exactly what the first step of a fresh env earns, with the traversal
-    potential and the previous action (the smoothness term's a_{t-1} = 0) of the new episode, not the old one's."""
+    """An episode truncated just after the hop (potential 50, last action a climb or a drive)
+    restarts before the wall: its first step then earns exactly what the first step of a fresh env
+    earns, with the traversal potential and the previous action (the smoothness term's a_{t-1} = 0)
+    of the new episode, not the old one's."""
     probe = AmphibiousEnv(WALL, num_envs=1, traversal="potential")
     for k in range(200):
         _, _, _, _, info = probe.step(hop(probe.pos[0], k)[None])
@@ -543,10 +555,10 @@ def test_first_step_after_an_autoreset_pays_what_a_fresh_episode_pays():
 
 
 def test_the_traversal_term_keeps_the_crossing_at_termination():
-    """Phi is not zeroed at a terminal state: with gamma = 1 the traversal terms of an episode add up to
-    Phi(s_T) - Phi(s_0), so a crash just after the hop keeps the wall's beta = 50 (the return with beta = 50
-    minus the one with beta = 0 on the same flight), and a crash into the wall at 1.2 m keeps the bell's
-    50 exp(-(1.2 - 2)^2 / sigma) (sigma = 0.5 m^2, the paper's)."""
+    """Phi is not zeroed at a terminal state: with gamma = 1 the traversal terms of an episode add
+    up to Phi(s_T) - Phi(s_0), so a crash just after the hop keeps the wall's beta = 50 (the return
+    with beta = 50 minus the one with beta = 0 on the same flight), and a crash into the wall at 1.2
+    m keeps the bell's 50 exp(-(1.2 - 2)^2 / sigma) (sigma = 0.5 m^2, the paper's)."""
     m = Map(
         boxes=[[20, 0, 0, 20.5, 50, 1.5], [23, 0, 0, 24, 50, 3]],
         walls=[0],
@@ -627,8 +639,8 @@ def test_same_seed_gives_the_same_episode():
         return out
 
     a, b, c = run(5), run(5), run(6)
-    assert all(np.array_equal(x, y) for x, y in zip(a, b))
-    assert not all(np.array_equal(x, y) for x, y in zip(a, c))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not all(np.array_equal(x, y) for x, y in zip(a, c, strict=True))
     e = AmphibiousEnv(1, num_envs=4, seed=0, start_jitter=1.5)
     first, again = e.reset(seed=9)[0], e.reset(seed=9)[0]
     np.testing.assert_array_equal(first, again)  # a seed restarts the generator
@@ -702,9 +714,10 @@ LEARNABLE = dict(
 
 
 def test_options_must_have_their_types_counts_true_integers():
-    """Every option has EnvConfig's type, checked when an env is made (from Python as from --env-kwargs): num_envs
-    and max_steps are counts (2.5 is not silently 2; '4' and True are refused; numpy's integers are fine), a float
-    setting takes any real number but no bool or string, traversal a string."""
+    """Every option has EnvConfig's type, checked when an env is made (from Python as from
+    --env-kwargs): num_envs and max_steps are counts (2.5 is not silently 2; '4' and True are
+    refused; numpy's integers are fine), a float setting takes any real number but no bool or
+    string, traversal a string."""
     for bad, shown in ((2.5, "2.5"), ("4", "'4'"), (True, "True")):
         with pytest.raises(
             ValueError, match=f"AmphibiousEnv: num_envs must be an int, got {shown}$"
@@ -736,7 +749,10 @@ def test_options_must_have_their_types_counts_true_integers():
 
 
 def test_maps_must_be_none_a_count_fresh_or_a_list_of_maps():
-    rule = r"AmphibiousEnv: maps must be None, a list of Maps, or a count K >= 1 or 'fresh' with env_id 1, 2 or 3; got "
+    rule = (
+        r"AmphibiousEnv: maps must be None, a list of Maps, or a count K >= 1 or 'fresh' with "
+        r"env_id 1, 2 or 3; got "
+    )
     for bad, shown in (
         (True, "True"),
         (False, "False"),
@@ -803,8 +819,9 @@ def test_maps_of_names_the_uses_and_refuses_bad_counts(monkeypatch):
 
 
 def test_map_seed_ranges_are_disjoint_and_maps_of_stays_in_its_range(monkeypatch):
-    """The train, validation and test seeds (each lo <= seed < hi) never meet, and maps_of gives a use's first k
-    seeds in order for every k up to the whole range, and refuses the first count that would leave it."""
+    """The train, validation and test seeds (each lo <= seed < hi) never meet, and maps_of gives a
+    use's first k seeds in order for every k up to the whole range, and refuses the first count that
+    would leave it."""
     ranges = list(env.MAP_SEEDS.items())
     assert [use for use, _ in ranges] == ["train", "validation", "test"]
     assert all(
@@ -905,8 +922,8 @@ def test_the_paper_task_is_envconfigs_defaults_and_the_learnable_task_holds_the_
 
 
 def test_goal_local_appends_the_clipped_x_y_goal_offset_and_keeps_the_paper_state():
-    """goal_local 5 (the learnable task's) adds (dx, dy) / 5 m, clipped to [-1, 1], after the numbers of the
-    paper's state (env.STATE), which stay as they were."""
+    """goal_local 5 (the learnable task's) adds (dx, dy) / 5 m, clipped to [-1, 1], after the
+    numbers of the paper's state (env.STATE), which stay as they were."""
     base, local = (
         AmphibiousEnv(env_id=3, num_envs=1, seed=0),
         AmphibiousEnv(env_id=3, num_envs=1, seed=0, goal_local=5),
@@ -925,8 +942,9 @@ def test_goal_local_appends_the_clipped_x_y_goal_offset_and_keeps_the_paper_stat
 
 
 def test_the_observation_bounds_hold_at_the_map_edges():
-    """pos / (50, 50, 20) in [0, 1], vel / 2 m/s and the goal offset / map size in [-1, 1], D / diagonal and LiDAR /
-    10 m in [0, 1], the goal-local pair in [-1, 1]; a crash into the map's side stops a hair outside it (x = -1e-10)."""
+    """pos / (50, 50, 20) in [0, 1], vel / 2 m/s and the goal offset / map size in [-1, 1],
+    D / diagonal and LiDAR / 10 m in [0, 1], the goal-local pair in [-1, 1]; a crash into the map's
+    side stops a hair outside it (x = -1e-10)."""
     e = AmphibiousEnv(
         Map(start=(0.5, 25, 0), goal=(45, 25, 0)),
         num_envs=1,
@@ -959,8 +977,9 @@ def test_the_observation_bounds_hold_at_the_map_edges():
 
 
 def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_autoreset():
-    """The loop of CleanRL's PPO on the adapter (the learnable task, 4 envs, a 30-step limit so that both episode
-    ends occur), against the same AmphibiousEnv stepped alongside with the same actions."""
+    """The loop of CleanRL's PPO on the adapter (the learnable task, 4 envs, a 30-step limit so that
+    both episode ends occur), against the same AmphibiousEnv stepped alongside with
+    the same actions."""
     gym = pytest.importorskip(
         "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
     )
@@ -988,7 +1007,7 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
     assert infos["_position"].all() and infos["position"].shape == (4, 3)
     envs.action_space.seed(3)
     ret, length, ends = np.zeros(4), np.zeros(4, int), {"terminated": 0, "truncated": 0}
-    for step in range(300):
+    for _ in range(300):
         assert envs.observation_space.contains(next_obs)
         action = envs.action_space.sample()
         t0 = time.perf_counter()
@@ -1040,13 +1059,14 @@ def test_gymnasium_adapter_follows_the_vector_env_conventions_with_same_step_aut
     envs.close()
 
 
-def test_next_step_autoreset_returns_the_last_observation_then_the_new_start_and_ignores_that_action():
-    """Next-step autoreset (4 envs, a 30-step limit): the step that ends an episode returns env.py's final_obs and
-    its reward and flags; the env's next step its reset's observation, reward 0, no flags, whatever its action (a
-    second adapter given other actions there agrees to the bit), and that step counts in no episode (final steps =
-    the steps the learner took, 30 at a truncation). A twin AmphibiousEnv, given a zero action where the adapter
-    holds an env, runs alongside for the first 31 steps (the first episodes and their held steps: the twin counts
-    a held step, so from then on it may truncate a step early)."""
+def test_next_step_autoreset_returns_the_last_observation_then_the_new_start_and_ignores_that_action():  # noqa: E501 (the test's name)
+    """Next-step autoreset (4 envs, a 30-step limit): the step that ends an episode returns env.py's
+    final_obs and its reward and flags; the env's next step its reset's observation, reward 0, no
+    flags, whatever its action (a second adapter given other actions there agrees to the bit), and
+    that step counts in no episode (final steps = the steps the learner took, 30 at a truncation). A
+    twin AmphibiousEnv, given a zero action where the adapter holds an env, runs alongside for the
+    first 31 steps (the first episodes and their held steps: the twin counts a held step, so from
+    then on it may truncate a step early)."""
     gym = pytest.importorskip(
         "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
     )
@@ -1082,7 +1102,7 @@ def test_next_step_autoreset_returns_the_last_observation_then_the_new_start_and
             np.where(held[:, None], rng.uniform(-1, 1, (4, 3)), action)
         )  # other held actions
         for mine, theirs in zip(
-            out[:4] + (infos["position"],), twisted[:4] + (twisted[4]["position"],)
+            out[:4] + (infos["position"],), twisted[:4] + (twisted[4]["position"],), strict=True
         ):
             np.testing.assert_array_equal(mine, theirs)
         assert set(infos) == set(twisted[4])
@@ -1131,12 +1151,13 @@ def test_next_step_autoreset_returns_the_last_observation_then_the_new_start_and
     assert seen["held"] == seen["terminated"] + seen["truncated"] - done.sum()
 
 
-def test_gymnasiums_normalize_observation_and_record_episode_statistics_wrap_the_next_step_adapter():
-    """gymnasium.wrappers.vector's NormalizeObservation, TransformObservation and RecordEpisodeStatistics on the
-    next-step adapter (4 envs, 200 steps): the episode returns and lengths that RecordEpisodeStatistics counts from
-    the rewards and flags are env.py's final return and steps, and NormalizeObservation's running mean and variance
-    are those of the observations it saw (x / 50 m near 0.3, not its initial 0), which it applies."""
-    gym = pytest.importorskip(
+def test_gymnasiums_normalize_observation_and_record_episode_statistics_wrap_the_next_step_adapter():  # noqa: E501 (the test's name)
+    """gymnasium.wrappers.vector's NormalizeObservation, TransformObservation and
+    RecordEpisodeStatistics on the next-step adapter (4 envs, 200 steps): the episode returns and
+    lengths that RecordEpisodeStatistics counts from the rewards and flags are env.py's final return
+    and steps, and NormalizeObservation's running mean and variance are those of the observations it
+    saw (x / 50 m near 0.3, not its initial 0), which it applies."""
+    pytest.importorskip(
         "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
     )
     from gymnasium.wrappers.vector import (
@@ -1144,6 +1165,7 @@ def test_gymnasiums_normalize_observation_and_record_episode_statistics_wrap_the
         RecordEpisodeStatistics,
         TransformObservation,
     )
+
     from gymnasium_env import AmphibiousVectorEnv
 
     seen = []
@@ -1176,10 +1198,11 @@ def test_gymnasiums_normalize_observation_and_record_episode_statistics_wrap_the
 
 
 def test_gymnasium_adapter_reports_its_autoreset_mode_and_the_next_step_wrappers_refuse_same_step():
-    """metadata["autoreset_mode"] is the instance's mode; with same-step autoreset NormalizeObservation and
-    TransformObservation refuse the adapter, and RecordEpisodeStatistics its "episode" key at the first episode end
-    (a 3-step limit); with next-step autoreset a reset after episode ends holds no env (its step is env.py's); a
-    mode the adapter does not offer is refused by name."""
+    """metadata["autoreset_mode"] is the instance's mode; with same-step autoreset
+    NormalizeObservation and TransformObservation refuse the adapter, and RecordEpisodeStatistics
+    its "episode" key at the first episode end (a 3-step limit); with next-step autoreset a reset
+    after episode ends holds no env (its step is env.py's); a mode the adapter does not offer is
+    refused by name."""
     gym = pytest.importorskip(
         "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
     )
@@ -1188,6 +1211,7 @@ def test_gymnasium_adapter_reports_its_autoreset_mode_and_the_next_step_wrappers
         RecordEpisodeStatistics,
         TransformObservation,
     )
+
     from gymnasium_env import AmphibiousVectorEnv
 
     same = AmphibiousVectorEnv(1, num_envs=2, seed=0, max_steps=3)
@@ -1215,7 +1239,7 @@ def test_gymnasium_adapter_reports_its_autoreset_mode_and_the_next_step_wrappers
     nxt.reset(seed=1)  # starts afresh: no env is held
     twin.reset(seed=1)
     action = np.array([[1.0, 0, 0], [0, 1.0, 0]])
-    for mine, theirs in zip(nxt.step(action)[:2], twin.step(action)[:2]):
+    for mine, theirs in zip(nxt.step(action)[:2], twin.step(action)[:2], strict=True):
         np.testing.assert_array_equal(mine, theirs)
     for mode in ("next-step", gym.vector.AutoresetMode.DISABLED, None):
         with pytest.raises(
@@ -1225,13 +1249,14 @@ def test_gymnasium_adapter_reports_its_autoreset_mode_and_the_next_step_wrappers
 
 
 def test_next_step_autoreset_with_one_step_episodes_alternates_an_episode_end_and_a_new_start():
-    """max_steps=1: the held env's zero action ends its episode too, in env.py, which resets it anew; the adapter
-    still returns a new start with reward 0 and no flags, so the steps alternate: an episode of 1 step (its reward
-    the episode's return), then a new start."""
-    gym = pytest.importorskip(
+    """max_steps=1: the held env's zero action ends its episode too, in env.py, which resets it
+    anew; the adapter still returns a new start with reward 0 and no flags, so the steps alternate:
+    an episode of 1 step (its reward the episode's return), then a new start."""
+    pytest.importorskip(
         "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
     )
     from gymnasium.wrappers.vector import RecordEpisodeStatistics
+
     from gymnasium_env import AmphibiousVectorEnv
 
     envs = RecordEpisodeStatistics(
@@ -1256,16 +1281,18 @@ def test_next_step_autoreset_with_one_step_episodes_alternates_an_episode_end_an
 
 
 def test_sb3_view_gives_terminal_observations_truncations_and_monitor_episodes_as_sb3_reads_them():
-    """The SB3 VecEnv view stepped by hand (4 envs, a 30-step limit, 150 steps) against a twin AmphibiousEnv: its
-    observations, rewards and dones are env.py's (same-step autoreset), "TimeLimit.truncated" is True exactly for
-    truncations, "terminal_observation" is env.py's final_obs, and "episode" (r, l, t) and "is_success" are the
-    finished episode's return (to 6 digits), steps, seconds since the view was made and success, as Monitor's;
-    env_method, get_attr and set_attr reach the one batched env."""
+    """The SB3 VecEnv view stepped by hand (4 envs, a 30-step limit, 150 steps) against a twin
+    AmphibiousEnv: its observations, rewards and dones are env.py's (same-step autoreset),
+    "TimeLimit.truncated" is True exactly for truncations, "terminal_observation" is env.py's
+    final_obs, and "episode" (r, l, t) and "is_success" are the finished episode's return (to 6
+    digits), steps, seconds since the view was made and success, as Monitor's; env_method, get_attr
+    and set_attr reach the one batched env."""
     pytest.importorskip(
         "stable_baselines3", reason="stable-baselines3 is optional (requirements.txt): for tests"
     )
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import VecEnv
+
     from gymnasium_env import sb3_vec_env
 
     made = time.time()
@@ -1329,9 +1356,10 @@ def test_sb3_view_gives_terminal_observations_truncations_and_monitor_episodes_a
 
 
 def test_sb3_ppo_trains_on_the_sb3_view_with_no_glue():
-    """stable_baselines3.PPO("MlpPolicy", view) for one rollout (4 envs x 32 steps, a 30-step limit) and its update:
-    SB3 bootstraps exactly the truncated steps' rewards, by gamma times its value of the "terminal_observation", and
-    its ep_info_buffer holds every finished episode, with the return and length summed from the rewards it saw."""
+    """stable_baselines3.PPO("MlpPolicy", view) for one rollout (4 envs x 32 steps, a 30-step limit)
+    and its update: SB3 bootstraps exactly the truncated steps' rewards, by gamma times its value of
+    the "terminal_observation", and its ep_info_buffer holds every finished episode, with the return
+    and length summed from the rewards it saw."""
     sb3 = pytest.importorskip(
         "stable_baselines3", reason="stable-baselines3 is optional (requirements.txt): for tests"
     )
@@ -1340,7 +1368,8 @@ def test_sb3_ppo_trains_on_the_sb3_view_with_no_glue():
     rewards, bootstrap, episodes, ret, length = [], [], [], np.zeros(4), np.zeros(4, int)
 
     def watch(seen, _):
-        """What PPO's rollout saw, step by step (its locals): the rewards, and the bootstrap due to each truncation."""
+        """What PPO's rollout saw, step by step (its locals): the rewards, and the bootstrap due to
+        each truncation."""
         r, dones, infos, policy = (
             seen["rewards"].copy(),
             seen["dones"],
@@ -1371,14 +1400,16 @@ def test_sb3_ppo_trains_on_the_sb3_view_with_no_glue():
 
 
 def test_gymnasium_env_imports_without_stable_baselines3():
-    """Only sb3_vec_env imports stable_baselines3: without it the Gymnasium adapter works, and sb3_vec_env says so."""
+    """Only sb3_vec_env imports stable_baselines3: without it the Gymnasium adapter works, and
+    sb3_vec_env says so."""
     pytest.importorskip(
         "gymnasium", reason="gymnasium is optional (requirements.txt): only the adapter needs it"
     )
     code = (
         "import sys; sys.modules['stable_baselines3'] = None\n"
         "import numpy as np, gymnasium_env\n"
-        "envs = gymnasium_env.AmphibiousVectorEnv(1, num_envs=2, seed=0, autoreset_mode='NextStep')\n"
+        "envs = gymnasium_env.AmphibiousVectorEnv(1, num_envs=2, seed=0, "
+        "autoreset_mode='NextStep')\n"
         "obs, r, *_ = envs.step(np.zeros((2, 3)))\n"
         "try:\n    gymnasium_env.sb3_vec_env(1, num_envs=2)\n"
         "except ImportError:\n    print('no sb3', obs.shape, r.shape)\n"
@@ -1395,7 +1426,8 @@ def test_env_py_runs_without_gymnasium():
         "import numpy as np, env\n"
         "e = env.AmphibiousEnv(1, num_envs=2, seed=0, task='learnable')\n"
         "obs, r, *_ = e.step(np.zeros((2, 3)))\n"
-        "try:\n    import gymnasium_env\nexcept ImportError:\n    print('no gymnasium', obs.shape, r.shape)\n"
+        "try:\n    import gymnasium_env\n"
+        "except ImportError:\n    print('no gymnasium', obs.shape, r.shape)\n"
     )
     out = subprocess.run(
         [sys.executable, "-c", code], cwd=HERE, capture_output=True, text=True, check=True
@@ -1464,7 +1496,7 @@ def test_a_map_stack_casts_and_tests_each_point_on_its_own_map():
     p = np.vstack([rng.uniform([0, 0, 0], [50, 50, 3], (3000, 3)), [[11, 11, 1]] * 6])
     wp = np.append(rng.integers(6, size=3000), np.arange(6))
     occ = stack.occupied(p, wp)
-    np.testing.assert_array_equal(occ, [maps[k].occupied(q) for q, k in zip(p, wp)])
+    np.testing.assert_array_equal(occ, [maps[k].occupied(q) for q, k in zip(p, wp, strict=True)])
     assert (
         occ[-6:].tolist() == [maps[k].occupied([11, 11, 1]) for k in range(6)] and occ[-1]
     )  # the tiny map's box
@@ -1577,14 +1609,15 @@ class Heading(torch.nn.Module):
 
 
 def test_each_evaluation_episode_is_measured_against_its_own_optimum():
-    """On the open map, 4 episodes with start and goal jittered by 1.5 m: each episode's optimum is the octile
-    ground distance between its start's and its goal's 0.5 m lattice points times 46.4 J/m, and its ratio the
-    episode's energy over that; the summary's ratio is the mean over the successful episodes (none here)."""
+    """On the open map, 4 episodes with start and goal jittered by 1.5 m: each episode's optimum is
+    the octile ground distance between its start's and its goal's 0.5 m lattice points times 46.4
+    J/m, and its ratio the episode's energy over that; the summary's ratio is the mean over the
+    successful episodes (none here)."""
     e = AmphibiousEnv(Map(), num_envs=4, seed=0, start_jitter=1.5, goal_jitter=1.5, max_steps=30)
     ev = ippo.evaluate(Heading(), e, 7, "cpu", planner_resolution=0.5)
     e.reset(seed=7)
     optima = []
-    for ep, start, goal in zip(ev["episodes"], e.pos, e.goal):
+    for ep, start, goal in zip(ev["episodes"], e.pos, e.goal, strict=True):
         d = np.abs(np.round(goal[:2] / 0.5) - np.round(start[:2] / 0.5))
         optima.append(46.4 * 0.5 * (d.max() - d.min() + math.sqrt(2) * d.min()))
         assert ep["path"][0] == pytest.approx(start.tolist(), abs=1e-3) and ep[
@@ -1647,10 +1680,11 @@ def tiny_env_fn(cfg, m, **kw):
 
 # -- a stub env through the real rollout: what GAE, the OU likelihood and DDPG's buffer see --
 class StubEnv:
-    """The trainer's env interface with observations that encode (env, episode, step): obs = (i / num_envs,
-    episode of env i, step in it, 1), independent of the actions. Env i's episodes last lengths[i % len] steps; even episodes
-    end terminated, odd ones truncated (the time limit). The reward is the first action component (reward=
-    "action"), its square ("square") or 100 i + 10 episode + step ("code")."""
+    """The trainer's env interface with observations that encode (env, episode, step):
+    obs = (i / num_envs, episode of env i, step in it, 1), independent of the actions. Env i's
+    episodes last lengths[i % len] steps; even episodes end terminated, odd ones truncated (the time
+    limit). The reward is the first action component (reward= "action"), its square ("square") or
+    100 i + 10 episode + step ("code")."""
 
     obs_dim, act_dim = 4, 3
 
@@ -1703,16 +1737,17 @@ class StubEnv:
 
 
 def test_evaluation_acts_on_the_policy_mean_and_reads_each_episode_once():
-    """evaluate on stub episodes of 3-5 steps (reward: the first action component), with a policy whose std is
-    large (e^0.5): each episode's return is the sum of the actor's means over that episode's own observations,
-    for the feed-forward and the GRU policy (its state carried from step to step, never reset)."""
+    """evaluate on stub episodes of 3-5 steps (reward: the first action component), with a policy
+    whose std is large (e^0.5): each episode's return is the sum of the actor's means over that
+    episode's own observations, for the feed-forward and the GRU policy
+    (its state carried from step to step, never reset)."""
     for gru in (False, True):
         torch.manual_seed(0)
         actor = ippo.Actor(4, 3, ippo.Config(gru=gru, log_std_init=0.5))
         envs, step = StubEnv(3, lengths=(3, 4, 5)), StubEnv.step
-        envs.step = lambda a: (lambda out: out[:4] + (dict(out[4], position=np.zeros((3, 3))),))(
-            step(envs, a)
-        )
+        envs.step = lambda a, envs=envs, step=step: (
+            lambda out: out[:4] + (dict(out[4], position=np.zeros((3, 3))),)
+        )(step(envs, a))
         ev = ippo.evaluate(actor, envs, 0, "cpu")
         obs, state, want = (
             StubEnv(3, lengths=(3, 4, 5)).reset()[0],
@@ -1729,7 +1764,8 @@ def test_evaluation_acts_on_the_policy_mean_and_reads_each_episode_once():
 
 
 class CodeValue(torch.nn.Module):
-    """A critic with a known value: V(s) = 0.5 step + 0.1 episode - 0.6 (env / 3) of the stub's observation."""
+    """A critic with a known value: V(s) = 0.5 step + 0.1 episode - 0.6 (env / 3) of the
+    stub's observation."""
 
     def forward(self, obs):
         return 0.5 * obs[..., 2] + 0.1 * obs[..., 1] - 0.6 * obs[..., 0]
@@ -1741,10 +1777,11 @@ def stub_agent(cfg, envs, seed=0):
 
 
 def test_rollout_feeds_gae_the_episodes_as_they_happened():
-    """Three stub envs with episodes of 4, 5 and 6 steps, terminated and truncated in turn, two rollouts of 11 steps
-    (episodes cross the rollout's end): the stored observations, episode starts, final observations of truncated
-    steps, rewards and the previous step's observation and action are those of the episodes, and GAE's
-    advantages equal a reference computed episode by episode from the encoded (env, episode, step)."""
+    """Three stub envs with episodes of 4, 5 and 6 steps, terminated and truncated in turn, two
+    rollouts of 11 steps (episodes cross the rollout's end): the stored observations, episode
+    starts, final observations of truncated steps, rewards and the previous step's observation and
+    action are those of the episodes, and GAE's advantages equal a reference computed episode by
+    episode from the encoded (env, episode, step)."""
     cfg = ippo.Config(
         num_envs=3, rollout=11, gamma=0.9, gae_lambda=0.8, reward_scale=0.01, progress=False
     )
@@ -1760,7 +1797,7 @@ def test_rollout_feeds_gae_the_episodes_as_they_happened():
             for t in range(11):
                 n = 11 * k + t  # the env's step count since reset
                 ep, step = n // L, n % L
-                code = lambda ep, step: pytest.approx([i / 3, ep, step])
+                code = lambda ep, step, i=i: pytest.approx([i / 3, ep, step])
                 assert buf["obs"][t, i, :3].tolist() == code(ep, step)
                 assert buf["start"][t, i] == (step == 0)
                 assert buf["reward"][t, i] == pytest.approx(0.01 * (100 * i + 10 * ep + step))
@@ -1772,8 +1809,9 @@ def test_rollout_feeds_gae_the_episodes_as_they_happened():
                     assert buf["prev_obs"][t, i, :3].tolist() == code((n - 1) // L, (n - 1) % L)
                     prev_act = buf["act"][t - 1, i] if t else last_act[i]
                     np.testing.assert_array_equal(buf["prev_act"][t, i], prev_act)
-                # the reference: the TD errors of this episode's remaining steps within the rollout (an episode
-                # that runs on past the rollout's end bootstraps with V of its next state)
+                # the reference: the TD errors of this episode's remaining steps within the rollout
+                # (an episode that runs on past the rollout's end bootstraps with V of its next
+                # state)
                 adv, weight = 0.0, 1.0
                 for u in range(t, 11):
                     m = 11 * k + u
@@ -1852,8 +1890,9 @@ def test_ou_step_and_unit_stationary_variance_and_autocorrelation():
 
 # -- GRU policy: replayed log-probs equal the ones recorded while acting --------------------
 def test_gru_cell_is_eq_21_to_24_with_the_reset_gate_before_the_candidates_weights():
-    """r = sigmoid(W_r [h, x] + b_r), z = sigmoid(W_z [h, x] + b_z), h~ = tanh(W_h [r * h, x] + b_h),
-    h' = z * h~ + (1 - z) * h, written out with the cell's own weights."""
+    """r = sigmoid(W_r [h, x] + b_r), z = sigmoid(W_z [h, x] + b_z),
+    h~ = tanh(W_h [r * h, x] + b_h), h' = z * h~ + (1 - z) * h, written out with the cell's own
+    weights."""
     torch.manual_seed(0)
     cell = ippo.GRUCell(3, 4)
     x, h = torch.randn(5, 3), torch.randn(5, 4)
@@ -1874,10 +1913,11 @@ def test_gru_cell_is_eq_21_to_24_with_the_reset_gate_before_the_candidates_weigh
 def test_replayed_logp_equals_acting_logp_after_an_update_with_episode_starts_inside_chunks(
     likelihood, gru
 ):
-    """Rollout, update, rollout: the second rollout (its first steps continue episodes of the first, acted on with
-    the parameters before the update) replayed at the start of its update gives the log-probs recorded while
-    acting, ratio 1, under each OU likelihood: the GRU's chunks start from their stored hidden state, and the
-    recomputed likelihood takes the previous rollout's last draw as stored."""
+    """Rollout, update, rollout: the second rollout (its first steps continue episodes of the first,
+    acted on with the parameters before the update) replayed at the start of its update gives the
+    log-probs recorded while acting, ratio 1, under each OU likelihood: the GRU's chunks start from
+    their stored hidden state, and the recomputed likelihood takes the previous rollout's last
+    draw as stored."""
     cfg = ippo.Config(
         gru=gru,
         ou=True,
@@ -1931,9 +1971,10 @@ def test_replayed_logp_equals_acting_logp_after_an_update_with_episode_starts_in
 
 
 def test_rollout_ou_draws_restart_at_episode_starts_and_the_logp_conditions_on_the_previous_draw():
-    """The draws n_t = (a_t - mean(s_t)) / std(s_t) of a PPO rollout with OU noise (theta 0.3, rho 0.7) on stub
-    episodes of 5-9 steps: unit variance, lag-1 correlation rho within an episode and 0 across an episode start
-    (the noise restarts), and each recorded log-prob is the law of a_t given the previous draw n_{t-1}."""
+    """The draws n_t = (a_t - mean(s_t)) / std(s_t) of a PPO rollout with OU noise (theta 0.3, rho
+    0.7) on stub episodes of 5-9 steps: unit variance, lag-1 correlation rho within an episode and 0
+    across an episode start (the noise restarts), and each recorded log-prob is the law of a_t given
+    the previous draw n_{t-1}."""
     cfg = ippo.Config(ou=True, ou_theta=0.3, num_envs=256, rollout=64, progress=False)
     envs = StubEnv(256, lengths=(5, 6, 7, 9))
     agent = stub_agent(cfg, envs)
@@ -1955,17 +1996,17 @@ def test_rollout_ou_draws_restart_at_episode_starts_and_the_logp_conditions_on_t
 
 
 def ou_surrogate_gradient(likelihood, gru, T=8, N=8192, of="mean", rollout=None):
-    """A toy where the answer is known: stub episodes of T steps whose states ignore the actions, OU noise with
-    rho = 0.5, a critic that says 0, gamma = lambda = 1 (advantages are the rewards to go within the rollout).
-    Returns the policy-gradient estimate, T x d(surrogate of Eq. 5)/d(parameter) at ratio 1 over N episodes,
-    and the exact value:
-    - of="mean": reward a_t[0], the parameter the bias b of the mean head's first output: J = sum_t mean_t[0],
-      dJ/db = T exactly;
-    - of="std": reward a_t[0]^2, the bias c of the std head's first output: J = sum_t (mean_t^2 + std_t^2),
-      dJ/dc = 2 sum_t std_t^2, std_t of the stub's states.
-    rollout=T/2 splits each episode between two rollouts and returns the second's estimate, where the step
-    before the rollout belongs to the first (exact: the second half's share). The GRU replays chunks of 2 steps,
-    so chunks start mid-episode too."""
+    """A toy where the answer is known: stub episodes of T steps whose states ignore the actions, OU
+    noise with rho = 0.5, a critic that says 0, gamma = lambda = 1 (advantages are the rewards to go
+    within the rollout). Returns the policy-gradient estimate,
+    T x d(surrogate of Eq. 5)/d(parameter) at ratio 1 over N episodes, and the exact value:
+    - of="mean": reward a_t[0], the parameter the bias b of the mean head's first output:
+      J = sum_t mean_t[0], dJ/db = T exactly;
+    - of="std": reward a_t[0]^2, the bias c of the std head's first output:
+      J = sum_t (mean_t^2 + std_t^2), dJ/dc = 2 sum_t std_t^2, std_t of the stub's states.
+    rollout=T/2 splits each episode between two rollouts and returns the second's estimate, where
+    the step before the rollout belongs to the first (exact: the second half's share). The GRU
+    replays chunks of 2 steps, so chunks start mid-episode too."""
     L = rollout or T
     cfg = ippo.Config(
         ou=True,
@@ -2019,15 +2060,16 @@ def ou_surrogate_gradient(likelihood, gru, T=8, N=8192, of="mean", rollout=None)
 
 @pytest.mark.parametrize("gru", [False, True])
 def test_ou_policy_gradient_is_unbiased_with_the_recomputed_draw(gru):
-    """The policy gradient on the toys of ou_surrogate_gradient. Through the mean: T = 8 with n_{t-1} recomputed by
-    the networks (the default); sum_t sum_{k < T - t} rho^k = 14.01 with the draw stored at acting time (and with
-    the marginal law), which scores each step's innovation alone and overcounts the noise's correlation with the
-    rewards to come. With each episode split between two rollouts, the second rollout's estimate is its half, 4:
-    its first step conditions on the previous rollout's stored draw. Through the std: 2 sum_t std_t^2 (about
-    2.2) recomputed, about 2.8 stored. One estimate from 8,192 episodes spreads by about 0.09 (mean; 0.16 for the
-    stored form) and 0.07 (std); the tolerances are 0.4, 0.6 and 0.25. The two mistakes these
-    catch give: n_{t-1} recomputed at a rollout's first step gives 3.06 for the second half, the std's share of
-    n_{t-1} held fixed 2.73 for 2.17."""
+    """The policy gradient on the toys of ou_surrogate_gradient. Through the mean: T = 8 with
+    n_{t-1} recomputed by the networks (the default); sum_t sum_{k < T - t} rho^k = 14.01 with the
+    draw stored at acting time (and with the marginal law), which scores each step's innovation
+    alone and overcounts the noise's correlation with the rewards to come. With each episode split
+    between two rollouts, the second rollout's estimate is its half, 4: its first step conditions on
+    the previous rollout's stored draw. Through the std: 2 sum_t std_t^2 (about 2.2) recomputed,
+    about 2.8 stored. One estimate from 8,192 episodes spreads by about 0.09 (mean; 0.16 for the
+    stored form) and 0.07 (std); the tolerances are 0.4, 0.6 and 0.25. The two mistakes these catch
+    give: n_{t-1} recomputed at a rollout's first step gives 3.06 for the second half, the std's
+    share of n_{t-1} held fixed 2.73 for 2.17."""
     rho, T = 0.5, 8
     estimate, exact = ou_surrogate_gradient("recomputed", gru)
     assert estimate == pytest.approx(exact, abs=0.4)
@@ -2080,9 +2122,10 @@ def test_attention_value_batch_equals_one_sample_at_a_time():
 
 
 def test_attention_is_multi_head_attention_with_a_residual_on_per_token_embeddings():
-    """Eq. 27-30 against torch.nn.MultiheadAttention with the critic's weights copied in (softmax over the keys,
-    1/sqrt(d_k) scale, heads side by side), and the whole value network against its hand composition: each
-    token's own embedding (a change of one ray moves only that ray's token), X + attention(X), the output MLP."""
+    """Eq. 27-30 against torch.nn.MultiheadAttention with the critic's weights copied in (softmax
+    over the keys, 1/sqrt(d_k) scale, heads side by side), and the whole value network against its
+    hand composition: each token's own embedding (a change of one ray moves only that ray's token),
+    X + attention(X), the output MLP."""
     torch.manual_seed(0)
     cfg = ippo.Config(attn=True)
     critic = ippo.Critic(env.OBS_DIM, cfg, env.STATE)
@@ -2124,7 +2167,8 @@ def test_soft_update_on_known_tensors():
 
 
 def constant_q(c):
-    """A DDPG critic Q(s, a) on 4 state and 2 action inputs whose output layer gives c whatever the input."""
+    """A DDPG critic Q(s, a) on 4 state and 2 action inputs whose output layer gives c
+    whatever the input."""
     q = ippo.QCritic(4, 2, 8)
     with torch.no_grad():
         q.net[-1].weight.zero_()
@@ -2133,9 +2177,9 @@ def constant_q(c):
 
 
 def test_ddpg_update_trains_the_critic_on_the_target_and_the_actor_on_the_critic():
-    """One ddpg_update: the critic loss is measured against the Bellman target of the target networks
-    (a constant 3 here, so y = r + gamma 3), the actor's loss is the critic's value of its actions, both
-    networks change, and with tau = 1 each target network becomes its own network."""
+    """One ddpg_update: the critic loss is measured against the Bellman target of the target
+    networks (a constant 3 here, so y = r + gamma 3), the actor's loss is the critic's value of its
+    actions, both networks change, and with tau = 1 each target network becomes its own network."""
     torch.manual_seed(0)
     cfg = ippo.Config(algo="ddpg", tau=1.0, gamma=0.9)
     actor, critic = ippo.DDPGActor(4, 2, 8), ippo.QCritic(4, 2, 8)
@@ -2161,16 +2205,18 @@ def test_ddpg_update_trains_the_critic_on_the_target_and_the_actor_on_the_critic
         assert stats["actor_loss"] == pytest.approx(
             -critic(s, before[0](s)).mean().item(), rel=1e-5
         )
-    for net, old in zip((actor, critic), before):
+    for net, old in zip((actor, critic), before, strict=True):
         assert not torch.equal(net.net[0].weight, old.net[0].weight)
     for target, net in ((actor_t, actor), (critic_t, critic)):
-        assert all(torch.allclose(t, n) for t, n in zip(target.parameters(), net.parameters()))
+        assert all(
+            torch.allclose(t, n) for t, n in zip(target.parameters(), net.parameters(), strict=True)
+        )
 
 
 def test_twin_critics_each_learn_towards_the_smaller_target_q_and_the_actor_follows_the_first():
-    """DDPG_TWIN (TD3's clipped double Q): the target takes the smaller of the two target critics (3 and 1
-    here, so y = r + gamma 1), the critic loss is the sum of both critics' squared errors, both change, and
-    the actor's loss is the first critic's value of its actions."""
+    """DDPG_TWIN (TD3's clipped double Q): the target takes the smaller of the two target critics (3
+    and 1 here, so y = r + gamma 1), the critic loss is the sum of both critics' squared errors,
+    both change, and the actor's loss is the first critic's value of its actions."""
     torch.manual_seed(0)
     cfg = ippo.Config(**ippo.VARIANTS["DDPG_TWIN"], tau=1.0, gamma=0.9)
     actor, critic, critic_t = (
@@ -2218,10 +2264,10 @@ def test_twin_critics_each_learn_towards_the_smaller_target_q_and_the_actor_foll
 def test_the_selected_policy_is_the_best_selection_evaluation_and_its_record_reevaluates(
     tmp_path, capsys
 ):
-    """--select-seed: every evaluation during training and the last policy are also evaluated with the
-    selection seed (evals.csv's select_ columns); model_best.pt holds the actor of the best one, by success,
-    then by mean return; eval_best.json is its evaluation with the reported seed, and `ippo.py eval --best`
-    reproduces it. Without the flag nothing of this is written."""
+    """--select-seed: every evaluation during training and the last policy are also evaluated with
+    the selection seed (evals.csv's select_ columns); model_best.pt holds the actor of the best one,
+    by success, then by mean return; eval_best.json is its evaluation with the reported seed, and
+    `ippo.py eval --best` reproduces it. Without the flag nothing of this is written."""
     kw = dict(
         env=1,
         steps=2000,
@@ -2314,12 +2360,14 @@ def test_the_selection_never_sees_the_reported_episodes(monkeypatch):
 
 
 def test_selection_keeps_a_copy_of_the_best_actor_by_success_then_return():
-    """RunLog.select with a stub selection evaluation: the best is the highest success, then the highest
-    mean return, an exact tie keeps the earlier, and the kept weights are a copy (training goes on changing
-    the live actor)."""
+    """RunLog.select with a stub selection evaluation: the best is the highest success, then the
+    highest mean return, an exact tie keeps the earlier, and the kept weights are a copy (training
+    goes on changing the live actor)."""
     results = [(0.2, -50.0), (0.6, -90.0), (0.6, -40.0), (0.6, -40.0), (0.4, 10.0)]
     todo = iter(results)
-    stub = lambda actor: dict(summary=dict(zip(("success_rate", "mean_return"), next(todo))))
+    stub = lambda actor: dict(
+        summary=dict(zip(("success_rate", "mean_return"), next(todo), strict=True))
+    )
     log = ippo.RunLog(ippo.Config(progress=False), selector=stub)
     actor = torch.nn.Linear(1, 1)
     for step, result in enumerate(results):
@@ -2333,7 +2381,8 @@ def test_selection_keeps_a_copy_of_the_best_actor_by_success_then_return():
 
 
 class FixedAction(torch.nn.Module):
-    """An actor that gives one action whatever the state (a parameter, so that an optimizer can step it)."""
+    """An actor that gives one action whatever the state
+    (a parameter, so that an optimizer can step it)."""
 
     def __init__(self, a):
         super().__init__()
@@ -2344,8 +2393,9 @@ class FixedAction(torch.nn.Module):
 
 
 def test_ddpg_target_takes_the_target_actors_action_into_the_target_critic():
-    """y = r + gamma Q'(s', mu'(s')) with a target critic that reads the action (Q' = the sum of a): the target
-    actor's action counts, in bellman_target and in ddpg_update's critic loss, not the actor's."""
+    """y = r + gamma Q'(s', mu'(s')) with a target critic that reads the action (Q' = the sum of a):
+    the target actor's action counts, in bellman_target and in ddpg_update's critic loss,
+    not the actor's."""
     sum_q = lambda s, a, both=False: a.sum(-1)
     r, term, s2 = torch.tensor([1.0, 1.0]), torch.tensor([0.0, 1.0]), torch.zeros(2, 4)
     assert ippo.bellman_target(
@@ -2381,10 +2431,11 @@ def test_ddpg_target_takes_the_target_actors_action_into_the_target_critic():
 def test_ddpg_stores_each_episodes_own_next_state_bootstraps_truncation_and_restarts_its_noise(
     monkeypatch,
 ):
-    """DDPG on stub episodes of 5-7 steps (odd ones truncated) with its updates switched off, so mu stays the
-    initial actor: every stored s' is the next state of the same episode (the final one at an episode's end, not
-    the reset's), only termination is stored as terminal, the reward is scaled, and the OU noise a - mu(s) has
-    lag-1 correlation 1 - theta = 0.85 within an episode and none across an episode start."""
+    """DDPG on stub episodes of 5-7 steps (odd ones truncated) with its updates switched off, so mu
+    stays the initial actor: every stored s' is the next state of the same episode (the final one at
+    an episode's end, not the reset's), only termination is stored as terminal, the reward is
+    scaled, and the OU noise a - mu(s) has lag-1 correlation 1 - theta = 0.85 within an episode and
+    none across an episode start."""
     made = []
 
     class Recording(ippo.ReplayBuffer):
@@ -2459,8 +2510,8 @@ def test_two_runs_with_one_seed_give_identical_curves(variant):
 
 
 def test_asking_for_steps_gets_them_and_train_names_the_budget_that_ends_the_run():
-    """`train --steps 500000` alone is not cut at the default 4,100 episodes; with --episodes too, whichever
-    ends first, and the text says so."""
+    """`train --steps 500000` alone is not cut at the default 4,100 episodes; with --episodes too,
+    whichever ends first, and the text says so."""
     parse = lambda *a: ippo.config_from_args(
         ippo.build_parser().parse_args(["train", "--out", "x", *a])
     )
@@ -2478,9 +2529,9 @@ def test_asking_for_steps_gets_them_and_train_names_the_budget_that_ends_the_run
 
 
 def test_the_learning_rate_anneals_to_zero_over_whichever_budget_ends_first(monkeypatch):
-    """With --anneal-lr and 64 stub episodes of 128 steps (16 envs: 16 episodes per rollout, four rollouts, the
-    last of which ends the run), the updates see 1, 3/4 and 1/2 of the rate: the episode budget ends first, not
-    the 50 M step cap (over which the rate would stay at 99.99 %)."""
+    """With --anneal-lr and 64 stub episodes of 128 steps (16 envs: 16 episodes per rollout, four
+    rollouts, the last of which ends the run), the updates see 1, 3/4 and 1/2 of the rate: the
+    episode budget ends first, not the 50 M step cap (over which the rate would stay at 99.99 %)."""
     seen = []
     real = ippo.PPOAgent.update
     monkeypatch.setattr(
@@ -2497,8 +2548,9 @@ def test_the_learning_rate_anneals_to_zero_over_whichever_budget_ends_first(monk
 
 
 def test_one_seed_gives_the_env_and_the_trainer_streams_of_their_own():
-    """seed_everything spawns two streams from one seed: the same seed gives the same pair, and the env's stream
-    is neither the trainer's nor numpy's default_rng(seed), so start jitter and action noise share no bits."""
+    """seed_everything spawns two streams from one seed: the same seed gives the same pair, and the
+    env's stream is neither the trainer's nor numpy's default_rng(seed), so start jitter and action
+    noise share no bits."""
     rng, env_seed = ippo.seed_everything(ippo.Config(seed=3))
     again, env_seed2 = ippo.seed_everything(ippo.Config(seed=3))
     assert env_seed == env_seed2 and np.array_equal(rng.random(8), again.random(8))
@@ -2564,8 +2616,8 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     assert p.returncode == 0, p.stderr
     lines = p.stdout.strip().splitlines()
     assert (
-        lines[0]
-        == f"{out}: bit for bit: identical to the stored eval.json (recorded on this CPU, {ippo.cpu_signature()[0]})"
+        lines[0] == f"{out}: bit for bit: identical to the stored eval.json (recorded on this CPU, "
+        f"{ippo.cpu_signature()[0]})"
     )
     assert "PPO_GRU env 1 seed 0: success" in lines[-1] and " %" in lines[-1]
     pretend = dict(
@@ -2600,8 +2652,9 @@ def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
 @end_to_end
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(sig, tmp_path):
-    """Ctrl-C (SIGINT) or SIGTERM midway: exit 130, one line, no hidden .run.partial-* folder; a partial folder
-    left by a run killed outright (SIGKILL), whose process is gone, is removed by the next run into --out."""
+    """Ctrl-C (SIGINT) or SIGTERM midway: exit 130, one line, no hidden .run.partial-* folder; a
+    partial folder left by a run killed outright (SIGKILL), whose process is gone, is removed by the
+    next run into --out."""
     p = subprocess.Popen(
         [
             PY,
@@ -2625,8 +2678,8 @@ def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(s
         time.sleep(1.0)
         p.send_signal(sig)
         err = p.communicate(timeout=60)[1]
-    finally:  # a pytest started in the background of a script ignores SIGINT, and so would the run without
-        p.kill()  # preexec_fn: never leave it training
+    finally:  # a pytest started in the background of a script ignores SIGINT, and so would the run
+        p.kill()  # without preexec_fn: never leave it training
     assert p.returncode == 130 and "Traceback" not in err, err
     assert (
         err.strip().splitlines()[-1] == "ippo.py: interrupted; nothing half-written is left behind"
@@ -2650,8 +2703,8 @@ def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(s
 
 
 def test_a_reader_that_stops_early_ends_a_script_quietly(tmp_path):
-    """`experiments.py jobs | head`: output to a pipe whose reader has gone ends the script with exit 0 and
-    only its estimate line on stderr (command_line), no BrokenPipeError traceback."""
+    """`experiments.py jobs | head`: output to a pipe whose reader has gone ends the script with
+    exit 0 and only its estimate line on stderr (command_line), no BrokenPipeError traceback."""
     p = subprocess.Popen(
         [
             PY,
@@ -2667,7 +2720,8 @@ def test_a_reader_that_stops_early_ends_a_script_quietly(tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    p.stdout.close()  # the reader stops before the first line (the script needs a second to import torch)
+    # the reader stops before the first line (the script needs a second to import torch)
+    p.stdout.close()
     err = p.communicate(timeout=120)[1]
     assert (
         p.returncode == 0
@@ -2679,7 +2733,8 @@ def test_a_reader_that_stops_early_ends_a_script_quietly(tmp_path):
 def test_a_record_trained_with_the_stored_ou_likelihood_counts_as_trained_with_other_settings(
     tmp_path,
 ):
-    """A run with the stored-draw OU likelihood: the grid counts it as trained with other settings than the default."""
+    """A run with the stored-draw OU likelihood: the grid counts it as trained with other settings
+    than the default."""
     run = tmp_path / f"IPPO-e3-s{experiments.PROFILES['paper']['first_seed']}"
     run.mkdir()
     _, kw = next(job for job in experiments.grid("paper") if job[0] == run.name)
@@ -2716,8 +2771,9 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
 
 @end_to_end
 def test_a_lidar_with_seven_rays_trains_ippo_with_no_edit_outside_env_py(tmp_path):
-    """The observation layout is derived from LIDAR_ANGLES (env.STATE, obs_layout): a copy of the kit whose env.py
-    keeps the first 7 rays trains IPPO (the attention critic's tokens included) and re-evaluates it."""
+    """The observation layout is derived from LIDAR_ANGLES (env.STATE, obs_layout): a copy of the
+    kit whose env.py keeps the first 7 rays trains IPPO (the attention critic's tokens included) and
+    re-evaluates it."""
     kit = tmp_path / "kit"
     kit.mkdir()
     for name in ("ippo.py", "env.py", "planner.py"):
@@ -2827,7 +2883,7 @@ def test_a_run_on_training_maps_is_evaluated_on_held_out_maps(tmp_path):
     held = json.loads((tmp_path / "run" / "heldout.json").read_text())
     lo = env.MAP_SEEDS["validation"][0]
     assert held["maps"] == [f"env1-seed{lo + k}" for k in range(3)] and held["summary"]["n"] == 3
-    for e, name in zip(held["episodes"], held["maps"]):
+    for e, name in zip(held["episodes"], held["maps"], strict=True):
         m = make_map(1, seed=int(name.split("seed")[1]))
         assert e["optimum_J"] == pytest.approx(
             plan_energy_optimal(m, 2.0, e["path"][0], e["goal"])["energy_J"]
@@ -2844,10 +2900,11 @@ def test_a_run_on_training_maps_is_evaluated_on_held_out_maps(tmp_path):
 
 
 def test_the_trainer_builds_the_learnable_task_and_the_paper_is_one_flag_away():
-    """The trainer's envs are env.py's learnable task: sigma = 2 m^2 in Eq. 15, where the paper's is 0.5 (the
-    learning study's section 9: 1 m below h_obs = 2 m the bell is exp(-1 / 2) = 0.61, not exp(-2) = 0.14), and
-    the goal offset clipped to +-5 m as 2 more inputs, which attention takes as one more token. The evaluation env
-    has the same task but the evaluation's protocol: no exploring starts, jitter 1.5 m."""
+    """The trainer's envs are env.py's learnable task: sigma = 2 m^2 in Eq. 15, where the paper's is
+    0.5 (the learning study's section 9: 1 m below h_obs = 2 m the bell is exp(-1 / 2) = 0.61, not
+    exp(-2) = 0.14), and the goal offset clipped to +-5 m as 2 more inputs, which attention takes as
+    one more token. The evaluation env has the same task but the evaluation's protocol: no exploring
+    starts, jitter 1.5 m."""
     pos = np.array([[16.0, 25, 1.0]])  # 4 m before a 1.5 m wall: L_obstacle = 1
     m = Map(boxes=[[20, 0, 0, 20.5, 50, 1.5]], walls=[0], start=(5, 25, 0), goal=(45, 25, 0))
     for cfg, sigma, dim in (
@@ -2929,8 +2986,8 @@ def test_goal_misses_measure_the_failed_episodes_against_their_jittered_goals(tm
 
 def test_study_table_reports_success_first_90_and_early_training(tmp_path):
     """The study's table: a seed's final success, its first evaluation at >= 90 % with its share of
-    the wall time, its training episodes that reached the goal in the first 0.2 M env steps, and the mean length of
-    those that ended between 0.05 and 0.1 M env steps."""
+    the wall time, its training episodes that reached the goal in the first 0.2 M env steps, and the
+    mean length of those that ended between 0.05 and 0.1 M env steps."""
     for seed, final, wins in ((0, 1.0, [0, 1, 1, 0, 1]), (1, 0.0, [0, 0, 0, 0, 0])):
         d = tmp_path / f"ippo-e3-s{seed}"
         d.mkdir()
@@ -2945,13 +3002,17 @@ def test_study_table_reports_success_first_90_and_early_training(tmp_path):
         )
         (d / "curve.csv").write_text(
             "episode,env_steps,success,steps\n"
-            + "".join(f"{i},{s},{w},{n}\n" for i, (s, w, n) in enumerate(zip(ends, wins, lengths)))
+            + "".join(
+                f"{i},{s},{w},{n}\n"
+                for i, (s, w, n) in enumerate(zip(ends, wins, lengths, strict=True))
+            )
         )
     md = study.study_table(study.group_runs(tmp_path.iterdir()))
-    # the first episode ended at 50k, outside (50k, 100k]: seed 0 (90 + 30) / 2 = 60 steps, seed 1 (150 + 90) / 2 = 120
+    # the first episode ended at 50k, outside (50k, 100k]: seed 0 (90 + 30) / 2 = 60 steps,
+    # seed 1 (150 + 90) / 2 = 120
     assert (
-        "| ippo-e3 | 2 | 400,000 | 50 % | 100, 0 | 0.10 M, 1.0 min; 0.10 M, 1.0 min | 3, 0 | 60, 120 |"
-        in md
+        "| ippo-e3 | 2 | 400,000 | 50 % | 100, 0 | 0.10 M, 1.0 min; 0.10 M, 1.0 min | 3, "
+        "0 | 60, 120 |" in md
     )
     assert study.early_successes(tmp_path / "ippo-e3-s0", steps=100_000) == 2
     assert study.early_length(tmp_path / "ippo-e3-s0", lo=0, hi=50_000) == 40
@@ -2976,9 +3037,9 @@ def test_best_evaluation_during_training():
     assert experiments.best_evaluation(None) == (None, None)
 
 
-BAD_INPUTS = [  # (command, what the one-line error must say: the flag or file and what is wrong with it); X is a run
-    # folder that must not appear; a name of bad_input_folder (X, FILE, ...) in a command and <that name> in a message
-    # stand for its path
+BAD_INPUTS = [  # (command, what the one-line error must say: the flag or file and what is wrong
+    # with it); X is a run folder that must not appear; a name of bad_input_folder (X, FILE, ...) in
+    # a command and <that name> in a message stand for its path
     (["train", "--variant", "FOO", "--out", "X"], "argument --variant: invalid choice: 'FOO'"),
     (
         ["train", "--env", "4", "--out", "X"],
@@ -3068,7 +3129,8 @@ BAD_INPUTS = [  # (command, what the one-line error must say: the flag or file a
     ),
     (
         ["train", "--select-seed", "2026", "--eval-every", "100", "--out", "X"],
-        "--select-seed needs --eval-every, no --heldout-maps and a seed other than --eval-seed 2026",
+        "--select-seed needs --eval-every, "
+        "no --heldout-maps and a seed other than --eval-seed 2026",
     ),
     (
         [
@@ -3144,8 +3206,8 @@ BAD_INPUTS = [  # (command, what the one-line error must say: the flag or file a
 
 
 def bad_input_folder(tmp_path):
-    """The files the BAD_INPUTS refer to: a corrupt run, a runs folder with a truncated eval.json, one finished
-    run (a copy of a committed record) and a report made from two runs."""
+    """The files the BAD_INPUTS refer to: a corrupt run, a runs folder with a truncated eval.json,
+    one finished run (a copy of a committed record) and a report made from two runs."""
     corrupt = tmp_path / "corrupt"
     corrupt.mkdir()
     for name in ("config.json", "meta.json", "model.pt"):
@@ -3237,8 +3299,8 @@ def test_the_command_line_prints_bad_input_as_one_line_without_a_traceback(args,
 
 
 def test_train_help_lists_every_flag_with_its_default():
-    """`train --help` is how a reader finds a flag: every Config field appears with its default (a help line
-    with a literal % sign would crash argparse's formatting)."""
+    """`train --help` is how a reader finds a flag: every Config field appears with its default (a
+    help line with a literal % sign would crash argparse's formatting)."""
     p = subprocess.run(
         [PY, str(HERE / "ippo.py"), "train", "--help"], capture_output=True, text=True
     )
@@ -3361,7 +3423,8 @@ def test_grid_holds_the_paper_protocol_seed_by_seed():
 
 
 def test_a_grid_variants_own_settings_reach_its_runs_only(monkeypatch):
-    """GridVariant.settings: the grid trains that variant with them (DDPG's tuned settings), the others not."""
+    """GridVariant.settings: the grid trains that variant with them (DDPG's tuned settings),
+    the others not."""
     monkeypatch.setitem(
         experiments.GRID,
         "DDPG",
@@ -3405,9 +3468,10 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
 
 
 def test_grid_status_counts_finished_and_training_runs_and_the_time_to_go(tmp_path):
-    """Two runs of a todo file, a PPO run finished and an IPPO run 100k of 200k env steps into training (its
-    curve.csv in the hidden partial folder): the status line counts them, adds up the env steps, and with 10 min
-    elapsed says how long the rest takes at that rate, each run weighted by its SPEED-estimated time."""
+    """Two runs of a todo file, a PPO run finished and an IPPO run 100k of 200k env steps into
+    training (its curve.csv in the hidden partial folder): the status line counts them, adds up the
+    env steps, and with 10 min elapsed says how long the rest takes at that rate, each run weighted
+    by its SPEED-estimated time."""
     ppo, ippo_run = tmp_path / "PPO-e1-s0", tmp_path / "IPPO-e1-s0"
     ppo.mkdir()
     (ppo / "meta.json").write_text("{}")
@@ -3482,7 +3546,8 @@ def test_a_reevaluation_is_compared_bit_for_bit_on_its_cpu_and_statistically_els
     ours = dict(cpu_signature=here["cpu_signature"], numpy=here["numpy"], torch=here["torch"])
     assert ippo.check_reevaluation(stored, stored, ours) == (
         True,
-        f"bit for bit: identical to the stored eval.json (recorded on this CPU, {here['cpu_signature']})",
+        "bit for bit: identical to the stored eval.json "
+        f"(recorded on this CPU, {here['cpu_signature']})",
     )
     ok, line = ippo.check_reevaluation(moved(1e-6), stored, ours)
     assert not ok and line.startswith("bit for bit: DIFFERS from the stored eval.json")
@@ -3492,8 +3557,8 @@ def test_a_reevaluation_is_compared_bit_for_bit_on_its_cpu_and_statistically_els
         "statistical check (recorded on CPU aarch64-DEFAULT-0000000000, this one is "
     )
     assert (
-        "passes: success 20/20 (recorded 20/20: 13-20 pass); energy +301 J (tolerance 302); path +0 m"
-        in line
+        "passes: success 20/20 (recorded 20/20: 13-20 pass); energy +301 J (tolerance 302); "
+        "path +0 m" in line
     )
     ok, line = ippo.check_reevaluation(moved(303.0), stored, foreign)
     assert not ok and "FAILS (energy_J): " in line
@@ -3556,8 +3621,8 @@ def test_the_cpu_signature_names_the_model_kernel_flags_torch_and_numpy():
 
 
 def test_reproduce_checks_its_paths_and_settings_before_any_run(tmp_path):
-    """A report folder that is a file, a --jobs that is no number, a runs folder that is a file: one line on
-    stderr, before anything trains."""
+    """A report folder that is a file, a --jobs that is no number, a runs folder that is a file: one
+    line on stderr, before anything trains."""
     (tmp_path / "file").write_text("x")
     env = dict(os.environ, PYTHON=sys.executable)
     for args, message in (
@@ -3597,9 +3662,10 @@ LEFTOVERS = (".lock", ".todo", ".finished")
 
 @end_to_end
 def test_reproduce_refusals_leave_no_lock_todo_or_runs_folder(tmp_path):
-    """A refusal before the lock (--seeds 0, --seeds abc) or after it (a report folder that is a file, found by
-    `experiments.py jobs`): one line on stderr, exit non-zero, and neither the runs folder it would have made
-    (nor its parent, made for it) nor a .lock, .todo or .finished is left."""
+    """A refusal before the lock (--seeds 0, --seeds abc) or after it (a report folder that is a
+    file, found by `experiments.py jobs`): one line on stderr, exit non-zero, and neither the runs
+    folder it would have made (nor its parent, made for it) nor a .lock, .todo or
+    .finished is left."""
     (tmp_path / "file").write_text("x")
     env = dict(os.environ, PYTHON=sys.executable)
     for args, message in (
@@ -3652,8 +3718,9 @@ def test_reproduce_refusals_leave_no_lock_todo_or_runs_folder(tmp_path):
 
 @end_to_end
 def test_reproduce_refuses_a_runs_folder_another_one_holds_and_leaves_its_files(tmp_path):
-    """The lock keeps two reproduce.sh off one folder: with the lock held (as a first reproduce.sh holds it,
-    an flock on RUNS/.lock), a second refuses in one line and leaves the first one's .lock, .todo and .finished."""
+    """The lock keeps two reproduce.sh off one folder: with the lock held (as a first reproduce.sh
+    holds it, an flock on RUNS/.lock), a second refuses in one line and leaves the first one's
+    .lock, .todo and .finished."""
     import fcntl
 
     runs = tmp_path / "runs"
@@ -3705,9 +3772,9 @@ def test_watch_of_a_missing_or_broken_todo_file_is_one_line(tmp_path):
 
 @end_to_end
 def test_watch_ends_by_itself_when_its_parent_has_ended(tmp_path):
-    """The watcher's second safety, should reproduce.sh be killed without its trap (SIGKILL): it wakes every poll
-    seconds and ends once it is no longer its parent's child; with --parent PID (what reproduce.sh passes) also
-    when the parent ended while it was still starting."""
+    """The watcher's second safety, should reproduce.sh be killed without its trap (SIGKILL): it
+    wakes every poll seconds and ends once it is no longer its parent's child; with --parent PID
+    (what reproduce.sh passes) also when the parent ended while it was still starting."""
     import time
 
     todo = tmp_path / ".todo"
@@ -3764,11 +3831,12 @@ def processes_with_sid(sid):
 
 
 def interrupt_smoke(runs, timeout=600):
-    """Ctrl-C on `reproduce.sh --profile smoke --runs RUNS` once its first run trains (SIGINT to its process
-    group, as a terminal sends it); meanwhile a second reproduce.sh on RUNS refuses. The script stops every
-    process it started (the watcher, xargs, the train runs) within 30 s, its last line says how many runs
-    finished, it exits 130, and it leaves no .lock, .todo, .finished or partial folder. Returns the number of
-    runs finished (0 but on a very slow machine), for the caller's next, complete run of the profile."""
+    """Ctrl-C on `reproduce.sh --profile smoke --runs RUNS` once its first run trains (SIGINT to its
+    process group, as a terminal sends it); meanwhile a second reproduce.sh on RUNS refuses. The
+    script stops every process it started (the watcher, xargs, the train runs) within 30 s, its last
+    line says how many runs finished, it exits 130, and it leaves no .lock, .todo, .finished or
+    partial folder. Returns the number of runs finished (0 but on a very slow machine), for the
+    caller's next, complete run of the profile."""
     import re
     import signal
     import time
@@ -3837,7 +3905,8 @@ def interrupt_smoke(runs, timeout=600):
     assert rc == 130 and left == [], (rc, left, text[-1500:])
     last = text.rstrip("\n").splitlines()[-1]
     done = re.fullmatch(
-        r"reproduce\.sh: interrupted; (\d+) of (\d+) runs finished, the rest resume on the next run",
+        r"reproduce\.sh: interrupted; (\d+) of (\d+) runs finished, "
+        r"the rest resume on the next run",
         last,
     )
     assert done and int(done[2]) == PER_SEED - before and text.count("interrupted") == 1, text[
@@ -3913,7 +3982,8 @@ def test_smoke_profile_end_to_end_writes_every_figure_and_table_and_resumes(tmp_
     assert f"{PER_SEED} of {PER_SEED}" in readme and all(
         f"({name}.png)" in readme for name in experiments.FIGURES
     )
-    # a run started from the command line records the hashes of both source files and the CPU kernels
+    # a run started from the command line records the hashes of both source files and the CPU
+    # kernels
     meta = json.loads((runs / "IPPO-e3-s0" / "meta.json").read_text())
     assert meta["source_sha256"] == {
         n: hashlib.sha256((HERE / n).read_bytes()).hexdigest()
@@ -4053,7 +4123,8 @@ def test_report_unseen_map_energy_averages_the_successful_episodes_only():
 
 
 def test_holm_adjusts_p_values_step_down_by_hand():
-    # sorted: 0.005 x 4 = 0.02; 0.01 x 3 = 0.03; 0.03 x 2 = 0.06; 0.04 x 1 = 0.04, raised to the 0.06 before it
+    # sorted: 0.005 x 4 = 0.02; 0.01 x 3 = 0.03; 0.03 x 2 = 0.06; 0.04 x 1 = 0.04, raised to
+    # the 0.06 before it
     assert experiments.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
     assert experiments.holm([0.5, 0.6]) == [1.0, 1.0]  # 0.5 x 2 capped at 1; 0.6 raised to it
     p = experiments.holm([float("nan"), 0.02, 0.03])  # no test: not counted in m = 2
@@ -4064,8 +4135,9 @@ def test_holm_adjusts_p_values_step_down_by_hand():
 
 
 def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
-    """A variant added to GRID joins the grid, Table 3 and the report (ABLATION), but the ledgers' rows, and so
-    the number of tests Holm corrects over, stay as they were until LEDGER names it too."""
+    """A variant added to GRID joins the grid, Table 3 and the report (ABLATION), but the ledgers'
+    rows, and so the number of tests Holm corrects over, stay as they were until
+    LEDGER names it too."""
     rows = lambda: [
         (claim, [r[:4] for r in rs])
         for claims in (experiments.ledger_claims(), experiments.general_claims())
@@ -4090,8 +4162,9 @@ def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
 
 
 def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
-    """README.md's verdict table is verdict_table() of the committed runs (experiments.py verdicts writes it), so it
-    cannot drift from the ledgers; write_verdicts replaces only what lies between the marks."""
+    """README.md's verdict table is verdict_table() of the committed runs (experiments.py verdicts
+    writes it), so it cannot drift from the ledgers; write_verdicts replaces only what lies
+    between the marks."""
     table = experiments.verdict_table()
     readme = (HERE / "README.md").read_text()
     assert f"{experiments.VERDICTS[0]}\n{table}\n{experiments.VERDICTS[1]}" in readme
@@ -4106,8 +4179,8 @@ def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
     )
     assert "| **contradicted** (Env 1, Env 3); **inconclusive** (Env 2) | wall time s" in rows[8]
     assert (
-        "(selected: Env 2, Env 3) | success % (the last policy; the selected): Env 1: 0 [0, 0]; 55.5 ["
-        in rows[10]
+        "(selected: Env 2, Env 3) | success % (the last policy; the selected): "
+        "Env 1: 0 [0, 0]; 55.5 [" in rows[10]
     )
     page = tmp_path / "README.md"
     page.write_text(f"before\n{experiments.VERDICTS[0]}\nold\n{experiments.VERDICTS[1]}\nafter\n")
@@ -4122,9 +4195,11 @@ def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
 
 
 def test_ledger_bootstrap_interval_of_a_difference_by_hand():
-    # a's resampled mean is 0, 0.5 or 1 (1/4, 1/2, 1/4), b's always 10: the difference's 2.5 and 97.5 percentiles
+    # a's resampled mean is 0, 0.5 or 1 (1/4, 1/2, 1/4), b's always 10: the difference's
+    # 2.5 and 97.5 percentiles
     assert experiments.bootstrap_diff_ci([0.0, 1.0], [10.0, 10.0, 10.0]) == (-10.0, -9.0)
-    # both sides resampled on their own: a difference of -1 or +1 has probability 1/16 each, above 2.5 %
+    # both sides resampled on their own: a difference of -1 or +1 has probability 1/16 each,
+    # above 2.5 %
     assert experiments.bootstrap_diff_ci([0.0, 1.0], [0.0, 1.0]) == (-1.0, 1.0)
     assert all(
         math.isnan(v) for v in experiments.bootstrap_diff_ci([1.0], [0.0, 1.0])
@@ -4195,9 +4270,10 @@ def test_learning_speed_first_evaluation_at_90_area_and_falling_back_by_hand():
 
 
 def test_the_ledger_against_the_scripted_controller_decides_by_the_seeds_interval_with_no_test():
-    """Against the scripted controller (one value, no seeds): the effect is the seed mean minus its value
-    (energy: relative), the interval the seed means' bootstrap interval shifted the same way; no p, no
-    Holm; the rule does better where the interval lies wholly on the other side than the claim's."""
+    """Against the scripted controller (one value, no seeds): the effect is the seed mean minus its
+    value (energy: relative), the interval the seed means' bootstrap interval shifted the same way;
+    no p, no Holm; the rule does better where the interval lies wholly on the other side
+    than the claim's."""
     rule = experiments.RULE
     by = {
         (1, "IPPO"): [
@@ -4237,11 +4313,12 @@ def test_the_ledger_against_the_scripted_controller_decides_by_the_seeds_interva
 
 
 def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
-    """IPPO against PPO on Env 1 with six tests (success at the ceiling, energy, flight, smoothness, env steps and wall
-    time to 90 %), DDPG on Env 2 and 3 (the paper's levels 70.5 and 66.0 % only): four tests at the smallest exact p,
-    2/252, get the Holm p 6 x 2/252 = 0.048 (the four smallest tie, each raised to the first). The four verdicts:
-    reproduced (energy, 43.5 % less where the paper has 53.4 %: smaller than the paper's), contradicted (IPPO flies
-    45 % more), the paper's size ruled out (+9 points outside [-2.4, 0] at the ceiling; DDPG's 0 % against 70.5 %),
+    """IPPO against PPO on Env 1 with six tests (success at the ceiling, energy, flight, smoothness,
+    env steps and wall time to 90 %), DDPG on Env 2 and 3 (the paper's levels 70.5 and 66.0 % only):
+    four tests at the smallest exact p, 2/252, get the Holm p 6 x 2/252 = 0.048 (the four smallest
+    tie, each raised to the first). The four verdicts: reproduced (energy, 43.5 % less where the
+    paper has 53.4 %: smaller than the paper's), contradicted (IPPO flies 45 % more), the paper's
+    size ruled out (+9 points outside [-2.4, 0] at the ceiling; DDPG's 0 % against 70.5 %),
     inconclusive (smoothness)."""
     ippo_runs = [
         speed_record(
@@ -4251,12 +4328,19 @@ def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
             success_mean_flight_length=30.0 + i,
             mean_smoothness=sm,
         )
-        for i, (e, sm) in enumerate(zip((5000, 5100, 5200, 5300, 5400), (0.1, 0.3, 0.2, 0.4, 0.5)))
+        for i, (e, sm) in enumerate(
+            zip((5000, 5100, 5200, 5300, 5400), (0.1, 0.3, 0.2, 0.4, 0.5), strict=True)
+        )
     ]
     ppo_runs = [
         speed_record(1.0, f, energy_J=e, success_mean_flight_length=20.0 + i, mean_smoothness=sm)
         for i, (f, e, sm) in enumerate(
-            zip((200_000,) * 4 + (None,), (9000, 9100, 9200, 9300, 9400), (0.2, 0.4, 0.3, 0.5, 0.1))
+            zip(
+                (200_000,) * 4 + (None,),
+                (9000, 9100, 9200, 9300, 9400),
+                (0.2, 0.4, 0.3, 0.5, 0.1),
+                strict=True,
+            )
         )
     ]
     by = {
@@ -4337,8 +4421,8 @@ def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
     summary = dict((c, (v, x)) for c, v, x in experiments.ledger_summary(list(rows.values())))
     verdicts, numbers = summary["IPPO needs less energy than PPO (Table 4, successful episodes)"]
     assert (
-        verdicts
-        == "**reproduced (smaller than the paper's)** (Env 1); **inconclusive (no runs)** (Env 2, Env 3)"
+        verdicts == "**reproduced (smaller than the paper's)** (Env 1); **inconclusive (no runs)** "
+        "(Env 2, Env 3)"
     )
     assert numbers.startswith("energy, relative %: Env 1: -43.5 [")
     assert numbers.endswith("(paper -53.4), Holm p 0.048; Env 2: no runs; Env 3: no runs")
@@ -4350,9 +4434,10 @@ def test_ledger_verdicts_holm_ceiling_direction_and_the_papers_own_values():
 
 
 def test_ledger_levels_hold_the_selected_policies_beside_the_last():
-    """DDPG's Table 5 level on Env 1 with four seeds whose last policies never succeed and whose selected ones succeed
-    80-86 %: the last policy's 82.6 % is ruled out, the selected policy's mean 83 % reproduces it. On Env 2 no run has a
-    selected policy (a grid trained without --select-seed): that row shows nowhere in the summary."""
+    """DDPG's Table 5 level on Env 1 with four seeds whose last policies never succeed and whose
+    selected ones succeed 80-86 %: the last policy's 82.6 % is ruled out, the selected policy's mean
+    83 % reproduces it. On Env 2 no run has a selected policy
+    (a grid trained without --select-seed): that row shows nowhere in the summary."""
     best = lambda x: dict(speed_record(0.0), best=dict(summary=dict(success_rate=x)))
     by = {
         (1, "DDPG"): [best(x) for x in (0.80, 0.82, 0.84, 0.86)],
@@ -4377,29 +4462,32 @@ def test_ledger_levels_hold_the_selected_policies_beside_the_last():
     summary = dict((c, (v, x)) for c, v, x in experiments.ledger_summary(list(rows.values())))
     verdicts, numbers = summary["DDPG succeeds in 82.6/70.5/66.0 % (Table 5)"]
     assert verdicts == (
-        "**the paper's size ruled out (the kit's level lower)** (Env 1, Env 2); **inconclusive (no runs)** "
-        "(Env 3); **reproduced (the interval holds the paper's value)** (selected: Env 1)"
+        "**the paper's size ruled out (the kit's level lower)** (Env 1, Env 2); **inconclusive "
+        "(no runs)** (Env 3); **reproduced (the interval holds the paper's value)** "
+        "(selected: Env 1)"
     )
     lo, hi = chosen["effect"][1:]
     assert 80 <= lo + 82.6 < 83 < hi + 82.6 <= 86
     assert numbers == (
-        f"success % (the last policy; the selected): Env 1: 0 [0, 0]; 83 [{lo + 82.6:.3g}, {hi + 82.6:.3g}] "
-        "(paper 82.6); Env 2: 0 [0, 0] (paper 70.5); Env 3: no runs"
+        f"success % (the last policy; the selected): Env 1: 0 [0, 0]; 83 [{lo + 82.6:.3g}, "
+        f"{hi + 82.6:.3g}] (paper 82.6); Env 2: 0 [0, 0] (paper 70.5); Env 3: no runs"
     )
     one = experiments.ledger_summary(experiments.ledger_rows({(3, "DDPG"): [best(0.7)]}))[
         -3
     ]  # one seed: no interval
     assert (
         one[2]
-        == "success % (the last policy; the selected): Env 1: no runs; Env 2: no runs; Env 3: 0 [–, –]; 70 [–, –] (paper 66)"
+        == "success % (the last policy; the selected): Env 1: no runs; Env 2: no runs; Env 3: 0 "
+        "[–, –]; 70 [–, –] (paper 66)"
     )
 
 
 def test_table_5s_comparisons_test_the_selected_policies_beside_the_last():
-    """IPPO against DDPG on Env 1, five seeds a side: the last policies 100 % against 0 %, the selected 100 % against
-    60-64 %. Each pair is its own test (complete separation, p = 2/252 each; Holm over the 2 tests with a value: the
-    flight, energy and smoothness rows have none), so both are reproduced, the selected one by +38 points against the
-    paper's +10.4: larger than the paper's. The summary shows the selected effect after the last one's."""
+    """IPPO against DDPG on Env 1, five seeds a side: the last policies 100 % against 0 %, the
+    selected 100 % against 60-64 %. Each pair is its own test (complete separation, p = 2/252 each;
+    Holm over the 2 tests with a value: the flight, energy and smoothness rows have none), so both
+    are reproduced, the selected one by +38 points against the paper's +10.4: larger than the
+    paper's. The summary shows the selected effect after the last one's."""
     run = lambda last, chosen: dict(
         speed_record(last), best=dict(summary=dict(success_rate=chosen))
     )
@@ -4428,10 +4516,10 @@ def test_table_5s_comparisons_test_the_selected_policies_beside_the_last():
 
 
 def test_a_test_two_claims_share_counts_once_in_holm():
-    """IPPO against PPO on Env 3's success is a row of Table 5's claim and of the ablation's: one test, one Holm p.
-    With it, flight, env steps and wall time to 90 % (the same values on both sides: p = 1), Holm corrects over
-    4 tests, not 5: five seeds a side in complete separation, p = 2/252, Holm p 4 x 2/252; +40 points, larger
-    than the paper's +14.9."""
+    """IPPO against PPO on Env 3's success is a row of Table 5's claim and of the ablation's: one
+    test, one Holm p. With it, flight, env steps and wall time to 90 % (the same values on both
+    sides: p = 1), Holm corrects over 4 tests, not 5: five seeds a side in complete separation,
+    p = 2/252, Holm p 4 x 2/252; +40 points, larger than the paper's +14.9."""
     rows = experiments.ledger_rows(
         {
             (3, "IPPO"): [speed_record(0.9 + 0.01 * i) for i in range(5)],
@@ -4451,9 +4539,9 @@ def test_a_test_two_claims_share_counts_once_in_holm():
 
 
 def test_ledger_verdicts_follow_the_holm_p_not_the_raw_p():
-    """Four seeds a side, IPPO's energy below every PPO seed's: the exact p is 2/70 = 0.029 < 0.05, but Holm over
-    the ledger's tests lifts it above 0.05, so the verdict is not reproduced (the paper's 53 % is outside the
-    interval, so the paper's size is ruled out)."""
+    """Four seeds a side, IPPO's energy below every PPO seed's: the exact p is 2/70 = 0.029 < 0.05,
+    but Holm over the ledger's tests lifts it above 0.05, so the verdict is not reproduced (the
+    paper's 53 % is outside the interval, so the paper's size is ruled out)."""
     ippo_runs = [
         speed_record(1.0, 100_000, energy_J=5000 + 100 * i, mean_smoothness=0.1 * i)
         for i in range(4)
@@ -4653,11 +4741,12 @@ def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(
 def test_the_cost_to_go_potential_pays_gamma_phi_next_less_phi_and_reads_the_planners_energy(
     into_the_wall,
 ):
-    """energy_levers' potential on two training maps of Env 3's class, gamma 0.9: every step the shaped reward
-    exceeds the env's by gamma Phi(s') - Phi(s), Phi = -10 C* in kJ (C* at a start is the planner's energy from
-    it to the goal), Phi(s') read on the map the step was on and 0 for a terminal state, and Phi(s) after a
-    reset on the new episode's map. Random actions end in truncation; driving from an exploring start into the
-    first wall ends in a collision, a terminal state."""
+    """energy_levers' potential on two training maps of Env 3's class, gamma 0.9: every step the
+    shaped reward exceeds the env's by gamma Phi(s') - Phi(s), Phi = -10 C* in kJ (C* at a start is
+    the planner's energy from it to the goal), Phi(s') read on the map the step was on and 0 for a
+    terminal state, and Phi(s) after a reset on the new episode's map. Random actions end in
+    truncation; driving from an exploring start into the first wall ends in a collision, a
+    terminal state."""
     kw = dict(
         env_id=3,
         num_envs=2,
@@ -4686,7 +4775,7 @@ def test_the_cost_to_go_potential_pays_gamma_phi_next_less_phi_and_reads_the_pla
             * fields[w][
                 tuple(np.clip(np.rint(p / 0.5).astype(int), 0, np.array(fields[w].shape) - 1))
             ]
-            for p, w in zip(pos, which)
+            for p, w in zip(pos, which, strict=True)
         ]
     )
     phi, rng, ends = field(info["position"], raw.which), np.random.default_rng(0), []
@@ -4711,7 +4800,8 @@ def test_the_cost_to_go_potential_pays_gamma_phi_next_less_phi_and_reads_the_pla
 
 
 class EpisodeStub:
-    """One env whose every step ends an episode, succeeding as outcomes say: what energy_levers' price reads."""
+    """One env whose every step ends an episode, succeeding as outcomes say: what
+    energy_levers' price reads."""
 
     def __init__(self, outcomes):
         self.cfg, self.pool, self.which, self.outcomes = (
@@ -4732,8 +4822,8 @@ class EpisodeStub:
 
 
 def test_the_adapted_energy_price_follows_the_training_episodes_success():
-    """energy_levers' lagrange lever on a stub env: +0.1 (1 - 0.9) per success, -0.1 x 0.9 per failure,
-    never below 0, and the env's energy price set to it."""
+    """energy_levers' lagrange lever on a stub env: +0.1 (1 - 0.9) per success, -0.1 x 0.9 per
+    failure, never below 0, and the env's energy price set to it."""
     outcomes = [True] * 10 + [False] + [False] * 2
     lever = energy_levers.LeverEnv(EpisodeStub(outcomes), "lagrange", 0.995)
     prices = []
@@ -4754,9 +4844,10 @@ def test_the_adapted_energy_price_follows_the_training_episodes_success():
 def test_the_gated_price_is_zero_until_half_of_the_last_100_episodes_succeed_then_stays(
     name, price
 ):
-    """energy_levers' gated levers on a stub env: 60 failures, then successes; the price is 0 through episode
-    109 (49 successes among the last 100) and the gated price from episode 110 (50 of 100) on, also after
-    200 failures; the env's price follows it. gamma999_gated10 trains with gamma 0.999, the others 0.995."""
+    """energy_levers' gated levers on a stub env: 60 failures, then successes; the price is 0
+    through episode 109 (49 successes among the last 100) and the gated price from episode 110 (50
+    of 100) on, also after 200 failures; the env's price follows it. gamma999_gated10 trains with
+    gamma 0.999, the others 0.995."""
     outcomes = [False] * 60 + [True] * 50 + [False] * 200
     lever, prices = energy_levers.LeverEnv(EpisodeStub(outcomes), name, 0.995), []
     assert lever.price == 0.0
@@ -4772,10 +4863,10 @@ def test_the_gated_price_is_zero_until_half_of_the_last_100_episodes_succeed_the
     ] == [0.995, 0.999]
 
 
-def test_the_energy_levers_rule_needs_four_of_six_runs_at_the_goal_and_breaks_a_tie_by_the_lower_ratio():
-    """stage1_winner on hand-made metrics: a run is at the goal with success >= 90 % and ratio <= 1.5
-    (89 % or 1.51 is not); a lever needs its six runs and 4 of them there; of two with 4, the lower mean
-    ratio wins; a lever with 5 at the goal but one run missing is left out."""
+def test_the_energy_levers_rule_needs_four_of_six_runs_at_the_goal_and_breaks_a_tie_by_the_lower_ratio():  # noqa: E501 (the test's name)
+    """stage1_winner on hand-made metrics: a run is at the goal with success >= 90 % and ratio <=
+    1.5 (89 % or 1.51 is not); a lever needs its six runs and 4 of them there; of two with 4, the
+    lower mean ratio wins; a lever with 5 at the goal but one run missing is left out."""
     m = lambda success, ratio: dict(success=success, ratio=ratio)
     good, near = m(90.0, 1.5), [m(89.0, 1.2), m(95.0, 1.51), m(0.0, None)]
     assert energy_levers.at_goal(good) and not any(map(energy_levers.at_goal, near))
@@ -4792,9 +4883,10 @@ def test_the_energy_levers_rule_needs_four_of_six_runs_at_the_goal_and_breaks_a_
 def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reaches_half(
     tmp_path, capsys
 ):
-    """section20.py on hand-made records: the rule reads the best select_success_rate of each run, averages a
-    setting's six runs, gives a tie to the grid's setting, leaves settings with fewer runs out, and says
-    "No setting reaches 50 %" only when no setting's three runs on a map average 50 % or more."""
+    """section20.py on hand-made records: the rule reads the best select_success_rate of each run,
+    averages a setting's six runs, gives a tie to the grid's setting, leaves settings with fewer
+    runs out, and says "No setting reaches 50 %" only when no setting's three runs on a map
+    average 50 % or more."""
     import section20
 
     def run(name, env_id, seed, curve, selected=0.0, last=0.0, prefix="ddpg20"):
@@ -4836,10 +4928,10 @@ def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reac
 def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_missing_runs(
     tmp_path, monkeypatch
 ):
-    """report --profile confirm on records whose test-map episodes are set by hand (two seeds a side):
-    H1 and H3 are success differences, H2 the relative energy ratio over each episode's own optimum;
-    Holm corrects over the three; a row says whether its interval excludes the plan's smallest effect;
-    the report says which of the plan's runs are missing."""
+    """report --profile confirm on records whose test-map episodes are set by hand (two seeds a
+    side): H1 and H3 are success differences, H2 the relative energy ratio over each episode's own
+    optimum; Holm corrects over the three; a row says whether its interval excludes the plan's
+    smallest effect; the report says which of the plan's runs are missing."""
     cfg = ippo.Config(
         variant="PPO",
         env=3,
@@ -4874,7 +4966,7 @@ def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_
     }  # per seed, per map
     ratio = {"IPPO": 2.0, "PPO": 4.0, "PPO_GRU": 3.0}
     for v, seeds in wins.items():
-        for seed, success in zip((200, 201), seeds):
+        for seed, success in zip((200, 201), seeds, strict=True):
             run = tmp_path / "runs" / f"{v}-e3-mfresh-s{seed}"
             shutil.copytree(tmp_path / "base", run)
             conf = json.loads((run / "config.json").read_text())
@@ -4882,7 +4974,7 @@ def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_
                 json.dumps(dict(conf, variant=v, seed=seed, **flags[v]))
             )
             held = json.loads((run / "heldout.json").read_text())
-            for e, ok, j in zip(held["episodes"], success, optima):
+            for e, ok, j in zip(held["episodes"], success, optima, strict=True):
                 e.update(success=bool(ok), energy_J=ratio[v] * j)
             held["summary"]["success_rate"] = sum(success) / 2
             (run / "heldout.json").write_text(json.dumps(held))
@@ -4960,8 +5052,8 @@ def test_the_committed_policies_give_their_stored_evaluations_with_the_kits_code
 
 @pytest.mark.parametrize("name", ["PPO-env3", "DDPG-env2"])
 def test_a_perturbed_committed_policy_fails_the_statistical_check(name):
-    """Every weight times (1 + 0.2 N(0, 1)): PPO-env3 spends 6.5 kJ more, DDPG-env2 flies 265 m less,
-    far outside the bounds (0.36 kJ; 243 m), and the check fails."""
+    """Every weight times (1 + 0.2 N(0, 1)): PPO-env3 spends 6.5 kJ more, DDPG-env2 flies 265 m
+    less, far outside the bounds (0.36 kJ; 243 m), and the check fails."""
     run = HERE / "results" / "policies" / name
     cfg, model, stored = ippo.load_run(run)
     actor = ippo.build_actor(model, model["obs_dim"], model["act_dim"], cfg)
@@ -5006,7 +5098,9 @@ def test_runs_train_as_the_committed_grids_commits_did_on_this_machine(tmp_path)
         import warnings
 
         warnings.warn(
-            f"no git history holds {', '.join(commits)}: two trainings of the kit are compared instead"
+            f"no git history holds {', '.join(commits)}: "
+            "two trainings of the kit are compared instead",
+            stacklevel=2,
         )
         again = train(tmp_path / "again" / "runs")
         assert again.wait() == 0, again.stderr.read()[-2000:]

@@ -267,6 +267,7 @@ def test_a_zero_residual_drives_as_the_controller_does_and_its_memory_restarts_w
     controller's paths bit for bit on 4 validation maps (every episode a success), and where an
     episode ends (3 steps here) the controller starts the next with a zero memory."""
     import dataclasses
+
     from scripted import ResidualEnv
 
     cfg = ippo.Config(env=3, heldout="validation", heldout_maps=4, guide="residual")

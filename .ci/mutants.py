@@ -1,11 +1,14 @@
-"""The test suite against plausible one-line bugs: `python .ci/mutants.py [-k WORD] [--jobs N]`.
+"""The test suite against plausible one-line bugs:
+`python .ci/mutants.py [-k WORD] [--jobs N] [--check]`.
 
-Each mutant below is one edit of env.py, planner.py, ippo.py, experiments.py, scripted.py or gymnasium_env.py
-(an exact line fragment and its replacement) that RL code is known to get wrong. For each, a copy of the kit gets the edit
-and the fast suite (`FAST=1 python -m pytest -x -q`) runs on it: a mutant is caught when
-some test fails. The README's test section lists what this prints. Exit status 1 if any
-mutant survives, or if a fragment no longer occurs exactly once (the code moved on: mend
-the table)."""
+Each mutant below is one edit of env.py, planner.py, ippo.py, experiments.py, scripted.py or
+gymnasium_env.py (an exact line fragment and its replacement) that RL code is known to get wrong.
+For each, a copy of the kit gets the edit and the fast suite (`FAST=1 python -m pytest -x -q`) runs
+on it: a mutant is caught when some test fails. The README's test section lists what this prints.
+Exit status 1 if any mutant survives, or if a fragment no longer occurs exactly once (the code moved
+on: mend the table). With --check no test runs: it only checks that each fragment occurs exactly
+once in its file and that the file with the mutant still compiles (exit status 1 if one does
+not)."""
 
 import argparse
 import os
@@ -54,8 +57,8 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "Eq. 15 bell width multiplied, not divided",
         "env.py",
-        "** 2 / cfg.sigma_over)",
-        "** 2 * cfg.sigma_over)",
+        "** 2) / cfg.sigma_over)",
+        "** 2) * cfg.sigma_over)",
     ),
     (
         "Eq. 15 potential shaping without gamma",
@@ -78,8 +81,8 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "Eq. 17 one term left out of the sum",
         "env.py",
-        "r_time + r_smooth + r_traversal + r_terminal + r_energy  # Eq. 17",
-        "r_time + r_traversal + r_terminal + r_energy  # Eq. 17",
+        "        + r_smooth\n",
+        "",
     ),
     (
         "traversal potential not reset at an episode start",
@@ -115,8 +118,8 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "no freeze after a mode change",
         "env.py",
-        "np.where(switched, int(round(c.freeze_s / c.dt)),",
-        "np.where(switched, 0,",
+        "switched, int(round(c.freeze_s / c.dt)),",
+        "switched, 0,",
     ),
     ("time limit one step late", "env.py", 't["steps"] >= c.max_steps', 't["steps"] > c.max_steps'),
     (
@@ -154,7 +157,7 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "stacked cell lists keep each map's own obstacle ids",
         "env.py",
-        "np.concatenate([i + k for i, k in zip(ids, offset)])",
+        "np.concatenate([i + k for i, k in zip(ids, offset, strict=True)])",
         "np.concatenate(ids)",
     ),
     (
@@ -252,20 +255,20 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "update holds the previous draw fixed (the biased gradient)",
         "ippo.py",
-        '(mb["prev_act"] - prev_mean) / prev_std)',
-        '(mb["prev_act"] - prev_mean.detach()) / prev_std.detach())',
+        '(mb["prev_act"] - prev_mean) / prev_std\n',
+        '(mb["prev_act"] - prev_mean.detach()) / prev_std.detach()\n',
     ),
     (
         "previous draw's std held fixed",
         "ippo.py",
-        '(mb["prev_act"] - prev_mean) / prev_std)',
-        '(mb["prev_act"] - prev_mean) / prev_std.detach())',
+        '(mb["prev_act"] - prev_mean) / prev_std\n',
+        '(mb["prev_act"] - prev_mean) / prev_std.detach()\n',
     ),
     (
         "previous draw recomputed at a rollout's first step",
         "ippo.py",
-        'torch.where(mb["first"].unsqueeze(-1) > 0,',
-        'torch.where(mb["first"].unsqueeze(-1) < 0,',
+        'mb["first"].unsqueeze(-1) > 0,',
+        'mb["first"].unsqueeze(-1) < 0,',
     ),
     (
         "GRU's previous step from the chunk's own state",
@@ -276,8 +279,8 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "conditional law without the fresh draw at episode starts",
         "ippo.py",
-        "return (mean + (1 - fresh) * std * rho * n_prev,",
-        "return (mean + std * rho * n_prev,",
+        "mean + (1 - fresh) * std * rho * n_prev,",
+        "mean + std * rho * n_prev,",
     ),
     (
         "previous step not carried to the next rollout",
@@ -289,7 +292,9 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "GRU state not zeroed at episode starts while acting",
         "ippo.py",
-        "self.state = self.actor.reset_state(self.state, torch.as_tensor(self.start, device=dev))",
+        "self.state = self.actor.reset_state(\n"
+        "                    self.state, torch.as_tensor(self.start, device=dev)\n"
+        "                )",
         "pass",
     ),
     (
@@ -350,8 +355,10 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "GRU chunks start from the wrong stored state",
         "ippo.py",
-        'state0, state_prev = buf["state"][::L].reshape(C, -1), buf["prev_state"][::L].reshape(C, -1)',
-        'state0, state_prev = buf["prev_state"][::L].reshape(C, -1), buf["prev_state"][::L].reshape(C, -1)',
+        'state0, state_prev = buf["state"][::L].reshape(C, -1), '
+        'buf["prev_state"][::L].reshape(C, -1)',
+        'state0, state_prev = buf["prev_state"][::L].reshape(C, -1), '
+        'buf["prev_state"][::L].reshape(C, -1)',
     ),
     (
         "learning-rate anneal over the step cap only",
@@ -418,8 +425,8 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "energy ratio against the fixed start's optimum",
         "ippo.py",
-        'planner_resolution, e["path"][0], e["goal"], cfg=env.cfg)',
-        "planner_resolution, cfg=env.cfg)",
+        'planner_resolution, e["path"][0], e["goal"], cfg=env.cfg',
+        "planner_resolution, cfg=env.cfg",
     ),
     (
         "energy cost per J, not per kJ",
@@ -543,8 +550,8 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "the selection seed may be the reported one",
         "ippo.py",
-        "if cfg.select_seed and (cfg.select_seed == cfg.eval_seed or not cfg.eval_every or cfg.heldout_maps):",
-        "if cfg.select_seed and (not cfg.eval_every or cfg.heldout_maps):",
+        "cfg.select_seed == cfg.eval_seed or not cfg.eval_every or cfg.heldout_maps",
+        "not cfg.eval_every or cfg.heldout_maps",
     ),
     (
         "H2's energy effect a difference, not relative",
@@ -593,22 +600,23 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "against the rule: a relative effect taken as a difference",
         "experiments.py",
-        "shift = (lambda v: 100 * (v / c - 1)) if relative else (lambda v: v - c)",
-        "shift = lambda v: v - c",
+        "shift = (lambda v, c=c: 100 * (v / c - 1)) if relative else (lambda v, c=c: v - c)",
+        "shift = lambda v, c=c: v - c",
     ),
     # -- the scripted controller as the base of a residual policy
     (
         "the residual controller's memory kept across episodes",
         "scripted.py",
-        'self.state[torch.as_tensor(info["done"])] = 0.0',
+        "state[torch.as_tensor(done)] = 0.0",
         "pass",
     ),
 ]
 
 
 def copy_kit(tree, tmp):
-    """The kit's code, scripts, tests and README from tree into tmp (with .ci/sameness.py, which the tests
-    import), and its committed records (results/, which some tests read) linked from the kit itself."""
+    """The kit's code, scripts, tests and README from tree into tmp (with .ci/sameness.py, which the
+    tests import), and its committed records (results/, which some tests read) linked from
+    the kit itself."""
     for f in (
         "env.py",
         "planner.py",
@@ -669,6 +677,22 @@ def run(mutant, timeout, tree=HERE):
         return p.returncode != 0, time.time() - t0, failed.split("::")[-1]
 
 
+def check(mutants, tree=HERE):
+    """Each mutant's fragment exactly once in its file, and that file with the mutant compiling:
+    one line per mutant that fails either."""
+    failures = []
+    for kind, name, old, new in mutants:
+        text = (Path(tree) / name).read_text()
+        if text.count(old) != 1:
+            failures.append(f"{name}: {kind}: the fragment occurs {text.count(old)} times")
+            continue
+        try:
+            compile(text.replace(old, new), name, "exec")
+        except (SyntaxError, ValueError) as e:
+            failures.append(f"{name}: {kind}: the file with the mutant does not compile ({e})")
+    return failures
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("-k", default="", help="only the mutants whose kind contains this word")
@@ -685,18 +709,29 @@ def main():
     p.add_argument(
         "--md", default=None, help="also write the verdicts as a Markdown table to this file"
     )
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help="run no test: only check that each fragment occurs exactly once and that the file "
+        "with the mutant compiles",
+    )
     args = p.parse_args()
     todo = [m for m in MUTANTS[args.start - 1 :] if args.k.lower() in m[0].lower()]
+    if args.check:
+        failures = check(todo, args.tree)
+        print("\n".join(failures + [f"{len(todo) - len(failures)} of {len(todo)} mutants apply"]))
+        sys.exit(1 if failures else 0)
     failed, secs, test = run(None, args.timeout, args.tree)  # without a mutant every test must pass
     if failed:
         sys.exit(
-            f"mutants.py: the fast suite fails on the kit without a mutant ({test or 'see pytest'}): mend that first"
+            "mutants.py: the fast suite fails on the kit without a mutant "
+            f"({test or 'see pytest'}): mend that first"
         )
     print(f"baseline {secs:5.0f} s  the fast suite passes on the kit as it is", flush=True)
     bad, rows = 0, ["| one-line bug | in | the first test that fails |", "|---|---|---|"]
     with ThreadPoolExecutor(args.jobs) as pool:
         for m, (caught, secs, test) in zip(
-            todo, pool.map(lambda m: run(m, args.timeout, args.tree), todo)
+            todo, pool.map(lambda m: run(m, args.timeout, args.tree), todo), strict=True
         ):
             verdict = "caught" if caught else "MOVED" if caught is None else "SURVIVED"
             bad += not caught
@@ -710,7 +745,10 @@ def main():
             )
     print(f"{len(todo) - bad} of {len(todo)} mutants caught")
     if args.md:  # with the machine it ran on (ippo.cpu_signature)
-        code = "import ippo; print(ippo.cpu_signature()[0], ippo.cpu_signature()[1]['model'], sep=', ')"
+        code = (
+            "import ippo; print(ippo.cpu_signature()[0], ippo.cpu_signature()[1]['model'], "
+            "sep=', ')"
+        )
         machine = subprocess.run(
             [sys.executable, "-c", code], cwd=args.tree, capture_output=True, text=True
         ).stdout.strip()

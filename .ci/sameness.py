@@ -128,7 +128,7 @@ def first_difference(got, want, where=""):
                 return d
         return None
     if isinstance(want, list) and isinstance(got, list):
-        for i, (g, w) in enumerate(zip(got, want)):
+        for i, (g, w) in enumerate(zip(got, want, strict=False)):
             d = first_difference(g, w, f"{where}[{i}]")
             if d:
                 return d
@@ -146,7 +146,10 @@ def compare(got_dir, want_dir):
         elif got.is_file() and got.read_bytes() != want.read_bytes():
             if name.endswith(".csv"):
                 g, w = (list(csv.reader(io.StringIO(p.read_text()))) for p in (got, want))
-                row = next((i for i, (a, b) in enumerate(zip(g, w)) if a != b), min(len(g), len(w)))
+                row = next(
+                    (i for i, (a, b) in enumerate(zip(g, w, strict=False)) if a != b),
+                    min(len(g), len(w)),
+                )
                 short = row < min(len(g), len(w))
                 what = (
                     f"row {row}: {g[row]} against {w[row]}"

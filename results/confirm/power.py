@@ -31,7 +31,8 @@ ALPHA, FAMILY, MAPS, POWER = (
     1000,
     0.80,
 )  # Holm over three primaries; test maps per seed; the target
-# (hypothesis, endpoint, the smallest effect of interest, its baseline level), as PLAN.md states them
+# (hypothesis, endpoint, the smallest effect of interest, its baseline level), as PLAN.md
+# states them
 PRIMARY = [
     ("H1: IPPO succeeds more often than PPO", "success", 0.05, 0.90),
     (
@@ -54,7 +55,7 @@ def pilot():
         ratios = [
             [
                 e["energy_J"] / j
-                for e, j in zip(r["heldout"]["episodes"], r["optima"])
+                for e, j in zip(r["heldout"]["episodes"], r["optima"], strict=True)
                 if e["success"]
             ]
             for r in runs
@@ -131,8 +132,9 @@ def main():
             [name, endpoint, sei, level, round(est, 4), round(upper, 4), df, n, round(power, 3)]
         )
         print(
-            f"{name}: between-seed sd {est:.4f} (80 % upper limit {upper:.4f}, {df} df); {n} seeds a side "
-            f"give {100 * power:.0f} % power for {sei:g}{' of the baseline' if endpoint == 'ratio' else ''}",
+            f"{name}: between-seed sd {est:.4f} (80 % upper limit {upper:.4f}, {df} df); {n} seeds "
+            f"a side give {100 * power:.0f} % power for "
+            f"{sei:g}{' of the baseline' if endpoint == 'ratio' else ''}",
             flush=True,
         )
     with open(HERE / "power.csv", "w", newline="") as f:

@@ -4,16 +4,19 @@ seeds and validation maps (README.md, section 21, sets out the plan and its rule
 Each lever is an env factory for ippo.train (its env_fn), so the kit's trainer and env are used as
 they are; what a lever adds lives here until the rule picks one:
     baseline      the kit's defaults
-    price10       a fixed energy price: r -= 10 x the step's Eq. 1 energy in kJ (section 17's k = 10)
-    lagrange      the price adapted from the training episodes' success by dual ascent on the constraint
-                  "success >= 90 %" (the price is the inverse of that constraint's Lagrange multiplier):
-                  after each episode k += 0.1 (success - 0.9), within [0, 20]; so the price stays near
-                  0 until the hop is found and rises as success allows
-    potential     shaping with the planner's cost-to-go, r += gamma Phi(s') - Phi(s), Phi = -10 C*(s)
-                  in kJ (Ng et al. 1999: the optimal policy is unchanged; guidance only)
+    price10       a fixed energy price: r -= 10 x the step's Eq. 1 energy in kJ
+                  (section 17's k = 10)
+    lagrange      the price adapted from the training episodes' success by dual ascent on the
+                  constraint "success >= 90 %" (the price is the inverse of that constraint's
+                  Lagrange multiplier): after each episode k += 0.1 (success - 0.9), within [0, 20];
+                  so the price stays near 0 until the hop is found and rises as success allows
+    potential     shaping with the planner's cost-to-go, r += gamma Phi(s') - Phi(s),
+                  Phi = -10 C*(s) in kJ (Ng et al. 1999: the optimal policy is unchanged;
+                  guidance only)
     potential10   price10 and that potential: on an optimal path the potential pays the price back
-                  (exactly with gamma = 1 and the map's own goal; with gamma < 1 each step also earns
-                  (1 - gamma) 10 C*(s'), and training goals lie up to 1.5 m from the map's goal)
+                  (exactly with gamma = 1 and the map's own goal; with gamma < 1 each step
+                  also earns (1 - gamma) 10 C*(s'), and training goals lie up to 1.5 m from
+                  the map's goal)
     lagrange_potential  the adapted price k and Phi = -k C*(s)
 Section 22's levers (a second round, planned from section 21's first stage) gate the price: it is 0
 until the last 100 training episodes succeed 50 % of the time, then fixed for the rest of the run:
@@ -25,8 +28,10 @@ its inputs. Training uses the first 64 training maps of the class (each map's C*
 run; the general study found 16-64 maps generalise as well as fresh ones).
 
     python results/study/energy_levers.py train --lever lagrange --variant IPPO --env 3 --seed 0
-    python results/study/energy_levers.py plan [--round 2] [--stage 2 --lever NAME]   # unfinished runs
-    python results/study/energy_levers.py table    # the sections' tables (both rounds, both stages), the figure
+    python results/study/energy_levers.py plan [--round 2]
+        [--stage 2 --lever NAME]   # unfinished runs
+    python results/study/energy_levers.py table
+        # the sections' tables (both rounds, both stages), the figure
 """
 
 import argparse
@@ -46,9 +51,10 @@ RUNS = Path(__file__).resolve().parent / "runs"
 Lever = namedtuple(
     "Lever", "price adapted weight gate gamma", defaults=(0.0, False, 0.0, None, None)
 )
-Lever.__doc__ = """A lever: the energy price per kJ (fixed, or once the gate opens), whether dual ascent adapts it,
-the potential's weight ("k": it follows the price), the gate (training success over the last 100
-episodes that switches the price on; None: on from the start) and gamma (None: the trainer's 0.995)."""
+Lever.__doc__ = """A lever: the energy price per kJ (fixed, or once the gate opens), whether dual
+ascent adapts it, the potential's weight ("k": it follows the price), the gate (training success
+over the last 100 episodes that switches the price on; None: on from the start) and gamma (None: the
+trainer's 0.995)."""
 LEVERS = {
     "baseline": Lever(),
     "price10": Lever(10.0),
@@ -216,7 +222,8 @@ def hops_per_wall(path, walls, flight_z=0.2):
 
 
 def run_metrics(d):
-    """A run's validation metrics: success %, energy / optimum and flight m (successes), hops per wall."""
+    """A run's validation metrics: success %, energy / optimum and flight m
+    (successes), hops per wall."""
     held = json.loads((d / "heldout.json").read_text())
     eps, names = held["episodes"], held["maps"]
     wins = [e for e in eps if e["success"]]
@@ -229,7 +236,11 @@ def run_metrics(d):
         flight=float(np.mean([e["flight_length"] for e in wins])) if wins else None,
         hops=float(
             np.mean(
-                [hops_per_wall(e["path"], walls[n]) for e, n in zip(eps, names) if e["success"]]
+                [
+                    hops_per_wall(e["path"], walls[n])
+                    for e, n in zip(eps, names, strict=True)
+                    if e["success"]
+                ]
             )
         )
         if wins
@@ -244,8 +255,9 @@ def at_goal(m):
 
 
 def stage1_winner(at):
-    """A round's stage-1 lever by the rule, from {lever: its finished stage-1 runs' metrics}: the most
-    runs at the goal, a tie to the lower mean ratio; None unless it has all six runs and 4 at the goal."""
+    """A round's stage-1 lever by the rule, from {lever: its finished stage-1 runs' metrics}: the
+    most runs at the goal, a tie to the lower mean ratio; None unless it has all six runs
+    and 4 at the goal."""
     whole = {lever: ms for lever, ms in at.items() if len(ms) == len(VARIANTS) * len(SEEDS)}
     key = lambda lever: (
         sum(map(at_goal, whole[lever])),
@@ -256,7 +268,8 @@ def stage1_winner(at):
 
 
 def stage2_runs(runs=RUNS):
-    """Stage 2's runs of every lever with a stage-2 run under runs (stage 2 trains a round's winner only)."""
+    """Stage 2's runs of every lever with a stage-2 run under runs
+    (stage 2 trains a round's winner only)."""
     levers = {
         lever
         for lever in LEVERS
@@ -267,10 +280,10 @@ def stage2_runs(runs=RUNS):
 
 
 def table(runs=RUNS, out=None):
-    """The sections' table (Markdown on stdout: stage 1 of both rounds on Env 3's class, then any stage-2
-    runs on Env 1-2's), each round's stage-1 winner by the rule, and the Pareto figure of stage 1: every
-    run a point on the success x energy-ratio plane (round 1 circles, round 2 squares), the goal's
-    corner marked."""
+    """The sections' table (Markdown on stdout: stage 1 of both rounds on Env 3's class, then any
+    stage-2 runs on Env 1-2's), each round's stage-1 winner by the rule, and the Pareto figure of
+    stage 1: every run a point on the success x energy-ratio plane (round 1 circles, round 2
+    squares), the goal's corner marked."""
     rows, points, at = [], {}, {}  # at: {lever: its stage-1 runs' metrics}
     for lever, v, e in dict.fromkeys(
         (lever, v, e) for lever, v, e, _ in stage1(1) + stage1(2) + stage2_runs(runs)
@@ -286,15 +299,16 @@ def table(runs=RUNS, out=None):
                     (m["success"], m["ratio"]) for _, m in ms if m["ratio"] is not None
                 ]
                 at[lever] = at.get(lever, []) + [m for _, m in ms]
-            f = lambda k: ", ".join("–" if m[k] is None else f"{m[k]:.3g}" for _, m in ms)
+            f = lambda k, ms=ms: ", ".join("–" if m[k] is None else f"{m[k]:.3g}" for _, m in ms)
             rows.append(
-                f"| {lever} | {v} | {e} | {len(ms)} | {f('success')} | {f('ratio')} | {f('flight')} | "
-                f"{f('hops')} | {sum(m['success'] == 0 for _, m in ms)} | {sum(at_goal(m) for _, m in ms)} of {len(ms)} |"
+                f"| {lever} | {v} | {e} | {len(ms)} | {f('success')} | {f('ratio')} | "
+                f"{f('flight')} | {f('hops')} | {sum(m['success'] == 0 for _, m in ms)} | "
+                f"{sum(at_goal(m) for _, m in ms)} of {len(ms)} |"
             )
     print(
-        "| lever | variant | class | seeds | success % (per seed) | energy / optimum (per seed) | flight m | hops per "
-        "wall | seeds at 0 % | seeds at the goal |\n|---|---|---|---|---|---|---|---|---|---|\n"
-        + "\n".join(rows)
+        "| lever | variant | class | seeds | success % (per seed) | energy / optimum (per seed) "
+        "| flight m | hops per wall | seeds at 0 % | seeds at the goal |\n"
+        "|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows)
     )
     for rnd, levers in ROUNDS.items():
         if any(lever in at for lever in levers):
@@ -310,7 +324,7 @@ def table(runs=RUNS, out=None):
         import matplotlib.pyplot as plt
 
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-        for ax, v in zip(axes, ("IPPO", "PPO")):
+        for ax, v in zip(axes, ("IPPO", "PPO"), strict=True):
             for (lever, w), pts in points.items():
                 if w == v and pts:
                     ax.plot(
@@ -381,8 +395,8 @@ def main(argv=None):
                 RUNS / run_name(lever, v, e, s) / "meta.json"
             ).is_file():  # flushed: `plan | head` ends quietly
                 print(
-                    f"{sys.executable} {Path(__file__).resolve()} train --lever {lever} --variant {v} --env {e} "
-                    f"--seed {s}",
+                    f"{sys.executable} {Path(__file__).resolve()} train --lever {lever} "
+                    f"--variant {v} --env {e} --seed {s}",
                     flush=True,
                 )
     else:

@@ -28,8 +28,9 @@ import torch
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent.parent))
 sys.path.insert(0, str(HERE))
-import ippo  # noqa: E402
 from energy_levers import run_metrics  # noqa: E402
+
+import ippo  # noqa: E402
 from scripted import ScriptedController  # noqa: E402
 
 RUNS = HERE / "runs"
@@ -91,7 +92,7 @@ def dagger_round(actor, controller, env, seed, clone_drives):
             state = actor.reset_state(state, start)
             label, _, memory = controller(x, memory)
             mean, _, state_next = actor(x, state)
-            for k, v in zip(rows, (x, label, start, state)):
+            for k, v in zip(rows, (x, label, start, state), strict=True):
                 rows[k].append(v)
             obs, _, _, _, info = env.step((mean if clone_drives else label).double().numpy())
             done = torch.as_tensor(info["done"])
@@ -223,7 +224,7 @@ def table(runs=RUNS, out=None):
         if e == 3:
             points[c, v] = [(m["success"], m["ratio"]) for m in ms if m["ratio"] is not None]
             at[c] = at.get(c, []) + ms
-        f = lambda k: ", ".join("–" if m[k] is None else f"{m[k]:.3g}" for m in ms)
+        f = lambda k, ms=ms: ", ".join("–" if m[k] is None else f"{m[k]:.3g}" for m in ms)
         rows.append(
             f"| {c} | {v} | {e} | {len(ms)} | {f('success')} | {f('ratio')} | "
             f"{f('flight')} | {sum(map(at_goal, ms))} of {len(ms)} | "
@@ -242,7 +243,8 @@ def table(runs=RUNS, out=None):
     if at:
         best = stage1_winner(at)
         print(
-            f"\nStage 1's winner by the rule: {best or 'none (none has 4 of its 6 runs at the goal)'}"
+            "\nStage 1's winner by the rule: "
+            f"{best or 'none (none has 4 of its 6 runs at the goal)'}"
         )
     if points:
         import matplotlib
@@ -251,7 +253,7 @@ def table(runs=RUNS, out=None):
         import matplotlib.pyplot as plt
 
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
-        for ax, v in zip(axes, VARIANTS):
+        for ax, v in zip(axes, VARIANTS, strict=True):
             for (c, w), pts in points.items():
                 if w == v and pts:
                     ax.plot([p[1] for p in pts], [p[0] for p in pts], "o", label=c, alpha=0.8)

@@ -2,7 +2,8 @@
 ippo.py, experiments.py and study.py read them as they read any record (no code for older schemas)
 and the study's numbers stay what they are (its tables rebuild byte for byte before and after).
 
-    python results/study/migrate_records.py [--root results/study] [--kit .] [--dry-run] [--no-optima]
+    python results/study/migrate_records.py [--root results/study] [--kit .] [--dry-run]
+        [--no-optima]
 
 The records are ROOT/runs/*/ and ROOT/grid_v*/runs/*/ (a folder with a meta.json). Each file is
 rewritten atomically (a temporary file in the same folder, then a rename); running the script a
@@ -13,8 +14,8 @@ config.json: every field of today's ippo.Config, in its order, with the value th
   * A record without `task` (trained before the env settings became env.py's tasks) names its env
     settings as trainer flags (explore_starts, explore_air, train_jitter, goal_local, alt_near_wall,
     traversal, sigma_over) over env.py's defaults of then, with env_kwargs over those. They become
-    `task` + `env_kwargs`: of "learnable" and "paper" the task from which fewer settings differ (a tie:
-    learnable, the trainer's default), env_kwargs the ones that differ, in EnvConfig's order.
+    `task` + `env_kwargs`: of "learnable" and "paper" the task from which fewer settings differ (a
+    tie: learnable, the trainer's default), env_kwargs the ones that differ, in EnvConfig's order.
     A flag the record lacks had not been made yet; the run trained as before it: OLD_ENV below.
   * ou_likelihood: "conditional" is today's "stored" (the same law, renamed); a record without the
     field predates it and used the marginal law ("marginal").
@@ -23,7 +24,8 @@ config.json: every field of today's ippo.Config, in its order, with the value th
     for PPO: today's default), every other one today's default (the feature did not exist: off).
   * Flags that no longer exist at the value the kit trains with now are dropped (nothing is lost:
     the value is today's behaviour). A setting today's kit cannot express (another value of such a
-    flag) is kept under the key "former", {flag: value}; the code that has it is named in FORMER_CODE.
+    flag) is kept under the key "former", {flag: value}; the code that has it is named
+    in FORMER_CODE.
 eval.json of a record whose episodes hold no optimum (trained before eval.json held them): each
   episode gains its goal, the planner's optimum from its own start to its own goal (optimum_J, 0.5 m
   lattice) and energy_ratio, the summary success_mean_energy_ratio, and the file "optima_rebuilt"
@@ -40,8 +42,9 @@ import tempfile
 from pathlib import Path
 
 # The env settings an older record (no `task`) trained with where it lacks a flag: env.py's value
-# before the flag existed (each is also today's EnvConfig default, the paper's). goal_local_z: before
-# the flag the goal offset had its z part (3 inputs); explore_anywhere, goal_scale: env options of then.
+# before the flag existed (each is also today's EnvConfig default, the paper's). goal_local_z:
+# before the flag the goal offset had its z part (3 inputs); explore_anywhere, goal_scale: env
+# options of then.
 OLD_ENV = dict(
     alt_near_wall=1.0,
     explore_air=0.0,
@@ -83,7 +86,8 @@ FORMER_CODE = {"energy_ramp": "c349cfa"}  # every other former setting: commit 6
 RENAMED = {("ou_likelihood", "conditional"): "stored"}
 OPTIMA_NOTE = (
     "added by results/study/migrate_records.py: each episode's start and goal rebuilt from the "
-    "evaluation seed, the optimum by planner.py on a 0.5 m lattice (the run's own evaluation had none)"
+    "evaluation seed, the optimum by planner.py on a 0.5 m lattice "
+    "(the run's own evaluation had none)"
 )
 
 
@@ -91,13 +95,15 @@ def load_kit(kit):
     sys.path.insert(0, str(kit))
     global Config, EnvConfig, TASKS, fields, asdict, make_env, check_config
     from dataclasses import asdict, fields
+
     from env import TASKS, EnvConfig
     from ippo import Config, check_config, make_env
 
 
 def old_env_settings(d):
     """The env settings of a record without `task`, as its code of then built them: the flags
-    (OLD_ENV where it lacks one), the training jitter as start and goal jitter, env_kwargs over them."""
+    (OLD_ENV where it lacks one), the training jitter as start and goal jitter,
+    env_kwargs over them."""
     e = {k: d.get(k, OLD_ENV.get(k)) for k in ENV_FLAGS}
     assert None not in e.values(), (
         f"a record without task or one of {', '.join(k for k in e if e[k] is None)}"
@@ -182,6 +188,7 @@ def add_optima(run, cfg_dict, ev):
     """eval.json with each episode's goal, optimum_J and energy_ratio and the summary's
     success_mean_energy_ratio (see the module's docstring); ev itself if it has them."""
     import numpy as np
+
     from planner import plan_energy_optimal
 
     eps = ev["episodes"]
@@ -226,7 +233,8 @@ def add_optima(run, cfg_dict, ev):
 
 
 def write_atomically(path, obj):
-    """path's JSON as ippo.write_json writes it (indent 1), through a temporary file renamed over it."""
+    """path's JSON as ippo.write_json writes it (indent 1), through a temporary file
+    renamed over it."""
     mode = path.stat().st_mode & 0o777
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -280,7 +288,8 @@ def main(argv=None):
     runs = records(args.root)
     if not runs:
         sys.exit(
-            f"migrate_records.py: error: no run record under {args.root}/runs or {args.root}/grid_v*/runs"
+            f"migrate_records.py: error: no run record under {args.root}/runs "
+            f"or {args.root}/grid_v*/runs"
         )
     kinds, changed, files, former = collections.Counter(), set(), collections.Counter(), {}
     for run in runs:
@@ -302,14 +311,15 @@ def main(argv=None):
                     write_atomically(path, new)
     verb = "would change" if args.dry_run else "changed"
     print(
-        f"{len(runs)} records under {args.root}; {verb} {len(changed)} ({', '.join(f'{n} {f}' for f, n in sorted(files.items())) or 'no file'})"
+        f"{len(runs)} records under {args.root}; {verb} {len(changed)} "
+        f"({', '.join(f'{n} {f}' for f, n in sorted(files.items())) or 'no file'})"
     )
     for kind, n in sorted(kinds.items(), key=lambda kv: (-kv[1], kv[0])):
         print(f"  {n:4d}  {kind}")
     if former:
         print(
-            f"{len(former)} records hold settings today's kit cannot express (config.json's 'former'; code: commit "
-            f"6746455, energy_ramp {FORMER_CODE['energy_ramp']}):"
+            f"{len(former)} records hold settings today's kit cannot express (config.json's "
+            f"'former'; code: commit 6746455, energy_ramp {FORMER_CODE['energy_ramp']}):"
         )
         for run, f in sorted(former.items()):
             print(f"  {run}: {json.dumps(f)}")

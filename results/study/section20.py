@@ -10,7 +10,8 @@ the grid's own setting. Settings with fewer than six runs are shown and take no 
 "reaches 50 %" on a map when the mean of the rule's number over its three runs there does; when no
 setting does on either map, the script says so. The figure (fig_section20.png beside the runs
 folder) draws every setting's curve of selection success, the mean of its three runs, per map.
-DDPG_TWIN's runs (runs/ddpg20twin-SETTING-eE-sS) get a row of their own and take no part in the rule.
+DDPG_TWIN's runs (runs/ddpg20twin-SETTING-eE-sS) get a row of their own and take no
+part in the rule.
 """
 
 import csv
@@ -39,7 +40,8 @@ def curve(d):
 
 
 def run_numbers(d):
-    """(the best selection success, the selected policy's reported success, the last policy's), in %."""
+    """(the best selection success, the selected policy's reported success, the last
+    policy's), in %."""
     rate = lambda name: 100 * json.loads((d / name).read_text())["summary"]["success_rate"]
     return max(v for _, v in curve(d)), rate("eval_best.json"), rate("eval.json")
 
@@ -52,7 +54,7 @@ def figure(runs, path):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    for ax, env in zip(axes, (1, 3)):
+    for ax, env in zip(axes, (1, 3), strict=True):
         for name in SETTINGS:
             curves = [curve(d) for s in (0, 1, 2) if (d := finished(runs, name, env, s))]
             if curves:
@@ -79,8 +81,9 @@ def figure(runs, path):
 def main(argv=None):
     runs = Path((argv or sys.argv[1:] or [Path(__file__).resolve().parent / "runs"])[0])
     print(
-        "| setting | runs | best selection success % (rule) | selected policy, reported success % | last policy, "
-        "reported success % | per run (Env, seed: rule, selected, last) |\n|---|---|---|---|---|---|"
+        "| setting | runs | best selection success % (rule) | selected policy, reported success % "
+        "| last policy, reported success % | per run (Env, seed: rule, selected, last) |\n"
+        "|---|---|---|---|---|---|"
     )
     per_map = {}  # {setting with all six runs: [its mean of the rule's number on Env 1, on Env 3]}
     for twin, name in itertools.product((False, True), SETTINGS):
@@ -105,7 +108,8 @@ def main(argv=None):
             "grid" if means.get("grid") == top else next(n for n in SETTINGS if means.get(n) == top)
         )
         print(
-            f"\nThe rule picks: {chosen} ({top:.1f} %){'' if len(means) == len(SETTINGS) else ' (not every setting is in)'}"
+            f"\nThe rule picks: {chosen} ({top:.1f} "
+            f"%){'' if len(means) == len(SETTINGS) else ' (not every setting is in)'}"
         )
         print(
             "Per map (Env 1, Env 3), the rule's number: "
@@ -113,8 +117,8 @@ def main(argv=None):
         )
         if max(max(v) for v in per_map.values()) < 50:
             print(
-                "No setting reaches 50 % on either map (the plan: DDPG stays below the paper's level, as each "
-                "setting's curves in fig_section20.png show)."
+                "No setting reaches 50 % on either map (the plan: DDPG stays below the paper's "
+                "level, as each setting's curves in fig_section20.png show)."
             )
     figure(runs, runs.parent / "fig_section20.png")
 

@@ -2,7 +2,8 @@
 list of failed evaluation episodes, read from run records grouped by name. They import the
 kit's ippo.py; the paper's figures and tables are ippo.py's report.
 
-    python results/study/study.py --runs runs/ippo-e3-*-s? --out fig.png [--ends ends.png] [--misses m.csv]
+    python results/study/study.py --runs runs/ippo-e3-*-s? --out fig.png [--ends ends.png]
+        [--misses m.csv]
 """
 
 import argparse
@@ -41,7 +42,8 @@ def early_length(run, lo=50_000, hi=100_000):
     """The mean length in steps of the run's training episodes that ended between lo and hi
     env steps (section 12: the runs that loiter stop crashing early by standing still, and
     their episodes grow long before 0.1 M steps); NaN without such episodes, or for a
-    curve.csv without its steps column (results/study/grid_v2 and grid_v3 keep only the first four)."""
+    curve.csv without its steps column (results/study/grid_v2 and grid_v3 keep only
+    the first four)."""
     c = read_table(Path(run) / "curve.csv")
     window = (c["env_steps"] > lo) & (c["env_steps"] <= hi)
     return float(c["steps"][window].mean()) if "steps" in c and window.any() else float("nan")
@@ -53,16 +55,16 @@ def study_table(groups):
     how many training episodes reached the goal in the first 0.2 M env steps, and how long
     the training episodes ending between 0.05 and 0.1 M env steps were on average."""
     lines = [
-        "| configuration | seeds | env steps | success from the fixed start | per seed | first at >= 90 % "
-        "(env steps, minutes) | training successes in the first 0.2 M env steps | mean training episode length "
-        "at 0.05-0.1 M env steps |",
+        "| configuration | seeds | env steps | success from the fixed start | per seed | first at "
+        ">= 90 % (env steps, minutes) | training successes in the first 0.2 M env steps | mean "
+        "training episode length at 0.05-0.1 M env steps |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for label, dirs in groups.items():
         succ = [json.loads((d / "eval.json").read_text())["summary"]["success_rate"] for d in dirs]
         metas = [json.loads((d / "meta.json").read_text()) for d in dirs]
         first, early, length = [], [], []
-        for d, m in zip(dirs, metas):
+        for d, m in zip(dirs, metas, strict=True):
             if (d / "evals.csv").is_file():
                 e = read_table(d / "evals.csv")
                 hit = np.flatnonzero(e["success_rate"] >= 0.9)
@@ -76,7 +78,8 @@ def study_table(groups):
                 n = early_length(d)
                 length.append("–" if np.isnan(n) else f"{n:.0f}")
         lines.append(
-            f"| {label} | {len(dirs)} | {max(m['env_steps'] for m in metas):,} | {100 * np.mean(succ):.0f} % | "
+            f"| {label} | {len(dirs)} | {max(m['env_steps'] for m in metas):,} | "
+            f"{100 * np.mean(succ):.0f} % | "
             + ", ".join(f"{100 * v:.0f}" for v in succ)
             + " | "
             + ("; ".join(first) or "never")
@@ -123,20 +126,22 @@ def energy_table(groups):
             flight.append(s["success_mean_flight_length"] if ok.any() else np.nan)
         arm = dict(succ=np.array(succ), ratio=np.array(ratio), flight=np.array(flight))
         base = base or arm
-        p = lambda k: (
+        p = lambda k, arm=arm, base=base: (
             "–"
             if arm is base
             else fmt(permutation_p(arm[k][~np.isnan(arm[k])], base[k][~np.isnan(base[k])]))
         )
         met = int(((arm["succ"] >= 100 * GOAL_SUCCESS) & (arm["ratio"] <= GOAL_RATIO)).sum())
         rows.append(
-            f"| {label} | {len(dirs)} | {cell(arm['succ'], '.0f')} | {p('succ')} | {cell(arm['ratio'], '.2f')} "
-            f"| {p('ratio')} | {cell(arm['flight'], '.1f')} | {p('flight')} | {met} of {len(dirs)} |"
+            f"| {label} | {len(dirs)} | {cell(arm['succ'], '.0f')} | {p('succ')} | "
+            f"{cell(arm['ratio'], '.2f')} | {p('ratio')} | {cell(arm['flight'], '.1f')} | "
+            f"{p('flight')} | {met} of {len(dirs)} |"
         )
     return "\n".join(
         [
-            f"| configuration | seeds | success % | p | energy / own optimum (successes) | p | flight m "
-            f"(successes) | p | seeds at >= {100 * GOAL_SUCCESS:g} % and <= {GOAL_RATIO:g} x |",
+            "| configuration | seeds | success % | p | energy / own optimum (successes) | p | "
+            f"flight m (successes) | p | seeds at >= {100 * GOAL_SUCCESS:g} % "
+            f"and <= {GOAL_RATIO:g} x |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         + rows
@@ -154,8 +159,9 @@ def goal_misses(groups, path, near=2.0):
     rows, lines = (
         [],
         [
-            f"| configuration | failed episodes | within {near:g} m of the goal (near misses) | their closest "
-            "approach to the goal, m | to the nominal goal, median m | never past the first wall |",
+            f"| configuration | failed episodes | within {near:g} m of the goal (near misses) | "
+            "their closest approach to the goal, m | to the nominal goal, "
+            "median m | never past the first wall |",
             "|---|---|---|---|---|---|",
         ],
     )
@@ -171,7 +177,8 @@ def goal_misses(groups, path, near=2.0):
                     continue
                 if "path" not in x:
                     fail(
-                        f"{d}/eval.json has no paths (a record of results/runs?): use the run's own folder"
+                        f"{d}/eval.json has no paths (a record of results/runs?): "
+                        "use the run's own folder"
                     )
                 p = np.array(x["path"])
                 crossed, _, _ = traversal_bell(
@@ -258,7 +265,7 @@ def plot_end_points(groups, path, last=0.25):
 
     plt = pyplot()
     fig, axes = plt.subplots(1, len(groups), figsize=(4.2 * len(groups), 4.2), squeeze=False)
-    for ax, (label, dirs) in zip(axes[0], groups.items()):
+    for ax, (label, dirs) in zip(axes[0], groups.items(), strict=True):
         m = make_map(json.loads((dirs[0] / "config.json").read_text())["env"])
         for i, b in enumerate(m.boxes):
             ax.add_patch(
