@@ -1709,7 +1709,8 @@ def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATI
       fails a sound policy once in 1,000 checks. A perturbed policy fails it (test_ippo.py)."""
     from statistics import NormalDist
 
-    here = versions()  # the stored record's fields only (it may predate some, and keep no paths):
+    here, count = versions(), len(new["episodes"])  # count: before the episodes are cut to the
+    # stored record's fields only (it may predate some, and keep no paths):
     new = dict(
         new,
         summary={k: v for k, v in new["summary"].items() if k in stored["summary"]},
@@ -1721,7 +1722,7 @@ def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATI
     recorded_sig = recorded.get("cpu_signature")  # None: a record made before signatures
     same_libraries = all(recorded.get(k) == here[k] for k in ("numpy", "torch"))
     if recorded_sig == here["cpu_signature"] and same_libraries:
-        if new == stored:
+        if new == stored and count == len(stored["episodes"]):
             return (
                 True,
                 f"bit for bit: identical to the stored {name} "
@@ -1741,9 +1742,9 @@ def check_reevaluation(new, stored, recorded, name="eval.json", alpha=REEVALUATI
     wins = [sum(bool(e["success"]) for e in ev["episodes"]) for ev in (stored, new)]
     lo, hi = binomial_interval(wins[0], n, alpha)
     lo, hi = math.floor(lo * n + 1e-9), math.ceil(hi * n - 1e-9)  # the counts the interval reaches
-    if len(new["episodes"]) != n or not lo <= wins[1] <= hi:
+    if count != n or not lo <= wins[1] <= hi:
         problems.append("success")
-    parts = [f"success {wins[1]}/{len(new['episodes'])} (recorded {wins[0]}/{n}: {lo}-{hi} pass)"]
+    parts = [f"success {wins[1]}/{count} (recorded {wins[0]}/{n}: {lo}-{hi} pass)"]
     z = NormalDist().inv_cdf(1 - alpha / 2)
     for key, unit in (("energy_J", "J"), ("path_length", "m")):
         a, b = (np.array([e[key] for e in ev["episodes"]], float) for ev in (stored, new))

@@ -3575,6 +3575,12 @@ def test_a_reevaluation_is_compared_bit_for_bit_on_its_cpu_and_statistically_els
         and line.startswith("statistical check (recorded with numpy")
         and "FAILS (success)" in line
     )
+    more = dict(
+        stored, episodes=stored["episodes"] + stored["episodes"][:5]
+    )  # 25 episodes, 20 kept
+    assert not ippo.check_reevaluation(more, stored, ours)[0]  # neither identical on this CPU
+    ok, line = ippo.check_reevaluation(more, stored, foreign)
+    assert not ok and "FAILS (success)" in line and "success 20/25" in line  # nor elsewhere
     ok, line = ippo.check_reevaluation(stored, stored, {})  # a record made before signatures
     assert (
         ok

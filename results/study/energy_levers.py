@@ -42,12 +42,12 @@ from pathlib import Path
 
 import numpy as np
 
-KIT = Path(__file__).resolve().parent.parent.parent
+KIT = Path(__file__).absolute().parent.parent.parent
 sys.path.insert(0, str(KIT))
 import ippo  # noqa: E402
 from env import make_map  # noqa: E402
 
-RUNS = Path(__file__).resolve().parent / "runs"
+RUNS = Path(__file__).absolute().parent / "runs"
 Lever = namedtuple(
     "Lever", "price adapted weight gate gamma", defaults=(0.0, False, 0.0, None, None)
 )
