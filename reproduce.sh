@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# bash reproduce.sh [--profile paper|quick|general|confirm|smoke] [--seeds K] [--jobs N] [--runs DIR] [--out DIR] [--force]
+# bash reproduce.sh [--profile paper|quick|general|confirm|guided|smoke] [--seeds K] [--jobs N] [--runs DIR] [--out DIR] [--force]
 #
 # The kit's main job: set up a virtual environment (unless one is active, or PYTHON
 # names an interpreter), print the plan and its time estimate (from a few seconds of
@@ -10,6 +10,8 @@
 #   quick  the same grid, smaller budget, 1 seed (7-30 minutes on 2 cores)
 #   general beyond the paper: trained on maps of a class, tested on 100 held-out test maps
 #   confirm the pre-registered confirmatory study (results/confirm/PLAN.md): 48 runs on 1,000 test maps
+#   guided  the pre-registered guided comparison (results/guided/PLAN.md): IPPO and PPO learning
+#          from the scripted controller, 40 runs on 1,000 test maps and 16 on the other classes
 #   smoke  everything end to end in a minute or two (the tests run it)
 # The paper and quick grids train held-out seeds from 100 on (the learning study chose
 # the settings on seeds 0-9), smoke seed 0; --seeds K trains K seeds from the first.
@@ -36,7 +38,7 @@ while [ $# -gt 0 ]; do
         *) echo "reproduce.sh: unknown option $1 (see --help)" >&2; exit 2;;
     esac
 done
-case "$PROFILE" in paper|quick|general|confirm|smoke) ;; *) echo "reproduce.sh: unknown profile '$PROFILE' (paper, quick, general, confirm or smoke)" >&2; exit 2;; esac
+case "$PROFILE" in paper|quick|general|confirm|guided|smoke) ;; *) echo "reproduce.sh: unknown profile '$PROFILE' (paper, quick, general, confirm, guided or smoke)" >&2; exit 2;; esac
 case "$JOBS" in ''|*[!0-9]*|0) echo "reproduce.sh: --jobs must be a whole number >= 1, got '$JOBS'" >&2; exit 2;; esac
 [[ ${SEEDS:-1} =~ ^0*[1-9][0-9]*$ ]] || { echo "reproduce.sh: --seeds must be a whole number >= 1, got '$SEEDS'" >&2; exit 2; }
 RUNS=${RUNS:-runs/$PROFILE}

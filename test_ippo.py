@@ -5143,3 +5143,113 @@ def test_the_test_maps_are_solvable_and_only_through_the_air():
             plan = plan_energy_optimal(m, 1.0)
             assert np.isfinite(plan["energy_J"]) and plan["flight_length"] > 0
             assert plan_energy_optimal(m, 1.0, ground_only=True)["path"] is None
+
+
+def test_the_guided_profile_is_the_plans_runs_and_the_exploratory_profile_on_the_other_classes():
+    """grid("guided"): IPPO and PPO with the residual (--guide residual --log-std-init -3) on 64
+    training maps; on Env 3's class seeds 300-319 and 1,000 test maps (the plan's 40 runs), on Env 1
+    and Env 2's classes seeds 300-303 and 100 test maps."""
+    g = dict(experiments.grid("guided"))
+    e3 = sorted(k for k, kw in g.items() if kw["env"] == 3)
+    assert len(g) == 56 and len(e3) == 40 and experiments.guided_planned() == set(e3)
+    assert {kw["seed"] for kw in g.values() if kw["env"] == 3} == set(range(300, 320))
+    assert {kw["seed"] for kw in g.values() if kw["env"] != 3} == set(range(300, 304))
+    assert {(kw["env"], kw["heldout_maps"]) for kw in g.values()} == {(3, 1000), (1, 100), (2, 100)}
+    kw = g["IPPO-e3-m64-s300"]
+    assert (kw["guide"], kw["log_std_init"], kw["maps"], kw["heldout"], kw["steps"]) == (
+        "residual",
+        -3.0,
+        "64",
+        "test",
+        500_000,
+    )
+
+
+def test_the_guided_plans_verdicts_name_the_better_side_or_equivalence_within_the_sesoi():
+    """guided_verdict: Holm p < 0.05 names IPPO better or worse by the endpoint's good side (more
+    success, less energy); otherwise the interval within +- the smallest effect of interest is
+    equivalent, anything else inconclusive."""
+    row = lambda effect, lo, hi, holm, sign=+1: dict(
+        effect=(effect, lo, hi), holm_p=holm, sign=sign
+    )
+    v = experiments.guided_verdict
+    assert v(row(3.0, 1.0, 5.0, 0.01), 2.0) == "IPPO better"
+    assert v(row(-3.0, -5.0, -1.0, 0.01), 2.0) == "IPPO worse"
+    assert v(row(4.0, 1.0, 7.0, 0.01, sign=-1), 3.0) == "IPPO worse"  # more energy
+    assert v(row(0.5, -1.5, 1.9, 0.4), 2.0) == "equivalent"
+    assert v(row(0.5, -2.5, 1.9, 0.4), 2.0) == "inconclusive"
+    assert v(row(0.5, float("nan"), float("nan"), 1.0), 2.0).startswith("inconclusive")
+
+
+def test_guided_report_tests_g1_and_g2_with_holm_and_sets_the_controller_beside(
+    tmp_path, monkeypatch
+):
+    """report --profile guided on residual records whose test-map episodes are set by hand (two
+    seeds a side): G1 the success difference, G2 the relative energy ratio over each episode's own
+    optimum, Holm over the two; the controller's rows are exploratory; nothing but the progress
+    before all of the plan's runs are in."""
+    cfg = ippo.Config(
+        variant="PPO",
+        env=3,
+        maps="64",
+        seed=300,
+        steps=128,
+        rollout=32,
+        max_steps=10,
+        eval_episodes=2,
+        heldout_maps=2,
+        heldout="test",
+        planner_resolution=0.0,
+        progress=False,
+        **experiments.GUIDED_SETTINGS,
+    )
+    ippo.train(cfg, out=tmp_path / "base")
+    optima = [
+        plan_energy_optimal(
+            make_map(3, seed=env.MAP_SEEDS["test"][0] + i), 0.5, e["path"][0], e["goal"]
+        )["energy_J"]
+        for i, e in enumerate(
+            json.loads((tmp_path / "base" / "heldout.json").read_text())["episodes"]
+        )
+    ]
+    flags = {v: {k: ippo.VARIANTS[v][k] for k in ("gru", "ou", "attn")} for v in experiments.GUIDED}
+    wins = {"IPPO": ((1, 1), (1, 1)), "PPO": ((1, 0), (0, 1))}  # per seed, per map
+    ratio = {"IPPO": 1.1, "PPO": 1.0}
+    for v, seeds in wins.items():
+        for seed, success in zip((300, 301), seeds, strict=True):
+            run = tmp_path / "runs" / f"{v}-e3-m64-s{seed}"
+            shutil.copytree(tmp_path / "base", run)
+            conf = json.loads((run / "config.json").read_text())
+            (run / "config.json").write_text(
+                json.dumps(dict(conf, variant=v, seed=seed, **flags[v]))
+            )
+            held = json.loads((run / "heldout.json").read_text())
+            for e, ok, j in zip(held["episodes"], success, optima, strict=True):
+                e.update(success=bool(ok), energy_J=ratio[v] * j)
+            held["summary"]["success_rate"] = sum(success) / 2
+            (run / "heldout.json").write_text(json.dumps(held))
+    out, none = tmp_path / "report", tmp_path / "no-scratch"
+    experiments.report_guided(tmp_path / "runs", out, scratch=none)
+    text = (out / "README.md").read_text()
+    assert "36 of the plan's 40 runs are missing" in text and "Withheld until all" in text
+    assert not (out / "guided_primary.csv").exists()
+    monkeypatch.setitem(
+        experiments.PROFILES, "guided", dict(experiments.PROFILES["guided"], seeds=2)
+    )
+    experiments.report_guided(tmp_path / "runs", out, scratch=none)
+    rows = list(csv.DictReader(open(out / "guided_primary.csv")))
+    assert [r["hypothesis"][:2] for r in rows] == ["G1", "G2"]
+    g1, g2 = rows
+    assert float(g1["mean (IPPO)"]) == 100.0 and float(g1["mean (PPO)"]) == 50.0
+    assert float(g2["effect [95 % interval]"]) == pytest.approx(10.0)  # 100 (1.1 / 1.0 - 1) %
+    p = [float(r["p (permutation)"]) for r in rows]
+    assert [float(r["Holm p (2 tests)"]) for r in rows] == pytest.approx(experiments.holm(p))
+    assert [r["the plan's verdict"] for r in rows] == ["inconclusive", "inconclusive"]
+    rule = list(csv.DictReader(open(out / "guided_rule.csv")))
+    assert [r["comparison"][:18] for r in rule] == ["IPPO − SCRIPTED, E"] * 2 + [
+        "PPO − SCRIPTED, En"
+    ] * 2  # Env 3 only: no run on the other classes
+    assert float(rule[0]["the controller"]) == 0.0  # 10 steps: it never arrives
+    assert rule[0]["verdict"] == "reproduced" and float(rule[0]["effect [95 % interval]"]) == 100
+    variants = (out / "guided_variants.md").read_text()
+    assert "SCRIPTED" in variants and (out / "fig_guided.png").stat().st_size > 10_000
