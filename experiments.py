@@ -3378,10 +3378,15 @@ def guided_records(runs):
     return [r for r in load_grid(runs) if r["heldout"] and r["dir"].name in names]
 
 
+def guided_cells_of(recs):
+    """{(class, variant): runs} of the profile's records."""
+    return {(e, v): runs_of(recs, v, e, "64") for e in (3, 1, 2) for v in GUIDED}
+
+
 def guided_tables(recs, out, rules):
     """The comparison's tables {name: Markdown}, and the primary rows (ledger_rows of
     guided_claims; Holm over G1 and G2): rules {class: rule_record on its test maps}."""
-    cells = {(e, v): runs_of(recs, v, e, "64") for e in (3, 1, 2) for v in GUIDED}
+    cells = guided_cells_of(recs)
     rows = ledger_rows(cells, guided_claims())
     for r, sesoi in zip(rows, GUIDED_SESOI, strict=True):
         r["plan_verdict"] = guided_verdict(r, sesoi)
@@ -3675,6 +3680,7 @@ def verdict_table(
     runs=HERE / "results" / "runs",
     general=HERE / "results" / "general" / "runs",
     confirm=HERE / "results" / "confirm" / "runs",
+    guided=HERE / "results" / "guided" / "runs",
 ):
     """The front README's verdict table: every claim of the paper ledger (ledger_summary) on the
     grid's runs, then the general ledger's first claim (IPPO against PPO on test maps; Holm over
@@ -3717,6 +3723,31 @@ def verdict_table(
         rows.append(
             (
                 study,
+                "; ".join(f"{c[:2]} {v}" for c, v, _ in summary),
+                "; ".join(f"{c[:2]} {x.split(': ', 2)[-1]}" for c, _, x in summary),
+            )
+        )
+    recs = guided_records(guided) if Path(guided).is_dir() else []
+    study, planned = (
+        "[the guided comparison](results/guided/README.md): G1–G2",
+        len(guided_planned()),
+    )
+    done = [r for r in recs if r["dir"].name in guided_planned()]
+    if len(done) < planned:
+        rows.append(
+            (
+                "the guided comparison: G1–G2 of [its plan](results/guided/PLAN.md) (IPPO "
+                "against PPO, both learning from the scripted controller)",
+                f"**none yet**: {len(done)} of its {planned} runs are in",
+                "–",
+            )
+        )
+    else:
+        heldout_optima(done, Path(guided).parent, keep=False)
+        summary = ledger_summary(ledger_rows(dict(guided_cells_of(done)), guided_claims()))
+        rows.append(
+            (
+                study + " (IPPO against PPO, both learning from the scripted controller)",
                 "; ".join(f"{c[:2]} {v}" for c, v, _ in summary),
                 "; ".join(f"{c[:2]} {x.split(': ', 2)[-1]}" for c, _, x in summary),
             )

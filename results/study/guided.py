@@ -28,7 +28,6 @@ import torch
 HERE = Path(__file__).absolute().parent
 sys.path.insert(0, str(HERE.parent.parent))
 sys.path.insert(0, str(HERE))
-from energy_levers import run_metrics  # noqa: E402
 
 import ippo  # noqa: E402
 from scripted import ScriptedController  # noqa: E402
@@ -191,6 +190,41 @@ def controller_metrics(env_id):
     return run_metrics(path.parent)
 
 
+def run_metrics(d):
+    """A run's validation metrics (heldout.json): success %, and over the successful episodes the
+    mean energy / optimum and flight metres."""
+    eps = json.loads((d / "heldout.json").read_text())["episodes"]
+    wins = [e for e in eps if e["success"]]
+    mean = lambda k: float(np.mean([e[k] for e in wins])) if wins else None
+    return dict(
+        success=100 * np.mean([e["success"] for e in eps]),
+        ratio=mean("energy_ratio"),
+        flight=mean("flight_length"),
+    )
+
+
+def slim(runs=RUNS):
+    """The section's records as committed: every episode's path in heldout.json and eval.json
+    replaced by its start (a failed held-out episode keeps its path, for the figures of failures),
+    curve.csv compressed (curve.csv.gz); what the table reads is kept whole."""
+    import gzip
+
+    from experiments import start_only
+
+    for d in sorted(runs.glob("guided23-*")):
+        for name in ("heldout.json", "eval.json"):
+            if (d / name).is_file():
+                ev = json.loads((d / name).read_text())
+                if any("path" in e for e in ev["episodes"] if e["success"]):
+                    ev["episodes"] = [start_only(e) if e["success"] else e for e in ev["episodes"]]
+                    ippo.write_json(d / name, ev)
+        if (d / "curve.csv").is_file():
+            with gzip.open(d / ".curve.csv.gz", "wb", mtime=0) as f:
+                f.write((d / "curve.csv").read_bytes())
+            (d / ".curve.csv.gz").rename(d / "curve.csv.gz")
+            (d / "curve.csv").unlink()
+
+
 def at_goal(m):
     return (
         m["success"] >= 100 * GOAL_SUCCESS and m["ratio"] is not None and m["ratio"] <= GOAL_RATIO
@@ -293,6 +327,7 @@ def main(argv=None):
     q.add_argument("--stage", type=int, choices=(1, 2), default=1)
     q.add_argument("--candidate", choices=list(CANDIDATES), help="stage 2: stage 1's winner")
     sub.add_parser("table", help="the section's table and figure")
+    sub.add_parser("slim", help="the records' paths replaced by their starts, curves compressed")
     a = p.parse_args(argv)
     if a.cmd == "train":
         out = a.out or RUNS / run_name(a.candidate, a.variant, a.env, a.seed)
@@ -307,6 +342,8 @@ def main(argv=None):
                     f"--variant {v} --env {e} --seed {s}",
                     flush=True,
                 )
+    elif a.cmd == "slim":
+        slim()
     else:
         table()
 
