@@ -4175,7 +4175,7 @@ def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
     readme = (HERE / "README.md").read_text()
     assert f"{experiments.VERDICTS[0]}\n{table}\n{experiments.VERDICTS[1]}" in readme
     rows = table.splitlines()[2:]
-    assert len(rows) == 16 and rows[1].startswith(
+    assert len(rows) == 19 and rows[1].startswith(
         "| IPPO succeeds more often than DDPG (Table 5) | **reproduced"
     )
     assert rows[14].startswith(
@@ -4183,11 +4183,16 @@ def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
         "paper) | **inconclusive (at the ceiling: both succeed)** (5 of 16 rows); **the rule does "
         "better** (11 of 16 rows) | energy, relative % (Env 3): IPPO +145 ["
     )
-    assert "| **contradicted** (Env 1, Env 3); **inconclusive** (Env 2) | wall time s" in rows[8]
     assert (
-        "(selected: Env 2, Env 3) | success % (the last policy; the selected): "
-        "Env 1: 0 [0, 0]; 55.5 [" in rows[10]
+        "| **contradicted** (Env 1, Env 3); **inconclusive** (Env 2) | Env 3: wall time s"
+        in rows[8]
     )
+    assert rows[10].endswith(
+        "| **the paper's size ruled out (the kit's level lower)** | Env 3: success % 0 [0, 0] "
+        "(paper 66) |"
+    )  # one number a claim: Env 3's last policies
+    assert rows[-1].startswith("| [the guided comparison](results/guided/PLAN.md): every hypo")
+    assert all(len(r) < 330 for r in rows)  # short lines: every number stays in the report
     page = tmp_path / "README.md"
     page.write_text(f"before\n{experiments.VERDICTS[0]}\nold\n{experiments.VERDICTS[1]}\nafter\n")
     experiments.write_verdicts(page, "| a | b |")
@@ -4995,10 +5000,15 @@ def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_
         and "Withheld until all" in text
     )
     assert not (out / "confirm_primary.csv").exists() and len(list((out / "runs").iterdir())) == 6
-    last = lambda: experiments.verdict_table(confirm=tmp_path / "runs").splitlines()[-1]
-    assert (
-        "**none yet**: 6 of its 48 runs are in" in last()
-    )  # no verdict before the plan's runs are all in
+    ours = lambda: [
+        line
+        for line in experiments.verdict_table(confirm=tmp_path / "runs").splitlines()
+        if "confirm" in line
+    ]
+    assert ours() == [
+        "| [the confirmatory study](results/confirm/PLAN.md): every hypothesis of its plan | "
+        "**none yet**: 6 of its 48 runs are in | – |"
+    ]  # no verdict before the plan's runs are all in
     monkeypatch.setitem(
         experiments.PROFILES, "confirm", dict(experiments.PROFILES["confirm"], seeds=2)
     )
@@ -5022,10 +5032,9 @@ def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_
     assert h2["interval excludes it"] == "yes" and h2["verdict"].startswith(
         "the paper's size ruled out"
     )
-    assert last().split(" | ")[1] == "; ".join(
-        f"{r['hypothesis'][:2]} **{r['verdict']}**" for r in rows
-    )
-    assert last().split(" | ")[2].startswith("H1 +50 [")
+    lines = ours()
+    assert [line.split(" | ")[1] for line in lines] == [f"**{r['verdict']}**" for r in rows]
+    assert lines[0].split(" | ")[2].startswith("success % on test maps +50 [")
 
 
 COMMITTED_POLICIES = sorted(HERE.glob("results/policies/*")) + sorted(
