@@ -5262,3 +5262,34 @@ def test_guided_report_tests_g1_and_g2_with_holm_and_sets_the_controller_beside(
     assert rule[0]["verdict"] == "reproduced" and float(rule[0]["effect [95 % interval]"]) == 100
     variants = (out / "guided_variants.md").read_text()
     assert "SCRIPTED" in variants and (out / "fig_guided.png").stat().st_size > 10_000
+
+
+def test_the_guided_sections_records_are_slimmed_to_what_its_table_reads(tmp_path):
+    """results/study/guided.py slim: each episode's path in heldout.json and eval.json becomes its
+    start, curve.csv becomes curve.csv.gz (the same bytes inside, the same archive each time), and
+    the section's table reads the same metrics from the slim record."""
+    import gzip
+
+    import guided
+
+    run = tmp_path / "guided23-residual-PPO-e3-s0"
+    run.mkdir()
+    episode = lambda ok, k: dict(
+        success=ok, energy_ratio=1.0 + k, flight_length=2.0 * k, path=[[k, 1.0, 0.0], [2.0, 2.0, 0]]
+    )
+    for name in ("heldout.json", "eval.json"):
+        (run / name).write_text(json.dumps(dict(episodes=[episode(1, 0), episode(0, 1)])))
+    (run / "curve.csv").write_text("episode,return\n1,2.5\n")
+    before = guided.run_metrics(run)
+    guided.slim(tmp_path)
+    held = json.loads((run / "heldout.json").read_text())["episodes"]
+    assert [e.get("path") for e in held] == [None, None] and [e["start"] for e in held] == [
+        [0, 1.0, 0.0],
+        [1, 1.0, 0.0],
+    ]
+    assert guided.run_metrics(run) == before == dict(success=50.0, ratio=1.0, flight=0.0)
+    assert gzip.decompress((run / "curve.csv.gz").read_bytes()) == b"episode,return\n1,2.5\n"
+    first = (run / "curve.csv.gz").read_bytes()
+    (run / "curve.csv").write_text("episode,return\n1,2.5\n")
+    guided.slim(tmp_path)
+    assert (run / "curve.csv.gz").read_bytes() == first and not (run / "curve.csv").exists()

@@ -205,8 +205,7 @@ def run_metrics(d):
 
 def slim(runs=RUNS):
     """The section's records as committed: every episode's path in heldout.json and eval.json
-    replaced by its start (a failed held-out episode keeps its path, for the figures of failures),
-    curve.csv compressed (curve.csv.gz); what the table reads is kept whole."""
+    replaced by its start, curve.csv compressed (curve.csv.gz); what the table reads is kept."""
     import gzip
 
     from experiments import start_only
@@ -215,12 +214,13 @@ def slim(runs=RUNS):
         for name in ("heldout.json", "eval.json"):
             if (d / name).is_file():
                 ev = json.loads((d / name).read_text())
-                if any("path" in e for e in ev["episodes"] if e["success"]):
-                    ev["episodes"] = [start_only(e) if e["success"] else e for e in ev["episodes"]]
+                if any("path" in e for e in ev["episodes"]):
+                    ev["episodes"] = [start_only(e) for e in ev["episodes"]]
                     ippo.write_json(d / name, ev)
         if (d / "curve.csv").is_file():
-            with gzip.open(d / ".curve.csv.gz", "wb", mtime=0) as f:
-                f.write((d / "curve.csv").read_bytes())
+            with open(d / ".curve.csv.gz", "wb") as raw:  # mtime 0: the same bytes each time
+                with gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
+                    f.write((d / "curve.csv").read_bytes())
             (d / ".curve.csv.gz").rename(d / "curve.csv.gz")
             (d / "curve.csv").unlink()
 
