@@ -247,7 +247,7 @@ def stage1_winner(at):
 
 def table(runs=RUNS, out=None):
     """The stages' table (Markdown on stdout), stage 1's winner and the figure."""
-    rows, points, at, rules = [], {}, {}, {}
+    rows, points, lost, at, rules = [], {}, {}, {}, {}
     todo = stage1() + [r for c in CANDIDATES for r in stage2(c)]
     for c, v, e in dict.fromkeys((c, v, e) for c, v, e, _ in todo):
         done = [s for s in SEEDS if (runs / run_name(c, v, e, s) / "meta.json").is_file()]
@@ -257,6 +257,7 @@ def table(runs=RUNS, out=None):
         ms = [run_metrics(runs / run_name(c, v, e, s)) for s in done]
         if e == 3:
             points[c, v] = [(m["success"], m["ratio"]) for m in ms if m["ratio"] is not None]
+            lost[c, v] = sum(m["ratio"] is None for m in ms)  # no success: no ratio to draw
             at[c] = at.get(c, []) + ms
         f = lambda k, ms=ms: ", ".join("–" if m[k] is None else f"{m[k]:.3g}" for m in ms)
         rows.append(
@@ -296,6 +297,11 @@ def table(runs=RUNS, out=None):
                     ax.plot([p[1] for p in pts], [p[0] for p in pts], "o", label=c, alpha=0.8)
             rule = rules[3]
             ax.plot([rule["ratio"]], [rule["success"]], "k*", ms=12, label="the controller")
+            gone = [f"{c}: {n} runs" for (c, w), n in lost.items() if w == v and n]
+            if gone:
+                ax.text(
+                    0.05, 40, "not drawn, 0 % success (no ratio):\n" + "\n".join(gone), fontsize=8
+                )
             ax.axvspan(0, GOAL_RATIO, ymin=(100 * GOAL_SUCCESS + 3) / 106, color="green", alpha=0.1)
             ax.set(
                 title=f"{v}, Env 3's class, validation maps",
