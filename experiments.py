@@ -40,16 +40,18 @@ from ippo import (
     NO_EPISODE_BUDGET,
     VARIANTS,
     Config,
+    fail,
+    train,
+)
+from runs import (
     Parser,
     check_map_seed,
     check_output_file,
     command_line,
-    fail,
     flag,
     git_commit,
     positive_int,
     recorded_config,
-    train,
     versions,
     write_json,
 )

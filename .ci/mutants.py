@@ -1,8 +1,8 @@
 """The test suite against plausible one-line bugs:
 `python .ci/mutants.py [-k WORD] [--jobs N] [--check]`.
 
-Each mutant below is one edit of env.py, planner.py, ippo.py, experiments.py, scripted.py or
-gymnasium_env.py (an exact line fragment and its replacement) that RL code is known to get wrong.
+Each mutant below is one edit of env.py, planner.py, ippo.py, runs.py, experiments.py, scripted.py
+or gymnasium_env.py (an exact line fragment and its replacement) that RL code is known to get wrong.
 For each, a copy of the kit gets the edit and the fast suite (`FAST=1 python -m pytest -x -q`) runs
 on it: a mutant is caught when some test fails. The README's test section lists what this prints.
 Exit status 1 if any mutant survives, or if a fragment no longer occurs exactly once (the code moved
@@ -549,7 +549,7 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     ),
     (
         "the selection seed may be the reported one",
-        "ippo.py",
+        "runs.py",
         "cfg.select_seed == cfg.eval_seed or not cfg.eval_every or cfg.heldout_maps",
         "not cfg.eval_every or cfg.heldout_maps",
     ),
@@ -580,13 +580,13 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     ),
     (
         "the statistical check's bound without sqrt(2 / n)",
-        "ippo.py",
+        "runs.py",
         "z * a.std(ddof=1) * math.sqrt(2 / n)",
         "z * a.std(ddof=1)",
     ),
     (
         "a record of another CPU compared bit for bit",
-        "ippo.py",
+        "runs.py",
         'if recorded_sig == here["cpu_signature"] and same_libraries:',
         "if same_libraries:",
     ),
@@ -621,10 +621,12 @@ def copy_kit(tree, tmp):
         "env.py",
         "planner.py",
         "ippo.py",
+        "runs.py",
         "experiments.py",
         "gymnasium_env.py",
         "scripted.py",
         "test_ippo.py",
+        "test_runs.py",
         "test_scripted.py",
         "reproduce.sh",
         "requirements.txt",
@@ -661,6 +663,7 @@ def run(mutant, timeout, tree=HERE):
                     "-p",
                     "no:cacheprovider",
                     "test_ippo.py",
+                    "test_runs.py",
                     "test_scripted.py",
                 ],
                 cwd=tmp,
@@ -744,9 +747,9 @@ def main():
                 + (f"`{test}` |" if caught and test else f"**{verdict}** |")
             )
     print(f"{len(todo) - bad} of {len(todo)} mutants caught")
-    if args.md:  # with the machine it ran on (ippo.cpu_signature)
+    if args.md:  # with the machine it ran on (runs.cpu_signature)
         code = (
-            "import ippo; print(ippo.cpu_signature()[0], ippo.cpu_signature()[1]['model'], "
+            "import runs; print(runs.cpu_signature()[0], runs.cpu_signature()[1]['model'], "
             "sep=', ')"
         )
         machine = subprocess.run(

@@ -10,7 +10,7 @@ and on the library versions, so no stored record can be right on every machine. 
 are trained twice here: with the kit's code, and with the code of the commits that trained the
 committed grids (9278496: the paper grid, whose later commits train alike; ebb313b: the general
 grid), taken from git history (`git archive`) into .cache/sameness/, one folder per commit, CPU
-signature and versions (ippo.cpu_signature), built once per machine and environment. Both must
+signature and versions (runs.cpu_signature), built once per machine and environment. Both must
 agree byte for byte; `check` names the first file and row that differ. Without git history (a
 tarball) there is no old code to train: the test says so and checks that two trainings of one
 seed agree.
@@ -84,9 +84,9 @@ def has_history(commits):
 def machine_key():
     """This process's CPU signature and library versions, as a folder name."""
     sys.path.insert(0, str(HERE))
-    import ippo
+    import runs
 
-    v = ippo.versions()
+    v = runs.versions()
     return f"{v['cpu_signature']}-numpy{v['numpy']}-torch{v['torch']}".replace("+", "_")
 
 

@@ -45,6 +45,7 @@ import numpy as np
 KIT = Path(__file__).absolute().parent.parent.parent
 sys.path.insert(0, str(KIT))
 import ippo  # noqa: E402
+import runs  # noqa: E402
 from env import make_map  # noqa: E402
 
 RUNS = Path(__file__).absolute().parent / "runs"
@@ -198,7 +199,7 @@ def train(lever, variant, env_id, seed, out, steps=500_000):
         if lv.gate is not None
         else {}
     )
-    ippo.write_json(
+    runs.write_json(
         Path(out) / "lever.json",
         dict(
             lever=lever,
@@ -404,4 +405,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    ippo.command_line(main)
+    runs.command_line(main)

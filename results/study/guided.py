@@ -31,6 +31,7 @@ sys.path.insert(0, str(HERE))
 from energy_levers import run_metrics  # noqa: E402
 
 import ippo  # noqa: E402
+import runs  # noqa: E402
 from scripted import ScriptedController  # noqa: E402
 
 RUNS = HERE / "runs"
@@ -168,7 +169,7 @@ def train(candidate, variant, env_id, seed, out, steps=BUDGET):
     init, record = dagger(cfg)
     cfg = dataclasses.replace(cfg, steps=steps - record["env_steps"])
     r = ippo.train(cfg, out=out, announce=True, actor_init=init)
-    ippo.write_json(
+    runs.write_json(
         Path(out) / "clone.json",
         dict(record, epochs=EPOCHS, lr=LR, chunk=CHUNK, chunks_per_minibatch=CHUNKS),
     )
@@ -187,7 +188,7 @@ def controller_metrics(env_id):
             ScriptedController.for_env(env), env, cfg.eval_seed, torch.device("cpu"), RES
         )
         path.parent.mkdir(parents=True, exist_ok=True)
-        ippo.write_json(path, dict(ev, maps=[m.name for m in env.pool]))
+        runs.write_json(path, dict(ev, maps=[m.name for m in env.pool]))
     return run_metrics(path.parent)
 
 
@@ -312,4 +313,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    ippo.command_line(main)
+    runs.command_line(main)

@@ -97,7 +97,8 @@ def load_kit(kit):
     from dataclasses import asdict, fields
 
     from env import TASKS, EnvConfig
-    from ippo import Config, check_config, make_env
+    from ippo import Config, make_env
+    from runs import check_config
 
 
 def old_env_settings(d):
@@ -233,7 +234,7 @@ def add_optima(run, cfg_dict, ev):
 
 
 def write_atomically(path, obj):
-    """path's JSON as ippo.write_json writes it (indent 1), through a temporary file
+    """path's JSON as runs.write_json writes it (indent 1), through a temporary file
     renamed over it."""
     mode = path.stat().st_mode & 0o777
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")

@@ -18,7 +18,8 @@ sys.path.insert(
     0, str(Path(__file__).absolute().parents[2])
 )  # the kit's folder (as reached: a linked results/ keeps its kit)
 from experiments import atomic_write, band, pyplot, read_table  # noqa: E402
-from ippo import fail, make_env, recorded_config  # noqa: E402
+from ippo import fail, make_env  # noqa: E402
+from runs import recorded_config  # noqa: E402
 
 
 def group_runs(run_dirs):
