@@ -2997,12 +2997,17 @@ CONFIRM_RERUNS = [
 ]
 
 
+# The test-map endpoints of the confirmatory and guided studies, as ledger_claims' metrics:
+# (label, value of a run, the paper's direction, a success rate, relative)
+TEST_SUCCESS = ("success % on test maps", heldout_success, +1, True, False)
+TEST_RATIO = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, True)
+
+
 def confirm_claims():
     """The plan's three primary hypotheses, as ledger_claims: on fresh maps of Env 3's class, tested
     on 1,000 test maps; the paper's effect is its smallest (Tables 4-5: +9.0 points, Env 1; -33 %,
     Env 2; Fig. 13: +5 points), the smallest effect of interest the plan's (CONFIRM_SESOI)."""
-    success = ("success % on test maps", heldout_success, +1, True, False)
-    ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, True)
+    success, ratio = TEST_SUCCESS, TEST_RATIO
     row = lambda a, b, metric, paper: [("fresh maps", 3, a, b, metric, paper)]
     return [
         ("H1: IPPO succeeds more often than PPO (Table 5)", row("IPPO", "PPO", success, 9.0)),
@@ -3336,8 +3341,7 @@ def guided_claims():
     """G1 and G2 of the plan as ledger_claims: IPPO against PPO with the residual on the controller,
     64 training maps of Env 3's class, 1,000 test maps; the paper's effect is its smallest (Tables
     4-5: +9.0 points, Env 1; -33 %, Env 2)."""
-    success = ("success % on test maps", heldout_success, +1, True, False)
-    ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, True)
+    success, ratio = TEST_SUCCESS, TEST_RATIO
     row = lambda metric, paper: [("the residual, 64 maps", 3, "IPPO", "PPO", metric, paper)]
     return [
         ("G1: IPPO succeeds more often than PPO (Table 5)", row(success, 9.0)),
@@ -3347,8 +3351,7 @@ def guided_claims():
 
 def guided_rule_claims(e):
     """Exploratory: each variant against the controller on the same test maps of class e."""
-    success = ("success % on test maps", heldout_success, +1, True, False)
-    ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, True)
+    success, ratio = TEST_SUCCESS, TEST_RATIO
     return [
         (f"{v} against the scripted controller, {what}", [("test maps", e, v, RULE, metric, None)])
         for v in GUIDED

@@ -2578,7 +2578,7 @@ def test_a_lidar_with_seven_rays_trains_ippo_with_no_edit_outside_env_py(tmp_pat
     for name in ("ippo.py", "runs.py", "env.py", "planner.py"):
         shutil.copy(HERE / name, kit / name)
     text = (kit / "env.py").read_text()
-    rays = re.search(r"LIDAR_ANGLES = np.radians\(\[.*?\]\)", text, re.S)[0]
+    rays = re.search(r"LIDAR_ANGLES = np.radians\(\s*\[.*?\]\s*\)", text, re.S)[0]
     (kit / "env.py").write_text(
         text.replace(
             rays,

@@ -556,14 +556,14 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "H2's energy effect a difference, not relative",
         "experiments.py",
-        'ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, True)',
-        'ratio = ("energy / optimum (successes), relative %", heldout_ratio, -1, False, False)',
+        'relative %", heldout_ratio, -1, False, True)',
+        'relative %", heldout_ratio, -1, False, False)',
     ),
     (
         "the confirmatory verdicts before the plan's runs are all in",
         "experiments.py",
-        "    if len(recs) < planned:",
-        "    if not recs:",
+        "        if len(recs) < len(planned):",
+        "        if not recs:",
     ),
     (
         "Table 5's comparisons on the selected policies take the last ones",
