@@ -204,20 +204,20 @@ def run_metrics(d):
     )
 
 
-def slim(runs=RUNS):
+def slim(folder=RUNS):
     """The section's records as committed: every episode's path in heldout.json and eval.json
     replaced by its start, curve.csv compressed (curve.csv.gz); what the table reads is kept."""
     import gzip
 
     from experiments import start_only
 
-    for d in sorted(runs.glob("guided23-*")):
+    for d in sorted(folder.glob("guided23-*")):
         for name in ("heldout.json", "eval.json"):
             if (d / name).is_file():
                 ev = json.loads((d / name).read_text())
                 if any("path" in e for e in ev["episodes"]):
                     ev["episodes"] = [start_only(e) for e in ev["episodes"]]
-                    ippo.write_json(d / name, ev)
+                    runs.write_json(d / name, ev)
         if (d / "curve.csv").is_file():
             with open(d / ".curve.csv.gz", "wb") as raw:  # mtime 0: the same bytes each time
                 with gzip.GzipFile(fileobj=raw, mode="wb", mtime=0) as f:
@@ -246,16 +246,16 @@ def stage1_winner(at):
     return best if best is not None and key(best)[0] >= 4 else None
 
 
-def table(runs=RUNS, out=None):
+def table(folder=RUNS, out=None):
     """The stages' table (Markdown on stdout), stage 1's winner and the figure."""
     rows, points, lost, at, rules = [], {}, {}, {}, {}
     todo = stage1() + [r for c in CANDIDATES for r in stage2(c)]
     for c, v, e in dict.fromkeys((c, v, e) for c, v, e, _ in todo):
-        done = [s for s in SEEDS if (runs / run_name(c, v, e, s) / "meta.json").is_file()]
+        done = [s for s in SEEDS if (folder / run_name(c, v, e, s) / "meta.json").is_file()]
         if not done:
             continue
         rule = rules.setdefault(e, controller_metrics(e))
-        ms = [run_metrics(runs / run_name(c, v, e, s)) for s in done]
+        ms = [run_metrics(folder / run_name(c, v, e, s)) for s in done]
         if e == 3:
             points[c, v] = [(m["success"], m["ratio"]) for m in ms if m["ratio"] is not None]
             lost[c, v] = sum(m["ratio"] is None for m in ms)  # no success: no ratio to draw
@@ -276,7 +276,7 @@ def table(runs=RUNS, out=None):
         "seed) | flight m | runs at the goal | runs better than the controller |\n"
         "|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows)
     )
-    unfinished = [r for r in stage1() if not (runs / run_name(*r) / "meta.json").is_file()]
+    unfinished = [r for r in stage1() if not (folder / run_name(*r) / "meta.json").is_file()]
     if unfinished:
         print(f"\nStage 1: {len(unfinished)} of {len(stage1())} runs not finished, no winner yet")
     elif at:
