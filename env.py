@@ -1012,7 +1012,7 @@ def _bench():
 def main(argv=None):
     p = argparse.ArgumentParser(
         description="The land-air amphibious environment: its benchmark "
-        "(pictures: experiments.py map)."
+        "(pictures: python -m experiments map)."
     )
     p.add_argument(
         "--bench",

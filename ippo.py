@@ -76,7 +76,7 @@ def run_arg(default, help, choices=None, valid=None):
 ppo_flags = lambda gru=False, ou=False, attn=False: dict(
     algo="ppo", gru=gru, ou=ou, attn=attn, twin_q=False
 )
-# Table 3 and the §5.3 baseline, each by its flags (experiments.py's GRID: the maps it trains on)
+# Table 3 and the §5.3 baseline, each by its flags (experiments/profiles.py's GRID: its maps)
 VARIANTS = {
     "PPO": ppo_flags(),
     "PPO_ATTEN": ppo_flags(attn=True),
@@ -1009,7 +1009,7 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
 
 # == Running and recording ===============================================================
 # Builds the envs, counts the budget, evaluates, trains a run and writes its record (the record's
-# parts and reading it back: runs.py; grid, report: experiments.py).
+# parts and reading it back: runs.py; grid, report: the experiments package).
 def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False):
     """The default env factory: env.py's AmphibiousEnv with cfg.task and cfg.env_kwargs on map
     cfg.env (map_seed: an unseen map of its class; training: --maps; heldout: the first num_envs of
@@ -1476,7 +1476,7 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False, actor_ini
 
 # == The command line: `ippo.py train` (every Config field a flag) and `ippo.py eval` =====
 # Its flags, their checks and the run records are runs.py's.
-PROG = "ippo.py"  # the script that reports bad input (experiments.py's main sets its own name)
+PROG = "ippo.py"  # the script that reports bad input (experiments/cli.py's main sets its own)
 
 
 def fail(msg):
@@ -1495,7 +1495,7 @@ def main(argv=None):
         fail(
             f"choose a command: {', '.join(parser._subparsers._group_actions[0].choices)} (`python "
             "ippo.py COMMAND --help` says more; the grid, "
-            "the report and the bench are experiments.py's)"
+            "the report and the bench are `python -m experiments`'s)"
         )
     elif args.cmd == "train":
         r = train(config_from_args(args), out=args.out, announce=True)

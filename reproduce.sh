@@ -98,7 +98,7 @@ LOCKED=1
 rm -rf "$RUNS"/.*.partial-*
 SEED_FLAG=${SEEDS:+--seeds $SEEDS}
 # the plan (and every path and setting checked) before the first run starts
-child "$PY" experiments.py jobs --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --jobs "$JOBS" --out "$OUT" > "$RUNS/.todo"
+child "$PY" -m experiments jobs --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --jobs "$JOBS" --out "$OUT" > "$RUNS/.todo"
 TOTAL=$(wc -l < "$RUNS/.todo")
 echo 0 > "$RUNS/.finished"
 run_one() {   # one train command; its output goes to RUN.log beside the run folder
@@ -117,7 +117,7 @@ export RUNS TOTAL SCRIPT
 STATUS=0
 if [ "$TOTAL" -gt 0 ]; then
     echo "reproduce.sh: $TOTAL runs, $JOBS at a time; each prints its evaluation when it ends (logs: $RUNS/*.log)"
-    "$PY" experiments.py watch --todo "$RUNS/.todo" --parent $$ &   # it ends if this script does
+    "$PY" -m experiments watch --todo "$RUNS/.todo" --parent $$ &   # it ends if this script does
     WATCH=$!
     set -m   # xargs and the runs in a process group of their own, for stop
     XARGS=starting
@@ -131,5 +131,5 @@ if [ "$TOTAL" -gt 0 ]; then
     WATCH=""
 fi
 REPORTING=1
-child "$PY" experiments.py report --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --out "$OUT" $FORCE
+child "$PY" -m experiments report --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --out "$OUT" $FORCE
 exit $STATUS

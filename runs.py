@@ -1,7 +1,7 @@
 """runs.py: run records: provenance, the CPU signature, writing and loading runs, re-evaluating
 them, and the checks of settings and paths (with the flags of `ippo.py train` and `ippo.py eval`
 that feed them), so that ippo.py is the algorithm. Not a script: `python ippo.py train` and
-`python ippo.py eval` use it, and experiments.py reads records with it.
+`python ippo.py eval` use it, and the experiments package reads records with it.
 
 The imports run one way: this file imports ippo at the top (the checks and the flags read
 Config's fields, VALID is built from them when it loads, and eval_run re-evaluates with ippo's
@@ -11,8 +11,8 @@ to bottom, without it. The other way round, runs.py would have to import ippo in
 that reads Config, and VALID could not be a table. Run as a script, ippo.py is __main__ and this
 file imports it once more as ippo, so the script runs that module's main: one copy does the work.
 ippo's functions are called as ippo.NAME, looked up when called, so that a monkeypatch of ippo
-reaches them; so is ippo.PROG, the name ippo.fail puts before an error (experiments.py's main sets
-its own).
+reaches them; so is ippo.PROG, the name ippo.fail puts before an error (experiments/cli.py's main
+sets its own).
 """
 
 import argparse

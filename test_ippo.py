@@ -3011,8 +3011,8 @@ LEFTOVERS = (".lock", ".todo", ".finished")
 @end_to_end
 def test_reproduce_refusals_leave_no_lock_todo_or_runs_folder(tmp_path):
     """A refusal before the lock (--seeds 0, --seeds abc) or after it (a report folder that is a
-    file, found by `experiments.py jobs`): one line on stderr, exit non-zero, and neither the runs
-    folder it would have made (nor its parent, made for it) nor a .lock, .todo or
+    file, found by `python -m experiments jobs`): one line on stderr, exit non-zero, and neither the
+    runs folder it would have made (nor its parent, made for it) nor a .lock, .todo or
     .finished is left."""
     (tmp_path / "file").write_text("x")
     env = dict(os.environ, PYTHON=sys.executable)
@@ -3104,7 +3104,8 @@ def test_watch_of_a_missing_or_broken_todo_file_is_one_line(tmp_path):
         if content is not None:
             todo.write_text(content)
         p = subprocess.run(
-            [sys.executable, str(HERE / "experiments.py"), "watch", "--todo", str(todo)],
+            [sys.executable, "-m", "experiments", "watch", "--todo", str(todo)],
+            cwd=HERE,
             capture_output=True,
             text=True,
             timeout=120,
@@ -3114,7 +3115,9 @@ def test_watch_of_a_missing_or_broken_todo_file_is_one_line(tmp_path):
             and "Traceback" not in p.stderr
             and len(p.stderr.strip().splitlines()) == 1
         ), p.stderr
-        assert p.stderr.startswith(f"experiments.py: error: --todo {todo}: {message}"), p.stderr
+        assert p.stderr.startswith(f"python -m experiments: error: --todo {todo}: {message}"), (
+            p.stderr
+        )
         assert p.stdout == ""
 
 
@@ -3140,12 +3143,12 @@ def test_watch_ends_by_itself_when_its_parent_has_ended(tmp_path):
         [
             "bash",
             "-c",
-            '"$0" "$1" watch --todo "$2" --parent $$ > "$3" 2>&1 & echo $!; sleep 0.5',
+            '"$0" -m experiments watch --todo "$1" --parent $$ > "$2" 2>&1 & echo $!; sleep 0.5',
             sys.executable,
-            str(HERE / "experiments.py"),
             str(todo),
             str(out),
         ],
+        cwd=HERE,
         capture_output=True,
         text=True,
         timeout=60,
@@ -3497,9 +3500,11 @@ def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
         ippo.VARIANTS, "PPO_NEW", dict(ippo.VARIANTS["PPO"])
     )  # a stand-in: PPO's flags
     monkeypatch.setitem(experiments.GRID, "PPO_NEW", experiments.GridVariant((3,)))
-    monkeypatch.setattr(experiments, "ABLATION", experiments.ABLATION + ["PPO_NEW"])
+    for looks_up in (experiments.ledger, experiments.general):  # the modules that read them
+        monkeypatch.setattr(looks_up, "ABLATION", experiments.ABLATION + ["PPO_NEW"])
     assert rows() == before
-    monkeypatch.setattr(experiments, "LEDGER", experiments.LEDGER + ("PPO_NEW",))
+    for looks_up in (experiments.ledger, experiments.general):
+        monkeypatch.setattr(looks_up, "LEDGER", experiments.LEDGER + ("PPO_NEW",))
     added = [(claim, r) for claim, rs in rows() for r in rs if "PPO_NEW" in r]
     assert [r for _, r in added] == [
         ("against PPO_NEW", 3, "IPPO", "PPO_NEW")
@@ -3507,9 +3512,9 @@ def test_a_variant_joins_the_ledgers_only_when_named_in_LEDGER(monkeypatch):
 
 
 def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
-    """README.md's verdict table is verdict_table() of the committed runs (experiments.py verdicts
-    writes it), so it cannot drift from the ledgers; write_verdicts replaces only what lies
-    between the marks."""
+    """README.md's verdict table is verdict_table() of the committed runs (`python -m experiments
+    verdicts` writes it), so it cannot drift from the ledgers; write_verdicts replaces only what
+    lies between the marks."""
     table = experiments.verdict_table()
     readme = (HERE / "README.md").read_text()
     assert f"{experiments.VERDICTS[0]}\n{table}\n{experiments.VERDICTS[1]}" in readme

@@ -572,7 +572,7 @@ def test_bad_input_gives_one_line_error_that_names_the_problem_and_writes_nothin
         script.main([str(files.get(a, a)) for a in args])
     err, message = str(stop.value), named(message, files)
     assert (
-        err.startswith(script.__name__ + ".py")
+        err.startswith("python -m experiments" if script is experiments else "ippo.py")
         and "error:" in err
         and "\n" not in err
         and message in err
@@ -732,12 +732,14 @@ def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(s
 
 
 def test_a_reader_that_stops_early_ends_a_script_quietly(tmp_path):
-    """`experiments.py jobs | head`: output to a pipe whose reader has gone ends the script with
-    exit 0 and only its estimate line on stderr (command_line), no BrokenPipeError traceback."""
+    """`python -m experiments jobs | head`: output to a pipe whose reader has gone ends the script
+    with exit 0 and only its estimate line on stderr (command_line), no BrokenPipeError
+    traceback."""
     p = subprocess.Popen(
         [
             PY,
-            str(HERE / "experiments.py"),
+            "-m",
+            "experiments",
             "jobs",
             "--profile",
             "quick",
@@ -745,6 +747,7 @@ def test_a_reader_that_stops_early_ends_a_script_quietly(tmp_path):
             str(tmp_path / "r"),
             "--no-measure",
         ],
+        cwd=HERE,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

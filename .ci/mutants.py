@@ -1,8 +1,9 @@
 """The test suite against plausible one-line bugs:
 `python .ci/mutants.py [-k WORD] [--jobs N] [--check]`.
 
-Each mutant below is one edit of env.py, planner.py, ippo.py, runs.py, experiments.py, scripted.py
-or gymnasium_env.py (an exact line fragment and its replacement) that RL code is known to get wrong.
+Each mutant below is one edit of env.py, planner.py, ippo.py, runs.py, a module of experiments/,
+scripted.py or gymnasium_env.py (an exact line fragment and its replacement) that RL code is known
+to get wrong.
 For each, a copy of the kit gets the edit and the fast suite (`FAST=1 python -m pytest -x -q`) runs
 on it: a mutant is caught when some test fails. The README's test section lists what this prints.
 Exit status 1 if any mutant survives, or if a fragment no longer occurs exactly once (the code moved
@@ -468,7 +469,7 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     ),
     (
         "ledger verdict on the raw p, not Holm's",
-        "experiments.py",
+        "experiments/ledger.py",
         'if row["holm_p"] < ALPHA and not row["ceiling"]:',
         'if row["p"] < ALPHA and not row["ceiling"]:',
     ),
@@ -492,13 +493,13 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     ),
     (
         "a test two claims share counted twice in Holm",
-        "experiments.py",
+        "experiments/ledger.py",
         "key = (e, a, b, label)",
         "key = (claim, e, a, b, label)",
     ),
     (
         "the paper's size ruled out where the interval holds it",
-        "experiments.py",
+        "experiments/ledger.py",
         "outside = paper is not None and not lo <= paper <= hi",
         "outside = paper is not None and lo <= paper <= hi",
     ),
@@ -555,19 +556,19 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     ),
     (
         "H2's energy effect a difference, not relative",
-        "experiments.py",
+        "experiments/confirm.py",
         'relative %", heldout_ratio, -1, False, True)',
         'relative %", heldout_ratio, -1, False, False)',
     ),
     (
         "the confirmatory verdicts before the plan's runs are all in",
-        "experiments.py",
+        "experiments/front.py",
         "        if len(recs) < len(planned):",
         "        if not recs:",
     ),
     (
         "Table 5's comparisons on the selected policies take the last ones",
-        "experiments.py",
+        "experiments/ledger.py",
         'for metric, where in ((success, ""), (selected, SELECTED))',
         'for metric, where in ((success, ""), (success, SELECTED))',
     ),
@@ -593,13 +594,13 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     # -- the ledger's rows against the scripted controller
     (
         "against the rule: the claimed side flipped",
-        "experiments.py",
+        "experiments/ledger.py",
         '"the rule does better" if high < 0 else',
         '"the rule does better" if low > 0 else',
     ),
     (
         "against the rule: a relative effect taken as a difference",
-        "experiments.py",
+        "experiments/ledger.py",
         "shift = (lambda v, c=c: 100 * (v / c - 1)) if relative else (lambda v, c=c: v - c)",
         "shift = lambda v, c=c: v - c",
     ),
@@ -622,7 +623,6 @@ def copy_kit(tree, tmp):
         "planner.py",
         "ippo.py",
         "runs.py",
-        "experiments.py",
         "gymnasium_env.py",
         "scripted.py",
         "test_ippo.py",
@@ -633,6 +633,11 @@ def copy_kit(tree, tmp):
         "README.md",
     ):  # README.md: a test checks its verdict table
         shutil.copy2(Path(tree) / f, Path(tmp) / f)
+    shutil.copytree(
+        Path(tree) / "experiments",
+        Path(tmp) / "experiments",
+        ignore=shutil.ignore_patterns("__pycache__"),
+    )  # the package, module by module
     (Path(tmp) / ".ci").mkdir()
     shutil.copy2(
         Path(tree) / ".ci" / "sameness.py", Path(tmp) / ".ci" / "sameness.py"

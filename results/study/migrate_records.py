@@ -1,6 +1,7 @@
 """migrate_records.py: rewrite the learning study's run records once to the kit's schema, so that
-ippo.py, experiments.py and study.py read them as they read any record (no code for older schemas)
-and the study's numbers stay what they are (its tables rebuild byte for byte before and after).
+ippo.py, the experiments package and study.py read them as they read any record (no code for older
+schemas) and the study's numbers stay what they are (its tables rebuild byte for byte before and
+after).
 
     python results/study/migrate_records.py [--root results/study] [--kit .] [--dry-run]
         [--no-optima]
@@ -281,7 +282,7 @@ def main(argv=None):
     p.add_argument(
         "--no-optima",
         action="store_true",
-        help="leave eval.json as it is (then experiments.py keeps "
+        help="leave eval.json as it is (then the experiments package keeps "
         "Table 4's fixed-start ratio and study.py its rebuilt optima for older records)",
     )
     args = p.parse_args(argv)

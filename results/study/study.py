@@ -106,7 +106,8 @@ def energy_table(groups):
     """A Markdown table of the groups against the first (the baseline): the final evaluation's
     success, its successful episodes' energy over each one's own planner optimum and their
     flight length (seed means, each seed's in brackets, permutation p against the baseline), and
-    the seeds that meet the report's energy goal (experiments.py's GOAL_SUCCESS, GOAL_RATIO)."""
+    the seeds that meet the report's energy goal (experiments/measures.py's GOAL_SUCCESS,
+    GOAL_RATIO)."""
     from experiments import GOAL_RATIO, GOAL_SUCCESS, permutation_p
 
     fmt = lambda x: "–" if np.isnan(x) else f"{x:.2f}" if x >= 0.01 else f"{x:.1g}"

@@ -1,0 +1,260 @@
+"""experiments/jobs.py: running the grid of profiles.py. job_lines prints one `ippo.py train`
+command per run not finished yet, with a time estimate from this machine's speed (machine_speed,
+run_seconds) and a stop on a finished run trained with other settings (stale_settings); watch
+prints the progress of those commands' runs while they train (todo_runs, grid_status); bench
+times every variant's training (timed_run). It reads the runs' meta.json, config.json and
+partial curves only.
+"""
+
+import json
+import os
+import shlex
+import socket
+import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+from ippo import HERE, NO_EPISODE_BUDGET, VARIANTS, Config, fail, train
+from runs import flag, recorded_config
+
+from .profiles import SPEED, grid
+
+
+def timed_run(name, seconds, env_id=3, threads=1, **overrides):
+    """seconds of training of variant name, no evaluation; its meta data (steps_per_second).
+    DDPG starts learning after 2,048 env steps here (instead of learning_starts) so that
+    its updates are timed too."""
+    torch.optim.Adam(
+        [nn.Parameter(torch.zeros(1))]
+    )  # pay torch's one-off optimiser import before timing
+    cfg = Config(
+        env=env_id,
+        episodes=NO_EPISODE_BUDGET,
+        seconds=seconds,
+        progress=False,
+        threads=threads,
+        learning_starts=2048,
+        **dict(VARIANTS[name], **overrides),
+    )
+    return train(cfg, evaluation=False)["meta"]
+
+
+def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **overrides):
+    """End-to-end training env-steps per second (rollouts and updates together) of each
+    variant, seconds of training each (timed_run), after the env alone."""
+    from env import AmphibiousEnv
+
+    env, rng, n, t = (
+        AmphibiousEnv(env_id=env_id, num_envs=16, seed=0),
+        np.random.default_rng(0),
+        0,
+        time.time(),
+    )
+    while time.time() - t < 1.0:
+        env.step(rng.uniform(-1, 1, (16, 3)))
+        n += 16
+    print(
+        f"Env {env_id}, 16 envs, {threads} torch thread(s); env alone (random actions): "
+        f"{n / (time.time() - t):,.0f} steps/s\n{'variant':<10} {'env steps':>10} "
+        f"{'seconds':>8} {'steps/s':>9}"
+    )
+    for name in variants:
+        m = timed_run(name, seconds, env_id, threads, **overrides)
+        print(
+            f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} "
+            f"{m['steps_per_second']:>9,.0f}",
+            flush=True,
+        )
+
+
+BENCH_REFERENCE = {
+    "PPO": 11157,
+    "IPPO": 3247,
+}  # `python -m experiments bench` env-steps/s on SPEED's machine, the other core idle
+MACHINE = {
+    "progress",
+    "threads",
+    "device",
+    "select_seed",
+}  # Config fields that do not change what a run learns
+
+
+def machine_speed(runs, seconds=1.5):
+    """Env-steps/s of each variant's whole run on this machine, two runs side by side: the
+    median of the runs under runs finished on this host, else SPEED scaled by a short bench
+    here (PPO for the feed-forward variants and DDPG, IPPO for those with a GRU or attention)."""
+    measured = {}
+    for m in (json.loads(p.read_text()) for p in Path(runs).glob("*/meta.json")):
+        variant = (
+            m.get("command", "").split("--variant ")[-1].split()[0]
+            if "--variant " in m.get("command", "")
+            else None
+        )
+        if (
+            m.get("hostname") == socket.gethostname()
+            and m.get("env_steps", 0) > 10_000
+            and variant in SPEED
+        ):
+            measured.setdefault(variant, []).append(m["steps_per_second"])
+    if set(measured) >= set(SPEED):
+        return {v: float(np.median(x)) for v, x in measured.items()}
+    factor = {
+        name: timed_run(name, seconds)["steps_per_second"] / ref
+        for name, ref in BENCH_REFERENCE.items()
+    }
+    like = lambda v: "IPPO" if VARIANTS[v]["gru"] or VARIANTS[v]["attn"] else "PPO"
+    return {
+        v: float(np.median(measured[v])) if v in measured else SPEED[v] * factor[like(v)]
+        for v in SPEED
+    }
+
+
+def run_seconds(kw, speed):
+    return (
+        kw["steps"] / speed[kw["variant"]] + 5
+    )  # the speeds include the evaluations; 5 s start-up
+
+
+def stale_settings(run, kw):
+    """The settings in which a finished run's config.json differs from what the grid would
+    train now (the defaults with kw), e.g. after a default changed: [(field, then, now)],
+    its fields (one it does not record counts as the default); env.py's constants
+    are not compared."""
+    want = asdict(replace(Config(), **VARIANTS[kw["variant"]], **kw))
+    try:
+        have = json.loads((Path(run) / "config.json").read_text())
+        assert isinstance(have, dict), "not a JSON object"
+    except (OSError, ValueError, AssertionError) as e:
+        fail(
+            f"{run} has a meta.json but no readable config.json ({e}): "
+            "move the run away and run again"
+        )
+    then = asdict(recorded_config(have))
+    moot = (
+        set() if want["algo"] == "ppo" and want["ou"] else {"ou_likelihood"}
+    )  # no PPO with OU noise: no such law
+    return [(k, then[k], v) for k, v in want.items() if k not in MACHINE | moot and then[k] != v]
+
+
+def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
+    """One `ippo.py train` command per run not finished yet under runs (all with
+    everything=True), and a one-line plan with a time estimate on stderr, from this
+    machine's speed (machine_speed; with measure=False, SPEED's). A finished run trained
+    with other settings stops it: counting it would mix two settings in one grid."""
+    planned = grid(profile, seeds)
+    done = {name for name, _ in planned if (Path(runs) / name / "meta.json").is_file()}
+    stale = [
+        (name, d)
+        for name, kw in planned
+        if name in done and (d := stale_settings(Path(runs) / name, kw))
+    ]
+    if stale:
+        name, diff = stale[0]
+        fail(
+            f"{len(stale)} finished run(s) under {runs} were trained with other settings than the "
+            f"{profile} profile's now ({name}: "
+            + ", ".join(f"{k} {a!r}, now {b!r}" for k, a, b in diff[:3])
+            + (f" and {len(diff) - 3} more" if len(diff) > 3 else "")
+            + "): move them away or pass another --runs folder"
+        )
+    todo = [(name, kw) for name, kw in planned if everything or name not in done]
+    slow = sum(run_seconds(kw, SPEED) for _, kw in todo) > 120  # worth a few seconds of measuring
+    speed = machine_speed(runs) if measure and slow else SPEED
+    lines = [
+        shlex.join(
+            [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
+            + [x for k, v in kw.items() for x in (flag(k), str(v))]
+            + ["--out", str(Path(runs) / name)]
+        )
+        for name, kw in todo
+    ]
+    minutes = sum(run_seconds(kw, speed) for _, kw in todo) / max(1, min(jobs, len(todo))) / 60
+    print(
+        f"grid {profile}: {len(planned)} runs, {len(planned) - len(todo)} finished, {len(todo)} to "
+        f"do; estimated {minutes:.0f} min with {jobs} parallel jobs"
+        + (" (this machine's speed)" if speed is not SPEED else ""),
+        file=sys.stderr,
+    )
+    return lines
+
+
+def env_steps_so_far(run):
+    """Env steps of a run in training: the last row of the curve.csv in its hidden
+    partial folder."""
+    for curve in Path(run).parent.glob(f".{Path(run).name}.partial-*/curve.csv"):
+        with open(curve, "rb") as f:
+            f.seek(max(0, curve.stat().st_size - 4096))
+            rows = f.read().decode(errors="replace").strip().splitlines()
+        try:
+            return int(rows[-1].split(",")[1])
+        except (IndexError, ValueError):  # no episode finished yet, or only the header
+            return 0
+    return 0
+
+
+def todo_runs(todo):
+    """The runs of a file of job_lines' commands: [(run folder, dict(variant, steps))]; a
+    file missing, unreadable or not of such commands stops it with a one-line error."""
+    try:
+        lines = Path(todo).read_text().splitlines()
+    except FileNotFoundError:
+        fail(f"--todo {todo}: no such file (the commands of `python -m experiments jobs`)")
+    except (OSError, UnicodeDecodeError) as e:
+        fail(f"--todo {todo}: cannot read it ({getattr(e, 'strerror', None) or e})")
+    runs = []
+    for i, line in enumerate(lines, 1):
+        try:
+            argv = shlex.split(line)
+            arg = lambda name, argv=argv: argv[argv.index(name) + 1]
+            runs.append(
+                (Path(arg("--out")), dict(variant=arg("--variant"), steps=int(arg("--steps"))))
+            )
+        except (ValueError, IndexError):
+            fail(
+                f"--todo {todo}: line {i} is not an `ippo.py train` "
+                "command of `python -m experiments jobs`"
+            )
+    return runs
+
+
+def grid_status(runs, elapsed):
+    """One line on runs [(folder, kw)] in training for elapsed seconds: runs finished and
+    training, env steps, time elapsed and to go (the share of the work done so far, each
+    run weighted by its SPEED-estimated time, taken as the rate of what is left)."""
+    done = total = steps = finished = training = 0
+    for (
+        out,
+        kw,
+    ) in runs:  # finished: its record is written (the last env step is followed by the evaluation)
+        end = (out / "meta.json").is_file()
+        k = kw["steps"] if end else min(kw["steps"], env_steps_so_far(out))
+        finished, training = finished + end, training + (not end and k > 0)
+        cost = run_seconds(kw, SPEED)
+        done, total, steps = done + cost * k / kw["steps"], total + cost, steps + k
+    to_go = f"about {elapsed * (total - done) / done / 60:.0f} min to go" if done else "estimating"
+    return (
+        f"grid: {finished} of {len(runs)} runs finished, {training} training; {steps / 1e6:.2f} of "
+        f"{sum(kw['steps'] for _, kw in runs) / 1e6:.2f} M env steps; "
+        f"{elapsed / 60:.1f} min elapsed, {to_go}"
+    )
+
+
+def watch(todo, every=60.0, poll=1.0, parent=None):
+    """Every `every` seconds a grid_status line, until every run of the todo file has finished
+    or its parent process (parent, or the one at the start) is gone: it checks
+    every poll seconds."""
+    runs, t0, parent = todo_runs(todo), time.time(), parent or os.getppid()
+    while runs:
+        wake = time.time() + every
+        while (left := wake - time.time()) > 0:
+            time.sleep(min(poll, left))
+            if os.getppid() != parent:  # reparented: whoever started it has stopped
+                return
+        print(grid_status(runs, time.time() - t0), flush=True)
+        if all((out / "meta.json").is_file() for out, _ in runs):
+            return
