@@ -3519,7 +3519,7 @@ def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
     readme = (HERE / "README.md").read_text()
     assert f"{experiments.VERDICTS[0]}\n{table}\n{experiments.VERDICTS[1]}" in readme
     rows = table.splitlines()[2:]
-    assert len(rows) == 19 and rows[1].startswith(
+    assert len(rows) == 20 and rows[1].startswith(
         "| IPPO succeeds more often than DDPG (Table 5) | **reproduced"
     )
     assert rows[14].startswith(
@@ -3535,7 +3535,8 @@ def test_the_front_readmes_verdict_table_is_the_committed_ledgers(tmp_path):
         "| **the paper's size ruled out (the kit's level lower)** | Env 3: success % 0 [0, 0] "
         "(paper 66) |"
     )  # one number a claim: Env 3's last policies
-    assert rows[-1].startswith("| [the guided comparison](results/guided/PLAN.md): every hypo")
+    guided = "| [the guided comparison](results/guided/README.md) (from the scripted controller): "
+    assert [r[: len(guided) + 3] for r in rows[-2:]] == [guided + "G1:", guided + "G2:"]
     assert all(len(r) < 330 for r in rows)  # short lines: every number stays in the report
     page = tmp_path / "README.md"
     page.write_text(f"before\n{experiments.VERDICTS[0]}\nold\n{experiments.VERDICTS[1]}\nafter\n")
