@@ -103,6 +103,34 @@ def confirm_planned():
     return {name for name, _ in grid("confirm")}
 
 
+def seeds_table(out, name, cells, variants):
+    """A study's table of each seed's test-map endpoints (success %, energy ratio, successes) for
+    variants, on Env 3's class of cells {(3, variant): runs}; returns its Markdown."""
+    fmt = lambda x: "–" if x is None else f"{x:.3g}"
+    return write_table(
+        out,
+        name,
+        [
+            "variant",
+            "seed",
+            "success % on test maps",
+            "energy / optimum (successes)",
+            "successful test episodes",
+        ],
+        [
+            (
+                r["variant"],
+                r["seed"],
+                fmt(heldout_success(r)),
+                fmt(heldout_ratio(r)),
+                sum(e["success"] for e in r["heldout"]["episodes"]),
+            )
+            for v in variants
+            for r in sorted(cells[3, v], key=lambda r: r["seed"])
+        ],
+    )
+
+
 def confirm_tables(recs, out, rule=None):
     """The confirmatory study's tables: {name: Markdown}; the primary rows are ledger_rows of
     confirm_claims; rule (rule_record on the same test maps) adds the scripted controller's row to
@@ -190,29 +218,7 @@ def confirm_tables(recs, out, rule=None):
         learning_speed_rows(cells),
         3,
     )
-    fmt = lambda x: "–" if x is None else f"{x:.3g}"
-    md["confirm_seeds"] = write_table(
-        out,
-        "confirm_seeds",
-        [
-            "variant",
-            "seed",
-            "success % on test maps",
-            "energy / optimum (successes)",
-            "successful test episodes",
-        ],
-        [
-            (
-                r["variant"],
-                r["seed"],
-                fmt(heldout_success(r)),
-                fmt(heldout_ratio(r)),
-                sum(e["success"] for e in r["heldout"]["episodes"]),
-            )
-            for v in CONFIRM
-            for r in sorted(cells[3, v], key=lambda r: r["seed"])
-        ],
-    )
+    md["confirm_seeds"] = seeds_table(out, "confirm_seeds", cells, CONFIRM)
     return md, rows
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from ippo import HERE, fail
 from runs import git_commit
 
-from .confirm import TEST_RATIO, TEST_SUCCESS
+from .confirm import TEST_RATIO, TEST_SUCCESS, seeds_table
 from .figures import pyplot, save_figure
 from .general import heldout_optima, heldout_ratio, heldout_success, heldout_value, runs_of
 from .ledger import ALPHA, CEILING, ledger_rows, ledger_summary_md, ledger_table_rows
@@ -185,29 +185,7 @@ def guided_tables(recs, out, rules):
         ],
         2,
     )
-    fmt = lambda x: "–" if x is None else f"{x:.3g}"
-    md["guided_seeds"] = write_table(
-        out,
-        "guided_seeds",
-        [
-            "variant",
-            "seed",
-            "success % on test maps",
-            "energy / optimum (successes)",
-            "successful test episodes",
-        ],
-        [
-            (
-                r["variant"],
-                r["seed"],
-                fmt(heldout_success(r)),
-                fmt(heldout_ratio(r)),
-                sum(e["success"] for e in r["heldout"]["episodes"]),
-            )
-            for v in GUIDED
-            for r in sorted(cells[3, v], key=lambda r: r["seed"])
-        ],
-    )
+    md["guided_seeds"] = seeds_table(out, "guided_seeds", cells, GUIDED)
     return md, rows
 
 
