@@ -5,28 +5,13 @@ One PPO implementation with the paper's three improvements as flags (--gru: the 
 --ou: Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value network, §4.4), and DDPG, the
 §5.3 baseline, as a second short training function. Read top to bottom: Tables 2 and 3 (Config,
 VARIANTS); the networks; the OU process; PPO (rollout, GAE, Eq. 4-7); DDPG; training and evaluating
-a run (make_env, RunLog, evaluate, train); the command line. The run records (provenance, loading,
-re-evaluation), the checks of settings and paths and the flags are runs.py's.
+a run (make_env, with the env interface the trainer needs; RunLog, evaluate, train); the command
+line. The run records (provenance, loading, re-evaluation), the checks of settings and paths and
+the flags are runs.py's.
 
     python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
     python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
     python ippo.py eval --run runs/ippo-env3-s0 [--map-seed 7] [--episodes 25]
-
-The environment interface. The trainer needs only this, so any object that has it can
-replace env.py's AmphibiousEnv (pass a factory to train(); see make_env):
-    env.num_envs, env.obs_dim, env.act_dim              ints
-    env.obs_layout       [(part, numbers)] the observation's parts in order (the attention
-                         critic's tokens; without it, --attn needs --attn-tokens scalars)
-    obs, info = env.reset(seed=None)                    obs float32 (N, obs_dim), scaled to
-                                                        about [-1, 1]
-    obs, reward, terminated, truncated, info = env.step(actions)    actions (N, act_dim) in [-1, 1]
-    info["done"]         (N,) bool, terminated | truncated; done envs are reset in the same call
-    info["final_obs"]    (N, obs_dim) the last observation of a finished episode (bootstraps
-                         truncation)
-    info["final"][key]   (N,) totals of the finished episodes (read where info["done"] only):
-                         return, steps, path_length, flight_length, ground_length, energy_J,
-                         mode_switches, smoothness, success, collision, truncated; "position" (N, 3)
-    info["position"]     (N, 3) positions after reset and after each step (the evaluation's paths)
 """
 
 import copy
@@ -53,24 +38,17 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0  # the clamp of the policy's log std
 
 
 # == Table 2 (§5.1) and Table 3 (§5.2): the hyper-parameters and the variants ============
-# Every hyper-parameter and ablation variant. valid: a number's range, checked by check_config and
-# stated by --help: ">= 1" a bound, "(0, 1]" an interval (round brackets leave the end out); floats
-# must be finite.
-def hp(default, help, paper=None, choices=None, valid=None):
-    """A hyper-parameter: default, help line (--help), source in the paper (None: ours),
-    choices, range."""
-    return field(
-        default=default,
-        metadata=dict(help=help, paper=paper, choices=choices, valid=valid, table2=True),
-    )
+def hp(default, help, paper=None, choices=None, valid=None, table2=True):
+    """A field of Config: default, help line (--help), source in the paper (None: ours), choices
+    and valid, a number's range, checked by check_config and stated by --help (">= 1" a bound,
+    "(0, 1]" an interval, round brackets leaving the end out; floats must be finite)."""
+    meta = dict(help=help, paper=paper, choices=choices, valid=valid, table2=table2)
+    return field(default=default, metadata=meta)
 
 
 def run_arg(default, help, choices=None, valid=None):
     """A choice of run (what to train, where, on which machine), not a Table 2 row."""
-    return field(
-        default=default,
-        metadata=dict(help=help, paper=None, choices=choices, valid=valid, table2=False),
-    )
+    return hp(default, help, None, choices, valid, table2=False)
 
 
 ppo_flags = lambda gru=False, ou=False, attn=False: dict(
@@ -103,13 +81,10 @@ class Config:
     )
     attn: bool = run_arg(False, "value network with multi-head self-attention (Fig. 10, §4.4)")
     twin_q: bool = run_arg(
-        False,
-        "DDPG: two Q critics, the target the smaller (TD3's clipped double Q; not the paper's)",
+        False, "DDPG: two Q critics, the target the smaller (TD3's; not the paper's)"
     )
     variant: str = run_arg(
-        "",
-        "Table 3 shorthand that sets algo, gru, ou, attn and twin_q (recorded for every run)",
-        choices=("", *VARIANTS, "custom"),
+        "", "Table 3 shorthand: sets algo, gru, ou, attn, twin_q", choices=("", *VARIANTS, "custom")
     )
     env: int = run_arg(3, "environment: map 1, 2 or 3 of Fig. 11", choices=(1, 2, 3))
     seed: int = run_arg(
@@ -122,35 +97,22 @@ class Config:
     steps: int = run_arg(
         50_000_000, "env-step cap (a large cap: the paper budgets episodes only)", valid=">= 1"
     )
-    seconds: float = run_arg(
-        0.0, "wall-clock cap in seconds, 0 = none (bench uses it)", valid=">= 0"
-    )
+    seconds: float = run_arg(0.0, "wall-clock cap in seconds, 0 = none (bench)", valid=">= 0")
     # -- environment: env.py's task settings (README, "Deviations from the paper") ---------
     task: str = run_arg(
-        "learnable",
-        "env.py's task: learnable (the kit's measured deviations) or paper (every "
-        "setting as in the paper)",
-        choices=("learnable", "paper"),
+        "learnable", "learnable (the kit's deviations) or paper", choices=("learnable", "paper")
     )
     max_steps: int = hp(
-        800,
-        "maximum steps per episode, then truncation (bootstrapped)",
-        paper="Table 2",
-        valid=">= 1",
+        800, "steps per episode, then truncation (bootstrapped)", paper="Table 2", valid=">= 1"
     )
     env_kwargs: str = run_arg(
         "", "env settings over the task's as JSON, e.g. '{\"sigma_over\": 0.5}' (EnvConfig)"
     )
     maps: str = run_arg(
-        "",
-        "train on maps of the env's class, not its paper map: K (the first K training maps; each "
-        "episode draws one) or fresh (a new map every episode)",
+        "", "train on maps of the class: K (the first K training maps) or fresh (new each episode)"
     )
     guide: str = run_arg(
-        "",
-        "beyond the paper: residual (the policy's action is added to the scripted controller's, in "
-        "training and evaluation: residual RL) or none ('')",
-        choices=("", "residual"),
+        "", "residual: correct the scripted controller (beyond the paper)", choices=("", "residual")
     )
     # -- PPO (§3, Eq. 4-7) ---------------------------------------------------------------
     gamma: float = hp(
@@ -162,10 +124,7 @@ class Config:
     )
     clip_eps: float = hp(0.2, "clipping range epsilon of Eq. 5", paper="Table 2", valid="(0, 1)")
     minibatch: int = hp(
-        256,
-        "minibatch size in transitions (PPO and DDPG)",
-        paper="Table 2 'batch size'",
-        valid=">= 1",
+        256, "minibatch in transitions (PPO, DDPG)", paper="Table 2 'batch size'", valid=">= 1"
     )
     num_envs: int = hp(16, "parallel environments", valid=">= 1")
     rollout: int = hp(
@@ -180,16 +139,11 @@ class Config:
         False, "anneal the learning rate linearly to 0 over the budget that ends first"
     )
     reward_scale: float = hp(
-        0.01,
-        "fixed factor on rewards for critics and advantages (no running statistics)",
-        valid="> 0",
+        0.01, "fixed factor on rewards for critics and advantages (no running stats)", valid="> 0"
     )
     # -- networks (Fig. 7 and Fig. 10) -------------------------------------------------
     hidden: int = hp(
-        128,
-        "width of the feature layer and the GRU (MLP critics: 2 layers)",
-        paper="Fig. 7",
-        valid=">= 1",
+        128, "width of the feature layer and the GRU (MLP critics: 2)", paper="Fig. 7", valid=">= 1"
     )
     head: int = hp(64, "width of the mean and std heads", paper="Fig. 7", valid=">= 1")
     std_head: bool = hp(
@@ -197,7 +151,7 @@ class Config:
     )
     log_std_init: float = hp(
         -1.0,
-        "initial log std of the Gaussian policy (std 0.37; the study's section 9)",
+        "initial log std of the policy (study §9)",
         valid=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]",
     )
     chunk: int = hp(
@@ -206,28 +160,20 @@ class Config:
     attn_heads: int = hp(2, "attention heads h of Eq. 27-30", valid=">= 1")
     attn_dim: int = hp(32, "token embedding width D (each head uses D / h)", valid=">= 1")
     attn_tokens: str = hp(
-        "groups",
-        "tokens: groups (position, velocity, goal, each ray; env.obs_layout) or scalars "
-        "(one per input)",
-        choices=("groups", "scalars"),
+        "groups", "groups (env.obs_layout's parts) or scalars", choices=("groups", "scalars")
     )
     # -- OU process (§4.3, Eq. 25-26) --------------------------------------------------
     ou_theta: float = hp(
-        0.5,
-        "PPO: OU mean reversion theta (lag-1 autocorrelation 1 - theta dt; the study's "
-        "section 5: 0.15 fails on Env 3)",
-        valid="> 0",
+        0.5, "PPO: OU mean reversion theta (autocorrelation 1 - theta dt; study §5)", valid="> 0"
     )
     ou_sigma: float = hp(
-        0.2,
-        "OU volatility sigma (PPO rescales to unit variance, so only DDPG feels it)",
-        valid="> 0",
+        0.2, "OU volatility sigma (PPO rescales to unit variance: DDPG's only)", valid="> 0"
     )
     ou_dt: float = hp(1.0, "OU time step (one env step)", valid="> 0")
     ou_likelihood: str = hp(
         "recomputed",
-        "PPO's law of a_t under OU noise, given the previous draw: recomputed by the "
-        "networks being updated (exact); stored while acting, or marginal N(mean, std) (biased)",
+        "PPO's law of a_t under OU noise, given the last draw: recomputed by the "
+        "networks being updated (exact), stored while acting or marginal N(mean, std) (biased)",
         choices=("recomputed", "stored", "marginal"),
     )
     # -- DDPG (§5.3) -------------------------------------------------------------------
@@ -243,10 +189,7 @@ class Config:
         10_000, "DDPG: env steps of uniform random actions before learning", valid=">= 0"
     )
     updates_per_step: int = hp(
-        2,
-        "DDPG: gradient steps per vector step of num_envs transitions (the study's "
-        "section 8: 4 learns no better, 45 % slower)",
-        valid=">= 1",
+        2, "DDPG: gradient steps per vector step (study §8: 4 no better, 45 % slower)", valid=">= 1"
     )
     # -- evaluation (25 deterministic episodes from the fixed start) and the machine ----
     eval_episodes: int = hp(
@@ -257,44 +200,28 @@ class Config:
     )
     eval_jitter: float = hp(1.5, "evaluation start and goal jitter on the ground, m", valid=">= 0")
     planner_resolution: float = run_arg(
-        0.5,
-        "the planner's lattice, m, for each final evaluation episode's optimum (0: none)",
-        valid=">= 0",
+        0.5, "the lattice, m, of each final evaluation episode's optimum (0: none)", valid=">= 0"
     )
     eval_every: int = run_arg(
         0, "also evaluate every this many env steps (evals.csv), 0: never", valid=">= 0"
     )
     select_seed: int = run_arg(
-        0,
-        "with --eval-every, also evaluate the paper map with this evaluation seed and keep "
-        "the best policy (model_best.pt, eval_best.json; evals.csv's select_ columns)",
-        valid=">= 0",
+        0, "with --eval-every: keep the best policy on the paper map, this seed", valid=">= 0"
     )
     unseen_maps: int = run_arg(
         0, "after training, also evaluate on unseen maps 1..K (unseen.json)", valid=">= 0"
     )
     heldout_maps: int = run_arg(
-        0,
-        "one episode on each of the first M held-out maps (--heldout): every --eval-every "
-        "env steps instead of the paper map, and at the end (heldout.json)",
-        valid=">= 0",
+        0, "one episode on each of the first M --heldout maps, every evaluation", valid=">= 0"
     )
     heldout: str = run_arg(
-        "validation",
-        "held-out maps: validation (choose on) or test (report on)",
-        choices=("validation", "test"),
+        "validation", "validation (choose on) or test (report)", choices=("validation", "test")
     )
     threads: int = run_arg(
         1, "torch threads (1: parallel runs do not oversubscribe cores)", valid=">= 1"
     )
     device: str = run_arg("cpu", "torch device", choices=("cpu", "cuda"))
     progress: bool = run_arg(True, "show a tqdm bar")
-
-
-def variant_name(cfg):
-    """The Table 3 name of a configuration's flags (the fields VARIANTS set), or "custom"."""
-    flags = {k: getattr(cfg, k) for k in VARIANTS["PPO"]} | dict(ou=cfg.ou or cfg.algo == "ddpg")
-    return next((k for k, v in VARIANTS.items() if v == flags), "custom")
 
 
 # == §3, §4.2 and §4.4: the networks =====================================================
@@ -1010,13 +937,35 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
 # == Running and recording ===============================================================
 # Builds the envs, counts the budget, evaluates, trains a run and writes its record (the record's
 # parts and reading it back: runs.py; grid, report: the experiments package).
+def variant_name(cfg):
+    """The Table 3 name of a configuration's flags (the fields VARIANTS set), or "custom"."""
+    flags = {k: getattr(cfg, k) for k in VARIANTS["PPO"]} | dict(ou=cfg.ou or cfg.algo == "ddpg")
+    return next((k for k, v in VARIANTS.items() if v == flags), "custom")
+
+
 def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False):
     """The default env factory: env.py's AmphibiousEnv with cfg.task and cfg.env_kwargs on map
     cfg.env (map_seed: an unseen map of its class; training: --maps; heldout: the first num_envs of
     --heldout; --guide residual: wrapped in scripted.ResidualEnv).
     Evaluation envs keep the protocol whatever env_kwargs say: the fixed start and goal with
     eval_jitter, no exploring starts. Any factory (cfg, num_envs, seed, evaluation)
-    can replace it."""
+    can replace it.
+
+    The environment interface: the trainer needs only this, so any object that has it can
+    replace AmphibiousEnv.
+        env.num_envs, env.obs_dim, env.act_dim       ints
+        env.obs_layout    [(part, numbers)] the observation's parts in order (the attention
+                          critic's tokens; without it, --attn needs --attn-tokens scalars)
+        obs, info = env.reset(seed=None)             obs float32 (N, obs_dim), about [-1, 1]
+        obs, reward, terminated, truncated, info = env.step(actions)
+                          actions (N, act_dim) in [-1, 1]
+        info["done"]      (N,) bool, terminated | truncated; done envs reset in the same call
+        info["final_obs"] (N, obs_dim) a finished episode's last observation (bootstraps
+                          truncation)
+        info["final"][k]  (N,) totals of the finished episodes (read where info["done"]):
+                          return, steps, path_length, flight_length, ground_length, energy_J,
+                          mode_switches, smoothness, success, collision, truncated; "position"
+        info["position"]  (N, 3) positions after reset and after each step (the paths)"""
     from env import AmphibiousEnv, make_map, maps_of
 
     kw = dict(gamma=cfg.gamma, max_steps=cfg.max_steps, **json.loads(cfg.env_kwargs or "{}"))

@@ -1,8 +1,8 @@
 """Tests of runs.py, each an executable example with numbers: the CPU signature and provenance a
 record names, run records written, loaded and re-evaluated (bit for bit on their CPU, by the
 statistical check elsewhere; the committed policies), and the checks of settings and paths with
-their one-line errors. `python -m pytest -q` runs them with test_ippo.py's (`FAST=1` leaves out the
-end-to-end runs).
+their one-line errors. `python -m pytest -q` runs them with the other test files (`FAST=1` leaves
+out the end-to-end runs, conftest.py).
 """
 
 import dataclasses
@@ -35,11 +35,6 @@ PY = sys.executable
 PER_SEED = sum(
     len(x.maps) for x in experiments.GRID.values()
 )  # the grid's runs per seed (15 for the paper's)
-# The end-to-end runs (real training) and the tests of whole processes (signals, leftovers);
-# `FAST=1 python -m pytest -q` leaves them out (the fast suite, as in test_ippo.py).
-end_to_end = pytest.mark.skipif(
-    os.environ.get("FAST") == "1", reason="an end-to-end run (FAST=1 skips it)"
-)
 
 
 # --------------------------------------------------------------------------------------
@@ -69,7 +64,7 @@ def test_the_cpu_signature_names_the_model_kernel_flags_torch_and_numpy():
     assert other.startswith(f"{platform.machine()}-DEFAULT-") and other != signature
 
 
-@end_to_end
+@pytest.mark.end_to_end
 def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, monkeypatch):
     commits = iter(
         ["commit-at-start", "commit-at-end"]
@@ -91,7 +86,7 @@ def test_run_records_the_commit_it_started_with_and_its_unseen_maps(tmp_path, mo
     )  # eval plans each episode on the unseen map too
 
 
-@end_to_end
+@pytest.mark.end_to_end
 def test_a_run_outside_a_git_checkout_says_it_has_no_commit_and_hashes_its_sources(tmp_path):
     kit = tmp_path / "kit"
     kit.mkdir()
@@ -132,7 +127,7 @@ def test_a_run_outside_a_git_checkout_says_it_has_no_commit_and_hashes_its_sourc
 # --------------------------------------------------------------------------------------
 # Writing, loading and re-evaluating runs: bit for bit on their CPU, statistically elsewhere
 # --------------------------------------------------------------------------------------
-@end_to_end
+@pytest.mark.end_to_end
 def test_run_record_and_cli_eval_reproduce_stored_evaluation(tmp_path):
     out = tmp_path / "run"
     cfg = ippo.Config(
@@ -678,7 +673,7 @@ def test_asking_for_steps_gets_them_and_train_names_the_budget_that_ends_the_run
     assert parse().episodes == 4100
 
 
-@end_to_end
+@pytest.mark.end_to_end
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupted_train_says_so_in_one_line_and_leaves_no_partial_folder(sig, tmp_path):
     """Ctrl-C (SIGINT) or SIGTERM midway: exit 130, one line, no hidden .run.partial-* folder; a

@@ -625,14 +625,14 @@ def copy_kit(tree, tmp):
         "runs.py",
         "gymnasium_env.py",
         "scripted.py",
-        "test_ippo.py",
-        "test_runs.py",
-        "test_scripted.py",
+        "conftest.py",
         "reproduce.sh",
         "requirements.txt",
         "README.md",
     ):  # README.md: a test checks its verdict table
         shutil.copy2(Path(tree) / f, Path(tmp) / f)
+    for f in Path(tree).glob("test_*.py"):
+        shutil.copy2(f, Path(tmp) / f.name)
     shutil.copytree(
         Path(tree) / "experiments",
         Path(tmp) / "experiments",
@@ -667,9 +667,6 @@ def run(mutant, timeout, tree=HERE):
                     "-q",
                     "-p",
                     "no:cacheprovider",
-                    "test_ippo.py",
-                    "test_runs.py",
-                    "test_scripted.py",
                 ],
                 cwd=tmp,
                 capture_output=True,
@@ -712,7 +709,7 @@ def main():
     p.add_argument(
         "--tree",
         default=HERE,
-        help="the folder with env.py, ippo.py and test_ippo.py [default: the kit's]",
+        help="the folder with env.py, ippo.py and the test files [default: the kit's]",
     )
     p.add_argument(
         "--md", default=None, help="also write the verdicts as a Markdown table to this file"

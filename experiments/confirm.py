@@ -281,6 +281,54 @@ CONFIRM_REPORT = [
 ]
 
 
+def withheld(sections):
+    """Each section's text while some of the plan's runs are missing: nothing is computed from the
+    records before all are in (a plan fixes its number of seeds)."""
+    return {
+        name: "Withheld until all of the plan's runs are in (the plan fixes the number of "
+        "seeds; nothing is computed from the records before)."
+        for name, _ in sections
+    }
+
+
+def missing_entry(missing, planned, resume):
+    """The deviation log's entry for the plan's runs that are missing ([] when none): how many, the
+    first four, and resume (how the study goes on)."""
+    if not missing:
+        return []
+    more = " ..." if len(missing) > 4 else ""
+    return [
+        (
+            f"{len(missing)} of the plan's {len(planned)} runs are missing "
+            f"({', '.join(missing[:4])}{more}).",
+            resume,
+        )
+    ]
+
+
+def write_plan_report(out, title, intro, manifest, log, reruns, sections, md, missing, evaluated):
+    """out/README.md of a study that follows a committed plan (the confirmatory study, the guided
+    comparison): title, intro, the manifest, "Was the plan followed?" with each logged deviation
+    and reruns (lines), each of sections (figures only once every run is in, text from md), and
+    what the folder holds; evaluated: "evaluation" or "evaluations" of the scripted controller."""
+    text = [title, "", intro, "", *manifest, "", "## Was the plan followed?", ""]
+    text += ["Yes, except as logged here:" if log else "Yes: no deviation.", ""]
+    text += [f"- {what} *Why:* {why}" for what, why in log] + [""] + reruns
+    for name, heading in sections:
+        figure = name.startswith("fig") and not missing
+        text += [f"## {heading}", "", f"![{name}]({name}.png)" if figure else md[name], ""]
+    text += [
+        "- `runs/`: the run records behind every number here, without the models; `heldout.json` "
+        "with each episode's start instead of its path. `heldout_optima.csv`: "
+        "the optimum of every test episode."
+    ]
+    if not missing:
+        text += [
+            f"- `scripted/`: the scripted controller's {evaluated} ({RULE}), made by this report."
+        ]
+    atomic_write(Path(out) / "README.md", lambda p: p.write_text("\n".join(text)))
+
+
 def confirm_records(runs):
     """The finished runs under runs that the plan names (grid("confirm")), with their
     test-map evaluation."""
@@ -308,14 +356,7 @@ def report_confirm(runs, out, seeds=None, force=False):
         recs, out
     )  # kept whole, so that the study resumes from them; nothing below reads them early
     if missing:  # the plan fixes the seeds: no table, figure or test before every run is in
-        rows, md = (
-            [],
-            {
-                name: "Withheld until all of the plan's runs are in (the plan fixes the number of "
-                "seeds; nothing is computed from the records before)."
-                for name, _ in CONFIRM_REPORT
-            },
-        )
+        rows, md = [], withheld(CONFIRM_REPORT)
     else:
         rule = rule_record(
             3, recs[0]["cfg"], paper_optima(recs, 3), "test", len(recs[0]["heldout"]["maps"])
@@ -324,21 +365,22 @@ def report_confirm(runs, out, seeds=None, force=False):
         md, rows = confirm_tables(recs, out, rule)
         confirm_figure(recs, out)
         save_rule(rule, out)
-    log = CONFIRM_LOG + (
-        [
-            (
-                f"{len(missing)} of the plan's {len(planned)} runs are missing "
-                f"({', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}).",
-                "The study has not finished: the next `bash reproduce.sh --profile confirm` "
-                "resumes it (copy `runs/` here to `runs/confirm/` first).",
-            )
-        ]
-        if missing
-        else []
+    log = CONFIRM_LOG + missing_entry(
+        missing,
+        planned,
+        "The study has not finished: the next `bash reproduce.sh --profile confirm` "
+        "resumes it (copy `runs/` here to `runs/confirm/` first).",
     )
-    text = [
-        "# The confirmatory study: three of the paper's claims where success is not at the ceiling",
+    reruns = [
+        "Runs that did not finish and were rerun with the same seed and command, "
+        "as the plan provides:",
         "",
+        *(f"- `{run}`: {why}" for run, why in CONFIRM_RERUNS),
+        "",
+    ]
+    write_plan_report(
+        out,
+        "# The confirmatory study: three of the paper's claims where success is not at the ceiling",
         "Written by `python -m experiments report --profile confirm` from the run records alone, "
         "following [the plan](PLAN.md), which was committed before the study's first run. IPPO, "
         "PPO and PPO_GRU are trained on fresh maps of Env 3's class (500,000 env steps, seeds "
@@ -348,37 +390,13 @@ def report_confirm(runs, out, seeds=None, force=False):
         "the seed means, with Holm's correction over the three primary tests. The "
         "scripted controller's row (" + RULE + ") is exploratory: the plan "
         "does not name it.",
-        "",
-        *manifest_lines(recs, "confirm", seeds, runs, time.time() - t0, commit),
-        "",
-        "## Was the plan followed?",
-        "",
-        "Yes, except as logged here:" if log else "Yes: no deviation.",
-        "",
-    ]
-    text += [f"- {what} *Why:* {why}" for what, why in log] + [""]
-    if CONFIRM_RERUNS:
-        text += [
-            "Runs that did not finish and were rerun with the same seed and command, "
-            "as the plan provides:",
-            "",
-        ]
-        text += [f"- `{run}`: {why}" for run, why in CONFIRM_RERUNS] + [""]
-    for name, title in CONFIRM_REPORT:
-        text += [
-            f"## {title}",
-            "",
-            f"![{name}]({name}.png)" if name.startswith("fig") and not missing else md[name],
-            "",
-        ]
-    text += [
-        "- `runs/`: the run records behind every number here, without the models; `heldout.json` "
-        "with each episode's start instead of its path. `heldout_optima.csv`: "
-        "the optimum of every test episode."
-    ]
-    text += [
-        f"- `scripted/`: the scripted controller's evaluation ({RULE}), made by this report."
-    ] * (not missing)
-    atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
+        manifest_lines(recs, "confirm", seeds, runs, time.time() - t0, commit),
+        log,
+        reruns if CONFIRM_RERUNS else [],
+        CONFIRM_REPORT,
+        md,
+        missing,
+        "evaluation",
+    )
     print(f"report: {len(recs)} runs -> {out}/README.md")
     return rows

@@ -14,13 +14,19 @@ import numpy as np
 from ippo import HERE, fail
 from runs import git_commit
 
-from .confirm import TEST_RATIO, TEST_SUCCESS, seeds_table
+from .confirm import (
+    TEST_RATIO,
+    TEST_SUCCESS,
+    missing_entry,
+    seeds_table,
+    withheld,
+    write_plan_report,
+)
 from .figures import pyplot, save_figure
 from .general import heldout_optima, heldout_ratio, heldout_success, heldout_value, runs_of
 from .ledger import ALPHA, CEILING, ledger_rows, ledger_summary_md, ledger_table_rows
 from .profiles import CONFIRM, GUIDED, GUIDED_MAPS, GUIDED_OTHER_SEEDS, PROFILES, grid
 from .records import (
-    atomic_write,
     check_report_out,
     load_grid,
     manifest_lines,
@@ -275,14 +281,7 @@ def report_guided(
     missing = sorted(planned - {r["dir"].name for r in recs})
     save_records(recs, out)
     if missing:
-        rows, md = (
-            [],
-            {
-                name: "Withheld until all of the plan's runs are in (the plan fixes the number of "
-                "seeds; nothing is computed from the records before)."
-                for name, _ in GUIDED_REPORT
-            },
-        )
+        rows, md = [], withheld(GUIDED_REPORT)
     else:
         rules = {}
         for e in sorted({r["env"] for r in recs}):
@@ -301,23 +300,17 @@ def report_guided(
         guided_figure(recs, out, rules[3], {v: runs_of(old, v, 3, "fresh") for v in CONFIRM})
         for r in rules.values():
             save_rule(r, out)
-    log = GUIDED_LOG + (
-        [
-            (
-                f"{len(missing)} of the plan's {len(planned)} runs are missing "
-                f"({', '.join(missing[:4])}{' ...' if len(missing) > 4 else ''}).",
-                "The comparison has not finished: the next `bash reproduce.sh --profile guided` "
-                "resumes it.",
-            )
-        ]
-        if missing
-        else []
+    log = GUIDED_LOG + missing_entry(
+        missing,
+        planned,
+        "The comparison has not finished: the next `bash reproduce.sh --profile guided` "
+        "resumes it.",
     )
     n = PROFILES["guided"]["seeds"]
-    text = [
+    write_plan_report(
+        out,
         "# The guided comparison: IPPO against PPO where learning starts from the scripted "
         "controller",
-        "",
         "Written by `python -m experiments report --profile guided` from the run records alone, "
         "following [the plan](PLAN.md), which was committed before the comparison's first run. "
         "IPPO and PPO learn a correction to the scripted controller's actions (`--guide residual "
@@ -328,30 +321,13 @@ def report_guided(
         "permutation test of the seed means, with Holm's correction over G1 and G2. Everything "
         f"against the scripted controller ({RULE}) and on Env 1 and Env 2's classes "
         f"(seeds {first}–{first + GUIDED_OTHER_SEEDS - 1}, 100 test maps) is exploratory.",
-        "",
-        *manifest_lines(recs, "guided", seeds, runs, time.time() - t0, commit),
-        "",
-        "## Was the plan followed?",
-        "",
-        "Yes, except as logged here:" if log else "Yes: no deviation.",
-        "",
-    ]
-    text += [f"- {what} *Why:* {why}" for what, why in log] + [""]
-    for name, title in GUIDED_REPORT:
-        text += [
-            f"## {title}",
-            "",
-            f"![{name}]({name}.png)" if name.startswith("fig") and not missing else md[name],
-            "",
-        ]
-    text += [
-        "- `runs/`: the run records behind every number here, without the models; `heldout.json` "
-        "with each episode's start instead of its path. `heldout_optima.csv`: "
-        "the optimum of every test episode."
-    ]
-    text += [
-        f"- `scripted/`: the scripted controller's evaluations ({RULE}), made by this report."
-    ] * (not missing)
-    atomic_write(out / "README.md", lambda p: p.write_text("\n".join(text)))
+        manifest_lines(recs, "guided", seeds, runs, time.time() - t0, commit),
+        log,
+        [],
+        GUIDED_REPORT,
+        md,
+        missing,
+        "evaluations",
+    )
     print(f"report: {len(recs)} runs -> {out}/README.md")
     return rows

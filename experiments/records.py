@@ -331,7 +331,10 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
         (
             "machine",
             f"{m0['hostname']}, {os.cpu_count()} cores, {m0['platform']}, CPU kernels "
-            f"{', '.join(sorted({str(m.get('cpu_capability', 'not recorded')) for m in metas}) or '–')}",  # noqa: E501
+            + (
+                ", ".join(sorted({str(m.get("cpu_capability", "not recorded")) for m in metas}))
+                or "–"
+            ),
         ),
         (
             "wall time",
