@@ -248,7 +248,7 @@ class Map:
         """Per floor cell, the obstacles of this kind within reach of it: their parameters (6 or 5,
         n + 1, the last a far-away dummy: no cell's list is empty), the lists one after another
         (ids), their counts and starts."""
-        if (kind, reach) not in self._lists:
+        if (kind, reach) not in self._lists:  # every reach's lists at once: one distance table
             p = self.boxes if kind == "box" else self.cylinders
             fp_lo, fp_hi = (
                 (p[:, :2], p[:, 3:5])
@@ -264,15 +264,17 @@ class Map:
                 0,
                 np.maximum(fp_lo[None] - (lo + self.CULL_CELL)[:, None], lo[:, None] - fp_hi[None]),
             )
-            near = np.hypot(gap[..., 0], gap[..., 1]) <= reach
-            cell, ids = np.nonzero(np.column_stack([near, ~near.any(1)]))
+            dist = np.hypot(gap[..., 0], gap[..., 1])
             pad = np.vstack([p, np.full(p.shape[1], 1e6)]).T.copy()
             # Grown by EPS: a ray lying exactly in a face plane then touches the closed box,
             # whichever face.
             pad[[0, 1, 2] if kind == "box" else [3]] -= EPS
             pad[[3, 4, 5] if kind == "box" else [4]] += EPS
-            counts = np.bincount(cell, minlength=n * n)
-            self._lists[kind, reach] = pad, ids, counts, np.cumsum(counts) - counts
+            for r in {reach, *self.CULL_REACHES}:
+                near = dist <= r
+                cell, ids = np.nonzero(np.column_stack([near, ~near.any(1)]))
+                counts = np.bincount(cell, minlength=n * n)
+                self._lists[kind, r] = pad, ids, counts, np.cumsum(counts) - counts
         return self._lists[kind, reach]
 
     def _pairs(self, cell, kind, max_range):

@@ -195,3 +195,58 @@ def sb3_vec_env(env_id=3, num_envs=16, seed=0, task="learnable", **overrides):
             return [False for _ in self._get_indices(indices)]
 
     return AmphibiousSB3VecEnv()
+
+
+def sb3_ppo(cfg):
+    """Stable-Baselines3's PPO on sb3_vec_env with an ippo.Config's settings, for `python -m
+    experiments bench --sb3`: its task, maps, seed, threads, num_envs, rollout (n_steps),
+    minibatch, epochs, learning rate, gamma (also the env's shaping discount), GAE lambda, clip
+    range, entropy and value weights, gradient clip and advantage normalisation. Networks of the
+    kit's widths with ReLU: the policy FC hidden, FC hidden, FC head (the kit's feed-forward
+    actor, but one head: SB3's log std is a parameter, the kit's a second head of head units),
+    the value FC hidden, FC hidden. Rewards are not scaled (the kit's reward_scale does not
+    change the work)."""
+    import torch
+    from stable_baselines3 import PPO
+
+    torch.set_num_threads(cfg.threads)
+    maps = None if not cfg.maps else cfg.maps if cfg.maps == "fresh" else int(cfg.maps)
+    venv = sb3_vec_env(
+        cfg.env,
+        cfg.num_envs,
+        cfg.seed,
+        cfg.task,
+        maps=maps,
+        gamma=cfg.gamma,
+        max_steps=cfg.max_steps,
+    )
+    return PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=cfg.rollout,
+        batch_size=cfg.minibatch,
+        n_epochs=cfg.epochs,
+        learning_rate=cfg.lr,
+        gamma=cfg.gamma,
+        gae_lambda=cfg.gae_lambda,
+        clip_range=cfg.clip_eps,
+        ent_coef=cfg.ent_coef,
+        vf_coef=cfg.vf_coef,
+        max_grad_norm=cfg.max_grad_norm,
+        normalize_advantage=cfg.norm_adv,
+        policy_kwargs=dict(
+            net_arch=dict(pi=[cfg.hidden, cfg.hidden, cfg.head], vf=[cfg.hidden, cfg.hidden]),
+            activation_fn=torch.nn.ReLU,
+        ),
+        seed=cfg.seed,
+        device="cpu",
+        verbose=0,
+    )
+
+
+def sb3_ppo_speed(cfg, steps):
+    """Env steps per second of sb3_ppo(cfg) trained for steps env steps (learn alone timed)."""
+    model = sb3_ppo(cfg)
+    t = time.perf_counter()
+    model.learn(steps)
+    return model.num_timesteps / (time.perf_counter() - t)

@@ -1369,6 +1369,35 @@ def test_sb3_ppo_trains_on_the_sb3_view_with_no_glue():
     assert len(model.ep_success_buffer) == len(episodes)
 
 
+def test_the_sb3_bench_trains_sb3s_ppo_with_the_kits_settings_widths_and_maps():
+    """bench --sb3 sets SB3's PPO as the kit's: Table 2's numbers, the networks' widths with ReLU
+    (the policy 128, 128, 64; the value 128, 128), the env's shaping gamma, time limit and
+    fresh maps; a changed setting reaches it."""
+    pytest.importorskip(
+        "stable_baselines3", reason="stable-baselines3 is optional (requirements.txt): for tests"
+    )
+    from gymnasium_env import sb3_ppo
+
+    cfg = dataclasses.replace(ippo.Config(maps="fresh", max_steps=600), minibatch=512, seed=3)
+    m = sb3_ppo(cfg)
+    assert (m.n_steps, m.batch_size, m.n_epochs, m.gamma, m.gae_lambda, m.ent_coef) == (
+        128,
+        512,
+        4,
+        0.995,
+        0.95,
+        0.001,
+    )
+    assert (m.vf_coef, m.max_grad_norm, m.normalize_advantage, m.seed) == (0.5, 0.5, True, 3)
+    assert m.clip_range(1.0) == 0.2 and m.learning_rate == 2.5e-4 and m.n_envs == 16
+    pi = [x.out_features for x in m.policy.mlp_extractor.policy_net if hasattr(x, "out_features")]
+    vf = [x.out_features for x in m.policy.mlp_extractor.value_net if hasattr(x, "out_features")]
+    assert pi == [128, 128, 64] and vf == [128, 128]
+    assert isinstance(m.policy.mlp_extractor.policy_net[1], torch.nn.ReLU)
+    e = m.env.env
+    assert (e.fresh, e.cfg.gamma, e.cfg.max_steps, e.obs_dim) == (True, 0.995, 600, 23)
+
+
 def test_gymnasium_env_imports_without_stable_baselines3():
     """Only sb3_vec_env imports stable_baselines3: without it the Gymnasium adapter works, and
     sb3_vec_env says so."""

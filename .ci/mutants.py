@@ -645,6 +645,16 @@ def copy_kit(tree, tmp):
     (Path(tmp) / "results").symlink_to(HERE / "results")
 
 
+def test_files(tree, name):
+    """The test files in tree, the one of the mutated file's module first (test_env.py for env.py,
+    planner.py and gymnasium_env.py; test_experiments.py for the experiments package): with -x
+    the suite stops at the first failure, which the module's own tests find soonest."""
+    stem = "experiments" if name.startswith("experiments/") else Path(name).stem
+    own = f"test_{dict(planner='env', gymnasium_env='env').get(stem, stem)}.py"
+    files = sorted(f.name for f in Path(tree).glob("test_*.py"))
+    return sorted(files, key=lambda f: f != own)
+
+
 def run(mutant, timeout, tree=HERE):
     """Apply one mutant (None: none) to a copy of the kit in tree and run the fast suite on it:
     (caught, seconds, failing test)."""
@@ -659,15 +669,8 @@ def run(mutant, timeout, tree=HERE):
         t0 = time.time()
         try:
             p = subprocess.run(
-                [
-                    sys.executable,
-                    "-m",
-                    "pytest",
-                    "-x",
-                    "-q",
-                    "-p",
-                    "no:cacheprovider",
-                ],
+                [sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider"]
+                + test_files(tmp, name),
                 cwd=tmp,
                 capture_output=True,
                 text=True,

@@ -27,7 +27,7 @@ from runs import Parser, positive_int
 
 from .figures import draw_map_file
 from .front import verdict_table, write_verdicts
-from .jobs import bench, job_lines, watch
+from .jobs import bench, bench_sb3, job_lines, watch
 from .paper import report
 from .profiles import PROFILES
 from .records import check_report_out
@@ -136,6 +136,16 @@ def build_parser():
     b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
     b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
     b.add_argument(
+        "--sb3",
+        type=positive_int,
+        metavar="PAIRS",
+        help="instead: the kit's PPO and Stable-Baselines3's side by side, PAIRS times, on fresh "
+        "maps (needs stable-baselines3)",
+    )
+    b.add_argument(
+        "--steps", type=positive_int, default=163_840, help="with --sb3: env steps a run"
+    )
+    b.add_argument(
         "--variants",
         nargs="+",
         choices=list(VARIANTS),
@@ -187,7 +197,10 @@ def main(argv=None):
     elif args.cmd == "verdicts":
         write_verdicts(args.readme) if args.readme else print(verdict_table())
     elif args.cmd == "bench":
-        bench(args.seconds, args.variants, threads=args.threads)
+        if args.sb3:
+            bench_sb3(args.steps, args.sb3, threads=args.threads)
+        else:
+            bench(args.seconds, args.variants, threads=args.threads)
     else:
         try:
             watch(args.todo, args.every, parent=args.parent)

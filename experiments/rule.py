@@ -9,6 +9,7 @@ from dataclasses import asdict
 import torch
 
 import ippo
+from env import N_RAYS
 from ippo import Config
 from runs import write_json
 
@@ -115,9 +116,9 @@ def rule_cells(recs, envs=(1, 2, 3)):
 
 RULE_TEXT = (
     f"{RULE} is the scripted controller of `scripted.py`: a rule that reads the policies' "
-    "observation only (position, velocity, goal offset, the 11 rays), with no training, evaluated "
-    "by the report itself on the same episodes (a deterministic rule: one value, no seeds; its "
-    "evaluations in `scripted/`). Against it the ledger has no test: the seeds' 95 % interval "
-    "decides. Its energy can fall below the lattice optimum's: the lattice (0.5 m) is no strict "
-    "bound, a path off it is shorter and tops a wall by 5 cm."
+    f"observation only (position, velocity, goal offset, the {N_RAYS} rays), with no training, "
+    "evaluated by the report itself on the same episodes (a deterministic rule: one value, no "
+    "seeds; its evaluations in `scripted/`). Against it the ledger has no test: the seeds' 95 % "
+    "interval decides. Its energy can fall below the lattice optimum's: the lattice (0.5 m) is "
+    "no strict bound, a path off it is shorter and tops a wall by 5 cm."
 )
