@@ -72,17 +72,11 @@ class Config:
     is a flag of `ippo.py train` (underscores become dashes)."""
 
     # -- what to train ----------------------------------------------------------------
-    algo: str = run_arg(
-        "ppo", "ppo (PPO with the flags below) or ddpg (the §5.3 baseline)", choices=("ppo", "ddpg")
-    )
+    algo: str = run_arg("ppo", "ppo (with the flags below) or ddpg (§5.3)", choices=("ppo", "ddpg"))
     gru: bool = run_arg(False, "policy with a GRU (Fig. 7, §4.2), trained as recurrent PPO")
-    ou: bool = run_arg(
-        False, "Ornstein-Uhlenbeck exploration noise (§4.3, Eq. 25-26); DDPG always uses it"
-    )
+    ou: bool = run_arg(False, "Ornstein-Uhlenbeck noise (§4.3, Eq. 25-26); DDPG always has it")
     attn: bool = run_arg(False, "value network with multi-head self-attention (Fig. 10, §4.4)")
-    twin_q: bool = run_arg(
-        False, "DDPG: two Q critics, the target the smaller (TD3's; not the paper's)"
-    )
+    twin_q: bool = run_arg(False, "DDPG: two Q critics, the target the smaller (TD3's)")
     variant: str = run_arg(
         "", "Table 3 shorthand: sets algo, gru, ou, attn, twin_q", choices=("", *VARIANTS, "custom")
     )
@@ -151,7 +145,7 @@ class Config:
     )
     log_std_init: float = hp(
         -1.0,
-        "initial log std of the policy (study §9)",
+        "initial log std of the Gaussian policy (std 0.37; the study's section 9)",
         valid=f"[{LOG_STD_MIN:g}, {LOG_STD_MAX:g}]",
     )
     chunk: int = hp(
@@ -160,11 +154,17 @@ class Config:
     attn_heads: int = hp(2, "attention heads h of Eq. 27-30", valid=">= 1")
     attn_dim: int = hp(32, "token embedding width D (each head uses D / h)", valid=">= 1")
     attn_tokens: str = hp(
-        "groups", "groups (env.obs_layout's parts) or scalars", choices=("groups", "scalars")
+        "groups",
+        "tokens: groups (position, velocity, goal, each ray; env.obs_layout) or scalars (one per "
+        "input)",
+        choices=("groups", "scalars"),
     )
     # -- OU process (§4.3, Eq. 25-26) --------------------------------------------------
     ou_theta: float = hp(
-        0.5, "PPO: OU mean reversion theta (autocorrelation 1 - theta dt; study §5)", valid="> 0"
+        0.5,
+        "PPO: OU mean reversion theta (lag-1 autocorrelation 1 - theta dt; the study's section 5: "
+        "0.15 fails on Env 3)",
+        valid="> 0",
     )
     ou_sigma: float = hp(
         0.2, "OU volatility sigma (PPO rescales to unit variance: DDPG's only)", valid="> 0"
@@ -217,9 +217,7 @@ class Config:
     heldout: str = run_arg(
         "validation", "validation (choose on) or test (report)", choices=("validation", "test")
     )
-    threads: int = run_arg(
-        1, "torch threads (1: parallel runs do not oversubscribe cores)", valid=">= 1"
-    )
+    threads: int = run_arg(1, "torch threads (1: parallel runs share the cores)", valid=">= 1")
     device: str = run_arg("cpu", "torch device", choices=("cpu", "cuda"))
     progress: bool = run_arg(True, "show a tqdm bar")
 
