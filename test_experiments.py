@@ -1515,6 +1515,34 @@ def test_section20_picks_the_highest_mean_best_selection_and_says_when_none_reac
     assert "The rule picks: ups4 (50.0 %)" in out and "No setting reaches" not in out
 
 
+def hand_set_runs(tmp_path, cfg, wins, ratio, maps):
+    """A study's runs with test-map episodes set by hand, from one tiny trained run (cfg, in
+    tmp_path/base): for each variant v of wins and each of two seeds from cfg.seed, the record
+    tmp_path/runs/{v}-e3-{maps}-s{seed} with v's flags, episode i a success as wins[v][seed][i]
+    says and its energy ratio[v] times the episode's own optimum."""
+    ippo.train(cfg, out=tmp_path / "base")
+    optima = [
+        plan_energy_optimal(
+            make_map(3, seed=env.MAP_SEEDS["test"][0] + i), 0.5, e["path"][0], e["goal"]
+        )["energy_J"]
+        for i, e in enumerate(
+            json.loads((tmp_path / "base" / "heldout.json").read_text())["episodes"]
+        )
+    ]
+    for v, seeds in wins.items():
+        flags = {k: ippo.VARIANTS[v][k] for k in ("gru", "ou", "attn")}
+        for seed, success in zip((cfg.seed, cfg.seed + 1), seeds, strict=True):
+            run = tmp_path / "runs" / f"{v}-e3-{maps}-s{seed}"
+            shutil.copytree(tmp_path / "base", run)
+            conf = json.loads((run / "config.json").read_text())
+            (run / "config.json").write_text(json.dumps(dict(conf, variant=v, seed=seed, **flags)))
+            held = json.loads((run / "heldout.json").read_text())
+            for e, ok, j in zip(held["episodes"], success, optima, strict=True):
+                e.update(success=bool(ok), energy_J=ratio[v] * j)
+            held["summary"]["success_rate"] = sum(success) / 2
+            (run / "heldout.json").write_text(json.dumps(held))
+
+
 def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_missing_runs(
     tmp_path, monkeypatch
 ):
@@ -1537,37 +1565,13 @@ def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_
         planner_resolution=0.0,
         progress=False,
     )
-    ippo.train(cfg, out=tmp_path / "base")
-    optima = [
-        plan_energy_optimal(
-            make_map(3, seed=env.MAP_SEEDS["test"][0] + i), 0.5, e["path"][0], e["goal"]
-        )["energy_J"]
-        for i, e in enumerate(
-            json.loads((tmp_path / "base" / "heldout.json").read_text())["episodes"]
-        )
-    ]
-    flags = {
-        v: {k: ippo.VARIANTS[v][k] for k in ("gru", "ou", "attn")} for v in experiments.CONFIRM
-    }
     wins = {
         "IPPO": ((1, 1), (1, 1)),
         "PPO": ((1, 0), (0, 1)),
         "PPO_GRU": ((1, 1), (1, 0)),
     }  # per seed, per map
     ratio = {"IPPO": 2.0, "PPO": 4.0, "PPO_GRU": 3.0}
-    for v, seeds in wins.items():
-        for seed, success in zip((200, 201), seeds, strict=True):
-            run = tmp_path / "runs" / f"{v}-e3-mfresh-s{seed}"
-            shutil.copytree(tmp_path / "base", run)
-            conf = json.loads((run / "config.json").read_text())
-            (run / "config.json").write_text(
-                json.dumps(dict(conf, variant=v, seed=seed, **flags[v]))
-            )
-            held = json.loads((run / "heldout.json").read_text())
-            for e, ok, j in zip(held["episodes"], success, optima, strict=True):
-                e.update(success=bool(ok), energy_J=ratio[v] * j)
-            held["summary"]["success_rate"] = sum(success) / 2
-            (run / "heldout.json").write_text(json.dumps(held))
+    hand_set_runs(tmp_path, cfg, wins, ratio, "mfresh")
     out = tmp_path / "report"
     experiments.main(
         ["report", "--profile", "confirm", "--runs", str(tmp_path / "runs"), "--out", str(out)]
@@ -1740,31 +1744,8 @@ def test_guided_report_tests_g1_and_g2_with_holm_and_sets_the_controller_beside(
         progress=False,
         **experiments.GUIDED_SETTINGS,
     )
-    ippo.train(cfg, out=tmp_path / "base")
-    optima = [
-        plan_energy_optimal(
-            make_map(3, seed=env.MAP_SEEDS["test"][0] + i), 0.5, e["path"][0], e["goal"]
-        )["energy_J"]
-        for i, e in enumerate(
-            json.loads((tmp_path / "base" / "heldout.json").read_text())["episodes"]
-        )
-    ]
-    flags = {v: {k: ippo.VARIANTS[v][k] for k in ("gru", "ou", "attn")} for v in experiments.GUIDED}
     wins = {"IPPO": ((1, 1), (1, 1)), "PPO": ((1, 0), (0, 1))}  # per seed, per map
-    ratio = {"IPPO": 1.1, "PPO": 1.0}
-    for v, seeds in wins.items():
-        for seed, success in zip((300, 301), seeds, strict=True):
-            run = tmp_path / "runs" / f"{v}-e3-m64-s{seed}"
-            shutil.copytree(tmp_path / "base", run)
-            conf = json.loads((run / "config.json").read_text())
-            (run / "config.json").write_text(
-                json.dumps(dict(conf, variant=v, seed=seed, **flags[v]))
-            )
-            held = json.loads((run / "heldout.json").read_text())
-            for e, ok, j in zip(held["episodes"], success, optima, strict=True):
-                e.update(success=bool(ok), energy_J=ratio[v] * j)
-            held["summary"]["success_rate"] = sum(success) / 2
-            (run / "heldout.json").write_text(json.dumps(held))
+    hand_set_runs(tmp_path, cfg, wins, {"IPPO": 1.1, "PPO": 1.0}, "m64")
     out, none = tmp_path / "report", tmp_path / "no-scratch"
     experiments.report_guided(tmp_path / "runs", out, scratch=none)
     text = (out / "README.md").read_text()
