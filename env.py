@@ -667,7 +667,10 @@ class AmphibiousEnv:
     and act_low, act_high bound an observation and an action. The map: env_id (a Map, or
     Env 1-3's paper map), or with maps (beyond the paper) a list of Maps, K (the first K
     training maps of env_id's class) or "fresh" (a new training map every episode); env i
-    starts on map i mod K, later episodes draw theirs; env.map is None then.
+    starts on map i mod K, later episodes draw theirs; env.map is None then. seed a list of
+    seeds (a population): one member per seed, each with num_envs envs of its own (env.num_envs
+    is their sum, member k's the k-th block) and its own generator, so that each member's envs
+    run exactly as an AmphibiousEnv of num_envs envs with that seed alone would.
 
     info["done"]      terminated | truncated
     info["totals"]    the running totals (TOTALS) of the episode in progress (0 in a reset env)
@@ -713,7 +716,9 @@ class AmphibiousEnv:
             value = num_envs if name == "num_envs" else getattr(c, name)
             if not test(value):
                 raise ValueError(f"AmphibiousEnv: {name} must be {rule}, got {value!r}")
-        self.task, self.num_envs, self.env_id = task, int(num_envs), env_id
+        self.members = len(seed) if isinstance(seed, (list, tuple)) else 1
+        self.task, self.num_envs, self.env_id = task, int(num_envs) * self.members, env_id
+        self.member = np.repeat(np.arange(self.members), int(num_envs))  # each env's member
         self.pool, self.fresh = (
             map_pool(env_id, maps, self.num_envs),
             maps == "fresh",
@@ -751,17 +756,26 @@ class AmphibiousEnv:
         self.reset(seed)
 
     # -- episode starts ----------------------------------------------------------------
-    def _free_ground_points(self, centre, radius, which):
-        """Free ground points drawn uniformly in discs around centre (n, 3) on maps which (n,)
-        (radius 0 gives the centres)."""
+    def _drawn(self, envs, draw):
+        """Random values for envs (env indices, ascending): draw(rng, k) from each member's
+        generator for its k envs among them, in env order; a member's stream runs as it would in
+        an env of its own."""
+        members, counts = np.unique(self.member[envs], return_counts=True)
+        if len(members) <= 1:  # one member's envs, or none (a draw of 0 values takes none)
+            return draw(self.rngs[members[0] if len(members) else 0], len(envs))
+        return np.concatenate([draw(self.rngs[k], c) for k, c in zip(members, counts, strict=True)])
+
+    def _free_ground_points(self, centre, radius, which, envs):
+        """Free ground points drawn uniformly in discs around centre (n, 3) on maps which (n,),
+        for envs (n,) (radius 0 gives the centres)."""
         pts = centre.copy()
         todo = np.arange(len(pts)) if radius > 0 else []
         for _ in range(100):
             if len(todo) == 0:
                 return pts
             r, ang = (
-                radius * np.sqrt(self.rng.random(len(todo))),
-                self.rng.uniform(0, 2 * np.pi, len(todo)),
+                radius * np.sqrt(self._drawn(envs[todo], lambda g, k: g.random(k))),
+                self._drawn(envs[todo], lambda g, k: g.uniform(0, 2 * np.pi, k)),
             )
             cand = centre[todo] + np.stack([r * np.cos(ang), r * np.sin(ang), 0 * r], -1)
             ok = ~self.stack.occupied(cand, which[todo])
@@ -769,7 +783,7 @@ class AmphibiousEnv:
             todo = todo[~ok]
         raise RuntimeError("AmphibiousEnv: no free start point found near %s" % (centre,))
 
-    def _exploring_points(self, which):
+    def _exploring_points(self, which, envs):
         """Exploring starts on maps which (n,): free points 1 m from any obstacle and 3 m from
         the goal, up to explore_range in front of a random cross-map wall, on the ground or (a
         share explore_air) 0.25-1.5 m above its height; without walls, anywhere on the ground."""
@@ -779,23 +793,23 @@ class AmphibiousEnv:
         for _ in range(200):
             if len(todo) == 0:
                 return pts
-            k = len(todo)
+            k, these = len(todo), envs[todo]
             cand = np.column_stack(
                 [
-                    self.rng.uniform(1, m.size[0] - 1, k),
-                    self.rng.uniform(1, m.size[1] - 1, k),
+                    self._drawn(these, lambda g, c: g.uniform(1, m.size[0] - 1, c)),
+                    self._drawn(these, lambda g, c: g.uniform(1, m.size[1] - 1, c)),
                     np.zeros(k),
                 ]
             )
-            w, on = self.rng.integers(max(1, walls), size=k), which[todo]
-            gap = self.rng.uniform(1.0, self.cfg.explore_range, k)
+            w, on = self._drawn(these, lambda g, c: g.integers(max(1, walls), size=c)), which[todo]
+            gap = self._drawn(these, lambda g, c: g.uniform(1.0, self.cfg.explore_range, c))
             if walls:
                 cand[np.arange(k), m.wall_axis[on, w]] = (
                     m.wall_near[on, w] - m.wall_sign[on, w] * gap
                 )
-                air = self.rng.random(k) < self.cfg.explore_air
-                cand[air, 2] = m.wall_height[on[air], w[air]] + self.rng.uniform(
-                    0.25, 1.5, air.sum()
+                air = self._drawn(these, lambda g, c: g.random(c)) < self.cfg.explore_air
+                cand[air, 2] = m.wall_height[on[air], w[air]] + self._drawn(
+                    these[air], lambda g, c: g.uniform(0.25, 1.5, c)
                 )
             ok = ~m.occupied(cand[:, None] + ring, on[:, None]).any(1) & (
                 np.linalg.norm(cand - m.goal[on], axis=1) > 3.0
@@ -807,22 +821,22 @@ class AmphibiousEnv:
     def _reset_envs(self, idx, draw=True):
         """New episodes in envs idx: each draws its map (from several, uniformly, unless
         draw=False; fresh: a new training map of the class), then its start and goal."""
-        n, m = len(idx), self.stack
+        m = self.stack
         if self.fresh:
             for i in idx:
                 self.pool[i] = make_map(
-                    self.env_id, seed=int(self.rng.integers(*MAP_SEEDS["train"]))
+                    self.env_id, seed=int(self.rngs[self.member[i]].integers(*MAP_SEEDS["train"]))
                 )
             self.stack = m = MapStack(self.pool)
         elif draw and len(self.pool) > 1:
-            self.which[idx] = self.rng.integers(len(self.pool), size=n)
+            self.which[idx] = self._drawn(idx, lambda g, k: g.integers(len(self.pool), size=k))
         which = self.which[idx]
-        start = self._free_ground_points(m.start[which], self.cfg.start_jitter, which)
+        start = self._free_ground_points(m.start[which], self.cfg.start_jitter, which, idx)
         if self.cfg.explore_starts > 0:
-            explore = self.rng.random(n) < self.cfg.explore_starts
+            explore = self._drawn(idx, lambda g, k: g.random(k)) < self.cfg.explore_starts
             if explore.any():
-                start[explore] = self._exploring_points(which[explore])
-        self.goal[idx] = self._free_ground_points(m.goal[which], self.cfg.goal_jitter, which)
+                start[explore] = self._exploring_points(which[explore], idx[explore])
+        self.goal[idx] = self._free_ground_points(m.goal[which], self.cfg.goal_jitter, which, idx)
         self.pos[idx], self.vel[idx], self.prev_a[idx] = start, 0.0, 0.0
         to_goal = self.goal[idx] - start
         self.heading[idx] = np.arctan2(to_goal[:, 1], to_goal[:, 0])
@@ -834,16 +848,30 @@ class AmphibiousEnv:
             self.totals[key][idx] = 0.0
 
     def reset(self, seed=None):
-        """Start every env's episode; a seed re-seeds the env's generator, else it carries on."""
-        if seed is not None and not (is_int(seed) and seed >= 0):
-            raise ValueError(f"AmphibiousEnv: seed must be None or an integer >= 0, got {seed!r}")
-        if seed is not None or not hasattr(self, "rng"):
-            self.rng = np.random.default_rng(seed)
+        """Start every env's episode; a seed re-seeds the env's generator (a population: a list,
+        a seed per member), else it carries on."""
+        seeds = list(seed) if isinstance(seed, (list, tuple)) else [seed] * self.members
+        if (
+            len(seeds) != self.members
+            or not all(s is None or is_int(s) and s >= 0 for s in seeds)
+            or (seed is not None and None in seeds)
+        ):
+            rule = (
+                "None or an integer >= 0"
+                if self.members == 1
+                else f"None or a list of {self.members} integers >= 0 (a seed per member)"
+            )
+            raise ValueError(f"AmphibiousEnv: seed must be {rule}, got {seed!r}")
+        if seed is not None or not hasattr(self, "rngs"):
+            self.rngs = [np.random.default_rng(s) for s in seeds]
         n = self.num_envs
         self.pos, self.vel, self.prev_a, self.goal = (np.zeros((n, 3)) for _ in range(4))
         self.heading, self.D, self.phi, self.sq_change = (np.zeros(n) for _ in range(4))
         self.freeze, self.totals = np.zeros(n, int), {key: np.zeros(n) for key in TOTALS}
-        self.which = np.arange(n) % len(self.pool)  # env i on pool[i mod K]
+        per = n // self.members  # env i of each member on pool[i mod K]; fresh: its own map
+        self.which = (
+            np.arange(n) if self.fresh else np.tile(np.arange(per) % len(self.pool), self.members)
+        )
         self._reset_envs(np.arange(n), draw=False)
         return self._observe(), self._info(np.zeros(n, bool))
 
@@ -990,18 +1018,26 @@ class AmphibiousEnv:
 # -- the command line: the benchmark -----------------------------------------------------
 def _bench():
     print("env steps per second, random actions, Env 3 (one core):")
-    for n, maps in ((1, None), (16, None), (256, None), (16, 16), (16, "fresh")):
-        env, acts = (
-            AmphibiousEnv(3, num_envs=n, seed=0, maps=maps),
-            np.random.default_rng(0).uniform(-1, 1, (64, n, 3)),
-        )
+    for n, maps, k in (
+        (1, None, 1),
+        (16, None, 1),
+        (256, None, 1),
+        (16, 16, 1),
+        (16, "fresh", 1),
+        (16, None, 8),
+        (16, "fresh", 8),
+    ):
+        seed = list(range(k)) if k > 1 else 0  # k > 1: a population of k members of n envs
+        env = AmphibiousEnv(3, num_envs=n, seed=seed, maps=maps)
+        n, acts = env.num_envs, np.random.default_rng(0).uniform(-1, 1, (64, env.num_envs, 3))
         steps, t0 = 0, time.perf_counter()
         while time.perf_counter() - t0 < 3.0:
             env.step(acts[steps % 64])
             steps += 1
         where = {None: "one map", 16: "16 maps", "fresh": "a new map every episode"}[maps]
+        who = f"{k} x {n // k}" if k > 1 else f"{n:4d}"
         print(
-            f"  {n:4d} envs, {where:23s}: {steps * n / (time.perf_counter() - t0):10,.0f} "
+            f"  {who:>6} envs, {where:23s}: {steps * n / (time.perf_counter() - t0):10,.0f} "
             "env-steps/s"
         )
     t0 = time.perf_counter()
@@ -1019,7 +1055,8 @@ def main(argv=None):
     p.add_argument(
         "--bench",
         action="store_true",
-        help="measure env steps/s (1, 16, 256 envs; 16 maps; fresh maps) and map generation",
+        help="measure env steps/s (1, 16, 256 envs; 16 maps; fresh maps; a population of 8 x 16) "
+        "and map generation",
     )
     _bench() if p.parse_args(argv).bench else p.print_help()
 

@@ -759,6 +759,36 @@ def test_a_seed_must_be_none_or_an_integer_at_least_0():
     e.reset(seed=None)  # None carries the generator on
 
 
+@pytest.mark.parametrize("maps", [None, 4, "fresh"])
+def test_a_population_runs_each_members_envs_as_an_env_of_their_own_bit_for_bit(maps):
+    """seed=[7, 8, 9]: three members of 4 envs in one env, each member's block the same numbers,
+    step by step through resets (exploring starts, jitter, 4 maps drawn, fresh maps), as
+    AmphibiousEnv(num_envs=4, seed=s) alone; a list of seeds reseeds every member."""
+    kw = dict(env_id=3, num_envs=4, task="learnable", maps=maps, max_steps=25)
+    pop, alone = (
+        AmphibiousEnv(seed=[7, 8, 9], **kw),
+        [AmphibiousEnv(seed=s, **kw) for s in (7, 8, 9)],
+    )
+    assert pop.num_envs == 12 and pop.member.tolist() == [0] * 4 + [1] * 4 + [2] * 4
+    acts = np.random.default_rng(0).uniform(-1, 1, (60, 12, 3))
+    ends = 0
+    for a in acts:
+        got = pop.step(a)
+        for k, e in enumerate(alone):
+            want, rows = e.step(a[4 * k : 4 * k + 4]), slice(4 * k, 4 * k + 4)
+            for x, y in zip(got[:4], want[:4], strict=True):
+                np.testing.assert_array_equal(x[rows], y)
+            for key in ("final_obs", "position"):
+                np.testing.assert_array_equal(got[4][key][rows], want[4][key])
+        ends += got[4]["done"].sum()
+    assert ends >= 12  # every env has begun a new episode at least once
+    first = pop.reset(seed=[8, 9, 10])[0]
+    np.testing.assert_array_equal(first[:4], AmphibiousEnv(seed=8, **kw).reset(seed=8)[0])
+    np.testing.assert_array_equal(first[8:], AmphibiousEnv(seed=10, **kw).reset(seed=10)[0])
+    with pytest.raises(ValueError, match=r"seed must be None or a list of 3 integers >= 0 \(a"):
+        pop.reset(seed=[1, 2])
+
+
 def test_maps_of_names_the_uses_and_refuses_bad_counts(monkeypatch):
     assert env.maps_of(3, "validation", 0) == []
     assert [m.name for m in env.maps_of(1, "test", np.int64(2))] == [

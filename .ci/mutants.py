@@ -164,7 +164,7 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "later episodes keep their first map",
         "env.py",
-        "self.which[idx] = self.rng.integers(len(self.pool), size=n)",
+        "self.which[idx] = self._drawn(idx, lambda g, k: g.integers(len(self.pool), size=k))",
         "pass",
     ),
     (
@@ -182,8 +182,14 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "a reset keeps the maps the last episodes drew",
         "env.py",
-        "self.which = np.arange(n) % len(self.pool)",
-        "pass",
+        "np.arange(n) if self.fresh else np.tile(np.arange(per) % len(self.pool), self.members)",
+        "self.which if hasattr(self, 'which') else np.zeros(n, int)",
+    ),
+    (
+        "a population's members draw from the first member's generator",
+        "env.py",
+        "draw(self.rngs[k], c) for k, c in zip(members, counts, strict=True)",
+        "draw(self.rngs[0], c) for k, c in zip(members, counts, strict=True)",
     ),
     # -- networks (Fig. 7, Eq. 21-24, Fig. 10, Eq. 27-30)
     (
