@@ -1195,7 +1195,7 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
                 active[i] = False
     bar.close()
     if planner_resolution:
-        from planner import plan_energy_optimal
+        from planner import optimum_energy
 
         for e, m in tqdm(
             list(zip(episodes, maps, strict=True)),
@@ -1203,9 +1203,7 @@ def evaluate(actor, env, seed, device, planner_resolution=0.0, progress=False):
             disable=not progress,
             leave=False,
         ):
-            optimum = plan_energy_optimal(
-                m, planner_resolution, e["path"][0], e["goal"], cfg=env.cfg
-            )["energy_J"]
+            optimum = optimum_energy(m, planner_resolution, e["path"][0], e["goal"], env.cfg)
             e["optimum_J"], e["energy_ratio"] = optimum, e["energy_J"] / optimum
     return dict(seed=seed, episodes=episodes, summary=summarise(episodes))
 

@@ -8,8 +8,12 @@ off the lattice can be cheaper (and at 0.5 m narrow gaps are missed). Eq. 1 is t
 """
 
 import argparse
+import hashlib
+import json
 import math
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -172,6 +176,40 @@ def plan_energy_optimal(m, resolution=0.5, start=None, goal=None, ground_only=Fa
         flight_length=float(seg_len[flying].sum()),
         ground_length=float(seg_len[~flying].sum()),
     )
+
+
+# == Optima kept between runs ==============================================================
+# Every run of a grid evaluates the same episodes of a map (one evaluation seed), so their optima
+# are the same: reproduce.sh keeps them in $IPPO_OPTIMA_CACHE, planned once for all runs.
+CODE = hashlib.sha256(
+    b"".join((Path(__file__).parent / f).read_bytes() for f in ("planner.py", "env.py"))
+).digest()  # what the optima depend on besides their inputs
+
+
+def optimum_energy(m, resolution, start, goal, cfg=None, cache=None):
+    """plan_energy_optimal(m, resolution, start, goal, cfg=cfg)["energy_J"], kept in the folder
+    cache (None: os.environ["IPPO_OPTIMA_CACHE"] if set, else not kept) under a key of all it
+    depends on: the map's obstacles and size, the resolution, the lattice points of start and
+    goal, the energy model's constants and the code of planner.py and env.py. A value kept there
+    is read back, never planned again: the same number, from a file that is written whole."""
+    cache = cache or os.environ.get("IPPO_OPTIMA_CACHE") or None
+    if cache is None:
+        return plan_energy_optimal(m, resolution, start, goal, cfg=cfg)["energy_J"]
+    res, cfg = _resolution(resolution), cfg or EnvConfig()
+    key = hashlib.sha256(CODE)
+    for a in (m.boxes, m.cylinders, m.size):
+        key.update(np.ascontiguousarray(a, np.float64).tobytes())
+    nodes = [int(round(v / res)) for p in (start, goal) for v in p]
+    key.update(json.dumps([res, nodes, cfg.flight_z, cfg.c_ground, cfg.c_air]).encode())
+    path = Path(cache) / f"{key.hexdigest()[:40]}.json"
+    if path.is_file():
+        return json.loads(path.read_text())["energy_J"]
+    energy = plan_energy_optimal(m, res, start, goal, cfg=cfg)["energy_J"]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    part = path.with_name(f".{path.name}.{os.getpid()}")  # written whole, then renamed
+    part.write_text(json.dumps(dict(energy_J=energy)))
+    part.replace(path)
+    return energy
 
 
 # == The command line: the paper maps' optima and the planner's time ======================

@@ -113,6 +113,8 @@ run_one() {   # one train command; its output goes to RUN.log beside the run fol
 }
 export -f run_one
 SCRIPT=$$
+# every run of a map evaluates the same episodes: their lattice optima, planned once, are kept here
+export IPPO_OPTIMA_CACHE=${IPPO_OPTIMA_CACHE:-$RUNS/.optima}
 export RUNS TOTAL SCRIPT
 STATUS=0
 if [ "$TOTAL" -gt 0 ]; then

@@ -1660,6 +1660,38 @@ def test_each_evaluation_episode_is_measured_against_its_own_optimum():
     )  # planner_resolution 0: not planned
 
 
+def test_optima_kept_between_runs_are_the_planners_and_are_read_back_unplanned(
+    tmp_path, monkeypatch
+):
+    """planner.optimum_energy with a cache folder (reproduce.sh's IPPO_OPTIMA_CACHE): the
+    planner's energy, one file per optimum; a start and goal on the same lattice points read it
+    back without planning; another resolution or map plans anew; an evaluation with the cache
+    set gives the same optima as one without."""
+    import planner
+
+    m, cfg = make_map(1), env.EnvConfig()
+    first = planner.optimum_energy(m, 0.5, (5.2, 5.1, 0), (44.9, 45.2, 0), cfg, cache=tmp_path)
+    assert first == plan_energy_optimal(m, 0.5, (5.2, 5.1, 0), (44.9, 45.2, 0), cfg=cfg)["energy_J"]
+    assert [p.suffix for p in tmp_path.iterdir()] == [".json"]
+    planned = []
+    monkeypatch.setattr(
+        planner, "plan_energy_optimal", lambda *a, **k: planned.append(a) or {"energy_J": -1.0}
+    )
+    assert planner.optimum_energy(m, 0.5, (5, 5, 0), (45, 45, 0), cfg, cache=tmp_path) == first
+    assert planned == []  # the same lattice points: read back
+    assert planner.optimum_energy(m, 1.0, (5, 5, 0), (45, 45, 0), cfg, cache=tmp_path) == -1.0
+    assert planner.optimum_energy(make_map(2), 0.5, (5, 5, 0), (45, 45, 0), cfg, tmp_path) == -1.0
+    assert len(planned) == 2 and len(list(tmp_path.iterdir())) == 3
+    monkeypatch.undo()
+    e = AmphibiousEnv(Map(), num_envs=3, seed=0, start_jitter=1.5, goal_jitter=1.5, max_steps=20)
+    plain = ippo.evaluate(Heading(), e, 7, "cpu", planner_resolution=0.5)["episodes"]
+    monkeypatch.setenv("IPPO_OPTIMA_CACHE", str(tmp_path / "runs"))
+    for _ in range(2):  # planned and kept, then read back
+        kept = ippo.evaluate(Heading(), e, 7, "cpu", planner_resolution=0.5)["episodes"]
+        assert [k["optimum_J"] for k in kept] == [p["optimum_J"] for p in plain]
+    assert len(list((tmp_path / "runs").iterdir())) == 3
+
+
 @pytest.mark.parametrize("env_id", [1, 3])
 def test_planner_path_is_collision_free_and_costed_by_the_model(env_id):
     m = make_map(env_id)

@@ -186,6 +186,12 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
         "self.which if hasattr(self, 'which') else np.zeros(n, int)",
     ),
     (
+        "the kept optima's key leaves out the map's obstacles",
+        "planner.py",
+        "for a in (m.boxes, m.cylinders, m.size):",
+        "for a in (m.size,):",
+    ),
+    (
         "a population's members draw from the first member's generator",
         "env.py",
         "draw(self.rngs[k], c) for k, c in zip(members, counts, strict=True)",
@@ -432,8 +438,8 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "energy ratio against the fixed start's optimum",
         "ippo.py",
-        'planner_resolution, e["path"][0], e["goal"], cfg=env.cfg',
-        "planner_resolution, cfg=env.cfg",
+        'optimum_energy(m, planner_resolution, e["path"][0], e["goal"], env.cfg)',
+        "optimum_energy(m, planner_resolution, m.start, m.goal, env.cfg)",
     ),
     (
         "energy cost per J, not per kJ",
