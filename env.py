@@ -716,6 +716,8 @@ class AmphibiousEnv:
             value = num_envs if name == "num_envs" else getattr(c, name)
             if not test(value):
                 raise ValueError(f"AmphibiousEnv: {name} must be {rule}, got {value!r}")
+        if isinstance(seed, (list, tuple)) and not seed:
+            raise ValueError("AmphibiousEnv: a population needs a seed per member, got []")
         self.members = len(seed) if isinstance(seed, (list, tuple)) else 1
         self.task, self.num_envs, self.env_id = task, int(num_envs) * self.members, env_id
         self.member = np.repeat(np.arange(self.members), int(num_envs))  # each env's member
@@ -760,10 +762,11 @@ class AmphibiousEnv:
         """Random values for envs (env indices, ascending): draw(rng, k) from each member's
         generator for its k envs among them, in env order; a member's stream runs as it would in
         an env of its own."""
+        if self.members == 1:  # the lone env: its one stream (a draw of 0 values takes none)
+            return draw(self.rngs[0], len(envs))
         members, counts = np.unique(self.member[envs], return_counts=True)
-        if len(members) <= 1:  # one member's envs, or none (a draw of 0 values takes none)
-            return draw(self.rngs[members[0] if len(members) else 0], len(envs))
-        return np.concatenate([draw(self.rngs[k], c) for k, c in zip(members, counts, strict=True)])
+        parts = [draw(self.rngs[k], c) for k, c in zip(members, counts, strict=True)]
+        return np.concatenate(parts) if parts else draw(self.rngs[0], 0)
 
     def _free_ground_points(self, centre, radius, which, envs):
         """Free ground points drawn uniformly in discs around centre (n, 3) on maps which (n,),
@@ -850,12 +853,15 @@ class AmphibiousEnv:
     def reset(self, seed=None):
         """Start every env's episode; a seed re-seeds the env's generator (a population: a list,
         a seed per member), else it carries on."""
-        seeds = list(seed) if isinstance(seed, (list, tuple)) else [seed] * self.members
-        if (
-            len(seeds) != self.members
-            or not all(s is None or is_int(s) and s >= 0 for s in seeds)
-            or (seed is not None and None in seeds)
-        ):
+        seeds = (
+            [None] * self.members
+            if seed is None
+            else list(seed)
+            if isinstance(seed, (list, tuple))
+            else [seed]
+        )
+        ok = seed is None or all(is_int(s) and s >= 0 for s in seeds)
+        if len(seeds) != self.members or not ok:
             rule = (
                 "None or an integer >= 0"
                 if self.members == 1
@@ -892,8 +898,8 @@ class AmphibiousEnv:
         )
 
     def _observe(self, pos=None, vel=None, goal=None, heading=None, which=None):
-        """The OBS_DIM scaled numbers of §4.1.1 (STATE) for the given states (default: the current),
-        and with goal_local the 2 clipped numbers of the goal's x, y offset after them."""
+        """The OBS_DIM scaled numbers of §4.1.1 (STATE) for the given states (default: the
+        current), and with goal_local the 2 clipped numbers of the goal's x, y offset after them."""
         if pos is None:
             pos, vel, goal, heading = self.pos, self.vel, self.goal, self.heading
         delta = goal - pos  # Eq. 8

@@ -209,8 +209,10 @@ def sb3_ppo(cfg):
     import torch
     from stable_baselines3 import PPO
 
+    from ippo import training_maps
+
     torch.set_num_threads(cfg.threads)
-    maps = None if not cfg.maps else cfg.maps if cfg.maps == "fresh" else int(cfg.maps)
+    maps = training_maps(cfg)
     venv = sb3_vec_env(
         cfg.env,
         cfg.num_envs,

@@ -1,13 +1,13 @@
 """ippo.py: the trainer of Jiang, Liu, Wang, Wang, "Global Path Planning for Land-Air
 Amphibious Biomimetic Robot Based on Improved PPO" (Biomimetics 2026, 11(1), 25).
 
-One PPO implementation with the paper's three improvements as flags (--gru: the Fig. 7 policy, §4.2;
---ou: Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value network, §4.4), and DDPG, the
-§5.3 baseline, as a second short training function. Read top to bottom: Tables 2 and 3 (Config,
-VARIANTS); the networks; the OU process; PPO (rollout, GAE, Eq. 4-7); DDPG; training and evaluating
-a run (make_env, with the env interface the trainer needs; RunLog, evaluate, train); the command
-line. The run records (provenance, loading, re-evaluation), the checks of settings and paths and
-the flags are runs.py's.
+One PPO implementation with the paper's three improvements as flags (--gru: the Fig. 7 policy,
+§4.2; --ou: Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value network, §4.4), and
+DDPG, the §5.3 baseline, as a second short training function. Read top to bottom: Tables 2 and
+3 (Config, VARIANTS); the networks; the OU process; PPO (rollout, GAE, Eq. 4-7); DDPG; training
+and evaluating a run (make_env, with the env interface the trainer needs; RunLog, evaluate,
+train); the command line. Run records (provenance, loading, re-evaluation), the checks of settings
+and paths and the flags are runs.py's.
 
     python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
     python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
@@ -39,9 +39,8 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 1.0  # the clamp of the policy's log std
 
 # == Table 2 (§5.1) and Table 3 (§5.2): the hyper-parameters and the variants ============
 def hp(default, help, paper=None, choices=None, valid=None, table2=True):
-    """A field of Config: default, help line (--help), source in the paper (None: ours), choices
-    and valid, a number's range, checked by check_config and stated by --help (">= 1" a bound,
-    "(0, 1]" an interval, round brackets leaving the end out; floats must be finite)."""
+    """A field of Config: default, --help line, source in the paper (None: ours), choices, valid:
+    a range check_config checks, --help states (">= 1"; "(0, 1]", round brackets open; finite)."""
     meta = dict(help=help, paper=paper, choices=choices, valid=valid, table2=table2)
     return field(default=default, metadata=meta)
 
@@ -54,8 +53,7 @@ def run_arg(default, help, choices=None, valid=None):
 ppo_flags = lambda gru=False, ou=False, attn=False: dict(
     algo="ppo", gru=gru, ou=ou, attn=attn, twin_q=False
 )
-# Table 3 and the §5.3 baseline, each by its flags (experiments/profiles.py's GRID: its maps)
-VARIANTS = {
+VARIANTS = {  # Table 3 and the §5.3 baseline by their flags (experiments/profiles.py: maps)
     "PPO": ppo_flags(),
     "PPO_ATTEN": ppo_flags(attn=True),
     "PPO_OU": ppo_flags(ou=True),
@@ -68,11 +66,14 @@ VARIANTS = {
 
 @dataclass
 class Config:
-    """Every hyper-parameter (the generated Table 2) and every choice of run; each field
-    is a flag of `ippo.py train` (underscores become dashes)."""
+    """Table 2's hyper-parameters and the run's choices, each a flag of `ippo.py train`."""
 
     # -- what to train ----------------------------------------------------------------
-    algo: str = run_arg("ppo", "ppo (with the flags below) or ddpg (§5.3)", choices=("ppo", "ddpg"))
+    algo: str = run_arg(
+        "ppo",
+        "ppo (with the flags below) or ddpg (§5.3)",
+        choices=("ppo", "ddpg"),
+    )
     gru: bool = run_arg(False, "policy with a GRU (Fig. 7, §4.2), trained as recurrent PPO")
     ou: bool = run_arg(False, "Ornstein-Uhlenbeck noise (§4.3, Eq. 25-26); DDPG always has it")
     attn: bool = run_arg(False, "value network with multi-head self-attention (Fig. 10, §4.4)")
@@ -189,7 +190,9 @@ class Config:
         10_000, "DDPG: env steps of uniform random actions before learning", valid=">= 0"
     )
     updates_per_step: int = hp(
-        2, "DDPG: gradient steps per vector step (study §8: 4 no better, 45 % slower)", valid=">= 1"
+        2,
+        "DDPG: gradient steps per vector step (study §8: 4 no better, 45 % slower)",
+        valid=">= 1",
     )
     # -- evaluation (25 deterministic episodes from the fixed start) and the machine ----
     eval_episodes: int = hp(
@@ -941,6 +944,11 @@ def variant_name(cfg):
     return next((k for k, v in VARIANTS.items() if v == flags), "custom")
 
 
+def training_maps(cfg):
+    """--maps as AmphibiousEnv's maps: None (the paper map), "fresh" or a count K."""
+    return None if not cfg.maps else cfg.maps if cfg.maps == "fresh" else int(cfg.maps)
+
+
 def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False):
     """The default env factory: env.py's AmphibiousEnv with cfg.task and cfg.env_kwargs on map
     cfg.env (map_seed: an unseen map of its class; training: --maps; heldout: the first num_envs of
@@ -973,10 +981,8 @@ def make_env(cfg, num_envs, seed, evaluation=False, map_seed=None, heldout=False
         maps_of(cfg.env, cfg.heldout, num_envs)
         if heldout
         else None
-        if evaluation or not cfg.maps
-        else cfg.maps
-        if cfg.maps == "fresh"
-        else int(cfg.maps)
+        if evaluation
+        else training_maps(cfg)
     )
     try:
         where = make_map(cfg.env, seed=map_seed) if maps is None else cfg.env

@@ -119,9 +119,14 @@ def _kept_lattice(m, res, ground_only, cfg):
     return m._lattices[key]
 
 
+def _ijk(p, res):
+    """The indices of the lattice point nearest p."""
+    return tuple(int(round(v / res)) for v in p)
+
+
 def _node(p, res, free):
     """The lattice point nearest p, which must be free."""
-    ijk = tuple(int(round(v / res)) for v in p)
+    ijk = _ijk(p, res)
     if not all(0 <= i < n for i, n in zip(ijk, free.shape, strict=True)) or not free[ijk]:
         raise ValueError(f"plan_energy_optimal: {tuple(p)} is not a free lattice point")
     return ijk
@@ -199,7 +204,7 @@ def optimum_energy(m, resolution, start, goal, cfg=None, cache=None):
     key = hashlib.sha256(CODE)
     for a in (m.boxes, m.cylinders, m.size):
         key.update(np.ascontiguousarray(a, np.float64).tobytes())
-    nodes = [int(round(v / res)) for p in (start, goal) for v in p]
+    nodes = [_ijk(start, res), _ijk(goal, res)]  # what plan_energy_optimal plans between
     key.update(json.dumps([res, nodes, cfg.flight_z, cfg.c_ground, cfg.c_air]).encode())
     path = Path(cache) / f"{key.hexdigest()[:40]}.json"
     if path.is_file():

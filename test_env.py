@@ -126,9 +126,9 @@ def ray(azimuth, elevation=0):
 
 
 def test_the_papers_state_is_21_numbers_with_11_lidar_rays():
-    """§4.1.1: position 3, velocity 3, goal (dx, dy, dz, D) 4 and 11 LiDAR distances, 21 inputs, the
-    rays in the order of env.py's comment. The one test of the paper's ray count: the others read
-    the layout (env.STATE, obs_layout), so another LIDAR_ANGLES changes this test
+    """§4.1.1: position 3, velocity 3, goal (dx, dy, dz, D) 4 and 11 LiDAR distances, 21 inputs,
+    the rays in the order of env.py's comment. The one test of the paper's ray count: the others
+    read the layout (env.STATE, obs_layout), so another LIDAR_ANGLES changes this test
     (and the committed policies, trained on 21 inputs)."""
     assert (
         env.STATE == (("position", 3), ("velocity", 3), ("goal", 4), ("lidar", 11))

@@ -1256,25 +1256,26 @@ def test_general_grid_trains_each_cell_on_its_maps_seed_by_seed_and_tests_on_tes
     check_config(ippo.Config(**{k: v for k, v in kw["PPO-e3-m64-s100"].items()}))
 
 
+# A study's run in miniature: 128 env steps of PPO on Env 3, evaluated on 2 test maps.
+TINY_STUDY = dict(
+    variant="PPO",
+    env=3,
+    steps=128,
+    rollout=32,
+    max_steps=10,
+    eval_episodes=2,
+    heldout_maps=2,
+    heldout="test",
+    planner_resolution=0.0,
+    progress=False,
+)
+
+
 def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(tmp_path):
     """report --profile general: each test episode's optimum planned once (heldout_optima.csv),
     the energy ratio over the successful episodes, the records without paths, and the
     generalist's first-seed policy kept whole; a rebuild from the records gives the same tables."""
-    cfg = ippo.Config(
-        variant="PPO",
-        env=3,
-        maps="fresh",
-        seed=100,
-        steps=128,
-        rollout=32,
-        max_steps=10,
-        eval_episodes=2,
-        eval_every=64,
-        heldout_maps=2,
-        heldout="test",
-        planner_resolution=0.0,
-        progress=False,
-    )
+    cfg = ippo.Config(**TINY_STUDY, maps="fresh", seed=100, eval_every=64)
     ippo.train(cfg, out=tmp_path / "runs" / "PPO-e3-mfresh-s100")
     ippo.train(dataclasses.replace(cfg, seed=101), out=tmp_path / "runs" / "PPO-e3-mfresh-s101")
     fake = (
@@ -1550,21 +1551,7 @@ def test_confirm_report_tests_the_plans_three_hypotheses_with_holm_and_logs_the_
     side): H1 and H3 are success differences, H2 the relative energy ratio over each episode's own
     optimum; Holm corrects over the three; a row says whether its interval excludes the plan's
     smallest effect; the report says which of the plan's runs are missing."""
-    cfg = ippo.Config(
-        variant="PPO",
-        env=3,
-        maps="fresh",
-        seed=200,
-        steps=128,
-        rollout=32,
-        max_steps=10,
-        eval_episodes=2,
-        eval_every=64,
-        heldout_maps=2,
-        heldout="test",
-        planner_resolution=0.0,
-        progress=False,
-    )
+    cfg = ippo.Config(**TINY_STUDY, maps="fresh", seed=200, eval_every=64)
     wins = {
         "IPPO": ((1, 1), (1, 1)),
         "PPO": ((1, 0), (0, 1)),
@@ -1729,21 +1716,7 @@ def test_guided_report_tests_g1_and_g2_with_holm_and_sets_the_controller_beside(
     seeds a side): G1 the success difference, G2 the relative energy ratio over each episode's own
     optimum, Holm over the two; the controller's rows are exploratory; nothing but the progress
     before all of the plan's runs are in."""
-    cfg = ippo.Config(
-        variant="PPO",
-        env=3,
-        maps="64",
-        seed=300,
-        steps=128,
-        rollout=32,
-        max_steps=10,
-        eval_episodes=2,
-        heldout_maps=2,
-        heldout="test",
-        planner_resolution=0.0,
-        progress=False,
-        **experiments.GUIDED_SETTINGS,
-    )
+    cfg = ippo.Config(**TINY_STUDY, maps="64", seed=300, **experiments.GUIDED_SETTINGS)
     wins = {"IPPO": ((1, 1), (1, 1)), "PPO": ((1, 0), (0, 1))}  # per seed, per map
     hand_set_runs(tmp_path, cfg, wins, {"IPPO": 1.1, "PPO": 1.0}, "m64")
     out, none = tmp_path / "report", tmp_path / "no-scratch"

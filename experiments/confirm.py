@@ -17,7 +17,7 @@ from runs import git_commit
 from .figures import band, pyplot, save_figure
 from .general import heldout_optima, heldout_ratio, heldout_success, heldout_value, runs_of
 from .ledger import ledger_rows, ledger_summary_md, ledger_table_rows
-from .measures import LEARNT, learning_speed_rows
+from .measures import TEST_MAP_SPEED_COLUMNS, learning_speed_rows
 from .profiles import CONFIRM, PROFILES, grid
 from .records import (
     atomic_write,
@@ -197,24 +197,21 @@ def confirm_tables(recs, out, rule=None):
             (v, len(runs), *endpoints(runs), held(runs, lambda r: r["meta"]["wall_time_s"] / 60))
             for (_, v), runs in cells.items()
         ]
-        + [(f"{RULE} (no training; exploratory, not in the plan)", "–", *endpoints([rule]), "–")]
+        + [
+            (
+                f"{RULE} (no training; exploratory, not in the plan)",
+                "–",
+                *endpoints([rule]),
+                "–",
+            )
+        ]
         * bool(rule),
         2,
     )
     md["confirm_speed"] = write_table(
         out,
         "confirm_speed",
-        [
-            "env",
-            "variant",
-            "seeds with evaluations",
-            f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
-            "(never: the budget)",
-            "wall time s to it",
-            f"seeds never reaching {100 * LEARNT:g} %",
-            "area under the test-map success curve",
-            f"seeds falling back below {100 * LEARNT:g} %",
-        ],
+        TEST_MAP_SPEED_COLUMNS,
         learning_speed_rows(cells),
         3,
     )

@@ -21,6 +21,7 @@ from .measures import (
     GOAL_RATIO,
     GOAL_SUCCESS,
     LEARNT,
+    TEST_MAP_SPEED_COLUMNS,
     learning_speed,
     learning_speed_rows,
     steps_to_learnt,
@@ -273,17 +274,7 @@ def general_tables(recs, out, rules=()):
     md["general_learning_speed"] = write_table(
         out,
         "general_learning_speed",
-        [
-            "env",
-            "variant",
-            "seeds with evaluations",
-            f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % "
-            "(never: the budget)",
-            "wall time s to it",
-            f"seeds never reaching {100 * LEARNT:g} %",
-            "area under the test-map success curve",
-            f"seeds falling back below {100 * LEARNT:g} %",
-        ],
+        TEST_MAP_SPEED_COLUMNS,
         learning_speed_rows(fresh),
         3,
     )
@@ -476,7 +467,8 @@ GENERAL_REPORT = [
     ("general_ledger", "The ledger, every row"),
     (
         "general_goal",
-        f"The goal: ≥ {100 * GOAL_SUCCESS:g} % on every class at ≤ {GOAL_RATIO:g} × the optimum",
+        f"The goal: ≥ {100 * GOAL_SUCCESS:g} % on every class at ≤ {GOAL_RATIO:g} × "
+        + "the optimum",
     ),
     (
         "fig_rule_failures",

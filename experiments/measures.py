@@ -72,6 +72,18 @@ def learning_speed(r, level=LEARNT):
     )
 
 
+TEST_MAP_SPEED_COLUMNS = [  # learning_speed_rows' columns where the evaluations are on test maps
+    "env",
+    "variant",
+    "seeds with evaluations",
+    f"M env steps to the first test-map evaluation ≥ {100 * LEARNT:g} % (never: the budget)",
+    "wall time s to it",
+    f"seeds never reaching {100 * LEARNT:g} %",
+    "area under the test-map success curve",
+    f"seeds falling back below {100 * LEARNT:g} %",
+]
+
+
 def learning_speed_rows(by):
     """The learning-speed table: per map and variant, the seed means (and intervals) of
     learning_speed's env steps (millions) and wall time to the first evaluation >= LEARNT,

@@ -292,6 +292,7 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
     missing = sorted(set(expected) - {r["dir"].name for r in recs})
     other = sorted(r["dir"].name for r in recs if expected and r["dir"].name not in expected)
     starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
+    budgets = sorted({r["cfg"]["steps"] for r in recs})
     span = (
         max(s + m["wall_time_s"] for s, m in zip(starts, metas, strict=True)) - min(starts)
         if metas
@@ -318,7 +319,7 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
         ("seeds", seed_line({r["seed"] for r in recs})),
         (
             "budget per run",
-            "; ".join(f"{s:,} env steps" for s in sorted({r["cfg"]["steps"] for r in recs})) or "–",
+            "; ".join(f"{s:,} env steps" for s in budgets) or "–",
         ),
         (
             "commits of the runs; of the report",
