@@ -27,6 +27,7 @@ import tempfile
 import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import torch
@@ -529,8 +530,8 @@ class PPOAgent:
     """Actor, critic, optimiser and the state carried from one rollout to the next
     (the last observation, the recurrent state, the episode-start flags, the OU noise)."""
 
-    def __init__(self, cfg, envs, rng, device, env_seed=None, actor_init=None):
-        self.cfg, self.envs, self.rng, self.device = cfg, envs, rng, device
+    def __init__(self, cfg, envs, obs, rng, device, actor_init=None):
+        self.cfg, self.envs, self.obs, self.rng, self.device = cfg, envs, obs, rng, device
         N, A = envs.num_envs, envs.act_dim
         self.actor = Actor(envs.obs_dim, A, cfg).to(device)
         if actor_init is not None:  # a policy to start from (the study's cloned ones)
@@ -539,7 +540,6 @@ class PPOAgent:
         self.params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam(self.params, lr=cfg.lr, eps=1e-5, fused=cfg.device == "cpu")
         self.noise = OUNoise((N, A), cfg, rng) if cfg.ou else None
-        self.obs, _ = envs.reset(seed=env_seed)
         self.state = torch.zeros(
             N, self.actor.state_size, device=device
         )  # the recurrent state (none without a GRU)
@@ -566,8 +566,9 @@ class PPOAgent:
 
     @torch.no_grad()
     def rollout(self, log):
-        """Act cfg.rollout steps in every env; returns the rollout as (T, N, ...) tensors, or None
-        if the budget ended during it. The critic is not needed while acting, so V(s_t),
+        """Act cfg.rollout steps in every env (yielding each step's actions, sent env.step's
+        results back); returns the rollout as (T, N, ...) tensors, or None if the budget ended
+        during it. The critic is not needed while acting, so V(s_t),
         V(final_obs) of truncated steps and V(s_T) are computed after the loop, in one batch
         (the same numbers, much faster)."""
         cfg, envs, dev = self.cfg, self.envs, self.device
@@ -604,7 +605,7 @@ class PPOAgent:
                 mean, std = ou_conditional(mean, std, self.n_prev, self.start, self.rho)
             buf["logp"][t] = gaussian_logp(a, mean, std)
             self.n_prev = noise
-            self.obs, reward, term, trunc, info = envs.step(a)
+            self.obs, reward, term, trunc, info = yield a  # env.step(a), by step_together
             buf["reward"][t], buf["terminated"][t], buf["truncated"][t] = (
                 reward * cfg.reward_scale,
                 term,
@@ -778,17 +779,18 @@ class PPOAgent:
         return stats
 
 
-def train_ppo(cfg, envs, log, rng, device, env_seed=None, actor_init=None):
-    """Algorithm 1 of the paper: alternate rollouts and PPO updates until the budget
-    ends. Returns the networks' state dicts."""
-    agent = PPOAgent(cfg, envs, rng, device, env_seed, actor_init)
+def train_ppo(cfg, envs, obs, log, rng, device, actor_init=None):
+    """Algorithm 1 of the paper: alternate rollouts and PPO updates until the budget ends. A
+    generator from obs, the envs' first observation: it yields each vector step's actions, is sent
+    env.step's results (step_together steps the envs) and returns the networks' state dicts."""
+    agent = PPOAgent(cfg, envs, obs, rng, device, actor_init)
     while True:
         if cfg.anneal_lr:  # to 0 at the end of whichever budget ends first
             frac = max(0.0, 1.0 - log.budget_used())
             for g in agent.opt.param_groups:
                 g["lr"] = frac * cfg.lr
         log.checkpoint(agent.actor)
-        buf = agent.rollout(log)
+        buf = yield from agent.rollout(log)
         if buf is None:
             return dict(actor=agent.actor.state_dict(), critic=agent.critic.state_dict())
         log.update_stats = agent.update(agent.advantages(buf))
@@ -891,9 +893,9 @@ def ddpg_update(batch, actor, critic, actor_t, critic_t, opt_a, opt_c, cfg):
     return dict(q_loss=c_loss.item(), actor_loss=a_loss.item())
 
 
-def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
+def train_ddpg(cfg, envs, obs, log, rng, device):
     """Act with mu(s) + OU noise, store every transition, and after learning_starts env
-    steps take updates_per_step gradient steps per vector step. Returns the state dicts."""
+    steps take updates_per_step gradient steps per vector step. A generator, as train_ppo."""
     N, A = envs.num_envs, envs.act_dim
     actor = DDPGActor(envs.obs_dim, A, cfg.ddpg_hidden).to(device)
     critic = QCritic(envs.obs_dim, A, cfg.ddpg_hidden, cfg.twin_q).to(device)
@@ -904,7 +906,6 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
     )
     buffer = ReplayBuffer(min(cfg.buffer_size, cfg.steps + N), envs.obs_dim, A)
     noise = OUNoise((N, A), replace(cfg, ou_theta=cfg.ddpg_ou_theta), rng, unit=False)
-    obs, _ = envs.reset(seed=env_seed)
     while True:
         log.checkpoint(actor)
         if log.env_steps < cfg.learning_starts:
@@ -914,7 +915,7 @@ def train_ddpg(cfg, envs, log, rng, device, env_seed=None):
             with torch.no_grad():
                 mu = actor(torch.as_tensor(obs, device=device)).cpu().numpy()
             a = np.clip(mu + noise(), -1.0, 1.0)  # the action noise: mu(s) + x_t of the OU process
-        next_obs, reward, term, trunc, info = envs.step(a)
+        next_obs, reward, term, trunc, info = yield a  # env.step(a), by step_together
         buffer.add(obs, a, reward * cfg.reward_scale, info["final_obs"], term)
         noise.reset(info["done"])
         obs = next_obs
@@ -1050,7 +1051,7 @@ class RunLog:
     """Counts env steps and episodes, writes curve.csv, keeps the bar, evaluates every
     cfg.eval_every env steps, and says when the budget has ended."""
 
-    def __init__(self, cfg, curve_path=None, evaluator=None, selector=None):
+    def __init__(self, cfg, curve_path=None, evaluator=None, selector=None, row=0):
         self.cfg, self.env_steps, self.rows, self.stop_reason, self.best = cfg, 0, [], None, None
         self.evaluator, self.selector, self.evals, self.next_eval, self.update_stats = (
             evaluator,
@@ -1077,6 +1078,7 @@ class RunLog:
             dynamic_ncols=True,
             unit_scale=self.by_steps,
             desc=f"{variant_name(cfg)} env {cfg.env} seed {cfg.seed}",
+            position=row or None,  # a population's members: a bar each, one under another
         )
 
     def step(self, info, n):
@@ -1285,27 +1287,77 @@ def seed_everything(cfg):
     return np.random.default_rng(trainer_stream), int(env_stream.generate_state(1)[0])
 
 
+def step_together(envs, trainers, actions, on_end):
+    """Run trainers (train_ppo's or train_ddpg's generators; member k acts in the k-th block of
+    envs.num_envs / K envs, actions[k] its first actions) in one env: every vector step steps all
+    members' envs in one call and sends each member its block of the results. A member whose
+    budget has ended acts with zeros while the others go on: its envs' draws are its own, so no
+    other member's numbers change. on_end(k, its state dicts) as member k's trainer returns."""
+    n = envs.num_envs // len(trainers)
+    block = lambda x, k: (
+        {key: block(v, k) for key, v in x.items()}
+        if isinstance(x, dict)
+        else x[k * n : (k + 1) * n]
+        if isinstance(x, np.ndarray) and x.ndim and len(x) == envs.num_envs
+        else x
+    )
+    live, idle = dict(enumerate(actions)), np.zeros((n, envs.act_dim))
+    while live:
+        step = envs.step(np.concatenate([live.get(k, idle) for k in range(len(trainers))]))
+        for k in list(live):
+            try:
+                live[k] = trainers[k].send(tuple(block(x, k) for x in step))
+            except StopIteration as end:
+                del live[k]
+                on_end(k, end.value)
+
+
 def train(cfg, out=None, env_fn=None, evaluation=True, announce=False, actor_init=None):
     """Train one run, evaluate it, and with out write its run record: into a hidden folder beside
     out, renamed to out at the very end (a run cut off leaves nothing that looks finished). env_fn
     (num_envs, seed, evaluation) builds the envs (default: make_env). Returns config, curve rows,
     evaluation (None with evaluation=False), meta and model; announce: name the budget on stderr.
-    actor_init: a state dict PPO's actor starts from (default: a fresh actor)."""
+    actor_init: a state dict PPO's actor starts from (default: a fresh actor). One run is the
+    population of one: train_together([cfg], [out], ...)."""
+    return train_together([cfg], [out], env_fn, evaluation, announce, actor_init)[0]
+
+
+def train_together(cfgs, outs=None, env_fn=None, evaluation=True, announce=False, actor_init=None):
+    """Train runs that differ only in their seeds as one population in this process (ippo.py
+    train --seeds): one env holds every member's envs (a list of seeds: member k's block runs as
+    its seed's env alone; env_fn then gets that list), stepped in one call (step_together), and
+    each member keeps its own networks, optimiser, generator, budget, evaluations and record. So
+    a member's run is its seed's run alone, number for number (on one machine, bit for bit: the
+    same computations on the same numbers); only the env's cost per call is shared. Each record
+    (outs[k], as train's out) is written as its run ends: a population stopped midway keeps the
+    records already written. Returns train's dicts in cfgs' order."""
     # the checks and the record's parts (runs.py imports ippo, so they are imported here)
     from runs import budget_text, check_config, check_new_folder, provenance, versions, write_json
 
-    cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")  # DDPG explores with OU noise
-    if cfg.variant not in ("", "custom") and cfg.variant != variant_name(cfg):
-        fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[name], ...))")
-    cfg = replace(cfg, variant=variant_name(cfg))
-    check_config(cfg)
-    if final := Path(out) if out else None:
+    def checked(cfg):
+        cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")  # DDPG explores with OU noise
+        if cfg.variant not in ("", "custom") and cfg.variant != variant_name(cfg):
+            fail(f"variant {cfg.variant} does not match the flags (use Config(**VARIANTS[v], ...))")
+        check_config(cfg)
+        return replace(cfg, variant=variant_name(cfg))
+
+    cfgs, K = [checked(c) for c in cfgs], len(cfgs)
+    seeds, outs = [c.seed for c in cfgs], outs or [None] * K
+    alike = all(replace(c, seed=0) == replace(cfgs[0], seed=0) for c in cfgs)
+    if not alike or len(set(seeds)) < K or len(outs) != K:
+        fail("a population's runs differ in their seeds only, each seed once, an out each")
+    finals = [Path(out) if out else None for out in outs]
+    for final in filter(None, finals):
         check_new_folder(final, "--out")
+    cfg = cfgs[0]  # the settings all members share
     unseen_seeds = range(1, cfg.unseen_maps + 1) if env_fn is None and evaluation else ()
     env_fn = env_fn or (lambda n, seed, evaluation: make_env(cfg, n, seed, evaluation))
     code, device = provenance(), torch.device(cfg.device)  # provenance: of the code that runs
-    rng, env_seed = seed_everything(cfg)
-    envs = env_fn(cfg.num_envs, env_seed, False)
+    env_seeds = [seed_everything(c)[1] for c in cfgs]
+    envs = env_fn(cfg.num_envs, env_seeds if K > 1 else env_seeds[0], False)
+    if envs.num_envs != K * cfg.num_envs:
+        fail(f"the env factory made {envs.num_envs} envs for {K} members of {cfg.num_envs}")
+    # every member evaluates on the same episodes (evaluate resets these envs with their seed)
     eval_env = env_fn(cfg.eval_episodes, cfg.eval_seed, True) if evaluation else None
     heldout_env = (
         make_env(cfg, cfg.heldout_maps, cfg.eval_seed, True, heldout=True)
@@ -1315,112 +1367,137 @@ def train(cfg, out=None, env_fn=None, evaluation=True, announce=False, actor_ini
     select_env = (
         env_fn(cfg.eval_episodes, cfg.select_seed, True) if cfg.select_seed and evaluation else None
     )
-    if final is not None:  # only now, so that a failed start leaves nothing behind
-        final.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(
-            tempfile.mkdtemp(prefix=f".{final.name}.partial-{os.getpid()}-", dir=final.parent)
-        )
+    evaluator = lambda actor: evaluate(actor, heldout_env or eval_env, cfg.eval_seed, device)
+    selector = select_env and (lambda actor: evaluate(actor, select_env, cfg.select_seed, device))
+    tmps = [None] * K
+    for k, final in enumerate(finals):  # only now, so that a failed start leaves nothing behind
+        if final is not None:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            prefix = f".{final.name}.partial-{os.getpid()}-"
+            tmps[k] = Path(tempfile.mkdtemp(prefix=prefix, dir=final.parent))
+    results = [None] * K
     try:
-        evaluator = lambda actor: evaluate(actor, heldout_env or eval_env, cfg.eval_seed, device)
-        selector = select_env and (
-            lambda actor: evaluate(actor, select_env, cfg.select_seed, device)
-        )
-        log = RunLog(
-            cfg, tmp / "curve.csv" if final else None, evaluator if evaluation else None, selector
-        )
+        logs = [
+            RunLog(c, tmp and tmp / "curve.csv", evaluator if evaluation else None, selector, k)
+            for k, (c, tmp) in enumerate(zip(cfgs, tmps, strict=True))
+        ]
         if announce:
             print(f"ippo.py train: {budget_text(cfg)}", file=sys.stderr, flush=True)
         t0 = time.time()
-        try:
-            if cfg.algo == "ddpg":
-                nets = train_ddpg(cfg, envs, log, rng, device, env_seed)
-            else:
-                nets = train_ppo(cfg, envs, log, rng, device, env_seed, actor_init)
-        finally:
-            log.close()
-        wall = time.time() - t0
-        model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
-        actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
-        ev = (
-            evaluate(actor, eval_env, cfg.eval_seed, device, cfg.planner_resolution)
-            if evaluation
-            else None
+        obs, _ = envs.reset(seed=env_seeds if K > 1 else env_seeds[0])
+        n, trainers, actions = cfg.num_envs, [], []
+        member = SimpleNamespace(  # a member's envs, as its trainer sees them
+            num_envs=n,
+            obs_dim=envs.obs_dim,
+            act_dim=envs.act_dim,
+            obs_layout=getattr(envs, "obs_layout", None),
         )
-        unseen = [
-            dict(
-                map_seed=k,
-                summary=evaluate(
-                    actor,
-                    make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
-                    cfg.eval_seed,
-                    device,
-                )["summary"],
+        for k, (c, log) in enumerate(zip(cfgs, logs, strict=True)):
+            rng, _ = seed_everything(c)  # again: member k's networks from its seed, as alone
+            first = obs[k * n : (k + 1) * n]
+            trainers.append(
+                train_ddpg(c, member, first, log, rng, device)
+                if c.algo == "ddpg"
+                else train_ppo(c, member, first, log, rng, device, actor_init)
             )
-            for k in unseen_seeds
-        ]
-        heldout = heldout_env and dict(
-            evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
-            maps=[m.name for m in heldout_env.pool],
-        )
-        last_select = log.select(actor)  # the last policy is a candidate too
-        best = log.best and dict(
-            model, actor=log.best[2], selected_at=log.best[1]
-        )  # the selected policy, if any
-        ev_best = best and evaluate(
-            build_actor(best, envs.obs_dim, envs.act_dim, cfg).to(device),
-            eval_env,
-            cfg.eval_seed,
-            device,
-            cfg.planner_resolution,
-        )  # on the reported episodes
-        meta = dict(
-            versions(),
-            **code,
-            hostname=socket.gethostname(),
-            platform=platform.platform(),
-            command=" ".join(sys.argv),
-            started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)),
-            wall_time_s=wall,
-            env_steps=log.env_steps,
-            episodes=len(log.rows),
-            steps_per_second=log.env_steps / max(wall, 1e-9),
-            budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
-            stop_reason=log.stop_reason,
-            threads=cfg.threads,
-            device=cfg.device,
-            last_update=log.update_stats,
-            eval_wall_time_s=log.eval_wall + [round(wall, 3)] * bool(log.evals),
-        )  # evals.csv's rows
-        if final is not None:
-            torch.save(model, tmp / "model.pt")
-            write_json(tmp / "config.json", asdict(cfg))
-            write_json(tmp / "eval.json", ev)
-            for name, extra in (
-                ("unseen.json", unseen),
-                ("heldout.json", heldout),
-                ("eval_best.json", ev_best),
-            ):
-                if extra:
-                    write_json(tmp / name, extra)
-            if best:
-                torch.save(best, tmp / "model_best.pt")
-            if log.evals:
-                with open(tmp / "evals.csv", "w", newline="") as f:
-                    csv.writer(f).writerows(
-                        [EVALS + (SELECTS if best else [])]
-                        + log.evals
-                        + [
-                            [log.env_steps, len(log.rows)]
-                            + [(heldout or ev)["summary"][k] for k in EVALS[2:]]
-                            + last_select
-                        ]
-                    )
-            write_json(tmp / "meta.json", meta)  # written last of all: a finished record has it
-            os.chmod(tmp, 0o755)
-            os.rename(tmp, final)
-        return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
+            actions.append(next(trainers[-1]))
+
+        def on_end(k, nets):
+            logs[k].close()
+            results[k] = finish(cfgs[k], nets, logs[k], time.time() - t0, finals[k], tmps[k], seeds)
+            tmps[k] = None  # renamed to its out: a finished record
+
+        def finish(cfg, nets, log, wall, final, tmp, population):
+            model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
+            actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
+            ev = (
+                evaluate(actor, eval_env, cfg.eval_seed, device, cfg.planner_resolution)
+                if evaluation
+                else None
+            )
+            unseen = [
+                dict(
+                    map_seed=k,
+                    summary=evaluate(
+                        actor,
+                        make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
+                        cfg.eval_seed,
+                        device,
+                    )["summary"],
+                )
+                for k in unseen_seeds
+            ]
+            heldout = heldout_env and dict(
+                evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
+                maps=[m.name for m in heldout_env.pool],
+            )
+            last_select = log.select(actor)  # the last policy is a candidate too
+            best = log.best and dict(
+                model, actor=log.best[2], selected_at=log.best[1]
+            )  # the selected policy, if any
+            ev_best = best and evaluate(
+                build_actor(best, envs.obs_dim, envs.act_dim, cfg).to(device),
+                eval_env,
+                cfg.eval_seed,
+                device,
+                cfg.planner_resolution,
+            )  # on the reported episodes
+            meta = dict(
+                versions(),
+                **code,
+                hostname=socket.gethostname(),
+                platform=platform.platform(),
+                command=" ".join(sys.argv),
+                started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)),
+                wall_time_s=wall,
+                env_steps=log.env_steps,
+                episodes=len(log.rows),
+                # the machine's rate: a population's members share the wall time
+                steps_per_second=log.env_steps * len(population) / max(wall, 1e-9),
+                budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
+                stop_reason=log.stop_reason,
+                threads=cfg.threads,
+                device=cfg.device,
+                last_update=log.update_stats,
+                eval_wall_time_s=log.eval_wall + [round(wall, 3)] * bool(log.evals),
+            )  # evals.csv's rows
+            if len(population) > 1:
+                meta["population"] = population  # the seeds trained together, this one's among
+            if final is not None:
+                torch.save(model, tmp / "model.pt")
+                write_json(tmp / "config.json", asdict(cfg))
+                write_json(tmp / "eval.json", ev)
+                for name, extra in (
+                    ("unseen.json", unseen),
+                    ("heldout.json", heldout),
+                    ("eval_best.json", ev_best),
+                ):
+                    if extra:
+                        write_json(tmp / name, extra)
+                if best:
+                    torch.save(best, tmp / "model_best.pt")
+                if log.evals:
+                    with open(tmp / "evals.csv", "w", newline="") as f:
+                        csv.writer(f).writerows(
+                            [EVALS + (SELECTS if best else [])]
+                            + log.evals
+                            + [
+                                [log.env_steps, len(log.rows)]
+                                + [(heldout or ev)["summary"][k] for k in EVALS[2:]]
+                                + last_select
+                            ]
+                        )
+                write_json(tmp / "meta.json", meta)  # written last of all: a finished record has it
+                os.chmod(tmp, 0o755)
+                os.rename(tmp, final)
+            return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
+
+        step_together(envs, trainers, actions, on_end)
+        return results
     except BaseException:  # an error, Ctrl-C or SIGTERM: no partial folder is left behind
-        if final is not None:
+        for log in locals().get("logs", []):
+            log.close()
+        for tmp in filter(None, tmps):
             shutil.rmtree(tmp, ignore_errors=True)
         raise
 
@@ -1449,8 +1526,15 @@ def main(argv=None):
             "the report and the bench are `python -m experiments`'s)"
         )
     elif args.cmd == "train":
-        r = train(config_from_args(args), out=args.out, announce=True)
-        print(summary_line(asdict(r["cfg"]), r["eval"]))
+        cfg, seeds = config_from_args(args), args.seeds or [args.seed or 0]
+        if args.seeds and args.seed is not None:
+            fail("give --seed or --seeds, not both")
+        if len(seeds) > 1 and "{seed}" not in args.out:
+            fail(f"--seeds: --out must hold {{seed}}, a folder per seed (got {args.out})")
+        cfgs = [replace(cfg, seed=s) for s in seeds]
+        outs = [args.out.replace("{seed}", str(s)) for s in seeds]
+        for r in train_together(cfgs, outs, announce=True):
+            print(summary_line(asdict(r["cfg"]), r["eval"]))
     else:
         eval_run(args.run, args.map_seed, args.episodes, args.save, args.best)
 

@@ -19,6 +19,8 @@
 # both are ignored by git. The committed reports are results/ (paper) and results/quick:
 # pass --out results (or results/quick) to replace them, and --force if the new report
 # would hold fewer runs than the one there.
+# The runs of a cell (variant, map) train as populations of up to 8 seeds, one process each
+# (ippo.py train --seeds: each member's run is its seed's run alone, number for number).
 # Resumable: a finished run (its meta.json exists) is skipped; a run killed midway left
 # only a hidden .NAME.partial-* folder, which is removed and redone from the start.
 # Ctrl-C (or SIGTERM) stops every run and says how many finished; the next call resumes.
@@ -78,8 +80,10 @@ stop() {
     if [ -n "$REPORTING" ]; then
         echo "reproduce.sh: interrupted while writing the report; the next run writes it" >&2
     elif [ -n "$TOTAL" ]; then
-        local n=0 line   # the runs of the plan with their records (a run can end as its counter is stopped)
-        while IFS= read -r line; do [ ! -f "${line##* }/meta.json" ] || n=$((n + 1)); done < "$RUNS/.todo"
+        local n=0 line run   # the runs of the plan with their records (a run can end as its counter is stopped)
+        while IFS= read -r line; do
+            for run in $(line_runs "$line"); do [ ! -f "$run/meta.json" ] || n=$((n + 1)); done
+        done < "$RUNS/.todo"
         echo "reproduce.sh: interrupted; $n of $TOTAL runs finished, the rest resume on the next run" >&2
     else
         echo "reproduce.sh: interrupted before any run started" >&2
@@ -90,6 +94,11 @@ trap cleanup EXIT
 trap 'stop 130' INT
 trap 'stop 143' TERM
 trap 'stop 129' HUP
+line_runs() {   # the run folders of a .todo line: its --out with {seed} as each of its --seeds
+    local out=${1##* } seeds=${1##*--seeds } s
+    out=${out//\'/} seeds=${seeds%% *}
+    for s in ${seeds//,/ }; do echo "${out//\{seed\}/$s}"; done
+}
 child() { "$@" & CHILD=$!; wait "$CHILD"; CHILD=""; }   # in the background: the traps run at once
 mkdir -p "$RUNS"
 exec 9> "$RUNS/.lock"
@@ -99,26 +108,31 @@ rm -rf "$RUNS"/.*.partial-*
 SEED_FLAG=${SEEDS:+--seeds $SEEDS}
 # the plan (and every path and setting checked) before the first run starts
 child "$PY" -m experiments jobs --profile "$PROFILE" $SEED_FLAG --runs "$RUNS" --jobs "$JOBS" --out "$OUT" > "$RUNS/.todo"
-TOTAL=$(wc -l < "$RUNS/.todo")
+TOTAL=$(while IFS= read -r line; do line_runs "$line"; done < "$RUNS/.todo" | wc -l)
+POPULATIONS=$(wc -l < "$RUNS/.todo")
 echo 0 > "$RUNS/.finished"
-run_one() {   # one train command; its output goes to RUN.log beside the run folder
-    local out=${1##* } n
+run_one() {   # one train command (a population); its output goes to FIRST..LAST.log beside its runs
+    local runs first last log k n
+    runs=$(line_runs "$1")
+    k=$(wc -l <<< "$runs") first=$(head -n 1 <<< "$runs") last=$(tail -n 1 <<< "$runs")
+    log=$first.log   # IPPO-e3-s100.log; seeds 100-107 together: IPPO-e3-s100-107.log
+    [ "$k" -eq 1 ] || log=$first-${last##*-s}.log
     kill -0 "$SCRIPT" 2>/dev/null || exit 255   # reproduce.sh was killed (SIGKILL): no new run
-    if bash -c "$1" > "$out.log" 2>&1; then
-        n=$(flock "$RUNS/.finished" bash -c 'n=$(( $(cat "$1") + 1 )); echo $n > "$1"; echo $n' _ "$RUNS/.finished")
-        echo "[$n of $TOTAL finished] $(tail -n 1 "$out.log")"
+    if bash -c "$1" > "$log" 2>&1; then
+        n=$(flock "$RUNS/.finished" bash -c 'n=$(( $(cat "$1") + $2 )); echo $n > "$1"; echo $n' _ "$RUNS/.finished" "$k")
+        echo "[$n of $TOTAL finished] $(tail -n "$k" "$log" | paste -sd ';' | sed 's/;/; /g')"
     else
-        echo "FAILED: $out (the end of $out.log follows)"; tail -n 3 "$out.log"; return 1
+        echo "FAILED: $first (the end of $log follows)"; tail -n 3 "$log"; return 1
     fi
 }
-export -f run_one
+export -f run_one line_runs
 SCRIPT=$$
 # every run of a map evaluates the same episodes: their lattice optima, planned once, are kept here
 export IPPO_OPTIMA_CACHE=${IPPO_OPTIMA_CACHE:-$RUNS/.optima}
 export RUNS TOTAL SCRIPT
 STATUS=0
 if [ "$TOTAL" -gt 0 ]; then
-    echo "reproduce.sh: $TOTAL runs, $JOBS at a time; each prints its evaluation when it ends (logs: $RUNS/*.log)"
+    echo "reproduce.sh: $TOTAL runs in $POPULATIONS populations, $JOBS at a time; each prints its evaluations when it ends (logs: $RUNS/*.log)"
     "$PY" -m experiments watch --todo "$RUNS/.todo" --parent $$ &   # it ends if this script does
     WATCH=$!
     set -m   # xargs and the runs in a process group of their own, for stop

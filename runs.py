@@ -541,6 +541,18 @@ def positive_int(s):
     return int(s)
 
 
+def seed_list(s):
+    """argparse's type for --seeds: distinct integers >= 0, comma-separated."""
+    parts = s.split(",")
+    if not all(re.fullmatch(r"\s*[0-9]+\s*", x) for x in parts) or len(set(map(int, parts))) < len(
+        parts
+    ):
+        raise argparse.ArgumentTypeError(
+            f"must be distinct integers >= 0, comma-separated (e.g. 100,101,102), got {s!r}"
+        )
+    return [int(x) for x in parts]
+
+
 def add_config_flags(p):
     """One flag per Config field; default None, so the flags given explicitly are known."""
     for f in fields(Config):
@@ -620,7 +632,20 @@ def build_parser():
         "Each flag's help gives its default, range and source.",
     )
     add_config_flags(t)
-    t.add_argument("--out", required=True, help="run directory to create (must not exist yet)")
+    t.add_argument(
+        "--out",
+        required=True,
+        help="run directory to create (must not exist yet); {seed} in it is the run's seed",
+    )
+    t.add_argument(
+        "--seeds",
+        type=seed_list,
+        default=None,
+        metavar="S1,S2,...",
+        help="instead of --seed: train these seeds together, one population in one process "
+        "(each member's run is its seed's run alone, number for number; a record each: --out "
+        "with {seed} in it)",
+    )
     e = command(
         "eval",
         "re-evaluate a saved run and print its summary line",

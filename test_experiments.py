@@ -151,6 +151,44 @@ def test_grid_refuses_a_finished_run_trained_with_other_settings(tmp_path, capsy
             experiments.job_lines("smoke", None, tmp_path)
 
 
+def test_the_grid_trains_each_cells_seeds_together_eight_at_most_and_no_finished_run_again(
+    tmp_path,
+):
+    """The paper grid's 120 runs as 15 commands of 8 seeds (a cell each); with one run finished
+    its cell trains the other 7; the confirmatory profile's 16 seeds a cell as two populations;
+    the watcher and reproduce.sh's line_runs read each command back as its runs."""
+    planned = experiments.grid("paper")
+    lines = experiments.job_lines("paper", None, tmp_path, measure=False)
+    assert len(lines) == 15 and all(
+        "--seeds 100,101,102,103,104,105,106,107 --out" in x and "--seed " not in x for x in lines
+    )
+    name, kw = next((n, k) for n, k in planned if n == "IPPO-e3-s103")
+    (tmp_path / name).mkdir()
+    cfg = ippo.asdict(ippo.replace(ippo.Config(), **ippo.VARIANTS[kw["variant"]], **kw))
+    (tmp_path / name / "config.json").write_text(json.dumps(cfg))
+    (tmp_path / name / "meta.json").write_text("{}")
+    lines = experiments.job_lines("paper", None, tmp_path, measure=False)
+    ippo_e3 = [x for x in lines if "--variant IPPO " in x and "--env 3 " in x]
+    assert len(lines) == 15 and len(ippo_e3) == 1 and "--seeds 100,101,102,104,105" in ippo_e3[0]
+    todo = tmp_path / ".todo"
+    todo.write_text("\n".join(lines) + "\n")
+    runs = [p.name for p, _ in experiments.todo_runs(todo)]
+    assert sorted(runs) == sorted(n for n, _ in planned if n != name)
+    line_runs = subprocess.run(
+        ["bash", "-c", f'{BASH_LINE_RUNS}\nline_runs "$1"', "_", ippo_e3[0]],
+        capture_output=True,
+        text=True,
+    ).stdout.split()
+    assert line_runs == [
+        str(tmp_path / f"IPPO-e3-s{s}") for s in (100, 101, 102, 104, 105, 106, 107)
+    ]
+    confirm = experiments.populations(experiments.grid("confirm"))
+    assert [len(seeds) for _, _, seeds in confirm] == [8] * 2 * len(experiments.CONFIRM)
+
+
+BASH_LINE_RUNS = re.search(r"(?ms)^line_runs\(\) \{.*?^\}", (HERE / "reproduce.sh").read_text())[0]
+
+
 def test_grid_status_counts_finished_and_training_runs_and_the_time_to_go(tmp_path):
     """Two runs of a todo file, a PPO run finished and an IPPO run 100k of 200k env steps into
     training (its curve.csv in the hidden partial folder): the status line counts them, adds up the
@@ -642,7 +680,9 @@ def test_grid_trains_held_out_seeds_from_the_profiles_first_seed(tmp_path):
     assert {kw["seed"] for _, kw in experiments.grid("quick", seeds=2)} == {100, 101}
     assert {kw["seed"] for _, kw in experiments.grid("smoke")} == {0}
     lines = experiments.job_lines("quick", None, tmp_path, measure=False)
-    assert len(lines) == PER_SEED and all("--seed 100 " in x and x.endswith("-s100") for x in lines)
+    assert len(lines) == PER_SEED and all(
+        "--seeds 100 " in x and x.endswith("-s{seed}'") for x in lines
+    )
     assert (
         experiments.seed_line({101, 100})
         == "100, 101: held out (no setting of the kit was chosen on them)"

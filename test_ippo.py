@@ -151,7 +151,15 @@ class CodeValue(torch.nn.Module):
 
 def stub_agent(cfg, envs, seed=0):
     torch.manual_seed(seed)
-    return ippo.PPOAgent(cfg, envs, np.random.default_rng(seed), torch.device("cpu"), env_seed=seed)
+    obs, _ = envs.reset(seed=seed)
+    return ippo.PPOAgent(cfg, envs, obs, np.random.default_rng(seed), torch.device("cpu"))
+
+
+def run_rollout(agent, log):
+    """agent.rollout(log) in its envs, driven as training drives it (step_together)."""
+    out, gen = [], agent.rollout(log)
+    ippo.step_together(agent.envs, [gen], [next(gen)], lambda k, buf: out.append(buf))
+    return out[0]
 
 
 def test_rollout_feeds_gae_the_episodes_as_they_happened():
@@ -169,7 +177,7 @@ def test_rollout_feeds_gae_the_episodes_as_they_happened():
     V = lambda env_i, ep, step: 0.5 * step + 0.1 * ep - 0.2 * env_i
     last_act = None  # the previous rollout's last actions
     for k in range(2):
-        buf = agent.rollout(ippo.RunLog(cfg))
+        buf = run_rollout(agent, ippo.RunLog(cfg))
         out = agent.advantages(buf)
         for i, L in enumerate((4, 5, 6)):
             for t in range(11):
@@ -311,13 +319,13 @@ def test_replayed_logp_equals_acting_logp_after_an_update_with_episode_starts_in
     )
     torch.manual_seed(0)
     envs = tiny_env_fn(cfg, Map(start=(5, 5, 0), goal=(30, 5, 0)))(cfg.num_envs, 0, False)
-    agent = ippo.PPOAgent(cfg, envs, np.random.default_rng(0), torch.device("cpu"))
+    agent = ippo.PPOAgent(cfg, envs, envs.reset()[0], np.random.default_rng(0), torch.device("cpu"))
     with torch.no_grad():  # a policy whose mean depends strongly on the hidden state
         agent.actor.mean_head[2].weight.mul_(300.0)
     before = copy.deepcopy(agent.actor.state_dict())
-    agent.update(agent.advantages(agent.rollout(ippo.RunLog(cfg))))
+    agent.update(agent.advantages(run_rollout(agent, ippo.RunLog(cfg))))
     assert not torch.equal(before["mean_head.2.bias"], agent.actor.state_dict()["mean_head.2.bias"])
-    buf = agent.advantages(agent.rollout(ippo.RunLog(cfg)))
+    buf = agent.advantages(run_rollout(agent, ippo.RunLog(cfg)))
     assert buf["start"][0].min() == 0  # an episode runs on across the rollouts' seam
     if not gru:
         with torch.no_grad():
@@ -356,7 +364,7 @@ def test_rollout_ou_draws_restart_at_episode_starts_and_the_logp_conditions_on_t
     cfg = ippo.Config(ou=True, ou_theta=0.3, num_envs=256, rollout=64, progress=False)
     envs = StubEnv(256, lengths=(5, 6, 7, 9))
     agent = stub_agent(cfg, envs)
-    buf = agent.rollout(ippo.RunLog(cfg))
+    buf = run_rollout(agent, ippo.RunLog(cfg))
     with torch.no_grad():
         mean, std, _ = agent.actor(torch.as_tensor(buf["obs"]))
         n = ((torch.as_tensor(buf["act"]) - mean) / std).numpy()
@@ -411,7 +419,7 @@ def ou_surrogate_gradient(likelihood, gru, T=8, N=8192, of="mean", rollout=None)
         agent.critic.net[-1].bias.zero_()
     head = agent.actor.mean_head if of == "mean" else agent.actor.std_head
     for _ in range(T // L):
-        buf = agent.advantages(agent.rollout(ippo.RunLog(cfg)))
+        buf = agent.advantages(run_rollout(agent, ippo.RunLog(cfg)))
     mb = next(agent.minibatches(buf))
     logp, entropy, value = agent.evaluate_actions(mb)
     loss, _ = ippo.ppo_loss(
@@ -885,6 +893,67 @@ def test_two_runs_with_one_seed_give_identical_curves(variant):
     assert a["eval"] == b["eval"]
     c = ippo.train(ippo.replace(cfg, seed=4))
     assert c["curve"] != a["curve"]
+
+
+@pytest.mark.parametrize(
+    "variant, budget",
+    [
+        ("PPO", dict(steps=512)),
+        ("IPPO", dict(steps=512)),
+        ("DDPG", dict(steps=384)),
+        ("PPO_OU", dict(episodes=7)),  # the members' budgets end at different steps
+    ],
+)
+def test_a_population_member_is_its_seeds_run_alone_bit_for_bit(variant, budget, tmp_path):
+    """Seeds 3 and 4 trained together (train_together: one env, one call a step) and each
+    alone: the same curve, evaluations, selection, final evaluation and networks, bit for bit,
+    and the same record files apart from meta.json and the models' containers; with an episode
+    budget the members stop at different steps and the others go on unchanged."""
+    cfg = ippo.Config(
+        **ippo.VARIANTS[variant],
+        env=1,
+        num_envs=4,
+        rollout=32,
+        chunk=8,
+        minibatch=32,
+        max_steps=40,
+        learning_starts=128,
+        eval_every=256,
+        eval_episodes=3,
+        select_seed=7,
+        unseen_maps=1,
+        planner_resolution=0.0,
+        progress=False,
+        **dict(dict(episodes=10**9, steps=10**9), **budget),
+    )
+    seeds = (3, 4)
+    runs = tmp_path / "together"
+    together = ippo.train_together(
+        [ippo.replace(cfg, seed=s) for s in seeds], [runs / f"s{s}" for s in seeds]
+    )
+    for s, member in zip(seeds, together, strict=True):
+        alone = ippo.train(ippo.replace(cfg, seed=s), out=tmp_path / f"alone-s{s}")
+        assert member["meta"]["population"] == list(seeds) and "population" not in alone["meta"]
+        assert member["curve"] == alone["curve"] and len(alone["curve"]) >= 7
+        assert member["eval"] == alone["eval"]
+        assert member["meta"]["env_steps"] == alone["meta"]["env_steps"]
+        for part in ("actor", "critic"):
+            for name, value in alone["model"][part].items():
+                assert torch.equal(member["model"][part][name], value), (s, part, name)
+        for f in ("curve.csv", "evals.csv", "eval.json", "unseen.json", "eval_best.json"):
+            assert (runs / f"s{s}" / f).read_bytes() == (tmp_path / f"alone-s{s}" / f).read_bytes()
+    steps = [m["meta"]["env_steps"] for m in together]
+    assert len(set(steps)) == (2 if "episodes" in budget else 1), steps
+
+
+def test_a_population_refuses_runs_that_differ_in_more_than_their_seeds():
+    cfg = ippo.Config(progress=False, steps=64)
+    for cfgs in (
+        [cfg, ippo.replace(cfg, seed=1, lr=1e-3)],
+        [cfg, cfg],
+    ):
+        with pytest.raises(SystemExit, match="differ in their seeds only, each seed once"):
+            ippo.train_together(cfgs)
 
 
 def test_the_learning_rate_anneals_to_zero_over_whichever_budget_ends_first(monkeypatch):

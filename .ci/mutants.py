@@ -430,6 +430,18 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
         "return np.random.default_rng(cfg.seed), cfg.seed",
     ),
     (
+        "a population's members all sent the first member's block of the step",
+        "ippo.py",
+        "else x[k * n : (k + 1) * n]",
+        "else x[:n]",
+    ),
+    (
+        "a population's members' networks made without reseeding (the last seed's stream)",
+        "ippo.py",
+        "rng, _ = seed_everything(c)  # again",
+        "rng = np.random.default_rng(np.random.SeedSequence(c.seed).spawn(2)[1])  # again",
+    ),
+    (
         "evaluation acts on a sample, not the mean",
         "ippo.py",
         "else actor(x, state)",

@@ -37,6 +37,7 @@ from .jobs import (
     grid_status,
     job_lines,
     machine_speed,
+    populations,
     stale_settings,
     todo_runs,
     watch,
@@ -69,6 +70,7 @@ from .profiles import (
     GUIDED,
     GUIDED_SETTINGS,
     LEDGER,
+    POPULATION,
     PROFILES,
     SPEED,
     GridVariant,
@@ -92,11 +94,11 @@ __all__ = [  # the names the kit's tests and scripts use, by module
     # statistics.py
     "bootstrap_ci", "bootstrap_diff_ci", "holm", "permutation_p", "smallest_p",
     # profiles.py
-    "ABLATION", "COMPARISON", "CONFIRM", "GRID", "GUIDED", "GUIDED_SETTINGS", "LEDGER", "PROFILES",
-    "SPEED", "grid", "GridVariant",
+    "ABLATION", "COMPARISON", "CONFIRM", "GRID", "GUIDED", "GUIDED_SETTINGS", "LEDGER",
+    "POPULATION", "PROFILES", "SPEED", "grid", "GridVariant",
     # jobs.py
-    "env_steps_so_far", "grid_status", "job_lines", "machine_speed", "stale_settings", "todo_runs",
-    "watch",
+    "env_steps_so_far", "grid_status", "job_lines", "machine_speed", "populations",
+    "stale_settings", "todo_runs", "watch",
     # records.py
     "CURVE_COLUMNS", "atomic_write", "load_grid", "read_table", "save_records", "seed_line",
     "start_only", "write_table",

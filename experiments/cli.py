@@ -27,7 +27,7 @@ from runs import Parser, positive_int
 
 from .figures import draw_map_file
 from .front import verdict_table, write_verdicts
-from .jobs import bench, bench_sb3, job_lines, watch
+from .jobs import bench, bench_population, bench_sb3, job_lines, watch
 from .paper import report
 from .profiles import PROFILES
 from .records import check_report_out
@@ -143,7 +143,19 @@ def build_parser():
         "maps (needs stable-baselines3)",
     )
     b.add_argument(
-        "--steps", type=positive_int, default=163_840, help="with --sb3: env steps a run"
+        "--population",
+        type=positive_int,
+        metavar="K",
+        help="instead: each variant alone and as a population of K seeds (ippo.py train --seeds), "
+        "side by side, --pairs times, with the grid's settings",
+    )
+    b.add_argument("--pairs", type=positive_int, default=2, help="with --population: pairs of runs")
+    b.add_argument("--maps", choices=("fresh",), default="", help="with --population: fresh maps")
+    b.add_argument(
+        "--steps",
+        type=positive_int,
+        default=None,
+        help="with --sb3 or --population: env steps a run [163,840; 24,576]",
     )
     b.add_argument(
         "--variants",
@@ -198,7 +210,10 @@ def main(argv=None):
         write_verdicts(args.readme) if args.readme else print(verdict_table())
     elif args.cmd == "bench":
         if args.sb3:
-            bench_sb3(args.steps, args.sb3, threads=args.threads)
+            bench_sb3(args.steps or 163_840, args.sb3, threads=args.threads)
+        elif args.population:
+            steps = args.steps or 24_576
+            bench_population(args.population, steps, args.pairs, args.variants, args.maps)
         else:
             bench(args.seconds, args.variants, threads=args.threads)
     else:

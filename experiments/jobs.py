@@ -19,10 +19,10 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from ippo import HERE, NO_EPISODE_BUDGET, VARIANTS, Config, fail, train
+from ippo import HERE, NO_EPISODE_BUDGET, VARIANTS, Config, fail, train, train_together
 from runs import flag, recorded_config
 
-from .profiles import SPEED, grid
+from .profiles import GRID, POPULATION, SPEED, grid
 
 
 def timed_run(name, seconds, env_id=3, threads=1, **overrides):
@@ -95,6 +95,46 @@ def bench_sb3(steps=163_840, pairs=3, maps="fresh", env_id=3, threads=1):
     return ratios
 
 
+def bench_population(members=8, steps=24_576, pairs=2, variants=tuple(VARIANTS), maps="", env_id=3):
+    """Each variant's training alone and as a population of members seeds (ippo.train_together),
+    side by side: pairs times the run of seed 0 alone then the population of seeds 0..members-1,
+    each member steps env steps on Env env_id (maps: the paper map, or "fresh"), with the grid's
+    settings (GRID's) and no evaluation; env-steps/s (a population's: all its members' steps over
+    its wall time), each pair's ratio and their median, as a Markdown table."""
+    print(
+        f"Env {env_id}, maps {maps or 'the paper map'}, 16 envs a run, {steps:,} env steps a run "
+        f"and a member, {members} members, 1 torch thread, {pairs} pairs (alone, then together)\n"
+        "\n| variant | alone, env-steps/s | together, env-steps/s | together / alone, per pair "
+        "| median |\n|---|---|---|---|---|"
+    )
+    table = {}
+    for name in variants:
+        cfg = Config(
+            **VARIANTS[name],
+            env=env_id,
+            maps=maps,
+            steps=steps,
+            episodes=NO_EPISODE_BUDGET,
+            progress=False,
+            learning_starts=2048,
+            **dict(GRID[name].settings if name in GRID else ()),
+        )
+        alone, together = [], []
+        for _ in range(pairs):
+            alone.append(train(cfg, evaluation=False)["meta"]["steps_per_second"])
+            runs = train_together([replace(cfg, seed=s) for s in range(members)], evaluation=False)
+            together.append(runs[0]["meta"]["steps_per_second"])
+        ratios = [b / a for a, b in zip(alone, together, strict=True)]
+        table[name] = dict(alone=alone, together=together, ratios=ratios)
+        print(
+            f"| {name} | {' / '.join(f'{x:,.0f}' for x in alone)} | "
+            f"{' / '.join(f'{x:,.0f}' for x in together)} | "
+            f"{' / '.join(f'{r:.2f}' for r in ratios)} | {np.median(ratios):.2f} x |",
+            flush=True,
+        )
+    return table
+
+
 BENCH_REFERENCE = {
     "PPO": 11157,
     "IPPO": 3247,
@@ -164,11 +204,28 @@ def stale_settings(run, kw):
     return [(k, then[k], v) for k, v in want.items() if k not in MACHINE | moot and then[k] != v]
 
 
+def populations(todo, size=POPULATION):
+    """The runs todo [(name, kw)] as populations [(out pattern, kw without the seed, seeds)]:
+    the runs alike but for their seeds, size seeds at most each (ippo.py train --seeds; a
+    member's run is its seed's run alone, so which seeds train together changes no number), in
+    the order of each population's first run in todo."""
+    groups = {}
+    for name, kw in todo:
+        rest = {k: v for k, v in kw.items() if k != "seed"}
+        pattern = name.removesuffix(f"-s{kw['seed']}") + "-s{seed}"
+        groups.setdefault((pattern, json.dumps(rest, sort_keys=True)), []).append(kw["seed"])
+    return [
+        (pattern, json.loads(rest), seeds[i : i + size])
+        for (pattern, rest), seeds in groups.items()
+        for i in range(0, len(seeds), size)
+    ]
+
+
 def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
-    """One `ippo.py train` command per run not finished yet under runs (all with
-    everything=True), and a one-line plan with a time estimate on stderr, from this
-    machine's speed (machine_speed; with measure=False, SPEED's). A finished run trained
-    with other settings stops it: counting it would mix two settings in one grid."""
+    """One `ippo.py train --seeds` command per population (populations) of the runs not finished
+    yet under runs (all with everything=True), and a one-line plan with a time estimate on
+    stderr, from this machine's speed (machine_speed; with measure=False, SPEED's). A finished
+    run trained with other settings stops it: counting it would mix two settings in one grid."""
     planned = grid(profile, seeds)
     done = {name for name, _ in planned if (Path(runs) / name / "meta.json").is_file()}
     stale = [
@@ -192,14 +249,15 @@ def job_lines(profile, seeds, runs, jobs=2, everything=False, measure=True):
         shlex.join(
             [sys.executable, str(HERE / "ippo.py"), "train", "--no-progress"]
             + [x for k, v in kw.items() for x in (flag(k), str(v))]
-            + ["--out", str(Path(runs) / name)]
+            + ["--seeds", ",".join(map(str, members)), "--out", str(Path(runs) / pattern)]
         )
-        for name, kw in todo
+        for pattern, kw, members in populations(todo)
     ]
-    minutes = sum(run_seconds(kw, speed) for _, kw in todo) / max(1, min(jobs, len(todo))) / 60
+    # a population's time: its members' at the lone runs' speed (the upper end)
+    minutes = sum(run_seconds(kw, speed) for _, kw in todo) / max(1, min(jobs, len(lines))) / 60
     print(
         f"grid {profile}: {len(planned)} runs, {len(planned) - len(todo)} finished, {len(todo)} to "
-        f"do; estimated {minutes:.0f} min with {jobs} parallel jobs"
+        f"do in {len(lines)} populations; estimated {minutes:.0f} min with {jobs} parallel jobs"
         + (" (this machine's speed)" if speed is not SPEED else ""),
         file=sys.stderr,
     )
@@ -221,8 +279,9 @@ def env_steps_so_far(run):
 
 
 def todo_runs(todo):
-    """The runs of a file of job_lines' commands: [(run folder, dict(variant, steps))]; a
-    file missing, unreadable or not of such commands stops it with a one-line error."""
+    """The runs of a file of job_lines' commands: [(run folder, dict(variant, steps))], a run
+    per seed of --seeds ({seed} in --out); a file missing, unreadable or not of such commands
+    stops it with a one-line error."""
     try:
         lines = Path(todo).read_text().splitlines()
     except FileNotFoundError:
@@ -234,9 +293,9 @@ def todo_runs(todo):
         try:
             argv = shlex.split(line)
             arg = lambda name, argv=argv: argv[argv.index(name) + 1]
-            runs.append(
-                (Path(arg("--out")), dict(variant=arg("--variant"), steps=int(arg("--steps"))))
-            )
+            kw = dict(variant=arg("--variant"), steps=int(arg("--steps")))
+            seeds = arg("--seeds").split(",") if "--seeds" in argv else [None]
+            runs += [(Path(arg("--out").replace("{seed}", str(s))), kw) for s in seeds]
         except (ValueError, IndexError):
             fail(
                 f"--todo {todo}: line {i} is not an `ippo.py train` "

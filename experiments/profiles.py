@@ -145,6 +145,8 @@ PROFILES = {
 DEVELOPMENT_SEEDS = range(
     10
 )  # the learning study's seeds, on which the kit's settings were chosen: not held out
+# the most seeds of one cell that train together, as one population (experiments.jobs.populations)
+POPULATION = 8
 SPEED = {v: x.speed for v, x in GRID.items()}  # env-steps/s of whole runs, for the estimate
 
 
