@@ -107,6 +107,8 @@ def bench_population(members=8, steps=24_576, pairs=2, variants=tuple(VARIANTS),
         "\n| variant | alone, env-steps/s | together, env-steps/s | together / alone, per pair "
         "| median |\n|---|---|---|---|---|"
     )
+    warm = Config(steps=2048, episodes=NO_EPISODE_BUDGET, progress=False)
+    train_together([warm, replace(warm, seed=1)], evaluation=False)  # torch's one-off costs first
     table = {}
     for name in variants:
         cfg = Config(
