@@ -12,6 +12,7 @@ two processes to use two cores.
 
 import csv
 import hashlib
+import json
 import subprocess
 import sys
 import time
@@ -156,6 +157,11 @@ def report():
         "",
         "## Training time (exploratory)",
         "",
+        "With the final evaluations and the two during training (200 maps each: about half of a"
+        " run's time here) and other work on the machine (the first IPPO population beside two"
+        " test processes), so these are no speed measurement; the bench is:"
+        " [speed](../speed.md).",
+        "",
         "| variant | alone: one run, s (median) | together: a population of 8, s (median) | "
         "throughput together / alone |",
         "|---|---|---|---|",
@@ -166,12 +172,14 @@ def report():
             alone, pop = np.median([r[8] for r in mine]), np.median([r[9] for r in mine])
             lines.append(f"| {v} | {alone:.0f} | {pop:.0f} | {8 * alone / pop:.2f} x |")
     machine = recs["alone"][pairs[0]]["meta"] if pairs else {}
+    code = {json.dumps(r["meta"]["source_sha256"]) for x in SIDES for r in recs[x].values()}
     lines += [
         "",
         f"Machine: {machine.get('hostname')}, {machine.get('platform')}, CPU kernels "
         f"{machine.get('cpu_capability')}; commits "
         + ", ".join(sorted({r["meta"]["git_commit"] for x in SIDES for r in recs[x].values()}))
-        + ".",
+        + f" (`+dirty`: files other than the code changed); {len(code)} version(s) of the code"
+        " (the records' sha256 of `ippo.py`, `env.py` and `planner.py`).",
         "",
     ]
     (HERE / "README.md").write_text("\n".join(lines))
