@@ -372,60 +372,152 @@ def footprint(boxes, cylinders, size=MAP_SIZE, resolution=0.1, out=None):
 
 class MapStack(Map):
     """Maps of one size and wall count as one geometry, for robots on different maps:
-    occupied and raycast take which, each point's or origin's map. The obstacles are
-    concatenated (box_map, cylinder_map: whose), map k's cell lists follow the first k maps'
-    (cell k * cells + c), start, goal and the walls' arrays are stacked (K, ...)."""
+    occupied and raycast take which, each point's or origin's map. Each map has a slot of fixed
+    capacity: its obstacles (map k's j-th box is box k * capacity + j; unused rows a far-away
+    dummy) and its floor cells' lists (map k's cell c is cell k * cells + c), so replace rewrites
+    only the replaced maps' slots (a fresh map's episode start) and every other map's numbers stay
+    as they are; the slots grow, all rebuilt, when a map outgrows them. start, goal and the walls'
+    arrays are stacked (K, ...)."""
 
     WALLS = ("wall_axis", "wall_sign", "wall_near", "wall_far", "wall_height")
+    KINDS = dict(box=6, cylinder=5)  # the numbers that describe one obstacle
 
     def __init__(self, maps):
-        self.maps = maps = list(maps)
-        if not maps or any(
+        self.maps = list(maps)
+        if not self.maps:
+            raise ValueError("MapStack: give one or more Maps")
+        self.size, self.walls_per_map, self._lattices = (
+            self.maps[0].size,
+            len(self.maps[0].walls),
+            {},
+        )
+        self._check(self.maps)
+        self._build()
+
+    def _check(self, maps):
+        if any(
             not isinstance(m, Map)
-            or np.any(m.size != maps[0].size)
-            or len(m.walls) != len(maps[0].walls)
+            or np.any(m.size != self.size)
+            or len(m.walls) != self.walls_per_map
             for m in maps
         ):
             raise ValueError(
                 "MapStack: give one or more Maps that share their size and their "
                 "number of cross-map walls"
             )
-        nb, nc, K = (
-            [len(m.boxes) for m in maps],
-            [len(m.cylinders) for m in maps],
-            np.arange(len(maps)),
-        )
+
+    @staticmethod
+    def _room(n):
+        """A slot's size for at most n: a quarter more, so that a new map seldom outgrows it."""
+        return n + (n + 3) // 4
+
+    def _build(self):
+        """Every slot from the maps, with room for more than the most any map holds."""
+        maps, K = self.maps, len(self.maps)
+        self.capacity = {
+            kind: self._room(max(len(m.boxes if kind == "box" else m.cylinders) for m in maps))
+            for kind in self.KINDS
+        }
+        self.list_room, self._lists = {}, {}
+        far = lambda kind: np.full(self.KINDS[kind], 1e6)
         self.boxes, self.cylinders = (
-            np.vstack([m.boxes for m in maps]),
-            np.vstack([m.cylinders for m in maps]),
+            np.tile(far(kind), (K * self.capacity[kind], 1)) for kind in self.KINDS
         )
-        self.box_map, self.cylinder_map = np.repeat(K, nb), np.repeat(K, nc)
-        self.walls = np.concatenate(
-            [m.walls + k for m, k in zip(maps, np.cumsum([0] + nb[:-1]), strict=True)]
+        self.box_map, self.cylinder_map = (
+            np.repeat(np.arange(K), self.capacity[k]) for k in self.KINDS
         )
         for key in ("start", "goal") + self.WALLS:
             setattr(self, key, np.stack([getattr(m, key) for m in maps]))
-        self.size, self.name, self._lists, self._lattices = (
-            maps[0].size,
-            "+".join(m.name for m in maps),
-            {},
-            {},
+        self._write(np.arange(K))
+
+    def _write(self, slots):
+        """Slots `slots` from self.maps: obstacles, walls, start and goal, the cell lists made."""
+        for k in slots:
+            m = self.maps[k]
+            for kind, own in (("box", m.boxes), ("cylinder", m.cylinders)):
+                c = self.capacity[kind]
+                rows = self.boxes if kind == "box" else self.cylinders
+                rows[k * c : k * c + len(own)], rows[k * c + len(own) : (k + 1) * c] = own, 1e6
+            for key in ("start", "goal") + self.WALLS:
+                getattr(self, key)[k] = getattr(m, key)
+        self.walls = np.concatenate(
+            [m.walls + k * self.capacity["box"] for k, m in enumerate(self.maps)]
         )
+        for kind, reach in list(self._lists):
+            self._write_lists(kind, reach, slots)
+
+    def _write_lists(self, kind, reach, slots):
+        pad, ids, counts, first = self._lists[kind, reach]
+        room, cells, c = (
+            self.list_room[kind, reach],
+            len(counts) // len(self.maps),
+            self.capacity[kind],
+        )
+        for k in slots:
+            own_pad, own_ids, own_counts, own_first = self.maps[k]._cells(kind, reach)
+            n = own_pad.shape[1] - 1  # the map's own obstacles; column n is its far-away dummy
+            pad[:, k * c : k * c + n] = own_pad[:, :n]
+            pad[:, k * c + n : (k + 1) * c] = pad[:, -1:]
+            # each cell's list at the cell's own place (room ids each), the dummy the stack's last
+            at = np.repeat(np.arange(cells) * room + k * cells * room - own_first, own_counts)
+            stacked = np.where(own_ids < n, own_ids + k * c, len(pad[0]) - 1)
+            ids[at + np.arange(len(own_ids))], counts[k * cells : (k + 1) * cells] = (
+                stacked,
+                own_counts,
+            )
+
+    def replace(self, slots, maps):
+        """Maps `maps` in the slots `slots` (the other maps' numbers do not change)."""
+        self._check(maps)
+        for k, m in zip(slots, maps, strict=True):
+            self.maps[k] = m
+        fits = all(
+            len(m.boxes) <= self.capacity["box"]
+            and len(m.cylinders) <= self.capacity["cylinder"]
+            and all(
+                m._cells(kind, reach)[2].max() <= self.list_room[kind, reach]
+                for kind, reach in self._lists
+            )
+            for m in maps
+        )
+        self._build() if not fits else self._write(np.asarray(slots))
 
     def _cells(self, kind, reach):
-        if (
-            kind,
-            reach,
-        ) not in self._lists:  # each map's lists, its obstacles' ids offset by the maps before it
-            pad, ids, counts, _ = zip(*(m._cells(kind, reach) for m in self.maps), strict=True)
-            offset, counts = np.cumsum([0] + [p.shape[1] for p in pad[:-1]]), np.concatenate(counts)
+        if (kind, reach) not in self._lists:  # made once, then rewritten slot by slot
+            own = [m._cells(kind, reach) for m in self.maps]
+            cells, K, c = len(own[0][2]), len(self.maps), self.capacity[kind]
+            self.list_room[kind, reach] = room = self._room(max(o[2].max() for o in own))
+            pad = np.tile(own[0][0][:, -1:], K * c + 1)  # the far-away dummy everywhere
+            first = np.arange(K * cells) * room
             self._lists[kind, reach] = (
-                np.hstack(pad),
-                np.concatenate([i + k for i, k in zip(ids, offset, strict=True)]),
-                counts,
-                np.cumsum(counts) - counts,
+                pad,
+                np.zeros(K * cells * room, np.intp),
+                np.zeros(K * cells, np.intp),
+                first,
             )
+            self._write_lists(kind, reach, range(K))
         return self._lists[kind, reach]
+
+    def occupied(self, points, which=0):
+        """Map.occupied, each point against its own map's slot only."""
+        p = np.asarray(points, float)
+        flat, (X, Y, Z) = p.reshape(-1, 3), self.size
+        w, out = np.broadcast_to(which, p.shape[:-1]).reshape(-1), np.empty(len(flat), bool)
+        K, cb, cc = len(self.maps), self.capacity["box"], self.capacity["cylinder"]
+        boxes, cylinders = self.boxes.reshape(K, cb, 6), self.cylinders.reshape(K, cc, 5)
+        for i in range(0, len(flat), 8192):  # in chunks, to bound the (points, obstacles) arrays
+            q, k = flat[i : i + 8192], w[i : i + 8192]
+            b, c, x = boxes[k], cylinders[k], q[:, None, :]
+            occ = (q[:, 0] < 0) | (q[:, 0] > X) | (q[:, 1] < 0) | (q[:, 1] > Y) | (q[:, 2] > Z)
+            occ |= ((x >= b[..., :3]) & (x <= b[..., 3:])).all(-1).any(1)
+            r2 = (x[..., 0] - c[..., 0]) ** 2 + (x[..., 1] - c[..., 1]) ** 2
+            in_c = (r2 <= c[..., 2] ** 2) & (x[..., 2] >= c[..., 3]) & (x[..., 2] <= c[..., 4])
+            out[i : i + 8192] = occ | in_c.any(1)
+        return out.reshape(p.shape[:-1])
+
+    @property
+    def name(self):
+        return "+".join(m.name for m in self.maps)
 
     def at(self, which):
         """The walls of each robot's map (N, W), for the reward."""
@@ -830,7 +922,7 @@ class AmphibiousEnv:
                 self.pool[i] = make_map(
                     self.env_id, seed=int(self.rngs[self.member[i]].integers(*MAP_SEEDS["train"]))
                 )
-            self.stack = m = MapStack(self.pool)
+            m.replace(idx, [self.pool[i] for i in idx])  # only these envs' slots
         elif draw and len(self.pool) > 1:
             self.which[idx] = self._drawn(idx, lambda g, k: g.integers(len(self.pool), size=k))
         which = self.which[idx]

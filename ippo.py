@@ -1332,7 +1332,7 @@ def train_together(cfgs, outs=None, env_fn=None, evaluation=True, announce=False
     (outs[k], as train's out) is written as its run ends: a population stopped midway keeps the
     records already written. Returns train's dicts in cfgs' order."""
     # the checks and the record's parts (runs.py imports ippo, so they are imported here)
-    from runs import budget_text, check_config, check_new_folder, provenance, versions, write_json
+    from runs import budget_text, check_config, check_new_folder, provenance
 
     def checked(cfg):
         cfg = replace(cfg, ou=cfg.ou or cfg.algo == "ddpg")  # DDPG explores with OU noise
@@ -1375,9 +1375,9 @@ def train_together(cfgs, outs=None, env_fn=None, evaluation=True, announce=False
             final.parent.mkdir(parents=True, exist_ok=True)
             prefix = f".{final.name}.partial-{os.getpid()}-"
             tmps[k] = Path(tempfile.mkdtemp(prefix=prefix, dir=final.parent))
-    results = [None] * K
+    results, logs = [None] * K, []
     try:
-        logs = [
+        logs += [
             RunLog(c, tmp and tmp / "curve.csv", evaluator if evaluation else None, selector, k)
             for k, (c, tmp) in enumerate(zip(cfgs, tmps, strict=True))
         ]
@@ -1402,104 +1402,126 @@ def train_together(cfgs, outs=None, env_fn=None, evaluation=True, announce=False
             )
             actions.append(next(trainers[-1]))
 
+        shared = SimpleNamespace(
+            envs=envs,
+            device=device,
+            population=seeds,
+            eval_env=eval_env,
+            heldout_env=heldout_env,
+            evaluation=evaluation,
+            unseen_seeds=unseen_seeds,
+            code=code,
+            t0=t0,
+        )
+
         def on_end(k, nets):
             logs[k].close()
-            results[k] = finish(cfgs[k], nets, logs[k], time.time() - t0, finals[k], tmps[k], seeds)
+            results[k] = finish_run(
+                cfgs[k], nets, logs[k], time.time() - t0, finals[k], tmps[k], shared
+            )
             tmps[k] = None  # renamed to its out: a finished record
-
-        def finish(cfg, nets, log, wall, final, tmp, population):
-            model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
-            actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
-            ev = (
-                evaluate(actor, eval_env, cfg.eval_seed, device, cfg.planner_resolution)
-                if evaluation
-                else None
-            )
-            unseen = [
-                dict(
-                    map_seed=k,
-                    summary=evaluate(
-                        actor,
-                        make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
-                        cfg.eval_seed,
-                        device,
-                    )["summary"],
-                )
-                for k in unseen_seeds
-            ]
-            heldout = heldout_env and dict(
-                evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
-                maps=[m.name for m in heldout_env.pool],
-            )
-            last_select = log.select(actor)  # the last policy is a candidate too
-            best = log.best and dict(
-                model, actor=log.best[2], selected_at=log.best[1]
-            )  # the selected policy, if any
-            ev_best = best and evaluate(
-                build_actor(best, envs.obs_dim, envs.act_dim, cfg).to(device),
-                eval_env,
-                cfg.eval_seed,
-                device,
-                cfg.planner_resolution,
-            )  # on the reported episodes
-            meta = dict(
-                versions(),
-                **code,
-                hostname=socket.gethostname(),
-                platform=platform.platform(),
-                command=" ".join(sys.argv),
-                started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0)),
-                wall_time_s=wall,
-                env_steps=log.env_steps,
-                episodes=len(log.rows),
-                # the machine's rate: a population's members share the wall time
-                steps_per_second=log.env_steps * len(population) / max(wall, 1e-9),
-                budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
-                stop_reason=log.stop_reason,
-                threads=cfg.threads,
-                device=cfg.device,
-                last_update=log.update_stats,
-                eval_wall_time_s=log.eval_wall + [round(wall, 3)] * bool(log.evals),
-            )  # evals.csv's rows
-            if len(population) > 1:
-                meta["population"] = population  # the seeds trained together, this one's among
-            if final is not None:
-                torch.save(model, tmp / "model.pt")
-                write_json(tmp / "config.json", asdict(cfg))
-                write_json(tmp / "eval.json", ev)
-                for name, extra in (
-                    ("unseen.json", unseen),
-                    ("heldout.json", heldout),
-                    ("eval_best.json", ev_best),
-                ):
-                    if extra:
-                        write_json(tmp / name, extra)
-                if best:
-                    torch.save(best, tmp / "model_best.pt")
-                if log.evals:
-                    with open(tmp / "evals.csv", "w", newline="") as f:
-                        csv.writer(f).writerows(
-                            [EVALS + (SELECTS if best else [])]
-                            + log.evals
-                            + [
-                                [log.env_steps, len(log.rows)]
-                                + [(heldout or ev)["summary"][k] for k in EVALS[2:]]
-                                + last_select
-                            ]
-                        )
-                write_json(tmp / "meta.json", meta)  # written last of all: a finished record has it
-                os.chmod(tmp, 0o755)
-                os.rename(tmp, final)
-            return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
 
         step_together(envs, trainers, actions, on_end)
         return results
     except BaseException:  # an error, Ctrl-C or SIGTERM: no partial folder is left behind
-        for log in locals().get("logs", []):
+        for log in logs:
             log.close()
         for tmp in filter(None, tmps):
             shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def finish_run(cfg, nets, log, wall, final, tmp, shared):
+    """A member's end: its final evaluations (the reported episodes, the unseen and held-out maps,
+    the selected policy), its meta data and, with final, its record, written into tmp and renamed
+    to final. shared: what every member of the population shares (train_together)."""
+    from runs import versions, write_json  # the record's parts (runs.py imports ippo)
+
+    envs, device, population = shared.envs, shared.device, shared.population
+    eval_env, heldout_env, evaluation = shared.eval_env, shared.heldout_env, shared.evaluation
+    model = dict(config=asdict(cfg), obs_dim=envs.obs_dim, act_dim=envs.act_dim, **nets)
+    actor = build_actor(model, envs.obs_dim, envs.act_dim, cfg).to(device)
+    ev = (
+        evaluate(actor, eval_env, cfg.eval_seed, device, cfg.planner_resolution)
+        if evaluation
+        else None
+    )
+    unseen = [
+        dict(
+            map_seed=k,
+            summary=evaluate(
+                actor,
+                make_env(cfg, cfg.eval_episodes, cfg.eval_seed, True, k),
+                cfg.eval_seed,
+                device,
+            )["summary"],
+        )
+        for k in shared.unseen_seeds
+    ]
+    heldout = heldout_env and dict(
+        evaluate(actor, heldout_env, cfg.eval_seed, device, cfg.planner_resolution),
+        maps=[m.name for m in heldout_env.pool],
+    )
+    last_select = log.select(actor)  # the last policy is a candidate too
+    best = log.best and dict(
+        model, actor=log.best[2], selected_at=log.best[1]
+    )  # the selected policy, if any
+    ev_best = best and evaluate(
+        build_actor(best, envs.obs_dim, envs.act_dim, cfg).to(device),
+        eval_env,
+        cfg.eval_seed,
+        device,
+        cfg.planner_resolution,
+    )  # on the reported episodes
+    meta = dict(
+        versions(),
+        **shared.code,
+        hostname=socket.gethostname(),
+        platform=platform.platform(),
+        command=" ".join(sys.argv),
+        started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(shared.t0)),
+        wall_time_s=wall,
+        env_steps=log.env_steps,
+        episodes=len(log.rows),
+        # the machine's rate: a population's members share the wall time
+        steps_per_second=log.env_steps * len(population) / max(wall, 1e-9),
+        budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
+        stop_reason=log.stop_reason,
+        threads=cfg.threads,
+        device=cfg.device,
+        last_update=log.update_stats,
+        eval_wall_time_s=log.eval_wall + [round(wall, 3)] * bool(log.evals),
+    )  # evals.csv's rows
+    if len(population) > 1:
+        meta["population"] = population  # the seeds trained together, this one's among
+    if final is not None:
+        torch.save(model, tmp / "model.pt")
+        write_json(tmp / "config.json", asdict(cfg))
+        write_json(tmp / "eval.json", ev)
+        for name, extra in (
+            ("unseen.json", unseen),
+            ("heldout.json", heldout),
+            ("eval_best.json", ev_best),
+        ):
+            if extra:
+                write_json(tmp / name, extra)
+        if best:
+            torch.save(best, tmp / "model_best.pt")
+        if log.evals:
+            with open(tmp / "evals.csv", "w", newline="") as f:
+                csv.writer(f).writerows(
+                    [EVALS + (SELECTS if best else [])]
+                    + log.evals
+                    + [
+                        [log.env_steps, len(log.rows)]
+                        + [(heldout or ev)["summary"][k] for k in EVALS[2:]]
+                        + last_select
+                    ]
+                )
+        write_json(tmp / "meta.json", meta)  # written last of all: a finished record has it
+        os.chmod(tmp, 0o755)
+        os.rename(tmp, final)
+    return dict(cfg=cfg, curve=log.rows, eval=ev, meta=meta, model=model)
 
 
 # == The command line: `ippo.py train` (every Config field a flag) and `ippo.py eval` =====

@@ -158,8 +158,8 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "stacked cell lists keep each map's own obstacle ids",
         "env.py",
-        "np.concatenate([i + k for i, k in zip(ids, offset, strict=True)])",
-        "np.concatenate(ids)",
+        "stacked = np.where(own_ids < n, own_ids + k * c, len(pad[0]) - 1)",
+        "stacked = np.where(own_ids < n, own_ids, len(pad[0]) - 1)",
     ),
     (
         "later episodes keep their first map",
@@ -168,10 +168,16 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
         "pass",
     ),
     (
+        "a replaced map's cell lists not rewritten (the old map's obstacles stay)",
+        "env.py",
+        "for kind, reach in list(self._lists):\n            self._write_lists(kind, reach, slots)",
+        "for kind, reach in []:\n            self._write_lists(kind, reach, slots)",
+    ),
+    (
         "fresh maps drawn but not stacked",
         "env.py",
-        "self.stack = m = MapStack(self.pool)",
-        "m = self.stack",
+        "m.replace(idx, [self.pool[i] for i in idx])",
+        "pass",
     ),
     (
         "every env paid by the first env's walls",
