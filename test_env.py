@@ -1533,6 +1533,44 @@ def test_a_map_stack_casts_and_tests_each_point_on_its_own_map():
         env.MapStack([TINY_MAP, Map(size=(40, 40, 20))])
 
 
+def test_a_map_stack_with_maps_replaced_casts_as_each_map_alone_and_grows_for_a_bigger_one():
+    """A stack of 4 maps with its cell lists made, then maps 1 and 3 replaced (a fresh map's
+    episode start), then map 0 by one with more boxes than a slot holds: each time rays and
+    points give each map's own numbers, and the slots grew for the big map."""
+    maps = [make_map(3, seed=env.MAP_SEEDS["train"][0] + k) for k in range(4)]
+    stack, rng = env.MapStack(maps), np.random.default_rng(5)
+    o, d = rng.uniform([0, 0, 0], [50, 50, 4], (300, 3)), rng.normal(size=(300, 11, 3))
+    w, p = rng.integers(4, size=300), rng.uniform([0, 0, 0], [50, 50, 3], (2000, 3))
+    wp = rng.integers(4, size=2000)
+
+    def same_as_alone():
+        lidar, sweep = (
+            stack.raycast(o[:, None], d, 10.0, w[:, None]),
+            stack.raycast(o, d[:, 0], 2.0, w),
+        )
+        for i in range(300):
+            m = maps[w[i]]
+            np.testing.assert_array_equal(
+                lidar[i], m.raycast(o[i : i + 1, None], d[i : i + 1], 10.0)[0]
+            )
+            assert sweep[i] == m.raycast(o[i : i + 1], d[i : i + 1, 0], 2.0)[0]
+        want = [maps[k].occupied(q) for q, k in zip(p, wp, strict=True)]
+        np.testing.assert_array_equal(stack.occupied(p, wp), want)
+        return (lidar < 10).sum()
+
+    before = same_as_alone()
+    maps[1], maps[3] = (make_map(2, seed=env.MAP_SEEDS["train"][0] + k) for k in (7, 8))
+    stack.replace([1, 3], [maps[1], maps[3]])
+    capacity = stack.capacity["box"]
+    assert same_as_alone() != before
+    walls = [[20, 0, 0, 20.5, 50, 1.0], [30, 0, 0, 30.5, 50, 1.5]]
+    grid = [[x, y, 0, x + 1, y + 1, 2] for x in range(2, 48, 4) for y in range(2, 48, 8)]
+    maps[0] = Map(boxes=walls + grid, walls=[0, 1])
+    stack.replace([0], [maps[0]])
+    assert len(maps[0].boxes) > capacity and stack.capacity["box"] >= len(maps[0].boxes)
+    same_as_alone()
+
+
 def test_envs_on_different_maps_collide_and_see_their_own_map():
     """Two maps that differ by one box 3 m ahead of the start: the env on the map with the
     box reads it and crashes into it, the env on the other drives on; with K maps env i
