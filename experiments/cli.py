@@ -147,7 +147,7 @@ def build_parser():
         type=positive_int,
         metavar="K",
         help="instead: each variant alone and as a population of K seeds (ippo.py train --seeds), "
-        "side by side, --pairs times, with the grid's settings",
+        "side by side, --pairs times, with the grid's settings (with --sb3: the kit's PPO as one)",
     )
     b.add_argument("--pairs", type=positive_int, default=2, help="with --population: pairs of runs")
     b.add_argument("--maps", choices=("fresh",), default="", help="with --population: fresh maps")
@@ -210,7 +210,8 @@ def main(argv=None):
         write_verdicts(args.readme) if args.readme else print(verdict_table())
     elif args.cmd == "bench":
         if args.sb3:
-            bench_sb3(args.steps or 163_840, args.sb3, threads=args.threads)
+            steps, members = args.steps or 163_840, args.population or 1
+            bench_sb3(steps, args.sb3, threads=args.threads, members=members)
         elif args.population:
             steps = args.steps or 24_576
             bench_population(args.population, steps, args.pairs, args.variants, args.maps)

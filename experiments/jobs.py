@@ -72,22 +72,35 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
         )
 
 
-def bench_sb3(steps=163_840, pairs=3, maps="fresh", env_id=3, threads=1):
+def bench_sb3(steps=163_840, pairs=3, maps="fresh", env_id=3, threads=1, members=1):
     """The kit's PPO against Stable-Baselines3's, side by side: pairs times, the kit's run then
     SB3's (gymnasium_env.sb3_ppo_speed, the same settings), each steps env steps of training on
-    maps (fresh: a new map every episode), one seed; each run's env-steps/s, each pair's ratio
-    and their median, which a drift of the machine's speed between pairs does not move."""
+    maps (fresh: a new map every episode), one seed (members > 1: the kit's run a population of
+    seeds 0..members-1, its env-steps/s all members' steps); each run's env-steps/s, each pair's
+    ratio and their median, which a drift of the machine's speed between pairs does not move."""
     from gymnasium_env import sb3_ppo_speed
 
     cfg = replace(Config(env=env_id, maps=maps or "", threads=threads), **VARIANTS["PPO"])
     print(
         f"PPO, Env {env_id}, maps {maps or 'the paper map'}, {cfg.num_envs} envs, {steps:,} env "
-        f"steps a run, {threads} torch thread(s)\n{'pair':<5} {'kit steps/s':>12} "
+        f"steps a run, {threads} torch thread(s), the kit's run "
+        + (f"a population of {members} seeds" if members > 1 else "one seed")
+        + f"\n{'pair':<5} {'kit steps/s':>12} "
         f"{'SB3 steps/s':>12} {'kit / SB3':>10}"
     )
     ratios = []
     for k in range(pairs):
-        kit = timed_run("PPO", 0.0, env_id, threads, maps=cfg.maps, steps=steps)
+        kit = (
+            train_together(
+                [
+                    replace(cfg, seed=s, steps=steps, episodes=NO_EPISODE_BUDGET, progress=False)
+                    for s in range(members)
+                ],
+                evaluation=False,
+            )[0]["meta"]
+            if members > 1
+            else timed_run("PPO", 0.0, env_id, threads, maps=cfg.maps, steps=steps)
+        )
         sb3 = sb3_ppo_speed(cfg, steps)
         ratios.append(kit["steps_per_second"] / sb3)
         print(f"{k + 1:<5} {kit['steps_per_second']:>12,.0f} {sb3:>12,.0f} {ratios[-1]:>10.2f}")
