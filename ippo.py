@@ -6,8 +6,8 @@ One PPO implementation with the paper's three improvements as flags (--gru: the 
 DDPG, the §5.3 baseline, as a second short training function. Read top to bottom: Tables 2 and
 3 (Config, VARIANTS); the networks; the OU process; PPO (rollout, GAE, Eq. 4-7); DDPG; training
 and evaluating a run (make_env, with the env interface the trainer needs; RunLog, evaluate,
-train); the command line. Run records (provenance, loading, re-evaluation), the checks of settings
-and paths and the flags are runs.py's.
+train; train_together, several seeds in one process: --seeds); the command line. Run records,
+the checks of settings and paths and the flags are runs.py's.
 
     python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
     python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
