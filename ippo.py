@@ -1473,6 +1473,7 @@ def finish_run(cfg, nets, log, wall, final, tmp, shared):
         device,
         cfg.planner_resolution,
     )  # on the reported episodes
+    share = 1 / len(population)  # a member's wall times: its share of the population's
     meta = dict(
         versions(),
         **shared.code,
@@ -1480,20 +1481,19 @@ def finish_run(cfg, nets, log, wall, final, tmp, shared):
         platform=platform.platform(),
         command=" ".join(sys.argv),
         started=time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(shared.t0)),
-        wall_time_s=wall,
+        wall_time_s=wall * share,
         env_steps=log.env_steps,
         episodes=len(log.rows),
-        # the machine's rate: a population's members share the wall time
-        steps_per_second=log.env_steps * len(population) / max(wall, 1e-9),
+        steps_per_second=log.env_steps / max(wall * share, 1e-9),
         budget=dict(episodes=cfg.episodes, steps=cfg.steps, seconds=cfg.seconds),
         stop_reason=log.stop_reason,
         threads=cfg.threads,
         device=cfg.device,
         last_update=log.update_stats,
-        eval_wall_time_s=log.eval_wall + [round(wall, 3)] * bool(log.evals),
+        eval_wall_time_s=[round(t * share, 3) for t in log.eval_wall + [wall] * bool(log.evals)],
     )  # evals.csv's rows
-    if len(population) > 1:
-        meta["population"] = population  # the seeds trained together, this one's among
+    if len(population) > 1:  # the seeds trained together, this one's among, and their time
+        meta.update(population=population, population_wall_time_s=wall)
     if final is not None:
         torch.save(model, tmp / "model.pt")
         write_json(tmp / "config.json", asdict(cfg))

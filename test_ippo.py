@@ -934,6 +934,8 @@ def test_a_population_member_is_its_seeds_run_alone_bit_for_bit(variant, budget,
     for s, member in zip(seeds, together, strict=True):
         alone = ippo.train(ippo.replace(cfg, seed=s), out=tmp_path / f"alone-s{s}")
         assert member["meta"]["population"] == list(seeds) and "population" not in alone["meta"]
+        meta = member["meta"]  # its wall times: its share of the population's
+        assert meta["wall_time_s"] == meta["population_wall_time_s"] / len(seeds)
         assert member["curve"] == alone["curve"] and len(alone["curve"]) >= 7
         assert member["eval"] == alone["eval"]
         assert member["meta"]["env_steps"] == alone["meta"]["env_steps"]

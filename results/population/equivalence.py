@@ -97,7 +97,7 @@ def report():
             + [heldout_success(r) for r in (a, b)]
             + [heldout_ratio(r) for r in (a, b)]
             + [len(same) == len(SAME_BYTES) and nets, digest]
-            + [r["meta"]["wall_time_s"] for r in (a, b)]
+            + [r["meta"].get("population_wall_time_s", r["meta"]["wall_time_s"]) for r in (a, b)]
         )
     header = [
         "variant",
