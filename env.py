@@ -214,10 +214,6 @@ class Map:
         self.wall_near = np.where(self.wall_sign > 0, lo, hi)  # face toward the start
         self.wall_far = np.where(self.wall_sign > 0, hi, lo)  # face toward the goal
         self.wall_height = w[:, 5]
-        self.box_map, self.cylinder_map = (
-            np.zeros(len(self.boxes), int),
-            np.zeros(len(self.cylinders), int),
-        )
         self._lists, self._lattices = {}, {}
 
     def occupied(self, points, which=0):
@@ -225,19 +221,21 @@ class Map:
         in x or y, or above the ceiling. The floor z = 0 is not an obstacle. which: in a
         MapStack, each point's map (..., as points)."""
         p = np.asarray(points, float)
-        flat, (X, Y, Z), b, c = p.reshape(-1, 3), self.size, self.boxes, self.cylinders
-        w, out = np.broadcast_to(which, p.shape[:-1]).reshape(-1, 1), np.empty(len(flat), bool)
-        for i in range(0, len(flat), 65536):  # in chunks, to bound the (points, obstacles) arrays
-            q, k = flat[i : i + 65536], w[i : i + 65536]
+        flat, (X, Y, Z) = p.reshape(-1, 3), self.size
+        w, out = np.broadcast_to(which, p.shape[:-1]).reshape(-1), np.empty(len(flat), bool)
+        for i in range(0, len(flat), 8192):  # in chunks, to bound the (points, obstacles) arrays
+            q, (b, c) = flat[i : i + 8192], self._obstacles(w[i : i + 8192])
+            x = q[:, None, :]  # against each obstacle: b (..., boxes, 6), c (..., cylinders, 5)
             occ = (q[:, 0] < 0) | (q[:, 0] > X) | (q[:, 1] < 0) | (q[:, 1] > Y) | (q[:, 2] > Z)
-            occ |= (
-                ((q[:, None, :] >= b[:, :3]) & (q[:, None, :] <= b[:, 3:])).all(-1)
-                & (self.box_map == k)
-            ).any(1)
-            r2 = (q[:, None, 0] - c[:, 0]) ** 2 + (q[:, None, 1] - c[:, 1]) ** 2
-            in_c = (r2 <= c[:, 2] ** 2) & (q[:, None, 2] >= c[:, 3]) & (q[:, None, 2] <= c[:, 4])
-            out[i : i + 65536] = occ | (in_c & (self.cylinder_map == k)).any(1)
+            occ |= ((x >= b[..., :3]) & (x <= b[..., 3:])).all(-1).any(1)
+            r2 = (x[..., 0] - c[..., 0]) ** 2 + (x[..., 1] - c[..., 1]) ** 2
+            in_c = (r2 <= c[..., 2] ** 2) & (x[..., 2] >= c[..., 3]) & (x[..., 2] <= c[..., 4])
+            out[i : i + 8192] = occ | in_c.any(1)
         return out.reshape(p.shape[:-1])
+
+    def _obstacles(self, which):
+        """The boxes and cylinders points on maps which are tested against (one map: all)."""
+        return self.boxes, self.cylinders
 
     # Culling: a ray of length <= r can only reach obstacles within r of its origin, so
     # each 2.5 m cell of the floor keeps the list of those, for r = 2 m (a step's
@@ -423,9 +421,6 @@ class MapStack(Map):
         self.boxes, self.cylinders = (
             np.tile(far(kind), (K * self.capacity[kind], 1)) for kind in self.KINDS
         )
-        self.box_map, self.cylinder_map = (
-            np.repeat(np.arange(K), self.capacity[k]) for k in self.KINDS
-        )
         for key in ("start", "goal") + self.WALLS:
             setattr(self, key, np.stack([getattr(m, key) for m in maps]))
         self._write(np.arange(K))
@@ -498,22 +493,10 @@ class MapStack(Map):
             self._write_lists(kind, reach, range(K))
         return self._lists[kind, reach]
 
-    def occupied(self, points, which=0):
-        """Map.occupied, each point against its own map's slot only."""
-        p = np.asarray(points, float)
-        flat, (X, Y, Z) = p.reshape(-1, 3), self.size
-        w, out = np.broadcast_to(which, p.shape[:-1]).reshape(-1), np.empty(len(flat), bool)
+    def _obstacles(self, which):
+        """Each point's own map's slot, (points, capacity, 6) and (points, capacity, 5)."""
         K, cb, cc = len(self.maps), self.capacity["box"], self.capacity["cylinder"]
-        boxes, cylinders = self.boxes.reshape(K, cb, 6), self.cylinders.reshape(K, cc, 5)
-        for i in range(0, len(flat), 8192):  # in chunks, to bound the (points, obstacles) arrays
-            q, k = flat[i : i + 8192], w[i : i + 8192]
-            b, c, x = boxes[k], cylinders[k], q[:, None, :]
-            occ = (q[:, 0] < 0) | (q[:, 0] > X) | (q[:, 1] < 0) | (q[:, 1] > Y) | (q[:, 2] > Z)
-            occ |= ((x >= b[..., :3]) & (x <= b[..., 3:])).all(-1).any(1)
-            r2 = (x[..., 0] - c[..., 0]) ** 2 + (x[..., 1] - c[..., 1]) ** 2
-            in_c = (r2 <= c[..., 2] ** 2) & (x[..., 2] >= c[..., 3]) & (x[..., 2] <= c[..., 4])
-            out[i : i + 8192] = occ | in_c.any(1)
-        return out.reshape(p.shape[:-1])
+        return self.boxes.reshape(K, cb, 6)[which], self.cylinders.reshape(K, cc, 5)[which]
 
     @property
     def name(self):

@@ -148,12 +148,17 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
         " + np.broadcast_to(which, o_shape).reshape(-1) * (n * n)",
         "",
     ),
-    ("occupancy tests every map's boxes", "env.py", " & (self.box_map == k)", ""),
     (
-        "occupancy tests every map's cylinders",
+        "occupancy tests every point against the first map's boxes",
         "env.py",
-        "(in_c & (self.cylinder_map == k))",
-        "in_c",
+        "return self.boxes.reshape(K, cb, 6)[which], self",
+        "return self.boxes.reshape(K, cb, 6)[which * 0], self",
+    ),
+    (
+        "occupancy tests every point against the first map's cylinders",
+        "env.py",
+        "self.cylinders.reshape(K, cc, 5)[which]",
+        "self.cylinders.reshape(K, cc, 5)[0]",
     ),
     (
         "stacked cell lists keep each map's own obstacle ids",
