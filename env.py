@@ -435,9 +435,6 @@ class MapStack(Map):
                 rows[k * c : k * c + len(own)], rows[k * c + len(own) : (k + 1) * c] = own, 1e6
             for key in ("start", "goal") + self.WALLS:
                 getattr(self, key)[k] = getattr(m, key)
-        self.walls = np.concatenate(
-            [m.walls + k * self.capacity["box"] for k, m in enumerate(self.maps)]
-        )
         for kind, reach in list(self._lists):
             self._write_lists(kind, reach, slots)
 

@@ -5,9 +5,8 @@ One PPO implementation with the paper's three improvements as flags (--gru: the 
 §4.2; --ou: Ornstein-Uhlenbeck exploration, §4.3; --attn: the Fig. 10 value network, §4.4), and
 DDPG, the §5.3 baseline, as a second short training function. Read top to bottom: Tables 2 and
 3 (Config, VARIANTS); the networks; the OU process; PPO (rollout, GAE, Eq. 4-7); DDPG; training
-and evaluating a run (make_env, with the env interface the trainer needs; RunLog, evaluate,
-train; train_together, several seeds in one process: --seeds); the command line. Run records,
-the checks of settings and paths and the flags are runs.py's.
+and evaluating a run (make_env, with the env interface; RunLog, evaluate, train, train_together:
+seeds in one process); the command line. Records, checks and flags are runs.py's.
 
     python ippo.py train --variant IPPO --env 3 --seed 0 --out runs/ippo-env3-s0
     python ippo.py train --algo ppo --gru --ou --env 1 --episodes 500 --out runs/x
@@ -1294,12 +1293,16 @@ def step_together(envs, trainers, actions, on_end):
     budget has ended acts with zeros while the others go on: its envs' draws are its own, so no
     other member's numbers change. on_end(k, its state dicts) as member k's trainer returns."""
     n = envs.num_envs // len(trainers)
-    block = lambda x, k: (
-        {key: block(v, k) for key, v in x.items()}
-        if isinstance(x, dict)
-        else x[k * n : (k + 1) * n]
-        if isinstance(x, np.ndarray) and x.ndim and len(x) == envs.num_envs
-        else x
+    block = (
+        lambda x, k: (
+            x  # one member: its block is the whole step
+            if n == envs.num_envs
+            else {key: block(v, k) for key, v in x.items()}
+            if isinstance(x, dict)
+            else x[k * n : (k + 1) * n]
+            if isinstance(x, np.ndarray) and x.ndim and len(x) == envs.num_envs
+            else x
+        )
     )
     live, idle = dict(enumerate(actions)), np.zeros((n, envs.act_dim))
     while live:
@@ -1548,7 +1551,8 @@ def main(argv=None):
             "the report and the bench are `python -m experiments`'s)"
         )
     elif args.cmd == "train":
-        cfg, seeds = config_from_args(args), args.seeds or [args.seed or 0]
+        cfg = config_from_args(args)
+        seeds = args.seeds or [cfg.seed]
         if args.seeds and args.seed is not None:
             fail("give --seed or --seeds, not both")
         if len(seeds) > 1 and "{seed}" not in args.out:

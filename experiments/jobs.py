@@ -25,6 +25,19 @@ from runs import flag, recorded_config
 from .profiles import GRID, POPULATION, SPEED, grid
 
 
+def bench_config(name, env_id=3, threads=1, **overrides):
+    """A bench run's Config of variant name: no episode budget, no bar, DDPG learning after
+    2,048 env steps (so that its updates are timed too), with overrides."""
+    return Config(
+        env=env_id,
+        episodes=NO_EPISODE_BUDGET,
+        progress=False,
+        threads=threads,
+        learning_starts=2048,
+        **dict(VARIANTS[name], **overrides),
+    )
+
+
 def timed_run(name, seconds, env_id=3, threads=1, **overrides):
     """seconds of training of variant name (0: until overrides' steps), no evaluation; its meta
     data (steps_per_second). DDPG starts learning after 2,048 env steps here (instead of
@@ -32,16 +45,9 @@ def timed_run(name, seconds, env_id=3, threads=1, **overrides):
     torch.optim.Adam(
         [nn.Parameter(torch.zeros(1))]
     )  # pay torch's one-off optimiser import before timing
-    cfg = Config(
-        env=env_id,
-        episodes=NO_EPISODE_BUDGET,
-        seconds=seconds,
-        progress=False,
-        threads=threads,
-        learning_starts=2048,
-        **dict(VARIANTS[name], **overrides),
-    )
-    return train(cfg, evaluation=False)["meta"]
+    return train(
+        bench_config(name, env_id, threads, seconds=seconds, **overrides), evaluation=False
+    )["meta"]
 
 
 def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **overrides):
@@ -93,7 +99,7 @@ def bench_sb3(steps=163_840, pairs=3, maps="fresh", env_id=3, threads=1, members
         kit = (
             train_together(
                 [
-                    replace(cfg, seed=s, steps=steps, episodes=NO_EPISODE_BUDGET, progress=False)
+                    bench_config("PPO", env_id, threads, maps=cfg.maps, steps=steps, seed=s)
                     for s in range(members)
                 ],
                 evaluation=False,
@@ -124,16 +130,8 @@ def bench_population(members=8, steps=24_576, pairs=2, variants=tuple(VARIANTS),
     train_together([warm, replace(warm, seed=1)], evaluation=False)  # torch's one-off costs first
     table = {}
     for name in variants:
-        cfg = Config(
-            **VARIANTS[name],
-            env=env_id,
-            maps=maps,
-            steps=steps,
-            episodes=NO_EPISODE_BUDGET,
-            progress=False,
-            learning_starts=2048,
-            **dict(GRID[name].settings if name in GRID else ()),
-        )
+        settings = dict(GRID[name].settings if name in GRID else ())
+        cfg = bench_config(name, env_id, maps=maps, steps=steps, **settings)
         alone, together = [], []
         for _ in range(pairs):
             alone.append(train(cfg, evaluation=False)["meta"]["steps_per_second"])
