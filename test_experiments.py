@@ -692,6 +692,39 @@ def test_grid_trains_held_out_seeds_from_the_profiles_first_seed(tmp_path):
     ) and "; 3: development seeds" in experiments.seed_line({3, 100})
 
 
+def test_the_manifests_wall_time_counts_a_population_once_and_no_gap_between_sessions():
+    """Two populations of two members, 1,000 s apart (a grid stopped and resumed): each member
+    records its share (50 s), the population its whole (100 s)."""
+    t0 = time.mktime(time.strptime("2026-12-24 10:00:00", "%Y-%m-%d %H:%M:%S"))
+    stamp = lambda s: time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t0 + s))
+    recs = [
+        dict(
+            dir=Path(f"PPO-e1-s{seed}"),
+            seed=seed,
+            cfg=dict(steps=1000),
+            meta=dict(
+                experiments.records.versions(),
+                hostname="h",
+                platform="p",
+                git_commit="c",
+                started=stamp(start),
+                wall_time_s=50.0,
+                population_wall_time_s=100.0,
+            ),
+        )
+        for seed, start in ((0, 0), (1, 0), (2, 1100), (3, 1100))
+    ]
+    row = next(
+        x
+        for x in experiments.records.manifest_lines(recs, "x", None, "r", 1.0, "c")
+        if x.startswith("| wall time")
+    )
+    assert "training 0.06 h in all, 0.33 h from the first start to the last end " in row
+    assert "(0.06 h of it with a run going)" in row, row  # 200 s of 1,200
+    assert experiments.records.busy_seconds([(0, 10), (5, 20), (30, 40), (31, 32)]) == 30.0
+    assert experiments.records.busy_seconds([]) == 0.0
+
+
 def summary(success_rate, energy_J, ratio=None, **more):
     """A final evaluation's summary as the report reads it; ratio: its success_mean_energy_ratio."""
     return dict(

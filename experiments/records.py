@@ -285,6 +285,16 @@ def seed_line(seeds):
     )
 
 
+def busy_seconds(intervals):
+    """The seconds within at least one of the (start, end) intervals: a grid's wall time without
+    the gaps where nothing ran (a grid stopped and resumed later)."""
+    busy, reach = 0.0, -np.inf
+    for start, end in sorted(intervals):
+        busy += max(0.0, end - max(start, reach))
+        reach = max(reach, end)
+    return busy
+
+
 def manifest_lines(recs, profile, seeds, runs, report_s, commit):
     """A report README's manifest of the runs (and of the runs still missing), as Markdown lines."""
     metas = [r["meta"] for r in recs]
@@ -293,11 +303,13 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
     other = sorted(r["dir"].name for r in recs if expected and r["dir"].name not in expected)
     starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
     budgets = sorted({r["cfg"]["steps"] for r in recs})
-    span = (
-        max(s + m["wall_time_s"] for s, m in zip(starts, metas, strict=True)) - min(starts)
-        if metas
-        else 0
-    )
+    # a population's members share its start and its wall time: each interval is the process's
+    ends = [
+        s + m.get("population_wall_time_s", m["wall_time_s"])
+        for s, m in zip(starts, metas, strict=True)
+    ]
+    span = max(ends) - min(starts) if metas else 0
+    busy = busy_seconds(zip(starts, ends, strict=True))
     m0 = (
         metas[0]
         if metas
@@ -340,7 +352,9 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
         (
             "wall time",
             f"training {sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, "
-            f"{span / 3600:.2f} h from the first start to the last end; "
+            f"{span / 3600:.2f} h from the first start to the last end"
+            + (f" ({busy / 3600:.2f} h of it with a run going)" if busy < 0.99 * span else "")
+            + "; "
             f"this report {report_s:.0f} s",
         ),
     ]
