@@ -725,6 +725,34 @@ def test_the_manifests_wall_time_counts_a_population_once_and_no_gap_between_ses
     assert experiments.records.busy_seconds([]) == 0.0
 
 
+def test_compare_sets_two_grids_side_by_side_and_bolds_each_verdict_that_changed(tmp_path):
+    """The committed grid beside a copy whose IPPO never succeeds on Env 3: that cell's success
+    differs (by -100 points, p at the permutation floor), every other cell by nothing; the ledger's
+    IPPO − PPO success row on Env 3 turns to contradicted, and the rows that do not read IPPO's
+    Env 3 success keep their verdicts."""
+    committed = HERE / "results" / "runs"
+    copy = tmp_path / "runs"
+    shutil.copytree(committed, copy, ignore=shutil.ignore_patterns("curve.csv"))
+    for run in copy.glob("IPPO-e3-s*"):
+        ev = json.loads((run / "eval.json").read_text())
+        ev["summary"]["success_rate"] = 0.0
+        (run / "eval.json").write_text(json.dumps(ev))
+    text = "\n".join(experiments.compare_grids(committed, copy, "committed", "broken"))
+    assert "| Env 3 | IPPO | 8, 8 | 100.0 | 0.0 | -100.0 [-100.0, -100.0] | 0.000 |" in text
+    assert "| Env 3 | PPO | 8, 8 | 100.0 | 100.0 | 0.0 [0.0, 0.0] | 1.000 |" in text
+    assert "1 of 15 cells differ at p < 0.05" in text  # success; energy and return: 0 of 15
+    assert text.count("0 of 15 cells differ at p < 0.05") == 2
+    rows = {r.split(" | ")[1]: r for r in text.splitlines() if r.startswith("| ") and "Env" in r}
+    assert rows["IPPO − PPO, Env 3: success %"].endswith("| **contradicted** |")
+    assert "**" not in rows["IPPO − PPO, Env 1: success %"]
+    assert "**" not in rows["IPPO − PPO, Env 3: energy, relative %"]
+    changed = int(re.search(r"(\d+) of (\d+) verdicts unchanged", text)[2]) - int(
+        re.search(r"(\d+) of \d+ verdicts unchanged", text)[1]
+    )
+    assert changed == text.count("| **")  # each changed verdict bold, and only those
+    assert "| committed | 120 | " in text and " | AVX2 | 1: 120 | 7.05 h |" in text
+
+
 def summary(success_rate, energy_J, ratio=None, **more):
     """A final evaluation's summary as the report reads it; ratio: its success_mean_energy_ratio."""
     return dict(

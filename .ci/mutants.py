@@ -639,6 +639,31 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
         "shift = (lambda v, c=c: 100 * (v / c - 1)) if relative else (lambda v, c=c: v - c)",
         "shift = lambda v, c=c: v - c",
     ),
+    # -- the manifest's wall time and the comparison of two grids
+    (
+        "a population member's interval taken as its share, not the population's",
+        "experiments/records.py",
+        's + m.get("population_wall_time_s", m["wall_time_s"])',
+        's + m["wall_time_s"]',
+    ),
+    (
+        "the busy time counting an overlap twice",
+        "experiments/records.py",
+        "busy += max(0.0, end - max(start, reach))",
+        "busy += end - start",
+    ),
+    (
+        "two grids' cells compared old - new, not new - old",
+        "experiments/compare.py",
+        "diff = m[1] - m[0] if None not in m else None",
+        "diff = m[0] - m[1] if None not in m else None",
+    ),
+    (
+        "a changed verdict not marked",
+        "experiments/compare.py",
+        'same = [a["verdict"] == b["verdict"] for a, b in zip(*ledgers, strict=True)]',
+        "same = [True for a, b in zip(*ledgers, strict=True)]",
+    ),
     # -- the scripted controller as the base of a residual policy
     (
         "the residual controller's memory kept across episodes",

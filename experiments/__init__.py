@@ -15,19 +15,21 @@ One module a job, in reading order:
     confirm.py     the confirmatory study (results/confirm/PLAN.md)
     guided.py      the guided comparison (results/guided/PLAN.md)
     front.py       the front README's verdict table and figure
+    compare.py     two trainings of one grid side by side (another machine): cells, verdicts
     cli.py         the command line (`python -m experiments`, __main__.py)
 
 The imports run one way, so that each module reads without the ones below it: statistics and
 profiles import nothing of the package; jobs and records import profiles; figures, rule,
 measures and ledger the modules above them; each study imports those (confirm also general's
 test-map values, guided also confirm's endpoints); paper imports the studies too (its report()
-hands their profiles on), front the studies, cli everything. This file re-exports the names the
-kit's tests and scripts use, so that `experiments.ledger_rows` and `experiments.PROFILES` are the
-modules' own objects; a name a function looks up is its module's, so a monkeypatch goes to that
-module (experiments.ledger.LEDGER), not to this one.
+hands their profiles on), front the studies, compare records, rule and ledger, cli everything.
+This file re-exports the names the kit's tests and scripts use, so that `experiments.ledger_rows`
+and `experiments.PROFILES` are the modules' own objects; a name a function looks up is its
+module's, so a monkeypatch goes to that module (experiments.ledger.LEDGER), not to this one.
 """
 
 from .cli import main
+from .compare import compare_grids
 from .figures import band, path_ztop, pyplot
 from .front import VERDICTS, verdict_table, write_verdicts
 from .general import fresh_cells, general_claims, heldout_optima, heldout_success
@@ -120,6 +122,8 @@ __all__ = [  # the names the kit's tests and scripts use, by module
     "FIGURES", "TABLES", "explore_share", "policies_line", "report", "table4_rows",
     # front.py
     "VERDICTS", "verdict_table", "write_verdicts",
+    # compare.py
+    "compare_grids",
     # cli.py
     "main",
 ]

@@ -10,10 +10,11 @@ permutation tests, smoothness, unseen maps, the energy-optimal planner).
     python -m experiments map 3 map3.png [--map-seed 7]    # a map and its energy-optimal path
     python -m experiments bench                            # training env-steps/s of every variant
     python -m experiments verdicts [--readme README.md]    # the front README's verdict table
+    python -m experiments compare --old results/runs --new runs/paper  # two grids side by side
 
 experiments/cli.py is the command line, its parser and main: jobs, watch and bench are jobs.py's,
 report paper.py's (the study profiles' reports: general.py, confirm.py, guided.py), map
-figures.py's, verdicts front.py's. experiments/__main__.py runs it.
+figures.py's, verdicts front.py's, compare compare.py's. experiments/__main__.py runs it.
 """
 
 import argparse
@@ -25,12 +26,13 @@ import ippo
 from ippo import VARIANTS, fail
 from runs import Parser, positive_int
 
+from .compare import compare_grids
 from .figures import draw_map_file
 from .front import verdict_table, write_verdicts
 from .jobs import bench, bench_population, bench_sb3, job_lines, watch
 from .paper import report
 from .profiles import PROFILES
-from .records import check_report_out
+from .records import atomic_write, check_report_out
 
 
 def positive_seconds(s):
@@ -171,6 +173,19 @@ def build_parser():
         "(results/general/runs), or with --readme FILE write it between FILE's marks.",
     )
     v.add_argument("--readme", default=None, help="the README whose table to rewrite (README.md)")
+    c = command(
+        "compare",
+        "two trainings of one grid side by side: cells' seed means, the ledger's verdicts",
+        "Compare the run records under --old and --new (say the committed results/runs and the "
+        "grid trained again here): each grid's commits, kernels and wall times, each cell's seed "
+        "means with the 95 % interval of their difference, each ledger verdict unchanged or not.",
+    )
+    c.add_argument("--old", required=True, help="the first grid's run folder (results/runs)")
+    c.add_argument("--new", required=True, help="the second grid's run folder")
+    c.add_argument(
+        "--names", nargs=2, default=("old", "new"), metavar=("OLD", "NEW"), help="column names"
+    )
+    c.add_argument("--out", default=None, help="write the Markdown here [default: print it]")
     mp = command(
         "map",
         "draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE",
@@ -206,6 +221,15 @@ def main(argv=None):
         report(runs, args.out or Path(runs) / "report", args.profile, args.seeds, args.force)
     elif args.cmd == "map":
         draw_map_file(args.n, args.file, args.map_seed)
+    elif args.cmd == "compare":
+        for folder in (args.old, args.new):
+            if not any(Path(folder).glob("*/meta.json")):
+                fail(f"no finished run under {folder}: pass a folder of run records")
+        text = "\n".join(compare_grids(args.old, args.new, *args.names)) + "\n"
+        if args.out:
+            atomic_write(Path(args.out), lambda tmp: tmp.write_text(text))
+        else:
+            print(text, end="")
     elif args.cmd == "verdicts":
         write_verdicts(args.readme) if args.readme else print(verdict_table())
     elif args.cmd == "bench":

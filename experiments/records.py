@@ -295,21 +295,28 @@ def busy_seconds(intervals):
     return busy
 
 
+def wall_times(metas):
+    """(run time, span, busy) of the runs' meta.json records, in seconds: their wall times summed
+    (a population member's is its share, so a population counts once), the first start to the
+    last end, and the time with a run going (busy_seconds). A population's members share its
+    start and its wall time: each interval is the process's."""
+    starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
+    ends = [
+        s + m.get("population_wall_time_s", m["wall_time_s"])
+        for s, m in zip(starts, metas, strict=True)
+    ]
+    span = max(ends) - min(starts) if metas else 0.0
+    return sum(m["wall_time_s"] for m in metas), span, busy_seconds(zip(starts, ends, strict=True))
+
+
 def manifest_lines(recs, profile, seeds, runs, report_s, commit):
     """A report README's manifest of the runs (and of the runs still missing), as Markdown lines."""
     metas = [r["meta"] for r in recs]
     expected = [name for name, _ in grid(profile, seeds)] if profile in PROFILES else []
     missing = sorted(set(expected) - {r["dir"].name for r in recs})
     other = sorted(r["dir"].name for r in recs if expected and r["dir"].name not in expected)
-    starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
     budgets = sorted({r["cfg"]["steps"] for r in recs})
-    # a population's members share its start and its wall time: each interval is the process's
-    ends = [
-        s + m.get("population_wall_time_s", m["wall_time_s"])
-        for s, m in zip(starts, metas, strict=True)
-    ]
-    span = max(ends) - min(starts) if metas else 0
-    busy = busy_seconds(zip(starts, ends, strict=True))
+    run_s, span, busy = wall_times(metas)
     m0 = (
         metas[0]
         if metas
@@ -351,7 +358,7 @@ def manifest_lines(recs, profile, seeds, runs, report_s, commit):
         ),
         (
             "wall time",
-            f"training {sum(m['wall_time_s'] for m in metas) / 3600:.2f} h in all, "
+            f"training {run_s / 3600:.2f} h in all, "
             f"{span / 3600:.2f} h from the first start to the last end"
             + (f" ({busy / 3600:.2f} h of it with a run going)" if busy < 0.99 * span else "")
             + "; "
