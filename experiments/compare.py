@@ -45,7 +45,7 @@ def grid_line(name, recs):
     """One row of the two grids' table: runs, commits, kernels, population sizes, wall times."""
     metas = [r["meta"] for r in recs]
     run_s, span, busy = wall_times(metas)
-    sizes = Counter(len(m.get("population", [m.get("seed", 0)])) for m in metas)
+    sizes = Counter(len(m.get("population", [None])) for m in metas)  # a lone run: 1
     kernels = sorted({str(m.get("cpu_capability", "not recorded")) for m in metas})
     commits = sorted({str(m["git_commit"])[:10] for m in metas})
     return (
