@@ -1372,6 +1372,27 @@ TINY_STUDY = dict(
 )
 
 
+def test_the_benchs_update_clock_times_the_updates_alone_and_puts_them_back():
+    """bench's update share: nothing before a run's first update, some but not all of the run's
+    process time after two (PPO) or after DDPG's first six; the trainer's own functions back
+    once the clock is closed."""
+    ppo, ddpg = ippo.PPOAgent.update, ippo.ddpg_update
+    small = dict(TINY_STUDY, heldout_maps=0, heldout="validation")
+    for cfg in (
+        ippo.Config(**dict(small, steps=256)),  # half a rollout of 16 x 32: no update
+        ippo.Config(**dict(small, steps=1024)),  # two rollouts, two updates
+        ippo.Config(
+            **dict(small, **ippo.VARIANTS["DDPG"], variant="DDPG", steps=64, learning_starts=16)
+        ),
+    ):
+        with experiments.jobs.update_clock() as spent:
+            t = time.process_time()
+            ippo.train(cfg, evaluation=False)
+            whole = time.process_time() - t
+        assert (spent[0] == 0.0) if cfg.steps == 256 else (0.0 < spent[0] < whole), (cfg, spent)
+    assert ippo.PPOAgent.update is ppo and ippo.ddpg_update is ddpg
+
+
 def test_general_report_rates_each_episode_against_its_own_optimum_once_planned(tmp_path):
     """report --profile general: each test episode's optimum planned once (heldout_optima.csv),
     the energy ratio over the successful episodes, the records without paths, and the

@@ -497,6 +497,18 @@ BAD_INPUTS = [  # (command, what the one-line error must say: the flag or file a
         "eval --map-seed must be >= 0 (an unseen map), got -9000",
     ),
     (["map", "1", "NODIR/m.png"], "map: no folder <NODIR> to write m.png into"),
+    (
+        ["compare", "--old", "EMPTY", "--new", "RUNS"],
+        "compare --old: no finished run under <EMPTY>: pass a folder of run records",
+    ),
+    (
+        ["compare", "--old", "RUNS", "--new", "MISSING"],
+        "compare --new: no finished run under <MISSING>: pass a folder of run records",
+    ),
+    (
+        ["compare", "--old", "RUNS", "--new", "RUNS", "--out", "NODIR/c.md"],
+        "compare --out: no folder <NODIR> to write c.md into",
+    ),
     (["map", "1", "M.xyz"], "map: cannot write a .xyz file (m.xyz): use one of .png, .pdf, .svg"),
     (
         ["map", "1", "M.png", "--map-seed", "-9000"],
@@ -538,6 +550,7 @@ def bad_input_folder(tmp_path):
         "NODIR": tmp_path / "nodir",
         "NODIR/e.json": tmp_path / "nodir" / "e.json",
         "NODIR/m.png": tmp_path / "nodir" / "m.png",
+        "NODIR/c.md": tmp_path / "nodir" / "c.md",
         "M.xyz": tmp_path / "m.xyz",
         "M.png": tmp_path / "m.png",
     }
@@ -562,7 +575,9 @@ def test_bad_input_gives_one_line_error_that_names_the_problem_and_writes_nothin
     before = tree(tmp_path)
     with pytest.raises(SystemExit) as stop:
         script = (
-            experiments if args and args[0] in ("jobs", "report", "watch", "map", "bench") else ippo
+            experiments
+            if args and args[0] in ("jobs", "report", "watch", "map", "bench", "compare")
+            else ippo
         )
         script.main([str(files.get(a, a)) for a in args])
     err, message = str(stop.value), named(message, files)

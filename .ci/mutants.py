@@ -664,6 +664,18 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
         'same = [a["verdict"] == b["verdict"] for a, b in zip(*ledgers, strict=True)]',
         "same = [True for a, b in zip(*ledgers, strict=True)]",
     ),
+    (
+        "the bench's update clock never puts the trainer's updates back",
+        "experiments/jobs.py",
+        "        ippo.PPOAgent.update, ippo.ddpg_update = saved\n",
+        "        pass\n",
+    ),
+    (
+        "the bench's update clock timing only the PPO update",
+        "experiments/jobs.py",
+        "ippo.PPOAgent.update, ippo.ddpg_update = map(timed, saved)",
+        "ippo.PPOAgent.update = timed(saved[0])",
+    ),
     # -- the scripted controller as the base of a residual policy
     (
         "the residual controller's memory kept across episodes",

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import ippo
 from ippo import VARIANTS, fail
-from runs import Parser, positive_int
+from runs import Parser, check_output_file, positive_int
 
 from .compare import compare_grids
 from .figures import draw_map_file
@@ -133,7 +133,8 @@ def build_parser():
         "bench",
         "training env-steps per second of every variant on Env 3",
         "Train each variant for --seconds on Env 3 (16 envs, no evaluation) and print its "
-        "env-steps per second, rollouts and updates together.",
+        "env-steps per second, rollouts and updates together, and the share of its process time "
+        "its updates take.",
     )
     b.add_argument("--seconds", type=float, default=4.0, help="seconds of training per variant")
     b.add_argument("--threads", type=positive_int, default=1, help="torch threads")
@@ -185,7 +186,7 @@ def build_parser():
     c.add_argument(
         "--names", nargs=2, default=("old", "new"), metavar=("OLD", "NEW"), help="column names"
     )
-    c.add_argument("--out", default=None, help="write the Markdown here [default: print it]")
+    c.add_argument("--out", default=None, help="write the Markdown (.md) here [default: print it]")
     mp = command(
         "map",
         "draw map N (1, 2 or 3) in 3D with its energy-optimal path to FILE",
@@ -222,9 +223,14 @@ def main(argv=None):
     elif args.cmd == "map":
         draw_map_file(args.n, args.file, args.map_seed)
     elif args.cmd == "compare":
-        for folder in (args.old, args.new):
+        if args.out:
+            check_output_file(args.out, "compare --out", ("md",))
+        for flag_, folder in (("--old", args.old), ("--new", args.new)):
             if not any(Path(folder).glob("*/meta.json")):
-                fail(f"no finished run under {folder}: pass a folder of run records")
+                fail(
+                    f"compare {flag_}: no finished run under {folder}: pass a folder of run "
+                    "records (results/runs, runs/paper)"
+                )
         text = "\n".join(compare_grids(args.old, args.new, *args.names)) + "\n"
         if args.out:
             atomic_write(Path(args.out), lambda tmp: tmp.write_text(text))

@@ -6,6 +6,7 @@ times every variant's training (timed_run). It reads the runs' meta.json, config
 partial curves only.
 """
 
+import contextlib
 import json
 import os
 import shlex
@@ -19,6 +20,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 
+import ippo
 from ippo import HERE, NO_EPISODE_BUDGET, VARIANTS, Config, fail, train, train_together
 from runs import flag, recorded_config
 
@@ -50,9 +52,34 @@ def timed_run(name, seconds, env_id=3, threads=1, **overrides):
     )["meta"]
 
 
+@contextlib.contextmanager
+def update_clock():
+    """While open, the trainer's updates (ippo.PPOAgent.update, ippo.ddpg_update) add the
+    process time they take, s, to the one-item list it yields: the bench's share of a run's time
+    that its updates take (the arithmetic a population does not share)."""
+    spent, saved = [0.0], (ippo.PPOAgent.update, ippo.ddpg_update)
+
+    def timed(update):
+        def clocked(*args, **kwargs):
+            t = time.process_time()
+            try:
+                return update(*args, **kwargs)
+            finally:
+                spent[0] += time.process_time() - t
+
+        return clocked
+
+    ippo.PPOAgent.update, ippo.ddpg_update = map(timed, saved)
+    try:
+        yield spent
+    finally:
+        ippo.PPOAgent.update, ippo.ddpg_update = saved
+
+
 def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **overrides):
     """End-to-end training env-steps per second (rollouts and updates together) of each
-    variant, seconds of training each (timed_run), after the env alone."""
+    variant, seconds of training each (timed_run), after the env alone; and the share of the
+    run's process time its updates take (update_clock)."""
     from env import AmphibiousEnv
 
     env, rng, n, t = (
@@ -67,13 +94,16 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
     print(
         f"Env {env_id}, 16 envs, {threads} torch thread(s); env alone (random actions): "
         f"{n / (time.time() - t):,.0f} steps/s\n{'variant':<10} {'env steps':>10} "
-        f"{'seconds':>8} {'steps/s':>9}"
+        f"{'seconds':>8} {'steps/s':>9} {'updates':>8}"
     )
     for name in variants:
-        m = timed_run(name, seconds, env_id, threads, **overrides)
+        with update_clock() as spent:
+            t = time.process_time()
+            m = timed_run(name, seconds, env_id, threads, **overrides)
+            share = spent[0] / (time.process_time() - t)
         print(
             f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} "
-            f"{m['steps_per_second']:>9,.0f}",
+            f"{m['steps_per_second']:>9,.0f} {share:>8.0%}",
             flush=True,
         )
 
