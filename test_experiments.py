@@ -721,15 +721,23 @@ def test_the_manifests_wall_time_counts_a_population_once_and_no_gap_between_ses
     )
     assert "training 0.06 h in all, 0.33 h from the first start to the last end " in row
     assert "(0.06 h of it with a run going)" in row, row  # 200 s of 1,200
+    recs[2]["meta"]["started"] = recs[3]["meta"]["started"] = stamp(60)  # overlapping populations
+    row = next(
+        x
+        for x in experiments.records.manifest_lines(recs, "x", None, "r", 1.0, "c")
+        if x.startswith("| wall time")
+    )  # 200 s of run time in 160 s, no gap: no brackets
+    assert "training 0.06 h in all, 0.04 h from the first start to the last end; this" in row, row
     assert experiments.records.busy_seconds([(0, 10), (5, 20), (30, 40), (31, 32)]) == 30.0
     assert experiments.records.busy_seconds([]) == 0.0
 
 
 def test_compare_sets_two_grids_side_by_side_and_bolds_each_verdict_that_changed(tmp_path):
-    """The committed grid beside a copy whose IPPO never succeeds on Env 3: that cell's success
-    differs (by -100 points, p at the permutation floor), every other cell by nothing; the ledger's
-    IPPO − PPO success row on Env 3 turns to contradicted, and the rows that do not read IPPO's
-    Env 3 success keep their verdicts."""
+    """`compare`: the committed grid beside a copy whose IPPO never succeeds on Env 3 and whose
+    PPO on Env 1 was trained for 400,000 env steps: that IPPO cell's success differs (by -100
+    points, p at the permutation floor), every other cell by nothing; the ledger's IPPO − PPO
+    success row on Env 3 turns to contradicted, the rows that do not read IPPO's Env 3 success keep
+    their verdicts, and the PPO cell is named as trained otherwise."""
     committed = HERE / "results" / "runs"
     copy = tmp_path / "runs"
     shutil.copytree(committed, copy, ignore=shutil.ignore_patterns("curve.csv"))
@@ -737,11 +745,27 @@ def test_compare_sets_two_grids_side_by_side_and_bolds_each_verdict_that_changed
         ev = json.loads((run / "eval.json").read_text())
         ev["summary"]["success_rate"] = 0.0
         (run / "eval.json").write_text(json.dumps(ev))
-    text = "\n".join(experiments.compare_grids(committed, copy, "committed", "broken"))
+    cfg = json.loads((copy / "PPO-e1-s103" / "config.json").read_text())
+    (copy / "PPO-e1-s103" / "config.json").write_text(json.dumps(dict(cfg, steps=400_000)))
+    args = [
+        "compare",
+        "--old",
+        str(committed),
+        "--new",
+        str(copy),
+        "--names",
+        "committed",
+        "broken",
+    ]
+    experiments.main(args + ["--out", str(tmp_path / "c.md")])
+    text = (tmp_path / "c.md").read_text()
     assert "| Env 3 | IPPO | 8, 8 | 100.0 | 0.0 | -100.0 [-100.0, -100.0] | 0.000 |" in text
     assert "| Env 3 | PPO | 8, 8 | 100.0 | 100.0 | 0.0 [0.0, 0.0] | 1.000 |" in text
     assert "1 of 15 cells differ at p < 0.05" in text  # success; energy and return: 0 of 15
     assert text.count("0 of 15 cells differ at p < 0.05") == 2
+    assert "15 cells have seeds enough for p < 0.05, about 0.8 of them" in text
+    assert "**Trained otherwise**, 1 of the 15 cells both grids have" in text
+    assert "- Env 1, PPO: steps 500000 in committed, 400000 or 500000 in broken\n" in text
     rows = {r.split(" | ")[1]: r for r in text.splitlines() if r.startswith("| ") and "Env" in r}
     assert rows["IPPO − PPO, Env 3: success %"].endswith("| **contradicted** |")
     assert "**" not in rows["IPPO − PPO, Env 1: success %"]
@@ -750,7 +774,10 @@ def test_compare_sets_two_grids_side_by_side_and_bolds_each_verdict_that_changed
         re.search(r"(\d+) of \d+ verdicts unchanged", text)[1]
     )
     assert changed == text.count("| **")  # each changed verdict bold, and only those
-    assert "| committed | 120 | " in text and " | AVX2 | 1: 120 | 7.05 h |" in text
+    assert "| committed | 120 | 500,000 | " in text and " | AVX2 | 1: 120 | 7.05 h |" in text
+    assert experiments.compare.verdict_head("inconclusive (at the ceiling: no power)") == (
+        "inconclusive"
+    )
 
 
 def summary(success_rate, energy_J, ratio=None, **more):

@@ -506,6 +506,18 @@ BAD_INPUTS = [  # (command, what the one-line error must say: the flag or file a
         "compare --new: no finished run under <MISSING>: pass a folder of run records",
     ),
     (
+        ["report", "--profile", "smoke", "--runs", "NOSTART", "--out", "X"],
+        "<NOSTART>/run-s0's meta.json or eval.json lacks started: move the run away",
+    ),
+    (
+        ["compare", "--old", "FILE", "--new", "RUNS"],
+        "compare --old: <FILE> is a file, not a folder of run records",
+    ),
+    (
+        ["compare", "--old", "RUNS", "--new", "RUNS", "--out", "M.xyz"],
+        "compare --out: cannot write a .xyz file (m.xyz): use one of .md",
+    ),
+    (
         ["compare", "--old", "RUNS", "--new", "RUNS", "--out", "NODIR/c.md"],
         "compare --out: no folder <NODIR> to write c.md into",
     ),
@@ -528,6 +540,10 @@ def bad_input_folder(tmp_path):
     record = HERE / "results" / "runs" / "PPO-e1-s100"
     shutil.copytree(record, tmp_path / "truncated" / "run-s0")
     (tmp_path / "truncated" / "run-s0" / "eval.json").write_text('{"seed": 2026, "episo')
+    shutil.copytree(record, tmp_path / "nostart" / "run-s0")
+    meta = json.loads((record / "meta.json").read_text())
+    del meta["started"]
+    (tmp_path / "nostart" / "run-s0" / "meta.json").write_text(json.dumps(meta))
     shutil.copytree(record, tmp_path / "runs" / "PPO-e1-s0")
     for name in ("PPO-e1-s0", "PPO-e2-s0"):
         shutil.copytree(record, tmp_path / "fuller" / "runs" / name)
@@ -544,6 +560,7 @@ def bad_input_folder(tmp_path):
         "FILE": tmp_path / "file",
         "EMPTY": tmp_path / "empty",
         "TRUNCATED": tmp_path / "truncated",
+        "NOSTART": tmp_path / "nostart",
         "RUNS": tmp_path / "runs",
         "RUN": tmp_path / "runs" / "PPO-e1-s0",
         "FULLER": tmp_path / "fuller",

@@ -655,14 +655,14 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "two grids' cells compared old - new, not new - old",
         "experiments/compare.py",
-        "diff = m[1] - m[0] if None not in m else None",
-        "diff = m[0] - m[1] if None not in m else None",
+        "diff = (m[1] - m[0],) + bootstrap_diff_ci(x[1], x[0]) if both else None",
+        "diff = (m[0] - m[1],) + bootstrap_diff_ci(x[0], x[1]) if both else None",
     ),
     (
         "a changed verdict not marked",
         "experiments/compare.py",
-        'same = [a["verdict"] == b["verdict"] for a, b in zip(*ledgers, strict=True)]',
-        "same = [True for a, b in zip(*ledgers, strict=True)]",
+        'verdict_head(a["verdict"]) == verdict_head(b["verdict"])',
+        "True",
     ),
     (
         "the bench's update clock never puts the trainer's updates back",

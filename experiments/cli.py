@@ -32,7 +32,7 @@ from .front import verdict_table, write_verdicts
 from .jobs import bench, bench_population, bench_sb3, job_lines, watch
 from .paper import report
 from .profiles import PROFILES
-from .records import atomic_write, check_report_out
+from .records import atomic_write, check_report_out, finished_runs
 
 
 def positive_seconds(s):
@@ -226,7 +226,9 @@ def main(argv=None):
         if args.out:
             check_output_file(args.out, "compare --out", ("md",))
         for flag_, folder in (("--old", args.old), ("--new", args.new)):
-            if not any(Path(folder).glob("*/meta.json")):
+            if Path(folder).is_file():
+                fail(f"compare {flag_}: {folder} is a file, not a folder of run records")
+            if not finished_runs(folder):
                 fail(
                     f"compare {flag_}: no finished run under {folder}: pass a folder of run "
                     "records (results/runs, runs/paper)"

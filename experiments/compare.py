@@ -1,24 +1,30 @@
 """experiments/compare.py: two trainings of one grid side by side, say the committed grid and the
 same grid trained again on another machine or at another commit. compare_grids reads the run
-records under two folders and writes, as Markdown: each grid's commits, CPU kernels and wall
-times; each cell's seed means (success %, energy over the optimum, return) with the 95 %
-interval of their difference and a permutation p; and each row of the claims ledger as each
-grid's records give it (the same ledger code for both), its verdict unchanged or not.
+records under two folders and writes, as Markdown: each grid's budgets, commits, CPU kernels and
+wall times, and whether each cell of both was trained alike but for its seeds; each cell's seed
+means (success %, energy over the optimum, return) with the 95 % interval of their difference
+and a permutation p; and each row of the paper grid's claims ledger as each grid's records give
+it (the same ledger code for both), its verdict unchanged or not (its qualifier in brackets
+aside).
 
 On another machine a seed's numbers differ from its first update on (other CPU kernels, other
 last bits), so the two grids' seeds are independent draws of the same training: the cells
-compare seed means, never a seed with itself, and a cell at p < 0.05 is expected about once in
-twenty by chance alone (no correction: this is a check, not a claim).
+compare seed means, never a seed with itself, and of the cells with seeds enough for p < 0.05
+about one in twenty is there by chance alone (no correction: this is a check, not a claim).
 """
 
 from collections import Counter
+from dataclasses import asdict
 
 import numpy as np
 
+from runs import recorded_config
+
+from .jobs import MACHINE
 from .ledger import ledger_rows
-from .records import cells_of, load_grid, wall_times
+from .records import cell_text, cells_of, load_grid, wall_times
 from .rule import rule_cells
-from .statistics import bootstrap_diff_ci, permutation_p
+from .statistics import bootstrap_diff_ci, permutation_p, smallest_p
 
 # what a cell compares: (label, the run's value or None, decimals)
 CELL_METRICS = (
@@ -28,100 +34,141 @@ CELL_METRICS = (
 )
 
 
-def number(v, digits):
-    """v with digits decimals, or – for none."""
-    return "–" if v is None or not np.isfinite(v) else f"{v:,.{digits}f}"
-
-
-def effect_text(effect, digits):
-    """A ledger row's effect, "e [lo, hi]", or – for none."""
-    if effect is None:
-        return "–"
-    e, lo, hi = effect
-    return f"{number(e, digits)} [{number(lo, digits)}, {number(hi, digits)}]"
-
-
 def grid_line(name, recs):
-    """One row of the two grids' table: runs, commits, kernels, population sizes, wall times."""
+    """One row of the two grids' table: runs, budgets, commits, kernels, population sizes, wall
+    times."""
     metas = [r["meta"] for r in recs]
     run_s, span, busy = wall_times(metas)
     sizes = Counter(len(m.get("population", [None])) for m in metas)  # a lone run: 1
     kernels = sorted({str(m.get("cpu_capability", "not recorded")) for m in metas})
     commits = sorted({str(m["git_commit"])[:10] for m in metas})
+    budgets = sorted({r["cfg"]["steps"] for r in recs})
     return (
-        f"| {name} | {len(recs)} | {', '.join(commits)} | "
-        f"{', '.join(kernels)} | {', '.join(f'{k}: {n}' for k, n in sorted(sizes.items()))} | "
+        f"| {name} | {len(recs)} | {', '.join(f'{b:,}' for b in budgets)} | {', '.join(commits)} "
+        f"| {', '.join(kernels)} | {', '.join(f'{k}: {n}' for k, n in sorted(sizes.items()))} | "
         f"{run_s / 3600:.2f} h | {span / 3600:.2f} h | {busy / 3600:.2f} h |"
     )
 
 
+def settings_of(cells):
+    """{cell: {setting: the values its runs were trained with, sorted}}, every setting but the
+    seed and the machine's (MACHINE); a setting a record lacks counts as its default."""
+    drop, settings = MACHINE | {"seed"}, {}
+    for key, runs in cells.items():
+        values = {}
+        for r in runs:
+            for k, v in asdict(recorded_config(r["cfg"])).items():
+                if k not in drop:
+                    values.setdefault(k, set()).add(repr(v))
+        settings[key] = {k: sorted(v) for k, v in values.items()}
+    return settings
+
+
+def settings_lines(old, new, old_name, new_name):
+    """Whether each cell of both grids was trained alike, but for its seeds: a line, and one per
+    cell trained otherwise with (up to three of) the settings that differ."""
+    a, b = settings_of(old), settings_of(new)
+    other = []
+    for key in sorted(set(a) & set(b)):
+        x, y = a[key], b[key]
+        diff = [
+            f"{k} {' or '.join(x[k])} in {old_name}, {' or '.join(y[k])} in {new_name}"
+            for k in x
+            if x[k] != y[k]
+        ]
+        if diff:
+            other.append(f"- Env {key[0]}, {key[1]}: " + "; ".join(diff[:3]))
+    if not other:
+        return ["Each cell of both grids was trained alike but for its seeds.", ""]
+    n = len(set(a) & set(b))
+    return [
+        f"**Trained otherwise**, {len(other)} of the {n} cells both grids have (not alike):"
+    ] + [
+        *other,
+        "",
+    ]
+
+
 def cell_rows(old, new, value, digits):
-    """A metric's table rows, one per cell either grid has: seeds, the seed means, their
-    difference (new - old) with its 95 % bootstrap interval, the permutation p; and the number of
-    cells with p < 0.05."""
-    rows, low = [], 0
+    """A metric's table rows, one per cell either grid has: the seeds with a value, the seed
+    means, their difference (new - old) with its 95 % bootstrap interval, the permutation p; the
+    number of cells a permutation test can put below 0.05, and of those that are."""
+    rows, testable, low = [], 0, 0
     for e, v in sorted(set(old) | set(new)):
         x = [
             np.array([y for r in g.get((e, v), []) if (y := value(r)) is not None], float)
             for g in (old, new)
         ]
         m = [float(a.mean()) if len(a) else None for a in x]
-        diff = m[1] - m[0] if None not in m else None
-        lo, hi = bootstrap_diff_ci(x[1], x[0]) if diff is not None else (np.nan, np.nan)
-        p = permutation_p(x[1], x[0]) if diff is not None else np.nan
+        both = None not in m
+        diff = (m[1] - m[0],) + bootstrap_diff_ci(x[1], x[0]) if both else None
+        p = permutation_p(x[1], x[0]) if both else np.nan
+        testable += both and smallest_p(len(x[0]), len(x[1])) < 0.05
         low += bool(p < 0.05)
         rows.append(
-            f"| Env {e} | {v} | {len(x[0])}, {len(x[1])} | {number(m[0], digits)} | "
-            f"{number(m[1], digits)} | {effect_text((diff, lo, hi), digits)} | {number(p, 3)} |"
+            f"| Env {e} | {v} | {len(x[0])}, {len(x[1])} | {cell_text(m[0], digits)} | "
+            f"{cell_text(m[1], digits)} | {cell_text(diff, digits)} | {cell_text(p, 3)} |"
         )
-    return rows, low
+    return rows, testable, low
+
+
+def verdict_head(verdict):
+    """A ledger verdict without its qualifier in brackets ("inconclusive (at the ceiling: ...)"
+    is inconclusive): what compare counts as the verdict."""
+    return verdict.split(" (")[0]
 
 
 def compare_grids(old_runs, new_runs, old_name="old", new_name="new"):
     """The comparison of the grids under old_runs and new_runs as Markdown lines (see the
-    module's docstring); old_name and new_name head their columns."""
+    module's docstring; the paper grid's ledger); old_name and new_name head their columns."""
     old, new = load_grid(old_runs), load_grid(new_runs)
+    cells = [cells_of(g) for g in (old, new)]
     lines = [
         f"# {new_name} beside {old_name}",
         "",
         f"Written by `python -m experiments compare` from the run records under {old_runs} "
         f"({old_name}) and {new_runs} ({new_name}).",
         "",
-        "| grid | runs | commits | CPU kernels | population sizes: runs | run time | first start "
-        "to last end | with a run going |",
-        "|---|---|---|---|---|---|---|---|",
+        "| grid | runs | env steps a run | commits | CPU kernels | population sizes: runs | run "
+        "time | first start to last end | with a run going |",
+        "|---|---|---|---|---|---|---|---|---|",
         grid_line(old_name, old),
         grid_line(new_name, new),
         "",
+        *settings_lines(*cells, old_name, new_name),
     ]
-    cells = [cells_of(g) for g in (old, new)]
     for label, value, digits in CELL_METRICS:
-        rows, low = cell_rows(*cells, value, digits)
+        rows, testable, low = cell_rows(*cells, value, digits)
         lines += [
             f"## {label}, seed means",
             "",
-            f"{low} of {len(rows)} cells differ at p < 0.05 (permutation test of the seed means; "
-            f"about {len(rows) / 20:.1f} by chance alone).",
+            f"{low} of {len(rows)} cells differ at p < 0.05 (a permutation test of the seed "
+            f"means); {testable} cells have seeds enough for p < 0.05, about {testable / 20:.1f} "
+            "of them would by chance alone.",
             "",
-            f"| map | variant | seeds | {old_name} | {new_name} | {new_name} − {old_name} "
-            "[95 % interval] | p |",
+            f"| map | variant | seeds with a value | {old_name} | {new_name} | {new_name} − "
+            f"{old_name} [95 % interval] | p |",
             "|---|---|---|---|---|---|---|",
             *rows,
             "",
         ]
     ledgers = [ledger_rows({**c, **rule_cells(g)}) for c, g in zip(cells, (old, new), strict=True)]
-    same = [a["verdict"] == b["verdict"] for a, b in zip(*ledgers, strict=True)]
+    same = [
+        verdict_head(a["verdict"]) == verdict_head(b["verdict"])
+        for a, b in zip(*ledgers, strict=True)
+    ]
     lines += [
         "## The claims ledger",
         "",
-        f"{sum(same)} of {len(same)} verdicts unchanged.",
+        f"{sum(same)} of {len(same)} verdicts unchanged (a verdict's qualifier in brackets aside; "
+        "a changed verdict in bold).",
         "",
-        f"| claim | comparison | {old_name}: effect [95 % interval] | {new_name}: effect | "
-        f"{old_name}: verdict | {new_name}: verdict |",
+        f"| claim | comparison | {old_name}: effect [95 % interval] | {new_name}: effect [95 % "
+        f"interval] | {old_name}: verdict | {new_name}: verdict |",
         "|---|---|---|---|---|---|",
         *(
-            f"| {a['claim']} | {a['comparison']} | {effect_text(a['effect'], 2)} | "
-            f"{effect_text(b['effect'], 2)} | {a['verdict']} | "
+            f"| {a['claim']} | {a['comparison']} | {cell_text(a['effect'], 2)} | "
+            f"{cell_text(b['effect'], 2)} | {a['verdict']} | "
             + (b["verdict"] if s else f"**{b['verdict']}**")
             + " |"
             for a, b, s in zip(*ledgers, same, strict=True)

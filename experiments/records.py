@@ -33,6 +33,10 @@ CURVE_COLUMNS = [
 ]  # the curve.csv columns the report keeps
 
 
+META_KEYS = ("started", "wall_time_s", "git_commit")  # what the manifests read of meta.json
+SUMMARY_KEYS = ("success_rate", "mean_return")  # and of every evaluation summary
+
+
 def read_table(path):
     """A CSV written by train as a dict of float arrays, one per column."""
     with open(path) as f:
@@ -43,12 +47,18 @@ def read_table(path):
     }
 
 
+def finished_runs(runs):
+    """The folders of the finished runs directly under runs (meta.json, written last, marks one;
+    a hidden .NAME.partial-* folder is a run still training or killed midway), sorted."""
+    return sorted(
+        p.parent for p in Path(runs).glob("*/meta.json") if not p.parent.name.startswith(".")
+    )
+
+
 def load_grid(runs):
     """Every finished run directly under runs (meta.json, written last, marks one)."""
     recs = []
-    for d in sorted(
-        p.parent for p in Path(runs).glob("*/meta.json") if not p.parent.name.startswith(".")
-    ):
+    for d in finished_runs(runs):
 
         def rd(name, d=d):
             try:
@@ -56,10 +66,18 @@ def load_grid(runs):
             except ValueError as e:
                 fail(f"{d}/{name} is corrupt ({e}): move the run away, or train it again")
 
-        cfg, ev = rd("config.json"), rd("eval.json")
+        cfg, ev, meta = rd("config.json"), rd("eval.json"), rd("meta.json")
         if not isinstance(cfg, dict) or not isinstance(ev, dict) or "summary" not in ev:
             fail(
                 f"{d} has a meta.json but no readable config.json and eval.json: "
+                "move the run away, or train it again"
+            )
+        lacks = [k for k in META_KEYS if not isinstance(meta, dict) or k not in meta] + [
+            k for k in SUMMARY_KEYS if not isinstance(ev["summary"], dict) or k not in ev["summary"]
+        ]
+        if lacks:
+            fail(
+                f"{d}'s meta.json or eval.json lacks {', '.join(lacks)}: "
                 "move the run away, or train it again"
             )
         try:
@@ -73,7 +91,7 @@ def load_grid(runs):
                 variant=cfg["variant"],
                 seed=cfg["seed"],
                 cfg=cfg,
-                meta=rd("meta.json"),
+                meta=meta,
                 eval=ev,
                 s=ev["summary"],
                 unseen=rd("unseen.json") or [],
@@ -115,9 +133,9 @@ def write_csv(path, rows):
     atomic_write(path, write)
 
 
-def write_table(out, name, header, rows, digits=1):
-    """name.md and name.csv; a (mean, low, high) cell is "mean [low, high]" in Markdown
-    and three columns in CSV. Returns the Markdown."""
+def cell_text(v, digits=1):
+    """A table's cell in Markdown: a float with digits decimals (– for None or NaN), a (mean, low,
+    high) tuple "mean [low, high]" (the mean alone where low is NaN), anything else as str."""
     fmt = lambda v: (
         "–"
         if v is None or (isinstance(v, float) and np.isnan(v))
@@ -125,11 +143,15 @@ def write_table(out, name, header, rows, digits=1):
         if isinstance(v, float)
         else str(v)
     )
-    cell = lambda v: (
-        fmt(v[0]) + ("" if np.isnan(v[1]) else f" [{fmt(v[1])}, {fmt(v[2])}]")
-        if isinstance(v, tuple)
-        else fmt(v)
-    )
+    if isinstance(v, tuple):
+        return fmt(v[0]) + ("" if np.isnan(v[1]) else f" [{fmt(v[1])}, {fmt(v[2])}]")
+    return fmt(v)
+
+
+def write_table(out, name, header, rows, digits=1):
+    """name.md and name.csv; a (mean, low, high) cell is "mean [low, high]" in Markdown
+    and three columns in CSV. Returns the Markdown."""
+    cell = lambda v: cell_text(v, digits)
     md = (
         "\n".join(
             ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -299,7 +321,8 @@ def wall_times(metas):
     """(run time, span, busy) of the runs' meta.json records, in seconds: their wall times summed
     (a population member's is its share, so a population counts once), the first start to the
     last end, and the time with a run going (busy_seconds). A population's members share its
-    start and its wall time: each interval is the process's."""
+    start; each member's interval ends at its population_wall_time_s, the population's time when
+    that member ended (a later member's includes the final evaluations of those before it)."""
     starts = [time.mktime(time.strptime(m["started"], "%Y-%m-%d %H:%M:%S")) for m in metas]
     ends = [
         s + m.get("population_wall_time_s", m["wall_time_s"])
