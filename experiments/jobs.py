@@ -56,7 +56,8 @@ def timed_run(name, seconds, env_id=3, threads=1, **overrides):
 def update_clock():
     """While open, the trainer's updates (ippo.PPOAgent.update, ippo.ddpg_update) add the
     process time they take, s, to the one-item list it yields: the bench's share of a run's time
-    that its updates take (the arithmetic a population does not share)."""
+    that its updates take (a population shares its members' env and acting calls, never their
+    updates)."""
     spent, saved = [0.0], (ippo.PPOAgent.update, ippo.ddpg_update)
 
     def timed(update):
@@ -94,7 +95,7 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
     print(
         f"Env {env_id}, 16 envs, {threads} torch thread(s); env alone (random actions): "
         f"{n / (time.time() - t):,.0f} steps/s\n{'variant':<10} {'env steps':>10} "
-        f"{'seconds':>8} {'steps/s':>9} {'updates':>8}"
+        f"{'seconds':>8} {'steps/s':>9} {'% in updates':>13}"
     )
     for name in variants:
         with update_clock() as spent:
@@ -103,7 +104,7 @@ def bench(seconds=4.0, variants=tuple(VARIANTS), env_id=3, threads=1, **override
             share = spent[0] / (time.process_time() - t)
         print(
             f"{name:<10} {m['env_steps']:>10,} {m['wall_time_s']:>8.1f} "
-            f"{m['steps_per_second']:>9,.0f} {share:>8.0%}",
+            f"{m['steps_per_second']:>9,.0f} {share:>13.0%}",
             flush=True,
         )
 
