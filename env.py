@@ -513,13 +513,17 @@ PAPER_MAPS = {  # density (footprint share), cluster count, cross-map wall heigh
 }
 WALL_THICKNESS = 0.5
 CLEAR_ZONE = 3.0  # no obstacle within this distance of start and goal (the kit's choice)
+KINDS, ODDS = ("cylinder", "cuboid", "wall", "irregular"), (0.35, 0.35, 0.15, 0.15)
+# the odds summed up to each kind: a draw u picks the first kind whose sum exceeds u, as
+# rng.choice(KINDS, p=ODDS) does with the same draw (its sums, its u), in a tenth of its time
+KIND_CDF = np.cumsum(ODDS) / np.cumsum(ODDS)[-1]
 
 
 def _random_obstacle(rng, centre):
     """One obstacle of Table 1 near a cluster centre: a cylinder, a cuboid, a wall
     segment, or an irregular L, T or U shape made of boxes."""
     x, y = centre + rng.normal(0.0, 3.5, 2)
-    kind = rng.choice(["cylinder", "cuboid", "wall", "irregular"], p=[0.35, 0.35, 0.15, 0.15])
+    kind = KINDS[int(KIND_CDF.searchsorted(rng.random(), side="right"))]
     if kind == "cylinder":
         return [], [[x, y, rng.uniform(0.5, 2.0), 0.0, rng.uniform(1.0, 5.0)]]
     if kind == "cuboid":
@@ -532,7 +536,7 @@ def _random_obstacle(rng, centre):
         return [[x - 0.25, y - length / 2, 0, x + 0.25, y + length / 2, h]], []
     arm, t, h = rng.uniform(2.0, 5.0), rng.uniform(0.5, 1.0), rng.uniform(1.0, 4.0)
     bar = [x, y, 0, x + arm, y + t, h]  # the base of L, T and U
-    shape = rng.choice(["L", "T", "U"])
+    shape = "LTU"[rng.integers(3)]  # rng.choice(["L", "T", "U"]), the same draw
     if shape == "L":
         return [bar, [x, y, 0, x + t, y + arm, h]], []
     if shape == "T":

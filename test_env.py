@@ -6,6 +6,7 @@ tasks and the observation's range, the Gymnasium and Stable-Baselines3 adapters
 """
 
 import dataclasses
+import hashlib
 import math
 import subprocess
 import sys
@@ -1499,6 +1500,26 @@ def test_unseen_maps_differ_and_keep_the_class():
     assert not np.array_equal(a.boxes, b.boxes)
     assert 0.05 <= a.footprint().mean() <= 0.06 and len(a.walls) == 2
     np.testing.assert_array_equal(make_map(3).boxes, make_map(3).boxes)
+
+
+def test_the_maps_are_those_the_records_were_trained_on_and_the_kind_draw_is_rng_choices():
+    """Every class's paper map and 40 maps of each use, digested: the maps of the committed
+    records (made with rng.choice; plain float arithmetic, the same on every machine). The kind
+    and shape draws are rng.choice's, draw for draw."""
+    h = hashlib.sha256()
+    for e in (1, 2, 3):
+        for s in [None, *range(40), *range(1_000_000, 1_000_040), *range(20_000, 20_040)]:
+            m = make_map(e, s)
+            h.update(np.asarray(m.boxes, float).tobytes())
+            h.update(np.asarray(m.cylinders, float).reshape(-1).tobytes())
+    assert h.hexdigest() == "f04ddf0f31bd27d12606c554a9ac4e945d1b06852823220883957acb19285384"
+    for seed in range(100):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        for _ in range(50):
+            kind = env.KINDS[int(env.KIND_CDF.searchsorted(b.random(), side="right"))]
+            assert a.choice(env.KINDS, p=env.ODDS) == kind
+            assert a.choice(["L", "T", "U"]) == "LTU"[b.integers(3)]
+        assert a.random() == b.random()  # the streams still aligned
 
 
 # -- several maps in one vector of envs ------------------------------------------------------

@@ -639,6 +639,12 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
         "shift = (lambda v, c=c: 100 * (v / c - 1)) if relative else (lambda v, c=c: v - c)",
         "shift = lambda v, c=c: v - c",
     ),
+    (
+        "the map generator's irregular shapes drawn in another order",
+        "env.py",
+        '"LTU"[rng.integers(3)]',
+        '"LUT"[rng.integers(3)]',
+    ),
     # -- the manifest's wall time and the comparison of two grids
     (
         "a population member's interval taken as its share, not the population's",
