@@ -735,9 +735,10 @@ def test_the_manifests_wall_time_counts_a_population_once_and_no_gap_between_ses
 def test_compare_sets_two_grids_side_by_side_and_bolds_each_verdict_that_changed(tmp_path):
     """`compare`: the committed grid beside a copy whose IPPO never succeeds on Env 3 and whose
     PPO on Env 1 was trained for 400,000 env steps: that IPPO cell's success differs (by -100
-    points, p at the permutation floor), every other cell by nothing; the ledger's IPPO − PPO
-    success row on Env 3 turns to contradicted, the rows that do not read IPPO's Env 3 success keep
-    their verdicts, and the PPO cell is named as trained otherwise."""
+    points, p at the permutation floor), every other cell by nothing; of the 120 seeds all but
+    those 8 and one whose episode's energy was changed in its 7th digit evaluate alike; the
+    ledger's IPPO − PPO success row on Env 3 turns to contradicted, the rows that do not read
+    IPPO's Env 3 success keep their verdicts, and the PPO cell is named as trained otherwise."""
     committed = HERE / "results" / "runs"
     copy = tmp_path / "runs"
     shutil.copytree(committed, copy, ignore=shutil.ignore_patterns("curve.csv"))
@@ -745,6 +746,9 @@ def test_compare_sets_two_grids_side_by_side_and_bolds_each_verdict_that_changed
         ev = json.loads((run / "eval.json").read_text())
         ev["summary"]["success_rate"] = 0.0
         (run / "eval.json").write_text(json.dumps(ev))
+    ev = json.loads((copy / "PPO-e2-s100" / "eval.json").read_text())
+    ev["episodes"][3]["energy_J"] *= 1 + 1e-7  # one episode's energy, off in its 7th digit
+    (copy / "PPO-e2-s100" / "eval.json").write_text(json.dumps(ev))
     cfg = json.loads((copy / "PPO-e1-s103" / "config.json").read_text())
     (copy / "PPO-e1-s103" / "config.json").write_text(json.dumps(dict(cfg, steps=400_000)))
     args = [
@@ -761,6 +765,9 @@ def test_compare_sets_two_grids_side_by_side_and_bolds_each_verdict_that_changed
     text = (tmp_path / "c.md").read_text()
     assert "| Env 3 | IPPO | 8, 8 | 100.0 | 0.0 | -100.0 [-100.0, -100.0] | 0.000 |" in text
     assert "| Env 3 | PPO | 8, 8 | 100.0 | 100.0 | 0.0 [0.0, 0.0] | 1.000 |" in text
+    assert "111 of the 120 seeds both grids trained evaluate alike" in text
+    assert "| Env 3 | IPPO | 8 | 0 |" in text and "| Env 2 | PPO | 8 | 7 |" in text
+    assert "| Env 1 | PPO | 8 | 8 |" in text  # trained otherwise, but evaluating alike
     assert "1 of 15 cells differ at p < 0.05" in text  # success; energy and return: 0 of 15
     assert text.count("0 of 15 cells differ at p < 0.05") == 2
     assert "15 cells have seeds enough for p < 0.05, about 0.8 of them" in text

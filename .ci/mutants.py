@@ -665,6 +665,12 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
         "diff = (m[0] - m[1],) + bootstrap_diff_ci(x[0], x[1]) if both else None",
     ),
     (
+        "a seed evaluating alike whatever its energies",
+        "experiments/compare.py",
+        'abs(p["energy_J"] - q["energy_J"]) <= rel * max(1.0, abs(p["energy_J"]))',
+        "True",
+    ),
+    (
         "a changed verdict not marked",
         "experiments/compare.py",
         'verdict_head(a["verdict"]) == verdict_head(b["verdict"])',

@@ -1,16 +1,19 @@
 """experiments/compare.py: two trainings of one grid side by side, say the committed grid and the
 same grid trained again on another machine or at another commit. compare_grids reads the run
 records under two folders and writes, as Markdown: each grid's budgets, commits, CPU kernels and
-wall times, and whether each cell of both was trained alike but for its seeds; each cell's seed
-means (success %, energy over the optimum, return) with the 95 % interval of their difference
-and a permutation p; and each row of the paper grid's claims ledger as each grid's records give
-it (the same ledger code for both), its verdict unchanged or not (its qualifier in brackets
-aside).
+wall times, and whether each cell of both was trained alike but for its seeds; how many of the
+seeds both trained evaluate alike; each cell's seed means (success %, energy over the optimum,
+return) with the 95 % interval of their difference and a permutation p; and each row of the paper
+grid's claims ledger as each grid's records give it (the same ledger code for both), its verdict
+unchanged or not (its qualifier in brackets aside).
 
-On another machine a seed's numbers differ from its first update on (other CPU kernels, other
-last bits), so the two grids' seeds are independent draws of the same training: the cells
-compare seed means, never a seed with itself, and of the cells with seeds enough for p < 0.05
-about one in twenty is there by chance alone (no correction: this is a check, not a claim).
+On another machine a seed's numbers can differ from its first update on (other CPU kernels, other
+last bits), and where they do the two grids' seeds are independent draws of the same training:
+the cells compare seed means, never a seed with itself, and of the cells with seeds enough for
+p < 0.05 about one in twenty is there by chance alone (no correction: this is a check, not a
+claim). Where a seed evaluates alike in both grids (the kernels a variant uses can agree to the
+bit on two machines), its two runs are one draw twice; the test, which takes the grids as
+independent, is then conservative (equal values only push p up).
 """
 
 from collections import Counter
@@ -89,6 +92,36 @@ def settings_lines(old, new, old_name, new_name):
     ]
 
 
+def evaluates_alike(a, b, rel=1e-9):
+    """Whether two runs' final evaluations are the same as far as their records tell: the same
+    success rate and, episode by episode, the same success and steps at the same energy (to
+    rel): the same policy, to what its evaluation shows."""
+    x, y = a["eval"]["episodes"], b["eval"]["episodes"]
+    return (
+        a["s"]["success_rate"] == b["s"]["success_rate"]
+        and len(x) == len(y)
+        and all(
+            p["success"] == q["success"]
+            and p["steps"] == q["steps"]
+            and abs(p["energy_J"] - q["energy_J"]) <= rel * max(1.0, abs(p["energy_J"]))
+            for p, q in zip(x, y, strict=True)
+        )
+    )
+
+
+def alike_rows(old, new):
+    """A row per cell both grids have: the seeds both trained and how many of them evaluate
+    alike (evaluates_alike); with the totals of both."""
+    rows, both, alike = [], 0, 0
+    for key in sorted(set(old) & set(new)):
+        a, b = ({r["seed"]: r for r in g[key]} for g in (old, new))
+        seeds = sorted(set(a) & set(b))
+        n = sum(evaluates_alike(a[s], b[s]) for s in seeds)
+        rows.append(f"| Env {key[0]} | {key[1]} | {len(seeds)} | {n} |")
+        both, alike = both + len(seeds), alike + n
+    return rows, both, alike
+
+
 def cell_rows(old, new, value, digits):
     """A metric's table rows, one per cell either grid has: the seeds with a value, the seed
     means, their difference (new - old) with its 95 % bootstrap interval, the permutation p; the
@@ -136,6 +169,20 @@ def compare_grids(old_runs, new_runs, old_name="old", new_name="new"):
         grid_line(new_name, new),
         "",
         *settings_lines(*cells, old_name, new_name),
+    ]
+    rows, both, alike = alike_rows(*cells)
+    lines += [
+        "## The same seed in both grids",
+        "",
+        f"{alike} of the {both} seeds both grids trained evaluate alike: the same success rate "
+        "and, episode by episode, the same success and steps at the same energy (to 1e-9): "
+        "the same policy, as far as its evaluation shows. A cell's seeds that do are one draw "
+        "twice, not two, where the seed means are compared below.",
+        "",
+        "| map | variant | seeds both trained | evaluating alike |",
+        "|---|---|---|---|",
+        *rows,
+        "",
     ]
     for label, value, digits in CELL_METRICS:
         rows, testable, low = cell_rows(*cells, value, digits)
