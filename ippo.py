@@ -1293,23 +1293,24 @@ def step_together(envs, trainers, actions, on_end):
     budget has ended acts with zeros while the others go on: its envs' draws are its own, so no
     other member's numbers change. on_end(k, its state dicts) as member k's trainer returns."""
     n = envs.num_envs // len(trainers)
-    block = (
-        lambda x, k: (
-            x  # one member: its block is the whole step
-            if n == envs.num_envs
-            else {key: block(v, k) for key, v in x.items()}
-            if isinstance(x, dict)
-            else x[k * n : (k + 1) * n]
-            if isinstance(x, np.ndarray) and x.ndim and len(x) == envs.num_envs
-            else x
-        )
-    )
+
+    def block(x, k):
+        """Member k's part of a step's result x: its rows of a per-env array, a dict's values
+        alike, anything else whole."""
+        if isinstance(x, dict):
+            return {key: block(v, k) for key, v in x.items()}
+        if isinstance(x, np.ndarray) and x.ndim and len(x) == envs.num_envs:
+            return x[k * n : (k + 1) * n]
+        return x
+
     live, idle = dict(enumerate(actions)), np.zeros((n, envs.act_dim))
     while live:
         step = envs.step(np.concatenate([live.get(k, idle) for k in range(len(trainers))]))
         for k in list(live):
+            # one member: its block is the whole step
+            mine = tuple(step) if len(trainers) == 1 else tuple(block(x, k) for x in step)
             try:
-                live[k] = trainers[k].send(tuple(block(x, k) for x in step))
+                live[k] = trainers[k].send(mine)
             except StopIteration as end:
                 del live[k]
                 on_end(k, end.value)

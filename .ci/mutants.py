@@ -443,8 +443,8 @@ MUTANTS = [  # (kind of bug, file, fragment, replacement)
     (
         "a population's members all sent the first member's block of the step",
         "ippo.py",
-        "else x[k * n : (k + 1) * n]",
-        "else x[:n]",
+        "return x[k * n : (k + 1) * n]",
+        "return x[:n]",
     ),
     (
         "a population's members' networks made without reseeding (the last seed's stream)",

@@ -85,8 +85,7 @@ def settings_lines(old, new, old_name, new_name):
         return ["Each cell of both grids was trained alike but for its seeds.", ""]
     n = len(set(a) & set(b))
     return [
-        f"**Trained otherwise**, {len(other)} of the {n} cells both grids have (not alike):"
-    ] + [
+        f"**Trained otherwise**, {len(other)} of the {n} cells both grids have (not alike):",
         *other,
         "",
     ]
